@@ -1,0 +1,34 @@
+//! Classical fourth-order Runge-Kutta with a fixed step: the plant's integrator, in the
+//! simulator and in the plant process alike.
+
+use crate::model::{GeneralizedForce, State};
+use crate::robot::RobotParams;
+
+/// One RK4 step of length `h` seconds with the currents and the external force held constant
+/// over the step (zero-order hold; the disturbance is evaluated at the start of the substep).
+pub fn rk4_step(
+    robot: &RobotParams,
+    s: &State,
+    currents: [f64; 2],
+    external: &GeneralizedForce,
+    h: f64,
+) -> State {
+    let k1 = robot.state_derivative(s, currents, external);
+    let k2 = robot.state_derivative(&offset(s, &k1, h / 2.0), currents, external);
+    let k3 = robot.state_derivative(&offset(s, &k2, h / 2.0), currents, external);
+    let k4 = robot.state_derivative(&offset(s, &k3, h), currents, external);
+    let mut next = *s;
+    for i in 0..6 {
+        next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+    next
+}
+
+#[inline]
+fn offset(s: &State, k: &State, h: f64) -> State {
+    let mut out = *s;
+    for i in 0..6 {
+        out[i] += h * k[i];
+    }
+    out
+}

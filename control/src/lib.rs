@@ -1,0 +1,35 @@
+//! Pure control math for a two-wheeled self-balancing robot: the Euler-Lagrange model, a
+//! fixed-step RK4 integrator, and the three controllers (AHSMC, HSMC, LQR) with their gain
+//! checks and designer.
+//!
+//! What this crate must never do: allocate, perform I/O, panic or return NaN from a per-step
+//! function. Constructors validate and return typed errors; after construction every `step`
+//! is total: a non-finite input yields zero current and a flag, so a caller can hand the output
+//! straight to a motor. It is `no_std` so that this promise is checked by the compiler rather
+//! than by review. The optional `config` feature adds TOML loaders for the robot and gains
+//! files; only binaries enable it, and no step function depends on it.
+#![cfg_attr(not(any(test, feature = "std")), no_std)]
+#![forbid(unsafe_code)]
+
+pub mod ahsmc;
+pub mod controller;
+pub mod gains;
+pub mod hsmc;
+pub mod integrator;
+pub mod lqr;
+pub mod model;
+pub mod rbf;
+pub mod reference;
+pub mod riccati;
+pub mod robot;
+pub mod select;
+pub mod time;
+
+#[cfg(feature = "config")]
+pub mod config;
+
+pub use controller::{ControlOutput, Controller, Diagnostics, WheelCurrents};
+pub use model::{GeneralizedForce, State};
+pub use reference::{Reference, Trajectory};
+pub use robot::RobotParams;
+pub use select::{AnyController, ControllerKind};

@@ -1,0 +1,254 @@
+//! The Euler-Lagrange model of the robot (the paper's eq. 2, after Kim, Kim & Kwak 2005):
+//!
+//! M(q) q̈ + (C(q, q̇) + D) q̇ + G(q) = B τ + τ_ext,   q = [x, θ, ψ],   τ = [i_L, i_R].
+//!
+//! M is block-diagonal (x and θ couple, ψ stands alone), so the forward dynamics solve a 2×2
+//! block in closed form instead of a general 3×3 system.
+
+use crate::robot::RobotParams;
+
+/// Index of each component in a [`State`]: [x, ẋ, θ, θ̇, ψ, ψ̇].
+pub mod idx {
+    /// Forward position x, m.
+    pub const X: usize = 0;
+    /// Forward velocity ẋ, m/s.
+    pub const X_DOT: usize = 1;
+    /// Pitch θ, rad (0 = upright).
+    pub const THETA: usize = 2;
+    /// Pitch rate θ̇, rad/s.
+    pub const THETA_DOT: usize = 3;
+    /// Yaw ψ, rad.
+    pub const PSI: usize = 4;
+    /// Yaw rate ψ̇, rad/s.
+    pub const PSI_DOT: usize = 5;
+}
+
+/// The robot's state [x, ẋ, θ, θ̇, ψ, ψ̇] in m, m/s, rad, rad/s, rad, rad/s.
+pub type State = [f64; 6];
+
+/// An external generalized force τ_ext = [F_x (N), T_θ (N·m), T_ψ (N·m)]: the disturbances.
+pub type GeneralizedForce = [f64; 3];
+
+/// Whether every component is finite.
+#[inline]
+pub fn all_finite<const N: usize>(values: &[f64; N]) -> bool {
+    values.iter().all(|v| v.is_finite())
+}
+
+/// The matrices of eq. 2 at one state, in the block structure the dynamics use.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelMatrices {
+    /// Mass matrix entries m11, m12 (= m21), m22, m33.
+    pub m11: f64,
+    pub m12: f64,
+    pub m22: f64,
+    pub m33: f64,
+    /// Coriolis/centrifugal matrix C, row-major.
+    pub c: [[f64; 3]; 3],
+    /// Damping matrix D, row-major.
+    pub d: [[f64; 3]; 3],
+    /// Gravity vector G.
+    pub gravity: [f64; 3],
+    /// Input matrix B (columns i_L, i_R).
+    pub b: [[f64; 2]; 3],
+}
+
+/// The control-affine form ẍ = f1 + g1 u1, θ̈ = f2 + g2 u1, ψ̈ = f3 + g3 u2 with the paper's
+/// virtual inputs u1 = i_L + i_R and u2 = i_R − i_L.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlAffine {
+    /// f = M⁻¹(−(C + D) q̇ − G): the drift, m/s², rad/s², rad/s².
+    pub f: [f64; 3],
+    /// (g1, g2, g3), read off M⁻¹B: acceleration per ampere of u1 (g1, g2) and of u2 (g3).
+    pub g: [f64; 3],
+}
+
+impl RobotParams {
+    /// I3 − I1 − m_B l², the inertia difference that drives the pitch/yaw coupling.
+    #[inline]
+    fn yaw_pitch_coupling(&self) -> f64 {
+        self.i3 - self.i1 - self.m_b * self.l * self.l
+    }
+
+    /// The matrices of eq. 2 at state `s`.
+    pub fn matrices(&self, s: &State) -> ModelMatrices {
+        let (sin_t, cos_t) = libm::sincos(s[idx::THETA]);
+        let theta_dot = s[idx::THETA_DOT];
+        let psi_dot = s[idx::PSI_DOT];
+        let r2 = self.r * self.r;
+        let coupling = self.yaw_pitch_coupling();
+        let mbl = self.m_b * self.l;
+
+        let m11 = self.m_b + 2.0 * self.m_w + 2.0 * self.j / r2;
+        let m12 = mbl * cos_t;
+        let m22 = self.i2 + mbl * self.l;
+        let m33 = self.i3 + 2.0 * self.k + (self.m_w + self.j / r2) * self.d * self.d / 2.0
+            - coupling * sin_t * sin_t;
+
+        let c = [
+            [0.0, -mbl * theta_dot * sin_t, -mbl * psi_dot * sin_t],
+            [0.0, 0.0, coupling * psi_dot * sin_t * cos_t],
+            [
+                mbl * psi_dot * sin_t,
+                -coupling * psi_dot * sin_t * cos_t,
+                -coupling * theta_dot * sin_t * cos_t,
+            ],
+        ];
+        let ca = self.c_alpha;
+        let d = [
+            [2.0 * ca / r2, -2.0 * ca / self.r, 0.0],
+            [-2.0 * ca / self.r, 2.0 * ca, 0.0],
+            [0.0, 0.0, self.d * self.d * ca / (2.0 * r2)],
+        ];
+        let gravity = [0.0, -mbl * self.g * sin_t, 0.0];
+        let km_r = self.k_m / self.r;
+        let yaw_arm = self.k_m * self.d / (2.0 * self.r);
+        let b = [[km_r, km_r], [-self.k_m, -self.k_m], [-yaw_arm, yaw_arm]];
+        ModelMatrices {
+            m11,
+            m12,
+            m22,
+            m33,
+            c,
+            d,
+            gravity,
+            b,
+        }
+    }
+
+    /// q̈ = M⁻¹(Bτ + τ_ext − (C + D) q̇ − G), the forward dynamics.
+    pub fn accelerations(
+        &self,
+        s: &State,
+        currents: [f64; 2],
+        external: &GeneralizedForce,
+    ) -> [f64; 3] {
+        let mats = self.matrices(s);
+        let q_dot = velocities(s);
+        let mut rhs = [0.0; 3];
+        for (row, out) in rhs.iter_mut().enumerate() {
+            let mut damping_and_coriolis = 0.0;
+            for (col, qd) in q_dot.iter().enumerate() {
+                damping_and_coriolis += (mats.c[row][col] + mats.d[row][col]) * qd;
+            }
+            *out = mats.b[row][0] * currents[0] + mats.b[row][1] * currents[1] + external[row]
+                - damping_and_coriolis
+                - mats.gravity[row];
+        }
+        mats.solve(rhs)
+    }
+
+    /// The full state derivative ṡ for RK4.
+    pub fn state_derivative(
+        &self,
+        s: &State,
+        currents: [f64; 2],
+        external: &GeneralizedForce,
+    ) -> State {
+        let acc = self.accelerations(s, currents, external);
+        [
+            s[idx::X_DOT],
+            acc[0],
+            s[idx::THETA_DOT],
+            acc[1],
+            s[idx::PSI_DOT],
+            acc[2],
+        ]
+    }
+
+    /// f and g of the control-affine form at state `s`, computed from the matrices (the paper's
+    /// printed eq. 3 has a wrong f2, so it is deliberately not transcribed).
+    pub fn control_affine(&self, s: &State) -> ControlAffine {
+        let mats = self.matrices(s);
+        let q_dot = velocities(s);
+        let mut drift_force = [0.0; 3];
+        for (row, out) in drift_force.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for (col, qd) in q_dot.iter().enumerate() {
+                acc += (mats.c[row][col] + mats.d[row][col]) * qd;
+            }
+            *out = -acc - mats.gravity[row];
+        }
+        let f = mats.solve(drift_force);
+        // u1 = i_L + i_R enters the x and θ rows through either column of B (they are equal
+        // there); u2 = i_R − i_L enters the ψ row through the i_R column.
+        let g12 = mats.solve([mats.b[0][1], mats.b[1][1], 0.0]);
+        let g3 = mats.b[2][1] / mats.m33;
+        ControlAffine {
+            f,
+            g: [g12[0], g12[1], g3],
+        }
+    }
+
+    /// Total mechanical energy ½ q̇ᵀ M q̇ + m_B g l cos θ, J. It never increases without input
+    /// when cα > 0 and is conserved when cα = 0: the model tests rest on that.
+    pub fn energy(&self, s: &State) -> f64 {
+        let mats = self.matrices(s);
+        let [xd, td, pd] = velocities(s);
+        let kinetic = 0.5 * (mats.m11 * xd * xd + 2.0 * mats.m12 * xd * td + mats.m22 * td * td)
+            + 0.5 * mats.m33 * pd * pd;
+        kinetic + self.m_b * self.g * self.l * libm::cos(s[idx::THETA])
+    }
+
+    /// The linearization at upright rest (θ = 0, q̇ = 0), where C vanishes (it is quadratic in
+    /// the velocities) and G ≈ −m_B g l θ.
+    pub fn upright_linearization(&self) -> UprightLinearization {
+        let upright = [0.0; 6];
+        let mats = self.matrices(&upright);
+        let gravity_stiffness = self.m_b * self.g * self.l;
+        // ∂(M⁻¹ rhs)/∂θ with rhs = [0, m_B g l θ]: the gravity column.
+        let by_theta = mats.solve([0.0, gravity_stiffness, 0.0]);
+        // ∂/∂ẋ and ∂/∂θ̇ through the damping only.
+        let by_x_dot = mats.solve([-mats.d[0][0], -mats.d[1][0], 0.0]);
+        let by_theta_dot = mats.solve([-mats.d[0][1], -mats.d[1][1], 0.0]);
+        let affine = self.control_affine(&upright);
+        UprightLinearization {
+            pitch_a: [
+                [0.0, 1.0, 0.0, 0.0],
+                [0.0, by_x_dot[0], by_theta[0], by_theta_dot[0]],
+                [0.0, 0.0, 0.0, 1.0],
+                [0.0, by_x_dot[1], by_theta[1], by_theta_dot[1]],
+            ],
+            pitch_b: [0.0, affine.g[0], 0.0, affine.g[1]],
+            yaw_a_psi: -mats.d[2][2] / mats.m33,
+            yaw_b_psi: affine.g[2],
+            g: affine.g,
+            f_theta: [by_theta[0], by_theta[1]],
+        }
+    }
+}
+
+/// The model linearized at upright rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UprightLinearization {
+    /// A of (x, ẋ, θ, θ̇) with input u1.
+    pub pitch_a: [[f64; 4]; 4],
+    /// B of (x, ẋ, θ, θ̇) with input u1.
+    pub pitch_b: [f64; 4],
+    /// a_ψ of the yaw model ψ̈ = a_ψ ψ̇ + b_ψ u2, 1/s.
+    pub yaw_a_psi: f64,
+    /// b_ψ of the yaw model, rad/s² per A.
+    pub yaw_b_psi: f64,
+    /// (g1, g2, g3) at upright.
+    pub g: [f64; 3],
+    /// (A1, A2) = (∂f1/∂θ, ∂f2/∂θ) at upright, the gravity terms of the zero dynamics.
+    pub f_theta: [f64; 2],
+}
+
+impl ModelMatrices {
+    /// M⁻¹ v for the block-diagonal M, the 2×2 block in closed form.
+    #[inline]
+    fn solve(&self, v: [f64; 3]) -> [f64; 3] {
+        let det = self.m11 * self.m22 - self.m12 * self.m12;
+        [
+            (self.m22 * v[0] - self.m12 * v[1]) / det,
+            (self.m11 * v[1] - self.m12 * v[0]) / det,
+            v[2] / self.m33,
+        ]
+    }
+}
+
+#[inline]
+fn velocities(s: &State) -> [f64; 3] {
+    [s[idx::X_DOT], s[idx::THETA_DOT], s[idx::PSI_DOT]]
+}
