@@ -54,7 +54,7 @@ impl<const CAP: usize> Ahsmc<CAP> {
             require(name, value, non_negative, value >= 0.0)?;
         }
         let max = gains.weight_norm_max;
-        if !(max > 0.0) {
+        if max.is_nan() || max <= 0.0 {
             return Err(ControllerBuildError::InvalidGain {
                 name: "weight_norm_max",
                 value: max,

@@ -10,6 +10,11 @@
 //! files; only binaries enable it, and no step function depends on it.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
+// Construction errors carry the zero-dynamics roots that explain them; they are returned once, at
+// start-up, and a no_std crate has no Box to shrink them with.
+#![allow(clippy::result_large_err)]
+// Equations index several arrays with one subscript (c_ij, w_j, z_j); iterators would hide that.
+#![allow(clippy::needless_range_loop)]
 
 pub mod ahsmc;
 pub mod controller;

@@ -26,7 +26,7 @@ pub struct Lqr {
     yaw_a_psi: f64,
     yaw_b_psi: f64,
     i_max: f64,
-    /// Closed-loop eigenvalue real parts are not exposed; the gains are.
+    /// The weights the gains were solved for, for reports.
     weights: LqrWeights,
 }
 

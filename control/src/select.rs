@@ -66,6 +66,9 @@ impl FromStr for ControllerKind {
 }
 
 /// One of the three controllers, dispatched by `match` (no vtable, no box).
+// AHSMC carries its RBF networks inline (about 21 KiB) on purpose: boxing would allocate, and
+// the enum is built once and kept for the whole run.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum AnyController {
     Ahsmc(Ahsmc),

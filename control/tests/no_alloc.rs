@@ -1,0 +1,74 @@
+//! The step functions allocate nothing. This is its own test binary because a global allocator
+//! counts every thread of the process; the test runs alone in it.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use balance_control::gains::GainSet;
+use balance_control::integrator::rk4_step;
+use balance_control::reference::{ReferencePlan, Trajectory};
+use balance_control::{AnyController, Controller, ControllerKind, RobotParams};
+
+struct CountingAllocator;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+// SAFETY: forwards to the system allocator unchanged; only counts calls.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+#[test]
+fn controller_and_plant_steps_allocate_nothing() {
+    let robot = RobotParams::default();
+    let plan = ReferencePlan {
+        x: Trajectory::Step {
+            initial: 0.0,
+            final_value: 1.0,
+            at_s: 0.0,
+        },
+        theta_d: 0.0,
+        psi: Trajectory::Sine {
+            offset: 0.0,
+            amplitude: 0.1,
+            frequency_hz: 1.0,
+            phase_rad: 0.0,
+        },
+    };
+    for kind in ControllerKind::ALL {
+        let mut controller = AnyController::build(kind, robot, &GainSet::DEFAULT).unwrap();
+        let mut state = [0.0; 6];
+        let mut run = |steps: usize, state: &mut [f64; 6]| {
+            for k in 0..steps {
+                let out = controller.step(state, &plan.at(k as f64 * 1e-3), 1e-3);
+                let currents = [out.currents.left_a, out.currents.right_a];
+                *state = rk4_step(&robot, state, currents, &[0.0; 3], 1e-3);
+            }
+        };
+        run(100, &mut state);
+        let before = ALLOCATIONS.load(Ordering::Relaxed);
+        run(10_000, &mut state);
+        let allocated = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        assert_eq!(
+            allocated, 0,
+            "{kind}: {allocated} allocations in 10 000 steps"
+        );
+        assert!(
+            state[2].abs() < 0.5,
+            "{kind}: the loop must be doing real work and stay up"
+        );
+    }
+}
