@@ -318,6 +318,18 @@ impl<'f> TableReader<'f> {
         self.table.contains_key(key)
     }
 
+    /// Reject a key outside `keys` before reading any: a misspelt key is then reported as
+    /// unknown rather than as the correct key missing.
+    pub fn expect_only(&self, keys: &[&'static str]) -> Result<(), ConfigError> {
+        match self.table.keys().find(|key| !keys.contains(&key.as_str())) {
+            Some(key) => Err(self.error(ConfigErrorKind::UnknownKey {
+                key: self.key_path(key),
+                allowed: keys.join(", "),
+            })),
+            None => Ok(()),
+        }
+    }
+
     /// Reject any key that was not read.
     pub fn finish(self) -> Result<(), ConfigError> {
         if let Some(key) = self.table.keys().next() {
@@ -344,6 +356,8 @@ pub fn read_file(path: &Path) -> Result<String, ConfigError> {
 /// each finite and positive.
 pub fn parse_robot(file: &str, text: &str) -> Result<RobotParams, ConfigError> {
     let mut reader = TableReader::parse(file, text)?;
+    let keys = RobotParams::default().named_values().map(|(key, _)| key);
+    reader.expect_only(&keys)?;
     let p = Allowed::Positive;
     let robot = RobotParams {
         m_b: reader.f64("m_b", p)?,
