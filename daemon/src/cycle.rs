@@ -1,0 +1,256 @@
+//! The per-cycle record the control thread produces, and the ring that carries it away.
+//!
+//! The control thread must not format, allocate or write, yet every cycle's timing and values
+//! are needed for the statistics, the `--record` CSV and the interval logs. So it fills one
+//! fixed-size [`CycleRecord`] (plain `Copy` data, no heap) and pushes it into a wait-free
+//! single-producer single-consumer ring ([`CycleRing`], over `rtrb`); the statistics thread pops
+//! and does the rest. When the statistics thread falls behind the ring fills up and `push` drops
+//! the record instead of waiting: the control loop is never slowed by its own bookkeeping. Drops
+//! are counted in an atomic both sides can read, and the next record that does get through
+//! carries how many were dropped before it, so the CSV can mark the gap exactly.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+
+/// Bits of [`CycleRecord::flags`].
+pub mod flags {
+    /// The state sample was rejected (stale, out of sequence, non-finite...); see
+    /// [`CycleRecord::reject_reason`](super::CycleRecord::reject_reason).
+    pub const REJECTED: u32 = 1 << 0;
+    /// The commanded current hit the `limits.i_max_a` clamp on at least one wheel.
+    pub const SATURATED: u32 = 1 << 1;
+    /// The control thread itself saw the cycle overrun its budget (the statistics thread also
+    /// counts end-to-end latencies above the budget).
+    pub const DEADLINE_MISS: u32 = 1 << 2;
+    /// The cycle waited by spinning rather than sleeping on an event.
+    pub const SPUN: u32 = 1 << 3;
+    /// No state arrived within `loop.event_timeout_ms`; the cycle holds no fresh state.
+    pub const TIMED_OUT: u32 = 1 << 4;
+    /// Not set by the control thread: marks a gap row in the `--record` CSV, standing for
+    /// records the ring dropped.
+    pub const GAP: u32 = 1 << 31;
+}
+
+/// Number of distinct reject reasons the statistics keep apart; reasons at or above
+/// `REJECT_REASONS - 1` share the last bucket.
+pub const REJECT_REASONS: usize = 8;
+
+/// Everything the control thread knows about one cycle. Times are `CLOCK_MONOTONIC`
+/// nanoseconds ([`monotonic_ns`]); 0 means "did not happen this cycle".
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct CycleRecord {
+    /// Sequence number of the state sample this cycle answered.
+    pub seq: u64,
+    /// Session of the plant or driver that sent the state.
+    pub session_id: u64,
+    /// When the plant measured the state (the state sample's stamp), ns.
+    pub stamp_ns: u64,
+    /// When the control thread woke up for this cycle, ns.
+    pub woke_ns: u64,
+    /// When the command was computed, ns.
+    pub computed_ns: u64,
+    /// When the command was published, ns (0 when nothing was published).
+    pub published_ns: u64,
+    /// The wake-up time the periodic trigger aimed for, ns; 0 with the on-state trigger.
+    pub ideal_wake_ns: u64,
+    /// State `[x m, x_dot m/s, theta rad, theta_dot rad/s, psi rad, psi_dot rad/s]`.
+    pub state: [f64; 6],
+    /// Reference `[x_d m, x_d_dot m/s, x_d_ddot m/s², theta_d rad, theta_d_dot rad/s,
+    /// theta_d_ddot rad/s², psi_d rad, psi_d_dot rad/s, psi_d_ddot rad/s²]`.
+    pub reference: [f64; 9],
+    /// Commanded left wheel current, A.
+    pub i_l_a: f64,
+    /// Commanded right wheel current, A.
+    pub i_r_a: f64,
+    /// Daemon mode (the client-lib's mode code).
+    pub mode: u32,
+    /// Fault code (the client-lib's fault code; 0 = none).
+    pub fault: u32,
+    /// [`flags`] bits.
+    pub flags: u32,
+    /// Why the state was rejected, when [`flags::REJECTED`] is set (the client-lib's reject code).
+    pub reject_reason: u32,
+    /// Hierarchical sliding surface S.
+    pub sliding_s: f64,
+    /// Third-layer sliding variable s3.
+    pub s3: f64,
+    /// Norms of the adaptive (RBF) weight vectors, one per subsystem.
+    pub weight_norms: [f64; 3],
+    /// Estimated unknown dynamics f̂, one per subsystem.
+    pub f_hat: [f64; 3],
+    /// Nominal model dynamics f, one per subsystem.
+    pub f_nominal: [f64; 3],
+    /// State samples skipped (by sequence number) between the previous answered one and this.
+    pub seq_gap: u64,
+    /// Records the ring dropped right before this one; set by [`CycleProducer::push`].
+    pub ring_dropped_before: u64,
+}
+
+impl CycleRecord {
+    /// The time that anchors this record on a time axis: the state stamp if there is one,
+    /// otherwise the wake-up.
+    pub fn time_ns(&self) -> u64 {
+        if self.stamp_ns != 0 {
+            self.stamp_ns
+        } else {
+            self.woke_ns
+        }
+    }
+}
+
+/// `CLOCK_MONOTONIC` now, ns: the clock every timestamp of a cycle is taken on (the plant stamps
+/// its states on the same clock, which is system-wide on Linux).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a live, writable timespec; CLOCK_MONOTONIC always exists on Linux, and
+    // clock_gettime is a vDSO call (no system call, no allocation).
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Constructor of the record ring.
+pub struct CycleRing;
+
+impl CycleRing {
+    /// A ring holding `capacity` records: the producer for the control thread, the consumer
+    /// for the statistics thread. Allocates once, here.
+    pub fn with_capacity(capacity: usize) -> (CycleProducer, CycleConsumer) {
+        let (producer, consumer) = rtrb::RingBuffer::new(capacity);
+        let drops = Arc::new(AtomicU64::new(0));
+        (
+            CycleProducer {
+                inner: producer,
+                drops: Arc::clone(&drops),
+                pending_drops: 0,
+            },
+            CycleConsumer {
+                inner: consumer,
+                drops,
+            },
+        )
+    }
+}
+
+/// The control thread's end of the ring.
+pub struct CycleProducer {
+    inner: rtrb::Producer<CycleRecord>,
+    drops: Arc<AtomicU64>,
+    /// Drops since the last record that got through.
+    pending_drops: u64,
+}
+
+impl CycleProducer {
+    /// Pushes a record without ever blocking; returns `false` and counts a drop when the ring is
+    /// full. The record that gets through next carries the number dropped before it in
+    /// [`CycleRecord::ring_dropped_before`].
+    pub fn push(&mut self, mut record: CycleRecord) -> bool {
+        record.ring_dropped_before = self.pending_drops;
+        match self.inner.push(record) {
+            Ok(()) => {
+                self.pending_drops = 0;
+                true
+            }
+            Err(rtrb::PushError::Full(_)) => {
+                self.pending_drops += 1;
+                self.drops.fetch_add(1, Ordering::Relaxed);
+                false
+            }
+        }
+    }
+
+    /// Records dropped so far.
+    pub fn drops(&self) -> u64 {
+        self.drops.load(Ordering::Relaxed)
+    }
+}
+
+/// The statistics thread's end of the ring.
+pub struct CycleConsumer {
+    inner: rtrb::Consumer<CycleRecord>,
+    drops: Arc<AtomicU64>,
+}
+
+impl CycleConsumer {
+    /// The oldest record, if any.
+    pub fn pop(&mut self) -> Option<CycleRecord> {
+        self.inner.pop().ok()
+    }
+
+    /// Records waiting in the ring.
+    pub fn len(&self) -> usize {
+        self.inner.slots()
+    }
+
+    /// Whether the ring is empty.
+    pub fn is_empty(&self) -> bool {
+        self.inner.is_empty()
+    }
+
+    /// Records the producer dropped so far because the ring was full.
+    pub fn drops(&self) -> u64 {
+        self.drops.load(Ordering::Relaxed)
+    }
+
+    /// Whether the control thread's end was dropped (the loop ended).
+    pub fn is_abandoned(&self) -> bool {
+        self.inner.is_abandoned()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn record(seq: u64) -> CycleRecord {
+        CycleRecord {
+            seq,
+            ..CycleRecord::default()
+        }
+    }
+
+    #[test]
+    fn a_full_ring_drops_counts_and_marks_the_next_record() {
+        let (mut tx, mut rx) = CycleRing::with_capacity(4);
+        for seq in 0..4 {
+            assert!(tx.push(record(seq)));
+        }
+        assert!(!tx.push(record(4)));
+        assert!(!tx.push(record(5)));
+        assert_eq!(tx.drops(), 2);
+        assert_eq!(rx.drops(), 2);
+        assert_eq!(rx.len(), 4);
+        for seq in 0..4 {
+            let r = rx.pop().unwrap();
+            assert_eq!(r.seq, seq);
+            assert_eq!(r.ring_dropped_before, 0);
+        }
+        assert!(rx.is_empty());
+        assert!(tx.push(record(6)));
+        let r = rx.pop().unwrap();
+        assert_eq!((r.seq, r.ring_dropped_before), (6, 2));
+        assert!(tx.push(record(7)));
+        assert_eq!(rx.pop().unwrap().ring_dropped_before, 0);
+        assert!(!rx.is_abandoned());
+        drop(tx);
+        assert!(rx.is_abandoned());
+    }
+
+    #[test]
+    fn monotonic_clock_moves_forward() {
+        let a = monotonic_ns();
+        let b = monotonic_ns();
+        assert!(a > 0 && b >= a);
+    }
+
+    #[test]
+    fn time_anchor_falls_back_to_the_wake_up() {
+        let mut r = record(1);
+        r.woke_ns = 10;
+        assert_eq!(r.time_ns(), 10);
+        r.stamp_ns = 5;
+        assert_eq!(r.time_ns(), 5);
+    }
+}

@@ -1,0 +1,27 @@
+//! The `balanced` daemon's infrastructure: everything the control thread stands on except the
+//! control math (`balance-control`) and the messages (`balance-client`).
+//!
+//! The daemon runs one real-time control thread that waits for a state sample, computes the
+//! wheel currents and publishes them, and non-real-time threads around it (statistics, recording,
+//! telemetry, configuration). The modules here are the parts those threads share:
+//!
+//! - [`alloc_pool`]: the global allocator that serves the control thread from a preallocated pool
+//!   and counts every allocation that escapes to the system.
+//! - [`rt`]: real-time setup of a thread (mlockall, stack pre-fault, CPU pinning, SCHED_FIFO,
+//!   `/dev/cpu_dma_latency`), each step reported loudly.
+//! - [`cycle`]: the per-cycle record the control thread produces and the wait-free ring that
+//!   carries it to the statistics thread.
+//! - [`stats`]: latency histograms, counters, the human report, HdrHistogram interval logs and
+//!   the `--record` CSV writer, all on the statistics thread.
+//! - [`config`]: `config/balanced.toml`, parsed and then validated into typed settings.
+//!
+//! Architecture invariant: after setup, the control thread never allocates from the system
+//! allocator, never takes a lock, never logs and never touches a file. It only pushes a
+//! fixed-size [`cycle::CycleRecord`] into a wait-free ring; everything that formats, allocates,
+//! blocks or writes happens on another thread, from the records it pops.
+
+pub mod alloc_pool;
+pub mod config;
+pub mod cycle;
+pub mod rt;
+pub mod stats;
