@@ -9,6 +9,8 @@
 //! (line 14, column 12)`. The keys are documented once in the shipped `config/balanced.toml` and
 //! once on the fields below.
 
+use balance_control::reference::Trajectory;
+pub use balance_control::ControllerKind;
 use std::fmt;
 use std::io;
 use std::ops::{Range, RangeInclusive};
@@ -110,33 +112,12 @@ struct RawIpc {
 // ---------------------------------------------------------------------------------------------
 // Validated layer: the program's shape.
 
-/// The control law.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum ControllerKind {
-    /// Adaptive hierarchical sliding mode: HSMC plus RBF-network estimates of the dynamics.
-    Ahsmc,
-    /// Hierarchical sliding mode on the nominal model.
-    Hsmc,
-    /// Linear-quadratic regulator around the upright equilibrium.
-    Lqr,
-}
-
-impl ControllerKind {
-    const CHOICES: [(&'static str, ControllerKind); 3] = [
-        ("ahsmc", ControllerKind::Ahsmc),
-        ("hsmc", ControllerKind::Hsmc),
-        ("lqr", ControllerKind::Lqr),
-    ];
-
-    /// The name used in the file and on the command line.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            ControllerKind::Ahsmc => "ahsmc",
-            ControllerKind::Hsmc => "hsmc",
-            ControllerKind::Lqr => "lqr",
-        }
-    }
-}
+/// The controller choices as the file and the command line spell them.
+const CONTROLLER_CHOICES: [(&str, ControllerKind); 3] = [
+    ("ahsmc", ControllerKind::Ahsmc),
+    ("hsmc", ControllerKind::Hsmc),
+    ("lqr", ControllerKind::Lqr),
+];
 
 /// What starts a control cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -154,46 +135,6 @@ pub enum WaitStrategy {
     Event,
     /// Busy-poll (about 1 µs; burns a core; see [`crate::rt::rt_throttling_note`]).
     Spin,
-}
-
-/// One axis of the default reference trajectory. Times are seconds since the reference starts;
-/// the value unit is the axis's (m for x, rad for psi).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TrajectoryConfig {
-    /// Constant `value`.
-    Hold {
-        /// The constant.
-        value: f64,
-    },
-    /// `initial` before `at_s`, `final_value` from `at_s` on.
-    Step {
-        /// Value before the step.
-        initial: f64,
-        /// Value after the step (`final` in the file).
-        final_value: f64,
-        /// Time of the step, s, ≥ 0.
-        at_s: f64,
-    },
-    /// `initial` until `start_s`, then `initial + rate_per_s * (t - start_s)`.
-    Ramp {
-        /// Value before the ramp starts.
-        initial: f64,
-        /// Slope, unit per second.
-        rate_per_s: f64,
-        /// Start of the ramp, s, ≥ 0.
-        start_s: f64,
-    },
-    /// `offset + amplitude * sin(2π frequency_hz t + phase_rad)`.
-    Sine {
-        /// Mean value.
-        offset: f64,
-        /// Peak deviation from the mean.
-        amplitude: f64,
-        /// Frequency, Hz, 0..=rate_hz/2 (faster than the loop's Nyquist rate cannot be tracked).
-        frequency_hz: f64,
-        /// Phase at t = 0, rad.
-        phase_rad: f64,
-    },
 }
 
 /// `[loop]`: timing of the control loop.
@@ -275,9 +216,9 @@ pub struct LimitsConfig {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceConfig {
     /// `[reference.x]`: forward position, m; default hold 0.
-    pub x: TrajectoryConfig,
+    pub x: Trajectory,
     /// `[reference.psi]`: heading, rad; default hold 0.
-    pub psi: TrajectoryConfig,
+    pub psi: Trajectory,
     /// `reference.theta_d_rad`: commanded pitch, rad, |v| < 0.5, default 0.
     pub theta_d_rad: f64,
 }
@@ -674,7 +615,7 @@ fn validate(raw: RawConfig, path: &Path) -> Result<DaemonConfig, ConfigError> {
         "controller",
         raw.controller.as_deref(),
         None,
-        &ControllerKind::CHOICES,
+        &CONTROLLER_CHOICES,
     )?;
     let gains = check.path("gains", raw.gains.as_deref(), &base)?;
 
@@ -829,9 +770,9 @@ fn trajectory(
     axis: &str,
     raw: Option<RawTrajectory>,
     rate_hz: u32,
-) -> Result<TrajectoryConfig, ConfigError> {
+) -> Result<Trajectory, ConfigError> {
     let Some(raw) = raw else {
-        return Ok(TrajectoryConfig::Hold { value: 0.0 });
+        return Ok(Trajectory::Hold { value: 0.0 });
     };
     let key = |param: &str| format!("reference.{axis}.{param}");
     let kind = check.choice(
@@ -896,22 +837,22 @@ fn trajectory(
         )
     };
     Ok(match kind {
-        Kind::Hold => TrajectoryConfig::Hold {
+        Kind::Hold => Trajectory::Hold {
             value: any("value")?,
         },
-        Kind::Step => TrajectoryConfig::Step {
+        Kind::Step => Trajectory::Step {
             initial: any("initial")?,
             final_value: any("final")?,
             at_s: time("at_s")?,
         },
-        Kind::Ramp => TrajectoryConfig::Ramp {
+        Kind::Ramp => Trajectory::Ramp {
             initial: any("initial")?,
             rate_per_s: any("rate_per_s")?,
             start_s: time("start_s")?,
         },
         Kind::Sine => {
             let nyquist = f64::from(rate_hz) / 2.0;
-            TrajectoryConfig::Sine {
+            Trajectory::Sine {
                 offset: any("offset")?,
                 amplitude: any("amplitude")?,
                 frequency_hz: check.float(
@@ -1123,12 +1064,7 @@ impl DaemonConfig {
         }
         if let Some(controller) = &overrides.controller {
             self.controller = check
-                .choice(
-                    "--controller",
-                    Some(controller),
-                    None,
-                    &ControllerKind::CHOICES,
-                )
+                .choice("--controller", Some(controller), None, &CONTROLLER_CHOICES)
                 .map_err(|e| retarget(e, "controller"))?;
             self.overrides.push(format!("controller={controller}"));
         }
@@ -1222,7 +1158,7 @@ gains = "gains/default.toml"
         assert!(c.auto_arm);
         assert_eq!(
             c.reference.x,
-            TrajectoryConfig::Step {
+            Trajectory::Step {
                 initial: 0.0,
                 final_value: 1.0,
                 at_s: 0.0
@@ -1230,7 +1166,7 @@ gains = "gains/default.toml"
         );
         assert_eq!(
             c.reference.psi,
-            TrajectoryConfig::Sine {
+            Trajectory::Sine {
                 offset: 0.0,
                 amplitude: 0.1,
                 frequency_hz: 1.0,
@@ -1256,7 +1192,7 @@ gains = "gains/default.toml"
         assert_eq!(c.rt.settings(), RtSettings::default());
         assert_eq!(c.limits.i_max_a, 20.0);
         assert!((c.limits.arm_angle_rad - 5f64.to_radians()).abs() < 1e-15);
-        assert_eq!(c.reference.x, TrajectoryConfig::Hold { value: 0.0 });
+        assert_eq!(c.reference.x, Trajectory::Hold { value: 0.0 });
         assert!(!c.auto_arm);
         assert_eq!(c.telemetry.rate_hz, 10.0);
         assert_eq!(c.ipc.root_path, None);

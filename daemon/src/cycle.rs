@@ -98,18 +98,9 @@ impl CycleRecord {
     }
 }
 
-/// `CLOCK_MONOTONIC` now, ns: the clock every timestamp of a cycle is taken on (the plant stamps
-/// its states on the same clock, which is system-wide on Linux).
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: `ts` is a live, writable timespec; CLOCK_MONOTONIC always exists on Linux, and
-    // clock_gettime is a vDSO call (no system call, no allocation).
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
-}
+/// `CLOCK_MONOTONIC` now, ns: the clock every timestamp of a cycle is taken on. The plant
+/// stamps its states with the same function (balance-client owns the project's one clock).
+pub use balance_client::clock::monotonic_now_ns as monotonic_ns;
 
 /// Constructor of the record ring.
 pub struct CycleRing;

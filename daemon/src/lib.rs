@@ -22,6 +22,8 @@
 
 pub mod alloc_pool;
 pub mod config;
+pub mod control_loop;
 pub mod cycle;
 pub mod rt;
+pub mod runner;
 pub mod stats;

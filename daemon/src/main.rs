@@ -1,1 +1,231 @@
-fn main() {}
+//! `balanced`: the real-time balancing daemon. See the README for the deployment and
+//! `balanced --help` for the flags.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+
+use balance_client::IpcSettings;
+use balance_control::config::{load_gains, load_robot};
+use balance_control::reference::ReferencePlan;
+use balance_control::AnyController;
+use balanced::alloc_pool::{self, PoolAllocator};
+use balanced::config::{ConfigOverrides, DaemonConfig, WaitStrategy};
+use balanced::control_loop::{ControlLoop, LoopParams};
+use balanced::cycle::CycleRing;
+use balanced::rt::rt_throttling_note;
+use balanced::runner::{
+    spawn_control_thread, spawn_stats_thread, ControlThreadSettings, SharedStatus,
+    StatsThreadSettings,
+};
+use clap::Parser;
+
+/// The control thread's allocations come from a preallocated pool; see `alloc_pool`.
+#[global_allocator]
+static ALLOCATOR: PoolAllocator = PoolAllocator;
+
+/// Records the ring holds before the statistics thread must catch up: 16 s at 1 kHz.
+const RING_CAPACITY: usize = 16_384;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balanced",
+    version,
+    about = "Real-time balancing daemon for a two-wheeled robot"
+)]
+struct Args {
+    /// The daemon config (config/balanced.toml).
+    #[arg(long, value_name = "FILE", required_unless_present = "check_config")]
+    config: Option<PathBuf>,
+    /// Validate a config (with its robot and gains files) and exit.
+    #[arg(long, value_name = "FILE", conflicts_with = "config")]
+    check_config: Option<PathBuf>,
+    /// Override `robot_name`.
+    #[arg(long, value_name = "NAME")]
+    robot_name: Option<String>,
+    /// Override `controller` (ahsmc, hsmc, lqr).
+    #[arg(long, value_name = "NAME")]
+    controller: Option<String>,
+    /// Override `gains` (a gains TOML, relative to the working directory).
+    #[arg(long, value_name = "FILE")]
+    gains: Option<PathBuf>,
+    /// Write every cycle to this CSV.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
+    /// Write the latency histograms as an HdrHistogram interval log at exit.
+    #[arg(long, value_name = "FILE")]
+    hlog: Option<PathBuf>,
+    /// Print a one-line live status to stderr once a second.
+    #[arg(long)]
+    status: bool,
+}
+
+fn fail(message: impl std::fmt::Display) -> ExitCode {
+    eprintln!("balanced: {message}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    alloc_pool::init();
+    let args = Args::parse();
+    let path = match args.check_config.as_ref().or(args.config.as_ref()) {
+        Some(path) => path.clone(),
+        None => return fail("--config FILE is required"),
+    };
+    let config = match DaemonConfig::load(&path).and_then(|c| {
+        c.with_overrides(&ConfigOverrides {
+            robot_name: args.robot_name.clone(),
+            controller: args.controller.clone(),
+            gains: args.gains.clone(),
+        })
+    }) {
+        Ok(config) => config,
+        Err(err) => return fail(err),
+    };
+    let robot = match load_robot(&config.robot_model) {
+        Ok(robot) => robot,
+        Err(err) => return fail(err),
+    };
+    let loaded = match load_gains(&config.gains, &robot) {
+        Ok(loaded) => loaded,
+        Err(err) => return fail(err),
+    };
+    for warning in &loaded.warnings {
+        eprintln!("balanced: {warning}");
+    }
+    let controller = match AnyController::build(config.controller, robot, &loaded.gains) {
+        Ok(controller) => controller,
+        Err(err) => return fail(format!("{}: {err}", config.gains.display())),
+    };
+    let config_hash = match config.config_hash() {
+        Ok(hash) => hash,
+        Err(err) => return fail(err),
+    };
+    if args.check_config.is_some() {
+        println!(
+            "{}: ok (robot {}, controller {}, {} Hz, config hash {config_hash:016x})",
+            path.display(),
+            config.robot_name,
+            config.controller,
+            config.control_loop.rate_hz
+        );
+        return ExitCode::SUCCESS;
+    }
+    run(config, controller, config_hash, &args)
+}
+
+fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: &Args) -> ExitCode {
+    let shared = Arc::new(SharedStatus::default());
+    for signal in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGINT] {
+        if let Err(err) = signal_hook::flag::register(signal, Arc::clone(&shared.stop)) {
+            return fail(format!(
+                "cannot install the handler of signal {signal}: {err}"
+            ));
+        }
+    }
+    let ipc = IpcSettings {
+        root_path: config.ipc.root_path.clone(),
+        prefix: config.ipc.prefix.clone(),
+    };
+    let lp = &config.control_loop;
+    let params = LoopParams {
+        period_ns: lp.period_ns(),
+        stale_limit_ns: lp.stale_limit_ns(),
+        future_tolerance_ns: 1_000_000,
+        i_max_a: config.limits.i_max_a,
+        fall_angle_rad: config.limits.fall_angle_rad,
+        arm_angle_rad: config.limits.arm_angle_rad,
+        auto_arm: config.auto_arm,
+        rejection_limit: lp.stale_limit_periods,
+    };
+    let plan = ReferencePlan {
+        x: config.reference.x,
+        theta_d: config.reference.theta_d_rad,
+        psi: config.reference.psi,
+    };
+    let control = ControlLoop::new(controller, params, plan);
+    let (producer, consumer) = CycleRing::with_capacity(RING_CAPACITY);
+    if lp.wait == WaitStrategy::Spin {
+        if let Some(note) = rt_throttling_note() {
+            eprintln!("balanced: {note}");
+        }
+    }
+    let stats_thread = match spawn_stats_thread(
+        StatsThreadSettings {
+            robot_name: config.robot_name.clone(),
+            ipc: ipc.clone(),
+            budget_ns: lp.deadline_budget_ns,
+            telemetry_period_ns: config.telemetry.period_ns(),
+            controller: config.controller,
+            config_hash,
+            record_path: args.record.clone(),
+            status_line: args.status,
+        },
+        consumer,
+        Arc::clone(&shared),
+    ) {
+        Ok(handle) => handle,
+        Err(err) => return fail(format!("cannot start the statistics thread: {err}")),
+    };
+    let started = spawn_control_thread(
+        ControlThreadSettings {
+            robot_name: config.robot_name.clone(),
+            ipc,
+            rt: config.rt.settings(),
+            trigger: lp.trigger,
+            wait: lp.wait,
+            period_ns: lp.period_ns(),
+            idle_timeout_ns: lp.event_timeout_ns,
+        },
+        control,
+        producer,
+        Arc::clone(&shared),
+    );
+    let (control_thread, rt_report) = match started {
+        Ok(started) => started,
+        Err(err) => {
+            let _ = stats_thread.join();
+            return fail(err);
+        }
+    };
+    rt_report.print_to_stderr();
+    if rt_report.is_degraded() {
+        eprintln!("balanced: running DEGRADED: real-time setup incomplete (see rt: lines above)");
+    }
+    eprintln!(
+        "balanced: robot {} controller {} at {} Hz ({:?}, {:?}); waiting for state samples",
+        config.robot_name, config.controller, lp.rate_hz, lp.trigger, lp.wait
+    );
+    let control_ok = control_thread.join().is_ok();
+    let outcome = match stats_thread.join() {
+        Ok(outcome) => outcome,
+        Err(_) => return fail("the statistics thread panicked"),
+    };
+    for error in &outcome.errors {
+        eprintln!("balanced: {error}");
+    }
+    if let Some(path) = &args.hlog {
+        if let Err(err) = outcome.stats.write_interval_log(path) {
+            eprintln!("balanced: {err}");
+        }
+    }
+    println!(
+        "{}",
+        outcome.stats.report(
+            outcome.ring_drops,
+            alloc_pool::fallbacks(),
+            shared.rt_status.load(Ordering::Relaxed)
+        )
+    );
+    let publish_errors = shared.publish_errors.load(Ordering::Relaxed);
+    if publish_errors > 0 {
+        println!("command publish errors: {publish_errors}");
+    }
+    drop(rt_report);
+    if control_ok {
+        ExitCode::SUCCESS
+    } else {
+        fail("the control thread panicked")
+    }
+}

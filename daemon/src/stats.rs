@@ -89,7 +89,7 @@ impl Stage {
         (start != 0 && end != 0).then(|| i128::from(end) - i128::from(start))
     }
 
-    fn index(self) -> usize {
+    pub fn index(self) -> usize {
         self as usize
     }
 }

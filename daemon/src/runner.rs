@@ -1,0 +1,414 @@
+//! The daemon's threads: the real-time control thread (wait, [`ControlLoop`], publish, push a
+//! record) and the statistics thread (fold records, publish telemetry, write the record CSV,
+//! print the status line). The control thread builds its own iceoryx2 ports because iceoryx2
+//! ports are not `Send`.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread;
+use std::time::Duration;
+
+use balance_client::{
+    ControlPorts, ControllerCode, CurrentCommand, IpcSettings, Mode, StateSample, Telemetry,
+    TelemetryPublisher,
+};
+use balance_control::ControllerKind;
+
+use crate::alloc_pool;
+use crate::config::{Trigger, WaitStrategy};
+use crate::control_loop::{ControlLoop, CycleOutput};
+use crate::cycle::{flags, monotonic_ns, CycleConsumer, CycleProducer, CycleRecord};
+use crate::rt::{setup_realtime, RtReport, RtSettings};
+use crate::stats::{Stage, Stats};
+
+/// What the control thread needs besides the loop itself.
+pub struct ControlThreadSettings {
+    pub robot_name: String,
+    pub ipc: IpcSettings,
+    pub rt: RtSettings,
+    pub trigger: Trigger,
+    pub wait: WaitStrategy,
+    pub period_ns: u64,
+    /// Longest wait for a sample while not balancing.
+    pub idle_timeout_ns: u64,
+}
+
+/// State the control thread shares with the statistics thread, lock-free.
+#[derive(Default)]
+pub struct SharedStatus {
+    pub mode: AtomicU32,
+    pub fault: AtomicU32,
+    pub cause: AtomicU32,
+    pub rt_status: AtomicU32,
+    /// Nanoseconds spent spinning, for the duty cycle.
+    pub spin_ns: AtomicU64,
+    /// Set by the signal handler (SIGTERM, SIGINT) or the caller.
+    pub stop: Arc<AtomicBool>,
+    /// Publish errors seen by the control thread (counted, not logged, on the hot path).
+    pub publish_errors: AtomicU64,
+}
+
+/// Why the control thread could not start.
+#[derive(Debug)]
+pub enum ControlStartError {
+    Rt(String),
+    Ipc(String),
+}
+
+impl std::fmt::Display for ControlStartError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ControlStartError::Rt(e) => write!(f, "real-time setup failed: {e}"),
+            ControlStartError::Ipc(e) => write!(f, "cannot connect to iceoryx2: {e}"),
+        }
+    }
+}
+
+/// Start the control thread. Returns once it has finished its setup (RT report and iceoryx2
+/// ports), or with the reason it could not.
+pub fn spawn_control_thread(
+    settings: ControlThreadSettings,
+    control: ControlLoop,
+    producer: CycleProducer,
+    shared: Arc<SharedStatus>,
+) -> Result<(thread::JoinHandle<()>, RtReport), ControlStartError> {
+    let (ready_tx, ready_rx) = mpsc::channel::<Result<RtReport, ControlStartError>>();
+    let handle = thread::Builder::new()
+        .name("balanced-control".into())
+        .spawn(move || {
+            let report = match setup_realtime(&settings.rt) {
+                Ok(report) => report,
+                Err(err) => {
+                    let _ = ready_tx.send(Err(ControlStartError::Rt(err.to_string())));
+                    return;
+                }
+            };
+            let ports = match ControlPorts::builder(&settings.robot_name)
+                .ipc(settings.ipc.clone())
+                .create()
+            {
+                Ok(ports) => ports,
+                Err(err) => {
+                    let _ = ready_tx.send(Err(ControlStartError::Ipc(err.to_string())));
+                    return;
+                }
+            };
+            shared
+                .rt_status
+                .store(report.status_bits(), Ordering::Relaxed);
+            let _ = ready_tx.send(Ok(report));
+            run_control(&settings, control, &ports, producer, &shared);
+        })
+        .map_err(|e| ControlStartError::Rt(format!("cannot spawn the control thread: {e}")))?;
+    match ready_rx.recv() {
+        Ok(Ok(report)) => Ok((handle, report)),
+        Ok(Err(err)) => {
+            let _ = handle.join();
+            Err(err)
+        }
+        Err(_) => {
+            let _ = handle.join();
+            Err(ControlStartError::Rt(
+                "the control thread died during setup".into(),
+            ))
+        }
+    }
+}
+
+/// Sleep until `deadline_ns` on CLOCK_MONOTONIC (absolute, so lateness does not accumulate).
+fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME. EINTR
+    // only shortens the sleep, which the loop tolerates.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+/// The real-time loop. After `enter_realtime` nothing here allocates from the system (the
+/// one allocation iceoryx2 makes per `loan_uninit` is served by the pool), locks, or logs.
+fn run_control(
+    settings: &ControlThreadSettings,
+    mut control: ControlLoop,
+    ports: &ControlPorts,
+    mut producer: CycleProducer,
+    shared: &SharedStatus,
+) {
+    alloc_pool::enter_realtime();
+    let mut next_tick = monotonic_ns() + settings.period_ns;
+    let publish = |command: &CurrentCommand| {
+        if ports.publish_command(command).is_err() {
+            shared.publish_errors.fetch_add(1, Ordering::Relaxed);
+        }
+    };
+    loop {
+        if shared.stop.load(Ordering::Relaxed) {
+            publish(&control.shutdown_command(monotonic_ns()));
+            break;
+        }
+        while let Ok(Some(setpoint)) = ports.try_setpoint() {
+            control.on_setpoint(&setpoint);
+        }
+        let timeout_ns = if control.mode() == Mode::Balancing {
+            control.stale_limit_ns()
+        } else {
+            settings.idle_timeout_ns
+        };
+        let mut ideal_wake_ns = 0;
+        let mut spun = false;
+        let sample: Option<StateSample> = match (settings.trigger, settings.wait) {
+            (Trigger::Periodic, _) => {
+                sleep_until(next_tick);
+                ideal_wake_ns = next_tick;
+                next_tick += settings.period_ns;
+                let now = monotonic_ns();
+                if next_tick < now {
+                    // Overran by more than a period: resynchronise instead of bursting.
+                    next_tick = now + settings.period_ns;
+                }
+                ports.newest_state().ok().flatten()
+            }
+            (Trigger::OnState, WaitStrategy::Event) => {
+                let _ = ports.wait_state_event(Duration::from_nanos(timeout_ns));
+                ports.newest_state().ok().flatten()
+            }
+            (Trigger::OnState, WaitStrategy::Spin) => {
+                spun = true;
+                let start = monotonic_ns();
+                let mut found = None;
+                while found.is_none() && monotonic_ns().saturating_sub(start) < timeout_ns {
+                    if shared.stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    found = ports.newest_state().ok().flatten();
+                }
+                shared
+                    .spin_ns
+                    .fetch_add(monotonic_ns().saturating_sub(start), Ordering::Relaxed);
+                found
+            }
+        };
+        let woke_ns = monotonic_ns();
+        match sample {
+            Some(sample) => {
+                let CycleOutput {
+                    command,
+                    mut record,
+                } = control.on_sample(&sample, woke_ns, monotonic_ns);
+                publish(&command);
+                record.published_ns = monotonic_ns();
+                record.ideal_wake_ns = ideal_wake_ns;
+                if sample.has_simulated_clock() {
+                    // A simulated stamp is not on this clock: time the cycle from the wake-up.
+                    record.stamp_ns = woke_ns;
+                }
+                if spun {
+                    record.flags |= flags::SPUN;
+                }
+                producer.push(record);
+            }
+            None => {
+                if let Some(command) = control.on_silence(woke_ns) {
+                    publish(&command);
+                }
+            }
+        }
+        shared.mode.store(control.mode().code(), Ordering::Relaxed);
+        shared
+            .fault
+            .store(control.fault().code(), Ordering::Relaxed);
+        shared
+            .cause
+            .store(control.last_cause().code(), Ordering::Relaxed);
+    }
+    shared.mode.store(control.mode().code(), Ordering::Relaxed);
+    shared
+        .fault
+        .store(control.fault().code(), Ordering::Relaxed);
+    alloc_pool::leave_realtime();
+}
+
+/// What the statistics thread needs.
+pub struct StatsThreadSettings {
+    pub robot_name: String,
+    pub ipc: IpcSettings,
+    pub budget_ns: u64,
+    pub telemetry_period_ns: u64,
+    pub controller: ControllerKind,
+    pub config_hash: u64,
+    pub record_path: Option<PathBuf>,
+    /// Print a one-line status to stderr once a second.
+    pub status_line: bool,
+}
+
+/// What the statistics thread hands back when the control thread has ended.
+pub struct StatsOutcome {
+    pub stats: Stats,
+    pub ring_drops: u64,
+    pub errors: Vec<String>,
+}
+
+fn controller_code(kind: ControllerKind) -> ControllerCode {
+    match kind {
+        ControllerKind::Ahsmc => ControllerCode::Ahsmc,
+        ControllerKind::Hsmc => ControllerCode::Hsmc,
+        ControllerKind::Lqr => ControllerCode::Lqr,
+    }
+}
+
+/// The telemetry snapshot of `stats` and the newest record.
+pub fn telemetry_snapshot(
+    stats: &Stats,
+    latest: &CycleRecord,
+    shared: &SharedStatus,
+    settings: &StatsThreadSettings,
+    ring_drops: u64,
+    uptime_ns: u64,
+) -> Telemetry {
+    let c = stats.counters();
+    let mut t = Telemetry::zeroed();
+    t.uptime_ns = uptime_ns;
+    t.config_hash = settings.config_hash;
+    t.cycles = c.cycles;
+    t.answered = c.answered;
+    t.rejected = c.rejected;
+    t.rejected_by_reason = c.rejected_by_reason;
+    t.deadline_misses = c.deadline_misses;
+    t.seq_gap_samples = c.seq_gap_samples;
+    t.ring_drops = ring_drops;
+    t.allocator_fallbacks = alloc_pool::fallbacks();
+    t.saturated_cycles = c.saturated;
+    for stage in Stage::ALL {
+        t.latency_ns[stage.index()] = stats.percentiles(stage);
+    }
+    t.sliding_s = latest.sliding_s;
+    t.sliding_s3 = latest.s3;
+    t.weight_norms = latest.weight_norms;
+    t.f_hat = latest.f_hat;
+    t.f_nominal = latest.f_nominal;
+    t.spin_duty = if uptime_ns > 0 {
+        shared.spin_ns.load(Ordering::Relaxed) as f64 / uptime_ns as f64
+    } else {
+        0.0
+    };
+    t.mode = shared.mode.load(Ordering::Relaxed);
+    t.fault = shared.fault.load(Ordering::Relaxed);
+    t.last_transition_cause = shared.cause.load(Ordering::Relaxed);
+    t.rt_status = shared.rt_status.load(Ordering::Relaxed);
+    t.controller = controller_code(settings.controller).code();
+    t
+}
+
+/// Start the statistics thread; it runs until the ring is abandoned and drained.
+pub fn spawn_stats_thread(
+    settings: StatsThreadSettings,
+    mut consumer: CycleConsumer,
+    shared: Arc<SharedStatus>,
+) -> std::io::Result<thread::JoinHandle<StatsOutcome>> {
+    thread::Builder::new()
+        .name("balanced-stats".into())
+        .spawn(move || {
+            let mut errors = Vec::new();
+            let mut stats = Stats::new(settings.budget_ns);
+            let publisher = match TelemetryPublisher::builder(&settings.robot_name)
+                .ipc(settings.ipc.clone())
+                .create()
+            {
+                Ok(p) => Some(p),
+                Err(e) => {
+                    errors.push(format!("telemetry disabled: {e}"));
+                    None
+                }
+            };
+            let mut writer = match &settings.record_path {
+                Some(path) => match crate::stats::RecordWriter::create(path) {
+                    Ok(w) => Some(w),
+                    Err(e) => {
+                        errors.push(format!("--record {}: {e}", path.display()));
+                        None
+                    }
+                },
+                None => None,
+            };
+            let started = monotonic_ns();
+            let mut next_telemetry = started;
+            let mut next_status = started + 1_000_000_000;
+            let mut latest = CycleRecord::default();
+            let mut seq = 0u64;
+            loop {
+                let abandoned = consumer.is_abandoned();
+                while let Some(record) = consumer.pop() {
+                    stats.fold(&record);
+                    if let Some(w) = writer.as_mut() {
+                        if let Err(e) = w.write(&record) {
+                            errors.push(format!("record write failed: {e}"));
+                            writer = None;
+                        }
+                    }
+                    latest = record;
+                }
+                let now = monotonic_ns();
+                if now >= next_telemetry || abandoned {
+                    next_telemetry = now + settings.telemetry_period_ns;
+                    let mut t = telemetry_snapshot(
+                        &stats,
+                        &latest,
+                        &shared,
+                        &settings,
+                        consumer.drops(),
+                        now - started,
+                    );
+                    seq += 1;
+                    t.seq = seq;
+                    if let Some(p) = &publisher {
+                        let _ = p.publish(&t);
+                    }
+                }
+                if settings.status_line && now >= next_status {
+                    next_status = now + 1_000_000_000;
+                    let e2e = stats.percentiles(Stage::EndToEnd);
+                    let mode = Mode::from_code(shared.mode.load(Ordering::Relaxed))
+                        .map(|m| format!("{m:?}"))
+                        .unwrap_or_else(|_| "?".into());
+                    eprint!(
+                        "\rbalanced: {mode:<9} cycles {:>7}  x {:>7.3} m  theta {:>7.4} rad  \
+                         e2e p50 {:>6.1} us p99 {:>6.1} us  misses {}   ",
+                        stats.counters().cycles,
+                        latest.state[0],
+                        latest.state[2],
+                        e2e[0] as f64 / 1e3,
+                        e2e[2] as f64 / 1e3,
+                        stats.counters().deadline_misses,
+                    );
+                    let _ = std::io::stderr().flush();
+                }
+                if abandoned && consumer.is_empty() {
+                    break;
+                }
+                thread::sleep(Duration::from_millis(2));
+            }
+            if settings.status_line {
+                eprintln!();
+            }
+            if let Some(w) = writer {
+                if let Err(e) = w.finish() {
+                    errors.push(format!("record flush failed: {e}"));
+                }
+            }
+            StatsOutcome {
+                ring_drops: consumer.drops(),
+                stats,
+                errors,
+            }
+        })
+}
