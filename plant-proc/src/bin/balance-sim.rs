@@ -1,0 +1,340 @@
+//! balance-sim: the offline simulator. Runs scenarios with the controllers in-process, replays
+//! recorded currents open loop, and designs stable sliding surfaces.
+//!
+//! Every error prints one line naming the file, key, value or range to stderr and exits 2;
+//! nothing panics (stdout is written without `println!`, which would panic on a closed pipe).
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use balance_control::config::{gains_to_toml, load_gains, load_robot, LoadedGains};
+use balance_control::gains::{
+    check_surface, design_surface, round_significant, GainSet, HsmcGains,
+};
+use balance_control::model::State;
+use balance_control::time::period_ns_from_seconds;
+use balance_control::{AnyController, ControllerKind, RobotParams};
+use balance_plant::closed_loop::{self, ClosedLoopRun};
+use balance_plant::metrics::{to_json, to_markdown, Metrics};
+use balance_plant::plot::plot_comparison;
+use balance_plant::replay::{even_inputs, replay};
+use balance_plant::scenario::{Scenario, DEFAULT_SUBSTEP_S};
+use balance_plant::trajectory_csv::{read_inputs, write_states, write_trajectory};
+use clap::{Parser, Subcommand, ValueEnum};
+
+#[derive(Parser)]
+#[command(
+    name = "balance-sim",
+    about = "Offline simulator of the two-wheeled balancing robot",
+    version
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scenario with one or all controllers; write CSVs, metrics and a comparison plot.
+    Run(RunArgs),
+    /// Replay recorded wheel currents open loop from a known initial state.
+    Replay(ReplayArgs),
+    /// Design a stable sliding surface with a triple pole at -omega.
+    Design(DesignArgs),
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum ControllerChoice {
+    Hsmc,
+    Ahsmc,
+    Lqr,
+    All,
+}
+
+#[derive(clap::Args)]
+struct RunArgs {
+    /// Scenario file (config/scenarios/*.toml).
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Which controller to run; `all` runs ahsmc, hsmc and lqr and draws compare.png.
+    #[arg(long)]
+    controller: ControllerChoice,
+    /// Gains file [default: config/gains/default.toml].
+    #[arg(long)]
+    gains: Option<PathBuf>,
+    /// Nominal robot file, the controllers' model [default: config/robot.toml].
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct ReplayArgs {
+    /// CSV with columns t, i_l, i_r, evenly spaced (other columns are ignored).
+    #[arg(long)]
+    inputs: PathBuf,
+    /// Initial state x,x_dot,theta,theta_dot,psi,psi_dot (m, m/s, rad, rad/s, rad, rad/s).
+    #[arg(long, value_parser = parse_state, allow_hyphen_values = true)]
+    initial: State,
+    /// Robot file [default: config/robot.toml].
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// RK4 substep, s; must divide the input interval.
+    #[arg(long, default_value_t = DEFAULT_SUBSTEP_S, allow_negative_numbers = true)]
+    substep: f64,
+    /// Output CSV (t,x,x_dot,theta,theta_dot,psi,psi_dot).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct DesignArgs {
+    /// Triple pole of the motion on S = 0 at -omega, rad/s.
+    #[arg(long, allow_negative_numbers = true)]
+    omega: f64,
+    /// Weight of s1 in S (beta1 scales with it).
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    lambda1: f64,
+    /// Robot file [default: config/robot.toml].
+    #[arg(long)]
+    robot: Option<PathBuf>,
+    /// Write a complete gains file (the defaults with this surface in both the hsmc and ahsmc sections).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn parse_state(text: &str) -> Result<State, String> {
+    let fields: Vec<&str> = text.split(',').collect();
+    if fields.len() != 6 {
+        return Err(format!(
+            "expected 6 comma-separated numbers x,x_dot,theta,theta_dot,psi,psi_dot; got {}",
+            fields.len()
+        ));
+    }
+    let mut state = [0.0; 6];
+    for (value, field) in state.iter_mut().zip(fields) {
+        *value = field
+            .trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("{field:?} is not a finite number"))?;
+    }
+    Ok(state)
+}
+
+/// A failure at the edge, already worded for the user.
+struct CliError(String);
+
+impl<E: std::fmt::Display> From<E> for CliError {
+    fn from(err: E) -> Self {
+        CliError(err.to_string())
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(args) => run(args),
+        Command::Replay(args) => replay_command(args),
+        Command::Design(args) => design(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError(message)) => {
+            eprintln!("balance-sim: error: {message}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+/// Write to stdout, ignoring a closed pipe (`balance-sim run … | head` must not panic).
+fn say(text: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = out.write_all(text.as_bytes());
+    let _ = out.flush();
+}
+
+/// An explicit path as given; a default path relative to the current directory, or else
+/// relative to the workspace this binary was built from, so that a dev build works from any
+/// directory.
+fn resolve(explicit: Option<PathBuf>, default: &str) -> PathBuf {
+    if let Some(path) = explicit {
+        return path;
+    }
+    let here = PathBuf::from(default);
+    if here.exists() {
+        return here;
+    }
+    let workspace = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(default);
+    if workspace.exists() {
+        workspace
+    } else {
+        here
+    }
+}
+
+fn load_nominal(robot: Option<PathBuf>) -> Result<RobotParams, CliError> {
+    Ok(load_robot(&resolve(robot, "config/robot.toml"))?)
+}
+
+fn run(args: RunArgs) -> Result<(), CliError> {
+    let scenario = Scenario::load(&args.scenario)?;
+    let nominal = load_nominal(args.robot)?;
+    let gains_path = resolve(args.gains, "config/gains/default.toml");
+    let LoadedGains {
+        gains, warnings, ..
+    } = load_gains(&gains_path, &nominal)?;
+    for warning in &warnings {
+        eprintln!("balance-sim: {warning}");
+    }
+    let kinds: &[ControllerKind] = match args.controller {
+        ControllerChoice::Ahsmc => &[ControllerKind::Ahsmc],
+        ControllerChoice::Hsmc => &[ControllerKind::Hsmc],
+        ControllerChoice::Lqr => &[ControllerKind::Lqr],
+        ControllerChoice::All => &ControllerKind::ALL,
+    };
+    std::fs::create_dir_all(&args.out)
+        .map_err(|err| CliError(format!("{}: cannot create: {err}", args.out.display())))?;
+
+    let mut runs: Vec<ClosedLoopRun> = Vec::new();
+    let mut metrics = Vec::new();
+    for &kind in kinds {
+        let mut controller = AnyController::build(kind, nominal, &gains)
+            .map_err(|err| CliError(format!("{}: [{kind}] {err}", gains_path.display())))?;
+        let run = closed_loop::run(&scenario, &nominal, &mut controller)
+            .map_err(|err| CliError(format!("{}: {err}", scenario.file)))?;
+        write_trajectory(&args.out.join(format!("{kind}.csv")), &run.records)?;
+        metrics.push(Metrics::of(&run, &scenario));
+        runs.push(run);
+    }
+    write_text(&args.out.join("metrics.json"), &to_json(&metrics))?;
+    let table = to_markdown(&metrics);
+    write_text(&args.out.join("metrics.md"), &table)?;
+    if runs.len() > 1 {
+        let title = format!(
+            "{} (gains: {})",
+            file_stem(&args.scenario),
+            file_stem(&gains_path)
+        );
+        plot_comparison(&args.out.join("compare.png"), &title, &runs)?;
+    }
+    say(&table);
+    Ok(())
+}
+
+fn file_stem(path: &Path) -> String {
+    path.file_stem().map_or_else(
+        || path.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
+    std::fs::write(path, text)
+        .map_err(|err| CliError(format!("{}: cannot write: {err}", path.display())))
+}
+
+fn replay_command(args: ReplayArgs) -> Result<(), CliError> {
+    let robot = load_nominal(args.robot)?;
+    let substep_ns = period_ns_from_seconds(args.substep).ok_or_else(|| {
+        CliError(format!(
+            "--substep {} is out of range; allowed finite and > 0 (s)",
+            args.substep
+        ))
+    })?;
+    let (file, rows) = read_inputs(&args.inputs)?;
+    let inputs = even_inputs(&file, &rows)?;
+    let states = replay(robot, args.initial, &inputs, substep_ns)
+        .map_err(|err| CliError(format!("{file}: {err}")))?;
+    write_states(&args.out, &states)?;
+    Ok(())
+}
+
+fn design(args: DesignArgs) -> Result<(), CliError> {
+    let robot = load_nominal(args.robot)?;
+    let surface = design_surface(&robot, args.omega, args.lambda1)?;
+    let rounded = HsmcGains {
+        lambda1: round_significant(surface.lambda1, 3),
+        beta1: round_significant(surface.beta1, 3),
+        c1: round_significant(surface.c1, 3),
+        c2: round_significant(surface.c2, 3),
+        ..HsmcGains::DEFAULT
+    };
+    let z = &surface.zero_dynamics;
+    let roots = |r: &[balance_control::gains::Root; 3]| format!("{}, {}, {}", r[0], r[1], r[2]);
+    let mut text = String::new();
+    use std::fmt::Write as _;
+    let _ = writeln!(
+        text,
+        "Sliding surface for a triple pole at -{} rad/s (nominal robot):",
+        surface.omega
+    );
+    for (name, exact, short) in [
+        ("lambda1", surface.lambda1, rounded.lambda1),
+        ("beta1", surface.beta1, rounded.beta1),
+        ("c1", surface.c1, rounded.c1),
+        ("c2", surface.c2, rounded.c2),
+    ] {
+        let _ = writeln!(
+            text,
+            "  {name:<8} = {exact:<22} (3 significant digits: {short})"
+        );
+    }
+    let _ = writeln!(
+        text,
+        "Zero dynamics on S = 0, designed: roots {}",
+        roots(&z.roots)
+    );
+    let _ = writeln!(
+        text,
+        "  beta1/lambda1 = {:.4} > g1/|g2| = {:.4}, and c2 > c1 > 0",
+        z.rho, z.rho_min
+    );
+    let rounded_check = check_surface(&robot, &rounded);
+    match &rounded_check {
+        Ok(zr) => {
+            let _ = writeln!(
+                text,
+                "Zero dynamics, rounded: roots {} (stable)",
+                roots(&zr.roots)
+            );
+        }
+        Err(err) => {
+            let _ = writeln!(text, "Rounded gains are NOT stable: {err}");
+        }
+    }
+    let _ = writeln!(text, "\nTOML for both [hsmc] and [ahsmc]:");
+    let _ = writeln!(text, "lambda1 = {:?}", rounded.lambda1);
+    let _ = writeln!(text, "beta1 = {:?}", rounded.beta1);
+    let _ = writeln!(text, "c1 = {:?}", rounded.c1);
+    let _ = writeln!(text, "c2 = {:?}", rounded.c2);
+    say(&text);
+    rounded_check?;
+
+    if let Some(out) = args.out {
+        let mut gains = GainSet::DEFAULT;
+        for law in [&mut gains.hsmc, &mut gains.ahsmc.law] {
+            law.lambda1 = rounded.lambda1;
+            law.beta1 = rounded.beta1;
+            law.c1 = rounded.c1;
+            law.c2 = rounded.c2;
+        }
+        let header = format!(
+            "Designed by `balance-sim design --omega {} --lambda1 {}`: the motion on S = 0 has a\n\
+             triple pole at -{} rad/s for the nominal robot; surface gains rounded to 3\n\
+             significant digits. Every other gain is the shipped default.",
+            args.omega, args.lambda1, args.omega
+        );
+        write_text(&out, &gains_to_toml(&gains, &header))?;
+        // Read the file back as `run --gains` will, so a file this writes is one it accepts.
+        load_gains(&out, &robot)?;
+        eprintln!("balance-sim: wrote {}", out.display());
+    }
+    Ok(())
+}

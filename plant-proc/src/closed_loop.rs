@@ -1,0 +1,91 @@
+//! A scenario run with a controller in the same process: the reference loop that the daemon
+//! and the plant process, in lockstep, must reproduce.
+
+use balance_control::model::{all_finite, idx, State};
+use balance_control::{Controller, RobotParams, WheelCurrents};
+
+use crate::plant::PlantBuildError;
+use crate::scenario::Scenario;
+use crate::timing::{control_dt_s, reference_time_s};
+
+/// One control step as recorded: the TRUE state at the sampling instant (not the noisy sample
+/// the controller saw) and the command the controller computed from its sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepRecord {
+    /// Sampling instant, s.
+    pub t: f64,
+    /// True state at `t`.
+    pub state: State,
+    /// Command computed at `t` (with a delay it acts later).
+    pub currents: WheelCurrents,
+    /// Reference x_d(t), m.
+    pub x_d: f64,
+    /// Reference ψ_d(t), rad.
+    pub psi_d: f64,
+    /// Hierarchical surface S (NaN for LQR).
+    pub sliding_s: f64,
+    /// Yaw surface s3 (NaN for LQR).
+    pub sliding_s3: f64,
+}
+
+/// The outcome of one closed-loop run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClosedLoopRun {
+    /// "ahsmc", "hsmc" or "lqr".
+    pub controller: &'static str,
+    /// One record per control step, t = 0, T, 2T, …; the last one is the fall if it fell.
+    pub records: Vec<StepRecord>,
+    /// When the true state was first found fallen, s; `None` if it stayed up.
+    pub fell_at_s: Option<f64>,
+}
+
+/// Whether the robot is down: |θ| > π/2 (the body is below the axle) or the state is no
+/// longer finite (the integration blew up).
+pub fn has_fallen(state: &State) -> bool {
+    !all_finite(state) || state[idx::THETA].abs() > core::f64::consts::FRAC_PI_2
+}
+
+/// Run `scenario` with `controller`, whose nominal model is `nominal`; the plant is `nominal`
+/// scaled by the scenario's `[plant]` section.
+///
+/// Step k: sample y = plant.measure(); reference = plan.at(reference_time_s(k));
+/// out = controller.step(y, reference, control_dt_s()); record; plant.apply; advance one
+/// period. The run stops after recording the first step whose true state has fallen.
+pub fn run<C: Controller>(
+    scenario: &Scenario,
+    nominal: &RobotParams,
+    controller: &mut C,
+) -> Result<ClosedLoopRun, PlantBuildError> {
+    let mut plant = scenario.plant(nominal)?;
+    let steps = scenario.steps();
+    let dt = control_dt_s(scenario.period_ns);
+    let mut records = Vec::with_capacity(steps as usize);
+    let mut fell_at_s = None;
+    for k in 0..steps {
+        let t = reference_time_s(k, scenario.period_ns);
+        let truth = plant.true_state();
+        let sample = plant.measure();
+        let reference = scenario.reference.at(t);
+        let out = controller.step(&sample, &reference, dt);
+        records.push(StepRecord {
+            t,
+            state: truth,
+            currents: out.currents,
+            x_d: reference.x_d,
+            psi_d: reference.psi_d,
+            sliding_s: out.diagnostics.sliding_s,
+            sliding_s3: out.diagnostics.sliding_s3,
+        });
+        if has_fallen(&truth) {
+            fell_at_s = Some(t);
+            break;
+        }
+        plant.apply(out.currents);
+        plant.advance_period();
+    }
+    Ok(ClosedLoopRun {
+        controller: controller.name(),
+        records,
+        fell_at_s,
+    })
+}

@@ -1,0 +1,480 @@
+//! The simulated robot: the true model integrated in RK4 substeps between control samples,
+//! with sensor noise, external force pulses and a computation delay.
+//!
+//! One control period of the plant is: the controller samples [`SimulatedPlant::measure`] at
+//! its start, sends a command with [`SimulatedPlant::apply`], and [`SimulatedPlant::advance_period`]
+//! integrates the true state to the next sample with the current held constant (zero-order
+//! hold, as a motor driver holds its last setpoint). The offline simulator and the plant
+//! process drive this same type, so that a run over iceoryx2 in lockstep and an in-process run
+//! step identical arithmetic.
+
+use core::fmt;
+
+use balance_control::integrator::rk4_step;
+use balance_control::model::{all_finite, GeneralizedForce, State};
+use balance_control::time::seconds_from_ns;
+use balance_control::{RobotParams, WheelCurrents};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+use crate::timing::substep_start_ns;
+
+/// The longest computation delay, in whole control periods, a plant can model. The delay
+/// queue is a fixed array of this size plus one, so that stepping never allocates.
+pub const MAX_DELAY_PERIODS: usize = 100;
+
+const DELAY_SLOTS: usize = MAX_DELAY_PERIODS + 1;
+
+/// An external generalized force applied on `start_ns ≤ t < end_ns` (plant time, ns).
+///
+/// The bounds are integer nanoseconds rather than seconds so that a pulse written as
+/// `start_s = 5.0` begins exactly at the substep stamped 5 000 000 000 ns: comparing
+/// `seconds_from_ns(t_ns)` with 5.0 would depend on the rounding of `t_ns as f64 * 1e-9`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pulse {
+    pub start_ns: u64,
+    pub end_ns: u64,
+    /// [F_x N, T_θ N·m, T_ψ N·m], added to τ_ext of the model (eq. 2).
+    pub force: GeneralizedForce,
+}
+
+impl Pulse {
+    /// Whether the pulse acts at `t_ns`.
+    #[inline]
+    pub fn is_active(&self, t_ns: u64) -> bool {
+        self.start_ns <= t_ns && t_ns < self.end_ns
+    }
+}
+
+/// Gaussian sensor noise added to every measurement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SensorNoise {
+    /// Standard deviation per state component [x m, ẋ m/s, θ rad, θ̇ rad/s, ψ rad, ψ̇ rad/s].
+    pub std: State,
+    /// Seed of the ChaCha8 stream the noise is drawn from.
+    pub seed: u64,
+}
+
+impl SensorNoise {
+    /// Perfect sensors.
+    pub const NONE: SensorNoise = SensorNoise {
+        std: [0.0; 6],
+        seed: 0,
+    };
+
+    fn is_silent(&self) -> bool {
+        self.std.iter().all(|s| *s == 0.0)
+    }
+}
+
+/// Everything a [`SimulatedPlant`] is built from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantConfig {
+    /// The true robot (the controller keeps its own nominal model).
+    pub robot: RobotParams,
+    /// The true state at time 0.
+    pub initial: State,
+    /// Control period, ns: the interval between samples and between commands.
+    pub period_ns: u64,
+    /// RK4 step, ns; `period_ns` must be a whole multiple of it.
+    pub substep_ns: u64,
+    /// External force pulses; overlapping pulses add.
+    pub disturbances: Vec<Pulse>,
+    pub noise: SensorNoise,
+    /// Whole control periods between computing a command and its taking effect.
+    pub delay_periods: usize,
+}
+
+/// Why a [`PlantConfig`] cannot make a plant; each variant carries the numbers that explain it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlantBuildError {
+    /// A robot parameter is not finite and positive.
+    InvalidRobot { name: &'static str, value: f64 },
+    /// A component of the initial state is not finite.
+    NonFiniteInitialState { index: usize, value: f64 },
+    /// The period or the substep is zero.
+    ZeroInterval { period_ns: u64, substep_ns: u64 },
+    /// The period is not a whole multiple of the substep.
+    PeriodNotMultipleOfSubstep { period_ns: u64, substep_ns: u64 },
+    /// More delay than the fixed queue holds.
+    DelayTooLong { requested: usize, max: usize },
+    /// A noise standard deviation is negative or not finite.
+    InvalidNoise { index: usize, std: f64 },
+    /// A pulse ends before it starts or has a non-finite force.
+    InvalidPulse {
+        index: usize,
+        start_ns: u64,
+        end_ns: u64,
+    },
+}
+
+impl fmt::Display for PlantBuildError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            PlantBuildError::InvalidRobot { name, value } => write!(
+                f,
+                "true robot parameter {name} = {value} is out of range; allowed finite and > 0"
+            ),
+            PlantBuildError::NonFiniteInitialState { index, value } => {
+                write!(f, "initial state component {index} = {value} is not finite")
+            }
+            PlantBuildError::ZeroInterval {
+                period_ns,
+                substep_ns,
+            } => write!(
+                f,
+                "period {period_ns} ns and substep {substep_ns} ns must both be > 0"
+            ),
+            PlantBuildError::PeriodNotMultipleOfSubstep {
+                period_ns,
+                substep_ns,
+            } => write!(
+                f,
+                "the period {period_ns} ns is not a whole multiple of the substep {substep_ns} ns"
+            ),
+            PlantBuildError::DelayTooLong { requested, max } => write!(
+                f,
+                "delay of {requested} periods is out of range; allowed 0..={max}"
+            ),
+            PlantBuildError::InvalidNoise { index, std } => write!(
+                f,
+                "noise std of state component {index} = {std} is out of range; allowed finite \
+                 and >= 0"
+            ),
+            PlantBuildError::InvalidPulse {
+                index,
+                start_ns,
+                end_ns,
+            } => write!(
+                f,
+                "disturbance pulse {index} ({start_ns} ns to {end_ns} ns) must end after it \
+                 starts and have a finite force"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for PlantBuildError {}
+
+/// The simulated robot. Built once (all allocation happens in [`SimulatedPlant::new`]); after
+/// that every method is total and allocation-free, and the same config always produces the
+/// same bits: the only randomness is the seeded ChaCha8 stream, drawn in a fixed order.
+#[derive(Debug, Clone)]
+pub struct SimulatedPlant {
+    robot: RobotParams,
+    state: State,
+    /// Index of the control period that starts at `time_ns()`.
+    step: u64,
+    period_ns: u64,
+    substep_ns: u64,
+    substeps_per_period: u64,
+    substep_s: f64,
+    disturbances: Vec<Pulse>,
+    noisy: bool,
+    noise: [Normal<f64>; 6],
+    rng: ChaCha8Rng,
+    delay_periods: usize,
+    /// Ring of commands indexed by `step % DELAY_SLOTS`: slot k holds the command for period
+    /// k's computation (the latest `apply` during that period, else the one before it).
+    commands: [WheelCurrents; DELAY_SLOTS],
+}
+
+impl SimulatedPlant {
+    /// Validate `config` and build the plant at time 0.
+    pub fn new(config: PlantConfig) -> Result<Self, PlantBuildError> {
+        if let Some((name, value)) = config.robot.first_invalid() {
+            return Err(PlantBuildError::InvalidRobot { name, value });
+        }
+        if let Some((index, &value)) = config
+            .initial
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !v.is_finite())
+        {
+            return Err(PlantBuildError::NonFiniteInitialState { index, value });
+        }
+        let (period_ns, substep_ns) = (config.period_ns, config.substep_ns);
+        if period_ns == 0 || substep_ns == 0 {
+            return Err(PlantBuildError::ZeroInterval {
+                period_ns,
+                substep_ns,
+            });
+        }
+        if !period_ns.is_multiple_of(substep_ns) {
+            return Err(PlantBuildError::PeriodNotMultipleOfSubstep {
+                period_ns,
+                substep_ns,
+            });
+        }
+        if config.delay_periods > MAX_DELAY_PERIODS {
+            return Err(PlantBuildError::DelayTooLong {
+                requested: config.delay_periods,
+                max: MAX_DELAY_PERIODS,
+            });
+        }
+        let std = config.noise.std;
+        if let Some((index, &std)) = std
+            .iter()
+            .enumerate()
+            .find(|(_, s)| !(s.is_finite() && **s >= 0.0))
+        {
+            return Err(PlantBuildError::InvalidNoise { index, std });
+        }
+        let normal = |index: usize| {
+            Normal::new(0.0, std[index]).map_err(|_| PlantBuildError::InvalidNoise {
+                index,
+                std: std[index],
+            })
+        };
+        let noise = [
+            normal(0)?,
+            normal(1)?,
+            normal(2)?,
+            normal(3)?,
+            normal(4)?,
+            normal(5)?,
+        ];
+        for (index, pulse) in config.disturbances.iter().enumerate() {
+            if pulse.end_ns <= pulse.start_ns || !all_finite(&pulse.force) {
+                return Err(PlantBuildError::InvalidPulse {
+                    index,
+                    start_ns: pulse.start_ns,
+                    end_ns: pulse.end_ns,
+                });
+            }
+        }
+        Ok(SimulatedPlant {
+            robot: config.robot,
+            state: config.initial,
+            step: 0,
+            period_ns,
+            substep_ns,
+            substeps_per_period: period_ns / substep_ns,
+            substep_s: seconds_from_ns(substep_ns),
+            disturbances: config.disturbances,
+            noisy: !config.noise.is_silent(),
+            noise,
+            rng: ChaCha8Rng::seed_from_u64(config.noise.seed),
+            delay_periods: config.delay_periods,
+            commands: [WheelCurrents::ZERO; DELAY_SLOTS],
+        })
+    }
+
+    /// A sample of the state at `time_ns()`: the true state plus noise.
+    ///
+    /// When any channel is noisy, every call draws exactly six normals in state order
+    /// (x, ẋ, θ, θ̇, ψ, ψ̇), including channels whose std is zero, so that one channel's noise
+    /// realization does not change when another channel's std does. Without noise the true
+    /// state is returned as is and no random number is drawn.
+    pub fn measure(&mut self) -> State {
+        let mut sample = self.state;
+        if self.noisy {
+            for (value, normal) in sample.iter_mut().zip(self.noise.iter()) {
+                *value += normal.sample(&mut self.rng);
+            }
+        }
+        sample
+    }
+
+    /// Hand the plant the command computed in the current period. With a delay of d periods
+    /// it acts during period `step + d`; a later `apply` in the same period replaces it, and a
+    /// period without any `apply` repeats the previous period's command.
+    pub fn apply(&mut self, command: WheelCurrents) {
+        self.commands[slot(self.step)] = command;
+    }
+
+    /// The currents that act during the current period: the command of d periods ago, zero
+    /// before the first command has come through the delay.
+    pub fn active_command(&self) -> WheelCurrents {
+        let delay = self.delay_periods as u64;
+        if self.step < delay {
+            WheelCurrents::ZERO
+        } else {
+            self.commands[slot(self.step - delay)]
+        }
+    }
+
+    /// Integrate one control period in RK4 substeps with the active current held, the
+    /// disturbance evaluated at the start of each substep (t_ns = k·period_ns + i·substep_ns).
+    pub fn advance_period(&mut self) {
+        let command = self.active_command();
+        let currents = [command.left_a, command.right_a];
+        for i in 0..self.substeps_per_period {
+            let t_ns = substep_start_ns(self.step, self.period_ns, i, self.substep_ns);
+            let external = self.external_force_at(t_ns);
+            self.state = rk4_step(
+                &self.robot,
+                &self.state,
+                currents,
+                &external,
+                self.substep_s,
+            );
+        }
+        // The next period starts holding this period's command; its own `apply` overwrites
+        // it. The slot being overwritten is DELAY_SLOTS periods old, older than any delay reads.
+        self.commands[slot(self.step + 1)] = self.commands[slot(self.step)];
+        self.step += 1;
+    }
+
+    /// The sum of the pulses active at `t_ns`, [F_x N, T_θ N·m, T_ψ N·m].
+    pub fn external_force_at(&self, t_ns: u64) -> GeneralizedForce {
+        let mut total = [0.0; 3];
+        for pulse in self.disturbances.iter().filter(|p| p.is_active(t_ns)) {
+            for (sum, f) in total.iter_mut().zip(pulse.force.iter()) {
+                *sum += f;
+            }
+        }
+        total
+    }
+
+    /// The true state at `time_ns()`, without noise.
+    pub fn true_state(&self) -> State {
+        self.state
+    }
+
+    /// Plant time, ns: `step() · period_ns`.
+    pub fn time_ns(&self) -> u64 {
+        self.step * self.period_ns
+    }
+
+    /// Index of the control period that starts now (the number of periods advanced).
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    pub fn substep_ns(&self) -> u64 {
+        self.substep_ns
+    }
+
+    /// The true robot.
+    pub fn robot(&self) -> &RobotParams {
+        &self.robot
+    }
+}
+
+#[inline]
+fn slot(step: u64) -> usize {
+    (step % DELAY_SLOTS as u64) as usize
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(delay_periods: usize) -> PlantConfig {
+        PlantConfig {
+            robot: RobotParams::default(),
+            initial: [0.0; 6],
+            period_ns: 1_000_000,
+            substep_ns: 100_000,
+            disturbances: Vec::new(),
+            noise: SensorNoise::NONE,
+            delay_periods,
+        }
+    }
+
+    fn command(a: f64) -> WheelCurrents {
+        WheelCurrents {
+            left_a: a,
+            right_a: -a,
+        }
+    }
+
+    #[test]
+    fn a_delayed_command_acts_d_periods_later_and_zero_before() {
+        let mut plant = SimulatedPlant::new(config(3)).unwrap();
+        let mut active = Vec::new();
+        for k in 0..8 {
+            plant.apply(command(k as f64 + 1.0));
+            active.push(plant.active_command().left_a);
+            plant.advance_period();
+        }
+        assert_eq!(active, [0.0, 0.0, 0.0, 1.0, 2.0, 3.0, 4.0, 5.0]);
+    }
+
+    #[test]
+    fn without_delay_the_command_acts_at_once_and_is_held() {
+        let mut plant = SimulatedPlant::new(config(0)).unwrap();
+        plant.apply(command(2.0));
+        assert_eq!(plant.active_command(), command(2.0));
+        plant.advance_period();
+        assert_eq!(plant.active_command(), command(2.0));
+    }
+
+    #[test]
+    fn the_longest_delay_fits_the_queue() {
+        let mut plant = SimulatedPlant::new(config(MAX_DELAY_PERIODS)).unwrap();
+        for k in 0..(3 * DELAY_SLOTS) {
+            plant.apply(command(k as f64 + 1.0));
+            let expected = if k < MAX_DELAY_PERIODS {
+                0.0
+            } else {
+                (k - MAX_DELAY_PERIODS) as f64 + 1.0
+            };
+            assert_eq!(plant.active_command().left_a, expected, "period {k}");
+            plant.advance_period();
+        }
+    }
+
+    #[test]
+    fn pulses_switch_on_exactly_at_their_nanosecond() {
+        let mut cfg = config(0);
+        cfg.disturbances = vec![Pulse {
+            start_ns: 5_000_000_000,
+            end_ns: 5_500_000_000,
+            force: [10.0, 2.0, 0.5],
+        }];
+        let plant = SimulatedPlant::new(cfg).unwrap();
+        assert_eq!(plant.external_force_at(4_999_900_000), [0.0; 3]);
+        assert_eq!(plant.external_force_at(5_000_000_000), [10.0, 2.0, 0.5]);
+        assert_eq!(plant.external_force_at(5_499_900_000), [10.0, 2.0, 0.5]);
+        assert_eq!(plant.external_force_at(5_500_000_000), [0.0; 3]);
+    }
+
+    #[test]
+    fn invalid_configs_are_refused_with_their_numbers() {
+        let mut cfg = config(0);
+        cfg.substep_ns = 300_000;
+        assert_eq!(
+            SimulatedPlant::new(cfg).unwrap_err(),
+            PlantBuildError::PeriodNotMultipleOfSubstep {
+                period_ns: 1_000_000,
+                substep_ns: 300_000
+            }
+        );
+        assert!(matches!(
+            SimulatedPlant::new(config(MAX_DELAY_PERIODS + 1)),
+            Err(PlantBuildError::DelayTooLong { .. })
+        ));
+        let mut cfg = config(0);
+        cfg.noise.std[2] = -1.0;
+        assert_eq!(
+            SimulatedPlant::new(cfg).unwrap_err(),
+            PlantBuildError::InvalidNoise {
+                index: 2,
+                std: -1.0
+            }
+        );
+    }
+
+    #[test]
+    fn noise_is_reproducible_and_absent_without_std() {
+        let mut cfg = config(0);
+        cfg.noise = SensorNoise {
+            std: [1e-3; 6],
+            seed: 7,
+        };
+        let mut a = SimulatedPlant::new(cfg.clone()).unwrap();
+        let mut b = SimulatedPlant::new(cfg).unwrap();
+        let (ya, yb) = (a.measure(), b.measure());
+        assert_eq!(ya, yb);
+        assert!(ya.iter().all(|v| *v != 0.0));
+        let mut quiet = SimulatedPlant::new(config(0)).unwrap();
+        assert_eq!(quiet.measure(), [0.0; 6]);
+    }
+}

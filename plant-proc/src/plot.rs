@@ -1,0 +1,209 @@
+//! The comparison figure (DIR/compare.png): x, θ, ψ, i_L and i_R against time, one colour per
+//! controller, references dashed, laid out like the paper's Figs. 4 and 5.
+
+use std::fmt;
+use std::path::Path;
+
+use balance_control::model::idx;
+use plotters::prelude::*;
+
+use crate::closed_loop::{ClosedLoopRun, StepRecord};
+
+/// Size of the figure, px: five panels of about 290 px, readable without zooming.
+pub const SIZE_PX: (u32, u32) = (1200, 1500);
+
+/// The figure could not be drawn or saved.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlotError {
+    pub file: String,
+    pub message: String,
+}
+
+impl fmt::Display for PlotError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: cannot draw the plot: {}", self.file, self.message)
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+struct Panel {
+    y_label: &'static str,
+    value: fn(&StepRecord) -> f64,
+    /// The reference, drawn dashed.
+    reference: Option<fn(&StepRecord) -> f64>,
+}
+
+const PANELS: [Panel; 5] = [
+    Panel {
+        y_label: "x (m)",
+        value: |r| r.state[idx::X],
+        reference: Some(|r| r.x_d),
+    },
+    Panel {
+        y_label: "θ (rad)",
+        value: |r| r.state[idx::THETA],
+        reference: None,
+    },
+    Panel {
+        y_label: "ψ (rad)",
+        value: |r| r.state[idx::PSI],
+        reference: Some(|r| r.psi_d),
+    },
+    Panel {
+        y_label: "i_L (A)",
+        value: |r| r.currents.left_a,
+        reference: None,
+    },
+    Panel {
+        y_label: "i_R (A)",
+        value: |r| r.currents.right_a,
+        reference: None,
+    },
+];
+
+/// The colour of a controller, the same in every figure.
+fn colour(controller: &str, index: usize) -> RGBColor {
+    match controller {
+        "ahsmc" => RGBColor(214, 39, 40),
+        "hsmc" => RGBColor(31, 119, 180),
+        "lqr" => RGBColor(44, 160, 44),
+        _ => {
+            let (r, g, b) = Palette99::pick(index).to_rgba().rgb();
+            RGBColor(r, g, b)
+        }
+    }
+}
+
+/// Draw `runs` (of one scenario) into `path` under `title`.
+pub fn plot_comparison(path: &Path, title: &str, runs: &[ClosedLoopRun]) -> Result<(), PlotError> {
+    draw(path, title, runs).map_err(|message| PlotError {
+        file: path.display().to_string(),
+        message,
+    })
+}
+
+/// y range of finite values with 5 % margin; a flat series gets a small band around it.
+fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let span = hi - lo;
+    let margin = if span > 0.0 {
+        0.05 * span
+    } else {
+        1e-3_f64.max(1e-3 * lo.abs())
+    };
+    (lo - margin, hi + margin)
+}
+
+/// A tick label without trailing zeros and without "-0" for a tick that is zero up to rounding.
+fn tick(v: &f64) -> String {
+    let text = format!("{v:.4}");
+    let text = text.trim_end_matches('0').trim_end_matches('.');
+    if text == "-0" {
+        "0".to_string()
+    } else {
+        text.to_string()
+    }
+}
+
+fn draw(path: &Path, title: &str, runs: &[ClosedLoopRun]) -> Result<(), String> {
+    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 28)).map_err(err)?;
+    let t_end = runs
+        .iter()
+        .filter_map(|run| run.records.last().map(|r| r.t))
+        .fold(0.0, f64::max)
+        .max(1e-3);
+    let areas = root.split_evenly((PANELS.len(), 1));
+    for (n, (area, panel)) in areas.iter().zip(PANELS.iter()).enumerate() {
+        // One legend, in the x panel's lower right, which a step response leaves empty; the
+        // ψ panel is full of sine and would hide a legend's data.
+        let with_legend = n == 0;
+        let series = runs
+            .iter()
+            .flat_map(|run| run.records.iter().map(panel.value));
+        let references = panel
+            .reference
+            .iter()
+            .flat_map(|f| runs.iter().flat_map(|run| run.records.iter().map(*f)));
+        let (y_lo, y_hi) = y_range(series.chain(references));
+        let mut chart = ChartBuilder::on(area)
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(80)
+            .build_cartesian_2d(0.0..t_end, y_lo..y_hi)
+            .map_err(err)?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(panel.y_label)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+            .light_line_style(WHITE.mix(0.0))
+            .draw()
+            .map_err(err)?;
+        for (i, run) in runs.iter().enumerate() {
+            let c = colour(run.controller, i);
+            let drawn = chart
+                .draw_series(LineSeries::new(
+                    run.records
+                        .iter()
+                        .map(|r| (r.t, (panel.value)(r)))
+                        .filter(|(_, v)| v.is_finite()),
+                    c.stroke_width(2),
+                ))
+                .map_err(err)?;
+            if with_legend {
+                let label = match run.fell_at_s {
+                    Some(t) => format!("{} (fell at {t:.3} s)", run.controller),
+                    None => run.controller.to_string(),
+                };
+                drawn.label(label).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], c.stroke_width(3))
+                });
+            }
+        }
+        // Every run of a scenario has the same reference; draw the longest run's.
+        if let (Some(reference), Some(longest)) = (
+            panel.reference,
+            runs.iter().max_by_key(|run| run.records.len()),
+        ) {
+            let drawn = chart
+                .draw_series(DashedLineSeries::new(
+                    longest.records.iter().map(|r| (r.t, reference(r))),
+                    8,
+                    6,
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(err)?;
+            if with_legend {
+                drawn.label("reference x_d, ψ_d (dashed)").legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2))
+                });
+            }
+        }
+        if with_legend {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 18))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(err)?;
+        }
+    }
+    root.present().map_err(err)?;
+    Ok(())
+}
