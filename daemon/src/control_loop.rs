@@ -37,6 +37,10 @@ pub struct LoopParams {
     pub period_ns: u64,
     /// A sample older than this (by its stamp) is stale; so is a silence this long.
     pub stale_limit_ns: u64,
+    /// The silence after which a simulated-clock (lockstep) session counts as stale. Such a
+    /// plant runs at its own pace, so the wall-clock stale limit would misfire whenever the
+    /// machine is busy; a dead lockstep plant is still caught after this long.
+    pub simulated_silence_ns: u64,
     /// How far in the future a stamp may be (clock granularity between processes), ns.
     pub future_tolerance_ns: u64,
     /// Hardware current limit, A, applied after the controller's own saturation.
@@ -322,7 +326,7 @@ impl ControlLoop {
     /// have gone stale (the loop leaves balancing for a safe stop), `None` otherwise.
     pub fn on_silence(&mut self, now_ns: u64) -> Option<CurrentCommand> {
         let stale = match self.last_valid_ns {
-            Some(last) => now_ns.saturating_sub(last) > self.params.stale_limit_ns,
+            Some(last) => now_ns.saturating_sub(last) > self.silence_limit_ns(),
             None => false,
         };
         if !stale {
@@ -339,10 +343,14 @@ impl ControlLoop {
         Some(self.zero_command(None, now_ns))
     }
 
-    /// Whether a silence now would already count as stale: the runner waits at most this long
-    /// while balancing.
-    pub fn stale_limit_ns(&self) -> u64 {
-        self.params.stale_limit_ns
+    /// How long a silence may last before the samples count as stale: the runner waits at
+    /// most this long while balancing.
+    pub fn silence_limit_ns(&self) -> u64 {
+        if self.session_simulated_clock {
+            self.params.simulated_silence_ns
+        } else {
+            self.params.stale_limit_ns
+        }
     }
 
     /// An operator setpoint or request. Returns false when it was rejected (non-finite or an

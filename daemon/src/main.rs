@@ -132,6 +132,7 @@ fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: 
     let params = LoopParams {
         period_ns: lp.period_ns(),
         stale_limit_ns: lp.stale_limit_ns(),
+        simulated_silence_ns: lp.event_timeout_ns,
         future_tolerance_ns: 1_000_000,
         i_max_a: config.limits.i_max_a,
         fall_angle_rad: config.limits.fall_angle_rad,

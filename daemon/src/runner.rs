@@ -160,7 +160,7 @@ fn run_control(
             control.on_setpoint(&setpoint);
         }
         let timeout_ns = if control.mode() == Mode::Balancing {
-            control.stale_limit_ns()
+            control.silence_limit_ns()
         } else {
             settings.idle_timeout_ns
         };
