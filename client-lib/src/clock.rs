@@ -1,0 +1,67 @@
+//! The one place the project reads the clock.
+//!
+//! Every timestamp that crosses a process boundary (`stamp_ns`, `issued_ns`) and every
+//! timeout is `CLOCK_MONOTONIC` in nanoseconds: it never jumps with NTP or the wall clock
+//! and is the same clock in every process on the machine, so stamps from the driver and the
+//! daemon can be subtracted.
+
+/// `CLOCK_MONOTONIC` now, in nanoseconds since an arbitrary machine-wide origin (boot).
+///
+/// Served by the vDSO on Linux: no system call, no allocation, no lock, so it is safe to
+/// call in the real-time loop. `u64` nanoseconds overflow after 584 years of uptime.
+#[allow(unsafe_code)]
+pub fn monotonic_now_ns() -> u64 {
+    let mut ts = core::mem::MaybeUninit::<libc::timespec>::uninit();
+    // SAFETY: `ts.as_mut_ptr()` points to writable, properly aligned storage for one
+    // `timespec` owned by this frame; `clock_gettime` writes exactly that struct and nothing
+    // else. `assume_init` runs only when the call reported success (rc == 0), i.e. after the
+    // kernel/vDSO filled every field.
+    let ts = unsafe {
+        if libc::clock_gettime(libc::CLOCK_MONOTONIC, ts.as_mut_ptr()) != 0 {
+            // CLOCK_MONOTONIC cannot fail on Linux; returning 0 rather than panicking keeps
+            // the loop total, and a 0 stamp is rejected downstream as stale.
+            return 0;
+        }
+        ts.assume_init()
+    };
+    // Both fields are non-negative for CLOCK_MONOTONIC.
+    (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// A `Duration` as whole nanoseconds, saturating at `u64::MAX` (585 years) instead of
+/// silently truncating the `u128`.
+pub const fn duration_ns(d: core::time::Duration) -> u64 {
+    let ns = d.as_nanos();
+    if ns > u64::MAX as u128 {
+        u64::MAX
+    } else {
+        ns as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn monotonic_clock_does_not_go_backwards_and_advances() {
+        let a = monotonic_now_ns();
+        std::thread::sleep(core::time::Duration::from_millis(2));
+        let b = monotonic_now_ns();
+        assert!(a > 0);
+        assert!(
+            b >= a + 1_000_000,
+            "slept 2 ms but clock moved {} ns",
+            b - a
+        );
+    }
+
+    #[test]
+    fn duration_ns_saturates() {
+        assert_eq!(
+            duration_ns(core::time::Duration::from_millis(20)),
+            20_000_000
+        );
+        assert_eq!(duration_ns(core::time::Duration::MAX), u64::MAX);
+    }
+}

@@ -1,0 +1,139 @@
+//! The daemon's control-thread side: receive state, publish commands, poll setpoints.
+
+use core::time::Duration;
+
+use crate::error::{ConnectError, MessagePublishError, MessageReceiveError, MessageWaitError};
+use crate::ipc::{self, qos, Connector, IpcListener, IpcNode, IpcNotifier, IpcSettings, Pub, Sub};
+use crate::messages::{CurrentCommand, Setpoint, StateSample};
+use crate::names::ServiceNames;
+
+/// Builder for [`ControlPorts`]; see [`ControlPorts::builder`].
+#[derive(Debug, Clone)]
+pub struct ControlPortsBuilder {
+    robot: String,
+    ipc: IpcSettings,
+}
+
+impl ControlPortsBuilder {
+    /// Where iceoryx2 keeps its files; must match the driver's.
+    pub fn ipc(mut self, settings: IpcSettings) -> Self {
+        self.ipc = settings;
+        self
+    }
+
+    /// Opens (or creates) the services. The command publisher is created first, so a
+    /// second daemon for the same robot fails before it touches anything else, with
+    /// [`ConnectError::AlreadyPublished`] ("another balanced daemon already publishes
+    /// commands for robot X").
+    pub fn create(self) -> Result<ControlPorts, ConnectError> {
+        let names = ServiceNames::new(&self.robot)?;
+        let c = Connector::new(&self.robot, &self.ipc)?;
+        let node = c.node("control")?;
+
+        let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
+        let command_publisher = c.publisher(
+            &command,
+            names.command(),
+            "command publisher",
+            ("balanced daemon", "commands"),
+        )?;
+        let command_event = c.event(&node, names.command_event(), &qos::EVENT)?;
+        let command_notifier =
+            c.notifier(&command_event, names.command_event(), "command notifier")?;
+
+        let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
+        let state_subscriber = c.subscriber(&state, names.state(), "state subscriber")?;
+        let state_event = c.event(&node, names.state_event(), &qos::EVENT)?;
+        let state_listener = c.listener(&state_event, names.state_event(), "state listener")?;
+
+        let setpoint = c.pubsub::<Setpoint>(&node, names.setpoint(), &qos::SETPOINT)?;
+        let setpoint_subscriber =
+            c.subscriber(&setpoint, names.setpoint(), "setpoint subscriber")?;
+
+        Ok(ControlPorts {
+            command_publisher,
+            command_notifier,
+            state_subscriber,
+            state_listener,
+            setpoint_subscriber,
+            _node: node,
+            names,
+        })
+    }
+}
+
+/// The ports of the daemon's control thread.
+///
+/// Every loop method is allocation-free and silent (no logging), except the single
+/// allocation inside iceoryx2's `loan_uninit` in [`ControlPorts::publish_command`]
+/// (upstream issue #101), which the daemon's allocator pool absorbs. iceoryx2 itself logs
+/// when a port operation fails; that only happens on the error path.
+///
+/// Not `Send`: iceoryx2 ports and nodes are bound to their thread. Build the ports on the
+/// control thread itself (after it has its priority and affinity, before the loop).
+pub struct ControlPorts {
+    // Ports are declared before the node so they are dropped first.
+    command_publisher: Pub<CurrentCommand>,
+    command_notifier: IpcNotifier,
+    state_subscriber: Sub<StateSample>,
+    state_listener: IpcListener,
+    setpoint_subscriber: Sub<Setpoint>,
+    _node: IpcNode,
+    names: ServiceNames,
+}
+
+impl ControlPorts {
+    /// Starts configuring the control ports for `robot_name`.
+    pub fn builder(robot_name: &str) -> ControlPortsBuilder {
+        ControlPortsBuilder {
+            robot: robot_name.to_owned(),
+            ipc: IpcSettings::default(),
+        }
+    }
+
+    /// The service names these ports use.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// Sleeps until the driver signals a new state sample or `timeout` passes. `Ok(true)`
+    /// if woken by a notification. Afterwards drains any further pending notifications with
+    /// `try_wait`, so the next call does not return at once for a sample already read.
+    ///
+    /// A `true` does not guarantee a sample (it may have been read already by
+    /// [`ControlPorts::newest_state`]), and `false` does not exclude one (the driver may
+    /// publish without a listener connected yet); always follow with `newest_state`.
+    pub fn wait_state_event(&self, timeout: Duration) -> Result<bool, MessageWaitError> {
+        let woken = self
+            .state_listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(MessageWaitError::Wait)?;
+        let extra = self
+            .state_listener
+            .try_wait(|_| {})
+            .map_err(MessageWaitError::Wait)?;
+        Ok(woken + extra > 0)
+    }
+
+    /// The newest state sample received since the last call, or `None`. Older queued
+    /// samples are dropped unread: the controller only ever wants the latest state.
+    pub fn newest_state(&self) -> Result<Option<StateSample>, MessageReceiveError> {
+        ipc::receive_newest(&self.state_subscriber)
+    }
+
+    /// Publishes a command and wakes the driver.
+    pub fn publish_command(&self, command: &CurrentCommand) -> Result<(), MessagePublishError> {
+        ipc::publish(&self.command_publisher, &self.command_notifier, command)
+    }
+
+    /// The oldest queued setpoint, or `None`. One per call and in order, unlike state:
+    /// a setpoint can carry a request (arm, reset) that must not be skipped. Call it until
+    /// it returns `None`.
+    pub fn try_setpoint(&self) -> Result<Option<Setpoint>, MessageReceiveError> {
+        match self.setpoint_subscriber.receive() {
+            Ok(Some(sample)) => Ok(Some(*sample.payload())),
+            Ok(None) => Ok(None),
+            Err(e) => Err(MessageReceiveError(e)),
+        }
+    }
+}

@@ -1,0 +1,400 @@
+//! The motor-driver side: publish state, apply the newest valid command.
+
+use core::time::Duration;
+
+use crate::clock::{duration_ns, monotonic_now_ns};
+use crate::error::{ConnectError, MessageReceiveError, MessageWaitError, StatePublishError};
+use crate::ipc::{self, qos, Connector, IpcListener, IpcNode, IpcNotifier, IpcSettings, Pub, Sub};
+use crate::messages::{CurrentCommand, FaultCode, Mode, StateSample};
+use crate::names::ServiceNames;
+
+/// One sensor reading, in the units of [`StateSample`]. [`Driver::publish_state`] adds
+/// `seq`, `session_id` and the stamp.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct StateReading {
+    /// Wheel-axle position, m.
+    pub x_m: f64,
+    /// Wheel-axle velocity, m/s.
+    pub x_dot_m_s: f64,
+    /// Body pitch from upright, rad.
+    pub pitch_rad: f64,
+    /// Body pitch rate, rad/s.
+    pub pitch_rate_rad_s: f64,
+    /// Heading, rad.
+    pub yaw_rad: f64,
+    /// Heading rate, rad/s.
+    pub yaw_rate_rad_s: f64,
+}
+
+/// Why [`CommandView::command`] is what it is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandSource {
+    /// The newest command from the daemon, received within the timeout, finite, answering
+    /// this driver's session: apply it.
+    Fresh,
+    /// The newest command was received longer ago than the driver's command timeout: the
+    /// daemon is dead, stuck or descheduled. Zero current substituted.
+    TimedOut,
+    /// The newest command has a NaN or infinite current. Zero current substituted.
+    NonFinite,
+    /// The newest command answers a state sample of another session (a previous run of
+    /// this driver): it was computed from a state that is no longer true. Zero current
+    /// substituted.
+    OtherSession,
+    /// No command has been received since this driver connected. Zero current.
+    NeverReceived,
+}
+
+/// What to apply to the motors now, and why.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CommandView {
+    /// The command to apply. Zero current unless `source` is [`CommandSource::Fresh`].
+    pub command: CurrentCommand,
+    /// Why `command` was chosen.
+    pub source: CommandSource,
+    /// The newest command actually received, even when it was refused (for logging).
+    pub received: Option<CurrentCommand>,
+    /// Time since `received` arrived, ns, on this driver's monotonic clock.
+    pub age_ns: Option<u64>,
+}
+
+impl CommandView {
+    /// True when the daemon's command is applied as sent.
+    pub fn is_fresh(&self) -> bool {
+        self.source == CommandSource::Fresh
+    }
+
+    /// `(left, right)` current to apply, A.
+    pub fn currents_a(&self) -> (f64, f64) {
+        (self.command.i_left_a, self.command.i_right_a)
+    }
+}
+
+/// Builder for [`Driver`]; see [`Driver::builder`].
+#[derive(Debug, Clone)]
+pub struct DriverBuilder {
+    robot: String,
+    ipc: IpcSettings,
+    command_timeout: Duration,
+}
+
+impl DriverBuilder {
+    /// Where iceoryx2 keeps its files; must match the daemon's. Default: [`IpcSettings::default`].
+    pub fn ipc(mut self, settings: IpcSettings) -> Self {
+        self.ipc = settings;
+        self
+    }
+
+    /// How long a received command stays valid (default 20 ms, i.e. 20 periods at 1 kHz).
+    /// Pick it from the plant: the longest time the robot may run on one current without a
+    /// fresh correction before zero current is the safer choice.
+    pub fn command_timeout(mut self, timeout: Duration) -> Self {
+        self.command_timeout = timeout;
+        self
+    }
+
+    /// Opens the state and command services (creating them if the daemon is not running
+    /// yet, so the driver can start first).
+    pub fn create(self) -> Result<Driver, ConnectError> {
+        let names = ServiceNames::new(&self.robot)?;
+        let c = Connector::new(&self.robot, &self.ipc)?;
+        let node = c.node("driver")?;
+
+        let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
+        let state_publisher = c.publisher(
+            &state,
+            names.state(),
+            "state publisher",
+            ("motor driver", "state samples"),
+        )?;
+        let state_event = c.event(&node, names.state_event(), &qos::EVENT)?;
+        let state_notifier = c.notifier(&state_event, names.state_event(), "state notifier")?;
+
+        let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
+        let command_subscriber = c.subscriber(&command, names.command(), "command subscriber")?;
+        let command_event = c.event(&node, names.command_event(), &qos::EVENT)?;
+        let command_listener =
+            c.listener(&command_event, names.command_event(), "command listener")?;
+
+        let session_id = new_session_id();
+        Ok(Driver {
+            state_publisher,
+            state_notifier,
+            command_subscriber,
+            command_listener,
+            _node: node,
+            names,
+            session_id,
+            next_seq: 1,
+            last_published: None,
+            current_session: session_id,
+            command_timeout_ns: duration_ns(self.command_timeout),
+            newest: None,
+            receive_errors: 0,
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Received {
+    command: CurrentCommand,
+    received_ns: u64,
+}
+
+/// The motor driver's connection to the daemon: publishes [`StateSample`]s, receives
+/// [`CurrentCommand`]s, and guards the motors with its own watchdog.
+///
+/// The watchdog is the second line of defence. The daemon stops commanding current when
+/// it detects a fault, but if the daemon itself dies, hangs or is descheduled, nobody sends
+/// that zero. So the driver judges every command on its own clock:
+/// [`Driver::latest_command`] returns zero current once the newest command is older than the
+/// command timeout, is non-finite, or answers another session. Call it every cycle and
+/// apply exactly what it returns.
+///
+/// Not `Send`: iceoryx2 ports are bound to the thread that created them. Create the
+/// driver on the thread that runs the loop.
+pub struct Driver {
+    // Ports are declared before the node so they are dropped first.
+    state_publisher: Pub<StateSample>,
+    state_notifier: IpcNotifier,
+    command_subscriber: Sub<CurrentCommand>,
+    command_listener: IpcListener,
+    _node: IpcNode,
+    names: ServiceNames,
+    session_id: u64,
+    next_seq: u64,
+    last_published: Option<(u64, u64)>,
+    current_session: u64,
+    command_timeout_ns: u64,
+    newest: Option<Received>,
+    receive_errors: u64,
+}
+
+impl Driver {
+    /// Starts configuring a driver for `robot_name` (validated by [`Driver::builder`]'s
+    /// `create`, see [`ServiceNames::new`]).
+    pub fn builder(robot_name: &str) -> DriverBuilder {
+        DriverBuilder {
+            robot: robot_name.to_owned(),
+            ipc: IpcSettings::default(),
+            command_timeout: Duration::from_millis(20),
+        }
+    }
+
+    /// The service names this driver uses.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// The random session id [`Driver::publish_state`] stamps on every sample.
+    pub fn session_id(&self) -> u64 {
+        self.session_id
+    }
+
+    /// The command timeout in ns.
+    pub fn command_timeout_ns(&self) -> u64 {
+        self.command_timeout_ns
+    }
+
+    /// Receive errors seen while draining commands. [`Driver::latest_command`] cannot fail
+    /// (the motors must always get a current), so it counts them here instead; while they
+    /// persist, the watchdog times out and zero current is applied.
+    pub fn receive_errors(&self) -> u64 {
+        self.receive_errors
+    }
+
+    /// Publishes a reading stamped now (`CLOCK_MONOTONIC`) with the next `seq` of this
+    /// driver's session, and wakes the daemon. Call it right after reading the sensors so
+    /// the stamp is the sensing time. Returns the sample as sent.
+    pub fn publish_state(
+        &mut self,
+        reading: &StateReading,
+    ) -> Result<StateSample, StatePublishError> {
+        let sample = StateSample {
+            seq: self.next_seq,
+            session_id: self.session_id,
+            stamp_ns: monotonic_now_ns(),
+            x_m: reading.x_m,
+            x_dot_m_s: reading.x_dot_m_s,
+            pitch_rad: reading.pitch_rad,
+            pitch_rate_rad_s: reading.pitch_rate_rad_s,
+            yaw_rad: reading.yaw_rad,
+            yaw_rate_rad_s: reading.yaw_rate_rad_s,
+            flags: 0,
+            _reserved: 0,
+        };
+        self.publish_state_sample(sample)?;
+        Ok(sample)
+    }
+
+    /// Publishes a sample the caller filled completely (a simulator with
+    /// [`StateSample::FLAG_SIMULATED_CLOCK`], or hardware with its own sensing stamps).
+    ///
+    /// Still refuses a `seq` that does not increase within a session, because the daemon
+    /// would reject it as a replay. A new `session_id` starts a new session, and commands
+    /// are then only accepted if they answer it.
+    pub fn publish_state_sample(&mut self, sample: StateSample) -> Result<(), StatePublishError> {
+        if sample.session_id == 0 {
+            return Err(StatePublishError::ZeroSessionId);
+        }
+        if let Some((session_id, previous)) = self.last_published {
+            if session_id == sample.session_id && sample.seq <= previous {
+                return Err(StatePublishError::SeqNotIncreasing {
+                    session_id,
+                    previous,
+                    got: sample.seq,
+                });
+            }
+        }
+        ipc::publish(&self.state_publisher, &self.state_notifier, &sample)?;
+        self.last_published = Some((sample.session_id, sample.seq));
+        self.current_session = sample.session_id;
+        if sample.session_id == self.session_id {
+            self.next_seq = sample.seq + 1;
+        }
+        Ok(())
+    }
+
+    /// The command to apply now: the newest valid command, or zero current with the reason.
+    ///
+    /// Drains everything the daemon sent since the last call and stamps the newest with this
+    /// driver's clock, so call it every cycle: the age is measured from when the driver saw
+    /// the command. Substituted commands are `CurrentCommand::zero(Mode::SafeStop,
+    /// FaultCode::None)` (or `Mode::Disarmed` before anything arrived). Allocates nothing,
+    /// cannot fail, does not block.
+    pub fn latest_command(&mut self) -> CommandView {
+        self.drain_commands();
+        self.judge(monotonic_now_ns())
+    }
+
+    /// Waits up to `timeout` for a new command and returns the newest one, unjudged (it may
+    /// be non-finite: apply [`Driver::latest_command`], not this). `Ok(None)` on timeout.
+    ///
+    /// Sleeps on the command event (`Listener::timed_wait`), not a WaitSet, because the
+    /// WaitSet allocates on every wake-up.
+    pub fn wait_command(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<CurrentCommand>, MessageWaitError> {
+        self.wait_command_where(timeout, |_| true)
+    }
+
+    /// Lockstep helper: waits up to `timeout` for a command that answers sample `seq` (or a
+    /// later one) of the current session, skipping commands that answer older samples.
+    pub fn wait_command_answering(
+        &mut self,
+        seq: u64,
+        timeout: Duration,
+    ) -> Result<Option<CurrentCommand>, MessageWaitError> {
+        let session = self.current_session;
+        self.wait_command_where(timeout, |c| {
+            c.answers_session_id == session && c.answers_seq >= seq
+        })
+    }
+
+    fn wait_command_where(
+        &mut self,
+        timeout: Duration,
+        accept: impl Fn(&CurrentCommand) -> bool,
+    ) -> Result<Option<CurrentCommand>, MessageWaitError> {
+        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
+        loop {
+            if let Some(c) = self.receive_into_newest()? {
+                if accept(&c) {
+                    return Ok(Some(c));
+                }
+            }
+            let now = monotonic_now_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            // A wake-up may be left over from a command already drained; the loop then
+            // finds nothing new and sleeps again for the remaining time.
+            self.command_listener
+                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                .map_err(MessageWaitError::Wait)?;
+        }
+    }
+
+    fn drain_commands(&mut self) {
+        if self.receive_into_newest().is_err() {
+            self.receive_errors += 1;
+        }
+    }
+
+    /// Receives everything queued; the newest becomes `self.newest`. Returns it if any
+    /// arrived during this call.
+    fn receive_into_newest(&mut self) -> Result<Option<CurrentCommand>, MessageReceiveError> {
+        let got = ipc::receive_newest(&self.command_subscriber)?;
+        if let Some(command) = got {
+            self.newest = Some(Received {
+                command,
+                received_ns: monotonic_now_ns(),
+            });
+        }
+        Ok(got)
+    }
+
+    fn judge(&self, now_ns: u64) -> CommandView {
+        let Some(r) = self.newest else {
+            return CommandView {
+                command: CurrentCommand::zero(Mode::Disarmed, FaultCode::None),
+                source: CommandSource::NeverReceived,
+                received: None,
+                age_ns: None,
+            };
+        };
+        let age_ns = now_ns.saturating_sub(r.received_ns);
+        let answers = r.command.answers_session_id;
+        let source = if age_ns > self.command_timeout_ns {
+            CommandSource::TimedOut
+        } else if !r.command.is_finite() {
+            CommandSource::NonFinite
+        } else if answers != 0 && answers != self.current_session {
+            CommandSource::OtherSession
+        } else {
+            CommandSource::Fresh
+        };
+        let command = if source == CommandSource::Fresh {
+            r.command
+        } else {
+            CurrentCommand::zero(Mode::SafeStop, FaultCode::None)
+        };
+        CommandView {
+            command,
+            source,
+            received: Some(r.command),
+            age_ns: Some(age_ns),
+        }
+    }
+}
+
+/// A random, non-zero id per driver session. Seeded from the OS through std's `RandomState`
+/// (which draws its keys from the kernel's random source) mixed with pid and time, so two
+/// drivers, or one driver restarted within the same nanosecond, do not collide. Not
+/// cryptographic; it only has to tell sessions apart.
+fn new_session_id() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    loop {
+        let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+        h.write_u32(std::process::id());
+        h.write_u64(monotonic_now_ns());
+        let id = h.finish();
+        if id != 0 {
+            return id;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn session_ids_differ_and_are_non_zero() {
+        let a = new_session_id();
+        let b = new_session_id();
+        assert_ne!(a, 0);
+        assert_ne!(a, b);
+    }
+}

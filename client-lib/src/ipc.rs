@@ -1,0 +1,523 @@
+//! The iceoryx2 side: settings → `Config`, the QoS of every service, and the helpers that
+//! open services and ports with them. Both peers open a service through these helpers, so
+//! they always ask for identical settings.
+
+use core::fmt;
+use std::os::unix::ffi::OsStrExt;
+use std::path::PathBuf;
+
+use iceoryx2::node::{Node, NodeBuilder};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::{ipc, Config, FileName, NodeName, Path, SemanticString, ServiceName};
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::error::ConnectError;
+use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry};
+
+/// Where iceoryx2 keeps its files, chosen in code.
+///
+/// The iceoryx2 `Config` is built from these settings and never read from a file: iceoryx2's
+/// own default (`Config::global_config()`) loads `./config/iceoryx2.toml` relative to the
+/// working directory first, and this repository has a `config/` folder, so the daemon's
+/// behaviour would depend on where it was started.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IpcSettings {
+    /// Directory for node and service description files. `None` keeps iceoryx2's default,
+    /// `/tmp/iceoryx2/` on Linux. Shared-memory segments always live in `/dev/shm`.
+    pub root_path: Option<PathBuf>,
+    /// Prefix of every file iceoryx2 creates. Processes only see each other when both root
+    /// path and prefix match, which is how tests run in parallel without interfering.
+    pub prefix: String,
+}
+
+impl IpcSettings {
+    /// iceoryx2's default prefix, kept so iceoryx2's own tools (`iox2 service list`) see our
+    /// services.
+    pub const DEFAULT_PREFIX: &'static str = "iox2_";
+
+    /// Default root path with the given prefix.
+    pub fn with_prefix(prefix: impl Into<String>) -> Self {
+        Self {
+            root_path: None,
+            prefix: prefix.into(),
+        }
+    }
+
+    /// The iceoryx2 config: `Config::default()` with our prefix and root path, and dead-node
+    /// cleanup on node creation and on service open switched on explicitly, so a driver or
+    /// daemon restarted after `kill -9` reclaims the publisher slot of its dead predecessor
+    /// instead of failing with "exceeds max publishers".
+    pub fn to_config(&self) -> Result<Config, IpcSettingsError> {
+        let mut cfg = Config::default();
+        cfg.global.prefix =
+            FileName::new(self.prefix.as_bytes()).map_err(|e| IpcSettingsError {
+                field: "prefix",
+                value: self.prefix.clone(),
+                reason: format!("not a valid file name prefix ({e:?})"),
+            })?;
+        if let Some(root) = &self.root_path {
+            let invalid = |reason: String| IpcSettingsError {
+                field: "root_path",
+                value: root.display().to_string(),
+                reason,
+            };
+            if !root.is_absolute() {
+                return Err(invalid("must be an absolute path".into()));
+            }
+            let path = Path::new(root.as_os_str().as_bytes())
+                .map_err(|e| invalid(format!("not a valid iceoryx2 path ({e:?})")))?;
+            cfg.global.set_root_path(&path);
+        }
+        cfg.global.node.cleanup_dead_nodes_on_creation = true;
+        cfg.global.node.cleanup_dead_nodes_on_destruction = true;
+        cfg.global.service.cleanup_dead_nodes_on_open = true;
+        Ok(cfg)
+    }
+}
+
+impl Default for IpcSettings {
+    fn default() -> Self {
+        Self::with_prefix(Self::DEFAULT_PREFIX)
+    }
+}
+
+/// An [`IpcSettings`] field iceoryx2 cannot use.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IpcSettingsError {
+    /// `"prefix"` or `"root_path"`.
+    pub field: &'static str,
+    /// The rejected value.
+    pub value: String,
+    /// Why it was rejected.
+    pub reason: String,
+}
+
+impl fmt::Display for IpcSettingsError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "invalid IPC setting {} = {:?}: {}",
+            self.field, self.value, self.reason
+        )
+    }
+}
+
+impl std::error::Error for IpcSettingsError {}
+
+/// Publish-subscribe QoS. iceoryx2 fixes these when the first peer creates the service and
+/// checks them when another opens it, so they live here, once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubQos {
+    /// Publishers the service admits; 1 makes a second publisher fail to connect.
+    pub max_publishers: usize,
+    /// Subscribers the service admits.
+    pub max_subscribers: usize,
+    /// Samples a subscriber queues before the oldest is overwritten.
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a late subscriber receives on connecting.
+    pub history_size: usize,
+    /// Overwrite the oldest queued sample instead of blocking the publisher.
+    pub enable_safe_overflow: bool,
+    /// Processes (nodes) that may open the service.
+    pub max_nodes: usize,
+}
+
+/// Event QoS, for the `…-event` services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EventQos {
+    /// Notifiers the service admits.
+    pub max_notifiers: usize,
+    /// Listeners the service admits.
+    pub max_listeners: usize,
+    /// Processes (nodes) that may open the service.
+    pub max_nodes: usize,
+}
+
+/// The QoS of every service of a robot.
+pub mod qos {
+    use super::{EventQos, PubSubQos};
+
+    /// State, driver → daemon. Newest value wins: a one-slot buffer with safe overflow and
+    /// no history, so the daemon never computes on a queued old sample and a restarted
+    /// daemon never sees one from before it started. Two publishers, unlike commands: a
+    /// restarted driver may connect while its predecessor is still shutting down, and the
+    /// daemon tells the two apart by `session_id`; a wrong state sample is rejected by
+    /// validation, whereas a wrong command would reach a motor.
+    pub const STATE: PubSubQos = PubSubQos {
+        max_publishers: 2,
+        max_subscribers: 4,
+        subscriber_max_buffer_size: 1,
+        history_size: 0,
+        enable_safe_overflow: true,
+        max_nodes: 8,
+    };
+
+    /// Commands, daemon → driver. Newest value wins, as for state. Exactly one publisher, so
+    /// a second daemon for the same robot cannot create its command publisher: two
+    /// controllers commanding one motor is the failure this prevents.
+    pub const COMMAND: PubSubQos = PubSubQos {
+        max_publishers: 1,
+        max_subscribers: 4,
+        subscriber_max_buffer_size: 1,
+        history_size: 0,
+        enable_safe_overflow: true,
+        max_nodes: 8,
+    };
+
+    /// Setpoints and requests, operators → daemon. Several `balancectl` processes may
+    /// publish; a small queue keeps a request that arrives right after a setpoint. No
+    /// history: a daemon started later must never act on an old "arm".
+    pub const SETPOINT: PubSubQos = PubSubQos {
+        max_publishers: 8,
+        max_subscribers: 2,
+        subscriber_max_buffer_size: 8,
+        history_size: 0,
+        enable_safe_overflow: true,
+        max_nodes: 12,
+    };
+
+    /// Telemetry, daemon → monitors. History 1 so a monitor that connects late sees the
+    /// last message at once; many monitors; one publisher (the daemon).
+    pub const TELEMETRY: PubSubQos = PubSubQos {
+        max_publishers: 1,
+        max_subscribers: 8,
+        subscriber_max_buffer_size: 1,
+        history_size: 1,
+        enable_safe_overflow: true,
+        max_nodes: 12,
+    };
+
+    /// Every `…-event` service. Generous: exclusivity is enforced by the publisher limits.
+    pub const EVENT: EventQos = EventQos {
+        max_notifiers: 4,
+        max_listeners: 8,
+        max_nodes: 12,
+    };
+}
+
+/// A message type with its versioned iceoryx2 type name, so connect errors can say which
+/// version this process speaks. A unit test checks it against the derive's `type_name`.
+pub(crate) trait WireMessage:
+    fmt::Debug + Copy + iceoryx2::prelude::ZeroCopySend + 'static
+{
+    const TYPE_NAME: &'static str;
+}
+
+impl WireMessage for StateSample {
+    const TYPE_NAME: &'static str = "balanced.StateSample.v1";
+}
+impl WireMessage for CurrentCommand {
+    const TYPE_NAME: &'static str = "balanced.CurrentCommand.v1";
+}
+impl WireMessage for Setpoint {
+    const TYPE_NAME: &'static str = "balanced.Setpoint.v1";
+}
+impl WireMessage for Telemetry {
+    const TYPE_NAME: &'static str = "balanced.Telemetry.v1";
+}
+
+pub(crate) type IpcNode = Node<ipc::Service>;
+pub(crate) type PubSubFactory<T> = publish_subscribe::PortFactory<ipc::Service, T, ()>;
+pub(crate) type EventFactory = event::PortFactory<ipc::Service>;
+pub(crate) type Pub<T> = Publisher<ipc::Service, T, ()>;
+pub(crate) type Sub<T> = Subscriber<ipc::Service, T, ()>;
+pub(crate) type IpcNotifier = Notifier<ipc::Service>;
+pub(crate) type IpcListener = Listener<ipc::Service>;
+
+/// One robot's connection context: who connects and with which config. Setup only.
+pub(crate) struct Connector {
+    pub(crate) robot: String,
+    pub(crate) config: Config,
+}
+
+impl Connector {
+    pub(crate) fn new(robot: &str, settings: &IpcSettings) -> Result<Self, ConnectError> {
+        Ok(Self {
+            robot: robot.to_owned(),
+            config: settings.to_config()?,
+        })
+    }
+
+    /// Every node is created with our config; iceoryx2's global config (which reads files)
+    /// is never consulted.
+    pub(crate) fn node(&self, role: &'static str) -> Result<IpcNode, ConnectError> {
+        let err = |detail: String| ConnectError::NodeCreate {
+            robot: self.robot.clone(),
+            role,
+            detail,
+        };
+        let name = NodeName::new(&format!("balanced-{role}-{}", self.robot))
+            .map_err(|e| err(format!("{e:?}")))?;
+        NodeBuilder::new()
+            .name(&name)
+            .config(&self.config)
+            .create::<ipc::Service>()
+            .map_err(|e| err(e.to_string()))
+    }
+
+    fn service_name(&self, service: &str) -> Result<ServiceName, ConnectError> {
+        ServiceName::new(service).map_err(|e| ConnectError::ServiceOpen {
+            robot: self.robot.clone(),
+            service: service.to_owned(),
+            detail: format!("{e:?}"),
+        })
+    }
+
+    pub(crate) fn pubsub<T: WireMessage>(
+        &self,
+        node: &IpcNode,
+        service: &str,
+        qos: &PubSubQos,
+    ) -> Result<PubSubFactory<T>, ConnectError> {
+        node.service_builder(&self.service_name(service)?)
+            .publish_subscribe::<T>()
+            .max_publishers(qos.max_publishers)
+            .max_subscribers(qos.max_subscribers)
+            .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
+            .history_size(qos.history_size)
+            .enable_safe_overflow(qos.enable_safe_overflow)
+            .max_nodes(qos.max_nodes)
+            .open_or_create()
+            .map_err(|e| self.map_pubsub_error::<T>(service, e))
+    }
+
+    fn map_pubsub_error<T: WireMessage>(
+        &self,
+        service: &str,
+        e: PublishSubscribeOpenOrCreateError,
+    ) -> ConnectError {
+        use PublishSubscribeOpenError as O;
+        let robot = self.robot.clone();
+        let service = service.to_owned();
+        let detail = e.to_string();
+        match e {
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(O::IncompatibleTypes) => {
+                ConnectError::LayoutMismatch {
+                    robot,
+                    service,
+                    type_name: T::TYPE_NAME,
+                    detail,
+                }
+            }
+            PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+                O::DoesNotSupportRequestedMinBufferSize
+                | O::DoesNotSupportRequestedMinHistorySize
+                | O::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+                | O::DoesNotSupportRequestedAmountOfPublishers
+                | O::DoesNotSupportRequestedAmountOfSubscribers
+                | O::DoesNotSupportRequestedAmountOfNodes
+                | O::IncompatibleOverflowBehavior
+                | O::IncompatibleAttributes,
+            ) => ConnectError::QosMismatch {
+                robot,
+                service,
+                detail,
+            },
+            _ => ConnectError::ServiceOpen {
+                robot,
+                service,
+                detail,
+            },
+        }
+    }
+
+    pub(crate) fn event(
+        &self,
+        node: &IpcNode,
+        service: &str,
+        qos: &EventQos,
+    ) -> Result<EventFactory, ConnectError> {
+        node.service_builder(&self.service_name(service)?)
+            .event()
+            .max_notifiers(qos.max_notifiers)
+            .max_listeners(qos.max_listeners)
+            .max_nodes(qos.max_nodes)
+            .open_or_create()
+            .map_err(|e| {
+                let robot = self.robot.clone();
+                let service = service.to_owned();
+                let detail = e.to_string();
+                match e {
+                    EventOpenOrCreateError::EventOpenError(_)
+                    | EventOpenOrCreateError::EventCreateError(_)
+                    | EventOpenOrCreateError::SystemInFlux => ConnectError::ServiceOpen {
+                        robot,
+                        service,
+                        detail,
+                    },
+                }
+            })
+    }
+
+    /// `exclusive` names the holder and the payload for the "already published" error of a
+    /// one-publisher service.
+    pub(crate) fn publisher<T: WireMessage>(
+        &self,
+        factory: &PubSubFactory<T>,
+        service: &str,
+        port: &'static str,
+        exclusive: (&'static str, &'static str),
+    ) -> Result<Pub<T>, ConnectError> {
+        factory.publisher_builder().create().map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => ConnectError::AlreadyPublished {
+                robot: self.robot.clone(),
+                service: service.to_owned(),
+                by: exclusive.0,
+                what: exclusive.1,
+            },
+            other => self.port_error(service, port, other.to_string()),
+        })
+    }
+
+    pub(crate) fn subscriber<T: WireMessage>(
+        &self,
+        factory: &PubSubFactory<T>,
+        service: &str,
+        port: &'static str,
+    ) -> Result<Sub<T>, ConnectError> {
+        factory
+            .subscriber_builder()
+            .create()
+            .map_err(|e| self.port_error(service, port, e.to_string()))
+    }
+
+    pub(crate) fn notifier(
+        &self,
+        factory: &EventFactory,
+        service: &str,
+        port: &'static str,
+    ) -> Result<IpcNotifier, ConnectError> {
+        factory
+            .notifier_builder()
+            .create()
+            .map_err(|e| self.port_error(service, port, e.to_string()))
+    }
+
+    pub(crate) fn listener(
+        &self,
+        factory: &EventFactory,
+        service: &str,
+        port: &'static str,
+    ) -> Result<IpcListener, ConnectError> {
+        factory
+            .listener_builder()
+            .create()
+            .map_err(|e| self.port_error(service, port, e.to_string()))
+    }
+
+    fn port_error(&self, service: &str, port: &'static str, detail: String) -> ConnectError {
+        ConnectError::PortCreate {
+            robot: self.robot.clone(),
+            service: service.to_owned(),
+            port,
+            detail,
+        }
+    }
+}
+
+/// Loan, write, send, then wake the receiver. The only allocation is the one inside
+/// iceoryx2's `loan_uninit` (an `Rc`, upstream issue #101).
+#[inline]
+pub(crate) fn publish<T: WireMessage>(
+    publisher: &Pub<T>,
+    notifier: &IpcNotifier,
+    value: &T,
+) -> Result<(), crate::MessagePublishError> {
+    use crate::MessagePublishError as E;
+    let sample = publisher.loan_uninit().map_err(E::Loan)?;
+    sample.write_payload(*value).send().map_err(E::Send)?;
+    notifier.notify().map_err(E::Notify)?;
+    Ok(())
+}
+
+/// Receive everything queued and keep the newest; the samples are returned to the
+/// publisher as soon as they are copied out.
+#[inline]
+pub(crate) fn receive_newest<T: WireMessage>(
+    subscriber: &Sub<T>,
+) -> Result<Option<T>, crate::MessageReceiveError> {
+    let mut newest = None;
+    while let Some(sample) = subscriber.receive().map_err(crate::MessageReceiveError)? {
+        newest = Some(*sample.payload());
+    }
+    Ok(newest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn derived_type_name<T: iceoryx2::prelude::ZeroCopySend>() -> &'static str {
+        // SAFETY: `type_name` is unsafe to *implement* (a wrong name defeats iceoryx2's type
+        // check); calling it only reads a static string.
+        #[allow(unsafe_code)]
+        unsafe {
+            <T as iceoryx2::prelude::ZeroCopySend>::type_name()
+        }
+    }
+
+    #[test]
+    fn wire_type_names_match_the_derive_attribute() {
+        assert_eq!(derived_type_name::<StateSample>(), StateSample::TYPE_NAME);
+        assert_eq!(
+            derived_type_name::<CurrentCommand>(),
+            CurrentCommand::TYPE_NAME
+        );
+        assert_eq!(derived_type_name::<Setpoint>(), Setpoint::TYPE_NAME);
+        assert_eq!(derived_type_name::<Telemetry>(), Telemetry::TYPE_NAME);
+        assert_eq!(
+            derived_type_name::<crate::TrajectoryWire>(),
+            "balanced.TrajectoryWire.v1"
+        );
+    }
+
+    #[test]
+    fn settings_build_a_config_with_our_prefix_root_and_cleanup() {
+        let s = IpcSettings {
+            root_path: Some("/tmp/balanced-test-root/".into()),
+            prefix: "bal_test_".into(),
+        };
+        let cfg = s.to_config().unwrap();
+        assert_eq!(cfg.global.prefix.as_bytes(), b"bal_test_");
+        assert_eq!(
+            cfg.global.root_path().as_bytes(),
+            b"/tmp/balanced-test-root/"
+        );
+        assert!(cfg.global.node.cleanup_dead_nodes_on_creation);
+        assert!(cfg.global.service.cleanup_dead_nodes_on_open);
+    }
+
+    #[test]
+    fn default_settings_keep_the_iceoryx2_default_root() {
+        let cfg = IpcSettings::default().to_config().unwrap();
+        assert_eq!(cfg.global.prefix.as_bytes(), b"iox2_");
+        assert_eq!(
+            cfg.global.root_path().as_bytes(),
+            Config::default().global.root_path().as_bytes()
+        );
+    }
+
+    #[test]
+    fn invalid_settings_name_the_field_and_value() {
+        let e = IpcSettings::with_prefix("a/b").to_config().unwrap_err();
+        assert_eq!(e.field, "prefix");
+        assert_eq!(e.value, "a/b");
+        assert!(e.to_string().contains("prefix = \"a/b\""), "{e}");
+
+        let e = IpcSettings {
+            root_path: Some("relative/dir".into()),
+            prefix: "x_".into(),
+        }
+        .to_config()
+        .unwrap_err();
+        assert_eq!(e.field, "root_path");
+        assert!(e.to_string().contains("absolute"), "{e}");
+    }
+}

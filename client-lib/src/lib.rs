@@ -1,0 +1,61 @@
+//! `balance-client`: everything a process needs to talk to the `balanced` daemon over
+//! iceoryx2 shared memory, and nothing else. It holds the wire messages (one module per
+//! direction), the service names and QoS (defined once, so both sides always agree), the
+//! code-built iceoryx2 configuration, the project's only clock, and one small API per role:
+//! [`Driver`] for a motor driver or simulated plant, [`ControlPorts`] and
+//! [`TelemetryPublisher`] for the daemon, [`Monitor`] for `balancectl`.
+//!
+//! This is the one crate a motor-driver process links, so it must never depend on the
+//! control math (`balance-control`) or on the daemon, never read iceoryx2 configuration
+//! from files (the working directory decides which file iceoryx2 would pick), never
+//! allocate or log in a per-cycle method beyond the single allocation inside iceoryx2's
+//! `loan_uninit`, and never put a Rust enum into shared memory. `unsafe` is confined to
+//! [`clock::monotonic_now_ns`].
+//!
+//! # Threads
+//! iceoryx2 `ipc::Service` nodes and ports are not `Send`. Every handle here owns its own
+//! node; build each one on the thread that uses it (the daemon's control thread builds
+//! [`ControlPorts`], its stats thread a [`TelemetryPublisher`]).
+//!
+//! # A motor driver in brief
+//! ```no_run
+//! use balance_client::{Driver, StateReading};
+//! let mut driver = Driver::builder("wheelie").create()?;
+//! loop {
+//!     let reading = StateReading::default(); // read the sensors here
+//!     driver.publish_state(&reading)?;
+//!     let view = driver.latest_command(); // zero current unless fresh and finite
+//!     let (_left_a, _right_a) = view.currents_a(); // apply to the motors here
+//! #   break;
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//! `examples/motor_driver.rs` is the full, paced version.
+
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod clock;
+mod control_ports;
+mod driver;
+pub mod error;
+mod ipc;
+pub mod messages;
+mod monitor;
+mod names;
+mod telemetry;
+
+pub use control_ports::{ControlPorts, ControlPortsBuilder};
+pub use driver::{CommandSource, CommandView, Driver, DriverBuilder, StateReading};
+pub use error::{
+    ConnectError, InvalidRobotNameError, IpcSettingsError, MessagePublishError,
+    MessageReceiveError, MessageWaitError, StatePublishError, UnknownCodeError,
+};
+pub use ipc::{qos, EventQos, IpcSettings, PubSubQos};
+pub use messages::{
+    ControllerCode, CurrentCommand, FaultCode, Mode, RejectReason, Request, Setpoint, StateSample,
+    Telemetry, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause,
+};
+pub use monitor::{Monitor, MonitorBuilder};
+pub use names::{ServiceNames, MAX_ROBOT_NAME_LEN};
+pub use telemetry::{TelemetryPublisher, TelemetryPublisherBuilder};

@@ -1,0 +1,329 @@
+//! Daemon → monitors (`balancectl status`, recorders): counters, latencies and controller
+//! diagnostics, published by the daemon's non-real-time stats thread.
+
+use super::{wire_code_enum, FaultCode, Mode, UnknownCodeError};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// A snapshot of the daemon's health. Counters are totals since start; latencies cover the
+/// window since the previous telemetry message unless the daemon documents otherwise.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("balanced.Telemetry.v1")]
+pub struct Telemetry {
+    /// Increases with every telemetry message of one daemon run.
+    pub seq: u64,
+    /// Time since the daemon started, ns.
+    pub uptime_ns: u64,
+    /// Hash of the validated configuration, so a monitor can tell which config is running.
+    pub config_hash: u64,
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Samples answered with a command.
+    pub answered: u64,
+    /// Samples rejected by validation (the sum of `rejected_by_reason`).
+    pub rejected: u64,
+    /// Rejections indexed by [`RejectReason::index`].
+    pub rejected_by_reason: [u64; RejectReason::COUNT],
+    /// Cycles whose command was published after the cycle's deadline.
+    pub deadline_misses: u64,
+    /// Samples never answered: gaps in the sample `seq` within one session.
+    pub seq_gap_samples: u64,
+    /// Records the control thread dropped because the stats ring was full.
+    pub ring_drops: u64,
+    /// Times the control thread's allocator fell back to the system heap.
+    pub allocator_fallbacks: u64,
+    /// Cycles in which a commanded current was clipped to its limit.
+    pub saturated_cycles: u64,
+    /// Latency percentiles, ns, indexed `[Telemetry::STAGE_*][Telemetry::P*]`.
+    pub latency_ns: [[u64; Telemetry::PERCENTILES]; Telemetry::STAGES],
+    /// Sliding variable s of the sliding-mode controller ("s" is the variable, not seconds).
+    pub sliding_s: f64,
+    /// Second sliding variable (s3, the heading subsystem).
+    pub sliding_s3: f64,
+    /// Euclidean norms of the adaptive RBF weight vectors, one per adapted channel.
+    pub weight_norms: [f64; 3],
+    /// Estimated lumped uncertainty per adapted channel.
+    pub f_hat: [f64; 3],
+    /// Nominal-model term per adapted channel, to compare with `f_hat`.
+    pub f_nominal: [f64; 3],
+    /// Fraction of the control thread's time spent spinning (0..=1), for a hybrid
+    /// sleep-then-spin wait strategy; 0 when the thread only sleeps.
+    pub spin_duty: f64,
+    /// The daemon's [`Mode`] code.
+    pub mode: u32,
+    /// The daemon's [`FaultCode`] code.
+    pub fault: u32,
+    /// [`TransitionCause`] code of the last mode change.
+    pub last_transition_cause: u32,
+    /// Bit set of `Telemetry::MLOCK_OK` etc.: which real-time setup steps succeeded.
+    pub rt_status: u32,
+    /// [`ControllerCode`] of the running controller.
+    pub controller: u32,
+    /// Keeps the size a multiple of 8 without implicit padding; write 0.
+    pub _reserved: u32,
+}
+
+impl Telemetry {
+    /// Number of latency stages (rows of `latency_ns`).
+    pub const STAGES: usize = 5;
+    /// Number of percentiles per stage (columns of `latency_ns`).
+    pub const PERCENTILES: usize = 6;
+
+    /// From the intended wake-up time to the control thread running.
+    pub const STAGE_WAKE: usize = 0;
+    /// Validation plus controller step.
+    pub const STAGE_COMPUTE: usize = 1;
+    /// Loaning, writing, sending and notifying the command.
+    pub const STAGE_PUBLISH: usize = 2;
+    /// From the sample's `stamp_ns` to the command being sent.
+    pub const STAGE_END_TO_END: usize = 3;
+    /// Lateness of periodic wake-ups against the period grid.
+    pub const STAGE_PERIODIC_LATENESS: usize = 4;
+    /// Row names for printing, indexed by `STAGE_*`.
+    pub const STAGE_NAMES: [&'static str; Self::STAGES] = [
+        "wake",
+        "compute",
+        "publish",
+        "end_to_end",
+        "periodic_lateness",
+    ];
+
+    /// Median.
+    pub const P50: usize = 0;
+    /// 90th percentile.
+    pub const P90: usize = 1;
+    /// 99th percentile.
+    pub const P99: usize = 2;
+    /// 99.9th percentile.
+    pub const P99_9: usize = 3;
+    /// 99.99th percentile.
+    pub const P99_99: usize = 4;
+    /// Largest value seen.
+    pub const MAX: usize = 5;
+    /// Column names for printing, indexed by `P*` / `MAX`.
+    pub const PERCENTILE_NAMES: [&'static str; Self::PERCENTILES] =
+        ["p50", "p90", "p99", "p99.9", "p99.99", "max"];
+
+    /// `mlockall` succeeded: no page faults from swapped-out memory.
+    pub const MLOCK_OK: u32 = 1 << 0;
+    /// The control thread is pinned to its configured core.
+    pub const AFFINITY_OK: u32 = 1 << 1;
+    /// The control thread runs under `SCHED_FIFO`.
+    pub const SCHED_FIFO_OK: u32 = 1 << 2;
+    /// `/dev/cpu_dma_latency` is held at the configured value (shallow C-states).
+    pub const DMA_LATENCY_OK: u32 = 1 << 3;
+    /// The control thread's stack was touched at startup so it cannot fault later.
+    pub const STACK_PREFAULTED: u32 = 1 << 4;
+
+    /// All counters and values zero.
+    pub const fn zeroed() -> Self {
+        Self {
+            seq: 0,
+            uptime_ns: 0,
+            config_hash: 0,
+            cycles: 0,
+            answered: 0,
+            rejected: 0,
+            rejected_by_reason: [0; RejectReason::COUNT],
+            deadline_misses: 0,
+            seq_gap_samples: 0,
+            ring_drops: 0,
+            allocator_fallbacks: 0,
+            saturated_cycles: 0,
+            latency_ns: [[0; Self::PERCENTILES]; Self::STAGES],
+            sliding_s: 0.0,
+            sliding_s3: 0.0,
+            weight_norms: [0.0; 3],
+            f_hat: [0.0; 3],
+            f_nominal: [0.0; 3],
+            spin_duty: 0.0,
+            mode: 0,
+            fault: 0,
+            last_transition_cause: 0,
+            rt_status: 0,
+            controller: 0,
+            _reserved: 0,
+        }
+    }
+
+    /// Rejections counted for one reason.
+    pub const fn rejected_for(&self, reason: RejectReason) -> u64 {
+        self.rejected_by_reason[reason.index()]
+    }
+
+    /// Decodes [`Telemetry::mode`].
+    pub const fn decode_mode(&self) -> Result<Mode, UnknownCodeError> {
+        Mode::from_code(self.mode)
+    }
+
+    /// Decodes [`Telemetry::fault`].
+    pub const fn decode_fault(&self) -> Result<FaultCode, UnknownCodeError> {
+        FaultCode::from_code(self.fault)
+    }
+
+    /// Decodes [`Telemetry::last_transition_cause`].
+    pub const fn decode_transition_cause(&self) -> Result<TransitionCause, UnknownCodeError> {
+        TransitionCause::from_code(self.last_transition_cause)
+    }
+
+    /// Decodes [`Telemetry::controller`].
+    pub const fn decode_controller(&self) -> Result<ControllerCode, UnknownCodeError> {
+        ControllerCode::from_code(self.controller)
+    }
+}
+
+wire_code_enum! {
+    /// Why the daemon rejected a state sample; indexes [`Telemetry::rejected_by_reason`].
+    pub enum RejectReason {
+        /// A state field is NaN or infinite.
+        NonFinite = 0,
+        /// A state field is outside its configured physical bounds.
+        OutOfBounds = 1,
+        /// `seq` did not increase within the session (replay or reordering).
+        SeqNotIncreasing = 2,
+        /// `stamp_ns` is later than the daemon's clock allows.
+        StampInFuture = 3,
+        /// `stamp_ns` is older than the staleness limit.
+        Stale = 4,
+        /// The sample's clock (simulated or monotonic) is not the one the daemon expects.
+        WrongClock = 5,
+        /// `flags` has bits this protocol version does not define.
+        UnknownFlags = 6,
+        /// Any other reason.
+        Other = 7,
+    }
+}
+
+impl RejectReason {
+    /// Length of [`Telemetry::rejected_by_reason`].
+    pub const COUNT: usize = 8;
+
+    /// Index into [`Telemetry::rejected_by_reason`].
+    pub const fn index(self) -> usize {
+        self as usize
+    }
+}
+
+wire_code_enum! {
+    /// What caused the last mode change; travels in [`Telemetry::last_transition_cause`].
+    pub enum TransitionCause {
+        /// No transition yet.
+        None = 0,
+        /// The daemon started (initial mode).
+        Startup = 1,
+        /// The operator asked to arm.
+        ArmRequest = 2,
+        /// The operator asked to disarm.
+        DisarmRequest = 3,
+        /// The operator reset a fault.
+        ResetFaultRequest = 4,
+        /// A fault latched; see [`Telemetry::fault`].
+        Fault = 5,
+        /// A safe stop finished.
+        SafeStopComplete = 6,
+        /// The daemon is shutting down.
+        Shutdown = 7,
+    }
+}
+
+wire_code_enum! {
+    /// Which control law runs; travels in [`Telemetry::controller`].
+    pub enum ControllerCode {
+        /// Adaptive hierarchical sliding-mode control (RBF uncertainty estimate).
+        Ahsmc = 0,
+        /// Hierarchical sliding-mode control without adaptation.
+        Hsmc = 1,
+        /// Linear-quadratic regulator.
+        Lqr = 2,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn zeroed_equals_default() {
+        assert_eq!(Telemetry::zeroed(), Telemetry::default());
+    }
+
+    #[test]
+    fn every_reject_reason_has_its_own_slot() {
+        assert_eq!(RejectReason::ALL.len(), RejectReason::COUNT);
+        let mut t = Telemetry::zeroed();
+        for (i, &r) in RejectReason::ALL.iter().enumerate() {
+            assert_eq!(r.index(), i);
+            t.rejected_by_reason[r.index()] = i as u64 + 10;
+        }
+        assert_eq!(t.rejected_for(RejectReason::Stale), 14);
+        assert_eq!(t.rejected_for(RejectReason::Other), 17);
+    }
+
+    #[test]
+    fn latency_indices_are_in_range_and_distinct() {
+        let stages = [
+            Telemetry::STAGE_WAKE,
+            Telemetry::STAGE_COMPUTE,
+            Telemetry::STAGE_PUBLISH,
+            Telemetry::STAGE_END_TO_END,
+            Telemetry::STAGE_PERIODIC_LATENESS,
+        ];
+        let pcts = [
+            Telemetry::P50,
+            Telemetry::P90,
+            Telemetry::P99,
+            Telemetry::P99_9,
+            Telemetry::P99_99,
+            Telemetry::MAX,
+        ];
+        assert_eq!(stages, [0, 1, 2, 3, 4]);
+        assert_eq!(pcts, [0, 1, 2, 3, 4, 5]);
+    }
+
+    #[test]
+    fn rt_status_bits_are_distinct() {
+        let bits = [
+            Telemetry::MLOCK_OK,
+            Telemetry::AFFINITY_OK,
+            Telemetry::SCHED_FIFO_OK,
+            Telemetry::DMA_LATENCY_OK,
+            Telemetry::STACK_PREFAULTED,
+        ];
+        let all = bits.iter().fold(0, |acc, b| acc | b);
+        assert_eq!(all.count_ones(), bits.len() as u32);
+    }
+
+    #[test]
+    fn codes_decode_and_reject_unknown_values() {
+        let t = Telemetry {
+            mode: 1,
+            fault: 3,
+            last_transition_cause: 5,
+            controller: 2,
+            ..Telemetry::zeroed()
+        };
+        assert_eq!(t.decode_mode(), Ok(Mode::Balancing));
+        assert_eq!(t.decode_fault(), Ok(FaultCode::Fall));
+        assert_eq!(t.decode_transition_cause(), Ok(TransitionCause::Fault));
+        assert_eq!(t.decode_controller(), Ok(ControllerCode::Lqr));
+        assert_eq!(
+            ControllerCode::from_code(3).unwrap_err().field,
+            "ControllerCode"
+        );
+        assert_eq!(RejectReason::from_code(8).unwrap_err().code, 8);
+        assert_eq!(
+            TransitionCause::from_code(99).unwrap_err().field,
+            "TransitionCause"
+        );
+    }
+
+    #[test]
+    fn layout_has_no_implicit_padding() {
+        let u64s = 3 + 3 + RejectReason::COUNT + 5 + Telemetry::STAGES * Telemetry::PERCENTILES;
+        let f64s = 2 + 3 * 3 + 1;
+        assert_eq!(
+            core::mem::size_of::<Telemetry>(),
+            u64s * 8 + f64s * 8 + 6 * 4
+        );
+    }
+}

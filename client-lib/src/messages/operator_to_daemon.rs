@@ -1,0 +1,349 @@
+//! Operator (the `balancectl` CLI) → daemon: reference trajectories and mode requests.
+
+use super::{wire_code_enum, UnknownCodeError};
+use iceoryx2::prelude::ZeroCopySend;
+
+/// A new reference for the controller, or a mode request.
+///
+/// Protocol rule: when `request` is not [`Request::None`] the message is a mode request only
+/// and the daemon ignores the trajectories and `theta_d_rad`. That way `balancectl arm` cannot
+/// move the robot's target by accident; send a setpoint and a request as two messages.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("balanced.Setpoint.v1")]
+pub struct Setpoint {
+    /// Filled by [`Monitor`](crate::Monitor) with `CLOCK_MONOTONIC` ns at send time (strictly
+    /// increasing per monitor). The clock is machine-wide, so setpoints from several
+    /// `balancectl` processes still order correctly.
+    pub seq: u64,
+    /// Reference for the wheel-axle position x, m (rates in m/s).
+    pub x_trajectory: TrajectoryWire,
+    /// Reference for the heading psi, rad (rates in rad/s).
+    pub psi_trajectory: TrajectoryWire,
+    /// Desired pitch offset from upright, rad (compensates a known centre-of-mass offset).
+    pub theta_d_rad: f64,
+    /// A [`Request`] code.
+    pub request: u32,
+    /// Keeps the size a multiple of 8 without implicit padding; write 0.
+    pub _reserved: u32,
+}
+
+impl Setpoint {
+    /// A reference change (no mode request).
+    pub const fn new(
+        x_trajectory: TrajectoryWire,
+        psi_trajectory: TrajectoryWire,
+        theta_d_rad: f64,
+    ) -> Self {
+        Self {
+            seq: 0,
+            x_trajectory,
+            psi_trajectory,
+            theta_d_rad,
+            request: Request::None.code(),
+            _reserved: 0,
+        }
+    }
+
+    /// A mode request; the trajectories are holds at 0 and ignored by the daemon.
+    pub const fn request(request: Request) -> Self {
+        let mut s = Self::new(TrajectoryWire::hold(0.0), TrajectoryWire::hold(0.0), 0.0);
+        s.request = request.code();
+        s
+    }
+
+    /// Decodes [`Setpoint::request`].
+    pub const fn decode_request(&self) -> Result<Request, UnknownCodeError> {
+        Request::from_code(self.request)
+    }
+
+    /// True when `theta_d_rad` and every trajectory parameter are finite.
+    pub fn is_finite(&self) -> bool {
+        self.theta_d_rad.is_finite()
+            && self.x_trajectory.is_finite()
+            && self.psi_trajectory.is_finite()
+    }
+}
+
+wire_code_enum! {
+    /// A mode change the operator asks for. Travels as a `u32` in [`Setpoint::request`].
+    pub enum Request {
+        /// No request: the message is a reference change.
+        None = 0,
+        /// Start balancing (from [`Mode::Disarmed`](super::Mode::Disarmed)).
+        Arm = 1,
+        /// Stop balancing: safe stop, then disarmed.
+        Disarm = 2,
+        /// Clear a latched fault (back to disarmed, never straight to balancing).
+        ResetFault = 3,
+    }
+}
+
+wire_code_enum! {
+    /// Which shape a [`TrajectoryWire`] encodes. Travels as a `u32` in
+    /// [`TrajectoryWire::kind`].
+    pub enum TrajectoryKind {
+        /// `params = [value, 0, 0, 0]`.
+        Hold = 0,
+        /// `params = [initial, final, at_s, 0]`.
+        Step = 1,
+        /// `params = [initial, rate_per_s, start_s, 0]`.
+        Ramp = 2,
+        /// `params = [offset, amplitude, frequency_hz, phase_rad]`.
+        Sine = 3,
+    }
+}
+
+/// A reference trajectory as it travels: a [`TrajectoryKind`] code and four parameters
+/// whose meaning depends on the kind. Build with the constructors, read with
+/// [`TrajectoryWire::decode`]. Times are seconds since the setpoint was accepted.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("balanced.TrajectoryWire.v1")]
+pub struct TrajectoryWire {
+    /// A [`TrajectoryKind`] code.
+    pub kind: u32,
+    /// Aligns `params` to 8 bytes without implicit padding; write 0.
+    pub _pad: u32,
+    /// Kind-specific parameters, see [`TrajectoryKind`]; unused entries are 0.
+    pub params: [f64; 4],
+}
+
+impl TrajectoryWire {
+    const fn with(kind: TrajectoryKind, params: [f64; 4]) -> Self {
+        Self {
+            kind: kind.code(),
+            _pad: 0,
+            params,
+        }
+    }
+
+    /// Constant `value`.
+    pub const fn hold(value: f64) -> Self {
+        Self::with(TrajectoryKind::Hold, [value, 0.0, 0.0, 0.0])
+    }
+
+    /// `initial` until `at_s`, then `final_value`.
+    pub const fn step(initial: f64, final_value: f64, at_s: f64) -> Self {
+        Self::with(TrajectoryKind::Step, [initial, final_value, at_s, 0.0])
+    }
+
+    /// `initial` until `start_s`, then changing at `rate_per_s` (units per second).
+    pub const fn ramp(initial: f64, rate_per_s: f64, start_s: f64) -> Self {
+        Self::with(TrajectoryKind::Ramp, [initial, rate_per_s, start_s, 0.0])
+    }
+
+    /// `offset + amplitude * sin(2 pi frequency_hz t + phase_rad)`.
+    pub const fn sine(offset: f64, amplitude: f64, frequency_hz: f64, phase_rad: f64) -> Self {
+        Self::with(
+            TrajectoryKind::Sine,
+            [offset, amplitude, frequency_hz, phase_rad],
+        )
+    }
+
+    /// Decodes the kind code into a [`Trajectory`]; fails on an unknown kind.
+    pub const fn decode(&self) -> Result<Trajectory, UnknownCodeError> {
+        let [a, b, c, d] = self.params;
+        Ok(match TrajectoryKind::from_code(self.kind) {
+            Ok(TrajectoryKind::Hold) => Trajectory::Hold { value: a },
+            Ok(TrajectoryKind::Step) => Trajectory::Step {
+                initial: a,
+                final_value: b,
+                at_s: c,
+            },
+            Ok(TrajectoryKind::Ramp) => Trajectory::Ramp {
+                initial: a,
+                rate_per_s: b,
+                start_s: c,
+            },
+            Ok(TrajectoryKind::Sine) => Trajectory::Sine {
+                offset: a,
+                amplitude: b,
+                frequency_hz: c,
+                phase_rad: d,
+            },
+            Err(e) => return Err(e),
+        })
+    }
+
+    /// True when every parameter is finite.
+    pub fn is_finite(&self) -> bool {
+        self.params.iter().all(|p| p.is_finite())
+    }
+}
+
+/// The Rust-side mirror of [`TrajectoryWire`], for matching on. Never put this in shared
+/// memory: it is a Rust enum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Trajectory {
+    /// Constant `value`.
+    Hold {
+        /// The constant.
+        value: f64,
+    },
+    /// `initial` until `at_s`, then `final_value`.
+    Step {
+        /// Value before the step.
+        initial: f64,
+        /// Value from `at_s` on (`final` is a Rust keyword).
+        final_value: f64,
+        /// Step time, s.
+        at_s: f64,
+    },
+    /// `initial` until `start_s`, then changing at `rate_per_s`.
+    Ramp {
+        /// Value before the ramp starts.
+        initial: f64,
+        /// Slope, units per second.
+        rate_per_s: f64,
+        /// Ramp start time, s.
+        start_s: f64,
+    },
+    /// `offset + amplitude * sin(2 pi frequency_hz t + phase_rad)`.
+    Sine {
+        /// Mean value.
+        offset: f64,
+        /// Peak deviation from `offset`.
+        amplitude: f64,
+        /// Frequency, Hz.
+        frequency_hz: f64,
+        /// Phase at t = 0, rad.
+        phase_rad: f64,
+    },
+}
+
+impl Trajectory {
+    /// The wire form.
+    pub const fn encode(&self) -> TrajectoryWire {
+        match *self {
+            Trajectory::Hold { value } => TrajectoryWire::hold(value),
+            Trajectory::Step {
+                initial,
+                final_value,
+                at_s,
+            } => TrajectoryWire::step(initial, final_value, at_s),
+            Trajectory::Ramp {
+                initial,
+                rate_per_s,
+                start_s,
+            } => TrajectoryWire::ramp(initial, rate_per_s, start_s),
+            Trajectory::Sine {
+                offset,
+                amplitude,
+                frequency_hz,
+                phase_rad,
+            } => TrajectoryWire::sine(offset, amplitude, frequency_hz, phase_rad),
+        }
+    }
+
+    /// The [`TrajectoryKind`] of this trajectory.
+    pub const fn kind(&self) -> TrajectoryKind {
+        match self {
+            Trajectory::Hold { .. } => TrajectoryKind::Hold,
+            Trajectory::Step { .. } => TrajectoryKind::Step,
+            Trajectory::Ramp { .. } => TrajectoryKind::Ramp,
+            Trajectory::Sine { .. } => TrajectoryKind::Sine,
+        }
+    }
+}
+
+impl From<Trajectory> for TrajectoryWire {
+    fn from(t: Trajectory) -> Self {
+        t.encode()
+    }
+}
+
+impl TryFrom<TrajectoryWire> for Trajectory {
+    type Error = UnknownCodeError;
+    fn try_from(w: TrajectoryWire) -> Result<Self, Self::Error> {
+        w.decode()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectories_round_trip_through_the_wire_form() {
+        let all = [
+            Trajectory::Hold { value: 1.5 },
+            Trajectory::Step {
+                initial: 0.0,
+                final_value: 2.0,
+                at_s: 1.0,
+            },
+            Trajectory::Ramp {
+                initial: -1.0,
+                rate_per_s: 0.25,
+                start_s: 0.5,
+            },
+            Trajectory::Sine {
+                offset: 0.1,
+                amplitude: 0.2,
+                frequency_hz: 0.5,
+                phase_rad: 1.0,
+            },
+        ];
+        for t in all {
+            let w = t.encode();
+            assert_eq!(w.kind, t.kind().code());
+            assert_eq!(w.decode(), Ok(t));
+        }
+    }
+
+    #[test]
+    fn constructors_put_parameters_in_documented_slots() {
+        assert_eq!(
+            TrajectoryWire::step(1.0, 2.0, 3.0).params,
+            [1.0, 2.0, 3.0, 0.0]
+        );
+        assert_eq!(
+            TrajectoryWire::sine(1.0, 2.0, 3.0, 4.0).params,
+            [1.0, 2.0, 3.0, 4.0]
+        );
+        assert_eq!(TrajectoryWire::sine(1.0, 2.0, 3.0, 4.0).kind, 3);
+        assert_eq!(TrajectoryWire::ramp(1.0, 2.0, 3.0).kind, 2);
+    }
+
+    #[test]
+    fn unknown_trajectory_kind_is_an_error() {
+        let w = TrajectoryWire {
+            kind: 9,
+            ..TrajectoryWire::hold(0.0)
+        };
+        assert_eq!(
+            w.decode(),
+            Err(UnknownCodeError {
+                field: "TrajectoryKind",
+                code: 9
+            })
+        );
+    }
+
+    #[test]
+    fn requests_decode() {
+        assert_eq!(
+            Setpoint::request(Request::Arm).decode_request(),
+            Ok(Request::Arm)
+        );
+        assert_eq!(Request::from_code(3), Ok(Request::ResetFault));
+        assert_eq!(Request::from_code(4).unwrap_err().field, "Request");
+        let s = Setpoint::new(TrajectoryWire::hold(1.0), TrajectoryWire::hold(0.0), 0.0);
+        assert_eq!(s.decode_request(), Ok(Request::None));
+    }
+
+    #[test]
+    fn non_finite_setpoint_is_detected() {
+        let mut s = Setpoint::new(TrajectoryWire::hold(1.0), TrajectoryWire::hold(0.0), 0.0);
+        assert!(s.is_finite());
+        s.psi_trajectory.params[3] = f64::NAN;
+        assert!(!s.is_finite());
+    }
+
+    #[test]
+    fn layout_has_no_implicit_padding() {
+        assert_eq!(core::mem::size_of::<TrajectoryWire>(), 8 + 4 * 8);
+        assert_eq!(core::mem::size_of::<Setpoint>(), 8 + 2 * 40 + 8 + 8);
+    }
+}

@@ -1,0 +1,143 @@
+//! The operator side (`balancectl`): read telemetry, send setpoints and requests.
+
+use core::time::Duration;
+
+use crate::clock::{duration_ns, monotonic_now_ns};
+use crate::error::{ConnectError, MessagePublishError, MessageReceiveError, MessageWaitError};
+use crate::ipc::{self, qos, Connector, IpcListener, IpcNode, IpcSettings, Pub, Sub};
+use crate::messages::{Request, Setpoint, Telemetry};
+use crate::names::ServiceNames;
+
+/// Builder for [`Monitor`]; see [`Monitor::builder`].
+#[derive(Debug, Clone)]
+pub struct MonitorBuilder {
+    robot: String,
+    ipc: IpcSettings,
+}
+
+impl MonitorBuilder {
+    /// Where iceoryx2 keeps its files; must match the daemon's.
+    pub fn ipc(mut self, settings: IpcSettings) -> Self {
+        self.ipc = settings;
+        self
+    }
+
+    /// Opens (or creates) the telemetry and setpoint services; works whether or not the
+    /// daemon runs.
+    pub fn create(self) -> Result<Monitor, ConnectError> {
+        let names = ServiceNames::new(&self.robot)?;
+        let c = Connector::new(&self.robot, &self.ipc)?;
+        let node = c.node("monitor")?;
+        let telemetry = c.pubsub::<Telemetry>(&node, names.telemetry(), &qos::TELEMETRY)?;
+        let telemetry_subscriber =
+            c.subscriber(&telemetry, names.telemetry(), "telemetry subscriber")?;
+        let event = c.event(&node, names.telemetry_event(), &qos::EVENT)?;
+        let telemetry_listener =
+            c.listener(&event, names.telemetry_event(), "telemetry listener")?;
+        // No setpoint event service: the daemon polls setpoints once per control cycle.
+        let setpoint = c.pubsub::<Setpoint>(&node, names.setpoint(), &qos::SETPOINT)?;
+        let setpoint_publisher = c.publisher(
+            &setpoint,
+            names.setpoint(),
+            "setpoint publisher",
+            ("operator", "setpoints"),
+        )?;
+        Ok(Monitor {
+            telemetry_subscriber,
+            telemetry_listener,
+            setpoint_publisher,
+            _node: node,
+            names,
+            latest: None,
+            last_seq: 0,
+        })
+    }
+}
+
+/// An operator's connection to a daemon: telemetry in, setpoints and requests out.
+///
+/// Setpoints have no history: one sent while no daemon runs is lost, by design (a daemon
+/// started later must not act on an old "arm"). One sent just before this process exits
+/// is still delivered to a daemon that was connected.
+///
+/// Not `Send`: build it on the thread that uses it.
+pub struct Monitor {
+    telemetry_subscriber: Sub<Telemetry>,
+    telemetry_listener: IpcListener,
+    setpoint_publisher: Pub<Setpoint>,
+    _node: IpcNode,
+    names: ServiceNames,
+    latest: Option<Telemetry>,
+    last_seq: u64,
+}
+
+impl Monitor {
+    /// Starts configuring a monitor for `robot_name`.
+    pub fn builder(robot_name: &str) -> MonitorBuilder {
+        MonitorBuilder {
+            robot: robot_name.to_owned(),
+            ipc: IpcSettings::default(),
+        }
+    }
+
+    /// The service names this monitor uses.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// The newest telemetry seen so far (kept across calls), or `None` if none arrived.
+    /// A monitor started after the daemon gets the last published message through the
+    /// service's history of 1, possibly only on a second call while the connection forms.
+    pub fn latest_telemetry(&mut self) -> Result<Option<Telemetry>, MessageReceiveError> {
+        if let Some(t) = ipc::receive_newest(&self.telemetry_subscriber)? {
+            self.latest = Some(t);
+        }
+        Ok(self.latest)
+    }
+
+    /// Waits up to `timeout` for telemetry newer than what this monitor has seen and
+    /// returns it; `Ok(None)` on timeout.
+    pub fn wait_telemetry(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Option<Telemetry>, MessageWaitError> {
+        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
+        loop {
+            if let Some(t) = ipc::receive_newest(&self.telemetry_subscriber)? {
+                self.latest = Some(t);
+                return Ok(Some(t));
+            }
+            let now = monotonic_now_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            self.telemetry_listener
+                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                .map_err(MessageWaitError::Wait)?;
+        }
+    }
+
+    /// Sends a setpoint. Overwrites `seq` with `CLOCK_MONOTONIC` ns (strictly increasing
+    /// for this monitor) so setpoints from several operators order by time; returns it.
+    pub fn send_setpoint(&mut self, setpoint: &Setpoint) -> Result<u64, MessagePublishError> {
+        let seq = monotonic_now_ns().max(self.last_seq + 1);
+        let mut s = *setpoint;
+        s.seq = seq;
+        let sample = self
+            .setpoint_publisher
+            .loan_uninit()
+            .map_err(MessagePublishError::Loan)?;
+        sample
+            .write_payload(s)
+            .send()
+            .map_err(MessagePublishError::Send)?;
+        self.last_seq = seq;
+        Ok(seq)
+    }
+
+    /// Sends a mode request (see [`Setpoint::request`]: the daemon ignores the trajectories
+    /// of a request). Returns the `seq` used.
+    pub fn send_request(&mut self, request: Request) -> Result<u64, MessagePublishError> {
+        self.send_setpoint(&Setpoint::request(request))
+    }
+}

@@ -1,0 +1,75 @@
+//! The daemon's stats-thread side: publish telemetry.
+
+use crate::error::{ConnectError, MessagePublishError};
+use crate::ipc::{self, qos, Connector, IpcNode, IpcNotifier, IpcSettings, Pub};
+use crate::messages::Telemetry;
+use crate::names::ServiceNames;
+
+/// Builder for [`TelemetryPublisher`]; see [`TelemetryPublisher::builder`].
+#[derive(Debug, Clone)]
+pub struct TelemetryPublisherBuilder {
+    robot: String,
+    ipc: IpcSettings,
+}
+
+impl TelemetryPublisherBuilder {
+    /// Where iceoryx2 keeps its files; must match the monitors'.
+    pub fn ipc(mut self, settings: IpcSettings) -> Self {
+        self.ipc = settings;
+        self
+    }
+
+    /// Opens (or creates) the telemetry services. Fails with
+    /// [`ConnectError::AlreadyPublished`] if another daemon publishes telemetry for the robot.
+    pub fn create(self) -> Result<TelemetryPublisher, ConnectError> {
+        let names = ServiceNames::new(&self.robot)?;
+        let c = Connector::new(&self.robot, &self.ipc)?;
+        let node = c.node("telemetry")?;
+        let telemetry = c.pubsub::<Telemetry>(&node, names.telemetry(), &qos::TELEMETRY)?;
+        let publisher = c.publisher(
+            &telemetry,
+            names.telemetry(),
+            "telemetry publisher",
+            ("balanced daemon", "telemetry"),
+        )?;
+        let event = c.event(&node, names.telemetry_event(), &qos::EVENT)?;
+        let notifier = c.notifier(&event, names.telemetry_event(), "telemetry notifier")?;
+        Ok(TelemetryPublisher {
+            publisher,
+            notifier,
+            _node: node,
+            names,
+        })
+    }
+}
+
+/// Publishes [`Telemetry`] for monitors. Used from the daemon's non-real-time stats thread,
+/// never the control thread: telemetry is reported after the fact.
+///
+/// Not `Send`: build it on the thread that publishes.
+pub struct TelemetryPublisher {
+    publisher: Pub<Telemetry>,
+    notifier: IpcNotifier,
+    _node: IpcNode,
+    names: ServiceNames,
+}
+
+impl TelemetryPublisher {
+    /// Starts configuring a telemetry publisher for `robot_name`.
+    pub fn builder(robot_name: &str) -> TelemetryPublisherBuilder {
+        TelemetryPublisherBuilder {
+            robot: robot_name.to_owned(),
+            ipc: IpcSettings::default(),
+        }
+    }
+
+    /// The service names this publisher uses.
+    pub fn names(&self) -> &ServiceNames {
+        &self.names
+    }
+
+    /// Publishes one telemetry message as given (the caller fills `seq`) and wakes monitors.
+    pub fn publish(&self, telemetry: &Telemetry) -> Result<(), MessagePublishError> {
+        ipc::publish(&self.publisher, &self.notifier, telemetry)
+    }
+}

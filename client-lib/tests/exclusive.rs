@@ -1,0 +1,86 @@
+//! One command publisher per robot: a second daemon must fail loudly.
+
+mod common;
+
+use balance_client::{ConnectError, ControlPorts, Driver, TelemetryPublisher};
+use common::{ipc, ROBOT};
+
+#[test]
+fn a_second_daemon_for_the_same_robot_cannot_publish_commands() {
+    let settings = ipc("second_daemon");
+    let first = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let err = match ControlPorts::builder(ROBOT).ipc(settings.clone()).create() {
+        Ok(_) => panic!("a second command publisher was admitted"),
+        Err(e) => e,
+    };
+    assert!(
+        matches!(&err, ConnectError::AlreadyPublished { robot, what: "commands", .. } if robot == ROBOT),
+        "{err:?}"
+    );
+    assert!(
+        err.to_string().contains(&format!(
+            "another balanced daemon already publishes commands for robot {ROBOT}"
+        )),
+        "{err}"
+    );
+
+    // Another robot is independent.
+    ControlPorts::builder("otherbot")
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+
+    // The slot frees when the first daemon goes away.
+    drop(first);
+    ControlPorts::builder(ROBOT).ipc(settings).create().unwrap();
+}
+
+#[test]
+fn a_second_telemetry_publisher_is_refused() {
+    let settings = ipc("second_telemetry");
+    let _first = TelemetryPublisher::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let err = match TelemetryPublisher::builder(ROBOT).ipc(settings).create() {
+        Ok(_) => panic!("a second telemetry publisher was admitted"),
+        Err(e) => e,
+    };
+    assert!(
+        matches!(
+            err,
+            ConnectError::AlreadyPublished {
+                what: "telemetry",
+                ..
+            }
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn invalid_robot_names_fail_before_touching_iceoryx2() {
+    let err = match Driver::builder("no/slashes").ipc(ipc("badname")).create() {
+        Ok(_) => panic!("accepted a robot name with a slash"),
+        Err(e) => e,
+    };
+    assert!(matches!(&err, ConnectError::InvalidRobotName(e) if e.name == "no/slashes"));
+    assert!(err.to_string().contains("\"no/slashes\""), "{err}");
+}
+
+#[test]
+fn invalid_ipc_settings_are_reported() {
+    let mut settings = ipc("badprefix");
+    settings.prefix = "bad/prefix".into();
+    let err = match ControlPorts::builder(ROBOT).ipc(settings).create() {
+        Ok(_) => panic!("accepted a prefix with a slash"),
+        Err(e) => e,
+    };
+    assert!(
+        matches!(&err, ConnectError::InvalidIpcSettings(e) if e.field == "prefix"),
+        "{err:?}"
+    );
+}

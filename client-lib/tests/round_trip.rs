@@ -1,0 +1,251 @@
+//! A driver and the daemon-side ports over real iceoryx2, in one process.
+
+mod common;
+
+use balance_client::{
+    CommandSource, ControlPorts, CurrentCommand, Driver, FaultCode, Mode, Monitor, Request,
+    Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
+};
+use common::{ipc, until, PATIENCE, ROBOT};
+use std::time::Duration;
+
+fn reading(k: u32) -> StateReading {
+    StateReading {
+        x_m: 0.5 + f64::from(k),
+        x_dot_m_s: -0.25,
+        pitch_rad: 0.01,
+        pitch_rate_rad_s: -0.02,
+        yaw_rad: 1.5,
+        yaw_rate_rad_s: 0.125,
+    }
+}
+
+/// What the daemon answers to `s`: currents derived from the sample so the test can check
+/// the driver got the answer to the right sample.
+fn answer(seq: u64, s: &balance_client::StateSample) -> CurrentCommand {
+    CurrentCommand {
+        seq,
+        answers_seq: s.seq,
+        answers_session_id: s.session_id,
+        answers_stamp_ns: s.stamp_ns,
+        issued_ns: balance_client::clock::monotonic_now_ns(),
+        i_left_a: s.x_m * 2.0,
+        i_right_a: -s.x_m,
+        mode: Mode::Balancing.code(),
+        fault: FaultCode::None.code(),
+    }
+}
+
+#[test]
+fn state_reaches_the_daemon_and_the_answer_reaches_the_driver() {
+    let settings = ipc("round_trip");
+    let ports = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
+    assert_eq!(driver.latest_command().source, CommandSource::NeverReceived);
+
+    // The first samples can be lost while the connection forms: publish until one arrives.
+    let mut k = 0;
+    let (sent, got) = until(PATIENCE, || {
+        k += 1;
+        let sent = driver.publish_state(&reading(k)).unwrap();
+        ports.wait_state_event(Duration::from_millis(1)).unwrap();
+        ports.newest_state().unwrap().map(|got| (sent, got))
+    })
+    .expect("daemon side never received a state sample");
+    assert_eq!(got, sent, "sample must arrive bit for bit");
+    assert_eq!(got.session_id, driver.session_id());
+    assert_eq!(got.x_m, 0.5 + f64::from(k));
+    assert_eq!(got.flags, 0);
+    assert!(got.stamp_ns > 0);
+
+    let mut cseq = 0;
+    let cmd = until(PATIENCE, || {
+        cseq += 1;
+        ports.publish_command(&answer(cseq, &got)).unwrap();
+        driver
+            .wait_command_answering(got.seq, Duration::from_millis(1))
+            .unwrap()
+    })
+    .expect("driver never received the command");
+    assert_eq!(cmd.answers_seq, got.seq);
+    assert_eq!(cmd.answers_session_id, driver.session_id());
+    assert_eq!(cmd.i_left_a, got.x_m * 2.0);
+
+    let view = driver.latest_command();
+    assert_eq!(view.source, CommandSource::Fresh);
+    assert!(view.is_fresh());
+    assert_eq!(view.currents_a(), (got.x_m * 2.0, -got.x_m));
+    assert_eq!(view.received, Some(cmd));
+}
+
+#[test]
+fn seq_increases_and_only_the_newest_state_is_returned() {
+    let settings = ipc("newest_state");
+    let ports = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
+    until(PATIENCE, || {
+        driver.publish_state(&reading(0)).unwrap();
+        ports.newest_state().unwrap()
+    })
+    .expect("connection never formed");
+
+    let a = driver.publish_state(&reading(1)).unwrap();
+    let b = driver.publish_state(&reading(2)).unwrap();
+    let c = driver.publish_state(&reading(3)).unwrap();
+    assert!(a.seq < b.seq && b.seq < c.seq);
+    assert_eq!(c.seq, a.seq + 2);
+    // Buffer 1 with safe overflow: the newest wins, older samples are gone.
+    assert_eq!(ports.newest_state().unwrap(), Some(c));
+    assert_eq!(ports.newest_state().unwrap(), None);
+}
+
+#[test]
+fn state_event_wakes_the_daemon() {
+    let settings = ipc("state_event");
+    let ports = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
+    until(PATIENCE, || {
+        driver.publish_state(&reading(0)).unwrap();
+        ports.newest_state().unwrap()
+    })
+    .expect("connection never formed");
+    // Consume any notification left from the connection phase.
+    while ports.wait_state_event(Duration::ZERO).unwrap() {}
+
+    assert!(!ports.wait_state_event(Duration::from_millis(5)).unwrap());
+    driver.publish_state(&reading(1)).unwrap();
+    assert!(ports.wait_state_event(Duration::from_secs(5)).unwrap());
+    // Drained: the one notification does not wake the next wait too.
+    assert!(!ports.wait_state_event(Duration::from_millis(5)).unwrap());
+    assert!(ports.newest_state().unwrap().is_some());
+}
+
+/// The daemon side on its own thread, as in the daemon (ports are not Send, so the thread
+/// builds its own), answering every sample; the driver runs a lockstep loop.
+#[test]
+fn lockstep_loop_against_a_daemon_thread() {
+    let settings = ipc("lockstep");
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
+    let daemon_settings = settings.clone();
+    let daemon = std::thread::spawn(move || {
+        let ports = ControlPorts::builder(ROBOT)
+            .ipc(daemon_settings)
+            .create()
+            .unwrap();
+        ready_tx.send(()).unwrap();
+        let mut seq = 0;
+        while stop_rx.try_recv().is_err() {
+            ports.wait_state_event(Duration::from_millis(2)).unwrap();
+            if let Some(s) = ports.newest_state().unwrap() {
+                seq += 1;
+                ports.publish_command(&answer(seq, &s)).unwrap();
+            }
+        }
+        seq
+    });
+    ready_rx.recv().unwrap();
+    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
+
+    let mut answered = 0;
+    for k in 0..200 {
+        let s = driver.publish_state(&reading(k)).unwrap();
+        if let Some(c) = driver
+            .wait_command_answering(s.seq, Duration::from_millis(50))
+            .unwrap()
+        {
+            assert_eq!(c.answers_seq, s.seq, "answered the wrong sample");
+            assert_eq!(c.i_left_a, s.x_m * 2.0);
+            answered += 1;
+        }
+    }
+    stop_tx.send(()).unwrap();
+    let commands_sent = daemon.join().unwrap();
+    // Only the first samples may be lost while connecting.
+    assert!(answered >= 150, "only {answered} of 200 samples answered");
+    assert!(commands_sent >= answered);
+}
+
+#[test]
+fn setpoints_and_requests_arrive_in_order_even_after_the_sender_exits() {
+    let settings = ipc("setpoints");
+    let ports = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
+
+    let target = Setpoint::new(
+        TrajectoryWire::ramp(0.0, 0.5, 1.0),
+        TrajectoryWire::hold(0.25),
+        0.01,
+    );
+    let s1 = monitor.send_setpoint(&target).unwrap();
+    let s2 = monitor.send_request(Request::Arm).unwrap();
+    let s3 = monitor.send_request(Request::ResetFault).unwrap();
+    assert!(s1 < s2 && s2 < s3);
+    drop(monitor); // like `balancectl arm` exiting right after sending
+
+    let mut got = Vec::new();
+    until(PATIENCE, || {
+        while let Some(s) = ports.try_setpoint().unwrap() {
+            got.push(s);
+        }
+        (got.len() >= 3).then_some(())
+    })
+    .expect("setpoints never arrived");
+    assert_eq!(got.len(), 3);
+    assert_eq!(got[0].seq, s1);
+    assert_eq!(got[0].x_trajectory, target.x_trajectory);
+    assert_eq!(got[0].decode_request(), Ok(Request::None));
+    assert_eq!(got[1].decode_request(), Ok(Request::Arm));
+    assert_eq!(got[2].decode_request(), Ok(Request::ResetFault));
+    assert_eq!(got[2].seq, s3);
+}
+
+#[test]
+fn a_late_monitor_sees_the_last_telemetry_and_then_waits_for_new() {
+    let settings = ipc("telemetry");
+    let publisher = TelemetryPublisher::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let first = Telemetry {
+        seq: 7,
+        cycles: 1000,
+        mode: Mode::Balancing.code(),
+        ..Telemetry::zeroed()
+    };
+    publisher.publish(&first).unwrap();
+
+    // Created after the publish: history 1 delivers the last message.
+    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
+    let seen = until(PATIENCE, || monitor.latest_telemetry().unwrap())
+        .expect("late monitor never saw the history sample");
+    assert_eq!(seen, first);
+    assert_eq!(
+        monitor.latest_telemetry().unwrap(),
+        Some(first),
+        "kept across calls"
+    );
+    assert_eq!(
+        monitor.wait_telemetry(Duration::from_millis(5)).unwrap(),
+        None
+    );
+
+    let second = Telemetry { seq: 8, ..first };
+    publisher.publish(&second).unwrap();
+    assert_eq!(
+        monitor.wait_telemetry(Duration::from_secs(5)).unwrap(),
+        Some(second)
+    );
+}

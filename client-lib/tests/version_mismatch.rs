@@ -1,0 +1,89 @@
+//! A peer built with another message layout or version gets a clean connect error.
+
+mod common;
+
+use balance_client::{qos, ConnectError, Driver, ServiceNames, StateSample};
+use common::{ipc, ROBOT};
+use iceoryx2::prelude::*;
+
+/// Same layout as `StateSample`, previous version name: what an old driver would send.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("balanced.StateSample.v0")]
+struct StateSampleV0 {
+    seq: u64,
+    session_id: u64,
+    stamp_ns: u64,
+    state: [f64; 6],
+    flags: u32,
+    _reserved: u32,
+}
+
+fn old_peer_node(settings: &balance_client::IpcSettings) -> Node<ipc::Service> {
+    NodeBuilder::new()
+        .config(&settings.to_config().unwrap())
+        .create::<ipc::Service>()
+        .unwrap()
+}
+
+#[test]
+fn another_message_version_on_the_state_service_is_a_layout_mismatch() {
+    let settings = ipc("version_mismatch");
+    let names = ServiceNames::new(ROBOT).unwrap();
+    let node = old_peer_node(&settings);
+    let q = qos::STATE;
+    let _old = node
+        .service_builder(&names.state().try_into().unwrap())
+        .publish_subscribe::<StateSampleV0>()
+        .max_publishers(q.max_publishers)
+        .max_subscribers(q.max_subscribers)
+        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+        .history_size(q.history_size)
+        .enable_safe_overflow(q.enable_safe_overflow)
+        .max_nodes(q.max_nodes)
+        .create()
+        .unwrap();
+
+    let err = match Driver::builder(ROBOT).ipc(settings).create() {
+        Ok(_) => panic!("connected to a service of another message version"),
+        Err(e) => e,
+    };
+    match &err {
+        ConnectError::LayoutMismatch {
+            robot,
+            service,
+            type_name,
+            detail,
+        } => {
+            assert_eq!(robot, ROBOT);
+            assert_eq!(service, names.state());
+            assert_eq!(*type_name, "balanced.StateSample.v1");
+            assert!(detail.contains("IncompatibleTypes"), "{detail}");
+        }
+        other => panic!("expected LayoutMismatch, got {other:?}"),
+    }
+    let msg = err.to_string();
+    assert!(msg.contains("message layout/version mismatch"), "{msg}");
+    assert!(msg.contains(names.state()), "{msg}");
+}
+
+#[test]
+fn other_qos_on_an_existing_service_is_a_qos_mismatch() {
+    let settings = ipc("qos_mismatch");
+    let names = ServiceNames::new(ROBOT).unwrap();
+    let node = old_peer_node(&settings);
+    // Right type, but fewer publishers than this version asks for.
+    let _old = node
+        .service_builder(&names.state().try_into().unwrap())
+        .publish_subscribe::<StateSample>()
+        .max_publishers(1)
+        .create()
+        .unwrap();
+
+    let err = match Driver::builder(ROBOT).ipc(settings).create() {
+        Ok(_) => panic!("connected despite different QoS"),
+        Err(e) => e,
+    };
+    assert!(matches!(&err, ConnectError::QosMismatch { .. }), "{err:?}");
+    assert!(err.to_string().contains("different QoS"), "{err}");
+}
