@@ -136,7 +136,7 @@ fn realtime_loop_balances_and_counts_every_cycle() {
     );
     assert_eq!(rejected, 0, "{report}");
     assert!(
-        cycles <= 5_000 && cycles >= 4_900,
+        (4_900..=5_000).contains(&cycles),
         "daemon cycles {cycles}\n{report}"
     );
     assert!(report.contains("deadline misses"), "{report}");

@@ -1,0 +1,348 @@
+//! `balance-plant`: the simulated robot as a process, talking to `balanced` over iceoryx2
+//! through balance-client's driver API, exactly as a hardware motor driver does.
+//!
+//! - `--mode realtime`: a state sample every control period on a CLOCK_MONOTONIC absolute
+//!   schedule, the newest valid command applied zero-order-hold (zero current after the
+//!   driver's own timeout), RK4 substeps in between.
+//! - `--mode lockstep`: publish state k, wait for the command that answers it, integrate one
+//!   period, repeat as fast as possible. Deterministic: with the same scenario and gains the
+//!   trajectory equals `balance-sim run`'s to the last bit.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use balance_client::clock::monotonic_now_ns;
+use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
+use balance_control::config::load_robot;
+use balance_control::WheelCurrents;
+use balance_plant::closed_loop::{has_fallen, StepRecord};
+use balance_plant::plant::SimulatedPlant;
+use balance_plant::scenario::Scenario;
+use balance_plant::timing::reference_time_s;
+use balance_plant::trajectory_csv::write_trajectory;
+use clap::{Parser, ValueEnum};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Mode {
+    Realtime,
+    Lockstep,
+}
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balance-plant",
+    version,
+    about = "The simulated robot, over iceoryx2"
+)]
+struct Args {
+    /// Scenario file (config/scenarios/*.toml), the same files balance-sim reads.
+    #[arg(long, value_name = "FILE")]
+    scenario: PathBuf,
+    /// realtime: paced by the clock; lockstep: as fast as the daemon answers.
+    #[arg(long, value_enum)]
+    mode: Mode,
+    /// Robot instance name; must match the daemon's robot_name.
+    #[arg(long, default_value = "sim")]
+    robot_name: String,
+    /// The nominal robot (the scenario's [plant] section scales it into the true robot).
+    #[arg(long, value_name = "FILE", default_value = "config/robot.toml")]
+    robot: PathBuf,
+    /// Trajectory CSV (balance-sim's header).
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Run for this many seconds instead of the scenario's duration.
+    #[arg(long, value_name = "SECONDS")]
+    duration: Option<f64>,
+    /// iceoryx2 file prefix; must match the daemon's [ipc] prefix.
+    #[arg(long, default_value = IpcSettings::DEFAULT_PREFIX)]
+    ipc_prefix: String,
+    /// iceoryx2 root path; must match the daemon's [ipc] root_path.
+    #[arg(long, value_name = "DIR")]
+    ipc_root: Option<PathBuf>,
+    /// Realtime: zero current when no command arrived for this long, ms.
+    #[arg(long, default_value_t = 20)]
+    command_timeout_ms: u64,
+    /// Lockstep: give up when a command takes longer than this, ms.
+    #[arg(long, default_value_t = 2000)]
+    lockstep_timeout_ms: u64,
+    /// Lockstep: how long to wait for the daemon to appear before the run, ms.
+    #[arg(long, default_value_t = 10_000)]
+    connect_timeout_ms: u64,
+}
+
+fn fail(message: impl std::fmt::Display) -> ExitCode {
+    eprintln!("balance-plant: {message}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => fail(message),
+    }
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    let nominal = load_robot(&args.robot).map_err(|e| e.to_string())?;
+    let steps = match args.duration {
+        Some(seconds) if seconds.is_finite() && seconds > 0.0 => {
+            (seconds * 1e9 / scenario.period_ns as f64).round() as u64
+        }
+        Some(seconds) => {
+            return Err(format!(
+                "--duration {seconds} is out of range; allowed > 0 seconds"
+            ))
+        }
+        None => scenario.steps(),
+    };
+    let plant = scenario
+        .plant(&nominal)
+        .map_err(|e| format!("{}: {e}", scenario.file))?;
+    let mut driver = Driver::builder(&args.robot_name)
+        .ipc(IpcSettings {
+            root_path: args.ipc_root.clone(),
+            prefix: args.ipc_prefix.clone(),
+        })
+        .command_timeout(Duration::from_millis(args.command_timeout_ms))
+        .create()
+        .map_err(|e| e.to_string())?;
+    let records = match args.mode {
+        Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps)?,
+        Mode::Realtime => realtime(&scenario, plant, &mut driver, steps)?,
+    };
+    write_trajectory(&args.out, &records).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+fn sample_of(
+    state: &[f64; 6],
+    seq: u64,
+    session_id: u64,
+    stamp_ns: u64,
+    flags: u32,
+) -> StateSample {
+    StateSample {
+        seq,
+        session_id,
+        stamp_ns,
+        x_m: state[0],
+        x_dot_m_s: state[1],
+        pitch_rad: state[2],
+        pitch_rate_rad_s: state[3],
+        yaw_rad: state[4],
+        yaw_rate_rad_s: state[5],
+        flags,
+        _reserved: 0,
+    }
+}
+
+fn record_of(
+    scenario: &Scenario,
+    step: u64,
+    truth: [f64; 6],
+    currents: WheelCurrents,
+) -> StepRecord {
+    let t = reference_time_s(step, scenario.period_ns);
+    let reference = scenario.reference.at(t);
+    StepRecord {
+        t,
+        state: truth,
+        currents,
+        x_d: reference.x_d,
+        psi_d: reference.psi_d,
+        // The daemon's surfaces are in its own record (`balanced --record`), not here.
+        sliding_s: f64::NAN,
+        sliding_s3: f64::NAN,
+    }
+}
+
+/// A session id for the run that differs from the probe session's.
+fn next_session(id: u64) -> u64 {
+    match id.wrapping_add(1) {
+        0 => 1,
+        other => other,
+    }
+}
+
+fn lockstep(
+    args: &Args,
+    scenario: &Scenario,
+    mut plant: SimulatedPlant,
+    driver: &mut Driver,
+    steps: u64,
+) -> Result<Vec<StepRecord>, String> {
+    // The first samples are lost while the daemon's subscriber connects, so probe in a
+    // session of its own until a command answers; the run then starts a fresh session at
+    // simulated time 0, which the daemon treats as a new plant (re-armed, controller reset).
+    let probe_session = driver.session_id();
+    let connect_deadline = Instant::now() + Duration::from_millis(args.connect_timeout_ms);
+    let initial = plant.true_state();
+    let mut probe_seq = 0;
+    loop {
+        probe_seq += 1;
+        let probe = sample_of(
+            &initial,
+            probe_seq,
+            probe_session,
+            probe_seq,
+            StateSample::FLAG_SIMULATED_CLOCK,
+        );
+        driver
+            .publish_state_sample(probe)
+            .map_err(|e| e.to_string())?;
+        let answered = driver
+            .wait_command_answering(probe_seq, Duration::from_millis(20))
+            .map_err(|e| e.to_string())?;
+        if answered.is_some() {
+            break;
+        }
+        if Instant::now() > connect_deadline {
+            return Err(format!(
+                "no daemon answered for robot {:?} within {} ms; is balanced running with the same robot_name and ipc prefix?",
+                args.robot_name, args.connect_timeout_ms
+            ));
+        }
+    }
+    let session = next_session(probe_session);
+    let timeout = Duration::from_millis(args.lockstep_timeout_ms);
+    let mut records = Vec::with_capacity(steps as usize);
+    let started = Instant::now();
+    for k in 0..steps {
+        let truth = plant.true_state();
+        let measured = plant.measure();
+        let seq = k + 1;
+        let stamp = k * scenario.period_ns;
+        driver
+            .publish_state_sample(sample_of(
+                &measured,
+                seq,
+                session,
+                stamp,
+                StateSample::FLAG_SIMULATED_CLOCK,
+            ))
+            .map_err(|e| e.to_string())?;
+        let command = driver
+            .wait_command_answering(seq, timeout)
+            .map_err(|e| e.to_string())?
+            .ok_or_else(|| {
+                format!(
+                    "step {k}: no command answered within {} ms",
+                    args.lockstep_timeout_ms
+                )
+            })?;
+        let currents = if command.is_finite() {
+            WheelCurrents {
+                left_a: command.i_left_a,
+                right_a: command.i_right_a,
+            }
+        } else {
+            WheelCurrents::ZERO
+        };
+        records.push(record_of(scenario, k, truth, currents));
+        if has_fallen(&truth) {
+            break;
+        }
+        plant.apply(currents);
+        plant.advance_period();
+    }
+    let elapsed = started.elapsed().as_secs_f64();
+    println!(
+        "balance-plant lockstep: {} cycles in {elapsed:.3} s ({:.0} cycles/s)",
+        records.len(),
+        records.len() as f64 / elapsed.max(1e-9)
+    );
+    Ok(records)
+}
+
+fn sleep_until(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: a valid timespec; TIMER_ABSTIME allows a null remainder. EINTR ends the sleep
+    // early, which only makes this period's sample early by the interruption.
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            std::ptr::null_mut(),
+        );
+    }
+}
+
+fn percentile(sorted: &[u64], q: f64) -> u64 {
+    if sorted.is_empty() {
+        return 0;
+    }
+    let index = ((sorted.len() - 1) as f64 * q).round() as usize;
+    sorted[index]
+}
+
+fn realtime(
+    scenario: &Scenario,
+    mut plant: SimulatedPlant,
+    driver: &mut Driver,
+    steps: u64,
+) -> Result<Vec<StepRecord>, String> {
+    let period = scenario.period_ns;
+    let mut records = Vec::with_capacity(steps as usize);
+    let mut latencies_ns = Vec::with_capacity(steps as usize);
+    let (mut fresh, mut substituted) = (0u64, 0u64);
+    let mut next = monotonic_now_ns() + period;
+    for k in 0..steps {
+        sleep_until(next);
+        next += period;
+        let truth = plant.true_state();
+        let measured = plant.measure();
+        let reading = balance_client::StateReading {
+            x_m: measured[0],
+            x_dot_m_s: measured[1],
+            pitch_rad: measured[2],
+            pitch_rate_rad_s: measured[3],
+            yaw_rad: measured[4],
+            yaw_rate_rad_s: measured[5],
+        };
+        let sent = driver.publish_state(&reading).map_err(|e| e.to_string())?;
+        // Wait for the answer to this sample for up to half a period, then apply whatever is
+        // newest and valid: the driver's watchdog substitutes zero current when it is stale.
+        if let Ok(Some(_)) =
+            driver.wait_command_answering(sent.seq, Duration::from_nanos(period / 2))
+        {
+            latencies_ns.push(monotonic_now_ns().saturating_sub(sent.stamp_ns));
+        }
+        let view = driver.latest_command();
+        if view.source == CommandSource::Fresh {
+            fresh += 1;
+        } else {
+            substituted += 1;
+        }
+        let (left_a, right_a) = view.currents_a();
+        let currents = WheelCurrents { left_a, right_a };
+        records.push(record_of(scenario, k, truth, currents));
+        if has_fallen(&truth) {
+            break;
+        }
+        plant.apply(currents);
+        plant.advance_period();
+    }
+    latencies_ns.sort_unstable();
+    let us = |ns: u64| ns as f64 / 1e3;
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(
+        out,
+        "balance-plant realtime: {} cycles, {fresh} with a fresh command, {substituted} on the \
+         watchdog's zero current; state published -> command arrived: p50 {:.1} us, p99 {:.1} us, \
+         max {:.1} us ({} answered within half a period)",
+        records.len(),
+        us(percentile(&latencies_ns, 0.5)),
+        us(percentile(&latencies_ns, 0.99)),
+        us(latencies_ns.last().copied().unwrap_or(0)),
+        latencies_ns.len()
+    );
+    Ok(records)
+}
