@@ -104,10 +104,8 @@ impl ControlPorts {
     /// [`ControlPorts::newest_state`]), and `false` does not exclude one (the driver may
     /// publish without a listener connected yet); always follow with `newest_state`.
     pub fn wait_state_event(&self, timeout: Duration) -> Result<bool, MessageWaitError> {
-        let woken = self
-            .state_listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(MessageWaitError::Wait)?;
+        let woken =
+            ipc::wait_at_most(&self.state_listener, timeout).map_err(MessageWaitError::Wait)?;
         let extra = self
             .state_listener
             .try_wait(|_| {})

@@ -310,8 +310,7 @@ impl Driver {
             }
             // A wake-up may be left over from a command already drained; the loop then
             // finds nothing new and sleeps again for the remaining time.
-            self.command_listener
-                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+            ipc::wait_at_most(&self.command_listener, Duration::from_nanos(deadline - now))
                 .map_err(MessageWaitError::Wait)?;
         }
     }

@@ -5,6 +5,7 @@
 use core::fmt;
 use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::notifier::NotifierNotifyError;
+use iceoryx2::port::update_connections::ConnectionFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 
 pub use crate::ipc::IpcSettingsError;
@@ -181,6 +182,8 @@ pub enum MessagePublishError {
     /// The message was delivered but waking the receiver failed; a receiver that polls
     /// still sees it.
     Notify(NotifierNotifyError),
+    /// Connecting to a newly arrived subscriber failed.
+    Connection(ConnectionFailure),
 }
 
 impl fmt::Display for MessagePublishError {
@@ -190,6 +193,9 @@ impl fmt::Display for MessagePublishError {
             MessagePublishError::Send(e) => write!(f, "cannot send the sample: {e}"),
             MessagePublishError::Notify(e) => {
                 write!(f, "sample sent but the event notification failed: {e}")
+            }
+            MessagePublishError::Connection(e) => {
+                write!(f, "cannot connect to a new subscriber: {e}")
             }
         }
     }

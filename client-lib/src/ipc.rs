@@ -437,6 +437,23 @@ pub(crate) fn publish<T: WireMessage>(
     Ok(())
 }
 
+/// Sleeps on `listener` for at most `timeout`; returns the number of notifications.
+///
+/// iceoryx2 0.10 implements `timed_wait` with `SO_RCVTIMEO`, truncating the timeout to whole
+/// microseconds, and a zero `SO_RCVTIMEO` means "no timeout": `timed_wait` with less than
+/// 1 µs blocks forever. Such timeouts become a non-blocking `try_wait` here.
+#[inline]
+pub(crate) fn wait_at_most(
+    listener: &IpcListener,
+    timeout: core::time::Duration,
+) -> Result<u64, iceoryx2::port::listener::ListenerWaitError> {
+    if timeout < core::time::Duration::from_micros(1) {
+        listener.try_wait(|_| {})
+    } else {
+        listener.timed_wait(|_| {}, timeout)
+    }
+}
+
 /// Receive everything queued and keep the newest; the samples are returned to the
 /// publisher as soon as they are copied out.
 #[inline]

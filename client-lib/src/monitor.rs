@@ -57,8 +57,9 @@ impl MonitorBuilder {
 /// An operator's connection to a daemon: telemetry in, setpoints and requests out.
 ///
 /// Setpoints have no history: one sent while no daemon runs is lost, by design (a daemon
-/// started later must not act on an old "arm"). One sent just before this process exits
-/// is still delivered to a daemon that was connected.
+/// started later must not act on an old "arm"). A setpoint lives in this monitor's shared
+/// memory until the daemon takes it, and iceoryx2 discards it if the monitor is dropped
+/// first, so a CLI must call [`Monitor::wait_setpoint_taken`] before it exits.
 ///
 /// Not `Send`: build it on the thread that uses it.
 pub struct Monitor {
@@ -87,7 +88,8 @@ impl Monitor {
 
     /// The newest telemetry seen so far (kept across calls), or `None` if none arrived.
     /// A monitor started after the daemon gets the last published message through the
-    /// service's history of 1, possibly only on a second call while the connection forms.
+    /// service's history of 1 as soon as the daemon's publisher notices it (see
+    /// [`TelemetryPublisher::update_connections`](crate::TelemetryPublisher::update_connections)).
     pub fn latest_telemetry(&mut self) -> Result<Option<Telemetry>, MessageReceiveError> {
         if let Some(t) = ipc::receive_newest(&self.telemetry_subscriber)? {
             self.latest = Some(t);
@@ -111,9 +113,11 @@ impl Monitor {
             if now >= deadline {
                 return Ok(None);
             }
-            self.telemetry_listener
-                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
-                .map_err(MessageWaitError::Wait)?;
+            ipc::wait_at_most(
+                &self.telemetry_listener,
+                Duration::from_nanos(deadline - now),
+            )
+            .map_err(MessageWaitError::Wait)?;
         }
     }
 
@@ -133,6 +137,29 @@ impl Monitor {
             .map_err(MessagePublishError::Send)?;
         self.last_seq = seq;
         Ok(seq)
+    }
+
+    /// Waits up to `timeout` until telemetry reports that the daemon has taken setpoint
+    /// `seq` from its queue ([`Telemetry::last_setpoint_seq`]). `Ok(false)` on timeout: no
+    /// daemon runs, or it is not publishing telemetry.
+    pub fn wait_setpoint_taken(
+        &mut self,
+        seq: u64,
+        timeout: Duration,
+    ) -> Result<bool, MessageWaitError> {
+        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
+        loop {
+            if let Some(t) = self.latest_telemetry()? {
+                if t.last_setpoint_seq >= seq {
+                    return Ok(true);
+                }
+            }
+            let now = monotonic_now_ns();
+            if now >= deadline {
+                return Ok(false);
+            }
+            self.wait_telemetry(Duration::from_nanos(deadline - now))?;
+        }
     }
 
     /// Sends a mode request (see [`Setpoint::request`]: the daemon ignores the trajectories

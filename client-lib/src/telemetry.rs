@@ -72,4 +72,17 @@ impl TelemetryPublisher {
     pub fn publish(&self, telemetry: &Telemetry) -> Result<(), MessagePublishError> {
         ipc::publish(&self.publisher, &self.notifier, telemetry)
     }
+
+    /// Connects monitors that arrived since the last call and hands them the last message.
+    ///
+    /// iceoryx2 delivers a service's history from the publisher's side, when the publisher
+    /// notices the new subscriber, which it otherwise does only in the next `publish`. Call
+    /// this on every stats-thread tick so `balancectl status` answers at once even when
+    /// telemetry is published rarely. Cheap when nothing changed.
+    pub fn update_connections(&self) -> Result<(), MessagePublishError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher
+            .update_connections()
+            .map_err(MessagePublishError::Connection)
+    }
 }

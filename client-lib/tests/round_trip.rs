@@ -107,6 +107,7 @@ fn seq_increases_and_only_the_newest_state_is_returned() {
 
 #[test]
 fn state_event_wakes_the_daemon() {
+    // Also covers the zero-timeout wait: iceoryx2's `timed_wait(0)` would block forever.
     let settings = ipc("state_event");
     let ports = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
@@ -176,9 +177,13 @@ fn lockstep_loop_against_a_daemon_thread() {
 }
 
 #[test]
-fn setpoints_and_requests_arrive_in_order_even_after_the_sender_exits() {
+fn setpoints_and_requests_arrive_in_order_and_are_acknowledged_by_telemetry() {
     let settings = ipc("setpoints");
     let ports = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let telemetry = TelemetryPublisher::builder(ROBOT)
         .ipc(settings.clone())
         .create()
         .unwrap();
@@ -193,23 +198,40 @@ fn setpoints_and_requests_arrive_in_order_even_after_the_sender_exits() {
     let s2 = monitor.send_request(Request::Arm).unwrap();
     let s3 = monitor.send_request(Request::ResetFault).unwrap();
     assert!(s1 < s2 && s2 < s3);
-    drop(monitor); // like `balancectl arm` exiting right after sending
 
+    // The daemon's side: take everything, one per call, none skipped.
     let mut got = Vec::new();
-    until(PATIENCE, || {
-        while let Some(s) = ports.try_setpoint().unwrap() {
-            got.push(s);
-        }
-        (got.len() >= 3).then_some(())
-    })
-    .expect("setpoints never arrived");
-    assert_eq!(got.len(), 3);
+    while let Some(s) = ports.try_setpoint().unwrap() {
+        got.push(s);
+    }
+    assert_eq!(got.len(), 3, "{got:?}");
     assert_eq!(got[0].seq, s1);
     assert_eq!(got[0].x_trajectory, target.x_trajectory);
+    assert_eq!(got[0].psi_trajectory, target.psi_trajectory);
+    assert_eq!(got[0].theta_d_rad, 0.01);
     assert_eq!(got[0].decode_request(), Ok(Request::None));
     assert_eq!(got[1].decode_request(), Ok(Request::Arm));
     assert_eq!(got[2].decode_request(), Ok(Request::ResetFault));
     assert_eq!(got[2].seq, s3);
+
+    // Not yet acknowledged: the sender must not exit yet.
+    assert!(!monitor
+        .wait_setpoint_taken(s3, Duration::from_millis(5))
+        .unwrap());
+    // The daemon reports the newest seq it took; the sender may now exit.
+    let ack = Telemetry {
+        seq: 1,
+        last_setpoint_seq: got[2].seq,
+        ..Telemetry::zeroed()
+    };
+    let taken = until(PATIENCE, || {
+        telemetry.publish(&ack).unwrap();
+        monitor
+            .wait_setpoint_taken(s3, Duration::from_millis(1))
+            .unwrap()
+            .then_some(())
+    });
+    assert!(taken.is_some(), "acknowledgement never seen");
 }
 
 #[test]
@@ -229,8 +251,12 @@ fn a_late_monitor_sees_the_last_telemetry_and_then_waits_for_new() {
 
     // Created after the publish: history 1 delivers the last message.
     let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
-    let seen = until(PATIENCE, || monitor.latest_telemetry().unwrap())
-        .expect("late monitor never saw the history sample");
+    // History is handed over by the publisher once it notices the new subscriber.
+    let seen = until(PATIENCE, || {
+        publisher.update_connections().unwrap();
+        monitor.latest_telemetry().unwrap()
+    })
+    .expect("late monitor never saw the history sample");
     assert_eq!(seen, first);
     assert_eq!(
         monitor.latest_telemetry().unwrap(),

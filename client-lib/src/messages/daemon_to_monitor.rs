@@ -16,6 +16,11 @@ pub struct Telemetry {
     pub uptime_ns: u64,
     /// Hash of the validated configuration, so a monitor can tell which config is running.
     pub config_hash: u64,
+    /// `seq` of the newest [`Setpoint`](super::Setpoint) (or request) the daemon has taken
+    /// from its queue, acted on or not; 0 before the first. A sender waits for this to reach
+    /// its `seq` before exiting, because iceoryx2 discards samples of a publisher that is
+    /// gone before the subscriber received them.
+    pub last_setpoint_seq: u64,
     /// Control cycles run.
     pub cycles: u64,
     /// Samples answered with a command.
@@ -121,6 +126,7 @@ impl Telemetry {
             seq: 0,
             uptime_ns: 0,
             config_hash: 0,
+            last_setpoint_seq: 0,
             cycles: 0,
             answered: 0,
             rejected: 0,
@@ -319,7 +325,7 @@ mod tests {
 
     #[test]
     fn layout_has_no_implicit_padding() {
-        let u64s = 3 + 3 + RejectReason::COUNT + 5 + Telemetry::STAGES * Telemetry::PERCENTILES;
+        let u64s = 4 + 3 + RejectReason::COUNT + 5 + Telemetry::STAGES * Telemetry::PERCENTILES;
         let f64s = 2 + 3 * 3 + 1;
         assert_eq!(
             core::mem::size_of::<Telemetry>(),
