@@ -3,7 +3,9 @@
 use core::time::Duration;
 
 use crate::error::{ConnectError, MessagePublishError, MessageReceiveError, MessageWaitError};
-use crate::ipc::{self, qos, Connector, IpcListener, IpcNode, IpcNotifier, IpcSettings, Pub, Sub};
+use crate::ipc::{
+    self, qos, Connector, IpcNode, IpcNotifier, IpcSettings, PreciseListener, Pub, Sub,
+};
 use crate::messages::{CurrentCommand, Setpoint, StateSample};
 use crate::names::ServiceNames;
 
@@ -76,7 +78,7 @@ pub struct ControlPorts {
     command_publisher: Pub<CurrentCommand>,
     command_notifier: IpcNotifier,
     state_subscriber: Sub<StateSample>,
-    state_listener: IpcListener,
+    state_listener: PreciseListener,
     setpoint_subscriber: Sub<Setpoint>,
     _node: IpcNode,
     names: ServiceNames,
@@ -96,21 +98,24 @@ impl ControlPorts {
         &self.names
     }
 
-    /// Sleeps until the driver signals a new state sample or `timeout` passes. `Ok(true)`
-    /// if woken by a notification. Afterwards drains any further pending notifications with
-    /// `try_wait`, so the next call does not return at once for a sample already read.
+    /// Sleeps until the driver signals a new state sample or `timeout` passes (microsecond
+    /// precision, see below). `Ok(true)` if woken by a notification. Every pending
+    /// notification is consumed with `try_wait` afterwards, so the next call does not
+    /// return at once for a sample already read.
     ///
     /// A `true` does not guarantee a sample (it may have been read already by
     /// [`ControlPorts::newest_state`]), and `false` does not exclude one (the driver may
     /// publish without a listener connected yet); always follow with `newest_state`.
+    ///
+    /// The sleep is a `select` on the listener's descriptor, not iceoryx2's
+    /// `Listener::timed_wait`: the latter rounds timeouts up to kernel jiffies (8 ms for a
+    /// 50 µs timeout at HZ=250), so a late sample would be noticed periods too late.
     pub fn wait_state_event(&self, timeout: Duration) -> Result<bool, MessageWaitError> {
-        let woken =
-            ipc::wait_at_most(&self.state_listener, timeout).map_err(MessageWaitError::Wait)?;
-        let extra = self
+        let woken = self
             .state_listener
-            .try_wait(|_| {})
+            .wait_at_most(timeout)
             .map_err(MessageWaitError::Wait)?;
-        Ok(woken + extra > 0)
+        Ok(woken > 0)
     }
 
     /// The newest state sample received since the last call, or `None`. Older queued

@@ -4,7 +4,9 @@ use core::time::Duration;
 
 use crate::clock::{duration_ns, monotonic_now_ns};
 use crate::error::{ConnectError, MessageReceiveError, MessageWaitError, StatePublishError};
-use crate::ipc::{self, qos, Connector, IpcListener, IpcNode, IpcNotifier, IpcSettings, Pub, Sub};
+use crate::ipc::{
+    self, qos, Connector, IpcNode, IpcNotifier, IpcSettings, PreciseListener, Pub, Sub,
+};
 use crate::messages::{CurrentCommand, FaultCode, Mode, StateSample};
 use crate::names::ServiceNames;
 
@@ -158,7 +160,7 @@ pub struct Driver {
     state_publisher: Pub<StateSample>,
     state_notifier: IpcNotifier,
     command_subscriber: Sub<CurrentCommand>,
-    command_listener: IpcListener,
+    command_listener: PreciseListener,
     _node: IpcNode,
     names: ServiceNames,
     session_id: u64,
@@ -270,8 +272,9 @@ impl Driver {
     /// Waits up to `timeout` for a new command and returns the newest one, unjudged (it may
     /// be non-finite: apply [`Driver::latest_command`], not this). `Ok(None)` on timeout.
     ///
-    /// Sleeps on the command event (`Listener::timed_wait`), not a WaitSet, because the
-    /// WaitSet allocates on every wake-up.
+    /// Sleeps on the command event with `select` on the listener's descriptor: not a
+    /// WaitSet (it allocates on every wake-up) and not `Listener::timed_wait` (it rounds
+    /// the timeout up to kernel jiffies, milliseconds).
     pub fn wait_command(
         &mut self,
         timeout: Duration,
@@ -310,7 +313,8 @@ impl Driver {
             }
             // A wake-up may be left over from a command already drained; the loop then
             // finds nothing new and sleeps again for the remaining time.
-            ipc::wait_at_most(&self.command_listener, Duration::from_nanos(deadline - now))
+            self.command_listener
+                .wait_at_most(Duration::from_nanos(deadline - now))
                 .map_err(MessageWaitError::Wait)?;
         }
     }

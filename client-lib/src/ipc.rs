@@ -7,7 +7,7 @@ use std::os::unix::ffi::OsStrExt;
 use std::path::PathBuf;
 
 use iceoryx2::node::{Node, NodeBuilder};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
@@ -17,6 +17,9 @@ use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
 use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2_bb_posix::file_descriptor_set::{
+    FileDescriptorSet, FileDescriptorSetWaitError, FileEvent,
+};
 
 use crate::error::ConnectError;
 use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry};
@@ -405,11 +408,12 @@ impl Connector {
         factory: &EventFactory,
         service: &str,
         port: &'static str,
-    ) -> Result<IpcListener, ConnectError> {
-        factory
+    ) -> Result<PreciseListener, ConnectError> {
+        let listener = factory
             .listener_builder()
             .create()
-            .map_err(|e| self.port_error(service, port, e.to_string()))
+            .map_err(|e| self.port_error(service, port, e.to_string()))?;
+        PreciseListener::new(listener).map_err(|e| self.port_error(service, port, e))
     }
 
     fn port_error(&self, service: &str, port: &'static str, detail: String) -> ConnectError {
@@ -437,20 +441,47 @@ pub(crate) fn publish<T: WireMessage>(
     Ok(())
 }
 
-/// Sleeps on `listener` for at most `timeout`; returns the number of notifications.
+/// An event listener whose timed wait honours short timeouts.
 ///
-/// iceoryx2 0.10 implements `timed_wait` with `SO_RCVTIMEO`, truncating the timeout to whole
-/// microseconds, and a zero `SO_RCVTIMEO` means "no timeout": `timed_wait` with less than
-/// 1 µs blocks forever. Such timeouts become a non-blocking `try_wait` here.
-#[inline]
-pub(crate) fn wait_at_most(
-    listener: &IpcListener,
-    timeout: core::time::Duration,
-) -> Result<u64, iceoryx2::port::listener::ListenerWaitError> {
-    if timeout < core::time::Duration::from_micros(1) {
-        listener.try_wait(|_| {})
-    } else {
-        listener.timed_wait(|_| {}, timeout)
+/// `Listener::timed_wait` in iceoryx2 0.10 sets `SO_RCVTIMEO` on a Unix datagram socket.
+/// The kernel rounds that timeout up to whole jiffies (a 50 µs timeout sleeps 8 ms at
+/// HZ=250), and a timeout under 1 µs truncates to 0, which means "no timeout" and blocks
+/// forever. A control loop that waits one period for a sample would oversleep by several
+/// periods whenever the sample is late. So the wait is done with `select` on the listener's
+/// file descriptor (hrtimer precision), and the notifications are then consumed with the
+/// non-blocking `try_wait`. Neither allocates.
+pub(crate) struct PreciseListener {
+    // The set refers to the listener's descriptor by number only; declared first so it is
+    // dropped before the listener closes that descriptor.
+    fd_set: FileDescriptorSet,
+    listener: IpcListener,
+}
+
+impl PreciseListener {
+    pub(crate) fn new(listener: IpcListener) -> Result<Self, String> {
+        let fd_set = FileDescriptorSet::new();
+        let guard = fd_set.add(&listener).map_err(|e| format!("{e:?}"))?;
+        // The guard would deregister the descriptor when dropped and borrows the listener.
+        // Forgetting it keeps the descriptor registered; that is sound because the set only
+        // stores the number and lives exactly as long as the listener beside it.
+        core::mem::forget(guard);
+        Ok(Self { fd_set, listener })
+    }
+
+    /// Sleeps until notified or `timeout` passes, then consumes every pending notification.
+    /// Returns the number of notifications consumed (0 on timeout).
+    #[inline]
+    pub(crate) fn wait_at_most(
+        &self,
+        timeout: core::time::Duration,
+    ) -> Result<u64, ListenerWaitError> {
+        if let Err(e) = self.fd_set.timed_wait(timeout, FileEvent::Read, |_| {}) {
+            return Err(match e {
+                FileDescriptorSetWaitError::Interrupt => ListenerWaitError::InterruptSignal,
+                _ => ListenerWaitError::InternalFailure,
+            });
+        }
+        self.listener.try_wait(|_| {})
     }
 }
 

@@ -4,7 +4,7 @@ use core::time::Duration;
 
 use crate::clock::{duration_ns, monotonic_now_ns};
 use crate::error::{ConnectError, MessagePublishError, MessageReceiveError, MessageWaitError};
-use crate::ipc::{self, qos, Connector, IpcListener, IpcNode, IpcSettings, Pub, Sub};
+use crate::ipc::{self, qos, Connector, IpcNode, IpcSettings, PreciseListener, Pub, Sub};
 use crate::messages::{Request, Setpoint, Telemetry};
 use crate::names::ServiceNames;
 
@@ -64,7 +64,7 @@ impl MonitorBuilder {
 /// Not `Send`: build it on the thread that uses it.
 pub struct Monitor {
     telemetry_subscriber: Sub<Telemetry>,
-    telemetry_listener: IpcListener,
+    telemetry_listener: PreciseListener,
     setpoint_publisher: Pub<Setpoint>,
     _node: IpcNode,
     names: ServiceNames,
@@ -113,11 +113,9 @@ impl Monitor {
             if now >= deadline {
                 return Ok(None);
             }
-            ipc::wait_at_most(
-                &self.telemetry_listener,
-                Duration::from_nanos(deadline - now),
-            )
-            .map_err(MessageWaitError::Wait)?;
+            self.telemetry_listener
+                .wait_at_most(Duration::from_nanos(deadline - now))
+                .map_err(MessageWaitError::Wait)?;
         }
     }
 
