@@ -252,7 +252,7 @@ impl Driver {
         self.last_published = Some((sample.session_id, sample.seq));
         self.current_session = sample.session_id;
         if sample.session_id == self.session_id {
-            self.next_seq = sample.seq + 1;
+            self.next_seq = sample.seq.saturating_add(1);
         }
         Ok(())
     }

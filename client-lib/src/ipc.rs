@@ -449,7 +449,8 @@ pub(crate) fn publish<T: WireMessage>(
 /// forever. A control loop that waits one period for a sample would oversleep by several
 /// periods whenever the sample is late. So the wait is done with `select` on the listener's
 /// file descriptor (hrtimer precision), and the notifications are then consumed with the
-/// non-blocking `try_wait`. Neither allocates.
+/// non-blocking `try_wait`. Neither allocates. `select` limits descriptor numbers to
+/// `FD_SETSIZE` (1024); a process with that many open files fails at setup, not in the loop.
 pub(crate) struct PreciseListener {
     // The set refers to the listener's descriptor by number only; declared first so it is
     // dropped before the listener closes that descriptor.

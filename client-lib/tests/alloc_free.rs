@@ -63,7 +63,8 @@ const N: u64 = 500;
 
 #[test]
 fn per_cycle_paths_do_not_allocate() {
-    let settings = ipc("alloc_free");
+    let ns = ipc("alloc_free");
+    let settings = ns.settings.clone();
     let ports = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
         .create()

@@ -7,7 +7,8 @@ use common::{ipc, ROBOT};
 
 #[test]
 fn a_second_daemon_for_the_same_robot_cannot_publish_commands() {
-    let settings = ipc("second_daemon");
+    let ns = ipc("second_daemon");
+    let settings = ns.settings.clone();
     let first = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
         .create()
@@ -40,7 +41,8 @@ fn a_second_daemon_for_the_same_robot_cannot_publish_commands() {
 
 #[test]
 fn a_second_telemetry_publisher_is_refused() {
-    let settings = ipc("second_telemetry");
+    let ns = ipc("second_telemetry");
+    let settings = ns.settings.clone();
     let _first = TelemetryPublisher::builder(ROBOT)
         .ipc(settings.clone())
         .create()
@@ -63,7 +65,10 @@ fn a_second_telemetry_publisher_is_refused() {
 
 #[test]
 fn invalid_robot_names_fail_before_touching_iceoryx2() {
-    let err = match Driver::builder("no/slashes").ipc(ipc("badname")).create() {
+    let err = match Driver::builder("no/slashes")
+        .ipc(ipc("badname").settings.clone())
+        .create()
+    {
         Ok(_) => panic!("accepted a robot name with a slash"),
         Err(e) => e,
     };
@@ -73,7 +78,8 @@ fn invalid_robot_names_fail_before_touching_iceoryx2() {
 
 #[test]
 fn invalid_ipc_settings_are_reported() {
-    let mut settings = ipc("badprefix");
+    let ns = ipc("badprefix");
+    let mut settings = ns.settings.clone();
     settings.prefix = "bad/prefix".into();
     let err = match ControlPorts::builder(ROBOT).ipc(settings).create() {
         Ok(_) => panic!("accepted a prefix with a slash"),

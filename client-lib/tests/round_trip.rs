@@ -38,7 +38,8 @@ fn answer(seq: u64, s: &balance_client::StateSample) -> CurrentCommand {
 
 #[test]
 fn state_reaches_the_daemon_and_the_answer_reaches_the_driver() {
-    let settings = ipc("round_trip");
+    let ns = ipc("round_trip");
+    let settings = ns.settings.clone();
     let ports = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
         .create()
@@ -83,7 +84,8 @@ fn state_reaches_the_daemon_and_the_answer_reaches_the_driver() {
 
 #[test]
 fn seq_increases_and_only_the_newest_state_is_returned() {
-    let settings = ipc("newest_state");
+    let ns = ipc("newest_state");
+    let settings = ns.settings.clone();
     let ports = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
         .create()
@@ -108,7 +110,8 @@ fn seq_increases_and_only_the_newest_state_is_returned() {
 #[test]
 fn state_event_wakes_the_daemon() {
     // Also covers the zero-timeout wait: iceoryx2's `timed_wait(0)` would block forever.
-    let settings = ipc("state_event");
+    let ns = ipc("state_event");
+    let settings = ns.settings.clone();
     let ports = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
         .create()
@@ -134,7 +137,8 @@ fn state_event_wakes_the_daemon() {
 /// builds its own), answering every sample; the driver runs a lockstep loop.
 #[test]
 fn lockstep_loop_against_a_daemon_thread() {
-    let settings = ipc("lockstep");
+    let ns = ipc("lockstep");
+    let settings = ns.settings.clone();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
     let daemon_settings = settings.clone();
@@ -178,7 +182,8 @@ fn lockstep_loop_against_a_daemon_thread() {
 
 #[test]
 fn setpoints_and_requests_arrive_in_order_and_are_acknowledged_by_telemetry() {
-    let settings = ipc("setpoints");
+    let ns = ipc("setpoints");
+    let settings = ns.settings.clone();
     let ports = ControlPorts::builder(ROBOT)
         .ipc(settings.clone())
         .create()
@@ -236,7 +241,8 @@ fn setpoints_and_requests_arrive_in_order_and_are_acknowledged_by_telemetry() {
 
 #[test]
 fn a_late_monitor_sees_the_last_telemetry_and_then_waits_for_new() {
-    let settings = ipc("telemetry");
+    let ns = ipc("telemetry");
+    let settings = ns.settings.clone();
     let publisher = TelemetryPublisher::builder(ROBOT)
         .ipc(settings.clone())
         .create()

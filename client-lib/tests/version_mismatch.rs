@@ -28,7 +28,8 @@ fn old_peer_node(settings: &balance_client::IpcSettings) -> Node<ipc::Service> {
 
 #[test]
 fn another_message_version_on_the_state_service_is_a_layout_mismatch() {
-    let settings = ipc("version_mismatch");
+    let ns = ipc("version_mismatch");
+    let settings = ns.settings.clone();
     let names = ServiceNames::new(ROBOT).unwrap();
     let node = old_peer_node(&settings);
     let q = qos::STATE;
@@ -69,7 +70,8 @@ fn another_message_version_on_the_state_service_is_a_layout_mismatch() {
 
 #[test]
 fn other_qos_on_an_existing_service_is_a_qos_mismatch() {
-    let settings = ipc("qos_mismatch");
+    let ns = ipc("qos_mismatch");
+    let settings = ns.settings.clone();
     let names = ServiceNames::new(ROBOT).unwrap();
     let node = old_peer_node(&settings);
     // Right type, but fewer publishers than this version asks for.

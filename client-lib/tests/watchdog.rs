@@ -14,11 +14,14 @@ struct Rig {
     driver: Driver,
     sample: StateSample,
     seq: u64,
+    // Last, so it is dropped after the ports and the driver.
+    _ns: common::Namespace,
 }
 
 impl Rig {
     fn new(test: &str, timeout: Duration) -> Self {
-        let settings = ipc(test);
+        let ns = ipc(test);
+        let settings = ns.settings.clone();
         let ports = ControlPorts::builder(ROBOT)
             .ipc(settings.clone())
             .create()
@@ -38,6 +41,7 @@ impl Rig {
             driver,
             sample,
             seq: 0,
+            _ns: ns,
         }
     }
 
@@ -80,6 +84,16 @@ fn zero_current_before_any_command() {
     assert_zero(&view);
     assert_eq!(view.command.decode_mode(), Ok(Mode::Disarmed));
     assert_eq!(view.received, None);
+    // Zero and sub-microsecond timeouts return at once (iceoryx2's own timed_wait would
+    // block forever on them).
+    assert_eq!(rig.driver.wait_command(Duration::ZERO).unwrap(), None);
+    assert_eq!(
+        rig.driver.wait_command(Duration::from_nanos(500)).unwrap(),
+        None
+    );
+    rig.ports
+        .wait_state_event(Duration::from_nanos(500))
+        .unwrap();
 }
 
 #[test]

@@ -17,7 +17,9 @@ pub struct CurrentCommand {
     /// `seq` of the state sample this command answers; 0 when it answers none (e.g. the
     /// zero command sent while disarmed before any sample arrived).
     pub answers_seq: u64,
-    /// `session_id` of the state sample this command answers; 0 when it answers none.
+    /// `session_id` of the state sample this command answers; 0 when it answers none. A
+    /// [`Driver`](crate::Driver) applies zero current for a command that answers another
+    /// session (computed from a previous driver run's state).
     pub answers_session_id: u64,
     /// `stamp_ns` of the state sample this command answers.
     pub answers_stamp_ns: u64,

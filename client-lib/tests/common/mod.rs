@@ -8,8 +8,49 @@ use std::time::{Duration, Instant};
 
 pub const ROBOT: &str = "testbot";
 
-pub fn ipc(test_name: &str) -> IpcSettings {
-    IpcSettings::with_prefix(format!("baltest_{}_{}_", std::process::id(), test_name))
+/// A test's private iceoryx2 namespace. Dropping it removes the files iceoryx2 leaves
+/// behind even after a clean shutdown (the per-prefix `…global_mgmt` segment in /dev/shm),
+/// so repeated test runs do not accumulate them. Bind it first in a test so it is dropped
+/// after every node.
+pub struct Namespace {
+    pub settings: IpcSettings,
+}
+
+impl Drop for Namespace {
+    fn drop(&mut self) {
+        // BALTEST_KEEP=1 keeps the files for inspection.
+        if std::env::var_os("BALTEST_KEEP").is_some() {
+            return;
+        }
+        let prefix = self.settings.prefix.as_str();
+        let dirs = [
+            "/dev/shm",
+            "/tmp/iceoryx2",
+            "/tmp/iceoryx2/nodes",
+            "/tmp/iceoryx2/services",
+        ];
+        for dir in dirs {
+            let Ok(entries) = std::fs::read_dir(dir) else {
+                continue;
+            };
+            for entry in entries.flatten() {
+                if entry.file_name().to_string_lossy().starts_with(prefix) {
+                    let path = entry.path();
+                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
+                }
+            }
+        }
+    }
+}
+
+pub fn ipc(test_name: &str) -> Namespace {
+    Namespace {
+        settings: IpcSettings::with_prefix(format!(
+            "baltest_{}_{}_",
+            std::process::id(),
+            test_name
+        )),
+    }
 }
 
 /// Retries `f` until it returns `Some` or `limit` passes. Connections form lazily in
