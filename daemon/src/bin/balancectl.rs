@@ -1,1 +1,830 @@
-fn main() {}
+//! `balancectl`: the operator's command line for a running `balanced` daemon. It reads
+//! telemetry (`status`, `watch`) and sends setpoints and mode requests (`setpoint`, `arm`,
+//! `disarm`, `reset`) through the monitor side of `balance-client`, and nothing else: it
+//! never touches the daemon's configuration or the motor-driver services.
+//!
+//! Exit codes: 0 on success, 2 for usage and parse errors (bad flags, a malformed trajectory,
+//! an invalid robot name or IPC setting), 1 when the daemon cannot be reached or the
+//! transport fails. Every error is one line on stderr, and nothing here panics on a closed
+//! stdout or stderr: output is written with `let _ = writeln!(..)`.
+
+use std::fmt::Write as _;
+use std::io::{self, IsTerminal as _, Write as _};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use balance_client::{
+    ConnectError, FaultCode, IpcSettings, Monitor, RejectReason, Request, Setpoint, Telemetry,
+    Trajectory, TrajectoryWire, UnknownCodeError,
+};
+use clap::{Parser, Subcommand};
+use serde_json::{json, Map, Value};
+
+/// The trajectory forms `--x` and `--psi` accept, quoted in every parse error.
+const TRAJECTORY_FORMS: &str = "hold:V | step:INITIAL:FINAL:AT_S | ramp:INITIAL:RATE:START_S | \
+                                sine:OFFSET:AMP:FREQ_HZ:PHASE";
+
+/// Longest single wait while polling for the first telemetry. iceoryx2 hands a late
+/// subscriber the history sample when the daemon's publisher notices it, which raises no
+/// event (and the event of a regular send can fire before our listener is connected); short
+/// slices bound how long such a sample sits unseen, where one long wait would only find it
+/// at the deadline.
+const POLL_SLICE: Duration = Duration::from_millis(20);
+
+/// Longest sleep between checks of the Ctrl-C flag in `watch`, so it stops promptly even
+/// with a long refresh interval.
+const STOP_CHECK: Duration = Duration::from_millis(50);
+
+/// The real-time setup bits of `Telemetry::rt_status`, with the word each one prints as.
+const RT_BITS: [(u32, &str); 5] = [
+    (Telemetry::MLOCK_OK, "mlockall"),
+    (Telemetry::AFFINITY_OK, "cpu_affinity"),
+    (Telemetry::SCHED_FIFO_OK, "sched_fifo"),
+    (Telemetry::DMA_LATENCY_OK, "cpu_dma_latency"),
+    (Telemetry::STACK_PREFAULTED, "stack_prefaulted"),
+];
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balancectl",
+    version,
+    about = "Inspect and command a running balanced daemon",
+    arg_required_else_help = true
+)]
+struct Cli {
+    /// Robot whose daemon to talk to (the daemon's `robot_name`).
+    #[arg(long, global = true, value_name = "NAME", default_value = "sim")]
+    robot_name: String,
+    /// iceoryx2 file prefix; must match the daemon's `ipc.prefix`.
+    #[arg(long, global = true, value_name = "P", default_value = IpcSettings::DEFAULT_PREFIX)]
+    ipc_prefix: String,
+    /// iceoryx2 root directory (absolute); must match the daemon's `ipc.root_path`.
+    #[arg(long, global = true, value_name = "DIR")]
+    ipc_root: Option<PathBuf>,
+    /// How long to wait for telemetry before deciding the daemon is not reachable, ms.
+    #[arg(
+        long,
+        global = true,
+        value_name = "N",
+        default_value_t = 1000,
+        value_parser = clap::value_parser!(u64).range(1..)
+    )]
+    timeout_ms: u64,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Print one telemetry snapshot.
+    Status {
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Print a status line at every refresh until Ctrl-C.
+    Watch {
+        /// Time between refreshes, ms.
+        #[arg(
+            long,
+            value_name = "N",
+            default_value_t = 500,
+            value_parser = clap::value_parser!(u64).range(1..)
+        )]
+        interval_ms: u64,
+        /// Stop after this many lines.
+        #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+        count: Option<u64>,
+    },
+    /// Send new reference trajectories for x (m) and psi (rad) and a pitch offset.
+    Setpoint {
+        /// Wheel-axle position reference, m (rates in m/s).
+        #[arg(
+            long = "x",
+            value_name = "TRAJECTORY",
+            default_value = "hold:0",
+            value_parser = parse_trajectory
+        )]
+        x: TrajectoryWire,
+        /// Heading reference, rad (rates in rad/s).
+        #[arg(
+            long,
+            value_name = "TRAJECTORY",
+            default_value = "hold:0",
+            value_parser = parse_trajectory
+        )]
+        psi: TrajectoryWire,
+        /// Desired pitch offset from upright, rad.
+        #[arg(
+            long,
+            value_name = "RAD",
+            default_value = "0",
+            value_parser = parse_finite,
+            allow_negative_numbers = true
+        )]
+        theta_d: f64,
+    },
+    /// Ask the daemon to start balancing.
+    Arm,
+    /// Ask the daemon to stop balancing (safe stop, then disarmed).
+    Disarm,
+    /// Clear a latched fault (back to disarmed, never straight to balancing).
+    Reset,
+}
+
+/// Why a command did not succeed; each variant maps to one exit code.
+#[derive(Debug)]
+enum CommandRunError {
+    /// The command line or a setting is wrong: exit 2.
+    Usage(String),
+    /// The daemon did not answer or the transport failed: exit 1.
+    Unreachable(String),
+}
+
+impl CommandRunError {
+    fn report(self) -> ExitCode {
+        let (message, code) = match self {
+            CommandRunError::Usage(m) => (m, 2),
+            CommandRunError::Unreachable(m) => (m, 1),
+        };
+        let _ = writeln!(io::stderr(), "balancectl: {message}");
+        ExitCode::from(code)
+    }
+}
+
+impl From<ConnectError> for CommandRunError {
+    fn from(e: ConnectError) -> Self {
+        match e {
+            ConnectError::InvalidRobotName(_) | ConnectError::InvalidIpcSettings(_) => {
+                CommandRunError::Usage(e.to_string())
+            }
+            other => CommandRunError::Unreachable(other.to_string()),
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(err) => return clap_failure(err),
+    };
+    match run(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => err.report(),
+    }
+}
+
+/// Help and version go to stdout with exit 0, and a bare `balancectl` prints the help, as
+/// clap does. Any other clap error is squeezed into our one-line format: its first line
+/// already names the flag, the value and our parser's reason.
+fn clap_failure(err: clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    if matches!(
+        err.kind(),
+        ErrorKind::DisplayHelp
+            | ErrorKind::DisplayVersion
+            | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    ) {
+        // clap swallows a broken pipe here and exits with 0 for help, 2 for the bare case.
+        err.exit();
+    }
+    let rendered = err.to_string();
+    let line = rendered
+        .lines()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("invalid command line");
+    let line = line.strip_prefix("error: ").unwrap_or(line);
+    CommandRunError::Usage(format!("{line} (see balancectl --help)")).report()
+}
+
+fn run(cli: &Cli) -> Result<(), CommandRunError> {
+    let ipc = IpcSettings {
+        root_path: cli.ipc_root.clone(),
+        prefix: cli.ipc_prefix.clone(),
+    };
+    let mut monitor = Monitor::builder(&cli.robot_name).ipc(ipc).create()?;
+    let timeout = Duration::from_millis(cli.timeout_ms);
+    match &cli.command {
+        Command::Status { json } => {
+            let t = require_telemetry(&mut monitor, cli, timeout)?;
+            let text = if *json {
+                serde_json::to_string_pretty(&status_json(&cli.robot_name, &t))
+                    .map_err(|e| CommandRunError::Unreachable(format!("cannot encode JSON: {e}")))?
+            } else {
+                status_table(&cli.robot_name, &t)
+            };
+            let _ = writeln!(io::stdout(), "{text}");
+            Ok(())
+        }
+        Command::Watch { interval_ms, count } => watch(
+            &mut monitor,
+            cli,
+            timeout,
+            Duration::from_millis(*interval_ms),
+            *count,
+        ),
+        Command::Setpoint { x, psi, theta_d } => {
+            let setpoint = Setpoint::new(*x, *psi, *theta_d);
+            let what = format!(
+                "setpoint x = {}, psi = {}, theta_d = {theta_d} rad",
+                describe_trajectory(x, "m"),
+                describe_trajectory(psi, "rad"),
+            );
+            send(&mut monitor, cli, timeout, &setpoint, &what)
+        }
+        Command::Arm => send_request(&mut monitor, cli, timeout, Request::Arm),
+        Command::Disarm => send_request(&mut monitor, cli, timeout, Request::Disarm),
+        Command::Reset => send_request(&mut monitor, cli, timeout, Request::ResetFault),
+    }
+}
+
+fn send_request(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+    request: Request,
+) -> Result<(), CommandRunError> {
+    let what = format!("request {}", snake_case(&format!("{request:?}")));
+    send(monitor, cli, timeout, &Setpoint::request(request), &what)
+}
+
+/// Sends only after telemetry has shown the daemon is there, then stays until telemetry
+/// reports the daemon took the message (`last_setpoint_seq`).
+///
+/// Both halves are about delivery. Setpoints have no history, so one sent while no daemon
+/// runs is silently lost; refusing with exit 1 tells the operator (or a script) that nothing
+/// happened instead of printing a false "sent". And iceoryx2 discards a sample whose
+/// publisher is gone before the subscriber received it, so exiting right after the send
+/// could lose it before the daemon's control thread next polls setpoints.
+fn send(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+    setpoint: &Setpoint,
+    what: &str,
+) -> Result<(), CommandRunError> {
+    let before = require_telemetry(monitor, cli, timeout)?;
+    let seq = monitor.send_setpoint(setpoint).map_err(|e| {
+        CommandRunError::Unreachable(format!(
+            "cannot send {what} to robot {}: {e}",
+            cli.robot_name
+        ))
+    })?;
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match monitor.wait_setpoint_taken(seq, left) {
+            Ok(true) => break,
+            Ok(false) => {
+                return Err(CommandRunError::Unreachable(format!(
+                    "sent {what} to robot {} (seq {seq}), but its telemetry did not confirm                      taking it within {} ms: the daemon may have stopped",
+                    cli.robot_name, cli.timeout_ms
+                )))
+            }
+            // A signal that did not end the process only cuts the wait short.
+            Err(e) if e.is_interrupt() => {}
+            Err(e) => return Err(receive_failure(cli, e)),
+        }
+    }
+    let after = monitor
+        .latest_telemetry()
+        .map_err(|e| receive_failure(cli, e))?
+        .unwrap_or(before);
+    let _ = writeln!(
+        io::stdout(),
+        "sent {what} to robot {} (seq {seq}), taken by the daemon; mode was {}, now {}",
+        cli.robot_name,
+        mode_text(&before),
+        mode_text(&after)
+    );
+    Ok(())
+}
+
+/// The newest telemetry, waiting up to `timeout` for the first one; exit 1 if none comes.
+fn require_telemetry(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+) -> Result<Telemetry, CommandRunError> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let received = monitor
+            .latest_telemetry()
+            .map_err(|e| receive_failure(cli, e))?;
+        if let Some(t) = received {
+            return Ok(t);
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Err(CommandRunError::Unreachable(format!(
+                "no telemetry from robot {} within {} ms: is balanced running with the same \
+                 robot name and ipc prefix ({})?",
+                cli.robot_name, cli.timeout_ms, cli.ipc_prefix
+            )));
+        }
+        match monitor.wait_telemetry((deadline - now).min(POLL_SLICE)) {
+            Ok(Some(t)) => return Ok(t),
+            Ok(None) => {}
+            // A signal that did not end the process only cuts this slice short.
+            Err(e) if e.is_interrupt() => {}
+            Err(e) => return Err(receive_failure(cli, e)),
+        }
+    }
+}
+
+fn receive_failure(cli: &Cli, e: impl std::fmt::Display) -> CommandRunError {
+    CommandRunError::Unreachable(format!(
+        "cannot receive telemetry from robot {}: {e}",
+        cli.robot_name
+    ))
+}
+
+fn watch(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+    interval: Duration,
+    count: Option<u64>,
+) -> Result<(), CommandRunError> {
+    // Ctrl-C only sets a flag, so the loop ends normally and the monitor's iceoryx2 node is
+    // removed on drop instead of being left for the next process's dead-node cleanup.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            return Err(CommandRunError::Unreachable(format!(
+                "cannot install the handler of signal {signal}: {e}"
+            )));
+        }
+    }
+    let mut latest = require_telemetry(monitor, cli, timeout)?;
+    let mut last_change = Instant::now();
+    let mut out = io::stdout().lock();
+    let tty = out.is_terminal();
+    let mut shown = 0u64;
+    loop {
+        let mut line = watch_line(&latest);
+        let silent = last_change.elapsed();
+        if silent > timeout {
+            let _ = write!(
+                line,
+                "  [stale: no new telemetry for {} ms]",
+                silent.as_millis()
+            );
+        }
+        if writeln!(out, "{line}").and_then(|()| out.flush()).is_err() {
+            // The reader went away (`balancectl watch | head`): nobody is left to show to.
+            return Ok(());
+        }
+        shown += 1;
+        if count.is_some_and(|c| shown >= c) {
+            return Ok(());
+        }
+        let next = Instant::now() + interval;
+        while let Some(left) = next.checked_duration_since(Instant::now()) {
+            if stop.load(Ordering::Relaxed) {
+                break;
+            }
+            std::thread::sleep(left.min(STOP_CHECK));
+        }
+        if stop.load(Ordering::Relaxed) {
+            // On a terminal the ^C echo sits at the end of the last line; end it cleanly.
+            if tty {
+                let _ = writeln!(out);
+            }
+            return Ok(());
+        }
+        let received = monitor
+            .latest_telemetry()
+            .map_err(|e| receive_failure(cli, e))?;
+        if let Some(t) = received {
+            // seq restarts with a new daemon run, uptime does not repeat: either change
+            // means a new message.
+            if t.seq != latest.seq || t.uptime_ns != latest.uptime_ns {
+                last_change = Instant::now();
+            }
+            latest = t;
+        }
+    }
+}
+
+fn watch_line(t: &Telemetry) -> String {
+    let e2e = &t.latency_ns[Telemetry::STAGE_END_TO_END];
+    format!(
+        "up {:>10}  mode {:<18}  cycles {:>10}  e2e p50 {:>8} \u{b5}s  p99 {:>8} \u{b5}s  misses {:>6}  \
+         S {:+.3e}  s3 {:+.3e}",
+        uptime_text(t.uptime_ns),
+        mode_text(t),
+        t.cycles,
+        micros(e2e[Telemetry::P50]),
+        micros(e2e[Telemetry::P99]),
+        t.deadline_misses,
+        t.sliding_s,
+        t.sliding_s3,
+    )
+}
+
+fn status_table(robot: &str, t: &Telemetry) -> String {
+    let mut s = String::new();
+    // Pads by visible width: the combining hat of "Ŵ" and "f̂" is a char that takes no column.
+    let row = |s: &mut String, name: &str, value: &dyn std::fmt::Display| {
+        let width = name
+            .chars()
+            .filter(|c| !('\u{300}'..='\u{36f}').contains(c))
+            .count();
+        let _ = writeln!(
+            s,
+            "{name}{:pad$}{value}",
+            "",
+            pad = 24usize.saturating_sub(width)
+        );
+    };
+    row(&mut s, "robot", &robot);
+    row(&mut s, "mode", &code_text(t.decode_mode()));
+    row(&mut s, "fault", &code_text(t.decode_fault()));
+    row(
+        &mut s,
+        "last transition cause",
+        &code_text(t.decode_transition_cause()),
+    );
+    row(&mut s, "controller", &code_text(t.decode_controller()));
+    row(&mut s, "uptime", &uptime_text(t.uptime_ns));
+    row(&mut s, "telemetry seq", &t.seq);
+    row(&mut s, "last setpoint taken", &t.last_setpoint_seq);
+    row(&mut s, "config hash", &format!("{:#018x}", t.config_hash));
+
+    let _ = writeln!(s, "\ncounters");
+    row(&mut s, "  cycles", &t.cycles);
+    row(&mut s, "  answered", &t.answered);
+    row(&mut s, "  rejected", &t.rejected);
+    for &reason in RejectReason::ALL {
+        let name = format!("    {}", snake_case(&format!("{reason:?}")));
+        row(&mut s, &name, &t.rejected_for(reason));
+    }
+    row(&mut s, "  deadline misses", &t.deadline_misses);
+    row(&mut s, "  seq gap samples", &t.seq_gap_samples);
+    row(&mut s, "  ring drops", &t.ring_drops);
+    row(&mut s, "  allocator fallbacks", &t.allocator_fallbacks);
+    row(&mut s, "  saturated cycles", &t.saturated_cycles);
+
+    let _ = write!(s, "\n{:<24}", "latency (\u{b5}s)");
+    for name in Telemetry::PERCENTILE_NAMES {
+        let _ = write!(s, "{name:>11}");
+    }
+    let _ = writeln!(s);
+    for (name, stage) in Telemetry::STAGE_NAMES.iter().zip(&t.latency_ns) {
+        let _ = write!(s, "  {name:<22}");
+        for &ns in stage {
+            let _ = write!(s, "{:>11}", micros(ns));
+        }
+        let _ = writeln!(s);
+    }
+
+    let _ = writeln!(s, "\ncontroller diagnostics");
+    row(&mut s, "  S", &format!("{:+.6e}", t.sliding_s));
+    row(&mut s, "  s3", &format!("{:+.6e}", t.sliding_s3));
+    row(
+        &mut s,
+        "  \u{2016}W\u{302}\u{2016}",
+        &triple(&t.weight_norms),
+    );
+    row(&mut s, "  f\u{302}", &triple(&t.f_hat));
+    row(&mut s, "  f nominal", &triple(&t.f_nominal));
+
+    let _ = writeln!(s, "\nreal time");
+    row(&mut s, "  rt status", &rt_text(t.rt_status));
+    row(
+        &mut s,
+        "  spin duty",
+        &format!("{:.1} %", t.spin_duty * 100.0),
+    );
+    // The rows end in '\n'; the caller's writeln adds the last one.
+    s.truncate(s.trim_end().len());
+    s
+}
+
+/// The JSON form of a snapshot. Enumerations appear as a snake_case name plus the raw code
+/// (so an unknown code is still visible), latencies in integer ns exactly as sent, and the
+/// config hash as a hex string because a u64 does not fit a JSON number losslessly.
+fn status_json(robot: &str, t: &Telemetry) -> Value {
+    let mut latency = Map::new();
+    for (name, stage) in Telemetry::STAGE_NAMES.iter().zip(&t.latency_ns) {
+        let percentiles: Map<String, Value> = Telemetry::PERCENTILE_NAMES
+            .iter()
+            .zip(stage)
+            .map(|(p, &ns)| ((*p).to_owned(), json!(ns)))
+            .collect();
+        latency.insert((*name).to_owned(), Value::Object(percentiles));
+    }
+    let by_reason: Map<String, Value> = RejectReason::ALL
+        .iter()
+        .map(|&r| (snake_case(&format!("{r:?}")), json!(t.rejected_for(r))))
+        .collect();
+    let mut rt = Map::new();
+    rt.insert("bits".to_owned(), json!(t.rt_status));
+    for (bit, name) in RT_BITS {
+        rt.insert(name.to_owned(), json!(t.rt_status & bit != 0));
+    }
+    rt.insert(
+        "unknown_bits".to_owned(),
+        json!(t.rt_status & !known_rt_bits()),
+    );
+    json!({
+        "robot": robot,
+        "seq": t.seq,
+        "uptime_ns": t.uptime_ns,
+        "last_setpoint_seq": t.last_setpoint_seq,
+        "mode": code_name(t.decode_mode()),
+        "mode_code": t.mode,
+        "fault": code_name(t.decode_fault()),
+        "fault_code": t.fault,
+        "last_transition_cause": code_name(t.decode_transition_cause()),
+        "last_transition_cause_code": t.last_transition_cause,
+        "controller": code_name(t.decode_controller()),
+        "controller_code": t.controller,
+        "config_hash": format!("{:#018x}", t.config_hash),
+        "cycles": t.cycles,
+        "answered": t.answered,
+        "rejected": t.rejected,
+        "rejected_by_reason": by_reason,
+        "deadline_misses": t.deadline_misses,
+        "seq_gap_samples": t.seq_gap_samples,
+        "ring_drops": t.ring_drops,
+        "allocator_fallbacks": t.allocator_fallbacks,
+        "saturated_cycles": t.saturated_cycles,
+        "latency_ns": latency,
+        // serde_json writes a non-finite float as null rather than failing.
+        "sliding_s": t.sliding_s,
+        "sliding_s3": t.sliding_s3,
+        "weight_norms": t.weight_norms,
+        "f_hat": t.f_hat,
+        "f_nominal": t.f_nominal,
+        "rt_status": rt,
+        "spin_duty_fraction": t.spin_duty,
+    })
+}
+
+fn known_rt_bits() -> u32 {
+    RT_BITS.iter().fold(0, |acc, (bit, _)| acc | bit)
+}
+
+fn rt_text(bits: u32) -> String {
+    let (ok, missing): (Vec<_>, Vec<_>) = RT_BITS.iter().partition(|(bit, _)| bits & bit != 0);
+    let names = |v: &[&(u32, &str)]| {
+        if v.is_empty() {
+            "none".to_owned()
+        } else {
+            v.iter().map(|(_, n)| *n).collect::<Vec<_>>().join(", ")
+        }
+    };
+    let mut text = format!(
+        "{bits:#04x}  ok: {}  missing: {}",
+        names(&ok),
+        names(&missing)
+    );
+    let unknown = bits & !known_rt_bits();
+    if unknown != 0 {
+        let _ = write!(text, "  unknown bits: {unknown:#x}");
+    }
+    text
+}
+
+/// "balancing", or "fault (fall)" when a fault is latched, for one-line summaries.
+fn mode_text(t: &Telemetry) -> String {
+    let mode = code_text(t.decode_mode());
+    match t.decode_fault() {
+        Ok(FaultCode::None) => mode,
+        fault => format!("{mode} ({})", code_text(fault)),
+    }
+}
+
+/// The wire enums derive `Debug` with their variant names; snake_case of that is the name
+/// the daemon's config and logs use ("safe_stop", "arm_request", "ahsmc").
+fn code_name<E: std::fmt::Debug>(decoded: Result<E, UnknownCodeError>) -> String {
+    match decoded {
+        Ok(v) => snake_case(&format!("{v:?}")),
+        Err(_) => "unknown".to_owned(),
+    }
+}
+
+fn code_text<E: std::fmt::Debug>(decoded: Result<E, UnknownCodeError>) -> String {
+    match decoded {
+        Ok(v) => snake_case(&format!("{v:?}")),
+        Err(e) => format!("unknown code {}", e.code),
+    }
+}
+
+fn snake_case(camel: &str) -> String {
+    let mut out = String::with_capacity(camel.len() + 4);
+    for (i, c) in camel.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+fn micros(ns: u64) -> String {
+    format!("{:.3}", ns as f64 / 1_000.0)
+}
+
+fn triple(v: &[f64; 3]) -> String {
+    format!("[{:+.4e}, {:+.4e}, {:+.4e}]", v[0], v[1], v[2])
+}
+
+fn uptime_text(ns: u64) -> String {
+    let ms = ns / 1_000_000;
+    let (h, m, s, frac) = (
+        ms / 3_600_000,
+        ms / 60_000 % 60,
+        ms / 1_000 % 60,
+        ms % 1_000,
+    );
+    if h > 0 {
+        format!("{h}h{m:02}m{s:02}.{frac:03}s")
+    } else if m > 0 {
+        format!("{m}m{s:02}.{frac:03}s")
+    } else {
+        format!("{s}.{frac:03}s")
+    }
+}
+
+fn describe_trajectory(w: &TrajectoryWire, unit: &str) -> String {
+    match w.decode() {
+        Ok(Trajectory::Hold { value }) => format!("hold {value} {unit}"),
+        Ok(Trajectory::Step {
+            initial,
+            final_value,
+            at_s,
+        }) => format!("step {initial} -> {final_value} {unit} at {at_s} s"),
+        Ok(Trajectory::Ramp {
+            initial,
+            rate_per_s,
+            start_s,
+        }) => {
+            format!("ramp from {initial} {unit} at {rate_per_s} {unit}/s starting at {start_s} s")
+        }
+        Ok(Trajectory::Sine {
+            offset,
+            amplitude,
+            frequency_hz,
+            phase_rad,
+        }) => format!(
+            "sine {offset} + {amplitude} * sin(2 pi {frequency_hz} Hz t + {phase_rad} rad) {unit}"
+        ),
+        Err(e) => e.to_string(),
+    }
+}
+
+/// `hold:V | step:INITIAL:FINAL:AT_S | ramp:INITIAL:RATE:START_S |
+/// sine:OFFSET:AMP:FREQ_HZ:PHASE`. clap prefixes the error with the flag and the value.
+fn parse_trajectory(text: &str) -> Result<TrajectoryWire, String> {
+    let mut parts = text.split(':');
+    let kind = parts.next().unwrap_or_default();
+    let numbers: Vec<&str> = parts.collect();
+    let (form, names): (&str, &[&str]) = match kind {
+        "hold" => ("hold:V", &["V"]),
+        "step" => ("step:INITIAL:FINAL:AT_S", &["INITIAL", "FINAL", "AT_S"]),
+        "ramp" => ("ramp:INITIAL:RATE:START_S", &["INITIAL", "RATE", "START_S"]),
+        "sine" => (
+            "sine:OFFSET:AMP:FREQ_HZ:PHASE",
+            &["OFFSET", "AMP", "FREQ_HZ", "PHASE"],
+        ),
+        _ => {
+            return Err(format!(
+                "unknown trajectory form; allowed forms: {TRAJECTORY_FORMS}"
+            ))
+        }
+    };
+    if numbers.len() != names.len() {
+        return Err(format!(
+            "{kind} takes {} number(s), {form}, got {}; allowed forms: {TRAJECTORY_FORMS}",
+            names.len(),
+            numbers.len()
+        ));
+    }
+    let mut p = [0.0; 4];
+    for ((slot, name), number) in p.iter_mut().zip(names).zip(&numbers) {
+        *slot = parse_finite(number).map_err(|e| format!("{name} of {form}: {e}"))?;
+    }
+    Ok(match kind {
+        "hold" => TrajectoryWire::hold(p[0]),
+        "step" => TrajectoryWire::step(p[0], p[1], p[2]),
+        "ramp" => TrajectoryWire::ramp(p[0], p[1], p[2]),
+        _ => TrajectoryWire::sine(p[0], p[1], p[2], p[3]),
+    })
+}
+
+/// A finite f64: the daemon rejects non-finite references, so refuse them here, where the
+/// operator can still correct the command.
+fn parse_finite(text: &str) -> Result<f64, String> {
+    match text.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(format!("'{text}' is not finite; give a finite number")),
+        Err(_) => Err(format!("'{text}' is not a number")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use balance_client::{ControllerCode, Mode, TransitionCause};
+
+    #[test]
+    fn every_trajectory_form_parses_into_its_wire_slots() {
+        assert_eq!(parse_trajectory("hold:1.5"), Ok(TrajectoryWire::hold(1.5)));
+        assert_eq!(
+            parse_trajectory("step:0:-1:2"),
+            Ok(TrajectoryWire::step(0.0, -1.0, 2.0))
+        );
+        assert_eq!(
+            parse_trajectory("ramp:1:0.25:0.5"),
+            Ok(TrajectoryWire::ramp(1.0, 0.25, 0.5))
+        );
+        assert_eq!(
+            parse_trajectory("sine:0:0.1:0.5:1e-1"),
+            Ok(TrajectoryWire::sine(0.0, 0.1, 0.5, 0.1))
+        );
+    }
+
+    #[test]
+    fn malformed_trajectories_say_what_is_allowed() {
+        for bad in ["bogus", "", "hold", "hold:1:2", "step:0:1", "sine:1:2:3"] {
+            let e = parse_trajectory(bad).unwrap_err();
+            assert!(e.contains(TRAJECTORY_FORMS), "{bad}: {e}");
+        }
+        let e = parse_trajectory("step:0:x:1").unwrap_err();
+        assert!(e.contains("FINAL") && e.contains("'x'"), "{e}");
+    }
+
+    #[test]
+    fn non_finite_numbers_are_rejected() {
+        for bad in [
+            "hold:inf",
+            "hold:NaN",
+            "ramp:0:-infinity:0",
+            "sine:0:1:1:nan",
+        ] {
+            assert!(
+                parse_trajectory(bad).unwrap_err().contains("not finite"),
+                "{bad}"
+            );
+        }
+        assert!(parse_finite("inf").is_err());
+        assert_eq!(parse_finite("-0.05"), Ok(-0.05));
+    }
+
+    #[test]
+    fn names_are_snake_case_of_the_variants() {
+        assert_eq!(code_name(Ok(Mode::SafeStop)), "safe_stop");
+        assert_eq!(code_name(Ok(TransitionCause::ArmRequest)), "arm_request");
+        assert_eq!(code_name(Ok(ControllerCode::Ahsmc)), "ahsmc");
+        assert_eq!(code_name(Mode::from_code(42)), "unknown");
+        assert_eq!(code_text(Mode::from_code(42)), "unknown code 42");
+    }
+
+    #[test]
+    fn rt_status_decodes_into_words() {
+        let text = rt_text(Telemetry::MLOCK_OK | Telemetry::SCHED_FIFO_OK | 1 << 9);
+        assert!(text.contains("ok: mlockall, sched_fifo"), "{text}");
+        assert!(
+            text.contains("missing: cpu_affinity, cpu_dma_latency"),
+            "{text}"
+        );
+        assert!(text.contains("unknown bits: 0x200"), "{text}");
+    }
+
+    #[test]
+    fn uptime_is_readable() {
+        assert_eq!(uptime_text(1_234_000_000), "1.234s");
+        assert_eq!(uptime_text(3_723_456_000_000), "1h02m03.456s");
+    }
+
+    #[test]
+    fn json_and_table_carry_the_published_values() {
+        let mut t = Telemetry {
+            cycles: 777,
+            mode: Mode::Fault.code(),
+            fault: FaultCode::Fall.code(),
+            sliding_s: f64::NAN,
+            ..Telemetry::zeroed()
+        };
+        t.latency_ns[Telemetry::STAGE_COMPUTE][Telemetry::P99_9] = 4_321;
+        let v = status_json("r", &t);
+        assert_eq!(v["cycles"], 777);
+        assert_eq!(v["mode"], "fault");
+        assert_eq!(v["fault"], "fall");
+        assert_eq!(v["latency_ns"]["compute"]["p99.9"], 4_321);
+        assert!(v["sliding_s"].is_null());
+        let table = status_table("r", &t);
+        assert!(table.contains("4.321"), "{table}");
+        assert_eq!(mode_text(&t), "fault (fall)");
+    }
+}
