@@ -48,6 +48,10 @@ pub struct SharedStatus {
     pub stop: Arc<AtomicBool>,
     /// Publish errors seen by the control thread (counted, not logged, on the hot path).
     pub publish_errors: AtomicU64,
+    /// `seq` of the newest setpoint the control thread took from its queue, echoed in
+    /// telemetry: iceoryx2 drops a sample whose publisher exits before it is received, so
+    /// `balancectl` waits for this acknowledgement before it exits.
+    pub last_setpoint_seq: AtomicU64,
 }
 
 /// Why the control thread could not start.
@@ -158,6 +162,9 @@ fn run_control(
         }
         while let Ok(Some(setpoint)) = ports.try_setpoint() {
             control.on_setpoint(&setpoint);
+            shared
+                .last_setpoint_seq
+                .store(setpoint.seq, Ordering::Relaxed);
         }
         let timeout_ns = if control.mode() == Mode::Balancing {
             control.silence_limit_ns()
@@ -306,6 +313,7 @@ pub fn telemetry_snapshot(
     t.last_transition_cause = shared.cause.load(Ordering::Relaxed);
     t.rt_status = shared.rt_status.load(Ordering::Relaxed);
     t.controller = controller_code(settings.controller).code();
+    t.last_setpoint_seq = shared.last_setpoint_seq.load(Ordering::Relaxed);
     t
 }
 
@@ -373,6 +381,11 @@ pub fn spawn_stats_thread(
                     if let Some(p) = &publisher {
                         let _ = p.publish(&t);
                     }
+                }
+                // A monitor that connected since the last tick gets the history sample only
+                // when the publisher next acts; do that every tick, not only at 10 Hz.
+                if let Some(p) = &publisher {
+                    let _ = p.update_connections();
                 }
                 if settings.status_line && now >= next_status {
                     next_status = now + 1_000_000_000;
