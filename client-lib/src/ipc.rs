@@ -223,7 +223,7 @@ impl WireMessage for Setpoint {
     const TYPE_NAME: &'static str = "balanced.Setpoint.v1";
 }
 impl WireMessage for Telemetry {
-    const TYPE_NAME: &'static str = "balanced.Telemetry.v1";
+    const TYPE_NAME: &'static str = "balanced.Telemetry.v2";
 }
 
 pub(crate) type IpcNode = Node<ipc::Service>;

@@ -116,8 +116,9 @@ impl<const CAP: usize> Ahsmc<CAP> {
     }
 
     /// Forward-Euler step of eq. 37 with the leakage corrected to σ on the third line, then
-    /// projection of each Ŵ_k onto the configured ball.
-    fn adapt(&mut self, sliding_s: f64, sliding_s3: f64, dt: f64) {
+    /// projection of each Ŵ_k onto the configured ball. Returns whether any was projected.
+    fn adapt(&mut self, sliding_s: f64, sliding_s3: f64, dt: f64) -> bool {
+        let mut projected = false;
         let l = self.network.nodes();
         let g = &self.gains;
         let drive = [
@@ -140,12 +141,14 @@ impl<const CAP: usize> Ahsmc<CAP> {
             }
             let norm = libm::sqrt(norm_squared);
             if norm > g.weight_norm_max {
+                projected = true;
                 let scale = g.weight_norm_max / norm;
                 for wi in w.iter_mut().take(l) {
                     *wi *= scale;
                 }
             }
         }
+        projected
     }
 }
 
@@ -191,7 +194,7 @@ impl<const CAP: usize> Controller for Ahsmc<CAP> {
         // The command above used the pre-update weights, as the paper's discrete form does.
         // A non-finite surface must not poison the weights for every later step.
         if law.sliding_s.is_finite() && law.sliding_s3.is_finite() {
-            self.adapt(law.sliding_s, law.sliding_s3, dt);
+            output.diagnostics.weights_projected = self.adapt(law.sliding_s, law.sliding_s3, dt);
         }
         output.diagnostics.weight_norms = self.weight_norms();
         output

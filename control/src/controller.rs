@@ -43,6 +43,8 @@ pub struct Diagnostics {
     pub non_finite_input: bool,
     /// The law produced a non-finite value from finite input: the output is zero current.
     pub non_finite_output: bool,
+    /// AHSMC projected its weights back onto the ‖Ŵ‖ ball after this step's update.
+    pub weights_projected: bool,
     /// The estimate f̂ the law used (AHSMC); NaN where a controller has none.
     pub f_hat: [f64; 3],
     /// The nominal model's f at the sampled state (NaN for LQR).
@@ -60,6 +62,7 @@ impl Diagnostics {
         saturated_right: false,
         non_finite_input: false,
         non_finite_output: false,
+        weights_projected: false,
         f_hat: [f64::NAN; 3],
         f_nominal: [f64::NAN; 3],
         weight_norms: [f64::NAN; 3],

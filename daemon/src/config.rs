@@ -66,8 +66,14 @@ struct RawRt {
 #[serde(deny_unknown_fields)]
 struct RawLimits {
     i_max_a: Option<f64>,
+    slew_a_per_ms: Option<f64>,
     fall_angle_deg: Option<f64>,
     arm_angle_deg: Option<f64>,
+    consecutive_rejections: Option<i64>,
+    x_min_m: Option<f64>,
+    x_max_m: Option<f64>,
+    speed_max_m_s: Option<f64>,
+    yaw_rate_max_rad_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -199,11 +205,23 @@ impl RtConfig {
     }
 }
 
+pub use crate::control_loop::SetpointEnvelope;
+
 /// `[limits]`: safety limits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LimitsConfig {
     /// `limits.i_max_a`: largest wheel current commanded, A, 0 < v ≤ 100, default 20.
     pub i_max_a: f64,
+    /// `limits.slew_a_per_ms`: largest change of a wheel current between two commands while
+    /// balancing, A per ms of control period, 0 < v ≤ 1000, default 10. Cutting the current
+    /// (the safe state) is never slew-limited.
+    pub slew_a_per_ms: f64,
+    /// `limits.consecutive_rejections`: this many rejected samples in a row while balancing
+    /// stop the robot (SafeStop), 1..=1000, default 3.
+    pub consecutive_rejections: u32,
+    /// `limits.x_min_m`, `x_max_m`, `speed_max_m_s`, `yaw_rate_max_rad_s`: the envelope a
+    /// setpoint must stay in (defaults −100 m, 100 m, 1 m/s, 2 rad/s).
+    pub envelope: SetpointEnvelope,
     /// `limits.fall_angle_deg` in rad: tilt beyond which the robot has fallen; the file's
     /// 0 < v < 90 degrees, default 30°.
     pub fall_angle_rad: f64,
@@ -440,6 +458,12 @@ fn allowed(key: &str) -> String {
         "rt.cpu" => "0..=1023, or absent",
         "rt.priority" => "1..=99",
         "limits.i_max_a" => "0 < v <= 100",
+        "limits.slew_a_per_ms" => "0 < v <= 1000",
+        "limits.consecutive_rejections" => "1..=1000",
+        "limits.x_min_m" => "a finite number",
+        "limits.x_max_m" => "a finite number > limits.x_min_m",
+        "limits.speed_max_m_s" => "0 < v <= 10",
+        "limits.yaw_rate_max_rad_s" => "0 < v <= 20",
         "limits.fall_angle_deg" => "0 < v < 90",
         "limits.arm_angle_deg" => "0 < v < limits.fall_angle_deg",
         "reference.theta_d_rad" => "-0.5 < v < 0.5",
@@ -691,10 +715,60 @@ fn validate(raw: RawConfig, path: &Path) -> Result<DaemonConfig, ConfigError> {
         |v| v > 0.0 && v < fall_deg,
         format!("0 < v < limits.fall_angle_deg ({fall_deg})"),
     )?;
+    let slew_a_per_ms = check.float(
+        "limits.slew_a_per_ms",
+        lim.slew_a_per_ms,
+        Some(10.0),
+        |v| v > 0.0 && v <= 1000.0,
+        allowed("limits.slew_a_per_ms"),
+    )?;
+    let consecutive_rejections = check.int(
+        "limits.consecutive_rejections",
+        lim.consecutive_rejections,
+        3,
+        1..=1000,
+    )? as u32;
+    let x_min_m = check.float(
+        "limits.x_min_m",
+        lim.x_min_m,
+        Some(-100.0),
+        |v| v.is_finite(),
+        allowed("limits.x_min_m"),
+    )?;
+    let x_max_m = check.float(
+        "limits.x_max_m",
+        lim.x_max_m,
+        Some(100.0),
+        |v| v > x_min_m,
+        format!("a finite number > limits.x_min_m ({x_min_m})"),
+    )?;
+    let speed_max_m_s = check.float(
+        "limits.speed_max_m_s",
+        lim.speed_max_m_s,
+        Some(1.0),
+        |v| v > 0.0 && v <= 10.0,
+        allowed("limits.speed_max_m_s"),
+    )?;
+    let yaw_rate_max_rad_s = check.float(
+        "limits.yaw_rate_max_rad_s",
+        lim.yaw_rate_max_rad_s,
+        Some(2.0),
+        |v| v > 0.0 && v <= 20.0,
+        allowed("limits.yaw_rate_max_rad_s"),
+    )?;
     let limits = LimitsConfig {
         i_max_a,
+        slew_a_per_ms,
         fall_angle_rad: fall_deg.to_radians(),
         arm_angle_rad: arm_deg.to_radians(),
+        consecutive_rejections,
+        envelope: SetpointEnvelope {
+            x_min_m,
+            x_max_m,
+            speed_max_m_s,
+            yaw_rate_max_rad_s,
+            theta_d_max_rad: 0.5,
+        },
     };
 
     let re = raw.reference.unwrap_or_default();

@@ -29,6 +29,78 @@ pub mod bounds {
     pub const YAW_RAD: f64 = 1.0e6;
 }
 
+/// The envelope a setpoint must stay in. A setpoint outside it is rejected whole and counted;
+/// at run time the position reference is also held inside [x_min, x_max], because a ramp
+/// leaves any bounded range eventually.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SetpointEnvelope {
+    pub x_min_m: f64,
+    pub x_max_m: f64,
+    /// Largest |ẋ_d| a trajectory may ask for, m/s.
+    pub speed_max_m_s: f64,
+    /// Largest |ψ̇_d| a trajectory may ask for, rad/s.
+    pub yaw_rate_max_rad_s: f64,
+    /// Largest |θ_d|, rad.
+    pub theta_d_max_rad: f64,
+}
+
+impl SetpointEnvelope {
+    /// Why `plan` leaves the envelope, if it does (for messages: the offending quantity).
+    pub fn violation(&self, plan: &ReferencePlan) -> Option<&'static str> {
+        if !(plan.x.is_finite() && plan.psi.is_finite() && plan.theta_d.is_finite()) {
+            return Some("a non-finite value");
+        }
+        let in_range = |v: f64| v >= self.x_min_m && v <= self.x_max_m;
+        let x_ok = match plan.x {
+            Trajectory::Hold { value } => in_range(value),
+            Trajectory::Step {
+                initial,
+                final_value,
+                ..
+            } => in_range(initial) && in_range(final_value),
+            Trajectory::Ramp {
+                initial,
+                rate_per_s,
+                ..
+            } => in_range(initial) && rate_per_s.abs() <= self.speed_max_m_s,
+            Trajectory::Sine {
+                offset,
+                amplitude,
+                frequency_hz,
+                ..
+            } => {
+                in_range(offset - amplitude.abs())
+                    && in_range(offset + amplitude.abs())
+                    && peak_rate(amplitude, frequency_hz) <= self.speed_max_m_s
+            }
+        };
+        if !x_ok {
+            return Some("x position or speed");
+        }
+        let psi_ok = match plan.psi {
+            Trajectory::Hold { .. } | Trajectory::Step { .. } => true,
+            Trajectory::Ramp { rate_per_s, .. } => rate_per_s.abs() <= self.yaw_rate_max_rad_s,
+            Trajectory::Sine {
+                amplitude,
+                frequency_hz,
+                ..
+            } => peak_rate(amplitude, frequency_hz) <= self.yaw_rate_max_rad_s,
+        };
+        if !psi_ok {
+            return Some("yaw rate");
+        }
+        if plan.theta_d.abs() > self.theta_d_max_rad {
+            return Some("theta_d");
+        }
+        None
+    }
+}
+
+/// Peak rate of A sin(2π f t), unit/s.
+fn peak_rate(amplitude: f64, frequency_hz: f64) -> f64 {
+    amplitude.abs() * core::f64::consts::TAU * frequency_hz.abs()
+}
+
 /// The loop's settings, taken from the validated daemon config.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopParams {
@@ -45,6 +117,11 @@ pub struct LoopParams {
     pub future_tolerance_ns: u64,
     /// Hardware current limit, A, applied after the controller's own saturation.
     pub i_max_a: f64,
+    /// Largest change of a wheel current from one command to the next while balancing, A.
+    /// (The config gives A per ms; this is per control period.)
+    pub slew_a_per_period: f64,
+    /// What a setpoint may ask for.
+    pub envelope: SetpointEnvelope,
     /// |θ| beyond this while balancing latches a fall fault, rad.
     pub fall_angle_rad: f64,
     /// Arming is allowed only below this |θ|, rad.
@@ -82,6 +159,10 @@ pub struct ControlLoop {
     last_valid_ns: Option<u64>,
     consecutive_rejections: u32,
     command_seq: u64,
+    /// The currents of the last command, for the slew limit.
+    last_currents: (f64, f64),
+    /// Setpoints refused (non-finite, unknown code, outside the envelope).
+    setpoint_rejections: u64,
 }
 
 impl ControlLoop {
@@ -103,7 +184,14 @@ impl ControlLoop {
             last_valid_ns: None,
             consecutive_rejections: 0,
             command_seq: 0,
+            last_currents: (0.0, 0.0),
+            setpoint_rejections: 0,
         }
+    }
+
+    /// Setpoints refused so far.
+    pub fn setpoint_rejections(&self) -> u64 {
+        self.setpoint_rejections
     }
 
     pub fn mode(&self) -> Mode {
@@ -131,6 +219,7 @@ impl ControlLoop {
     /// A zero-current command in the current mode that answers `sample` (or nothing).
     fn zero_command(&mut self, answers: Option<&StateSample>, now_ns: u64) -> CurrentCommand {
         self.command_seq += 1;
+        self.last_currents = (0.0, 0.0);
         let mut command = CurrentCommand::zero(self.mode, self.fault);
         command.seq = self.command_seq;
         command.issued_ns = now_ns;
@@ -270,9 +359,17 @@ impl ControlLoop {
         }
 
         let start = *self.plan_start_ns.get_or_insert(sample.stamp_ns);
-        let reference = self
+        let mut reference = self
             .plan
             .at(seconds_from_ns(sample.stamp_ns.saturating_sub(start)));
+        let envelope = &self.params.envelope;
+        if reference.x_d < envelope.x_min_m || reference.x_d > envelope.x_max_m {
+            // A ramp has run to the edge of the envelope: hold it there.
+            reference.x_d = reference.x_d.clamp(envelope.x_min_m, envelope.x_max_m);
+            reference.x_d_dot = 0.0;
+            reference.x_d_ddot = 0.0;
+            record.flags |= flags::REFERENCE_HELD;
+        }
         let out = self
             .controller
             .step(&sample.state_array(), &reference, self.dt);
@@ -292,12 +389,25 @@ impl ControlLoop {
             let command = self.zero_command(Some(sample), clock());
             return self.finish(record, command);
         }
+        if diag.weights_projected {
+            record.flags |= flags::WEIGHTS_CLAMPED;
+        }
         let limit = self.params.i_max_a;
         let (left, right) = (out.currents.left_a, out.currents.right_a);
         if diag.saturated_left || diag.saturated_right || left.abs() > limit || right.abs() > limit
         {
             record.flags |= flags::SATURATED;
         }
+        let (left, right) = (left.clamp(-limit, limit), right.clamp(-limit, limit));
+        let slew = self.params.slew_a_per_period;
+        let (previous_left, previous_right) = self.last_currents;
+        let left_limited = left.clamp(previous_left - slew, previous_left + slew);
+        let right_limited = right.clamp(previous_right - slew, previous_right + slew);
+        if left_limited != left || right_limited != right {
+            record.flags |= flags::SLEW_LIMITED;
+        }
+        let (left, right) = (left_limited, right_limited);
+        self.last_currents = (left, right);
         self.command_seq += 1;
         let command = CurrentCommand {
             seq: self.command_seq,
@@ -305,8 +415,8 @@ impl ControlLoop {
             answers_session_id: sample.session_id,
             answers_stamp_ns: sample.stamp_ns,
             issued_ns: clock(),
-            i_left_a: left.clamp(-limit, limit),
-            i_right_a: right.clamp(-limit, limit),
+            i_left_a: left,
+            i_right_a: right,
             mode: self.mode.code(),
             fault: self.fault.code(),
         };
@@ -358,20 +468,23 @@ impl ControlLoop {
     pub fn on_setpoint(&mut self, setpoint: &Setpoint) -> bool {
         match setpoint.decode_request() {
             Ok(Request::None) => {
-                if !setpoint.is_finite() {
-                    return false;
-                }
                 let (Ok(x), Ok(psi)) = (
                     setpoint.x_trajectory.decode(),
                     setpoint.psi_trajectory.decode(),
                 ) else {
+                    self.setpoint_rejections += 1;
                     return false;
                 };
-                self.plan = ReferencePlan {
+                let plan = ReferencePlan {
                     x: to_control_trajectory(&x),
                     theta_d: setpoint.theta_d_rad,
                     psi: to_control_trajectory(&psi),
                 };
+                if !setpoint.is_finite() || self.params.envelope.violation(&plan).is_some() {
+                    self.setpoint_rejections += 1;
+                    return false;
+                }
+                self.plan = plan;
                 // The new plan's time starts at the next sample.
                 self.plan_start_ns = None;
                 true
@@ -401,7 +514,10 @@ impl ControlLoop {
                 }
                 true
             }
-            Err(_) => false,
+            Err(_) => {
+                self.setpoint_rejections += 1;
+                false
+            }
         }
     }
 
@@ -450,5 +566,262 @@ pub fn to_control_trajectory(t: &balance_client::Trajectory) -> Trajectory {
             frequency_hz,
             phase_rad,
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use balance_client::TrajectoryWire;
+    use balance_control::gains::GainSet;
+    use balance_control::{ControllerKind, RobotParams};
+
+    const PERIOD: u64 = 1_000_000;
+
+    fn params(auto_arm: bool) -> LoopParams {
+        LoopParams {
+            period_ns: PERIOD,
+            stale_limit_ns: 3 * PERIOD,
+            simulated_silence_ns: 100 * PERIOD,
+            future_tolerance_ns: PERIOD,
+            i_max_a: 20.0,
+            slew_a_per_period: 10.0,
+            envelope: SetpointEnvelope {
+                x_min_m: -5.0,
+                x_max_m: 5.0,
+                speed_max_m_s: 1.0,
+                yaw_rate_max_rad_s: 2.0,
+                theta_d_max_rad: 0.5,
+            },
+            fall_angle_rad: 0.5,
+            arm_angle_rad: 0.1,
+            auto_arm,
+            rejection_limit: 3,
+        }
+    }
+
+    fn control(p: LoopParams) -> ControlLoop {
+        let controller = AnyController::build(
+            ControllerKind::Hsmc,
+            RobotParams::default(),
+            &GainSet::DEFAULT,
+        )
+        .unwrap();
+        let plan = ReferencePlan {
+            x: Trajectory::Step {
+                initial: 0.0,
+                final_value: 1.0,
+                at_s: 0.0,
+            },
+            ..ReferencePlan::HOLD_ORIGIN
+        };
+        ControlLoop::new(controller, p, plan)
+    }
+
+    /// A fresh sample of session 7 at time `now`.
+    fn sample(seq: u64, now: u64, pitch: f64) -> StateSample {
+        StateSample {
+            seq,
+            session_id: 7,
+            stamp_ns: now,
+            pitch_rad: pitch,
+            ..StateSample::zeroed()
+        }
+    }
+
+    fn step(c: &mut ControlLoop, s: &StateSample, now: u64) -> CycleOutput {
+        c.on_sample(s, now, || now)
+    }
+
+    fn is_zero(out: &CycleOutput) -> bool {
+        out.command.i_left_a == 0.0 && out.command.i_right_a == 0.0
+    }
+
+    fn rejected(out: &CycleOutput, reason: RejectReason) -> bool {
+        out.record.flags & flags::REJECTED != 0 && out.record.reject_reason == reason.code()
+    }
+
+    #[test]
+    fn starts_disarmed_and_arms_only_upright_and_when_asked() {
+        let mut c = control(params(false));
+        let now = 10 * PERIOD;
+        let out = step(&mut c, &sample(1, now, 0.0), now);
+        assert!(is_zero(&out));
+        assert_eq!(c.mode(), Mode::Disarmed);
+        assert!(c.on_setpoint(&Setpoint::request(Request::Arm)));
+        // Tilted beyond the arm limit: stays disarmed.
+        let out = step(&mut c, &sample(2, now + PERIOD, 0.2), now + PERIOD);
+        assert!(is_zero(&out) && c.mode() == Mode::Disarmed);
+        let out = step(&mut c, &sample(3, now + 2 * PERIOD, 0.01), now + 2 * PERIOD);
+        assert_eq!(c.mode(), Mode::Balancing);
+        assert!(!is_zero(&out), "balancing commands current");
+        assert_eq!(out.command.answers_seq, 3);
+    }
+
+    #[test]
+    fn bad_samples_are_rejected_by_reason_and_never_reach_the_controller() {
+        let mut c = control(params(true));
+        let now = 100 * PERIOD;
+        step(&mut c, &sample(1, now, 0.0), now);
+        assert_eq!(c.mode(), Mode::Balancing);
+        let mut nan = sample(2, now, 0.0);
+        nan.x_dot_m_s = f64::NAN;
+        let cases = [
+            (nan, now, RejectReason::NonFinite),
+            (sample(2, now, 4.0), now, RejectReason::OutOfBounds),
+            (sample(1, now, 0.0), now, RejectReason::SeqNotIncreasing),
+            (
+                sample(2, now + 5 * PERIOD, 0.0),
+                now,
+                RejectReason::StampInFuture,
+            ),
+            (sample(2, now - 10 * PERIOD, 0.0), now, RejectReason::Stale),
+            (
+                StateSample {
+                    flags: 1 << 9,
+                    ..sample(2, now, 0.0)
+                },
+                now,
+                RejectReason::UnknownFlags,
+            ),
+            (
+                StateSample {
+                    flags: StateSample::FLAG_SIMULATED_CLOCK,
+                    ..sample(2, now, 0.0)
+                },
+                now,
+                RejectReason::WrongClock,
+            ),
+        ];
+        for (s, at, reason) in cases {
+            let mut fresh = control(params(true));
+            step(&mut fresh, &sample(1, now, 0.0), now);
+            let out = step(&mut fresh, &s, at);
+            assert!(rejected(&out, reason), "{reason:?}: {:?}", out.record);
+            assert!(is_zero(&out), "{reason:?} must give zero current");
+            assert!(
+                out.record.sliding_s.is_nan(),
+                "{reason:?} reached the controller"
+            );
+        }
+        // Three rejections in a row stop the robot.
+        for k in 0..3 {
+            let out = step(&mut c, &sample(1, now + k, 0.0), now + k);
+            assert!(rejected(&out, RejectReason::SeqNotIncreasing));
+        }
+        assert_eq!(c.mode(), Mode::SafeStop);
+        assert_eq!(c.fault(), FaultCode::ConsecutiveRejections);
+    }
+
+    #[test]
+    fn a_fall_latches_until_reset() {
+        let mut c = control(params(true));
+        let now = 10 * PERIOD;
+        step(&mut c, &sample(1, now, 0.0), now);
+        let out = step(&mut c, &sample(2, now + PERIOD, 0.6), now + PERIOD);
+        assert!(is_zero(&out));
+        assert_eq!((c.mode(), c.fault()), (Mode::Fault, FaultCode::Fall));
+        // Upright again, auto-arm configured, an arm request: still latched.
+        c.on_setpoint(&Setpoint::request(Request::Arm));
+        let out = step(&mut c, &sample(3, now + 2 * PERIOD, 0.0), now + 2 * PERIOD);
+        assert!(is_zero(&out) && c.mode() == Mode::Fault);
+        c.on_setpoint(&Setpoint::request(Request::ResetFault));
+        assert_eq!(c.mode(), Mode::Disarmed);
+        step(&mut c, &sample(4, now + 3 * PERIOD, 0.0), now + 3 * PERIOD);
+        assert_eq!(c.mode(), Mode::Balancing);
+    }
+
+    #[test]
+    fn silence_stops_the_robot_and_a_new_session_needs_arming() {
+        let mut c = control(params(false));
+        let now = 10 * PERIOD;
+        c.on_setpoint(&Setpoint::request(Request::Arm));
+        step(&mut c, &sample(1, now, 0.0), now);
+        assert_eq!(c.mode(), Mode::Balancing);
+        assert_eq!(
+            c.on_silence(now + 2 * PERIOD),
+            None,
+            "within the stale limit"
+        );
+        let command = c.on_silence(now + 4 * PERIOD).expect("a zero command");
+        assert_eq!((command.i_left_a, command.i_right_a), (0.0, 0.0));
+        assert_eq!(
+            (c.mode(), c.fault()),
+            (Mode::SafeStop, FaultCode::StaleSamples)
+        );
+        // A restarted plant: new session, seq starts over. Accepted, but not armed by itself.
+        let restarted = StateSample {
+            session_id: 8,
+            ..sample(1, now + 10 * PERIOD, 0.0)
+        };
+        let out = step(&mut c, &restarted, now + 10 * PERIOD);
+        assert!(out.record.flags & flags::REJECTED == 0);
+        assert!(is_zero(&out));
+        assert_eq!(c.mode(), Mode::Disarmed);
+    }
+
+    #[test]
+    fn setpoints_outside_the_envelope_are_refused_and_counted() {
+        let mut c = control(params(true));
+        let too_far = Setpoint::new(TrajectoryWire::hold(50.0), TrajectoryWire::hold(0.0), 0.0);
+        let too_fast = Setpoint::new(
+            TrajectoryWire::ramp(0.0, 3.0, 0.0),
+            TrajectoryWire::hold(0.0),
+            0.0,
+        );
+        let spinning = Setpoint::new(
+            TrajectoryWire::hold(0.0),
+            TrajectoryWire::sine(0.0, 1.0, 1.0, 0.0),
+            0.0,
+        );
+        let not_finite = Setpoint::new(
+            TrajectoryWire::hold(f64::NAN),
+            TrajectoryWire::hold(0.0),
+            0.0,
+        );
+        for setpoint in [too_far, too_fast, spinning, not_finite] {
+            assert!(!c.on_setpoint(&setpoint), "{setpoint:?}");
+        }
+        assert_eq!(c.setpoint_rejections(), 4);
+        let fine = Setpoint::new(
+            TrajectoryWire::ramp(0.0, 0.5, 0.0),
+            TrajectoryWire::sine(0.0, 0.1, 1.0, 0.0),
+            0.0,
+        );
+        assert!(c.on_setpoint(&fine));
+        assert_eq!(c.setpoint_rejections(), 4);
+    }
+
+    #[test]
+    fn a_ramp_is_held_at_the_edge_of_the_envelope() {
+        let mut c = control(params(true));
+        let ramp = Setpoint::new(
+            TrajectoryWire::ramp(0.0, 1.0, 0.0),
+            TrajectoryWire::hold(0.0),
+            0.0,
+        );
+        assert!(c.on_setpoint(&ramp));
+        step(&mut c, &sample(1, 0, 0.0), 0);
+        // 10 s into a 1 m/s ramp the reference would be at 10 m; the envelope ends at 5 m.
+        let at = 10_000 * PERIOD;
+        let out = step(&mut c, &sample(2, at, 0.0), at);
+        assert_eq!(out.record.reference[0], 5.0);
+        assert!(out.record.flags & flags::REFERENCE_HELD != 0);
+    }
+
+    #[test]
+    fn the_slew_limit_bounds_the_change_per_period_but_never_delays_zero() {
+        let mut p = params(true);
+        p.slew_a_per_period = 0.05;
+        let mut c = control(p);
+        let now = 10 * PERIOD;
+        let out = step(&mut c, &sample(1, now, 0.05), now);
+        assert!(out.command.i_left_a.abs() <= 0.05 && out.command.i_right_a.abs() <= 0.05);
+        assert!(out.record.flags & flags::SLEW_LIMITED != 0);
+        let out = step(&mut c, &sample(2, now + PERIOD, 0.05), now + PERIOD);
+        assert!(out.command.i_left_a.abs() <= 0.1 + 1e-12);
+        // A fall cuts the current at once.
+        let out = step(&mut c, &sample(3, now + 2 * PERIOD, 0.6), now + 2 * PERIOD);
+        assert!(is_zero(&out));
     }
 }

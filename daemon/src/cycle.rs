@@ -26,6 +26,12 @@ pub mod flags {
     pub const SPUN: u32 = 1 << 3;
     /// No state arrived within `loop.event_timeout_ms`; the cycle holds no fresh state.
     pub const TIMED_OUT: u32 = 1 << 4;
+    /// The command was limited by `limits.slew_a_per_ms`.
+    pub const SLEW_LIMITED: u32 = 1 << 5;
+    /// AHSMC projected its RBF weights back onto the configured ball this cycle.
+    pub const WEIGHTS_CLAMPED: u32 = 1 << 6;
+    /// The position reference was held at the edge of the setpoint envelope.
+    pub const REFERENCE_HELD: u32 = 1 << 7;
     /// Not set by the control thread: marks a gap row in the `--record` CSV, standing for
     /// records the ring dropped.
     pub const GAP: u32 = 1 << 31;

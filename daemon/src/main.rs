@@ -135,16 +135,25 @@ fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: 
         simulated_silence_ns: lp.event_timeout_ns,
         future_tolerance_ns: 1_000_000,
         i_max_a: config.limits.i_max_a,
+        slew_a_per_period: config.limits.slew_a_per_ms * lp.period_ns() as f64 / 1e6,
+        envelope: config.limits.envelope,
         fall_angle_rad: config.limits.fall_angle_rad,
         arm_angle_rad: config.limits.arm_angle_rad,
         auto_arm: config.auto_arm,
-        rejection_limit: lp.stale_limit_periods,
+        rejection_limit: config.limits.consecutive_rejections,
     };
     let plan = ReferencePlan {
         x: config.reference.x,
         theta_d: config.reference.theta_d_rad,
         psi: config.reference.psi,
     };
+    if let Some(what) = params.envelope.violation(&plan) {
+        return fail(format!(
+            "{}: [reference] leaves the setpoint envelope of [limits] ({what}); widen the \
+             limits or change the reference",
+            config.path.display()
+        ));
+    }
     let control = ControlLoop::new(controller, params, plan);
     let (producer, consumer) = CycleRing::with_capacity(RING_CAPACITY);
     if lp.wait == WaitStrategy::Spin {

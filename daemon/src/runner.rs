@@ -52,6 +52,8 @@ pub struct SharedStatus {
     /// telemetry: iceoryx2 drops a sample whose publisher exits before it is received, so
     /// `balancectl` waits for this acknowledgement before it exits.
     pub last_setpoint_seq: AtomicU64,
+    /// Setpoints the control loop refused (outside the envelope, non-finite, unknown code).
+    pub setpoint_rejections: AtomicU64,
 }
 
 /// Why the control thread could not start.
@@ -165,6 +167,9 @@ fn run_control(
             shared
                 .last_setpoint_seq
                 .store(setpoint.seq, Ordering::Relaxed);
+            shared
+                .setpoint_rejections
+                .store(control.setpoint_rejections(), Ordering::Relaxed);
         }
         let timeout_ns = if control.mode() == Mode::Balancing {
             control.silence_limit_ns()
@@ -295,6 +300,9 @@ pub fn telemetry_snapshot(
     t.ring_drops = ring_drops;
     t.allocator_fallbacks = alloc_pool::fallbacks();
     t.saturated_cycles = c.saturated;
+    t.slew_limited_cycles = c.slew_limited;
+    t.weight_clamps = c.weight_clamps;
+    t.setpoint_rejections = shared.setpoint_rejections.load(Ordering::Relaxed);
     for stage in Stage::ALL {
         t.latency_ns[stage.index()] = stats.percentiles(stage);
     }

@@ -156,6 +156,10 @@ pub struct StatsCounters {
     pub seq_gap_events: u64,
     /// Cycles whose command was clamped at the current limit.
     pub saturated: u64,
+    /// Cycles whose command the slew limit changed.
+    pub slew_limited: u64,
+    /// Cycles in which AHSMC projected its weights back onto the ‖Ŵ‖ ball.
+    pub weight_clamps: u64,
     /// Cycles without a fresh state before the event timeout.
     pub timed_out: u64,
     /// Records the ring dropped, as reported by the records that followed them.
@@ -206,6 +210,12 @@ impl Stats {
         }
         if record.flags & flags::SATURATED != 0 {
             c.saturated += 1;
+        }
+        if record.flags & flags::SLEW_LIMITED != 0 {
+            c.slew_limited += 1;
+        }
+        if record.flags & flags::WEIGHTS_CLAMPED != 0 {
+            c.weight_clamps += 1;
         }
         if record.flags & flags::TIMED_OUT != 0 {
             c.timed_out += 1;
@@ -290,17 +300,31 @@ impl Stats {
             );
         }
         let c = &self.counters;
+        // Every sample the peer sent is accounted for exactly once: answered by the
+        // controller (or with zero current while not balancing), rejected (answered with zero
+        // current), or missed (never seen: a gap in seq, e.g. overwritten while the loop ran).
         let _ = writeln!(
             out,
-            "cycles {}, answered {}, rejected {} (by reason {:?}), timed out {}",
-            c.cycles, c.answered, c.rejected, c.rejected_by_reason, c.timed_out
+            "samples {} = answered {} + rejected {} + missed {}; cycles {}, commands published \
+             {}, timed out {}",
+            c.cycles + c.seq_gap_samples,
+            c.cycles - c.rejected,
+            c.rejected,
+            c.seq_gap_samples,
+            c.cycles,
+            c.answered,
+            c.timed_out
         );
+        let _ = writeln!(out, "rejected by reason {:?}", c.rejected_by_reason);
         let _ = writeln!(
             out,
-            "deadline misses {} (budget {:.1} us), saturated {}, seq gaps {} samples in {} gaps",
+            "deadline misses {} (budget {:.1} us), saturated {}, slew-limited {}, weight clamps \
+             {}, seq gaps {} samples in {} gaps",
             c.deadline_misses,
             us(self.budget_ns),
             c.saturated,
+            c.slew_limited,
+            c.weight_clamps,
             c.seq_gap_samples,
             c.seq_gap_events
         );

@@ -8,7 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// window since the previous telemetry message unless the daemon documents otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("balanced.Telemetry.v1")]
+#[type_name("balanced.Telemetry.v2")]
 pub struct Telemetry {
     /// Increases with every telemetry message of one daemon run.
     pub seq: u64,
@@ -39,6 +39,12 @@ pub struct Telemetry {
     pub allocator_fallbacks: u64,
     /// Cycles in which a commanded current was clipped to its limit.
     pub saturated_cycles: u64,
+    /// Cycles whose command the slew limit (`limits.slew_a_per_ms`) changed.
+    pub slew_limited_cycles: u64,
+    /// Cycles in which AHSMC projected its RBF weights back onto the configured ‖Ŵ‖ ball.
+    pub weight_clamps: u64,
+    /// Setpoints refused: non-finite, an unknown code, or outside the setpoint envelope.
+    pub setpoint_rejections: u64,
     /// Latency percentiles, ns, indexed `[Telemetry::STAGE_*][Telemetry::P*]`.
     pub latency_ns: [[u64; Telemetry::PERCENTILES]; Telemetry::STAGES],
     /// Sliding variable s of the sliding-mode controller ("s" is the variable, not seconds).
@@ -136,6 +142,9 @@ impl Telemetry {
             ring_drops: 0,
             allocator_fallbacks: 0,
             saturated_cycles: 0,
+            slew_limited_cycles: 0,
+            weight_clamps: 0,
+            setpoint_rejections: 0,
             latency_ns: [[0; Self::PERCENTILES]; Self::STAGES],
             sliding_s: 0.0,
             sliding_s3: 0.0,
