@@ -50,6 +50,9 @@ struct RawLoop {
     deadline_budget_us: Option<i64>,
     stale_limit_periods: Option<i64>,
     event_timeout_ms: Option<i64>,
+    hybrid_guard_us: Option<i64>,
+    hybrid_window_us: Option<i64>,
+    hybrid_adapt: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -141,6 +144,9 @@ pub enum WaitStrategy {
     Event,
     /// Busy-poll (about 1 µs; burns a core; see [`crate::rt::rt_throttling_note`]).
     Spin,
+    /// Sleep on the timer until a guard before the predicted arrival, spin for the sample,
+    /// fall back to the event listener (see [`crate::hybrid`]).
+    Hybrid,
 }
 
 /// `[loop]`: timing of the control loop.
@@ -150,8 +156,12 @@ pub struct LoopConfig {
     pub rate_hz: u32,
     /// `loop.trigger`: `"on-state"` (default) or `"periodic"`.
     pub trigger: Trigger,
-    /// `loop.wait`: `"event"` (default) or `"spin"`.
+    /// `loop.wait`: `"event"` (default), `"spin"` or `"hybrid"`.
     pub wait: WaitStrategy,
+    /// `loop.hybrid_guard_us`, `loop.hybrid_window_us`, `loop.hybrid_adapt`: the hybrid wait's
+    /// minimum guard (0..=10000 µs, default 50), minimum spin window (1..=10000 µs, default
+    /// 100) and whether both grow with the observed jitter (default true).
+    pub hybrid: crate::hybrid::HybridSettings,
     /// `loop.deadline_budget_us` in ns: stamp-to-publish budget; the file's 1..=1_000_000 µs,
     /// default 500 µs.
     pub deadline_budget_ns: u64,
@@ -451,7 +461,10 @@ fn allowed(key: &str) -> String {
         | "ipc" => "a table",
         "loop.rate_hz" => "10..=20000",
         "loop.trigger" => "\"on-state\" or \"periodic\"",
-        "loop.wait" => "\"event\" or \"spin\"",
+        "loop.wait" => "\"event\", \"spin\" or \"hybrid\"",
+        "loop.hybrid_guard_us" => "0..=10000",
+        "loop.hybrid_window_us" => "1..=10000",
+        "loop.hybrid_adapt" => "true or false",
         "loop.deadline_budget_us" => "1..=1000000",
         "loop.stale_limit_periods" => "1..=1000",
         "loop.event_timeout_ms" => "1..=10000",
@@ -660,8 +673,25 @@ fn validate(raw: RawConfig, path: &Path) -> Result<DaemonConfig, ConfigError> {
             "loop.wait",
             l.wait.as_deref(),
             Some(WaitStrategy::Event),
-            &[("event", WaitStrategy::Event), ("spin", WaitStrategy::Spin)],
+            &[
+                ("event", WaitStrategy::Event),
+                ("spin", WaitStrategy::Spin),
+                ("hybrid", WaitStrategy::Hybrid),
+            ],
         )?,
+        hybrid: crate::hybrid::HybridSettings {
+            min_guard_ns: check.int("loop.hybrid_guard_us", l.hybrid_guard_us, 50, 0..=10_000)?
+                as u64
+                * 1000,
+            min_window_ns: check.int(
+                "loop.hybrid_window_us",
+                l.hybrid_window_us,
+                100,
+                1..=10_000,
+            )? as u64
+                * 1000,
+            adapt: l.hybrid_adapt.unwrap_or(true),
+        },
         deadline_budget_ns: check.int(
             "loop.deadline_budget_us",
             l.deadline_budget_us,

@@ -24,6 +24,7 @@ pub mod alloc_pool;
 pub mod config;
 pub mod control_loop;
 pub mod cycle;
+pub mod hybrid;
 pub mod rt;
 pub mod runner;
 pub mod stats;

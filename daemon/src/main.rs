@@ -156,7 +156,7 @@ fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: 
     }
     let control = ControlLoop::new(controller, params, plan);
     let (producer, consumer) = CycleRing::with_capacity(RING_CAPACITY);
-    if lp.wait == WaitStrategy::Spin {
+    if matches!(lp.wait, WaitStrategy::Spin | WaitStrategy::Hybrid) {
         if let Some(note) = rt_throttling_note() {
             eprintln!("balanced: {note}");
         }
@@ -187,6 +187,7 @@ fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: 
             wait: lp.wait,
             period_ns: lp.period_ns(),
             idle_timeout_ns: lp.event_timeout_ns,
+            hybrid: lp.hybrid,
         },
         control,
         producer,

@@ -20,6 +20,7 @@ use crate::alloc_pool;
 use crate::config::{Trigger, WaitStrategy};
 use crate::control_loop::{ControlLoop, CycleOutput};
 use crate::cycle::{flags, monotonic_ns, CycleConsumer, CycleProducer, CycleRecord};
+use crate::hybrid::{ArrivalPredictor, HybridSettings};
 use crate::rt::{setup_realtime, RtReport, RtSettings};
 use crate::stats::{Stage, Stats};
 
@@ -33,6 +34,8 @@ pub struct ControlThreadSettings {
     pub period_ns: u64,
     /// Longest wait for a sample while not balancing.
     pub idle_timeout_ns: u64,
+    /// Bounds of the hybrid wait.
+    pub hybrid: HybridSettings,
 }
 
 /// State the control thread shares with the statistics thread, lock-free.
@@ -152,6 +155,7 @@ fn run_control(
 ) {
     alloc_pool::enter_realtime();
     let mut next_tick = monotonic_ns() + settings.period_ns;
+    let mut predictor = ArrivalPredictor::new(settings.hybrid, settings.period_ns);
     let publish = |command: &CurrentCommand| {
         if ports.publish_command(command).is_err() {
             shared.publish_errors.fetch_add(1, Ordering::Relaxed);
@@ -194,6 +198,47 @@ fn run_control(
                 let _ = ports.wait_state_event(Duration::from_nanos(timeout_ns));
                 ports.newest_state().ok().flatten()
             }
+            (Trigger::OnState, WaitStrategy::Hybrid) => {
+                let plan = predictor.plan(monotonic_ns());
+                if plan.sleep_until_ns != 0 {
+                    sleep_until(plan.sleep_until_ns);
+                    predictor.observe_timer(plan.sleep_until_ns, monotonic_ns());
+                }
+                let spin_start = monotonic_ns();
+                let mut found = None;
+                while found.is_none() && monotonic_ns() < plan.spin_until_ns {
+                    if shared.stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    found = ports.newest_state().ok().flatten();
+                }
+                shared
+                    .spin_ns
+                    .fetch_add(monotonic_ns().saturating_sub(spin_start), Ordering::Relaxed);
+                spun = found.is_some();
+                if found.is_none() {
+                    // Late: fall back to the event listener. Events of samples taken while
+                    // spinning are still pending, so drain them, look once more (the sample
+                    // may have landed between the spin and the drain), then sleep.
+                    let _ = ports.wait_state_event(Duration::ZERO);
+                    found = ports.newest_state().ok().flatten();
+                    if found.is_none() {
+                        let _ = ports.wait_state_event(Duration::from_nanos(timeout_ns));
+                        found = ports.newest_state().ok().flatten();
+                    }
+                }
+                if let Some(sample) = &found {
+                    // Learn the phase from the sensing stamp (same clock): a sample noticed late
+                    // through the fallback must not shift the next prediction late as well.
+                    let arrival = if sample.has_simulated_clock() {
+                        monotonic_ns()
+                    } else {
+                        sample.stamp_ns
+                    };
+                    predictor.observe_arrival(arrival);
+                }
+                found
+            }
             (Trigger::OnState, WaitStrategy::Spin) => {
                 spun = true;
                 let start = monotonic_ns();
@@ -219,6 +264,11 @@ fn run_control(
                 } = control.on_sample(&sample, woke_ns, monotonic_ns);
                 publish(&command);
                 record.published_ns = monotonic_ns();
+                if spun {
+                    // A sample taken by spinning leaves its event pending; drain it after the
+                    // command is out, so that events cannot pile up in the listener.
+                    let _ = ports.wait_state_event(Duration::ZERO);
+                }
                 record.ideal_wake_ns = ideal_wake_ns;
                 if sample.has_simulated_clock() {
                     // A simulated stamp is not on this clock: time the cycle from the wake-up.

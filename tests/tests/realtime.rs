@@ -2,9 +2,13 @@
 //! another, so the lockstep tests (which load both cores flat out) cannot starve this one's
 //! plant of CPU and make a timing failure out of a scheduling one.
 
+use std::sync::Mutex;
 use std::time::Duration;
 
 use balance_tests::{read_csv, terminate, Namespace};
+
+/// The realtime tests run one at a time, for the same reason this binary exists.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 fn report_value(report: &str, label: &str) -> u64 {
     let start = report
@@ -21,6 +25,7 @@ fn report_value(report: &str, label: &str) -> u64 {
 
 #[test]
 fn realtime_loop_balances_and_counts_every_cycle() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let ns = Namespace::new("realtime");
     let config = ns.daemon_config("ahsmc", "trigger = \"on-state\"\nwait = \"event\"");
     let mut daemon = ns.spawn_daemon(&config, &[]);
@@ -77,4 +82,36 @@ fn realtime_loop_balances_and_counts_every_cycle() {
     assert!(report.contains("deadline misses"), "{report}");
     assert!(report.contains("ring drops"), "{report}");
     assert!(plant_out.contains("with a fresh command"), "{plant_out}");
+}
+
+#[test]
+fn hybrid_wait_balances_with_spin_like_latency() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = Namespace::new("hybrid");
+    let config = ns.daemon_config("hsmc", "trigger = \"on-state\"\nwait = \"hybrid\"");
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let plant_csv = ns.path("plant.csv");
+    let plant = ns
+        .plant("paper-nominal.toml", "realtime", &plant_csv)
+        .args(["--duration", "3"])
+        .output()
+        .expect("balance-plant runs");
+    let daemon_exit = terminate(&mut daemon, Duration::from_secs(10));
+    assert!(
+        plant.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plant.stderr)
+    );
+    assert_eq!(daemon_exit, Some(0), "daemon: {}", ns.read("daemon.err"));
+    let (header, rows) = read_csv(&plant_csv);
+    let theta = header.iter().position(|h| h == "theta").unwrap();
+    let max_theta = rows
+        .iter()
+        .map(|r| r[theta].parse::<f64>().unwrap().abs())
+        .fold(0.0, f64::max);
+    assert_eq!(rows.len(), 3_000, "the robot stayed up for 3 s");
+    assert!(max_theta < 0.5, "max |theta| {max_theta}");
+    let report = ns.read("daemon.out");
+    assert_eq!(report_value(&report, "allocator fallbacks"), 0, "{report}");
+    assert!(report_value(&report, "cycles") >= 2_900, "{report}");
 }
