@@ -28,6 +28,29 @@ pub fn monotonic_now_ns() -> u64 {
     (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
 }
 
+/// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC` (`clock_nanosleep` with `TIMER_ABSTIME`):
+/// a periodic loop that sleeps to absolute instants does not accumulate its own lateness, as
+/// sleeping for relative durations would. A deadline in the past returns at once. A signal
+/// ends the sleep early; callers re-check their deadline, so that only shortens one period.
+/// No allocation; one system call.
+#[allow(unsafe_code)]
+pub fn sleep_until_ns(deadline_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
+    };
+    // SAFETY: `ts` is a valid, initialised timespec that outlives the call; a null remainder
+    // pointer is allowed with TIMER_ABSTIME (nothing is written back).
+    unsafe {
+        libc::clock_nanosleep(
+            libc::CLOCK_MONOTONIC,
+            libc::TIMER_ABSTIME,
+            &ts,
+            core::ptr::null_mut(),
+        );
+    }
+}
+
 /// A `Duration` as whole nanoseconds, saturating at `u64::MAX` (585 years) instead of
 /// silently truncating the `u128`.
 pub const fn duration_ns(d: core::time::Duration) -> u64 {
@@ -42,6 +65,17 @@ pub const fn duration_ns(d: core::time::Duration) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sleep_until_reaches_its_absolute_deadline() {
+        let deadline = monotonic_now_ns() + 2_000_000;
+        sleep_until_ns(deadline);
+        assert!(monotonic_now_ns() >= deadline);
+        // A deadline in the past returns without sleeping a period.
+        let before = monotonic_now_ns();
+        sleep_until_ns(before - 1_000_000);
+        assert!(monotonic_now_ns() - before < 1_000_000_000);
+    }
 
     #[test]
     fn monotonic_clock_does_not_go_backwards_and_advances() {

@@ -16,6 +16,8 @@ use balance_client::{
 };
 use balance_control::ControllerKind;
 
+use balance_client::clock::sleep_until_ns;
+
 use crate::alloc_pool;
 use crate::config::{Trigger, WaitStrategy};
 use crate::control_loop::{ControlLoop, CycleOutput};
@@ -126,24 +128,6 @@ pub fn spawn_control_thread(
     }
 }
 
-/// Sleep until `deadline_ns` on CLOCK_MONOTONIC (absolute, so lateness does not accumulate).
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: `ts` is a valid timespec; a null remainder is allowed with TIMER_ABSTIME. EINTR
-    // only shortens the sleep, which the loop tolerates.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
-}
-
 /// The real-time loop. After `enter_realtime` nothing here allocates from the system (the
 /// one allocation iceoryx2 makes per `loan_uninit` is served by the pool), locks, or logs.
 fn run_control(
@@ -184,7 +168,7 @@ fn run_control(
         let mut spun = false;
         let sample: Option<StateSample> = match (settings.trigger, settings.wait) {
             (Trigger::Periodic, _) => {
-                sleep_until(next_tick);
+                sleep_until_ns(next_tick);
                 ideal_wake_ns = next_tick;
                 next_tick += settings.period_ns;
                 let now = monotonic_ns();
@@ -201,7 +185,7 @@ fn run_control(
             (Trigger::OnState, WaitStrategy::Hybrid) => {
                 let plan = predictor.plan(monotonic_ns());
                 if plan.sleep_until_ns != 0 {
-                    sleep_until(plan.sleep_until_ns);
+                    sleep_until_ns(plan.sleep_until_ns);
                     predictor.observe_timer(plan.sleep_until_ns, monotonic_ns());
                 }
                 let spin_start = monotonic_ns();

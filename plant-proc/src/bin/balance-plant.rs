@@ -13,7 +13,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use balance_client::clock::monotonic_now_ns;
+use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
 use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
 use balance_control::config::load_robot;
 use balance_control::WheelCurrents;
@@ -258,23 +258,6 @@ fn lockstep(
     Ok(records)
 }
 
-fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: a valid timespec; TIMER_ABSTIME allows a null remainder. EINTR ends the sleep
-    // early, which only makes this period's sample early by the interruption.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
-}
-
 fn percentile(sorted: &[u64], q: f64) -> u64 {
     if sorted.is_empty() {
         return 0;
@@ -295,7 +278,7 @@ fn realtime(
     let (mut fresh, mut substituted) = (0u64, 0u64);
     let mut next = monotonic_now_ns() + period;
     for k in 0..steps {
-        sleep_until(next);
+        sleep_until_ns(next);
         next += period;
         let truth = plant.true_state();
         let measured = plant.measure();
