@@ -14,6 +14,7 @@
 
 pub mod closed_loop;
 pub mod metrics;
+pub mod paths;
 pub mod plant;
 pub mod plot;
 pub mod replay;

@@ -18,6 +18,7 @@ use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
 use balance_control::config::load_robot;
 use balance_control::WheelCurrents;
 use balance_plant::closed_loop::{has_fallen, StepRecord};
+use balance_plant::paths::resolve_config_path;
 use balance_plant::plant::SimulatedPlant;
 use balance_plant::scenario::Scenario;
 use balance_plant::timing::reference_time_s;
@@ -46,9 +47,10 @@ struct Args {
     /// Robot instance name; must match the daemon's robot_name.
     #[arg(long, default_value = "sim")]
     robot_name: String,
-    /// The nominal robot (the scenario's [plant] section scales it into the true robot).
-    #[arg(long, value_name = "FILE", default_value = "config/robot.toml")]
-    robot: PathBuf,
+    /// The nominal robot (the scenario's [plant] section scales it into the true robot);
+    /// default config/robot.toml.
+    #[arg(long, value_name = "FILE")]
+    robot: Option<PathBuf>,
     /// Trajectory CSV (balance-sim's header).
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
@@ -87,7 +89,8 @@ fn main() -> ExitCode {
 
 fn run(args: &Args) -> Result<(), String> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
-    let nominal = load_robot(&args.robot).map_err(|e| e.to_string())?;
+    let robot_path = resolve_config_path(args.robot.clone(), "config/robot.toml");
+    let nominal = load_robot(&robot_path).map_err(|e| e.to_string())?;
     let steps = match args.duration {
         Some(seconds) if seconds.is_finite() && seconds > 0.0 => {
             (seconds * 1e9 / scenario.period_ns as f64).round() as u64

@@ -17,6 +17,7 @@ use balance_control::time::period_ns_from_seconds;
 use balance_control::{AnyController, ControllerKind, RobotParams};
 use balance_plant::closed_loop::{self, ClosedLoopRun};
 use balance_plant::metrics::{to_json, to_markdown, Metrics};
+use balance_plant::paths::resolve_config_path;
 use balance_plant::plot::plot_comparison;
 use balance_plant::replay::{even_inputs, replay};
 use balance_plant::scenario::{Scenario, DEFAULT_SUBSTEP_S};
@@ -158,35 +159,17 @@ fn say(text: &str) {
     let _ = out.flush();
 }
 
-/// An explicit path as given; a default path relative to the current directory, or else
-/// relative to the workspace this binary was built from, so that a dev build works from any
-/// directory.
-fn resolve(explicit: Option<PathBuf>, default: &str) -> PathBuf {
-    if let Some(path) = explicit {
-        return path;
-    }
-    let here = PathBuf::from(default);
-    if here.exists() {
-        return here;
-    }
-    let workspace = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join(default);
-    if workspace.exists() {
-        workspace
-    } else {
-        here
-    }
-}
-
 fn load_nominal(robot: Option<PathBuf>) -> Result<RobotParams, CliError> {
-    Ok(load_robot(&resolve(robot, "config/robot.toml"))?)
+    Ok(load_robot(&resolve_config_path(
+        robot,
+        "config/robot.toml",
+    ))?)
 }
 
 fn run(args: RunArgs) -> Result<(), CliError> {
     let scenario = Scenario::load(&args.scenario)?;
     let nominal = load_nominal(args.robot)?;
-    let gains_path = resolve(args.gains, "config/gains/default.toml");
+    let gains_path = resolve_config_path(args.gains, "config/gains/default.toml");
     let LoadedGains {
         gains, warnings, ..
     } = load_gains(&gains_path, &nominal)?;
