@@ -14,6 +14,10 @@
 //! - [`stats`]: latency histograms, counters, the human report, HdrHistogram interval logs and
 //!   the `--record` CSV writer, all on the statistics thread.
 //! - [`config`]: `config/balanced.toml`, parsed and then validated into typed settings.
+//! - [`sdnotify`]: systemd's readiness, watchdog, status and stopping notifications, sent by
+//!   the statistics thread from what the control thread shows it.
+//! - [`security`]: the check that nobody but the daemon's user can write the iceoryx2 root
+//!   path (iceoryx2 0.10 has no access control of its own).
 //!
 //! Architecture invariant: after setup, the control thread never allocates from the system
 //! allocator, never takes a lock, never logs and never touches a file. It only pushes a
@@ -27,4 +31,6 @@ pub mod cycle;
 pub mod hybrid;
 pub mod rt;
 pub mod runner;
+pub mod sdnotify;
+pub mod security;
 pub mod stats;

@@ -24,6 +24,7 @@ use crate::control_loop::{ControlLoop, CycleOutput};
 use crate::cycle::{flags, monotonic_ns, CycleConsumer, CycleProducer, CycleRecord};
 use crate::hybrid::{ArrivalPredictor, HybridSettings};
 use crate::rt::{setup_realtime, RtReport, RtSettings};
+use crate::sdnotify::{LoopHealth, SdNotify, StatusSummary};
 use crate::stats::{Stage, Stats};
 
 /// What the control thread needs besides the loop itself.
@@ -59,6 +60,26 @@ pub struct SharedStatus {
     pub last_setpoint_seq: AtomicU64,
     /// Setpoints the control loop refused (outside the envelope, non-finite, unknown code).
     pub setpoint_rejections: AtomicU64,
+    /// Loop iterations the control thread has started, counted at the top of each, before
+    /// it waits. Non-zero means its setup is done and the loop runs (`READY=1`); a value
+    /// that stops moving for longer than twice `wait_bound_ns` means the thread hangs (the
+    /// systemd watchdog is then no longer fed). See [`crate::sdnotify`].
+    pub heartbeat: AtomicU64,
+    /// The longest one iteration of the control thread may wait for a sample, ns, stored
+    /// with every heartbeat (the bound changes with the mode): it tells a long idle wait
+    /// from a hang.
+    pub wait_bound_ns: AtomicU64,
+}
+
+impl SharedStatus {
+    /// One iteration of the control loop starts; it waits at most `wait_bound_ns`. Two
+    /// relaxed atomic operations: no lock, no allocation, nothing the real-time thread
+    /// would notice.
+    #[inline]
+    pub fn beat(&self, wait_bound_ns: u64) {
+        self.wait_bound_ns.store(wait_bound_ns, Ordering::Relaxed);
+        self.heartbeat.fetch_add(1, Ordering::Relaxed);
+    }
 }
 
 /// Why the control thread could not start.
@@ -146,6 +167,12 @@ fn run_control(
         }
     };
     loop {
+        shared.beat(
+            settings
+                .idle_timeout_ns
+                .max(settings.period_ns)
+                .max(control.silence_limit_ns()),
+        );
         if shared.stop.load(Ordering::Relaxed) {
             publish(&control.shutdown_command(monotonic_ns()));
             break;
@@ -284,7 +311,9 @@ fn run_control(
     alloc_pool::leave_realtime();
 }
 
-/// What the statistics thread needs.
+/// What the statistics thread needs. It also speaks systemd's notification protocol when
+/// `NOTIFY_SOCKET` is set, with the watchdog from `WATCHDOG_USEC` ([`crate::sdnotify`]): the
+/// service manager passes those in the environment, so they are not settings.
 pub struct StatsThreadSettings {
     pub robot_name: String,
     pub ipc: IpcSettings,
@@ -390,6 +419,16 @@ pub fn spawn_stats_thread(
                 },
                 None => None,
             };
+            let mut notify = match SdNotify::from_env() {
+                Ok(notify) => notify,
+                Err(e) => {
+                    // Printed now, not with the errors at exit: under systemd a daemon that
+                    // cannot say READY=1 is killed at the start timeout, and the journal
+                    // should say why.
+                    eprintln!("balanced: systemd notification disabled: {e}");
+                    None
+                }
+            };
             let started = monotonic_ns();
             let mut next_telemetry = started;
             let mut next_status = started + 1_000_000_000;
@@ -408,6 +447,15 @@ pub fn spawn_stats_thread(
                     latest = record;
                 }
                 let now = monotonic_ns();
+                if let Some(n) = notify.as_mut() {
+                    if abandoned || shared.stop.load(Ordering::Relaxed) {
+                        n.stopping();
+                    }
+                    n.tick(LoopHealth::read(&stats, &shared), now);
+                    if n.status_due(now) {
+                        n.send_status(StatusSummary::read(&stats, &shared), now);
+                    }
+                }
                 if now >= next_telemetry || abandoned {
                     next_telemetry = now + settings.telemetry_period_ns;
                     let mut t = telemetry_snapshot(
@@ -458,6 +506,22 @@ pub fn spawn_stats_thread(
             if let Some(w) = writer {
                 if let Err(e) = w.finish() {
                     errors.push(format!("record flush failed: {e}"));
+                }
+            }
+            if let Some(n) = &notify {
+                if n.send_failures() > 0 {
+                    errors.push(format!(
+                        "sd_notify: {} messages were not delivered",
+                        n.send_failures()
+                    ));
+                }
+                let (sent, withheld) = n.watchdog_counts();
+                if withheld > 0 {
+                    errors.push(format!(
+                        "systemd watchdog: {withheld} of {} pings withheld for unhealthy \
+                         intervals",
+                        sent + withheld
+                    ));
                 }
             }
             StatsOutcome {
