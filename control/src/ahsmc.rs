@@ -30,6 +30,8 @@ pub struct Ahsmc<const CAP: usize = DEFAULT_NODE_CAPACITY> {
     weights: [[f64; CAP]; 3],
     /// Scratch for h, kept here so a step touches no fresh stack array of CAP values.
     activations: [f64; CAP],
+    /// ‖Ŵ_k‖ after the last update (the update computes them anyway).
+    norms: [f64; 3],
     zero_dynamics: ZeroDynamics,
 }
 
@@ -92,6 +94,7 @@ impl<const CAP: usize> Ahsmc<CAP> {
             network,
             weights: [[0.0; CAP]; 3],
             activations: [0.0; CAP],
+            norms: [0.0; 3],
             zero_dynamics,
         })
     }
@@ -107,12 +110,7 @@ impl<const CAP: usize> Ahsmc<CAP> {
 
     /// ‖Ŵ_k‖ of each network.
     pub fn weight_norms(&self) -> [f64; 3] {
-        let l = self.network.nodes();
-        let mut norms = [0.0; 3];
-        for (norm, w) in norms.iter_mut().zip(self.weights.iter()) {
-            *norm = libm::sqrt(w[..l].iter().map(|v| v * v).sum::<f64>());
-        }
-        norms
+        self.norms
     }
 
     /// Forward-Euler step of eq. 37 with the leakage corrected to σ on the third line, then
@@ -139,14 +137,16 @@ impl<const CAP: usize> Ahsmc<CAP> {
                 *wi += rate * (drive[k] * hi - leakage[k] * *wi);
                 norm_squared += *wi * *wi;
             }
-            let norm = libm::sqrt(norm_squared);
+            let mut norm = libm::sqrt(norm_squared);
             if norm > g.weight_norm_max {
                 projected = true;
                 let scale = g.weight_norm_max / norm;
                 for wi in w.iter_mut().take(l) {
                     *wi *= scale;
                 }
+                norm = g.weight_norm_max;
             }
+            self.norms[k] = norm;
         }
         projected
     }
@@ -202,6 +202,7 @@ impl<const CAP: usize> Controller for Ahsmc<CAP> {
 
     fn reset(&mut self) {
         self.weights = [[0.0; CAP]; 3];
+        self.norms = [0.0; 3];
     }
 
     fn name(&self) -> &'static str {
