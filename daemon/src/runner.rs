@@ -11,8 +11,8 @@ use std::thread;
 use std::time::Duration;
 
 use balance_client::{
-    ControlPorts, ControllerCode, CurrentCommand, IpcSettings, Mode, StateSample, Telemetry,
-    TelemetryPublisher,
+    ControlPorts, ControllerCode, CurrentCommand, FaultCode, IpcSettings, Mode, StateSample,
+    Telemetry, TelemetryPublisher, TransitionCause,
 };
 use balance_control::ControllerKind;
 
@@ -388,6 +388,27 @@ pub fn telemetry_snapshot(
     t
 }
 
+/// One line on stderr (the journal under systemd) for a mode or fault change.
+fn log_transition(uptime_ns: u64, from: (u32, u32), to: (u32, u32), shared: &SharedStatus) {
+    let mode = |code: u32| {
+        Mode::from_code(code)
+            .map(|m| format!("{m:?}"))
+            .unwrap_or_else(|_| "start".into())
+    };
+    let fault = FaultCode::from_code(to.1)
+        .map(|f| format!("{f:?}"))
+        .unwrap_or_else(|_| format!("code {}", to.1));
+    let cause = TransitionCause::from_code(shared.cause.load(Ordering::Relaxed))
+        .map(|c| format!("{c:?}"))
+        .unwrap_or_else(|_| "?".into());
+    eprintln!(
+        "balanced: [{:.3} s] mode {} -> {} (fault {fault}, cause {cause})",
+        uptime_ns as f64 / 1e9,
+        mode(from.0),
+        mode(to.0),
+    );
+}
+
 /// Start the statistics thread; it runs until the ring is abandoned and drained.
 pub fn spawn_stats_thread(
     settings: StatsThreadSettings,
@@ -434,6 +455,7 @@ pub fn spawn_stats_thread(
             let mut next_status = started + 1_000_000_000;
             let mut latest = CycleRecord::default();
             let mut seq = 0u64;
+            let mut logged_state = (u32::MAX, u32::MAX);
             loop {
                 let abandoned = consumer.is_abandoned();
                 while let Some(record) = consumer.pop() {
@@ -447,6 +469,17 @@ pub fn spawn_stats_thread(
                     latest = record;
                 }
                 let now = monotonic_ns();
+                // Every mode change is logged here, off the control thread, with its cause.
+                let state = (
+                    shared.mode.load(Ordering::Relaxed),
+                    shared.fault.load(Ordering::Relaxed),
+                );
+                if state != logged_state {
+                    if logged_state.0 != u32::MAX || state.0 != Mode::Disarmed.code() {
+                        log_transition(now - started, logged_state, state, &shared);
+                    }
+                    logged_state = state;
+                }
                 if let Some(n) = notify.as_mut() {
                     if abandoned || shared.stop.load(Ordering::Relaxed) {
                         n.stopping();
@@ -470,6 +503,14 @@ pub fn spawn_stats_thread(
                     t.seq = seq;
                     if let Some(p) = &publisher {
                         let _ = p.publish(&t);
+                    }
+                    // Flushed once per telemetry interval: a SIGKILL loses at most that much
+                    // of the record.
+                    if let Some(w) = writer.as_mut() {
+                        if let Err(e) = w.flush() {
+                            errors.push(format!("record flush failed: {e}"));
+                            writer = None;
+                        }
                     }
                 }
                 // A monitor that connected since the last tick gets the history sample only
