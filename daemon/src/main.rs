@@ -128,6 +128,11 @@ fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: 
         root_path: config.ipc.root_path.clone(),
         prefix: config.ipc.prefix.clone(),
     };
+    // iceoryx2 has no access control of its own: refuse a root path someone else could
+    // write, before any node is created in it.
+    if let Err(err) = balanced::security::check_ipc_root(&balanced::security::ipc_root(&ipc)) {
+        return fail(err);
+    }
     let lp = &config.control_loop;
     let params = LoopParams {
         period_ns: lp.period_ns(),
