@@ -13,10 +13,11 @@ pub fn rk4_step(
     external: &GeneralizedForce,
     h: f64,
 ) -> State {
-    let k1 = robot.state_derivative(s, currents, external);
-    let k2 = robot.state_derivative(&offset(s, &k1, h / 2.0), currents, external);
-    let k3 = robot.state_derivative(&offset(s, &k2, h / 2.0), currents, external);
-    let k4 = robot.state_derivative(&offset(s, &k3, h), currents, external);
+    let model = robot.constants();
+    let k1 = model.state_derivative(s, currents, external);
+    let k2 = model.state_derivative(&offset(s, &k1, h / 2.0), currents, external);
+    let k3 = model.state_derivative(&offset(s, &k2, h / 2.0), currents, external);
+    let k4 = model.state_derivative(&offset(s, &k3, h), currents, external);
     let mut next = *s;
     for i in 0..6 {
         next[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);

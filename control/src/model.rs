@@ -116,6 +116,29 @@ impl RobotParams {
         }
     }
 
+    /// The state-independent part of eq. 2, computed once per integration step or control
+    /// step instead of once per evaluation (it holds every division by r and by r²).
+    #[inline]
+    pub fn constants(&self) -> ModelConstants {
+        let r2 = self.r * self.r;
+        let mbl = self.m_b * self.l;
+        ModelConstants {
+            mbl,
+            coupling: self.yaw_pitch_coupling(),
+            m11: self.m_b + 2.0 * self.m_w + 2.0 * self.j / r2,
+            m22: self.i2 + mbl * self.l,
+            m33_upright: self.i3 + 2.0 * self.k + (self.m_w + self.j / r2) * self.d * self.d / 2.0,
+            d11: 2.0 * self.c_alpha / r2,
+            d12: -2.0 * self.c_alpha / self.r,
+            d22: 2.0 * self.c_alpha,
+            d33: self.d * self.d * self.c_alpha / (2.0 * r2),
+            force_per_amp: self.k_m / self.r,
+            torque_per_amp: self.k_m,
+            yaw_torque_per_amp: self.k_m * self.d / (2.0 * self.r),
+            gravity_torque: mbl * self.g,
+        }
+    }
+
     /// q̈ = M⁻¹(Bτ + τ_ext − (C + D) q̇ − G), the forward dynamics.
     pub fn accelerations(
         &self,
@@ -123,19 +146,7 @@ impl RobotParams {
         currents: [f64; 2],
         external: &GeneralizedForce,
     ) -> [f64; 3] {
-        let mats = self.matrices(s);
-        let q_dot = velocities(s);
-        let mut rhs = [0.0; 3];
-        for (row, out) in rhs.iter_mut().enumerate() {
-            let mut damping_and_coriolis = 0.0;
-            for (col, qd) in q_dot.iter().enumerate() {
-                damping_and_coriolis += (mats.c[row][col] + mats.d[row][col]) * qd;
-            }
-            *out = mats.b[row][0] * currents[0] + mats.b[row][1] * currents[1] + external[row]
-                - damping_and_coriolis
-                - mats.gravity[row];
-        }
-        mats.solve(rhs)
+        self.constants().accelerations(s, currents, external)
     }
 
     /// The full state derivative ṡ for RK4.
@@ -145,39 +156,13 @@ impl RobotParams {
         currents: [f64; 2],
         external: &GeneralizedForce,
     ) -> State {
-        let acc = self.accelerations(s, currents, external);
-        [
-            s[idx::X_DOT],
-            acc[0],
-            s[idx::THETA_DOT],
-            acc[1],
-            s[idx::PSI_DOT],
-            acc[2],
-        ]
+        self.constants().state_derivative(s, currents, external)
     }
 
     /// f and g of the control-affine form at state `s`, computed from the matrices (the paper's
     /// printed eq. 3 has a wrong f2, so it is deliberately not transcribed).
     pub fn control_affine(&self, s: &State) -> ControlAffine {
-        let mats = self.matrices(s);
-        let q_dot = velocities(s);
-        let mut drift_force = [0.0; 3];
-        for (row, out) in drift_force.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for (col, qd) in q_dot.iter().enumerate() {
-                acc += (mats.c[row][col] + mats.d[row][col]) * qd;
-            }
-            *out = -acc - mats.gravity[row];
-        }
-        let f = mats.solve(drift_force);
-        // u1 = i_L + i_R enters the x and θ rows through either column of B (they are equal
-        // there); u2 = i_R − i_L enters the ψ row through the i_R column.
-        let g12 = mats.solve([mats.b[0][1], mats.b[1][1], 0.0]);
-        let g3 = mats.b[2][1] / mats.m33;
-        ControlAffine {
-            f,
-            g: [g12[0], g12[1], g3],
-        }
+        self.constants().control_affine(s)
     }
 
     /// Total mechanical energy ½ q̇ᵀ M q̇ + m_B g l cos θ, J. It never increases without input
@@ -214,6 +199,121 @@ impl RobotParams {
             yaw_b_psi: affine.g[2],
             g: affine.g,
             f_theta: [by_theta[0], by_theta[1]],
+        }
+    }
+}
+
+/// The state-independent constants of eq. 2 and the dynamics written out entry by entry.
+///
+/// [`RobotParams::matrices`] states eq. 2 as matrices (the reference, used by the energy and
+/// skew checks); this is the same equation with the zero entries dropped and the constants
+/// hoisted, which the integrator calls four times per substep. A test checks the two agree.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelConstants {
+    mbl: f64,
+    coupling: f64,
+    m11: f64,
+    m22: f64,
+    /// m33 at θ = 0; m33(θ) = m33_upright − coupling·sin²θ.
+    m33_upright: f64,
+    d11: f64,
+    d12: f64,
+    d22: f64,
+    d33: f64,
+    /// K_m/r: forward force per ampere of u1.
+    force_per_amp: f64,
+    /// K_m: pitch reaction torque per ampere of u1.
+    torque_per_amp: f64,
+    /// K_m d/(2r): yaw torque per ampere of u2.
+    yaw_torque_per_amp: f64,
+    /// m_B g l.
+    gravity_torque: f64,
+}
+
+impl ModelConstants {
+    /// q̈ = M⁻¹(Bτ + τ_ext − (C + D) q̇ − G).
+    #[inline]
+    pub fn accelerations(
+        &self,
+        s: &State,
+        currents: [f64; 2],
+        external: &GeneralizedForce,
+    ) -> [f64; 3] {
+        let (sin_t, cos_t) = libm::sincos(s[idx::THETA]);
+        self.accelerations_at(s, sin_t, cos_t, currents, external)
+    }
+
+    /// [`ModelConstants::accelerations`] with sin θ and cos θ already known.
+    #[inline]
+    fn accelerations_at(
+        &self,
+        s: &State,
+        sin_t: f64,
+        cos_t: f64,
+        currents: [f64; 2],
+        external: &GeneralizedForce,
+    ) -> [f64; 3] {
+        let (x_dot, theta_dot, psi_dot) = (s[idx::X_DOT], s[idx::THETA_DOT], s[idx::PSI_DOT]);
+        let u1 = currents[0] + currents[1];
+        let u2 = currents[1] - currents[0];
+        let m12 = self.mbl * cos_t;
+        let m33 = self.m33_upright - self.coupling * sin_t * sin_t;
+        let coupling_sc = self.coupling * sin_t * cos_t;
+        // Rows of Bτ + τ_ext − (C + D)q̇ − G, with c12 = −m_B l θ̇ sinθ, c13 = −m_B l ψ̇ sinθ,
+        // c23 = coupling ψ̇ sinθ cosθ, c31 = m_B l ψ̇ sinθ, c32 = −coupling ψ̇ sinθ cosθ,
+        // c33 = −coupling θ̇ sinθ cosθ and G2 = −m_B g l sinθ.
+        let rhs_x = self.force_per_amp * u1 + external[0]
+            - (self.d11 * x_dot + (self.d12 - self.mbl * theta_dot * sin_t) * theta_dot
+                - self.mbl * psi_dot * sin_t * psi_dot);
+        let rhs_theta = -self.torque_per_amp * u1 + external[1]
+            - (self.d12 * x_dot + self.d22 * theta_dot + coupling_sc * psi_dot * psi_dot)
+            + self.gravity_torque * sin_t;
+        let rhs_psi = self.yaw_torque_per_amp * u2 + external[2]
+            - (self.mbl * psi_dot * sin_t * x_dot - coupling_sc * psi_dot * theta_dot
+                + (self.d33 - coupling_sc * theta_dot) * psi_dot);
+        let det = self.m11 * self.m22 - m12 * m12;
+        [
+            (self.m22 * rhs_x - m12 * rhs_theta) / det,
+            (self.m11 * rhs_theta - m12 * rhs_x) / det,
+            rhs_psi / m33,
+        ]
+    }
+
+    /// ṡ = [ẋ, ẍ, θ̇, θ̈, ψ̇, ψ̈].
+    #[inline]
+    pub fn state_derivative(
+        &self,
+        s: &State,
+        currents: [f64; 2],
+        external: &GeneralizedForce,
+    ) -> State {
+        let acc = self.accelerations(s, currents, external);
+        [
+            s[idx::X_DOT],
+            acc[0],
+            s[idx::THETA_DOT],
+            acc[1],
+            s[idx::PSI_DOT],
+            acc[2],
+        ]
+    }
+
+    /// f = q̈ with zero input; g = M⁻¹B per ampere of u1 (x, θ rows) and u2 (ψ row).
+    #[inline]
+    pub fn control_affine(&self, s: &State) -> ControlAffine {
+        let (sin_t, cos_t) = libm::sincos(s[idx::THETA]);
+        let f = self.accelerations_at(s, sin_t, cos_t, [0.0, 0.0], &[0.0; 3]);
+        let m12 = self.mbl * cos_t;
+        let m33 = self.m33_upright - self.coupling * sin_t * sin_t;
+        let det = self.m11 * self.m22 - m12 * m12;
+        let (bx, btheta) = (self.force_per_amp, -self.torque_per_amp);
+        ControlAffine {
+            f,
+            g: [
+                (self.m22 * bx - m12 * btheta) / det,
+                (self.m11 * btheta - m12 * bx) / det,
+                self.yaw_torque_per_amp / m33,
+            ],
         }
     }
 }

@@ -179,3 +179,42 @@ fn rk4_is_fourth_order() {
         );
     }
 }
+
+#[test]
+fn the_written_out_dynamics_equal_eq_2_in_matrix_form() {
+    let robot = RobotParams::default();
+    for &(s, currents, external) in &[
+        ([0.3, 0.7, 0.2, -0.4, 0.1, 0.9], [1.7, -0.6], [0.0; 3]),
+        (
+            [1.0, -2.0, -1.1, 0.5, 2.0, -3.0],
+            [-4.0, 2.5],
+            [10.0, 2.0, 0.5],
+        ),
+        ([0.0, 0.0, 1.4, 3.0, 0.0, 0.2], [0.0, 0.0], [-3.0, 0.0, 1.0]),
+    ] {
+        let m = robot.matrices(&s);
+        let q_dot = [s[1], s[3], s[5]];
+        let mut rhs = [0.0; 3];
+        for row in 0..3 {
+            let damping_and_coriolis: f64 = (0..3)
+                .map(|col| (m.c[row][col] + m.d[row][col]) * q_dot[col])
+                .sum();
+            rhs[row] = m.b[row][0] * currents[0] + m.b[row][1] * currents[1] + external[row]
+                - damping_and_coriolis
+                - m.gravity[row];
+        }
+        let det = m.m11 * m.m22 - m.m12 * m.m12;
+        let want = [
+            (m.m22 * rhs[0] - m.m12 * rhs[1]) / det,
+            (m.m11 * rhs[1] - m.m12 * rhs[0]) / det,
+            rhs[2] / m.m33,
+        ];
+        let got = robot.accelerations(&s, currents, &external);
+        for k in 0..3 {
+            assert!(
+                (got[k] - want[k]).abs() <= 1e-12 * (1.0 + want[k].abs()),
+                "{got:?} vs {want:?}"
+            );
+        }
+    }
+}
