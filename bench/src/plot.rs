@@ -1,0 +1,325 @@
+//! The figures: a closed-loop trajectory (the offline simulator's five panels, so a demo run
+//! and a `balance-sim` run look alike) and latency percentile distributions drawn the way
+//! HdrHistogram's plotter draws them: x is 1/(1 − percentile) on a log axis, so the tail from
+//! 99 % to 99.99 % gets as much room as the body from 0 to 90 %, and y is the latency on a log
+//! axis, so a 2 µs busy-poll and a 10 ms host stall fit on one chart.
+
+use std::fmt;
+use std::path::Path;
+
+use balance_plant::closed_loop::{has_fallen, ClosedLoopRun};
+use balance_plant::plot::plot_comparison;
+use balance_plant::trajectory_csv::read_trajectory;
+use hdrhistogram::Histogram;
+use plotters::prelude::*;
+
+/// A figure that could not be drawn or whose data could not be read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlotError {
+    /// The file being read or written.
+    pub file: String,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl fmt::Display for PlotError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.file, self.message)
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+/// Draws the trajectory CSV `csv` (balance-plant's or balance-sim's header) into `png`: x with
+/// x_d, θ, ψ with ψ_d, i_L and i_R against t, drawn by the simulator's own figure code;
+/// `label` names the run in the legend.
+pub fn plot_trajectory(csv: &Path, png: &Path, title: &str, label: &str) -> Result<(), PlotError> {
+    let records = read_trajectory(csv).map_err(|e| PlotError {
+        file: csv.display().to_string(),
+        message: e.to_string(),
+    })?;
+    if records.is_empty() {
+        return Err(PlotError {
+            file: csv.display().to_string(),
+            message: "no rows after the header".into(),
+        });
+    }
+    let fell_at_s = records.iter().find(|r| has_fallen(&r.state)).map(|r| r.t);
+    // The simulator's figure keys its colours by a `&'static str` controller name; one short
+    // string per figure drawn is all this leaks.
+    let controller: &'static str = Box::leak(label.to_string().into_boxed_str());
+    let run = ClosedLoopRun {
+        controller,
+        records,
+        fell_at_s,
+    };
+    plot_comparison(png, title, std::slice::from_ref(&run)).map_err(|e| PlotError {
+        file: png.display().to_string(),
+        message: e.message,
+    })
+}
+
+/// One curve of a percentile chart: a histogram in nanoseconds and its legend label.
+pub struct Series<'a> {
+    /// The legend text (the chart appends p50, p99 and max).
+    pub label: String,
+    /// The distribution, ns.
+    pub histogram: &'a Histogram<u64>,
+    /// Dashed instead of solid: floors are dashed, the product solid.
+    pub dashed: bool,
+}
+
+/// Size of a percentile chart, px: wide enough for a legend of a dozen rows.
+pub const LATENCY_SIZE_PX: (u32, u32) = (1400, 900);
+
+/// The x positions (1/(1 − p)) that get a tick, and their labels.
+const X_TICKS: [(f64, &str); 6] = [
+    (2.0, "50%"),
+    (10.0, "90%"),
+    (100.0, "99%"),
+    (1e3, "99.9%"),
+    (1e4, "99.99%"),
+    (1e5, "99.999%"),
+];
+
+/// Points of one curve: (1/(1 − q), µs). HdrHistogram's quantile iteration, five steps per
+/// halving of the remaining distance to 100 %; the maximum is placed at x = sample count,
+/// where the next step would have fallen.
+fn curve(h: &Histogram<u64>) -> Vec<(f64, f64)> {
+    let n = h.len() as f64;
+    let mut points: Vec<(f64, f64)> = h
+        .iter_quantiles(5)
+        .map(|v| {
+            let q = v.quantile_iterated_to();
+            let x = if q < 1.0 { 1.0 / (1.0 - q) } else { n };
+            (x.clamp(1.0, n.max(1.0)), v.value_iterated_to() as f64 / 1e3)
+        })
+        .collect();
+    points.push((n.max(1.0), h.max() as f64 / 1e3));
+    // Keep x non-decreasing (the clamp can fold the last steps onto n).
+    points.dedup_by(|b, a| b.0 <= a.0 && b.1 <= a.1);
+    points
+}
+
+/// A y tick label in µs: no trailing zeros, thousands as "1 ms", "10 ms".
+fn y_tick(v: &f64) -> String {
+    if *v >= 1000.0 {
+        let ms = v / 1000.0;
+        if ms >= 1000.0 {
+            format!("{} s", trim(ms / 1000.0))
+        } else {
+            format!("{} ms", trim(ms))
+        }
+    } else {
+        trim(*v)
+    }
+}
+
+/// A latency for a legend: three significant digits and a unit ("28.8 µs", "14.4 ms").
+fn latency_text(us: f64) -> String {
+    let (v, unit) = if us >= 1e6 {
+        (us / 1e6, "s")
+    } else if us >= 1e3 {
+        (us / 1e3, "ms")
+    } else {
+        (us, "µs")
+    };
+    let digits = if v >= 100.0 {
+        0
+    } else if v >= 10.0 {
+        1
+    } else {
+        2
+    };
+    format!("{v:.digits$} {unit}")
+}
+
+fn trim(v: f64) -> String {
+    let text = format!("{v:.2}");
+    text.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// Ticks at 1, 2 and 5 of every decade inside `lo..hi`.
+fn decade_ticks(lo: f64, hi: f64) -> Vec<f64> {
+    let mut ticks = Vec::new();
+    let mut decade = 10f64.powf(lo.log10().floor());
+    while decade <= hi {
+        for m in [1.0, 2.0, 5.0] {
+            let v = decade * m;
+            if v >= lo && v <= hi {
+                ticks.push(v);
+            }
+        }
+        decade *= 10.0;
+    }
+    ticks
+}
+
+/// The colour of curve `i`: a fixed, high-contrast list first (the tab10 palette), then
+/// plotters' 99-colour palette.
+fn colour(i: usize) -> RGBColor {
+    const TAB10: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    TAB10.get(i).copied().unwrap_or_else(|| {
+        let (r, g, b) = Palette99::pick(i).to_rgba().rgb();
+        RGBColor(r, g, b)
+    })
+}
+
+/// Draws the percentile distribution of each non-empty series into `png`.
+pub fn plot_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), PlotError> {
+    draw_percentiles(png, title, series).map_err(|message| PlotError {
+        file: png.display().to_string(),
+        message,
+    })
+}
+
+fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), String> {
+    let series: Vec<&Series> = series.iter().filter(|s| !s.histogram.is_empty()).collect();
+    if series.is_empty() {
+        return Err("no samples to plot".into());
+    }
+    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
+    let most = series.iter().map(|s| s.histogram.len()).max().unwrap_or(1) as f64;
+    // The x axis ends at the first power of ten beyond the largest sample count (at least
+    // 99 %): further right there is no data.
+    let x_hi = 10f64.powf(most.log10().ceil().clamp(2.0, 6.0));
+    let y_lo = series
+        .iter()
+        .map(|s| s.histogram.min().max(1) as f64 / 1e3)
+        .fold(f64::INFINITY, f64::min);
+    let y_hi = series
+        .iter()
+        .map(|s| s.histogram.max() as f64 / 1e3)
+        .fold(0.0, f64::max);
+    // Whole 1-2-5 steps around the data so the extreme curves do not touch the frame.
+    let y_lo = decade_ticks(y_lo / 10.0, y_lo)
+        .last()
+        .copied()
+        .unwrap_or(y_lo)
+        .max(0.01);
+    let y_hi = (y_hi * 1.6).max(y_lo * 10.0);
+
+    let root = BitMapBackend::new(png, LATENCY_SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(title, ("sans-serif", 28)).map_err(err)?;
+    let x_keys: Vec<f64> = X_TICKS
+        .iter()
+        .map(|(x, _)| *x)
+        .filter(|x| *x <= x_hi)
+        .collect();
+    let mut chart = ChartBuilder::on(&root)
+        .margin(16)
+        .x_label_area_size(56)
+        .y_label_area_size(90)
+        .build_cartesian_2d(
+            (1.0..x_hi).log_scale().with_key_points(x_keys),
+            (y_lo..y_hi)
+                .log_scale()
+                .with_key_points(decade_ticks(y_lo, y_hi)),
+        )
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc("percentile")
+        .y_desc("latency (µs)")
+        .x_label_formatter(&|x| {
+            X_TICKS
+                .iter()
+                .find(|(v, _)| (v / x - 1.0).abs() < 1e-6)
+                .map(|(_, l)| l.to_string())
+                .unwrap_or_default()
+        })
+        .y_label_formatter(&y_tick)
+        .label_style(("sans-serif", 18))
+        .axis_desc_style(("sans-serif", 20))
+        .bold_line_style(BLACK.mix(0.15))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(err)?;
+    for (i, s) in series.iter().enumerate() {
+        let c = colour(i);
+        let points = curve(s.histogram);
+        let style = c.stroke_width(3);
+        let drawn = if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(points, 10, 6, style))
+                .map_err(err)?
+        } else {
+            chart
+                .draw_series(LineSeries::new(points, style))
+                .map_err(err)?
+        };
+        let q = |p: f64| s.histogram.value_at_quantile(p) as f64 / 1e3;
+        let label = format!(
+            "{} ({} samples): p50 {} · p99 {} · max {}",
+            s.label,
+            s.histogram.len(),
+            latency_text(q(0.5)),
+            latency_text(q(0.99)),
+            latency_text(s.histogram.max() as f64 / 1e3)
+        );
+        // Two segments either way (one legend element type); a gap between them for dashed.
+        let gap = if s.dashed { 6 } else { 0 };
+        drawn.label(label).legend(move |(x, y)| {
+            EmptyElement::at((x, y))
+                + PathElement::new(vec![(0, 0), (14 - gap / 2, 0)], c.stroke_width(3))
+                + PathElement::new(vec![(14 + gap / 2, 0), (28, 0)], c.stroke_width(3))
+        });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 17))
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ticks_and_labels() {
+        assert_eq!(
+            decade_ticks(0.9, 60.0),
+            vec![1.0, 2.0, 5.0, 10.0, 20.0, 50.0]
+        );
+        assert_eq!(y_tick(&0.5), "0.5");
+        assert_eq!(y_tick(&35.0), "35");
+        assert_eq!(y_tick(&2000.0), "2 ms");
+        assert_eq!(y_tick(&14_500.0), "14.5 ms");
+        assert_eq!(latency_text(28.83), "28.8 µs");
+        assert_eq!(latency_text(2.583), "2.58 µs");
+        assert_eq!(latency_text(14_460.0), "14.5 ms");
+    }
+
+    #[test]
+    fn curve_is_monotonic_and_ends_at_the_maximum() {
+        let mut h = crate::hist::new_histogram();
+        for v in 1..=10_000u64 {
+            crate::hist::record(&mut h, i128::from(v * 100));
+        }
+        let points = curve(&h);
+        assert!(points
+            .windows(2)
+            .all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1));
+        let last = points.last().unwrap();
+        assert_eq!(last.0, 10_000.0);
+        assert!((last.1 - h.max() as f64 / 1e3).abs() < 1e-9);
+    }
+}
