@@ -32,7 +32,7 @@ fn realtime_loop_balances_and_counts_every_cycle() {
     let plant_csv = ns.path("plant.csv");
     let plant = ns
         .plant("paper-nominal.toml", "realtime", &plant_csv)
-        .args(["--duration", "5"])
+        .args(["--duration", "5", "--rt-priority", "5"])
         .output()
         .expect("balance-plant runs");
     let daemon_exit = terminate(&mut daemon, Duration::from_secs(10));
@@ -93,7 +93,7 @@ fn hybrid_wait_balances_with_spin_like_latency() {
     let plant_csv = ns.path("plant.csv");
     let plant = ns
         .plant("paper-nominal.toml", "realtime", &plant_csv)
-        .args(["--duration", "3"])
+        .args(["--duration", "3", "--rt-priority", "5"])
         .output()
         .expect("balance-plant runs");
     let daemon_exit = terminate(&mut daemon, Duration::from_secs(10));

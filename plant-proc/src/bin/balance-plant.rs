@@ -69,6 +69,10 @@ struct Args {
     /// Lockstep: give up when a command takes longer than this, ms.
     #[arg(long, default_value_t = 2000)]
     lockstep_timeout_ms: u64,
+    /// Realtime: run the plant's loop at this SCHED_FIFO priority (1..=99), as a hardware
+    /// driver would; without it a busy machine delays the plant, not just the daemon.
+    #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(u8).range(1..=99))]
+    rt_priority: Option<u8>,
     /// Lockstep: how long to wait for the daemon to appear before the run, ms.
     #[arg(long, default_value_t = 10_000)]
     connect_timeout_ms: u64,
@@ -113,6 +117,9 @@ fn run(args: &Args) -> Result<(), String> {
         .command_timeout(Duration::from_millis(args.command_timeout_ms))
         .create()
         .map_err(|e| e.to_string())?;
+    if let Some(priority) = args.rt_priority {
+        set_fifo_priority(priority);
+    }
     let records = match args.mode {
         Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps)?,
         Mode::Realtime => realtime(&scenario, plant, &mut driver, steps)?,
@@ -259,6 +266,25 @@ fn lockstep(
         records.len() as f64 / elapsed.max(1e-9)
     );
     Ok(records)
+}
+
+/// SCHED_FIFO for this thread, reported on stderr either way; the plant keeps running without
+/// it (the numbers it reports then include the scheduler's delays).
+fn set_fifo_priority(priority: u8) {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    // SAFETY: sched_setscheduler(0, ..) changes the calling thread's policy; `param` is a
+    // valid sched_param that outlives the call.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
+    if rc == 0 {
+        eprintln!("balance-plant: SCHED_FIFO {priority} ... ok");
+    } else {
+        eprintln!(
+            "balance-plant: SCHED_FIFO {priority} ... FAILED: {} (continuing at normal priority)",
+            std::io::Error::last_os_error()
+        );
+    }
 }
 
 fn percentile(sorted: &[u64], q: f64) -> u64 {
