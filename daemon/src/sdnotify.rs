@@ -43,11 +43,13 @@ pub const WATCHDOG_USEC: &str = "WATCHDOG_USEC";
 /// The environment variable that names the process the watchdog timeout is meant for.
 pub const WATCHDOG_PID: &str = "WATCHDOG_PID";
 
-/// A deadline-miss share at or above this, in one watchdog interval while balancing, is
-/// unhealthy: 1 % of cycles late is no longer noise from the host but a daemon that cannot
-/// keep its rate.
+/// A deadline-miss share above this, in one watchdog interval while balancing, is unhealthy:
+/// more than 1 % of cycles late is no longer noise from the host but a daemon that cannot
+/// keep its rate. "Above", not "at": at 1 kHz with `WatchdogSec=200ms` an interval has 100
+/// cycles, and one late cycle must not withhold a ping (two withheld in a row and systemd
+/// restarts the daemon, which drops the robot for longer than any miss would).
 pub const MAX_MISS_RATIO: f64 = 0.01;
-/// A share of stale samples at or above this, in one interval while balancing, is unhealthy.
+/// A share of stale samples above this, in one interval while balancing, is unhealthy.
 pub const MAX_STALE_RATIO: f64 = 0.01;
 /// The shortest silence of the control thread that counts as a hang, ns. The statistics
 /// thread samples the heartbeat every few ms and a loaded host delays both threads, so a
@@ -248,9 +250,9 @@ pub enum Health {
     /// Balancing, but no cycle was folded in the interval: samples are not reaching the
     /// statistics (the loop would have left balancing after the stale limit otherwise).
     NoCycles { interval_ns: u64 },
-    /// Balancing with `misses` of `cycles` over budget, at or above [`MAX_MISS_RATIO`].
+    /// Balancing with `misses` of `cycles` over budget, more than [`MAX_MISS_RATIO`].
     DeadlineMisses { misses: u64, cycles: u64 },
-    /// Balancing with `stale` of `cycles` rejected as stale, at or above [`MAX_STALE_RATIO`].
+    /// Balancing with `stale` of `cycles` rejected as stale, more than [`MAX_STALE_RATIO`].
     StaleSamples { stale: u64, cycles: u64 },
 }
 
@@ -275,8 +277,8 @@ impl Health {
 /// Judges watchdog intervals from successive [`LoopHealth`] snapshots.
 ///
 /// Healthy means: the control thread is looping (always required), and, only while the
-/// daemon is balancing, the interval had cycles, fewer than [`MAX_MISS_RATIO`] of them missed
-/// their deadline and fewer than [`MAX_STALE_RATIO`] ran into a stale sample.
+/// daemon is balancing, the interval had cycles, at most [`MAX_MISS_RATIO`] of them missed
+/// their deadline and at most [`MAX_STALE_RATIO`] ran into a stale sample.
 ///
 /// Outside balancing (disarmed with no driver connected, a safe stop after the plant died, a
 /// latched fault) only the looping counts: the daemon commands zero current, so nothing it
@@ -332,11 +334,11 @@ impl HealthJudge {
             return Health::NoCycles { interval_ns };
         }
         let misses = now.deadline_misses.saturating_sub(start.deadline_misses);
-        if misses as f64 >= MAX_MISS_RATIO * cycles as f64 {
+        if misses as f64 > MAX_MISS_RATIO * cycles as f64 {
             return Health::DeadlineMisses { misses, cycles };
         }
         let stale = now.stale_rejections.saturating_sub(start.stale_rejections);
-        if stale as f64 >= MAX_STALE_RATIO * cycles as f64 {
+        if stale as f64 > MAX_STALE_RATIO * cycles as f64 {
             return Health::StaleSamples { stale, cycles };
         }
         Health::Healthy
@@ -595,25 +597,25 @@ mod tests {
     }
 
     #[test]
-    fn one_percent_of_misses_in_an_interval_is_unhealthy() {
+    fn more_than_one_percent_of_misses_in_an_interval_is_unhealthy() {
         let mut judge = HealthJudge::new(balancing(1, 0, 0, 0), 0);
         assert_eq!(
-            judge.judge(balancing(200, 200, 1, 0), 100 * MS),
+            judge.judge(balancing(200, 200, 2, 0), 100 * MS),
             Health::Healthy,
-            "0.5 % is under the threshold"
+            "exactly 1 % is still healthy"
         );
         assert_eq!(
-            judge.judge(balancing(400, 400, 3, 0), 200 * MS),
+            judge.judge(balancing(400, 400, 5, 0), 200 * MS),
             Health::DeadlineMisses {
-                misses: 2,
+                misses: 3,
                 cycles: 200
             },
-            "the counters are taken per interval, not over the run"
+            "1.5 %, counted per interval, not over the run (5 of 400 would pass)"
         );
         assert_eq!(
-            judge.judge(balancing(600, 600, 3, 0), 300 * MS),
+            judge.judge(balancing(500, 500, 6, 0), 300 * MS),
             Health::Healthy,
-            "a clean interval is healthy again"
+            "one late cycle in 100 is noise"
         );
     }
 
@@ -621,9 +623,9 @@ mod tests {
     fn stale_samples_while_balancing_are_unhealthy() {
         let mut judge = HealthJudge::new(balancing(1, 0, 0, 0), 0);
         assert_eq!(
-            judge.judge(balancing(100, 100, 0, 5), 100 * MS),
+            judge.judge(balancing(100, 100, 0, 2), 100 * MS),
             Health::StaleSamples {
-                stale: 5,
+                stale: 2,
                 cycles: 100
             }
         );

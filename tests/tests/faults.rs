@@ -1,0 +1,699 @@
+//! Process faults, with real processes killed for real: the plant falls silent, the daemon or
+//! the plant dies by SIGKILL and comes back, a second daemon tries to take the robot, and a
+//! SIGTERM must still leave complete logs.
+//!
+//! Every test prints its measured detection and recovery times on lines that start with
+//! `timing:` (run with `--nocapture` to see them); the assertions on times are only generous
+//! upper bounds, because this machine is shared and a test must not fail on a slow moment.
+//! The tests take turns (one lock): they run several real-time processes each, the machine
+//! has two cores, and a time measured while another test's processes compete is noise, not
+//! a property of the daemon.
+
+use std::ops::{Deref, DerefMut};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use balance_client::{
+    CommandSource, CurrentCommand, Driver, FaultCode, Mode, Monitor, Request, StateReading,
+    Telemetry,
+};
+use balance_tests::{binary, read_csv, terminate, Namespace};
+
+/// The on-state trigger with the event wait: the daemon's default loop.
+const EVENT_LOOP: &str = "trigger = \"on-state\"\nwait = \"event\"";
+/// How long a test waits for something that takes milliseconds when the machine is idle.
+const PATIENCE: Duration = Duration::from_secs(10);
+
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// Takes this file's turn lock; a test that failed while holding it does not block the rest.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// A child process that is killed when the test ends, also when it fails: a failed test
+/// must not leave a real-time daemon or a plant running on the machine.
+struct Reaped(Child);
+
+impl Deref for Reaped {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl DerefMut for Reaped {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
+/// Starts `balanced` with its output in `<name>.out` / `<name>.err` of the namespace, so that
+/// a restarted or second daemon does not overwrite the first one's log.
+fn spawn_daemon(ns: &Namespace, config: &Path, extra: &[&str], name: &str) -> Reaped {
+    let child = Command::new(binary("balanced"))
+        .arg("--config")
+        .arg(config)
+        .args(extra)
+        .stdout(std::fs::File::create(ns.path(&format!("{name}.out"))).unwrap())
+        .stderr(std::fs::File::create(ns.path(&format!("{name}.err"))).unwrap())
+        .stdin(Stdio::null())
+        .spawn()
+        .expect("balanced starts");
+    Reaped(child)
+}
+
+/// Starts the realtime plant (paper-nominal, 60 s), its output in `<name>.out` / `.err`.
+fn spawn_plant(ns: &Namespace, name: &str) -> Reaped {
+    let child = ns
+        .plant(
+            "paper-nominal.toml",
+            "realtime",
+            &ns.path(&format!("{name}.csv")),
+        )
+        .args(["--duration", "60"])
+        .stdout(std::fs::File::create(ns.path(&format!("{name}.out"))).unwrap())
+        .stderr(std::fs::File::create(ns.path(&format!("{name}.err"))).unwrap())
+        .stdin(Stdio::null())
+        .spawn()
+        .expect("balance-plant starts");
+    Reaped(child)
+}
+
+fn sigkill(child: &mut Child) -> Instant {
+    // SAFETY: kill(2) on a child we own and have not reaped.
+    unsafe {
+        libc::kill(child.id() as libc::pid_t, libc::SIGKILL);
+    }
+    let killed = Instant::now();
+    let _ = child.wait();
+    killed
+}
+
+fn driver(ns: &Namespace) -> Driver {
+    Driver::builder(&ns.robot)
+        .ipc(ns.ipc())
+        .create()
+        .expect("the driver connects")
+}
+
+fn monitor(ns: &Namespace) -> Monitor {
+    Monitor::builder(&ns.robot)
+        .ipc(ns.ipc())
+        .create()
+        .expect("the monitor connects")
+}
+
+fn is(command: &CurrentCommand, mode: Mode) -> bool {
+    command.decode_mode() == Ok(mode)
+}
+
+/// Publishes an upright, resting state every millisecond, like a motor driver at 1 kHz, and
+/// takes the commands that arrive in between, until `done` accepts one or `limit` passes.
+/// Returns when the accepted command arrived.
+fn drive_until(
+    driver: &mut Driver,
+    limit: Duration,
+    mut done: impl FnMut(&CurrentCommand) -> bool,
+) -> Option<Instant> {
+    const PERIOD: Duration = Duration::from_millis(1);
+    let start = Instant::now();
+    let mut tick = start;
+    while start.elapsed() < limit {
+        tick += PERIOD;
+        driver
+            .publish_state(&StateReading::default())
+            .expect("publish state");
+        loop {
+            let now = Instant::now();
+            if now >= tick {
+                break;
+            }
+            if let Ok(Some(command)) = driver.wait_command(tick - now) {
+                if done(&command) {
+                    return Some(Instant::now());
+                }
+            }
+        }
+        // Descheduled for more than a period: start again from now instead of bursting.
+        let now = Instant::now();
+        if now > tick + PERIOD {
+            tick = now;
+        }
+    }
+    None
+}
+
+/// Drives for `length`; returns the commands seen.
+fn drive_for(driver: &mut Driver, length: Duration) -> Vec<CurrentCommand> {
+    let mut seen = Vec::new();
+    drive_until(driver, length, |c| {
+        seen.push(*c);
+        false
+    });
+    seen
+}
+
+/// Waits without publishing until a command satisfies `done`.
+fn listen_until(
+    driver: &mut Driver,
+    limit: Duration,
+    mut done: impl FnMut(&CurrentCommand) -> bool,
+) -> Option<(Instant, CurrentCommand)> {
+    let deadline = Instant::now() + limit;
+    while Instant::now() < deadline {
+        if let Ok(Some(command)) = driver.wait_command(Duration::from_millis(5)) {
+            if done(&command) {
+                return Some((Instant::now(), command));
+            }
+        }
+    }
+    None
+}
+
+fn telemetry_until(
+    monitor: &mut Monitor,
+    limit: Duration,
+    mut done: impl FnMut(&Telemetry) -> bool,
+) -> Option<(Instant, Telemetry)> {
+    let deadline = Instant::now() + limit;
+    while Instant::now() < deadline {
+        if let Ok(Some(t)) = monitor.wait_telemetry(Duration::from_millis(50)) {
+            if done(&t) {
+                return Some((Instant::now(), t));
+            }
+        }
+    }
+    None
+}
+
+fn exit_zero(ns: &Namespace, daemon: &mut Reaped, log: &str) {
+    let exit = terminate(daemon, Duration::from_secs(10));
+    assert_eq!(exit, Some(0), "daemon: {}", ns.read(&format!("{log}.err")));
+}
+
+#[test]
+fn silent_samples_safe_stop_then_a_new_driver_session_is_balanced_again() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-stale");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
+    let mut first = driver(&ns);
+    assert!(
+        drive_until(&mut first, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
+        "the daemon never armed: {}",
+        ns.read("daemon.err")
+    );
+    drive_for(&mut first, Duration::from_millis(300));
+
+    // The plant dies or the cable is pulled: no more samples.
+    first
+        .publish_state(&StateReading::default())
+        .expect("publish state");
+    let last_sample = Instant::now();
+    let stop = listen_until(&mut first, Duration::from_secs(2), |c| {
+        is(c, Mode::SafeStop)
+    });
+    let (stopped, command) = stop.unwrap_or_else(|| {
+        panic!(
+            "no safe stop after the samples stopped: {}",
+            ns.read("daemon.err")
+        )
+    });
+    let detection = stopped - last_sample;
+    println!(
+        "timing: samples stop -> zero-current SafeStop (StaleSamples) command at the driver: \
+         {:.1} ms (stale limit 3 periods = 3 ms)",
+        ms(detection)
+    );
+    assert_eq!(command.decode_fault(), Ok(FaultCode::StaleSamples));
+    assert_eq!((command.i_left_a, command.i_right_a), (0.0, 0.0));
+    assert!(
+        detection < Duration::from_millis(500),
+        "{:.1} ms",
+        ms(detection)
+    );
+    drop(first);
+
+    // A new driver process: a new session, accepted, and re-armed by auto_arm.
+    let mut second = driver(&ns);
+    let session = second.session_id();
+    let started = Instant::now();
+    let balanced = drive_until(&mut second, PATIENCE, |c| {
+        is(c, Mode::Balancing) && c.answers_session_id == session
+    });
+    let balanced = balanced.unwrap_or_else(|| {
+        panic!(
+            "the new session was not balanced: {}",
+            ns.read("daemon.err")
+        )
+    });
+    println!(
+        "timing: new driver session -> Balancing (auto_arm): {:.1} ms",
+        ms(balanced - started)
+    );
+    let view = second.latest_command();
+    assert_eq!(view.source, CommandSource::Fresh, "{view:?}");
+    exit_zero(&ns, &mut daemon, "daemon");
+}
+
+#[test]
+fn without_auto_arm_a_new_session_stays_disarmed_until_an_arm_request() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-arm");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let text = std::fs::read_to_string(&config).unwrap();
+    assert!(text.contains("auto_arm = true"));
+    std::fs::write(&config, text.replace("auto_arm = true", "auto_arm = false")).unwrap();
+    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
+    let mut operator = monitor(&ns);
+    let mut first = driver(&ns);
+
+    let arm = |driver: &mut Driver, operator: &mut Monitor| -> Option<Duration> {
+        let start = Instant::now();
+        // A request sent before the daemon's setpoint subscriber has connected to this
+        // publisher is lost (iceoryx2 history 0), so resend until the daemon arms.
+        let mut next_request = Instant::now();
+        drive_until(driver, PATIENCE, |c| {
+            if Instant::now() >= next_request {
+                operator.send_request(Request::Arm).expect("send arm");
+                next_request = Instant::now() + Duration::from_millis(300);
+            }
+            is(c, Mode::Balancing)
+        })
+        .map(|t| t - start)
+    };
+
+    let seen = drive_for(&mut first, Duration::from_millis(500));
+    assert!(!seen.is_empty(), "no answer: {}", ns.read("daemon.err"));
+    let armed: Vec<_> = seen.iter().filter(|c| !is(c, Mode::Disarmed)).collect();
+    assert!(
+        armed.is_empty(),
+        "disarmed until armed, but {} of {} commands were not, first {:?}",
+        armed.len(),
+        seen.len(),
+        armed.first()
+    );
+    let armed = arm(&mut first, &mut operator)
+        .unwrap_or_else(|| panic!("the arm request did not arm: {}", ns.read("daemon.err")));
+    println!("timing: arm request -> Balancing: {:.1} ms", ms(armed));
+
+    first
+        .publish_state(&StateReading::default())
+        .expect("publish state");
+    let stop = listen_until(&mut first, Duration::from_secs(2), |c| {
+        is(c, Mode::SafeStop)
+    })
+    .expect("a safe stop after the samples stopped");
+    assert_eq!(stop.1.decode_fault(), Ok(FaultCode::StaleSamples));
+    drop(first);
+
+    // The new session is accepted (answered) but not armed without a request.
+    let mut second = driver(&ns);
+    let seen = drive_for(&mut second, Duration::from_millis(700));
+    let answered: Vec<_> = seen
+        .iter()
+        .filter(|c| c.answers_session_id == second.session_id())
+        .collect();
+    assert!(
+        !answered.is_empty(),
+        "the new session is answered: {}",
+        ns.read("daemon.err")
+    );
+    let armed: Vec<_> = answered.iter().filter(|c| !is(c, Mode::Disarmed)).collect();
+    assert!(
+        armed.is_empty(),
+        "a new session after a safe stop waits for an arm request, but {} of {} commands \
+         were not disarmed, first {:?}",
+        armed.len(),
+        answered.len(),
+        armed.first()
+    );
+    let rearmed = arm(&mut second, &mut operator)
+        .unwrap_or_else(|| panic!("the second arm did not arm: {}", ns.read("daemon.err")));
+    println!(
+        "timing: arm request after a new session -> Balancing: {:.1} ms",
+        ms(rearmed)
+    );
+    exit_zero(&ns, &mut daemon, "daemon");
+}
+
+#[test]
+fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-killd");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
+    // The default 20 ms command timeout: the watchdog a real driver runs.
+    let mut driver = driver(&ns);
+    assert_eq!(driver.command_timeout_ns(), 20_000_000);
+    assert!(
+        drive_until(&mut driver, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
+        "the daemon never armed: {}",
+        ns.read("daemon.err")
+    );
+    drive_for(&mut driver, Duration::from_millis(300));
+    assert!(driver.latest_command().is_fresh());
+
+    let killed = sigkill(&mut daemon);
+    // Keep running the driver loop: publish, apply what the watchdog allows.
+    let deadline = Instant::now() + Duration::from_secs(2);
+    let mut timed_out = None;
+    while Instant::now() < deadline {
+        let _ = driver.publish_state(&StateReading::default());
+        let view = driver.latest_command();
+        if view.source == CommandSource::TimedOut {
+            timed_out = Some((Instant::now(), view));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let (at, view) = timed_out.expect("the driver's watchdog times out");
+    println!(
+        "timing: daemon SIGKILL -> driver watchdog zero current (TimedOut): {:.1} ms \
+         (command timeout 20 ms)",
+        ms(at - killed)
+    );
+    assert_eq!(view.currents_a(), (0.0, 0.0));
+    assert!(at - killed < Duration::from_millis(500));
+
+    // Restart on the same namespace: the dead daemon's node is reaped when the new one is
+    // created, so its one command publisher slot is free again.
+    let restarted = Instant::now();
+    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon2");
+    let mut first_answer = None;
+    let session = driver.session_id();
+    let balancing = drive_until(&mut driver, PATIENCE, |c| {
+        // The new daemon's first answer to this driver's samples (its zero commands
+        // before the first sample answer nothing).
+        if c.answers_session_id == session {
+            first_answer.get_or_insert_with(Instant::now);
+        }
+        is(c, Mode::Balancing)
+    });
+    let balancing = balancing.unwrap_or_else(|| {
+        panic!(
+            "the restarted daemon did not take over: {}",
+            ns.read("daemon2.err")
+        )
+    });
+    let first_answer = first_answer.unwrap_or(balancing);
+    println!(
+        "timing: daemon restart (spawn, debug build) -> first command at the driver: {:.1} ms, \
+         -> Balancing (auto_arm): {:.1} ms",
+        ms(first_answer - restarted),
+        ms(balancing - restarted)
+    );
+    drive_for(&mut driver, Duration::from_millis(200));
+    let view = driver.latest_command();
+    assert_eq!(view.source, CommandSource::Fresh, "{view:?}");
+    assert!(is(&view.command, Mode::Balancing), "{view:?}");
+    assert!(balancing - restarted < PATIENCE);
+    exit_zero(&ns, &mut daemon, "daemon2");
+}
+
+#[test]
+fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-killp");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    // Hold x = 0 instead of the shipped 1 m step: a robot driving off leans by more than the
+    // arm angle, and a load spike on this shared machine that outlasts the 3 ms stale limit
+    // would then safe-stop it for good before the kill this test is about. Upright, it
+    // re-arms on the next sample.
+    let text = std::fs::read_to_string(&config).unwrap();
+    let step = "kind = \"step\"\ninitial = 0.0\nfinal = 1.0\nat_s = 0.0";
+    assert!(text.contains(step), "{text}");
+    std::fs::write(&config, text.replace(step, "kind = \"hold\"\nvalue = 0.0")).unwrap();
+    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
+    let mut telemetry = monitor(&ns);
+    // Listens to the commands the plant gets, to time the safe stop to the millisecond
+    // (telemetry comes at 10 Hz). It never publishes a state, so it is no session.
+    let mut observer = driver(&ns);
+
+    let mut plant = spawn_plant(&ns, "plant");
+    let up = telemetry_until(&mut telemetry, PATIENCE, |t| {
+        t.decode_mode() == Ok(Mode::Balancing)
+    });
+    assert!(
+        up.is_some(),
+        "the plant was never balanced: {}\nplant: {}",
+        ns.read("daemon.err"),
+        ns.read("plant.err")
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    // The plant ends its run when the robot falls; it must be up to be killed.
+    assert_eq!(
+        plant.try_wait().unwrap(),
+        None,
+        "the plant ended before the kill: {}\ndaemon: {}",
+        ns.read("plant.out"),
+        ns.read("daemon.err")
+    );
+
+    let killed = sigkill(&mut plant);
+    let command = listen_until(&mut observer, Duration::from_secs(2), |c| {
+        is(c, Mode::SafeStop)
+    });
+    let stopped = telemetry_until(&mut telemetry, Duration::from_secs(5), |t| {
+        t.decode_mode() == Ok(Mode::SafeStop)
+    });
+    let (seen_at, t) = stopped.unwrap_or_else(|| {
+        panic!(
+            "telemetry never showed a safe stop: {}",
+            ns.read("daemon.err")
+        )
+    });
+    assert_eq!(t.decode_fault(), Ok(FaultCode::StaleSamples));
+    let (command_at, command) = command.expect("a safe-stop command after the plant died");
+    assert_eq!(command.decode_fault(), Ok(FaultCode::StaleSamples));
+    assert_eq!((command.i_left_a, command.i_right_a), (0.0, 0.0));
+    println!(
+        "timing: plant SIGKILL -> SafeStop command: {:.1} ms; -> SafeStop in telemetry: {:.1} ms \
+         (10 Hz telemetry)",
+        ms(command_at - killed),
+        ms(seen_at - killed)
+    );
+    assert!(command_at - killed < Duration::from_millis(500));
+
+    let restarted = Instant::now();
+    let mut plant = spawn_plant(&ns, "plant2");
+    let back = telemetry_until(&mut telemetry, PATIENCE, |t| {
+        t.decode_mode() == Ok(Mode::Balancing)
+    });
+    let (back_at, _) = back.unwrap_or_else(|| {
+        panic!(
+            "the restarted plant was not balanced: {}\nplant: {}",
+            ns.read("daemon.err"),
+            ns.read("plant2.err")
+        )
+    });
+    println!(
+        "timing: plant restart (spawn, debug build) -> Balancing in telemetry (auto_arm): {:.1} ms",
+        ms(back_at - restarted)
+    );
+    // Still up and balanced a moment later: the loop resumed, it did not just arm and fall.
+    std::thread::sleep(Duration::from_millis(500));
+    assert_eq!(
+        plant.try_wait().unwrap(),
+        None,
+        "the restarted plant ended: {}",
+        ns.read("plant2.out")
+    );
+    let cycles_then = telemetry
+        .latest_telemetry()
+        .unwrap()
+        .map_or(0, |t| t.cycles);
+    let still = telemetry_until(&mut telemetry, Duration::from_secs(2), |t| {
+        t.decode_mode() == Ok(Mode::Balancing) && t.cycles > cycles_then
+    });
+    assert!(still.is_some(), "{}", ns.read("daemon.err"));
+    sigkill(&mut plant);
+    exit_zero(&ns, &mut daemon, "daemon");
+}
+
+#[test]
+fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_running() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-second");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut first = spawn_daemon(&ns, &config, &[], "daemon");
+    let mut driver = driver(&ns);
+    assert!(
+        drive_until(&mut driver, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
+        "the first daemon never armed: {}",
+        ns.read("daemon.err")
+    );
+
+    let seq_before = driver.latest_command().received.map_or(0, |c| c.seq);
+    let started = Instant::now();
+    let mut second = spawn_daemon(&ns, &config, &[], "second");
+    // Keep the first one busy while the second tries.
+    let mut exit = None;
+    while started.elapsed() < PATIENCE {
+        drive_for(&mut driver, Duration::from_millis(20));
+        if let Some(status) = second.try_wait().unwrap() {
+            exit = Some(status);
+            break;
+        }
+    }
+    let refused_after = started.elapsed();
+    let Some(exit) = exit else {
+        let _ = second.kill();
+        let _ = second.wait();
+        panic!("the second daemon did not exit: {}", ns.read("second.err"));
+    };
+    let stderr = ns.read("second.err");
+    println!(
+        "timing: second daemon refused after {:.1} ms; its error: {}",
+        ms(refused_after),
+        stderr
+            .lines()
+            .find(|l| l.contains("another"))
+            .unwrap_or("(none)")
+    );
+    assert!(!exit.success(), "{stderr}");
+    assert!(stderr.contains("another balanced daemon"), "{stderr}");
+    assert!(stderr.contains(&ns.robot), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+
+    // The first daemon is untouched: still running, still answering this driver, and every
+    // command continues its sequence (the second one's would start again at 1).
+    assert_eq!(first.try_wait().unwrap(), None, "{}", ns.read("daemon.err"));
+    let seen = drive_for(&mut driver, Duration::from_millis(300));
+    assert!(seen.len() >= 50, "{} commands in 300 ms", seen.len());
+    assert!(
+        seen.iter().all(|c| c.seq > seq_before),
+        "a command from another publisher: {:?}",
+        seen.iter().find(|c| c.seq <= seq_before)
+    );
+    let balancing = seen.iter().filter(|c| is(c, Mode::Balancing)).count();
+    println!(
+        "first daemon after the refusal: {balancing} of {} commands balancing",
+        seen.len()
+    );
+    let view = driver.latest_command();
+    assert!(view.is_fresh(), "{view:?}");
+    assert!(is(&view.command, Mode::Balancing), "{view:?}");
+    exit_zero(&ns, &mut first, "daemon");
+}
+
+#[test]
+fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-term");
+    let config = ns.daemon_config("ahsmc", EVENT_LOOP);
+    let record = ns.path("cycles.csv");
+    let hlog = ns.path("latency.hlog");
+    let mut daemon = spawn_daemon(
+        &ns,
+        &config,
+        &[
+            "--record",
+            record.to_str().unwrap(),
+            "--hlog",
+            hlog.to_str().unwrap(),
+        ],
+        "daemon",
+    );
+    let mut driver = driver(&ns);
+    assert!(
+        drive_until(&mut driver, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
+        "the daemon never armed: {}",
+        ns.read("daemon.err")
+    );
+    drive_for(&mut driver, Duration::from_millis(500));
+
+    // SAFETY: kill(2) on our own child.
+    unsafe {
+        libc::kill(daemon.id() as libc::pid_t, libc::SIGTERM);
+    }
+    let signalled = Instant::now();
+    // Keep the samples fresh, so that the stop is the signal's and not a stale-sample stop.
+    let stop = drive_until(&mut driver, Duration::from_secs(5), |c| {
+        is(c, Mode::SafeStop)
+    });
+    let stopped = stop.expect("a safe-stop command after SIGTERM");
+    let view = driver.latest_command();
+    let last = view.received.expect("a command was received");
+    assert_eq!(last.decode_mode(), Ok(Mode::SafeStop));
+    assert_eq!(last.decode_fault(), Ok(FaultCode::ShutdownRequested));
+    assert_eq!((last.i_left_a, last.i_right_a), (0.0, 0.0));
+    let exit = terminate(&mut daemon, Duration::from_secs(10));
+    let exited = Instant::now();
+    println!(
+        "timing: SIGTERM -> zero-current SafeStop command: {:.1} ms; -> exit (logs written): \
+         {:.1} ms",
+        ms(stopped - signalled),
+        ms(exited - signalled)
+    );
+    assert_eq!(exit, Some(0), "{}", ns.read("daemon.err"));
+
+    // The record: the documented header, then one complete row per cycle.
+    let (header, rows) = read_csv(&record);
+    assert_eq!(header.join(","), balanced::stats::RECORD_HEADER);
+    assert!(rows.len() >= 100, "{} rows", rows.len());
+    for (k, row) in rows.iter().enumerate() {
+        assert_eq!(row.len(), header.len(), "row {k} is cut: {row:?}");
+    }
+    let e2e_col = header.iter().position(|h| h == "end_to_end_ns").unwrap();
+    let timed_rows = rows.iter().filter(|r| !r[e2e_col].is_empty()).count() as u64;
+
+    // The interval log: parses with hdrhistogram's reader, every stage present, and the
+    // end-to-end histogram holds exactly the cycles the CSV timed.
+    let text = std::fs::read(&hlog).unwrap();
+    let intervals: Vec<_> =
+        hdrhistogram::serialization::interval_log::IntervalLogIterator::new(&text)
+            .filter_map(|entry| {
+                match entry.unwrap_or_else(|e| panic!("{}: {e:?}", hlog.display())) {
+                    hdrhistogram::serialization::interval_log::LogEntry::Interval(h) => Some(h),
+                    _ => None,
+                }
+            })
+            .collect();
+    let tags: Vec<_> = intervals
+        .iter()
+        .filter_map(|h| h.tag().map(|t| t.as_str().to_owned()))
+        .collect();
+    for tag in [
+        "wake_latency",
+        "compute",
+        "publish",
+        "end_to_end",
+        "periodic_lateness",
+    ] {
+        assert!(tags.iter().any(|t| t == tag), "{tag} missing in {tags:?}");
+    }
+    let e2e = intervals
+        .iter()
+        .find(|h| h.tag().map(|t| t.as_str()) == Some("end_to_end"))
+        .unwrap();
+    let bytes = {
+        use base64::Engine as _;
+        base64::engine::general_purpose::STANDARD
+            .decode(e2e.encoded_histogram())
+            .expect("base64 histogram")
+    };
+    let histogram: hdrhistogram::Histogram<u64> = hdrhistogram::serialization::Deserializer::new()
+        .deserialize(&mut &bytes[..])
+        .expect("a V2 histogram");
+    assert_eq!(histogram.len(), timed_rows);
+    assert!(histogram.max() > 0);
+}
