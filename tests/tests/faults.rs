@@ -25,6 +25,12 @@ use balance_tests::{binary, read_csv, terminate, Namespace};
 const EVENT_LOOP: &str = "trigger = \"on-state\"\nwait = \"event\"";
 /// How long a test waits for something that takes milliseconds when the machine is idle.
 const PATIENCE: Duration = Duration::from_secs(10);
+/// Which build the printed times are for: startup times differ several-fold between them.
+const BUILD: &str = if cfg!(debug_assertions) {
+    "debug build"
+} else {
+    "release build"
+};
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
@@ -88,7 +94,9 @@ fn spawn_plant(ns: &Namespace, name: &str) -> Reaped {
             "realtime",
             &ns.path(&format!("{name}.csv")),
         )
-        .args(["--duration", "60"])
+        // SCHED_FIFO below the daemon's 10, as a hardware driver runs: at normal priority a
+        // busy machine delays the plant itself past the 3 ms stale limit.
+        .args(["--duration", "60", "--rt-priority", "5"])
         .stdout(std::fs::File::create(ns.path(&format!("{name}.out"))).unwrap())
         .stderr(std::fs::File::create(ns.path(&format!("{name}.err"))).unwrap())
         .stdin(Stdio::null())
@@ -396,6 +404,8 @@ fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
 
     // Restart on the same namespace: the dead daemon's node is reaped when the new one is
     // created, so its one command publisher slot is free again.
+    // The binary was resolved (and built, once per test process) by the first spawn, so
+    // the clock measures the daemon's start alone.
     let restarted = Instant::now();
     let mut daemon = spawn_daemon(&ns, &config, &[], "daemon2");
     let mut first_answer = None;
@@ -416,7 +426,7 @@ fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
     });
     let first_answer = first_answer.unwrap_or(balancing);
     println!(
-        "timing: daemon restart (spawn, debug build) -> first command at the driver: {:.1} ms, \
+        "timing: daemon restart (spawn, {BUILD}) -> first command at the driver: {:.1} ms, \
          -> Balancing (auto_arm): {:.1} ms",
         ms(first_answer - restarted),
         ms(balancing - restarted)
@@ -506,7 +516,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again(
         )
     });
     println!(
-        "timing: plant restart (spawn, debug build) -> Balancing in telemetry (auto_arm): {:.1} ms",
+        "timing: plant restart (spawn, {BUILD}) -> Balancing in telemetry (auto_arm): {:.1} ms",
         ms(back_at - restarted)
     );
     // Still up and balanced a moment later: the loop resumed, it did not just arm and fall.

@@ -17,6 +17,12 @@ use balance_tests::{binary, terminate, workspace, Namespace};
 
 const EVENT_LOOP: &str = "trigger = \"on-state\"\nwait = \"event\"";
 const PATIENCE: Duration = Duration::from_secs(10);
+/// Which build the printed times are for: startup times differ several-fold between them.
+const BUILD: &str = if cfg!(debug_assertions) {
+    "debug build"
+} else {
+    "release build"
+};
 /// systemd's `WatchdogSec=` for the tests: the daemon pings every 100 ms.
 const WATCHDOG_USEC: u64 = 200_000;
 
@@ -213,6 +219,8 @@ fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
     let ns = Namespace::new("sdnotify");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut socket = NotifySocket::bind(&ns);
+    // Resolved (and built, once per test process) before the clock starts.
+    binary("balanced");
     let spawned = Instant::now();
     let mut daemon = spawn_notified_daemon(&ns, &config, &socket);
 
@@ -220,7 +228,7 @@ fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
         panic!("no READY=1: {}", ns.read("daemon.err"));
     });
     println!(
-        "timing: spawn -> READY=1 (debug build): {:.1} ms",
+        "timing: spawn -> READY=1 ({BUILD}): {:.1} ms",
         ms(ready - spawned)
     );
 
@@ -758,7 +766,15 @@ fn the_service_units_agree_with_their_config_and_verify() {
         .join("config/scenarios")
         .join(Path::new(scenario).file_name().unwrap());
     assert!(shipped.exists(), "{scenario} is not a shipped scenario");
+    // The installed robot file, the same one the daemon's config names.
+    assert_eq!(
+        flag_value(plant_exec, "--robot"),
+        "/etc/balanced/robot.toml"
+    );
     assert!(unit_value(&plant_unit, "After").contains("balanced.service"));
+    let plant_priority: u8 = flag_value(plant_exec, "--rt-priority").parse().unwrap();
+    let plant_rtprio: u8 = unit_value(&plant_unit, "LimitRTPRIO").parse().unwrap();
+    assert!(plant_priority <= plant_rtprio && plant_priority < config.rt.priority);
 
     // systemd's own reading of the units, in a scratch root that has the binaries where
     // ExecStart expects them (verify checks they exist) and the host's system units.
