@@ -10,7 +10,7 @@
 //! a property of the daemon.
 
 use std::ops::{Deref, DerefMut};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -43,6 +43,39 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
 
 fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
+}
+
+/// Removes what iceoryx2 leaves of a test's namespace in the default root once every process
+/// of the test is gone (the per-prefix `global_mgmt` segment in /dev/shm survives even a
+/// clean shutdown, and a SIGKILLed process leaves its files until someone reaps them), so
+/// repeated runs do not fill /dev/shm. Bind it before anything that starts a process, so it
+/// is dropped last. `BALTEST_KEEP=1` keeps the files for inspection.
+struct NamespaceFiles(String);
+
+impl Drop for NamespaceFiles {
+    fn drop(&mut self) {
+        if std::env::var_os("BALTEST_KEEP").is_some() {
+            return;
+        }
+        let root = std::env::temp_dir().join("iceoryx2");
+        let dirs = [
+            PathBuf::from("/dev/shm"),
+            root.clone(),
+            root.join("nodes"),
+            root.join("services"),
+        ];
+        for dir in dirs {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for entry in entries.flatten() {
+                if entry.file_name().to_string_lossy().starts_with(&self.0) {
+                    let path = entry.path();
+                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
+                }
+            }
+        }
+    }
 }
 
 /// A child process that is killed when the test ends, also when it fails: a failed test
@@ -221,6 +254,7 @@ fn exit_zero(ns: &Namespace, daemon: &mut Reaped, log: &str) {
 fn silent_samples_safe_stop_then_a_new_driver_session_is_balanced_again() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-stale");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
     let mut first = driver(&ns);
@@ -286,6 +320,7 @@ fn silent_samples_safe_stop_then_a_new_driver_session_is_balanced_again() {
 fn without_auto_arm_a_new_session_stays_disarmed_until_an_arm_request() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-arm");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let text = std::fs::read_to_string(&config).unwrap();
     assert!(text.contains("auto_arm = true"));
@@ -367,6 +402,7 @@ fn without_auto_arm_a_new_session_stays_disarmed_until_an_arm_request() {
 fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-killd");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
     // The default 20 ms command timeout: the watchdog a real driver runs.
@@ -443,6 +479,7 @@ fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
 fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-killp");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     // Hold x = 0 instead of the shipped 1 m step: a robot driving off leans by more than the
     // arm angle, and a load spike on this shared machine that outlasts the 3 ms stale limit
@@ -543,6 +580,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again(
 fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_running() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-second");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut first = spawn_daemon(&ns, &config, &[], "daemon");
     let mut driver = driver(&ns);
@@ -609,6 +647,7 @@ fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_runni
 fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-term");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let record = ns.path("cycles.csv");
     let hlog = ns.path("latency.hlog");

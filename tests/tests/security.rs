@@ -26,6 +26,39 @@ const BUILD: &str = if cfg!(debug_assertions) {
 /// systemd's `WatchdogSec=` for the tests: the daemon pings every 100 ms.
 const WATCHDOG_USEC: u64 = 200_000;
 
+/// Removes what iceoryx2 leaves of a test's namespace in the default root once every process
+/// of the test is gone (the per-prefix `global_mgmt` segment in /dev/shm survives even a
+/// clean shutdown, and a SIGKILLed process leaves its files until someone reaps them), so
+/// repeated runs do not fill /dev/shm. Bind it before anything that starts a process, so it
+/// is dropped last. `BALTEST_KEEP=1` keeps the files for inspection.
+struct NamespaceFiles(String);
+
+impl Drop for NamespaceFiles {
+    fn drop(&mut self) {
+        if std::env::var_os("BALTEST_KEEP").is_some() {
+            return;
+        }
+        let root = std::env::temp_dir().join("iceoryx2");
+        let dirs = [
+            PathBuf::from("/dev/shm"),
+            root.clone(),
+            root.join("nodes"),
+            root.join("services"),
+        ];
+        for dir in dirs {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for entry in entries.flatten() {
+                if entry.file_name().to_string_lossy().starts_with(&self.0) {
+                    let path = entry.path();
+                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
+                }
+            }
+        }
+    }
+}
+
 /// A child process that is killed when the test ends, also when it fails.
 struct Reaped(Child);
 
@@ -217,6 +250,7 @@ fn field<'a>(fields: &'a [(String, String)], key: &str) -> &'a str {
 #[test]
 fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
     let ns = Namespace::new("sdnotify");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut socket = NotifySocket::bind(&ns);
     // Resolved (and built, once per test process) before the clock starts.
@@ -355,6 +389,7 @@ fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
 #[test]
 fn the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_after() {
     let ns = Namespace::new("sdwatchdog");
+    let _files = NamespaceFiles(ns.prefix.clone());
     // A 1 us budget: every cycle is a deadline miss.
     let config = ns.daemon_config("hsmc", &format!("{EVENT_LOOP}\ndeadline_budget_us = 1"));
     let mut socket = NotifySocket::bind(&ns);
@@ -493,6 +528,7 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
         return;
     };
     let ns = Namespace::new("foreign");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let example = motor_driver_for_anyone(&ns);
     let daemon = Command::new(binary("balanced"))
@@ -561,6 +597,7 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
 #[test]
 fn the_daemon_refuses_an_ipc_root_others_can_write_and_runs_on_its_own() {
     let ns = Namespace::new("insecure-root");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let root = ns.path("iceoryx2");
     std::fs::create_dir(&root).unwrap();
     std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o777)).unwrap();
@@ -683,6 +720,7 @@ fn the_service_units_agree_with_their_config_and_verify() {
     // The config as installed (/etc/balanced with the robot and gains files beside it)
     // passes the daemon's own check.
     let ns = Namespace::new("units");
+    let _files = NamespaceFiles(ns.prefix.clone());
     let etc = ns.path("etc-balanced");
     std::fs::create_dir_all(etc.join("gains")).unwrap();
     std::fs::copy(dir.join("balanced.toml"), etc.join("balanced.toml")).unwrap();
