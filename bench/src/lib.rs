@@ -3,6 +3,10 @@
 //! - [`plot`] and [`hist`]: the closed-loop trajectory figure, HdrHistogram interval logs
 //!   (read and written) and percentile-distribution charts; `balance-report` draws a demo
 //!   run's figures with them and the latency suite its chart.
+//! - The latency suite (`balance-bench latency`): floors measured in the same run (timer,
+//!   cyclictest, iceoryx2 and Unix-socket ping-pong), the product itself (`balanced` +
+//!   `balance-plant` as separate processes, once per wait strategy), ratios, scaling, and the
+//!   goals, written to a Markdown report beside one interval log per row.
 //! - `benches/`: criterion step times of the controllers and the simulator.
 //!
 //! Everything here is a measurement harness, not product code: it may allocate, log and
@@ -10,5 +14,13 @@
 //! (and by the kernel if the suite dies first), and no SCHED_FIFO thread of it outlives its
 //! row.
 
+pub mod compute;
 pub mod hist;
+pub mod machine;
+pub mod pingpong;
 pub mod plot;
+pub mod procs;
+pub mod product;
+pub mod report;
+pub mod suite;
+pub mod timer;

@@ -72,6 +72,9 @@ pub struct Series<'a> {
 /// Size of a percentile chart, px: wide enough for a legend of a dozen rows.
 pub const LATENCY_SIZE_PX: (u32, u32) = (1400, 900);
 
+/// Height of one legend row, px (17 px text plus spacing).
+const LEGEND_ROW_PX: f64 = 23.0;
+
 /// The x positions (1/(1 − p)) that get a tick, and their labels.
 const X_TICKS: [(f64, &str); 6] = [
     (2.0, "50%"),
@@ -209,6 +212,11 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
         .unwrap_or(y_lo)
         .max(0.01);
     let y_hi = (y_hi * 1.6).max(y_lo * 10.0);
+    // Headroom for the legend in the upper left: stretch the log axis so the data stays in
+    // the lower part and no curve runs under the legend box.
+    let plot_px = f64::from(LATENCY_SIZE_PX.1) - 160.0;
+    let legend_share = ((series.len() as f64 + 1.0) * LEGEND_ROW_PX / plot_px).min(0.6);
+    let y_hi = y_lo * (y_hi / y_lo).powf(1.0 / (1.0 - legend_share));
 
     let root = BitMapBackend::new(png, LATENCY_SIZE_PX).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -220,6 +228,8 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
         .collect();
     let mut chart = ChartBuilder::on(&root)
         .margin(16)
+        // Room for the last percentile label, centred on the right edge.
+        .margin_right(48)
         .x_label_area_size(56)
         .y_label_area_size(90)
         .build_cartesian_2d(

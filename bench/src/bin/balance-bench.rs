@@ -1,0 +1,194 @@
+//! `balance-bench`: the latency suite (`balance-bench latency`), and the hidden helpers it
+//! starts as separate processes (`pong`, the control side of a transport floor; `hog`, CPU
+//! load when stress-ng is missing).
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use balance_bench::pingpong::{pong, Rendezvous, Transport};
+use balance_bench::suite::{self, Options};
+use balance_client::IpcSettings;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balance-bench",
+    version,
+    about = "Latency benchmarks of balanced"
+)]
+struct Args {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Floors, the product per wait strategy, ratios, scaling and goals, in one run:
+    /// DIR/report.md, DIR/latency.png and one interval log per row.
+    Latency {
+        /// A few seconds per row and a reduced scaling section (for CI).
+        #[arg(long)]
+        quick: bool,
+        /// Control rate, Hz (10..=20000, a whole number of ns per period).
+        #[arg(long, default_value_t = 1000)]
+        rate: u32,
+        /// Seconds per floor and product row (default 30, or 3 with --quick).
+        #[arg(long, value_name = "S")]
+        duration: Option<f64>,
+        /// Control-side CPU A (daemon, pong, timer) and plant-side CPU B (plant, ping).
+        /// Default: the last CPU and CPU 0.
+        #[arg(long, value_name = "A,B")]
+        cpus: Option<String>,
+        /// SCHED_FIFO priority of the control side (the daemon's rt.priority).
+        #[arg(long, default_value_t = 80)]
+        priority: u8,
+        /// SCHED_FIFO priority of the plant side (balance-plant, ping), standing in for a
+        /// real-time motor driver; 0 runs it SCHED_OTHER. Default: --priority minus 10.
+        #[arg(long, value_name = "P")]
+        plant_priority: Option<u8>,
+        /// CPU hogs (stress-ng, else a busy loop) on every CPU but A for the whole suite.
+        #[arg(long)]
+        load: bool,
+        /// Output directory.
+        #[arg(long, value_name = "DIR", default_value = "bench-out")]
+        out: PathBuf,
+        /// Use the balanced and balance-plant binaries as they are instead of building them.
+        #[arg(long)]
+        no_build: bool,
+    },
+    /// The control side of a transport floor (started by `latency`).
+    #[command(hide = true)]
+    Pong {
+        #[arg(long, value_enum)]
+        transport: Transport,
+        #[arg(long)]
+        prefix: String,
+        #[arg(long)]
+        robot: String,
+        #[arg(long)]
+        socket_dir: PathBuf,
+        #[arg(long)]
+        cpu: Option<usize>,
+        #[arg(long)]
+        priority: u8,
+        /// Hard bound on the pong's life, s.
+        #[arg(long)]
+        seconds: f64,
+    },
+    /// A busy loop for `seconds` (load when stress-ng is missing).
+    #[command(hide = true)]
+    Hog {
+        #[arg(long)]
+        seconds: f64,
+    },
+}
+
+fn parse_cpus(text: Option<&str>) -> Result<(Option<usize>, Option<usize>), String> {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let Some(text) = text else {
+        return Ok((Some(cpus - 1), Some(0)));
+    };
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let parse = |s: &str| -> Result<usize, String> {
+        let cpu: usize = s
+            .parse()
+            .map_err(|_| format!("--cpus {text}: {s:?} is not a CPU number"))?;
+        if cpu >= cpus {
+            return Err(format!(
+                "--cpus {text}: CPU {cpu} does not exist (0..{cpus})"
+            ));
+        }
+        Ok(cpu)
+    };
+    match parts.as_slice() {
+        [a, b] => Ok((Some(parse(a)?), Some(parse(b)?))),
+        _ => Err(format!(
+            "--cpus {text}: expected A,B (control side, plant side)"
+        )),
+    }
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let result = match args.command {
+        Cmd::Latency {
+            quick,
+            rate,
+            duration,
+            cpus,
+            priority,
+            plant_priority,
+            load,
+            out,
+            no_build,
+        } => (|| {
+            if !(10..=20_000).contains(&rate) || 1_000_000_000 % rate != 0 {
+                return Err(format!(
+                    "--rate {rate}: allowed 10..=20000 Hz with a whole number of ns per period"
+                ));
+            }
+            if !(1..=99).contains(&priority) {
+                return Err(format!("--priority {priority}: allowed 1..=99"));
+            }
+            let seconds = duration.unwrap_or(if quick { 3.0 } else { 30.0 });
+            if !(seconds.is_finite() && (0.5..=3600.0).contains(&seconds)) {
+                return Err(format!("--duration {seconds}: allowed 0.5..=3600 s"));
+            }
+            let plant_priority = match plant_priority {
+                Some(0) => None,
+                Some(p) if p <= 99 => Some(p),
+                Some(p) => return Err(format!("--plant-priority {p}: allowed 0..=99")),
+                None => Some(priority.saturating_sub(10).max(1)),
+            };
+            let (control_cpu, plant_cpu) = parse_cpus(cpus.as_deref())?;
+            let options = Options {
+                quick,
+                rate_hz: rate,
+                duration: Duration::from_secs_f64(seconds),
+                control_cpu,
+                plant_cpu,
+                priority,
+                plant_priority,
+                load,
+                out,
+                build: !no_build,
+                command_line: std::env::args().collect::<Vec<_>>().join(" "),
+            };
+            let report = suite::run(options)?;
+            println!("{}", std::fs::read_to_string(&report).unwrap_or_default());
+            println!("balance-bench: report {}", report.display());
+            Ok(())
+        })(),
+        Cmd::Pong {
+            transport,
+            prefix,
+            robot,
+            socket_dir,
+            cpu,
+            priority,
+            seconds,
+        } => pong(
+            transport,
+            &Rendezvous {
+                ipc: IpcSettings::with_prefix(prefix),
+                robot,
+                socket_dir,
+            },
+            cpu,
+            priority,
+            seconds,
+        ),
+        Cmd::Hog { seconds } => {
+            suite::hog(seconds);
+            Ok(())
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("balance-bench: {message}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,630 @@
+//! The product rows: `balanced` and `balance-plant` as separate processes over iceoryx2, each
+//! pair in a namespace of its own, with a daemon config and a scenario written for the row.
+//!
+//! Numbers come from where the product reports them: latencies from the daemon's `--hlog`,
+//! cycles, deadline misses and allocator fallbacks from the report it prints on SIGTERM, the
+//! plant's view from its last line, and the control thread's CPU time from
+//! `/proc/<pid>/task/<tid>/schedstat` (ns on CPU; `stat`'s utime + stime, 10 ms ticks, when
+//! schedstat is missing) of the thread named `balanced-control`.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+
+use balance_plant::closed_loop::has_fallen;
+use balance_plant::trajectory_csv::read_trajectory;
+
+use crate::hist::read_interval_log;
+use crate::procs::{output_file, Guard, Namespace};
+
+/// The workspace root (config/ lives there).
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// A shipped config file.
+pub fn config_file(relative: &str) -> PathBuf {
+    workspace().join("config").join(relative)
+}
+
+/// The two product binaries.
+#[derive(Debug, Clone)]
+pub struct Binaries {
+    /// `balanced`.
+    pub daemon: PathBuf,
+    /// `balance-plant`.
+    pub plant: PathBuf,
+}
+
+/// How one daemon runs: the `[loop]` and `[rt]` keys the suite varies.
+#[derive(Debug, Clone)]
+pub struct DaemonSpec {
+    /// `loop.rate_hz`.
+    pub rate_hz: u32,
+    /// `loop.trigger`: "on-state" or "periodic".
+    pub trigger: &'static str,
+    /// `loop.wait`: "event", "spin", "hybrid".
+    pub wait: &'static str,
+    /// `rt.cpu`.
+    pub cpu: Option<usize>,
+    /// `rt.priority`.
+    pub priority: u8,
+    /// `loop.deadline_budget_us`.
+    pub budget_us: u64,
+}
+
+/// Writes the daemon config of `spec` into the namespace: the shipped config's robot, gains,
+/// reference and limits (absolute paths), this namespace's robot name and prefix.
+pub fn write_daemon_config(ns: &Namespace, spec: &DaemonSpec, name: &str) -> PathBuf {
+    let cpu = spec.cpu.map(|c| format!("cpu = {c}\n")).unwrap_or_default();
+    let text = format!(
+        r#"robot_name = "{robot}"
+robot_model = "{model}"
+controller = "ahsmc"
+gains = "{gains}"
+auto_arm = true
+
+[loop]
+rate_hz = {rate}
+trigger = "{trigger}"
+wait = "{wait}"
+deadline_budget_us = {budget}
+
+[rt]
+{cpu}priority = {priority}
+lock_memory = true
+hold_dma_latency = false
+
+[reference]
+theta_d_rad = 0.0
+[reference.x]
+kind = "step"
+initial = 0.0
+final = 1.0
+at_s = 0.0
+[reference.psi]
+kind = "sine"
+offset = 0.0
+amplitude = 0.1
+frequency_hz = 1.0
+phase_rad = 0.0
+
+[ipc]
+prefix = "{prefix}"
+"#,
+        robot = ns.robot,
+        model = config_file("robot.toml").display(),
+        gains = config_file("gains/default.toml").display(),
+        rate = spec.rate_hz,
+        trigger = spec.trigger,
+        wait = spec.wait,
+        budget = spec.budget_us,
+        priority = spec.priority,
+        prefix = ns.prefix,
+    );
+    let path = ns.path(name);
+    // The scratch directory was just created; a failure here surfaces as the daemon's own
+    // "cannot read config" error, which names the file.
+    let _ = std::fs::write(&path, text);
+    path
+}
+
+/// `balanced --check-config FILE`: `Ok` or the daemon's own error text (how the suite learns
+/// whether this build accepts `wait = "hybrid"`).
+pub fn check_config(bins: &Binaries, config: &Path) -> Result<(), String> {
+    let out = Command::new(&bins.daemon)
+        .arg("--check-config")
+        .arg(config)
+        .output()
+        .map_err(|e| format!("{}: {e}", bins.daemon.display()))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(String::from_utf8_lossy(&out.stderr).trim().to_string())
+    }
+}
+
+/// paper-nominal at `rate_hz`: the shipped file for 1 kHz, otherwise a copy with the control
+/// period (and an RK4 substep that divides it, at most the shipped 100 µs) rewritten.
+pub fn scenario_for_rate(ns: &Namespace, rate_hz: u32) -> Result<PathBuf, String> {
+    let shipped = config_file("scenarios/paper-nominal.toml");
+    if rate_hz == 1000 {
+        return Ok(shipped);
+    }
+    let period_ns = 1_000_000_000u64 / u64::from(rate_hz);
+    if period_ns * u64::from(rate_hz) != 1_000_000_000 {
+        return Err(format!(
+            "rate {rate_hz} Hz has no whole-nanosecond period; the plant's scenario needs one"
+        ));
+    }
+    let substeps = (1..=period_ns)
+        .find(|k| period_ns.is_multiple_of(*k) && period_ns / k <= 100_000)
+        .unwrap_or(period_ns);
+    let substep_ns = period_ns / substeps;
+    let steps = (20_000_000_000u64 / period_ns).clamp(1, 1_000_000);
+    let text =
+        std::fs::read_to_string(&shipped).map_err(|e| format!("{}: {e}", shipped.display()))?;
+    let seconds = |ns: u64| format!("{:.9}", ns as f64 / 1e9);
+    let rewritten: Vec<String> = text
+        .lines()
+        .map(|line| {
+            let key = line.split('=').next().unwrap_or("").trim();
+            match key {
+                "duration_s" => format!("duration_s = {}", seconds(steps * period_ns)),
+                "control_period_s" => format!("control_period_s = {}", seconds(period_ns)),
+                "substep_s" => format!("substep_s = {}", seconds(substep_ns)),
+                _ => line.to_string(),
+            }
+        })
+        .collect();
+    let path = ns.path(&format!("paper-nominal-{rate_hz}hz.toml"));
+    std::fs::write(&path, rewritten.join("\n") + "\n").map_err(|e| e.to_string())?;
+    balance_plant::scenario::Scenario::load(&path).map_err(|e| e.to_string())?;
+    Ok(path)
+}
+
+/// CPU time of one thread, read twice.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CpuUse {
+    /// CPU time over wall time, 1.0 = one whole core.
+    pub share: f64,
+    /// Where the number came from.
+    pub source: CpuSource,
+}
+
+/// Which file [`CpuUse`] was read from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CpuSource {
+    /// The control thread's schedstat (ns).
+    ThreadSchedstat,
+    /// The control thread's stat utime + stime (clock ticks).
+    ThreadStat,
+    /// The whole daemon process's stat (the thread was not found).
+    ProcessStat,
+}
+
+impl CpuSource {
+    /// For reports.
+    pub fn describe(self) -> &'static str {
+        match self {
+            CpuSource::ThreadSchedstat => "thread balanced-control, schedstat",
+            CpuSource::ThreadStat => "thread balanced-control, stat utime+stime",
+            CpuSource::ProcessStat => "whole daemon process, stat utime+stime",
+        }
+    }
+}
+
+/// A reading of a thread's (or process's) CPU time, ns.
+#[derive(Debug, Clone, Copy)]
+struct CpuSample {
+    at: Instant,
+    cpu_ns: u64,
+    source: CpuSource,
+}
+
+fn clock_ticks_per_s() -> u64 {
+    // SAFETY: sysconf has no preconditions.
+    let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if ticks > 0 {
+        ticks as u64
+    } else {
+        100
+    }
+}
+
+/// utime + stime of a `stat` file, ns. The command name (field 2) may contain spaces, so the
+/// fields are counted after its closing parenthesis.
+fn stat_cpu_ns(path: &Path) -> Option<u64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let after = &text[text.rfind(')')? + 1..];
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    // After the name: state is field 3, so utime (14) and stime (15) are at 11 and 12.
+    let utime: u64 = fields.get(11)?.parse().ok()?;
+    let stime: u64 = fields.get(12)?.parse().ok()?;
+    Some((utime + stime) * 1_000_000_000 / clock_ticks_per_s())
+}
+
+/// The daemon's control thread. The kernel keeps 15 bytes of a thread name, so
+/// "balanced-control" reads back as "balanced-contro".
+fn control_thread(pid: u32) -> Option<PathBuf> {
+    let tasks = std::fs::read_dir(format!("/proc/{pid}/task")).ok()?;
+    tasks.flatten().map(|t| t.path()).find(|task| {
+        std::fs::read_to_string(task.join("comm"))
+            .map(|c| c.trim() == &"balanced-control"[..15])
+            .unwrap_or(false)
+    })
+}
+
+fn cpu_sample(pid: u32) -> Option<CpuSample> {
+    let at = Instant::now();
+    if let Some(task) = control_thread(pid) {
+        let schedstat = std::fs::read_to_string(task.join("schedstat"))
+            .ok()
+            .and_then(|s| s.split_whitespace().next()?.parse::<u64>().ok());
+        if let Some(cpu_ns) = schedstat {
+            return Some(CpuSample {
+                at,
+                cpu_ns,
+                source: CpuSource::ThreadSchedstat,
+            });
+        }
+        if let Some(cpu_ns) = stat_cpu_ns(&task.join("stat")) {
+            return Some(CpuSample {
+                at,
+                cpu_ns,
+                source: CpuSource::ThreadStat,
+            });
+        }
+    }
+    stat_cpu_ns(Path::new(&format!("/proc/{pid}/stat"))).map(|cpu_ns| CpuSample {
+        at,
+        cpu_ns,
+        source: CpuSource::ProcessStat,
+    })
+}
+
+fn cpu_between(a: Option<CpuSample>, b: Option<CpuSample>) -> Option<CpuUse> {
+    let (a, b) = (a?, b?);
+    if a.source != b.source {
+        return None;
+    }
+    let wall = b.at.duration_since(a.at).as_nanos() as f64;
+    (wall > 0.0).then(|| CpuUse {
+        share: b.cpu_ns.saturating_sub(a.cpu_ns) as f64 / wall,
+        source: a.source,
+    })
+}
+
+/// The counters of the daemon's exit report.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DaemonReport {
+    /// `cycles N`.
+    pub cycles: u64,
+    /// `deadline misses N`.
+    pub deadline_misses: u64,
+    /// `(budget X us)`.
+    pub budget_us: f64,
+    /// `allocator fallbacks N`.
+    pub allocator_fallbacks: u64,
+    /// `rejected N`.
+    pub rejected: u64,
+    /// `ring drops N`.
+    pub ring_drops: u64,
+    /// The `rt:` status line.
+    pub rt_line: String,
+}
+
+/// The first integer after `key` in `text`.
+fn number_after(text: &str, key: &str) -> Option<u64> {
+    let start = text.find(key)? + key.len();
+    let digits: String = text[start..]
+        .trim_start()
+        .chars()
+        .take_while(char::is_ascii_digit)
+        .collect();
+    digits.parse().ok()
+}
+
+/// Parses the report `balanced` prints at exit.
+pub fn parse_daemon_report(text: &str) -> Option<DaemonReport> {
+    let budget_us = text
+        .find("(budget ")
+        .and_then(|i| text[i + 8..].split_whitespace().next()?.parse().ok())
+        .unwrap_or(0.0);
+    Some(DaemonReport {
+        cycles: number_after(text, "cycles ")?,
+        deadline_misses: number_after(text, "deadline misses ")?,
+        budget_us,
+        allocator_fallbacks: number_after(text, "allocator fallbacks ").unwrap_or(0),
+        rejected: number_after(text, "rejected ").unwrap_or(0),
+        ring_drops: number_after(text, "ring drops ").unwrap_or(0),
+        rt_line: text
+            .lines()
+            .find(|l| l.starts_with("rt:"))
+            .unwrap_or("")
+            .to_string(),
+    })
+}
+
+/// One daemon + plant pair's outcome.
+pub struct PairRun {
+    /// The daemon's histograms by stage tag, ns.
+    pub histograms: BTreeMap<String, Histogram<u64>>,
+    /// The daemon's exit report.
+    pub report: DaemonReport,
+    /// The control thread's CPU use while the plant ran.
+    pub cpu: Option<CpuUse>,
+    /// The plant's summary line.
+    pub plant_line: String,
+    /// Where the daemon's interval log is.
+    pub hlog: PathBuf,
+    /// When the plant's robot fell (|θ| > π/2 in its trajectory; the plant stops there), s.
+    pub fell_at_s: Option<f64>,
+    /// Rows of the plant's trajectory: the periods it ran.
+    pub plant_cycles: u64,
+    /// The daemon's "mode A -> B (fault F, cause C)" lines, with their times.
+    pub transitions: Vec<String>,
+}
+
+impl PairRun {
+    /// A stage's histogram (empty when the daemon logged none).
+    pub fn stage(&self, tag: &str) -> Option<&Histogram<u64>> {
+        self.histograms.get(tag).filter(|h| !h.is_empty())
+    }
+
+    /// Deadline misses over cycles.
+    pub fn miss_rate(&self) -> f64 {
+        if self.report.cycles == 0 {
+            0.0
+        } else {
+            self.report.deadline_misses as f64 / self.report.cycles as f64
+        }
+    }
+}
+
+/// How the plant runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlantMode {
+    /// Paced by its clock at the scenario's rate.
+    Realtime,
+    /// As fast as the daemon answers.
+    Lockstep,
+}
+
+/// One pair to run: its namespace, daemon spec, and where its hlog goes.
+pub struct PairSpec<'a> {
+    /// The pair's namespace.
+    pub ns: &'a Namespace,
+    /// The daemon's settings.
+    pub daemon: DaemonSpec,
+    /// Where the daemon writes its interval log.
+    pub hlog: PathBuf,
+    /// The plant's CPU.
+    pub plant_cpu: Option<usize>,
+    /// The plant's SCHED_FIFO priority; `None` runs it SCHED_OTHER.
+    pub plant_priority: Option<u8>,
+    /// Where to keep the pair's logs and trajectory (`<logs>.daemon.txt`, `.plant.txt`,
+    /// `.trajectory.csv`), so that a surprising row can be looked into afterwards.
+    pub logs: Option<PathBuf>,
+}
+
+/// How long a daemon gets to start (RT setup, iceoryx2 services).
+const DAEMON_START: Duration = Duration::from_secs(15);
+/// How long a daemon gets to write its report after SIGTERM.
+const DAEMON_STOP: Duration = Duration::from_secs(10);
+
+/// Runs the pairs side by side: all daemons first (each ready before the next starts), then
+/// all plants for `duration`, then SIGTERM to every daemon; returns one [`PairRun`] per pair,
+/// in order. The lockstep plant prints its own cycles per second, returned in `plant_line`.
+pub fn run_pairs(
+    bins: &Binaries,
+    pairs: &[PairSpec],
+    mode: PlantMode,
+    duration: Duration,
+) -> Result<Vec<PairRun>, String> {
+    let mut daemons = Vec::new();
+    for pair in pairs {
+        let config = write_daemon_config(pair.ns, &pair.daemon, "balanced.toml");
+        let mut cmd = Command::new(&bins.daemon);
+        cmd.arg("--config")
+            .arg(&config)
+            .arg("--hlog")
+            .arg(&pair.hlog)
+            .stdout(output_file(&pair.ns.path("daemon.out")).map_err(|e| e.to_string())?)
+            .stderr(output_file(&pair.ns.path("daemon.err")).map_err(|e| e.to_string())?);
+        let mut guard = Guard::spawn(&mut cmd, "balanced", None)
+            .map_err(|e| format!("cannot start {}: {e}", bins.daemon.display()))?;
+        wait_ready(&mut guard, &pair.ns.path("daemon.err"))?;
+        daemons.push(guard);
+    }
+    let mut plants = Vec::new();
+    for pair in pairs {
+        let scenario = scenario_for_rate(pair.ns, pair.daemon.rate_hz)?;
+        let mut cmd = Command::new(&bins.plant);
+        cmd.current_dir(workspace())
+            .arg("--scenario")
+            .arg(&scenario)
+            .args([
+                "--mode",
+                match mode {
+                    PlantMode::Realtime => "realtime",
+                    PlantMode::Lockstep => "lockstep",
+                },
+            ])
+            .args([
+                "--robot-name",
+                &pair.ns.robot,
+                "--ipc-prefix",
+                &pair.ns.prefix,
+            ])
+            .arg("--out")
+            .arg(pair.ns.path("trajectory.csv"))
+            .args(["--duration", &format!("{:.3}", duration.as_secs_f64())])
+            .stdout(output_file(&pair.ns.path("plant.out")).map_err(|e| e.to_string())?)
+            .stderr(output_file(&pair.ns.path("plant.err")).map_err(|e| e.to_string())?);
+        let cpus = pair.plant_cpu.map(|c| vec![c]);
+        plants.push(
+            Guard::spawn_with(
+                &mut cmd,
+                "balance-plant",
+                cpus.as_deref(),
+                pair.plant_priority,
+            )
+            .map_err(|e| format!("cannot start {}: {e}", bins.plant.display()))?,
+        );
+    }
+    let before: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
+    // A realtime plant runs `duration`; a lockstep one as long as the daemon takes, bounded
+    // by the plant's own per-step timeout.
+    let bound = duration * 3 + Duration::from_secs(30);
+    let mut plant_failures = Vec::new();
+    for (i, plant) in plants.iter_mut().enumerate() {
+        match plant.wait_for(bound) {
+            Some(status) if status.success() => {}
+            Some(status) => plant_failures.push(format!(
+                "plant {i} exited with {status}: {}",
+                std::fs::read_to_string(pairs[i].ns.path("plant.err"))
+                    .unwrap_or_default()
+                    .trim()
+            )),
+            None => {
+                plant.kill();
+                plant_failures.push(format!("plant {i} did not finish within {bound:?}; killed"));
+            }
+        }
+    }
+    let after: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
+    let mut runs = Vec::new();
+    let mut errors = plant_failures;
+    for (i, (daemon, pair)) in daemons.iter_mut().zip(pairs).enumerate() {
+        let status = daemon.terminate(DAEMON_STOP);
+        let out = std::fs::read_to_string(pair.ns.path("daemon.out")).unwrap_or_default();
+        let err = std::fs::read_to_string(pair.ns.path("daemon.err")).unwrap_or_default();
+        let report = match (status, parse_daemon_report(&out)) {
+            (Some(s), Some(report)) if s.success() => report,
+            (status, _) => {
+                errors.push(format!(
+                    "daemon {i} ({}) ended with {status:?} without a report: {}",
+                    pair.ns.robot,
+                    err.trim()
+                ));
+                continue;
+            }
+        };
+        let histograms = read_interval_log(&pair.hlog).map_err(|e| e.to_string())?;
+        let trajectory = read_trajectory(&pair.ns.path("trajectory.csv")).unwrap_or_default();
+        let fell_at_s = trajectory
+            .iter()
+            .find(|r| has_fallen(&r.state))
+            .map(|r| r.t);
+        if let Some(logs) = &pair.logs {
+            keep_logs(pair.ns, logs);
+        }
+        let plant_line = std::fs::read_to_string(pair.ns.path("plant.out"))
+            .unwrap_or_default()
+            .lines()
+            .find(|l| l.starts_with("balance-plant"))
+            .unwrap_or("")
+            .to_string();
+        runs.push(PairRun {
+            histograms,
+            report,
+            cpu: cpu_between(before[i], after[i]),
+            plant_line,
+            hlog: pair.hlog.clone(),
+            fell_at_s,
+            plant_cycles: trajectory.len() as u64,
+            transitions: err
+                .lines()
+                .filter(|l| l.contains("mode ") && l.contains(" -> "))
+                .map(|l| l.trim_start_matches("balanced: ").to_string())
+                .collect(),
+        });
+    }
+    if errors.is_empty() {
+        Ok(runs)
+    } else {
+        Err(errors.join("; "))
+    }
+}
+
+/// Copies a pair's outputs next to the report (best effort: they are for reading, the
+/// numbers are already parsed).
+fn keep_logs(ns: &Namespace, logs: &Path) {
+    let with = |ext: &str| {
+        let mut name = logs.as_os_str().to_owned();
+        name.push(ext);
+        PathBuf::from(name)
+    };
+    let joined = |a: &str, b: &str| {
+        let read = |f: &str| std::fs::read_to_string(ns.path(f)).unwrap_or_default();
+        format!("== {a}\n{}\n== {b}\n{}", read(a), read(b))
+    };
+    let _ = std::fs::write(with(".daemon.txt"), joined("daemon.out", "daemon.err"));
+    let _ = std::fs::write(with(".plant.txt"), joined("plant.out", "plant.err"));
+    let _ = std::fs::copy(ns.path("trajectory.csv"), with(".trajectory.csv"));
+}
+
+/// Waits until the daemon says it is waiting for samples, or fails with its stderr.
+fn wait_ready(daemon: &mut Guard, stderr: &Path) -> Result<(), String> {
+    let deadline = Instant::now() + DAEMON_START;
+    loop {
+        let text = std::fs::read_to_string(stderr).unwrap_or_default();
+        if text.contains("waiting for state samples") {
+            return Ok(());
+        }
+        if let Some(status) = daemon.try_status() {
+            return Err(format!(
+                "{} exited with {status} during start-up: {}",
+                daemon.name(),
+                text.trim()
+            ));
+        }
+        if Instant::now() > deadline {
+            daemon.kill();
+            return Err(format!(
+                "{} did not get ready within {DAEMON_START:?}: {}",
+                daemon.name(),
+                text.trim()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Cycles and seconds of a lockstep plant's line "… lockstep: N cycles in T s (…)".
+pub fn parse_lockstep(line: &str) -> Option<(u64, f64)> {
+    let rest = &line[line.find("lockstep:")? + 9..];
+    let mut words = rest.split_whitespace();
+    let cycles = words.next()?.parse().ok()?;
+    let _ = words.next()?; // "cycles"
+    let _ = words.next()?; // "in"
+    let seconds = words.next()?.parse().ok()?;
+    Some((cycles, seconds))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn daemon_report_parses() {
+        let text = "stage samples p50\nend-to-end 100 1.0\n\
+                    cycles 29998, answered 29990, rejected 8 (by reason [0, 8]), timed out 0\n\
+                    deadline misses 3 (budget 500.0 us), saturated 0, seq gaps 0 samples in 0 gaps\n\
+                    ring drops 0, allocator fallbacks 2, out-of-range samples 0\n\
+                    rt: mlock yes, stack prefaulted yes, affinity yes, SCHED_FIFO yes, dma latency no\n";
+        let r = parse_daemon_report(text).unwrap();
+        assert_eq!(r.cycles, 29998);
+        assert_eq!(r.deadline_misses, 3);
+        assert_eq!(r.budget_us, 500.0);
+        assert_eq!(r.allocator_fallbacks, 2);
+        assert_eq!(r.rejected, 8);
+        assert!(r.rt_line.contains("SCHED_FIFO yes"));
+        assert!(parse_daemon_report("nothing").is_none());
+    }
+
+    #[test]
+    fn lockstep_line_parses() {
+        let line = "balance-plant lockstep: 20000 cycles in 1.234 s (16207 cycles/s)";
+        assert_eq!(parse_lockstep(line), Some((20000, 1.234)));
+    }
+
+    #[test]
+    fn stat_fields_after_a_name_with_spaces() {
+        let path = std::env::temp_dir().join(format!("bench-stat-{}", std::process::id()));
+        std::fs::write(
+            &path,
+            "123 (balanced control) S 1 2 3 4 5 6 7 8 9 10 250 150 0 0 20 0 1 0\n",
+        )
+        .unwrap();
+        assert_eq!(
+            stat_cpu_ns(&path),
+            Some(400 * 1_000_000_000 / clock_ticks_per_s())
+        );
+        let _ = std::fs::remove_file(path);
+    }
+}

@@ -1,0 +1,709 @@
+//! `report.md` of the latency suite: machine, floors, product, ratios, scaling, goals. Every
+//! number in it is computed from this run's measurements; a row that did not run says why.
+
+use std::fmt::Write as _;
+
+use hdrhistogram::Histogram;
+
+use crate::compute::linear_fit;
+use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
+use crate::product::PairRun;
+use crate::suite::{budget_for, timer_share_above, us_percentiles, Results, BUDGET_US};
+
+/// The goals the suite checks, as the project states them.
+pub const GOALS: [&str; 4] = [
+    "event p50 within 1.2× of (raw iceoryx2 event one-way p50 + controller compute p50)",
+    "hybrid p50 within 2× of spin p50 at < 10 % of a core",
+    "deadline misses at 1 kHz with a 500 µs budget no more than the timer floor's share of \
+     wake-ups later than the budget",
+    "lockstep over IPC ≥ 50 000 cycles/s",
+];
+
+/// Builds the Markdown text.
+pub struct Report<'a> {
+    r: &'a Results,
+    out: String,
+}
+
+fn fmt_us(v: f64) -> String {
+    if v >= 100.0 {
+        format!("{v:.0}")
+    } else if v >= 10.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.2}")
+    }
+}
+
+fn cells(p: Option<[f64; 6]>) -> String {
+    match p {
+        Some(p) => p.iter().map(|v| fmt_us(*v)).collect::<Vec<_>>().join(" | "),
+        None => ["–"; 6].join(" | "),
+    }
+}
+
+fn percent(v: f64) -> String {
+    if v == 0.0 {
+        "0".into()
+    } else if v < 0.0001 {
+        format!("{:.2} ppm", v * 1e6)
+    } else {
+        format!("{:.3} %", v * 100.0)
+    }
+}
+
+fn header(columns: &[&str]) -> String {
+    let mut s = format!("| {} |\n|", columns.join(" | "));
+    for _ in columns {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    s
+}
+
+fn quantile_columns(first: &[&str], last: &[&str]) -> String {
+    let mut cols: Vec<&str> = first.to_vec();
+    cols.extend(QUANTILE_LABELS);
+    cols.extend(last);
+    header(&cols)
+}
+
+fn count(h: Option<&Histogram<u64>>) -> String {
+    h.map(|h| h.len().to_string()).unwrap_or_else(|| "0".into())
+}
+
+fn misses(run: &PairRun) -> String {
+    format!(
+        "{} / {} ({})",
+        run.report.deadline_misses,
+        run.report.cycles,
+        percent(run.miss_rate())
+    )
+}
+
+/// The daemon's logged mode changes, quoted.
+fn transitions(run: &PairRun) -> String {
+    if run.transitions.is_empty() {
+        "none logged".into()
+    } else {
+        run.transitions
+            .iter()
+            .map(|t| format!("`{t}`"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// How long the plant ran, or when its robot fell.
+fn plant(run: &PairRun) -> String {
+    match run.fell_at_s {
+        Some(t) => format!("**fell at {t:.2} s**"),
+        None => format!("{} periods, upright", run.plant_cycles),
+    }
+}
+
+fn cpu(run: &PairRun) -> String {
+    run.cpu
+        .map(|c| format!("{:.1} %", c.share * 100.0))
+        .unwrap_or_else(|| "not readable".into())
+}
+
+impl<'a> Report<'a> {
+    /// A report of `results`.
+    pub fn new(results: &'a Results) -> Report<'a> {
+        Report {
+            r: results,
+            out: String::new(),
+        }
+    }
+
+    /// The whole document.
+    pub fn render(mut self) -> String {
+        self.title();
+        self.machine();
+        self.floors();
+        self.product();
+        self.ratios();
+        self.scaling();
+        self.goals();
+        self.files();
+        self.out
+    }
+
+    fn line(&mut self, text: &str) {
+        self.out.push_str(text);
+        self.out.push('\n');
+    }
+
+    fn title(&mut self) {
+        let o = &self.r.options;
+        self.line("# balanced latency suite");
+        self.line("");
+        self.line(&format!("`{}`", o.command_line));
+        self.line("");
+        self.line(&format!(
+            "{} Hz, {} s per floor and product row{}, control side CPU {} at SCHED_FIFO {}, \
+             plant side CPU {} at {}; load: {}. Suite wall time {:.0} s. Latencies in µs; \
+             percentiles are HdrHistogram values (3 significant digits).",
+            o.rate_hz,
+            o.duration.as_secs_f64(),
+            if o.quick { " (--quick)" } else { "" },
+            o.control_cpu.map_or("any".into(), |c| c.to_string()),
+            o.priority,
+            o.plant_cpu.map_or("any".into(), |c| c.to_string()),
+            crate::suite::policy_text(o.plant_priority),
+            self.r.load.as_deref().unwrap_or("none"),
+            self.r.wall.as_secs_f64()
+        ));
+        self.line("");
+    }
+
+    fn machine(&mut self) {
+        let m = &self.r.machine;
+        self.line("## Machine");
+        self.line("");
+        self.out.push_str(&header(&["", ""]));
+        for (k, v) in [
+            ("kernel", format!("{} ({})", m.kernel, m.kernel_version)),
+            ("preemption", m.preemption.clone()),
+            ("CPU", m.cpu.clone()),
+            ("RT throttling", m.rt_throttling.clone()),
+            ("date", m.date.clone()),
+            ("commit", m.commit.clone()),
+        ] {
+            self.line(&format!("| {k} | {v} |"));
+        }
+        self.line("");
+    }
+
+    fn floors(&mut self) {
+        self.line("## Floors (same run)");
+        self.line("");
+        let table = quantile_columns(&["floor", "samples"], &["notes"]);
+        self.out.push_str(&table);
+        for f in &self.r.floors {
+            for (tag, h) in &f.histograms {
+                let leg = match *tag {
+                    "one_way" => ", one way",
+                    "round_trip" => ", round trip",
+                    _ => "",
+                };
+                let notes = if *tag == "round_trip" { "" } else { &f.notes };
+                self.line(&format!(
+                    "| {}{leg} | {} | {} | {notes} |",
+                    f.name,
+                    h.len(),
+                    cells(us_percentiles(Some(h)))
+                ));
+            }
+        }
+        self.line("");
+        for f in &self.r.floors {
+            self.line(&format!("- **{}**: {}.", f.name, f.what));
+        }
+        match &self.r.cyclictest {
+            Ok((command, summary)) => {
+                self.line(&format!("- cyclictest: `{command}` → `{summary}`"))
+            }
+            Err(why) => self.line(&format!("- cyclictest: {why}.")),
+        }
+        self.line("");
+    }
+
+    fn product(&mut self) {
+        self.line("## The product: balanced + balance-plant (paper-nominal, realtime)");
+        self.line("");
+        self.line(
+            "Separate processes over iceoryx2; end-to-end is the plant's state stamp → the \
+             daemon's command published (daemon `--hlog`); misses are the daemon report's \
+             deadline misses over its cycles; CPU is the control thread's CPU time over the \
+             plant's run.",
+        );
+        self.line("");
+        let table = quantile_columns(
+            &["wait strategy", "samples"],
+            &[
+                "deadline misses",
+                "control thread CPU",
+                "allocator fallbacks",
+                "plant",
+            ],
+        );
+        self.out.push_str(&table);
+        let mut skipped = Vec::new();
+        let mut sources = Vec::new();
+        for row in &self.r.products {
+            match &row.outcome {
+                Ok(run) => {
+                    let e2e = run.stage("end_to_end");
+                    self.line(&format!(
+                        "| {} (budget {} µs) | {} | {} | {} | {} | {} | {} |",
+                        row.name,
+                        row.spec.budget_us,
+                        count(e2e),
+                        cells(us_percentiles(e2e)),
+                        misses(run),
+                        cpu(run),
+                        run.report.allocator_fallbacks,
+                        plant(run)
+                    ));
+                    if let Some(c) = run.cpu {
+                        if !sources.contains(&c.source.describe()) {
+                            sources.push(c.source.describe());
+                        }
+                    }
+                }
+                Err(why) => skipped.push(format!("- **{}**: {why}", row.name)),
+            }
+        }
+        self.line("");
+        if !sources.is_empty() {
+            self.line(&format!("CPU source: {}.", sources.join("; ")));
+            self.line("");
+        }
+        for s in skipped {
+            self.line(&s);
+        }
+        self.line("");
+        self.line("Stages (p50 / p99 / max, µs):");
+        self.line("");
+        self.out.push_str(&header(&[
+            "wait strategy",
+            "wake latency",
+            "compute",
+            "publish",
+            "periodic lateness",
+        ]));
+        let stage = |run: &PairRun, tag: &str| match us_percentiles(run.stage(tag)) {
+            Some(p) => format!("{} / {} / {}", fmt_us(p[0]), fmt_us(p[2]), fmt_us(p[5])),
+            None => "–".into(),
+        };
+        for row in &self.r.products {
+            if let Ok(run) = &row.outcome {
+                self.line(&format!(
+                    "| {} | {} | {} | {} | {} |",
+                    row.name,
+                    stage(run, "wake_latency"),
+                    stage(run, "compute"),
+                    stage(run, "publish"),
+                    stage(run, "periodic_lateness")
+                ));
+            }
+        }
+        self.line("");
+        for row in &self.r.products {
+            if let Ok(run) = &row.outcome {
+                self.line(&format!(
+                    "- {}: `{}`; `{}`",
+                    row.name, run.plant_line, run.report.rt_line
+                ));
+                if run.fell_at_s.is_some() {
+                    self.line(&format!(
+                        "  - the robot fell; the daemon's mode changes: {}",
+                        transitions(run)
+                    ));
+                }
+            }
+        }
+        if self
+            .r
+            .products
+            .iter()
+            .any(|p| p.key == "periodic" && p.outcome.is_ok())
+        {
+            self.line(
+                "- The periodic trigger's end-to-end includes the phase between the plant's \
+                 clock and the daemon's timer (both at the same rate, started independently): \
+                 up to one period by design. Its timer lateness is the comparable number.",
+            );
+        }
+        self.line("");
+    }
+
+    /// (product row, floor name, the product's percentiles, the floor's), µs.
+    fn ratio_rows(&self) -> Vec<(String, String, [f64; 6], [f64; 6])> {
+        let r = self.r;
+        let mut rows = Vec::new();
+        let floor_plus_compute = |floor_key: &str, tag: &str, run: &PairRun| {
+            let floor = us_percentiles(r.floor(floor_key).and_then(|f| f.get(tag)))?;
+            let compute = us_percentiles(run.stage("compute"))?[0];
+            Some(floor.map(|v| v + compute))
+        };
+        let e2e = |run: &PairRun| us_percentiles(run.stage("end_to_end"));
+        if let Some(run) = r.product("event") {
+            for (key, name) in [
+                (
+                    "transport-raw-event",
+                    "raw iceoryx2 event one way + compute p50",
+                ),
+                (
+                    "transport-ports",
+                    "Driver ↔ ControlPorts one way + compute p50",
+                ),
+            ] {
+                if let (Some(p), Some(f)) = (e2e(run), floor_plus_compute(key, "one_way", run)) {
+                    rows.push(("event".into(), name.into(), p, f));
+                }
+            }
+        }
+        for key in ["spin", "hybrid"] {
+            if let Some(run) = r.product(key) {
+                if let (Some(p), Some(f)) = (
+                    e2e(run),
+                    floor_plus_compute("transport-raw-busy", "one_way", run),
+                ) {
+                    rows.push((
+                        key.into(),
+                        "raw iceoryx2 busy-poll one way + compute p50".into(),
+                        p,
+                        f,
+                    ));
+                }
+            }
+        }
+        if let (Some(hybrid), Some(spin)) = (r.product("hybrid"), r.product("spin")) {
+            if let (Some(p), Some(f)) = (e2e(hybrid), e2e(spin)) {
+                rows.push(("hybrid".into(), "spin end-to-end".into(), p, f));
+            }
+        }
+        if let Some(run) = r.product("periodic") {
+            let lateness = us_percentiles(run.stage("periodic_lateness"));
+            let timer = us_percentiles(r.floor("timer").and_then(|f| f.get("lateness")));
+            if let (Some(p), Some(f)) = (lateness, timer) {
+                rows.push((
+                    "periodic (timer lateness)".into(),
+                    "timer floor lateness".into(),
+                    p,
+                    f,
+                ));
+            }
+        }
+        rows
+    }
+
+    fn ratios(&mut self) {
+        self.line("## Ratios: product ÷ floor, per percentile");
+        self.line("");
+        let rows = self.ratio_rows();
+        if rows.is_empty() {
+            self.line("No product row ran, so there is nothing to compare.");
+            self.line("");
+            return;
+        }
+        let table = quantile_columns(&["product row", "floor"], &[]);
+        self.out.push_str(&table);
+        for (row, floor, p, f) in rows {
+            let ratios: Vec<String> = p
+                .iter()
+                .zip(f.iter())
+                .map(|(p, f)| {
+                    if *f > 0.0 {
+                        format!("{:.2}× ({} / {})", p / f, fmt_us(*p), fmt_us(*f))
+                    } else {
+                        "–".into()
+                    }
+                })
+                .collect();
+            self.line(&format!("| {row} | {floor} | {} |", ratios.join(" | ")));
+        }
+        self.line("");
+    }
+
+    fn scaling(&mut self) {
+        let r = self.r;
+        self.line("## Scaling");
+        self.line("");
+        self.line("### Control rate (on-state trigger, event wait)");
+        self.line("");
+        self.out.push_str(&quantile_columns(
+            &["rate", "budget µs", "samples"],
+            &["deadline misses", "control thread CPU", "plant"],
+        ));
+        for row in &r.rates {
+            match &row.outcome {
+                Ok(run) => {
+                    let e2e = run.stage("end_to_end");
+                    self.line(&format!(
+                        "| {} Hz | {} | {} | {} | {} | {} | {} |",
+                        row.rate_hz,
+                        row.budget_us,
+                        count(e2e),
+                        cells(us_percentiles(e2e)),
+                        misses(run),
+                        cpu(run),
+                        plant(run)
+                    ));
+                }
+                Err(why) => self.line(&format!(
+                    "| {} Hz | {} | – | {} | failed: {why} | | |",
+                    row.rate_hz,
+                    row.budget_us,
+                    cells(None)
+                )),
+            }
+        }
+        self.line("");
+        self.line(&format!(
+            "The budget is {BUDGET_US} µs, or one period where that is shorter (above 2 kHz)."
+        ));
+        self.line("");
+
+        self.line("### AHSMC step against RBF width l (in-process, median of batch means)");
+        self.line("");
+        match &r.rbf {
+            Ok(timings) => {
+                self.out.push_str(&header(&[
+                    "l",
+                    "step",
+                    "step ÷ l",
+                    "added per node since the previous l",
+                ]));
+                let mut previous: Option<&crate::compute::RbfTiming> = None;
+                for t in timings {
+                    let marginal = previous
+                        .map(|p| {
+                            format!(
+                                "{:.1} ns",
+                                (t.step_ns - p.step_ns) / (t.nodes - p.nodes) as f64
+                            )
+                        })
+                        .unwrap_or_else(|| "–".into());
+                    self.line(&format!(
+                        "| {} | {:.0} ns | {:.1} ns | {marginal} |",
+                        t.nodes,
+                        t.step_ns,
+                        t.step_ns / t.nodes as f64
+                    ));
+                    previous = Some(t);
+                }
+                let (slope, intercept) = linear_fit(timings);
+                self.line("");
+                self.line(&format!(
+                    "Least-squares line through the four widths: {slope:.1} ns per node, \
+                     {intercept:.0} ns at l = 0. A constant added cost per node means linear \
+                     growth; a rising one means the network has outgrown a cache level."
+                ));
+            }
+            Err(why) => self.line(&format!("Not measured: {why}")),
+        }
+        self.line("");
+
+        self.line("### N daemon + plant pairs on this machine (event wait, all daemons on the control CPU)");
+        self.line("");
+        self.out.push_str(&header(&[
+            "N",
+            "cycles",
+            "deadline misses",
+            "worst p50",
+            "worst p99",
+            "worst p99.9",
+            "worst max",
+            "control threads CPU (sum)",
+            "robots fallen",
+        ]));
+        for row in &r.robots {
+            match &row.outcome {
+                Ok(runs) => {
+                    let cycles: u64 = runs.iter().map(|r| r.report.cycles).sum();
+                    let missed: u64 = runs.iter().map(|r| r.report.deadline_misses).sum();
+                    let worst = |i: usize| {
+                        runs.iter()
+                            .filter_map(|r| us_percentiles(r.stage("end_to_end")))
+                            .map(|p| p[i])
+                            .fold(0.0, f64::max)
+                    };
+                    let cpu: f64 = runs.iter().filter_map(|r| r.cpu).map(|c| c.share).sum();
+                    let rate = if cycles > 0 {
+                        missed as f64 / cycles as f64
+                    } else {
+                        0.0
+                    };
+                    let fallen = runs.iter().filter(|r| r.fell_at_s.is_some()).count();
+                    self.line(&format!(
+                        "| {} | {cycles} | {missed} ({}) | {} | {} | {} | {} | {:.1} % | {fallen} of {} |",
+                        row.n,
+                        percent(rate),
+                        fmt_us(worst(0)),
+                        fmt_us(worst(2)),
+                        fmt_us(worst(3)),
+                        fmt_us(worst(5)),
+                        cpu * 100.0,
+                        runs.len()
+                    ));
+                }
+                Err(why) => self.line(&format!("| {} | failed: {why} | | | | | | | |", row.n)),
+            }
+        }
+        self.line("");
+
+        self.line("### Lockstep over IPC against the in-process simulator");
+        self.line("");
+        self.out
+            .push_str(&header(&["path", "cycles", "seconds", "cycles/s"]));
+        for row in &r.lockstep {
+            match &row.outcome {
+                Ok((cycles, seconds)) => self.line(&format!(
+                    "| {} | {cycles} | {seconds:.3} | {:.0} |",
+                    row.name,
+                    *cycles as f64 / seconds.max(1e-9)
+                )),
+                Err(why) => self.line(&format!("| {} | failed: {why} | | |", row.name)),
+            }
+        }
+        self.line("");
+    }
+
+    fn goals(&mut self) {
+        let r = self.r;
+        self.line("## Goals");
+        self.line("");
+        let verdict = |met: bool| if met { "**met**" } else { "**not met**" };
+
+        // 1. event p50 against raw event one way + compute.
+        let g1 = match (
+            r.product("event"),
+            r.floor("transport-raw-event")
+                .and_then(|f| f.get("one_way")),
+        ) {
+            (Some(run), Some(raw)) => match (run.stage("end_to_end"), run.stage("compute")) {
+                (Some(e2e), Some(compute)) => {
+                    let p = e2e.value_at_quantile(0.5) as f64 / 1e3;
+                    let floor = raw.value_at_quantile(0.5) as f64 / 1e3
+                        + compute.value_at_quantile(0.5) as f64 / 1e3;
+                    format!(
+                        "{}: event p50 {} µs vs 1.2 × ({} + {}) = {} µs ({:.2}×)",
+                        verdict(p <= 1.2 * floor),
+                        fmt_us(p),
+                        fmt_us(raw.value_at_quantile(0.5) as f64 / 1e3),
+                        fmt_us(compute.value_at_quantile(0.5) as f64 / 1e3),
+                        fmt_us(1.2 * floor),
+                        p / floor
+                    )
+                }
+                _ => "not evaluated: the event row has no end-to-end or compute samples".into(),
+            },
+            _ => "not evaluated: the event row or the raw event floor did not run".into(),
+        };
+        // 2. hybrid.
+        let g2 = match (r.product("hybrid"), r.product("spin")) {
+            (Some(hybrid), Some(spin)) => {
+                match (hybrid.stage("end_to_end"), spin.stage("end_to_end")) {
+                    (Some(h), Some(s)) => {
+                        let hp = h.value_at_quantile(0.5) as f64 / 1e3;
+                        let sp = s.value_at_quantile(0.5) as f64 / 1e3;
+                        let share = hybrid.cpu.map(|c| c.share);
+                        let cpu_ok = share.is_some_and(|c| c < 0.10);
+                        format!(
+                            "{}: hybrid p50 {} µs vs 2 × spin p50 {} µs = {} µs ({:.2}×), control \
+                             thread CPU {}",
+                            verdict(hp <= 2.0 * sp && cpu_ok),
+                            fmt_us(hp),
+                            fmt_us(sp),
+                            fmt_us(2.0 * sp),
+                            hp / sp,
+                            share.map_or("not readable".into(), |c| format!("{:.1} %", c * 100.0))
+                        )
+                    }
+                    _ => "not evaluated: no end-to-end samples".into(),
+                }
+            }
+            _ => {
+                let why = r
+                    .products
+                    .iter()
+                    .find(|p| p.key == "hybrid")
+                    .and_then(|p| p.outcome.as_ref().err().cloned())
+                    .unwrap_or_else(|| "the spin row did not run".into());
+                format!("not evaluated: {why}")
+            }
+        };
+        // 3. misses at 1 kHz / 500 µs against the timer floor.
+        let at_1khz = if r.options.rate_hz == 1000 {
+            r.product("event")
+        } else {
+            r.rates
+                .iter()
+                .find(|row| row.rate_hz == 1000)
+                .and_then(|row| row.outcome.as_ref().ok())
+        };
+        let budget_ns = budget_for(1000) * 1000;
+        let g3 = match (at_1khz, timer_share_above(r, budget_ns)) {
+            (Some(run), Some(timer_share)) => {
+                let floor_n = r
+                    .floor("timer")
+                    .and_then(|f| f.get("lateness"))
+                    .map(|h| {
+                        let late = h.len() - h.count_between(0, budget_ns);
+                        format!("{late} of {}", h.len())
+                    })
+                    .unwrap_or_default();
+                format!(
+                    "{}: event misses {} ({}) vs the timer floor's wake-ups later than {} µs: {} \
+                     ({floor_n}){}",
+                    verdict(run.miss_rate() <= timer_share),
+                    run.report.deadline_misses,
+                    percent(run.miss_rate()),
+                    budget_ns / 1000,
+                    percent(timer_share),
+                    if r.options.rate_hz == 1000 {
+                        ""
+                    } else {
+                        " (the 1 kHz scaling row, since this run's rate is not 1 kHz)"
+                    }
+                )
+            }
+            _ => "not evaluated: no event run at 1 kHz or no timer floor".into(),
+        };
+        // 4. lockstep.
+        let mut g4 = Vec::new();
+        for row in r.lockstep.iter().filter(|l| l.name.contains("IPC")) {
+            if let Ok((cycles, seconds)) = row.outcome {
+                let rate = cycles as f64 / seconds.max(1e-9);
+                g4.push(format!(
+                    "{} with {}: {rate:.0} cycles/s",
+                    verdict(rate >= 50_000.0),
+                    row.name
+                ));
+            }
+        }
+        let g4 = if g4.is_empty() {
+            "not evaluated: no lockstep run".to_string()
+        } else {
+            g4.join("; ")
+        };
+        for (goal, verdict) in GOALS.iter().zip([g1, g2, g3, g4]) {
+            self.line(&format!("- {goal} — {verdict}."));
+        }
+        self.line("");
+        if let Some(timer) = r.floor("timer").and_then(|f| f.get("lateness")) {
+            let mut s = String::new();
+            let _ = write!(
+                s,
+                "Context: the timer floor's own share of wake-ups later than 500 µs is {}, \
+                 and its p50 is {} µs",
+                percent(share_above(timer, 500_000)),
+                percentiles(timer).map_or("–".into(), |p| fmt_us(p[0] as f64 / 1e3))
+            );
+            if r.machine.virtualised {
+                s.push_str(
+                    "; on a virtual machine every wake-up (timer or event) passes through the \
+                     hypervisor, which sets both the floors and the product's tail",
+                );
+            }
+            s.push('.');
+            self.line(&s);
+            self.line("");
+        }
+    }
+
+    fn files(&mut self) {
+        self.line("## Files");
+        self.line("");
+        self.line(
+            "`latency.png` (all rows on one chart), one HdrHistogram interval log per row \
+             (`<row>.hlog`: floors with tags `lateness`, `latency`, `one_way`, `round_trip`; \
+             product rows are the daemon's own `--hlog` with its stage tags), scaling rows in \
+             `scaling/`. Values in ns; `balance-report` or HdrHistogram's tools read them.",
+        );
+    }
+}

@@ -1,0 +1,721 @@
+//! The latency suite (`balance-bench latency`): floors, the product once per wait strategy,
+//! ratios, scaling and goals, all measured in one run on one machine, written to
+//! `DIR/report.md`, `DIR/latency.png` and one interval log per row.
+//!
+//! Layout on the CPUs (`--cpus A,B`): A is the control side (the daemon's control thread, the
+//! pong, the timer floor, cyclictest), B the plant side (balance-plant, the ping). The
+//! control side runs SCHED_FIFO at `--priority`, memory locked. The plant side stands in for
+//! a motor driver, which runs real-time too: SCHED_FIFO at `--plant-priority` (default ten
+//! below the control side; 0 for SCHED_OTHER). Without it a plant descheduled for three
+//! periods by any other process on the machine makes the daemon stop for stale samples and
+//! the robot fall, which would measure the neighbours, not the product.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use hdrhistogram::Histogram;
+
+use crate::compute::{in_process_loop, rbf_scaling, RbfTiming};
+use crate::hist::{percentiles, share_above, write_interval_log};
+use crate::machine::Machine;
+use crate::pingpong::{ping_pong, PingPongResult, Transport, REPLY_TIMEOUT};
+use crate::plot::{plot_percentiles, Series};
+use crate::procs::{sweep_stale, Guard, Namespace};
+use crate::product::{
+    check_config, config_file, parse_lockstep, run_pairs, workspace, write_daemon_config, Binaries,
+    DaemonSpec, PairRun, PairSpec, PlantMode,
+};
+use crate::report::Report;
+use crate::timer::{cyclictest_path, run_cyclictest, timer_floor};
+
+/// The suite's settings, from the command line.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// A few seconds per row and a reduced scaling section, for CI.
+    pub quick: bool,
+    /// Control rate of the floors and product rows, Hz.
+    pub rate_hz: u32,
+    /// Length of each floor and product row.
+    pub duration: Duration,
+    /// Control-side CPU (A) and plant-side CPU (B).
+    pub control_cpu: Option<usize>,
+    /// See `control_cpu`.
+    pub plant_cpu: Option<usize>,
+    /// SCHED_FIFO priority of the control side.
+    pub priority: u8,
+    /// SCHED_FIFO priority of the plant side; `None` runs it SCHED_OTHER.
+    pub plant_priority: Option<u8>,
+    /// Run CPU hogs on the plant side's CPUs during the whole suite.
+    pub load: bool,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Build `balanced` and `balance-plant` first (skip with `--no-build`).
+    pub build: bool,
+    /// The command line, for the report.
+    pub command_line: String,
+}
+
+/// The product's deadline budget, µs (config/balanced.toml's default), capped at the period
+/// for rates above 2 kHz, where a budget longer than a period would hide every miss.
+pub const BUDGET_US: u64 = 500;
+
+/// One floor row.
+pub struct FloorRow {
+    /// File stem of its interval log.
+    pub key: String,
+    /// Row name in tables and the chart.
+    pub name: String,
+    /// What the row measures.
+    pub what: String,
+    /// Tagged histograms, ns; the first is the row's main one (charted).
+    pub histograms: Vec<(&'static str, Histogram<u64>)>,
+    /// Counts and caveats.
+    pub notes: String,
+}
+
+impl FloorRow {
+    /// A histogram by tag.
+    pub fn get(&self, tag: &str) -> Option<&Histogram<u64>> {
+        self.histograms
+            .iter()
+            .find(|(t, h)| *t == tag && !h.is_empty())
+            .map(|(_, h)| h)
+    }
+}
+
+/// One product row: a wait strategy, its run or why it did not run.
+pub struct ProductRow {
+    /// File stem of its interval log.
+    pub key: String,
+    /// Row name.
+    pub name: String,
+    /// Its daemon settings.
+    pub spec: DaemonSpec,
+    /// The run, or why there is none.
+    pub outcome: Result<PairRun, String>,
+}
+
+/// One control rate of the scaling section.
+pub struct RateRow {
+    /// Hz.
+    pub rate_hz: u32,
+    /// The budget used, µs.
+    pub budget_us: u64,
+    /// The run, or why there is none.
+    pub outcome: Result<PairRun, String>,
+}
+
+/// N pairs side by side.
+pub struct RobotsRow {
+    /// Pairs.
+    pub n: usize,
+    /// One run per pair, or why there is none.
+    pub outcome: Result<Vec<PairRun>, String>,
+}
+
+/// Lockstep throughput of one path.
+pub struct LockstepRow {
+    /// Which path.
+    pub name: String,
+    /// (cycles, seconds), or why there is none.
+    pub outcome: Result<(u64, f64), String>,
+}
+
+/// Everything the report is written from.
+pub struct Results {
+    /// The options.
+    pub options: Options,
+    /// The machine.
+    pub machine: Machine,
+    /// Floors in run order.
+    pub floors: Vec<FloorRow>,
+    /// cyclictest's command and summary, or why it did not run.
+    pub cyclictest: Result<(String, String), String>,
+    /// Product rows.
+    pub products: Vec<ProductRow>,
+    /// Rates.
+    pub rates: Vec<RateRow>,
+    /// RBF widths.
+    pub rbf: Result<Vec<RbfTiming>, String>,
+    /// Robots.
+    pub robots: Vec<RobotsRow>,
+    /// Lockstep paths.
+    pub lockstep: Vec<LockstepRow>,
+    /// What ran as load, if anything.
+    pub load: Option<String>,
+    /// Wall time of the whole suite.
+    pub wall: Duration,
+}
+
+impl Results {
+    /// A floor by key.
+    pub fn floor(&self, key: &str) -> Option<&FloorRow> {
+        self.floors.iter().find(|f| f.key == key)
+    }
+
+    /// A product row's run by key.
+    pub fn product(&self, key: &str) -> Option<&PairRun> {
+        self.products
+            .iter()
+            .find(|p| p.key == key)
+            .and_then(|p| p.outcome.as_ref().ok())
+    }
+}
+
+/// The binaries next to this one (`target/<profile>/`), built first when `build`.
+fn binaries(build: bool) -> Result<Binaries, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let dir = exe
+        .parent()
+        .ok_or("the executable has no directory")?
+        .to_path_buf();
+    if build {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(workspace()).args([
+            "build",
+            "-q",
+            "-p",
+            "balanced",
+            "-p",
+            "balance-plant",
+            "--bins",
+        ]);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        eprintln!("balance-bench: building balanced and balance-plant ({cmd:?})");
+        let status = cmd.status().map_err(|e| format!("cannot run cargo: {e}"))?;
+        if !status.success() {
+            return Err(format!(
+                "building balanced and balance-plant failed ({status}); fix the build or pass \
+                 --no-build to use the binaries already in {}",
+                dir.display()
+            ));
+        }
+    }
+    let bins = Binaries {
+        daemon: dir.join("balanced"),
+        plant: dir.join("balance-plant"),
+    };
+    for path in [&bins.daemon, &bins.plant] {
+        if !path.is_file() {
+            return Err(format!(
+                "{} is missing; build it (cargo build --release -p balanced -p balance-plant)",
+                path.display()
+            ));
+        }
+    }
+    Ok(bins)
+}
+
+/// CPU hogs for `--load`: stress-ng when installed, else this binary's hidden `hog`, on every
+/// CPU except the control side's (all CPUs when that leaves none), SCHED_OTHER.
+struct Load {
+    _hogs: Vec<Guard>,
+    description: String,
+}
+
+fn start_load(exe: &Path, options: &Options, seconds: u64) -> Result<Load, String> {
+    let cpus: Vec<usize> = (0..std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .filter(|c| Some(*c) != options.control_cpu)
+        .collect();
+    let cpus = if cpus.is_empty() {
+        options.control_cpu.into_iter().collect()
+    } else {
+        cpus
+    };
+    let stress = std::env::var_os("PATH").and_then(|p| {
+        std::env::split_paths(&p)
+            .map(|d| d.join("stress-ng"))
+            .find(|p| p.is_file())
+    });
+    let mut hogs = Vec::new();
+    let description = if let Some(stress) = stress {
+        let mut cmd = Command::new(&stress);
+        cmd.args(["--cpu", &cpus.len().to_string()])
+            .args(["--timeout", &format!("{seconds}s"), "--quiet"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null());
+        hogs.push(Guard::spawn(&mut cmd, "stress-ng", Some(&cpus)).map_err(|e| e.to_string())?);
+        format!("stress-ng --cpu {} on CPUs {cpus:?}", cpus.len())
+    } else {
+        for &cpu in &cpus {
+            let mut cmd = Command::new(exe);
+            cmd.args(["hog", "--seconds", &seconds.to_string()]);
+            hogs.push(Guard::spawn(&mut cmd, "hog", Some(&[cpu])).map_err(|e| e.to_string())?);
+        }
+        format!("balance-bench hog (busy loop; stress-ng not installed) on CPUs {cpus:?}")
+    };
+    Ok(Load {
+        _hogs: hogs,
+        description,
+    })
+}
+
+/// Progress on stderr: one line per row, so a CI log shows where the time went.
+struct Progress {
+    started: Instant,
+}
+
+impl Progress {
+    fn row(&self, name: &str) {
+        eprintln!(
+            "balance-bench: [{:6.1} s] {name}",
+            self.started.elapsed().as_secs_f64()
+        );
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+/// Runs the suite and writes its files; returns the path of the report.
+pub fn run(options: Options) -> Result<PathBuf, String> {
+    let started = Instant::now();
+    sweep_stale();
+    std::fs::create_dir_all(&options.out)
+        .map_err(|e| format!("{}: cannot create: {e}", options.out.display()))?;
+    let out = std::path::absolute(&options.out).map_err(|e| e.to_string())?;
+    let bins = binaries(options.build)?;
+    let logs_dir = out.join("logs");
+    std::fs::create_dir_all(&logs_dir).map_err(|e| e.to_string())?;
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let machine = Machine::probe();
+    let progress = Progress { started };
+    let period_ns = 1_000_000_000 / u64::from(options.rate_hz);
+    let d = options.duration;
+    let scaling_d = if options.quick {
+        Duration::from_millis(1500)
+    } else {
+        d.min(Duration::from_secs(10))
+    };
+
+    let load = if options.load {
+        // Generous: the suite stops the hogs when it ends; the bound only covers a suite
+        // killed so hard that even the death signal is lost.
+        let bound = 60 + 30 * d.as_secs() + 60 * scaling_d.as_secs();
+        Some(start_load(&exe, &options, bound)?)
+    } else {
+        None
+    };
+
+    // Floors.
+    let mut floors = Vec::new();
+    for hold in [false, true] {
+        let (key, name) = if hold {
+            ("timer-dma", "timer floor, /dev/cpu_dma_latency = 0")
+        } else {
+            ("timer", "timer floor")
+        };
+        progress.row(name);
+        let lateness = timer_floor(options.control_cpu, options.priority, period_ns, d, hold)
+            .map_err(|e| format!("{name}: {e}"))?;
+        floors.push(FloorRow {
+            key: key.into(),
+            name: name.into(),
+            what: format!(
+                "clock_nanosleep TIMER_ABSTIME every {} µs, SCHED_FIFO {} on CPU {}: wake-up \
+                 lateness",
+                period_ns / 1000,
+                options.priority,
+                cpu_text(options.control_cpu)
+            ),
+            histograms: vec![("lateness", lateness)],
+            notes: String::new(),
+        });
+    }
+    let cyclictest = match cyclictest_path() {
+        None => Err("not installed (rt-tests)".to_string()),
+        Some(path) => {
+            progress.row("cyclictest");
+            let ns = Namespace::new("cyclictest").map_err(|e| e.to_string())?;
+            match run_cyclictest(
+                &path,
+                options.control_cpu,
+                options.priority,
+                period_ns,
+                d,
+                &ns.dir,
+            ) {
+                Ok(c) => {
+                    floors.push(FloorRow {
+                        key: "cyclictest".into(),
+                        name: "cyclictest".into(),
+                        what: "cyclictest, same period, priority and CPU (holds \
+                               /dev/cpu_dma_latency = 0 itself); 1 µs buckets"
+                            .into(),
+                        histograms: vec![("latency", c.histogram)],
+                        notes: if c.overflows > 0 {
+                            format!("{} samples above 20 ms, charted at 20 ms", c.overflows)
+                        } else {
+                            String::new()
+                        },
+                    });
+                    Ok((c.command, c.summary))
+                }
+                Err(e) => Err(format!("failed: {e}")),
+            }
+        }
+    };
+    for transport in Transport::ALL {
+        progress.row(&format!("transport floor: {}", transport.label()));
+        let ns = Namespace::new(transport.name()).map_err(|e| e.to_string())?;
+        let PingPongResult {
+            one_way,
+            round_trip,
+            sent,
+            lost,
+            skipped_ticks,
+        } = ping_pong(&exe, transport, &ns, &options.placement(), period_ns, d)
+            .map_err(|e| format!("ping-pong {}: {e}", transport.name()))?;
+        let mut notes = format!("{sent} sent, {lost} without a reply within {REPLY_TIMEOUT:?}");
+        if skipped_ticks > 0 {
+            notes += &format!(", {skipped_ticks} pacing ticks skipped behind late replies");
+        }
+        floors.push(FloorRow {
+            key: format!("transport-{}", transport.name()),
+            name: format!("transport: {}", transport.label()),
+            what: format!(
+                "ping ({}, CPU {}) every {} µs ↔ pong process (SCHED_FIFO {}, CPU {}); \
+                 StateSample out, CurrentCommand back",
+                policy_text(options.plant_priority),
+                cpu_text(options.plant_cpu),
+                period_ns / 1000,
+                options.priority,
+                cpu_text(options.control_cpu)
+            ),
+            histograms: vec![("one_way", one_way), ("round_trip", round_trip)],
+            notes,
+        });
+    }
+    for floor in &floors {
+        let hists: Vec<(&str, &Histogram<u64>)> =
+            floor.histograms.iter().map(|(t, h)| (*t, h)).collect();
+        write_interval_log(
+            &out.join(format!("{}.hlog", floor.key)),
+            &floor.name,
+            d,
+            &hists,
+        )
+        .map_err(|e| e.to_string())?;
+    }
+
+    // The product, once per wait strategy.
+    let spec = |trigger: &'static str, wait: &'static str| DaemonSpec {
+        rate_hz: options.rate_hz,
+        trigger,
+        wait,
+        cpu: options.control_cpu,
+        priority: options.priority,
+        budget_us: budget_for(options.rate_hz),
+    };
+    let strategies = [
+        (
+            "event",
+            "on-state trigger, event wait",
+            spec("on-state", "event"),
+        ),
+        (
+            "spin",
+            "on-state trigger, spin wait",
+            spec("on-state", "spin"),
+        ),
+        ("periodic", "periodic trigger", spec("periodic", "event")),
+        (
+            "hybrid",
+            "on-state trigger, hybrid wait",
+            spec("on-state", "hybrid"),
+        ),
+    ];
+    let mut products = Vec::new();
+    for (key, name, spec) in strategies {
+        progress.row(&format!("product: {name}"));
+        let ns = Namespace::new(key).map_err(|e| e.to_string())?;
+        let probe = write_daemon_config(&ns, &spec, "probe.toml");
+        let outcome = match check_config(&bins, &probe) {
+            Err(e) => Err(format!("skipped: this balanced rejects its config: {e}")),
+            Ok(()) => one_pair(
+                &bins,
+                &ns,
+                &spec,
+                &out.join(format!("product-{key}.hlog")),
+                &logs_dir.join(format!("product-{key}")),
+                &options,
+                d,
+            ),
+        };
+        if let Err(e) = &outcome {
+            eprintln!("balance-bench: {name}: {e}");
+        }
+        products.push(ProductRow {
+            key: key.into(),
+            name: name.into(),
+            spec,
+            outcome,
+        });
+    }
+
+    // Scaling.
+    let scaling_dir = out.join("scaling");
+    std::fs::create_dir_all(&scaling_dir).map_err(|e| e.to_string())?;
+    let rate_list: &[u32] = if options.quick {
+        &[100, 1000, 10_000]
+    } else {
+        &[100, 200, 500, 1000, 2000, 5000, 10_000]
+    };
+    let mut rates = Vec::new();
+    for &rate_hz in rate_list {
+        progress.row(&format!("scaling: {rate_hz} Hz, event"));
+        let ns = Namespace::new(&format!("rate{rate_hz}")).map_err(|e| e.to_string())?;
+        let spec = DaemonSpec {
+            rate_hz,
+            ..spec("on-state", "event")
+        };
+        let spec = DaemonSpec {
+            budget_us: budget_for(rate_hz),
+            ..spec
+        };
+        let outcome = one_pair(
+            &bins,
+            &ns,
+            &spec,
+            &scaling_dir.join(format!("rate-{rate_hz}hz.hlog")),
+            &logs_dir.join(format!("rate-{rate_hz}hz")),
+            &options,
+            scaling_d,
+        );
+        rates.push(RateRow {
+            rate_hz,
+            budget_us: spec.budget_us,
+            outcome,
+        });
+    }
+    progress.row("scaling: AHSMC step against RBF width");
+    let rbf = if options.quick {
+        rbf_scaling(3, 10.0)
+    } else {
+        rbf_scaling(15, 40.0)
+    };
+    let mut robots = Vec::new();
+    for n in [1usize, 2, 4, 8] {
+        progress.row(&format!("scaling: {n} daemon + plant pairs"));
+        let namespaces: Result<Vec<Namespace>, String> = (0..n)
+            .map(|i| Namespace::new(&format!("robots{n}x{i}")).map_err(|e| e.to_string()))
+            .collect();
+        let namespaces = namespaces?;
+        let pairs: Vec<PairSpec> = namespaces
+            .iter()
+            .enumerate()
+            .map(|(i, ns)| PairSpec {
+                ns,
+                daemon: spec("on-state", "event"),
+                hlog: scaling_dir.join(format!("robots-{n}-{i}.hlog")),
+                plant_cpu: options.plant_cpu,
+                plant_priority: options.plant_priority,
+                logs: Some(logs_dir.join(format!("robots-{n}-{i}"))),
+            })
+            .collect();
+        robots.push(RobotsRow {
+            n,
+            outcome: run_pairs(&bins, &pairs, PlantMode::Realtime, scaling_d),
+        });
+    }
+    let lockstep_sim = if options.quick {
+        Duration::from_secs(5)
+    } else {
+        Duration::from_secs(20)
+    };
+    let mut lockstep = Vec::new();
+    for (wait, name) in [
+        ("event", "lockstep over IPC, daemon wait = event"),
+        ("spin", "lockstep over IPC, daemon wait = spin"),
+    ] {
+        progress.row(&format!("scaling: {name}"));
+        let ns = Namespace::new(&format!("lockstep-{wait}")).map_err(|e| e.to_string())?;
+        let pair = PairSpec {
+            ns: &ns,
+            daemon: DaemonSpec {
+                rate_hz: 1000,
+                budget_us: BUDGET_US,
+                ..spec("on-state", wait)
+            },
+            hlog: scaling_dir.join(format!("lockstep-{wait}.hlog")),
+            plant_cpu: options.plant_cpu,
+            plant_priority: options.plant_priority,
+            logs: Some(logs_dir.join(format!("lockstep-{wait}"))),
+        };
+        let outcome = run_pairs(
+            &bins,
+            std::slice::from_ref(&pair),
+            PlantMode::Lockstep,
+            lockstep_sim,
+        )
+        .and_then(|runs| {
+            let line = runs
+                .first()
+                .map(|r| r.plant_line.clone())
+                .unwrap_or_default();
+            parse_lockstep(&line).ok_or(format!("no lockstep line in the plant's output: {line:?}"))
+        });
+        lockstep.push(LockstepRow {
+            name: name.into(),
+            outcome,
+        });
+    }
+    progress.row("scaling: in-process simulator");
+    lockstep.push(LockstepRow {
+        name: "in-process (balance_plant::closed_loop::run, AHSMC, paper-nominal 20 s)".into(),
+        outcome: in_process_loop(&config_file("scenarios/paper-nominal.toml")),
+    });
+    let load_description = load.as_ref().map(|l| l.description.clone());
+    drop(load);
+
+    let results = Results {
+        options,
+        machine,
+        floors,
+        cyclictest,
+        products,
+        rates,
+        rbf,
+        robots,
+        lockstep,
+        load: load_description,
+        wall: started.elapsed(),
+    };
+    let chart = out.join("latency.png");
+    draw_chart(&results, &chart)?;
+    let report = Report::new(&results).render();
+    let path = out.join("report.md");
+    std::fs::write(&path, report).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(path)
+}
+
+/// The budget at `rate_hz`: [`BUDGET_US`], or one period when that is shorter.
+pub fn budget_for(rate_hz: u32) -> u64 {
+    BUDGET_US.min(1_000_000 / u64::from(rate_hz).max(1))
+}
+
+/// "SCHED_FIFO 70" or "SCHED_OTHER".
+pub fn policy_text(priority: Option<u8>) -> String {
+    priority.map_or("SCHED_OTHER".into(), |p| format!("SCHED_FIFO {p}"))
+}
+
+impl Options {
+    /// Where the two sides run.
+    pub fn placement(&self) -> crate::procs::Placement {
+        crate::procs::Placement {
+            control_cpu: self.control_cpu,
+            control_priority: self.priority,
+            plant_cpu: self.plant_cpu,
+            plant_priority: self.plant_priority,
+        }
+    }
+}
+
+fn cpu_text(cpu: Option<usize>) -> String {
+    cpu.map(|c| c.to_string()).unwrap_or_else(|| "any".into())
+}
+
+fn one_pair(
+    bins: &Binaries,
+    ns: &Namespace,
+    spec: &DaemonSpec,
+    hlog: &Path,
+    logs: &Path,
+    options: &Options,
+    duration: Duration,
+) -> Result<PairRun, String> {
+    let pair = PairSpec {
+        ns,
+        daemon: spec.clone(),
+        hlog: hlog.to_path_buf(),
+        plant_cpu: options.plant_cpu,
+        plant_priority: options.plant_priority,
+        logs: Some(logs.to_path_buf()),
+    };
+    let mut runs = run_pairs(
+        bins,
+        std::slice::from_ref(&pair),
+        PlantMode::Realtime,
+        duration,
+    )?;
+    runs.pop().ok_or_else(|| "no run".to_string())
+}
+
+/// All rows on one chart: each floor's main histogram (dashed) and each product row's
+/// end-to-end latency (solid).
+fn draw_chart(results: &Results, path: &Path) -> Result<(), String> {
+    let mut series = Vec::new();
+    for floor in &results.floors {
+        if let Some((tag, h)) = floor.histograms.first() {
+            let what = match *tag {
+                "one_way" => "one way",
+                "lateness" => "wake-up lateness",
+                _ => "latency",
+            };
+            series.push(Series {
+                label: format!("{} ({what})", floor.name),
+                histogram: h,
+                dashed: true,
+            });
+        }
+    }
+    for row in &results.products {
+        if let Ok(run) = &row.outcome {
+            if let Some(h) = run.stage("end_to_end") {
+                series.push(Series {
+                    label: format!("balanced, {} (end-to-end)", row.name),
+                    histogram: h,
+                    dashed: false,
+                });
+            }
+        }
+    }
+    let o = &results.options;
+    plot_percentiles(
+        path,
+        &format!(
+            "latency suite at {} Hz, {} s per row{}: floors dashed, product solid",
+            o.rate_hz,
+            o.duration.as_secs_f64(),
+            if o.load { ", under load" } else { "" }
+        ),
+        &series,
+    )
+    .map_err(|e| e.to_string())
+}
+
+/// The hidden `hog` subcommand: a busy loop for `seconds` (the `--load` fallback).
+pub fn hog(seconds: f64) {
+    let end = Instant::now() + Duration::from_secs_f64(seconds.max(0.0));
+    let mut x = 0u64;
+    while Instant::now() < end {
+        for _ in 0..10_000 {
+            x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+        }
+    }
+}
+
+/// Percentiles of `h` in µs, or `None`.
+pub fn us_percentiles(h: Option<&Histogram<u64>>) -> Option<[f64; 6]> {
+    percentiles(h?).map(|p| p.map(us))
+}
+
+/// The share of the timer floor's wake-ups later than `budget_ns`.
+pub fn timer_share_above(results: &Results, budget_ns: u64) -> Option<f64> {
+    results
+        .floor("timer")
+        .and_then(|f| f.get("lateness"))
+        .map(|h| share_above(h, budget_ns))
+}
+
+/// Output file names relative to the report.
+pub fn hlog_name(path: &Path) -> String {
+    path.file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default()
+}
