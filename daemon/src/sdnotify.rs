@@ -16,10 +16,9 @@
 //!
 //! Nothing is sent unless `NOTIFY_SOCKET` is set. The protocol is one datagram of
 //! newline-separated `KEY=value` lines to the `AF_UNIX` socket named by `NOTIFY_SOCKET`, a
-//! path or, with a leading `@`, a Linux abstract socket name. It is written here (std
-//! only) rather than taken from the `sd-notify` crate because that crate (0.5) connects to
-//! the variable's value as a path and so cannot reach an abstract socket, which systemd
-//! uses for user managers and containers.
+//! path or, with a leading `@`, a Linux abstract socket name (sd_notify(3) defines both). It
+//! is written here (std only) rather than taken from the `sd-notify` crate because that crate
+//! (0.5) connects to the variable's value as a path and so cannot reach an abstract socket.
 
 use std::ffi::{OsStr, OsString};
 use std::fmt;
@@ -27,9 +26,8 @@ use std::io;
 use std::os::linux::net::SocketAddrExt;
 use std::os::unix::ffi::OsStrExt;
 use std::os::unix::net::{SocketAddr, UnixDatagram};
-use std::time::Duration;
-
 use std::sync::atomic::Ordering;
+use std::time::Duration;
 
 use balance_client::{FaultCode, Mode, RejectReason};
 
