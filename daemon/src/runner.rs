@@ -308,6 +308,9 @@ fn run_control(
     shared
         .fault
         .store(control.fault().code(), Ordering::Relaxed);
+    shared
+        .cause
+        .store(control.last_cause().code(), Ordering::Relaxed);
     alloc_pool::leave_realtime();
 }
 
