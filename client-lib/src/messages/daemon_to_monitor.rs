@@ -334,7 +334,10 @@ mod tests {
 
     #[test]
     fn layout_has_no_implicit_padding() {
-        let u64s = 4 + 3 + RejectReason::COUNT + 5 + Telemetry::STAGES * Telemetry::PERCENTILES;
+        // seq, uptime, config hash, last setpoint; cycles, answered, rejected; by reason;
+        // misses, gaps, drops, fallbacks, saturated, slew-limited, weight clamps, setpoint
+        // rejections; the latency table.
+        let u64s = 4 + 3 + RejectReason::COUNT + 8 + Telemetry::STAGES * Telemetry::PERCENTILES;
         let f64s = 2 + 3 * 3 + 1;
         assert_eq!(
             core::mem::size_of::<Telemetry>(),
