@@ -22,6 +22,15 @@ pub struct Machine {
     pub commit: String,
     /// Whether the hypervisor flag is set in /proc/cpuinfo.
     pub virtualised: bool,
+    /// /proc/loadavg when the suite started: other work on the machine shows here.
+    pub load_before: String,
+}
+
+/// The 1, 5 and 15 minute load averages.
+pub fn load_average() -> String {
+    read("/proc/loadavg")
+        .map(|l| l.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|| "?".into())
 }
 
 fn run(cmd: &str, args: &[&str]) -> Option<String> {
@@ -115,6 +124,7 @@ impl Machine {
             date,
             commit,
             virtualised,
+            load_before: load_average(),
         }
     }
 }

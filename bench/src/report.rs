@@ -170,6 +170,13 @@ impl<'a> Report<'a> {
             ("RT throttling", m.rt_throttling.clone()),
             ("date", m.date.clone()),
             ("commit", m.commit.clone()),
+            (
+                "load average (1, 5, 15 min)",
+                format!(
+                    "{} at the start, {} at the end (the end value includes the suite's own processes)",
+                    m.load_before, self.r.load_after
+                ),
+            ),
         ] {
             self.line(&format!("| {k} | {v} |"));
         }
@@ -446,6 +453,17 @@ impl<'a> Report<'a> {
         self.line(&format!(
             "The budget is {BUDGET_US} µs, or one period where that is shorter (above 2 kHz)."
         ));
+        for row in &r.rates {
+            if let Ok(run) = &row.outcome {
+                if run.fell_at_s.is_some() {
+                    self.line(&format!(
+                        "- {} Hz: the robot fell; the daemon's mode changes: {}",
+                        row.rate_hz,
+                        transitions(run)
+                    ));
+                }
+            }
+        }
         self.line("");
 
         self.line("### AHSMC step against RBF width l (in-process, median of batch means)");

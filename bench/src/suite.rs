@@ -146,6 +146,8 @@ pub struct Results {
     pub load: Option<String>,
     /// Wall time of the whole suite.
     pub wall: Duration,
+    /// /proc/loadavg when the suite ended.
+    pub load_after: String,
 }
 
 impl Results {
@@ -585,6 +587,7 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         lockstep,
         load: load_description,
         wall: started.elapsed(),
+        load_after: crate::machine::load_average(),
     };
     let chart = out.join("latency.png");
     draw_chart(&results, &chart)?;
