@@ -69,11 +69,12 @@ pub struct Series<'a> {
     pub dashed: bool,
 }
 
-/// Size of a percentile chart, px: wide enough for a legend of a dozen rows.
+/// Size of a percentile chart without its legend band, px.
 pub const LATENCY_SIZE_PX: (u32, u32) = (1400, 900);
 
-/// Height of one legend row, px (17 px text plus spacing).
-const LEGEND_ROW_PX: f64 = 23.0;
+/// Height of one legend row, px (17 px text plus spacing), and the band's margin.
+const LEGEND_ROW_PX: u32 = 24;
+const LEGEND_PAD_PX: u32 = 10;
 
 /// The x positions (1/(1 − p)) that get a tick, and their labels.
 const X_TICKS: [(f64, &str); 6] = [
@@ -212,15 +213,16 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
         .unwrap_or(y_lo)
         .max(0.01);
     let y_hi = (y_hi * 1.6).max(y_lo * 10.0);
-    // Headroom for the legend in the upper left: stretch the log axis so the data stays in
-    // the lower part and no curve runs under the legend box.
-    let plot_px = f64::from(LATENCY_SIZE_PX.1) - 160.0;
-    let legend_share = ((series.len() as f64 + 1.0) * LEGEND_ROW_PX / plot_px).min(0.6);
-    let y_hi = y_lo * (y_hi / y_lo).powf(1.0 / (1.0 - legend_share));
 
-    let root = BitMapBackend::new(png, LATENCY_SIZE_PX).into_drawing_area();
+    // The legend gets its own band under the chart, one row per series, so that it never
+    // hides a curve however many rows a suite has.
+    let legend_px = series.len() as u32 * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX;
+    let size = (LATENCY_SIZE_PX.0, LATENCY_SIZE_PX.1 + legend_px);
+    let root = BitMapBackend::new(png, size).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
     let root = root.titled(title, ("sans-serif", 28)).map_err(err)?;
+    let chart_px = root.dim_in_pixel().1.saturating_sub(legend_px);
+    let (root, legend) = root.split_vertically(chart_px);
     let x_keys: Vec<f64> = X_TICKS
         .iter()
         .map(|(x, _)| *x)
@@ -261,15 +263,15 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
         let c = colour(i);
         let points = curve(s.histogram);
         let style = c.stroke_width(3);
-        let drawn = if s.dashed {
+        if s.dashed {
             chart
                 .draw_series(DashedLineSeries::new(points, 10, 6, style))
-                .map_err(err)?
+                .map_err(err)?;
         } else {
             chart
                 .draw_series(LineSeries::new(points, style))
-                .map_err(err)?
-        };
+                .map_err(err)?;
+        }
         let q = |p: f64| s.histogram.value_at_quantile(p) as f64 / 1e3;
         let label = format!(
             "{} ({} samples): p50 {} · p99 {} · max {}",
@@ -279,22 +281,30 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
             latency_text(q(0.99)),
             latency_text(s.histogram.max() as f64 / 1e3)
         );
-        // Two segments either way (one legend element type); a gap between them for dashed.
-        let gap = if s.dashed { 6 } else { 0 };
-        drawn.label(label).legend(move |(x, y)| {
-            EmptyElement::at((x, y))
-                + PathElement::new(vec![(0, 0), (14 - gap / 2, 0)], c.stroke_width(3))
-                + PathElement::new(vec![(14 + gap / 2, 0), (28, 0)], c.stroke_width(3))
-        });
+        let y = (LEGEND_PAD_PX + i as u32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
+        let x = 110;
+        // Two segments either way; a gap between them marks a dashed (floor) series.
+        let gap = if s.dashed { 8 } else { 0 };
+        legend
+            .draw(&PathElement::new(
+                vec![(x, y), (x + 18 - gap / 2, y)],
+                c.stroke_width(3),
+            ))
+            .map_err(err)?;
+        legend
+            .draw(&PathElement::new(
+                vec![(x + 18 + gap / 2, y), (x + 36, y)],
+                c.stroke_width(3),
+            ))
+            .map_err(err)?;
+        legend
+            .draw(&Text::new(
+                label,
+                (x + 46, y - 9),
+                ("sans-serif", 17).into_font(),
+            ))
+            .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 17))
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
     root.present().map_err(err)?;
     Ok(())
 }
