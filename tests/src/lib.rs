@@ -1,12 +1,41 @@
 //! Helpers for the cross-process tests: where the binaries are, a private iceoryx2 namespace
 //! per test, and a daemon config written for it. Every test runs real processes over real
 //! iceoryx2; the namespace (prefix + robot name) keeps parallel tests from seeing each other.
+//!
+//! What more than one test file does lives here, so that every test says the same thing the
+//! same way: [`process`] starts, signals and reaps processes, [`drive`] plays the motor
+//! driver's side of the protocol.
+
+pub mod drive;
+pub mod process;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Once;
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use balance_client::{Driver, Monitor};
+
+pub use process::{assert_success, sigkill, sigterm, terminate, Reaped};
+
+/// The on-state trigger with the event wait: the daemon's default loop.
+pub const EVENT_LOOP: &str = "trigger = \"on-state\"\nwait = \"event\"";
+
+/// How long a test waits for something that takes milliseconds when the machine is idle.
+pub const PATIENCE: Duration = Duration::from_secs(10);
+
+/// Which build the printed times are for: startup times differ several-fold between them.
+pub const BUILD: &str = if cfg!(debug_assertions) {
+    "debug build"
+} else {
+    "release build"
+};
+
+/// A duration in milliseconds, for the `timing:` lines the tests print.
+pub fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
 
 /// The workspace root.
 pub fn workspace() -> PathBuf {
@@ -18,41 +47,49 @@ pub fn config_file(relative: &str) -> PathBuf {
     workspace().join("config").join(relative)
 }
 
-static BUILD: Once = Once::new();
+/// `target/<profile>`, where cargo puts the workspace binaries these tests run.
+pub fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test binary knows its path");
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("test binaries live in target/<profile>/deps")
+        .to_path_buf()
+}
+
+/// Runs `cargo build` with `args` in the profile these tests were built in, so that what it
+/// builds lands in [`profile_dir`] beside the binaries the tests already run.
+pub fn cargo_build(args: &[&str]) {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let mut build = Command::new(cargo);
+    build.current_dir(workspace()).arg("build").args(args);
+    if profile_dir().file_name().is_some_and(|n| n == "release") {
+        build.arg("--release");
+    }
+    let status = build.status().expect("cargo runs");
+    assert!(status.success(), "cargo build {} failed", args.join(" "));
+}
+
+static BINARIES_BUILT: Once = Once::new();
 
 /// The path of a workspace binary, built once if `cargo test` did not build it already
 /// (it does for `cargo test --workspace`; not for `cargo test -p balance-tests`).
 pub fn binary(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().expect("the test binary knows its path");
-    let dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("test binaries live in target/<profile>/deps")
-        .to_path_buf();
-    let path = dir.join(name);
-    BUILD.call_once(|| {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let release = dir.file_name().is_some_and(|n| n == "release");
-        let mut build = Command::new(cargo);
-        build.current_dir(workspace()).args([
-            "build",
-            "-p",
-            "balanced",
-            "-p",
-            "balance-plant",
-            "--bins",
-        ]);
-        if release {
-            build.arg("--release");
-        }
-        let status = build.status().expect("cargo runs");
-        assert!(status.success(), "building the binaries failed");
+    let path = profile_dir().join(name);
+    BINARIES_BUILT.call_once(|| {
+        cargo_build(&["-p", "balanced", "-p", "balance-plant", "--bins"]);
     });
     assert!(path.exists(), "{} was not built", path.display());
     path
 }
 
 /// A private namespace: a temp directory, an iceoryx2 prefix and a robot name of its own.
+///
+/// Dropping it removes what iceoryx2 leaves of the namespace in the default root (the
+/// per-prefix `global_mgmt` segment in /dev/shm survives even a clean shutdown, and a
+/// SIGKILLed process leaves its files until someone reaps them), so that repeated runs do
+/// not fill /dev/shm; `BALTEST_KEEP=1` keeps those files for inspection. Bind it before
+/// anything that starts a process, so that it is dropped after every process of the test is
+/// gone. The temp directory is kept when the test fails, for its logs.
 pub struct Namespace {
     pub dir: PathBuf,
     pub prefix: String,
@@ -82,6 +119,22 @@ impl Namespace {
     /// The iceoryx2 settings a test-side port needs.
     pub fn ipc(&self) -> balance_client::IpcSettings {
         balance_client::IpcSettings::with_prefix(self.prefix.clone())
+    }
+
+    /// A motor driver of this namespace's robot, with the default 20 ms command timeout.
+    pub fn driver(&self) -> Driver {
+        Driver::builder(&self.robot)
+            .ipc(self.ipc())
+            .create()
+            .expect("the driver connects")
+    }
+
+    /// A monitor of this namespace's robot: telemetry and operator requests.
+    pub fn monitor(&self) -> Monitor {
+        Monitor::builder(&self.robot)
+            .ipc(self.ipc())
+            .create()
+            .expect("the monitor connects")
     }
 
     /// Write a daemon config for this namespace: the shipped one with this robot name and
@@ -129,17 +182,47 @@ prefix = "{prefix}"
         path
     }
 
-    /// Start the daemon with `config` and extra flags; its stdout and stderr go to files.
-    pub fn spawn_daemon(&self, config: &Path, extra: &[&str]) -> Child {
-        Command::new(binary("balanced"))
-            .arg("--config")
+    /// The daemon's command line with `config`, its stdout and stderr in `<log>.out` and
+    /// `<log>.err` of the namespace; for the tests that add flags or environment of their own.
+    pub fn daemon_command(&self, config: &Path, log: &str) -> Command {
+        let mut cmd = Command::new(binary("balanced"));
+        cmd.arg("--config")
             .arg(config)
+            .stdout(std::fs::File::create(self.path(&format!("{log}.out"))).unwrap())
+            .stderr(std::fs::File::create(self.path(&format!("{log}.err"))).unwrap())
+            .stdin(Stdio::null());
+        cmd
+    }
+
+    /// Start the daemon with `config` and extra flags; its output goes to `daemon.out` and
+    /// `daemon.err`.
+    pub fn spawn_daemon(&self, config: &Path, extra: &[&str]) -> Reaped {
+        self.spawn_named_daemon(config, extra, "daemon")
+    }
+
+    /// [`Namespace::spawn_daemon`] with its output in `<log>.out` / `<log>.err`, so that a
+    /// restarted or second daemon does not overwrite the first one's log.
+    pub fn spawn_named_daemon(&self, config: &Path, extra: &[&str], log: &str) -> Reaped {
+        let child = self
+            .daemon_command(config, log)
             .args(extra)
-            .stdout(std::fs::File::create(self.path("daemon.out")).unwrap())
-            .stderr(std::fs::File::create(self.path("daemon.err")).unwrap())
-            .stdin(Stdio::null())
             .spawn()
-            .expect("balanced starts")
+            .expect("balanced starts");
+        Reaped(child)
+    }
+
+    /// SIGTERMs a daemon and asserts the clean shutdown every test ends with: exit code 0
+    /// within 10 s, by when the report and the logs are written. `log` names its log files,
+    /// whose stderr is the failure message.
+    #[track_caller]
+    pub fn terminate_daemon(&self, daemon: &mut Child, log: &str) {
+        let exit = terminate(daemon, Duration::from_secs(10));
+        assert_eq!(
+            exit,
+            Some(0),
+            "daemon: {}",
+            self.read(&format!("{log}.err"))
+        );
     }
 
     /// The plant process with this namespace's robot and prefix.
@@ -161,35 +244,92 @@ prefix = "{prefix}"
         cmd
     }
 
+    /// Runs the daemon with `config` against a plant run of `scenario` in `mode` (with
+    /// `plant_args`) to the plant's end, then SIGTERMs the daemon. The closed-loop tests
+    /// judge the run by its logs, so this asserts first that both processes exited cleanly
+    /// (with the plant's and the daemon's stderr if not): a log cut by a crash proves nothing.
+    #[track_caller]
+    pub fn run_with_plant(
+        &self,
+        config: &Path,
+        scenario: &str,
+        mode: &str,
+        plant_args: &[&str],
+    ) -> PlantRun {
+        let mut daemon = self.spawn_daemon(config, &[]);
+        let csv = self.path("plant.csv");
+        let plant = self
+            .plant(scenario, mode, &csv)
+            .args(plant_args)
+            .output()
+            .expect("balance-plant runs");
+        let daemon_exit = terminate(&mut daemon, Duration::from_secs(10));
+        assert!(
+            plant.status.success(),
+            "plant failed: {}\ndaemon: {}",
+            String::from_utf8_lossy(&plant.stderr),
+            self.read("daemon.err")
+        );
+        assert_eq!(daemon_exit, Some(0), "daemon: {}", self.read("daemon.err"));
+        PlantRun {
+            csv,
+            stdout: String::from_utf8_lossy(&plant.stdout).into_owned(),
+            report: self.read("daemon.out"),
+        }
+    }
+
     pub fn read(&self, name: &str) -> String {
         std::fs::read_to_string(self.path(name)).unwrap_or_default()
     }
 }
 
+impl Namespace {
+    /// Removes the files in iceoryx2's default root whose names start with this prefix.
+    fn remove_ipc_files(&self) {
+        let root = std::env::temp_dir().join("iceoryx2");
+        let dirs = [
+            PathBuf::from("/dev/shm"),
+            root.clone(),
+            root.join("nodes"),
+            root.join("services"),
+        ];
+        for dir in dirs {
+            let Ok(entries) = std::fs::read_dir(&dir) else {
+                continue;
+            };
+            for entry in entries.flatten() {
+                if entry
+                    .file_name()
+                    .to_string_lossy()
+                    .starts_with(&self.prefix)
+                {
+                    let path = entry.path();
+                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
+                }
+            }
+        }
+    }
+}
+
 impl Drop for Namespace {
     fn drop(&mut self) {
+        if std::env::var_os("BALTEST_KEEP").is_none() {
+            self.remove_ipc_files();
+        }
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);
         }
     }
 }
 
-/// Send SIGTERM and wait (bounded) for the exit code.
-pub fn terminate(child: &mut Child, within: Duration) -> Option<i32> {
-    // SAFETY: kill(2) on the pid of a child we own; at worst it fails with ESRCH.
-    unsafe {
-        libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
-    }
-    let deadline = Instant::now() + within;
-    while Instant::now() < deadline {
-        if let Ok(Some(status)) = child.try_wait() {
-            return status.code();
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let _ = child.kill();
-    let _ = child.wait();
-    None
+/// What a finished [`Namespace::run_with_plant`] left behind.
+pub struct PlantRun {
+    /// The plant's log, one row per step.
+    pub csv: PathBuf,
+    /// The plant's summary.
+    pub stdout: String,
+    /// The daemon's report, printed at its shutdown.
+    pub report: String,
 }
 
 /// A CSV as a header and rows of strings.

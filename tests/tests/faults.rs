@@ -9,27 +9,17 @@
 //! has two cores, and a time measured while another test's processes compete is noise, not
 //! a property of the daemon.
 
-use std::ops::{Deref, DerefMut};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Stdio;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
-use balance_client::{
-    CommandSource, CurrentCommand, Driver, FaultCode, Mode, Monitor, Request, StateReading,
-    Telemetry,
+use balance_client::{CommandSource, Driver, FaultCode, Mode, Monitor, Request, StateReading};
+use balance_tests::drive::{
+    drive_for, drive_until, drive_until_balancing, is, listen_until, sigterm_to_safe_stop,
+    telemetry_until,
 };
-use balance_tests::{binary, read_csv, terminate, Namespace};
-
-/// The on-state trigger with the event wait: the daemon's default loop.
-const EVENT_LOOP: &str = "trigger = \"on-state\"\nwait = \"event\"";
-/// How long a test waits for something that takes milliseconds when the machine is idle.
-const PATIENCE: Duration = Duration::from_secs(10);
-/// Which build the printed times are for: startup times differ several-fold between them.
-const BUILD: &str = if cfg!(debug_assertions) {
-    "debug build"
-} else {
-    "release build"
+use balance_tests::{
+    ms, read_csv, sigkill, terminate, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
 
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -39,84 +29,6 @@ fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     SERIAL
         .lock()
         .unwrap_or_else(|poisoned| poisoned.into_inner())
-}
-
-fn ms(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
-
-/// Removes what iceoryx2 leaves of a test's namespace in the default root once every process
-/// of the test is gone (the per-prefix `global_mgmt` segment in /dev/shm survives even a
-/// clean shutdown, and a SIGKILLed process leaves its files until someone reaps them), so
-/// repeated runs do not fill /dev/shm. Bind it before anything that starts a process, so it
-/// is dropped last. `BALTEST_KEEP=1` keeps the files for inspection.
-struct NamespaceFiles(String);
-
-impl Drop for NamespaceFiles {
-    fn drop(&mut self) {
-        if std::env::var_os("BALTEST_KEEP").is_some() {
-            return;
-        }
-        let root = std::env::temp_dir().join("iceoryx2");
-        let dirs = [
-            PathBuf::from("/dev/shm"),
-            root.clone(),
-            root.join("nodes"),
-            root.join("services"),
-        ];
-        for dir in dirs {
-            let Ok(entries) = std::fs::read_dir(&dir) else {
-                continue;
-            };
-            for entry in entries.flatten() {
-                if entry.file_name().to_string_lossy().starts_with(&self.0) {
-                    let path = entry.path();
-                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-                }
-            }
-        }
-    }
-}
-
-/// A child process that is killed when the test ends, also when it fails: a failed test
-/// must not leave a real-time daemon or a plant running on the machine.
-struct Reaped(Child);
-
-impl Deref for Reaped {
-    type Target = Child;
-    fn deref(&self) -> &Child {
-        &self.0
-    }
-}
-
-impl DerefMut for Reaped {
-    fn deref_mut(&mut self) -> &mut Child {
-        &mut self.0
-    }
-}
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-/// Starts `balanced` with its output in `<name>.out` / `<name>.err` of the namespace, so that
-/// a restarted or second daemon does not overwrite the first one's log.
-fn spawn_daemon(ns: &Namespace, config: &Path, extra: &[&str], name: &str) -> Reaped {
-    let child = Command::new(binary("balanced"))
-        .arg("--config")
-        .arg(config)
-        .args(extra)
-        .stdout(std::fs::File::create(ns.path(&format!("{name}.out"))).unwrap())
-        .stderr(std::fs::File::create(ns.path(&format!("{name}.err"))).unwrap())
-        .stdin(Stdio::null())
-        .spawn()
-        .expect("balanced starts");
-    Reaped(child)
 }
 
 /// Starts the realtime plant (paper-nominal, 60 s), its output in `<name>.out` / `.err`.
@@ -138,131 +50,14 @@ fn spawn_plant(ns: &Namespace, name: &str) -> Reaped {
     Reaped(child)
 }
 
-fn sigkill(child: &mut Child) -> Instant {
-    // SAFETY: kill(2) on a child we own and have not reaped.
-    unsafe {
-        libc::kill(child.id() as libc::pid_t, libc::SIGKILL);
-    }
-    let killed = Instant::now();
-    let _ = child.wait();
-    killed
-}
-
-fn driver(ns: &Namespace) -> Driver {
-    Driver::builder(&ns.robot)
-        .ipc(ns.ipc())
-        .create()
-        .expect("the driver connects")
-}
-
-fn monitor(ns: &Namespace) -> Monitor {
-    Monitor::builder(&ns.robot)
-        .ipc(ns.ipc())
-        .create()
-        .expect("the monitor connects")
-}
-
-fn is(command: &CurrentCommand, mode: Mode) -> bool {
-    command.decode_mode() == Ok(mode)
-}
-
-/// Publishes an upright, resting state every millisecond, like a motor driver at 1 kHz, and
-/// takes the commands that arrive in between, until `done` accepts one or `limit` passes.
-/// Returns when the accepted command arrived.
-fn drive_until(
-    driver: &mut Driver,
-    limit: Duration,
-    mut done: impl FnMut(&CurrentCommand) -> bool,
-) -> Option<Instant> {
-    const PERIOD: Duration = Duration::from_millis(1);
-    let start = Instant::now();
-    let mut tick = start;
-    while start.elapsed() < limit {
-        tick += PERIOD;
-        driver
-            .publish_state(&StateReading::default())
-            .expect("publish state");
-        loop {
-            let now = Instant::now();
-            if now >= tick {
-                break;
-            }
-            if let Ok(Some(command)) = driver.wait_command(tick - now) {
-                if done(&command) {
-                    return Some(Instant::now());
-                }
-            }
-        }
-        // Descheduled for more than a period: start again from now instead of bursting.
-        let now = Instant::now();
-        if now > tick + PERIOD {
-            tick = now;
-        }
-    }
-    None
-}
-
-/// Drives for `length`; returns the commands seen.
-fn drive_for(driver: &mut Driver, length: Duration) -> Vec<CurrentCommand> {
-    let mut seen = Vec::new();
-    drive_until(driver, length, |c| {
-        seen.push(*c);
-        false
-    });
-    seen
-}
-
-/// Waits without publishing until a command satisfies `done`.
-fn listen_until(
-    driver: &mut Driver,
-    limit: Duration,
-    mut done: impl FnMut(&CurrentCommand) -> bool,
-) -> Option<(Instant, CurrentCommand)> {
-    let deadline = Instant::now() + limit;
-    while Instant::now() < deadline {
-        if let Ok(Some(command)) = driver.wait_command(Duration::from_millis(5)) {
-            if done(&command) {
-                return Some((Instant::now(), command));
-            }
-        }
-    }
-    None
-}
-
-fn telemetry_until(
-    monitor: &mut Monitor,
-    limit: Duration,
-    mut done: impl FnMut(&Telemetry) -> bool,
-) -> Option<(Instant, Telemetry)> {
-    let deadline = Instant::now() + limit;
-    while Instant::now() < deadline {
-        if let Ok(Some(t)) = monitor.wait_telemetry(Duration::from_millis(50)) {
-            if done(&t) {
-                return Some((Instant::now(), t));
-            }
-        }
-    }
-    None
-}
-
-fn exit_zero(ns: &Namespace, daemon: &mut Reaped, log: &str) {
-    let exit = terminate(daemon, Duration::from_secs(10));
-    assert_eq!(exit, Some(0), "daemon: {}", ns.read(&format!("{log}.err")));
-}
-
 #[test]
 fn silent_samples_safe_stop_then_a_new_driver_session_is_balanced_again() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-stale");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
-    let mut first = driver(&ns);
-    assert!(
-        drive_until(&mut first, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
-        "the daemon never armed: {}",
-        ns.read("daemon.err")
-    );
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut first = ns.driver();
+    drive_until_balancing(&mut first, &ns);
     drive_for(&mut first, Duration::from_millis(300));
 
     // The plant dies or the cable is pulled: no more samples.
@@ -295,7 +90,7 @@ fn silent_samples_safe_stop_then_a_new_driver_session_is_balanced_again() {
     drop(first);
 
     // A new driver process: a new session, accepted, and re-armed by auto_arm.
-    let mut second = driver(&ns);
+    let mut second = ns.driver();
     let session = second.session_id();
     let started = Instant::now();
     let balanced = drive_until(&mut second, PATIENCE, |c| {
@@ -313,21 +108,20 @@ fn silent_samples_safe_stop_then_a_new_driver_session_is_balanced_again() {
     );
     let view = second.latest_command();
     assert_eq!(view.source, CommandSource::Fresh, "{view:?}");
-    exit_zero(&ns, &mut daemon, "daemon");
+    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 #[test]
 fn without_auto_arm_a_new_session_stays_disarmed_until_an_arm_request() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-arm");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let text = std::fs::read_to_string(&config).unwrap();
     assert!(text.contains("auto_arm = true"));
     std::fs::write(&config, text.replace("auto_arm = true", "auto_arm = false")).unwrap();
-    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
-    let mut operator = monitor(&ns);
-    let mut first = driver(&ns);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut operator = ns.monitor();
+    let mut first = ns.driver();
 
     let arm = |driver: &mut Driver, operator: &mut Monitor| -> Option<Duration> {
         let start = Instant::now();
@@ -369,7 +163,7 @@ fn without_auto_arm_a_new_session_stays_disarmed_until_an_arm_request() {
     drop(first);
 
     // The new session is accepted (answered) but not armed without a request.
-    let mut second = driver(&ns);
+    let mut second = ns.driver();
     let seen = drive_for(&mut second, Duration::from_millis(700));
     let answered: Vec<_> = seen
         .iter()
@@ -395,24 +189,19 @@ fn without_auto_arm_a_new_session_stays_disarmed_until_an_arm_request() {
         "timing: arm request after a new session -> Balancing: {:.1} ms",
         ms(rearmed)
     );
-    exit_zero(&ns, &mut daemon, "daemon");
+    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 #[test]
 fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-killd");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
+    let mut daemon = ns.spawn_daemon(&config, &[]);
     // The default 20 ms command timeout: the watchdog a real driver runs.
-    let mut driver = driver(&ns);
+    let mut driver = ns.driver();
     assert_eq!(driver.command_timeout_ns(), 20_000_000);
-    assert!(
-        drive_until(&mut driver, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
-        "the daemon never armed: {}",
-        ns.read("daemon.err")
-    );
+    drive_until_balancing(&mut driver, &ns);
     drive_for(&mut driver, Duration::from_millis(300));
     assert!(driver.latest_command().is_fresh());
 
@@ -443,7 +232,7 @@ fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
     // The binary was resolved (and built, once per test process) by the first spawn, so
     // the clock measures the daemon's start alone.
     let restarted = Instant::now();
-    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon2");
+    let mut daemon = ns.spawn_named_daemon(&config, &[], "daemon2");
     let mut first_answer = None;
     let session = driver.session_id();
     let balancing = drive_until(&mut driver, PATIENCE, |c| {
@@ -472,14 +261,13 @@ fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
     assert_eq!(view.source, CommandSource::Fresh, "{view:?}");
     assert!(is(&view.command, Mode::Balancing), "{view:?}");
     assert!(balancing - restarted < PATIENCE);
-    exit_zero(&ns, &mut daemon, "daemon2");
+    ns.terminate_daemon(&mut daemon, "daemon2");
 }
 
 #[test]
 fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-killp");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     // Hold x = 0 instead of the shipped 1 m step: a robot driving off leans by more than the
     // arm angle, and a load spike on this shared machine that outlasts the 3 ms stale limit
@@ -489,11 +277,11 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again(
     let step = "kind = \"step\"\ninitial = 0.0\nfinal = 1.0\nat_s = 0.0";
     assert!(text.contains(step), "{text}");
     std::fs::write(&config, text.replace(step, "kind = \"hold\"\nvalue = 0.0")).unwrap();
-    let mut daemon = spawn_daemon(&ns, &config, &[], "daemon");
-    let mut telemetry = monitor(&ns);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut telemetry = ns.monitor();
     // Listens to the commands the plant gets, to time the safe stop to the millisecond
     // (telemetry comes at 10 Hz). It never publishes a state, so it is no session.
-    let mut observer = driver(&ns);
+    let mut observer = ns.driver();
 
     let mut plant = spawn_plant(&ns, "plant");
     let up = telemetry_until(&mut telemetry, PATIENCE, |t| {
@@ -573,26 +361,21 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_again(
     });
     assert!(still.is_some(), "{}", ns.read("daemon.err"));
     sigkill(&mut plant);
-    exit_zero(&ns, &mut daemon, "daemon");
+    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 #[test]
 fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_running() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-second");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut first = spawn_daemon(&ns, &config, &[], "daemon");
-    let mut driver = driver(&ns);
-    assert!(
-        drive_until(&mut driver, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
-        "the first daemon never armed: {}",
-        ns.read("daemon.err")
-    );
+    let mut first = ns.spawn_daemon(&config, &[]);
+    let mut driver = ns.driver();
+    drive_until_balancing(&mut driver, &ns);
 
     let seq_before = driver.latest_command().received.map_or(0, |c| c.seq);
     let started = Instant::now();
-    let mut second = spawn_daemon(&ns, &config, &[], "second");
+    let mut second = ns.spawn_named_daemon(&config, &[], "second");
     // Keep the first one busy while the second tries.
     let mut exit = None;
     while started.elapsed() < PATIENCE {
@@ -640,19 +423,17 @@ fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_runni
     let view = driver.latest_command();
     assert!(view.is_fresh(), "{view:?}");
     assert!(is(&view.command, Mode::Balancing), "{view:?}");
-    exit_zero(&ns, &mut first, "daemon");
+    ns.terminate_daemon(&mut first, "daemon");
 }
 
 #[test]
 fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-term");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let record = ns.path("cycles.csv");
     let hlog = ns.path("latency.hlog");
-    let mut daemon = spawn_daemon(
-        &ns,
+    let mut daemon = ns.spawn_daemon(
         &config,
         &[
             "--record",
@@ -660,31 +441,12 @@ fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
             "--hlog",
             hlog.to_str().unwrap(),
         ],
-        "daemon",
     );
-    let mut driver = driver(&ns);
-    assert!(
-        drive_until(&mut driver, PATIENCE, |c| is(c, Mode::Balancing)).is_some(),
-        "the daemon never armed: {}",
-        ns.read("daemon.err")
-    );
+    let mut driver = ns.driver();
+    drive_until_balancing(&mut driver, &ns);
     drive_for(&mut driver, Duration::from_millis(500));
 
-    // SAFETY: kill(2) on our own child.
-    unsafe {
-        libc::kill(daemon.id() as libc::pid_t, libc::SIGTERM);
-    }
-    let signalled = Instant::now();
-    // Keep the samples fresh, so that the stop is the signal's and not a stale-sample stop.
-    let stop = drive_until(&mut driver, Duration::from_secs(5), |c| {
-        is(c, Mode::SafeStop)
-    });
-    let stopped = stop.expect("a safe-stop command after SIGTERM");
-    let view = driver.latest_command();
-    let last = view.received.expect("a command was received");
-    assert_eq!(last.decode_mode(), Ok(Mode::SafeStop));
-    assert_eq!(last.decode_fault(), Ok(FaultCode::ShutdownRequested));
-    assert_eq!((last.i_left_a, last.i_right_a), (0.0, 0.0));
+    let (signalled, stopped) = sigterm_to_safe_stop(&daemon, &mut driver);
     let exit = terminate(&mut daemon, Duration::from_secs(10));
     let exited = Instant::now();
     println!(

@@ -3,9 +3,8 @@
 //! plant of CPU and make a timing failure out of a scheduling one.
 
 use std::sync::Mutex;
-use std::time::Duration;
 
-use balance_tests::{read_csv, terminate, Namespace};
+use balance_tests::{read_csv, Namespace, EVENT_LOOP};
 
 /// The realtime tests run one at a time, for the same reason this binary exists.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -23,51 +22,73 @@ fn report_value(report: &str, label: &str) -> u64 {
         .unwrap_or_else(|| panic!("no number after {label:?} in:\n{report}"))
 }
 
-#[test]
-fn realtime_loop_balances_and_counts_every_cycle() {
-    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let ns = Namespace::new("realtime");
-    let config = ns.daemon_config("ahsmc", "trigger = \"on-state\"\nwait = \"event\"");
-    let mut daemon = ns.spawn_daemon(&config, &[]);
-    let plant_csv = ns.path("plant.csv");
-    let plant = ns
-        .plant("paper-nominal.toml", "realtime", &plant_csv)
-        .args(["--duration", "5", "--rt-priority", "5"])
-        .output()
-        .expect("balance-plant runs");
-    let daemon_exit = terminate(&mut daemon, Duration::from_secs(10));
-    let plant_out = String::from_utf8_lossy(&plant.stdout);
-    assert!(
-        plant.status.success(),
-        "{}",
-        String::from_utf8_lossy(&plant.stderr)
-    );
-    assert_eq!(daemon_exit, Some(0), "daemon: {}", ns.read("daemon.err"));
+/// The plant's log and the daemon's report of a [`realtime_run`].
+struct Realtime {
+    header: Vec<String>,
+    rows: Vec<Vec<String>>,
+    report: String,
+    plant_out: String,
+}
 
-    let (header, rows) = read_csv(&plant_csv);
-    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
-    let (theta, x) = (col("theta"), col("x"));
-    let value = |row: &Vec<String>, c: usize| row[c].parse::<f64>().unwrap();
-    assert_eq!(rows.len(), 5_000, "5 s at 1 kHz");
+/// Runs `controller` with `loop_lines` against the realtime plant (paper-nominal, SCHED_FIFO 5
+/// below the daemon's 10, as a hardware driver runs) for `seconds`, and checks what every
+/// realtime run must show whatever its wait: the robot stayed up the whole time (one plant
+/// row per 1 kHz step, |theta| < 0.5 rad) and the control thread never fell back to the
+/// allocator.
+fn realtime_run(test: &str, controller: &str, loop_lines: &str, seconds: usize) -> Realtime {
+    let ns = Namespace::new(test);
+    let config = ns.daemon_config(controller, loop_lines);
+    let duration = seconds.to_string();
+    let plant = ns.run_with_plant(
+        &config,
+        "paper-nominal.toml",
+        "realtime",
+        &["--duration", &duration, "--rt-priority", "5"],
+    );
+    let (header, rows) = read_csv(&plant.csv);
+    let theta = header.iter().position(|h| h == "theta").unwrap();
     let max_theta = rows
         .iter()
-        .map(|r| value(r, theta).abs())
+        .map(|r| r[theta].parse::<f64>().unwrap().abs())
         .fold(0.0, f64::max);
+    assert_eq!(
+        rows.len(),
+        seconds * 1_000,
+        "{seconds} s at 1 kHz: the robot stayed up"
+    );
     assert!(
         max_theta < 0.5,
         "the robot must stay up: max |theta| {max_theta}"
     );
-    let final_x = value(rows.last().unwrap(), x);
+    let report = plant.report;
+    assert_eq!(report_value(&report, "allocator fallbacks"), 0, "{report}");
+    Realtime {
+        header,
+        rows,
+        report,
+        plant_out: plant.stdout,
+    }
+}
+
+#[test]
+fn realtime_loop_balances_and_counts_every_cycle() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Realtime {
+        header,
+        rows,
+        report,
+        plant_out,
+    } = realtime_run("realtime", "ahsmc", EVENT_LOOP, 5);
+    let x = header.iter().position(|h| h == "x").unwrap();
+    let final_x = rows.last().unwrap()[x].parse::<f64>().unwrap();
     assert!(
         final_x > 0.8 && final_x < 1.2,
         "x approaches 1 m: {final_x}"
     );
 
-    let report = ns.read("daemon.out");
     let cycles = report_value(&report, "cycles");
     let answered = report_value(&report, "answered");
     let rejected = report_value(&report, "rejected");
-    assert_eq!(report_value(&report, "allocator fallbacks"), 0, "{report}");
     // Every cycle the daemon ran answered its sample; the plant sent 5000 samples, of which a
     // few may be lost while the subscriber connects.
     assert_eq!(
@@ -87,31 +108,15 @@ fn realtime_loop_balances_and_counts_every_cycle() {
 #[test]
 fn hybrid_wait_balances_with_spin_like_latency() {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let ns = Namespace::new("hybrid");
-    let config = ns.daemon_config("hsmc", "trigger = \"on-state\"\nwait = \"hybrid\"");
-    let mut daemon = ns.spawn_daemon(&config, &[]);
-    let plant_csv = ns.path("plant.csv");
-    let plant = ns
-        .plant("paper-nominal.toml", "realtime", &plant_csv)
-        .args(["--duration", "3", "--rt-priority", "5"])
-        .output()
-        .expect("balance-plant runs");
-    let daemon_exit = terminate(&mut daemon, Duration::from_secs(10));
-    assert!(
-        plant.status.success(),
-        "{}",
-        String::from_utf8_lossy(&plant.stderr)
+    let run = realtime_run(
+        "hybrid",
+        "hsmc",
+        "trigger = \"on-state\"\nwait = \"hybrid\"",
+        3,
     );
-    assert_eq!(daemon_exit, Some(0), "daemon: {}", ns.read("daemon.err"));
-    let (header, rows) = read_csv(&plant_csv);
-    let theta = header.iter().position(|h| h == "theta").unwrap();
-    let max_theta = rows
-        .iter()
-        .map(|r| r[theta].parse::<f64>().unwrap().abs())
-        .fold(0.0, f64::max);
-    assert_eq!(rows.len(), 3_000, "the robot stayed up for 3 s");
-    assert!(max_theta < 0.5, "max |theta| {max_theta}");
-    let report = ns.read("daemon.out");
-    assert_eq!(report_value(&report, "allocator fallbacks"), 0, "{report}");
-    assert!(report_value(&report, "cycles") >= 2_900, "{report}");
+    assert!(
+        report_value(&run.report, "cycles") >= 2_900,
+        "{}",
+        run.report
+    );
 }

@@ -6,74 +6,21 @@
 use std::os::unix::fs::PermissionsExt;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use balance_client::{CurrentCommand, Driver, IpcSettings, Mode, Monitor, StateReading};
-use balance_tests::{binary, terminate, workspace, Namespace};
-
-const EVENT_LOOP: &str = "trigger = \"on-state\"\nwait = \"event\"";
-const PATIENCE: Duration = Duration::from_secs(10);
-/// Which build the printed times are for: startup times differ several-fold between them.
-const BUILD: &str = if cfg!(debug_assertions) {
-    "debug build"
-} else {
-    "release build"
+use balance_client::{IpcSettings, Mode, Monitor};
+use balance_tests::drive::{drive_for, drive_until, drive_until_balancing, is};
+use balance_tests::{
+    assert_success, binary, cargo_build, ms, profile_dir, sigterm, terminate, workspace, Namespace,
+    Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
+
 /// systemd's `WatchdogSec=` for the tests: the daemon pings every 100 ms.
 const WATCHDOG_USEC: u64 = 200_000;
-
-/// Removes what iceoryx2 leaves of a test's namespace in the default root once every process
-/// of the test is gone (the per-prefix `global_mgmt` segment in /dev/shm survives even a
-/// clean shutdown, and a SIGKILLed process leaves its files until someone reaps them), so
-/// repeated runs do not fill /dev/shm. Bind it before anything that starts a process, so it
-/// is dropped last. `BALTEST_KEEP=1` keeps the files for inspection.
-struct NamespaceFiles(String);
-
-impl Drop for NamespaceFiles {
-    fn drop(&mut self) {
-        if std::env::var_os("BALTEST_KEEP").is_some() {
-            return;
-        }
-        let root = std::env::temp_dir().join("iceoryx2");
-        let dirs = [
-            PathBuf::from("/dev/shm"),
-            root.clone(),
-            root.join("nodes"),
-            root.join("services"),
-        ];
-        for dir in dirs {
-            let Ok(entries) = std::fs::read_dir(&dir) else {
-                continue;
-            };
-            for entry in entries.flatten() {
-                if entry.file_name().to_string_lossy().starts_with(&self.0) {
-                    let path = entry.path();
-                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-                }
-            }
-        }
-    }
-}
-
-/// A child process that is killed when the test ends, also when it fails.
-struct Reaped(Child);
-
-impl Drop for Reaped {
-    fn drop(&mut self) {
-        if let Ok(None) = self.0.try_wait() {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
-fn ms(d: Duration) -> f64 {
-    d.as_secs_f64() * 1e3
-}
 
 /// One `KEY=value` line the daemon sent, and when it arrived.
 #[derive(Debug, Clone)]
@@ -167,67 +114,14 @@ impl NotifySocket {
 
 /// Starts the daemon as systemd would for `Type=notify` with `WatchdogSec=200ms`.
 fn spawn_notified_daemon(ns: &Namespace, config: &Path, socket: &NotifySocket) -> Reaped {
-    let child = Command::new(binary("balanced"))
-        .arg("--config")
-        .arg(config)
+    let child = ns
+        .daemon_command(config, "daemon")
         .env("NOTIFY_SOCKET", &socket.path)
         .env("WATCHDOG_USEC", WATCHDOG_USEC.to_string())
         .env_remove("WATCHDOG_PID")
-        .stdout(std::fs::File::create(ns.path("daemon.out")).unwrap())
-        .stderr(std::fs::File::create(ns.path("daemon.err")).unwrap())
-        .stdin(Stdio::null())
         .spawn()
         .expect("balanced starts");
     Reaped(child)
-}
-
-/// Publishes an upright state every millisecond and takes the commands in between, until
-/// `done` accepts one or `limit` passes.
-fn drive_until(
-    driver: &mut Driver,
-    limit: Duration,
-    mut done: impl FnMut(&CurrentCommand) -> bool,
-) -> Option<Instant> {
-    const PERIOD: Duration = Duration::from_millis(1);
-    let start = Instant::now();
-    let mut tick = start;
-    while start.elapsed() < limit {
-        tick += PERIOD;
-        driver
-            .publish_state(&StateReading::default())
-            .expect("publish state");
-        loop {
-            let now = Instant::now();
-            if now >= tick {
-                break;
-            }
-            if let Ok(Some(command)) = driver.wait_command(tick - now) {
-                if done(&command) {
-                    return Some(Instant::now());
-                }
-            }
-        }
-        let now = Instant::now();
-        if now > tick + PERIOD {
-            tick = now;
-        }
-    }
-    None
-}
-
-fn drive_for(driver: &mut Driver, length: Duration) {
-    drive_until(driver, length, |_| false);
-}
-
-fn balancing(c: &CurrentCommand) -> bool {
-    c.decode_mode() == Ok(Mode::Balancing)
-}
-
-fn sigterm(child: &Reaped) {
-    // SAFETY: kill(2) on a child we own and have not reaped.
-    unsafe {
-        libc::kill(child.0.id() as libc::pid_t, libc::SIGTERM);
-    }
 }
 
 /// A `STATUS=` line split into its `key=value` pairs, in order.
@@ -250,7 +144,6 @@ fn field<'a>(fields: &'a [(String, String)], key: &str) -> &'a str {
 #[test]
 fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
     let ns = Namespace::new("sdnotify");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut socket = NotifySocket::bind(&ns);
     // Resolved (and built, once per test process) before the clock starts.
@@ -275,12 +168,8 @@ fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
     );
     assert!(idle.len() >= 3, "{idle:?}\n{}", ns.read("daemon.err"));
 
-    let mut driver = Driver::builder(&ns.robot)
-        .ipc(ns.ipc())
-        .create()
-        .expect("the driver connects");
-    let armed = drive_until(&mut driver, PATIENCE, balancing)
-        .unwrap_or_else(|| panic!("never balanced: {}", ns.read("daemon.err")));
+    let mut driver = ns.driver();
+    let armed = drive_until_balancing(&mut driver, &ns);
     drive_for(&mut driver, Duration::from_millis(1600));
     let healthy_end = Instant::now();
     let pings = socket.pings_between(armed, healthy_end);
@@ -302,9 +191,9 @@ fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
     let signalled = Instant::now();
     // Fresh samples until the end, so that the stop is the signal's.
     drive_until(&mut driver, Duration::from_secs(5), |c| {
-        c.decode_mode() == Ok(Mode::SafeStop)
+        is(c, Mode::SafeStop)
     });
-    let exit = terminate(&mut daemon.0, Duration::from_secs(10));
+    let exit = terminate(&mut daemon, Duration::from_secs(10));
     let stopping = socket.wait_for("STOPPING=1", Duration::from_secs(2));
     let notes = socket.finish();
     assert_eq!(exit, Some(0), "{}", ns.read("daemon.err"));
@@ -389,7 +278,6 @@ fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
 #[test]
 fn the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_after() {
     let ns = Namespace::new("sdwatchdog");
-    let _files = NamespaceFiles(ns.prefix.clone());
     // A 1 us budget: every cycle is a deadline miss.
     let config = ns.daemon_config("hsmc", &format!("{EVENT_LOOP}\ndeadline_budget_us = 1"));
     let mut socket = NotifySocket::bind(&ns);
@@ -401,12 +289,8 @@ fn the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_a
     let idle = socket.pings_between(ready, Instant::now());
     assert!(idle.len() >= 2, "fed while idle: {idle:?}");
 
-    let mut driver = Driver::builder(&ns.robot)
-        .ipc(ns.ipc())
-        .create()
-        .expect("the driver connects");
-    let armed = drive_until(&mut driver, PATIENCE, balancing)
-        .unwrap_or_else(|| panic!("never balanced: {}", ns.read("daemon.err")));
+    let mut driver = ns.driver();
+    let armed = drive_until_balancing(&mut driver, &ns);
     drive_for(&mut driver, Duration::from_millis(1200));
     let missed_end = Instant::now();
     // The interval that was open when balancing started may still end in a ping; none after.
@@ -429,7 +313,7 @@ fn the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_a
     assert!(fed.len() >= 3, "{fed:?}");
 
     sigterm(&daemon);
-    let exit = terminate(&mut daemon.0, Duration::from_secs(10));
+    let exit = terminate(&mut daemon, Duration::from_secs(10));
     let notes = socket.finish();
     assert_eq!(exit, Some(0), "{}", ns.read("daemon.err"));
     let starving_status = notes.iter().find(|n| {
@@ -450,23 +334,8 @@ fn the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_a
 /// The `motor_driver` example, built if needed, copied where any user can run it (the
 /// workspace may sit below a directory only root can enter).
 fn motor_driver_for_anyone(ns: &Namespace) -> PathBuf {
-    let dir = binary("balanced")
-        .parent()
-        .expect("binaries live in target/<profile>")
-        .to_path_buf();
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let mut build = Command::new(cargo);
-    build.current_dir(workspace()).args([
-        "build",
-        "-p",
-        "balance-client",
-        "--example",
-        "motor_driver",
-    ]);
-    if dir.file_name().is_some_and(|n| n == "release") {
-        build.arg("--release");
-    }
-    assert!(build.status().expect("cargo runs").success());
+    cargo_build(&["-p", "balance-client", "--example", "motor_driver"]);
+    let dir = profile_dir();
     let copy = ns.path("motor_driver");
     std::fs::copy(dir.join("examples").join("motor_driver"), &copy).expect("copy the example");
     std::fs::set_permissions(&copy, std::fs::Permissions::from_mode(0o755)).unwrap();
@@ -528,22 +397,10 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
         return;
     };
     let ns = Namespace::new("foreign");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let example = motor_driver_for_anyone(&ns);
-    let daemon = Command::new(binary("balanced"))
-        .arg("--config")
-        .arg(&config)
-        .stdout(std::fs::File::create(ns.path("daemon.out")).unwrap())
-        .stderr(std::fs::File::create(ns.path("daemon.err")).unwrap())
-        .stdin(Stdio::null())
-        .spawn()
-        .expect("balanced starts");
-    let mut daemon = Reaped(daemon);
-    let mut monitor = Monitor::builder(&ns.robot)
-        .ipc(ns.ipc())
-        .create()
-        .expect("the monitor connects");
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut monitor = ns.monitor();
     assert!(
         monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
         "the daemon is not up: {}",
@@ -573,11 +430,7 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
     let own = run_motor_driver(&example, &ns, None);
     let stdout = String::from_utf8_lossy(&own.stdout);
     println!("as the daemon's user: {}", stdout.trim());
-    assert!(
-        own.status.success(),
-        "{}",
-        String::from_utf8_lossy(&own.stderr)
-    );
+    assert_success(&own);
     let fresh: u64 = stdout
         .split(": ")
         .nth(1)
@@ -586,18 +439,12 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
         .unwrap_or_else(|| panic!("no fresh count in {stdout:?}"));
     assert!(fresh > 0, "{stdout}");
     assert!(cycles_now(&mut monitor) > 0);
-    assert_eq!(
-        terminate(&mut daemon.0, Duration::from_secs(10)),
-        Some(0),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 #[test]
 fn the_daemon_refuses_an_ipc_root_others_can_write_and_runs_on_its_own() {
     let ns = Namespace::new("insecure-root");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let root = ns.path("iceoryx2");
     std::fs::create_dir(&root).unwrap();
     std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o777)).unwrap();
@@ -630,15 +477,7 @@ fn the_daemon_refuses_an_ipc_root_others_can_write_and_runs_on_its_own() {
 
     // Owner-only, it runs.
     std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o700)).unwrap();
-    let daemon = Command::new(binary("balanced"))
-        .arg("--config")
-        .arg(&config)
-        .stdout(std::fs::File::create(ns.path("daemon.out")).unwrap())
-        .stderr(std::fs::File::create(ns.path("daemon.err")).unwrap())
-        .stdin(Stdio::null())
-        .spawn()
-        .expect("balanced starts");
-    let mut daemon = Reaped(daemon);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut monitor = Monitor::builder(&ns.robot)
         .ipc(IpcSettings {
             root_path: Some(root.clone()),
@@ -651,12 +490,7 @@ fn the_daemon_refuses_an_ipc_root_others_can_write_and_runs_on_its_own() {
         "{}",
         ns.read("daemon.err")
     );
-    assert_eq!(
-        terminate(&mut daemon.0, Duration::from_secs(10)),
-        Some(0),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 /// A unit file's `Key=value` lines (continuations joined), in order, sections ignored.
@@ -720,7 +554,6 @@ fn the_service_units_agree_with_their_config_and_verify() {
     // The config as installed (/etc/balanced with the robot and gains files beside it)
     // passes the daemon's own check.
     let ns = Namespace::new("units");
-    let _files = NamespaceFiles(ns.prefix.clone());
     let etc = ns.path("etc-balanced");
     std::fs::create_dir_all(etc.join("gains")).unwrap();
     std::fs::copy(dir.join("balanced.toml"), etc.join("balanced.toml")).unwrap();
@@ -739,11 +572,7 @@ fn the_service_units_agree_with_their_config_and_verify() {
         .arg(etc.join("balanced.toml"))
         .output()
         .expect("balanced runs");
-    assert!(
-        check.status.success(),
-        "{}",
-        String::from_utf8_lossy(&check.stderr)
-    );
+    assert_success(&check);
     let config = balanced::config::DaemonConfig::load(&etc.join("balanced.toml")).unwrap();
 
     // The daemon unit: notify, watchdog, restart, the config it checks and runs.
