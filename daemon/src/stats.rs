@@ -303,14 +303,17 @@ impl Stats {
         // Every sample the peer sent is accounted for exactly once: answered by the
         // controller (or with zero current while not balancing), rejected (answered with zero
         // current), or missed (never seen: a gap in seq, e.g. overwritten while the loop ran).
+        // Cycles whose record the ring dropped ran (their command went out) but are known only
+        // by count; they stand beside the answered ones.
         let _ = writeln!(
             out,
-            "samples {} = answered {} + rejected {} + missed {}; cycles {}, commands published \
-             {}, timed out {}",
-            c.cycles + c.seq_gap_samples,
+            "samples {} = answered {} + rejected {} + missed {} + unrecorded {}; cycles {}, \
+             commands published {}, timed out {}",
+            c.cycles + c.ring_dropped + c.seq_gap_samples,
             c.cycles - c.rejected,
             c.rejected,
             c.seq_gap_samples,
+            c.ring_dropped,
             c.cycles,
             c.answered,
             c.timed_out

@@ -256,7 +256,9 @@ prefix = "{prefix}"
         mode: &str,
         plant_args: &[&str],
     ) -> PlantRun {
-        let mut daemon = self.spawn_daemon(config, &[]);
+        let record = self.path("cycles.csv");
+        let record_arg = record.display().to_string();
+        let mut daemon = self.spawn_daemon(config, &["--record", &record_arg]);
         let csv = self.path("plant.csv");
         let plant = self
             .plant(scenario, mode, &csv)
@@ -273,6 +275,7 @@ prefix = "{prefix}"
         assert_eq!(daemon_exit, Some(0), "daemon: {}", self.read("daemon.err"));
         PlantRun {
             csv,
+            record,
             stdout: String::from_utf8_lossy(&plant.stdout).into_owned(),
             report: self.read("daemon.out"),
         }
@@ -326,6 +329,8 @@ impl Drop for Namespace {
 pub struct PlantRun {
     /// The plant's log, one row per step.
     pub csv: PathBuf,
+    /// The daemon's `--record` of every cycle.
+    pub record: PathBuf,
     /// The plant's summary.
     pub stdout: String,
     /// The daemon's report, printed at its shutdown.

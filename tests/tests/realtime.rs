@@ -22,12 +22,15 @@ fn report_value(report: &str, label: &str) -> u64 {
         .unwrap_or_else(|| panic!("no number after {label:?} in:\n{report}"))
 }
 
-/// The plant's log and the daemon's report of a [`realtime_run`].
+/// The plant's log and the daemon's report and record of a [`realtime_run`].
 struct Realtime {
     header: Vec<String>,
     rows: Vec<Vec<String>>,
     report: String,
     plant_out: String,
+    /// Rows of the daemon's `--record` that stand for a cycle, and gap rows (ring drops).
+    record_cycles: usize,
+    record_gaps: usize,
 }
 
 /// Runs `controller` with `loop_lines` against the realtime plant (paper-nominal, SCHED_FIFO 5
@@ -62,11 +65,20 @@ fn realtime_run(test: &str, controller: &str, loop_lines: &str, seconds: usize) 
     );
     let report = plant.report;
     assert_eq!(report_value(&report, "allocator fallbacks"), 0, "{report}");
+    // Read here: the namespace, and the record with it, is removed when it is dropped.
+    let (record_header, record_rows) = read_csv(&plant.record);
+    let flags = record_header.iter().position(|h| h == "flags").unwrap();
+    let record_gaps = record_rows
+        .iter()
+        .filter(|r| r[flags].parse::<u32>().is_ok_and(|f| f & (1 << 31) != 0))
+        .count();
     Realtime {
         header,
         rows,
         report,
         plant_out: plant.stdout,
+        record_cycles: record_rows.len() - record_gaps,
+        record_gaps,
     }
 }
 
@@ -78,6 +90,8 @@ fn realtime_loop_balances_and_counts_every_cycle() {
         rows,
         report,
         plant_out,
+        record_cycles,
+        record_gaps,
     } = realtime_run("realtime", "ahsmc", EVENT_LOOP, 5);
     let x = header.iter().position(|h| h == "x").unwrap();
     let final_x = rows.last().unwrap()[x].parse::<f64>().unwrap();
@@ -101,7 +115,11 @@ fn realtime_loop_balances_and_counts_every_cycle() {
         "daemon cycles {cycles}\n{report}"
     );
     assert!(report.contains("deadline misses"), "{report}");
-    assert!(report.contains("ring drops"), "{report}");
+    // Nothing lost: the record has a row for every cycle, or a gap row for what the ring
+    // dropped, and the drops are reported.
+    let ring_drops = report_value(&report, "ring drops");
+    assert_eq!(record_cycles, cycles as usize, "{report}");
+    assert_eq!(record_gaps > 0, ring_drops > 0, "{report}");
     assert!(plant_out.contains("with a fresh command"), "{plant_out}");
 }
 
