@@ -73,6 +73,7 @@ struct RawLimits {
     fall_angle_deg: Option<f64>,
     arm_angle_deg: Option<f64>,
     consecutive_rejections: Option<i64>,
+    resume_within_ms: Option<i64>,
     x_min_m: Option<f64>,
     x_max_m: Option<f64>,
     speed_max_m_s: Option<f64>,
@@ -229,6 +230,10 @@ pub struct LimitsConfig {
     /// `limits.consecutive_rejections`: this many rejected samples in a row while balancing
     /// stop the robot (SafeStop), 1..=1000, default 3.
     pub consecutive_rejections: u32,
+    /// `limits.resume_within_ms` in ns: after a stale-sample stop while balancing, samples of
+    /// the same driver session that come back within this silence resume balancing without a
+    /// new arm; 0..=10000 ms, default 100 (0: always re-arm).
+    pub resume_within_ns: u64,
     /// `limits.x_min_m`, `x_max_m`, `speed_max_m_s`, `yaw_rate_max_rad_s`: the envelope a
     /// setpoint must stay in (defaults −100 m, 100 m, 1 m/s, 2 rad/s).
     pub envelope: SetpointEnvelope,
@@ -473,6 +478,7 @@ fn allowed(key: &str) -> String {
         "limits.i_max_a" => "0 < v <= 100",
         "limits.slew_a_per_ms" => "0 < v <= 1000",
         "limits.consecutive_rejections" => "1..=1000",
+        "limits.resume_within_ms" => "0..=10000",
         "limits.x_min_m" => "a finite number",
         "limits.x_max_m" => "a finite number > limits.x_min_m",
         "limits.speed_max_m_s" => "0 < v <= 10",
@@ -758,6 +764,13 @@ fn validate(raw: RawConfig, path: &Path) -> Result<DaemonConfig, ConfigError> {
         3,
         1..=1000,
     )? as u32;
+    let resume_within_ns = check.int(
+        "limits.resume_within_ms",
+        lim.resume_within_ms,
+        100,
+        0..=10_000,
+    )? as u64
+        * 1_000_000;
     let x_min_m = check.float(
         "limits.x_min_m",
         lim.x_min_m,
@@ -792,6 +805,7 @@ fn validate(raw: RawConfig, path: &Path) -> Result<DaemonConfig, ConfigError> {
         fall_angle_rad: fall_deg.to_radians(),
         arm_angle_rad: arm_deg.to_radians(),
         consecutive_rejections,
+        resume_within_ns,
         envelope: SetpointEnvelope {
             x_min_m,
             x_max_m,

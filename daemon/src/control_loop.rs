@@ -130,6 +130,9 @@ pub struct LoopParams {
     pub auto_arm: bool,
     /// This many rejected samples in a row while balancing → safe stop.
     pub rejection_limit: u32,
+    /// After a stale-sample safe stop, samples of the same session that resume within this
+    /// silence put the robot back to balancing without a new arm; 0 always needs one.
+    pub resume_within_ns: u64,
 }
 
 /// What one cycle produced.
@@ -163,6 +166,8 @@ pub struct ControlLoop {
     last_currents: (f64, f64),
     /// Setpoints refused (non-finite, unknown code, outside the envelope).
     setpoint_rejections: u64,
+    /// The current stale-sample safe stop interrupted balancing (so a brief one may resume).
+    stopped_while_balancing: bool,
 }
 
 impl ControlLoop {
@@ -186,6 +191,7 @@ impl ControlLoop {
             command_seq: 0,
             last_currents: (0.0, 0.0),
             setpoint_rejections: 0,
+            stopped_while_balancing: false,
         }
     }
 
@@ -310,7 +316,9 @@ impl ControlLoop {
         }
 
         self.consecutive_rejections = 0;
-        if self.session_id != Some(sample.session_id) {
+        let same_session = self.session_id == Some(sample.session_id);
+        let silence_ns = self.last_valid_ns.map(|last| woke_ns.saturating_sub(last));
+        if !same_session {
             // A new plant or driver session: its seq starts over. After a restart the robot
             // must be armed again (auto-arm does that by itself).
             if self.session_id.is_some() && self.mode == Mode::Balancing {
@@ -328,12 +336,21 @@ impl ControlLoop {
         self.last_seq = sample.seq;
         self.last_valid_ns = Some(woke_ns);
         if self.mode == Mode::SafeStop && self.fault == FaultCode::StaleSamples {
-            // Fresh samples again: back to disarmed, to be re-armed.
-            self.transition(
-                Mode::Disarmed,
-                FaultCode::None,
-                TransitionCause::SafeStopComplete,
-            );
+            let brief = silence_ns.is_some_and(|s| s <= self.params.resume_within_ns);
+            if same_session && brief && self.stopped_while_balancing {
+                // A short dropout of the same driver (a late sample, a stalled sensor
+                // thread): the motors got zero current meanwhile; take the robot back before
+                // it falls, keeping what the controller learned and the reference's time.
+                // A longer silence, or a new driver session, needs a fresh arm.
+                self.transition(Mode::Balancing, FaultCode::None, TransitionCause::Resumed);
+            } else {
+                self.transition(
+                    Mode::Disarmed,
+                    FaultCode::None,
+                    TransitionCause::SafeStopComplete,
+                );
+            }
+            self.stopped_while_balancing = false;
         }
 
         let pitch = sample.pitch_rad;
@@ -448,6 +465,7 @@ impl ControlLoop {
                 FaultCode::StaleSamples,
                 TransitionCause::Fault,
             );
+            self.stopped_while_balancing = true;
         }
         // Repeat the zero command on every silent wait: a driver that reconnects sees it.
         Some(self.zero_command(None, now_ns))
@@ -597,6 +615,7 @@ mod tests {
             arm_angle_rad: 0.1,
             auto_arm,
             rejection_limit: 3,
+            resume_within_ns: 50 * PERIOD,
         }
     }
 
@@ -758,6 +777,29 @@ mod tests {
         assert!(out.record.flags & flags::REJECTED == 0);
         assert!(is_zero(&out));
         assert_eq!(c.mode(), Mode::Disarmed);
+    }
+
+    #[test]
+    fn a_brief_dropout_resumes_balancing_and_a_long_one_needs_arming() {
+        let now = 10 * PERIOD;
+        for (silence, resumes) in [(10 * PERIOD, true), (60 * PERIOD, false)] {
+            let mut c = control(params(false));
+            c.on_setpoint(&Setpoint::request(Request::Arm));
+            step(&mut c, &sample(1, now, 0.0), now);
+            assert!(c.on_silence(now + 4 * PERIOD).is_some());
+            assert_eq!(c.mode(), Mode::SafeStop);
+            let back = now + silence;
+            // Tilted beyond the arm angle: only a resume can take it back.
+            let out = step(&mut c, &sample(2, back, 0.2), back);
+            if resumes {
+                assert_eq!(c.mode(), Mode::Balancing, "silence {silence} ns");
+                assert_eq!(c.last_cause(), TransitionCause::Resumed);
+                assert!(!is_zero(&out));
+            } else {
+                assert_eq!(c.mode(), Mode::Disarmed, "silence {silence} ns");
+                assert!(is_zero(&out));
+            }
+        }
     }
 
     #[test]

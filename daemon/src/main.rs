@@ -146,6 +146,7 @@ fn run(config: DaemonConfig, controller: AnyController, config_hash: u64, args: 
         arm_angle_rad: config.limits.arm_angle_rad,
         auto_arm: config.auto_arm,
         rejection_limit: config.limits.consecutive_rejections,
+        resume_within_ns: config.limits.resume_within_ns,
     };
     let plan = ReferencePlan {
         x: config.reference.x,

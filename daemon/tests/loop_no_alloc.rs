@@ -53,6 +53,7 @@ fn ten_thousand_real_cycles_make_no_system_allocation() {
             arm_angle_rad: 0.1,
             auto_arm: true,
             rejection_limit: 3,
+            resume_within_ns: 100_000_000,
         };
         let plan = ReferencePlan {
             x: Trajectory::Step {

@@ -238,6 +238,9 @@ wire_code_enum! {
         SafeStopComplete = 6,
         /// The daemon is shutting down.
         Shutdown = 7,
+        /// Samples of the same driver came back after a brief stale-sample stop, and the
+        /// daemon took the robot back without a new arm (`limits.resume_within_ms`).
+        Resumed = 8,
     }
 }
 
