@@ -4,7 +4,7 @@
 use std::hint::black_box;
 
 use balance_control::ahsmc::Ahsmc;
-use balance_control::gains::{AhsmcGains, GainSet, RbfLayout};
+use balance_control::gains::{GainSet, RbfLayout};
 use balance_control::hsmc::{Hsmc, SurfacePolicy};
 use balance_control::integrator::rk4_step;
 use balance_control::lqr::Lqr;
@@ -33,20 +33,7 @@ fn bench_step<C: Controller>(c: &mut Criterion, name: &str, mut controller: C) {
 }
 
 fn ahsmc_with<const CAP: usize>(nodes: usize) -> Ahsmc<CAP> {
-    let gains = AhsmcGains {
-        rbf: RbfLayout {
-            nodes,
-            ..RbfLayout::DEFAULT
-        },
-        ..AhsmcGains::DEFAULT
-    };
-    Ahsmc::<CAP>::new(
-        RobotParams::default(),
-        gains,
-        20.0,
-        SurfacePolicy::RequireStable,
-    )
-    .unwrap()
+    balance_bench::compute::ahsmc::<CAP>(nodes).unwrap()
 }
 
 fn controllers(c: &mut Criterion) {

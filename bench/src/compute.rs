@@ -55,7 +55,9 @@ fn time_steps<C: Controller>(controller: &mut C, batches: usize, batch_ms: f64) 
     means[means.len() / 2]
 }
 
-fn ahsmc<const CAP: usize>(nodes: usize) -> Result<Ahsmc<CAP>, String> {
+/// AHSMC with the default gains and `nodes` RBF nodes on the default grid; the criterion
+/// benchmark and the suite's scaling rows build it the same way.
+pub fn ahsmc<const CAP: usize>(nodes: usize) -> Result<Ahsmc<CAP>, String> {
     let gains = AhsmcGains {
         rbf: RbfLayout {
             nodes,

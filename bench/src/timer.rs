@@ -19,24 +19,9 @@ pub fn now_ns() -> u64 {
     balance_client::clock::monotonic_now_ns()
 }
 
-/// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC`, absolute, as the daemon's periodic
-/// trigger and the plant do (lateness does not accumulate).
-pub fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec {
-        tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t,
-        tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long,
-    };
-    // SAFETY: a valid timespec; TIMER_ABSTIME allows a null remainder. EINTR only ends the
-    // sleep early, which the callers measure rather than assume away.
-    unsafe {
-        libc::clock_nanosleep(
-            libc::CLOCK_MONOTONIC,
-            libc::TIMER_ABSTIME,
-            &ts,
-            std::ptr::null_mut(),
-        );
-    }
-}
+/// Sleeps until `deadline_ns` on `CLOCK_MONOTONIC`, absolute: the same call the daemon's
+/// periodic trigger and the plant use, so the timer floor measures exactly their timer.
+pub use balance_client::clock::sleep_until_ns as sleep_until;
 
 /// The real-time settings of a measuring thread: the daemon's, on `cpu` at `priority`,
 /// required (a floor measured without SCHED_FIFO would be no floor).
