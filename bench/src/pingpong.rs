@@ -304,6 +304,24 @@ struct RawEnds<
     _node: Node<Svc>,
 }
 
+/// One leg of the ping-pong with the product's state/command QoS: one publisher, one
+/// subscriber, buffer 1, no history, the newest sample wins.
+fn open_leg<T: ZeroCopySend + std::fmt::Debug + Copy + 'static>(
+    node: &Node<Svc>,
+    name: &ServiceName,
+    leg: &str,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, String> {
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .max_publishers(1)
+        .max_subscribers(1)
+        .subscriber_max_buffer_size(1)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| format!("service {leg}: {e}"))
+}
+
 impl<Tx, Rx> RawEnds<Tx, Rx>
 where
     Tx: ZeroCopySend + std::fmt::Debug + Copy + 'static,
@@ -321,26 +339,8 @@ where
         let name = |leg: &str| {
             ServiceName::new(&rendezvous.service(leg)).map_err(|e| format!("service {leg}: {e:?}"))
         };
-        let tx = node
-            .service_builder(&name(tx_leg)?)
-            .publish_subscribe::<Tx>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .subscriber_max_buffer_size(1)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| format!("service {tx_leg}: {e}"))?;
-        let rx = node
-            .service_builder(&name(rx_leg)?)
-            .publish_subscribe::<Rx>()
-            .max_publishers(1)
-            .max_subscribers(1)
-            .subscriber_max_buffer_size(1)
-            .history_size(0)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| format!("service {rx_leg}: {e}"))?;
+        let tx = open_leg::<Tx>(&node, &name(tx_leg)?, tx_leg)?;
+        let rx = open_leg::<Rx>(&node, &name(rx_leg)?, rx_leg)?;
         let tx_event = node
             .service_builder(&name(&format!("{tx_leg}-event"))?)
             .event()
