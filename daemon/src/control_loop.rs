@@ -1,6 +1,6 @@
 //! The control loop's body, without threads, waits or IPC: given a state sample and the time,
 //! decide the mode, run the controller and produce the command and the cycle record. The
-//! runner ([`crate::runner`]) feeds it from iceoryx2; tests feed it directly with an injected
+//! control thread ([`crate::control_thread`]) feeds it from iceoryx2; tests feed it directly with an injected
 //! clock, so every lifecycle and validation rule is tested deterministically.
 //!
 //! Nothing here allocates, locks or logs: it runs on the real-time thread.
@@ -178,8 +178,8 @@ enum Admission {
     Adopts,
 }
 
-/// Transitions waiting for the runner, which hands them to the statistics thread. A cycle
-/// makes at most two (Armed → Balancing → Fault) and a request one; the runner drains after
+/// Transitions waiting for the control thread, which hands them to the statistics thread. A cycle
+/// makes at most two (Armed → Balancing → Fault) and a request one; the control thread drains after
 /// every call, so the capacity is never reached in the daemon. If it were, the index still
 /// counts the lost one, and the reader sees the gap.
 struct PendingTransitions {
@@ -311,7 +311,7 @@ impl ControlLoop {
     }
 
     /// Transitions that did not fit the pending buffer between two drains (never expected: a
-    /// cycle makes at most two, and the runner drains after every call).
+    /// cycle makes at most two, and the control thread drains after every call).
     pub fn transitions_lost(&self) -> u64 {
         self.transitions.lost
     }
@@ -657,7 +657,7 @@ impl ControlLoop {
         }
     }
 
-    /// How long a silence may last before the samples count as stale: the runner waits at
+    /// How long a silence may last before the samples count as stale: the control thread waits at
     /// most this long while balancing.
     pub fn silence_limit_ns(&self) -> u64 {
         match self.params.clock {

@@ -9,6 +9,12 @@
 //!   and counts every allocation that escapes to the system.
 //! - [`rt`]: real-time setup of a thread (mlockall, stack pre-fault, CPU pinning, SCHED_FIFO,
 //!   `/dev/cpu_dma_latency`), each step reported loudly.
+//! - [`control_thread`]: the real-time thread: wait for a sample, run the loop body, publish,
+//!   push a record.
+//! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
+//!   the record and speaks to systemd.
+//! - [`shared_status`]: the few relaxed atomics the control thread shows the statistics thread
+//!   between records (mode, heartbeat, counters).
 //! - [`lifecycle`]: the lifecycle as one table, (state, event) → (state, current, verdict);
 //!   the only place that decides whether current may flow.
 //! - [`cycle`]: the per-cycle record the control thread produces and the wait-free ring that
@@ -31,12 +37,14 @@
 pub mod alloc_pool;
 pub mod config;
 pub mod control_loop;
+pub mod control_thread;
 pub mod cycle;
 pub mod hybrid;
 pub mod lifecycle;
 pub mod preflight;
 pub mod rt;
-pub mod runner;
 pub mod sdnotify;
 pub mod security;
+pub mod shared_status;
 pub mod stats;
+pub mod stats_thread;

@@ -9,13 +9,12 @@ use std::sync::Arc;
 use balanced::alloc_pool::{self, PoolAllocator};
 use balanced::config::{ConfigOverrides, DaemonConfig, SetOverride, WaitStrategy};
 use balanced::control_loop::{ControlLoop, LoopParams};
+use balanced::control_thread::{spawn_control_thread, ControlThreadSettings};
 use balanced::cycle::CycleRing;
 use balanced::preflight::{preflight, OutputFiles, Preflight};
 use balanced::rt::rt_throttling_note;
-use balanced::runner::{
-    spawn_control_thread, spawn_stats_thread, ControlThreadSettings, SharedStatus,
-    StatsThreadSettings,
-};
+use balanced::shared_status::SharedStatus;
+use balanced::stats_thread::{spawn_stats_thread, StatsThreadSettings};
 use clap::Parser;
 
 /// The control thread's allocations come from a preallocated pool; see `alloc_pool`.

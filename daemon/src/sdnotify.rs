@@ -3,7 +3,7 @@
 //!
 //! What is sent, and when:
 //! - `READY=1` once the control thread has finished its real-time setup, created its iceoryx2
-//!   ports and entered its loop (its [heartbeat](crate::runner::SharedStatus::heartbeat) is
+//!   ports and entered its loop (its [heartbeat](crate::shared_status::SharedStatus::heartbeat) is
 //!   non-zero). From then on a driver that connects finds a daemon listening, so a plant unit
 //!   ordered `After=balanced.service` starts against a ready daemon. Readiness does not wait
 //!   for a first answered sample: a daemon waiting for its driver is up.
@@ -26,13 +26,9 @@ use std::io;
 use std::os::linux::net::SocketAddrExt;
 use std::os::unix::ffi::OsStrExt;
 use std::os::unix::net::{SocketAddr, UnixDatagram};
-use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-use balance_client::{FaultCode, Mode, RejectReason};
-
-use crate::runner::SharedStatus;
-use crate::stats::{Stage, Stats};
+use balance_client::{FaultCode, Mode};
 
 /// The environment variable that names the notification socket.
 pub const NOTIFY_SOCKET: &str = "NOTIFY_SOCKET";
@@ -217,26 +213,6 @@ pub struct LoopHealth {
     pub stale_rejections: u64,
 }
 
-impl LoopHealth {
-    /// The snapshot from the statistics thread's view: its folded counters and the control
-    /// thread's shared status.
-    pub fn read(stats: &Stats, shared: &SharedStatus) -> LoopHealth {
-        let c = stats.counters();
-        LoopHealth {
-            heartbeat: shared.heartbeat.load(Ordering::Relaxed),
-            wait_bound_ns: shared.wait_bound_ns.load(Ordering::Relaxed),
-            mode: shared.mode.load(Ordering::Relaxed),
-            cycles: c.cycles,
-            deadline_misses: c.deadline_misses,
-            stale_rejections: c
-                .rejected_by_reason
-                .get(RejectReason::Stale.index())
-                .copied()
-                .unwrap_or(0),
-        }
-    }
-}
-
 /// The verdict on one watchdog interval.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Health {
@@ -362,23 +338,6 @@ pub struct StatusSummary {
     pub deadline_misses: u64,
     /// The last watchdog verdict.
     pub health: Health,
-}
-
-impl StatusSummary {
-    /// The summary of the run so far; `health` is filled by [`SdNotify::send_status`].
-    /// Walks the end-to-end histogram, so call it only when a status is due.
-    pub fn read(stats: &Stats, shared: &SharedStatus) -> StatusSummary {
-        let e2e = stats.percentiles(Stage::EndToEnd);
-        StatusSummary {
-            mode: shared.mode.load(Ordering::Relaxed),
-            fault: shared.fault.load(Ordering::Relaxed),
-            cycles: stats.counters().cycles,
-            e2e_p50_ns: e2e[0],
-            e2e_p99_ns: e2e[2],
-            deadline_misses: stats.counters().deadline_misses,
-            health: Health::Healthy,
-        }
-    }
 }
 
 impl fmt::Display for StatusSummary {

@@ -119,7 +119,7 @@ enum Op {
         theta_d: f64,
         kind: u32,
     },
-    /// The clock moves on; the runner's wait times out (a silent cycle).
+    /// The clock moves on; the control thread's wait times out (a silent cycle).
     Silence {
         ns: u64,
     },
