@@ -6,7 +6,8 @@
 //! function. Constructors validate and return typed errors; after construction every `step`
 //! is total: a non-finite input yields zero current and a flag, so a caller can hand the output
 //! straight to a motor. It is `no_std` so that this promise is checked by the compiler rather
-//! than by review. The optional `config` feature adds TOML loaders for the robot and gains
+//! than by review: `.ci/run` builds it without features for the host and for
+//! `thumbv7em-none-eabihf`, a target that has no std to fall back on. The optional `config` feature adds TOML loaders for the robot and gains
 //! files; only binaries enable it, and no step function depends on it.
 #![cfg_attr(not(any(test, feature = "std")), no_std)]
 #![forbid(unsafe_code)]
