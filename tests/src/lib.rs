@@ -35,6 +35,28 @@ pub const BUILD: &str = if cfg!(debug_assertions) {
     "release build"
 };
 
+/// The environment variable that lets a test whose host lacks something it needs (root, a
+/// tool) pass without running. Unset, such a test fails, naming what is missing: a test that
+/// passed silently because it could not run would prove nothing while looking green.
+pub const ALLOW_SKIP: &str = "BALANCE_ALLOW_SKIP";
+
+/// Whether a test may go on: true when `present`; otherwise false if [`ALLOW_SKIP`] is set
+/// (the caller returns, having printed why), and a failure naming `missing` if it is not.
+pub fn precondition(present: bool, missing: &str) -> bool {
+    if present {
+        return true;
+    }
+    if std::env::var_os(ALLOW_SKIP).is_some_and(|v| !v.is_empty()) {
+        println!("skipped ({ALLOW_SKIP} is set): {missing}");
+        return false;
+    }
+    panic!(
+        "this host lacks what the test needs: {missing}. Run the tests as root with \
+         util-linux and systemd installed (as .ci/run does), or set {ALLOW_SKIP}=1 to skip \
+         such tests knowingly"
+    );
+}
+
 /// A duration in milliseconds, for the `timing:` lines the tests print.
 pub fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3

@@ -21,7 +21,9 @@ use balance_client::{
 };
 use balance_tests::drive::{drive_at_fifo_priority, drive_until, drive_until_balancing, is};
 use balance_tests::hostile::RawStatePublisher;
-use balance_tests::{binary, ms, sigkill, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE};
+use balance_tests::{
+    binary, ms, precondition, sigkill, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
+};
 
 /// The cases take turns: each runs a real-time daemon and a 1 kHz driver, on two cores.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -1019,4 +1021,49 @@ fn a_record_that_cannot_be_written_is_reported_at_once_and_in_the_exit_code() {
         Some(2),
         "the exit code says the record is incomplete: {err}"
     );
+}
+
+#[test]
+fn a_full_dev_shm_is_refused_in_one_line_before_iceoryx2_maps_anything() {
+    // A private mount namespace with a 64 KiB tmpfs on /dev/shm: the rest of the machine
+    // keeps its own /dev/shm. Needs root (CAP_SYS_ADMIN) and util-linux's unshare.
+    let ns = Namespace::new("shmfull");
+    let out = Command::new("unshare")
+        .args([
+            "--mount",
+            "--propagation",
+            "private",
+            "sh",
+            "-c",
+            "mount -t tmpfs -o size=64k tmpfs /dev/shm || exit 97; exec \"$0\" \"$@\"",
+        ])
+        .arg(binary("balancectl"))
+        .args([
+            "--ipc-prefix",
+            &ns.prefix,
+            "--robot-name",
+            &ns.robot,
+            "status",
+        ])
+        .output();
+    let mounted = matches!(&out, Ok(out) if out.status.code() != Some(97)
+        && !String::from_utf8_lossy(&out.stderr).contains("unshare:"));
+    if !precondition(
+        mounted,
+        &format!("root and util-linux's unshare, to mount a private /dev/shm ({out:?})"),
+    ) {
+        return;
+    }
+    let out = out.expect("checked above");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.starts_with("balancectl: /dev/shm has 64 KiB free; the iceoryx2 segments of robot"),
+        "{err}"
+    );
+    assert!(
+        err.contains("free space in /dev/shm or raise its size"),
+        "{err}"
+    );
+    assert_eq!(err.lines().count(), 1, "{err}");
 }

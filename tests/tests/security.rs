@@ -17,8 +17,8 @@ use balance_tests::drive::{
     drive_at_fifo_priority, drive_for, drive_until, drive_until_balancing, is,
 };
 use balance_tests::{
-    assert_success, binary, cargo_build, ms, profile_dir, sigterm, terminate, workspace,
-    DaemonSetup, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
+    assert_success, binary, cargo_build, ms, precondition, profile_dir, sigterm, terminate,
+    workspace, DaemonSetup, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
 
 /// systemd's `WatchdogSec=` for the tests: the daemon pings every 100 ms.
@@ -409,14 +409,17 @@ fn cycles_now(monitor: &mut Monitor) -> u64 {
 fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
     // SAFETY: geteuid(2) cannot fail.
     let euid = unsafe { libc::geteuid() };
-    if euid != 0 {
-        println!("skipped: running a process under another uid needs root (euid {euid})");
+    if !precondition(
+        euid == 0,
+        &format!("root, to run a process under another uid (euid {euid})"),
+    ) {
         return;
     }
-    let Some(setpriv) = setpriv() else {
-        println!("skipped: setpriv (util-linux) is not installed");
+    let setpriv = setpriv();
+    if !precondition(setpriv.is_some(), "setpriv (util-linux)") {
         return;
-    };
+    }
+    let setpriv = setpriv.expect("checked above");
     let ns = Namespace::new("foreign");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let example = motor_driver_for_anyone(&ns);
@@ -661,18 +664,25 @@ fn the_service_units_agree_with_their_config_and_verify() {
 
     // systemd's own reading of the units, in a scratch root that has the binaries where
     // ExecStart expects them (verify checks they exist) and the host's system units.
-    let Ok(analyze) = which("systemd-analyze") else {
-        println!("skipped systemd-analyze verify: systemd-analyze is not installed");
+    let analyze = which("systemd-analyze");
+    if !precondition(
+        analyze.is_ok(),
+        "systemd-analyze, to verify the shipped units",
+    ) {
         return;
-    };
+    }
+    let analyze = analyze.expect("checked above");
     let host_units = ["/usr/lib/systemd/system", "/lib/systemd/system"]
         .iter()
         .map(Path::new)
         .find(|p| p.join("sysinit.target").exists());
-    let Some(host_units) = host_units else {
-        println!("skipped systemd-analyze verify: no systemd unit directory on this host");
+    if !precondition(
+        host_units.is_some(),
+        "a systemd unit directory (/usr/lib/systemd/system), to verify the shipped units",
+    ) {
         return;
-    };
+    }
+    let host_units = host_units.expect("checked above");
     let sysroot = ns.path("root");
     let bin = sysroot.join("usr/local/bin");
     let units = sysroot.join("etc/systemd/system");
