@@ -18,7 +18,7 @@ fn simulator(c: &mut Criterion) {
     // Throughput in elements = simulated milliseconds, so criterion reports "Kelem/s" =
     // simulated seconds per wall second.
     group.throughput(Throughput::Elements(scenario.steps()));
-    for kind in ControllerKind::ALL {
+    for &kind in ControllerKind::ALL {
         group.bench_function(kind.name(), |b| {
             b.iter(|| {
                 let mut controller = AnyController::build(kind, robot, &GainSet::DEFAULT).unwrap();

@@ -48,7 +48,7 @@ fn controller_and_plant_steps_allocate_nothing() {
             phase_rad: 0.0,
         },
     };
-    for kind in ControllerKind::ALL {
+    for &kind in ControllerKind::ALL {
         let mut controller = AnyController::build(kind, robot, &GainSet::DEFAULT).unwrap();
         let mut state = [0.0; 6];
         let mut run = |steps: usize, state: &mut [f64; 6]| {

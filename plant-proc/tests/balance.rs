@@ -95,7 +95,7 @@ fn lqr_recovers_in_paper_disturbed() {
 #[test]
 fn every_default_controller_stays_up_with_noise_and_delay() {
     let gains = gains("gains/default.toml");
-    for kind in ControllerKind::ALL {
+    for &kind in ControllerKind::ALL {
         let (scenario, run) = run("scenarios/noisy-delayed.toml", kind, &gains);
         let m = Metrics::of(&run, &scenario);
         assert!(!m.fell, "{kind} fell at {:?}", m.fell_at_s);

@@ -22,7 +22,7 @@ use balance_plant::plot::plot_comparison;
 use balance_plant::replay::{even_inputs, replay};
 use balance_plant::scenario::{Scenario, DEFAULT_SUBSTEP_S};
 use balance_plant::trajectory_csv::{read_inputs, write_states, write_trajectory};
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -45,12 +45,10 @@ enum Command {
     Design(DesignArgs),
 }
 
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-enum ControllerChoice {
-    Hsmc,
-    Ahsmc,
-    Lqr,
-    All,
+/// `--controller`'s values: every name in balance-control's registry, and `all`.
+fn controller_choices() -> clap::builder::PossibleValuesParser {
+    let names = ControllerKind::ALL.iter().map(|k| k.name());
+    clap::builder::PossibleValuesParser::new(names.chain(["all"]))
 }
 
 #[derive(clap::Args)]
@@ -58,9 +56,9 @@ struct RunArgs {
     /// Scenario file (config/scenarios/*.toml).
     #[arg(long)]
     scenario: PathBuf,
-    /// Which controller to run; `all` runs ahsmc, hsmc and lqr and draws compare.png.
-    #[arg(long)]
-    controller: ControllerChoice,
+    /// Which controller to run; `all` runs every registered one and draws compare.png.
+    #[arg(long, value_parser = controller_choices())]
+    controller: String,
     /// Gains file [default: config/gains/default.toml].
     #[arg(long)]
     gains: Option<PathBuf>,
@@ -195,11 +193,14 @@ fn run(args: RunArgs) -> Result<(), CliError> {
     for warning in &warnings {
         eprintln!("balance-sim: {warning}");
     }
-    let kinds: &[ControllerKind] = match args.controller {
-        ControllerChoice::Ahsmc => &[ControllerKind::Ahsmc],
-        ControllerChoice::Hsmc => &[ControllerKind::Hsmc],
-        ControllerChoice::Lqr => &[ControllerKind::Lqr],
-        ControllerChoice::All => &ControllerKind::ALL,
+    let one;
+    let kinds: &[ControllerKind] = match ControllerKind::from_name(&args.controller) {
+        Some(kind) => {
+            one = [kind];
+            &one
+        }
+        // clap admits only registered names and "all".
+        None => ControllerKind::ALL,
     };
     std::fs::create_dir_all(&args.out)
         .map_err(|err| CliError(format!("{}: cannot create: {err}", args.out.display())))?;
