@@ -2,7 +2,7 @@
 //!
 //! Every key is defined once, in [`keys`]: its dotted name, type, default, range or choices and
 //! documentation. Validation, the "allowed …" part of every error and the shipped file itself
-//! ([`keys::render_documented_config`]) are produced from that table, so they cannot disagree.
+//! ([`document::render_documented_config`]) are produced from that table, so they cannot disagree.
 //!
 //! The file is parsed by `toml` into a document; each `--set KEY=VALUE` is checked like a
 //! one-line file and written into it ([`overrides`]); [`validate`] checks the shape of the
@@ -12,8 +12,10 @@
 //! file or the `--set`, the dotted key, the value, and what is allowed, e.g.
 //! `config/balanced.toml: rt.priority = 120 is out of range; allowed 1..=99 (line 14, column 1)`.
 
+mod document;
 pub mod error;
 pub mod keys;
+mod kinds;
 pub mod overrides;
 mod validate;
 
@@ -34,6 +36,7 @@ use toml::de::DeTable;
 pub use crate::control_loop::SetpointEnvelope;
 use crate::rt::{RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
 
+pub use document::render_documented_config;
 pub use error::{ConfigError, ConfigProblem, InvalidKey};
 pub use overrides::{ConfigOverrides, SetOverride};
 

@@ -648,7 +648,7 @@ fn the_hash_is_fnv1a_of_the_parts_and_keeps_its_values() {
 /// `BLESS=1 cargo test -p balanced --lib config::tests::the_shipped_file_is_the_documented_one`.
 #[test]
 fn the_shipped_file_is_the_documented_one() {
-    let rendered = keys::render_documented_config();
+    let rendered = render_documented_config();
     let path = shipped_path();
     if std::env::var_os("BLESS").is_some() {
         std::fs::write(&path, &rendered).unwrap();
@@ -677,7 +677,7 @@ fn the_shipped_file_is_the_documented_one() {
 
 #[test]
 fn every_key_is_documented_with_its_range_and_default() {
-    let rendered = keys::render_documented_config();
+    let rendered = render_documented_config();
     let all = keys::KEYS
         .iter()
         .copied()
