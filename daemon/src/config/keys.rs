@@ -1,12 +1,12 @@
 //! Every key of `config/balanced.toml`, defined once: dotted name, type, default, range or
 //! choices, and documentation.
 //!
-//! Validation ([`super::validate`]) reads the range and default from here, the errors' "allowed
-//! …" text is [`KeyKind::allowed`] of the same entry, and the shipped file is
-//! [`super::document::render_documented_config`] of this table (a test holds the two byte for byte), so the four
-//! places a key used to be described cannot disagree. A constraint between two keys (the stale
-//! limit against the rate, `x_max_m` against `x_min_m`, …) is a [`Cross`] in the entry: its text
-//! is here, its check is explicit in validation, where both values are known.
+//! Validation (`config/validate.rs`) reads the range and default from here, the errors'
+//! "allowed …" text is [`KeyKind::allowed`] of the same entry, and the shipped file is
+//! [`super::render_documented_config`] of this table (a test holds the two byte for byte), so
+//! the four places a key used to be described cannot disagree. A constraint between two keys
+//! (the stale limit against the rate, `x_max_m` against `x_min_m`, …) is a [`Cross`] in the
+//! entry: its text is here, its check is explicit in validation, where both values are known.
 
 use balance_control::ControllerKind;
 

@@ -5,7 +5,7 @@
 //! ([`document::render_documented_config`]) are produced from that table, so they cannot disagree.
 //!
 //! The file is parsed by `toml` into a document; each `--set KEY=VALUE` is checked like a
-//! one-line file and written into it ([`overrides`]); [`validate`] checks the shape of the
+//! one-line file and written into it ([`overrides`]); `validate` checks the shape of the
 //! document against the key table and turns it into [`DaemonConfig`], shaped like the
 //! program's needs (enums instead of strings, resolved paths, nanoseconds and radians instead
 //! of the file's friendlier units). Every error is a [`ConfigError`] ([`error`]) that names the
@@ -99,8 +99,8 @@ pub struct LoopConfig {
     /// `loop.hybrid_guard_us`, `loop.hybrid_window_us` (both in ns here) and
     /// `loop.hybrid_adapt`.
     pub hybrid: crate::hybrid::HybridSettings,
-    /// `loop.hybrid_max_spin_duty`: the share of one core (0 < v <= 1) the hybrid wait may
-    /// spin; beyond it the wait sleeps on the event.
+    /// `loop.hybrid_max_spin_duty`: the share of one core the hybrid wait may spin; beyond
+    /// it the wait sleeps on the event.
     pub hybrid_max_spin_duty: f64,
     /// `loop.deadline_budget_us`, in ns.
     pub deadline_budget_ns: u64,
