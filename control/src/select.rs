@@ -31,6 +31,10 @@ macro_rules! registry {
             /// Every registered controller, in registry order.
             pub const ALL: &'static [ControllerKind] = &[$(ControllerKind::$kind),+];
 
+            /// Every registered controller with its name, for tables that parse names.
+            pub const NAMED: &'static [(&'static str, ControllerKind)] =
+                &[$(($name, ControllerKind::$kind)),+];
+
             /// The name config files, command lines and telemetry use.
             pub const fn name(self) -> &'static str {
                 match self {

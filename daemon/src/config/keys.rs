@@ -41,15 +41,13 @@ pub const ROBOT_MODEL: Key<FilePath> = Key::new(
 pub const CONTROLLER: Key<Choice<ControllerKind>> = Key::new(
     "controller",
     Choice {
-        choices: &[
-            ("ahsmc", ControllerKind::Ahsmc),
-            ("hsmc", ControllerKind::Hsmc),
-            ("lqr", ControllerKind::Lqr),
-        ],
+        // balance-control's registry: a controller added there is a choice here.
+        choices: ControllerKind::NAMED,
         default: None,
     },
-    "Control law: \"ahsmc\" (adaptive hierarchical sliding mode, RBF-estimated dynamics), \
-     \"hsmc\" (hierarchical sliding mode on the nominal model) or \"lqr\".",
+    "Control law, from balance-control's registry of controllers: \"ahsmc\" (adaptive \
+     hierarchical sliding mode, RBF-estimated dynamics), \"hsmc\" (hierarchical sliding mode \
+     on the nominal model) or \"lqr\".",
 )
 .shipped(Shipped::Value("\"ahsmc\""));
 
