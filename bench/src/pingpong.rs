@@ -29,10 +29,10 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
+use balance_client::rt::{pin_current_thread, set_current_thread_fifo, setup_realtime};
 use balance_client::{
     ControlPorts, CurrentCommand, Driver, FaultCode, IpcSettings, Mode, StateReading, StateSample,
 };
-use balanced::rt::setup_realtime;
 use hdrhistogram::Histogram;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -181,11 +181,11 @@ pub fn ping_pong(
         .name("bench-ping".into())
         .spawn(move || -> Result<PingPongResult, String> {
             if let Some(cpu) = plant_cpu {
-                balanced::rt::pin_current_thread(cpu).map_err(|e| e.to_string())?;
+                pin_current_thread(cpu).map_err(|e| e.to_string())?;
             }
             // The thread ends with the row, so its priority cannot outlive it.
             if let Some(p) = plant_priority {
-                balanced::rt::set_current_thread_fifo(p).map_err(|e| e.to_string())?;
+                set_current_thread_fifo(p).map_err(|e| e.to_string())?;
             }
             match transport {
                 Transport::RawBusy | Transport::RawEvent => {
@@ -537,7 +537,9 @@ pub fn pong(
     priority: u8,
     seconds: f64,
 ) -> Result<(), String> {
-    let _rt = setup_realtime(&rt_settings(cpu, priority, false)).map_err(|e| e.to_string())?;
+    let rt = setup_realtime(&rt_settings(cpu, priority, false)).map_err(|e| e.to_string())?;
+    // Into pong.err, beside whatever else the pong says: which steps a row ran under.
+    rt.print_to_stderr();
     let end = now_ns() + (seconds.max(0.0) * 1e9) as u64;
     match transport {
         Transport::RawBusy | Transport::RawEvent => {

@@ -54,7 +54,12 @@ impl Guard {
         cpus: Option<&[usize]>,
         fifo_priority: Option<u8>,
     ) -> io::Result<Guard> {
-        // The CPU set is built here, before fork: the pre-exec hook may only make system calls.
+        // Everything the pre-exec hook uses is made here, before fork: between fork and exec
+        // the child may only make async-signal-safe calls (another thread of the suite may hold
+        // the allocator's lock at the moment of the fork). That is also why the hook uses raw
+        // system calls instead of balance_client::rt: thread-priority goes through
+        // pthread_setschedparam, which POSIX does not list as async-signal-safe, and
+        // core_affinity pins to one CPU, not to a set.
         // SAFETY: an all-zero cpu_set_t is the empty set; CPU_SET writes one bit of it.
         let mask = cpus.map(|cpus| unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
@@ -66,19 +71,23 @@ impl Guard {
         let param = fifo_priority.map(|p| libc::sched_param {
             sched_priority: i32::from(p),
         });
-        // SAFETY: the hook runs between fork and exec and only calls prctl(2), getppid(2),
+        let suite_pid = std::process::id() as libc::pid_t;
+        // SAFETY: the hook runs between fork and exec. It only calls prctl(2), getppid(2),
         // sched_setaffinity(2) and sched_setscheduler(2), which are async-signal-safe, on
-        // memory copied into the child.
+        // memory copied into the child, and makes its errors from errno values
+        // (`last_os_error`, `from_raw_os_error`), which io::Error stores inline: nothing in it
+        // allocates.
         unsafe {
             cmd.pre_exec(move || {
                 if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
                     return Err(io::Error::last_os_error());
                 }
-                // The parent may have died between fork and prctl; then nobody will kill us.
-                if libc::getppid() == 1 {
-                    return Err(io::Error::other(
-                        "the suite exited before the child started",
-                    ));
+                // The suite may have died between fork and prctl; then nobody will kill us.
+                // (Compared with the suite's pid rather than 1: a subreaper may adopt us.)
+                // ESRCH, "no such process", is the one errno that says so; std passes only the
+                // errno of a failed hook to the parent, so a message would be lost anyway.
+                if libc::getppid() != suite_pid {
+                    return Err(io::Error::from_raw_os_error(libc::ESRCH));
                 }
                 if let Some(set) = &mask {
                     if libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), set) != 0

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use balanced::rt::{setup_realtime, RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
+use balance_client::rt::{setup_realtime, RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
 use hdrhistogram::Histogram;
 
 use crate::hist::{new_histogram, record};

@@ -10,7 +10,12 @@
 //! from files (the working directory decides which file iceoryx2 would pick), never
 //! allocate or log in a per-cycle method beyond the single allocation inside iceoryx2's
 //! `loan_uninit`, and never put a Rust enum into shared memory. `unsafe` is confined to the
-//! system calls of [`clock`] and [`shm`] (`clock_gettime`, `statvfs`, `sigaction`).
+//! system calls of [`clock`], [`shm`] and [`rt`] (`clock_gettime`, `statvfs`, `sigaction`,
+//! `mlockall`, `getrlimit`, the thread's stack bounds).
+//!
+//! [`rt`] is the real-time setup of a thread (memory locking, pinning, SCHED_FIFO, the DMA
+//! latency hold, the stack pre-fault), each step reported loudly: the daemon's control thread
+//! and a motor driver's loop need the same, so it lives here rather than in the daemon.
 //!
 //! # Threads
 //! iceoryx2 `ipc::Service` nodes and ports are not `Send`. Every handle here owns its own
@@ -43,6 +48,7 @@ mod ipc;
 pub mod messages;
 mod monitor;
 mod names;
+pub mod rt;
 pub mod shm;
 mod telemetry;
 pub mod usage;

@@ -21,7 +21,7 @@ use toml::de::{DeTable, DeValue};
 
 use balance_control::config::{read_config_text, ConfigFileProblem};
 
-use crate::rt::{RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
+use balance_client::rt::{RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
 
 // ---------------------------------------------------------------------------------------------
 // Raw layer: the file's shape.

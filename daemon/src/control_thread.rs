@@ -9,13 +9,13 @@ use std::time::Duration;
 use balance_client::{ControlPorts, CurrentCommand, IpcSettings, Mode, StateSample, VerdictEntry};
 
 use balance_client::clock::sleep_until_ns;
+use balance_client::rt::{setup_realtime, RtReport, RtSettings};
 
 use crate::alloc_pool;
 use crate::config::{Trigger, WaitStrategy};
 use crate::control_loop::{ControlLoop, CycleOutput};
 use crate::cycle::{flags, monotonic_ns, CycleProducer};
 use crate::hybrid::{ArrivalPredictor, HybridSettings};
-use crate::rt::{setup_realtime, RtReport, RtSettings};
 use crate::shared_status::SharedStatus;
 
 /// What the control thread needs besides the loop itself.

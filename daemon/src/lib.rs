@@ -7,8 +7,9 @@
 //!
 //! - [`alloc_pool`]: the global allocator that serves the control thread from a preallocated pool
 //!   and counts every allocation that escapes to the system.
-//! - [`rt`]: real-time setup of a thread (mlockall, stack pre-fault, CPU pinning, SCHED_FIFO,
-//!   `/dev/cpu_dma_latency`), each step reported loudly.
+//! - [`rt`]: real-time setup of a thread (mlockall, CPU pinning, SCHED_FIFO,
+//!   `/dev/cpu_dma_latency`, stack pre-fault), each step reported loudly; balance-client's
+//!   module, shared with motor drivers, re-exported here.
 //! - [`control_thread`]: the real-time thread: wait for a sample, run the loop body, publish,
 //!   push a record.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
@@ -42,7 +43,9 @@ pub mod cycle;
 pub mod hybrid;
 pub mod lifecycle;
 pub mod preflight;
-pub mod rt;
+/// The real-time setup lives in balance-client, because a motor driver needs the same steps;
+/// the daemon's modules name it `crate::rt` as before.
+pub use balance_client::rt;
 pub mod sdnotify;
 pub mod security;
 pub mod shared_status;

@@ -6,13 +6,13 @@ use std::process::ExitCode;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 
+use balance_client::rt::rt_throttling_note;
 use balanced::alloc_pool::{self, PoolAllocator};
 use balanced::config::{ConfigOverrides, DaemonConfig, SetOverride, WaitStrategy};
 use balanced::control_loop::{ControlLoop, LoopParams};
 use balanced::control_thread::{spawn_control_thread, ControlThreadSettings};
 use balanced::cycle::CycleRing;
 use balanced::preflight::{preflight, OutputFiles, Preflight};
-use balanced::rt::rt_throttling_note;
 use balanced::shared_status::SharedStatus;
 use balanced::stats_thread::{spawn_stats_thread, StatsThreadSettings};
 use clap::Parser;

@@ -12,6 +12,7 @@ use std::fmt;
 use std::io;
 use std::path::{Path, PathBuf};
 
+use balance_client::rt::{allowed_cpus, format_cpu_list};
 use balance_client::IpcSettings;
 use balance_control::config::{load_gains, load_robot};
 use balance_control::reference::ReferencePlan;
@@ -137,12 +138,12 @@ pub fn preflight(
     }
 
     if let Some(cpu) = config.rt.cpu {
-        let allowed = allowed_cpus().map_err(|error| {
+        let allowed = allowed_cpus().ok_or_else(|| {
             PreflightError::Config(config.key_error(
                 "rt.cpu",
                 Some(cpu.to_string()),
                 ConfigProblem::OutOfRange,
-                format!("a CPU this process may run on (sched_getaffinity failed: {error})"),
+                "a CPU this process may run on (sched_getaffinity failed)".to_string(),
             ))
         })?;
         if !allowed.contains(&cpu) {
@@ -150,7 +151,10 @@ pub fn preflight(
                 "rt.cpu",
                 Some(cpu.to_string()),
                 ConfigProblem::OutOfRange,
-                format!("a CPU this process may run on: {}", cpu_list(&allowed)),
+                format!(
+                    "a CPU this process may run on: {}",
+                    format_cpu_list(&allowed)
+                ),
             )));
         }
     }
@@ -181,47 +185,6 @@ pub fn preflight(
         ipc,
         plan,
     })
-}
-
-/// The CPUs this process may run on (its affinity mask, which `taskset`, cgroups' cpusets and
-/// systemd's `CPUAffinity=` narrow).
-pub fn allowed_cpus() -> io::Result<Vec<usize>> {
-    // SAFETY: an all-zero cpu_set_t is the empty set; sched_getaffinity(2) writes at most
-    // size_of::<cpu_set_t>() bytes into it, and CPU_ISSET reads one bit below CPU_SETSIZE.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return Err(io::Error::last_os_error());
-        }
-        Ok((0..libc::CPU_SETSIZE as usize)
-            .filter(|&cpu| libc::CPU_ISSET(cpu, &set))
-            .collect())
-    }
-}
-
-/// `0-3, 6, 8-9`: the form of `taskset -c` and `/proc/self/status`' `Cpus_allowed_list`.
-pub fn cpu_list(cpus: &[usize]) -> String {
-    let mut ranges: Vec<(usize, usize)> = Vec::new();
-    for &cpu in cpus {
-        match ranges.last_mut() {
-            Some((_, end)) if *end + 1 == cpu => *end = cpu,
-            _ => ranges.push((cpu, cpu)),
-        }
-    }
-    if ranges.is_empty() {
-        return "none".to_string();
-    }
-    ranges
-        .iter()
-        .map(|&(start, end)| {
-            if start == end {
-                start.to_string()
-            } else {
-                format!("{start}-{end}")
-            }
-        })
-        .collect::<Vec<_>>()
-        .join(", ")
 }
 
 #[cfg(test)]
@@ -302,7 +265,7 @@ mod tests {
         assert!(
             err.contains(&format!(
                 "a CPU this process may run on: {}",
-                cpu_list(&allowed)
+                format_cpu_list(&allowed)
             )),
             "{err}"
         );
@@ -391,13 +354,5 @@ mod tests {
         );
         assert!(err.contains("Is a directory"), "{err}");
         let _ = std::fs::remove_dir_all(dir);
-    }
-
-    #[test]
-    fn cpu_lists_are_written_as_ranges() {
-        assert_eq!(cpu_list(&[0, 1]), "0-1");
-        assert_eq!(cpu_list(&[0, 1, 2, 3, 6, 8, 9]), "0-3, 6, 8-9");
-        assert_eq!(cpu_list(&[5]), "5");
-        assert_eq!(cpu_list(&[]), "none");
     }
 }

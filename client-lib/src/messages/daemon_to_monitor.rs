@@ -77,7 +77,8 @@ pub struct Telemetry {
     pub fault: u32,
     /// [`TransitionCause`] code of the last mode change.
     pub last_transition_cause: u32,
-    /// Bit set of `Telemetry::MLOCK_OK` etc.: which real-time setup steps succeeded.
+    /// Bit set of `Telemetry::MLOCK_OK` etc. (the steps of [`crate::rt::STEPS`]): which
+    /// real-time setup steps succeeded.
     pub rt_status: u32,
     /// [`ControllerCode`] of the running controller.
     pub controller: u32,
@@ -138,16 +139,17 @@ impl Telemetry {
     pub const PERCENTILE_NAMES: [&'static str; Self::PERCENTILES] =
         ["p50", "p90", "p99", "p99.9", "p99.99", "max"];
 
-    /// `mlockall` succeeded: no page faults from swapped-out memory.
-    pub const MLOCK_OK: u32 = 1 << 0;
+    /// `mlockall` succeeded: no page faults from swapped-out memory. The `rt_status` bits are
+    /// defined once, by the step table of [`crate::rt::STEPS`]; these names are the same values.
+    pub const MLOCK_OK: u32 = crate::rt::MLOCK_OK;
     /// The control thread is pinned to its configured core.
-    pub const AFFINITY_OK: u32 = 1 << 1;
+    pub const AFFINITY_OK: u32 = crate::rt::AFFINITY_OK;
     /// The control thread runs under `SCHED_FIFO`.
-    pub const SCHED_FIFO_OK: u32 = 1 << 2;
+    pub const SCHED_FIFO_OK: u32 = crate::rt::SCHED_FIFO_OK;
     /// `/dev/cpu_dma_latency` is held at the configured value (shallow C-states).
-    pub const DMA_LATENCY_OK: u32 = 1 << 3;
+    pub const DMA_LATENCY_OK: u32 = crate::rt::DMA_LATENCY_OK;
     /// The control thread's stack was touched at startup so it cannot fault later.
-    pub const STACK_PREFAULTED: u32 = 1 << 4;
+    pub const STACK_PREFAULTED: u32 = crate::rt::STACK_PREFAULTED;
 
     /// All counters and values zero.
     pub const fn zeroed() -> Self {

@@ -16,6 +16,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use balance_client::rt;
 use balance_client::{
     ConnectError, FaultCode, IpcSettings, Monitor, RejectReason, Request, RequestVerdict, Setpoint,
     Telemetry, Trajectory, TrajectoryWire, UnknownCodeError, VerdictWait,
@@ -50,15 +51,6 @@ const EXIT_CODES: &str = "Exit codes:
 /// Longest `--timeout-ms` and `--interval-ms`, ms (one hour): longer is never meant, and the
 /// bound keeps deadline arithmetic far from overflow.
 const MAX_WAIT_MS: u64 = 3_600_000;
-
-/// The real-time setup bits of `Telemetry::rt_status`, with the word each one prints as.
-const RT_BITS: [(u32, &str); 5] = [
-    (Telemetry::MLOCK_OK, "mlockall"),
-    (Telemetry::AFFINITY_OK, "cpu_affinity"),
-    (Telemetry::SCHED_FIFO_OK, "sched_fifo"),
-    (Telemetry::DMA_LATENCY_OK, "cpu_dma_latency"),
-    (Telemetry::STACK_PREFAULTED, "stack_prefaulted"),
-];
 
 #[derive(Parser, Debug)]
 #[command(
@@ -623,12 +615,16 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
         .collect();
     let mut rt = Map::new();
     rt.insert("bits".to_owned(), json!(t.rt_status));
-    for (bit, name) in RT_BITS {
-        rt.insert(name.to_owned(), json!(t.rt_status & bit != 0));
+    // One key per row of the step table, so a new step is reported without a change here.
+    for step in &rt::STEPS {
+        rt.insert(
+            step.name.to_owned(),
+            json!(t.rt_status & step.status_bit != 0),
+        );
     }
     rt.insert(
         "unknown_bits".to_owned(),
-        json!(t.rt_status & !known_rt_bits()),
+        json!(t.rt_status & !rt::KNOWN_STATUS_BITS),
     );
     json!({
         "robot": robot,
@@ -672,17 +668,19 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
     })
 }
 
-fn known_rt_bits() -> u32 {
-    RT_BITS.iter().fold(0, |acc, (bit, _)| acc | bit)
-}
-
+/// The `rt_status` word as the names of the steps that succeeded and of those that did not.
 fn rt_text(bits: u32) -> String {
-    let (ok, missing): (Vec<_>, Vec<_>) = RT_BITS.iter().partition(|(bit, _)| bits & bit != 0);
-    let names = |v: &[&(u32, &str)]| {
+    let (ok, missing): (Vec<_>, Vec<_>) = rt::STEPS
+        .iter()
+        .partition(|step| bits & step.status_bit != 0);
+    let names = |v: &[&rt::StepSpec]| {
         if v.is_empty() {
             "none".to_owned()
         } else {
-            v.iter().map(|(_, n)| *n).collect::<Vec<_>>().join(", ")
+            v.iter()
+                .map(|step| step.name)
+                .collect::<Vec<_>>()
+                .join(", ")
         }
     };
     let mut text = format!(
@@ -690,7 +688,7 @@ fn rt_text(bits: u32) -> String {
         names(&ok),
         names(&missing)
     );
-    let unknown = bits & !known_rt_bits();
+    let unknown = bits & !rt::KNOWN_STATUS_BITS;
     if unknown != 0 {
         let _ = write!(text, "  unknown bits: {unknown:#x}");
     }

@@ -18,6 +18,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
+use balance_client::rt::{setup_realtime, RtSettings};
 use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
 use balance_control::config::load_robot;
 use balance_control::WheelCurrents;
@@ -311,22 +312,27 @@ fn lockstep(
     Ok(records)
 }
 
-/// SCHED_FIFO for this thread, reported on stderr either way; the plant keeps running without
-/// it (the numbers it reports then include the scheduler's delays).
+/// SCHED_FIFO for this thread through the real-time setup every process of the project shares,
+/// each step reported on stderr; the plant keeps running without it (the numbers it reports
+/// then include the scheduler's delays). Only SCHED_FIFO is asked for: the plant stands in for a
+/// driver's timing on a shared test machine, where the scheduler is what delays it.
 fn set_fifo_priority(priority: u8) {
-    let param = libc::sched_param {
-        sched_priority: i32::from(priority),
+    let settings = RtSettings {
+        cpu: None,
+        priority,
+        lock_memory: false,
+        hold_dma_latency: false,
+        required: false,
+        stack_prefault_bytes: 0,
     };
-    // SAFETY: sched_setscheduler(0, ..) changes the calling thread's policy; `param` is a
-    // valid sched_param that outlives the call.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 {
-        eprintln!("balance-plant: SCHED_FIFO {priority} ... ok");
-    } else {
-        eprintln!(
-            "balance-plant: SCHED_FIFO {priority} ... FAILED: {} (continuing at normal priority)",
-            std::io::Error::last_os_error()
-        );
+    // Not required, so setup_realtime reports failures instead of returning them; take the
+    // report either way.
+    let report = setup_realtime(&settings).unwrap_or_else(|error| *error.report);
+    for line in report.lines() {
+        eprintln!("balance-plant: {line}");
+    }
+    if report.is_degraded() {
+        eprintln!("balance-plant: continuing at normal priority");
     }
 }
 

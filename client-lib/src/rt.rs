@@ -1,21 +1,33 @@
-//! Real-time setup of the calling thread, every step reported.
+//! Real-time setup of the calling thread, every step reported: the one implementation the
+//! daemon's control thread, `balance-plant`, the bench and a motor driver all run, because a
+//! driver that publishes the state late spoils the loop as surely as a late daemon.
 //!
 //! Why each step:
 //! - `mlockall(MCL_CURRENT | MCL_FUTURE)`: a page fault on the control path costs tens of
 //!   microseconds to milliseconds (more if the page was swapped out); locking faults everything
 //!   in now and keeps it resident.
-//! - stack pre-fault: the control thread's stack pages are touched once at setup, so its deepest
-//!   call chain does not fault later (with `MCL_FUTURE` the touched pages stay locked).
 //! - CPU pinning: migration between cores costs cache warmth and can queue the thread behind
 //!   another core's work; an isolated core is the intended target.
-//! - SCHED_FIFO: the control thread preempts every normal thread the moment its wake-up arrives.
+//! - SCHED_FIFO: the thread preempts every normal thread the moment its wake-up arrives.
 //! - `/dev/cpu_dma_latency` = 0: keeps idle CPUs out of deep C-states, which halves the event
 //!   wake-up latency on this class of machine (see `shared/iceoryx2-notes.md`). The request lasts
 //!   while the file stays open and is process-wide, so the [`DmaLatencyHold`] must live on the
-//!   main thread (or in the [`RtReport`] kept there) for the daemon's whole run.
+//!   main thread (or in the [`RtReport`] kept there) for the whole run.
+//! - stack pre-fault: the thread's stack pages are touched once at setup, so its deepest call
+//!   chain does not fault later (with `MCL_FUTURE` the touched pages stay locked). It runs after
+//!   pinning, so that first-touch places those pages on the memory node of the pinned CPU.
+//!
+//! Every step is one row of [`STEPS`]: its status bit (the telemetry's `rt_status` word), its
+//! stable name (balancectl's JSON key), its word in the statistics report, the label of its
+//! report line, whether [`RtSettings`] ask for it, and the function that performs it. The rows
+//! are in execution order, which is also the order of their bits, so a report, a status word
+//! and a decoded status list always read in the same order.
 //!
 //! Setup is loud: every step yields a [`StepOutcome`], and failures name the exact cause and the
 //! knob that fixes it. With [`RtSettings::required`] a failure is fatal ([`RtSetupError`]).
+//!
+//! Raw `libc` is used only where no crate does the job (`mlockall`, the stack bounds,
+//! `getrlimit`); SCHED_FIFO goes through `thread-priority` and pinning through `core_affinity`.
 
 use std::fmt;
 use std::fs::{File, OpenOptions};
@@ -25,20 +37,9 @@ use thread_priority::{
     RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
 };
 
-/// Status bit: `mlockall` succeeded.
-pub const MLOCK_OK: u32 = 1;
-/// Status bit: the thread is pinned to the configured CPU.
-pub const AFFINITY_OK: u32 = 2;
-/// Status bit: the thread runs under SCHED_FIFO at the configured priority.
-pub const SCHED_FIFO_OK: u32 = 4;
-/// Status bit: `/dev/cpu_dma_latency` is held at 0 µs.
-pub const DMA_LATENCY_OK: u32 = 8;
-/// Status bit: the thread's stack was pre-faulted.
-pub const STACK_PREFAULTED: u32 = 16;
-
-/// Default amount of stack pre-faulted by the control thread, bytes. Deeper than any control
-/// path we expect (the controllers keep their state in fixed-size structs, not on the stack),
-/// and well inside std's 2 MiB default thread stack.
+/// Default amount of stack pre-faulted, bytes. Deeper than any control path we expect (the
+/// controllers keep their state in fixed-size structs, not on the stack), and well inside
+/// std's 2 MiB default thread stack.
 pub const DEFAULT_STACK_PREFAULT_BYTES: usize = 256 * 1024;
 
 /// Stack kept free beyond the pre-fault request, bytes: the frames of the pre-fault itself and
@@ -116,19 +117,6 @@ pub enum StepOutcome {
 }
 
 impl StepOutcome {
-    fn from_result<T>(result: Result<T, RtStepError>) -> (StepOutcome, Option<T>) {
-        match result {
-            Ok(value) => (StepOutcome::Ok, Some(value)),
-            Err(e) => (
-                StepOutcome::Failed {
-                    errno: e.errno,
-                    explanation: e.explanation,
-                },
-                None,
-            ),
-        }
-    }
-
     /// Whether the step was done.
     pub fn is_ok(&self) -> bool {
         matches!(self, StepOutcome::Ok)
@@ -140,46 +128,188 @@ impl StepOutcome {
     }
 }
 
-/// The setup steps, in the order [`setup_realtime`] runs them.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+impl fmt::Display for StepOutcome {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            StepOutcome::Ok => write!(f, "ok"),
+            StepOutcome::Skipped => write!(f, "skipped (not configured)"),
+            StepOutcome::Failed { errno, explanation } => {
+                write!(f, "FAILED: {explanation} ({})", errno_name(*errno))
+            }
+        }
+    }
+}
+
+/// The setup steps, in the order [`setup_realtime`] runs them (the order of [`STEPS`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum RtStep {
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
     LockMemory,
-    /// Touch the stack.
-    PrefaultStack,
     /// Pin to one CPU.
     Affinity,
     /// SCHED_FIFO at the priority.
     SchedFifo,
     /// Hold `/dev/cpu_dma_latency` at 0.
     DmaLatency,
+    /// Touch the stack.
+    PrefaultStack,
 }
 
-impl RtStep {
-    /// All steps, in execution order. Memory is locked first so that everything touched
-    /// afterwards (the stack among it) stays resident.
-    pub const ALL: [RtStep; 5] = [
-        RtStep::LockMemory,
-        RtStep::PrefaultStack,
-        RtStep::Affinity,
-        RtStep::SchedFifo,
-        RtStep::DmaLatency,
-    ];
+/// How many steps there are.
+pub const STEP_COUNT: usize = 5;
 
-    /// The status bit set when this step succeeded.
-    pub fn status_bit(self) -> u32 {
-        match self {
-            RtStep::LockMemory => MLOCK_OK,
-            RtStep::PrefaultStack => STACK_PREFAULTED,
-            RtStep::Affinity => AFFINITY_OK,
-            RtStep::SchedFifo => SCHED_FIFO_OK,
-            RtStep::DmaLatency => DMA_LATENCY_OK,
-        }
+/// Everything about one step, as one row of [`STEPS`].
+pub struct StepSpec {
+    /// The step this row describes; row `i` describes the step whose discriminant is `i`.
+    pub step: RtStep,
+    /// The bit of the telemetry's `rt_status` word set when the step succeeded. The values are
+    /// the wire protocol that balancectl and older monitors decode: never renumber one.
+    pub status_bit: u32,
+    /// Stable snake_case name: balancectl's word and JSON key for the bit.
+    pub name: &'static str,
+    /// The step's word in [`describe_status_bits`] (the daemon's statistics report).
+    pub report_word: &'static str,
+    /// What the step does under these settings, for its report line.
+    label: fn(&RtSettings) -> String,
+    /// Whether these settings ask for the step.
+    configured: fn(&RtSettings) -> bool,
+    /// Performs the step on the calling thread; what it returns must outlive the setup (only
+    /// the DMA latency step has something to keep).
+    run: fn(&RtSettings) -> Result<Option<DmaLatencyHold>, RtStepError>,
+}
+
+impl fmt::Debug for StepSpec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("StepSpec")
+            .field("step", &self.step)
+            .field("status_bit", &self.status_bit)
+            .field("name", &self.name)
+            .field("report_word", &self.report_word)
+            .finish_non_exhaustive()
     }
 }
 
+impl StepSpec {
+    /// The label of the step's report line under `settings`, e.g. `SCHED_FIFO 80`.
+    pub fn label(&self, settings: &RtSettings) -> String {
+        (self.label)(settings)
+    }
+
+    /// Whether `settings` ask for this step (an unconfigured step is [`StepOutcome::Skipped`]).
+    pub fn is_configured(&self, settings: &RtSettings) -> bool {
+        (self.configured)(settings)
+    }
+}
+
+/// The one table of the setup steps, in execution order: memory is locked first so that
+/// everything touched afterwards stays resident, the stack is touched last so that its pages
+/// land next to the pinned CPU.
+pub const STEPS: [StepSpec; STEP_COUNT] = [
+    StepSpec {
+        step: RtStep::LockMemory,
+        status_bit: 1 << 0,
+        name: "mlockall",
+        report_word: "mlock",
+        label: |_| "mlockall(MCL_CURRENT|MCL_FUTURE)".to_string(),
+        configured: |s| s.lock_memory,
+        run: |_| lock_memory().map(|()| None),
+    },
+    StepSpec {
+        step: RtStep::Affinity,
+        status_bit: 1 << 1,
+        name: "cpu_affinity",
+        report_word: "affinity",
+        label: |s| match s.cpu {
+            Some(cpu) => format!("pin to CPU {cpu}"),
+            None => "pin to CPU".to_string(),
+        },
+        configured: |s| s.cpu.is_some(),
+        run: |s| match s.cpu {
+            Some(cpu) => pin_current_thread(cpu).map(|()| None),
+            None => Ok(None),
+        },
+    },
+    StepSpec {
+        step: RtStep::SchedFifo,
+        status_bit: 1 << 2,
+        name: "sched_fifo",
+        report_word: "SCHED_FIFO",
+        label: |s| format!("SCHED_FIFO {}", s.priority),
+        configured: |_| true,
+        run: |s| set_current_thread_fifo(s.priority).map(|()| None),
+    },
+    StepSpec {
+        step: RtStep::DmaLatency,
+        status_bit: 1 << 3,
+        name: "cpu_dma_latency",
+        report_word: "dma latency",
+        label: |_| format!("{DMA_LATENCY_PATH} = 0 us"),
+        configured: |s| s.hold_dma_latency,
+        run: |_| DmaLatencyHold::open().map(Some),
+    },
+    StepSpec {
+        step: RtStep::PrefaultStack,
+        status_bit: 1 << 4,
+        name: "stack_prefaulted",
+        report_word: "stack prefaulted",
+        label: |s| format!("stack prefault {} bytes", s.stack_prefault_bytes),
+        configured: |s| s.stack_prefault_bytes > 0,
+        run: |s| prefault_stack(s.stack_prefault_bytes).map(|()| None),
+    },
+];
+
+impl RtStep {
+    /// The step's row of [`STEPS`].
+    pub const fn spec(self) -> &'static StepSpec {
+        &STEPS[self as usize]
+    }
+
+    /// The status bit set when this step succeeded.
+    pub const fn status_bit(self) -> u32 {
+        self.spec().status_bit
+    }
+
+    /// The step's stable snake_case name (balancectl's word for it).
+    pub const fn name(self) -> &'static str {
+        self.spec().name
+    }
+
+    /// Every step, in execution order.
+    pub fn all() -> impl Iterator<Item = RtStep> {
+        STEPS.iter().map(|spec| spec.step)
+    }
+}
+
+/// Status bit: `mlockall` succeeded.
+pub const MLOCK_OK: u32 = RtStep::LockMemory.status_bit();
+/// Status bit: the thread is pinned to the configured CPU.
+pub const AFFINITY_OK: u32 = RtStep::Affinity.status_bit();
+/// Status bit: the thread runs under SCHED_FIFO at the configured priority.
+pub const SCHED_FIFO_OK: u32 = RtStep::SchedFifo.status_bit();
+/// Status bit: `/dev/cpu_dma_latency` is held at 0 µs.
+pub const DMA_LATENCY_OK: u32 = RtStep::DmaLatency.status_bit();
+/// Status bit: the thread's stack was pre-faulted.
+pub const STACK_PREFAULTED: u32 = RtStep::PrefaultStack.status_bit();
+/// Every status bit a step can set; any other bit of a status word is unknown to this build.
+pub const KNOWN_STATUS_BITS: u32 =
+    MLOCK_OK | AFFINITY_OK | SCHED_FIFO_OK | DMA_LATENCY_OK | STACK_PREFAULTED;
+
+/// The status word with exactly the bits of `steps`: what [`RtReport::status_bits`] sends for
+/// the steps that succeeded.
+pub fn status_bits_of(steps: impl IntoIterator<Item = RtStep>) -> u32 {
+    steps
+        .into_iter()
+        .fold(0, |bits, step| bits | step.status_bit())
+}
+
+/// The steps whose bits are set in a status word, in execution order (bits this build does not
+/// know are left out; [`KNOWN_STATUS_BITS`] finds them).
+pub fn steps_in_status(bits: u32) -> impl Iterator<Item = RtStep> {
+    RtStep::all().filter(move |step| bits & step.status_bit() != 0)
+}
+
 /// An open `/dev/cpu_dma_latency` holding the CPU wake-up latency request at 0 µs. The request
-/// ends when this is dropped, so keep it alive for as long as the control loop runs.
+/// ends when this is dropped, so keep it alive for as long as the real-time loop runs.
 #[derive(Debug)]
 pub struct DmaLatencyHold {
     _file: File,
@@ -201,7 +331,7 @@ impl DmaLatencyHold {
                     ),
                     libc::EACCES | libc::EPERM => format!(
                         "opening {DMA_LATENCY_PATH} for writing is not permitted: run as root or \
-                         grant the daemon's user write access (udev rule)"
+                         grant the process's user write access (udev rule)"
                     ),
                     _ => format!("cannot open {DMA_LATENCY_PATH} for writing: {e}"),
                 };
@@ -217,33 +347,26 @@ impl DmaLatencyHold {
     }
 }
 
-/// One outcome per step, the settings they answer, and the DMA latency hold if one was taken.
+/// One outcome per step, in execution order, the settings they answer, and the DMA latency hold
+/// if one was taken.
 #[derive(Debug)]
 pub struct RtReport {
-    /// `mlockall(MCL_CURRENT | MCL_FUTURE)`.
-    pub lock_memory: StepOutcome,
-    /// Stack pre-fault.
-    pub stack_prefault: StepOutcome,
-    /// CPU pinning.
-    pub affinity: StepOutcome,
-    /// SCHED_FIFO.
-    pub sched_fifo: StepOutcome,
-    /// `/dev/cpu_dma_latency`.
-    pub dma_latency: StepOutcome,
+    outcomes: [(RtStep, StepOutcome); STEP_COUNT],
     settings: RtSettings,
     dma_hold: Option<DmaLatencyHold>,
 }
 
 impl RtReport {
+    /// Every step with its outcome, in execution order.
+    pub fn outcomes(&self) -> &[(RtStep, StepOutcome); STEP_COUNT] {
+        &self.outcomes
+    }
+
     /// The outcome of one step.
     pub fn outcome(&self, step: RtStep) -> &StepOutcome {
-        match step {
-            RtStep::LockMemory => &self.lock_memory,
-            RtStep::PrefaultStack => &self.stack_prefault,
-            RtStep::Affinity => &self.affinity,
-            RtStep::SchedFifo => &self.sched_fifo,
-            RtStep::DmaLatency => &self.dma_latency,
-        }
+        // Row i of the outcomes is STEPS[i], whose step has discriminant i (a unit test holds
+        // the table to that).
+        &self.outcomes[step as usize].1
     }
 
     /// The settings the report answers.
@@ -262,64 +385,44 @@ impl RtReport {
         self.dma_hold.is_some()
     }
 
-    /// [`MLOCK_OK`] | [`AFFINITY_OK`] | ... for the steps that succeeded; the telemetry carries
-    /// this word.
+    /// The status bits of the steps that succeeded; the telemetry carries this word.
     pub fn status_bits(&self) -> u32 {
-        RtStep::ALL
-            .iter()
-            .filter(|&&step| self.outcome(step).is_ok())
-            .map(|&step| step.status_bit())
-            .fold(0, |bits, bit| bits | bit)
+        status_bits_of(
+            self.outcomes
+                .iter()
+                .filter(|(_, outcome)| outcome.is_ok())
+                .map(|&(step, _)| step),
+        )
     }
 
     /// Every step was configured and succeeded.
     pub fn all_ok(&self) -> bool {
-        RtStep::ALL.iter().all(|&step| self.outcome(step).is_ok())
+        self.outcomes.iter().all(|(_, outcome)| outcome.is_ok())
     }
 
     /// Some configured step failed: the loop runs, but with weaker timing guarantees.
     pub fn is_degraded(&self) -> bool {
-        RtStep::ALL
-            .iter()
-            .any(|&step| self.outcome(step).is_failed())
+        self.outcomes.iter().any(|(_, outcome)| outcome.is_failed())
+    }
+
+    /// The label of a step's report line under these settings, e.g. `pin to CPU 3`.
+    pub fn label(&self, step: RtStep) -> String {
+        step.spec().label(&self.settings)
     }
 
     /// One line per step, e.g. `rt: mlockall(MCL_CURRENT|MCL_FUTURE) ... ok`.
     pub fn lines(&self) -> Vec<String> {
-        RtStep::ALL
+        self.outcomes
             .iter()
-            .map(|&step| {
-                let outcome = match self.outcome(step) {
-                    StepOutcome::Ok => "ok".to_string(),
-                    StepOutcome::Skipped => "skipped (not configured)".to_string(),
-                    StepOutcome::Failed { errno, explanation } => {
-                        format!("FAILED: {explanation} ({})", errno_name(*errno))
-                    }
-                };
-                format!("rt: {} ... {outcome}", self.step_label(step))
-            })
+            .map(|(step, outcome)| format!("rt: {} ... {outcome}", self.label(*step)))
             .collect()
     }
 
-    /// Prints [`RtReport::lines`] to stderr. Setup is loud on purpose: a daemon that silently
+    /// Prints [`RtReport::lines`] to stderr. Setup is loud on purpose: a process that silently
     /// runs without SCHED_FIFO looks healthy until its latencies are read.
     pub fn print_to_stderr(&self) {
         for line in self.lines() {
             eprintln!("{line}");
-        }
-    }
-
-    fn step_label(&self, step: RtStep) -> String {
-        let s = &self.settings;
-        match step {
-            RtStep::LockMemory => "mlockall(MCL_CURRENT|MCL_FUTURE)".to_string(),
-            RtStep::PrefaultStack => format!("stack prefault {} bytes", s.stack_prefault_bytes),
-            RtStep::Affinity => match s.cpu {
-                Some(cpu) => format!("pin to CPU {cpu}"),
-                None => "pin to CPU".to_string(),
-            },
-            RtStep::SchedFifo => format!("SCHED_FIFO {}", s.priority),
-            RtStep::DmaLatency => format!("{DMA_LATENCY_PATH} = 0 us"),
         }
     }
 }
@@ -343,15 +446,13 @@ pub struct RtSetupError {
 
 impl fmt::Display for RtSetupError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "real-time setup failed and rt.required is set:")?;
-        for step in RtStep::ALL {
-            if let StepOutcome::Failed { errno, explanation } = self.report.outcome(step) {
-                write!(
-                    f,
-                    " [{}: {explanation} ({})]",
-                    self.report.step_label(step),
-                    errno_name(*errno)
-                )?;
+        write!(
+            f,
+            "real-time setup failed and is required (the daemon's rt.required):"
+        )?;
+        for (step, outcome) in self.report.outcomes() {
+            if outcome.is_failed() {
+                write!(f, " [{}: {outcome}]", self.report.label(*step))?;
             }
         }
         Ok(())
@@ -360,39 +461,33 @@ impl fmt::Display for RtSetupError {
 
 impl std::error::Error for RtSetupError {}
 
-/// Runs every configured step on the calling thread and reports each.
+/// Runs every configured step on the calling thread, in the order of [`STEPS`], and reports
+/// each.
 ///
-/// Call it on the control thread itself (affinity, priority and the stack are per thread);
+/// Call it on the real-time thread itself (affinity, priority and the stack are per thread);
 /// `mlockall` and the DMA latency hold are process-wide, so the returned report (which owns the
 /// hold) should be sent back to the main thread and kept there. With `required`, any failure is
 /// returned as [`RtSetupError`]; otherwise failures only degrade the report.
 pub fn setup_realtime(settings: &RtSettings) -> Result<RtReport, RtSetupError> {
-    let lock_memory_outcome = if settings.lock_memory {
-        StepOutcome::from_result(lock_memory()).0
-    } else {
-        StepOutcome::Skipped
-    };
-    let stack_prefault = if settings.stack_prefault_bytes > 0 {
-        StepOutcome::from_result(prefault_stack(settings.stack_prefault_bytes)).0
-    } else {
-        StepOutcome::Skipped
-    };
-    let affinity = match settings.cpu {
-        Some(cpu) => StepOutcome::from_result(pin_current_thread(cpu)).0,
-        None => StepOutcome::Skipped,
-    };
-    let sched_fifo = StepOutcome::from_result(set_current_thread_fifo(settings.priority)).0;
-    let (dma_latency, dma_hold) = if settings.hold_dma_latency {
-        StepOutcome::from_result(DmaLatencyHold::open())
-    } else {
-        (StepOutcome::Skipped, None)
-    };
+    let mut dma_hold = None;
+    let outcomes = STEPS.each_ref().map(|spec| {
+        let outcome = if !spec.is_configured(settings) {
+            StepOutcome::Skipped
+        } else {
+            match (spec.run)(settings) {
+                Ok(kept) => {
+                    dma_hold = dma_hold.take().or(kept);
+                    StepOutcome::Ok
+                }
+                Err(RtStepError { errno, explanation }) => {
+                    StepOutcome::Failed { errno, explanation }
+                }
+            }
+        };
+        (spec.step, outcome)
+    });
     let report = RtReport {
-        lock_memory: lock_memory_outcome,
-        stack_prefault,
-        affinity,
-        sched_fifo,
-        dma_latency,
+        outcomes,
         settings: settings.clone(),
         dma_hold,
     };
@@ -406,6 +501,7 @@ pub fn setup_realtime(settings: &RtSettings) -> Result<RtReport, RtSetupError> {
 }
 
 /// `mlockall(MCL_CURRENT | MCL_FUTURE)` for the whole process.
+#[allow(unsafe_code)]
 pub fn lock_memory() -> Result<(), RtStepError> {
     // SAFETY: mlockall takes flags only and has no memory-safety preconditions.
     let rc = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
@@ -470,6 +566,7 @@ fn touch_stack(remaining: usize) -> u8 {
 }
 
 /// Bytes between the lowest address of the calling thread's stack and the current frame.
+#[allow(unsafe_code)]
 fn stack_bytes_below_here() -> Option<usize> {
     let here = 0u8;
     let here = std::hint::black_box(&here) as *const u8 as usize;
@@ -504,7 +601,7 @@ pub fn pin_current_thread(cpu: usize) -> Result<(), RtStepError> {
                 errno: libc::EINVAL,
                 explanation: format!(
                     "CPU {cpu} is not in this thread's allowed set {} (cpuset or parent \
-                     affinity); choose one of them for rt.cpu",
+                     affinity); choose one of them (the daemon's rt.cpu)",
                     format_cpu_list(&allowed)
                 ),
             });
@@ -611,20 +708,25 @@ pub fn throttling_note(runtime_us: i64, period_us: i64) -> Option<String> {
     ))
 }
 
-/// Human description of a [`RtReport::status_bits`] word, e.g. for the statistics report.
+/// Human description of a [`RtReport::status_bits`] word for the statistics report, e.g.
+/// `rt: mlock yes, affinity no, SCHED_FIFO yes, dma latency no, stack prefaulted yes`.
 pub fn describe_status_bits(bits: u32) -> String {
-    let flag = |bit: u32| if bits & bit != 0 { "yes" } else { "no" };
-    format!(
-        "rt: mlock {}, stack prefaulted {}, affinity {}, SCHED_FIFO {}, dma latency {}",
-        flag(MLOCK_OK),
-        flag(STACK_PREFAULTED),
-        flag(AFFINITY_OK),
-        flag(SCHED_FIFO_OK),
-        flag(DMA_LATENCY_OK)
-    )
+    let words: Vec<String> = STEPS
+        .iter()
+        .map(|spec| {
+            let done = if bits & spec.status_bit != 0 {
+                "yes"
+            } else {
+                "no"
+            };
+            format!("{} {done}", spec.report_word)
+        })
+        .collect();
+    format!("rt: {}", words.join(", "))
 }
 
-/// `0-3,6,8-9` style list, as `taskset` and cpusets print it.
+/// `0-3,6,8-9` style list, as `taskset -c` and `/proc/self/status`' `Cpus_allowed_list` print
+/// it; `none` for an empty set.
 pub fn format_cpu_list(cpus: &[usize]) -> String {
     let mut sorted = cpus.to_vec();
     sorted.sort_unstable();
@@ -646,7 +748,7 @@ pub fn format_cpu_list(cpus: &[usize]) -> String {
         i += 1;
     }
     if parts.is_empty() {
-        "(empty)".to_string()
+        "none".to_string()
     } else {
         parts.join(",")
     }
@@ -662,6 +764,7 @@ type RlimitResource = libc::__rlimit_resource_t;
 #[cfg(not(target_env = "gnu"))]
 type RlimitResource = libc::c_int;
 
+#[allow(unsafe_code)]
 fn rlimit(resource: RlimitResource) -> Option<libc::rlim_t> {
     let mut limit = libc::rlimit {
         rlim_cur: 0,
@@ -698,24 +801,174 @@ fn errno_name(errno: i32) -> String {
 mod tests {
     use super::*;
 
-    fn assert_consistent(settings: &RtSettings, report: &RtReport) {
-        let configured = [
-            (RtStep::LockMemory, settings.lock_memory),
-            (RtStep::PrefaultStack, settings.stack_prefault_bytes > 0),
-            (RtStep::Affinity, settings.cpu.is_some()),
-            (RtStep::SchedFifo, true),
-            (RtStep::DmaLatency, settings.hold_dma_latency),
+    /// Every variant, by an exhaustive match: adding a step without listing it here does not
+    /// compile, and the table tests below then hold the table to it.
+    fn every_step() -> [RtStep; STEP_COUNT] {
+        let all = [
+            RtStep::LockMemory,
+            RtStep::Affinity,
+            RtStep::SchedFifo,
+            RtStep::DmaLatency,
+            RtStep::PrefaultStack,
         ];
+        for step in all {
+            match step {
+                RtStep::LockMemory
+                | RtStep::Affinity
+                | RtStep::SchedFifo
+                | RtStep::DmaLatency
+                | RtStep::PrefaultStack => {}
+            }
+        }
+        all
+    }
+
+    fn report_with(settings: RtSettings, outcomes: [StepOutcome; STEP_COUNT]) -> RtReport {
+        let mut outcomes = outcomes.into_iter();
+        RtReport {
+            outcomes: STEPS
+                .each_ref()
+                .map(|spec| (spec.step, outcomes.next().unwrap())),
+            settings,
+            dma_hold: None,
+        }
+    }
+
+    #[test]
+    fn the_step_table_has_one_row_per_step_in_discriminant_order() {
+        for (i, spec) in STEPS.iter().enumerate() {
+            assert_eq!(spec.step as usize, i, "{spec:?} is not row {i}");
+        }
+        for step in every_step() {
+            assert_eq!(step.spec().step, step);
+        }
+        let listed: Vec<RtStep> = RtStep::all().collect();
+        assert_eq!(listed.len(), STEP_COUNT);
+        assert_eq!(
+            std::collections::HashSet::<RtStep>::from_iter(listed).len(),
+            STEP_COUNT
+        );
+    }
+
+    #[test]
+    fn names_words_and_bits_are_unique_and_bits_follow_execution_order() {
+        let unique = |values: Vec<String>| {
+            let set: std::collections::HashSet<_> = values.iter().collect();
+            assert_eq!(set.len(), values.len(), "{values:?}");
+        };
+        unique(STEPS.iter().map(|s| s.name.to_string()).collect());
+        unique(STEPS.iter().map(|s| s.report_word.to_string()).collect());
+        let settings = RtSettings {
+            cpu: Some(3),
+            ..RtSettings::default()
+        };
+        unique(STEPS.iter().map(|s| s.label(&settings)).collect());
+        for spec in &STEPS {
+            assert_eq!(spec.status_bit.count_ones(), 1, "{spec:?}");
+            assert!(
+                spec.name
+                    .chars()
+                    .all(|c| c.is_ascii_lowercase() || c == '_'),
+                "{spec:?}: a JSON key must be snake_case"
+            );
+        }
+        assert!(STEPS.windows(2).all(|w| w[0].status_bit < w[1].status_bit));
+        assert_eq!(
+            STEPS.iter().fold(0, |acc, s| acc | s.status_bit),
+            KNOWN_STATUS_BITS
+        );
+    }
+
+    #[test]
+    fn status_bits_keep_their_wire_values() {
+        // Telemetry::rt_status is read by other processes (balancectl, a monitor built from an
+        // older tree): these numbers are protocol.
+        assert_eq!(MLOCK_OK, 1);
+        assert_eq!(AFFINITY_OK, 2);
+        assert_eq!(SCHED_FIFO_OK, 4);
+        assert_eq!(DMA_LATENCY_OK, 8);
+        assert_eq!(STACK_PREFAULTED, 16);
+    }
+
+    #[test]
+    fn status_bits_round_trip_through_the_steps_they_name() {
+        for bits in 0..=KNOWN_STATUS_BITS {
+            let steps: Vec<RtStep> = steps_in_status(bits).collect();
+            assert_eq!(status_bits_of(steps.iter().copied()), bits);
+            // Unknown bits decode to nothing, and do not disturb the known ones.
+            let with_unknown: Vec<RtStep> = steps_in_status(bits | 1 << 9).collect();
+            assert_eq!(with_unknown, steps);
+        }
+        assert_eq!(
+            steps_in_status(MLOCK_OK | SCHED_FIFO_OK).collect::<Vec<_>>(),
+            [RtStep::LockMemory, RtStep::SchedFifo]
+        );
+    }
+
+    #[test]
+    fn the_report_formats_each_step_in_order() {
+        let settings = RtSettings {
+            cpu: Some(3),
+            priority: 42,
+            stack_prefault_bytes: 8192,
+            ..RtSettings::default()
+        };
+        let report = report_with(
+            settings,
+            [
+                StepOutcome::Ok,
+                StepOutcome::Failed {
+                    errno: libc::EINVAL,
+                    explanation: "CPU 3 is not allowed".into(),
+                },
+                StepOutcome::Failed {
+                    errno: libc::EPERM,
+                    explanation: "EPERM: RLIMIT_RTPRIO is 0 < priority 42".into(),
+                },
+                StepOutcome::Skipped,
+                StepOutcome::Ok,
+            ],
+        );
+        assert_eq!(
+            report.lines(),
+            [
+                "rt: mlockall(MCL_CURRENT|MCL_FUTURE) ... ok",
+                "rt: pin to CPU 3 ... FAILED: CPU 3 is not allowed (EINVAL, errno 22)",
+                "rt: SCHED_FIFO 42 ... FAILED: EPERM: RLIMIT_RTPRIO is 0 < priority 42 (EPERM, \
+                 errno 1)",
+                "rt: /dev/cpu_dma_latency = 0 us ... skipped (not configured)",
+                "rt: stack prefault 8192 bytes ... ok",
+            ]
+        );
+        assert_eq!(report.to_string(), report.lines().join("\n") + "\n");
+        assert_eq!(report.status_bits(), MLOCK_OK | STACK_PREFAULTED);
+        assert!(report.is_degraded());
+        assert!(!report.all_ok());
+        assert_eq!(report.outcome(RtStep::DmaLatency), &StepOutcome::Skipped);
+        let error = RtSetupError {
+            report: Box::new(report),
+        }
+        .to_string();
+        assert_eq!(
+            error,
+            "real-time setup failed and is required (the daemon's rt.required): [pin to CPU 3: \
+             FAILED: CPU 3 is not allowed (EINVAL, errno 22)] [SCHED_FIFO 42: FAILED: EPERM: \
+             RLIMIT_RTPRIO is 0 < priority 42 (EPERM, errno 1)]"
+        );
+    }
+
+    fn assert_consistent(settings: &RtSettings, report: &RtReport) {
         let mut expected_bits = 0;
-        for (step, is_configured) in configured {
-            match report.outcome(step) {
-                StepOutcome::Skipped => assert!(!is_configured, "{step:?} configured but skipped"),
+        for (step, outcome) in report.outcomes() {
+            let configured = step.spec().is_configured(settings);
+            match outcome {
+                StepOutcome::Skipped => assert!(!configured, "{step:?} configured but skipped"),
                 StepOutcome::Ok => {
-                    assert!(is_configured, "{step:?} not configured but ok");
+                    assert!(configured, "{step:?} not configured but ok");
                     expected_bits |= step.status_bit();
                 }
                 StepOutcome::Failed { explanation, .. } => {
-                    assert!(is_configured, "{step:?} not configured but failed");
+                    assert!(configured, "{step:?} not configured but failed");
                     assert!(
                         !explanation.is_empty(),
                         "{step:?} failed without explanation"
@@ -724,14 +977,10 @@ mod tests {
             }
         }
         assert_eq!(report.status_bits(), expected_bits);
-        assert_eq!(report.lines().len(), 5);
-        assert_eq!(
-            report.is_degraded(),
-            RtStep::ALL.iter().any(|&s| report.outcome(s).is_failed())
-        );
+        assert_eq!(report.lines().len(), STEP_COUNT);
         assert_eq!(
             report.holds_dma_latency(),
-            report.dma_latency.is_ok(),
+            report.outcome(RtStep::DmaLatency).is_ok(),
             "the hold exists exactly when the step succeeded"
         );
     }
@@ -739,7 +988,7 @@ mod tests {
     #[test]
     fn setup_on_a_spawned_thread_reports_every_step_consistently() {
         let settings = RtSettings {
-            cpu: Some(0),
+            cpu: Some(allowed_cpus().unwrap()[0]),
             priority: 10,
             lock_memory: true,
             hold_dma_latency: true,
@@ -755,12 +1004,17 @@ mod tests {
         for line in report.lines() {
             assert!(line.starts_with("rt: "), "{line}");
         }
-        // The prefault request fits a 2 MiB std thread stack, so nothing may refuse it.
-        assert!(report.stack_prefault.is_ok());
+        // The prefault request fits a 2 MiB std thread stack, and the CPU is one this thread
+        // may run on, so nothing may refuse either.
+        assert!(report.outcome(RtStep::PrefaultStack).is_ok());
+        assert!(report.outcome(RtStep::Affinity).is_ok());
         // Undo the process-wide lock so the rest of the test binary is not slowed by
         // MCL_FUTURE populating every new mapping.
         // SAFETY: munlockall has no preconditions.
-        unsafe { libc::munlockall() };
+        #[allow(unsafe_code)]
+        unsafe {
+            libc::munlockall()
+        };
     }
 
     #[test]
@@ -778,10 +1032,14 @@ mod tests {
             .join()
             .unwrap();
         assert_consistent(&settings, &report);
-        assert_eq!(report.lock_memory, StepOutcome::Skipped);
-        assert_eq!(report.stack_prefault, StepOutcome::Skipped);
-        assert_eq!(report.affinity, StepOutcome::Skipped);
-        assert_eq!(report.dma_latency, StepOutcome::Skipped);
+        for step in [
+            RtStep::LockMemory,
+            RtStep::PrefaultStack,
+            RtStep::Affinity,
+            RtStep::DmaLatency,
+        ] {
+            assert_eq!(report.outcome(step), &StepOutcome::Skipped, "{step:?}");
+        }
         assert!(!report.all_ok());
     }
 
@@ -799,7 +1057,7 @@ mod tests {
             .join()
             .unwrap();
         assert_consistent(&settings, &report);
-        match &report.affinity {
+        match report.outcome(RtStep::Affinity) {
             StepOutcome::Failed { errno, explanation } => {
                 assert_eq!(*errno, libc::EINVAL);
                 assert!(explanation.contains("CPU 4096"), "{explanation}");
@@ -812,11 +1070,8 @@ mod tests {
         }
         assert!(report.is_degraded());
         assert_eq!(report.status_bits() & AFFINITY_OK, 0);
-        assert!(
-            report.lines()[2].contains("FAILED"),
-            "{}",
-            report.lines()[2]
-        );
+        let line = &report.lines()[RtStep::Affinity as usize];
+        assert!(line.contains("pin to CPU 4096 ... FAILED"), "{line}");
     }
 
     #[test]
@@ -873,15 +1128,16 @@ mod tests {
     #[test]
     fn cpu_lists_are_compressed() {
         assert_eq!(format_cpu_list(&[0, 1, 2, 3, 6, 8, 9]), "0-3,6,8-9");
+        assert_eq!(format_cpu_list(&[9, 8, 1, 0, 1]), "0-1,8-9");
         assert_eq!(format_cpu_list(&[1]), "1");
-        assert_eq!(format_cpu_list(&[]), "(empty)");
+        assert_eq!(format_cpu_list(&[]), "none");
     }
 
     #[test]
     fn status_bits_describe_each_step() {
-        let text = describe_status_bits(MLOCK_OK | SCHED_FIFO_OK);
-        assert!(text.contains("mlock yes"), "{text}");
-        assert!(text.contains("SCHED_FIFO yes"), "{text}");
-        assert!(text.contains("affinity no"), "{text}");
+        assert_eq!(
+            describe_status_bits(MLOCK_OK | SCHED_FIFO_OK),
+            "rt: mlock yes, affinity no, SCHED_FIFO yes, dma latency no, stack prefaulted no"
+        );
     }
 }
