@@ -3,23 +3,57 @@
 //!
 //! ```text
 //! cargo run -p balance-client --example motor_driver -- --robot-name NAME --seconds 2
+//! cargo run -p balance-client --example motor_driver -- --rt-priority 70 --cpu 1
 //! ```
 //!
 //! Without a daemon every cycle applies zero current (`never received`); with one, cycles
 //! get fresh commands. Replace `FakeSensor` and `FakeMotors` with your hardware.
+//!
+//! A real driver's loop is as time-critical as the daemon's: a state published late is a
+//! command computed late. `--rt-priority` runs the same real-time setup as the daemon's control
+//! thread (`balance_client::rt`: mlockall, pinning to `--cpu`, SCHED_FIFO, stack pre-fault) and
+//! prints what each step did or why it failed; `--rt-required` makes a failure fatal.
 
 use balance_client::clock::monotonic_now_ns;
+use balance_client::rt::{setup_realtime, RtSettings};
 use balance_client::{CommandSource, Driver, IpcSettings, StateReading};
+use std::process::ExitCode;
 use std::time::Duration;
 
 const PERIOD_NS: u64 = 1_000_000; // 1 kHz
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
+const USAGE: &str = "\
+usage: motor_driver [OPTIONS]
+
+  --robot-name NAME     robot whose daemon to serve (default demo)
+  --seconds S           how long to run, seconds (default 2)
+  --ipc-prefix PREFIX   iceoryx2 file prefix; must match the daemon's ipc.prefix
+  --rt-priority N       real-time setup: mlockall, stack pre-fault and SCHED_FIFO N (1..=99);
+                        without it the loop runs at normal priority
+  --cpu N               with --rt-priority: pin the loop to CPU N
+  --rt-required         with --rt-priority: exit if any real-time step fails
+  --help                print this";
+
+fn main() -> ExitCode {
     // A full /dev/shm kills a process with SIGBUS; say so instead of dying silently.
     balance_client::install_sigbus_report("motor_driver");
+    // Errors print with Display, one readable line, not main's default Debug dump.
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("motor_driver: {error}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut robot = String::from("demo");
     let mut seconds = 2.0_f64;
     let mut ipc = IpcSettings::default();
+    let mut rt_priority: Option<u8> = None;
+    let mut cpu: Option<usize> = None;
+    let mut rt_required = false;
     let mut args = std::env::args().skip(1);
     while let Some(arg) = args.next() {
         let mut value = || args.next().ok_or(format!("{arg} needs a value"));
@@ -27,9 +61,55 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             "--robot-name" => robot = value()?,
             "--seconds" => seconds = value()?.parse()?,
             "--ipc-prefix" => ipc.prefix = value()?,
-            other => return Err(format!("unknown argument {other:?}").into()),
+            "--rt-priority" => {
+                let text = value()?;
+                match text.parse::<u8>() {
+                    Ok(n @ 1..=99) => rt_priority = Some(n),
+                    _ => return Err(format!("--rt-priority {text}: allowed 1..=99").into()),
+                }
+            }
+            "--cpu" => {
+                let text = value()?;
+                let n = text
+                    .parse()
+                    .map_err(|_| format!("--cpu {text}: not a CPU number"))?;
+                cpu = Some(n);
+            }
+            "--rt-required" => rt_required = true,
+            "--help" | "-h" => {
+                println!("{USAGE}");
+                return Ok(());
+            }
+            other => return Err(format!("unknown argument {other:?}\n{USAGE}").into()),
         }
     }
+
+    // Real-time setup before connecting, as the daemon's control thread does, so that the
+    // memory iceoryx2 maps is locked too. The loop below runs on this thread, which is why
+    // the setup runs here and not on a helper thread.
+    let _rt = match rt_priority {
+        Some(priority) => {
+            let settings = RtSettings {
+                cpu,
+                priority,
+                required: rt_required,
+                ..RtSettings::default()
+            };
+            // Every step's line either way, then (if required and one failed) the error.
+            let report = setup_realtime(&settings).inspect_err(|error| {
+                error.report.print_to_stderr();
+            })?;
+            report.print_to_stderr();
+            Some(report)
+        }
+        None if cpu.is_some() || rt_required => {
+            return Err("--cpu and --rt-required need --rt-priority".into());
+        }
+        None => {
+            eprintln!("motor_driver: real-time setup off (--rt-priority N turns it on)");
+            None
+        }
+    };
 
     // Connect once, before the loop. The default 20 ms command timeout is the watchdog:
     // if the daemon dies, latest_command() returns zero current after 20 ms.
