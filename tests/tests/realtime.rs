@@ -4,8 +4,13 @@
 
 use std::sync::Mutex;
 
+use balance_client::rt::{
+    allowed_cpus, setup_realtime, RtReport, RtSettings, RtStep, StepOutcome,
+    DEFAULT_STACK_PREFAULT_BYTES,
+};
 use balance_tests::{read_csv, Namespace, EVENT_LOOP};
 use balanced::cycle::flags::{GAP, REJECTED};
+use caps::{CapSet, Capability};
 
 /// The realtime tests run one at a time, for the same reason this binary exists.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
@@ -215,4 +220,199 @@ fn hybrid_wait_balances_with_spin_like_latency() {
         3,
     );
     run.assert_every_sample_accounted_for();
+}
+
+/// What a step must do on this host: succeed, or fail with this errno and an explanation that
+/// contains this text (the limit or value that made it fail).
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Expected {
+    Ok,
+    Fails { errno: i32, names: String },
+}
+
+/// `getrlimit`'s soft limit; `None` for unlimited.
+fn soft_limit(resource: libc::__rlimit_resource_t) -> Option<u64> {
+    let mut limit = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: `limit` is a live, writable rlimit struct.
+    assert_eq!(unsafe { libc::getrlimit(resource, &mut limit) }, 0);
+    (limit.rlim_cur != libc::RLIM_INFINITY).then_some(limit.rlim_cur)
+}
+
+fn limit_text(limit: Option<u64>) -> String {
+    limit.map_or("unlimited".to_string(), |n| n.to_string())
+}
+
+/// The calling thread holds `cap` in its effective set, and it counts for the kernel's
+/// `capable()`, which asks the initial user namespace: inside another one (a rootless
+/// container) a mapped root's capabilities do not let it change the scheduler or lock memory.
+fn thread_capable(cap: Capability) -> bool {
+    let uid_map = std::fs::read_to_string("/proc/self/uid_map").unwrap_or_default();
+    let initial_namespace =
+        uid_map.split_whitespace().collect::<Vec<_>>() == ["0", "0", "4294967295"];
+    initial_namespace && caps::has_cap(None, CapSet::Effective, cap).unwrap()
+}
+
+/// The cgroup v1 `cpu.rt_runtime_us` of this process's cgroup, where the kernel has real-time
+/// group scheduling; 0 refuses SCHED_FIFO to every member, root or not.
+fn cgroup_rt_runtime_us() -> Option<i64> {
+    let cgroups = std::fs::read_to_string("/proc/self/cgroup").ok()?;
+    let (controllers, path) = cgroups.lines().find_map(|line| {
+        let mut fields = line.splitn(3, ':');
+        let (_, controllers, path) = (fields.next()?, fields.next()?, fields.next()?);
+        controllers
+            .split(',')
+            .any(|c| c == "cpu")
+            .then_some((controllers.to_string(), path.to_string()))
+    })?;
+    let file = format!("/sys/fs/cgroup/{controllers}{path}/cpu.rt_runtime_us");
+    std::fs::read_to_string(file).ok()?.trim().parse().ok()
+}
+
+/// The process's mapped size, bytes: what `mlockall(MCL_CURRENT)` must fit under
+/// RLIMIT_MEMLOCK without CAP_IPC_LOCK.
+fn mapped_bytes() -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").unwrap();
+    let kib: u64 = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmSize:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap();
+    kib * 1024
+}
+
+/// What the kernel lets the calling thread do, from its capabilities and the process's
+/// limits, decided the way `mlockall(2)` and `sched_setscheduler(2)` decide it.
+fn expected_outcomes(settings: &RtSettings) -> Vec<(RtStep, Expected)> {
+    let memlock = soft_limit(libc::RLIMIT_MEMLOCK);
+    let lock_memory = if thread_capable(Capability::CAP_IPC_LOCK) {
+        Expected::Ok
+    } else if memlock == Some(0) {
+        Expected::Fails {
+            errno: libc::EPERM,
+            names: "RLIMIT_MEMLOCK is 0".into(),
+        }
+    } else if memlock.is_none_or(|limit| mapped_bytes() <= limit) {
+        Expected::Ok
+    } else {
+        Expected::Fails {
+            errno: libc::ENOMEM,
+            names: format!("RLIMIT_MEMLOCK is {}", limit_text(memlock)),
+        }
+    };
+    let rtprio = soft_limit(libc::RLIMIT_RTPRIO);
+    let priority_allowed = thread_capable(Capability::CAP_SYS_NICE)
+        || rtprio.is_none_or(|limit| limit >= u64::from(settings.priority));
+    let sched_fifo = if cgroup_rt_runtime_us() == Some(0) || !priority_allowed {
+        Expected::Fails {
+            errno: libc::EPERM,
+            names: format!("RLIMIT_RTPRIO is {}", limit_text(rtprio)),
+        }
+    } else {
+        Expected::Ok
+    };
+    vec![
+        (RtStep::LockMemory, lock_memory),
+        // A CPU of the thread's own affinity mask, and a stack that has the room.
+        (RtStep::Affinity, Expected::Ok),
+        (RtStep::SchedFifo, sched_fifo),
+        (RtStep::PrefaultStack, Expected::Ok),
+    ]
+}
+
+/// The settings of the daemon's control thread, pinned to the last CPU this thread may use,
+/// below the plant's and the daemon's test priorities; the DMA latency hold is left to the
+/// daemon's own tests (it depends on a device, not on credentials).
+fn host_settings() -> RtSettings {
+    RtSettings {
+        cpu: allowed_cpus().unwrap().last().copied(),
+        priority: 3,
+        lock_memory: true,
+        hold_dma_latency: false,
+        required: true,
+        stack_prefault_bytes: DEFAULT_STACK_PREFAULT_BYTES,
+    }
+}
+
+/// Runs the setup on a thread of its own (priority and affinity end with it), with `drop`
+/// removed from that thread's effective capabilities first, and returns the outcomes the
+/// credentials predicted next to the report the setup gave.
+fn setup_on_a_thread(drop: &'static [Capability]) -> (Vec<(RtStep, Expected)>, RtReport, bool) {
+    std::thread::spawn(move || {
+        for &cap in drop {
+            caps::drop(None, CapSet::Effective, cap).unwrap();
+        }
+        let settings = host_settings();
+        let expected = expected_outcomes(&settings);
+        let (report, refused) = match setup_realtime(&settings) {
+            Ok(report) => (report, false),
+            Err(error) => (*error.report, true),
+        };
+        // SCHED_FIFO at exactly the priority asked for, when it succeeded.
+        if report.outcome(RtStep::SchedFifo).is_ok() {
+            let mut param = libc::sched_param { sched_priority: 0 };
+            // SAFETY: pid 0 is the calling thread; `param` is a live, writable struct.
+            unsafe {
+                assert_eq!(libc::sched_getscheduler(0), libc::SCHED_FIFO);
+                assert_eq!(libc::sched_getparam(0, &mut param), 0);
+            }
+            assert_eq!(param.sched_priority, i32::from(settings.priority));
+        }
+        if report.outcome(RtStep::Affinity).is_ok() {
+            assert_eq!(allowed_cpus().unwrap(), [settings.cpu.unwrap()]);
+        }
+        // Leave the rest of the binary unlocked (mlockall is process-wide).
+        // SAFETY: munlockall has no preconditions.
+        unsafe { libc::munlockall() };
+        (expected, report, refused)
+    })
+    .join()
+    .unwrap()
+}
+
+fn assert_outcomes_as_predicted(expected: &[(RtStep, Expected)], report: &RtReport, refused: bool) {
+    let lines = report.to_string();
+    for (step, want) in expected {
+        match (want, report.outcome(*step)) {
+            (Expected::Ok, StepOutcome::Ok) => {}
+            (
+                Expected::Fails { errno, names },
+                StepOutcome::Failed {
+                    errno: got,
+                    explanation,
+                },
+            ) => {
+                assert_eq!(got, errno, "{step:?}\n{lines}");
+                assert!(
+                    explanation.contains(names.as_str()),
+                    "{step:?}: {names}\n{lines}"
+                );
+            }
+            (want, got) => panic!("{step:?}: expected {want:?}, got {got:?}\n{lines}"),
+        }
+    }
+    assert_eq!(report.outcome(RtStep::DmaLatency), &StepOutcome::Skipped);
+    // required = true: refused exactly when a step failed.
+    let any_failure = expected.iter().any(|(_, e)| *e != Expected::Ok);
+    assert_eq!(refused, any_failure, "{lines}");
+}
+
+#[test]
+fn rt_setup_does_exactly_what_the_credentials_allow() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let (expected, report, refused) = setup_on_a_thread(&[]);
+    println!("measured, with this process's capabilities:\n{report}");
+    assert_outcomes_as_predicted(&expected, &report, refused);
+}
+
+#[test]
+fn rt_setup_without_the_privileges_reports_the_limits_that_refused_it() {
+    let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // What an unprivileged user of this host gets: the same limits, neither capability.
+    let (expected, report, refused) =
+        setup_on_a_thread(&[Capability::CAP_SYS_NICE, Capability::CAP_IPC_LOCK]);
+    println!("measured, without CAP_SYS_NICE and CAP_IPC_LOCK:\n{report}");
+    assert_outcomes_as_predicted(&expected, &report, refused);
 }
