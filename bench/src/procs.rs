@@ -274,3 +274,31 @@ pub fn sweep_stale() {
         }
     });
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pre-exec hook pins the child, and its check for a dead suite does not refuse a
+    /// child of a live one.
+    #[test]
+    fn a_spawned_child_runs_pinned_to_its_cpus() {
+        let cpu = *balance_client::rt::allowed_cpus().unwrap().last().unwrap();
+        let out = std::env::temp_dir().join(format!("procs-test-{}.txt", std::process::id()));
+        let mut cmd = Command::new("cat");
+        cmd.arg("/proc/self/status")
+            .stdout(output_file(&out).unwrap())
+            .stderr(Stdio::null());
+        let mut child = Guard::spawn(&mut cmd, "cat", Some(&[cpu])).unwrap();
+        let status = child.wait_for(Duration::from_secs(60)).unwrap();
+        assert!(status.success());
+        let text = std::fs::read_to_string(&out).unwrap();
+        let _ = std::fs::remove_file(&out);
+        let allowed = text
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .unwrap()
+            .trim();
+        assert_eq!(allowed, cpu.to_string(), "{text}");
+    }
+}
