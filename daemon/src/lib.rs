@@ -7,8 +7,7 @@
 //!
 //! - [`alloc_pool`]: the global allocator that serves the control thread from a preallocated pool
 //!   and counts every allocation that escapes to the system.
-//! - [`rt`]: real-time setup of a thread (mlockall, stack pre-fault, CPU pinning, SCHED_FIFO,
-//!   `/dev/cpu_dma_latency`), each step reported loudly.
+//! - real-time setup of a thread is `balance_client::rt`: a motor driver needs the same steps.
 //! - [`control_thread`]: the real-time thread: wait for a sample, run the loop body, publish,
 //!   push a record.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
@@ -42,7 +41,6 @@ pub mod cycle;
 pub mod hybrid;
 pub mod lifecycle;
 pub mod preflight;
-pub mod rt;
 pub mod sdnotify;
 pub mod security;
 pub mod shared_status;

@@ -293,7 +293,7 @@ impl Stats {
     /// The human report: per stage p50, p90, p99, p99.9 and max in µs, then the counters, the
     /// ring drops and allocator fallbacks (read by the caller from the ring and the allocator),
     /// the lifecycle's counts, and the real-time status from
-    /// [`crate::rt::RtReport::status_bits`].
+    /// [`balance_client::rt::RtReport::status_bits`].
     pub fn report(
         &self,
         ring_drops: u64,
@@ -369,7 +369,11 @@ impl Stats {
             "ring drops {ring_drops}, allocator fallbacks {allocator_fallbacks}, out-of-range \
              samples {out_of_range}"
         );
-        let _ = writeln!(out, "{}", crate::rt::describe_status_bits(rt_status_bits));
+        let _ = writeln!(
+            out,
+            "{}",
+            balance_client::rt::describe_status_bits(rt_status_bits)
+        );
         out
     }
 
@@ -742,7 +746,7 @@ mod tests {
             3,
             2,
             lifecycle,
-            crate::rt::MLOCK_OK | crate::rt::SCHED_FIFO_OK,
+            balance_client::rt::MLOCK_OK | balance_client::rt::SCHED_FIFO_OK,
         );
         assert!(
             report.contains("requests refused 4, transitions 5 (lost 0)"),

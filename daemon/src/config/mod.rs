@@ -34,7 +34,7 @@ use fnv::FnvHasher;
 use toml::de::DeTable;
 
 pub use crate::control_loop::SetpointEnvelope;
-use crate::rt::{RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
+use balance_client::rt::{RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
 
 pub use document::render_documented_config;
 pub use error::{ConfigError, ConfigProblem, InvalidKey};
@@ -57,7 +57,7 @@ pub enum Trigger {
 pub enum WaitStrategy {
     /// Sleep on an iceoryx2 event listener (about 30 µs wake-up on the reference machine).
     Event,
-    /// Busy-poll (about 1 µs; burns a core; see [`crate::rt::rt_throttling_note`]).
+    /// Busy-poll (about 1 µs; burns a core; see [`balance_client::rt::rt_throttling_note`]).
     Spin,
     /// Sleep on the timer until a guard before the predicted arrival, spin for the sample,
     /// fall back to the event listener (see [`crate::hybrid`]).
@@ -124,7 +124,7 @@ fn period_ns(rate_hz: u32) -> u64 {
     (1_000_000_000 + u64::from(rate_hz) / 2) / u64::from(rate_hz)
 }
 
-/// `[rt]`: real-time setup of the control thread (see [`crate::rt`]).
+/// `[rt]`: real-time setup of the control thread (see [`balance_client::rt`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RtConfig {
     /// `rt.cpu`; `None` (absent) leaves the affinity alone.
@@ -140,7 +140,7 @@ pub struct RtConfig {
 }
 
 impl RtConfig {
-    /// The settings for [`crate::rt::setup_realtime`], with the default stack pre-fault.
+    /// The settings for [`balance_client::rt::setup_realtime`], with the default stack pre-fault.
     pub fn settings(&self) -> RtSettings {
         RtSettings {
             cpu: self.cpu,
