@@ -2,8 +2,9 @@
 //! iceoryx2 shared memory, and nothing else. It holds the wire messages (one module per
 //! direction), the service names and QoS (defined once, so both sides always agree), the
 //! code-built iceoryx2 configuration, the project's only clock, and one small API per role:
-//! [`Driver`] for a motor driver or simulated plant, [`ControlPorts`] and
-//! [`TelemetryPublisher`] for the daemon, [`Monitor`] for `balancectl`.
+//! [`Driver`] for a motor driver or simulated plant, [`ControlPorts`],
+//! [`SetpointSubscriber`] and [`TelemetryPublisher`] for the daemon, [`Monitor`] for
+//! `balancectl`.
 //!
 //! This is the one crate a motor-driver process links, so it must never depend on the
 //! control math (`balance-control`) or on the daemon, never read iceoryx2 configuration
@@ -15,7 +16,7 @@
 //! # Threads
 //! iceoryx2 `ipc::Service` nodes and ports are not `Send`. Every handle here owns its own
 //! node; build each one on the thread that uses it (the daemon's control thread builds
-//! [`ControlPorts`], its stats thread a [`TelemetryPublisher`]).
+//! [`ControlPorts`], its stats thread a [`SetpointSubscriber`] and a [`TelemetryPublisher`]).
 //!
 //! # A motor driver in brief
 //! ```no_run
@@ -47,7 +48,9 @@ pub mod shm;
 mod telemetry;
 pub mod usage;
 
-pub use control_ports::{ControlPorts, ControlPortsBuilder};
+pub use control_ports::{
+    ControlPorts, ControlPortsBuilder, SetpointSubscriber, SetpointSubscriberBuilder,
+};
 pub use driver::{CommandSource, CommandView, Driver, DriverBuilder, StateReading};
 pub use error::{
     ConnectError, InvalidRobotNameError, IpcSettingsError, MessagePublishError,

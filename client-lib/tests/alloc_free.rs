@@ -9,7 +9,7 @@ mod common;
 
 use balance_client::{
     clock::monotonic_now_ns, ControlPorts, CurrentCommand, Driver, FaultCode, Mode, Monitor,
-    Request, StateReading,
+    Request, SetpointSubscriber, StateReading,
 };
 use common::{ipc, until, PATIENCE, ROBOT};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -74,6 +74,10 @@ fn per_cycle_paths_do_not_allocate() {
         .command_timeout(Duration::from_secs(60))
         .create()
         .unwrap();
+    let setpoints = SetpointSubscriber::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
     let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
 
     // Warm up until every connection exists: connection set-up allocates, steady state not.
@@ -92,10 +96,10 @@ fn per_cycle_paths_do_not_allocate() {
     .unwrap();
     until(PATIENCE, || {
         monitor.send_request(Request::None).unwrap();
-        ports.try_setpoint().unwrap()
+        setpoints.try_setpoint().unwrap()
     })
     .unwrap();
-    while ports.try_setpoint().unwrap().is_some() {}
+    while setpoints.try_setpoint().unwrap().is_some() {}
     assert!(driver.latest_command().is_fresh());
 
     let reading = StateReading::default();
@@ -108,7 +112,7 @@ fn per_cycle_paths_do_not_allocate() {
         for _ in 0..N {
             ports.wait_state_event(Duration::from_micros(50)).unwrap();
             let _ = ports.newest_state().unwrap();
-            let _ = ports.try_setpoint().unwrap();
+            let _ = setpoints.try_setpoint().unwrap();
             let _ = monotonic_now_ns();
         }
     });

@@ -4,8 +4,8 @@ mod common;
 
 use balance_client::{
     CommandSource, ControlPorts, CurrentCommand, Driver, FaultCode, Mode, Monitor, Request,
-    RequestVerdict, Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
-    VerdictEntry, VerdictWait,
+    RequestVerdict, Setpoint, SetpointSubscriber, StateReading, Telemetry, TelemetryPublisher,
+    TrajectoryWire, VerdictEntry, VerdictWait,
 };
 use common::{ipc, until, PATIENCE, ROBOT};
 use std::time::Duration;
@@ -185,7 +185,7 @@ fn lockstep_loop_against_a_daemon_thread() {
 fn setpoints_and_requests_arrive_in_order_and_are_acknowledged_by_telemetry() {
     let ns = ipc("setpoints");
     let settings = ns.settings.clone();
-    let ports = ControlPorts::builder(ROBOT)
+    let setpoints = SetpointSubscriber::builder(ROBOT)
         .ipc(settings.clone())
         .create()
         .unwrap();
@@ -207,7 +207,7 @@ fn setpoints_and_requests_arrive_in_order_and_are_acknowledged_by_telemetry() {
 
     // The daemon's side: take everything, one per call, none skipped.
     let mut got = Vec::new();
-    while let Some(s) = ports.try_setpoint().unwrap() {
+    while let Some(s) = setpoints.try_setpoint().unwrap() {
         got.push(s);
     }
     assert_eq!(got.len(), 3, "{got:?}");
@@ -287,7 +287,7 @@ fn a_late_monitor_sees_the_last_telemetry_and_then_waits_for_new() {
 fn wait_verdict_finds_the_daemons_answer_or_says_it_was_pushed_out() {
     let ns = ipc("verdicts");
     let settings = ns.settings.clone();
-    let ports = ControlPorts::builder(ROBOT)
+    let setpoints = SetpointSubscriber::builder(ROBOT)
         .ipc(settings.clone())
         .create()
         .unwrap();
@@ -298,7 +298,7 @@ fn wait_verdict_finds_the_daemons_answer_or_says_it_was_pushed_out() {
     let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
 
     let arm = monitor.send_request(Request::Arm).unwrap();
-    let taken = until(PATIENCE, || ports.try_setpoint().unwrap()).expect("arm taken");
+    let taken = until(PATIENCE, || setpoints.try_setpoint().unwrap()).expect("arm taken");
     assert_eq!(taken.seq, arm);
     // Nothing published yet: not taken, as far as the monitor can tell.
     assert_eq!(
@@ -335,7 +335,7 @@ fn wait_verdict_finds_the_daemons_answer_or_says_it_was_pushed_out() {
 
     // A later request whose verdict a burst pushed out: taken, but no entry for it.
     let reset = monitor.send_request(Request::ResetFault).unwrap();
-    until(PATIENCE, || ports.try_setpoint().unwrap()).expect("reset taken");
+    until(PATIENCE, || setpoints.try_setpoint().unwrap()).expect("reset taken");
     let mut burst = Telemetry {
         seq: 2,
         last_setpoint_seq: reset + 1_000,

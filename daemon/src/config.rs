@@ -56,6 +56,7 @@ struct RawLoop {
     hybrid_guard_us: Option<i64>,
     hybrid_window_us: Option<i64>,
     hybrid_adapt: Option<bool>,
+    hybrid_max_spin_duty: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -196,6 +197,9 @@ pub struct LoopConfig {
     /// minimum guard (0..=10000 µs, default 50), minimum spin window (1..=10000 µs, default
     /// 100) and whether both grow with the observed jitter (default true).
     pub hybrid: crate::hybrid::HybridSettings,
+    /// `loop.hybrid_max_spin_duty`: the largest share of the last second the hybrid wait may
+    /// spin, 0 < v <= 1, default 0.1; a wait that would spin more sleeps on the event instead.
+    pub hybrid_max_spin_duty: f64,
     /// `loop.deadline_budget_us` in ns: stamp-to-publish budget; the file's 1..=1_000_000 µs,
     /// default 500 µs.
     pub deadline_budget_ns: u64,
@@ -551,6 +555,7 @@ fn allowed(key: &str) -> String {
         "loop.hybrid_guard_us" => "0..=10000",
         "loop.hybrid_window_us" => "1..=10000",
         "loop.hybrid_adapt" => "true or false",
+        "loop.hybrid_max_spin_duty" => "0 < v <= 1",
         "loop.deadline_budget_us" => "1..=1000000",
         "loop.stale_limit_ms" => "1..=1000, and at least 2 periods of loop.rate_hz",
         "loop.event_timeout_ms" => "1..=10000",
@@ -781,6 +786,13 @@ fn validate(raw: RawConfig, path: &Path) -> Result<DaemonConfig, ConfigError> {
                 * 1000,
             adapt: l.hybrid_adapt.unwrap_or(true),
         },
+        hybrid_max_spin_duty: check.float(
+            "loop.hybrid_max_spin_duty",
+            l.hybrid_max_spin_duty,
+            Some(0.1),
+            |v| v > 0.0 && v <= 1.0,
+            allowed("loop.hybrid_max_spin_duty"),
+        )?,
         deadline_budget_ns: check.int(
             "loop.deadline_budget_us",
             l.deadline_budget_us,

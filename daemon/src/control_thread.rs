@@ -1,35 +1,35 @@
-//! The real-time control thread: wait for a sample, run [`ControlLoop`], publish the command,
-//! push a record. It builds its own iceoryx2 ports because iceoryx2 ports are not `Send`.
+//! The real-time control thread: wait for a sample ([`crate::waiter`]), run [`ControlLoop`],
+//! publish the command, push a record. It builds its own iceoryx2 ports because iceoryx2 ports
+//! are not `Send`.
 
 use std::sync::atomic::Ordering;
 use std::sync::{mpsc, Arc};
 use std::thread;
-use std::time::Duration;
 
-use balance_client::{ControlPorts, CurrentCommand, IpcSettings, Mode, StateSample, VerdictEntry};
-
-use balance_client::clock::sleep_until_ns;
+use balance_client::{ControlPorts, CurrentCommand, IpcSettings, Mode, VerdictEntry};
 
 use crate::alloc_pool;
-use crate::config::{Trigger, WaitStrategy};
 use crate::control_loop::{ControlLoop, CycleOutput};
 use crate::cycle::{flags, monotonic_ns, CycleProducer};
-use crate::hybrid::{ArrivalPredictor, HybridSettings};
 use crate::rt::{setup_realtime, RtReport, RtSettings};
 use crate::shared_status::SharedStatus;
+use crate::waiter::{AnyWaiter, WaitSettings, Waiter, Wake};
 
 /// What the control thread needs besides the loop itself.
 pub struct ControlThreadSettings {
     pub robot_name: String,
     pub ipc: IpcSettings,
     pub rt: RtSettings,
-    pub trigger: Trigger,
-    pub wait: WaitStrategy,
-    pub period_ns: u64,
-    /// Longest wait for a sample while not balancing.
+    pub control: LoopSettings,
+}
+
+/// What [`run_control`] needs besides the loop body and its ports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopSettings {
+    /// How to wait for each sample.
+    pub wait: WaitSettings,
+    /// Longest wait for a sample while not balancing, ns.
     pub idle_timeout_ns: u64,
-    /// Bounds of the hybrid wait.
-    pub hybrid: HybridSettings,
 }
 
 /// Why the control thread could not start.
@@ -82,7 +82,7 @@ pub fn spawn_control_thread(
                 .store(report.status_bits(), Ordering::Relaxed);
             publish_mode(&control, &shared);
             let _ = ready_tx.send(Ok(report));
-            run_control(&settings, control, &ports, producer, &shared);
+            run_control(&settings.control, control, &ports, producer, &shared);
         })
         .map_err(|e| ControlStartError::Rt(format!("cannot spawn the control thread: {e}")))?;
     match ready_rx.recv() {
@@ -100,18 +100,28 @@ pub fn spawn_control_thread(
     }
 }
 
-/// The real-time loop. After `enter_realtime` nothing here allocates from the system (the
-/// one allocation iceoryx2 makes per `loan_uninit` is served by the pool), locks, or logs.
-fn run_control(
-    settings: &ControlThreadSettings,
+/// The real-time loop: wait → loop body → publish → record, until `shared.stop`. Public so
+/// that `daemon/tests/loop_no_alloc.rs` runs this very function over real iceoryx2 for every
+/// wait strategy.
+///
+/// After `enter_realtime` nothing here allocates from the system (the one allocation iceoryx2
+/// makes per `loan_uninit` is served by the pool), locks, or logs. Its only iceoryx2 ports are
+/// state in and commands out, whose one peer is the driver; setpoints and requests arrive
+/// through the request ring from the statistics thread.
+pub fn run_control(
+    settings: &LoopSettings,
     mut control: ControlLoop,
     ports: &ControlPorts,
     mut producer: CycleProducer,
     shared: &SharedStatus,
 ) {
     alloc_pool::enter_realtime();
-    let mut next_tick = monotonic_ns() + settings.period_ns;
-    let mut predictor = ArrivalPredictor::new(settings.hybrid, settings.period_ns);
+    let mut waiter = AnyWaiter::new(&settings.wait, monotonic_ns());
+    if let Some(cap) = waiter.spin_duty_cap() {
+        shared
+            .hybrid_max_spin_duty_bits
+            .store(cap.to_bits(), Ordering::Relaxed);
+    }
     let publish = |command: &CurrentCommand| {
         if ports.publish_command(command).is_err() {
             shared.publish_errors.fetch_add(1, Ordering::Relaxed);
@@ -121,7 +131,7 @@ fn run_control(
         shared.beat(
             settings
                 .idle_timeout_ns
-                .max(settings.period_ns)
+                .max(settings.wait.period_ns)
                 .max(control.silence_limit_ns()),
         );
         if shared.stop.load(Ordering::Relaxed) {
@@ -129,7 +139,7 @@ fn run_control(
             control.drain_transitions(|t| producer.push_transition(t));
             break;
         }
-        while let Ok(Some(setpoint)) = ports.try_setpoint() {
+        while let Some(setpoint) = producer.pop_request() {
             let verdict = control.on_request(&setpoint, monotonic_ns());
             producer.push_verdict(VerdictEntry {
                 seq: setpoint.seq,
@@ -146,83 +156,11 @@ fn run_control(
         } else {
             settings.idle_timeout_ns
         };
-        let mut ideal_wake_ns = 0;
-        let mut spun = false;
-        let sample: Option<StateSample> = match (settings.trigger, settings.wait) {
-            (Trigger::Periodic, _) => {
-                sleep_until_ns(next_tick);
-                ideal_wake_ns = next_tick;
-                next_tick += settings.period_ns;
-                let now = monotonic_ns();
-                if next_tick < now {
-                    // Overran by more than a period: resynchronise instead of bursting.
-                    next_tick = now + settings.period_ns;
-                }
-                ports.newest_state().ok().flatten()
-            }
-            (Trigger::OnState, WaitStrategy::Event) => {
-                let _ = ports.wait_state_event(Duration::from_nanos(timeout_ns));
-                ports.newest_state().ok().flatten()
-            }
-            (Trigger::OnState, WaitStrategy::Hybrid) => {
-                let plan = predictor.plan(monotonic_ns());
-                if plan.sleep_until_ns != 0 {
-                    sleep_until_ns(plan.sleep_until_ns);
-                    predictor.observe_timer(plan.sleep_until_ns, monotonic_ns());
-                }
-                let spin_start = monotonic_ns();
-                let mut found = None;
-                while found.is_none() && monotonic_ns() < plan.spin_until_ns {
-                    if shared.stop.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    found = ports.newest_state().ok().flatten();
-                }
-                shared
-                    .spin_ns
-                    .fetch_add(monotonic_ns().saturating_sub(spin_start), Ordering::Relaxed);
-                spun = found.is_some();
-                if found.is_none() {
-                    // Late: fall back to the event listener. Events of samples taken while
-                    // spinning are still pending, so drain them, look once more (the sample
-                    // may have landed between the spin and the drain), then sleep.
-                    let _ = ports.wait_state_event(Duration::ZERO);
-                    found = ports.newest_state().ok().flatten();
-                    if found.is_none() {
-                        let _ = ports.wait_state_event(Duration::from_nanos(timeout_ns));
-                        found = ports.newest_state().ok().flatten();
-                    }
-                }
-                if let Some(sample) = &found {
-                    // Learn the phase from the sensing stamp (same clock): a sample noticed late
-                    // through the fallback must not shift the next prediction late as well.
-                    let arrival = if sample.has_simulated_clock() {
-                        monotonic_ns()
-                    } else {
-                        sample.stamp_ns
-                    };
-                    predictor.observe_arrival(arrival);
-                }
-                found
-            }
-            (Trigger::OnState, WaitStrategy::Spin) => {
-                spun = true;
-                let start = monotonic_ns();
-                let mut found = None;
-                while found.is_none() && monotonic_ns().saturating_sub(start) < timeout_ns {
-                    if shared.stop.load(Ordering::Relaxed) {
-                        break;
-                    }
-                    found = ports.newest_state().ok().flatten();
-                }
-                shared
-                    .spin_ns
-                    .fetch_add(monotonic_ns().saturating_sub(start), Ordering::Relaxed);
-                found
-            }
-        };
+
+        let wake = waiter.next(ports, timeout_ns, &shared.stop);
+
         let woke_ns = monotonic_ns();
-        match sample {
+        match wake.sample {
             Some(sample) => {
                 let CycleOutput {
                     command,
@@ -230,17 +168,13 @@ fn run_control(
                 } = control.on_sample(&sample, woke_ns, monotonic_ns);
                 publish(&command);
                 record.published_ns = monotonic_ns();
-                if spun {
-                    // A sample taken by spinning leaves its event pending; drain it after the
-                    // command is out, so that events cannot pile up in the listener.
-                    let _ = ports.wait_state_event(Duration::ZERO);
-                }
-                record.ideal_wake_ns = ideal_wake_ns;
+                waiter.after_command(ports, &wake);
+                record.ideal_wake_ns = wake.ideal_wake_ns;
                 if sample.has_simulated_clock() {
                     // A simulated stamp is not on this clock: time the cycle from the wake-up.
                     record.stamp_ns = woke_ns;
                 }
-                if spun {
+                if wake.spun {
                     record.flags |= flags::SPUN;
                 }
                 producer.push(record);
@@ -251,11 +185,28 @@ fn run_control(
                 }
             }
         }
+        show_wait(&mut waiter, &wake, shared);
         control.drain_transitions(|t| producer.push_transition(t));
         publish_mode(&control, shared);
     }
     publish_mode(&control, shared);
     alloc_pool::leave_realtime();
+}
+
+/// Shows the statistics thread what the wait cost: spin time, the hybrid cap's fallbacks and
+/// the duty it judges by.
+fn show_wait(waiter: &mut AnyWaiter, wake: &Wake, shared: &SharedStatus) {
+    if wake.spin_ns > 0 {
+        shared.spin_ns.fetch_add(wake.spin_ns, Ordering::Relaxed);
+    }
+    if wake.duty_capped {
+        shared.hybrid_fallbacks.fetch_add(1, Ordering::Relaxed);
+    }
+    if let Some(duty) = waiter.capped_spin_duty(monotonic_ns()) {
+        shared
+            .hybrid_spin_duty_bits
+            .store(duty.to_bits(), Ordering::Relaxed);
+    }
 }
 
 /// Shows the loop's mode to the statistics thread (status line, systemd status, telemetry).

@@ -8,11 +8,16 @@
 //! the record instead of waiting: the control loop is never slowed by its own bookkeeping. Drops
 //! are counted in an atomic both sides can read, and the next record that does get through
 //! carries how many were dropped before it, so the CSV can mark the gap exactly.
+//!
+//! One ring runs the other way: operators' setpoints and requests, which the statistics thread
+//! takes from iceoryx2 (so that connecting each new `balancectl` publisher, which maps its
+//! segment and allocates, never happens on the control thread) and the control thread pops at
+//! the top of each iteration.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use balance_client::VerdictEntry;
+use balance_client::{Setpoint, VerdictEntry};
 
 use crate::lifecycle::Transition;
 
@@ -120,6 +125,10 @@ pub const TRANSITION_CAPACITY: usize = 4096;
 /// Request verdicts the ring holds: more than the setpoint service queues (8) times the
 /// requests one drain interval can bring.
 pub const VERDICT_CAPACITY: usize = 256;
+/// Setpoints and requests on their way to the control thread. It pops them all at the top of
+/// every iteration, at least every `loop.event_timeout_ms`; when the ring is full the
+/// statistics thread leaves the rest in iceoryx2's queue, so none is dropped here.
+pub const REQUEST_CAPACITY: usize = 64;
 
 impl CycleRing {
     /// A ring holding `capacity` records, beside the rings of transitions and verdicts: the
@@ -133,6 +142,7 @@ impl CycleRing {
         let (producer, consumer) = rtrb::RingBuffer::new(capacity);
         let (transitions_in, transitions_out) = rtrb::RingBuffer::new(TRANSITION_CAPACITY);
         let (verdicts_in, verdicts_out) = rtrb::RingBuffer::new(VERDICT_CAPACITY);
+        let (requests_in, requests_out) = rtrb::RingBuffer::new(REQUEST_CAPACITY);
         let drops = Arc::new(AtomicU64::new(0));
         let side_drops = Arc::new(AtomicU64::new(0));
         (
@@ -143,6 +153,7 @@ impl CycleRing {
                 transitions: transitions_in,
                 verdicts: verdicts_in,
                 side_drops: Arc::clone(&side_drops),
+                requests: requests_out,
             },
             CycleConsumer {
                 inner: consumer,
@@ -150,6 +161,7 @@ impl CycleRing {
                 transitions: transitions_out,
                 verdicts: verdicts_out,
                 side_drops,
+                requests: requests_in,
             },
         )
     }
@@ -165,6 +177,7 @@ pub struct CycleProducer {
     verdicts: rtrb::Producer<VerdictEntry>,
     /// Transitions and verdicts dropped because their ring was full.
     side_drops: Arc<AtomicU64>,
+    requests: rtrb::Consumer<Setpoint>,
 }
 
 impl CycleProducer {
@@ -205,6 +218,11 @@ impl CycleProducer {
             self.side_drops.fetch_add(1, Ordering::Relaxed);
         }
     }
+
+    /// The oldest setpoint or request the statistics thread handed over, in arrival order.
+    pub fn pop_request(&mut self) -> Option<Setpoint> {
+        self.requests.pop().ok()
+    }
 }
 
 /// The statistics thread's end of the ring.
@@ -214,6 +232,7 @@ pub struct CycleConsumer {
     transitions: rtrb::Consumer<Transition>,
     verdicts: rtrb::Consumer<VerdictEntry>,
     side_drops: Arc<AtomicU64>,
+    requests: rtrb::Producer<Setpoint>,
 }
 
 impl CycleConsumer {
@@ -256,6 +275,19 @@ impl CycleConsumer {
     pub fn side_drops(&self) -> u64 {
         self.side_drops.load(Ordering::Relaxed)
     }
+
+    /// Hands a setpoint or request to the control thread, or gives it back when the ring is
+    /// full (the control thread has not looked for a while): the caller keeps it.
+    pub fn push_request(&mut self, setpoint: Setpoint) -> Result<(), Setpoint> {
+        self.requests
+            .push(setpoint)
+            .map_err(|rtrb::PushError::Full(s)| s)
+    }
+
+    /// Whether the request ring has room for another request.
+    pub fn has_request_room(&self) -> bool {
+        !self.requests.is_full()
+    }
 }
 
 #[cfg(test)]
@@ -294,6 +326,27 @@ mod tests {
         assert!(!rx.is_abandoned());
         drop(tx);
         assert!(rx.is_abandoned());
+    }
+
+    #[test]
+    fn requests_arrive_in_order_and_a_full_ring_gives_them_back() {
+        let (mut control, mut stats) = CycleRing::with_capacity(4);
+        let request = |seq| Setpoint {
+            seq,
+            ..Setpoint::request(balance_client::Request::Arm)
+        };
+        for seq in 1..=REQUEST_CAPACITY as u64 {
+            assert!(stats.has_request_room());
+            assert_eq!(stats.push_request(request(seq)), Ok(()));
+        }
+        assert!(!stats.has_request_room());
+        let refused = request(REQUEST_CAPACITY as u64 + 1);
+        assert_eq!(stats.push_request(refused), Err(refused));
+        for seq in 1..=REQUEST_CAPACITY as u64 {
+            assert_eq!(control.pop_request().map(|s| s.seq), Some(seq));
+        }
+        assert_eq!(control.pop_request(), None);
+        assert!(stats.has_request_room());
     }
 
     #[test]

@@ -11,8 +11,12 @@
 //!   `/dev/cpu_dma_latency`), each step reported loudly.
 //! - [`control_thread`]: the real-time thread: wait for a sample, run the loop body, publish,
 //!   push a record.
+//! - [`waiter`]: the wait strategies (event, spin, hybrid, periodic), one type each behind one
+//!   call that yields the next sample.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
 //!   the record and speaks to systemd.
+//! - [`setpoint_intake`]: operators' setpoints, taken from iceoryx2 on the statistics thread
+//!   and handed to the control thread through a wait-free ring.
 //! - [`shared_status`]: the few relaxed atomics the control thread shows the statistics thread
 //!   between records (mode, heartbeat, counters).
 //! - [`lifecycle`]: the lifecycle as one table, (state, event) → (state, current, verdict);
@@ -45,6 +49,8 @@ pub mod preflight;
 pub mod rt;
 pub mod sdnotify;
 pub mod security;
+pub mod setpoint_intake;
 pub mod shared_status;
 pub mod stats;
 pub mod stats_thread;
+pub mod waiter;

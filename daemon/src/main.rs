@@ -9,12 +9,13 @@ use std::sync::Arc;
 use balanced::alloc_pool::{self, PoolAllocator};
 use balanced::config::{ConfigOverrides, DaemonConfig, SetOverride, WaitStrategy};
 use balanced::control_loop::{ControlLoop, LoopParams};
-use balanced::control_thread::{spawn_control_thread, ControlThreadSettings};
+use balanced::control_thread::{spawn_control_thread, ControlThreadSettings, LoopSettings};
 use balanced::cycle::CycleRing;
 use balanced::preflight::{preflight, OutputFiles, Preflight};
 use balanced::rt::rt_throttling_note;
 use balanced::shared_status::SharedStatus;
 use balanced::stats_thread::{spawn_stats_thread, StatsThreadSettings};
+use balanced::waiter::WaitSettings;
 use clap::Parser;
 
 /// The control thread's allocations come from a preallocated pool; see `alloc_pool`.
@@ -186,11 +187,17 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
             robot_name: config.robot_name.clone(),
             ipc,
             rt: config.rt.settings(),
-            trigger: lp.trigger,
-            wait: lp.wait,
-            period_ns: lp.period_ns(),
-            idle_timeout_ns: lp.event_timeout_ns,
-            hybrid: lp.hybrid,
+            control: LoopSettings {
+                wait: WaitSettings {
+                    trigger: lp.trigger,
+                    wait: lp.wait,
+                    clock: lp.clock,
+                    period_ns: lp.period_ns(),
+                    hybrid: lp.hybrid,
+                    hybrid_max_spin_duty: lp.hybrid_max_spin_duty,
+                },
+                idle_timeout_ns: lp.event_timeout_ns,
+            },
         },
         control,
         producer,

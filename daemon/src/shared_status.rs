@@ -13,6 +13,12 @@ pub struct SharedStatus {
     pub rt_status: AtomicU32,
     /// Nanoseconds spent spinning, for the duty cycle.
     pub spin_ns: AtomicU64,
+    /// Hybrid waits sent to the event listener by `loop.hybrid_max_spin_duty`.
+    pub hybrid_fallbacks: AtomicU64,
+    /// The hybrid wait's spin duty over the last second (`f64::to_bits`), as its cap judges it.
+    pub hybrid_spin_duty_bits: AtomicU64,
+    /// `loop.hybrid_max_spin_duty` (`f64::to_bits`) when the wait is hybrid, else 0.
+    pub hybrid_max_spin_duty_bits: AtomicU64,
     /// Set by the signal handler (SIGTERM, SIGINT) or the caller.
     pub stop: Arc<AtomicBool>,
     /// Publish errors seen by the control thread (counted, not logged, on the hot path).

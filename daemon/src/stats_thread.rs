@@ -5,7 +5,7 @@
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
-use std::sync::Arc;
+use std::sync::{mpsc, Arc};
 use std::thread;
 use std::time::Duration;
 
@@ -19,6 +19,7 @@ use crate::alloc_pool;
 use crate::cycle::{monotonic_ns, CycleConsumer, CycleRecord};
 use crate::lifecycle::Transition;
 use crate::sdnotify::{LoopHealth, SdNotify, StatusSummary};
+use crate::setpoint_intake::SetpointIntake;
 use crate::shared_status::SharedStatus;
 use crate::stats::{Stage, Stats};
 
@@ -127,6 +128,10 @@ pub fn telemetry_snapshot(
     } else {
         0.0
     };
+    t.hybrid_fallbacks = shared.hybrid_fallbacks.load(Ordering::Relaxed);
+    t.hybrid_spin_duty = f64::from_bits(shared.hybrid_spin_duty_bits.load(Ordering::Relaxed));
+    t.hybrid_max_spin_duty =
+        f64::from_bits(shared.hybrid_max_spin_duty_bits.load(Ordering::Relaxed));
     t.mode = shared.mode.load(Ordering::Relaxed);
     t.fault = shared.fault.load(Ordering::Relaxed);
     t.last_transition_cause = shared.cause.load(Ordering::Relaxed);
@@ -185,15 +190,27 @@ fn log_verdict(uptime_ns: u64, v: &VerdictEntry) {
     }
 }
 
-/// Start the statistics thread; it runs until the ring is abandoned and drained.
+/// Start the statistics thread; it runs until the ring is abandoned and drained. Returns once
+/// it has subscribed to setpoints: a daemon that cannot hear its operators does not start.
 pub fn spawn_stats_thread(
     settings: StatsThreadSettings,
     mut consumer: CycleConsumer,
     shared: Arc<SharedStatus>,
 ) -> std::io::Result<thread::JoinHandle<StatsOutcome>> {
-    thread::Builder::new()
+    let (intake_ready, intake_result) = mpsc::channel();
+    let handle = thread::Builder::new()
         .name("balanced-stats".into())
         .spawn(move || {
+            let mut intake = match SetpointIntake::open(&settings.robot_name, &settings.ipc) {
+                Ok(intake) => {
+                    let _ = intake_ready.send(Ok(()));
+                    Some(intake)
+                }
+                Err(e) => {
+                    let _ = intake_ready.send(Err(e.to_string()));
+                    None
+                }
+            };
             let mut errors = Vec::new();
             let mut stats = Stats::new(settings.budget_ns);
             let publisher = match TelemetryPublisher::builder(&settings.robot_name)
@@ -237,6 +254,9 @@ pub fn spawn_stats_thread(
                 let mut new_verdicts = false;
                 // Transitions and verdicts first: they happened before the records that
                 // follow them were pushed, and a request's sender is waiting.
+                if let Some(intake) = intake.as_mut() {
+                    intake.hand_over(&mut consumer);
+                }
                 while let Some(t) = consumer.pop_transition() {
                     log_transition(t.at_ns.saturating_sub(started), &t);
                     reports.count(&t);
@@ -353,6 +373,11 @@ pub fn spawn_stats_thread(
                     ));
                 }
             }
+            if let Some(failed) = intake.as_ref().map(|i| i.receive_errors()) {
+                if failed > 0 {
+                    errors.push(format!("{failed} setpoint receives failed"));
+                }
+            }
             StatsOutcome {
                 ring_drops: consumer.drops(),
                 stats,
@@ -361,7 +386,17 @@ pub fn spawn_stats_thread(
                 transitions_lost,
                 transitions: reports.transitions,
             }
-        })
+        })?;
+    match intake_result.recv() {
+        Ok(Ok(())) => Ok(handle),
+        // The thread carries on until the control side of the rings is dropped, then ends.
+        Ok(Err(e)) => Err(std::io::Error::other(format!(
+            "cannot subscribe to setpoints: {e}"
+        ))),
+        Err(_) => Err(std::io::Error::other(
+            "the statistics thread died during setup",
+        )),
+    }
 }
 
 /// The loop's health for the systemd watchdog: the control thread's heartbeat and the counters

@@ -1,5 +1,5 @@
 //! `balancectl` as a real process over real iceoryx2. The test plays the daemon: a thread
-//! receives setpoints with `ControlPorts` and publishes telemetry with `TelemetryPublisher`,
+//! receives setpoints with `SetpointSubscriber` and publishes telemetry with `TelemetryPublisher`,
 //! acknowledging each setpoint it took in `last_setpoint_seq` and putting a verdict on it
 //! into `Telemetry::verdicts` (newest first) as the daemon does. Every test
 //! has its own iceoryx2 prefix, so the tests run in parallel without seeing each other's
@@ -12,8 +12,8 @@ use std::thread::{self, sleep};
 use std::time::Duration;
 
 use balance_client::{
-    ControlPorts, ControllerCode, FaultCode, IpcSettings, Mode, RejectReason, Request,
-    RequestVerdict, Setpoint, Telemetry, TelemetryPublisher, TrajectoryWire, TransitionCause,
+    ControllerCode, FaultCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Setpoint,
+    SetpointSubscriber, Telemetry, TelemetryPublisher, TrajectoryWire, TransitionCause,
     VerdictEntry,
 };
 
@@ -78,10 +78,10 @@ impl FakeDaemon {
         let ipc = IpcSettings::with_prefix(prefix);
         let flag = Arc::clone(&stop);
         let thread = thread::spawn(move || {
-            let ports = ControlPorts::builder(ROBOT)
+            let setpoints = SetpointSubscriber::builder(ROBOT)
                 .ipc(ipc.clone())
                 .create()
-                .expect("control ports");
+                .expect("setpoint subscriber");
             let publisher = telemetry.map(|t| {
                 let p = TelemetryPublisher::builder(ROBOT)
                     .ipc(ipc)
@@ -92,7 +92,7 @@ impl FakeDaemon {
             ready_tx.send(()).expect("test waits for the fake daemon");
             let mut publisher = publisher;
             while !flag.load(Ordering::Relaxed) {
-                while let Some(s) = ports.try_setpoint().expect("setpoint receive") {
+                while let Some(s) = setpoints.try_setpoint().expect("setpoint receive") {
                     if let Some((_, t)) = publisher.as_mut() {
                         t.last_setpoint_seq = s.seq;
                         if let Some(verdict) = judge(&s, t) {
@@ -173,6 +173,9 @@ fn sample_telemetry() -> Telemetry {
     t.transitions = 9;
     t.transitions_lost = 1;
     t.record_write_errors = 2;
+    t.hybrid_fallbacks = 31;
+    t.hybrid_spin_duty = 0.05;
+    t.hybrid_max_spin_duty = 0.125;
     t.verdicts[0] = VerdictEntry {
         seq: 901,
         request: Request::Arm.code(),
@@ -218,6 +221,9 @@ fn status_json_reports_what_the_daemon_published() {
     assert_eq!(v["transitions"], 9);
     assert_eq!(v["transitions_lost"], 1);
     assert_eq!(v["record_write_errors"], 2);
+    assert_eq!(v["hybrid_fallbacks"], 31);
+    assert_eq!(v["hybrid_spin_duty_fraction"], 0.05);
+    assert_eq!(v["hybrid_max_spin_duty_fraction"], 0.125);
     for (name, count) in [
         ("non_finite", 0),
         ("out_of_bounds", 0),
@@ -276,6 +282,28 @@ fn status_names_the_armed_mode_and_the_daemon_stall_fault() {
     let table = text(&out.stdout);
     assert!(table.contains("safe_stop"), "{table}");
     assert!(table.contains("daemon_stall"), "{table}");
+}
+
+#[test]
+fn status_shows_the_hybrid_spin_duty_against_its_cap_and_the_fallbacks() {
+    let hybrid_prefix = prefix("hybrid");
+    let _daemon = FakeDaemon::start(&hybrid_prefix, Some(sample_telemetry()));
+    let out = balancectl(&hybrid_prefix, &["status"]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let table = text(&out.stdout);
+    let duty = table
+        .lines()
+        .find(|l| l.contains("hybrid spin duty"))
+        .unwrap_or_else(|| panic!("no hybrid duty row: {table}"));
+    assert!(
+        duty.contains("5.0 %") && duty.contains("cap 12.5 %"),
+        "{duty}"
+    );
+    let fallbacks = table
+        .lines()
+        .find(|l| l.contains("hybrid fallbacks"))
+        .unwrap_or_else(|| panic!("no fallbacks row: {table}"));
+    assert!(fallbacks.trim_end().ends_with("31"), "{fallbacks}");
 }
 
 #[test]

@@ -1,150 +1,326 @@
-//! The real loop body — receive a state over iceoryx2, validate it, run AHSMC, publish the
-//! command, push the cycle record — runs 10 000 cycles on a thread served by the daemon's pool
-//! allocator without a single allocation reaching the system allocator. Its own test binary,
-//! because the global allocator is process-wide.
+//! The daemon's real control thread function, `run_control` — wait for a state over iceoryx2,
+//! validate it, run AHSMC, publish the command, push the cycle record, take requests from the
+//! request ring and answer them through the verdict ring — runs thousands of cycles with every
+//! wait strategy on a thread served by the daemon's pool allocator, and not one allocation
+//! reaches the system allocator. A driver on the test's thread publishes the samples; the test
+//! also plays the statistics thread's end of the rings. Its own test binary, because the global
+//! allocator is process-wide; each strategy has its own iceoryx2 prefix, so they run in
+//! parallel.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::thread;
 use std::time::Duration;
 
-use balance_client::{ControlPorts, Driver, IpcSettings, StateReading};
+use balance_client::clock::sleep_until_ns;
+use balance_client::{
+    ControlPorts, CurrentCommand, Driver, FaultCode, IpcSettings, Mode, Request, RequestVerdict,
+    Setpoint, StateSample,
+};
 use balance_control::gains::GainSet;
 use balance_control::reference::{ReferencePlan, Trajectory};
 use balance_control::{AnyController, ControllerKind, RobotParams};
 use balanced::alloc_pool::{self, PoolAllocator};
-use balanced::control_loop::{ControlLoop, LoopParams};
-use balanced::cycle::{monotonic_ns, CycleRing};
+use balanced::config::{SampleClock, Trigger, WaitStrategy};
+use balanced::control_loop::{ControlLoop, LoopParams, SetpointEnvelope};
+use balanced::control_thread::{run_control, LoopSettings};
+use balanced::cycle::{flags, monotonic_ns, CycleRecord, CycleRing};
+use balanced::hybrid::HybridSettings;
+use balanced::shared_status::SharedStatus;
+use balanced::waiter::WaitSettings;
 
 #[global_allocator]
 static ALLOCATOR: PoolAllocator = PoolAllocator;
 
-const CYCLES: usize = 10_000;
+const CYCLES: u64 = 3_000;
+const PERIOD_NS: u64 = 1_000_000;
+/// A request pair (disarm, arm) every this many cycles.
+const REQUEST_EVERY: u64 = 500;
+/// How long the driver waits for the answer to one sample before the test gives up: a bound
+/// on a hang, far above any scheduling delay, not a latency requirement.
+const ANSWER_PATIENCE: Duration = Duration::from_secs(10);
+
+fn control_loop(clock: SampleClock) -> ControlLoop {
+    let controller = AnyController::build(
+        ControllerKind::Ahsmc,
+        RobotParams::default(),
+        &GainSet::DEFAULT,
+    )
+    .unwrap();
+    let params = LoopParams {
+        period_ns: PERIOD_NS,
+        clock,
+        stale_limit_ns: 1_000_000_000,
+        simulated_silence_ns: 1_000_000_000,
+        future_tolerance_ns: PERIOD_NS,
+        i_max_a: 20.0,
+        slew_a_per_period: 10.0,
+        envelope: SetpointEnvelope {
+            x_min_m: -100.0,
+            x_max_m: 100.0,
+            speed_max_m_s: 1.0,
+            yaw_rate_max_rad_s: 2.0,
+            theta_d_max_rad: 0.5,
+        },
+        fall_angle_rad: 0.5,
+        arm_angle_rad: 0.1,
+        auto_arm: true,
+        rejection_limit: 3,
+        resume_within_ns: 100_000_000,
+    };
+    let plan = ReferencePlan {
+        x: Trajectory::Step {
+            initial: 0.0,
+            final_value: 1.0,
+            at_s: 0.0,
+        },
+        ..ReferencePlan::HOLD_ORIGIN
+    };
+    ControlLoop::new(controller, params, plan)
+}
+
+/// What the control thread reports after `run_control` returned.
+struct ControlSide {
+    fallbacks: u64,
+    pool_served: u64,
+}
+
+/// What the test, as the statistics thread, popped from the rings.
+#[derive(Default)]
+struct StatsSide {
+    records: Vec<CycleRecord>,
+    transitions: u64,
+    verdicts: Vec<balance_client::VerdictEntry>,
+}
+
+fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> StatsSide {
+    alloc_pool::init();
+    let ipc = IpcSettings::with_prefix(format!("loopalloc{}_{name}_", std::process::id()));
+    let robot = "loop-alloc";
+    let shared = Arc::new(SharedStatus::default());
+    let (producer, mut rings) = CycleRing::with_capacity(4 * CYCLES as usize);
+    let settings = LoopSettings {
+        wait: WaitSettings {
+            trigger,
+            wait,
+            clock,
+            period_ns: PERIOD_NS,
+            hybrid: HybridSettings {
+                min_guard_ns: 50_000,
+                min_window_ns: 100_000,
+                adapt: true,
+            },
+            hybrid_max_spin_duty: 0.1,
+        },
+        idle_timeout_ns: 100_000_000,
+    };
+    let warm = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = mpsc::channel();
+
+    let control_thread = thread::spawn({
+        let (shared, warm, ipc) = (Arc::clone(&shared), Arc::clone(&warm), ipc.clone());
+        move || {
+            let ports = ControlPorts::builder(robot).ipc(ipc).create().unwrap();
+            ready_tx.send(()).unwrap();
+            // Connect first, as a running daemon is by the time it balances: connecting a
+            // peer maps its segment, which the loop never has to do for a driver it already
+            // knows. The samples and commands of this warm-up never reach the loop body.
+            while ports.newest_state().unwrap().is_none() {
+                thread::sleep(Duration::from_millis(1));
+            }
+            while !warm.load(Ordering::Acquire) {
+                let zero = CurrentCommand::zero(Mode::Disarmed, FaultCode::None);
+                ports.publish_command(&zero).unwrap();
+                thread::sleep(Duration::from_millis(1));
+            }
+            let pool_before = alloc_pool::pool_allocations();
+            run_control(&settings, control_loop(clock), &ports, producer, &shared);
+            ControlSide {
+                fallbacks: alloc_pool::thread_fallbacks(),
+                pool_served: alloc_pool::pool_allocations() - pool_before,
+            }
+        }
+    });
+
+    ready_rx.recv().unwrap();
+    let mut driver = Driver::builder(robot).ipc(ipc).create().unwrap();
+    let session = driver.session_id();
+    let mut seq = 0;
+    let sample = |seq: u64| StateSample {
+        seq,
+        session_id: session,
+        stamp_ns: match clock {
+            SampleClock::Monotonic => monotonic_ns(),
+            SampleClock::Simulated => seq * PERIOD_NS,
+        },
+        pitch_rad: 0.01,
+        flags: match clock {
+            SampleClock::Monotonic => 0,
+            SampleClock::Simulated => StateSample::FLAG_SIMULATED_CLOCK,
+        },
+        ..StateSample::zeroed()
+    };
+    loop {
+        seq += 1;
+        driver.publish_state_sample(sample(seq)).unwrap();
+        if driver
+            .wait_command(Duration::from_millis(1))
+            .unwrap()
+            .is_some()
+        {
+            warm.store(true, Ordering::Release);
+            break;
+        }
+    }
+    // The warm-up's commands answer nothing; let the loop start on a clean listener.
+    thread::sleep(Duration::from_millis(5));
+    let _ = driver.latest_command();
+
+    let mut stats = StatsSide::default();
+    let pop = |rings: &mut balanced::cycle::CycleConsumer, stats: &mut StatsSide| {
+        while let Some(record) = rings.pop() {
+            stats.records.push(record);
+        }
+        while rings.pop_transition().is_some() {
+            stats.transitions += 1;
+        }
+        while let Some(v) = rings.pop_verdict() {
+            stats.verdicts.push(v);
+        }
+    };
+    let start = monotonic_ns();
+    for k in 1..=CYCLES {
+        if k % REQUEST_EVERY == REQUEST_EVERY / 2 {
+            // As the statistics thread hands them over: through the request ring.
+            for request in [Request::Disarm, Request::Arm] {
+                let setpoint = Setpoint {
+                    seq: k * 10 + u64::from(request.code()),
+                    ..Setpoint::request(request)
+                };
+                rings.push_request(setpoint).unwrap();
+            }
+        }
+        // Paced on the period grid, so that the hybrid wait learns a phase and the periodic
+        // trigger finds a new sample on most ticks.
+        sleep_until_ns(start + k * PERIOD_NS);
+        seq += 1;
+        driver.publish_state_sample(sample(seq)).unwrap();
+        let answered = driver.wait_command_answering(seq, ANSWER_PATIENCE).unwrap();
+        assert!(
+            answered.is_some(),
+            "{name}: sample {seq} was never answered"
+        );
+        pop(&mut rings, &mut stats);
+    }
+    pop(&mut rings, &mut stats);
+    let rounds = CYCLES / REQUEST_EVERY;
+    // Armed -> Balancing at the first sample, then per round Disarmed, Armed, Balancing.
+    assert_eq!(stats.transitions, 1 + 3 * rounds, "{name}");
+    shared.stop.store(true, Ordering::Relaxed);
+    let control = control_thread.join().unwrap();
+    pop(&mut rings, &mut stats);
+    // Stopping stops the robot (the event wait may first time out into a stale stop).
+    assert!(stats.transitions > 1 + 3 * rounds, "{name}");
+
+    assert_eq!(
+        control.fallbacks, 0,
+        "{name}: system allocations on the real-time thread"
+    );
+    assert!(
+        control.pool_served > 0,
+        "{name}: iceoryx2's per-loan allocation should have been served by the pool"
+    );
+    assert_eq!(shared.publish_errors.load(Ordering::Relaxed), 0, "{name}");
+    assert_eq!(stats.verdicts.len() as u64, 2 * rounds, "{name}");
+    for v in &stats.verdicts {
+        assert_eq!(
+            v.decode_verdict(),
+            Ok(RequestVerdict::Accepted),
+            "{name}: {v:?}"
+        );
+    }
+    let balancing = stats
+        .records
+        .iter()
+        .filter(|r| r.mode == Mode::Balancing.code())
+        .count() as u64;
+    assert!(
+        balancing > CYCLES - 10 * rounds,
+        "{name}: the controller really ran: {balancing} balancing cycles"
+    );
+    stats
+}
+
+fn spun(stats: &StatsSide) -> usize {
+    stats
+        .records
+        .iter()
+        .filter(|r| r.flags & flags::SPUN != 0)
+        .count()
+}
 
 #[test]
-fn ten_thousand_real_cycles_make_no_system_allocation() {
-    alloc_pool::init();
-    let prefix = format!("loopalloc{}_", std::process::id());
-    let handle = std::thread::spawn(move || {
-        let ipc = IpcSettings::with_prefix(prefix);
-        let ports = ControlPorts::builder("loop-alloc")
-            .ipc(ipc.clone())
-            .create()
-            .unwrap();
-        let mut driver = Driver::builder("loop-alloc").ipc(ipc).create().unwrap();
-        let controller = AnyController::build(
-            ControllerKind::Ahsmc,
-            RobotParams::default(),
-            &GainSet::DEFAULT,
-        )
-        .unwrap();
-        let params = LoopParams {
-            period_ns: 1_000_000,
-            clock: balanced::control_loop::SampleClock::Monotonic,
-            stale_limit_ns: 1_000_000_000,
-            simulated_silence_ns: 1_000_000_000,
-            future_tolerance_ns: 1_000_000,
-            i_max_a: 20.0,
-            slew_a_per_period: 10.0,
-            envelope: balanced::control_loop::SetpointEnvelope {
-                x_min_m: -100.0,
-                x_max_m: 100.0,
-                speed_max_m_s: 1.0,
-                yaw_rate_max_rad_s: 2.0,
-                theta_d_max_rad: 0.5,
-            },
-            fall_angle_rad: 0.5,
-            arm_angle_rad: 0.1,
-            auto_arm: true,
-            rejection_limit: 3,
-            resume_within_ns: 100_000_000,
-        };
-        let plan = ReferencePlan {
-            x: Trajectory::Step {
-                initial: 0.0,
-                final_value: 1.0,
-                at_s: 0.0,
-            },
-            ..ReferencePlan::HOLD_ORIGIN
-        };
-        let mut control = ControlLoop::new(controller, params, plan);
-        let (mut producer, mut consumer) = CycleRing::with_capacity(2 * CYCLES);
-        // Connect first: the first samples are lost while the subscriber connects.
-        let reading = StateReading {
-            pitch_rad: 0.01,
-            ..StateReading::default()
-        };
-        let mut connected = false;
-        for _ in 0..1000 {
-            driver.publish_state(&reading).unwrap();
-            if ports.newest_state().unwrap().is_some() {
-                connected = true;
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        assert!(connected, "the ports never connected");
+fn event_wait_makes_no_system_allocation() {
+    let stats = run(
+        "event",
+        Trigger::OnState,
+        WaitStrategy::Event,
+        SampleClock::Monotonic,
+    );
+    assert_eq!(spun(&stats), 0, "the plain event wait never polls");
+    assert!(stats.records.iter().all(|r| r.ideal_wake_ns == 0));
+}
 
-        alloc_pool::enter_realtime();
-        let pool_before = alloc_pool::pool_allocations();
-        let mut answered = 0;
-        for cycle in 0..CYCLES {
-            if cycle % 1000 == 500 {
-                // Requests, their verdicts and the transitions they make take the same path as
-                // in the daemon: through the loop body into the rings.
-                for request in [
-                    balance_client::Request::Disarm,
-                    balance_client::Request::Arm,
-                ] {
-                    let setpoint = balance_client::Setpoint::request(request);
-                    let verdict = control.on_request(&setpoint, monotonic_ns());
-                    producer.push_verdict(balance_client::VerdictEntry {
-                        seq: cycle as u64,
-                        request: setpoint.request,
-                        verdict: verdict.code(),
-                    });
-                }
-                control.drain_transitions(|t| producer.push_transition(t));
-            }
-            driver.publish_state(&reading).unwrap();
-            let woke = monotonic_ns();
-            if let Some(sample) = ports.newest_state().unwrap() {
-                let mut out = control.on_sample(&sample, woke, monotonic_ns);
-                ports.publish_command(&out.command).unwrap();
-                out.record.published_ns = monotonic_ns();
-                producer.push(out.record);
-                control.drain_transitions(|t| producer.push_transition(t));
-                answered += 1;
-            }
-            let _ = driver.latest_command();
-        }
-        let fallbacks = alloc_pool::thread_fallbacks();
-        let pool_served = alloc_pool::pool_allocations() - pool_before;
-        alloc_pool::leave_realtime();
-        let mut balancing = 0;
-        while let Some(record) = consumer.pop() {
-            balancing += usize::from(record.mode == balance_client::Mode::Balancing.code());
-        }
-        let mut transitions = 0;
-        while consumer.pop_transition().is_some() {
-            transitions += 1;
-        }
-        let mut verdicts = 0;
-        while let Some(v) = consumer.pop_verdict() {
-            assert_eq!(v.verdict, balance_client::RequestVerdict::Accepted.code());
-            verdicts += 1;
-        }
-        // Armed -> Balancing at the start, then per round Disarmed, Armed, Balancing.
-        assert_eq!(transitions, 1 + 3 * (CYCLES / 1000));
-        assert_eq!(verdicts, 2 * (CYCLES / 1000));
-        (fallbacks, pool_served, answered, balancing)
-    });
-    let (fallbacks, pool_served, answered, balancing) = handle.join().unwrap();
-    assert_eq!(answered, CYCLES, "every published state was received");
-    assert!(
-        balancing > CYCLES - 10 * (CYCLES / 1000),
-        "the controller really ran: {balancing} balancing cycles"
+#[test]
+fn lockstep_event_wait_polls_and_makes_no_system_allocation() {
+    let stats = run(
+        "lockstep",
+        Trigger::OnState,
+        WaitStrategy::Event,
+        SampleClock::Simulated,
+    );
+    // Which samples the poll catches depends on the scheduler; the path must not allocate
+    // either way, and every record is timed from the wake-up (a simulated stamp is not on
+    // this clock).
+    assert!(stats.records.iter().all(|r| r.stamp_ns == r.woke_ns));
+}
+
+#[test]
+fn spin_wait_makes_no_system_allocation() {
+    let stats = run(
+        "spin",
+        Trigger::OnState,
+        WaitStrategy::Spin,
+        SampleClock::Monotonic,
+    );
+    assert_eq!(
+        spun(&stats),
+        stats.records.len(),
+        "every spin cycle is flagged"
+    );
+}
+
+#[test]
+fn hybrid_wait_makes_no_system_allocation() {
+    run(
+        "hybrid",
+        Trigger::OnState,
+        WaitStrategy::Hybrid,
+        SampleClock::Monotonic,
+    );
+}
+
+#[test]
+fn periodic_trigger_makes_no_system_allocation() {
+    let stats = run(
+        "periodic",
+        Trigger::Periodic,
+        WaitStrategy::Event,
+        SampleClock::Monotonic,
     );
     assert!(
-        pool_served > 0,
-        "iceoryx2's per-loan allocation should have been served by the pool"
+        stats.records.iter().all(|r| r.ideal_wake_ns != 0),
+        "every periodic cycle aims at a tick"
     );
-    assert_eq!(fallbacks, 0, "system allocations on the real-time thread");
+    assert_eq!(spun(&stats), 0);
 }

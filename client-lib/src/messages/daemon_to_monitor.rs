@@ -8,7 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// window since the previous telemetry message unless the daemon documents otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("balanced.Telemetry.v3")]
+#[type_name("balanced.Telemetry.v4")]
 pub struct Telemetry {
     /// Increases with every telemetry message of one daemon run.
     pub seq: u64,
@@ -53,6 +53,9 @@ pub struct Telemetry {
     pub transitions_lost: u64,
     /// Failed writes of `--record` or `--hlog` since start (each is also logged at once).
     pub record_write_errors: u64,
+    /// Hybrid waits that slept on the event instead of spinning because spinning would have
+    /// taken more than `loop.hybrid_max_spin_duty` of the last second.
+    pub hybrid_fallbacks: u64,
     /// The daemon's verdicts on the newest requests, newest first; a sender finds its own by
     /// [`VerdictEntry::seq`]. Unused entries have `seq` 0.
     pub verdicts: [VerdictEntry; Telemetry::VERDICTS],
@@ -71,6 +74,12 @@ pub struct Telemetry {
     /// Fraction of the control thread's time spent spinning (0..=1), for a hybrid
     /// sleep-then-spin wait strategy; 0 when the thread only sleeps.
     pub spin_duty: f64,
+    /// The hybrid wait's spin duty over the last second (0..=1), the number its cap judges;
+    /// 0 for the other strategies.
+    pub hybrid_spin_duty: f64,
+    /// The cap on `hybrid_spin_duty` (`loop.hybrid_max_spin_duty`); 0 when the wait is not
+    /// hybrid.
+    pub hybrid_max_spin_duty: f64,
     /// The daemon's [`Mode`] code.
     pub mode: u32,
     /// The daemon's [`FaultCode`] code.
@@ -171,6 +180,7 @@ impl Telemetry {
             transitions: 0,
             transitions_lost: 0,
             record_write_errors: 0,
+            hybrid_fallbacks: 0,
             verdicts: [VerdictEntry::EMPTY; Self::VERDICTS],
             latency_ns: [[0; Self::PERCENTILES]; Self::STAGES],
             sliding_s: 0.0,
@@ -179,6 +189,8 @@ impl Telemetry {
             f_hat: [0.0; 3],
             f_nominal: [0.0; 3],
             spin_duty: 0.0,
+            hybrid_spin_duty: 0.0,
+            hybrid_max_spin_duty: 0.0,
             mode: 0,
             fault: 0,
             last_transition_cause: 0,
@@ -482,15 +494,17 @@ mod tests {
         // seq, uptime, config hash, last setpoint; cycles, answered, rejected; by reason;
         // misses, gaps, drops, fallbacks, saturated, slew-limited, weight clamps, setpoint
         // rejections; the latency table.
-        // transitions, transitions lost, record write errors; the verdicts (16 bytes each).
+        // transitions, transitions lost, record write errors, hybrid fallbacks; the verdicts
+        // (16 bytes each).
         let u64s = 4
             + 3
             + RejectReason::COUNT
             + 8
-            + 3
+            + 4
             + 2 * Telemetry::VERDICTS
             + Telemetry::STAGES * Telemetry::PERCENTILES;
-        let f64s = 2 + 3 * 3 + 1;
+        // sliding s and s3, weights, f_hat, f_nominal, spin duty, hybrid duty and its cap.
+        let f64s = 2 + 3 * 3 + 3;
         assert_eq!(
             core::mem::size_of::<Telemetry>(),
             u64s * 8 + f64s * 8 + 6 * 4

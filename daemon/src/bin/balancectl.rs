@@ -583,6 +583,19 @@ fn status_table(robot: &str, t: &Telemetry) -> String {
         "  spin duty",
         &format!("{:.1} %", t.spin_duty * 100.0),
     );
+    // Only a hybrid daemon sends a cap; the other strategies spin all or nothing by design.
+    if t.hybrid_max_spin_duty > 0.0 {
+        row(
+            &mut s,
+            "  hybrid spin duty",
+            &format!(
+                "{:.1} % of the last second (cap {:.1} %)",
+                t.hybrid_spin_duty * 100.0,
+                t.hybrid_max_spin_duty * 100.0
+            ),
+        );
+        row(&mut s, "  hybrid fallbacks", &t.hybrid_fallbacks);
+    }
     // The rows end in '\n'; the caller's writeln adds the last one.
     s.truncate(s.trim_end().len());
     s
@@ -669,6 +682,9 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
         "f_nominal": t.f_nominal,
         "rt_status": rt,
         "spin_duty_fraction": t.spin_duty,
+        "hybrid_spin_duty_fraction": t.hybrid_spin_duty,
+        "hybrid_max_spin_duty_fraction": t.hybrid_max_spin_duty,
+        "hybrid_fallbacks": t.hybrid_fallbacks,
     })
 }
 

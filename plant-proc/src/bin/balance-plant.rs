@@ -278,8 +278,7 @@ fn lockstep(
                 StateSample::FLAG_SIMULATED_CLOCK,
             ))
             .map_err(|e| e.to_string())?;
-        let command = driver
-            .wait_command_answering(seq, timeout)
+        let command = poll_then_wait(driver, seq, timeout)
             .map_err(|e| e.to_string())?
             .ok_or_else(|| {
                 format!(
@@ -309,6 +308,30 @@ fn lockstep(
         records.len() as f64 / elapsed.max(1e-9)
     );
     Ok(records)
+}
+
+/// How long the lockstep plant polls for the daemon's answer before it sleeps on the command
+/// event. The daemon answers within microseconds of the sample (its compute plus, when it polls
+/// too, no wake-up at all), while an event wake-up costs tens of microseconds on a VM: polling
+/// first is what lets lockstep run faster than two wake-ups per step. A daemon that takes
+/// longer is waited for on the event as before.
+const LOCKSTEP_POLL: Duration = Duration::from_micros(200);
+
+/// The command answering sample `seq`: polled for [`LOCKSTEP_POLL`], then waited for on the
+/// event for the rest of `timeout`.
+fn poll_then_wait(
+    driver: &mut Driver,
+    seq: u64,
+    timeout: Duration,
+) -> Result<Option<balance_client::CurrentCommand>, balance_client::MessageWaitError> {
+    let started = Instant::now();
+    while started.elapsed() < LOCKSTEP_POLL {
+        // A zero timeout only looks: it never sleeps.
+        if let Some(command) = driver.wait_command_answering(seq, Duration::ZERO)? {
+            return Ok(Some(command));
+        }
+    }
+    driver.wait_command_answering(seq, timeout.saturating_sub(started.elapsed()))
 }
 
 /// SCHED_FIFO for this thread, reported on stderr either way; the plant keeps running without
