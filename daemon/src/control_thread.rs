@@ -139,17 +139,7 @@ pub fn run_control(
             control.drain_transitions(|t| producer.push_transition(t));
             break;
         }
-        while let Some(setpoint) = producer.pop_request() {
-            let verdict = control.on_request(&setpoint, monotonic_ns());
-            producer.push_verdict(VerdictEntry {
-                seq: setpoint.seq,
-                request: setpoint.request,
-                verdict: verdict.code(),
-            });
-            shared
-                .setpoint_rejections
-                .store(control.setpoint_rejections(), Ordering::Relaxed);
-        }
+        answer_requests(&mut control, &mut producer, shared);
         control.drain_transitions(|t| producer.push_transition(t));
         let timeout_ns = if control.mode() == Mode::Balancing {
             control.silence_limit_ns()
@@ -191,6 +181,22 @@ pub fn run_control(
     }
     publish_mode(&control, shared);
     alloc_pool::leave_realtime();
+}
+
+/// Acts on every setpoint and request the statistics thread handed over, in order, and
+/// answers each with a verdict.
+fn answer_requests(control: &mut ControlLoop, producer: &mut CycleProducer, shared: &SharedStatus) {
+    while let Some(setpoint) = producer.pop_request() {
+        let verdict = control.on_request(&setpoint, monotonic_ns());
+        producer.push_verdict(VerdictEntry {
+            seq: setpoint.seq,
+            request: setpoint.request,
+            verdict: verdict.code(),
+        });
+        shared
+            .setpoint_rejections
+            .store(control.setpoint_rejections(), Ordering::Relaxed);
+    }
 }
 
 /// Shows the statistics thread what the wait cost: spin time, the hybrid cap's fallbacks and

@@ -252,11 +252,11 @@ pub fn spawn_stats_thread(
             loop {
                 let abandoned = consumer.is_abandoned();
                 let mut new_verdicts = false;
-                // Transitions and verdicts first: they happened before the records that
-                // follow them were pushed, and a request's sender is waiting.
                 if let Some(intake) = intake.as_mut() {
                     intake.hand_over(&mut consumer);
                 }
+                // Transitions and verdicts first: they happened before the records that
+                // follow them were pushed, and a request's sender is waiting.
                 while let Some(t) = consumer.pop_transition() {
                     log_transition(t.at_ns.saturating_sub(started), &t);
                     reports.count(&t);
