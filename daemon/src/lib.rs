@@ -12,15 +12,16 @@
 //! - [`control_thread`]: the real-time thread: wait for a sample, run the loop body, publish,
 //!   push a record.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
-//!   the record and speaks to systemd.
+//!   the record and the interval log as it runs, and speaks to systemd.
 //! - [`shared_status`]: the few relaxed atomics the control thread shows the statistics thread
 //!   between records (mode, heartbeat, counters).
 //! - [`lifecycle`]: the lifecycle as one table, (state, event) → (state, current, verdict);
 //!   the only place that decides whether current may flow.
 //! - [`cycle`]: the per-cycle record the control thread produces and the wait-free ring that
 //!   carries it to the statistics thread.
-//! - [`stats`]: latency histograms, counters, the human report, HdrHistogram interval logs and
-//!   the `--record` CSV writer, all on the statistics thread.
+//! - [`stats`]: what the statistics thread makes of the records, one module per job: the
+//!   counters and latency histograms, the exit report (human and JSON), the `--hlog` interval
+//!   log and the `--record` sinks.
 //! - [`config`]: `config/balanced.toml`, parsed and then validated into typed settings.
 //! - [`preflight`]: every check start depends on, in the one function that start and
 //!   `--check-config` both run.

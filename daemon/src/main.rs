@@ -14,6 +14,7 @@ use balanced::cycle::CycleRing;
 use balanced::preflight::{preflight, OutputFiles, Preflight};
 use balanced::rt::rt_throttling_note;
 use balanced::shared_status::SharedStatus;
+use balanced::stats::{ExitReport, LifecycleCounts, RunSummary};
 use balanced::stats_thread::{spawn_stats_thread, StatsThreadSettings};
 use clap::Parser;
 
@@ -54,9 +55,13 @@ struct Args {
     /// Write every cycle to this CSV.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
-    /// Write the latency histograms as an HdrHistogram interval log at exit.
+    /// Write the latency histograms to this HdrHistogram interval log as the daemon runs, one
+    /// interval a second per stage (a SIGKILL loses at most the last second).
     #[arg(long, value_name = "FILE")]
     hlog: Option<PathBuf>,
+    /// Write the exit report to this file as JSON as well (the human one goes to stdout).
+    #[arg(long, value_name = "FILE")]
+    report_json: Option<PathBuf>,
     /// Print a one-line live status to stderr once a second.
     #[arg(long)]
     status: bool,
@@ -100,6 +105,7 @@ fn main() -> ExitCode {
         OutputFiles {
             record: args.record.as_deref(),
             hlog: args.hlog.as_deref(),
+            report_json: args.report_json.as_deref(),
         },
     ) {
         Ok(ready) => ready,
@@ -173,6 +179,7 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
             controller: config.controller,
             config_hash,
             record_path: args.record.clone(),
+            hlog_path: args.hlog.clone(),
             status_line: args.status,
         },
         consumer,
@@ -225,37 +232,44 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
         eprintln!("balanced: {error}");
     }
     let mut output_failed = outcome.record_failed || outcome.transitions_lost > 0;
-    if let Some(path) = &args.hlog {
-        if let Err(err) = outcome.stats.write_interval_log(path) {
-            eprintln!("balanced: {err}");
+    let mut errors = outcome.errors;
+    if !control_ok {
+        errors.push("the control thread panicked".into());
+    }
+    let report = ExitReport::new(
+        &outcome.stats,
+        RunSummary {
+            ring_drops: outcome.ring_drops,
+            allocator_fallbacks: alloc_pool::fallbacks(),
+            lifecycle: LifecycleCounts {
+                setpoint_rejections: shared.setpoint_rejections.load(Ordering::Relaxed),
+                transitions: outcome.transitions,
+                transitions_lost: outcome.transitions_lost,
+            },
+            rt_status_bits: shared.rt_status.load(Ordering::Relaxed),
+            command_publish_errors: shared.publish_errors.load(Ordering::Relaxed),
+            record_write_errors: outcome.record_write_errors,
+            errors,
+        },
+    );
+    println!("{report}");
+    if let Some(path) = &args.report_json {
+        if let Err(err) = report.write_json(path) {
+            eprintln!("balanced: --report-json {}: {err}", path.display());
             output_failed = true;
         }
-    }
-    let lifecycle = balanced::stats::LifecycleCounts {
-        setpoint_rejections: shared.setpoint_rejections.load(Ordering::Relaxed),
-        transitions: outcome.transitions,
-        transitions_lost: outcome.transitions_lost,
-    };
-    println!(
-        "{}",
-        outcome.stats.report(
-            outcome.ring_drops,
-            alloc_pool::fallbacks(),
-            lifecycle,
-            shared.rt_status.load(Ordering::Relaxed)
-        )
-    );
-    let publish_errors = shared.publish_errors.load(Ordering::Relaxed);
-    if publish_errors > 0 {
-        println!("command publish errors: {publish_errors}");
     }
     drop(rt_report);
     if !control_ok {
         fail("the control thread panicked")
     } else if output_failed {
         // The robot was stopped safely, but what the operator asked to be kept (the record,
-        // the interval log, every transition in the log) is incomplete: say so in the code.
-        fail("exiting with an error: --record, --hlog or the transition log is incomplete")
+        // the interval log, the JSON report, every transition in the log) is incomplete: say
+        // so in the code.
+        fail(
+            "exiting with an error: --record, --hlog, --report-json or the transition log is \
+             incomplete",
+        )
     } else {
         ExitCode::SUCCESS
     }

@@ -4,7 +4,7 @@
 //! [`preflight`] loads the robot model and the gains, builds the controller, hashes the
 //! configuration, checks the reference against the setpoint envelope, checks that `rt.cpu` is
 //! a CPU this process may run on, checks the iceoryx2 root path ([`crate::security`]), and
-//! creates (truncates) the `--record` and `--hlog` files to prove they can be written. It
+//! creates (truncates) the `--record`, `--hlog` and `--report-json` files to prove they can be written. It
 //! creates no thread, no iceoryx2 node and no port; what it returns is what start needs next.
 //! Every error is one line that names what is wrong and where it came from.
 
@@ -27,6 +27,8 @@ pub struct OutputFiles<'a> {
     pub record: Option<&'a Path>,
     /// `--hlog FILE`.
     pub hlog: Option<&'a Path>,
+    /// `--report-json FILE`.
+    pub report_json: Option<&'a Path>,
 }
 
 /// What the checks built, for start to use.
@@ -67,9 +69,9 @@ pub enum PreflightError {
     },
     /// Someone else could write the iceoryx2 root path.
     InsecureRoot(InsecureRootError),
-    /// `--record` or `--hlog` cannot be created.
+    /// `--record`, `--hlog` or `--report-json` cannot be created.
     Output {
-        /// `--record` or `--hlog`.
+        /// `--record`, `--hlog` or `--report-json`.
         flag: &'static str,
         /// The path as given.
         path: PathBuf,
@@ -164,7 +166,11 @@ pub fn preflight(
     check_ipc_root(&ipc_root(&ipc)).map_err(PreflightError::InsecureRoot)?;
 
     // Last, so that a run refused for another reason leaves an earlier record untouched.
-    for (flag, path) in [("--record", outputs.record), ("--hlog", outputs.hlog)] {
+    for (flag, path) in [
+        ("--record", outputs.record),
+        ("--hlog", outputs.hlog),
+        ("--report-json", outputs.report_json),
+    ] {
         if let Some(path) = path {
             std::fs::File::create(path).map_err(|error| PreflightError::Output {
                 flag,
@@ -275,6 +281,7 @@ mod tests {
             OutputFiles {
                 record: Some(&record),
                 hlog: Some(&hlog),
+                report_json: None,
             },
         )
         .unwrap_or_else(|e| panic!("{e}"));
@@ -369,6 +376,7 @@ mod tests {
             OutputFiles {
                 record: Some(&missing),
                 hlog: None,
+                report_json: None,
             },
         );
         assert_eq!(
@@ -383,6 +391,7 @@ mod tests {
             OutputFiles {
                 record: None,
                 hlog: Some(&dir),
+                report_json: None,
             },
         );
         assert!(

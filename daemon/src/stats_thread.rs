@@ -1,13 +1,14 @@
 //! The statistics thread: folds the control thread's records, logs its transitions and
-//! verdicts, publishes telemetry, writes `--record`, speaks to systemd and prints the status
-//! line. Everything here may allocate, lock and block; nothing here is on the control path.
+//! verdicts, publishes telemetry, writes `--record` and `--hlog` as it goes, speaks to systemd
+//! and prints the status line. Everything here may allocate, lock and block; nothing here is
+//! on the control path.
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::thread;
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use balance_client::{
     ControllerCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Telemetry,
@@ -20,7 +21,7 @@ use crate::cycle::{monotonic_ns, CycleConsumer, CycleRecord};
 use crate::lifecycle::Transition;
 use crate::sdnotify::{LoopHealth, SdNotify, StatusSummary};
 use crate::shared_status::SharedStatus;
-use crate::stats::{Stage, Stats};
+use crate::stats::{CsvSink, HlogWriter, RecordSink, Stage, Stats};
 
 /// What the statistics thread needs. It also speaks systemd's notification protocol when
 /// `NOTIFY_SOCKET` is set, with the watchdog from `WATCHDOG_USEC` ([`crate::sdnotify`]): the
@@ -32,7 +33,10 @@ pub struct StatsThreadSettings {
     pub telemetry_period_ns: u64,
     pub controller: ControllerKind,
     pub config_hash: u64,
+    /// `--record`: every cycle, through a [`RecordSink`].
     pub record_path: Option<PathBuf>,
+    /// `--hlog`: the latency interval log, one interval a second.
+    pub hlog_path: Option<PathBuf>,
     /// Print a one-line status to stderr once a second.
     pub status_line: bool,
 }
@@ -42,8 +46,11 @@ pub struct StatsOutcome {
     pub stats: Stats,
     pub ring_drops: u64,
     pub errors: Vec<String>,
-    /// Writing `--record` failed at some point (logged when it happened): the exit code says so.
+    /// Writing `--record` or `--hlog` failed at some point (logged when it happened): the exit
+    /// code says so.
     pub record_failed: bool,
+    /// Failed writes of `--record` and `--hlog`.
+    pub record_write_errors: u64,
     /// Transitions the log missed (never expected): the exit code says so.
     pub transitions_lost: u64,
     /// Transitions logged.
@@ -61,7 +68,7 @@ pub struct ReportState {
     pub verdicts: [VerdictEntry; Telemetry::VERDICTS],
     /// `seq` of the newest request taken.
     pub last_setpoint_seq: u64,
-    /// `--record` write failures.
+    /// `--record` and `--hlog` write failures.
     pub record_write_errors: u64,
 }
 
@@ -140,12 +147,29 @@ pub fn telemetry_snapshot(
     t
 }
 
-/// Says at once, not at exit, that the record failed: an operator watching the journal must
-/// know the record has stopped while the robot still runs. Counted for telemetry and the exit
-/// code.
-fn fail_record(what: &str, e: std::io::Error, reports: &mut ReportState) {
-    eprintln!("balanced: --record {what} failed: {e}; recording stopped");
+/// Says at once, not at exit, that `flag`'s output (`--record`, `--hlog`) failed: an
+/// operator watching the journal must know the record has stopped while the robot still
+/// runs. Counted for telemetry and the exit code.
+fn fail_record(
+    flag: &str,
+    what: &str,
+    e: impl std::fmt::Display,
+    errors: &mut Vec<String>,
+    reports: &mut ReportState,
+) {
+    let message = format!("{flag} {what} failed: {e}; recording stopped");
+    eprintln!("balanced: {message}");
+    errors.push(message);
     reports.record_write_errors += 1;
+}
+
+/// Brings the run-wide latency histograms up to date, and the `--hlog` interval in progress
+/// with them.
+fn sync_latencies(stats: &mut Stats, hlog: &mut Option<HlogWriter>) {
+    match hlog.as_mut() {
+        Some(log) => stats.sync(|stage, h| log.add(stage, h)),
+        None => stats.sync(|_, _| {}),
+    }
 }
 
 /// The log line of one transition (stderr, the journal under systemd).
@@ -206,11 +230,22 @@ pub fn spawn_stats_thread(
                     None
                 }
             };
-            let mut writer = match &settings.record_path {
-                Some(path) => match crate::stats::RecordWriter::create(path) {
-                    Ok(w) => Some(w),
+            let mut reports = ReportState::default();
+            let mut sink: Option<Box<dyn RecordSink>> = match &settings.record_path {
+                Some(path) => match CsvSink::create(path) {
+                    Ok(csv) => Some(Box::new(csv)),
                     Err(e) => {
-                        errors.push(format!("--record {}: {e}", path.display()));
+                        fail_record("--record", "create", e, &mut errors, &mut reports);
+                        None
+                    }
+                },
+                None => None,
+            };
+            let mut hlog = match &settings.hlog_path {
+                Some(path) => match HlogWriter::create(path, SystemTime::now(), monotonic_ns()) {
+                    Ok(log) => Some(log),
+                    Err(e) => {
+                        fail_record("--hlog", "create", e, &mut errors, &mut reports);
                         None
                     }
                 },
@@ -231,7 +266,6 @@ pub fn spawn_stats_thread(
             let mut next_status = started + 1_000_000_000;
             let mut latest = CycleRecord::default();
             let mut seq = 0u64;
-            let mut reports = ReportState::default();
             loop {
                 let abandoned = consumer.is_abandoned();
                 let mut new_verdicts = false;
@@ -251,10 +285,10 @@ pub fn spawn_stats_thread(
                     .max(shared.transitions_unbuffered.load(Ordering::Relaxed));
                 while let Some(record) = consumer.pop() {
                     stats.fold(&record);
-                    if let Some(w) = writer.as_mut() {
-                        if let Err(e) = w.write(&record) {
-                            fail_record("write", e, &mut reports);
-                            writer = None;
+                    if let Some(s) = sink.as_mut() {
+                        if let Err(e) = s.write(&record) {
+                            fail_record("--record", "write", e, &mut errors, &mut reports);
+                            sink = None;
                         }
                     }
                     latest = record;
@@ -265,11 +299,31 @@ pub fn spawn_stats_thread(
                         n.stopping();
                     }
                     n.tick(loop_health(&stats, &shared), now);
+                }
+                let telemetry_due = now >= next_telemetry || abandoned || new_verdicts;
+                let status_line_due = settings.status_line && now >= next_status;
+                let hlog_due = hlog.as_ref().is_some_and(|log| log.interval_due(now));
+                // Latencies reach the run-wide histograms when something is about to read
+                // them (or an hlog interval ends), not per record: see `Stats::sync`.
+                if telemetry_due
+                    || status_line_due
+                    || hlog_due
+                    || notify.as_ref().is_some_and(|n| n.status_due(now))
+                {
+                    sync_latencies(&mut stats, &mut hlog);
+                }
+                if let Some(log) = hlog.as_mut().filter(|_| hlog_due) {
+                    if let Err(e) = log.write_interval(now) {
+                        fail_record("--hlog", "write", e, &mut errors, &mut reports);
+                        hlog = None;
+                    }
+                }
+                if let Some(n) = notify.as_mut() {
                     if n.status_due(now) {
                         n.send_status(status_summary(&stats, &shared), now);
                     }
                 }
-                if now >= next_telemetry || abandoned || new_verdicts {
+                if telemetry_due {
                     next_telemetry = now + settings.telemetry_period_ns;
                     let mut t = telemetry_snapshot(
                         &stats,
@@ -287,10 +341,10 @@ pub fn spawn_stats_thread(
                     }
                     // Flushed once per telemetry interval: a SIGKILL loses at most that much
                     // of the record.
-                    if let Some(w) = writer.as_mut() {
-                        if let Err(e) = w.flush() {
-                            fail_record("flush", e, &mut reports);
-                            writer = None;
+                    if let Some(s) = sink.as_mut() {
+                        if let Err(e) = s.flush() {
+                            fail_record("--record", "flush", e, &mut errors, &mut reports);
+                            sink = None;
                         }
                     }
                 }
@@ -299,7 +353,7 @@ pub fn spawn_stats_thread(
                 if let Some(p) = &publisher {
                     let _ = p.update_connections();
                 }
-                if settings.status_line && now >= next_status {
+                if status_line_due {
                     next_status = now + 1_000_000_000;
                     let e2e = stats.percentiles(Stage::EndToEnd);
                     let mode = Mode::from_code(shared.mode.load(Ordering::Relaxed))
@@ -325,9 +379,16 @@ pub fn spawn_stats_thread(
             if settings.status_line {
                 eprintln!();
             }
-            if let Some(w) = writer {
-                if let Err(e) = w.finish() {
-                    fail_record("flush", e, &mut reports);
+            if let Some(s) = sink {
+                if let Err(e) = s.finish() {
+                    fail_record("--record", "flush", e, &mut errors, &mut reports);
+                }
+            }
+            // What arrived since the last view, and the last (short) interval of the hlog.
+            sync_latencies(&mut stats, &mut hlog);
+            if let Some(mut log) = hlog {
+                if let Err(e) = log.write_interval(monotonic_ns()) {
+                    fail_record("--hlog", "write", e, &mut errors, &mut reports);
                 }
             }
             let transitions_lost = reports.transition_gaps + consumer.side_drops();
@@ -358,6 +419,7 @@ pub fn spawn_stats_thread(
                 stats,
                 errors,
                 record_failed: reports.record_write_errors > 0,
+                record_write_errors: reports.record_write_errors,
                 transitions_lost,
                 transitions: reports.transitions,
             }
