@@ -7,11 +7,13 @@
 # --record CSV, the zero-current pulses (a zero command right after a non-zero one), the
 # rejected samples, and the daemon's resident memory at the start and the end (a leak shows as
 # growth), how often and why the daemon stopped while the plant ran, and whether the robot
-# fell. Results go to OUT/summary.md; each phase's daemon report and hlog beside it.
+# fell. Results go to OUT/summary.md; each phase's daemon report (report.json, read with jq,
+# and the human daemon-report.txt) and hlog beside it.
 #
 #   bench/soak.sh [--minutes M | --seconds S] [--phases idle,stress] [--out DIR] [--keep-record]
 set -euo pipefail
 cd "$(dirname "$0")/.."
+command -v jq >/dev/null || { echo "soak: jq reads the daemon's --report-json; apt-get install jq" >&2; exit 2; }
 
 minutes=10
 seconds=""
@@ -88,7 +90,8 @@ for phase in $phases; do
   ./target/release/balanced --check-config config/balanced.toml "${sets[@]}" > /dev/null
   echo "soak: $phase for ${length}" >&2
   ./target/release/balanced --config config/balanced.toml "${sets[@]}" --record "$dir/cycles.csv" \
-    --hlog "$dir/latency.hlog" > "$dir/daemon-report.txt" 2> "$dir/daemon.err" &
+    --hlog "$dir/latency.hlog" --report-json "$dir/report.json" > "$dir/daemon-report.txt" \
+    2> "$dir/daemon.err" &
   daemon=$!
   pids+=("$daemon")
   for _ in $(seq 300); do
@@ -110,11 +113,13 @@ for phase in $phases; do
   if [ "$phase" = stress ]; then kill -TERM "${pids[-1]}" 2>/dev/null || true; fi
   kill -TERM "$daemon"
   wait "$daemon" || true
-  report="$dir/daemon-report.txt"
-  cycles=$(grep -o 'cycles [0-9]*' "$report" | head -1 | awk '{print $2}')
-  misses=$(grep -o 'deadline misses [0-9]*' "$report" | awk '{print $3}')
-  fallbacks=$(grep -o 'allocator fallbacks [0-9]*' "$report" | awk '{print $3}')
-  max_e2e=$(awk '/^end-to-end/ {print $NF}' "$report")
+  report="$dir/report.json"
+  # Fields by name from the daemon's own ExitReport; empty (shown as ?) when it wrote none.
+  field() { jq -r "$1 // empty" "$report" 2>/dev/null || true; }
+  cycles=$(field .counts.cycles)
+  misses=$(field .deadline_misses)
+  fallbacks=$(field .allocator_fallbacks)
+  max_e2e=$(field '.latency_ns.end_to_end.max / 100 | round / 10')
   per_million=$(awk -v m="${misses:-0}" -v c="${cycles:-0}" 'BEGIN { if (c > 0) printf "%.1f", m * 1e6 / c; else print "–" }')
   # Columns by name, so a change of the record's layout cannot silently shift them; gap rows
   # (empty values) are skipped.
@@ -135,7 +140,7 @@ for phase in $phases; do
     $col["i_l"] == "" { next }
     { on = ($col["i_l"] + 0 != 0 || $col["i_r"] + 0 != 0); if (was && !on) n++; was = on }
     END { print n + 0 }' "$dir/cycles.csv")
-  rejected=$(grep -o 'rejected [0-9]*' "$report" | head -1 | awk '{print $2}')
+  rejected=$(field .counts.rejected)
   plant=$(grep -o 'realtime: [0-9]* cycles' "$dir/plant.txt" || echo "no summary: $(tail -1 "$dir/plant.txt")")
   if awk -F, 'NR > 1 { t = $4 } END { exit !(t > 1.5708 || t < -1.5708) }' "$dir/trajectory.csv"; then
     plant="$plant, the robot FELL"

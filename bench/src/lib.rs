@@ -6,7 +6,8 @@
 //! - The latency suite (`balance-bench latency`): floors measured in the same run (timer,
 //!   cyclictest, iceoryx2 and Unix-socket ping-pong), the product itself (`balanced` +
 //!   `balance-plant` as separate processes, once per wait strategy), ratios, scaling, and the
-//!   goals, written to a Markdown report beside one interval log per row.
+//!   goals, written to a Markdown report beside one interval log per row: [`suite`] measures
+//!   into [`results`], [`report`] writes from it (neither imports the other).
 //! - `benches/`: criterion step times of the controllers and the simulator.
 //!
 //! Everything here is a measurement harness, not product code: it may allocate, log and
@@ -22,5 +23,6 @@ pub mod plot;
 pub mod procs;
 pub mod product;
 pub mod report;
+pub mod results;
 pub mod suite;
 pub mod timer;

@@ -3,8 +3,9 @@
 //! row, and a scenario written for its rate.
 //!
 //! Numbers come from where the product reports them: latencies from the daemon's `--hlog`,
-//! cycles, deadline misses and allocator fallbacks from the report it prints on SIGTERM, the
-//! plant's view from its last line, and the control thread's CPU time from
+//! cycles, deadline misses and allocator fallbacks from the exit report it writes on SIGTERM
+//! (`--report-json`, deserialized into the daemon's own [`ExitReport`]), the plant's view
+//! from its last line, and the control thread's CPU time from
 //! `/proc/<pid>/task/<tid>/schedstat` (ns on CPU; `stat`'s utime + stime, 10 ms ticks, when
 //! schedstat is missing) of the thread named `balanced-control`.
 
@@ -17,6 +18,7 @@ use hdrhistogram::Histogram;
 
 use balance_plant::closed_loop::has_fallen;
 use balance_plant::trajectory_csv::read_trajectory;
+use balanced::stats::ExitReport;
 
 use crate::hist::read_interval_log;
 use crate::procs::{output_file, Guard, Namespace};
@@ -38,6 +40,60 @@ pub struct Binaries {
     pub daemon: PathBuf,
     /// `balance-plant`.
     pub plant: PathBuf,
+}
+
+impl Binaries {
+    /// The binaries next to this one (`target/<profile>/`; a test binary's `deps/` counts as
+    /// its profile's), built first when `build`.
+    pub fn beside_this_exe(build: bool) -> Result<Binaries, String> {
+        let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+        let dir = exe
+            .parent()
+            .ok_or("the executable has no directory")?
+            .to_path_buf();
+        let dir = match dir.file_name() {
+            Some(name) if name == "deps" => dir.parent().unwrap_or(&dir).to_path_buf(),
+            _ => dir,
+        };
+        if build {
+            let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+            let mut cmd = Command::new(cargo);
+            cmd.current_dir(workspace()).args([
+                "build",
+                "-q",
+                "-p",
+                "balanced",
+                "-p",
+                "balance-plant",
+                "--bins",
+            ]);
+            if dir.file_name().is_some_and(|n| n == "release") {
+                cmd.arg("--release");
+            }
+            eprintln!("balance-bench: building balanced and balance-plant ({cmd:?})");
+            let status = cmd.status().map_err(|e| format!("cannot run cargo: {e}"))?;
+            if !status.success() {
+                return Err(format!(
+                    "building balanced and balance-plant failed ({status}); fix the build or pass \
+                 --no-build to use the binaries already in {}",
+                    dir.display()
+                ));
+            }
+        }
+        let bins = Binaries {
+            daemon: dir.join("balanced"),
+            plant: dir.join("balance-plant"),
+        };
+        for path in [&bins.daemon, &bins.plant] {
+            if !path.is_file() {
+                return Err(format!(
+                    "{} is missing; build it (cargo build --release -p balanced -p balance-plant)",
+                    path.display()
+                ));
+            }
+        }
+        Ok(bins)
+    }
 }
 
 /// How one daemon runs: the `[loop]` and `[rt]` keys the suite varies.
@@ -256,55 +312,9 @@ fn cpu_between(a: Option<CpuSample>, b: Option<CpuSample>) -> Option<CpuUse> {
     })
 }
 
-/// The counters of the daemon's exit report.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct DaemonReport {
-    /// `cycles N`.
-    pub cycles: u64,
-    /// `deadline misses N`.
-    pub deadline_misses: u64,
-    /// `(budget X us)`.
-    pub budget_us: f64,
-    /// `allocator fallbacks N`.
-    pub allocator_fallbacks: u64,
-    /// `rejected N`.
-    pub rejected: u64,
-    /// `ring drops N`.
-    pub ring_drops: u64,
-    /// The `rt:` status line.
-    pub rt_line: String,
-}
-
-/// The first integer after `key` in `text`.
-fn number_after(text: &str, key: &str) -> Option<u64> {
-    let start = text.find(key)? + key.len();
-    let digits: String = text[start..]
-        .trim_start()
-        .chars()
-        .take_while(char::is_ascii_digit)
-        .collect();
-    digits.parse().ok()
-}
-
-/// Parses the report `balanced` prints at exit.
-pub fn parse_daemon_report(text: &str) -> Option<DaemonReport> {
-    let budget_us = text
-        .find("(budget ")
-        .and_then(|i| text[i + 8..].split_whitespace().next()?.parse().ok())
-        .unwrap_or(0.0);
-    Some(DaemonReport {
-        cycles: number_after(text, "cycles ")?,
-        deadline_misses: number_after(text, "deadline misses ")?,
-        budget_us,
-        allocator_fallbacks: number_after(text, "allocator fallbacks ").unwrap_or(0),
-        rejected: number_after(text, "rejected ").unwrap_or(0),
-        ring_drops: number_after(text, "ring drops ").unwrap_or(0),
-        rt_line: text
-            .lines()
-            .find(|l| l.starts_with("rt:"))
-            .unwrap_or("")
-            .to_string(),
-    })
+/// The exit report the daemon wrote to `path` (`balanced --report-json`).
+pub fn read_daemon_report(path: &Path) -> Result<ExitReport, String> {
+    ExitReport::read_json(path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
 /// One daemon + plant pair's outcome.
@@ -312,7 +322,7 @@ pub struct PairRun {
     /// The daemon's histograms by stage tag, ns.
     pub histograms: BTreeMap<String, Histogram<u64>>,
     /// The daemon's exit report.
-    pub report: DaemonReport,
+    pub report: ExitReport,
     /// The control thread's CPU use while the plant ran.
     pub cpu: Option<CpuUse>,
     /// The plant's summary line.
@@ -335,10 +345,10 @@ impl PairRun {
 
     /// Deadline misses over cycles.
     pub fn miss_rate(&self) -> f64 {
-        if self.report.cycles == 0 {
+        if self.report.counts.cycles == 0 {
             0.0
         } else {
-            self.report.deadline_misses as f64 / self.report.cycles as f64
+            self.report.deadline_misses as f64 / self.report.counts.cycles as f64
         }
     }
 }
@@ -391,6 +401,8 @@ pub fn run_pairs(
             .args(daemon_sets(pair.ns, &pair.daemon, mode))
             .arg("--hlog")
             .arg(&pair.hlog)
+            .arg("--report-json")
+            .arg(pair.ns.path("report.json"))
             .stdout(output_file(&pair.ns.path("daemon.out")).map_err(|e| e.to_string())?)
             .stderr(output_file(&pair.ns.path("daemon.err")).map_err(|e| e.to_string())?);
         let mut guard = Guard::spawn(&mut cmd, "balanced", None)
@@ -459,13 +471,13 @@ pub fn run_pairs(
     let mut errors = plant_failures;
     for (i, (daemon, pair)) in daemons.iter_mut().zip(pairs).enumerate() {
         let status = daemon.terminate(DAEMON_STOP);
-        let out = std::fs::read_to_string(pair.ns.path("daemon.out")).unwrap_or_default();
         let err = std::fs::read_to_string(pair.ns.path("daemon.err")).unwrap_or_default();
-        let report = match (status, parse_daemon_report(&out)) {
-            (Some(s), Some(report)) if s.success() => report,
-            (status, _) => {
+        let report = match (status, read_daemon_report(&pair.ns.path("report.json"))) {
+            (Some(s), Ok(report)) if s.success() => report,
+            (status, report) => {
+                let why = report.err().unwrap_or_default();
                 errors.push(format!(
-                    "daemon {i} ({}) ended with {status:?} without a report: {}",
+                    "daemon {i} ({}) ended with {status:?} without a report {why}: {}",
                     pair.ns.robot,
                     err.trim()
                 ));
@@ -525,6 +537,7 @@ fn keep_logs(ns: &Namespace, logs: &Path) {
     let _ = std::fs::write(with(".daemon.txt"), joined("daemon.out", "daemon.err"));
     let _ = std::fs::write(with(".plant.txt"), joined("plant.out", "plant.err"));
     let _ = std::fs::copy(ns.path("trajectory.csv"), with(".trajectory.csv"));
+    let _ = std::fs::copy(ns.path("report.json"), with(".report.json"));
 }
 
 /// Waits until the daemon says it is waiting for samples, or fails with its stderr.
@@ -569,21 +582,54 @@ pub fn parse_lockstep(line: &str) -> Option<(u64, f64)> {
 mod tests {
     use super::*;
 
+    /// A real daemon and plant for two seconds: the bench gets its numbers from the JSON the
+    /// daemon wrote, and they agree with the daemon's own interval log.
     #[test]
-    fn daemon_report_parses() {
-        let text = "stage samples p50\nend-to-end 100 1.0\n\
-                    cycles 29998, answered 29990, rejected 8 (by reason [0, 8]), timed out 0\n\
-                    deadline misses 3 (budget 500.0 us), saturated 0, seq gaps 0 samples in 0 gaps\n\
-                    ring drops 0, allocator fallbacks 2, out-of-range samples 0\n\
-                    rt: mlock yes, stack prefaulted yes, affinity yes, SCHED_FIFO yes, dma latency no\n";
-        let r = parse_daemon_report(text).unwrap();
-        assert_eq!(r.cycles, 29998);
-        assert_eq!(r.deadline_misses, 3);
-        assert_eq!(r.budget_us, 500.0);
-        assert_eq!(r.allocator_fallbacks, 2);
-        assert_eq!(r.rejected, 8);
-        assert!(r.rt_line.contains("SCHED_FIFO yes"));
-        assert!(parse_daemon_report("nothing").is_none());
+    fn the_bench_reads_a_real_daemons_json_report() {
+        let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
+        let ns = Namespace::new("report").unwrap();
+        let pair = PairSpec {
+            ns: &ns,
+            daemon: DaemonSpec {
+                rate_hz: 1000,
+                trigger: "on-state",
+                wait: "event",
+                cpu: None,
+                priority: 10,
+                budget_us: 500,
+            },
+            hlog: ns.path("latency.hlog"),
+            plant_cpu: None,
+            plant_priority: Some(5),
+            logs: None,
+        };
+        let mut runs = run_pairs(
+            &bins,
+            std::slice::from_ref(&pair),
+            PlantMode::Realtime,
+            Duration::from_secs(2),
+        )
+        .unwrap_or_else(|e| panic!("{e}"));
+        let run = runs.pop().unwrap();
+        let report = &run.report;
+        let c = &report.counts;
+        assert_eq!(report.version, balanced::stats::EXIT_REPORT_VERSION);
+        assert!(c.cycles > 0, "{report:?}");
+        assert_eq!(c.cycles, c.answered + c.rejected, "{report:?}");
+        assert_eq!(c.samples, c.answered + c.rejected + c.missed + c.unrecorded);
+        assert_eq!(report.deadline_budget_ns, 500_000);
+        assert!(report.rt.summary.starts_with("rt: "), "{:?}", report.rt);
+        assert!(report.errors.is_empty(), "{:?}", report.errors);
+        // Every end-to-end sample once in both: the report's run-wide histogram and the sum of
+        // the hlog's intervals.
+        let e2e = report.stage(balanced::stats::Stage::EndToEnd);
+        let logged = run
+            .stage("end_to_end")
+            .expect("the hlog has end-to-end samples");
+        assert_eq!(e2e.samples, logged.len());
+        assert_eq!(e2e.max, logged.max());
+        assert!(e2e.p50 > 0 && e2e.p50 <= e2e.p99 && e2e.p99 <= e2e.max);
+        assert!((0.0..=1.0).contains(&run.miss_rate()));
     }
 
     #[test]

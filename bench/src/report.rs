@@ -8,7 +8,9 @@ use hdrhistogram::Histogram;
 use crate::compute::linear_fit;
 use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
 use crate::product::PairRun;
-use crate::suite::{budget_for, timer_share_above, us_percentiles, Results, BUDGET_US};
+use crate::results::{
+    budget_for, policy_text, timer_share_above, us_percentiles, Results, BUDGET_US,
+};
 
 /// The goals the suite checks, as the project states them.
 pub const GOALS: [&str; 4] = [
@@ -76,7 +78,7 @@ fn misses(run: &PairRun) -> String {
     format!(
         "{} / {} ({})",
         run.report.deadline_misses,
-        run.report.cycles,
+        run.report.counts.cycles,
         percent(run.miss_rate())
     )
 }
@@ -151,7 +153,7 @@ impl<'a> Report<'a> {
             o.control_cpu.map_or("any".into(), |c| c.to_string()),
             o.priority,
             o.plant_cpu.map_or("any".into(), |c| c.to_string()),
-            crate::suite::policy_text(o.plant_priority),
+            policy_text(o.plant_priority),
             self.r.load.as_deref().unwrap_or("none"),
             self.r.wall.as_secs_f64()
         ));
@@ -302,7 +304,7 @@ impl<'a> Report<'a> {
             if let Ok(run) = &row.outcome {
                 self.line(&format!(
                     "- {}: `{}`; `{}`",
-                    row.name, run.plant_line, run.report.rt_line
+                    row.name, run.plant_line, run.report.rt.summary
                 ));
                 if run.fell_at_s.is_some() {
                     self.line(&format!(
@@ -522,7 +524,7 @@ impl<'a> Report<'a> {
         for row in &r.robots {
             match &row.outcome {
                 Ok(runs) => {
-                    let cycles: u64 = runs.iter().map(|r| r.report.cycles).sum();
+                    let cycles: u64 = runs.iter().map(|r| r.report.counts.cycles).sum();
                     let missed: u64 = runs.iter().map(|r| r.report.deadline_misses).sum();
                     let worst = |i: usize| {
                         runs.iter()

@@ -16,201 +16,22 @@ use std::time::{Duration, Instant};
 
 use hdrhistogram::Histogram;
 
-use crate::compute::{in_process_loop, rbf_scaling, RbfTiming};
-use crate::hist::{percentiles, share_above, write_interval_log};
+use crate::compute::{in_process_loop, rbf_scaling};
+use crate::hist::write_interval_log;
 use crate::machine::Machine;
 use crate::pingpong::{ping_pong, PingPongResult, Transport, REPLY_TIMEOUT};
 use crate::plot::{plot_percentiles, Series};
 use crate::procs::{sweep_stale, Guard, Namespace};
 use crate::product::{
-    check_config, config_file, daemon_sets, parse_lockstep, run_pairs, workspace, Binaries,
-    DaemonSpec, PairRun, PairSpec, PlantMode,
+    check_config, config_file, daemon_sets, parse_lockstep, run_pairs, Binaries, DaemonSpec,
+    PairRun, PairSpec, PlantMode,
 };
 use crate::report::Report;
+use crate::results::{
+    budget_for, policy_text, FloorRow, LockstepRow, Options, ProductRow, RateRow, Results,
+    RobotsRow, BUDGET_US,
+};
 use crate::timer::{cyclictest_path, run_cyclictest, timer_floor};
-
-/// The suite's settings, from the command line.
-#[derive(Debug, Clone)]
-pub struct Options {
-    /// A few seconds per row and a reduced scaling section, for CI.
-    pub quick: bool,
-    /// Control rate of the floors and product rows, Hz.
-    pub rate_hz: u32,
-    /// Length of each floor and product row.
-    pub duration: Duration,
-    /// Control-side CPU (A) and plant-side CPU (B).
-    pub control_cpu: Option<usize>,
-    /// See `control_cpu`.
-    pub plant_cpu: Option<usize>,
-    /// SCHED_FIFO priority of the control side.
-    pub priority: u8,
-    /// SCHED_FIFO priority of the plant side; `None` runs it SCHED_OTHER.
-    pub plant_priority: Option<u8>,
-    /// Run CPU hogs on the plant side's CPUs during the whole suite.
-    pub load: bool,
-    /// Output directory.
-    pub out: PathBuf,
-    /// Build `balanced` and `balance-plant` first (skip with `--no-build`).
-    pub build: bool,
-    /// The command line, for the report.
-    pub command_line: String,
-}
-
-/// The product's deadline budget, µs (config/balanced.toml's default), capped at the period
-/// for rates above 2 kHz, where a budget longer than a period would hide every miss.
-pub const BUDGET_US: u64 = 500;
-
-/// One floor row.
-pub struct FloorRow {
-    /// File stem of its interval log.
-    pub key: String,
-    /// Row name in tables and the chart.
-    pub name: String,
-    /// What the row measures.
-    pub what: String,
-    /// Tagged histograms, ns; the first is the row's main one (charted).
-    pub histograms: Vec<(&'static str, Histogram<u64>)>,
-    /// Counts and caveats.
-    pub notes: String,
-}
-
-impl FloorRow {
-    /// A histogram by tag.
-    pub fn get(&self, tag: &str) -> Option<&Histogram<u64>> {
-        self.histograms
-            .iter()
-            .find(|(t, h)| *t == tag && !h.is_empty())
-            .map(|(_, h)| h)
-    }
-}
-
-/// One product row: a wait strategy, its run or why it did not run.
-pub struct ProductRow {
-    /// File stem of its interval log.
-    pub key: String,
-    /// Row name.
-    pub name: String,
-    /// Its daemon settings.
-    pub spec: DaemonSpec,
-    /// The run, or why there is none.
-    pub outcome: Result<PairRun, String>,
-}
-
-/// One control rate of the scaling section.
-pub struct RateRow {
-    /// Hz.
-    pub rate_hz: u32,
-    /// The budget used, µs.
-    pub budget_us: u64,
-    /// The run, or why there is none.
-    pub outcome: Result<PairRun, String>,
-}
-
-/// N pairs side by side.
-pub struct RobotsRow {
-    /// Pairs.
-    pub n: usize,
-    /// One run per pair, or why there is none.
-    pub outcome: Result<Vec<PairRun>, String>,
-}
-
-/// Lockstep throughput of one path.
-pub struct LockstepRow {
-    /// Which path.
-    pub name: String,
-    /// (cycles, seconds), or why there is none.
-    pub outcome: Result<(u64, f64), String>,
-}
-
-/// Everything the report is written from.
-pub struct Results {
-    /// The options.
-    pub options: Options,
-    /// The machine.
-    pub machine: Machine,
-    /// Floors in run order.
-    pub floors: Vec<FloorRow>,
-    /// cyclictest's command and summary, or why it did not run.
-    pub cyclictest: Result<(String, String), String>,
-    /// Product rows.
-    pub products: Vec<ProductRow>,
-    /// Rates.
-    pub rates: Vec<RateRow>,
-    /// RBF widths.
-    pub rbf: Result<Vec<RbfTiming>, String>,
-    /// Robots.
-    pub robots: Vec<RobotsRow>,
-    /// Lockstep paths.
-    pub lockstep: Vec<LockstepRow>,
-    /// What ran as load, if anything.
-    pub load: Option<String>,
-    /// Wall time of the whole suite.
-    pub wall: Duration,
-    /// /proc/loadavg when the suite ended.
-    pub load_after: String,
-}
-
-impl Results {
-    /// A floor by key.
-    pub fn floor(&self, key: &str) -> Option<&FloorRow> {
-        self.floors.iter().find(|f| f.key == key)
-    }
-
-    /// A product row's run by key.
-    pub fn product(&self, key: &str) -> Option<&PairRun> {
-        self.products
-            .iter()
-            .find(|p| p.key == key)
-            .and_then(|p| p.outcome.as_ref().ok())
-    }
-}
-
-/// The binaries next to this one (`target/<profile>/`), built first when `build`.
-fn binaries(build: bool) -> Result<Binaries, String> {
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-    let dir = exe
-        .parent()
-        .ok_or("the executable has no directory")?
-        .to_path_buf();
-    if build {
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-        let mut cmd = Command::new(cargo);
-        cmd.current_dir(workspace()).args([
-            "build",
-            "-q",
-            "-p",
-            "balanced",
-            "-p",
-            "balance-plant",
-            "--bins",
-        ]);
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
-        }
-        eprintln!("balance-bench: building balanced and balance-plant ({cmd:?})");
-        let status = cmd.status().map_err(|e| format!("cannot run cargo: {e}"))?;
-        if !status.success() {
-            return Err(format!(
-                "building balanced and balance-plant failed ({status}); fix the build or pass \
-                 --no-build to use the binaries already in {}",
-                dir.display()
-            ));
-        }
-    }
-    let bins = Binaries {
-        daemon: dir.join("balanced"),
-        plant: dir.join("balance-plant"),
-    };
-    for path in [&bins.daemon, &bins.plant] {
-        if !path.is_file() {
-            return Err(format!(
-                "{} is missing; build it (cargo build --release -p balanced -p balance-plant)",
-                path.display()
-            ));
-        }
-    }
-    Ok(bins)
-}
 
 /// CPU hogs for `--load`: stress-ng when installed, else this binary's hidden `hog`, on every
 /// CPU except the control side's (all CPUs when that leaves none), SCHED_OTHER.
@@ -270,10 +91,6 @@ impl Progress {
     }
 }
 
-fn us(ns: u64) -> f64 {
-    ns as f64 / 1e3
-}
-
 /// Runs the suite and writes its files; returns the path of the report.
 pub fn run(options: Options) -> Result<PathBuf, String> {
     let started = Instant::now();
@@ -281,7 +98,7 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
     std::fs::create_dir_all(&options.out)
         .map_err(|e| format!("{}: cannot create: {e}", options.out.display()))?;
     let out = std::path::absolute(&options.out).map_err(|e| e.to_string())?;
-    let bins = binaries(options.build)?;
+    let bins = Binaries::beside_this_exe(options.build)?;
     let logs_dir = out.join("logs");
     std::fs::create_dir_all(&logs_dir).map_err(|e| e.to_string())?;
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
@@ -597,28 +414,6 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
     Ok(path)
 }
 
-/// The budget at `rate_hz`: [`BUDGET_US`], or one period when that is shorter.
-pub fn budget_for(rate_hz: u32) -> u64 {
-    BUDGET_US.min(1_000_000 / u64::from(rate_hz).max(1))
-}
-
-/// "SCHED_FIFO 70" or "SCHED_OTHER".
-pub fn policy_text(priority: Option<u8>) -> String {
-    priority.map_or("SCHED_OTHER".into(), |p| format!("SCHED_FIFO {p}"))
-}
-
-impl Options {
-    /// Where the two sides run.
-    pub fn placement(&self) -> crate::procs::Placement {
-        crate::procs::Placement {
-            control_cpu: self.control_cpu,
-            control_priority: self.priority,
-            plant_cpu: self.plant_cpu,
-            plant_priority: self.plant_priority,
-        }
-    }
-}
-
 fn cpu_text(cpu: Option<usize>) -> String {
     cpu.map(|c| c.to_string()).unwrap_or_else(|| "any".into())
 }
@@ -701,19 +496,6 @@ pub fn hog(seconds: f64) {
             x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
         }
     }
-}
-
-/// Percentiles of `h` in µs, or `None`.
-pub fn us_percentiles(h: Option<&Histogram<u64>>) -> Option<[f64; 6]> {
-    percentiles(h?).map(|p| p.map(us))
-}
-
-/// The share of the timer floor's wake-ups later than `budget_ns`.
-pub fn timer_share_above(results: &Results, budget_ns: u64) -> Option<f64> {
-    results
-        .floor("timer")
-        .and_then(|f| f.get("lateness"))
-        .map(|h| share_above(h, budget_ns))
 }
 
 /// Output file names relative to the report.

@@ -237,7 +237,12 @@ impl Namespace {
     ) -> PlantRun {
         let record = self.path("cycles.csv");
         let record_arg = record.display().to_string();
-        let mut daemon = self.spawn_daemon(config, &["--record", &record_arg]);
+        let report_json = self.path("report.json");
+        let report_arg = report_json.display().to_string();
+        let mut daemon = self.spawn_daemon(
+            config,
+            &["--record", &record_arg, "--report-json", &report_arg],
+        );
         let csv = self.path("plant.csv");
         let plant = self
             .plant(scenario, mode, &csv)
@@ -257,6 +262,8 @@ impl Namespace {
             record,
             stdout: String::from_utf8_lossy(&plant.stdout).into_owned(),
             report: self.read("daemon.out"),
+            exit_report: balanced::stats::ExitReport::read_json(&report_json)
+                .unwrap_or_else(|e| panic!("{}: {e}", report_json.display())),
         }
     }
 
@@ -354,6 +361,8 @@ pub struct PlantRun {
     pub stdout: String,
     /// The daemon's report, printed at its shutdown.
     pub report: String,
+    /// The same report as the daemon wrote it for programs (`--report-json`).
+    pub exit_report: balanced::stats::ExitReport,
 }
 
 /// A CSV as a header and rows of strings.

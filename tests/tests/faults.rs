@@ -528,6 +528,7 @@ fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let record = ns.path("cycles.csv");
     let hlog = ns.path("latency.hlog");
+    let report = ns.path("report.json");
     let mut daemon = ns.spawn_daemon(
         &config,
         &[
@@ -535,6 +536,8 @@ fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
             record.to_str().unwrap(),
             "--hlog",
             hlog.to_str().unwrap(),
+            "--report-json",
+            report.to_str().unwrap(),
         ],
     );
     let mut driver = ns.driver();
@@ -562,44 +565,113 @@ fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
     let e2e_col = header.iter().position(|h| h == "end_to_end_ns").unwrap();
     let timed_rows = rows.iter().filter(|r| !r[e2e_col].is_empty()).count() as u64;
 
-    // The interval log: parses with hdrhistogram's reader, every stage present, and the
-    // end-to-end histogram holds exactly the cycles the CSV timed.
+    // The interval log: parses with hdrhistogram's reader, every stage in every interval, and
+    // the end-to-end intervals together hold exactly the cycles the CSV timed.
     let text = std::fs::read(&hlog).unwrap();
-    let intervals: Vec<_> =
-        hdrhistogram::serialization::interval_log::IntervalLogIterator::new(&text)
-            .filter_map(|entry| {
-                match entry.unwrap_or_else(|e| panic!("{}: {e:?}", hlog.display())) {
-                    hdrhistogram::serialization::interval_log::LogEntry::Interval(h) => Some(h),
-                    _ => None,
-                }
-            })
-            .collect();
-    let tags: Vec<_> = intervals
-        .iter()
-        .filter_map(|h| h.tag().map(|t| t.as_str().to_owned()))
-        .collect();
-    for tag in [
-        "wake_latency",
-        "compute",
-        "publish",
-        "end_to_end",
-        "periodic_lateness",
-    ] {
-        assert!(tags.iter().any(|t| t == tag), "{tag} missing in {tags:?}");
+    let intervals = read_intervals(&hlog, &text);
+    assert!(!intervals.is_empty(), "no interval in {}", hlog.display());
+    let mut e2e_samples = 0;
+    let mut e2e_max = 0;
+    for interval in &intervals {
+        let tags: Vec<&str> = interval.iter().map(|(tag, _)| tag.as_str()).collect();
+        assert_eq!(tags, STAGE_TAGS, "an interval without every stage");
+        let (_, e2e) = &interval[3];
+        e2e_samples += e2e.len();
+        e2e_max = e2e_max.max(e2e.max());
     }
-    let e2e = intervals
+    assert_eq!(e2e_samples, timed_rows);
+    assert!(e2e_max > 0);
+
+    // The JSON exit report says the same as the record and the log.
+    let report = balanced::stats::ExitReport::read_json(&report)
+        .unwrap_or_else(|e| panic!("{}: {e}", report.display()));
+    assert_eq!(report.counts.cycles, rows.len() as u64);
+    let e2e = report.stage(balanced::stats::Stage::EndToEnd);
+    assert_eq!(e2e.samples, timed_rows);
+    assert_eq!(e2e.max, e2e_max);
+    assert!(report.errors.is_empty(), "{:?}", report.errors);
+}
+
+/// The tags of `balanced --hlog`, in the order the daemon writes each interval.
+const STAGE_TAGS: [&str; 5] = [
+    "wake_latency",
+    "compute",
+    "publish",
+    "end_to_end",
+    "periodic_lateness",
+];
+
+/// The intervals of a `--hlog` file: each a run of consecutive entries with one start time,
+/// as (tag, histogram) in file order. Everything up to the last newline must parse; a last
+/// line without one (a write that a SIGKILL cut) is left out.
+fn read_intervals(
+    path: &std::path::Path,
+    text: &[u8],
+) -> Vec<Vec<(String, hdrhistogram::Histogram<u64>)>> {
+    use base64::Engine as _;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    let whole_lines = &text[..text.iter().rposition(|&b| b == b'\n').map_or(0, |i| i + 1)];
+    let mut intervals: Vec<(std::time::Duration, Vec<_>)> = Vec::new();
+    for entry in IntervalLogIterator::new(whole_lines) {
+        let LogEntry::Interval(h) = entry.unwrap_or_else(|e| panic!("{}: {e:?}", path.display()))
+        else {
+            continue;
+        };
+        let bytes = base64::engine::general_purpose::STANDARD
+            .decode(h.encoded_histogram())
+            .expect("base64 histogram");
+        let histogram: hdrhistogram::Histogram<u64> =
+            hdrhistogram::serialization::Deserializer::new()
+                .deserialize(&mut &bytes[..])
+                .expect("a V2 histogram");
+        let tag = h.tag().map(|t| t.as_str().to_owned()).unwrap_or_default();
+        match intervals.last_mut() {
+            Some((start, entries)) if *start == h.start_timestamp() => {
+                entries.push((tag, histogram))
+            }
+            _ => intervals.push((h.start_timestamp(), vec![(tag, histogram)])),
+        }
+    }
+    intervals.into_iter().map(|(_, entries)| entries).collect()
+}
+
+#[test]
+fn a_sigkilled_daemon_leaves_every_hlog_interval_but_the_last_second() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("fault-kill-hlog");
+    let config = ns.daemon_config("ahsmc", EVENT_LOOP);
+    let hlog = ns.path("latency.hlog");
+    let mut daemon = ns.spawn_daemon(&config, &["--hlog", hlog.to_str().unwrap()]);
+    let mut driver = ns.driver();
+    let balancing = drive_until_balancing(&mut driver, &ns);
+    // Past two interval boundaries (one a second from the daemon's start, which was earlier),
+    // so that at least one interval ended while the daemon was balancing.
+    let commands = drive_for(&mut driver, Duration::from_millis(2_500));
+    assert!(!commands.is_empty(), "the daemon stopped answering");
+    let killed = sigkill(&mut daemon);
+    println!(
+        "timing: SIGKILL {:.0} ms after balancing began",
+        ms(killed - balancing)
+    );
+
+    let text = std::fs::read(&hlog).unwrap();
+    let intervals = read_intervals(&hlog, &text);
+    let complete: Vec<_> = intervals
         .iter()
-        .find(|h| h.tag().map(|t| t.as_str()) == Some("end_to_end"))
-        .unwrap();
-    let bytes = {
-        use base64::Engine as _;
-        base64::engine::general_purpose::STANDARD
-            .decode(e2e.encoded_histogram())
-            .expect("base64 histogram")
-    };
-    let histogram: hdrhistogram::Histogram<u64> = hdrhistogram::serialization::Deserializer::new()
-        .deserialize(&mut &bytes[..])
-        .expect("a V2 histogram");
-    assert_eq!(histogram.len(), timed_rows);
-    assert!(histogram.max() > 0);
+        .filter(|interval| interval.iter().map(|(tag, _)| tag.as_str()).eq(STAGE_TAGS))
+        .collect();
+    assert!(
+        !complete.is_empty(),
+        "no complete interval in {} ({} bytes)",
+        hlog.display(),
+        text.len()
+    );
+    // Written while the driver was answered: the intervals hold real cycles, and the run
+    // as the log shows it is at least the one complete second that ended before the kill.
+    let e2e: u64 = complete.iter().map(|interval| interval[3].1.len()).sum();
+    assert!(e2e > 0, "the complete intervals hold no end-to-end sample");
+    println!(
+        "measured: {} complete intervals, {e2e} end-to-end samples survived the SIGKILL",
+        complete.len()
+    );
 }

@@ -6,28 +6,17 @@ use std::sync::Mutex;
 
 use balance_tests::{read_csv, Namespace, EVENT_LOOP};
 use balanced::cycle::flags::{GAP, REJECTED};
+use balanced::stats::ExitReport;
 
 /// The realtime tests run one at a time, for the same reason this binary exists.
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn report_value(report: &str, label: &str) -> u64 {
-    let start = report
-        .find(label)
-        .unwrap_or_else(|| panic!("{label:?} not in report:\n{report}"))
-        + label.len();
-    report[start..]
-        .trim_start()
-        .split(|c: char| !c.is_ascii_digit())
-        .next()
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no number after {label:?} in:\n{report}"))
-}
 
 /// The plant's log and the daemon's report and record of a [`realtime_run`].
 struct Realtime {
     header: Vec<String>,
     rows: Vec<Vec<String>>,
     report: String,
+    exit_report: ExitReport,
     plant_out: String,
     /// Rows of the daemon's `--record` that stand for a cycle, and gap rows (ring drops).
     record_cycles: usize,
@@ -77,7 +66,8 @@ fn realtime_run(test: &str, controller: &str, loop_sets: &[&str], seconds: usize
         "the robot must stay up: max |theta| {max_theta}"
     );
     let report = plant.report;
-    assert_eq!(report_value(&report, "allocator fallbacks"), 0, "{report}");
+    let exit_report = plant.exit_report;
+    assert_eq!(exit_report.allocator_fallbacks, 0, "{report}");
     // Read here: the namespace, and the record with it, is removed when it is dropped.
     let (record_header, record_rows) = read_csv(&plant.record);
     let flags = record_header.iter().position(|h| h == "flags").unwrap();
@@ -102,6 +92,7 @@ fn realtime_run(test: &str, controller: &str, loop_sets: &[&str], seconds: usize
         header,
         rows,
         report,
+        exit_report,
         plant_out: plant.stdout,
         record_cycles: record_rows.len() - record_gaps,
         record_gaps,
@@ -116,6 +107,7 @@ impl Realtime {
     fn assert_every_sample_accounted_for(&self) {
         let Realtime {
             report,
+            exit_report,
             record_cycles,
             record_gaps,
             cycles: recorded,
@@ -124,10 +116,10 @@ impl Realtime {
         let (record_cycles, record_gaps) = (*record_cycles, *record_gaps);
         // Invariants, not timing: how many samples a busy machine delays past the stale limit
         // or overwrites in the buffer of one is luck, but every one of them is accounted for.
-        let cycles = report_value(report, "cycles");
-        let published = report_value(report, "commands published");
-        let rejected = report_value(report, "rejected");
-        let ring_drops = report_value(report, "ring drops");
+        let cycles = exit_report.counts.cycles;
+        let published = exit_report.counts.commands_published;
+        let rejected = exit_report.counts.rejected;
+        let ring_drops = exit_report.ring_drops;
         // Nothing lost: the record has a row for every cycle, or a gap row for what the ring
         // dropped, and the drops are reported.
         assert_eq!(record_cycles, cycles as usize, "{report}");

@@ -7,7 +7,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use balance_bench::pingpong::{pong, Rendezvous, Transport};
-use balance_bench::suite::{self, Options};
+use balance_bench::results::Options;
+use balance_bench::suite;
 use balance_client::IpcSettings;
 use clap::{Parser, Subcommand};
 

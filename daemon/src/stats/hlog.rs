@@ -1,12 +1,12 @@
 //! `--hlog`: an HdrHistogram interval log written while the daemon runs, one interval a second
 //! with one histogram per [`Stage`] (tagged [`Stage::tag`], V2 deflate encoding, values in ns),
-//! flushed after every interval, so that a daemon killed by SIGKILL leaves every interval but
-//! the one in progress. Readable by `HistogramLogProcessor`, by
+//! handed to the file in one write as it ends, so that a daemon killed by SIGKILL leaves every
+//! interval but the one in progress. Readable by `HistogramLogProcessor`, by
 //! [`hdrhistogram::serialization::interval_log::IntervalLogIterator`] and by the bench.
 
 use std::fmt;
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, Write};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime};
 
@@ -41,7 +41,10 @@ impl std::error::Error for HlogWriteError {}
 /// Interval timestamps are seconds since the log's BaseTime, the wall-clock time that
 /// corresponds to `origin_ns` on `CLOCK_MONOTONIC`.
 pub struct HlogWriter {
-    out: BufWriter<File>,
+    out: File,
+    /// One interval's text, written to `out` whole: a BufWriter could hand the file part of
+    /// an interval when it fills, and a SIGKILL then would leave a cut line.
+    text: Vec<u8>,
     serializer: V2DeflateSerializer,
     path: PathBuf,
     origin_ns: u64,
@@ -64,7 +67,8 @@ impl HlogWriter {
         };
         let file = File::create(path).map_err(io_error)?;
         let mut log = HlogWriter {
-            out: BufWriter::new(file),
+            out: file,
+            text: Vec::with_capacity(16 * 1024),
             serializer: V2DeflateSerializer::new(),
             path: path.to_path_buf(),
             origin_ns,
@@ -78,9 +82,9 @@ impl HlogWriter {
             .with_start_time(base_time)
             .with_base_time(base_time)
             .with_max_value_divisor(1.0)
-            .begin_log_with(&mut log.out, &mut log.serializer)
+            .begin_log_with(&mut log.text, &mut log.serializer)
             .map_err(io_error)?;
-        log.out.flush().map_err(io_error)?;
+        log.out.write_all(&log.text).map_err(io_error)?;
         Ok(log)
     }
 
@@ -97,8 +101,8 @@ impl HlogWriter {
         now_ns.saturating_sub(self.interval_start_ns) >= HLOG_INTERVAL_NS
     }
 
-    /// Ends the interval in progress at `now_ns`: writes its five histograms, flushes them to
-    /// the file and starts the next interval. An interval in which no stage has a sample (the
+    /// Ends the interval in progress at `now_ns`: writes its five histograms to the file in
+    /// one write and starts the next interval. An interval in which no stage has a sample (the
     /// daemon waited for a driver) is not written: the log's timestamps show the gap.
     pub fn write_interval(&mut self, now_ns: u64) -> Result<(), HlogWriteError> {
         let start = self.interval_start_ns;
@@ -113,18 +117,21 @@ impl HlogWriter {
             path: self.path.clone(),
             reason,
         };
+        self.text.clear();
         for stage in Stage::ALL {
             let tag = Tag::new(stage.tag()).expect("stage tags have no separators");
             // A builder without comments or times writes no header, so a writer per interval
-            // appends exactly one line; the writer borrows the file and cannot be kept beside it.
+            // appends exactly one line; the writer borrows the buffer and cannot be kept beside it.
             IntervalLogWriterBuilder::new()
-                .begin_log_with(&mut self.out, &mut self.serializer)
+                .begin_log_with(&mut self.text, &mut self.serializer)
                 .map_err(|e| error(e.to_string()))?
                 .write_histogram(&self.interval[stage.index()], offset, length, Some(tag))
                 .map_err(|e| error(format!("{e:?}")))?;
             self.interval[stage.index()].reset();
         }
-        self.out.flush().map_err(|e| error(e.to_string()))
+        self.out
+            .write_all(&self.text)
+            .map_err(|e| error(e.to_string()))
     }
 }
 

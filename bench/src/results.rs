@@ -1,0 +1,187 @@
+//! What one run of the latency suite found, row by row: the data [`crate::suite`] measures and
+//! [`crate::report`] writes, kept apart from both so that neither imports the other.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use hdrhistogram::Histogram;
+
+use crate::compute::RbfTiming;
+use crate::hist::{percentiles, share_above};
+use crate::machine::Machine;
+use crate::product::{DaemonSpec, PairRun};
+
+/// The suite's settings, from the command line.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// A few seconds per row and a reduced scaling section, for CI.
+    pub quick: bool,
+    /// Control rate of the floors and product rows, Hz.
+    pub rate_hz: u32,
+    /// Length of each floor and product row.
+    pub duration: Duration,
+    /// Control-side CPU (A) and plant-side CPU (B).
+    pub control_cpu: Option<usize>,
+    /// See `control_cpu`.
+    pub plant_cpu: Option<usize>,
+    /// SCHED_FIFO priority of the control side.
+    pub priority: u8,
+    /// SCHED_FIFO priority of the plant side; `None` runs it SCHED_OTHER.
+    pub plant_priority: Option<u8>,
+    /// Run CPU hogs on the plant side's CPUs during the whole suite.
+    pub load: bool,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Build `balanced` and `balance-plant` first (skip with `--no-build`).
+    pub build: bool,
+    /// The command line, for the report.
+    pub command_line: String,
+}
+
+/// The product's deadline budget, µs (config/balanced.toml's default), capped at the period
+/// for rates above 2 kHz, where a budget longer than a period would hide every miss.
+pub const BUDGET_US: u64 = 500;
+
+/// One floor row.
+pub struct FloorRow {
+    /// File stem of its interval log.
+    pub key: String,
+    /// Row name in tables and the chart.
+    pub name: String,
+    /// What the row measures.
+    pub what: String,
+    /// Tagged histograms, ns; the first is the row's main one (charted).
+    pub histograms: Vec<(&'static str, Histogram<u64>)>,
+    /// Counts and caveats.
+    pub notes: String,
+}
+
+impl FloorRow {
+    /// A histogram by tag.
+    pub fn get(&self, tag: &str) -> Option<&Histogram<u64>> {
+        self.histograms
+            .iter()
+            .find(|(t, h)| *t == tag && !h.is_empty())
+            .map(|(_, h)| h)
+    }
+}
+
+/// One product row: a wait strategy, its run or why it did not run.
+pub struct ProductRow {
+    /// File stem of its interval log.
+    pub key: String,
+    /// Row name.
+    pub name: String,
+    /// Its daemon settings.
+    pub spec: DaemonSpec,
+    /// The run, or why there is none.
+    pub outcome: Result<PairRun, String>,
+}
+
+/// One control rate of the scaling section.
+pub struct RateRow {
+    /// Hz.
+    pub rate_hz: u32,
+    /// The budget used, µs.
+    pub budget_us: u64,
+    /// The run, or why there is none.
+    pub outcome: Result<PairRun, String>,
+}
+
+/// N pairs side by side.
+pub struct RobotsRow {
+    /// Pairs.
+    pub n: usize,
+    /// One run per pair, or why there is none.
+    pub outcome: Result<Vec<PairRun>, String>,
+}
+
+/// Lockstep throughput of one path.
+pub struct LockstepRow {
+    /// Which path.
+    pub name: String,
+    /// (cycles, seconds), or why there is none.
+    pub outcome: Result<(u64, f64), String>,
+}
+
+/// Everything the report is written from.
+pub struct Results {
+    /// The options.
+    pub options: Options,
+    /// The machine.
+    pub machine: Machine,
+    /// Floors in run order.
+    pub floors: Vec<FloorRow>,
+    /// cyclictest's command and summary, or why it did not run.
+    pub cyclictest: Result<(String, String), String>,
+    /// Product rows.
+    pub products: Vec<ProductRow>,
+    /// Rates.
+    pub rates: Vec<RateRow>,
+    /// RBF widths.
+    pub rbf: Result<Vec<RbfTiming>, String>,
+    /// Robots.
+    pub robots: Vec<RobotsRow>,
+    /// Lockstep paths.
+    pub lockstep: Vec<LockstepRow>,
+    /// What ran as load, if anything.
+    pub load: Option<String>,
+    /// Wall time of the whole suite.
+    pub wall: Duration,
+    /// /proc/loadavg when the suite ended.
+    pub load_after: String,
+}
+
+impl Results {
+    /// A floor by key.
+    pub fn floor(&self, key: &str) -> Option<&FloorRow> {
+        self.floors.iter().find(|f| f.key == key)
+    }
+
+    /// A product row's run by key.
+    pub fn product(&self, key: &str) -> Option<&PairRun> {
+        self.products
+            .iter()
+            .find(|p| p.key == key)
+            .and_then(|p| p.outcome.as_ref().ok())
+    }
+}
+
+/// The budget at `rate_hz`: [`BUDGET_US`], or one period when that is shorter.
+pub fn budget_for(rate_hz: u32) -> u64 {
+    BUDGET_US.min(1_000_000 / u64::from(rate_hz).max(1))
+}
+
+/// "SCHED_FIFO 70" or "SCHED_OTHER".
+pub fn policy_text(priority: Option<u8>) -> String {
+    priority.map_or("SCHED_OTHER".into(), |p| format!("SCHED_FIFO {p}"))
+}
+
+impl Options {
+    /// Where the two sides run.
+    pub fn placement(&self) -> crate::procs::Placement {
+        crate::procs::Placement {
+            control_cpu: self.control_cpu,
+            control_priority: self.priority,
+            plant_cpu: self.plant_cpu,
+            plant_priority: self.plant_priority,
+        }
+    }
+}
+
+/// Percentiles of `h` in µs, or `None`.
+pub fn us_percentiles(h: Option<&Histogram<u64>>) -> Option<[f64; 6]> {
+    percentiles(h?).map(|p| p.map(us))
+}
+
+/// The share of the timer floor's wake-ups later than `budget_ns`.
+pub fn timer_share_above(results: &Results, budget_ns: u64) -> Option<f64> {
+    results
+        .floor("timer")
+        .and_then(|f| f.get("lateness"))
+        .map(|h| share_above(h, budget_ns))
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
