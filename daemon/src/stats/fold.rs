@@ -230,7 +230,7 @@ mod tests {
     fn each_value_is_recorded_once_and_reaches_the_run_and_the_interval_at_a_sync() {
         let mut stats = Stats::new(900_000);
         let mut interval = new_histogram();
-        let mut sync = |stats: &mut Stats| {
+        let sync = |stats: &mut Stats, interval: &mut Histogram<u64>| {
             stats.sync(|stage, h| {
                 if stage == Stage::EndToEnd {
                     interval.add(h).unwrap();
@@ -243,16 +243,15 @@ mod tests {
         // Counters are current at once; histograms only after a sync.
         assert_eq!(stats.counters().cycles, 10);
         assert!(stats.histogram(Stage::EndToEnd).is_empty());
-        sync(&mut stats);
+        sync(&mut stats, &mut interval);
         assert_eq!(stats.histogram(Stage::EndToEnd).len(), 10);
         for i in 11..=15u64 {
             stats.fold(&cycle(i, 10_000));
         }
-        sync(&mut stats);
-        sync(&mut stats);
+        sync(&mut stats, &mut interval);
+        sync(&mut stats, &mut interval);
         // A second sync with nothing new adds nothing: no sample is counted twice.
         assert_eq!(stats.histogram(Stage::EndToEnd).len(), 15);
-        drop(sync);
         assert_eq!(interval.len(), 15);
     }
 
