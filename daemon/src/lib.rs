@@ -13,7 +13,7 @@
 //! - [`waiter`]: the wait strategies (event, spin, hybrid, periodic), one type each behind one
 //!   call that yields the next sample.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
-//!   the record and speaks to systemd.
+//!   the record and the interval log as it runs, and speaks to systemd.
 //! - [`setpoint_intake`]: operators' setpoints, taken from iceoryx2 on the statistics thread
 //!   and handed to the control thread through a wait-free ring.
 //! - [`shared_status`]: the few relaxed atomics the control thread shows the statistics thread
@@ -22,8 +22,9 @@
 //!   the only place that decides whether current may flow.
 //! - [`cycle`]: the per-cycle record the control thread produces and the wait-free ring that
 //!   carries it to the statistics thread.
-//! - [`stats`]: latency histograms, counters, the human report, HdrHistogram interval logs and
-//!   the `--record` CSV writer, all on the statistics thread.
+//! - [`stats`]: what the statistics thread makes of the records, one module per job: the
+//!   counters and latency histograms, the exit report (human and JSON), the `--hlog` interval
+//!   log and the `--record` sinks.
 //! - [`config`]: `config/balanced.toml`, parsed and then validated into typed settings.
 //! - [`preflight`]: every check start depends on, in the one function that start and
 //!   `--check-config` both run.
