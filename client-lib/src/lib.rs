@@ -64,9 +64,8 @@ pub use error::{
 };
 pub use ipc::{qos, EventQos, IpcSettings, PubSubQos};
 pub use messages::{
-    ControllerCode, CurrentCommand, FaultCode, Mode, RejectReason, Request, RequestVerdict,
-    Setpoint, StateSample, Telemetry, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause,
-    VerdictEntry,
+    CurrentCommand, FaultCode, Mode, RejectReason, Request, RequestVerdict, Setpoint, StateSample,
+    Telemetry, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause, VerdictEntry,
 };
 pub use monitor::{Monitor, MonitorBuilder, VerdictWait};
 pub use names::{ServiceNames, MAX_ROBOT_NAME_LEN};

@@ -11,8 +11,8 @@ use std::thread;
 use std::time::{Duration, SystemTime};
 
 use balance_client::{
-    ControllerCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Telemetry,
-    TelemetryPublisher, VerdictEntry,
+    IpcSettings, Mode, RejectReason, Request, RequestVerdict, Telemetry, TelemetryPublisher,
+    VerdictEntry,
 };
 use balance_control::ControllerKind;
 
@@ -88,14 +88,6 @@ impl ReportState {
     }
 }
 
-fn controller_code(kind: ControllerKind) -> ControllerCode {
-    match kind {
-        ControllerKind::Ahsmc => ControllerCode::Ahsmc,
-        ControllerKind::Hsmc => ControllerCode::Hsmc,
-        ControllerKind::Lqr => ControllerCode::Lqr,
-    }
-}
-
 /// The telemetry snapshot of `stats`, the newest record and what the rings reported.
 pub fn telemetry_snapshot(
     stats: &Stats,
@@ -143,7 +135,7 @@ pub fn telemetry_snapshot(
     t.fault = shared.fault.load(Ordering::Relaxed);
     t.last_transition_cause = shared.cause.load(Ordering::Relaxed);
     t.rt_status = shared.rt_status.load(Ordering::Relaxed);
-    t.controller = controller_code(settings.controller).code();
+    t.set_controller(settings.controller.name());
     t.last_setpoint_seq = reports.last_setpoint_seq;
     t.verdicts = reports.verdicts;
     t.transitions = reports.transitions;
@@ -491,5 +483,20 @@ fn status_summary(stats: &Stats, shared: &SharedStatus) -> StatusSummary {
         e2e_p99_ns: e2e[2],
         deadline_misses: stats.counters().deadline_misses,
         health: crate::sdnotify::Health::Healthy,
+    }
+}
+
+#[cfg(test)]
+mod controller_name_tests {
+    use balance_client::Telemetry;
+    use balance_control::ControllerKind;
+
+    #[test]
+    fn every_registered_controller_travels_by_its_whole_name() {
+        for &kind in ControllerKind::ALL {
+            let mut t = Telemetry::zeroed();
+            t.set_controller(kind.name());
+            assert_eq!(t.controller(), Some(kind.name()));
+        }
     }
 }

@@ -12,7 +12,7 @@ use std::thread::{self, sleep};
 use std::time::Duration;
 
 use balance_client::{
-    ControllerCode, FaultCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Setpoint,
+    FaultCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Setpoint,
     SetpointSubscriber, Telemetry, TelemetryPublisher, TrajectoryWire, TransitionCause,
     VerdictEntry,
 };
@@ -160,10 +160,10 @@ fn sample_telemetry() -> Telemetry {
         mode: Mode::Balancing.code(),
         fault: FaultCode::None.code(),
         last_transition_cause: TransitionCause::ArmRequest.code(),
-        controller: ControllerCode::Hsmc.code(),
         rt_status: Telemetry::MLOCK_OK | Telemetry::SCHED_FIFO_OK,
         ..Telemetry::zeroed()
     };
+    t.set_controller("hsmc");
     t.rejected_by_reason[RejectReason::Stale.index()] = 56;
     t.rejected_by_reason[RejectReason::ZeroSession.index()] = 5;
     t.rejected_by_reason[RejectReason::ForeignSession.index()] = 6;

@@ -89,13 +89,17 @@ pub struct Telemetry {
     /// Bit set of `Telemetry::MLOCK_OK` etc. (the steps of [`crate::rt::STEPS`]): which
     /// real-time setup steps succeeded.
     pub rt_status: u32,
-    /// [`ControllerCode`] of the running controller.
-    pub controller: u32,
-    /// Keeps the size a multiple of 8 without implicit padding; write 0.
-    pub _reserved: u32,
+    /// Name of the running controller ("ahsmc", "hsmc", "lqr"), ASCII, NUL-padded: the name
+    /// itself rather than a code, so that a controller added to balance-control's registry
+    /// needs no new code here, and a monitor in any language can print it. Read it with
+    /// [`Telemetry::controller`].
+    pub controller_name: [u8; Telemetry::CONTROLLER_NAME_LEN],
 }
 
 impl Telemetry {
+    /// Bytes of [`Telemetry::controller_name`].
+    pub const CONTROLLER_NAME_LEN: usize = 16;
+
     /// Length of [`Telemetry::verdicts`]: more than the setpoint queue holds, so a burst of
     /// requests from several operators still finds every verdict.
     pub const VERDICTS: usize = 16;
@@ -197,8 +201,7 @@ impl Telemetry {
             fault: 0,
             last_transition_cause: 0,
             rt_status: 0,
-            controller: 0,
-            _reserved: 0,
+            controller_name: [0; Telemetry::CONTROLLER_NAME_LEN],
         }
     }
 
@@ -222,9 +225,26 @@ impl Telemetry {
         TransitionCause::from_code(self.last_transition_cause)
     }
 
-    /// Decodes [`Telemetry::controller`].
-    pub const fn decode_controller(&self) -> Result<ControllerCode, UnknownCodeError> {
-        ControllerCode::from_code(self.controller)
+    /// The running controller's name; `None` when the bytes are not ASCII up to the first NUL
+    /// (a daemon that wrote none, or a corrupt sample).
+    pub fn controller(&self) -> Option<&str> {
+        let len = self
+            .controller_name
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(self.controller_name.len());
+        let name = &self.controller_name[..len];
+        (!name.is_empty() && name.is_ascii())
+            .then(|| core::str::from_utf8(name).ok())
+            .flatten()
+    }
+
+    /// Writes `name` into [`Telemetry::controller_name`]; a name longer than the field is cut
+    /// (the registry's names are short; a test there holds them to the field).
+    pub fn set_controller(&mut self, name: &str) {
+        self.controller_name = [0; Telemetry::CONTROLLER_NAME_LEN];
+        let len = name.len().min(Telemetry::CONTROLLER_NAME_LEN);
+        self.controller_name[..len].copy_from_slice(&name.as_bytes()[..len]);
     }
 }
 
@@ -383,18 +403,6 @@ impl VerdictEntry {
     }
 }
 
-wire_code_enum! {
-    /// Which control law runs; travels in [`Telemetry::controller`].
-    pub enum ControllerCode {
-        /// Adaptive hierarchical sliding-mode control (RBF uncertainty estimate).
-        Ahsmc = 0,
-        /// Hierarchical sliding-mode control without adaptation.
-        Hsmc = 1,
-        /// Linear-quadratic regulator.
-        Lqr = 2,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -457,22 +465,28 @@ mod tests {
             mode: 1,
             fault: 3,
             last_transition_cause: 5,
-            controller: 2,
             ..Telemetry::zeroed()
         };
         assert_eq!(t.decode_mode(), Ok(Mode::Balancing));
         assert_eq!(t.decode_fault(), Ok(FaultCode::Fall));
         assert_eq!(t.decode_transition_cause(), Ok(TransitionCause::Fault));
-        assert_eq!(t.decode_controller(), Ok(ControllerCode::Lqr));
-        assert_eq!(
-            ControllerCode::from_code(3).unwrap_err().field,
-            "ControllerCode"
-        );
         assert_eq!(RejectReason::from_code(12).unwrap_err().code, 12);
         assert_eq!(
             TransitionCause::from_code(99).unwrap_err().field,
             "TransitionCause"
         );
+    }
+
+    #[test]
+    fn the_controller_name_round_trips_and_garbage_reads_as_none() {
+        let mut t = Telemetry::zeroed();
+        assert_eq!(t.controller(), None);
+        t.set_controller("lqr");
+        assert_eq!(t.controller(), Some("lqr"));
+        t.set_controller("a-name-longer-than-sixteen");
+        assert_eq!(t.controller(), Some("a-name-longer-th"));
+        t.controller_name[0] = 0xff;
+        assert_eq!(t.controller(), None);
     }
 
     #[test]
@@ -507,9 +521,10 @@ mod tests {
             + Telemetry::STAGES * Telemetry::PERCENTILES;
         // sliding s and s3, weights, f_hat, f_nominal, spin duty, hybrid duty and its cap.
         let f64s = 2 + 3 * 3 + 3;
+        // mode, fault, cause, rt status; the controller's name.
         assert_eq!(
             core::mem::size_of::<Telemetry>(),
-            u64s * 8 + f64s * 8 + 6 * 4
+            u64s * 8 + f64s * 8 + 4 * 4 + Telemetry::CONTROLLER_NAME_LEN
         );
     }
 }

@@ -17,7 +17,7 @@ pub mod operator_to_daemon;
 
 pub use daemon_to_driver::{CurrentCommand, FaultCode, Mode};
 pub use daemon_to_monitor::{
-    ControllerCode, RejectReason, RequestVerdict, Telemetry, TransitionCause, VerdictEntry,
+    RejectReason, RequestVerdict, Telemetry, TransitionCause, VerdictEntry,
 };
 pub use driver_to_daemon::StateSample;
 pub use operator_to_daemon::{Request, Setpoint, Trajectory, TrajectoryKind, TrajectoryWire};

@@ -504,7 +504,7 @@ fn status_table(robot: &str, t: &Telemetry) -> String {
         "last transition cause",
         &code_text(t.decode_transition_cause()),
     );
-    row(&mut s, "controller", &code_text(t.decode_controller()));
+    row(&mut s, "controller", &t.controller().unwrap_or("unknown"));
     row(&mut s, "uptime", &uptime_text(t.uptime_ns));
     row(&mut s, "telemetry seq", &t.seq);
     row(&mut s, "last setpoint taken", &t.last_setpoint_seq);
@@ -650,8 +650,7 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
         "fault_code": t.fault,
         "last_transition_cause": code_name(t.decode_transition_cause()),
         "last_transition_cause_code": t.last_transition_cause,
-        "controller": code_name(t.decode_controller()),
-        "controller_code": t.controller,
+        "controller": t.controller().unwrap_or("unknown"),
         "config_hash": format!("{:#018x}", t.config_hash),
         "cycles": t.cycles,
         "answered": t.answered,
@@ -855,7 +854,7 @@ fn parse_finite(text: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use balance_client::{ControllerCode, Mode, TransitionCause};
+    use balance_client::{Mode, TransitionCause};
 
     #[test]
     fn every_trajectory_form_parses_into_its_wire_slots() {
@@ -905,7 +904,6 @@ mod tests {
     fn names_are_snake_case_of_the_variants() {
         assert_eq!(code_name(Ok(Mode::SafeStop)), "safe_stop");
         assert_eq!(code_name(Ok(TransitionCause::ArmRequest)), "arm_request");
-        assert_eq!(code_name(Ok(ControllerCode::Ahsmc)), "ahsmc");
         assert_eq!(code_name(Mode::from_code(42)), "unknown");
         assert_eq!(code_text(Mode::from_code(42)), "unknown code 42");
     }
