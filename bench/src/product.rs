@@ -615,8 +615,9 @@ mod tests {
         let c = &report.counts;
         assert_eq!(report.version, balanced::stats::EXIT_REPORT_VERSION);
         assert!(c.cycles > 0, "{report:?}");
-        assert_eq!(c.cycles, c.answered + c.rejected, "{report:?}");
-        assert_eq!(c.samples, c.answered + c.rejected + c.missed + c.unrecorded);
+        // Every cycle's command went out: a failed publish is the one way this differs.
+        assert_eq!(c.commands_published, c.cycles, "{report:?}");
+        assert_eq!(report.command_publish_errors, 0, "{report:?}");
         assert_eq!(report.deadline_budget_ns, 500_000);
         assert!(report.rt.summary.starts_with("rt: "), "{:?}", report.rt);
         assert!(report.errors.is_empty(), "{:?}", report.errors);

@@ -122,10 +122,14 @@ pub fn run_control(
             .hybrid_max_spin_duty_bits
             .store(cap.to_bits(), Ordering::Relaxed);
     }
-    let publish = |command: &CurrentCommand| {
-        if ports.publish_command(command).is_err() {
+    // Whether the command went out: a cycle whose publish failed has no published_ns, so the
+    // counters (commands_published == cycles) say whether the driver was ever left without an answer.
+    let publish = |command: &CurrentCommand| -> bool {
+        let sent = ports.publish_command(command).is_ok();
+        if !sent {
             shared.publish_errors.fetch_add(1, Ordering::Relaxed);
         }
+        sent
     };
     loop {
         shared.beat(
@@ -135,7 +139,7 @@ pub fn run_control(
                 .max(control.silence_limit_ns()),
         );
         if shared.stop.load(Ordering::Relaxed) {
-            publish(&control.shutdown_command(monotonic_ns()));
+            let _ = publish(&control.shutdown_command(monotonic_ns()));
             control.drain_transitions(|t| producer.push_transition(t));
             break;
         }
@@ -156,8 +160,9 @@ pub fn run_control(
                     command,
                     mut record,
                 } = control.on_sample(&sample, woke_ns, monotonic_ns);
-                publish(&command);
-                record.published_ns = monotonic_ns();
+                if publish(&command) {
+                    record.published_ns = monotonic_ns();
+                }
                 waiter.after_command(ports, &wake);
                 record.ideal_wake_ns = wake.ideal_wake_ns;
                 if sample.has_simulated_clock() {
@@ -171,7 +176,7 @@ pub fn run_control(
             }
             None => {
                 if let Some(command) = control.on_silence(woke_ns) {
-                    publish(&command);
+                    let _ = publish(&command);
                 }
             }
         }

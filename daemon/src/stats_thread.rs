@@ -103,7 +103,7 @@ pub fn telemetry_snapshot(
     t.uptime_ns = uptime_ns;
     t.config_hash = settings.config_hash;
     t.cycles = c.cycles;
-    t.answered = c.answered;
+    t.commands_published = c.commands_published;
     t.rejected = c.rejected;
     t.rejected_by_reason = c.rejected_by_reason;
     t.deadline_misses = c.deadline_misses;

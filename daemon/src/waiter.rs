@@ -95,25 +95,24 @@ pub trait Waiter {
     }
 }
 
-/// Polls `source` until a sample arrives, `until_ns` passes or `stop` is set. Returns the
-/// sample and the time spent, ns.
+/// Polls `source` until a sample arrives, `until_ns` passes or `stop` is set, looking at
+/// least once (a thread preempted past its deadline still takes a sample that is there).
+/// Returns the sample and the time spent since `start_ns`, the caller's reading of the clock
+/// when it set `until_ns`, so that time lost to preemption counts as polling.
 #[inline]
 fn poll_until<S: StateSource>(
     source: &S,
+    start_ns: u64,
     until_ns: u64,
     stop: &AtomicBool,
 ) -> (Option<StateSample>, u64) {
-    let start = monotonic_ns();
-    let mut now = start;
-    let mut found = None;
-    while found.is_none() && now < until_ns {
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
+    let mut found = source.newest_state();
+    let mut now = monotonic_ns();
+    while found.is_none() && now < until_ns && !stop.load(Ordering::Relaxed) {
         found = source.newest_state();
         now = monotonic_ns();
     }
-    (found, now.saturating_sub(start))
+    (found, now.saturating_sub(start_ns))
 }
 
 /// Sleeps on the event after a poll found nothing. Events of samples taken by earlier polls
@@ -151,7 +150,8 @@ impl Waiter for EventWaiter {
                 ..Wake::default()
             };
         }
-        let (found, spin_ns) = poll_until(source, monotonic_ns() + self.poll_ns, stop);
+        let start = monotonic_ns();
+        let (found, spin_ns) = poll_until(source, start, start + self.poll_ns, stop);
         let spun = found.is_some();
         let sample = match found {
             Some(sample) => Some(sample),
@@ -172,7 +172,8 @@ pub struct SpinWaiter;
 
 impl Waiter for SpinWaiter {
     fn next<S: StateSource>(&mut self, source: &S, timeout_ns: u64, stop: &AtomicBool) -> Wake {
-        let (sample, spin_ns) = poll_until(source, monotonic_ns() + timeout_ns, stop);
+        let start = monotonic_ns();
+        let (sample, spin_ns) = poll_until(source, start, start + timeout_ns, stop);
         Wake {
             sample,
             spun: true,
@@ -232,7 +233,7 @@ impl Waiter for HybridWaiter {
             self.predictor
                 .observe_timer(plan.sleep_until_ns, monotonic_ns());
         }
-        let (found, spin_ns) = poll_until(source, plan.spin_until_ns, stop);
+        let (found, spin_ns) = poll_until(source, monotonic_ns(), plan.spin_until_ns, stop);
         self.cap.record(monotonic_ns(), spin_ns);
         let spun = found.is_some();
         // Late: the event listener takes over until the timeout.
@@ -500,7 +501,8 @@ mod tests {
         let stop = AtomicBool::new(true);
         let wake = SpinWaiter.next(&source, u64::MAX / 2, &stop);
         assert_eq!(wake.sample, None);
-        assert_eq!(source.looks.get(), 0);
+        // The one look every poll makes, then it stops instead of spinning to the timeout.
+        assert_eq!(source.looks.get(), 1);
     }
 
     #[test]

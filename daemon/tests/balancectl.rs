@@ -150,7 +150,7 @@ fn sample_telemetry() -> Telemetry {
         uptime_ns: 65_432_000_000,
         config_hash: 0x0123_4567_89ab_cdef,
         cycles: 123_456,
-        answered: 123_400,
+        commands_published: 123_400,
         rejected: 82,
         deadline_misses: 3,
         sliding_s: 0.125,

@@ -971,8 +971,8 @@ fn fuzz_random_samples_never_get_current_they_should_not() {
     );
     assert_eq!(t.rejected, by, "{:?}", by_reason(&t));
     assert_eq!(
-        t.answered, t.cycles,
-        "every sample the daemon took was answered"
+        t.commands_published, t.cycles,
+        "every sample the daemon took was answered with a published command"
     );
     // Every sample the daemon saw is a cycle, answered or rejected; it cannot have seen more
     // than were published over the whole test, nor fewer than the answers that came back.

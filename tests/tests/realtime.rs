@@ -154,28 +154,33 @@ impl Realtime {
             "a sample taken twice or out of order"
         );
         // Every sample the plant sent (one per row of its log) is accounted for: lost before
-        // the daemon's subscriber connected (seqs before the first it saw), taken by the daemon
-        // (answered or rejected), missed (a gap in seq: overwritten, or dropped from the record
-        // by a full ring), or after the last one the daemon saw (lost when the plant exited).
+        // the daemon's subscriber connected (seqs before the first it recorded), a cycle of
+        // the daemon (its own counter), skipped between two cycles (the daemon's count of seq
+        // gaps, overwritten in the buffer of one), or after the last one it recorded (lost when
+        // the plant exited). The three sources are independent: the plant's log, the record's
+        // first and last seq, and the daemon's counters, so a sample counted twice or skipped
+        // unnoticed breaks the sum. A cycle whose record the ring dropped hides its seq gap,
+        // so with ring drops the sum can only be bounded.
         let sent = self.rows.len() as u64;
         let (first, last) = (recorded[0].seq, recorded.last().unwrap().seq);
         assert!(last <= sent, "seq {last} of {sent} samples sent");
-        let answered = cycles - rejected;
-        // The record's seq gaps hold the overwritten samples and the cycles whose record the
-        // ring dropped (those ran and were answered, and are known only by count).
-        let missed = (last - first + 1) - recorded.len() as u64 - ring_drops;
+        let missed = exit_report.counts.missed;
         let before = first - 1;
         let after = sent - last;
         println!(
-            "measured: sent {sent} = lost while connecting {before} + answered {answered} + \
-             rejected {rejected} + missed {missed} + after the last seen {after}; ring drops \
+            "measured: sent {sent} = lost while connecting {before} + cycles {cycles} (rejected \
+             {rejected}) + skipped {missed} + after the last seen {after}; ring drops \
              {ring_drops}"
         );
-        assert_eq!(
-            before + answered + rejected + ring_drops + missed + after,
-            sent,
-            "{report}"
-        );
+        let accounted = before + cycles + missed + after;
+        if ring_drops == 0 {
+            assert_eq!(accounted, sent, "{report}");
+        } else {
+            assert!(
+                accounted <= sent,
+                "{accounted} accounted of {sent}\n{report}"
+            );
+        }
     }
 }
 
@@ -202,8 +207,11 @@ fn realtime_loop_balances_and_counts_every_cycle() {
     assert!(plant_out.contains("with a fresh command"), "{plant_out}");
 }
 
+/// The hybrid wait keeps the robot up (`realtime_run` asserts it) and loses no sample between
+/// its timer, its spin and its event fallback. Its latency is the latency suite's to measure,
+/// not a test's: on a loaded machine the spin-duty cap may send every wait to the event.
 #[test]
-fn hybrid_wait_balances_with_spin_like_latency() {
+fn hybrid_wait_balances_and_counts_every_cycle() {
     let _serial = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let run = realtime_run(
         "hybrid",

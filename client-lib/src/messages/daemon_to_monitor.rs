@@ -23,8 +23,9 @@ pub struct Telemetry {
     pub last_setpoint_seq: u64,
     /// Control cycles run.
     pub cycles: u64,
-    /// Samples answered with a command.
-    pub answered: u64,
+    /// Cycles whose command (the controller's, or zero current for a rejected sample or while
+    /// not balancing) was published; equal to `cycles` unless publishing failed.
+    pub commands_published: u64,
     /// Samples rejected by validation (the sum of `rejected_by_reason`).
     pub rejected: u64,
     /// Rejections indexed by [`RejectReason::index`].
@@ -172,7 +173,7 @@ impl Telemetry {
             config_hash: 0,
             last_setpoint_seq: 0,
             cycles: 0,
-            answered: 0,
+            commands_published: 0,
             rejected: 0,
             rejected_by_reason: [0; RejectReason::COUNT],
             deadline_misses: 0,
@@ -507,7 +508,7 @@ mod tests {
 
     #[test]
     fn layout_has_no_implicit_padding() {
-        // seq, uptime, config hash, last setpoint; cycles, answered, rejected; by reason;
+        // seq, uptime, config hash, last setpoint; cycles, commands published, rejected; by reason;
         // misses, gaps, drops, fallbacks, saturated, slew-limited, weight clamps, setpoint
         // rejections; the latency table.
         // transitions, transitions lost, record write errors, hybrid fallbacks; the verdicts

@@ -512,7 +512,7 @@ fn status_table(robot: &str, t: &Telemetry) -> String {
 
     let _ = writeln!(s, "\ncounters");
     row(&mut s, "  cycles", &t.cycles);
-    row(&mut s, "  answered", &t.answered);
+    row(&mut s, "  commands published", &t.commands_published);
     row(&mut s, "  rejected", &t.rejected);
     for &reason in RejectReason::ALL {
         let name = format!("    {}", snake_case(&format!("{reason:?}")));
@@ -653,7 +653,7 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
         "controller": t.controller().unwrap_or("unknown"),
         "config_hash": format!("{:#018x}", t.config_hash),
         "cycles": t.cycles,
-        "answered": t.answered,
+        "commands_published": t.commands_published,
         "rejected": t.rejected,
         "rejected_by_reason": by_reason,
         "deadline_misses": t.deadline_misses,

@@ -56,7 +56,7 @@ pub struct StatsCounters {
     /// Records folded.
     pub cycles: u64,
     /// Cycles that published a command.
-    pub answered: u64,
+    pub commands_published: u64,
     /// Cycles whose state was rejected.
     pub rejected: u64,
     /// Rejected cycles by reject reason; codes this build does not know share `Other`'s bucket.
@@ -109,7 +109,7 @@ impl Stats {
         let c = &mut self.counters;
         c.cycles += 1;
         if record.published_ns != 0 {
-            c.answered += 1;
+            c.commands_published += 1;
         }
         if record.flags & flags::REJECTED != 0 {
             c.rejected += 1;
@@ -218,7 +218,7 @@ mod tests {
         assert!(within_hdr_precision(p[5], 1_000_000), "max {}", p[5]);
         let c = stats.counters();
         assert_eq!(c.cycles, 1000);
-        assert_eq!(c.answered, 1000);
+        assert_eq!(c.commands_published, 1000);
         assert_eq!(c.deadline_misses, 100);
         assert_eq!(c.rejected, 0);
         assert_eq!(stats.histogram(Stage::Compute).len(), 1000);
@@ -271,7 +271,7 @@ mod tests {
         let stats = folded(500_000, [rejected, weird, periodic]);
         let c = stats.counters();
         assert_eq!(c.cycles, 3);
-        assert_eq!(c.answered, 2);
+        assert_eq!(c.commands_published, 2);
         assert_eq!(c.rejected, 2);
         assert_eq!(c.rejected_by_reason[3], 1);
         assert_eq!(c.rejected_by_reason[7], 1);

@@ -31,14 +31,14 @@ pub struct LifecycleCounts {
     pub transitions_lost: u64,
 }
 
-/// Where every state sample went. `samples = answered + rejected + missed + unrecorded`:
-/// answered by the controller (or with zero current while not balancing), rejected (answered
+/// Where every state sample went. `samples = accepted + rejected + missed + unrecorded`:
+/// accepted (answered by the controller, or with zero current while not balancing), rejected (answered
 /// with zero current), missed (never seen: a gap in seq, e.g. overwritten while the loop ran),
 /// or run but unrecorded (the ring dropped its record; known only by count).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct SampleCounts {
     pub samples: u64,
-    pub answered: u64,
+    pub accepted: u64,
     pub rejected: u64,
     pub missed: u64,
     pub unrecorded: u64,
@@ -170,12 +170,12 @@ impl ExitReport {
             version: EXIT_REPORT_VERSION,
             counts: SampleCounts {
                 samples: c.cycles + c.ring_dropped + c.seq_gap_samples,
-                answered: c.cycles - c.rejected,
+                accepted: c.cycles - c.rejected,
                 rejected: c.rejected,
                 missed: c.seq_gap_samples,
                 unrecorded: c.ring_dropped,
                 cycles: c.cycles,
-                commands_published: c.answered,
+                commands_published: c.commands_published,
                 timed_out: c.timed_out,
                 saturated: c.saturated,
                 slew_limited: c.slew_limited,
@@ -244,10 +244,10 @@ impl fmt::Display for ExitReport {
         let c = &self.counts;
         writeln!(
             f,
-            "samples {} = answered {} + rejected {} + missed {} + unrecorded {}; cycles {}, \
+            "samples {} = accepted {} + rejected {} + missed {} + unrecorded {}; cycles {}, \
              commands published {}, timed out {}",
             c.samples,
-            c.answered,
+            c.accepted,
             c.rejected,
             c.missed,
             c.unrecorded,
@@ -350,7 +350,7 @@ mod tests {
             assert!(report.contains(stage.label()), "{report}");
         }
         assert!(
-            report.contains("samples 1001 = answered 1000 + rejected 1 + missed 0"),
+            report.contains("samples 1001 = accepted 1000 + rejected 1 + missed 0"),
             "{report}"
         );
         assert!(report.contains("cycles 1001"), "{report}");
