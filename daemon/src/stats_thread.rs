@@ -210,14 +210,14 @@ fn log_verdict(uptime_ns: u64, v: &VerdictEntry) {
 /// it has subscribed to setpoints: a daemon that cannot hear its operators does not start.
 pub fn spawn_stats_thread(
     settings: StatsThreadSettings,
-    mut consumer: CycleConsumer,
+    consumer: CycleConsumer,
     shared: Arc<SharedStatus>,
 ) -> std::io::Result<thread::JoinHandle<StatsOutcome>> {
     let (intake_ready, intake_result) = mpsc::channel();
     let handle = thread::Builder::new()
         .name("balanced-stats".into())
         .spawn(move || {
-            let mut intake = match SetpointIntake::open(&settings.robot_name, &settings.ipc) {
+            let intake = match SetpointIntake::open(&settings.robot_name, &settings.ipc) {
                 Ok(intake) => {
                     let _ = intake_ready.send(Ok(()));
                     Some(intake)
@@ -227,219 +227,7 @@ pub fn spawn_stats_thread(
                     None
                 }
             };
-            let mut errors = Vec::new();
-            let mut stats = Stats::new(settings.budget_ns);
-            let publisher = match TelemetryPublisher::builder(&settings.robot_name)
-                .ipc(settings.ipc.clone())
-                .create()
-            {
-                Ok(p) => Some(p),
-                Err(e) => {
-                    errors.push(format!("telemetry disabled: {e}"));
-                    None
-                }
-            };
-            let mut reports = ReportState::default();
-            let mut sink: Option<Box<dyn RecordSink>> = match &settings.record_path {
-                Some(path) => match CsvSink::create(path) {
-                    Ok(csv) => Some(Box::new(csv)),
-                    Err(e) => {
-                        fail_record("--record", "create", e, &mut errors, &mut reports);
-                        None
-                    }
-                },
-                None => None,
-            };
-            let mut hlog = match &settings.hlog_path {
-                Some(path) => match HlogWriter::create(path, SystemTime::now(), monotonic_ns()) {
-                    Ok(log) => Some(log),
-                    Err(e) => {
-                        fail_record("--hlog", "create", e, &mut errors, &mut reports);
-                        None
-                    }
-                },
-                None => None,
-            };
-            let mut notify = match SdNotify::from_env() {
-                Ok(notify) => notify,
-                Err(e) => {
-                    // Printed now, not with the errors at exit: under systemd a daemon that
-                    // cannot say READY=1 is killed at the start timeout, and the journal
-                    // should say why.
-                    eprintln!("balanced: systemd notification disabled: {e}");
-                    None
-                }
-            };
-            let started = monotonic_ns();
-            let mut next_telemetry = started;
-            let mut next_status = started + 1_000_000_000;
-            let mut latest = CycleRecord::default();
-            let mut seq = 0u64;
-            loop {
-                let abandoned = consumer.is_abandoned();
-                let mut new_verdicts = false;
-                if let Some(intake) = intake.as_mut() {
-                    intake.hand_over(&mut consumer);
-                }
-                // Transitions and verdicts first: they happened before the records that
-                // follow them were pushed, and a request's sender is waiting.
-                while let Some(t) = consumer.pop_transition() {
-                    log_transition(t.at_ns.saturating_sub(started), &t);
-                    reports.count(&t);
-                }
-                while let Some(v) = consumer.pop_verdict() {
-                    log_verdict(monotonic_ns() - started, &v);
-                    reports.remember(v);
-                    new_verdicts = true;
-                }
-                reports.transition_gaps = reports
-                    .transition_gaps
-                    .max(shared.transitions_unbuffered.load(Ordering::Relaxed));
-                while let Some(record) = consumer.pop() {
-                    stats.fold(&record);
-                    if let Some(s) = sink.as_mut() {
-                        if let Err(e) = s.write(&record) {
-                            fail_record("--record", "write", e, &mut errors, &mut reports);
-                            sink = None;
-                        }
-                    }
-                    latest = record;
-                }
-                let now = monotonic_ns();
-                if let Some(n) = notify.as_mut() {
-                    if abandoned || shared.stop.load(Ordering::Relaxed) {
-                        n.stopping();
-                    }
-                    n.tick(loop_health(&stats, &shared), now);
-                }
-                let telemetry_due = now >= next_telemetry || abandoned || new_verdicts;
-                let status_line_due = settings.status_line && now >= next_status;
-                let hlog_due = hlog.as_ref().is_some_and(|log| log.interval_due(now));
-                // Latencies reach the run-wide histograms when something is about to read
-                // them (or an hlog interval ends), not per record: see `Stats::sync`.
-                if telemetry_due
-                    || status_line_due
-                    || hlog_due
-                    || notify.as_ref().is_some_and(|n| n.status_due(now))
-                {
-                    sync_latencies(&mut stats, &mut hlog);
-                }
-                if let Some(log) = hlog.as_mut().filter(|_| hlog_due) {
-                    if let Err(e) = log.write_interval(now) {
-                        fail_record("--hlog", "write", e, &mut errors, &mut reports);
-                        hlog = None;
-                    }
-                }
-                if let Some(n) = notify.as_mut() {
-                    if n.status_due(now) {
-                        n.send_status(status_summary(&stats, &shared), now);
-                    }
-                }
-                if telemetry_due {
-                    next_telemetry = now + settings.telemetry_period_ns;
-                    let mut t = telemetry_snapshot(
-                        &stats,
-                        &latest,
-                        &shared,
-                        &settings,
-                        &reports,
-                        consumer.drops(),
-                        now - started,
-                    );
-                    seq += 1;
-                    t.seq = seq;
-                    if let Some(p) = &publisher {
-                        let _ = p.publish(&t);
-                    }
-                    // Flushed once per telemetry interval: a SIGKILL loses at most that much
-                    // of the record.
-                    if let Some(s) = sink.as_mut() {
-                        if let Err(e) = s.flush() {
-                            fail_record("--record", "flush", e, &mut errors, &mut reports);
-                            sink = None;
-                        }
-                    }
-                }
-                // A monitor that connected since the last tick gets the history sample only
-                // when the publisher next acts; do that every tick, not only at 10 Hz.
-                if let Some(p) = &publisher {
-                    let _ = p.update_connections();
-                }
-                if status_line_due {
-                    next_status = now + 1_000_000_000;
-                    let e2e = stats.percentiles(Stage::EndToEnd);
-                    let mode = Mode::from_code(shared.mode.load(Ordering::Relaxed))
-                        .map(|m| format!("{m:?}"))
-                        .unwrap_or_else(|_| "?".into());
-                    eprint!(
-                        "\rbalanced: {mode:<9} cycles {:>7}  x {:>7.3} m  theta {:>7.4} rad  \
-                         e2e p50 {:>6.1} us p99 {:>6.1} us  misses {}   ",
-                        stats.counters().cycles,
-                        latest.state[0],
-                        latest.state[2],
-                        e2e[0] as f64 / 1e3,
-                        e2e[2] as f64 / 1e3,
-                        stats.counters().deadline_misses,
-                    );
-                    let _ = std::io::stderr().flush();
-                }
-                if abandoned && consumer.is_empty() {
-                    break;
-                }
-                thread::sleep(Duration::from_millis(2));
-            }
-            if settings.status_line {
-                eprintln!();
-            }
-            if let Some(s) = sink {
-                if let Err(e) = s.finish() {
-                    fail_record("--record", "flush", e, &mut errors, &mut reports);
-                }
-            }
-            // What arrived since the last view, and the last (short) interval of the hlog.
-            sync_latencies(&mut stats, &mut hlog);
-            if let Some(mut log) = hlog {
-                if let Err(e) = log.write_interval(monotonic_ns()) {
-                    fail_record("--hlog", "write", e, &mut errors, &mut reports);
-                }
-            }
-            let transitions_lost = reports.transition_gaps + consumer.side_drops();
-            if transitions_lost > 0 {
-                errors.push(format!(
-                    "{transitions_lost} transitions or verdicts were lost between the control \
-                     thread and the log"
-                ));
-            }
-            if let Some(n) = &notify {
-                if n.send_failures() > 0 {
-                    errors.push(format!(
-                        "sd_notify: {} messages were not delivered",
-                        n.send_failures()
-                    ));
-                }
-                let (sent, withheld) = n.watchdog_counts();
-                if withheld > 0 {
-                    errors.push(format!(
-                        "systemd watchdog: {withheld} of {} pings withheld for unhealthy \
-                         intervals",
-                        sent + withheld
-                    ));
-                }
-            }
-            if let Some(failed) = intake.as_ref().map(|i| i.receive_errors()) {
-                if failed > 0 {
-                    errors.push(format!("{failed} setpoint receives failed"));
-                }
-            }
-            StatsOutcome {
-                ring_drops: consumer.drops(),
-                stats,
-                errors,
-                record_failed: reports.record_write_errors > 0,
-                record_write_errors: reports.record_write_errors,
-                transitions_lost,
-                transitions: reports.transitions,
-            }
+            StatsLoop::new(settings, consumer, shared, intake).run()
         })?;
     match intake_result.recv() {
         Ok(Ok(())) => Ok(handle),
@@ -450,6 +238,316 @@ pub fn spawn_stats_thread(
         Err(_) => Err(std::io::Error::other(
             "the statistics thread died during setup",
         )),
+    }
+}
+
+/// The files the statistics thread writes as the daemon runs; each is dropped at its first
+/// failure, which is logged and counted at once.
+struct Outputs {
+    record: Option<Box<dyn RecordSink>>,
+    hlog: Option<HlogWriter>,
+}
+
+/// The statistics thread's state; each method is one of its jobs, and [`StatsLoop::run`] is
+/// their schedule.
+struct StatsLoop {
+    settings: StatsThreadSettings,
+    consumer: CycleConsumer,
+    shared: Arc<SharedStatus>,
+    intake: Option<SetpointIntake>,
+    stats: Stats,
+    reports: ReportState,
+    outputs: Outputs,
+    publisher: Option<TelemetryPublisher>,
+    notify: Option<SdNotify>,
+    errors: Vec<String>,
+    started_ns: u64,
+    next_telemetry_ns: u64,
+    next_status_line_ns: u64,
+    telemetry_seq: u64,
+    latest: CycleRecord,
+}
+
+impl StatsLoop {
+    fn new(
+        settings: StatsThreadSettings,
+        consumer: CycleConsumer,
+        shared: Arc<SharedStatus>,
+        intake: Option<SetpointIntake>,
+    ) -> Self {
+        let mut errors = Vec::new();
+        let mut reports = ReportState::default();
+        let publisher = match TelemetryPublisher::builder(&settings.robot_name)
+            .ipc(settings.ipc.clone())
+            .create()
+        {
+            Ok(p) => Some(p),
+            Err(e) => {
+                errors.push(format!("telemetry disabled: {e}"));
+                None
+            }
+        };
+        let record: Option<Box<dyn RecordSink>> = match &settings.record_path {
+            Some(path) => match CsvSink::create(path) {
+                Ok(csv) => Some(Box::new(csv)),
+                Err(e) => {
+                    fail_record("--record", "create", e, &mut errors, &mut reports);
+                    None
+                }
+            },
+            None => None,
+        };
+        let hlog = match &settings.hlog_path {
+            Some(path) => match HlogWriter::create(path, SystemTime::now(), monotonic_ns()) {
+                Ok(log) => Some(log),
+                Err(e) => {
+                    fail_record("--hlog", "create", e, &mut errors, &mut reports);
+                    None
+                }
+            },
+            None => None,
+        };
+        let notify = match SdNotify::from_env() {
+            Ok(notify) => notify,
+            Err(e) => {
+                // Printed now, not with the errors at exit: under systemd a daemon that cannot
+                // say READY=1 is killed at the start timeout, and the journal should say why.
+                eprintln!("balanced: systemd notification disabled: {e}");
+                None
+            }
+        };
+        let started_ns = monotonic_ns();
+        StatsLoop {
+            stats: Stats::new(settings.budget_ns),
+            settings,
+            consumer,
+            shared,
+            intake,
+            reports,
+            outputs: Outputs { record, hlog },
+            publisher,
+            notify,
+            errors,
+            started_ns,
+            next_telemetry_ns: started_ns,
+            next_status_line_ns: started_ns + 1_000_000_000,
+            telemetry_seq: 0,
+            latest: CycleRecord::default(),
+        }
+    }
+
+    /// Every 2 ms until the control thread has ended and its rings are drained.
+    fn run(mut self) -> StatsOutcome {
+        loop {
+            let abandoned = self.consumer.is_abandoned();
+            if let Some(intake) = self.intake.as_mut() {
+                intake.hand_over(&mut self.consumer);
+            }
+            // Transitions and verdicts first: they happened before the records that follow
+            // them were pushed, and a request's sender is waiting.
+            let new_verdicts = self.log_transitions_and_verdicts();
+            self.fold_records();
+            let now = monotonic_ns();
+            self.tell_systemd(now, abandoned);
+            self.write_views(now, abandoned || new_verdicts);
+            if abandoned && self.consumer.is_empty() {
+                break;
+            }
+            thread::sleep(Duration::from_millis(2));
+        }
+        self.finish()
+    }
+
+    /// Logs every transition and verdict the control thread pushed; true when a verdict came.
+    fn log_transitions_and_verdicts(&mut self) -> bool {
+        while let Some(t) = self.consumer.pop_transition() {
+            log_transition(t.at_ns.saturating_sub(self.started_ns), &t);
+            self.reports.count(&t);
+        }
+        let mut new_verdicts = false;
+        while let Some(v) = self.consumer.pop_verdict() {
+            log_verdict(monotonic_ns() - self.started_ns, &v);
+            self.reports.remember(v);
+            new_verdicts = true;
+        }
+        self.reports.transition_gaps = self
+            .reports
+            .transition_gaps
+            .max(self.shared.transitions_unbuffered.load(Ordering::Relaxed));
+        new_verdicts
+    }
+
+    /// Folds every record into the statistics and writes it to `--record`.
+    fn fold_records(&mut self) {
+        while let Some(record) = self.consumer.pop() {
+            self.stats.fold(&record);
+            if let Some(sink) = self.outputs.record.as_mut() {
+                if let Err(e) = sink.write(&record) {
+                    self.fail("--record", "write", e);
+                    self.outputs.record = None;
+                }
+            }
+            self.latest = record;
+        }
+    }
+
+    /// Feeds systemd's watchdog from the loop's health, and says STOPPING=1 once a stop is on.
+    fn tell_systemd(&mut self, now: u64, abandoned: bool) {
+        if let Some(n) = self.notify.as_mut() {
+            if abandoned || self.shared.stop.load(Ordering::Relaxed) {
+                n.stopping();
+            }
+            n.tick(loop_health(&self.stats, &self.shared), now);
+        }
+    }
+
+    /// Everything that reads the histograms: the hlog interval, systemd's STATUS=, telemetry
+    /// (at its rate, or at once when `telemetry_now`) and the status line.
+    fn write_views(&mut self, now: u64, telemetry_now: bool) {
+        let telemetry_due = now >= self.next_telemetry_ns || telemetry_now;
+        let status_line_due = self.settings.status_line && now >= self.next_status_line_ns;
+        let hlog_due = self
+            .outputs
+            .hlog
+            .as_ref()
+            .is_some_and(|log| log.interval_due(now));
+        let systemd_status_due = self.notify.as_ref().is_some_and(|n| n.status_due(now));
+        // Latencies reach the run-wide histograms when something is about to read them (or an
+        // hlog interval ends), not per record: see `Stats::sync`.
+        if telemetry_due || status_line_due || hlog_due || systemd_status_due {
+            sync_latencies(&mut self.stats, &mut self.outputs.hlog);
+        }
+        if hlog_due {
+            self.write_hlog_interval(now);
+        }
+        if systemd_status_due {
+            if let Some(n) = self.notify.as_mut() {
+                n.send_status(status_summary(&self.stats, &self.shared), now);
+            }
+        }
+        if telemetry_due {
+            self.next_telemetry_ns = now + self.settings.telemetry_period_ns;
+            self.publish_telemetry(now);
+        }
+        // A monitor that connected since the last tick gets the history sample only when the
+        // publisher next acts; do that every tick, not only at 10 Hz.
+        if let Some(p) = &self.publisher {
+            let _ = p.update_connections();
+        }
+        if status_line_due {
+            self.next_status_line_ns = now + 1_000_000_000;
+            self.print_status_line();
+        }
+    }
+
+    fn write_hlog_interval(&mut self, now: u64) {
+        if let Some(log) = self.outputs.hlog.as_mut() {
+            if let Err(e) = log.write_interval(now) {
+                self.fail("--hlog", "write", e);
+                self.outputs.hlog = None;
+            }
+        }
+    }
+
+    /// Publishes one telemetry sample, and flushes `--record` with it: a SIGKILL loses at most
+    /// one telemetry period of the record.
+    fn publish_telemetry(&mut self, now: u64) {
+        let mut t = telemetry_snapshot(
+            &self.stats,
+            &self.latest,
+            &self.shared,
+            &self.settings,
+            &self.reports,
+            self.consumer.drops(),
+            now - self.started_ns,
+        );
+        self.telemetry_seq += 1;
+        t.seq = self.telemetry_seq;
+        if let Some(p) = &self.publisher {
+            let _ = p.publish(&t);
+        }
+        if let Some(sink) = self.outputs.record.as_mut() {
+            if let Err(e) = sink.flush() {
+                self.fail("--record", "flush", e);
+                self.outputs.record = None;
+            }
+        }
+    }
+
+    /// The one-line status on stderr (`--status-line`), rewritten in place once a second.
+    fn print_status_line(&self) {
+        let e2e = self.stats.percentiles(Stage::EndToEnd);
+        let mode = Mode::from_code(self.shared.mode.load(Ordering::Relaxed))
+            .map(|m| format!("{m:?}"))
+            .unwrap_or_else(|_| "?".into());
+        eprint!(
+            "\rbalanced: {mode:<9} cycles {:>7}  x {:>7.3} m  theta {:>7.4} rad  \
+             e2e p50 {:>6.1} us p99 {:>6.1} us  misses {}   ",
+            self.stats.counters().cycles,
+            self.latest.state[0],
+            self.latest.state[2],
+            e2e[0] as f64 / 1e3,
+            e2e[2] as f64 / 1e3,
+            self.stats.counters().deadline_misses,
+        );
+        let _ = std::io::stderr().flush();
+    }
+
+    fn fail(&mut self, flag: &str, what: &str, e: impl std::fmt::Display) {
+        fail_record(flag, what, e, &mut self.errors, &mut self.reports);
+    }
+
+    /// Closes the outputs (the last, short hlog interval included) and gathers what the exit
+    /// report says beyond the statistics.
+    fn finish(mut self) -> StatsOutcome {
+        if self.settings.status_line {
+            eprintln!();
+        }
+        if let Some(sink) = self.outputs.record.take() {
+            if let Err(e) = sink.finish() {
+                self.fail("--record", "flush", e);
+            }
+        }
+        // What arrived since the last view, and the last (short) interval of the hlog.
+        sync_latencies(&mut self.stats, &mut self.outputs.hlog);
+        self.write_hlog_interval(monotonic_ns());
+        let transitions_lost = self.reports.transition_gaps + self.consumer.side_drops();
+        if transitions_lost > 0 {
+            self.errors.push(format!(
+                "{transitions_lost} transitions or verdicts were lost between the control \
+                 thread and the log"
+            ));
+        }
+        if let Some(n) = &self.notify {
+            if n.send_failures() > 0 {
+                self.errors.push(format!(
+                    "sd_notify: {} messages were not delivered",
+                    n.send_failures()
+                ));
+            }
+            let (sent, withheld) = n.watchdog_counts();
+            if withheld > 0 {
+                self.errors.push(format!(
+                    "systemd watchdog: {withheld} of {} pings withheld for unhealthy intervals",
+                    sent + withheld
+                ));
+            }
+        }
+        if let Some(failed) = self.intake.as_ref().map(|i| i.receive_errors()) {
+            if failed > 0 {
+                self.errors
+                    .push(format!("{failed} setpoint receives failed"));
+            }
+        }
+        StatsOutcome {
+            ring_drops: self.consumer.drops(),
+            record_failed: self.reports.record_write_errors > 0,
+            record_write_errors: self.reports.record_write_errors,
+            transitions_lost,
+            transitions: self.reports.transitions,
+            stats: self.stats,
+            errors: self.errors,
+        }
     }
 }
 
