@@ -442,7 +442,10 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
     println!("as uid 65534: {}", stderr.trim());
     assert!(!foreign.status.success(), "uid 65534 connected: {stderr}");
     // It ran and failed in iceoryx2 (not, say, at exec): no node, so no port of any kind.
-    assert!(stderr.contains("NodeCreate"), "{stderr}");
+    assert!(
+        stderr.contains("cannot create the iceoryx2 node") && stderr.contains("NodeCreation"),
+        "{stderr}"
+    );
     assert_eq!(
         cycles_now(&mut monitor),
         0,
