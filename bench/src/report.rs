@@ -226,7 +226,8 @@ impl<'a> Report<'a> {
             "Separate processes over iceoryx2; end-to-end is the plant's state stamp → the \
              daemon's command published (daemon `--hlog`); misses are the daemon report's \
              deadline misses over its cycles; CPU is the control thread's CPU time over the \
-             plant's run.",
+             plant's run; spin duty is the daemon's own count of time spent spinning over its \
+             run, and for the hybrid wait the waits its spin-duty cap sent to the event.",
         );
         self.line("");
         let table = quantile_columns(
@@ -234,6 +235,7 @@ impl<'a> Report<'a> {
             &[
                 "deadline misses",
                 "control thread CPU",
+                "spin duty (hybrid fallbacks)",
                 "allocator fallbacks",
                 "plant",
             ],
@@ -246,13 +248,14 @@ impl<'a> Report<'a> {
                 Ok(run) => {
                     let e2e = run.stage("end_to_end");
                     self.line(&format!(
-                        "| {} (budget {} µs) | {} | {} | {} | {} | {} | {} |",
+                        "| {} (budget {} µs) | {} | {} | {} | {} | {} | {} | {} |",
                         row.name,
                         row.spec.budget_us,
                         count(e2e),
                         cells(us_percentiles(e2e)),
                         misses(run),
                         cpu(run),
+                        spin_duty(&run.report.wait),
                         run.report.allocator_fallbacks,
                         plant(run)
                     ));
@@ -725,5 +728,19 @@ impl<'a> Report<'a> {
              product rows are the daemon's own `--hlog` with its stage tags), scaling rows in \
              `scaling/`. Values in ns; `balance-report` or HdrHistogram's tools read them.",
         );
+    }
+}
+
+/// The daemon's spin duty, and for the hybrid wait its cap and the waits it sent to the event.
+fn spin_duty(w: &balanced::stats::WaitSummary) -> String {
+    if w.hybrid_max_spin_duty > 0.0 {
+        format!(
+            "{:.1} % (cap {:.0} %: {} fallbacks)",
+            w.spin_duty * 100.0,
+            w.hybrid_max_spin_duty * 100.0,
+            w.hybrid_fallbacks
+        )
+    } else {
+        format!("{:.1} %", w.spin_duty * 100.0)
     }
 }

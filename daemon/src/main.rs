@@ -14,7 +14,7 @@ use balanced::control_thread::{spawn_control_thread, ControlThreadSettings, Loop
 use balanced::cycle::CycleRing;
 use balanced::preflight::{preflight, OutputFiles, Preflight};
 use balanced::shared_status::SharedStatus;
-use balanced::stats::{ExitReport, LifecycleCounts, RunSummary};
+use balanced::stats::{ExitReport, LifecycleCounts, RunSummary, WaitSummary};
 use balanced::stats_thread::{spawn_stats_thread, StatsThreadSettings};
 use balanced::waiter::WaitSettings;
 use clap::Parser;
@@ -246,6 +246,14 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
     let report = ExitReport::new(
         &outcome.stats,
         RunSummary {
+            wait: WaitSummary {
+                spin_duty: shared.spin_ns.load(Ordering::Relaxed) as f64
+                    / outcome.uptime_ns.max(1) as f64,
+                hybrid_max_spin_duty: f64::from_bits(
+                    shared.hybrid_max_spin_duty_bits.load(Ordering::Relaxed),
+                ),
+                hybrid_fallbacks: shared.hybrid_fallbacks.load(Ordering::Relaxed),
+            },
             ring_drops: outcome.ring_drops,
             allocator_fallbacks: alloc_pool::fallbacks(),
             lifecycle: LifecycleCounts {

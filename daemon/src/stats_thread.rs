@@ -56,6 +56,8 @@ pub struct StatsOutcome {
     pub transitions_lost: u64,
     /// Transitions logged.
     pub transitions: u64,
+    /// How long the statistics thread ran, ns: the run's duration for duty cycles.
+    pub uptime_ns: u64,
 }
 
 /// What the statistics thread learned from the control thread's transition and verdict rings.
@@ -545,6 +547,7 @@ impl StatsLoop {
             record_write_errors: self.reports.record_write_errors,
             transitions_lost,
             transitions: self.reports.transitions,
+            uptime_ns: monotonic_ns() - self.started_ns,
             stats: self.stats,
             errors: self.errors,
         }

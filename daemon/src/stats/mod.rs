@@ -19,7 +19,7 @@ pub use fold::{Stats, StatsCounters, PERCENTILES};
 pub use hlog::{HlogWriteError, HlogWriter, HLOG_INTERVAL_NS};
 pub use record::{CsvRow, CsvSink, RecordSink, RECORD_HEADER};
 pub use report::{
-    ExitReport, LifecycleCounts, RtSummary, RunSummary, SampleCounts, StageLatency,
+    ExitReport, LifecycleCounts, RtSummary, RunSummary, SampleCounts, StageLatency, WaitSummary,
     EXIT_REPORT_VERSION,
 };
 pub use stage::{Stage, HISTOGRAM_HIGH_NS, HISTOGRAM_LOW_NS, HISTOGRAM_SIGFIGS};

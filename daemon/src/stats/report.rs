@@ -104,6 +104,8 @@ impl RtSummary {
 /// What the daemon knows of its run beyond the folded records, for [`ExitReport::new`].
 #[derive(Debug, Clone, Default)]
 pub struct RunSummary {
+    /// What waiting cost the control thread.
+    pub wait: WaitSummary,
     /// Records the ring dropped (the producer's count).
     pub ring_drops: u64,
     pub allocator_fallbacks: u64,
@@ -115,6 +117,19 @@ pub struct RunSummary {
     pub record_write_errors: u64,
     /// Everything that went wrong, one sentence each.
     pub errors: Vec<String>,
+}
+
+/// What the control thread's waits cost over the run: the share of the run it spent spinning
+/// (spin and hybrid waits, and the lockstep poll), and for the hybrid wait its cap and how
+/// many waits the cap sent to the event instead.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct WaitSummary {
+    /// Spinning time over the run's duration, 0..=1.
+    pub spin_duty: f64,
+    /// `loop.hybrid_max_spin_duty` when the wait is hybrid, else 0.
+    pub hybrid_max_spin_duty: f64,
+    /// Hybrid waits the cap sent to the event listener.
+    pub hybrid_fallbacks: u64,
 }
 
 /// The daemon's exit report; see the module documentation. The JSON's keys are the field
@@ -135,6 +150,7 @@ pub struct ExitReport {
     /// Records the ring dropped.
     pub ring_drops: u64,
     pub lifecycle: LifecycleCounts,
+    pub wait: WaitSummary,
     pub rt: RtSummary,
     pub command_publish_errors: u64,
     pub record_write_errors: u64,
@@ -191,6 +207,7 @@ impl ExitReport {
             lifecycle: run.lifecycle,
             rt: RtSummary::from_status_bits(run.rt_status_bits),
             command_publish_errors: run.command_publish_errors,
+            wait: run.wait,
             record_write_errors: run.record_write_errors,
             errors: run.errors,
         }
@@ -288,6 +305,17 @@ impl fmt::Display for ExitReport {
             "ring drops {}, allocator fallbacks {}, out-of-range samples {out_of_range}",
             self.ring_drops, self.allocator_fallbacks
         )?;
+        let w = &self.wait;
+        write!(f, "wait: spin duty {:.1} %", w.spin_duty * 100.0)?;
+        if w.hybrid_max_spin_duty > 0.0 {
+            write!(
+                f,
+                " (hybrid cap {:.1} %, {} waits sent to the event by it)",
+                w.hybrid_max_spin_duty * 100.0,
+                w.hybrid_fallbacks
+            )?;
+        }
+        writeln!(f)?;
         write!(f, "{}", self.rt.summary)?;
         if self.command_publish_errors > 0 {
             write!(
@@ -320,6 +348,11 @@ mod tests {
         ExitReport::new(
             &stats,
             RunSummary {
+                wait: WaitSummary {
+                    spin_duty: 0.25,
+                    hybrid_max_spin_duty: 0.1,
+                    hybrid_fallbacks: 7,
+                },
                 ring_drops: 3,
                 allocator_fallbacks: 2,
                 lifecycle: LifecycleCounts {
@@ -340,6 +373,12 @@ mod tests {
         let report = ramp_report().to_string();
         assert!(
             report.contains("requests refused 4, transitions 5 (lost 0)"),
+            "{report}"
+        );
+        assert!(
+            report.contains(
+                "wait: spin duty 25.0 % (hybrid cap 10.0 %, 7 waits sent to the event by it)"
+            ),
             "{report}"
         );
         for reason in RejectReason::ALL {
