@@ -1,7 +1,8 @@
 //! The one-line form of a command-line error, shared by every binary of the workspace
 //! (`balanced`'s tools, the plant, a driver built on this crate) so that each prints a usage
 //! error the same way: one line naming the flag, the value and the reason, never a screen of
-//! help, never a backtrace. Text in, text out: this crate does not depend on a parser.
+//! help, never a backtrace. Text in, text out, so a driver can use it with any parser; the
+//! `clap` feature adds [`clap_error_line`], the whole rule for the workspace's clap binaries.
 
 /// The first non-empty line of a parser's rendered error, without its `error: ` prefix: clap
 /// puts the flag, the value and the reason there, and the usage and hints below it.
@@ -11,6 +12,21 @@ pub fn first_error_line(rendered: &str) -> &str {
         .find(|l| !l.trim().is_empty())
         .unwrap_or("invalid command line");
     line.strip_prefix("error: ").unwrap_or(line)
+}
+
+/// What a clap binary does with a parse error: help and version (and the help a bare command
+/// prints) go to stdout with clap's own exit, as clap does; anything else comes back as one
+/// line, `… (see PROGRAM --help)`, for the caller to print and exit 2 with.
+#[cfg(feature = "clap")]
+pub fn clap_error_line(err: clap::Error, program: &str) -> String {
+    if !err.use_stderr()
+        || err.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+    {
+        // clap swallows a broken pipe here and exits 0 for help, 2 for the bare case.
+        err.exit();
+    }
+    let rendered = err.to_string();
+    format!("{} (see {program} --help)", first_error_line(&rendered))
 }
 
 #[cfg(test)]

@@ -1,7 +1,9 @@
-//! The step functions allocate nothing. This is its own test binary because a global allocator
-//! counts every thread of the process; the test runs alone in it.
+//! The step functions allocate nothing. The global allocator counts the allocations of the
+//! thread that measures, only while it measures: the test harness's own threads allocate
+//! when they please (seen on a loaded machine: 4 allocations that were not the steps').
 
 use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 use balance_control::gains::GainSet;
@@ -13,17 +15,38 @@ struct CountingAllocator;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 
+thread_local! {
+    /// Set while this thread's allocations are counted. A const-initialised `Cell` needs no
+    /// allocation to reach, so the allocator may read it.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn count() {
+    if COUNTING.with(Cell::get) {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// Allocations `f` made on this thread.
+fn allocations_in(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
 // SAFETY: forwards to the system allocator unchanged; only counts calls.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        count();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -59,9 +82,7 @@ fn controller_and_plant_steps_allocate_nothing() {
             }
         };
         run(100, &mut state);
-        let before = ALLOCATIONS.load(Ordering::Relaxed);
-        run(10_000, &mut state);
-        let allocated = ALLOCATIONS.load(Ordering::Relaxed) - before;
+        let allocated = allocations_in(|| run(10_000, &mut state));
         assert_eq!(
             allocated, 0,
             "{kind}: {allocated} allocations in 10 000 steps"

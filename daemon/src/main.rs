@@ -79,7 +79,10 @@ fn fail(message: impl std::fmt::Display) -> ExitCode {
 fn main() -> ExitCode {
     balance_client::install_sigbus_report("balanced");
     alloc_pool::init();
-    let args = Args::parse();
+    let args = match Args::try_parse() {
+        Ok(args) => args,
+        Err(err) => return fail(balance_client::usage::clap_error_line(err, "balanced")),
+    };
     let path = match args.check_config.as_ref().or(args.config.as_ref()) {
         Some(path) => path.clone(),
         None => return fail("--config FILE is required"),

@@ -195,16 +195,7 @@ fn main() -> ExitCode {
 /// clap does. Any other clap error is squeezed into our one-line format: its first line
 /// already names the flag, the value and our parser's reason.
 fn clap_failure(err: clap::Error) -> ExitCode {
-    // Help and version (use_stderr false), and the help a bare command prints, as clap does.
-    if !err.use_stderr()
-        || err.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
-    {
-        // clap swallows a broken pipe here and exits with 0 for help, 2 for the bare case.
-        err.exit();
-    }
-    let rendered = err.to_string();
-    let line = balance_client::usage::first_error_line(&rendered);
-    CommandRunError::Usage(format!("{line} (see balancectl --help)")).report()
+    CommandRunError::Usage(balance_client::usage::clap_error_line(err, "balancectl")).report()
 }
 
 fn run(cli: &Cli) -> Result<(), CommandRunError> {

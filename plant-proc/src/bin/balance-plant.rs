@@ -134,15 +134,7 @@ fn main() -> ExitCode {
 /// Help and version go to stdout with exit 0, as clap does; any other clap error becomes one
 /// line (its first, which names the flag, the value and the reason) and exit 2.
 fn clap_failure(err: clap::Error) -> ExitCode {
-    // Help and version (use_stderr false), and the help a bare command prints, as clap does.
-    if !err.use_stderr()
-        || err.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
-    {
-        err.exit();
-    }
-    let rendered = err.to_string();
-    let line = balance_client::usage::first_error_line(&rendered);
-    fail(format!("{line} (see balance-plant --help)"))
+    fail(balance_client::usage::clap_error_line(err, "balance-plant"))
 }
 
 fn run(args: &Args) -> Result<(), String> {

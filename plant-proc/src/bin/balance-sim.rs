@@ -157,15 +157,8 @@ fn main() -> ExitCode {
 /// line (its first, which names the flag, the value and the reason) and exit 2, like every
 /// other error here.
 fn clap_failure(err: clap::Error) -> ExitCode {
-    // Help and version (use_stderr false), and the help a bare command prints, as clap does.
-    if !err.use_stderr()
-        || err.kind() == clap::error::ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
-    {
-        err.exit();
-    }
-    let rendered = err.to_string();
-    let line = balance_client::usage::first_error_line(&rendered);
-    eprintln!("balance-sim: error: {line} (see balance-sim --help)");
+    let line = balance_client::usage::clap_error_line(err, "balance-sim");
+    eprintln!("balance-sim: error: {line}");
     ExitCode::from(2)
 }
 
