@@ -9,22 +9,34 @@
 ///
 /// Served by the vDSO on Linux: no system call, no allocation, no lock, so it is safe to
 /// call in the real-time loop. `u64` nanoseconds overflow after 584 years of uptime.
-#[allow(unsafe_code)]
 pub fn monotonic_now_ns() -> u64 {
+    clock_ns(libc::CLOCK_MONOTONIC)
+}
+
+/// CPU time the calling thread has used, ns (`CLOCK_THREAD_CPUTIME_ID`): what a thread's
+/// work cost, as opposed to how long it ran. Not for the real-time loop: unlike the
+/// monotonic clock this is a system call.
+pub fn thread_cpu_ns() -> u64 {
+    clock_ns(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
+/// `clock_gettime(clock)` in ns; 0 if the clock cannot be read.
+#[allow(unsafe_code)]
+fn clock_ns(clock: libc::clockid_t) -> u64 {
     let mut ts = core::mem::MaybeUninit::<libc::timespec>::uninit();
     // SAFETY: `ts.as_mut_ptr()` points to writable, properly aligned storage for one
     // `timespec` owned by this frame; `clock_gettime` writes exactly that struct and nothing
     // else. `assume_init` runs only when the call reported success (rc == 0), i.e. after the
     // kernel/vDSO filled every field.
     let ts = unsafe {
-        if libc::clock_gettime(libc::CLOCK_MONOTONIC, ts.as_mut_ptr()) != 0 {
+        if libc::clock_gettime(clock, ts.as_mut_ptr()) != 0 {
             // CLOCK_MONOTONIC cannot fail on Linux; returning 0 rather than panicking keeps
             // the loop total, and a 0 stamp is rejected downstream as stale.
             return 0;
         }
         ts.assume_init()
     };
-    // Both fields are non-negative for CLOCK_MONOTONIC.
+    // Both fields are non-negative for these clocks.
     (ts.tv_sec as u64) * 1_000_000_000 + ts.tv_nsec as u64
 }
 

@@ -22,7 +22,7 @@ use iceoryx2_bb_posix::file_descriptor_set::{
 };
 
 use crate::error::ConnectError;
-use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry};
+use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry, TraceBatch};
 
 /// Where iceoryx2 keeps its files, chosen in code.
 ///
@@ -199,6 +199,21 @@ pub mod qos {
         max_nodes: 12,
     };
 
+    /// Trace batches (every cycle), daemon → recorders and live viewers. A deep queue, so a
+    /// viewer that is descheduled for a while still sees every cycle (48 batches hold about a
+    /// second up to 3.2 kHz: a batch is flushed every 20 ms or when 64 cycles fill it); safe
+    /// overflow, so a stuck viewer costs itself the oldest batches (a gap in `batch_seq`) and
+    /// never blocks the daemon. No history: a viewer shows the run from when it connects.
+    /// Three viewers at most: each costs the daemon about 1 MiB of `/dev/shm`.
+    pub const TRACE: PubSubQos = PubSubQos {
+        max_publishers: 1,
+        max_subscribers: 3,
+        subscriber_max_buffer_size: 48,
+        history_size: 0,
+        enable_safe_overflow: true,
+        max_nodes: 12,
+    };
+
     /// Every `…-event` service. Generous: exclusivity is enforced by the publisher limits.
     pub const EVENT: EventQos = EventQos {
         max_notifiers: 4,
@@ -223,6 +238,9 @@ impl WireMessage for CurrentCommand {
 }
 impl WireMessage for Setpoint {
     const TYPE_NAME: &'static str = "balanced.Setpoint.v1";
+}
+impl WireMessage for TraceBatch {
+    const TYPE_NAME: &'static str = "balanced.TraceBatch.v1";
 }
 impl WireMessage for Telemetry {
     const TYPE_NAME: &'static str = "balanced.Telemetry.v4";
@@ -527,6 +545,7 @@ mod tests {
         );
         assert_eq!(derived_type_name::<Setpoint>(), Setpoint::TYPE_NAME);
         assert_eq!(derived_type_name::<Telemetry>(), Telemetry::TYPE_NAME);
+        assert_eq!(derived_type_name::<TraceBatch>(), TraceBatch::TYPE_NAME);
         assert_eq!(
             derived_type_name::<crate::TrajectoryWire>(),
             "balanced.TrajectoryWire.v1"

@@ -3,8 +3,8 @@
 //! direction), the service names and QoS (defined once, so both sides always agree), the
 //! code-built iceoryx2 configuration, the project's only clock, and one small API per role:
 //! [`Driver`] for a motor driver or simulated plant, [`ControlPorts`],
-//! [`SetpointSubscriber`] and [`TelemetryPublisher`] for the daemon, [`Monitor`] for
-//! `balancectl`.
+//! [`SetpointSubscriber`], [`TelemetryPublisher`] and [`TracePublisher`] for the daemon,
+//! [`Monitor`] for `balancectl`, [`TraceSubscriber`] for recorders and live viewers.
 //!
 //! This is the one crate a motor-driver process links, so it must never depend on the
 //! control math (`balance-control`) or on the daemon, never read iceoryx2 configuration
@@ -52,6 +52,7 @@ mod names;
 pub mod rt;
 pub mod shm;
 mod telemetry;
+mod trace;
 pub mod usage;
 
 pub use control_ports::{
@@ -65,9 +66,11 @@ pub use error::{
 pub use ipc::{qos, EventQos, IpcSettings, PubSubQos};
 pub use messages::{
     CurrentCommand, FaultCode, Mode, RejectReason, Request, RequestVerdict, Setpoint, StateSample,
-    Telemetry, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause, VerdictEntry,
+    Telemetry, TraceBatch, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause,
+    TransitionTrace, VerdictEntry,
 };
 pub use monitor::{Monitor, MonitorBuilder, VerdictWait};
 pub use names::{ServiceNames, MAX_ROBOT_NAME_LEN};
 pub use shm::install_sigbus_report;
 pub use telemetry::{TelemetryPublisher, TelemetryPublisherBuilder};
+pub use trace::{TraceBuilder, TracePublisher, TraceSubscriber};

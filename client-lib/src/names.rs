@@ -20,6 +20,8 @@ pub struct ServiceNames {
     setpoint: String,
     telemetry: String,
     telemetry_event: String,
+    trace: String,
+    trace_event: String,
 }
 
 impl ServiceNames {
@@ -39,6 +41,8 @@ impl ServiceNames {
             setpoint: n("setpoint"),
             telemetry: n("telemetry"),
             telemetry_event: n("telemetry-event"),
+            trace: n("trace"),
+            trace_event: n("trace-event"),
         })
     }
 
@@ -73,6 +77,15 @@ impl ServiceNames {
     /// `balanced/<robot>/telemetry-event`: notified after each telemetry message.
     pub fn telemetry_event(&self) -> &str {
         &self.telemetry_event
+    }
+    /// `balanced/<robot>/trace`: [`TraceBatch`](crate::TraceBatch), every cycle, daemon →
+    /// recorders and live viewers.
+    pub fn trace(&self) -> &str {
+        &self.trace
+    }
+    /// `balanced/<robot>/trace-event`: notified after each trace batch.
+    pub fn trace_event(&self) -> &str {
+        &self.trace_event
     }
 }
 
@@ -122,6 +135,8 @@ mod tests {
         assert_eq!(n.setpoint(), "balanced/wheelie-2_b/setpoint");
         assert_eq!(n.telemetry(), "balanced/wheelie-2_b/telemetry");
         assert_eq!(n.telemetry_event(), "balanced/wheelie-2_b/telemetry-event");
+        assert_eq!(n.trace(), "balanced/wheelie-2_b/trace");
+        assert_eq!(n.trace_event(), "balanced/wheelie-2_b/trace-event");
     }
 
     #[test]

@@ -17,7 +17,7 @@ use std::sync::OnceLock;
 
 use crate::error::ConnectError;
 use crate::ipc::{qos, EventQos, PubSubQos};
-use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry};
+use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry, TraceBatch};
 
 /// Where iceoryx2 0.10 puts its segments on Linux (`shm_open`); not configurable there.
 pub const SHM_DIR: &str = "/dev/shm";
@@ -74,9 +74,11 @@ pub fn robot_segments_bytes() -> u64 {
     let data = pubsub_bytes(&qos::STATE, core::mem::size_of::<StateSample>())
         + pubsub_bytes(&qos::COMMAND, core::mem::size_of::<CurrentCommand>())
         + pubsub_bytes(&qos::SETPOINT, core::mem::size_of::<Setpoint>())
-        + pubsub_bytes(&qos::TELEMETRY, core::mem::size_of::<Telemetry>());
-    // state-event, command-event, telemetry-event; plus the per-prefix node counter.
-    let events = 3 * event_bytes(&qos::EVENT) + PAGE;
+        + pubsub_bytes(&qos::TELEMETRY, core::mem::size_of::<Telemetry>())
+        + pubsub_bytes(&qos::TRACE, core::mem::size_of::<TraceBatch>());
+    // state-event, command-event, telemetry-event, trace-event; plus the per-prefix node
+    // counter.
+    let events = 4 * event_bytes(&qos::EVENT) + PAGE;
     pages(data + events) * MARGIN
 }
 

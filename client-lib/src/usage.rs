@@ -29,6 +29,31 @@ pub fn clap_error_line(err: clap::Error, program: &str) -> String {
     format!("{} (see {program} --help)", first_error_line(&rendered))
 }
 
+/// `--ipc-prefix P` and `--ipc-root DIR`, the two flags every process that reaches a robot
+/// takes, spelled and checked once (`#[command(flatten)]` them). They must match the
+/// daemon's `ipc.prefix` and `ipc.root_path`: processes see each other only when both do.
+#[cfg(feature = "clap")]
+#[derive(clap::Args, Debug, Clone, PartialEq, Eq)]
+pub struct IpcArgs {
+    /// iceoryx2 file prefix; must match the daemon's `ipc.prefix`.
+    #[arg(long, value_name = "P", default_value = crate::IpcSettings::DEFAULT_PREFIX)]
+    pub ipc_prefix: String,
+    /// iceoryx2 root directory (absolute); must match the daemon's `ipc.root_path`.
+    #[arg(long, value_name = "DIR")]
+    pub ipc_root: Option<std::path::PathBuf>,
+}
+
+#[cfg(feature = "clap")]
+impl IpcArgs {
+    /// The settings these flags name.
+    pub fn settings(&self) -> crate::IpcSettings {
+        crate::IpcSettings {
+            root_path: self.ipc_root.clone(),
+            prefix: self.ipc_prefix.clone(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -14,6 +14,7 @@ pub mod daemon_to_driver;
 pub mod daemon_to_monitor;
 pub mod driver_to_daemon;
 pub mod operator_to_daemon;
+pub mod trace;
 
 pub use daemon_to_driver::{CurrentCommand, FaultCode, Mode};
 pub use daemon_to_monitor::{
@@ -21,6 +22,7 @@ pub use daemon_to_monitor::{
 };
 pub use driver_to_daemon::StateSample;
 pub use operator_to_daemon::{Request, Setpoint, Trajectory, TrajectoryKind, TrajectoryWire};
+pub use trace::{CycleRecord, Stage, TraceBatch, TransitionTrace};
 
 use core::fmt;
 
