@@ -1,0 +1,19 @@
+//! `balance-foxglove`: the robot's cycles as Foxglove topics.
+//!
+//! One crate owns the topics (names, message fields, the conversion from a cycle record), so
+//! a recording of the daemon (`balanced --record run.mcap`), of the offline simulator
+//! (`balance-sim run --record`), of the plant process (`balance-plant --record`) and the
+//! live view (the `balance-foxglove` bridge) carry the same data under the same names and
+//! open side by side in Foxglove.
+//!
+//! It links the client library only (the wire's [`CycleRecord`](balance_client::CycleRecord)
+//! and trace service), never the control math or the daemon. The live server is behind the
+//! default `websocket` feature; recorders leave it off.
+
+pub mod read;
+pub mod recorder;
+pub mod topics;
+
+pub use read::{read_recording, ReadError, RecordedCycle, Recording};
+pub use recorder::{rotated_path, FileCounts, McapRecorder};
+pub use topics::{CycleMessages, Topics, WallClock};

@@ -1,0 +1,448 @@
+//! The topics every balanced recording and live view carries, and the one conversion from a
+//! cycle record to their messages.
+//!
+//! Pinned: other tools (the tests' independent reader, the shipped Foxglove layout,
+//! `balance-sim replay`) find the data by these topic names and field names. The messages are
+//! JSON with a JSON schema (schemars), which Foxglove's Plot, Raw Messages and Log panels read
+//! with no set-up, and which any reader decodes without generated code. Field names carry
+//! their units, like the wire messages.
+
+use std::sync::Arc;
+
+use balance_client::messages::trace::{flags, CycleRecord, Stage, TransitionTrace};
+use balance_client::{FaultCode, Mode};
+use foxglove::messages::{Log, Timestamp};
+use foxglove::{Channel, ChannelBuilder, Context};
+use schemars::JsonSchema;
+use serde::{Deserialize, Deserializer, Serialize};
+
+/// `/state`: the state the controller saw, one message per cycle.
+pub const STATE: &str = "/state";
+/// `/command`: the wheel currents the daemon published, one message per cycle.
+pub const COMMAND: &str = "/command";
+/// `/reference`: the reference trajectory the controller tracked, one message per cycle.
+pub const REFERENCE: &str = "/reference";
+/// `/controller`: the controller's internals, one message per cycle.
+pub const CONTROLLER: &str = "/controller";
+/// `/timing`: the cycle's stage latencies, one message per cycle.
+pub const TIMING: &str = "/timing";
+/// `/mode`: every lifecycle transition with its cause, as a `foxglove.Log`.
+pub const MODE: &str = "/mode";
+
+/// Every topic, in the order a reader lists them.
+pub const ALL: [&str; 6] = [STATE, COMMAND, REFERENCE, CONTROLLER, TIMING, MODE];
+/// The topics with exactly one message per recorded cycle.
+pub const PER_CYCLE: [&str; 5] = [STATE, COMMAND, REFERENCE, CONTROLLER, TIMING];
+
+/// Implements Foxglove's `Encode` for a topic's message: JSON, with the JSON schema schemars
+/// derives (definitions inlined, as Foxglove needs) under a stable name of ours
+/// (`balanced.State`...), so neither a Rust path nor its move to another module shows in a
+/// recording.
+macro_rules! json_topic {
+    ($type:ty, $schema_name:literal) => {
+        impl foxglove::Encode for $type {
+            type Error = serde_json::Error;
+
+            fn get_schema() -> Option<foxglove::Schema> {
+                let generator = schemars::generate::SchemaSettings::draft07()
+                    .with(|s| s.inline_subschemas = true)
+                    .into_generator();
+                let schema = generator.into_root_schema_for::<$type>();
+                Some(foxglove::Schema::new(
+                    $schema_name,
+                    "jsonschema",
+                    serde_json::to_vec(&schema).ok()?,
+                ))
+            }
+
+            fn get_message_encoding() -> String {
+                "json".to_owned()
+            }
+
+            fn encode(&self, buf: &mut impl foxglove::bytes::BufMut) -> Result<(), Self::Error> {
+                serde_json::to_writer(foxglove::bytes::BufMut::writer(buf), self)
+            }
+        }
+    };
+}
+
+json_topic!(StateMessage, "balanced.State");
+json_topic!(CommandMessage, "balanced.Command");
+json_topic!(ReferenceMessage, "balanced.Reference");
+json_topic!(ControllerMessage, "balanced.Controller");
+json_topic!(TimingMessage, "balanced.Timing");
+
+/// A NaN or infinity has no JSON form (serde_json writes `null`): read `null` back as NaN so
+/// a rejected sample's garbage round-trips as "not a number" instead of failing the reader.
+fn nan_if_null<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+/// `None` for a value that is not finite, so a diagnostic a controller does not have (NaN)
+/// shows as a gap in a plot, not as a spike.
+fn finite(v: f64) -> Option<f64> {
+    v.is_finite().then_some(v)
+}
+
+/// `/state`. The keys are those of `balancectl status --json`'s `state` object.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct StateMessage {
+    /// The sample's sequence number (the key that joins the per-cycle topics).
+    pub seq: u64,
+    /// When the driver measured it, `CLOCK_MONOTONIC` ns (simulated ns for balance-sim).
+    pub stamp_ns: u64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub x_m: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub x_dot_m_s: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub pitch_rad: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub pitch_rate_rad_s: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub yaw_rad: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub yaw_rate_rad_s: f64,
+    /// The sample was rejected (the command is zero current).
+    pub rejected: bool,
+}
+
+/// `/command`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct CommandMessage {
+    pub seq: u64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub i_left_a: f64,
+    #[serde(deserialize_with = "nan_if_null")]
+    pub i_right_a: f64,
+    /// The daemon's mode when it answered (`Balancing`, `SafeStop`, ...).
+    pub mode: String,
+    /// Clamped to `limits.i_max_a` on at least one wheel.
+    pub saturated: bool,
+    /// Limited by `limits.slew_a_per_ms`.
+    pub slew_limited: bool,
+}
+
+/// `/reference`: x_d, θ_d, ψ_d and their first two derivatives.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ReferenceMessage {
+    pub seq: u64,
+    pub x_m: Option<f64>,
+    pub x_dot_m_s: Option<f64>,
+    pub x_ddot_m_s2: Option<f64>,
+    pub pitch_rad: Option<f64>,
+    pub pitch_rate_rad_s: Option<f64>,
+    pub pitch_acc_rad_s2: Option<f64>,
+    pub yaw_rad: Option<f64>,
+    pub yaw_rate_rad_s: Option<f64>,
+    pub yaw_acc_rad_s2: Option<f64>,
+}
+
+/// `/controller`: the sliding surfaces, and per subsystem (forward x, pitch θ, yaw ψ) the RBF
+/// weight norm ‖Ŵ‖ and the learnt estimate f̂ beside the nominal model's f. `null` where the
+/// running controller has no such quantity (LQR has no surface; HSMC no networks).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ControllerMessage {
+    pub seq: u64,
+    /// Hierarchical sliding surface S.
+    pub sliding_s: Option<f64>,
+    /// Third-layer sliding variable s3.
+    pub s3: Option<f64>,
+    pub weight_norm_x: Option<f64>,
+    pub weight_norm_pitch: Option<f64>,
+    pub weight_norm_yaw: Option<f64>,
+    pub f_hat_x: Option<f64>,
+    pub f_hat_pitch: Option<f64>,
+    pub f_hat_yaw: Option<f64>,
+    pub f_nominal_x: Option<f64>,
+    pub f_nominal_pitch: Option<f64>,
+    pub f_nominal_yaw: Option<f64>,
+}
+
+/// `/timing`: each stage of the cycle in µs (the daemon's histograms keep ns; µs plot at a
+/// readable scale), `null` where the stage did not happen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct TimingMessage {
+    pub seq: u64,
+    pub wake_latency_us: Option<f64>,
+    pub compute_us: Option<f64>,
+    pub publish_us: Option<f64>,
+    pub end_to_end_us: Option<f64>,
+    pub periodic_lateness_us: Option<f64>,
+    /// The control thread saw the cycle overrun its budget.
+    pub deadline_miss: bool,
+}
+
+/// The five per-cycle messages of one record.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CycleMessages {
+    pub state: StateMessage,
+    pub command: CommandMessage,
+    pub reference: ReferenceMessage,
+    pub controller: ControllerMessage,
+    pub timing: TimingMessage,
+}
+
+fn mode_name(code: u32) -> String {
+    match Mode::from_code(code) {
+        Ok(m) => format!("{m:?}"),
+        Err(_) => format!("unknown({code})"),
+    }
+}
+
+fn stage_us(stage: Stage, r: &CycleRecord) -> Option<f64> {
+    stage.duration_ns(r).map(|ns| ns as f64 / 1e3)
+}
+
+impl CycleMessages {
+    /// The messages of `r`: the only place a record becomes topics.
+    pub fn of(r: &CycleRecord) -> CycleMessages {
+        let [x, x_dot, theta, theta_dot, psi, psi_dot] = r.state;
+        let f = r.reference.map(finite);
+        CycleMessages {
+            state: StateMessage {
+                seq: r.seq,
+                stamp_ns: r.stamp_ns,
+                x_m: x,
+                x_dot_m_s: x_dot,
+                pitch_rad: theta,
+                pitch_rate_rad_s: theta_dot,
+                yaw_rad: psi,
+                yaw_rate_rad_s: psi_dot,
+                rejected: r.flags & flags::REJECTED != 0,
+            },
+            command: CommandMessage {
+                seq: r.seq,
+                i_left_a: r.i_l_a,
+                i_right_a: r.i_r_a,
+                mode: mode_name(r.mode),
+                saturated: r.flags & flags::SATURATED != 0,
+                slew_limited: r.flags & flags::SLEW_LIMITED != 0,
+            },
+            reference: ReferenceMessage {
+                seq: r.seq,
+                x_m: f[0],
+                x_dot_m_s: f[1],
+                x_ddot_m_s2: f[2],
+                pitch_rad: f[3],
+                pitch_rate_rad_s: f[4],
+                pitch_acc_rad_s2: f[5],
+                yaw_rad: f[6],
+                yaw_rate_rad_s: f[7],
+                yaw_acc_rad_s2: f[8],
+            },
+            controller: ControllerMessage {
+                seq: r.seq,
+                sliding_s: finite(r.sliding_s),
+                s3: finite(r.s3),
+                weight_norm_x: finite(r.weight_norms[0]),
+                weight_norm_pitch: finite(r.weight_norms[1]),
+                weight_norm_yaw: finite(r.weight_norms[2]),
+                f_hat_x: finite(r.f_hat[0]),
+                f_hat_pitch: finite(r.f_hat[1]),
+                f_hat_yaw: finite(r.f_hat[2]),
+                f_nominal_x: finite(r.f_nominal[0]),
+                f_nominal_pitch: finite(r.f_nominal[1]),
+                f_nominal_yaw: finite(r.f_nominal[2]),
+            },
+            timing: TimingMessage {
+                seq: r.seq,
+                wake_latency_us: stage_us(Stage::WakeLatency, r),
+                compute_us: stage_us(Stage::Compute, r),
+                publish_us: stage_us(Stage::Publish, r),
+                end_to_end_us: stage_us(Stage::EndToEnd, r),
+                periodic_lateness_us: stage_us(Stage::PeriodicLateness, r),
+                deadline_miss: r.flags & flags::DEADLINE_MISS != 0,
+            },
+        }
+    }
+}
+
+/// The `/mode` message of a transition at `unix_ns`: a warning when it leaves the robot
+/// without current (SafeStop, Fault), information otherwise.
+pub fn mode_log(t: &TransitionTrace, unix_ns: u64, process: &str) -> Log {
+    use foxglove::messages::log::Level;
+    let stopped = matches!(Mode::from_code(t.mode), Ok(Mode::SafeStop | Mode::Fault))
+        || !matches!(FaultCode::from_code(t.fault), Ok(FaultCode::None));
+    Log {
+        timestamp: Some(Timestamp::new(
+            (unix_ns / 1_000_000_000) as u32,
+            (unix_ns % 1_000_000_000) as u32,
+        )),
+        level: if stopped { Level::Warning } else { Level::Info } as i32,
+        message: format!("#{} {}", t.index, t.text()),
+        name: process.to_owned(),
+        file: String::new(),
+        line: 0,
+    }
+}
+
+/// The six topics' channels in one Foxglove context, so a recorder or a live server attached
+/// to that context gets exactly these.
+pub struct Topics {
+    context: Arc<Context>,
+    process: String,
+    state: Channel<StateMessage>,
+    command: Channel<CommandMessage>,
+    reference: Channel<ReferenceMessage>,
+    controller: Channel<ControllerMessage>,
+    timing: Channel<TimingMessage>,
+    mode: Channel<Log>,
+}
+
+impl Topics {
+    /// The channels in a new context of their own; `process` names the writer in `/mode`
+    /// messages (`balanced`, `balance-sim`...).
+    pub fn new(process: &str) -> Topics {
+        let context = Context::new();
+        let channel = |topic: &str| ChannelBuilder::new(topic).context(&context);
+        Topics {
+            state: channel(STATE).build(),
+            command: channel(COMMAND).build(),
+            reference: channel(REFERENCE).build(),
+            controller: channel(CONTROLLER).build(),
+            timing: channel(TIMING).build(),
+            mode: channel(MODE).build(),
+            process: process.to_owned(),
+            context,
+        }
+    }
+
+    /// The context recorders and servers attach to.
+    pub fn context(&self) -> &Arc<Context> {
+        &self.context
+    }
+
+    /// Logs one cycle on the five per-cycle topics at `unix_ns`.
+    pub fn log_cycle(&self, record: &CycleRecord, unix_ns: u64) {
+        let m = CycleMessages::of(record);
+        self.state.log_with_time(&m.state, unix_ns);
+        self.command.log_with_time(&m.command, unix_ns);
+        self.reference.log_with_time(&m.reference, unix_ns);
+        self.controller.log_with_time(&m.controller, unix_ns);
+        self.timing.log_with_time(&m.timing, unix_ns);
+    }
+
+    /// Logs one transition on `/mode` at `unix_ns`.
+    pub fn log_transition(&self, transition: &TransitionTrace, unix_ns: u64) {
+        self.mode
+            .log_with_time(&mode_log(transition, unix_ns, &self.process), unix_ns);
+    }
+}
+
+/// Maps `CLOCK_MONOTONIC` stamps to the Unix time Foxglove's time axis expects, by the offset
+/// between the two clocks when it is made (a later wall-clock step does not bend a run).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WallClock {
+    offset_ns: i128,
+}
+
+impl WallClock {
+    /// The offset now.
+    pub fn now() -> WallClock {
+        let unix = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as i128)
+            .unwrap_or(0);
+        let mono = i128::from(balance_client::clock::monotonic_now_ns());
+        WallClock {
+            offset_ns: unix - mono,
+        }
+    }
+
+    /// A clock that puts monotonic time `start_ns` at Unix time `unix_start_ns`: a simulated
+    /// run starts where the wall clock is when it starts.
+    pub fn starting_at(start_ns: u64, unix_start_ns: u64) -> WallClock {
+        WallClock {
+            offset_ns: i128::from(unix_start_ns) - i128::from(start_ns),
+        }
+    }
+
+    /// Unix ns of monotonic `ns` (saturating at the ends of u64).
+    pub fn unix_ns(&self, ns: u64) -> u64 {
+        (i128::from(ns) + self.offset_ns).clamp(0, i128::from(u64::MAX)) as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_record_becomes_its_topics_with_units_and_gaps() {
+        let r = CycleRecord {
+            seq: 7,
+            stamp_ns: 1_000,
+            woke_ns: 3_000,
+            computed_ns: 4_000,
+            published_ns: 5_500,
+            state: [1.0, 2.0, 0.1, 0.2, 0.3, 0.4],
+            reference: [0.5, 0.0, 0.0, 0.0, 0.0, 0.0, 0.25, 0.0, 0.0],
+            i_l_a: -0.5,
+            i_r_a: 0.75,
+            mode: Mode::Balancing.code(),
+            flags: flags::SATURATED,
+            sliding_s: 0.01,
+            s3: f64::NAN,
+            weight_norms: [f64::NAN; 3],
+            f_hat: [1.0, 2.0, 3.0],
+            f_nominal: [4.0, 5.0, 6.0],
+            ..CycleRecord::default()
+        };
+        let m = CycleMessages::of(&r);
+        assert_eq!(m.state.pitch_rad, 0.1);
+        assert_eq!(m.state.yaw_rate_rad_s, 0.4);
+        assert_eq!((m.command.i_left_a, m.command.i_right_a), (-0.5, 0.75));
+        assert_eq!(m.command.mode, "Balancing");
+        assert!(m.command.saturated && !m.command.slew_limited);
+        assert_eq!(m.reference.yaw_rad, Some(0.25));
+        assert_eq!(m.controller.s3, None);
+        assert_eq!(m.controller.weight_norm_x, None);
+        assert_eq!(m.controller.f_nominal_yaw, Some(6.0));
+        assert_eq!(m.timing.wake_latency_us, Some(2.0));
+        assert_eq!(m.timing.end_to_end_us, Some(4.5));
+        assert_eq!(m.timing.periodic_lateness_us, None);
+        assert!([m.state.seq, m.command.seq, m.timing.seq]
+            .iter()
+            .all(|s| *s == 7));
+    }
+
+    #[test]
+    fn a_non_finite_state_round_trips_as_nan() {
+        let r = CycleRecord {
+            state: [f64::NAN, f64::INFINITY, 0.0, 0.0, 0.0, 0.0],
+            flags: flags::REJECTED,
+            ..CycleRecord::default()
+        };
+        let json = serde_json::to_string(&CycleMessages::of(&r).state).unwrap();
+        let back: StateMessage = serde_json::from_str(&json).unwrap();
+        assert!(back.x_m.is_nan() && back.x_dot_m_s.is_nan() && back.rejected);
+    }
+
+    #[test]
+    fn a_stop_is_a_warning_and_an_arm_is_information() {
+        use foxglove::messages::log::Level;
+        let stop = TransitionTrace::new(
+            3,
+            0,
+            Mode::SafeStop.code(),
+            FaultCode::StaleSamples.code(),
+            0,
+            "Balancing -> SafeStop(StaleSamples)",
+        );
+        let log = mode_log(&stop, 1_500_000_000, "balanced");
+        assert_eq!(log.level, Level::Warning as i32);
+        assert_eq!(log.message, "#3 Balancing -> SafeStop(StaleSamples)");
+        assert_eq!(log.timestamp, Some(Timestamp::new(1, 500_000_000)));
+        let arm = TransitionTrace::new(4, 0, Mode::Balancing.code(), 0, 0, "Armed -> Balancing");
+        assert_eq!(mode_log(&arm, 0, "balanced").level, Level::Info as i32);
+    }
+
+    #[test]
+    fn the_wall_clock_keeps_intervals() {
+        let c = WallClock::starting_at(1_000, 10_000);
+        assert_eq!(c.unix_ns(1_000), 10_000);
+        assert_eq!(c.unix_ns(2_500), 11_500);
+        assert_eq!(WallClock::starting_at(u64::MAX, 0).unix_ns(0), 0);
+    }
+}
