@@ -21,96 +21,14 @@ use balance_client::{Setpoint, VerdictEntry};
 
 use crate::lifecycle::Transition;
 
-/// Bits of [`CycleRecord::flags`].
-pub mod flags {
-    /// The state sample was rejected (stale, out of sequence, non-finite...); see
-    /// [`CycleRecord::reject_reason`](super::CycleRecord::reject_reason).
-    pub const REJECTED: u32 = 1 << 0;
-    /// The commanded current hit the `limits.i_max_a` clamp on at least one wheel.
-    pub const SATURATED: u32 = 1 << 1;
-    /// The control thread itself saw the cycle overrun its budget (the statistics thread also
-    /// counts end-to-end latencies above the budget).
-    pub const DEADLINE_MISS: u32 = 1 << 2;
-    /// The cycle waited by spinning rather than sleeping on an event.
-    pub const SPUN: u32 = 1 << 3;
-    /// No state arrived within `loop.event_timeout_ms`; the cycle holds no fresh state.
-    pub const TIMED_OUT: u32 = 1 << 4;
-    /// The command was limited by `limits.slew_a_per_ms`.
-    pub const SLEW_LIMITED: u32 = 1 << 5;
-    /// AHSMC projected its RBF weights back onto the configured ball this cycle.
-    pub const WEIGHTS_CLAMPED: u32 = 1 << 6;
-    /// The position reference was held at the edge of the setpoint envelope.
-    pub const REFERENCE_HELD: u32 = 1 << 7;
-    /// Not set by the control thread: marks a gap row in the `--record` CSV, standing for
-    /// records the ring dropped.
-    pub const GAP: u32 = 1 << 31;
-}
+/// Bits of [`CycleRecord::flags`]; the record and its flags are the wire's, because the
+/// statistics thread publishes every record on the `trace` service unchanged.
+pub use balance_client::messages::trace::flags;
+/// Everything the control thread knows about one cycle (the wire type, see [`flags`]).
+pub use balance_client::messages::trace::CycleRecord;
 
 /// Number of distinct reject reasons the statistics keep apart: one per wire code.
 pub const REJECT_REASONS: usize = balance_client::RejectReason::COUNT;
-
-/// Everything the control thread knows about one cycle. Times are `CLOCK_MONOTONIC`
-/// nanoseconds ([`monotonic_ns`]); 0 means "did not happen this cycle".
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct CycleRecord {
-    /// Sequence number of the state sample this cycle answered.
-    pub seq: u64,
-    /// Session of the plant or driver that sent the state.
-    pub session_id: u64,
-    /// When the plant measured the state (the state sample's stamp), ns.
-    pub stamp_ns: u64,
-    /// When the control thread woke up for this cycle, ns.
-    pub woke_ns: u64,
-    /// When the command was computed, ns.
-    pub computed_ns: u64,
-    /// When the command was published, ns (0 when nothing was published).
-    pub published_ns: u64,
-    /// The wake-up time the periodic trigger aimed for, ns; 0 with the on-state trigger.
-    pub ideal_wake_ns: u64,
-    /// State `[x m, x_dot m/s, theta rad, theta_dot rad/s, psi rad, psi_dot rad/s]`.
-    pub state: [f64; 6],
-    /// Reference `[x_d m, x_d_dot m/s, x_d_ddot m/s², theta_d rad, theta_d_dot rad/s,
-    /// theta_d_ddot rad/s², psi_d rad, psi_d_dot rad/s, psi_d_ddot rad/s²]`.
-    pub reference: [f64; 9],
-    /// Commanded left wheel current, A.
-    pub i_l_a: f64,
-    /// Commanded right wheel current, A.
-    pub i_r_a: f64,
-    /// Daemon mode (the client-lib's mode code).
-    pub mode: u32,
-    /// Fault code (the client-lib's fault code; 0 = none).
-    pub fault: u32,
-    /// [`flags`] bits.
-    pub flags: u32,
-    /// Why the state was rejected, when [`flags::REJECTED`] is set (the client-lib's reject code).
-    pub reject_reason: u32,
-    /// Hierarchical sliding surface S.
-    pub sliding_s: f64,
-    /// Third-layer sliding variable s3.
-    pub s3: f64,
-    /// Norms of the adaptive (RBF) weight vectors, one per subsystem.
-    pub weight_norms: [f64; 3],
-    /// Estimated unknown dynamics f̂, one per subsystem.
-    pub f_hat: [f64; 3],
-    /// Nominal model dynamics f, one per subsystem.
-    pub f_nominal: [f64; 3],
-    /// State samples skipped (by sequence number) between the previous answered one and this.
-    pub seq_gap: u64,
-    /// Records the ring dropped right before this one; set by [`CycleProducer::push`].
-    pub ring_dropped_before: u64,
-}
-
-impl CycleRecord {
-    /// The time that anchors this record on a time axis: the state stamp if there is one,
-    /// otherwise the wake-up.
-    pub fn time_ns(&self) -> u64 {
-        if self.stamp_ns != 0 {
-            self.stamp_ns
-        } else {
-            self.woke_ns
-        }
-    }
-}
 
 /// `CLOCK_MONOTONIC` now, ns: the clock every timestamp of a cycle is taken on. The plant
 /// stamps its states with the same function (balance-client owns the project's one clock).
@@ -354,14 +272,5 @@ mod tests {
         let a = monotonic_ns();
         let b = monotonic_ns();
         assert!(a > 0 && b >= a);
-    }
-
-    #[test]
-    fn time_anchor_falls_back_to_the_wake_up() {
-        let mut r = record(1);
-        r.woke_ns = 10;
-        assert_eq!(r.time_ns(), 10);
-        r.stamp_ns = 5;
-        assert_eq!(r.time_ns(), 5);
     }
 }

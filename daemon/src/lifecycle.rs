@@ -337,6 +337,18 @@ pub struct Transition {
 }
 
 impl Transition {
+    /// The transition as the trace and the MCAP `/mode` topic carry it.
+    pub fn to_trace(&self) -> balance_client::TransitionTrace {
+        balance_client::TransitionTrace::new(
+            self.index,
+            self.at_ns,
+            self.to.mode().code(),
+            self.to.fault().code(),
+            self.cause.code(),
+            &self.describe(),
+        )
+    }
+
     /// The log line's text after the time stamp.
     pub fn describe(&self) -> String {
         format!(

@@ -53,9 +53,19 @@ struct Args {
     /// Override `gains` (a gains TOML, relative to the working directory).
     #[arg(long, value_name = "FILE")]
     gains: Option<PathBuf>,
-    /// Write every cycle to this CSV.
+    /// Write every cycle to this file: FILE.mcap is MCAP (the Foxglove topics /state,
+    /// /command, /reference, /controller, /timing and /mode), any other name is CSV.
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// Rotate an MCAP record to FILE.1.mcap, FILE.2.mcap... once a file reaches N MiB
+    /// (1..=1048576; CSV records do not rotate).
+    #[arg(
+        long,
+        value_name = "N",
+        requires = "record",
+        value_parser = clap::value_parser!(u64).range(1..=1_048_576)
+    )]
+    record_max_mb: Option<u64>,
     /// Write the latency histograms to this HdrHistogram interval log as the daemon runs, one
     /// interval a second per stage (a SIGKILL loses at most the last second).
     #[arg(long, value_name = "FILE")]
@@ -183,6 +193,7 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
             controller: config.controller,
             config_hash,
             record_path: args.record.clone(),
+            record_max_bytes: args.record_max_mb.map(|mb| mb * 1024 * 1024),
             hlog_path: args.hlog.clone(),
             status_line: args.status,
         },
@@ -267,6 +278,8 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
             rt_status_bits: shared.rt_status.load(Ordering::Relaxed),
             command_publish_errors: shared.publish_errors.load(Ordering::Relaxed),
             record_write_errors: outcome.record_write_errors,
+            stats_thread_cpu_duty: outcome.stats_thread_cpu_ns as f64
+                / outcome.uptime_ns.max(1) as f64,
             errors,
         },
     );

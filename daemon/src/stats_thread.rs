@@ -22,7 +22,7 @@ use crate::lifecycle::Transition;
 use crate::sdnotify::{LoopHealth, SdNotify, StatusSummary};
 use crate::setpoint_intake::SetpointIntake;
 use crate::shared_status::SharedStatus;
-use crate::stats::{CsvSink, HlogWriter, RecordSink, Stage, Stats};
+use crate::stats::{create_sink, HlogWriter, RecordSink, Stage, Stats, TraceOutput};
 
 /// What the statistics thread needs. It also speaks systemd's notification protocol when
 /// `NOTIFY_SOCKET` is set, with the watchdog from `WATCHDOG_USEC` ([`crate::sdnotify`]): the
@@ -36,6 +36,8 @@ pub struct StatsThreadSettings {
     pub config_hash: u64,
     /// `--record`: every cycle, through a [`RecordSink`].
     pub record_path: Option<PathBuf>,
+    /// `--record-max-mb` in bytes: an MCAP record rotates to numbered files at this size.
+    pub record_max_bytes: Option<u64>,
     /// `--hlog`: the latency interval log, one interval a second.
     pub hlog_path: Option<PathBuf>,
     /// Print a one-line status to stderr once a second.
@@ -58,6 +60,8 @@ pub struct StatsOutcome {
     pub transitions: u64,
     /// How long the statistics thread ran, ns: the run's duration for duty cycles.
     pub uptime_ns: u64,
+    /// CPU time the statistics thread used, ns: what recording and the live trace cost.
+    pub stats_thread_cpu_ns: u64,
 }
 
 /// What the statistics thread learned from the control thread's transition and verdict rings.
@@ -145,6 +149,9 @@ pub fn telemetry_snapshot(
     t.record_write_errors = reports.record_write_errors;
     t
 }
+
+/// How long after a second ends its `--hlog` interval is closed when no later cycle came.
+const HLOG_IDLE_SLACK_NS: u64 = 100_000_000;
 
 /// Says at once, not at exit, that `flag`'s output (`--record`, `--hlog`) failed: an
 /// operator watching the journal must know the record has stopped while the robot still
@@ -248,6 +255,7 @@ pub fn spawn_stats_thread(
 struct Outputs {
     record: Option<Box<dyn RecordSink>>,
     hlog: Option<HlogWriter>,
+    trace: Option<TraceOutput>,
 }
 
 /// The statistics thread's state; each method is one of its jobs, and [`StatsLoop::run`] is
@@ -290,8 +298,8 @@ impl StatsLoop {
             }
         };
         let record: Option<Box<dyn RecordSink>> = match &settings.record_path {
-            Some(path) => match CsvSink::create(path) {
-                Ok(csv) => Some(Box::new(csv)),
+            Some(path) => match create_sink(path, settings.record_max_bytes) {
+                Ok(sink) => Some(sink),
                 Err(e) => {
                     fail_record("--record", "create", e, &mut errors, &mut reports);
                     None
@@ -319,6 +327,13 @@ impl StatsLoop {
             }
         };
         let started_ns = monotonic_ns();
+        let trace = match TraceOutput::open(&settings.robot_name, &settings.ipc, started_ns) {
+            Ok(trace) => Some(trace),
+            Err(e) => {
+                errors.push(format!("live trace disabled: {e}"));
+                None
+            }
+        };
         StatsLoop {
             stats: Stats::new(settings.budget_ns),
             settings,
@@ -326,7 +341,11 @@ impl StatsLoop {
             shared,
             intake,
             reports,
-            outputs: Outputs { record, hlog },
+            outputs: Outputs {
+                record,
+                hlog,
+                trace,
+            },
             publisher,
             notify,
             errors,
@@ -350,6 +369,9 @@ impl StatsLoop {
             let new_verdicts = self.log_transitions_and_verdicts();
             self.fold_records();
             let now = monotonic_ns();
+            if let Some(trace) = self.outputs.trace.as_mut() {
+                trace.tick(now, self.consumer.drops());
+            }
             self.tell_systemd(now, abandoned);
             self.write_views(now, abandoned || new_verdicts);
             if abandoned && self.consumer.is_empty() {
@@ -365,6 +387,16 @@ impl StatsLoop {
         while let Some(t) = self.consumer.pop_transition() {
             log_transition(t.at_ns.saturating_sub(self.started_ns), &t);
             self.reports.count(&t);
+            let trace = t.to_trace();
+            if let Some(out) = self.outputs.trace.as_mut() {
+                out.transition(&trace, monotonic_ns(), self.consumer.drops());
+            }
+            if let Some(sink) = self.outputs.record.as_mut() {
+                if let Err(e) = sink.transition(&trace) {
+                    self.fail("--record", "write", e);
+                    self.outputs.record = None;
+                }
+            }
         }
         let mut new_verdicts = false;
         while let Some(v) = self.consumer.pop_verdict() {
@@ -379,10 +411,15 @@ impl StatsLoop {
         new_verdicts
     }
 
-    /// Folds every record into the statistics and writes it to `--record`.
+    /// Folds every record into the statistics, writes it to `--record` and the live trace.
     fn fold_records(&mut self) {
+        let now = monotonic_ns();
         while let Some(record) = self.consumer.pop() {
+            self.close_hlog_intervals_before(record.woke_ns);
             self.stats.fold(&record);
+            if let Some(trace) = self.outputs.trace.as_mut() {
+                trace.record(&record, now, self.consumer.drops());
+            }
             if let Some(sink) = self.outputs.record.as_mut() {
                 if let Err(e) = sink.write(&record) {
                     self.fail("--record", "write", e);
@@ -408,11 +445,14 @@ impl StatsLoop {
     fn write_views(&mut self, now: u64, telemetry_now: bool) {
         let telemetry_due = now >= self.next_telemetry_ns || telemetry_now;
         let status_line_due = self.settings.status_line && now >= self.next_status_line_ns;
+        // Records close the intervals they pass (`close_hlog_intervals_before`); this closes
+        // the last one when none come (the daemon waits for a driver). The slack lets a
+        // record popped a moment ago but run before the boundary still land in its second.
         let hlog_due = self
             .outputs
             .hlog
             .as_ref()
-            .is_some_and(|log| log.interval_due(now));
+            .is_some_and(|log| log.interval_due(now.saturating_sub(HLOG_IDLE_SLACK_NS)));
         let systemd_status_due = self.notify.as_ref().is_some_and(|n| n.status_due(now));
         // Latencies reach the run-wide histograms when something is about to read them (or an
         // hlog interval ends), not per record: see `Stats::sync`.
@@ -420,7 +460,13 @@ impl StatsLoop {
             sync_latencies(&mut self.stats, &mut self.outputs.hlog);
         }
         if hlog_due {
-            self.write_hlog_interval(now);
+            let end =
+                self.outputs.hlog.as_ref().and_then(|log| {
+                    log.interval_end_before(now.saturating_sub(HLOG_IDLE_SLACK_NS))
+                });
+            if let Some(end) = end {
+                self.write_hlog_interval(end);
+            }
         }
         if systemd_status_due {
             if let Some(n) = self.notify.as_mut() {
@@ -439,6 +485,23 @@ impl StatsLoop {
         if status_line_due {
             self.next_status_line_ns = now + 1_000_000_000;
             self.print_status_line();
+        }
+    }
+
+    /// Writes every `--hlog` interval that ends before a cycle that ran at `cycle_ns`.
+    fn close_hlog_intervals_before(&mut self, cycle_ns: u64) {
+        let mut synced = false;
+        while let Some(end) = self
+            .outputs
+            .hlog
+            .as_ref()
+            .and_then(|log| log.interval_end_before(cycle_ns))
+        {
+            if !synced {
+                sync_latencies(&mut self.stats, &mut self.outputs.hlog);
+                synced = true;
+            }
+            self.write_hlog_interval(end);
         }
     }
 
@@ -510,6 +573,15 @@ impl StatsLoop {
                 self.fail("--record", "flush", e);
             }
         }
+        if let Some(trace) = self.outputs.trace.as_mut() {
+            trace.flush(self.consumer.drops());
+            if trace.publish_errors() > 0 {
+                self.errors.push(format!(
+                    "{} trace batches could not be published (live viewers missed them)",
+                    trace.publish_errors()
+                ));
+            }
+        }
         // What arrived since the last view, and the last (short) interval of the hlog.
         sync_latencies(&mut self.stats, &mut self.outputs.hlog);
         self.write_hlog_interval(monotonic_ns());
@@ -548,6 +620,7 @@ impl StatsLoop {
             transitions_lost,
             transitions: self.reports.transitions,
             uptime_ns: monotonic_ns() - self.started_ns,
+            stats_thread_cpu_ns: balance_client::clock::thread_cpu_ns(),
             stats: self.stats,
             errors: self.errors,
         }

@@ -101,6 +101,15 @@ impl HlogWriter {
         now_ns.saturating_sub(self.interval_start_ns) >= HLOG_INTERVAL_NS
     }
 
+    /// Where the interval in progress ends on the run's one-second grid, when a cycle that
+    /// ran at `cycle_ns` belongs to a later one. Intervals are cut by when the cycles ran,
+    /// not by when the statistics thread got to them, so a starved statistics thread writes
+    /// late but never stretches or merges seconds.
+    pub fn interval_end_before(&self, cycle_ns: u64) -> Option<u64> {
+        self.interval_due(cycle_ns)
+            .then(|| self.interval_start_ns + HLOG_INTERVAL_NS)
+    }
+
     /// Ends the interval in progress at `now_ns`: writes its five histograms to the file in
     /// one write and starts the next interval. An interval in which no stage has a sample (the
     /// daemon waited for a driver) is not written: the log's timestamps show the gap.

@@ -6,23 +6,27 @@
 //! - [`report`]: [`ExitReport`], printed for people at exit and written as JSON
 //!   (`--report-json`) for programs, from the same struct.
 //! - [`hlog`]: [`HlogWriter`], the `--hlog` interval log, written as the daemon runs.
-//! - [`record`]: [`RecordSink`], where `--record` writes every cycle, and [`CsvSink`], its
-//!   CSV.
+//! - [`record`]: [`RecordSink`], where `--record` writes every cycle: [`CsvSink`] or
+//!   [`McapSink`], by the file's extension.
+//! - [`trace`]: [`TraceOutput`], every cycle in batches on the `trace` service for live
+//!   viewers.
 
 pub mod fold;
 pub mod hlog;
 pub mod record;
 pub mod report;
 pub mod stage;
+pub mod trace;
 
 pub use fold::{Stats, StatsCounters, PERCENTILES};
 pub use hlog::{HlogWriteError, HlogWriter, HLOG_INTERVAL_NS};
-pub use record::{CsvRow, CsvSink, RecordSink, RECORD_HEADER};
+pub use record::{create_sink, is_mcap, CsvRow, CsvSink, McapSink, RecordSink, RECORD_HEADER};
 pub use report::{
     ExitReport, LifecycleCounts, RtSummary, RunSummary, SampleCounts, StageLatency, WaitSummary,
     EXIT_REPORT_VERSION,
 };
 pub use stage::{Stage, HISTOGRAM_HIGH_NS, HISTOGRAM_LOW_NS, HISTOGRAM_SIGFIGS};
+pub use trace::TraceOutput;
 
 /// Records for the unit tests of every module here.
 #[cfg(test)]

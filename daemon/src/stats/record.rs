@@ -1,12 +1,17 @@
 //! `--record`: every cycle written as it is popped, through one [`RecordSink`] interface, so
-//! that the statistics thread does not care which format it writes. [`CsvSink`] is the one
-//! format today: one [`CsvRow`] per record, written by the `csv` crate.
+//! that the statistics thread does not care which format it writes. The file's extension
+//! chooses ([`create_sink`]): `.mcap` is [`McapSink`], the Foxglove topics of every cycle and
+//! transition (balance-foxglove owns them); anything else is [`CsvSink`], one [`CsvRow`] per
+//! record, written by the `csv` crate.
 
 use std::fs::File;
 use std::io::{self, Write};
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+
+use balance_client::TransitionTrace;
+use balance_foxglove::{McapRecorder, WallClock};
 
 use crate::cycle::{flags, CycleRecord};
 
@@ -19,6 +24,10 @@ use super::stage::Stage;
 pub trait RecordSink {
     /// Appends one cycle (and whatever marks the records the ring dropped before it).
     fn write(&mut self, record: &CycleRecord) -> io::Result<()>;
+    /// Appends a lifecycle transition; formats without a place for them ignore it.
+    fn transition(&mut self, _transition: &TransitionTrace) -> io::Result<()> {
+        Ok(())
+    }
     /// Hands what is buffered to the operating system: the statistics thread calls it once
     /// per telemetry period, which bounds what a SIGKILL loses.
     fn flush(&mut self) -> io::Result<()>;
@@ -217,6 +226,59 @@ impl<W: Write> RecordSink for CsvSink<W> {
 
     fn finish(mut self: Box<Self>) -> io::Result<()> {
         self.out.flush()
+    }
+}
+
+/// The `--record` sink `path`'s extension asks for: `.mcap` (any case) is MCAP, rotated at
+/// `max_bytes` when given; anything else is CSV (which does not rotate).
+pub fn create_sink(path: &Path, max_bytes: Option<u64>) -> io::Result<Box<dyn RecordSink>> {
+    if is_mcap(path) {
+        Ok(Box::new(McapSink::create(path, max_bytes)?))
+    } else {
+        Ok(Box::new(CsvSink::create(path)?))
+    }
+}
+
+/// Whether `path` names an MCAP recording.
+pub fn is_mcap(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"))
+}
+
+/// The `--record FILE.mcap` sink: every record on the five per-cycle topics and every
+/// transition on `/mode`, stamped with the wall-clock time of the state's stamp.
+pub struct McapSink {
+    recorder: McapRecorder,
+    clock: WallClock,
+}
+
+impl McapSink {
+    /// Creates (truncates) `path`.
+    pub fn create(path: &Path, max_bytes: Option<u64>) -> io::Result<McapSink> {
+        Ok(McapSink {
+            recorder: McapRecorder::create(path, max_bytes, "balanced")?,
+            clock: WallClock::now(),
+        })
+    }
+}
+
+impl RecordSink for McapSink {
+    fn write(&mut self, record: &CycleRecord) -> io::Result<()> {
+        self.recorder
+            .write_cycle(record, self.clock.unix_ns(record.time_ns()))
+    }
+
+    fn transition(&mut self, transition: &TransitionTrace) -> io::Result<()> {
+        self.recorder
+            .write_transition(transition, self.clock.unix_ns(transition.at_ns))
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.recorder.flush()
+    }
+
+    fn finish(self: Box<Self>) -> io::Result<()> {
+        self.recorder.finish().map(drop)
     }
 }
 

@@ -115,6 +115,8 @@ pub struct RunSummary {
     pub command_publish_errors: u64,
     /// Failed writes of `--record` or `--hlog`.
     pub record_write_errors: u64,
+    /// The statistics thread's CPU time over the run's duration, 0..=1.
+    pub stats_thread_cpu_duty: f64,
     /// Everything that went wrong, one sentence each.
     pub errors: Vec<String>,
 }
@@ -154,6 +156,10 @@ pub struct ExitReport {
     pub rt: RtSummary,
     pub command_publish_errors: u64,
     pub record_write_errors: u64,
+    /// The statistics thread's CPU time over the run's duration, 0..=1: what folding,
+    /// telemetry, `--record` and the live trace cost (absent in reports before MCAP).
+    #[serde(default)]
+    pub stats_thread_cpu_duty: f64,
     pub errors: Vec<String>,
 }
 
@@ -209,6 +215,7 @@ impl ExitReport {
             command_publish_errors: run.command_publish_errors,
             wait: run.wait,
             record_write_errors: run.record_write_errors,
+            stats_thread_cpu_duty: run.stats_thread_cpu_duty,
             errors: run.errors,
         }
     }
@@ -316,6 +323,11 @@ impl fmt::Display for ExitReport {
             )?;
         }
         writeln!(f)?;
+        writeln!(
+            f,
+            "statistics thread CPU {:.1} % (folding, telemetry, --record, live trace)",
+            self.stats_thread_cpu_duty * 100.0
+        )?;
         write!(f, "{}", self.rt.summary)?;
         if self.command_publish_errors > 0 {
             write!(
@@ -363,6 +375,7 @@ mod tests {
                 rt_status_bits: MLOCK_OK | SCHED_FIFO_OK,
                 command_publish_errors: 6,
                 record_write_errors: 1,
+                stats_thread_cpu_duty: 0.03,
                 errors: vec!["--record failed".into()],
             },
         )
@@ -403,6 +416,7 @@ mod tests {
         assert!(report.contains("out-of-range samples 2"), "{report}");
         assert!(report.contains("SCHED_FIFO yes"), "{report}");
         assert!(report.contains("command publish errors: 6"), "{report}");
+        assert!(report.contains("statistics thread CPU 3.0 %"), "{report}");
         // p50 of end-to-end is the 501st of 1001 samples (the ramp and the late one): 501.0 µs
         // give or take one HdrHistogram bucket.
         let line = report

@@ -2,8 +2,6 @@
 
 use hdrhistogram::Histogram;
 
-use crate::cycle::CycleRecord;
-
 /// Lowest value the histograms distinguish, ns.
 pub const HISTOGRAM_LOW_NS: u64 = 1;
 /// Highest value the histograms hold, ns (1 s: a cycle later than that is a failure, not a
@@ -12,71 +10,8 @@ pub const HISTOGRAM_HIGH_NS: u64 = 1_000_000_000;
 /// Significant decimal digits kept: 3 gives 0.1 % resolution at every magnitude.
 pub const HISTOGRAM_SIGFIGS: u8 = 3;
 
-/// One timed stage of a cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Stage {
-    /// State stamp → control thread awake: transport plus wake-up latency.
-    WakeLatency,
-    /// Awake → command computed.
-    Compute,
-    /// Computed → command published.
-    Publish,
-    /// State stamp → command published: what the plant sees.
-    EndToEnd,
-    /// Awake − ideal wake-up time, periodic trigger only: timer lateness.
-    PeriodicLateness,
-}
-
-impl Stage {
-    /// All stages, in report order.
-    pub const ALL: [Stage; 5] = [
-        Stage::WakeLatency,
-        Stage::Compute,
-        Stage::Publish,
-        Stage::EndToEnd,
-        Stage::PeriodicLateness,
-    ];
-
-    /// The tag of this stage's histograms in interval logs, and its key in the JSON report.
-    pub fn tag(self) -> &'static str {
-        match self {
-            Stage::WakeLatency => "wake_latency",
-            Stage::Compute => "compute",
-            Stage::Publish => "publish",
-            Stage::EndToEnd => "end_to_end",
-            Stage::PeriodicLateness => "periodic_lateness",
-        }
-    }
-
-    /// The name in the human report.
-    pub fn label(self) -> &'static str {
-        match self {
-            Stage::WakeLatency => "wake latency",
-            Stage::Compute => "compute",
-            Stage::Publish => "publish",
-            Stage::EndToEnd => "end-to-end",
-            Stage::PeriodicLateness => "periodic lateness",
-        }
-    }
-
-    /// The stage's duration in `record`, ns, signed (negative means the clocks disagree), or
-    /// `None` when one of its endpoints did not happen this cycle.
-    pub fn duration_ns(self, record: &CycleRecord) -> Option<i128> {
-        let (start, end) = match self {
-            Stage::WakeLatency => (record.stamp_ns, record.woke_ns),
-            Stage::Compute => (record.woke_ns, record.computed_ns),
-            Stage::Publish => (record.computed_ns, record.published_ns),
-            Stage::EndToEnd => (record.stamp_ns, record.published_ns),
-            Stage::PeriodicLateness => (record.ideal_wake_ns, record.woke_ns),
-        };
-        (start != 0 && end != 0).then(|| i128::from(end) - i128::from(start))
-    }
-
-    /// Position in [`Stage::ALL`].
-    pub fn index(self) -> usize {
-        self as usize
-    }
-}
+/// The timed stages, defined on the wire record so every reader measures them alike.
+pub use balance_client::messages::trace::Stage;
 
 /// An empty histogram of the one shape all stage histograms share, so that any of them can be
 /// added to any other. Fixed size: its memory (about 180 KiB) is allocated here, never while
