@@ -5,11 +5,12 @@
 //!
 //! What more than one test file does lives here, so that every test says the same thing the
 //! same way: [`process`] starts, signals and reaps processes, [`drive`] plays the motor
-//! driver's side of the protocol.
+//! driver's side of the protocol, [`python`] gives the independent readers.
 
 pub mod drive;
 pub mod hostile;
 pub mod process;
+pub mod python;
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -101,7 +102,15 @@ static BINARIES_BUILT: Once = Once::new();
 pub fn binary(name: &str) -> PathBuf {
     let path = profile_dir().join(name);
     BINARIES_BUILT.call_once(|| {
-        cargo_build(&["-p", "balanced", "-p", "balance-plant", "--bins"]);
+        cargo_build(&[
+            "-p",
+            "balanced",
+            "-p",
+            "balance-plant",
+            "-p",
+            "balance-foxglove",
+            "--bins",
+        ]);
     });
     assert!(path.exists(), "{} was not built", path.display());
     path
@@ -257,14 +266,28 @@ impl Namespace {
         mode: &str,
         plant_args: &[&str],
     ) -> PlantRun {
-        let record = self.path("cycles.csv");
+        self.run_with_plant_recording(config, "cycles.csv", &[], scenario, mode, plant_args)
+    }
+
+    /// [`Namespace::run_with_plant`] with the daemon's `--record` in `record_file` of the
+    /// namespace (its extension picks the format) and `daemon_args` added.
+    #[track_caller]
+    pub fn run_with_plant_recording(
+        &self,
+        config: &DaemonSetup,
+        record_file: &str,
+        daemon_args: &[&str],
+        scenario: &str,
+        mode: &str,
+        plant_args: &[&str],
+    ) -> PlantRun {
+        let record = self.path(record_file);
         let record_arg = record.display().to_string();
         let report_json = self.path("report.json");
         let report_arg = report_json.display().to_string();
-        let mut daemon = self.spawn_daemon(
-            config,
-            &["--record", &record_arg, "--report-json", &report_arg],
-        );
+        let mut args = vec!["--record", &record_arg, "--report-json", &report_arg];
+        args.extend_from_slice(daemon_args);
+        let mut daemon = self.spawn_daemon(config, &args);
         let csv = self.path("plant.csv");
         let plant = self
             .plant(scenario, mode, &csv)

@@ -1,0 +1,293 @@
+//! Seeing the robot: a run's MCAP recording and interval log read by independent readers, and
+//! the live bridge serving every cycle to a WebSocket client. Real daemon, real plant, real
+//! iceoryx2, and readers that are not ours (PyPI's `mcap` and `hdrhistogram`, a raw
+//! WebSocket client speaking the Foxglove protocol).
+
+use std::collections::BTreeMap;
+use std::io::ErrorKind;
+use std::net::TcpStream;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use balance_tests::{
+    binary, precondition, python, read_csv, terminate, Namespace, Reaped, PATIENCE,
+};
+use serde_json::Value;
+
+/// The per-cycle topics, as the issue pins them.
+const PER_CYCLE: [&str; 5] = ["/state", "/command", "/reference", "/controller", "/timing"];
+
+fn counts(v: &Value) -> BTreeMap<String, u64> {
+    serde_json::from_value(v.clone()).unwrap_or_default()
+}
+
+#[test]
+fn a_realtime_runs_mcap_and_hlog_open_in_independent_readers() {
+    let python = python::python();
+    if !precondition(
+        python.is_ok(),
+        &format!(
+            "a python3 venv with mcap and hdrhistogram: {:?}",
+            python.as_ref().err()
+        ),
+    ) {
+        return;
+    }
+    let ns = Namespace::new("mcap");
+    let config = ns.daemon_config("ahsmc", balance_tests::EVENT_LOOP);
+    let hlog = ns.path("run.hlog");
+    let hlog_arg = hlog.display().to_string();
+    let run = ns.run_with_plant_recording(
+        &config,
+        "run.mcap",
+        &["--hlog", &hlog_arg],
+        "paper-nominal.toml",
+        "realtime",
+        &["--duration", "10", "--rt-priority", "5"],
+    );
+    let out = Command::new(python.unwrap())
+        .arg(python::script("read_run.py"))
+        .arg(&run.record)
+        .arg(&hlog)
+        .output()
+        .expect("python runs");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let read: Value = serde_json::from_slice(&out.stdout).expect("the reader prints JSON");
+    let report = &run.exit_report;
+    let c = &report.counts;
+    // Every cycle the daemon ran and did not lose in its own ring is one message on each
+    // per-cycle topic; the lost ones are counted, not recorded.
+    let recorded = c.cycles - c.unrecorded;
+    assert!(c.cycles >= 9_000, "10 s at 1 kHz: {}", run.report);
+    let topic_counts = counts(&read["mcap"]["counts"]);
+    for topic in PER_CYCLE {
+        assert_eq!(
+            topic_counts.get(topic).copied(),
+            Some(recorded),
+            "{topic}: one message per recorded cycle (cycles {}, unrecorded {})",
+            c.cycles,
+            c.unrecorded
+        );
+        let seqs: Vec<u64> = serde_json::from_value(read["mcap"]["seqs"][topic].clone()).unwrap();
+        let state: Vec<u64> =
+            serde_json::from_value(read["mcap"]["seqs"]["/state"].clone()).unwrap();
+        assert_eq!(
+            seqs, state,
+            "{topic} carries the same cycles as /state, in order"
+        );
+        assert!(
+            seqs.windows(2).all(|w| w[0] < w[1]),
+            "{topic}: one session, rising seq"
+        );
+    }
+    assert_eq!(
+        topic_counts.get("/mode").copied().unwrap_or(0),
+        report.lifecycle.transitions,
+        "every transition is a /mode message"
+    );
+    assert!(
+        report.lifecycle.transitions >= 1,
+        "at least the arm: {}",
+        run.report
+    );
+    // The schemas Foxglove plots without set-up: JSON with a JSON schema, and foxglove.Log.
+    let schemas = &read["mcap"]["schemas"];
+    assert_eq!(
+        schemas["/state"],
+        serde_json::json!(["balanced.State", "jsonschema", "json"])
+    );
+    assert_eq!(schemas["/mode"][0], "foxglove.Log");
+    assert_eq!(
+        read["mcap"]["metadata"]["balanced.recording"]["cycles"],
+        recorded.to_string(),
+        "the file says what it holds"
+    );
+    assert!(
+        read["mcap"]["chunks"].as_u64().unwrap() >= 2,
+        "chunked: {}",
+        read["mcap"]
+    );
+    assert_eq!(read["mcap"]["compression"], serde_json::json!(["zstd"]));
+
+    // The interval log: one interval a second per stage while samples came, and the reader's
+    // sum over them is every latency the daemon measured.
+    let intervals = counts(&read["hlog"]["intervals"]);
+    let totals = counts(&read["hlog"]["totals"]);
+    assert!(
+        intervals.get("end_to_end").copied().unwrap_or(0) >= 10,
+        "ten intervals for a 10 s run: {intervals:?}"
+    );
+    assert_eq!(
+        totals.get("end_to_end").copied(),
+        Some(report.latency_ns["end_to_end"].samples),
+        "the intervals add up to the daemon's own histogram"
+    );
+    println!(
+        "mcap: {recorded} cycles, {} bytes ({:.0} B/cycle); hlog: {} end_to_end intervals",
+        std::fs::metadata(&run.record).map(|m| m.len()).unwrap_or(0),
+        std::fs::metadata(&run.record).map(|m| m.len()).unwrap_or(0) as f64 / recorded as f64,
+        intervals["end_to_end"]
+    );
+}
+
+/// The bridge's announced port, from its first stderr line.
+fn bridge_port(ns: &Namespace, bridge: &mut Reaped) -> u16 {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let log = ns.read("bridge.err");
+        if let Some(port) = log
+            .split("ws://127.0.0.1:")
+            .nth(1)
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|p| p.parse().ok())
+        {
+            return port;
+        }
+        if let Ok(Some(status)) = bridge.0.try_wait() {
+            panic!("balance-foxglove exited {status}: {log}");
+        }
+        assert!(
+            Instant::now() < deadline,
+            "balance-foxglove never listened: {log}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+type Socket = tungstenite::WebSocket<TcpStream>;
+
+/// Connects with the Foxglove subprotocol, waits for the channel advertisement and
+/// subscribes to `topic`.
+fn subscribe(port: u16, topic: &str) -> Socket {
+    use tungstenite::client::IntoClientRequest;
+    let stream = TcpStream::connect(("127.0.0.1", port)).expect("the bridge accepts");
+    stream.set_read_timeout(Some(PATIENCE)).unwrap();
+    let mut request = format!("ws://127.0.0.1:{port}")
+        .into_client_request()
+        .unwrap();
+    request
+        .headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut socket, _) = tungstenite::client(request, stream).expect("WebSocket handshake");
+    loop {
+        let message = socket.read().expect("the advertisement arrives");
+        let tungstenite::Message::Text(text) = message else {
+            continue;
+        };
+        let json: Value = serde_json::from_str(&text).unwrap();
+        if json["op"] != "advertise" {
+            continue;
+        }
+        let channels = json["channels"].as_array().unwrap();
+        let topics: Vec<&str> = channels
+            .iter()
+            .filter_map(|c| c["topic"].as_str())
+            .collect();
+        for pinned in PER_CYCLE.iter().chain(&["/mode"]) {
+            assert!(
+                topics.contains(pinned),
+                "{pinned} is advertised: {topics:?}"
+            );
+        }
+        let id = channels.iter().find(|c| c["topic"] == topic).unwrap()["id"].clone();
+        let subscribe = serde_json::json!({
+            "op": "subscribe",
+            "subscriptions": [{"id": 1, "channelId": id}],
+        });
+        socket
+            .send(tungstenite::Message::text(subscribe.to_string()))
+            .unwrap();
+        return socket;
+    }
+}
+
+#[test]
+fn the_live_bridge_serves_every_cycle_over_websocket() {
+    let ns = Namespace::new("live");
+    let config = ns.daemon_config("ahsmc", balance_tests::EVENT_LOOP);
+    let record = ns.path("cycles.csv");
+    let record_arg = record.display().to_string();
+    let mut daemon = ns.spawn_daemon(&config, &["--record", &record_arg]);
+    let mut bridge = Reaped(
+        Command::new(binary("balance-foxglove"))
+            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+            .args(["--listen", "127.0.0.1:0"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("bridge.err")).unwrap())
+            .spawn()
+            .expect("balance-foxglove starts"),
+    );
+    let port = bridge_port(&ns, &mut bridge);
+    let mut socket = subscribe(port, "/state");
+    let plant_csv = ns.path("plant.csv");
+    let mut plant = Reaped(
+        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
+            .args(["--duration", "4", "--rt-priority", "5"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
+            .spawn()
+            .expect("balance-plant starts"),
+    );
+    // A second of /state from the first message on.
+    let mut seqs: Vec<u64> = Vec::new();
+    let mut until = None;
+    while until.is_none_or(|t| Instant::now() < t) {
+        match socket.read() {
+            Ok(tungstenite::Message::Binary(data)) => {
+                assert_eq!(data[0], 1, "messageData opcode");
+                let json: Value = serde_json::from_slice(&data[13..]).unwrap();
+                seqs.push(json["seq"].as_u64().unwrap());
+                until.get_or_insert_with(|| Instant::now() + Duration::from_secs(1));
+            }
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e)) if e.kind() == ErrorKind::WouldBlock => {
+                panic!("no /state for {PATIENCE:?}: {}", ns.read("bridge.err"))
+            }
+            Err(e) => panic!("websocket: {e}"),
+        }
+    }
+    drop(socket);
+    let plant_exit = plant.0.wait().expect("the plant ends");
+    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
+    ns.terminate_daemon(&mut daemon.0, "daemon");
+    assert_eq!(
+        terminate(&mut bridge.0, PATIENCE),
+        Some(0),
+        "{}",
+        ns.read("bridge.err")
+    );
+
+    // Every cycle the daemon recorded in that window reached the client, in order: the
+    // record is the daemon's own account of its cycles.
+    let (header, rows) = read_csv(&record);
+    let seq_col = header.iter().position(|h| h == "seq").unwrap();
+    let flags_col = header.iter().position(|h| h == "flags").unwrap();
+    let (first, last) = (seqs[0], *seqs.last().unwrap());
+    let recorded: Vec<u64> = rows
+        .iter()
+        .filter(|r| {
+            r[flags_col]
+                .parse::<u32>()
+                .is_ok_and(|f| f & (1 << 31) == 0)
+        })
+        .map(|r| r[seq_col].parse().unwrap())
+        .filter(|s| (first..=last).contains(s))
+        .collect();
+    assert!(
+        seqs.len() >= 500,
+        "a second at 1 kHz: {} messages",
+        seqs.len()
+    );
+    assert_eq!(
+        seqs, recorded,
+        "every recorded cycle of the window, in order"
+    );
+    println!(
+        "live: {} /state messages in 1 s, seq {first}..={last}",
+        seqs.len()
+    );
+}
