@@ -225,7 +225,7 @@ impl WireMessage for Setpoint {
     const TYPE_NAME: &'static str = "balanced.Setpoint.v1";
 }
 impl WireMessage for Telemetry {
-    const TYPE_NAME: &'static str = "balanced.Telemetry.v4";
+    const TYPE_NAME: &'static str = "balanced.Telemetry.v5";
 }
 
 pub(crate) type IpcNode = Node<ipc::Service>;

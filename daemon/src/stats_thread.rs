@@ -124,6 +124,9 @@ pub fn telemetry_snapshot(
     t.weight_norms = latest.weight_norms;
     t.f_hat = latest.f_hat;
     t.f_nominal = latest.f_nominal;
+    t.state = latest.state;
+    t.reference = latest.reference;
+    t.command_a = [latest.i_l_a, latest.i_r_a];
     t.spin_duty = if uptime_ns > 0 {
         shared.spin_ns.load(Ordering::Relaxed) as f64 / uptime_ns as f64
     } else {

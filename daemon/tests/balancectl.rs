@@ -1,20 +1,22 @@
-//! `balancectl` as a real process over real iceoryx2. The test plays the daemon: a thread
+//! `balancectl` as a real process over real iceoryx2. Most tests play the daemon: a thread
 //! receives setpoints with `SetpointSubscriber` and publishes telemetry with `TelemetryPublisher`,
 //! acknowledging each setpoint it took in `last_setpoint_seq` and putting a verdict on it
-//! into `Telemetry::verdicts` (newest first) as the daemon does. Every test
+//! into `Telemetry::verdicts` (newest first) as the daemon does. The robot's values are
+//! checked against the real `balanced` too, with the test as its motor driver. Every test
 //! has its own iceoryx2 prefix, so the tests run in parallel without seeing each other's
 //! services.
 
-use std::process::{Command, Output};
+use std::path::Path;
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::thread::{self, sleep};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use balance_client::{
-    FaultCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Setpoint,
-    SetpointSubscriber, Telemetry, TelemetryPublisher, TrajectoryWire, TransitionCause,
-    VerdictEntry,
+    Driver, FaultCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Setpoint,
+    SetpointSubscriber, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
+    TransitionCause, VerdictEntry,
 };
 
 const ROBOT: &str = "ctltest";
@@ -188,6 +190,11 @@ fn sample_telemetry() -> Telemetry {
     };
     t.latency_ns[Telemetry::STAGE_END_TO_END][Telemetry::P99] = 45_678;
     t.latency_ns[Telemetry::STAGE_END_TO_END][Telemetry::P50] = 12_345;
+    t.state = [0.5, -0.25, 0.0125, 0.75, -0.375, 1.5];
+    t.reference[Telemetry::REFERENCE_X_D] = 2.5;
+    t.reference[Telemetry::REFERENCE_X_D + 1] = 0.125;
+    t.reference[Telemetry::REFERENCE_PSI_D] = -0.0625;
+    t.command_a = [3.25, -4.5];
     t
 }
 
@@ -252,6 +259,25 @@ fn status_json_reports_what_the_daemon_published() {
     assert_eq!(verdicts[0]["accepted"], false);
     assert_eq!(verdicts[1]["verdict"], "accepted");
     assert_eq!(verdicts[1]["accepted"], true);
+    assert_eq!(
+        v["state"],
+        serde_json::json!({
+            "x_m": 0.5,
+            "x_dot_m_s": -0.25,
+            "pitch_rad": 0.0125,
+            "pitch_rate_rad_s": 0.75,
+            "yaw_rad": -0.375,
+            "yaw_rate_rad_s": 1.5,
+        })
+    );
+    assert_eq!(
+        v["reference"],
+        serde_json::json!({ "x_m": 2.5, "yaw_rad": -0.0625 })
+    );
+    assert_eq!(
+        v["command"],
+        serde_json::json!({ "i_left_a": 3.25, "i_right_a": -4.5 })
+    );
 }
 
 #[test]
@@ -372,6 +398,13 @@ fn status_table_shows_names_units_and_decoded_bits() {
         "stamp_out_of_order",
         "recent verdicts",
         "arm: fault_latched",
+        "robot (newest cycle)",
+        "+0.500000 m   reference +2.500000 m",
+        "-0.250000 m/s   reference +0.125000 m/s",
+        "+0.012500 rad   reference +0.000000 rad",
+        "-0.375000 rad   reference -0.062500 rad",
+        "+3.2500 A",
+        "-4.5000 A",
     ] {
         assert!(table.contains(expected), "no {expected:?} in:\n{table}");
     }
@@ -589,6 +622,9 @@ fn watch_prints_one_line_per_refresh_and_stops_after_count() {
             "45.678",
             "misses",
             "+1.250e-1",
+            "theta +0.0125 rad",
+            "x +0.500 m (x_d +2.500)",
+            "i +3.25 -4.50 A",
         ] {
             assert!(line.contains(expected), "no {expected:?} in {line}");
         }
@@ -648,4 +684,221 @@ fn sigbus_in_balancectl_prints_one_line_and_exits_135() {
         text(&out.stderr),
         "balancectl: shared memory exhausted (SIGBUS): /dev/shm is full\n"
     );
+}
+
+/// The state the test's motor driver reports to the real daemon: upright within the arm
+/// angle, and every value distinct, so that a swapped index shows.
+const DRIVEN: StateReading = StateReading {
+    x_m: 0.125,
+    x_dot_m_s: -0.0625,
+    pitch_rad: 0.02,
+    pitch_rate_rad_s: 0.03125,
+    yaw_rad: 0.015625,
+    yaw_rate_rad_s: -0.046875,
+};
+
+/// The reference the real daemon is configured with: constant, so the one telemetry shows is
+/// known (a step from and to 0.25 m, a sine of amplitude 0 around 0.05 rad).
+const X_D_M: f64 = 0.25;
+const PSI_D_RAD: f64 = 0.05;
+
+/// The current limit the real daemon is configured with, A.
+const I_MAX_A: f64 = 5.0;
+
+/// A `balanced` of this test, stopped (SIGTERM, then SIGKILL) and its iceoryx2 files removed
+/// however the test ends.
+struct RealDaemon {
+    child: Child,
+    prefix: String,
+}
+
+impl RealDaemon {
+    fn start(prefix: &str, log: &Path) -> Self {
+        let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/balanced.toml");
+        let sets = [
+            format!("robot_name=\"{ROBOT}\""),
+            format!("ipc.prefix=\"{prefix}\""),
+            "auto_arm=true".to_owned(),
+            // SCHED_FIFO 10 without mlockall, as the cross-process tests run the daemon, so
+            // that it runs beside the other tests.
+            "rt.priority=10".to_owned(),
+            "rt.lock_memory=false".to_owned(),
+            format!("limits.i_max_a={I_MAX_A}"),
+            format!("reference.x.initial={X_D_M}"),
+            format!("reference.x.final={X_D_M}"),
+            format!("reference.psi.offset={PSI_D_RAD}"),
+            "reference.psi.amplitude=0".to_owned(),
+        ];
+        let mut daemon = Command::new(env!("CARGO_BIN_EXE_balanced"));
+        daemon.arg("--config").arg(config);
+        for set in &sets {
+            daemon.args(["--set", set]);
+        }
+        let child = daemon
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(log).expect("daemon log"))
+            .spawn()
+            .expect("balanced starts");
+        Self {
+            child,
+            prefix: prefix.to_owned(),
+        }
+    }
+}
+
+impl Drop for RealDaemon {
+    fn drop(&mut self) {
+        // SAFETY: signals our own child, not yet waited for.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                remove_ipc_files(&self.prefix);
+                return;
+            }
+            sleep(Duration::from_millis(20));
+        }
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+        remove_ipc_files(&self.prefix);
+    }
+}
+
+/// The test's motor driver: publishes [`DRIVEN`] every millisecond on its own thread (the
+/// driver's ports are not `Send`) until dropped, and takes the commands in between.
+struct TestDriver {
+    stop: Arc<AtomicBool>,
+    thread: Option<thread::JoinHandle<()>>,
+}
+
+impl TestDriver {
+    fn start(prefix: &str) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&stop);
+        let ipc = IpcSettings::with_prefix(prefix);
+        let thread = thread::spawn(move || {
+            let mut driver = Driver::builder(ROBOT)
+                .ipc(ipc)
+                .create()
+                .expect("the driver connects");
+            let period = Duration::from_millis(1);
+            let mut tick = Instant::now();
+            while !flag.load(Ordering::Relaxed) {
+                tick += period;
+                driver.publish_state(&DRIVEN).expect("publish state");
+                while let Some(left) = tick.checked_duration_since(Instant::now()) {
+                    let _ = driver.wait_command(left);
+                }
+                // Descheduled for more than a period: go on from now instead of bursting.
+                tick = tick.max(Instant::now() - period);
+            }
+        });
+        Self {
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for TestDriver {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.thread.take() {
+            if thread.join().is_err() && !thread::panicking() {
+                panic!("test driver thread panicked");
+            }
+        }
+    }
+}
+
+fn status_json(prefix: &str) -> Option<serde_json::Value> {
+    let out = balancectl(prefix, &["status", "--json"]);
+    out.status
+        .success()
+        .then(|| serde_json::from_slice(&out.stdout).ok())
+        .flatten()
+}
+
+#[test]
+fn status_and_watch_show_the_robot_a_real_daemon_controls() {
+    let prefix = prefix("real");
+    let log = std::env::temp_dir().join(format!("{prefix}daemon.err"));
+    let daemon = RealDaemon::start(&prefix, &log);
+    let driver = TestDriver::start(&prefix);
+
+    // auto_arm arms on the first fresh samples and balances once the robot is upright; a
+    // give-up limit for a broken build, not a timing requirement.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let v = loop {
+        match status_json(&prefix) {
+            Some(v) if v["mode"] == "balancing" && v["state"]["pitch_rad"] == DRIVEN.pitch_rad => {
+                break v
+            }
+            _ if Instant::now() > deadline => panic!(
+                "the daemon never balanced with the driven state in telemetry: {}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            ),
+            _ => sleep(Duration::from_millis(50)),
+        }
+    };
+    // The state is what the driver sent, value for value: the daemon passes it through.
+    assert_eq!(
+        v["state"],
+        serde_json::json!({
+            "x_m": DRIVEN.x_m,
+            "x_dot_m_s": DRIVEN.x_dot_m_s,
+            "pitch_rad": DRIVEN.pitch_rad,
+            "pitch_rate_rad_s": DRIVEN.pitch_rate_rad_s,
+            "yaw_rad": DRIVEN.yaw_rad,
+            "yaw_rate_rad_s": DRIVEN.yaw_rate_rad_s,
+        }),
+        "{v:#}"
+    );
+    assert_eq!(
+        v["reference"],
+        serde_json::json!({ "x_m": X_D_M, "yaw_rad": PSI_D_RAD }),
+        "{v:#}"
+    );
+    let command = v["command"].as_object().expect("a command object");
+    assert_eq!(command.len(), 2, "{command:?}");
+    for key in ["i_left_a", "i_right_a"] {
+        let current = command[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key} is not a number: {command:?}"));
+        assert!(
+            current.abs() <= I_MAX_A,
+            "{key} = {current} A beyond the limit"
+        );
+    }
+    // The robot stands 0.125 m short of its reference: balancing, the controller drives.
+    assert!(
+        command.values().any(|i| i.as_f64() != Some(0.0)),
+        "balancing but no current: {command:?}"
+    );
+    assert!(v["cycles"].as_u64().unwrap() > 0);
+
+    let out = balancectl(&prefix, &["status"]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let table = text(&out.stdout);
+    let pitch = table
+        .lines()
+        .find(|l| l.starts_with("  theta (pitch)"))
+        .unwrap_or_else(|| panic!("no pitch row: {table}"));
+    assert!(pitch.contains("+0.020000 rad"), "{pitch}");
+
+    // Not a terminal: one line per refresh, with the robot in it.
+    let out = balancectl(&prefix, &["watch", "--interval-ms", "20", "--count", "2"]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let stdout = text(&out.stdout);
+    assert_eq!(stdout.lines().count(), 2, "{stdout}");
+    for line in stdout.lines() {
+        assert!(
+            line.contains("theta +0.0200 rad") && line.contains("x +0.125 m (x_d +0.250)"),
+            "{line}"
+        );
+    }
+    drop(driver);
+    drop(daemon);
+    let _ = std::fs::remove_file(&log);
 }

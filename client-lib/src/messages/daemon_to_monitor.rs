@@ -8,7 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// window since the previous telemetry message unless the daemon documents otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("balanced.Telemetry.v4")]
+#[type_name("balanced.Telemetry.v5")]
 pub struct Telemetry {
     /// Increases with every telemetry message of one daemon run.
     pub seq: u64,
@@ -81,6 +81,21 @@ pub struct Telemetry {
     /// The cap on `hybrid_spin_duty` (`loop.hybrid_max_spin_duty`); 0 when the wait is not
     /// hybrid.
     pub hybrid_max_spin_duty: f64,
+    /// The robot as the newest cycle saw it: the state sample it answered, `[x m, x_dot m/s,
+    /// theta rad, theta_dot rad/s, psi rad, psi_dot rad/s]` in the order of
+    /// [`StateSample::state_array`](super::StateSample::state_array) (names in
+    /// [`Telemetry::STATE_NAMES`]), also when the daemon rejected it (then `rejected` grew, and
+    /// a value may be out of bounds or not finite). All zero before the first cycle.
+    pub state: [f64; 6],
+    /// The reference the newest cycle's controller step followed, `[x_d m, x_d_dot m/s,
+    /// x_d_ddot m/s², theta_d rad, theta_d_dot rad/s, theta_d_ddot rad/s², psi_d rad,
+    /// psi_d_dot rad/s, psi_d_ddot rad/s²]` (indices `Telemetry::REFERENCE_*`), after the
+    /// envelope held it. All zero when that cycle ran no controller step (not balancing, or
+    /// a rejected sample), as in the daemon's `--record`.
+    pub reference: [f64; 9],
+    /// The command the newest cycle published, `[i_left A, i_right A]`, after the current
+    /// and slew limits: zero while not balancing.
+    pub command_a: [f64; 2],
     /// The daemon's [`Mode`] code.
     pub mode: u32,
     /// The daemon's [`FaultCode`] code.
@@ -98,6 +113,42 @@ pub struct Telemetry {
 }
 
 impl Telemetry {
+    /// Wheel-axle position x in [`Telemetry::state`].
+    pub const STATE_X: usize = 0;
+    /// Wheel-axle velocity.
+    pub const STATE_X_DOT: usize = 1;
+    /// Body pitch theta from upright.
+    pub const STATE_THETA: usize = 2;
+    /// Pitch rate.
+    pub const STATE_THETA_DOT: usize = 3;
+    /// Heading psi.
+    pub const STATE_PSI: usize = 4;
+    /// Heading rate.
+    pub const STATE_PSI_DOT: usize = 5;
+    /// Names of [`Telemetry::state`]'s entries with their units: the field names of
+    /// [`StateSample`](super::StateSample), which a monitor's output reuses.
+    pub const STATE_NAMES: [&'static str; 6] = [
+        "x_m",
+        "x_dot_m_s",
+        "pitch_rad",
+        "pitch_rate_rad_s",
+        "yaw_rad",
+        "yaw_rate_rad_s",
+    ];
+
+    /// Position reference x_d in [`Telemetry::reference`]; like the other two references it
+    /// is followed by its first and second time derivative.
+    pub const REFERENCE_X_D: usize = 0;
+    /// Pitch reference theta_d.
+    pub const REFERENCE_THETA_D: usize = 3;
+    /// Heading reference psi_d.
+    pub const REFERENCE_PSI_D: usize = 6;
+
+    /// Left wheel current in [`Telemetry::command_a`].
+    pub const COMMAND_LEFT: usize = 0;
+    /// Right wheel current.
+    pub const COMMAND_RIGHT: usize = 1;
+
     /// Bytes of [`Telemetry::controller_name`].
     pub const CONTROLLER_NAME_LEN: usize = 16;
 
@@ -198,6 +249,9 @@ impl Telemetry {
             spin_duty: 0.0,
             hybrid_spin_duty: 0.0,
             hybrid_max_spin_duty: 0.0,
+            state: [0.0; 6],
+            reference: [0.0; 9],
+            command_a: [0.0; 2],
             mode: 0,
             fault: 0,
             last_transition_cause: 0,
@@ -507,6 +561,50 @@ mod tests {
     }
 
     #[test]
+    fn state_indices_and_names_follow_the_state_sample() {
+        use super::super::StateSample;
+        let sample = StateSample {
+            x_m: 1.0,
+            x_dot_m_s: 2.0,
+            pitch_rad: 3.0,
+            pitch_rate_rad_s: 4.0,
+            yaw_rad: 5.0,
+            yaw_rate_rad_s: 6.0,
+            ..StateSample::zeroed()
+        };
+        let t = Telemetry {
+            state: sample.state_array(),
+            ..Telemetry::zeroed()
+        };
+        for (index, value, name) in [
+            (Telemetry::STATE_X, sample.x_m, "x_m"),
+            (Telemetry::STATE_X_DOT, sample.x_dot_m_s, "x_dot_m_s"),
+            (Telemetry::STATE_THETA, sample.pitch_rad, "pitch_rad"),
+            (
+                Telemetry::STATE_THETA_DOT,
+                sample.pitch_rate_rad_s,
+                "pitch_rate_rad_s",
+            ),
+            (Telemetry::STATE_PSI, sample.yaw_rad, "yaw_rad"),
+            (
+                Telemetry::STATE_PSI_DOT,
+                sample.yaw_rate_rad_s,
+                "yaw_rate_rad_s",
+            ),
+        ] {
+            assert_eq!(t.state[index], value, "{name}");
+            assert_eq!(Telemetry::STATE_NAMES[index], name);
+        }
+        let refs = [
+            Telemetry::REFERENCE_X_D,
+            Telemetry::REFERENCE_THETA_D,
+            Telemetry::REFERENCE_PSI_D,
+        ];
+        assert_eq!(refs, [0, 3, 6]);
+        assert_eq!([Telemetry::COMMAND_LEFT, Telemetry::COMMAND_RIGHT], [0, 1]);
+    }
+
+    #[test]
     fn layout_has_no_implicit_padding() {
         // seq, uptime, config hash, last setpoint; cycles, commands published, rejected; by reason;
         // misses, gaps, drops, fallbacks, saturated, slew-limited, weight clamps, setpoint
@@ -520,8 +618,9 @@ mod tests {
             + 4
             + 2 * Telemetry::VERDICTS
             + Telemetry::STAGES * Telemetry::PERCENTILES;
-        // sliding s and s3, weights, f_hat, f_nominal, spin duty, hybrid duty and its cap.
-        let f64s = 2 + 3 * 3 + 3;
+        // sliding s and s3, weights, f_hat, f_nominal, spin duty, hybrid duty and its cap; the
+        // robot: state, reference, command.
+        let f64s = 2 + 3 * 3 + 3 + 6 + 9 + 2;
         // mode, fault, cause, rt status; the controller's name.
         assert_eq!(
             core::mem::size_of::<Telemetry>(),

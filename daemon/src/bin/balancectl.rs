@@ -1,5 +1,6 @@
 //! `balancectl`: the operator's command line for a running `balanced` daemon. It reads
-//! telemetry (`status`, `watch`) and sends setpoints and mode requests (`setpoint`, `arm`,
+//! telemetry (`status`, and `watch`: a live terminal view, [`watch_view`], or one line per
+//! refresh) and sends setpoints and mode requests (`setpoint`, `arm`,
 //! `disarm`, `reset`) through the monitor side of `balance-client`, and nothing else: it
 //! never touches the daemon's configuration or the motor-driver services.
 //!
@@ -7,6 +8,10 @@
 //! when the daemon's verdict says it was accepted. Every error is one line on stderr, and
 //! nothing here panics on a closed stdout or stderr: output is written with
 //! `let _ = writeln!(..)`.
+
+// `status_json`'s one `json!` object has more keys than the default limit of 128 expansions
+// allows (serde_json's documented remedy).
+#![recursion_limit = "256"]
 
 use std::fmt::Write as _;
 use std::io::{self, IsTerminal as _, Write as _};
@@ -36,8 +41,17 @@ const TRAJECTORY_FORMS: &str = "hold:V | step:INITIAL:FINAL:AT_S | ramp:INITIAL:
 const POLL_SLICE: Duration = Duration::from_millis(20);
 
 /// Longest sleep between checks of the Ctrl-C flag in `watch`, so it stops promptly even
-/// with a long refresh interval.
+/// with a long refresh interval. The terminal view also reads telemetry this often, so its
+/// history has every message of the daemon's default 10 Hz.
 const STOP_CHECK: Duration = Duration::from_millis(50);
+
+/// `watch --interval-ms` when not given: a line every half second is readable as it scrolls;
+/// the terminal view redraws in place, so it can follow the daemon's 10 Hz telemetry.
+const LINE_REFRESH_MS: u64 = 500;
+const SCREEN_REFRESH_MS: u64 = 100;
+
+#[path = "balancectl/watch_view.rs"]
+mod watch_view;
 
 /// What each exit code means; printed at the end of `--help`.
 const EXIT_CODES: &str = "Exit codes:
@@ -92,19 +106,23 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Print a status line at every refresh until Ctrl-C.
+    /// Follow the daemon until q or Ctrl-C: on a terminal a live view (pitch, position against
+    /// its reference, currents and latency over time; mode and the last transition), else one
+    /// status line per refresh.
     Watch {
-        /// Time between refreshes, ms (1..=3600000).
+        /// Time between refreshes, ms (1..=3600000); 100 for the terminal view, 500 for lines.
         #[arg(
             long,
             value_name = "N",
-            default_value_t = 500,
             value_parser = clap::value_parser!(u64).range(1..=MAX_WAIT_MS)
         )]
-        interval_ms: u64,
-        /// Stop after this many lines.
+        interval_ms: Option<u64>,
+        /// Stop after this many lines (implies --plain).
         #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
         count: Option<u64>,
+        /// One status line per refresh even on a terminal, as when stdout is a pipe or a file.
+        #[arg(long)]
+        plain: bool,
     },
     /// Send new reference trajectories for x (m) and psi (rad) and a pitch offset.
     Setpoint {
@@ -217,13 +235,20 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
             let _ = writeln!(io::stdout(), "{text}");
             Ok(())
         }
-        Command::Watch { interval_ms, count } => watch(
-            &mut monitor,
-            cli,
-            timeout,
-            Duration::from_millis(*interval_ms),
-            *count,
-        ),
+        Command::Watch {
+            interval_ms,
+            count,
+            plain,
+        } => {
+            let screen = !*plain && count.is_none() && io::stdout().is_terminal();
+            let default_ms = if screen {
+                SCREEN_REFRESH_MS
+            } else {
+                LINE_REFRESH_MS
+            };
+            let interval = Duration::from_millis(interval_ms.unwrap_or(default_ms));
+            watch(&mut monitor, cli, timeout, interval, *count, screen)
+        }
         Command::Setpoint { x, psi, theta_d } => {
             let setpoint = Setpoint::new(*x, *psi, *theta_d);
             let what = format!(
@@ -388,15 +413,56 @@ fn receive_failure(cli: &Cli, e: impl std::fmt::Display) -> CommandRunError {
     ))
 }
 
+/// The newest telemetry of a running `watch`, and when it last changed.
+struct TelemetryFeed {
+    latest: Telemetry,
+    changed: Instant,
+}
+
+impl TelemetryFeed {
+    fn new(first: Telemetry) -> Self {
+        Self {
+            latest: first,
+            changed: Instant::now(),
+        }
+    }
+
+    /// Takes the newest message; true when it is a new one.
+    fn poll(&mut self, monitor: &mut Monitor, cli: &Cli) -> Result<bool, CommandRunError> {
+        let received = monitor
+            .latest_telemetry()
+            .map_err(|e| receive_failure(cli, e))?;
+        let Some(t) = received else {
+            return Ok(false);
+        };
+        // seq restarts with a new daemon run, uptime does not repeat: either change means a
+        // new message.
+        let new = t.seq != self.latest.seq || t.uptime_ns != self.latest.uptime_ns;
+        if new {
+            self.changed = Instant::now();
+        }
+        self.latest = t;
+        Ok(new)
+    }
+
+    /// How long nothing new has come, once that is longer than `timeout`.
+    fn stale_for(&self, timeout: Duration) -> Option<Duration> {
+        let silent = self.changed.elapsed();
+        (silent > timeout).then_some(silent)
+    }
+}
+
 fn watch(
     monitor: &mut Monitor,
     cli: &Cli,
     timeout: Duration,
     interval: Duration,
     count: Option<u64>,
+    screen: bool,
 ) -> Result<(), CommandRunError> {
     // Ctrl-C only sets a flag, so the loop ends normally and the monitor's iceoryx2 node is
-    // removed on drop instead of being left for the next process's dead-node cleanup.
+    // removed on drop instead of being left for the next process's dead-node cleanup. (In the
+    // terminal view Ctrl-C is a key; SIGTERM and SIGINT from elsewhere still come here.)
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
@@ -405,15 +471,27 @@ fn watch(
             )));
         }
     }
-    let mut latest = require_telemetry(monitor, cli, timeout)?;
-    let mut last_change = Instant::now();
+    let mut feed = TelemetryFeed::new(require_telemetry(monitor, cli, timeout)?);
+    if screen {
+        match watch_view::Screen::start() {
+            Ok(screen) => {
+                return watch_screen(screen, monitor, cli, timeout, interval, &stop, feed)
+            }
+            Err(e) => {
+                let _ = writeln!(
+                    io::stderr(),
+                    "balancectl: cannot start the terminal view ({e}); printing one line per \
+                     refresh instead (as with --plain)"
+                );
+            }
+        }
+    }
     let mut out = io::stdout().lock();
     let tty = out.is_terminal();
     let mut shown = 0u64;
     loop {
-        let mut line = watch_line(&latest);
-        let silent = last_change.elapsed();
-        if silent > timeout {
+        let mut line = watch_line(&feed.latest);
+        if let Some(silent) = feed.stale_for(timeout) {
             let _ = write!(
                 line,
                 "  [stale: no new telemetry for {} ms]",
@@ -442,16 +520,56 @@ fn watch(
             }
             return Ok(());
         }
-        let received = monitor
-            .latest_telemetry()
-            .map_err(|e| receive_failure(cli, e))?;
-        if let Some(t) = received {
-            // seq restarts with a new daemon run, uptime does not repeat: either change
-            // means a new message.
-            if t.seq != latest.seq || t.uptime_ns != latest.uptime_ns {
-                last_change = Instant::now();
+        feed.poll(monitor, cli)?;
+    }
+}
+
+/// The terminal view: redrawn every `interval` and at once on a resize, with every new
+/// telemetry message in the history, until q, Ctrl-C or a signal. `screen` is dropped on
+/// every way out, which restores the terminal before `main` prints any error.
+fn watch_screen(
+    mut screen: watch_view::Screen,
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+    interval: Duration,
+    stop: &AtomicBool,
+    mut feed: TelemetryFeed,
+) -> Result<(), CommandRunError> {
+    let mut history = watch_view::History::default();
+    history.push(&feed.latest);
+    // The terminal failing under the view is the reader going away, as a closed pipe is for
+    // the lines; only now, with the terminal restored, can that be said.
+    let ended = |screen: watch_view::Screen, e: io::Error| {
+        drop(screen);
+        let _ = writeln!(io::stderr(), "balancectl: the terminal view ended: {e}");
+        Ok(())
+    };
+    loop {
+        let view = watch_view::WatchView {
+            robot: &cli.robot_name,
+            history: &history,
+            latest: &feed.latest,
+            stale_for: feed.stale_for(timeout),
+            refresh: interval,
+        };
+        if let Err(e) = screen.draw(&view) {
+            return ended(screen, e);
+        }
+        let next = Instant::now() + interval;
+        while let Some(left) = next.checked_duration_since(Instant::now()) {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(());
             }
-            latest = t;
+            match screen.input(left.min(STOP_CHECK)) {
+                Ok(watch_view::Input::Quit) => return Ok(()),
+                Ok(watch_view::Input::Redraw) => break,
+                Ok(watch_view::Input::Nothing) => {}
+                Err(e) => return ended(screen, e),
+            }
+            if feed.poll(monitor, cli)? {
+                history.push(&feed.latest);
+            }
         }
     }
 }
@@ -460,7 +578,7 @@ fn watch_line(t: &Telemetry) -> String {
     let e2e = &t.latency_ns[Telemetry::STAGE_END_TO_END];
     format!(
         "up {:>10}  mode {:<18}  cycles {:>10}  e2e p50 {:>8} \u{b5}s  p99 {:>8} \u{b5}s  misses {:>6}  \
-         S {:+.3e}  s3 {:+.3e}",
+         S {:+.3e}  s3 {:+.3e}  theta {:+.4} rad  x {:+.3} m (x_d {:+.3})  i {:+.2} {:+.2} A",
         uptime_text(t.uptime_ns),
         mode_text(t),
         t.cycles,
@@ -469,6 +587,11 @@ fn watch_line(t: &Telemetry) -> String {
         t.deadline_misses,
         t.sliding_s,
         t.sliding_s3,
+        t.state[Telemetry::STATE_THETA],
+        t.state[Telemetry::STATE_X],
+        t.reference[Telemetry::REFERENCE_X_D],
+        t.command_a[Telemetry::COMMAND_LEFT],
+        t.command_a[Telemetry::COMMAND_RIGHT],
     )
 }
 
@@ -500,6 +623,58 @@ fn status_table(robot: &str, t: &Telemetry) -> String {
     row(&mut s, "telemetry seq", &t.seq);
     row(&mut s, "last setpoint taken", &t.last_setpoint_seq);
     row(&mut s, "config hash", &format!("{:#018x}", t.config_hash));
+
+    let _ = writeln!(s, "\nrobot (newest cycle)");
+    // Each state beside its reference; a rate beside the reference's rate, which follows it.
+    for (name, state, reference, unit) in [
+        ("  x", Telemetry::STATE_X, Telemetry::REFERENCE_X_D, "m"),
+        (
+            "  x_dot",
+            Telemetry::STATE_X_DOT,
+            Telemetry::REFERENCE_X_D + 1,
+            "m/s",
+        ),
+        (
+            "  theta (pitch)",
+            Telemetry::STATE_THETA,
+            Telemetry::REFERENCE_THETA_D,
+            "rad",
+        ),
+        (
+            "  theta_dot",
+            Telemetry::STATE_THETA_DOT,
+            Telemetry::REFERENCE_THETA_D + 1,
+            "rad/s",
+        ),
+        (
+            "  psi (yaw)",
+            Telemetry::STATE_PSI,
+            Telemetry::REFERENCE_PSI_D,
+            "rad",
+        ),
+        (
+            "  psi_dot",
+            Telemetry::STATE_PSI_DOT,
+            Telemetry::REFERENCE_PSI_D + 1,
+            "rad/s",
+        ),
+    ] {
+        let text = format!(
+            "{:+.6} {unit}   reference {:+.6} {unit}",
+            t.state[state], t.reference[reference]
+        );
+        row(&mut s, name, &text);
+    }
+    row(
+        &mut s,
+        "  i_left",
+        &format!("{:+.4} A", t.command_a[Telemetry::COMMAND_LEFT]),
+    );
+    row(
+        &mut s,
+        "  i_right",
+        &format!("{:+.4} A", t.command_a[Telemetry::COMMAND_RIGHT]),
+    );
 
     let _ = writeln!(s, "\ncounters");
     row(&mut s, "  cycles", &t.cycles);
@@ -617,6 +792,19 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
             })
         })
         .collect();
+    let state: Map<String, Value> = Telemetry::STATE_NAMES
+        .iter()
+        .zip(t.state)
+        .map(|(name, v)| ((*name).to_owned(), json!(v)))
+        .collect();
+    let reference = json!({
+        "x_m": t.reference[Telemetry::REFERENCE_X_D],
+        "yaw_rad": t.reference[Telemetry::REFERENCE_PSI_D],
+    });
+    let command = json!({
+        "i_left_a": t.command_a[Telemetry::COMMAND_LEFT],
+        "i_right_a": t.command_a[Telemetry::COMMAND_RIGHT],
+    });
     let mut rt = Map::new();
     rt.insert("bits".to_owned(), json!(t.rt_status));
     // One key per row of the step table, so a new step is reported without a change here.
@@ -671,6 +859,9 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
         "hybrid_spin_duty_fraction": t.hybrid_spin_duty,
         "hybrid_max_spin_duty_fraction": t.hybrid_max_spin_duty,
         "hybrid_fallbacks": t.hybrid_fallbacks,
+        "state": state,
+        "reference": reference,
+        "command": command,
     })
 }
 
