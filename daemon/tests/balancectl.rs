@@ -622,7 +622,7 @@ fn watch_prints_one_line_per_refresh_and_stops_after_count() {
             "45.678",
             "misses",
             "+1.250e-1",
-            "theta +0.0125 rad",
+            "theta +1.250e-2 rad",
             "x +0.500 m (x_d +2.500)",
             "i +3.25 -4.50 A",
         ] {
@@ -894,7 +894,7 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     assert_eq!(stdout.lines().count(), 2, "{stdout}");
     for line in stdout.lines() {
         assert!(
-            line.contains("theta +0.0200 rad") && line.contains("x +0.125 m (x_d +0.250)"),
+            line.contains("theta +2.000e-2 rad") && line.contains("x +0.125 m (x_d +0.250)"),
             "{line}"
         );
     }

@@ -578,7 +578,7 @@ fn watch_line(t: &Telemetry) -> String {
     let e2e = &t.latency_ns[Telemetry::STAGE_END_TO_END];
     format!(
         "up {:>10}  mode {:<18}  cycles {:>10}  e2e p50 {:>8} \u{b5}s  p99 {:>8} \u{b5}s  misses {:>6}  \
-         S {:+.3e}  s3 {:+.3e}  theta {:+.4} rad  x {:+.3} m (x_d {:+.3})  i {:+.2} {:+.2} A",
+         S {:+.3e}  s3 {:+.3e}  theta {:+.3e} rad  x {:+.3} m (x_d {:+.3})  i {:+.2} {:+.2} A",
         uptime_text(t.uptime_ns),
         mode_text(t),
         t.cycles,
@@ -1123,6 +1123,13 @@ mod tests {
         assert_eq!(v["fault"], "fall");
         assert_eq!(v["latency_ns"]["compute"]["p99.9"], 4_321);
         assert!(v["sliding_s"].is_null());
+        // A sample the daemon rejected for a NaN is shown as it came.
+        t.state[Telemetry::STATE_THETA] = f64::NAN;
+        t.command_a[Telemetry::COMMAND_RIGHT] = -1.5;
+        let v = status_json("r", &t);
+        assert!(v["state"]["pitch_rad"].is_null());
+        assert_eq!(v["state"]["x_m"], 0.0);
+        assert_eq!(v["command"]["i_right_a"], -1.5);
         let table = status_table("r", &t);
         assert!(table.contains("4.321"), "{table}");
         assert_eq!(mode_text(&t), "fault (fall)");

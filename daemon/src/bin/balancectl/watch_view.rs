@@ -103,7 +103,7 @@ pub struct WatchView<'a> {
 /// latency over the recent history, newest on the right.
 pub fn render(frame: &mut Frame, view: &WatchView) {
     let [header, theta, x, currents, latency, footer] = Layout::vertical([
-        Constraint::Length(4),
+        Constraint::Length(5),
         Constraint::Fill(1),
         Constraint::Fill(2),
         Constraint::Fill(1),
@@ -189,36 +189,47 @@ fn mode_color(t: &Telemetry) -> Color {
 fn header_text<'a>(view: &WatchView) -> Paragraph<'a> {
     let t = view.latest;
     let bold = Style::new().add_modifier(Modifier::BOLD);
-    let mut first = vec![
-        Span::raw(" mode "),
-        Span::styled(mode_text(t), bold.fg(mode_color(t))),
-        Span::raw(format!(
-            "   last transition #{}: {}   controller {}   up {}",
-            t.transitions,
-            code_text(t.decode_transition_cause()),
-            t.controller().unwrap_or("unknown"),
-            uptime_text(t.uptime_ns)
-        )),
-    ];
+    // First, so that a narrow terminal cannot cut it off.
+    let mut first = Vec::new();
     if let Some(silent) = view.stale_for {
         first.push(Span::styled(
-            format!("   [stale: no new telemetry for {} ms]", silent.as_millis()),
+            format!(" [stale: no new telemetry for {} ms] ", silent.as_millis()),
             bold.fg(Color::Red),
         ));
     }
+    first.extend([
+        Span::raw(" mode "),
+        Span::styled(mode_text(t), bold.fg(mode_color(t))),
+        Span::raw(format!(
+            "   last transition #{}: {}",
+            t.transitions,
+            code_text(t.decode_transition_cause()),
+        )),
+    ]);
     let second = Line::from(format!(
-        " cycles {}   misses {}   rejected {}   setpoint rejections {}   ring drops {}   \
-         \u{3c8} {:+.4} rad (\u{3c8}_d {:+.4})",
-        t.cycles,
-        t.deadline_misses,
-        t.rejected,
-        t.setpoint_rejections,
-        t.ring_drops,
-        t.state[Telemetry::STATE_PSI],
-        t.reference[Telemetry::REFERENCE_PSI_D],
+        " cycles {}   misses {}   rejected {}   setpoint rejections {}   ring drops {}",
+        t.cycles, t.deadline_misses, t.rejected, t.setpoint_rejections, t.ring_drops,
     ));
-    Paragraph::new(vec![Line::from(first), second])
+    let third = Line::from(format!(
+        " controller {}   up {}   \u{3c8} {} rad (\u{3c8}_d {})",
+        t.controller().unwrap_or("unknown"),
+        uptime_text(t.uptime_ns),
+        number(t.state[Telemetry::STATE_PSI], 4),
+        number(t.reference[Telemetry::REFERENCE_PSI_D], 4),
+    ));
+    Paragraph::new(vec![Line::from(first), second, third])
         .block(Block::bordered().title(format!(" balancectl watch \u{b7} robot {} ", view.robot)))
+}
+
+/// `v` with its sign and `decimals` places, or in scientific notation when that would show
+/// fewer than two significant digits: a pitch of 2e-5 rad at rest reads as such, not as 0.
+fn number(v: f64, decimals: usize) -> String {
+    let smallest_fixed = 10f64.powi(1 - decimals as i32);
+    if v != 0.0 && v.abs() < smallest_fixed {
+        format!("{v:+.2e}")
+    } else {
+        format!("{v:+.decimals$}")
+    }
 }
 
 /// The finite range of `values`, if any value is finite.
@@ -256,12 +267,13 @@ fn signed_sparkline<'a>(
     color: Color,
 ) -> Sparkline<'a> {
     let range = match finite_range(values.clone()) {
-        Some((lo, hi)) => format!("{lo:+.decimals$} \u{2026} {hi:+.decimals$}"),
+        Some((lo, hi)) => format!("{} \u{2026} {}", number(lo, decimals), number(hi, decimals)),
         None => "no finite value".to_owned(),
     };
     Sparkline::default()
         .block(Block::bordered().title(format!(
-            " {name} {now:+.decimals$} {unit} \u{b7} range {range} "
+            " {name} {} {unit} \u{b7} range {range} ",
+            number(now, decimals)
         )))
         .data(signed_bars(values))
         .max(SCALE)
@@ -279,7 +291,7 @@ fn latency_sparkline<'a>(
     let top = values.iter().copied().max().unwrap_or(0);
     Sparkline::default()
         .block(Block::bordered().title(format!(
-            " end-to-end {name} {} \u{b5}s \u{b7} top {} \u{b5}s ",
+            " e2e {name} {} \u{b5}s \u{b7} top {} \u{b5}s ",
             micros(now_ns),
             micros(top)
         )))
@@ -485,8 +497,8 @@ mod tests {
             "x +0.500 m against x_d +1.000 m",
             "i_L +1.500 A",
             "i_R -2.250 A",
-            "end-to-end p50 12.345 \u{b5}s",
-            "end-to-end p99 45.678 \u{b5}s",
+            "e2e p50 12.345 \u{b5}s \u{b7} top 12.345 \u{b5}s",
+            "e2e p99 45.678 \u{b5}s \u{b7} top 45.678 \u{b5}s",
             "20 messages of history",
         ] {
             assert!(screen.contains(expected), "no {expected:?} in\n{screen}");
@@ -583,7 +595,8 @@ mod tests {
             stale_for: Some(Duration::from_millis(2500)),
             refresh: Duration::from_millis(100),
         };
-        let screen = draw(&view, 140, 24).join("\n");
+        // Narrow: the warning comes before anything a narrow terminal cuts off.
+        let screen = draw(&view, 60, 24).join("\n");
         assert!(
             screen.contains("[stale: no new telemetry for 2500 ms]"),
             "{screen}"
@@ -623,6 +636,16 @@ mod tests {
         // A restarted daemon: its uptime is back near zero.
         history.push(&telemetry(1, 0.0));
         assert_eq!(history.len(), 1);
+    }
+
+    #[test]
+    fn small_values_keep_their_digits() {
+        assert_eq!(number(0.0123, 4), "+0.0123");
+        assert_eq!(number(0.001, 4), "+0.0010");
+        assert_eq!(number(-2.1e-5, 4), "-2.10e-5");
+        assert_eq!(number(0.0, 4), "+0.0000");
+        assert_eq!(number(-2.25, 3), "-2.250");
+        assert_eq!(number(f64::NAN, 3), "NaN");
     }
 
     #[test]
