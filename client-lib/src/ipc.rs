@@ -243,7 +243,7 @@ impl WireMessage for TraceBatch {
     const TYPE_NAME: &'static str = "balanced.TraceBatch.v1";
 }
 impl WireMessage for Telemetry {
-    const TYPE_NAME: &'static str = "balanced.Telemetry.v4";
+    const TYPE_NAME: &'static str = "balanced.Telemetry.v5";
 }
 
 pub(crate) type IpcNode = Node<ipc::Service>;
