@@ -8,22 +8,26 @@ use std::os::unix::fs::MetadataExt as _;
 use std::process::Command;
 
 use balance_client::shm::{robot_segments_bytes, SIGBUS_EXIT_CODE};
-use balance_client::{ControlPorts, Driver, Monitor, TelemetryPublisher};
+use balance_client::{
+    ControlPorts, Driver, Monitor, TelemetryPublisher, TracePublisher, TraceSubscriber,
+};
 use common::{ipc, ROBOT};
 
-/// Bytes tmpfs has allocated to the files of `prefix` in /dev/shm (whole pages).
+/// Bytes the files of `prefix` in /dev/shm can take (whole pages): tmpfs allocates a page
+/// when it is first touched, so a segment's size, not what is allocated so far, is what a
+/// long run comes to (the trace service cycles through all of its slots).
 fn allocated_bytes(prefix: &str) -> u64 {
     std::fs::read_dir("/dev/shm")
         .expect("/dev/shm readable")
         .flatten()
         .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
         .filter_map(|e| e.metadata().ok())
-        .map(|m| m.blocks() * 512)
+        .map(|m| (m.blocks() * 512).max(m.len().div_ceil(4096) * 4096))
         .sum()
 }
 
 #[test]
-fn the_estimate_covers_every_role_with_eight_monitors() {
+fn the_estimate_covers_every_role_with_eight_monitors_and_three_viewers() {
     let ns = ipc("footprint");
     let s = &ns.settings;
     let _driver = Driver::builder(ROBOT).ipc(s.clone()).create().unwrap();
@@ -35,6 +39,19 @@ fn the_estimate_covers_every_role_with_eight_monitors() {
         .ipc(s.clone())
         .create()
         .unwrap();
+    let _trace = TracePublisher::builder(ROBOT)
+        .ipc(s.clone())
+        .publisher()
+        .unwrap();
+    // As many live viewers as the trace service admits.
+    let _viewers: Vec<TraceSubscriber> = (0..balance_client::qos::TRACE.max_subscribers)
+        .map(|_| {
+            TracePublisher::builder(ROBOT)
+                .ipc(s.clone())
+                .subscriber()
+                .unwrap()
+        })
+        .collect();
     // Eight is the most the setpoint service admits (eight publishers).
     let monitors: Vec<Monitor> = (0..8)
         .map(|_| Monitor::builder(ROBOT).ipc(s.clone()).create().unwrap())
