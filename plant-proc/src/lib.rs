@@ -1,6 +1,7 @@
 //! The simulated robot, for the offline simulator `balance-sim` and the `balance-plant`
 //! process: scenario files, the true plant stepped in RK4 substeps with noise, disturbances
-//! and delay, the in-process closed loop, its CSV and metrics, and the comparison plot.
+//! and delay, the in-process closed loop, its CSV and metrics, the comparison plot, and the
+//! open-loop replay of recorded currents (from a CSV or the daemon's own record).
 //!
 //! Both binaries step the same [`plant::SimulatedPlant`] and take controller time from the
 //! same two functions in [`timing`], so that a daemon in lockstep with the plant process and
@@ -13,6 +14,7 @@
 #![forbid(unsafe_code)]
 
 pub mod closed_loop;
+pub mod daemon_record;
 pub mod metrics;
 pub mod paths;
 pub mod plant;

@@ -1,44 +1,99 @@
 //! Open-loop replay: recorded wheel currents fed to the plant model from a known initial
 //! state, with no controller, noise, disturbance or delay. Replaying a closed-loop run's own
 //! currents must reproduce its trajectory, which checks that the recorded command is exactly
-//! what drove the plant (and, on hardware logs, how well the model predicts the robot).
+//! what drove the plant; replaying a real robot's log shows how well the model predicts it.
+//!
+//! Every input is held from its own time until the next input's (zero-order hold, as a motor
+//! driver holds its last command), integrated in equal RK4 steps no longer than the substep. A
+//! real robot's samples are not evenly spaced, so holding each command for the interval it
+//! really acted is what makes its log replay as it ran; evenly spaced inputs whose interval the
+//! substep divides take exactly the steps the closed loop took.
+//!
+//! Inputs come from a `t,i_l,i_r` CSV (a trajectory file has those columns) or from the
+//! daemon's `--record` ([`crate::daemon_record`]); both become [`ReplayInputs`].
 
 use core::fmt;
+use std::path::Path;
 
+use balance_control::integrator::rk4_step;
 use balance_control::model::State;
 use balance_control::time::seconds_from_ns;
 use balance_control::{RobotParams, WheelCurrents};
 
-use crate::plant::{PlantBuildError, PlantConfig, SensorNoise, SimulatedPlant};
-use crate::trajectory_csv::InputRow;
+use crate::daemon_record::{
+    is_record_header, read_record_csv, Record, RecordRow, REQUIRED_COLUMNS,
+};
+use crate::plant::PlantBuildError;
+use crate::trajectory_csv::{read_numeric, CsvError, NumericTable};
 
-/// Input rows checked to be evenly spaced: row i starts at `t0_ns + i · interval_ns`.
+/// One input: the currents held from `t_ns` until the next input's time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InputRow {
+    /// Where it is in its file (the 1-based line of a CSV), for messages.
+    pub line: usize,
+    /// When the currents start to act, ns on the file's time axis.
+    pub t_ns: u64,
+    pub currents: WheelCurrents,
+}
+
+/// What a daemon record had that replay cannot use, and so bridged by holding the current
+/// before it: the cycles the daemon's ring dropped (gap rows: their currents are unknown) and
+/// the rejected samples (their stamp is what the daemon refused, so it cannot place their zero
+/// current in time, and their state was never the robot's).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Bridged {
+    /// Gap rows.
+    pub gaps: usize,
+    /// Cycles those gap rows stand for.
+    pub dropped_cycles: u64,
+    /// Rejected cycles.
+    pub rejected: usize,
+    /// The first line bridged, for the message.
+    pub first_line: Option<usize>,
+}
+
+impl Bridged {
+    fn note(&mut self, line: usize) {
+        self.first_line.get_or_insert(line);
+    }
+
+    /// One sentence for the user when anything was bridged.
+    pub fn describe(&self, file: &str) -> Option<String> {
+        let first = self.first_line?;
+        Some(format!(
+            "{file}: {} gap rows ({} cycles the daemon's ring dropped) and {} rejected samples \
+             are bridged by holding the current before them (the first at line {first})",
+            self.gaps, self.dropped_cycles, self.rejected
+        ))
+    }
+}
+
+/// The inputs of a replay, whatever file they came from: currents at strictly increasing
+/// times, the state at the first one when the file has it, and what was bridged.
 #[derive(Debug, Clone, PartialEq)]
-pub struct EvenInputs {
-    pub t0_ns: u64,
-    pub interval_ns: u64,
-    pub currents: Vec<WheelCurrents>,
+pub struct ReplayInputs {
+    /// The file, for messages.
+    pub file: String,
+    pub rows: Vec<InputRow>,
+    /// The state at the first row's time, when the file records states (a trajectory file, a
+    /// daemon record); `--initial` overrides it.
+    pub initial: Option<State>,
+    pub bridged: Bridged,
 }
 
 /// Why a replay cannot run; names the file and line where there is one.
 #[derive(Debug, Clone, PartialEq)]
 pub enum ReplayError {
+    /// The file could not be read.
+    Csv(CsvError),
     /// Fewer than two rows: the interval is unknown.
     TooFewRows { file: String, rows: usize },
     /// A time that is negative, not finite, or not after the previous one.
     BadTime { file: String, line: usize, t: f64 },
-    /// A row off the even grid the first two rows define.
-    NotEvenlySpaced {
-        file: String,
-        line: usize,
-        t: f64,
-        expected: f64,
-        interval_s: f64,
-    },
     /// A current that is not finite.
     NonFiniteCurrent { file: String, line: usize },
-    /// The input interval is not a whole multiple of the substep.
-    IntervalNotMultipleOfSubstep { interval_ns: u64, substep_ns: u64 },
+    /// The file has no state and no `--initial` was given.
+    NoInitialState { file: String },
     /// The model or initial state was refused.
     Plant(PlantBuildError),
 }
@@ -46,37 +101,22 @@ pub enum ReplayError {
 impl fmt::Display for ReplayError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
+            ReplayError::Csv(err) => err.fmt(f),
             ReplayError::TooFewRows { file, rows } => write!(
                 f,
                 "{file}: has {rows} input rows; at least 2 are needed to know the interval"
             ),
             ReplayError::BadTime { file, line, t } => write!(
                 f,
-                "{file}:{line}: t = {t} must be finite, >= 0 and after the previous row"
-            ),
-            ReplayError::NotEvenlySpaced {
-                file,
-                line,
-                t,
-                expected,
-                interval_s,
-            } => write!(
-                f,
-                "{file}:{line}: t = {t} breaks the even spacing; expected {expected} (interval \
-                 {interval_s} s from the first two rows)"
+                "{file}:{line}: t = {t} s must be finite, >= 0 and after the previous row"
             ),
             ReplayError::NonFiniteCurrent { file, line } => {
                 write!(f, "{file}:{line}: i_l and i_r must be finite")
             }
-            ReplayError::IntervalNotMultipleOfSubstep {
-                interval_ns,
-                substep_ns,
-            } => write!(
+            ReplayError::NoInitialState { file } => write!(
                 f,
-                "the input interval {} s is not a whole multiple of the substep {} s; choose \
-                 --substep so that it divides the interval",
-                seconds_from_ns(*interval_ns),
-                seconds_from_ns(*substep_ns)
+                "{file} has no state columns (x,x_dot,theta,theta_dot,psi,psi_dot); give the \
+                 initial state with --initial"
             ),
             ReplayError::Plant(err) => err.fmt(f),
         }
@@ -85,96 +125,266 @@ impl fmt::Display for ReplayError {
 
 impl std::error::Error for ReplayError {}
 
+impl From<CsvError> for ReplayError {
+    fn from(err: CsvError) -> Self {
+        ReplayError::Csv(err)
+    }
+}
+
+/// The longest time an input file may reach, s (32 years): t · 1e9 stays well inside u64 and
+/// exact to the nanosecond.
+const MAX_TIME_S: f64 = 1e9;
+
 fn to_ns(t: f64) -> Option<u64> {
-    // 1e9 s (32 years) keeps t · 1e9 well inside u64 and exact to the nanosecond.
-    (t.is_finite() && (0.0..=1e9).contains(&t)).then(|| (t * 1e9).round() as u64)
+    (t.is_finite() && (0.0..=MAX_TIME_S).contains(&t)).then(|| (t * 1e9).round() as u64)
 }
 
-/// Check that `rows` (from `file`) are evenly spaced and finite. A row may sit off the grid by
-/// at most a thousandth of the interval, so that times printed with few digits still pass.
-pub fn even_inputs(file: &str, rows: &[InputRow]) -> Result<EvenInputs, ReplayError> {
-    if rows.len() < 2 {
-        return Err(ReplayError::TooFewRows {
-            file: file.to_string(),
-            rows: rows.len(),
+/// The state columns, in [`State`] order; the names a trajectory file and a daemon record share.
+const STATE_COLUMNS: [&str; 6] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"];
+
+impl ReplayInputs {
+    /// Reads the inputs in `path`: a daemon record when its header is one
+    /// ([`is_record_header`]), otherwise a CSV with columns `t`, `i_l` and `i_r`.
+    pub fn read(path: &Path) -> Result<ReplayInputs, ReplayError> {
+        let header = first_line(path)?;
+        let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
+        if is_record_header(&columns) {
+            return ReplayInputs::from_record(&read_record_csv(path)?);
+        }
+        if let Some(missing) = ["t", "i_l", "i_r"]
+            .into_iter()
+            .find(|name| !columns.iter().any(|c| c == name))
+        {
+            return Err(ReplayError::Csv(CsvError {
+                file: path.display().to_string(),
+                line: Some(1),
+                message: format!(
+                    "no column `{missing}`: neither a daemon record (`balanced --record`, \
+                     with columns {}) nor a file with columns t,i_l,i_r; the header is {header}",
+                    REQUIRED_COLUMNS.join(",")
+                ),
+            }));
+        }
+        ReplayInputs::from_table(&read_numeric(path)?)
+    }
+
+    /// A numeric CSV with columns `t` (s), `i_l` and `i_r` (A); other columns are ignored,
+    /// except that a file with every state column gives the initial state from its first row.
+    pub fn from_table(table: &NumericTable) -> Result<ReplayInputs, ReplayError> {
+        let (t, left, right) = (
+            table.column("t")?,
+            table.column("i_l")?,
+            table.column("i_r")?,
+        );
+        let mut rows = Vec::with_capacity(table.rows.len());
+        for (line, values) in &table.rows {
+            let t_ns = to_ns(values[t]).ok_or(ReplayError::BadTime {
+                file: table.file.clone(),
+                line: *line,
+                t: values[t],
+            })?;
+            rows.push(InputRow {
+                line: *line,
+                t_ns,
+                currents: WheelCurrents {
+                    left_a: values[left],
+                    right_a: values[right],
+                },
+            });
+        }
+        let state_columns: Option<Vec<usize>> = STATE_COLUMNS
+            .iter()
+            .map(|name| table.column(name).ok())
+            .collect();
+        let initial = state_columns.zip(table.rows.first()).map(|(at, (_, v))| {
+            let mut state = [0.0; 6];
+            for (value, &index) in state.iter_mut().zip(&at) {
+                *value = v[index];
+            }
+            state
         });
+        ReplayInputs::checked(table.file.clone(), rows, initial, Bridged::default())
     }
-    let bad_time = |row: &InputRow| ReplayError::BadTime {
-        file: file.to_string(),
-        line: row.line,
-        t: row.t,
-    };
-    let t0_ns = to_ns(rows[0].t).ok_or_else(|| bad_time(&rows[0]))?;
-    let t1_ns = to_ns(rows[1].t).ok_or_else(|| bad_time(&rows[1]))?;
-    if t1_ns <= t0_ns {
-        return Err(bad_time(&rows[1]));
+
+    /// A daemon record: every accepted cycle's command, held from its sample's stamp until the
+    /// next one's (a real robot's samples are not evenly spaced, and each command acted for the
+    /// interval its sample opened); the first accepted cycle's state is the initial state, and
+    /// times count from its stamp (the record's `t_s` when that is its first row). Gap rows and
+    /// rejected cycles are bridged ([`Bridged`]).
+    pub fn from_record(record: &Record) -> Result<ReplayInputs, ReplayError> {
+        let mut rows = Vec::with_capacity(record.rows.len());
+        let mut bridged = Bridged::default();
+        let mut start: Option<(u64, State)> = None;
+        for row in &record.rows {
+            match row {
+                RecordRow::Gap(gap) => {
+                    // A gap before the first accepted cycle hides nothing replay would use.
+                    if start.is_some() {
+                        bridged.gaps += 1;
+                        bridged.dropped_cycles += gap.dropped;
+                        bridged.note(gap.line);
+                    }
+                }
+                RecordRow::Cycle(cycle) if cycle.is_rejected() => {
+                    if start.is_some() {
+                        bridged.rejected += 1;
+                        bridged.note(cycle.line);
+                    }
+                }
+                RecordRow::Cycle(cycle) => {
+                    let (origin, _) = *start.get_or_insert((cycle.stamp_ns, cycle.state));
+                    let t_ns =
+                        cycle
+                            .stamp_ns
+                            .checked_sub(origin)
+                            .ok_or_else(|| ReplayError::BadTime {
+                                file: record.file.clone(),
+                                line: cycle.line,
+                                t: cycle.t_s,
+                            })?;
+                    rows.push(InputRow {
+                        line: cycle.line,
+                        t_ns,
+                        currents: cycle.currents,
+                    });
+                }
+            }
+        }
+        let initial = start.map(|(_, state)| state);
+        ReplayInputs::checked(record.file.clone(), rows, initial, bridged)
     }
-    let interval_ns = t1_ns - t0_ns;
-    let tolerance_ns = interval_ns / 1000;
-    let mut currents = Vec::with_capacity(rows.len());
-    for (i, row) in rows.iter().enumerate() {
-        let t_ns = to_ns(row.t).ok_or_else(|| bad_time(row))?;
-        let expected_ns = t0_ns + i as u64 * interval_ns;
-        if t_ns.abs_diff(expected_ns) > tolerance_ns {
-            return Err(ReplayError::NotEvenlySpaced {
-                file: file.to_string(),
-                line: row.line,
-                t: row.t,
-                expected: seconds_from_ns(expected_ns),
-                interval_s: seconds_from_ns(interval_ns),
+
+    /// Checks what every format must satisfy: two rows or more, times strictly increasing,
+    /// finite currents.
+    fn checked(
+        file: String,
+        rows: Vec<InputRow>,
+        initial: Option<State>,
+        bridged: Bridged,
+    ) -> Result<ReplayInputs, ReplayError> {
+        if rows.len() < 2 {
+            return Err(ReplayError::TooFewRows {
+                file,
+                rows: rows.len(),
             });
         }
-        if !(row.currents.left_a.is_finite() && row.currents.right_a.is_finite()) {
-            return Err(ReplayError::NonFiniteCurrent {
-                file: file.to_string(),
-                line: row.line,
-            });
+        for (i, row) in rows.iter().enumerate() {
+            if i > 0 && row.t_ns <= rows[i - 1].t_ns {
+                return Err(ReplayError::BadTime {
+                    file,
+                    line: row.line,
+                    t: seconds_from_ns(row.t_ns),
+                });
+            }
+            if !(row.currents.left_a.is_finite() && row.currents.right_a.is_finite()) {
+                return Err(ReplayError::NonFiniteCurrent {
+                    file,
+                    line: row.line,
+                });
+            }
         }
-        currents.push(row.currents);
+        Ok(ReplayInputs {
+            file,
+            rows,
+            initial,
+            bridged,
+        })
     }
-    Ok(EvenInputs {
-        t0_ns,
-        interval_ns,
-        currents,
-    })
+
+    /// How long each row's currents act, ns: until the next row, and the last one as long as
+    /// the one before it.
+    fn intervals_ns(&self) -> impl Iterator<Item = u64> + '_ {
+        let last = self.rows[self.rows.len() - 1].t_ns - self.rows[self.rows.len() - 2].t_ns;
+        self.rows
+            .windows(2)
+            .map(|pair| pair[1].t_ns - pair[0].t_ns)
+            .chain(std::iter::once(last))
+    }
 }
 
-/// Replay `inputs` on `robot` from `initial`, each current held for one interval (the last
-/// one too), integrated in RK4 substeps of `substep_ns`. Returns the state at every input
-/// time and one interval after the last: `inputs.currents.len() + 1` rows.
-///
-/// The plant is the same [`SimulatedPlant`] the closed loop steps, so a replay of a run's own
-/// currents performs the same floating-point operations in the same order.
+fn first_line(path: &Path) -> Result<String, CsvError> {
+    use std::io::BufRead;
+    let cannot = |err: std::io::Error| CsvError {
+        file: path.display().to_string(),
+        line: None,
+        message: format!("cannot read: {err}"),
+    };
+    let file = std::fs::File::open(path).map_err(cannot)?;
+    let mut line = String::new();
+    std::io::BufReader::new(file)
+        .read_line(&mut line)
+        .map_err(cannot)?;
+    Ok(line.trim_end().to_string())
+}
+
+/// Integrates `state` for `interval_ns` with `currents` held, in `interval / substep` (rounded
+/// up) equal RK4 steps. When the substep divides the interval the step is the substep itself,
+/// to the bit, which is what the closed loop's plant takes.
+fn hold(
+    robot: &RobotParams,
+    mut state: State,
+    currents: WheelCurrents,
+    interval_ns: u64,
+    substep_ns: u64,
+) -> State {
+    let steps = interval_ns.div_ceil(substep_ns);
+    let h = if interval_ns.is_multiple_of(steps) {
+        seconds_from_ns(interval_ns / steps)
+    } else {
+        seconds_from_ns(interval_ns) / steps as f64
+    };
+    // No external force: the plant's disturbance sum over no pulse, [0, 0, 0].
+    let external = [0.0; 3];
+    for _ in 0..steps {
+        state = rk4_step(
+            robot,
+            &state,
+            [currents.left_a, currents.right_a],
+            &external,
+            h,
+        );
+    }
+    state
+}
+
+/// Replays `inputs` on `robot` from `initial` (or the inputs' own initial state), each current
+/// held for its interval (the last one for as long as the one before it), in RK4 steps of at
+/// most `substep_ns`. Returns the state at every input time and one interval after the last:
+/// `inputs.rows.len() + 1` rows of (t s, state).
 pub fn replay(
     robot: RobotParams,
-    initial: State,
-    inputs: &EvenInputs,
+    initial: Option<State>,
+    inputs: &ReplayInputs,
     substep_ns: u64,
 ) -> Result<Vec<(f64, State)>, ReplayError> {
-    if substep_ns == 0 || !inputs.interval_ns.is_multiple_of(substep_ns) {
-        return Err(ReplayError::IntervalNotMultipleOfSubstep {
-            interval_ns: inputs.interval_ns,
-            substep_ns,
-        });
+    if let Some((name, value)) = robot.first_invalid() {
+        return Err(ReplayError::Plant(PlantBuildError::InvalidRobot {
+            name,
+            value,
+        }));
     }
-    let mut plant = SimulatedPlant::new(PlantConfig {
-        robot,
-        initial,
-        period_ns: inputs.interval_ns,
-        substep_ns,
-        disturbances: Vec::new(),
-        noise: SensorNoise::NONE,
-        delay_periods: 0,
-    })
-    .map_err(ReplayError::Plant)?;
-    let time = |i: usize| seconds_from_ns(inputs.t0_ns + i as u64 * inputs.interval_ns);
-    let mut out = Vec::with_capacity(inputs.currents.len() + 1);
-    for (i, command) in inputs.currents.iter().enumerate() {
-        out.push((time(i), plant.true_state()));
-        plant.apply(*command);
-        plant.advance_period();
+    let mut state = initial
+        .or(inputs.initial)
+        .ok_or_else(|| ReplayError::NoInitialState {
+            file: inputs.file.clone(),
+        })?;
+    if let Some((index, &value)) = state.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(ReplayError::Plant(PlantBuildError::NonFiniteInitialState {
+            index,
+            value,
+        }));
     }
-    out.push((time(inputs.currents.len()), plant.true_state()));
+    // A zero substep cannot come from the command line (it parses a period > 0); one step
+    // per nanosecond is the finest there is.
+    let substep_ns = substep_ns.max(1);
+    let mut out = Vec::with_capacity(inputs.rows.len() + 1);
+    let mut t_ns = inputs.rows[0].t_ns;
+    for (row, interval_ns) in inputs.rows.iter().zip(inputs.intervals_ns()) {
+        out.push((seconds_from_ns(row.t_ns), state));
+        state = hold(&robot, state, row.currents, interval_ns, substep_ns);
+        t_ns = row.t_ns + interval_ns;
+    }
+    out.push((seconds_from_ns(t_ns), state));
     Ok(out)
 }
 
@@ -182,41 +392,87 @@ pub fn replay(
 mod tests {
     use super::*;
 
-    fn rows(times: &[f64]) -> Vec<InputRow> {
-        times
+    fn inputs(rows: &[(u64, f64)]) -> ReplayInputs {
+        let rows = rows
             .iter()
             .enumerate()
-            .map(|(i, &t)| InputRow {
+            .map(|(i, &(t_ns, current))| InputRow {
                 line: i + 2,
-                t,
-                currents: WheelCurrents::ZERO,
+                t_ns,
+                currents: WheelCurrents {
+                    left_a: current,
+                    right_a: -current,
+                },
             })
-            .collect()
+            .collect();
+        ReplayInputs::checked("in.csv".into(), rows, None, Bridged::default()).unwrap()
+    }
+
+    const TILTED: State = [0.0, 0.0, 0.05, 0.0, 0.0, 0.0];
+
+    #[test]
+    fn a_current_held_over_an_uneven_interval_is_the_same_current_held_substep_by_substep() {
+        // 0.3 ms of 1 A then 0.7 ms of 2 A, against the same currents one 0.1 ms row each.
+        let uneven = inputs(&[(0, 1.0), (300_000, 2.0), (1_000_000, 0.0)]);
+        let mut fine_rows: Vec<(u64, f64)> = (0..10)
+            .map(|k| (k * 100_000, if k < 3 { 1.0 } else { 2.0 }))
+            .collect();
+        fine_rows.push((1_000_000, 0.0));
+        let fine = inputs(&fine_rows);
+        let robot = RobotParams::default();
+        let a = replay(robot, Some(TILTED), &uneven, 100_000).unwrap();
+        let b = replay(robot, Some(TILTED), &fine, 100_000).unwrap();
+        assert_eq!(a.len(), 4);
+        assert_eq!(a[1], b[3], "at 0.3 ms");
+        assert_eq!(a[2], b[10], "at 1 ms");
+        assert_ne!(a[2].1, TILTED, "the currents moved the robot");
     }
 
     #[test]
-    fn uneven_rows_are_refused_with_their_line() {
-        let err = even_inputs("in.csv", &rows(&[0.0, 0.001, 0.002, 0.0035])).unwrap_err();
-        assert_eq!(
-            err.to_string(),
-            "in.csv:5: t = 0.0035 breaks the even spacing; expected 0.003 (interval 0.001 s \
-             from the first two rows)"
-        );
-        assert!(matches!(
-            even_inputs("in.csv", &rows(&[0.0])),
-            Err(ReplayError::TooFewRows { rows: 1, .. })
-        ));
+    fn an_interval_the_substep_does_not_divide_takes_equal_shorter_steps() {
+        let robot = RobotParams::default();
+        let coarse = replay(
+            robot,
+            Some(TILTED),
+            &inputs(&[(0, 1.0), (250_000, 1.0)]),
+            100_000,
+        )
+        .unwrap();
+        // 250 µs in three equal steps is close to 250 µs in 250 steps of 1 µs.
+        let fine = replay(
+            robot,
+            Some(TILTED),
+            &inputs(&[(0, 1.0), (250_000, 1.0)]),
+            1_000,
+        )
+        .unwrap();
+        for (a, b) in coarse[1].1.iter().zip(&fine[1].1) {
+            assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+        }
+        assert_eq!(coarse[2].0, seconds_from_ns(500_000));
     }
 
     #[test]
-    fn replay_returns_one_more_row_than_inputs() {
-        let inputs = even_inputs("in.csv", &rows(&[0.5, 0.501, 0.502])).unwrap();
-        let out = replay(RobotParams::default(), [0.0; 6], &inputs, 100_000).unwrap();
-        assert_eq!(out.len(), 4);
-        assert_eq!(out[3].0, seconds_from_ns(503_000_000));
-        assert!(matches!(
-            replay(RobotParams::default(), [0.0; 6], &inputs, 300_000),
-            Err(ReplayError::IntervalNotMultipleOfSubstep { .. })
-        ));
+    fn times_must_increase_and_a_state_must_come_from_somewhere() {
+        let rows = vec![
+            InputRow {
+                line: 2,
+                t_ns: 1_000,
+                currents: WheelCurrents::ZERO,
+            },
+            InputRow {
+                line: 3,
+                t_ns: 1_000,
+                currents: WheelCurrents::ZERO,
+            },
+        ];
+        let err =
+            ReplayInputs::checked("in.csv".into(), rows, None, Bridged::default()).unwrap_err();
+        let message = err.to_string();
+        assert!(message.starts_with("in.csv:3: t = "), "{message}");
+        assert!(message.ends_with("after the previous row"), "{message}");
+        let stateless = inputs(&[(0, 0.0), (1_000_000, 0.0)]);
+        let err = replay(RobotParams::default(), None, &stateless, 100_000).unwrap_err();
+        assert!(matches!(err, ReplayError::NoInitialState { .. }), "{err}");
     }
 }

@@ -7,7 +7,8 @@
 //!   sample; i_l, i_r are the command computed from that sample (with a delay it acts later);
 //!   S and s3 are the sliding surfaces, NaN for LQR.
 //! * Replay inputs (`replay --inputs`): columns `t`, `i_l`, `i_r` ([`INPUTS_HEADER`]); other
-//!   columns are ignored, so a trajectory file replays directly.
+//!   columns are ignored, so a trajectory file replays directly (read by
+//!   [`crate::replay::ReplayInputs`], which also reads the daemon's record).
 //! * Replay states ([`STATES_HEADER`]): t and the state.
 
 use std::fmt;
@@ -212,38 +213,6 @@ pub fn read_trajectory(path: &Path) -> Result<Vec<StepRecord>, CsvError> {
             sliding_s3: v[12],
         })
         .collect())
-}
-
-/// One row of replay input: a time and the currents held from it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct InputRow {
-    /// 1-based line in the file, for messages.
-    pub line: usize,
-    pub t: f64,
-    pub currents: WheelCurrents,
-}
-
-/// Read the `t`, `i_l` and `i_r` columns of a CSV (any other columns are ignored).
-pub fn read_inputs(path: &Path) -> Result<(String, Vec<InputRow>), CsvError> {
-    let table = read_numeric(path)?;
-    let (t, left, right) = (
-        table.column("t")?,
-        table.column("i_l")?,
-        table.column("i_r")?,
-    );
-    let rows = table
-        .rows
-        .iter()
-        .map(|(line, v)| InputRow {
-            line: *line,
-            t: v[t],
-            currents: WheelCurrents {
-                left_a: v[left],
-                right_a: v[right],
-            },
-        })
-        .collect();
-    Ok((table.file, rows))
 }
 
 /// Write a replay output file.

@@ -309,10 +309,8 @@ fn replaying_a_runs_currents_reproduces_its_trajectory() {
 }
 
 #[test]
-fn replay_refuses_uneven_inputs_and_a_substep_that_does_not_divide() {
+fn replay_holds_uneven_inputs_for_their_own_intervals_and_refuses_times_that_go_back() {
     let dir = scratch("replay-bad");
-    let inputs = dir.join("uneven.csv");
-    std::fs::write(&inputs, "t,i_l,i_r\n0,0,0\n0.001,0,0\n0.0025,0,0\n").unwrap();
     let out_file = dir.join("out.csv");
     let run = |inputs: &Path, substep: &str| {
         sim(&[
@@ -327,24 +325,32 @@ fn replay_refuses_uneven_inputs_and_a_substep_that_does_not_divide() {
             out_file.to_str().unwrap(),
         ])
     };
-    let out = run(&inputs, "0.0001");
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains(&format!("{}:4:", inputs.display())),
-        "{stderr}"
-    );
-    assert!(stderr.contains("even spacing"), "{stderr}");
+    // Uneven, and 0.3 ms does not divide 1 ms or 1.5 ms: each row is held for its own
+    // interval, the last for as long as the one before it.
+    let uneven = dir.join("uneven.csv");
+    std::fs::write(&uneven, "t,i_l,i_r\n0,0,0\n0.001,0,0\n0.0025,0,0\n").unwrap();
+    assert_ok(&run(&uneven, "0.0003"));
+    let times: Vec<f64> = read_states(&out_file)
+        .unwrap()
+        .iter()
+        .map(|(t, _)| *t)
+        .collect();
+    let expected = [0.0, 0.001, 0.0025, 0.004];
+    assert_eq!(times.len(), expected.len());
+    for (t, e) in times.iter().zip(expected) {
+        assert!((t - e).abs() < 1e-12, "{times:?}");
+    }
 
-    let even = dir.join("even.csv");
-    std::fs::write(&even, "t,i_l,i_r\n0,0,0\n0.001,0,0\n").unwrap();
-    let out = run(&even, "0.0003");
+    let back = dir.join("back.csv");
+    std::fs::write(&back, "t,i_l,i_r\n0,0,0\n0.002,0,0\n0.001,0,0\n").unwrap();
+    let out = run(&back, "0.0001");
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     assert!(
-        stderr.contains("not a whole multiple of the substep"),
+        stderr.contains(&format!("{}:4:", back.display())),
         "{stderr}"
     );
+    assert!(stderr.contains("after the previous row"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 
     let not_numbers = dir.join("bad.csv");
@@ -356,6 +362,175 @@ fn replay_refuses_uneven_inputs_and_a_substep_that_does_not_divide() {
         stderr.contains("bad.csv:2: column `i_r` = \"zero\""),
         "{stderr}"
     );
+
+    // Neither format: the error says what either would have.
+    let other = dir.join("other.csv");
+    std::fs::write(&other, "time,left,right\n0,0,0\n").unwrap();
+    let out = run(&other, "0.0001");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    for expected in [
+        "other.csv:1: no column `t`",
+        "daemon record",
+        "t_s,stamp_ns",
+    ] {
+        assert!(stderr.contains(expected), "{expected:?} in {stderr}");
+    }
+}
+
+/// The daemon's `--record` header (daemon/src/stats/record.rs, `RECORD_HEADER`), as the
+/// daemon writes it: the fixture below is a file the daemon could have written.
+const RECORD_HEADER: &str = "t_s,seq,session_id,stamp_ns,x,x_dot,theta,theta_dot,psi,psi_dot,\
+x_d,x_d_dot,x_d_ddot,theta_d,theta_d_dot,theta_d_ddot,psi_d,psi_d_dot,psi_d_ddot,i_l,i_r,mode,\
+fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropped";
+
+/// A daemon record of `records`, the k-th sample stamped at `stamp(k)` on a monotonic clock
+/// far from zero (as a host's is); `edit(k, row)` may replace a row's text, or return several.
+fn record_of(
+    records: &[balance_plant::closed_loop::StepRecord],
+    stamp: impl Fn(usize) -> u64,
+    mut edit: impl FnMut(usize, String) -> Vec<String>,
+) -> String {
+    let mut text = format!("{RECORD_HEADER}\n");
+    let origin = stamp(0);
+    for (k, r) in records.iter().enumerate() {
+        let s = &r.state;
+        let t_s = (stamp(k) - origin) as f64 / 1e9;
+        let row = format!(
+            "{t_s},{seq},42,{stamp},{},{},{},{},{},{},{x_d},0,0,0,0,0,{psi_d},0,0,{},{},1,0,0,0,\
+             {},{},1000,2000,3000,6000,0",
+            s[0],
+            s[1],
+            s[2],
+            s[3],
+            s[4],
+            s[5],
+            r.currents.left_a,
+            r.currents.right_a,
+            r.sliding_s,
+            r.sliding_s3,
+            seq = k + 1,
+            stamp = stamp(k),
+            x_d = r.x_d,
+            psi_d = r.psi_d,
+        );
+        for line in edit(k, row) {
+            text.push_str(&line);
+            text.push('\n');
+        }
+    }
+    text
+}
+
+fn replay_record(record: &Path, out: &Path) -> Output {
+    sim(&[
+        "replay",
+        "--inputs",
+        record.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
+#[test]
+fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
+    let dir = scratch("replay-record");
+    assert_ok(&run_scenario(&config("scenarios/short.toml"), "hsmc", &dir));
+    let closed_loop = dir.join("hsmc.csv");
+    let records = read_trajectory(&closed_loop).unwrap();
+    const BASE_NS: u64 = 7_200_000_000_000;
+
+    // Evenly stamped, no initial state given: the first row's state is the start, its
+    // commands are the inputs, and the times are the record's t_s.
+    let even = dir.join("even-record.csv");
+    std::fs::write(
+        &even,
+        record_of(
+            &records,
+            |k| BASE_NS + k as u64 * 1_000_000,
+            |_, row| vec![row],
+        ),
+    )
+    .unwrap();
+    let replayed = dir.join("even-replayed.csv");
+    let out = replay_record(&even, &replayed);
+    assert_ok(&out);
+    assert_eq!(text(&out.stderr), "", "nothing was bridged");
+    assert_states_match(&closed_loop, &replayed);
+
+    // The ring dropped rows 500..=502 (one gap row stands for them, as the daemon writes it)
+    // and the sample of row 900 was rejected (zero current): both are bridged by holding the
+    // current before them, so the replay matches up to the gap and has a row per cycle kept.
+    let holes = dir.join("holes-record.csv");
+    std::fs::write(
+        &holes,
+        record_of(
+            &records,
+            |k| BASE_NS + k as u64 * 1_000_000,
+            |k, row| match k {
+                500 => {
+                    let mut gap = vec![String::new(); RECORD_HEADER.split(',').count()];
+                    gap[0] = "0.5".into();
+                    gap[1] = "501".into();
+                    gap[2] = "42".into();
+                    gap[23] = (1u32 << 31).to_string();
+                    gap[31] = "3".into();
+                    vec![gap.join(",")]
+                }
+                501 | 502 => vec![],
+                900 => {
+                    let mut fields: Vec<String> = row.split(',').map(String::from).collect();
+                    fields[19] = "0".into();
+                    fields[20] = "0".into();
+                    fields[23] = "1".into();
+                    fields[24] = "3".into();
+                    vec![fields.join(",")]
+                }
+                _ => vec![row],
+            },
+        ),
+    )
+    .unwrap();
+    let replayed = dir.join("holes-replayed.csv");
+    let out = replay_record(&holes, &replayed);
+    assert_ok(&out);
+    let stderr = text(&out.stderr);
+    for expected in [
+        "1 gap rows (3 cycles the daemon's ring dropped) and 1 rejected samples",
+        "the first at line 502",
+    ] {
+        assert!(stderr.contains(expected), "{expected:?} in {stderr}");
+    }
+    let states = read_states(&replayed).unwrap();
+    assert_eq!(states.len(), records.len() - 4 + 1);
+    for (record, (t, state)) in records.iter().zip(&states).take(500) {
+        assert!((record.t - t).abs() < 1e-12, "{} vs {t}", record.t);
+        assert_eq!(&record.state, state, "t = {t}");
+    }
+    assert!((states[500].0 - 0.503).abs() < 1e-12, "{:?}", states[500].0);
+
+    // A robot's samples are not evenly spaced: each command is held for its own interval,
+    // and every output row is at its sample's time.
+    let jitter = |k: usize| [0, 170_000, 40_000, 310_000, 90_000][k % 5];
+    let uneven = dir.join("uneven-record.csv");
+    std::fs::write(
+        &uneven,
+        record_of(
+            &records,
+            |k| BASE_NS + k as u64 * 1_000_000 + jitter(k),
+            |_, row| vec![row],
+        ),
+    )
+    .unwrap();
+    let replayed = dir.join("uneven-replayed.csv");
+    assert_ok(&replay_record(&uneven, &replayed));
+    let states = read_states(&replayed).unwrap();
+    assert_eq!(states.len(), records.len() + 1);
+    assert_eq!(states[0].1, records[0].state);
+    for (k, (t, _)) in states.iter().take(records.len()).enumerate() {
+        let expected = (k as u64 * 1_000_000 + jitter(k)) as f64 / 1e9;
+        assert!((t - expected).abs() < 1e-12, "row {k}: {t} vs {expected}");
+    }
 }
 
 #[test]

@@ -19,9 +19,9 @@ use balance_plant::closed_loop::{self, ClosedLoopRun};
 use balance_plant::metrics::{to_json, to_markdown, Metrics};
 use balance_plant::paths::resolve_config_path;
 use balance_plant::plot::plot_comparison;
-use balance_plant::replay::{even_inputs, replay};
+use balance_plant::replay::{replay, ReplayError, ReplayInputs};
 use balance_plant::scenario::{Scenario, DEFAULT_SUBSTEP_S};
-use balance_plant::trajectory_csv::{read_inputs, write_states, write_trajectory};
+use balance_plant::trajectory_csv::{write_states, write_trajectory};
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -72,16 +72,19 @@ struct RunArgs {
 
 #[derive(clap::Args)]
 struct ReplayArgs {
-    /// CSV with columns t, i_l, i_r, evenly spaced (other columns are ignored).
+    /// The daemon's record (`balanced --record FILE.csv`), or a CSV with columns t, i_l, i_r
+    /// (other columns are ignored, so a trajectory file replays directly). Each current is
+    /// held until the next row's time.
     #[arg(long)]
     inputs: PathBuf,
-    /// Initial state x,x_dot,theta,theta_dot,psi,psi_dot (m, m/s, rad, rad/s, rad, rad/s).
+    /// Initial state x,x_dot,theta,theta_dot,psi,psi_dot (m, m/s, rad, rad/s, rad, rad/s)
+    /// [default: the first row's, when the file has state columns].
     #[arg(long, value_parser = parse_state, allow_hyphen_values = true)]
-    initial: State,
+    initial: Option<State>,
     /// Robot file [default: config/robot.toml].
     #[arg(long)]
     robot: Option<PathBuf>,
-    /// RK4 substep, s; must divide the input interval.
+    /// Longest RK4 step, s; an interval it does not divide is cut into equal shorter steps.
     #[arg(long, default_value_t = DEFAULT_SUBSTEP_S, allow_negative_numbers = true)]
     substep: f64,
     /// Output CSV (t,x,x_dot,theta,theta_dot,psi,psi_dot).
@@ -244,10 +247,16 @@ fn replay_command(args: ReplayArgs) -> Result<(), CliError> {
             args.substep
         ))
     })?;
-    let (file, rows) = read_inputs(&args.inputs)?;
-    let inputs = even_inputs(&file, &rows)?;
-    let states = replay(robot, args.initial, &inputs, substep_ns)
-        .map_err(|err| CliError(format!("{file}: {err}")))?;
+    let inputs = ReplayInputs::read(&args.inputs)?;
+    if let Some(note) = inputs.bridged.describe(&inputs.file) {
+        eprintln!("balance-sim: {note}");
+    }
+    // Only the initial state can be refused here, and it comes from the file when --initial
+    // is absent (parse_state refuses a non-finite one): name the file then.
+    let states = replay(robot, args.initial, &inputs, substep_ns).map_err(|err| match err {
+        ReplayError::Plant(_) => CliError(format!("{}: {err}", inputs.file)),
+        other => CliError::from(other),
+    })?;
     write_states(&args.out, &states)?;
     Ok(())
 }

@@ -1,0 +1,361 @@
+//! The daemon's record of every cycle (`balanced --record FILE.csv`), read by column name.
+//!
+//! This crate must not depend on the daemon, so it reads only the columns it needs, by the
+//! names of the daemon's documented header (`RECORD_HEADER` in daemon/src/stats/record.rs):
+//! a column the daemon adds or moves changes nothing here, and a column it renames is an error
+//! that names the column. [`RecordRow`] is the one row type of a record, whatever file it came
+//! from: [`read_record_csv`] returns it from the CSV, and a reader of another format (the MCAP
+//! record) returns the same rows, so that replay and the figures read both through one type.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+
+use balance_control::model::State;
+use balance_control::WheelCurrents;
+
+use crate::trajectory_csv::CsvError;
+
+/// The daemon's cycle flags this crate reads (`balanced::cycle::flags`, the same bits).
+pub mod flags {
+    /// The state sample was rejected and answered with zero current.
+    pub const REJECTED: u32 = 1 << 0;
+    /// A gap row: records the daemon's ring dropped, with no values.
+    pub const GAP: u32 = 1 << 31;
+}
+
+/// The columns a record must have, by name, in no particular order.
+pub const REQUIRED_COLUMNS: [&str; 14] = [
+    "t_s",
+    "stamp_ns",
+    "x",
+    "x_dot",
+    "theta",
+    "theta_dot",
+    "psi",
+    "psi_dot",
+    "i_l",
+    "i_r",
+    "mode",
+    "fault",
+    "flags",
+    "dropped",
+];
+
+/// The state columns, in [`State`] order.
+const STATE_COLUMNS: [&str; 6] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"];
+
+/// Whether a CSV header is a daemon record's: it has every [`REQUIRED_COLUMNS`] column.
+pub fn is_record_header(columns: &[String]) -> bool {
+    REQUIRED_COLUMNS
+        .iter()
+        .all(|name| columns.iter().any(|c| c == name))
+}
+
+/// One cycle of the daemon.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordedCycle {
+    /// Where it is in its file, for messages (the 1-based line of a CSV).
+    pub line: usize,
+    /// The record's time axis, s since its first row: the sample's stamp, or the daemon's
+    /// wake-up for a sample on the simulated clock.
+    pub t_s: f64,
+    /// The same instant in CLOCK_MONOTONIC ns of the daemon's host.
+    pub stamp_ns: u64,
+    /// The state the controller saw [x, ẋ, θ, θ̇, ψ, ψ̇] (the refused sample's on a rejected
+    /// cycle).
+    pub state: State,
+    /// The command the daemon published, A.
+    pub currents: WheelCurrents,
+    /// The daemon's mode after this cycle (balance-client's `Mode` code).
+    pub mode: u32,
+    /// Its fault code (balance-client's `FaultCode`; 0 = none).
+    pub fault: u32,
+    /// The daemon's cycle flags ([`flags`]).
+    pub flags: u32,
+}
+
+impl RecordedCycle {
+    /// Whether the sample was refused (the command was zero current).
+    pub fn is_rejected(&self) -> bool {
+        self.flags & flags::REJECTED != 0
+    }
+}
+
+/// Records the daemon's ring dropped between two cycles: their values are unknown.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RecordGap {
+    /// Where it is in its file.
+    pub line: usize,
+    /// The record's time of the cycle after the gap, s.
+    pub t_s: f64,
+    /// How many cycles were lost.
+    pub dropped: u64,
+}
+
+/// A row of a record: a cycle, or a gap standing for cycles that were not recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RecordRow {
+    Cycle(RecordedCycle),
+    Gap(RecordGap),
+}
+
+/// A daemon record, its rows in file order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Record {
+    /// The file, for messages.
+    pub file: String,
+    pub rows: Vec<RecordRow>,
+}
+
+impl Record {
+    /// The cycles, without the gaps.
+    pub fn cycles(&self) -> impl Iterator<Item = &RecordedCycle> {
+        self.rows.iter().filter_map(|row| match row {
+            RecordRow::Cycle(cycle) => Some(cycle),
+            RecordRow::Gap(_) => None,
+        })
+    }
+}
+
+/// The positions of the columns this reader uses.
+struct Columns {
+    count: usize,
+    t_s: usize,
+    stamp_ns: usize,
+    state: [usize; 6],
+    i_l: usize,
+    i_r: usize,
+    mode: usize,
+    fault: usize,
+    flags: usize,
+    dropped: usize,
+}
+
+impl Columns {
+    fn find(file: &str, header: &[String]) -> Result<Columns, CsvError> {
+        let at = |name: &str| {
+            header
+                .iter()
+                .position(|c| c == name)
+                .ok_or_else(|| CsvError {
+                    file: file.to_string(),
+                    line: Some(1),
+                    message: format!(
+                        "no column `{name}`: not a daemon record (`balanced --record`), whose \
+                     header has {}; the header here is {}",
+                        REQUIRED_COLUMNS.join(","),
+                        header.join(",")
+                    ),
+                })
+        };
+        // In the header's order, so that a file that is no record is told so by its first column.
+        let (t_s, stamp_ns) = (at("t_s")?, at("stamp_ns")?);
+        let mut state = [0; 6];
+        for (index, name) in state.iter_mut().zip(STATE_COLUMNS) {
+            *index = at(name)?;
+        }
+        Ok(Columns {
+            count: header.len(),
+            t_s,
+            stamp_ns,
+            state,
+            i_l: at("i_l")?,
+            i_r: at("i_r")?,
+            mode: at("mode")?,
+            fault: at("fault")?,
+            flags: at("flags")?,
+            dropped: at("dropped")?,
+        })
+    }
+}
+
+/// One line's fields, with what is needed to name a bad one.
+struct Fields<'a> {
+    file: &'a str,
+    line: usize,
+    header: &'a [String],
+    fields: Vec<&'a str>,
+}
+
+impl Fields<'_> {
+    fn error(&self, index: usize, what: &str) -> CsvError {
+        CsvError {
+            file: self.file.to_string(),
+            line: Some(self.line),
+            message: format!(
+                "column `{}` = {:?} {what}",
+                self.header[index],
+                self.fields[index].trim()
+            ),
+        }
+    }
+
+    fn parse<T: std::str::FromStr>(&self, index: usize, what: &str) -> Result<T, CsvError> {
+        self.fields[index]
+            .trim()
+            .parse()
+            .map_err(|_| self.error(index, what))
+    }
+
+    fn f64(&self, index: usize) -> Result<f64, CsvError> {
+        self.parse(index, "is not a number")
+    }
+
+    fn u64(&self, index: usize) -> Result<u64, CsvError> {
+        self.parse(index, "is not a whole number >= 0")
+    }
+
+    fn u32(&self, index: usize) -> Result<u32, CsvError> {
+        self.parse(index, "is not a whole number in 0..=4294967295")
+    }
+}
+
+/// Reads a daemon record CSV. Gap rows (flag bit 31) need only `t_s`, `flags` and `dropped`;
+/// every other row needs every column of [`REQUIRED_COLUMNS`]. The file is read a line at a
+/// time, so an hour's record (1.3 GB at 1 kHz) costs its rows (about 100 bytes a cycle), not
+/// its text as well.
+pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
+    let file = path.display().to_string();
+    let io_error = |line: Option<usize>, err: std::io::Error| CsvError {
+        file: file.clone(),
+        line,
+        message: format!("cannot read: {err}"),
+    };
+    let mut lines = BufReader::new(File::open(path).map_err(|e| io_error(None, e))?).lines();
+    let header: Vec<String> = match lines.next() {
+        Some(line) => line
+            .map_err(|e| io_error(Some(1), e))?
+            .split(',')
+            .map(|c| c.trim().to_string())
+            .collect(),
+        None => {
+            return Err(CsvError {
+                file,
+                line: None,
+                message: "is empty; expected the daemon record's header line".to_string(),
+            })
+        }
+    };
+    let columns = Columns::find(&file, &header)?;
+    let mut rows = Vec::new();
+    for (index, text) in lines.enumerate() {
+        let line = index + 2;
+        let text = text.map_err(|e| io_error(Some(line), e))?;
+        if text.trim().is_empty() {
+            continue;
+        }
+        let fields = Fields {
+            file: &file,
+            line,
+            header: &header,
+            fields: text.split(',').collect(),
+        };
+        if fields.fields.len() != columns.count {
+            return Err(CsvError {
+                file: file.clone(),
+                line: Some(line),
+                message: format!(
+                    "has {} fields; the header has {}",
+                    fields.fields.len(),
+                    columns.count
+                ),
+            });
+        }
+        let c = &columns;
+        let flag_bits = fields.u32(c.flags)?;
+        let t_s = fields.f64(c.t_s)?;
+        if flag_bits & flags::GAP != 0 {
+            rows.push(RecordRow::Gap(RecordGap {
+                line,
+                t_s,
+                dropped: fields.u64(c.dropped)?,
+            }));
+            continue;
+        }
+        let mut state = [0.0; 6];
+        for (value, &index) in state.iter_mut().zip(&c.state) {
+            *value = fields.f64(index)?;
+        }
+        rows.push(RecordRow::Cycle(RecordedCycle {
+            line,
+            t_s,
+            stamp_ns: fields.u64(c.stamp_ns)?,
+            state,
+            currents: WheelCurrents {
+                left_a: fields.f64(c.i_l)?,
+                right_a: fields.f64(c.i_r)?,
+            },
+            mode: fields.u32(c.mode)?,
+            fault: fields.u32(c.fault)?,
+            flags: flag_bits,
+        }));
+    }
+    Ok(Record { file, rows })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The daemon's header as it writes it today, with columns this reader ignores.
+    const HEADER: &str = "t_s,seq,session_id,stamp_ns,x,x_dot,theta,theta_dot,psi,psi_dot,\
+x_d,x_d_dot,x_d_ddot,theta_d,theta_d_dot,theta_d_ddot,psi_d,psi_d_dot,psi_d_ddot,i_l,i_r,mode,\
+fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropped";
+
+    fn write(name: &str, text: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn cycles_and_gaps_are_read_by_column_name() {
+        let text = format!(
+            "{HEADER}\n\
+             0.0,1,7,5000000000,0.1,0.2,0.3,0.4,0.5,0.6,1,0,0,0,0,0,0,0,0,-1.5,2.5,1,0,0,0,0.1,0.2,1,2,3,4,0\n\
+             0.002,,7,,,,,,,,,,,,,,,,,,,,,2147483648,,,,,,,,3\n\
+             0.003,5,7,5003000000,0,0,0,0,0,0,1,0,0,0,0,0,0,0,0,0,0,2,1,1,4,0,0,1,2,3,4,0\n"
+        );
+        let record = read_record_csv(&write("ok.csv", &text)).unwrap();
+        assert_eq!(record.rows.len(), 3);
+        let RecordRow::Cycle(first) = record.rows[0] else {
+            panic!("{:?}", record.rows[0])
+        };
+        assert_eq!(first.stamp_ns, 5_000_000_000);
+        assert_eq!(first.state, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
+        assert_eq!((first.currents.left_a, first.currents.right_a), (-1.5, 2.5));
+        assert_eq!(
+            record.rows[1],
+            RecordRow::Gap(RecordGap {
+                line: 3,
+                t_s: 0.002,
+                dropped: 3
+            })
+        );
+        let last: Vec<_> = record.cycles().collect();
+        assert_eq!(last.len(), 2);
+        assert!(last[1].is_rejected());
+        assert_eq!((last[1].mode, last[1].fault), (2, 1));
+    }
+
+    #[test]
+    fn a_file_that_is_no_record_names_the_missing_column_and_a_bad_value_its_line() {
+        let err = read_record_csv(&write("plain.csv", "t,i_l,i_r\n0,0,0\n")).unwrap_err();
+        assert!(
+            err.to_string().contains("plain.csv:1: no column `t_s`"),
+            "{err}"
+        );
+        let text = format!(
+            "{HEADER}\n0.0,1,7,later,0,0,0,0,0,0,1,0,0,0,0,0,0,0,0,0,0,1,0,0,0,0,0,1,2,3,4,0\n"
+        );
+        let err = read_record_csv(&write("bad.csv", &text)).unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("bad.csv:2: column `stamp_ns` = \"later\" is not a whole number"),
+            "{err}"
+        );
+    }
+}
