@@ -11,10 +11,19 @@
 //! Every numeric argument is bounded and checked by the command line parser, and `--out` is
 //! created before connecting, so a bad command line fails at once with one line on stderr
 //! (exit 2) instead of after a run, or with a panic.
+//!
+//! Nothing is lost on the way out: SIGINT and SIGTERM only set a flag that both loops read
+//! every step, and a run that fails part-way (the daemon stops answering in lockstep) ends the
+//! same way, so the trajectory up to the last step and the summary are written whatever ended
+//! the run. Exit codes: 0 the run ended (its duration, or the robot fell), 2 a usage or run
+//! error (after writing what ran), 130 stopped by SIGINT, 143 by SIGTERM (128 + the signal,
+//! the shell's convention, so that a script can tell an interrupted run from a finished one).
 
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
@@ -72,7 +81,8 @@ struct Args {
     /// default config/robot.toml.
     #[arg(long, value_name = "FILE")]
     robot: Option<PathBuf>,
-    /// Trajectory CSV (balance-sim's header); created (or truncated) at start, written at the end.
+    /// Trajectory CSV (balance-sim's header); created (or truncated) at start, written at the
+    /// end of the run, also when SIGINT or SIGTERM ended it.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
     /// Run for this many seconds instead of the scenario's duration (finite, > 0, at most
@@ -125,8 +135,13 @@ fn main() -> ExitCode {
         Ok(args) => args,
         Err(err) => return clap_failure(err),
     };
-    match run(&args) {
-        Ok(()) => ExitCode::SUCCESS,
+    let stop = match StopSignal::install() {
+        Ok(stop) => stop,
+        Err(message) => return fail(message),
+    };
+    match run(&args, &stop) {
+        Ok(Ending::Finished) => ExitCode::SUCCESS,
+        Ok(Ending::Stopped(signal)) => ExitCode::from(128 + signal.number() as u8),
         Err(message) => fail(message),
     }
 }
@@ -137,7 +152,77 @@ fn clap_failure(err: clap::Error) -> ExitCode {
     fail(balance_client::usage::clap_error_line(err, "balance-plant"))
 }
 
-fn run(args: &Args) -> Result<(), String> {
+/// The signals that end a run early and keep what it did: Ctrl-C and the service manager's stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum StopSignalKind {
+    Interrupt,
+    Terminate,
+}
+
+impl StopSignalKind {
+    const ALL: [StopSignalKind; 2] = [StopSignalKind::Interrupt, StopSignalKind::Terminate];
+
+    fn number(self) -> i32 {
+        match self {
+            StopSignalKind::Interrupt => signal_hook::consts::SIGINT,
+            StopSignalKind::Terminate => signal_hook::consts::SIGTERM,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            StopSignalKind::Interrupt => "SIGINT",
+            StopSignalKind::Terminate => "SIGTERM",
+        }
+    }
+}
+
+/// Which stop signal arrived, if any: the handler only stores the signal's number, and the
+/// loops look at it once a step, so the run ends between steps with every record kept.
+#[derive(Clone)]
+struct StopSignal(Arc<AtomicUsize>);
+
+impl StopSignal {
+    fn install() -> Result<StopSignal, String> {
+        let flag = Arc::new(AtomicUsize::new(0));
+        for kind in StopSignalKind::ALL {
+            signal_hook::flag::register_usize(
+                kind.number(),
+                Arc::clone(&flag),
+                kind.number() as usize,
+            )
+            .map_err(|e| format!("cannot install the {} handler: {e}", kind.name()))?;
+        }
+        Ok(StopSignal(flag))
+    }
+
+    fn received(&self) -> Option<StopSignalKind> {
+        let number = self.0.load(Ordering::Relaxed);
+        StopSignalKind::ALL
+            .into_iter()
+            .find(|kind| kind.number() as usize == number)
+    }
+}
+
+/// How a run ended, for the exit code.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Ending {
+    /// Its duration ran out, or the robot fell.
+    Finished,
+    /// A stop signal ended it early.
+    Stopped(StopSignalKind),
+}
+
+/// What a loop hands back whatever ended it: every step it took, and why it stopped. A failure
+/// part-way is carried here rather than returned at once, so that the steps before it are
+/// written too.
+struct LoopOutcome {
+    records: Vec<StepRecord>,
+    stopped_by: Option<StopSignalKind>,
+    failure: Option<String>,
+}
+
+fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
     let robot_path = resolve_config_path(args.robot.clone(), "config/robot.toml");
     let nominal = load_robot(&robot_path).map_err(|e| e.to_string())?;
@@ -163,13 +248,35 @@ fn run(args: &Args) -> Result<(), String> {
     if let Some(priority) = args.rt_priority {
         set_fifo_priority(priority);
     }
-    let records = match args.mode {
-        Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps)?,
-        Mode::Realtime => realtime(&scenario, plant, &mut driver, steps)?,
+    let outcome = match args.mode {
+        Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps, stop),
+        Mode::Realtime => realtime(&scenario, plant, &mut driver, steps, stop),
     };
-    write_trajectory(&args.out, &records)
+    write_trajectory(&args.out, &outcome.records)
         .map_err(|e| format!("--out {}: {e}", args.out.display()))?;
-    Ok(())
+    if let Some(failure) = outcome.failure {
+        return Err(match outcome.records.len() {
+            0 => failure,
+            done => format!(
+                "{failure} (the {done} steps before it are in {})",
+                args.out.display()
+            ),
+        });
+    }
+    match outcome.stopped_by {
+        Some(signal) => {
+            let t = outcome.records.last().map_or(0.0, |r| r.t);
+            eprintln!(
+                "balance-plant: stopped by {} after {} of {steps} steps (t = {t} s); the \
+                 trajectory up to there is in {}",
+                signal.name(),
+                outcome.records.len(),
+                args.out.display()
+            );
+            Ok(Ending::Stopped(signal))
+        }
+        None => Ok(Ending::Finished),
+    }
 }
 
 fn sample_of(
@@ -220,7 +327,13 @@ fn lockstep(
     mut plant: SimulatedPlant,
     driver: &mut Driver,
     steps: u64,
-) -> Result<Vec<StepRecord>, String> {
+    stop: &StopSignal,
+) -> LoopOutcome {
+    let mut outcome = LoopOutcome {
+        records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
+        stopped_by: None,
+        failure: None,
+    };
     // The first samples are lost while the daemon's subscriber connects, so probe until a
     // command answers. Probes (FLAG_PROBE, at simulated time 0) are answered with zero and
     // never step the controller; the run then goes on in the same session, so the daemon's
@@ -230,6 +343,10 @@ fn lockstep(
     let initial = plant.true_state();
     let mut probe_seq = 0;
     loop {
+        if let Some(signal) = stop.received() {
+            outcome.stopped_by = Some(signal);
+            return outcome;
+        }
         probe_seq += 1;
         let probe = sample_of(
             &initial,
@@ -238,47 +355,69 @@ fn lockstep(
             0,
             StateSample::FLAG_SIMULATED_CLOCK | StateSample::FLAG_PROBE,
         );
-        driver
-            .publish_state_sample(probe)
-            .map_err(|e| e.to_string())?;
         let answered = driver
-            .wait_command_answering(probe_seq, Duration::from_millis(20))
-            .map_err(|e| e.to_string())?;
-        if answered.is_some() {
-            break;
+            .publish_state_sample(probe)
+            .map_err(|e| e.to_string())
+            .and_then(|()| {
+                driver
+                    .wait_command_answering(probe_seq, Duration::from_millis(20))
+                    .map_err(|e| e.to_string())
+            });
+        match answered {
+            Ok(Some(_)) => break,
+            Ok(None) => {}
+            Err(message) => {
+                outcome.failure = Some(message);
+                return outcome;
+            }
         }
         if Instant::now() > connect_deadline {
-            return Err(format!(
+            outcome.failure = Some(format!(
                 "no daemon answered for robot {:?} within {} ms; is balanced running with the same robot_name and ipc prefix?",
                 args.robot_name, args.connect_timeout_ms
             ));
+            return outcome;
         }
     }
     let timeout = Duration::from_millis(args.lockstep_timeout_ms);
-    let mut records = Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize);
     let started = Instant::now();
     for k in 0..steps {
+        if let Some(signal) = stop.received() {
+            outcome.stopped_by = Some(signal);
+            break;
+        }
         let truth = plant.true_state();
         let measured = plant.measure();
         let seq = probe_seq + k + 1;
         let stamp = k * scenario.period_ns;
-        driver
-            .publish_state_sample(sample_of(
-                &measured,
-                seq,
-                session,
-                stamp,
-                StateSample::FLAG_SIMULATED_CLOCK,
-            ))
-            .map_err(|e| e.to_string())?;
-        let command = poll_then_wait(driver, seq, timeout)
-            .map_err(|e| e.to_string())?
-            .ok_or_else(|| {
-                format!(
+        if let Err(e) = driver.publish_state_sample(sample_of(
+            &measured,
+            seq,
+            session,
+            stamp,
+            StateSample::FLAG_SIMULATED_CLOCK,
+        )) {
+            outcome.failure = Some(format!("step {k}: {e}"));
+            break;
+        }
+        let command = match poll_then_wait(driver, seq, timeout, stop) {
+            Ok(Answer::Command(command)) => command,
+            Ok(Answer::Stopped(signal)) => {
+                outcome.stopped_by = Some(signal);
+                break;
+            }
+            Ok(Answer::TimedOut) => {
+                outcome.failure = Some(format!(
                     "step {k}: no command answered within {} ms",
                     args.lockstep_timeout_ms
-                )
-            })?;
+                ));
+                break;
+            }
+            Err(e) => {
+                outcome.failure = Some(format!("step {k}: {e}"));
+                break;
+            }
+        };
         let currents = if command.is_finite() {
             WheelCurrents {
                 left_a: command.i_left_a,
@@ -287,7 +426,9 @@ fn lockstep(
         } else {
             WheelCurrents::ZERO
         };
-        records.push(record_of(scenario, k, truth, currents));
+        outcome
+            .records
+            .push(record_of(scenario, k, truth, currents));
         if has_fallen(&truth) {
             break;
         }
@@ -295,12 +436,12 @@ fn lockstep(
         plant.advance_period();
     }
     let elapsed = started.elapsed().as_secs_f64();
-    println!(
+    say(&format!(
         "balance-plant lockstep: {} cycles in {elapsed:.3} s ({:.0} cycles/s)",
-        records.len(),
-        records.len() as f64 / elapsed.max(1e-9)
-    );
-    Ok(records)
+        outcome.records.len(),
+        outcome.records.len() as f64 / elapsed.max(1e-9)
+    ));
+    outcome
 }
 
 /// How long the lockstep plant polls for the daemon's answer before it sleeps on the command
@@ -310,21 +451,56 @@ fn lockstep(
 /// longer is waited for on the event as before.
 const LOCKSTEP_POLL: Duration = Duration::from_micros(200);
 
+/// The longest single sleep on the command event in lockstep: a stop signal is seen within
+/// this, however long `--lockstep-timeout-ms` is (a Ctrl-C in a terminal stops the daemon
+/// too, and the plant must not sit out the whole timeout before it writes its trajectory).
+const LOCKSTEP_SIGNAL_CHECK: Duration = Duration::from_millis(50);
+
+/// What the lockstep plant got while it waited for its answer.
+enum Answer {
+    Command(balance_client::CurrentCommand),
+    TimedOut,
+    Stopped(StopSignalKind),
+}
+
 /// The command answering sample `seq`: polled for [`LOCKSTEP_POLL`], then waited for on the
-/// event for the rest of `timeout`.
+/// event for the rest of `timeout`, in slices of [`LOCKSTEP_SIGNAL_CHECK`] between which a stop
+/// signal ends the wait.
 fn poll_then_wait(
     driver: &mut Driver,
     seq: u64,
     timeout: Duration,
-) -> Result<Option<balance_client::CurrentCommand>, balance_client::MessageWaitError> {
+    stop: &StopSignal,
+) -> Result<Answer, balance_client::MessageWaitError> {
     let started = Instant::now();
     while started.elapsed() < LOCKSTEP_POLL {
         // A zero timeout only looks: it never sleeps.
         if let Some(command) = driver.wait_command_answering(seq, Duration::ZERO)? {
-            return Ok(Some(command));
+            return Ok(Answer::Command(command));
         }
     }
-    driver.wait_command_answering(seq, timeout.saturating_sub(started.elapsed()))
+    loop {
+        let left = timeout.saturating_sub(started.elapsed());
+        if left.is_zero() {
+            return Ok(Answer::TimedOut);
+        }
+        if let Some(command) =
+            driver.wait_command_answering(seq, left.min(LOCKSTEP_SIGNAL_CHECK))?
+        {
+            return Ok(Answer::Command(command));
+        }
+        if let Some(signal) = stop.received() {
+            return Ok(Answer::Stopped(signal));
+        }
+    }
+}
+
+/// Writes one line to stdout, ignoring a closed pipe: the summary must not panic the process
+/// that has a trajectory still to write.
+fn say(line: &str) {
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{line}");
+    let _ = out.flush();
 }
 
 /// SCHED_FIFO for this thread through the real-time setup every process of the project shares,
@@ -364,14 +540,23 @@ fn realtime(
     mut plant: SimulatedPlant,
     driver: &mut Driver,
     steps: u64,
-) -> Result<Vec<StepRecord>, String> {
+    stop: &StopSignal,
+) -> LoopOutcome {
     let period = scenario.period_ns;
-    let mut records = Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize);
+    let mut outcome = LoopOutcome {
+        records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
+        stopped_by: None,
+        failure: None,
+    };
     let mut latencies_ns = Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize);
     let (mut fresh, mut substituted) = (0u64, 0u64);
     let mut next = monotonic_now_ns() + period;
     for k in 0..steps {
         sleep_until_ns(next);
+        if let Some(signal) = stop.received() {
+            outcome.stopped_by = Some(signal);
+            break;
+        }
         // A late wake-up does not catch up with a burst of samples: a driver publishes one
         // sample per period, and the daemon bounds how far seq may advance by the time the
         // stream advanced (a burst would look like a forged jump).
@@ -386,7 +571,13 @@ fn realtime(
             yaw_rad: measured[4],
             yaw_rate_rad_s: measured[5],
         };
-        let sent = driver.publish_state(&reading).map_err(|e| e.to_string())?;
+        let sent = match driver.publish_state(&reading) {
+            Ok(sent) => sent,
+            Err(e) => {
+                outcome.failure = Some(format!("step {k}: {e}"));
+                break;
+            }
+        };
         // Wait for the answer to this sample for up to half a period, then apply whatever is
         // newest and valid: the driver's watchdog substitutes zero current when it is stale.
         if let Ok(Some(_)) =
@@ -402,7 +593,9 @@ fn realtime(
         }
         let (left_a, right_a) = view.currents_a();
         let currents = WheelCurrents { left_a, right_a };
-        records.push(record_of(scenario, k, truth, currents));
+        outcome
+            .records
+            .push(record_of(scenario, k, truth, currents));
         if has_fallen(&truth) {
             break;
         }
@@ -411,17 +604,15 @@ fn realtime(
     }
     latencies_ns.sort_unstable();
     let us = |ns: u64| ns as f64 / 1e3;
-    let mut out = std::io::stdout().lock();
-    let _ = writeln!(
-        out,
+    say(&format!(
         "balance-plant realtime: {} cycles, {fresh} with a fresh command, {substituted} on the \
          watchdog's zero current; state published -> command arrived: p50 {:.1} us, p99 {:.1} us, \
          max {:.1} us ({} answered within half a period)",
-        records.len(),
+        outcome.records.len(),
         us(percentile(&latencies_ns, 0.5)),
         us(percentile(&latencies_ns, 0.99)),
         us(latencies_ns.last().copied().unwrap_or(0)),
         latencies_ns.len()
-    );
-    Ok(records)
+    ));
+    outcome
 }
