@@ -1,14 +1,18 @@
 //! The figures: a closed-loop trajectory (the offline simulator's five panels, so a demo run
-//! and a `balance-sim` run look alike) and latency percentile distributions drawn the way
-//! HdrHistogram's plotter draws them: x is 1/(1 − percentile) on a log axis, so the tail from
-//! 99 % to 99.99 % gets as much room as the body from 0 to 90 %, and y is the latency on a log
-//! axis, so a 2 µs busy-poll and a 10 ms host stall fit on one chart.
+//! and a `balance-sim` run look alike, with the daemon's stops and the scenario's pulses
+//! shaded) and latency percentile distributions drawn the way HdrHistogram's plotter draws
+//! them: x is 1/(1 − percentile) on a log axis, so the tail from 99 % to 99.99 % gets as much
+//! room as the body from 0 to 90 %, and y is the latency on a log axis, so a 2 µs busy-poll and
+//! a 10 ms host stall fit on one chart; the deadline budget is a line across it.
 
 use std::fmt;
 use std::path::Path;
 
+use balance_client::{FaultCode, Mode};
 use balance_plant::closed_loop::{has_fallen, ClosedLoopRun};
-use balance_plant::plot::plot_comparison;
+use balance_plant::daemon_record::{Record, RecordRow, RecordedCycle};
+use balance_plant::plot::plot_comparison_with_spans;
+pub use balance_plant::plot::{pulse_spans, Span, SpanKind};
 use balance_plant::trajectory_csv::read_trajectory;
 use hdrhistogram::Histogram;
 use plotters::prelude::*;
@@ -30,10 +34,67 @@ impl fmt::Display for PlotError {
 
 impl std::error::Error for PlotError {}
 
+/// The spans of a daemon record in which the daemon stood in SafeStop or Fault, one per run of
+/// consecutive cycles with the same mode and fault, labelled "daemon in SafeStop
+/// (StaleSamples)": from the first such cycle's time to the next cycle's (to the last cycle's
+/// when the record ends in it). `time_s` places a cycle on the figure's time axis, or leaves it
+/// out (`None`); gap rows neither end nor start a span. Codes this build does not know are
+/// named by their number.
+pub fn stop_spans(record: &Record, time_s: impl Fn(&RecordedCycle) -> Option<f64>) -> Vec<Span> {
+    let mut spans: Vec<Span> = Vec::new();
+    // The (mode, fault) of the span being extended, if the previous cycle was in one.
+    let mut open: Option<(u32, u32)> = None;
+    for row in &record.rows {
+        let RecordRow::Cycle(cycle) = row else {
+            continue;
+        };
+        let Some(t_s) = time_s(cycle) else {
+            continue;
+        };
+        let key = (cycle.mode, cycle.fault);
+        if let Some(span) = spans.last_mut().filter(|_| open.is_some()) {
+            span.end_s = t_s;
+        }
+        if open == Some(key) {
+            continue;
+        }
+        let kind = match Mode::from_code(cycle.mode) {
+            Ok(Mode::SafeStop) => Some(SpanKind::SafeStop),
+            Ok(Mode::Fault) => Some(SpanKind::Fault),
+            _ => None,
+        };
+        open = kind.map(|_| key);
+        if let Some(kind) = kind {
+            let mode = if kind == SpanKind::Fault {
+                "Fault"
+            } else {
+                "SafeStop"
+            };
+            let cause = FaultCode::from_code(cycle.fault).map_or_else(
+                |_| format!("fault code {}", cycle.fault),
+                |f| format!("{f:?}"),
+            );
+            spans.push(Span {
+                start_s: t_s,
+                end_s: t_s,
+                kind,
+                label: format!("daemon in {mode} ({cause})"),
+            });
+        }
+    }
+    spans
+}
+
 /// Draws the trajectory CSV `csv` (balance-plant's or balance-sim's header) into `png`: x with
-/// x_d, θ, ψ with ψ_d, i_L and i_R against t, drawn by the simulator's own figure code;
-/// `label` names the run in the legend.
-pub fn plot_trajectory(csv: &Path, png: &Path, title: &str, label: &str) -> Result<(), PlotError> {
+/// x_d, θ, ψ with ψ_d, i_L and i_R against t, drawn by the simulator's own figure code, with
+/// `spans` shaded behind every panel; `label` names the run in the legend.
+pub fn plot_trajectory(
+    csv: &Path,
+    png: &Path,
+    title: &str,
+    label: &str,
+    spans: &[Span],
+) -> Result<(), PlotError> {
     let records = read_trajectory(csv).map_err(|e| PlotError {
         file: csv.display().to_string(),
         message: e.to_string(),
@@ -53,9 +114,11 @@ pub fn plot_trajectory(csv: &Path, png: &Path, title: &str, label: &str) -> Resu
         records,
         fell_at_s,
     };
-    plot_comparison(png, title, std::slice::from_ref(&run)).map_err(|e| PlotError {
-        file: png.display().to_string(),
-        message: e.message,
+    plot_comparison_with_spans(png, title, std::slice::from_ref(&run), spans).map_err(|e| {
+        PlotError {
+            file: png.display().to_string(),
+            message: e.message,
+        }
     })
 }
 
@@ -120,7 +183,7 @@ fn y_tick(v: &f64) -> String {
 }
 
 /// A latency for a legend: three significant digits and a unit ("28.8 µs", "14.4 ms").
-fn latency_text(us: f64) -> String {
+pub fn latency_text(us: f64) -> String {
     let (v, unit) = if us >= 1e6 {
         (us / 1e6, "s")
     } else if us >= 1e3 {
@@ -180,15 +243,42 @@ fn colour(i: usize) -> RGBColor {
     })
 }
 
+/// A horizontal line across a percentile chart: a limit the latencies are judged by.
+pub struct Limit {
+    /// The limit, ns.
+    pub value_ns: u64,
+    /// Its legend text, value included.
+    pub label: String,
+}
+
+/// The colour of a [`Limit`]: no curve's (the tab10 list has no black).
+const LIMIT_COLOUR: RGBColor = RGBColor(0, 0, 0);
+
 /// Draws the percentile distribution of each non-empty series into `png`.
 pub fn plot_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), PlotError> {
-    draw_percentiles(png, title, series).map_err(|message| PlotError {
+    plot_percentiles_with_limit(png, title, series, None)
+}
+
+/// [`plot_percentiles`] with `limit` drawn across the chart (dashed, black) and named in the
+/// legend; the latency axis always reaches it.
+pub fn plot_percentiles_with_limit(
+    png: &Path,
+    title: &str,
+    series: &[Series],
+    limit: Option<&Limit>,
+) -> Result<(), PlotError> {
+    draw_percentiles(png, title, series, limit).map_err(|message| PlotError {
         file: png.display().to_string(),
         message,
     })
 }
 
-fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), String> {
+fn draw_percentiles(
+    png: &Path,
+    title: &str,
+    series: &[Series],
+    limit: Option<&Limit>,
+) -> Result<(), String> {
     let series: Vec<&Series> = series.iter().filter(|s| !s.histogram.is_empty()).collect();
     if series.is_empty() {
         return Err("no samples to plot".into());
@@ -202,9 +292,12 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
         .iter()
         .map(|s| s.histogram.min().max(1) as f64 / 1e3)
         .fold(f64::INFINITY, f64::min);
+    let limit_us = limit.map(|l| l.value_ns as f64 / 1e3);
+    let y_lo = limit_us.map_or(y_lo, |l| y_lo.min(l));
     let y_hi = series
         .iter()
         .map(|s| s.histogram.max() as f64 / 1e3)
+        .chain(limit_us)
         .fold(0.0, f64::max);
     // Whole 1-2-5 steps around the data so the extreme curves do not touch the frame.
     let y_lo = decade_ticks(y_lo / 10.0, y_lo)
@@ -216,7 +309,8 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
 
     // The legend gets its own band under the chart, one row per series, so that it never
     // hides a curve however many rows a suite has.
-    let legend_px = series.len() as u32 * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX;
+    let legend_rows = series.len() + usize::from(limit.is_some());
+    let legend_px = legend_rows as u32 * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX;
     let size = (LATENCY_SIZE_PX.0, LATENCY_SIZE_PX.1 + legend_px);
     let root = BitMapBackend::new(png, size).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -305,6 +399,37 @@ fn draw_percentiles(png: &Path, title: &str, series: &[Series]) -> Result<(), St
             ))
             .map_err(err)?;
     }
+    if let (Some(limit), Some(us)) = (limit, limit_us) {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(1.0, us), (x_hi, us)],
+                14,
+                8,
+                LIMIT_COLOUR.stroke_width(2),
+            ))
+            .map_err(err)?;
+        let y = (LEGEND_PAD_PX + series.len() as u32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
+        let x = 110;
+        legend
+            .draw(&PathElement::new(
+                vec![(x, y), (x + 12, y)],
+                LIMIT_COLOUR.stroke_width(2),
+            ))
+            .map_err(err)?;
+        legend
+            .draw(&PathElement::new(
+                vec![(x + 24, y), (x + 36, y)],
+                LIMIT_COLOUR.stroke_width(2),
+            ))
+            .map_err(err)?;
+        legend
+            .draw(&Text::new(
+                limit.label.clone(),
+                (x + 46, y - 9),
+                ("sans-serif", 17).into_font(),
+            ))
+            .map_err(err)?;
+    }
     root.present().map_err(err)?;
     Ok(())
 }
@@ -326,6 +451,76 @@ mod tests {
         assert_eq!(latency_text(28.83), "28.8 µs");
         assert_eq!(latency_text(2.583), "2.58 µs");
         assert_eq!(latency_text(14_460.0), "14.5 ms");
+    }
+
+    #[test]
+    fn stop_spans_run_from_the_first_stopped_cycle_to_the_next_other_one() {
+        use balance_plant::daemon_record::RecordGap;
+        let cycle = |seq: u64, session_id: u64, mode: Mode, fault: FaultCode| {
+            RecordRow::Cycle(RecordedCycle {
+                line: seq as usize + 1,
+                t_s: 0.0,
+                seq,
+                session_id,
+                stamp_ns: seq * 1_000_000,
+                state: [0.0; 6],
+                currents: balance_control::WheelCurrents::ZERO,
+                mode: mode.code(),
+                fault: fault.code(),
+                flags: 0,
+            })
+        };
+        let (balancing, stale, fall) = (
+            (Mode::Balancing, FaultCode::None),
+            (Mode::SafeStop, FaultCode::StaleSamples),
+            (Mode::Fault, FaultCode::Fall),
+        );
+        let mut rows = Vec::new();
+        for (seq, (mode, fault)) in [
+            (1, balancing),
+            (2, balancing),
+            (3, stale),
+            (4, stale),
+            (6, stale),
+            (7, balancing),
+            (8, fall),
+            (9, fall),
+        ] {
+            if seq == 6 {
+                rows.push(RecordRow::Gap(RecordGap {
+                    line: 0,
+                    t_s: 0.0,
+                    dropped: 1,
+                }));
+                // Another driver's cycle is left out: it is not this plant's.
+                rows.push(cycle(1, 99, Mode::Fault, FaultCode::NonFiniteOutput));
+            }
+            rows.push(cycle(seq, 7, mode, fault));
+        }
+        let record = Record {
+            file: "cycles.csv".into(),
+            rows,
+        };
+        let spans = stop_spans(&record, |c| {
+            (c.session_id == 7).then(|| (c.seq - 1) as f64 * 1e-3)
+        });
+        assert_eq!(
+            spans,
+            vec![
+                Span {
+                    start_s: 0.002,
+                    end_s: 0.006,
+                    kind: SpanKind::SafeStop,
+                    label: "daemon in SafeStop (StaleSamples)".into(),
+                },
+                Span {
+                    start_s: 0.007,
+                    end_s: 0.008,
+                    kind: SpanKind::Fault,
+                    label: "daemon in Fault (Fall)".into(),
+                },
+            ]
+        );
     }
 
     #[test]

@@ -25,8 +25,10 @@ pub mod flags {
 }
 
 /// The columns a record must have, by name, in no particular order.
-pub const REQUIRED_COLUMNS: [&str; 14] = [
+pub const REQUIRED_COLUMNS: [&str; 16] = [
     "t_s",
+    "seq",
+    "session_id",
     "stamp_ns",
     "x",
     "x_dot",
@@ -60,6 +62,10 @@ pub struct RecordedCycle {
     /// The record's time axis, s since its first row: the sample's stamp, or the daemon's
     /// wake-up for a sample on the simulated clock.
     pub t_s: f64,
+    /// The sample's sequence number: one more for each sample its driver published.
+    pub seq: u64,
+    /// The driver session that sent it (a restarted driver is a new one).
+    pub session_id: u64,
     /// The same instant in CLOCK_MONOTONIC ns of the daemon's host.
     pub stamp_ns: u64,
     /// The state the controller saw [x, ẋ, θ, θ̇, ψ, ψ̇] (the refused sample's on a rejected
@@ -122,6 +128,8 @@ impl Record {
 struct Columns {
     count: usize,
     t_s: usize,
+    seq: usize,
+    session_id: usize,
     stamp_ns: usize,
     state: [usize; 6],
     i_l: usize,
@@ -150,7 +158,8 @@ impl Columns {
                 })
         };
         // In the header's order, so that a file that is no record is told so by its first column.
-        let (t_s, stamp_ns) = (at("t_s")?, at("stamp_ns")?);
+        let (t_s, seq, session_id, stamp_ns) =
+            (at("t_s")?, at("seq")?, at("session_id")?, at("stamp_ns")?);
         let mut state = [0; 6];
         for (index, name) in state.iter_mut().zip(STATE_COLUMNS) {
             *index = at(name)?;
@@ -158,6 +167,8 @@ impl Columns {
         Ok(Columns {
             count: header.len(),
             t_s,
+            seq,
+            session_id,
             stamp_ns,
             state,
             i_l: at("i_l")?,
@@ -280,6 +291,8 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
         rows.push(RecordRow::Cycle(RecordedCycle {
             line,
             t_s,
+            seq: fields.u64(c.seq)?,
+            session_id: fields.u64(c.session_id)?,
             stamp_ns: fields.u64(c.stamp_ns)?,
             state,
             currents: WheelCurrents {
@@ -324,7 +337,10 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
         let RecordRow::Cycle(first) = record.rows[0] else {
             panic!("{:?}", record.rows[0])
         };
-        assert_eq!(first.stamp_ns, 5_000_000_000);
+        assert_eq!(
+            (first.seq, first.session_id, first.stamp_ns),
+            (1, 7, 5_000_000_000)
+        );
         assert_eq!(first.state, [0.1, 0.2, 0.3, 0.4, 0.5, 0.6]);
         assert_eq!((first.currents.left_a, first.currents.right_a), (-1.5, 2.5));
         assert_eq!(

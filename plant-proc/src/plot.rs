@@ -1,5 +1,7 @@
 //! The comparison figure (DIR/compare.png): x, θ, ψ, i_L and i_R against time, one colour per
-//! controller, references dashed, laid out like the paper's Figs. 4 and 5.
+//! controller, references dashed, laid out like the paper's Figs. 4 and 5. Time spans that
+//! explain the curves (the scenario's disturbance pulses, the daemon's stops and faults) are
+//! shaded behind every panel and named in the legend.
 
 use std::fmt;
 use std::path::Path;
@@ -8,6 +10,7 @@ use balance_control::model::idx;
 use plotters::prelude::*;
 
 use crate::closed_loop::{ClosedLoopRun, StepRecord};
+use crate::scenario::Scenario;
 
 /// Size of the figure, px: five panels of about 290 px, readable without zooming.
 pub const SIZE_PX: (u32, u32) = (1200, 1500);
@@ -75,9 +78,73 @@ fn colour(controller: &str, index: usize) -> RGBColor {
     }
 }
 
+/// What a shaded span of the figure stands for; each kind has its own colour.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SpanKind {
+    /// A disturbance pulse of the scenario.
+    Pulse,
+    /// The daemon in SafeStop: zero current, recoverable.
+    SafeStop,
+    /// The daemon in Fault: zero current, latched.
+    Fault,
+}
+
+impl SpanKind {
+    fn colour(self) -> RGBColor {
+        match self {
+            SpanKind::Pulse => RGBColor(100, 100, 220),
+            SpanKind::SafeStop => RGBColor(255, 150, 0),
+            SpanKind::Fault => RGBColor(220, 0, 0),
+        }
+    }
+}
+
+/// A time span shaded behind every panel: `label` names it in the legend (spans with the
+/// same label share one entry).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Span {
+    pub start_s: f64,
+    pub end_s: f64,
+    pub kind: SpanKind,
+    pub label: String,
+}
+
+/// The disturbance pulses of `scenario`, one span each, labelled with their force.
+pub fn pulse_spans(scenario: &Scenario) -> Vec<Span> {
+    scenario
+        .disturbances
+        .iter()
+        .map(|pulse| {
+            let [f_x, t_theta, t_psi] = pulse.force;
+            Span {
+                start_s: pulse.start_ns as f64 / 1e9,
+                end_s: pulse.end_ns as f64 / 1e9,
+                kind: SpanKind::Pulse,
+                label: format!(
+                    "disturbance pulse: F_x {f_x} N, T_θ {t_theta} N·m, T_ψ {t_psi} N·m"
+                ),
+            }
+        })
+        .collect()
+}
+
+/// The narrowest a span is drawn, as a share of the time axis (about 3 px): a one-cycle stop
+/// in a ten-second run must still be seen.
+const MIN_SPAN_SHARE: f64 = 1.0 / 400.0;
+
 /// Draw `runs` (of one scenario) into `path` under `title`.
 pub fn plot_comparison(path: &Path, title: &str, runs: &[ClosedLoopRun]) -> Result<(), PlotError> {
-    draw(path, title, runs).map_err(|message| PlotError {
+    plot_comparison_with_spans(path, title, runs, &[])
+}
+
+/// [`plot_comparison`] with `spans` shaded behind every panel.
+pub fn plot_comparison_with_spans(
+    path: &Path,
+    title: &str,
+    runs: &[ClosedLoopRun],
+    spans: &[Span],
+) -> Result<(), PlotError> {
+    draw(path, title, runs, spans).map_err(|message| PlotError {
         file: path.display().to_string(),
         message,
     })
@@ -113,7 +180,7 @@ fn tick(v: &f64) -> String {
     }
 }
 
-fn draw(path: &Path, title: &str, runs: &[ClosedLoopRun]) -> Result<(), String> {
+fn draw(path: &Path, title: &str, runs: &[ClosedLoopRun], spans: &[Span]) -> Result<(), String> {
     let err = |e: DrawingAreaErrorKind<_>| e.to_string();
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
     root.fill(&WHITE).map_err(err)?;
@@ -153,6 +220,27 @@ fn draw(path: &Path, title: &str, runs: &[ClosedLoopRun]) -> Result<(), String> 
             .light_line_style(WHITE.mix(0.0))
             .draw()
             .map_err(err)?;
+        // Behind the curves; only the first span of each label gets a legend entry.
+        let min_width = t_end * MIN_SPAN_SHARE;
+        for (index, span) in spans.iter().enumerate() {
+            if span.start_s > t_end {
+                continue;
+            }
+            let end = span.end_s.max(span.start_s + min_width).min(t_end);
+            let c = span.kind.colour();
+            let drawn = chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(span.start_s, y_lo), (end, y_hi)],
+                    c.mix(0.22).filled(),
+                )))
+                .map_err(err)?;
+            let first_of_label = spans[..index].iter().all(|s| s.label != span.label);
+            if with_legend && first_of_label {
+                drawn.label(span.label.clone()).legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 7), (x + 24, y + 7)], c.mix(0.4).filled())
+                });
+            }
+        }
         for (i, run) in runs.iter().enumerate() {
             let c = colour(run.controller, i);
             let drawn = chart

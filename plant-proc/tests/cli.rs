@@ -372,7 +372,7 @@ fn replay_holds_uneven_inputs_for_their_own_intervals_and_refuses_times_that_go_
     for expected in [
         "other.csv:1: no column `t`",
         "daemon record",
-        "t_s,stamp_ns",
+        "t_s,seq,session_id,stamp_ns",
     ] {
         assert!(stderr.contains(expected), "{expected:?} in {stderr}");
     }

@@ -1,11 +1,24 @@
 //! `balance-report`: the figures of one closed-loop run: DIR/trajectory.png from the plant's
 //! trajectory CSV and DIR/latency.png from the daemon's `--hlog` interval log.
+//!
+//! The figures explain themselves when told what ran: `--scenario` shades its disturbance
+//! pulses and names it, `--record` (the daemon's) shades where the daemon stood in SafeStop or
+//! Fault, and `--config` (the daemon's) names the controller and draws its deadline budget.
+//! Titles say what ran (scenario, controller, duration), never a file path.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use balance_bench::hist::read_interval_log;
-use balance_bench::plot::{plot_percentiles, plot_trajectory, Series};
+use balance_bench::plot::{
+    latency_text, plot_percentiles_with_limit, plot_trajectory, pulse_spans, stop_spans, Limit,
+    Series, Span,
+};
+use balance_control::ControllerKind;
+use balance_plant::daemon_record::{read_record_csv, Record, RecordedCycle};
+use balance_plant::scenario::Scenario;
+use balance_plant::trajectory_csv::read_trajectory;
+use balanced::config::DaemonConfig;
 use balanced::stats::Stage;
 use clap::Parser;
 
@@ -28,10 +41,41 @@ struct Args {
     /// The run's name in the trajectory legend.
     #[arg(long, default_value = "balanced + balance-plant")]
     label: String,
+    /// The daemon's record of the run (`balanced --record FILE.csv`): the cycles it spent in
+    /// SafeStop or Fault are shaded on trajectory.png, named by their cause.
+    #[arg(long, value_name = "CSV")]
+    record: Option<PathBuf>,
+    /// The scenario the plant ran: its disturbance pulses are shaded on trajectory.png, and
+    /// its name is in both titles.
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<PathBuf>,
+    /// The daemon's config file: its controller is in both titles, and its
+    /// `loop.deadline_budget_us` is drawn across latency.png.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// The controller that ran, when it is not the config's (`balanced --controller`).
+    #[arg(long, value_parser = controller_names())]
+    controller: Option<String>,
+    /// The deadline budget to draw, us (1..=1000000), when it is not the config's
+    /// (`--set loop.deadline_budget_us=…`).
+    #[arg(long, value_name = "US", value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+    budget_us: Option<u64>,
+}
+
+/// `--controller`'s values: the names of balance-control's registry.
+fn controller_names() -> clap::builder::PossibleValuesParser {
+    clap::builder::PossibleValuesParser::new(ControllerKind::ALL.iter().map(|k| k.name()))
 }
 
 fn main() -> ExitCode {
-    let args = Args::parse();
+    let args = match Args::try_parse() {
+        Ok(args) => args,
+        Err(err) => {
+            let line = balance_client::usage::clap_error_line(err, "balance-report");
+            eprintln!("balance-report: {line}");
+            return ExitCode::from(2);
+        }
+    };
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
@@ -41,15 +85,144 @@ fn main() -> ExitCode {
     }
 }
 
+/// The scenario's name: its file's stem ("paper-nominal"), as the shipped files are named.
+fn scenario_name(path: &Path) -> String {
+    path.file_stem().map_or_else(
+        || path.display().to_string(),
+        |s| s.to_string_lossy().into_owned(),
+    )
+}
+
+/// A run's length, s: its rows times its period (the first two rows' spacing), so that a
+/// 10 s run at 1 kHz, whose last row is at 9.999 s, says 10 s.
+fn duration_s(times: &[f64]) -> f64 {
+    match times {
+        [] => 0.0,
+        [only] => *only,
+        [first, second, ..] => times.len() as f64 * (second - first),
+    }
+}
+
+/// "paper-nominal, ahsmc, 10.0 s": what ran, from what the report was told.
+fn what_ran(scenario: Option<&str>, controller: Option<&str>, duration_s: f64) -> String {
+    scenario
+        .into_iter()
+        .chain(controller)
+        .map(str::to_string)
+        .chain(std::iter::once(format!("{duration_s:.1} s")))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Where a record's cycles go on the trajectory's time axis: balance-plant publishes step k as
+/// sample seq k + 1 (in lockstep its probes take the first few seqs, a few periods' offset), so
+/// a cycle of the plant's session is at (seq − 1) · T whatever its wall-clock stamp says. The
+/// stamps would not do: a plant that was stopped or starved is late on the wall clock, never
+/// in its own time, and in lockstep the run goes faster than the wall clock. The plant's
+/// session is the record's last one (a daemon may have served an earlier plant before it).
+struct PlantTime {
+    session_id: Option<u64>,
+    period_s: f64,
+}
+
+impl PlantTime {
+    fn new(record: &Record, times: &[f64]) -> PlantTime {
+        PlantTime {
+            session_id: record.cycles().last().map(|c| c.session_id),
+            period_s: match times {
+                [first, second, ..] => second - first,
+                _ => 0.0,
+            },
+        }
+    }
+
+    fn of(&self, cycle: &RecordedCycle) -> Option<f64> {
+        (Some(cycle.session_id) == self.session_id)
+            .then(|| cycle.seq.saturating_sub(1) as f64 * self.period_s)
+    }
+
+    /// Warns when the record's last cycle is not near the trajectory's end: the record is then
+    /// of another run, or this trajectory is not balance-plant's.
+    fn check(&self, record: &Record, trajectory_s: f64) {
+        let Some(last) = record.cycles().last().and_then(|c| self.of(c)) else {
+            return;
+        };
+        if (last - trajectory_s).abs() > 0.05 + 0.05 * trajectory_s {
+            eprintln!(
+                "balance-report: warning: the record's last cycle is at t = {last:.3} s of the \
+                 plant (seq − 1 periods) but the trajectory is {trajectory_s:.3} s long; is \
+                 --record the record of this run?"
+            );
+        }
+    }
+}
+
 fn run(args: &Args) -> Result<(), String> {
     std::fs::create_dir_all(&args.out_dir)
         .map_err(|e| format!("{}: cannot create: {e}", args.out_dir.display()))?;
+    let scenario = args
+        .scenario
+        .as_deref()
+        .map(Scenario::load)
+        .transpose()
+        .map_err(|e| format!("--scenario: {e}"))?;
+    let config = args
+        .config
+        .as_deref()
+        .map(DaemonConfig::load)
+        .transpose()
+        .map_err(|e| format!("--config: {e}"))?;
+    let record = args
+        .record
+        .as_deref()
+        .map(read_record_csv)
+        .transpose()
+        .map_err(|e| format!("--record: {e}"))?;
+    let controller = args
+        .controller
+        .clone()
+        .or_else(|| config.as_ref().map(|c| c.controller.name().to_string()));
+    let budget = match (args.budget_us, &config) {
+        (Some(us), _) => Some(Limit {
+            value_ns: us * 1000,
+            label: format!("deadline budget {} (--budget-us)", latency_text(us as f64)),
+        }),
+        (None, Some(config)) => {
+            let lp = &config.control_loop;
+            Some(Limit {
+                value_ns: lp.deadline_budget_ns,
+                label: format!(
+                    "deadline budget {} (loop.deadline_budget_us; the control period is {})",
+                    latency_text(lp.deadline_budget_ns as f64 / 1e3),
+                    latency_text(lp.period_ns() as f64 / 1e3)
+                ),
+            })
+        }
+        (None, None) => None,
+    };
+
+    let times: Vec<f64> = read_trajectory(&args.trajectory)
+        .map_err(|e| format!("--trajectory: {e}"))?
+        .iter()
+        .map(|r| r.t)
+        .collect();
+    let length_s = duration_s(&times);
+    let name = args.scenario.as_deref().map(scenario_name);
+    let ran = what_ran(name.as_deref(), controller.as_deref(), length_s);
+
+    let mut spans: Vec<Span> = scenario.as_ref().map(pulse_spans).unwrap_or_default();
+    if let Some(record) = &record {
+        let plant_time = PlantTime::new(record, &times);
+        plant_time.check(record, length_s);
+        spans.extend(stop_spans(record, |cycle| plant_time.of(cycle)));
+    }
     let trajectory_png = args.out_dir.join("trajectory.png");
     plot_trajectory(
         &args.trajectory,
         &trajectory_png,
-        &format!("closed loop over iceoryx2: {}", args.trajectory.display()),
+        &format!("closed loop over iceoryx2: {ran}"),
         &args.label,
+        &spans,
     )
     .map_err(|e| e.to_string())?;
 
@@ -79,10 +252,11 @@ fn run(args: &Args) -> Result<(), String> {
         }
     }
     let latency_png = args.out_dir.join("latency.png");
-    plot_percentiles(
+    plot_percentiles_with_limit(
         &latency_png,
-        &format!("latency per stage: {}", args.hlog.display()),
+        &format!("latency per stage: {ran}"),
         &series,
+        budget.as_ref(),
     )
     .map_err(|e| e.to_string())?;
     println!(
@@ -91,4 +265,24 @@ fn run(args: &Args) -> Result<(), String> {
         latency_png.display()
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn titles_say_what_ran() {
+        assert_eq!(
+            what_ran(Some("paper-nominal"), Some("ahsmc"), 10.0),
+            "paper-nominal, ahsmc, 10.0 s"
+        );
+        assert_eq!(what_ran(None, None, 2.5), "2.5 s");
+        let times: Vec<f64> = (0..10_000).map(|k| k as f64 * 1e-3).collect();
+        assert!((duration_s(&times) - 10.0).abs() < 1e-9);
+        assert_eq!(
+            scenario_name(Path::new("config/scenarios/paper-disturbed.toml")),
+            "paper-disturbed"
+        );
+    }
 }

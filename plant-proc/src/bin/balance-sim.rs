@@ -18,7 +18,7 @@ use balance_control::{AnyController, ControllerKind, RobotParams};
 use balance_plant::closed_loop::{self, ClosedLoopRun};
 use balance_plant::metrics::{to_json, to_markdown, Metrics};
 use balance_plant::paths::resolve_config_path;
-use balance_plant::plot::plot_comparison;
+use balance_plant::plot::{plot_comparison_with_spans, pulse_spans};
 use balance_plant::replay::{replay, ReplayError, ReplayInputs};
 use balance_plant::scenario::{Scenario, DEFAULT_SUBSTEP_S};
 use balance_plant::trajectory_csv::{write_states, write_trajectory};
@@ -221,7 +221,12 @@ fn run(args: RunArgs) -> Result<(), CliError> {
             file_stem(&args.scenario),
             file_stem(&gains_path)
         );
-        plot_comparison(&args.out.join("compare.png"), &title, &runs)?;
+        plot_comparison_with_spans(
+            &args.out.join("compare.png"),
+            &title,
+            &runs,
+            &pulse_spans(&scenario),
+        )?;
     }
     say(&table);
     Ok(())
