@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use balance_plant::timing::reference_time_s;
 use balance_plant::trajectory_csv::{read_states, read_trajectory, TRAJECTORY_HEADER};
-use balance_tests::{Namespace, Reaped, EVENT_LOOP, PATIENCE};
+use balance_tests::{binary, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 
 /// The daemon's record must show at least this many cycles before the plant is signalled,
 /// so that the trajectory has something to lose.
@@ -141,7 +141,7 @@ fn sigterm_keeps_the_trajectory_and_the_summary_and_exits_143() {
     // The daemon's own record of the same run replays: from its first row's state, one output
     // row per recorded cycle (at the record's t_s) and one more.
     let replayed = run.ns.path("replayed.csv");
-    let out = Command::new(env!("CARGO_BIN_EXE_balance-sim"))
+    let out = Command::new(binary("balance-sim"))
         .arg("replay")
         .arg("--inputs")
         .arg(&run.record)
