@@ -91,6 +91,10 @@ pub struct StateMessage {
     pub seq: u64,
     /// When the driver measured it, `CLOCK_MONOTONIC` ns (simulated ns for balance-sim).
     pub stamp_ns: u64,
+    /// The driver session that sent it (a restarted driver is a new one).
+    pub session_id: u64,
+    /// Cycles the daemon's ring dropped right before this one: they have no messages.
+    pub dropped_before: u64,
     #[serde(deserialize_with = "nan_if_null")]
     pub x_m: f64,
     #[serde(deserialize_with = "nan_if_null")]
@@ -117,6 +121,8 @@ pub struct CommandMessage {
     pub i_right_a: f64,
     /// The daemon's mode when it answered (`Balancing`, `SafeStop`, ...).
     pub mode: String,
+    /// Why it is stopped (`None` while nothing is wrong, `StaleSamples`, `Fall`, ...).
+    pub fault: String,
     /// Clamped to `limits.i_max_a` on at least one wheel.
     pub saturated: bool,
     /// Limited by `limits.slew_a_per_ms`.
@@ -190,6 +196,13 @@ fn mode_name(code: u32) -> String {
     }
 }
 
+fn fault_name(code: u32) -> String {
+    match FaultCode::from_code(code) {
+        Ok(f) => format!("{f:?}"),
+        Err(_) => format!("unknown({code})"),
+    }
+}
+
 fn stage_us(stage: Stage, r: &CycleRecord) -> Option<f64> {
     stage.duration_ns(r).map(|ns| ns as f64 / 1e3)
 }
@@ -203,6 +216,8 @@ impl CycleMessages {
             state: StateMessage {
                 seq: r.seq,
                 stamp_ns: r.stamp_ns,
+                session_id: r.session_id,
+                dropped_before: r.ring_dropped_before,
                 x_m: x,
                 x_dot_m_s: x_dot,
                 pitch_rad: theta,
@@ -216,6 +231,7 @@ impl CycleMessages {
                 i_left_a: r.i_l_a,
                 i_right_a: r.i_r_a,
                 mode: mode_name(r.mode),
+                fault: fault_name(r.fault),
                 saturated: r.flags & flags::SATURATED != 0,
                 slew_limited: r.flags & flags::SLEW_LIMITED != 0,
             },
@@ -394,6 +410,7 @@ mod tests {
         assert_eq!(m.state.yaw_rate_rad_s, 0.4);
         assert_eq!((m.command.i_left_a, m.command.i_right_a), (-0.5, 0.75));
         assert_eq!(m.command.mode, "Balancing");
+        assert_eq!(m.command.fault, "None");
         assert!(m.command.saturated && !m.command.slew_limited);
         assert_eq!(m.reference.yaw_rad, Some(0.25));
         assert_eq!(m.controller.s3, None);
