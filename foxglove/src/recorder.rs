@@ -1,5 +1,10 @@
-//! `--record FILE.mcap`: the topics written to chunked, lz4-compressed MCAP files, rotated
+//! `--record FILE.mcap`: the topics written to chunked, zstd-compressed MCAP files, rotated
 //! to numbered files at a size limit.
+//!
+//! Without per-chunk message indexes: they are 16 uncompressed bytes per message, 80 B a
+//! cycle over the five per-cycle topics, a quarter of the file (measured: 396 B a cycle with
+//! them, 315 without, against the CSV's 371). Readers (Foxglove, PyPI's `mcap`, `mcap` CLI)
+//! find messages through the chunk index and decompress the chunk, which they do anyway.
 //!
 //! The Foxglove SDK's writer reports an I/O error only to its log, and a recorder that
 //! silently stops is the failure an operator must hear about at once. So the file sits
@@ -17,8 +22,8 @@ use foxglove::{McapCompression, McapWriteOptions, McapWriter, McapWriterHandle};
 
 use crate::topics::Topics;
 
-/// Chunk size: about a second of cycles at 1 kHz, so a SIGKILL loses at most the open chunk
-/// plus what the caller has not flushed, and lz4 sees enough repetition to compress well.
+/// Chunk size: about half a second of cycles at 1 kHz before compression, so a SIGKILL loses
+/// at most the open chunk, and zstd sees enough repetition to compress well.
 const CHUNK_BYTES: u64 = 512 * 1024;
 
 /// What the watched file saw: bytes written, and the first error.
@@ -137,7 +142,8 @@ impl McapRecorder {
         };
         let options = McapWriteOptions::new()
             .compression(Some(McapCompression::Zstd))
-            .chunk_size(Some(CHUNK_BYTES));
+            .chunk_size(Some(CHUNK_BYTES))
+            .emit_message_indexes(false);
         let handle = McapWriter::with_options(options)
             .context(self.topics.context())
             .create(writer)

@@ -463,3 +463,62 @@ mod tests {
         assert_eq!(WallClock::starting_at(u64::MAX, 0).unix_ns(0), 0);
     }
 }
+
+#[cfg(test)]
+mod layout_tests {
+    use super::*;
+    use foxglove::Encode;
+
+    /// The properties of a topic's JSON schema.
+    fn fields(topic: &str) -> Vec<String> {
+        let schema = match topic {
+            STATE => StateMessage::get_schema(),
+            COMMAND => CommandMessage::get_schema(),
+            REFERENCE => ReferenceMessage::get_schema(),
+            CONTROLLER => ControllerMessage::get_schema(),
+            TIMING => TimingMessage::get_schema(),
+            other => panic!("the layout plots {other}, which is not a per-cycle topic"),
+        }
+        .expect("every topic has a schema");
+        let json: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        json["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .cloned()
+            .collect()
+    }
+
+    #[test]
+    fn the_shipped_layout_plots_only_fields_the_topics_have() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/foxglove/balanced.json"
+        );
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let panels = layout["configById"].as_object().unwrap();
+        let mut plotted = 0;
+        for (id, panel) in panels {
+            for path in panel["paths"].as_array().into_iter().flatten() {
+                let value = path["value"].as_str().unwrap();
+                let (topic, field) = value.split_once('.').unwrap();
+                assert!(
+                    fields(topic).iter().any(|f| f == field),
+                    "{id} plots {value}: {topic} has no field {field}"
+                );
+                plotted += 1;
+            }
+        }
+        assert!(
+            plotted >= 12,
+            "θ, x/x_d, ψ/ψ_d, currents, S/s3, stages: {plotted}"
+        );
+        assert_eq!(panels["RosOut!mode"]["topicToRender"], MODE);
+        // Every panel the mosaic places exists.
+        let mosaic = layout["layout"].to_string();
+        for id in panels.keys() {
+            assert!(mosaic.contains(&format!("\"{id}\"")), "{id} is not placed");
+        }
+    }
+}

@@ -1,5 +1,5 @@
 //! A Python with the independent readers the observability tests use (the `mcap` and
-//! `hdrhistogram` packages from PyPI): a file written by our Rust is only proven readable when
+//! `hdrhistogram` packages from PyPI, pinned in `tests/python/requirements.txt`): a file written by our Rust is only proven readable when
 //! someone else's code reads it.
 //!
 //! The venv lives in the target directory, made once per machine (`.ci/run` makes it before
@@ -9,9 +9,6 @@
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::Mutex;
-
-/// The packages, pinned to the versions the tests were written against.
-pub const PACKAGES: &[&str] = &["mcap==1.6.0", "hdrhistogram==0.10.8"];
 
 static MADE: Mutex<Option<Result<PathBuf, String>>> = Mutex::new(None);
 
@@ -59,8 +56,9 @@ fn make() -> Result<PathBuf, String> {
                 "install",
                 "--quiet",
                 "--disable-pip-version-check",
+                "-r",
             ])
-            .args(PACKAGES),
+            .arg(script("requirements.txt")),
         "pip install",
     )?;
     if has_packages(&python) {

@@ -636,12 +636,21 @@ fn read_intervals(
 }
 
 #[test]
-fn a_sigkilled_daemon_leaves_every_hlog_interval_but_the_last_second() {
+fn a_sigkilled_daemon_leaves_every_hlog_interval_and_mcap_chunk_but_the_last_second() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("fault-kill-hlog");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let hlog = ns.path("latency.hlog");
-    let mut daemon = ns.spawn_daemon(&config, &["--hlog", hlog.to_str().unwrap()]);
+    let mcap = ns.path("run.mcap");
+    let mut daemon = ns.spawn_daemon(
+        &config,
+        &[
+            "--hlog",
+            hlog.to_str().unwrap(),
+            "--record",
+            mcap.to_str().unwrap(),
+        ],
+    );
     let mut driver = ns.driver();
     let balancing = drive_until_balancing(&mut driver, &ns);
     // Past two interval boundaries (one a second from the daemon's start, which was earlier),
@@ -673,5 +682,20 @@ fn a_sigkilled_daemon_leaves_every_hlog_interval_but_the_last_second() {
     println!(
         "measured: {} complete intervals, {e2e} end-to-end samples survived the SIGKILL",
         complete.len()
+    );
+
+    // The MCAP record never got its end: what its ended chunks hold still reads, in order.
+    let recording = balance_foxglove::read_recording(&mcap)
+        .unwrap_or_else(|e| panic!("a killed daemon's MCAP must read: {e}"));
+    assert_eq!(recording.metadata_cycles(), None, "never closed");
+    let seqs: Vec<u64> = recording.cycles.iter().map(|c| c.state.seq).collect();
+    assert!(!seqs.is_empty(), "no chunk ended in 2.5 s of balancing");
+    assert!(
+        seqs.windows(2).all(|w| w[0] < w[1]),
+        "one session, in order"
+    );
+    println!(
+        "measured: {} cycles of the MCAP record survived the SIGKILL",
+        seqs.len()
     );
 }

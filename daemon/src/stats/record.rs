@@ -250,7 +250,13 @@ pub fn is_mcap(path: &Path) -> bool {
 pub struct McapSink {
     recorder: McapRecorder,
     clock: WallClock,
+    last_flush_ns: u64,
 }
+
+/// How often the MCAP sink ends its chunk when asked to flush (at every telemetry message):
+/// once a second, like the hlog, so a SIGKILL loses at most about a second, and a chunk holds
+/// a second of cycles rather than a tenth (zstd does better on longer chunks).
+const MCAP_FLUSH_INTERVAL_NS: u64 = 1_000_000_000;
 
 impl McapSink {
     /// Creates (truncates) `path`.
@@ -258,6 +264,7 @@ impl McapSink {
         Ok(McapSink {
             recorder: McapRecorder::create(path, max_bytes, "balanced")?,
             clock: WallClock::now(),
+            last_flush_ns: crate::cycle::monotonic_ns(),
         })
     }
 }
@@ -274,6 +281,11 @@ impl RecordSink for McapSink {
     }
 
     fn flush(&mut self) -> io::Result<()> {
+        let now = crate::cycle::monotonic_ns();
+        if now.saturating_sub(self.last_flush_ns) < MCAP_FLUSH_INTERVAL_NS {
+            return Ok(());
+        }
+        self.last_flush_ns = now;
         self.recorder.flush()
     }
 
