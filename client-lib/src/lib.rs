@@ -54,6 +54,7 @@ pub mod shm;
 mod telemetry;
 mod trace;
 pub mod usage;
+pub mod wire_layout;
 
 pub use control_ports::{
     ControlPorts, ControlPortsBuilder, SetpointSubscriber, SetpointSubscriberBuilder,
