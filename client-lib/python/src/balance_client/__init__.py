@@ -1,0 +1,55 @@
+"""balance_client: drive or watch a ``balanced`` robot from Python over iceoryx2 shared memory.
+
+The same wire as the Rust ``balance-client`` crate, restated as ctypes structures whose
+layouts a test holds equal to the Rust ones: a motor driver uses ``Driver``, an operator or
+a logger ``Monitor``. ``python3 -m balance_client.replay`` replays a simulator trajectory in
+lockstep with the daemon.
+
+A motor driver in brief::
+
+    from balance_client import Driver, StateReading
+    driver = Driver("sim")
+    while True:
+        driver.publish_state(StateReading(pitch_rad=read_imu_pitch(), ...))
+        view = driver.latest_command()   # zero current unless fresh, finite, ours
+        left_a, right_a = view.currents_a()  # apply to the motors
+
+``examples/motor_driver.py`` is the full, paced version.
+"""
+
+from .clock import monotonic_now_ns, sleep_until_ns
+from .driver import (
+    DEFAULT_COMMAND_TIMEOUT_NS,
+    CommandSource,
+    CommandView,
+    Driver,
+    StatePublishError,
+    StateReading,
+    new_session_id,
+)
+from .ipc import (
+    AlreadyPublishedError,
+    ConnectError,
+    IpcSettings,
+    IpcSettingsError,
+    LayoutMismatchError,
+    QosMismatchError,
+    qos,
+)
+from .messages import (
+    CurrentCommand,
+    FaultCode,
+    Mode,
+    RejectReason,
+    Request,
+    RequestVerdict,
+    Setpoint,
+    StateSample,
+    Telemetry,
+    TrajectoryKind,
+    TrajectoryWire,
+    TransitionCause,
+    VerdictEntry,
+)
+from .monitor import Monitor, VerdictWait
+from .names import MAX_ROBOT_NAME_LEN, InvalidRobotNameError, ServiceNames

@@ -1,0 +1,417 @@
+"""The wire messages as ctypes structures, and the codes that travel in them.
+
+Each structure restates a ``#[repr(C)]`` type of ``client-lib/src/messages/`` field for field,
+and its ``type_name()`` is the versioned iceoryx2 type name of the Rust derive: iceoryx2
+compares name, size and alignment when a service is opened, so a structure that drifted from
+the Rust one gets a connect error rather than misread bytes. The test
+``tests/tests/python_driver.rs`` compares every size, alignment and field offset with the
+layout the Rust compiler chose (``balance_client::wire_layout``), so drift fails CI first.
+
+Enumerations travel as ``u32`` codes, as in Rust; decode them with the ``IntEnum`` classes
+here, whose ``ValueError`` on an unknown code is the counterpart of Rust's ``UnknownCodeError``.
+"""
+
+import ctypes
+import enum
+import math
+
+u32 = ctypes.c_uint32
+u64 = ctypes.c_uint64
+f64 = ctypes.c_double
+
+
+class Mode(enum.IntEnum):
+    """What the daemon is doing (``CurrentCommand.mode``, ``Telemetry.mode``)."""
+
+    Disarmed = 0
+    Balancing = 1
+    SafeStop = 2
+    Fault = 3
+    Armed = 4
+
+
+class FaultCode(enum.IntEnum):
+    """Why the daemon left balancing (``CurrentCommand.fault``, ``Telemetry.fault``)."""
+
+    None_ = 0
+    StaleSamples = 1
+    InvalidSample = 2
+    Fall = 3
+    NonFiniteOutput = 4
+    ConsecutiveRejections = 5
+    ShutdownRequested = 6
+    StartupFailure = 7
+    DaemonStall = 8
+
+
+class RejectReason(enum.IntEnum):
+    """Why the daemon rejected a state sample; indexes ``Telemetry.rejected_by_reason``."""
+
+    NonFinite = 0
+    OutOfBounds = 1
+    SeqNotIncreasing = 2
+    StampInFuture = 3
+    Stale = 4
+    WrongClock = 5
+    UnknownFlags = 6
+    Other = 7
+    ZeroSession = 8
+    ForeignSession = 9
+    SeqJump = 10
+    StampOutOfOrder = 11
+
+
+class TransitionCause(enum.IntEnum):
+    """What caused the last mode change (``Telemetry.last_transition_cause``)."""
+
+    None_ = 0
+    Startup = 1
+    ArmRequest = 2
+    DisarmRequest = 3
+    ResetFaultRequest = 4
+    Fault = 5
+    SafeStopComplete = 6
+    Shutdown = 7
+    Resumed = 8
+    AutoArm = 9
+    Upright = 10
+
+
+class Request(enum.IntEnum):
+    """A mode change an operator asks for (``Setpoint.request``)."""
+
+    None_ = 0
+    Arm = 1
+    Disarm = 2
+    ResetFault = 3
+
+
+class TrajectoryKind(enum.IntEnum):
+    """The shape a ``TrajectoryWire`` encodes; the meaning of its four parameters."""
+
+    Hold = 0  # [value, 0, 0, 0]
+    Step = 1  # [initial, final, at_s, 0]
+    Ramp = 2  # [initial, rate_per_s, start_s, 0]
+    Sine = 3  # [offset, amplitude, frequency_hz, phase_rad]
+
+
+class RequestVerdict(enum.IntEnum):
+    """The daemon's answer to one setpoint or request (``VerdictEntry.verdict``)."""
+
+    Accepted = 0
+    NonFinite = 1
+    UnknownRequest = 2
+    UnknownTrajectory = 3
+    OutsideEnvelopeX = 4
+    OutsideEnvelopeYawRate = 5
+    OutsideEnvelopeThetaD = 6
+    FaultLatched = 7
+    NothingToReset = 8
+    ShuttingDown = 9
+
+
+# Rust spells these variants `None`, a keyword in Python; `wire_name` gives the Rust spelling
+# (the layout test compares the codes by it).
+def wire_name(member):
+    """The Rust name of an enumeration member (``FaultCode.None_`` is ``None`` there)."""
+    return "None" if member.name == "None_" else member.name
+
+
+#: Every code enumeration of the wire, by its Rust name.
+CODE_ENUMS = (
+    Mode,
+    FaultCode,
+    RejectReason,
+    TransitionCause,
+    Request,
+    TrajectoryKind,
+    RequestVerdict,
+)
+
+
+class _Wire(ctypes.Structure):
+    """Shared helpers; subclasses set ``_fields_`` and ``TYPE_NAME``."""
+
+    TYPE_NAME = ""
+
+    @classmethod
+    def type_name(cls):
+        """The iceoryx2 type name; ``iceoryx2.get_type_name`` calls this."""
+        return cls.TYPE_NAME
+
+    def copy(self):
+        """An independent copy (a received payload lives in shared memory until released)."""
+        return type(self).from_buffer_copy(self)
+
+    def __eq__(self, other):
+        return type(self) is type(other) and bytes(self) == bytes(other)
+
+    def __repr__(self):
+        fields = ", ".join(
+            "%s=%r" % (name, _plain(getattr(self, name))) for name, _ in self._fields_
+        )
+        return "%s(%s)" % (type(self).__name__, fields)
+
+    __hash__ = None
+
+
+def _plain(value):
+    """ctypes arrays and structures as lists and objects, for printing."""
+    if isinstance(value, ctypes.Array):
+        return [_plain(v) for v in value]
+    return value
+
+
+class StateSample(_Wire):
+    """Motor driver -> daemon: one sensed state (``driver_to_daemon.rs``)."""
+
+    TYPE_NAME = "balanced.StateSample.v1"
+    _fields_ = [
+        ("seq", u64),
+        ("session_id", u64),
+        ("stamp_ns", u64),
+        ("x_m", f64),
+        ("x_dot_m_s", f64),
+        ("pitch_rad", f64),
+        ("pitch_rate_rad_s", f64),
+        ("yaw_rad", f64),
+        ("yaw_rate_rad_s", f64),
+        ("flags", u32),
+        ("_reserved", u32),
+    ]
+
+    #: ``stamp_ns`` is simulated time: the plant runs in lockstep with the daemon.
+    FLAG_SIMULATED_CLOCK = 1 << 0
+    #: A connection probe: answered with zero current, never steps the controller.
+    FLAG_PROBE = 1 << 1
+    #: Every flag bit this protocol version defines; others make the daemon reject a sample.
+    KNOWN_FLAGS = FLAG_SIMULATED_CLOCK | FLAG_PROBE
+
+    def state_array(self):
+        """``[x, x_dot, theta, theta_dot, psi, psi_dot]``, the controller's order."""
+        return [
+            self.x_m,
+            self.x_dot_m_s,
+            self.pitch_rad,
+            self.pitch_rate_rad_s,
+            self.yaw_rad,
+            self.yaw_rate_rad_s,
+        ]
+
+    def is_finite(self):
+        return all(math.isfinite(v) for v in self.state_array())
+
+
+class CurrentCommand(_Wire):
+    """Daemon -> motor driver: the wheel currents to apply (``daemon_to_driver.rs``)."""
+
+    TYPE_NAME = "balanced.CurrentCommand.v1"
+    _fields_ = [
+        ("seq", u64),
+        ("answers_seq", u64),
+        ("answers_session_id", u64),
+        ("answers_stamp_ns", u64),
+        ("issued_ns", u64),
+        ("i_left_a", f64),
+        ("i_right_a", f64),
+        ("mode", u32),
+        ("fault", u32),
+    ]
+
+    @classmethod
+    def zero(cls, mode, fault=FaultCode.None_):
+        """Zero current in both wheels: what a driver applies when it has nothing better."""
+        return cls(mode=int(mode), fault=int(fault))
+
+    def is_finite(self):
+        """A driver must never apply a NaN or infinite current."""
+        return math.isfinite(self.i_left_a) and math.isfinite(self.i_right_a)
+
+    def decode_mode(self):
+        return Mode(self.mode)
+
+    def decode_fault(self):
+        return FaultCode(self.fault)
+
+
+class TrajectoryWire(_Wire):
+    """A reference trajectory as it travels: a ``TrajectoryKind`` code and four parameters."""
+
+    TYPE_NAME = "balanced.TrajectoryWire.v1"
+    _fields_ = [
+        ("kind", u32),
+        ("_pad", u32),
+        ("params", f64 * 4),
+    ]
+
+    @classmethod
+    def hold(cls, value):
+        return cls._with(TrajectoryKind.Hold, value, 0.0, 0.0, 0.0)
+
+    @classmethod
+    def step(cls, initial, final_value, at_s):
+        return cls._with(TrajectoryKind.Step, initial, final_value, at_s, 0.0)
+
+    @classmethod
+    def ramp(cls, initial, rate_per_s, start_s):
+        return cls._with(TrajectoryKind.Ramp, initial, rate_per_s, start_s, 0.0)
+
+    @classmethod
+    def sine(cls, offset, amplitude, frequency_hz, phase_rad):
+        return cls._with(TrajectoryKind.Sine, offset, amplitude, frequency_hz, phase_rad)
+
+    @classmethod
+    def _with(cls, kind, a, b, c, d):
+        return cls(kind=int(kind), _pad=0, params=(f64 * 4)(a, b, c, d))
+
+    def is_finite(self):
+        return all(math.isfinite(p) for p in self.params)
+
+
+class Setpoint(_Wire):
+    """Operator -> daemon: a new reference, or (``request`` not None) a mode request only."""
+
+    TYPE_NAME = "balanced.Setpoint.v1"
+    _fields_ = [
+        ("seq", u64),
+        ("x_trajectory", TrajectoryWire),
+        ("psi_trajectory", TrajectoryWire),
+        ("theta_d_rad", f64),
+        ("request", u32),
+        ("_reserved", u32),
+    ]
+
+    @classmethod
+    def reference(cls, x_trajectory, psi_trajectory, theta_d_rad=0.0):
+        """A reference change (no mode request)."""
+        return cls(
+            x_trajectory=x_trajectory,
+            psi_trajectory=psi_trajectory,
+            theta_d_rad=theta_d_rad,
+            request=int(Request.None_),
+        )
+
+    @classmethod
+    def mode_request(cls, request):
+        """A mode request; the daemon ignores the trajectories of a request."""
+        s = cls.reference(TrajectoryWire.hold(0.0), TrajectoryWire.hold(0.0), 0.0)
+        s.request = int(request)
+        return s
+
+    def is_finite(self):
+        return (
+            math.isfinite(self.theta_d_rad)
+            and self.x_trajectory.is_finite()
+            and self.psi_trajectory.is_finite()
+        )
+
+
+class VerdictEntry(_Wire):
+    """One verdict of ``Telemetry.verdicts``: which request (``seq``) and the answer."""
+
+    TYPE_NAME = "balanced.VerdictEntry.v1"
+    _fields_ = [
+        ("seq", u64),
+        ("request", u32),
+        ("verdict", u32),
+    ]
+
+    def decode_verdict(self):
+        return RequestVerdict(self.verdict)
+
+
+REJECT_REASONS = 12
+VERDICTS = 16
+STAGES = 5
+PERCENTILES = 6
+CONTROLLER_NAME_LEN = 16
+
+
+class Telemetry(_Wire):
+    """Daemon -> monitors: counters, latencies and controller diagnostics."""
+
+    TYPE_NAME = "balanced.Telemetry.v5"
+    _fields_ = [
+        ("seq", u64),
+        ("uptime_ns", u64),
+        ("config_hash", u64),
+        ("last_setpoint_seq", u64),
+        ("cycles", u64),
+        ("commands_published", u64),
+        ("rejected", u64),
+        ("rejected_by_reason", u64 * REJECT_REASONS),
+        ("deadline_misses", u64),
+        ("seq_gap_samples", u64),
+        ("ring_drops", u64),
+        ("allocator_fallbacks", u64),
+        ("saturated_cycles", u64),
+        ("slew_limited_cycles", u64),
+        ("weight_clamps", u64),
+        ("setpoint_rejections", u64),
+        ("transitions", u64),
+        ("transitions_lost", u64),
+        ("record_write_errors", u64),
+        ("hybrid_fallbacks", u64),
+        ("verdicts", VerdictEntry * VERDICTS),
+        ("latency_ns", (u64 * PERCENTILES) * STAGES),
+        ("sliding_s", f64),
+        ("sliding_s3", f64),
+        ("weight_norms", f64 * 3),
+        ("f_hat", f64 * 3),
+        ("f_nominal", f64 * 3),
+        ("spin_duty", f64),
+        ("hybrid_spin_duty", f64),
+        ("hybrid_max_spin_duty", f64),
+        ("state", f64 * 6),
+        ("reference", f64 * 9),
+        ("command_a", f64 * 2),
+        ("mode", u32),
+        ("fault", u32),
+        ("last_transition_cause", u32),
+        ("rt_status", u32),
+        ("controller_name", ctypes.c_uint8 * CONTROLLER_NAME_LEN),
+    ]
+
+    #: Names of ``state``'s entries: the field names of ``StateSample``.
+    STATE_NAMES = (
+        "x_m",
+        "x_dot_m_s",
+        "pitch_rad",
+        "pitch_rate_rad_s",
+        "yaw_rad",
+        "yaw_rate_rad_s",
+    )
+    #: Rows of ``latency_ns``.
+    STAGE_NAMES = ("wake", "compute", "publish", "end_to_end", "periodic_lateness")
+    #: Columns of ``latency_ns``.
+    PERCENTILE_NAMES = ("p50", "p90", "p99", "p99.9", "p99.99", "max")
+
+    def controller(self):
+        """The running controller's name; None when the bytes are not ASCII up to a NUL."""
+        raw = bytes(self.controller_name).split(b"\0", 1)[0]
+        if not raw or any(b > 127 for b in raw):
+            return None
+        return raw.decode("ascii")
+
+    def rejected_for(self, reason):
+        return self.rejected_by_reason[int(reason)]
+
+    def verdict_for(self, seq):
+        """The verdict on request ``seq`` if it is still among the newest; else None."""
+        for v in self.verdicts:
+            if v.seq != 0 and v.seq == seq:
+                return v.copy()
+        return None
+
+    def decode_mode(self):
+        return Mode(self.mode)
+
+    def decode_fault(self):
+        return FaultCode(self.fault)
+
+    def decode_transition_cause(self):
+        return TransitionCause(self.last_transition_cause)
+
+
+#: Every structure this package puts on or reads from the wire, nested ones included.
+WIRE_TYPES = (StateSample, CurrentCommand, TrajectoryWire, Setpoint, VerdictEntry, Telemetry)
