@@ -264,6 +264,11 @@ def wait_for(poll, listener, timeout_ns, spin_ns=SPIN_NS):
             continue
         left = deadline - now
         if left > 2 * LISTENER_SLACK_NS:
-            listener.timed_wait(iox2.Duration.from_nanos(left - LISTENER_SLACK_NS))
+            try:
+                listener.timed_wait(iox2.Duration.from_nanos(left - LISTENER_SLACK_NS))
+            except iox2.ListenerWaitError:
+                # A signal interrupts the wait (the caller's handler runs next); the loop
+                # polls again and keeps to the deadline either way.
+                pass
         else:
             time.sleep(min(left, POLL_SLICE_NS) / 1e9)

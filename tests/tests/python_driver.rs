@@ -1,0 +1,592 @@
+//! The Python package `balance_client` (client-lib/python) against the Rust side: its ctypes
+//! layouts equal the compiled Rust types field by field, its lockstep replay makes a real daemon
+//! answer exactly what balance-sim's controller computed, and its motor-driver example drives a
+//! real daemon that balances for the whole run.
+//!
+//! The package is installed the way a user installs it (`pip install ./client-lib/python`,
+//! which brings `iceoryx2` from PyPI) into the tests' venv (`target/py-venv`, see
+//! `balance_tests::python`), once per run of this file, so the tests always see the package
+//! of this checkout.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard, OnceLock};
+
+use balance_client::wire_layout::{self, TypeLayout};
+use balance_client::{
+    FaultCode, Mode, RejectReason, Request, RequestVerdict, TrajectoryKind, TransitionCause,
+};
+use balance_tests::{
+    assert_success, binary, config_file, precondition, python, read_csv, workspace, Namespace,
+    EVENT_LOOP,
+};
+use serde_json::Value;
+
+/// The structures the Python package defines; the layout test fails if it stops defining one.
+const PYTHON_TYPES: [&str; 6] = [
+    "StateSample",
+    "CurrentCommand",
+    "TrajectoryWire",
+    "Setpoint",
+    "VerdictEntry",
+    "Telemetry",
+];
+
+static INSTALLED: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+
+/// The venv's python with this checkout's package installed; `None` (after the precondition
+/// has said why) when the host has no python3 or no PyPI and skipping is allowed.
+fn python_with_package() -> Option<PathBuf> {
+    let installed = INSTALLED.get_or_init(|| {
+        let python = python::python()?;
+        let out = Command::new(&python)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--quiet",
+                "--disable-pip-version-check",
+            ])
+            .arg(workspace().join("client-lib/python"))
+            .output()
+            .map_err(|e| format!("pip: {e}"))?;
+        if out.status.success() {
+            Ok(python)
+        } else {
+            Err(format!(
+                "pip install ./client-lib/python failed: {}",
+                String::from_utf8_lossy(&out.stderr)
+            ))
+        }
+    });
+    let present = precondition(
+        installed.is_ok(),
+        &format!(
+            "a python3 venv with the balance_client package: {:?}",
+            installed.as_ref().err()
+        ),
+    );
+    present.then(|| installed.clone().unwrap())
+}
+
+/// The tests that run a daemon run one at a time: each keeps a core busy (lockstep polls, the
+/// example spins for its answers), and the example's 1 kHz loop must not share the machine's
+/// two cores with three lockstep runs.
+fn one_daemon_at_a_time() -> MutexGuard<'static, ()> {
+    static DAEMONS: Mutex<()> = Mutex::new(());
+    DAEMONS.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn run_python(python: &Path, args: &[&std::ffi::OsStr], cwd: &Path) -> Output {
+    Command::new(python)
+        .args(args)
+        .current_dir(cwd)
+        .output()
+        .expect("python runs")
+}
+
+fn u64_of(v: &Value, key: &str, what: &str) -> u64 {
+    v[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{what}: `{key}` is not a whole number: {v}"))
+}
+
+fn str_of<'a>(v: &'a Value, key: &str, what: &str) -> &'a str {
+    v[key]
+        .as_str()
+        .unwrap_or_else(|| panic!("{what}: `{key}` is not a string: {v}"))
+}
+
+/// Compares one Python type with its Rust layout; every difference is one line.
+fn layout_differences(rust: &TypeLayout, py: &Value) -> Vec<String> {
+    let name = rust.name;
+    let mut out = Vec::new();
+    for (key, expected) in [("size", rust.size), ("align", rust.align)] {
+        let got = u64_of(py, key, name);
+        if got != expected as u64 {
+            out.push(format!(
+                "{name}: {key} is {got} in Python, {expected} in Rust"
+            ));
+        }
+    }
+    let py_type_name = str_of(py, "type_name", name);
+    if py_type_name != rust.type_name {
+        out.push(format!(
+            "{name}: type name {py_type_name:?} in Python, {:?} in Rust",
+            rust.type_name
+        ));
+    }
+    let py_fields: BTreeMap<&str, &Value> = py["fields"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{name}: no field list: {py}"))
+        .iter()
+        .map(|f| (str_of(f, "name", name), f))
+        .collect();
+    for field in &rust.fields {
+        let Some(py_field) = py_fields.get(field.name) else {
+            out.push(format!("{name}.{}: missing in Python", field.name));
+            continue;
+        };
+        for (key, expected) in [
+            ("offset", field.offset),
+            ("size", field.size),
+            ("align", field.align),
+        ] {
+            let got = u64_of(py_field, key, field.name);
+            if got != expected as u64 {
+                out.push(format!(
+                    "{name}.{}: {key} is {got} in Python, {expected} in Rust",
+                    field.name
+                ));
+            }
+        }
+    }
+    for py_name in py_fields.keys() {
+        if !rust.fields.iter().any(|f| f.name == *py_name) {
+            out.push(format!("{name}.{py_name}: in Python, not in Rust"));
+        }
+    }
+    out
+}
+
+#[test]
+fn the_python_structures_have_the_rust_layouts_field_by_field() {
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let out = run_python(
+        &python,
+        &[python::script("print_layouts.py").as_os_str()],
+        &std::env::temp_dir(),
+    );
+    assert_success(&out);
+    let py: Vec<Value> = serde_json::from_slice(&out.stdout).expect("the script prints JSON");
+    let py_by_name: BTreeMap<&str, &Value> = py
+        .iter()
+        .map(|t| (str_of(t, "name", "a Python type"), t))
+        .collect();
+    let defined: Vec<&str> = py_by_name.keys().copied().collect();
+    let mut expected = PYTHON_TYPES.to_vec();
+    expected.sort_unstable();
+    assert_eq!(defined, expected, "the structures the package defines");
+
+    let rust = wire_layout::all();
+    let mut differences = Vec::new();
+    for (name, py_type) in &py_by_name {
+        match rust.iter().find(|t| t.name == *name) {
+            Some(r) => differences.extend(layout_differences(r, py_type)),
+            None => differences.push(format!("{name}: defined in Python, not in Rust")),
+        }
+    }
+    assert!(
+        differences.is_empty(),
+        "the Python package's structures differ from the Rust wire:\n{}",
+        differences.join("\n")
+    );
+}
+
+#[test]
+fn a_drifted_python_field_is_caught() {
+    // The comparison itself, on a Python description with one field moved, one renamed and
+    // the type name of another version: each is a line of the failure.
+    let rust = wire_layout::all().remove(0);
+    let mut py: Value =
+        serde_json::from_str(&rust.to_json()).expect("the Rust layout is JSON the test reads");
+    assert!(layout_differences(&rust, &py).is_empty());
+    py["fields"][3]["offset"] = Value::from(25);
+    py["fields"][4]["name"] = Value::from("x_dot");
+    py["type_name"] = Value::from("balanced.StateSample.v2");
+    let found = layout_differences(&rust, &py);
+    assert!(
+        found.iter().any(|d| d.contains("x_m: offset is 25")),
+        "{found:?}"
+    );
+    assert!(
+        found
+            .iter()
+            .any(|d| d.contains("x_dot_m_s: missing in Python")),
+        "{found:?}"
+    );
+    assert!(
+        found
+            .iter()
+            .any(|d| d.contains("x_dot: in Python, not in Rust")),
+        "{found:?}"
+    );
+    assert!(found.iter().any(|d| d.contains("type name")), "{found:?}");
+}
+
+/// `{"Mode": {"Disarmed": 0, ...}, ...}` of the Rust enumerations, as the script prints them.
+fn rust_codes() -> BTreeMap<String, BTreeMap<String, u64>> {
+    fn of<T: core::fmt::Debug + Copy>(all: &[T], code: impl Fn(T) -> u32) -> BTreeMap<String, u64> {
+        all.iter()
+            .map(|&v| (format!("{v:?}"), u64::from(code(v))))
+            .collect()
+    }
+    BTreeMap::from([
+        ("Mode".into(), of(Mode::ALL, Mode::code)),
+        ("FaultCode".into(), of(FaultCode::ALL, FaultCode::code)),
+        (
+            "RejectReason".into(),
+            of(RejectReason::ALL, RejectReason::code),
+        ),
+        (
+            "TransitionCause".into(),
+            of(TransitionCause::ALL, TransitionCause::code),
+        ),
+        ("Request".into(), of(Request::ALL, Request::code)),
+        (
+            "TrajectoryKind".into(),
+            of(TrajectoryKind::ALL, TrajectoryKind::code),
+        ),
+        (
+            "RequestVerdict".into(),
+            of(RequestVerdict::ALL, RequestVerdict::code),
+        ),
+    ])
+}
+
+#[test]
+fn the_python_codes_are_the_rust_codes() {
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let out = run_python(
+        &python,
+        &[
+            python::script("print_layouts.py").as_os_str(),
+            "--codes".as_ref(),
+        ],
+        &std::env::temp_dir(),
+    );
+    assert_success(&out);
+    let py: BTreeMap<String, BTreeMap<String, u64>> =
+        serde_json::from_slice(&out.stdout).expect("the script prints the codes as JSON");
+    assert_eq!(py, rust_codes());
+}
+
+#[test]
+fn the_python_driver_and_monitor_keep_the_rust_semantics() {
+    // The watchdog, the answer judgement, seq and session rules and the connect errors,
+    // against a stand-in daemon in the script's own process (tests/python/).
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new("pysemantics");
+    let out = Command::new(&python)
+        .arg(python::script("test_driver_semantics.py"))
+        .env("BALANCE_TEST_PREFIX", &ns.prefix)
+        .current_dir(&ns.dir)
+        .output()
+        .expect("python runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("\nOK"), "{stderr}");
+}
+
+/// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s).
+fn simulated_trajectory(ns: &Namespace, controller: &str) -> PathBuf {
+    let dir = ns.path("sim");
+    let sim = Command::new(binary("balance-sim"))
+        .current_dir(workspace())
+        .args(["run", "--controller", controller, "--scenario"])
+        .arg(config_file("scenarios/paper-nominal.toml"))
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .expect("balance-sim runs");
+    assert_success(&sim);
+    dir.join(format!("{controller}.csv"))
+}
+
+fn column(header: &[String], name: &str) -> usize {
+    header
+        .iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+}
+
+fn float(text: &str) -> f64 {
+    text.parse()
+        .unwrap_or_else(|_| panic!("{text:?} is not a number"))
+}
+
+fn replay_matches_the_simulator(controller: &str) {
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new(&format!("pyreplay-{controller}"));
+    let trajectory = simulated_trajectory(&ns, controller);
+    let _alone = one_daemon_at_a_time();
+    let config = ns
+        .daemon_config(controller, EVENT_LOOP)
+        .set("loop.clock=simulated");
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let answered = ns.path("answered.csv");
+    let replay = Command::new(&python)
+        .args(["-m", "balance_client.replay", "--robot-name", &ns.robot])
+        .args(["--ipc-prefix", &ns.prefix])
+        .arg("--trajectory")
+        .arg(&trajectory)
+        .arg("--out")
+        .arg(&answered)
+        .current_dir(&ns.dir)
+        .output()
+        .expect("the replay runs");
+    ns.terminate_daemon(&mut daemon, "daemon");
+    assert!(
+        replay.status.success(),
+        "replay: {}\ndaemon: {}",
+        String::from_utf8_lossy(&replay.stderr),
+        ns.read("daemon.err")
+    );
+
+    let (sim_header, sim_rows) = read_csv(&trajectory);
+    let (header, rows) = read_csv(&answered);
+    assert_eq!(header, ["t", "i_l", "i_r"]);
+    assert_eq!(sim_rows.len(), 20_000, "20 s at 1 kHz");
+    assert_eq!(rows.len(), sim_rows.len(), "one answer per row");
+    let sim_columns = ["t", "i_l", "i_r"].map(|c| column(&sim_header, c));
+    for (k, (row, sim)) in rows.iter().zip(&sim_rows).enumerate() {
+        for (i, &sim_column) in sim_columns.iter().enumerate() {
+            let (got, want) = (float(&row[i]), float(&sim[sim_column]));
+            assert_eq!(
+                got.to_bits(),
+                want.to_bits(),
+                "{controller}: row {k}, {}: the daemon answered {got:?} to the replay, \
+                 balance-sim computed {want:?}",
+                header[i]
+            );
+        }
+    }
+}
+
+#[test]
+fn the_python_replay_reproduces_balance_sim_bit_for_bit_ahsmc() {
+    replay_matches_the_simulator("ahsmc");
+}
+
+#[test]
+fn the_python_replay_reproduces_balance_sim_bit_for_bit_hsmc() {
+    replay_matches_the_simulator("hsmc");
+}
+
+#[test]
+fn the_python_replay_reproduces_balance_sim_bit_for_bit_lqr() {
+    replay_matches_the_simulator("lqr");
+}
+
+#[test]
+fn the_python_replay_refuses_a_bad_trajectory_naming_file_and_line() {
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new("pyreplay-bad");
+    let bad = ns.path("bad.csv");
+    std::fs::write(
+        &bad,
+        "t,x,x_dot,theta,theta_dot,psi,psi_dot\n0,0,0,0,0,0,0\n0.0010000004,0,0,0,0,0,0\n",
+    )
+    .unwrap();
+    let out = Command::new(&python)
+        .args(["-m", "balance_client.replay", "--robot-name", &ns.robot])
+        .args(["--ipc-prefix", &ns.prefix, "--out"])
+        .arg(ns.path("out.csv"))
+        .arg("--trajectory")
+        .arg(&bad)
+        .output()
+        .expect("the replay runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains(&format!("{}:3", bad.display())),
+        "names file and line: {stderr}"
+    );
+    assert!(stderr.contains("0.0010000004"), "names the value: {stderr}");
+    assert!(!stderr.contains("Traceback"), "{stderr}");
+}
+
+/// The example's per-wheel signs and gearing for the test: every sign the opposite of the
+/// shipped CONFIG and a gearbox, so a conversion that ignored any of them shows.
+const EXAMPLE_CONFIG: &str = "\
+counts_per_rev = 2048
+gear_ratio = 12.5
+left_encoder_sign = -1
+left_current_sign = -1
+right_encoder_sign = 1
+right_current_sign = 1
+imu_pitch_sign = -1
+";
+
+/// One cycle of the example's `--log`.
+struct Cycle {
+    state: [f64; 6],
+    source: String,
+    mode: i64,
+    fault: i64,
+    command: [f64; 2],
+    motor: [f64; 2],
+}
+
+fn read_example_log(path: &Path) -> Vec<Cycle> {
+    let (header, rows) = read_csv(path);
+    let at = |name: &str| column(&header, name);
+    let state = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"].map(at);
+    let (source, mode, fault) = (at("source"), at("mode"), at("fault"));
+    let (i_l, i_r, motor_l, motor_r) = (at("i_l"), at("i_r"), at("motor_l"), at("motor_r"));
+    rows.iter()
+        .map(|r| Cycle {
+            state: state.map(|i| float(&r[i])),
+            source: r[source].clone(),
+            mode: r[mode].parse().unwrap(),
+            fault: r[fault].parse().unwrap(),
+            command: [float(&r[i_l]), float(&r[i_r])],
+            motor: [float(&r[motor_l]), float(&r[motor_r])],
+        })
+        .collect()
+}
+
+/// `p50 X us, p99 Y us` out of a driver's summary line containing `marker`.
+fn round_trip_us(stdout: &str, marker: &str) -> (f64, f64) {
+    let line = stdout
+        .lines()
+        .find(|l| l.contains(marker))
+        .unwrap_or_else(|| panic!("no {marker:?} line in {stdout}"));
+    let after = |key: &str| -> f64 {
+        let rest = &line[line.find(key).unwrap_or_else(|| panic!("{line}")) + key.len()..];
+        float(rest.split_whitespace().next().unwrap())
+    };
+    (after("p50 "), after("p99 "))
+}
+
+#[test]
+fn the_python_example_drives_a_balancing_daemon_with_its_signs_and_gearing() {
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new("pyexample");
+    let trajectory = simulated_trajectory(&ns, "hsmc");
+    let example_config = ns.path("driver.toml");
+    std::fs::write(&example_config, EXAMPLE_CONFIG).unwrap();
+    let log = ns.path("cycles.csv");
+    let _alone = one_daemon_at_a_time();
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let example = workspace().join("client-lib/python/examples/motor_driver.py");
+    let out = Command::new(&python)
+        .arg(&example)
+        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+        .args(["--seconds", "3", "--stand-in", "trajectory", "--trajectory"])
+        .arg(&trajectory)
+        .arg("--config")
+        .arg(&example_config)
+        .arg("--log")
+        .arg(&log)
+        // SCHED_FIFO below the daemon's 10: the loop must not be starved by the tests' builds,
+        // nor starve the daemon it drives.
+        .args(["--rt-priority", "5"])
+        .current_dir(&ns.dir)
+        .output()
+        .expect("the example runs");
+    ns.terminate_daemon(&mut daemon, "daemon");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "example: {stdout}{}\ndaemon: {}",
+        String::from_utf8_lossy(&out.stderr),
+        ns.read("daemon.err")
+    );
+
+    let cycles = read_example_log(&log);
+    assert_eq!(cycles.len(), 3000, "3 s at 1 kHz");
+    // What the motors got is the daemon's current through the configured signs, exactly, and
+    // zero whenever the watchdog refused the command.
+    for (k, c) in cycles.iter().enumerate() {
+        if c.source != "FRESH" {
+            assert_eq!(
+                c.command,
+                [0.0, 0.0],
+                "cycle {k}: {} applies zero",
+                c.source
+            );
+        }
+        assert_eq!(c.motor, [-c.command[0], c.command[1]], "cycle {k}");
+    }
+    // The state the daemon got is the trajectory's, through the stand-in's raw counts and the
+    // example's conversion: the pitch exactly (two sign flips), x and psi to one encoder count.
+    let (header, rows) = read_csv(&trajectory);
+    let truth = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"].map(|n| column(&header, n));
+    let (r, d) = (0.1, 0.19);
+    let metres_per_count = r * 2.0 * std::f64::consts::PI / (2048.0 * 12.5);
+    for (k, (c, row)) in cycles.iter().zip(&rows).enumerate() {
+        let want = truth.map(|i| float(&row[i]));
+        assert_eq!(c.state[2].to_bits(), want[2].to_bits(), "cycle {k}: pitch");
+        assert_eq!(
+            c.state[3].to_bits(),
+            want[3].to_bits(),
+            "cycle {k}: pitch rate"
+        );
+        assert!(
+            (c.state[0] - want[0]).abs() <= metres_per_count,
+            "cycle {k}: x"
+        );
+        assert!(
+            (c.state[4] - want[4]).abs() <= 2.0 * metres_per_count / d,
+            "cycle {k}: psi"
+        );
+        for (i, name) in [(1, "x_dot"), (5, "psi_dot")] {
+            assert!(
+                (c.state[i] - want[i]).abs() <= 1e-9 * (1.0 + want[i].abs()),
+                "cycle {k}: {name} {} against {}",
+                c.state[i],
+                want[i]
+            );
+        }
+    }
+    // The daemon balanced on those samples for the whole run: no fault in any command it
+    // sent, and it was still balancing when the example stopped.
+    let faults: Vec<i64> = cycles.iter().map(|c| c.fault).filter(|&f| f > 0).collect();
+    assert!(
+        faults.is_empty(),
+        "fault codes {faults:?}: {}",
+        ns.read("daemon.err")
+    );
+    let last = cycles.last().unwrap();
+    assert_eq!(
+        (last.source.as_str(), last.mode),
+        ("FRESH", i64::from(Mode::Balancing.code())),
+        "daemon: {}",
+        ns.read("daemon.err")
+    );
+    let fresh_balancing = cycles
+        .iter()
+        .filter(|c| c.source == "FRESH" && c.mode == i64::from(Mode::Balancing.code()))
+        .count();
+    assert!(
+        fresh_balancing >= 2000,
+        "only {fresh_balancing} of 3000 cycles applied a balancing command: {stdout}"
+    );
+
+    // The same round trip of the Rust Driver, for comparison (balance-plant's realtime mode
+    // measures publish -> answer arrived the same way), against a daemon set up alike.
+    let rust_ns = Namespace::new("pyexample-rust");
+    let rust = rust_ns.run_with_plant(
+        &rust_ns.daemon_config("hsmc", EVENT_LOOP),
+        "paper-nominal.toml",
+        "realtime",
+        &["--duration", "3", "--rt-priority", "5"],
+    );
+    let (py_p50, py_p99) = round_trip_us(&stdout, "state published -> its answer received");
+    let (rust_p50, rust_p99) = round_trip_us(&rust.stdout, "state published -> command arrived");
+    println!(
+        "timing: python driver (examples/motor_driver.py, 1 kHz, SCHED_FIFO 5) publish -> \
+         answer received: p50 {py_p50:.1} us, p99 {py_p99:.1} us ({})",
+        balance_tests::BUILD
+    );
+    println!(
+        "timing: rust driver (balance-plant --mode realtime, 1 kHz, SCHED_FIFO 5) publish -> \
+         answer received: p50 {rust_p50:.1} us, p99 {rust_p99:.1} us ({})",
+        balance_tests::BUILD
+    );
+}
