@@ -572,6 +572,7 @@ fn the_service_units_agree_with_their_config_and_verify() {
     let dir = workspace().join("config/systemd");
     let daemon_unit = unit_entries(&dir.join("balanced.service"));
     let plant_unit = unit_entries(&dir.join("balance-plant.service"));
+    let viewer_unit = unit_entries(&dir.join("balance-foxglove.service"));
 
     // The config as installed (/etc/balanced with the robot and gains files beside it)
     // passes the daemon's own check.
@@ -629,7 +630,7 @@ fn the_service_units_agree_with_their_config_and_verify() {
     );
 
     // One user, one owner-only runtime directory that holds the iceoryx2 root path.
-    for unit in [&daemon_unit, &plant_unit] {
+    for unit in [&daemon_unit, &plant_unit, &viewer_unit] {
         assert_eq!(unit_value(unit, "User"), "balanced");
         assert_eq!(unit_value(unit, "Group"), "balanced");
         assert_eq!(unit_value(unit, "RuntimeDirectory"), "balanced");
@@ -661,6 +662,18 @@ fn the_service_units_agree_with_their_config_and_verify() {
         "/etc/balanced/robot.toml"
     );
     assert!(unit_value(&plant_unit, "After").contains("balanced.service"));
+    // The live view: the daemon's robot and root, loopback only, off the control thread's CPU.
+    let viewer_exec = unit_value(&viewer_unit, "ExecStart");
+    assert_eq!(Path::new(flag_value(viewer_exec, "--ipc-root")), root);
+    assert_eq!(flag_value(viewer_exec, "--robot-name"), config.robot_name);
+    assert!(flag_value(viewer_exec, "--listen").starts_with("127.0.0.1:"));
+    assert!(unit_value(&viewer_unit, "After").contains("balanced.service"));
+    assert!(
+        unit_value(&viewer_unit, "CPUAffinity")
+            .split(' ')
+            .all(|c| !affinity.contains(&c.parse().unwrap())),
+        "the viewer shares a CPU with the daemon"
+    );
     let plant_priority: u8 = flag_value(plant_exec, "--rt-priority").parse().unwrap();
     let plant_rtprio: u8 = unit_value(&plant_unit, "LimitRTPRIO").parse().unwrap();
     assert!(plant_priority <= plant_rtprio && plant_priority < config.rt.priority);
@@ -693,7 +706,7 @@ fn the_service_units_agree_with_their_config_and_verify() {
     for d in [&bin, &units, &system] {
         std::fs::create_dir_all(d).unwrap();
     }
-    for name in ["balanced", "balance-plant"] {
+    for name in ["balanced", "balance-plant", "balance-foxglove"] {
         std::fs::copy(binary(name), bin.join(name)).unwrap();
     }
     for entry in std::fs::read_dir(host_units).unwrap().flatten() {
@@ -705,7 +718,11 @@ fn the_service_units_agree_with_their_config_and_verify() {
     verify
         .arg(format!("--root={}", sysroot.display()))
         .arg("verify");
-    for name in ["balanced.service", "balance-plant.service"] {
+    for name in [
+        "balanced.service",
+        "balance-plant.service",
+        "balance-foxglove.service",
+    ] {
         std::fs::copy(dir.join(name), units.join(name)).unwrap();
         verify.arg(units.join(name));
     }
