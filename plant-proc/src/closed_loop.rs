@@ -2,7 +2,8 @@
 //! and the plant process, in lockstep, must reproduce.
 
 use balance_control::model::{all_finite, idx, State};
-use balance_control::{Controller, RobotParams, WheelCurrents};
+use balance_control::reference::Reference;
+use balance_control::{ControlOutput, Controller, RobotParams, WheelCurrents};
 
 use crate::plant::PlantBuildError;
 use crate::scenario::Scenario;
@@ -45,6 +46,26 @@ pub fn has_fallen(state: &State) -> bool {
     !all_finite(state) || state[idx::THETA].abs() > core::f64::consts::FRAC_PI_2
 }
 
+/// One control step as the controller saw it: what a recording of the run needs beyond the
+/// [`StepRecord`] (which keeps the true state, not the sample).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlStep<'a> {
+    /// The step's index k, from 0.
+    pub step: u64,
+    /// Its sampling instant on the simulated clock, ns: k · period.
+    pub stamp_ns: u64,
+    /// The sample the controller stepped on (the true state plus noise, before any delay).
+    pub sample: &'a State,
+    /// The reference it tracked.
+    pub reference: &'a Reference,
+    /// Its command and diagnostics.
+    pub output: &'a ControlOutput,
+    /// The step as the trajectory file keeps it.
+    pub record: &'a StepRecord,
+    /// The true state at this step has fallen: it is the run's last step.
+    pub fell: bool,
+}
+
 /// Run `scenario` with `controller`, whose nominal model is `nominal`; the plant is `nominal`
 /// scaled by the scenario's `[plant]` section.
 ///
@@ -55,6 +76,17 @@ pub fn run<C: Controller>(
     scenario: &Scenario,
     nominal: &RobotParams,
     controller: &mut C,
+) -> Result<ClosedLoopRun, PlantBuildError> {
+    run_observed(scenario, nominal, controller, |_| {})
+}
+
+/// [`run`], handing every step to `observe` as it is taken (a recorder writes it out), so that
+/// nothing but the trajectory is kept in memory.
+pub fn run_observed<C: Controller>(
+    scenario: &Scenario,
+    nominal: &RobotParams,
+    controller: &mut C,
+    mut observe: impl FnMut(&ControlStep),
 ) -> Result<ClosedLoopRun, PlantBuildError> {
     let mut plant = scenario.plant(nominal)?;
     let steps = scenario.steps();
@@ -67,7 +99,7 @@ pub fn run<C: Controller>(
         let sample = plant.measure();
         let reference = scenario.reference.at(t);
         let out = controller.step(&sample, &reference, dt);
-        records.push(StepRecord {
+        let record = StepRecord {
             t,
             state: truth,
             currents: out.currents,
@@ -75,8 +107,19 @@ pub fn run<C: Controller>(
             psi_d: reference.psi_d,
             sliding_s: out.diagnostics.sliding_s,
             sliding_s3: out.diagnostics.sliding_s3,
+        };
+        let fell = has_fallen(&truth);
+        observe(&ControlStep {
+            step: k,
+            stamp_ns: k * scenario.period_ns,
+            sample: &sample,
+            reference: &reference,
+            output: &out,
+            record: &record,
+            fell,
         });
-        if has_fallen(&truth) {
+        records.push(record);
+        if fell {
             fell_at_s = Some(t);
             break;
         }

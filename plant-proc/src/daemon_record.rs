@@ -1,28 +1,30 @@
-//! The daemon's record of every cycle (`balanced --record FILE.csv`), read by column name.
+//! The daemon's record of every cycle (`balanced --record FILE.csv` or `FILE.mcap`).
 //!
 //! This crate must not depend on the daemon, so it reads only the columns it needs, by the
 //! names of the daemon's documented header (`RECORD_HEADER` in daemon/src/stats/record.rs):
 //! a column the daemon adds or moves changes nothing here, and a column it renames is an error
-//! that names the column. [`RecordRow`] is the one row type of a record, whatever file it came
-//! from: [`read_record_csv`] returns it from the CSV, and a reader of another format (the MCAP
-//! record) returns the same rows, so that replay and the figures read both through one type.
+//! that names the column. The MCAP record is read through balance-foxglove, which owns its
+//! topics. [`RecordRow`] is the one row type of a record, whatever file it came from:
+//! [`read_record_csv`] and [`read_record_mcap`] return the same rows for the same cycles, so
+//! that replay and the figures read both through one type ([`read_record`] picks by the
+//! extension).
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 
+use balance_client::{FaultCode, Mode};
 use balance_control::model::State;
 use balance_control::WheelCurrents;
+use balance_foxglove::read_recording;
 
+use crate::recording::is_mcap;
 use crate::trajectory_csv::CsvError;
 
-/// The daemon's cycle flags this crate reads (`balanced::cycle::flags`, the same bits).
-pub mod flags {
-    /// The state sample was rejected and answered with zero current.
-    pub const REJECTED: u32 = 1 << 0;
-    /// A gap row: records the daemon's ring dropped, with no values.
-    pub const GAP: u32 = 1 << 31;
-}
+/// The daemon's cycle flags (the wire's: `CycleRecord::flags`). This crate reads
+/// `REJECTED` (the sample was refused and answered with zero current) and `GAP` (a CSV gap
+/// row: records the daemon's ring dropped, with no values).
+pub use balance_client::messages::trace::flags;
 
 /// The columns a record must have, by name, in no particular order.
 pub const REQUIRED_COLUMNS: [&str; 16] = [
@@ -57,7 +59,10 @@ pub fn is_record_header(columns: &[String]) -> bool {
 /// One cycle of the daemon.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RecordedCycle {
-    /// Where it is in its file, for messages (the 1-based line of a CSV).
+    /// Where it is in its file, for messages: the 1-based line of a CSV. An MCAP record's
+    /// rows are numbered as the daemon's CSV of the same cycles numbers its lines (the
+    /// header is line 1, a gap row takes a line), so a message points at the same cycle in
+    /// either file.
     pub line: usize,
     /// The record's time axis, s since its first row: the sample's stamp, or the daemon's
     /// wake-up for a sample on the simulated clock.
@@ -302,6 +307,113 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
             mode: fields.u32(c.mode)?,
             fault: fields.u32(c.fault)?,
             flags: flag_bits,
+        }));
+    }
+    Ok(Record { file, rows })
+}
+
+/// Reads a daemon record: MCAP when the file's extension is `.mcap` (any case), the CSV
+/// otherwise.
+pub fn read_record(path: &Path) -> Result<Record, CsvError> {
+    if is_mcap(path) {
+        read_record_mcap(path)
+    } else {
+        read_record_csv(path)
+    }
+}
+
+/// The code of a mode or fault name as balance-foxglove's topics write it (the variant's
+/// `Debug` name, or `unknown(N)` for a code the writer did not know).
+fn code_of<T: Copy + std::fmt::Debug>(
+    name: &str,
+    all: &[T],
+    code: impl Fn(T) -> u32,
+) -> Option<u32> {
+    if let Some(&v) = all.iter().find(|v| format!("{v:?}") == name) {
+        return Some(code(v));
+    }
+    name.strip_prefix("unknown(")?
+        .strip_suffix(')')?
+        .parse()
+        .ok()
+}
+
+fn names<T: std::fmt::Debug>(all: &[T]) -> String {
+    all.iter()
+        .map(|v| format!("{v:?}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Reads an MCAP record (`balanced --record FILE.mcap`, or the `--record` of balance-sim or
+/// balance-plant, which write the same topics): one row per `/state` message with the
+/// `/command` that answered it, preceded by a gap row when the daemon's ring dropped cycles
+/// before it. A file cut short by a SIGKILL is read up to its last complete chunk. The time
+/// axis counts from the first cycle's log time, which is its stamp (or wake-up) on the
+/// writer's clock, as the CSV's `t_s` does. The flags are those the topics carry (rejected,
+/// saturated, slew-limited).
+pub fn read_record_mcap(path: &Path) -> Result<Record, CsvError> {
+    let file = path.display().to_string();
+    let recording = read_recording(path).map_err(|e| CsvError {
+        file: file.clone(),
+        line: None,
+        message: e.detail,
+    })?;
+    let origin_ns = recording.cycles.first().map_or(0, |c| c.log_time_ns);
+    let mut rows = Vec::with_capacity(recording.cycles.len());
+    for cycle in &recording.cycles {
+        let (state, command) = (&cycle.state, &cycle.command);
+        let bad_name = |what: &str, value: &str, allowed: String| CsvError {
+            file: file.clone(),
+            line: None,
+            message: format!(
+                "/command of seq {}: {what} {value:?} is not one of {allowed} (or unknown(N))",
+                command.seq
+            ),
+        };
+        let mode = code_of(&command.mode, Mode::ALL, Mode::code)
+            .ok_or_else(|| bad_name("mode", &command.mode, names(Mode::ALL)))?;
+        let fault = code_of(&command.fault, FaultCode::ALL, FaultCode::code)
+            .ok_or_else(|| bad_name("fault", &command.fault, names(FaultCode::ALL)))?;
+        let t_s = cycle.log_time_ns.saturating_sub(origin_ns) as f64 / 1e9;
+        if state.dropped_before > 0 {
+            rows.push(RecordRow::Gap(RecordGap {
+                line: rows.len() + 2,
+                t_s,
+                dropped: state.dropped_before,
+            }));
+        }
+        let mut cycle_flags = 0;
+        for (set, bit) in [
+            (state.rejected, flags::REJECTED),
+            (command.saturated, flags::SATURATED),
+            (command.slew_limited, flags::SLEW_LIMITED),
+        ] {
+            if set {
+                cycle_flags |= bit;
+            }
+        }
+        rows.push(RecordRow::Cycle(RecordedCycle {
+            line: rows.len() + 2,
+            t_s,
+            seq: state.seq,
+            session_id: state.session_id,
+            stamp_ns: state.stamp_ns,
+            state: [
+                state.x_m,
+                state.x_dot_m_s,
+                state.pitch_rad,
+                state.pitch_rate_rad_s,
+                state.yaw_rad,
+                state.yaw_rate_rad_s,
+            ],
+            currents: WheelCurrents {
+                left_a: command.i_left_a,
+                right_a: command.i_right_a,
+            },
+            mode,
+            fault,
+            flags: cycle_flags,
         }));
     }
     Ok(Record { file, rows })

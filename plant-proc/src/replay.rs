@@ -10,7 +10,7 @@
 //! substep divides take exactly the steps the closed loop took.
 //!
 //! Inputs come from a `t,i_l,i_r` CSV (a trajectory file has those columns) or from the
-//! daemon's `--record` ([`crate::daemon_record`]); both become [`ReplayInputs`].
+//! daemon's `--record`, CSV or MCAP ([`crate::daemon_record`]); all become [`ReplayInputs`].
 
 use core::fmt;
 use std::path::Path;
@@ -21,9 +21,10 @@ use balance_control::time::seconds_from_ns;
 use balance_control::{RobotParams, WheelCurrents};
 
 use crate::daemon_record::{
-    is_record_header, read_record_csv, Record, RecordRow, REQUIRED_COLUMNS,
+    is_record_header, read_record_csv, read_record_mcap, Record, RecordRow, REQUIRED_COLUMNS,
 };
 use crate::plant::PlantBuildError;
+use crate::recording::is_mcap;
 use crate::trajectory_csv::{read_numeric, CsvError, NumericTable};
 
 /// One input: the currents held from `t_ns` until the next input's time.
@@ -143,9 +144,13 @@ fn to_ns(t: f64) -> Option<u64> {
 const STATE_COLUMNS: [&str; 6] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"];
 
 impl ReplayInputs {
-    /// Reads the inputs in `path`: a daemon record when its header is one
-    /// ([`is_record_header`]), otherwise a CSV with columns `t`, `i_l` and `i_r`.
+    /// Reads the inputs in `path`: an MCAP record when its extension is `.mcap`; otherwise a
+    /// daemon record when its header is one ([`is_record_header`]), or else a CSV with
+    /// columns `t`, `i_l` and `i_r`.
     pub fn read(path: &Path) -> Result<ReplayInputs, ReplayError> {
+        if is_mcap(path) {
+            return ReplayInputs::from_record(&read_record_mcap(path)?);
+        }
         let header = first_line(path)?;
         let columns: Vec<String> = header.split(',').map(|c| c.trim().to_string()).collect();
         if is_record_header(&columns) {

@@ -12,18 +12,23 @@
 //! created before connecting, so a bad command line fails at once with one line on stderr
 //! (exit 2) instead of after a run, or with a panic.
 //!
+//! `--record FILE.mcap` writes every step on the daemon's Foxglove topics (the state sent,
+//! the currents applied, the daemon's mode as its commands said, the round trip as
+//! end-to-end), from a thread of its own so that the loop never formats or compresses.
+//!
 //! Nothing is lost on the way out: SIGINT and SIGTERM only set a flag that both loops read
 //! every step, and a run that fails part-way (the daemon stops answering in lockstep) ends the
-//! same way, so the trajectory up to the last step and the summary are written whatever ended
-//! the run. Exit codes: 0 the run ended (its duration, or the robot fell), 2 a usage or run
+//! same way, so the trajectory up to the last step, the summary and a closed MCAP file are
+//! written whatever ended the run. Exit codes: 0 the run ended (its duration, or the robot fell), 2 a usage or run
 //! error (after writing what ran), 130 stopped by SIGINT, 143 by SIGTERM (128 + the signal,
 //! the shell's convention, so that a script can tell an interrupted run from a finished one).
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Arc;
+use std::sync::{mpsc, Arc};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
@@ -31,9 +36,11 @@ use balance_client::rt::{setup_realtime, RtSettings};
 use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
 use balance_control::config::load_robot;
 use balance_control::WheelCurrents;
+use balance_foxglove::WallClock;
 use balance_plant::closed_loop::{has_fallen, StepRecord};
 use balance_plant::paths::resolve_config_path;
 use balance_plant::plant::SimulatedPlant;
+use balance_plant::recording::{plant_cycle, HeardModes, PlantStep, RunRecording};
 use balance_plant::scenario::Scenario;
 use balance_plant::timing::reference_time_s;
 use balance_plant::trajectory_csv::write_trajectory;
@@ -85,6 +92,13 @@ struct Args {
     /// end of the run, also when SIGINT or SIGTERM ended it.
     #[arg(long, value_name = "FILE")]
     out: PathBuf,
+    /// Also record every step as MCAP on the topics of `balanced --record FILE.mcap`: the
+    /// state sent, the currents applied, the daemon's mode and fault as its commands said
+    /// (a `/mode` message when they change) and the round trip (state stamp -> command
+    /// arrival) as /timing's end_to_end. Created at start, flushed every second, closed at the
+    /// end of the run, also when SIGINT or SIGTERM ended it.
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
     /// Run for this many seconds instead of the scenario's duration (finite, > 0, at most
     /// 86400 = 24 h).
     #[arg(long, value_name = "SECONDS", value_parser = parse_duration_s)]
@@ -237,23 +251,41 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     let plant = scenario
         .plant(&nominal)
         .map_err(|e| format!("{}: {e}", scenario.file))?;
-    let mut driver = Driver::builder(&args.robot_name)
+    // Started before the loop's thread may take SCHED_FIFO, so the writer does not inherit it.
+    let recorder = args.record.as_deref().map(Recorder::start).transpose()?;
+    let connected = Driver::builder(&args.robot_name)
         .ipc(IpcSettings {
             root_path: args.ipc_root.clone(),
             prefix: args.ipc_prefix.clone(),
         })
         .command_timeout(Duration::from_millis(args.command_timeout_ms))
-        .create()
-        .map_err(|e| e.to_string())?;
+        .create();
+    let mut driver = match connected {
+        Ok(driver) => driver,
+        Err(e) => {
+            // An empty recording, but a closed one.
+            let _ = recorder.map(Recorder::finish);
+            return Err(e.to_string());
+        }
+    };
+    let record = |step: PlantStep| {
+        if let Some(r) = &recorder {
+            r.take(step);
+        }
+    };
     if let Some(priority) = args.rt_priority {
         set_fifo_priority(priority);
     }
     let outcome = match args.mode {
-        Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps, stop),
-        Mode::Realtime => realtime(&scenario, plant, &mut driver, steps, stop),
+        Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps, stop, &record),
+        Mode::Realtime => realtime(&scenario, plant, &mut driver, steps, stop, &record),
     };
-    write_trajectory(&args.out, &outcome.records)
-        .map_err(|e| format!("--out {}: {e}", args.out.display()))?;
+    let written = write_trajectory(&args.out, &outcome.records)
+        .map_err(|e| format!("--out {}: {e}", args.out.display()));
+    // Closed whatever happened to the trajectory: the recording is the other half of the run.
+    let recorded = recorder.map_or(Ok(()), Recorder::finish);
+    written?;
+    recorded?;
     if let Some(failure) = outcome.failure {
         return Err(match outcome.records.len() {
             0 => failure,
@@ -276,6 +308,78 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
             Ok(Ending::Stopped(signal))
         }
         None => Ok(Ending::Finished),
+    }
+}
+
+/// How often the `--record` thread hands its file to the operating system: at most this much
+/// of a run is lost to a SIGKILL.
+const RECORD_FLUSH: Duration = Duration::from_secs(1);
+
+/// The `--record` thread. The loops hand it each step (a copy of plain data: no formatting,
+/// compression or file I/O on the loop's thread); it makes the records, notes the daemon's
+/// mode changes, writes them and flushes every [`RECORD_FLUSH`]. It stops at the first error,
+/// which it prints at once and [`Recorder::finish`] returns.
+struct Recorder {
+    steps: mpsc::Sender<PlantStep>,
+    thread: JoinHandle<Result<(), String>>,
+}
+
+impl Recorder {
+    /// Creates the file (refusing a name that is not `.mcap`) and starts the thread.
+    fn start(path: &Path) -> Result<Recorder, String> {
+        let mut recording = RunRecording::create(path, "balance-plant", WallClock::now())?;
+        let (steps, inbox) = mpsc::channel();
+        let thread = std::thread::Builder::new()
+            .name("record".into())
+            .spawn(move || {
+                write_steps(&mut recording, &inbox)
+                    .and_then(|()| recording.finish().map(drop))
+                    .map_err(|e| {
+                        let message = format!("--record: {e}; the recording stops there");
+                        eprintln!("balance-plant: {message}");
+                        message
+                    })
+            })
+            .map_err(|e| format!("--record: cannot start its thread: {e}"))?;
+        Ok(Recorder { steps, thread })
+    }
+
+    /// Queues one step. After an error the thread is gone and the step is dropped; the run
+    /// goes on and its end reports the error.
+    fn take(&self, step: PlantStep) {
+        let _ = self.steps.send(step);
+    }
+
+    /// Writes what is queued, closes the file and returns the thread's error, if any.
+    fn finish(self) -> Result<(), String> {
+        drop(self.steps);
+        self.thread
+            .join()
+            .unwrap_or_else(|_| Err("--record: its thread panicked".to_owned()))
+    }
+}
+
+fn write_steps(
+    recording: &mut RunRecording,
+    inbox: &mpsc::Receiver<PlantStep>,
+) -> std::io::Result<()> {
+    let mut modes = HeardModes::default();
+    let mut flushed = Instant::now();
+    loop {
+        match inbox.recv_timeout(RECORD_FLUSH) {
+            Ok(step) => {
+                if let Some(transition) = modes.observe(&step) {
+                    recording.transition(&transition)?;
+                }
+                recording.cycle(&plant_cycle(&step))?;
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => return Ok(()),
+        }
+        if flushed.elapsed() >= RECORD_FLUSH {
+            recording.flush()?;
+            flushed = Instant::now();
+        }
     }
 }
 
@@ -328,6 +432,7 @@ fn lockstep(
     driver: &mut Driver,
     steps: u64,
     stop: &StopSignal,
+    record: &dyn Fn(PlantStep),
 ) -> LoopOutcome {
     let mut outcome = LoopOutcome {
         records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
@@ -390,17 +495,21 @@ fn lockstep(
         let measured = plant.measure();
         let seq = probe_seq + k + 1;
         let stamp = k * scenario.period_ns;
-        if let Err(e) = driver.publish_state_sample(sample_of(
+        let sent = sample_of(
             &measured,
             seq,
             session,
             stamp,
             StateSample::FLAG_SIMULATED_CLOCK,
-        )) {
+        );
+        let sent_at_ns = monotonic_now_ns();
+        if let Err(e) = driver.publish_state_sample(sent) {
             outcome.failure = Some(format!("step {k}: {e}"));
             break;
         }
-        let command = match poll_then_wait(driver, seq, timeout, stop) {
+        let answer = poll_then_wait(driver, seq, timeout, stop);
+        let arrived_ns = monotonic_now_ns();
+        let command = match answer {
             Ok(Answer::Command(command)) => command,
             Ok(Answer::Stopped(signal)) => {
                 outcome.stopped_by = Some(signal);
@@ -426,6 +535,13 @@ fn lockstep(
         } else {
             WheelCurrents::ZERO
         };
+        record(PlantStep {
+            sent,
+            sent_at_ns,
+            answer: Some((command, arrived_ns)),
+            heard: Some(command),
+            applied: currents,
+        });
         outcome
             .records
             .push(record_of(scenario, k, truth, currents));
@@ -541,6 +657,7 @@ fn realtime(
     driver: &mut Driver,
     steps: u64,
     stop: &StopSignal,
+    record: &dyn Fn(PlantStep),
 ) -> LoopOutcome {
     let period = scenario.period_ns;
     let mut outcome = LoopOutcome {
@@ -580,11 +697,15 @@ fn realtime(
         };
         // Wait for the answer to this sample for up to half a period, then apply whatever is
         // newest and valid: the driver's watchdog substitutes zero current when it is stale.
-        if let Ok(Some(_)) =
-            driver.wait_command_answering(sent.seq, Duration::from_nanos(period / 2))
+        let answer = match driver.wait_command_answering(sent.seq, Duration::from_nanos(period / 2))
         {
-            latencies_ns.push(monotonic_now_ns().saturating_sub(sent.stamp_ns));
-        }
+            Ok(Some(command)) => {
+                let arrived_ns = monotonic_now_ns();
+                latencies_ns.push(arrived_ns.saturating_sub(sent.stamp_ns));
+                Some((command, arrived_ns))
+            }
+            _ => None,
+        };
         let view = driver.latest_command();
         if view.source == CommandSource::Fresh {
             fresh += 1;
@@ -593,6 +714,13 @@ fn realtime(
         }
         let (left_a, right_a) = view.currents_a();
         let currents = WheelCurrents { left_a, right_a };
+        record(PlantStep {
+            sent,
+            sent_at_ns: sent.stamp_ns,
+            answer,
+            heard: view.received,
+            applied: currents,
+        });
         outcome
             .records
             .push(record_of(scenario, k, truth, currents));

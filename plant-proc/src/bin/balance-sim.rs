@@ -19,6 +19,7 @@ use balance_plant::closed_loop::{self, ClosedLoopRun};
 use balance_plant::metrics::{to_json, to_markdown, Metrics};
 use balance_plant::paths::resolve_config_path;
 use balance_plant::plot::{plot_comparison_with_spans, pulse_spans};
+use balance_plant::recording::SimulatedRecording;
 use balance_plant::replay::{replay, ReplayError, ReplayInputs};
 use balance_plant::scenario::{Scenario, DEFAULT_SUBSTEP_S};
 use balance_plant::trajectory_csv::{write_states, write_trajectory};
@@ -68,13 +69,20 @@ struct RunArgs {
     /// Output directory (created if missing).
     #[arg(long)]
     out: PathBuf,
+    /// Also record every step as MCAP, on the Foxglove topics of `balanced --record
+    /// FILE.mcap`: the sample the controller saw, the reference, the command, S, s3, the
+    /// weight norms and f̂ beside f, on the simulated clock from now. With `--controller all`,
+    /// one file per controller (FILE.ahsmc.mcap, ...).
+    #[arg(long, value_name = "FILE.mcap")]
+    record: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]
 struct ReplayArgs {
-    /// The daemon's record (`balanced --record FILE.csv`), or a CSV with columns t, i_l, i_r
-    /// (other columns are ignored, so a trajectory file replays directly). Each current is
-    /// held until the next row's time.
+    /// The daemon's record (`balanced --record FILE.csv` or `FILE.mcap`, by the extension;
+    /// any `--record FILE.mcap` of balance-sim or balance-plant too), or a CSV with columns
+    /// t, i_l, i_r (other columns are ignored, so a trajectory file replays directly). Each
+    /// current is held until the next row's time.
     #[arg(long)]
     inputs: PathBuf,
     /// Initial state x,x_dot,theta,theta_dot,psi,psi_dot (m, m/s, rad, rad/s, rad, rad/s)
@@ -201,14 +209,35 @@ fn run(args: RunArgs) -> Result<(), CliError> {
     std::fs::create_dir_all(&args.out)
         .map_err(|err| CliError(format!("{}: cannot create: {err}", args.out.display())))?;
 
+    // The wall clock places the recordings on Foxglove's time axis; the simulation never
+    // reads it. Every controller of this run starts at the same instant.
+    let unix_start_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64);
+
     let mut runs: Vec<ClosedLoopRun> = Vec::new();
     let mut metrics = Vec::new();
     for &kind in kinds {
         let mut controller = AnyController::build(kind, nominal, &gains)
             .map_err(|err| CliError(format!("{}: [{kind}] {err}", gains_path.display())))?;
-        let run = closed_loop::run(&scenario, &nominal, &mut controller)
-            .map_err(|err| CliError(format!("{}: {err}", scenario.file)))?;
+        let mut recording = match &args.record {
+            Some(base) => Some(SimulatedRecording::create(
+                &record_path(base, kind, kinds.len() > 1),
+                &format!("{kind} on {}", file_stem(&args.scenario)),
+                unix_start_ns,
+            )?),
+            None => None,
+        };
+        let run = closed_loop::run_observed(&scenario, &nominal, &mut controller, |step| {
+            if let Some(r) = recording.as_mut() {
+                r.step(step);
+            }
+        })
+        .map_err(|err| CliError(format!("{}: {err}", scenario.file)))?;
         write_trajectory(&args.out.join(format!("{kind}.csv")), &run.records)?;
+        if let Some(r) = recording {
+            r.finish().map_err(|e| CliError(format!("--record: {e}")))?;
+        }
         metrics.push(Metrics::of(&run, &scenario));
         runs.push(run);
     }
@@ -230,6 +259,23 @@ fn run(args: RunArgs) -> Result<(), CliError> {
     }
     say(&table);
     Ok(())
+}
+
+/// Where `--record base` puts `kind`'s recording: `base` itself, or with several controllers
+/// `base` with the controller's name before the extension (`run.mcap` → `run.ahsmc.mcap`).
+fn record_path(base: &Path, kind: ControllerKind, several: bool) -> PathBuf {
+    if !several {
+        return base.to_path_buf();
+    }
+    let stem = base
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match base.extension() {
+        Some(ext) => format!("{stem}.{}.{}", kind.name(), ext.to_string_lossy()),
+        None => format!("{stem}.{}", kind.name()),
+    };
+    base.with_file_name(name)
 }
 
 fn file_stem(path: &Path) -> String {
