@@ -10,7 +10,7 @@
 //! extension).
 
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 
 use balance_client::{FaultCode, Mode};
@@ -312,6 +312,9 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
     Ok(Record { file, rows })
 }
 
+/// The first bytes of every MCAP file (the format's magic).
+const MCAP_MAGIC: [u8; 8] = *b"\x89MCAP0\r\n";
+
 /// Reads a daemon record: MCAP when the file's extension is `.mcap` (any case), the CSV
 /// otherwise.
 pub fn read_record(path: &Path) -> Result<Record, CsvError> {
@@ -354,6 +357,28 @@ fn names<T: std::fmt::Debug>(all: &[T]) -> String {
 /// saturated, slew-limited).
 pub fn read_record_mcap(path: &Path) -> Result<Record, CsvError> {
     let file = path.display().to_string();
+    // The reader takes a torn end for a killed writer and reads what came before, so a file
+    // that is no MCAP at all would read as an empty recording: tell it by its start.
+    let mut magic = [0u8; MCAP_MAGIC.len()];
+    let start = File::open(path).and_then(|mut f| f.read_exact(&mut magic));
+    let refuse = |message: String| CsvError {
+        file: file.clone(),
+        line: None,
+        message,
+    };
+    match start {
+        Ok(()) if magic == MCAP_MAGIC => {}
+        Err(e) if e.kind() != std::io::ErrorKind::UnexpectedEof => {
+            return Err(refuse(format!("cannot read: {e}")))
+        }
+        _ => {
+            return Err(refuse(
+                "is not an MCAP file (it does not start with the MCAP magic); \
+                 `balanced --record FILE.mcap` writes one"
+                    .to_owned(),
+            ))
+        }
+    }
     let recording = read_recording(path).map_err(|e| CsvError {
         file: file.clone(),
         line: None,
@@ -485,5 +510,122 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
                 .contains("bad.csv:2: column `stamp_ns` = \"later\" is not a whole number"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn an_mcap_record_gives_the_rows_its_csv_would() {
+        use balance_client::messages::trace::{flags as wire, CycleRecord};
+        use balance_foxglove::{McapRecorder, WallClock};
+
+        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("record.MCAP");
+        let clock = WallClock::starting_at(0, 1_700_000_000_000_000_000);
+        let base = 5_000_000_000;
+        let cycle = |seq: u64| CycleRecord {
+            seq,
+            session_id: 7,
+            stamp_ns: base + seq * 1_000_000,
+            state: [0.1, 0.2, 0.3, 0.4, 0.5, seq as f64 / 3.0],
+            i_l_a: -1.5,
+            i_r_a: 1.0 / 3.0,
+            mode: Mode::Balancing.code(),
+            flags: wire::SATURATED | wire::DEADLINE_MISS,
+            ..CycleRecord::default()
+        };
+        let mut after_gap = cycle(5);
+        after_gap.ring_dropped_before = 3;
+        let rejected = CycleRecord {
+            state: [f64::NAN; 6],
+            i_l_a: 0.0,
+            i_r_a: 0.0,
+            mode: Mode::SafeStop.code(),
+            fault: FaultCode::StaleSamples.code(),
+            flags: wire::REJECTED,
+            ..cycle(6)
+        };
+        let unknown = CycleRecord {
+            mode: 99,
+            fault: 42,
+            ..cycle(7)
+        };
+        let mut recorder = McapRecorder::create(&path, None, "test").unwrap();
+        for r in [cycle(1), after_gap, rejected, unknown] {
+            recorder
+                .write_cycle(&r, clock.unix_ns(r.time_ns()))
+                .unwrap();
+        }
+        recorder.finish().unwrap();
+
+        let record = read_record(&path).unwrap();
+        assert_eq!(record.rows.len(), 5);
+        let RecordRow::Cycle(first) = record.rows[0] else {
+            panic!("{:?}", record.rows[0])
+        };
+        assert_eq!(
+            first,
+            RecordedCycle {
+                line: 2,
+                t_s: 0.0,
+                seq: 1,
+                session_id: 7,
+                stamp_ns: base + 1_000_000,
+                state: [0.1, 0.2, 0.3, 0.4, 0.5, 1.0 / 3.0],
+                currents: WheelCurrents {
+                    left_a: -1.5,
+                    right_a: 1.0 / 3.0
+                },
+                mode: Mode::Balancing.code(),
+                fault: 0,
+                // What the topics carry of the flags: not the deadline miss (that is /timing's).
+                flags: flags::SATURATED,
+            }
+        );
+        assert_eq!(
+            record.rows[1],
+            RecordRow::Gap(RecordGap {
+                line: 3,
+                t_s: 0.004,
+                dropped: 3
+            })
+        );
+        let cycles: Vec<_> = record.cycles().collect();
+        assert_eq!(
+            (cycles[1].line, cycles[1].seq, cycles[1].t_s),
+            (4, 5, 0.004)
+        );
+        assert!(cycles[2].is_rejected() && cycles[2].state.iter().all(|v| v.is_nan()));
+        assert_eq!((cycles[2].mode, cycles[2].fault), (2, 1));
+        assert_eq!(
+            (cycles[3].mode, cycles[3].fault),
+            (99, 42),
+            "unknown(N) keeps N"
+        );
+    }
+
+    #[test]
+    fn a_name_the_topics_never_write_is_no_code() {
+        assert_eq!(code_of("SafeStop", Mode::ALL, Mode::code), Some(2));
+        assert_eq!(code_of("unknown(12)", Mode::ALL, Mode::code), Some(12));
+        for bad in ["safestop", "unknown(x)", "unknown(12", ""] {
+            assert_eq!(code_of(bad, Mode::ALL, Mode::code), None, "{bad:?}");
+        }
+        assert!(names(FaultCode::ALL).starts_with("None, StaleSamples, "));
+    }
+
+    #[test]
+    fn a_file_that_is_no_mcap_is_refused_naming_it() {
+        for (name, text) in [("not.mcap", "t_s,seq\n"), ("empty.mcap", "")] {
+            let path = write(name, text);
+            let err = read_record(&path).unwrap_err();
+            assert_eq!(
+                err.to_string(),
+                format!(
+                    "{}: is not an MCAP file (it does not start with the MCAP magic); \
+                     `balanced --record FILE.mcap` writes one",
+                    path.display()
+                )
+            );
+        }
     }
 }

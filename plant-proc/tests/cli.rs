@@ -4,9 +4,11 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use balance_client::messages::trace::CycleRecord;
 use balance_control::config::load_gains;
 use balance_control::gains::GainSet;
 use balance_control::RobotParams;
+use balance_plant::daemon_record::read_record;
 use balance_plant::trajectory_csv::{
     read_numeric, read_states, read_trajectory, STATES_HEADER, TRAJECTORY_HEADER,
 };
@@ -47,7 +49,11 @@ fn assert_ok(out: &Output) {
 }
 
 fn run_scenario(scenario: &Path, controller: &str, out: &Path) -> Output {
-    sim(&[
+    run_scenario_with(scenario, controller, out, &[])
+}
+
+fn run_scenario_with(scenario: &Path, controller: &str, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
         "run",
         "--scenario",
         scenario.to_str().unwrap(),
@@ -55,14 +61,61 @@ fn run_scenario(scenario: &Path, controller: &str, out: &Path) -> Output {
         controller,
         "--out",
         out.to_str().unwrap(),
-    ])
+    ];
+    args.extend_from_slice(extra);
+    sim(&args)
+}
+
+/// `mcap` (balance-sim's `--record`) holds the run of trajectory `csv`: one /state and one
+/// /command per row, on the simulated clock, with the row's state (the sample is the truth
+/// in a scenario without noise) and currents to the bit, closed with its cycle count.
+#[track_caller]
+fn assert_recording_is_the_trajectory(mcap: &Path, csv: &Path) {
+    let rows = read_trajectory(csv).unwrap();
+    let recording = balance_foxglove::read_recording(mcap).unwrap();
+    assert_eq!(recording.cycles.len(), rows.len(), "{}", mcap.display());
+    assert_eq!(recording.metadata_cycles(), Some(rows.len() as u64));
+    let t0 = recording.cycles[0].log_time_ns;
+    for (k, (cycle, row)) in recording.cycles.iter().zip(&rows).enumerate() {
+        let s = &cycle.state;
+        assert_eq!(
+            [
+                s.x_m,
+                s.x_dot_m_s,
+                s.pitch_rad,
+                s.pitch_rate_rad_s,
+                s.yaw_rad,
+                s.yaw_rate_rad_s
+            ],
+            row.state,
+            "{}: step {k}",
+            mcap.display()
+        );
+        assert_eq!(
+            (cycle.command.i_left_a, cycle.command.i_right_a),
+            (row.currents.left_a, row.currents.right_a),
+            "step {k}"
+        );
+        assert_eq!((s.seq, s.stamp_ns), (k as u64 + 1, k as u64 * 1_000_000));
+        assert_eq!(cycle.log_time_ns - t0, s.stamp_ns, "the simulated clock");
+    }
 }
 
 #[test]
 fn run_all_on_short_writes_every_file() {
     let dir = scratch("short-all");
-    let out = run_scenario(&config("scenarios/short.toml"), "all", &dir);
+    let record = dir.join("run.mcap");
+    let out = run_scenario_with(
+        &config("scenarios/short.toml"),
+        "all",
+        &dir,
+        &["--record", record.to_str().unwrap()],
+    );
     assert_ok(&out);
+    assert!(
+        !record.exists(),
+        "one recording per controller, named after it"
+    );
     let stdout = text(&out.stdout);
     assert!(stdout.starts_with("| controller |"), "{stdout}");
     for name in ["ahsmc", "hsmc", "lqr"] {
@@ -86,6 +139,7 @@ fn run_all_on_short_writes_every_file() {
         assert_eq!(records[10].sliding_s.is_nan(), lqr, "{name}: S");
         assert_eq!(records[10].sliding_s3.is_nan(), lqr, "{name}: s3");
         assert!(stdout.contains(&format!("| {name} |")), "{stdout}");
+        assert_recording_is_the_trajectory(&dir.join(format!("run.{name}.mcap")), &csv);
     }
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("metrics.json")).unwrap()).unwrap();
@@ -113,6 +167,56 @@ fn run_all_on_short_writes_every_file() {
     );
     let png = std::fs::read(dir.join("compare.png")).unwrap();
     assert!(png.starts_with(b"\x89PNG"), "compare.png is not a PNG");
+}
+
+#[test]
+fn a_runs_recording_replays_to_its_trajectory_like_its_csv() {
+    let dir = scratch("short-record");
+    let record = dir.join("ahsmc.mcap");
+    assert_ok(&run_scenario_with(
+        &config("scenarios/short.toml"),
+        "ahsmc",
+        &dir,
+        &["--record", record.to_str().unwrap()],
+    ));
+    let csv = dir.join("ahsmc.csv");
+    assert_recording_is_the_trajectory(&record, &csv);
+    let recording = balance_foxglove::read_recording(&record).unwrap();
+    assert_eq!(
+        recording.transitions,
+        ["#1 start -> Balancing: ahsmc on short"],
+        "it stays up"
+    );
+
+    // Its own recording replays like the trajectory file, to the byte.
+    let (from_mcap, from_csv) = (dir.join("from-mcap.csv"), dir.join("from-csv.csv"));
+    assert_ok(&replay_record(&record, &from_mcap));
+    assert_ok(&sim(&[
+        "replay",
+        "--inputs",
+        csv.to_str().unwrap(),
+        "--out",
+        from_csv.to_str().unwrap(),
+    ]));
+    assert!(std::fs::read(&from_mcap).unwrap() == std::fs::read(&from_csv).unwrap());
+    assert_states_match(&csv, &from_mcap);
+}
+
+#[test]
+fn a_recording_that_is_not_mcap_is_refused_before_the_run() {
+    let dir = scratch("record-csv");
+    let record = dir.join("run.csv");
+    let out = run_scenario_with(
+        &config("scenarios/short.toml"),
+        "lqr",
+        &dir,
+        &["--record", record.to_str().unwrap()],
+    );
+    assert_one_line_refusal(
+        &out,
+        &["--record", "run.csv", "records MCAP only", "FILE.mcap"],
+    );
+    assert!(!dir.join("lqr.csv").exists(), "refused before it ran");
 }
 
 #[test]
@@ -384,42 +488,94 @@ const RECORD_HEADER: &str = "t_s,seq,session_id,stamp_ns,x,x_dot,theta,theta_dot
 x_d,x_d_dot,x_d_ddot,theta_d,theta_d_dot,theta_d_ddot,psi_d,psi_d_dot,psi_d_ddot,i_l,i_r,mode,\
 fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropped";
 
-/// A daemon record of `records`, the k-th sample stamped at `stamp(k)` on a monotonic clock
-/// far from zero (as a host's is); `edit(k, row)` may replace a row's text, or return several.
-fn record_of(
+/// The daemon's cycle records of `records`, the k-th sample stamped at `stamp(k)` on a
+/// monotonic clock far from zero (as a host's is), with stage stamps 1, 2 and 3 µs apart.
+fn cycles_of(
     records: &[balance_plant::closed_loop::StepRecord],
     stamp: impl Fn(usize) -> u64,
-    mut edit: impl FnMut(usize, String) -> Vec<String>,
-) -> String {
+) -> Vec<CycleRecord> {
+    records
+        .iter()
+        .enumerate()
+        .map(|(k, r)| CycleRecord {
+            seq: k as u64 + 1,
+            session_id: 42,
+            stamp_ns: stamp(k),
+            woke_ns: stamp(k) + 1_000,
+            computed_ns: stamp(k) + 3_000,
+            published_ns: stamp(k) + 6_000,
+            state: r.state,
+            reference: [r.x_d, 0.0, 0.0, 0.0, 0.0, 0.0, r.psi_d, 0.0, 0.0],
+            i_l_a: r.currents.left_a,
+            i_r_a: r.currents.right_a,
+            mode: 1,
+            sliding_s: r.sliding_s,
+            s3: r.sliding_s3,
+            ..CycleRecord::default()
+        })
+        .collect()
+}
+
+/// `cycles` as the daemon's `--record FILE.csv` writes them (its `CsvSink`): `t_s` from the
+/// first record's stamp, a gap row before a record the ring dropped others before.
+fn record_csv(cycles: &[CycleRecord]) -> String {
     let mut text = format!("{RECORD_HEADER}\n");
-    let origin = stamp(0);
-    for (k, r) in records.iter().enumerate() {
-        let s = &r.state;
-        let t_s = (stamp(k) - origin) as f64 / 1e9;
-        let row = format!(
-            "{t_s},{seq},42,{stamp},{},{},{},{},{},{},{x_d},0,0,0,0,0,{psi_d},0,0,{},{},1,0,0,0,\
-             {},{},1000,2000,3000,6000,0",
-            s[0],
-            s[1],
-            s[2],
-            s[3],
-            s[4],
-            s[5],
-            r.currents.left_a,
-            r.currents.right_a,
-            r.sliding_s,
-            r.sliding_s3,
-            seq = k + 1,
-            stamp = stamp(k),
-            x_d = r.x_d,
-            psi_d = r.psi_d,
-        );
-        for line in edit(k, row) {
-            text.push_str(&line);
+    let origin = cycles[0].time_ns();
+    let mut last_seq: Option<u64> = None;
+    for r in cycles {
+        let t_s = (r.time_ns() - origin) as f64 / 1e9;
+        if r.ring_dropped_before > 0 {
+            let mut gap = vec![String::new(); RECORD_HEADER.split(',').count()];
+            gap[0] = t_s.to_string();
+            gap[1] = last_seq.map_or(String::new(), |s| (s + 1).to_string());
+            gap[2] = r.session_id.to_string();
+            gap[23] = (1u32 << 31).to_string();
+            gap[31] = r.ring_dropped_before.to_string();
+            text.push_str(&gap.join(","));
             text.push('\n');
         }
+        let s = &r.state;
+        let d = &r.reference;
+        let stage = |from: u64, to: u64| (to - from).to_string();
+        let row = [
+            t_s.to_string(),
+            r.seq.to_string(),
+            r.session_id.to_string(),
+            r.stamp_ns.to_string(),
+        ]
+        .into_iter()
+        .chain(s.iter().chain(d).map(f64::to_string))
+        .chain([
+            r.i_l_a.to_string(),
+            r.i_r_a.to_string(),
+            r.mode.to_string(),
+            r.fault.to_string(),
+            r.flags.to_string(),
+            r.reject_reason.to_string(),
+            r.sliding_s.to_string(),
+            r.s3.to_string(),
+            stage(r.stamp_ns, r.woke_ns),
+            stage(r.woke_ns, r.computed_ns),
+            stage(r.computed_ns, r.published_ns),
+            stage(r.stamp_ns, r.published_ns),
+            "0".to_owned(),
+        ])
+        .collect::<Vec<_>>();
+        text.push_str(&row.join(","));
+        text.push('\n');
+        last_seq = Some(r.seq);
     }
     text
+}
+
+/// `cycles` as `balanced --record FILE.mcap` writes them (its `McapSink`).
+fn record_mcap(cycles: &[CycleRecord], path: &Path) {
+    let clock = balance_foxglove::WallClock::now();
+    let mut recorder = balance_foxglove::McapRecorder::create(path, None, "balanced").unwrap();
+    for r in cycles {
+        recorder.write_cycle(r, clock.unix_ns(r.time_ns())).unwrap();
+    }
+    recorder.finish().unwrap();
 }
 
 fn replay_record(record: &Path, out: &Path) -> Output {
@@ -432,6 +588,39 @@ fn replay_record(record: &Path, out: &Path) -> Output {
     ])
 }
 
+/// Writes `cycles` as the daemon's CSV record and as its MCAP record (`DIR/NAME-record.csv`
+/// and `.mcap`), asserts that both read to the same rows and replay to the same bytes with
+/// the same note on stderr, and returns the replay's output file and stderr.
+fn replay_both_records(dir: &Path, name: &str, cycles: &[CycleRecord]) -> (PathBuf, String) {
+    let csv = dir.join(format!("{name}-record.csv"));
+    let mcap = dir.join(format!("{name}-record.mcap"));
+    std::fs::write(&csv, record_csv(cycles)).unwrap();
+    record_mcap(cycles, &mcap);
+    let (from_csv, from_mcap) = (read_record(&csv).unwrap(), read_record(&mcap).unwrap());
+    assert_eq!(from_csv.rows.len(), from_mcap.rows.len(), "{name}: rows");
+    for (i, (a, b)) in from_csv.rows.iter().zip(&from_mcap.rows).enumerate() {
+        assert_eq!(a, b, "{name}: row {i} of the CSV and of the MCAP");
+    }
+
+    let replayed = dir.join(format!("{name}-replayed.csv"));
+    let replayed_mcap = dir.join(format!("{name}-replayed-mcap.csv"));
+    let out = replay_record(&csv, &replayed);
+    assert_ok(&out);
+    let out_mcap = replay_record(&mcap, &replayed_mcap);
+    assert_ok(&out_mcap);
+    assert!(
+        std::fs::read(&replayed).unwrap() == std::fs::read(&replayed_mcap).unwrap(),
+        "{name}: the MCAP record replays to other bytes than its CSV"
+    );
+    let stderr = text(&out.stderr);
+    assert_eq!(
+        text(&out_mcap.stderr),
+        stderr.replace(csv.to_str().unwrap(), mcap.to_str().unwrap()),
+        "{name}"
+    );
+    (replayed, stderr)
+}
+
 #[test]
 fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
     let dir = scratch("replay-record");
@@ -439,62 +628,25 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
     let closed_loop = dir.join("hsmc.csv");
     let records = read_trajectory(&closed_loop).unwrap();
     const BASE_NS: u64 = 7_200_000_000_000;
+    let even = cycles_of(&records, |k| BASE_NS + k as u64 * 1_000_000);
 
     // Evenly stamped, no initial state given: the first row's state is the start, its
     // commands are the inputs, and the times are the record's t_s.
-    let even = dir.join("even-record.csv");
-    std::fs::write(
-        &even,
-        record_of(
-            &records,
-            |k| BASE_NS + k as u64 * 1_000_000,
-            |_, row| vec![row],
-        ),
-    )
-    .unwrap();
-    let replayed = dir.join("even-replayed.csv");
-    let out = replay_record(&even, &replayed);
-    assert_ok(&out);
-    assert_eq!(text(&out.stderr), "", "nothing was bridged");
+    let (replayed, stderr) = replay_both_records(&dir, "even", &even);
+    assert_eq!(stderr, "", "nothing was bridged");
     assert_states_match(&closed_loop, &replayed);
 
-    // The ring dropped rows 500..=502 (one gap row stands for them, as the daemon writes it)
-    // and the sample of row 900 was rejected (zero current): both are bridged by holding the
-    // current before them, so the replay matches up to the gap and has a row per cycle kept.
-    let holes = dir.join("holes-record.csv");
-    std::fs::write(
-        &holes,
-        record_of(
-            &records,
-            |k| BASE_NS + k as u64 * 1_000_000,
-            |k, row| match k {
-                500 => {
-                    let mut gap = vec![String::new(); RECORD_HEADER.split(',').count()];
-                    gap[0] = "0.5".into();
-                    gap[1] = "501".into();
-                    gap[2] = "42".into();
-                    gap[23] = (1u32 << 31).to_string();
-                    gap[31] = "3".into();
-                    vec![gap.join(",")]
-                }
-                501 | 502 => vec![],
-                900 => {
-                    let mut fields: Vec<String> = row.split(',').map(String::from).collect();
-                    fields[19] = "0".into();
-                    fields[20] = "0".into();
-                    fields[23] = "1".into();
-                    fields[24] = "3".into();
-                    vec![fields.join(",")]
-                }
-                _ => vec![row],
-            },
-        ),
-    )
-    .unwrap();
-    let replayed = dir.join("holes-replayed.csv");
-    let out = replay_record(&holes, &replayed);
-    assert_ok(&out);
-    let stderr = text(&out.stderr);
+    // The ring dropped cycles 500..=502 (one gap row stands for them, as the daemon writes
+    // it) and the sample of cycle 900 was rejected (zero current): both are bridged by holding
+    // the current before them, so the replay matches up to the gap and has a row per cycle kept.
+    let mut holes = even.clone();
+    holes[900].i_l_a = 0.0;
+    holes[900].i_r_a = 0.0;
+    holes[900].flags = 1;
+    holes[900].reject_reason = 3;
+    holes[503].ring_dropped_before = 3;
+    holes.drain(500..=502);
+    let (replayed, stderr) = replay_both_records(&dir, "holes", &holes);
     for expected in [
         "1 gap rows (3 cycles the daemon's ring dropped) and 1 rejected samples",
         "the first at line 502",
@@ -512,18 +664,8 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
     // A robot's samples are not evenly spaced: each command is held for its own interval,
     // and every output row is at its sample's time.
     let jitter = |k: usize| [0, 170_000, 40_000, 310_000, 90_000][k % 5];
-    let uneven = dir.join("uneven-record.csv");
-    std::fs::write(
-        &uneven,
-        record_of(
-            &records,
-            |k| BASE_NS + k as u64 * 1_000_000 + jitter(k),
-            |_, row| vec![row],
-        ),
-    )
-    .unwrap();
-    let replayed = dir.join("uneven-replayed.csv");
-    assert_ok(&replay_record(&uneven, &replayed));
+    let uneven = cycles_of(&records, |k| BASE_NS + k as u64 * 1_000_000 + jitter(k));
+    let (replayed, _) = replay_both_records(&dir, "uneven", &uneven);
     let states = read_states(&replayed).unwrap();
     assert_eq!(states.len(), records.len() + 1);
     assert_eq!(states[0].1, records[0].state);

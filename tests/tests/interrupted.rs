@@ -1,12 +1,14 @@
 //! balance-plant against a real `balanced` over real iceoryx2, ended early by a signal: what
-//! it ran must still be on disk (every step up to the stop, no row missing) and its summary
-//! printed, and the daemon's own record of that run must replay.
+//! it ran must still be on disk (every step up to the stop, no row missing; its MCAP
+//! recording closed, one cycle per step) and its summary printed, and the daemon's own record
+//! of that run, CSV or MCAP, must replay and show the very samples the plant sent.
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitStatus, Stdio};
 use std::time::Instant;
 
+use balance_plant::daemon_record::{read_record, RecordedCycle};
 use balance_plant::timing::reference_time_s;
 use balance_plant::trajectory_csv::{read_states, read_trajectory, TRAJECTORY_HEADER};
 use balance_tests::{binary, Namespace, Reaped, EVENT_LOOP, PATIENCE};
@@ -22,41 +24,54 @@ struct Interrupted {
     ns: Namespace,
     status: ExitStatus,
     trajectory: PathBuf,
+    /// The daemon's `--record`.
     record: PathBuf,
+    /// The plant's `--record`.
+    plant_record: PathBuf,
     stdout: String,
     stderr: String,
 }
 
-/// Lines of `path` so far (0 while it does not exist).
-fn lines(path: &Path) -> usize {
-    std::fs::read_to_string(path).map_or(0, |text| text.lines().count())
+/// Cycles in the daemon's record so far: an MCAP's complete chunks (none before its first),
+/// a CSV's lines after the header (its last line may be torn, which a line count ignores).
+fn recorded_cycles(path: &Path) -> usize {
+    if balance_plant::recording::is_mcap(path) {
+        read_record(path).map_or(0, |record| record.cycles().count())
+    } else {
+        std::fs::read_to_string(path).map_or(0, |text| text.lines().count().saturating_sub(1))
+    }
 }
 
-/// Runs paper-nominal in realtime against a real daemon that records every cycle, sends
-/// `signal` to the plant once the record holds [`CYCLES_BEFORE_THE_SIGNAL`] cycles, and waits
-/// for the plant to end; then stops the daemon cleanly, so that its record is complete.
-fn interrupt_a_run(test: &str, signal: libc::c_int) -> Interrupted {
+/// Runs paper-nominal in realtime against a real daemon that records every cycle in
+/// `record_file` (its extension picks the format), the plant recording its own MCAP, sends
+/// `signal` to the plant once the daemon's record holds [`CYCLES_BEFORE_THE_SIGNAL`] cycles,
+/// and waits for the plant to end; then stops the daemon cleanly, so that its record is
+/// complete.
+fn interrupt_a_run(test: &str, signal: libc::c_int, record_file: &str) -> Interrupted {
     let ns = Namespace::new(test);
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
-    let record = ns.path("cycles.csv");
+    let record = ns.path(record_file);
     let record_arg = record.display().to_string();
     let mut daemon = ns.spawn_daemon(&config, &["--record", &record_arg]);
     let trajectory = ns.path("plant.csv");
+    let plant_record = ns.path("plant.mcap");
     let mut plant = Reaped(
         ns.plant("paper-nominal.toml", "realtime", &trajectory)
+            .arg("--record")
+            .arg(&plant_record)
             .stdout(File::create(ns.path("plant.out")).unwrap())
             .stderr(File::create(ns.path("plant.err")).unwrap())
             .stdin(Stdio::null())
             .spawn()
             .expect("balance-plant starts"),
     );
-    // The record is flushed every telemetry period (100 ms): header + cycles.
+    // The record is flushed every telemetry period (100 ms).
     let deadline = Instant::now() + PATIENCE;
-    while lines(&record) <= CYCLES_BEFORE_THE_SIGNAL {
+    while recorded_cycles(&record) < CYCLES_BEFORE_THE_SIGNAL {
         assert!(
             Instant::now() < deadline,
-            "the daemon recorded {} lines in {PATIENCE:?}\nplant: {}\ndaemon: {}",
-            lines(&record),
+            "the daemon recorded {} cycles in {PATIENCE:?}\nplant: {}\ndaemon: {}",
+            recorded_cycles(&record),
             ns.read("plant.err"),
             ns.read("daemon.err")
         );
@@ -88,6 +103,7 @@ fn interrupt_a_run(test: &str, signal: libc::c_int) -> Interrupted {
         status,
         trajectory,
         record,
+        plant_record,
         stdout: ns.read("plant.out"),
         stderr: ns.read("plant.err"),
         ns,
@@ -125,21 +141,71 @@ fn assert_kept_up_to_the_stop(run: &Interrupted, signal_name: &str) {
     );
 }
 
-#[test]
-fn sigint_keeps_the_trajectory_and_the_summary_and_exits_130() {
-    let run = interrupt_a_run("plant-sigint", libc::SIGINT);
-    assert_eq!(run.status.code(), Some(130), "stderr: {}", run.stderr);
-    assert_kept_up_to_the_stop(&run, "SIGINT");
+/// The plant's MCAP recording is closed (its cycle count written at the end, after the
+/// signal) and holds one cycle per trajectory row: the state it sent (paper-nominal has no
+/// noise, so the sample is the row's true state) and the currents it applied, to the bit; its
+/// `/mode` messages follow the daemon's mode as the commands said it, ending where the last
+/// cycle's command stands.
+#[track_caller]
+fn assert_plant_recording_is_its_trajectory(run: &Interrupted) {
+    let rows = read_trajectory(&run.trajectory).unwrap();
+    let recording = balance_foxglove::read_recording(&run.plant_record).unwrap();
+    assert_eq!(
+        recording.metadata_cycles(),
+        Some(rows.len() as u64),
+        "closed on the signal, with every step: {}",
+        run.stderr
+    );
+    assert_eq!(recording.cycles.len(), rows.len());
+    for (k, (cycle, row)) in recording.cycles.iter().zip(&rows).enumerate() {
+        let s = &cycle.state;
+        let sent = [
+            s.x_m,
+            s.x_dot_m_s,
+            s.pitch_rad,
+            s.pitch_rate_rad_s,
+            s.yaw_rad,
+            s.yaw_rate_rad_s,
+        ];
+        assert_eq!(sent, row.state, "step {k}");
+        assert_eq!(
+            (cycle.command.i_left_a, cycle.command.i_right_a),
+            (row.currents.left_a, row.currents.right_a),
+            "step {k}"
+        );
+        assert_eq!(s.seq, k as u64 + 1, "the driver's seq, one per step");
+    }
+    let last = &recording.cycles.last().unwrap().command;
+    let last_mode = match last.fault.as_str() {
+        "None" => last.mode.clone(),
+        fault => format!("{}({fault})", last.mode),
+    };
+    let transitions = &recording.transitions;
+    assert!(
+        transitions
+            .first()
+            .is_some_and(|t| t.ends_with("seen by the plant (its first command)")),
+        "{transitions:?}"
+    );
+    assert!(
+        transitions.iter().all(|t| t.contains("seen by the plant")),
+        "{transitions:?}"
+    );
+    let newest = transitions.last().unwrap();
+    let target = newest
+        .split(" -> ")
+        .nth(1)
+        .or_else(|| newest.split("daemon mode ").nth(1))
+        .and_then(|t| t.split(" seen by").next());
+    assert_eq!(target, Some(last_mode.as_str()), "{transitions:?}");
 }
 
-#[test]
-fn sigterm_keeps_the_trajectory_and_the_summary_and_exits_143() {
-    let run = interrupt_a_run("plant-sigterm", libc::SIGTERM);
-    assert_eq!(run.status.code(), Some(143), "stderr: {}", run.stderr);
-    assert_kept_up_to_the_stop(&run, "SIGTERM");
-
-    // The daemon's own record of the same run replays: from its first row's state, one output
-    // row per recorded cycle (at the record's t_s) and one more.
+/// The daemon's record of the run replays: from its first row's state, one output row per
+/// recorded cycle (at the record's t_s) and one more. And it saw what the plant sent: every
+/// sample of the plant's recording that the daemon recorded is there with the same session
+/// and state, to the bit.
+#[track_caller]
+fn assert_daemon_record_replays_and_matches_the_plant(run: &Interrupted) {
     let replayed = run.ns.path("replayed.csv");
     let out = Command::new(binary("balance-sim"))
         .arg("replay")
@@ -154,7 +220,7 @@ fn sigterm_keeps_the_trajectory_and_the_summary_and_exits_143() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let record = balance_plant::daemon_record::read_record_csv(&run.record).unwrap();
+    let record = read_record(&run.record).unwrap();
     let cycles: Vec<_> = record.cycles().filter(|c| !c.is_rejected()).collect();
     let states = read_states(&replayed).unwrap();
     assert!(cycles.len() >= CYCLES_BEFORE_THE_SIGNAL, "{}", cycles.len());
@@ -168,4 +234,40 @@ fn sigterm_keeps_the_trajectory_and_the_summary_and_exits_143() {
             cycle.t_s
         );
     }
+
+    let plant = read_record(&run.plant_record).unwrap();
+    let daemon_saw: std::collections::HashMap<u64, &RecordedCycle> =
+        cycles.iter().map(|c| (c.seq, *c)).collect();
+    let mut matched = 0;
+    for sent in plant.cycles() {
+        if let Some(seen) = daemon_saw.get(&sent.seq) {
+            assert_eq!(seen.session_id, sent.session_id, "seq {}", sent.seq);
+            assert_eq!(seen.stamp_ns, sent.stamp_ns, "seq {}", sent.seq);
+            assert_eq!(seen.state, sent.state, "seq {}", sent.seq);
+            matched += 1;
+        }
+    }
+    assert!(
+        matched >= CYCLES_BEFORE_THE_SIGNAL,
+        "{matched} samples in both records"
+    );
+}
+
+#[test]
+fn sigint_keeps_the_trajectory_and_the_summary_and_exits_130() {
+    // The daemon records MCAP here, CSV in the SIGTERM test: both replay.
+    let run = interrupt_a_run("plant-sigint", libc::SIGINT, "cycles.mcap");
+    assert_eq!(run.status.code(), Some(130), "stderr: {}", run.stderr);
+    assert_kept_up_to_the_stop(&run, "SIGINT");
+    assert_plant_recording_is_its_trajectory(&run);
+    assert_daemon_record_replays_and_matches_the_plant(&run);
+}
+
+#[test]
+fn sigterm_keeps_the_trajectory_and_the_summary_and_exits_143() {
+    let run = interrupt_a_run("plant-sigterm", libc::SIGTERM, "cycles.csv");
+    assert_eq!(run.status.code(), Some(143), "stderr: {}", run.stderr);
+    assert_kept_up_to_the_stop(&run, "SIGTERM");
+    assert_plant_recording_is_its_trajectory(&run);
+    assert_daemon_record_replays_and_matches_the_plant(&run);
 }
