@@ -204,7 +204,7 @@ impl RunRecording {
             ));
         }
         let recorder = McapRecorder::create(path, None, process)
-            .map_err(|e| format!("--record {}: cannot create: {e}", path.display()))?;
+            .map_err(|e| format!("--record: cannot create {e}"))?;
         Ok(RunRecording { recorder, clock })
     }
 

@@ -866,6 +866,35 @@ fn balance_plant_checks_out_before_connecting() {
             "No such file or directory",
         ],
     );
+    // So is --record: a name that is not MCAP, a place it cannot be.
+    let out = dir.join("t.csv");
+    let missing = dir.join("no-such-dir").join("run.mcap");
+    for (record, expected) in [
+        (
+            dir.join("run.csv"),
+            vec!["balance-plant: --record", "records MCAP only"],
+        ),
+        (
+            missing.clone(),
+            vec![
+                "balance-plant: --record: cannot create",
+                missing.to_str().unwrap(),
+                "No such file or directory",
+            ],
+        ),
+    ] {
+        let args = plant_args(
+            &out,
+            &[
+                "--connect-timeout-ms",
+                "600000",
+                "--record",
+                record.to_str().unwrap(),
+            ],
+        );
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_one_line_refusal(&plant(&args), &expected);
+    }
 }
 
 #[test]
