@@ -18,9 +18,13 @@ use crate::messages::{
 /// One field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct FieldLayout {
+    /// The field's Rust name, which every binding uses too.
     pub name: &'static str,
+    /// Bytes from the start of the type.
     pub offset: usize,
+    /// Bytes it takes (an array: all of it).
     pub size: usize,
+    /// Its alignment, bytes.
     pub align: usize,
 }
 
@@ -31,8 +35,11 @@ pub struct TypeLayout {
     pub name: &'static str,
     /// The iceoryx2 type name every peer must use (`balanced.StateSample.v1`).
     pub type_name: &'static str,
+    /// `size_of`, bytes.
     pub size: usize,
+    /// `align_of`, bytes.
     pub align: usize,
+    /// Every field, in declaration (and offset) order.
     pub fields: Vec<FieldLayout>,
 }
 

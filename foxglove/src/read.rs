@@ -60,7 +60,7 @@ impl fmt::Display for ReadError {
 
 impl std::error::Error for ReadError {}
 
-/// Reads `path`. A file without its end (a killed writer) is read up to its last complete
+/// Reads `path`; a file that is not MCAP is an error, not an empty recording. A file without its end (a killed writer) is read up to its last complete
 /// chunk. `/state` and `/command` messages pair in file order (the recorder writes them one
 /// after the other for every cycle); a closed file where their counts differ is refused.
 pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
@@ -69,6 +69,13 @@ pub fn read_recording(path: &Path) -> Result<Recording, ReadError> {
         detail,
     };
     let bytes = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(err(
+            "is not an MCAP file (it does not start with the MCAP magic); \
+             `balanced --record FILE.mcap` writes one"
+                .into(),
+        ));
+    }
     let options = Options::IgnoreEndMagic.into();
     let mut recording = Recording::default();
     for record in LinearReader::new_with_options(&bytes, options).map_err(|e| err(e.to_string()))? {

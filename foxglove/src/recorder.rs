@@ -264,7 +264,8 @@ mod tests {
             stamp_ns: 1_000_000 * seq,
             woke_ns: 1_000_000 * seq + 20_000,
             published_ns: 1_000_000 * seq + 50_000,
-            state: [seq as f64 * 1e-3, 0.0, 0.01, 0.0, 0.0, 0.0],
+            // Values whose shortest decimal form a default float parser reads one ulp off.
+            state: [seq as f64 * 1e-3, 0.1 + 0.2, 0.01, 1.0 / 3.0, 2e-308, 0.0],
             i_l_a: 0.1,
             i_r_a: -0.1,
             ..CycleRecord::default()
@@ -300,8 +301,27 @@ mod tests {
                 f.display()
             );
             seqs.extend(r.cycles.iter().map(|c| c.state.seq));
+            for c in &r.cycles {
+                let written = record(c.state.seq).state;
+                let read = [
+                    c.state.x_m,
+                    c.state.x_dot_m_s,
+                    c.state.pitch_rad,
+                    c.state.pitch_rate_rad_s,
+                    c.state.yaw_rad,
+                    c.state.yaw_rate_rad_s,
+                ];
+                assert_eq!(
+                    read.map(f64::to_bits),
+                    written.map(f64::to_bits),
+                    "bit for bit"
+                );
+            }
         }
         assert_eq!(seqs, (1..=5_000).collect::<Vec<_>>());
+        std::fs::write(dir.join("not.mcap"), "t,i_l,i_r\n0,0,0\n").unwrap();
+        let e = read_recording(&dir.join("not.mcap")).unwrap_err();
+        assert!(e.to_string().contains("is not an MCAP file"), "{e}");
     }
 
     #[test]

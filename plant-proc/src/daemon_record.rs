@@ -10,7 +10,7 @@
 //! extension).
 
 use std::fs::File;
-use std::io::{BufRead, BufReader, Read};
+use std::io::{BufRead, BufReader};
 use std::path::Path;
 
 use balance_client::{FaultCode, Mode};
@@ -312,9 +312,6 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
     Ok(Record { file, rows })
 }
 
-/// The first bytes of every MCAP file (the format's magic).
-const MCAP_MAGIC: [u8; 8] = *b"\x89MCAP0\r\n";
-
 /// Reads a daemon record: MCAP when the file's extension is `.mcap` (any case), the CSV
 /// otherwise.
 pub fn read_record(path: &Path) -> Result<Record, CsvError> {
@@ -357,28 +354,6 @@ fn names<T: std::fmt::Debug>(all: &[T]) -> String {
 /// saturated, slew-limited).
 pub fn read_record_mcap(path: &Path) -> Result<Record, CsvError> {
     let file = path.display().to_string();
-    // The reader takes a torn end for a killed writer and reads what came before, so a file
-    // that is no MCAP at all would read as an empty recording: tell it by its start.
-    let mut magic = [0u8; MCAP_MAGIC.len()];
-    let start = File::open(path).and_then(|mut f| f.read_exact(&mut magic));
-    let refuse = |message: String| CsvError {
-        file: file.clone(),
-        line: None,
-        message,
-    };
-    match start {
-        Ok(()) if magic == MCAP_MAGIC => {}
-        Err(e) if e.kind() != std::io::ErrorKind::UnexpectedEof => {
-            return Err(refuse(format!("cannot read: {e}")))
-        }
-        _ => {
-            return Err(refuse(
-                "is not an MCAP file (it does not start with the MCAP magic); \
-                 `balanced --record FILE.mcap` writes one"
-                    .to_owned(),
-            ))
-        }
-    }
     let recording = read_recording(path).map_err(|e| CsvError {
         file: file.clone(),
         line: None,
