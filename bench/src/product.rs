@@ -111,6 +111,9 @@ pub struct DaemonSpec {
     pub priority: u8,
     /// `loop.deadline_budget_us`.
     pub budget_us: u64,
+    /// `--record`, if any. The record stays in the pair's namespace and goes with it: the
+    /// suite keeps its size, not its content.
+    pub record: Recording,
 }
 
 /// The daemon's configuration for `spec` in `ns` as the arguments after `--config FILE` (or
@@ -312,6 +315,50 @@ fn cpu_between(a: Option<CpuSample>, b: Option<CpuSample>) -> Option<CpuUse> {
     })
 }
 
+/// What the daemon records with `--record`, if anything. The daemon picks the format from the
+/// file's extension, so the variant only chooses the file name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Recording {
+    /// No `--record`: the statistics thread still folds, publishes telemetry and the trace.
+    Off,
+    /// `--record record.csv`.
+    Csv,
+    /// `--record record.mcap` (zstd chunks, one file: no `--record-max-mb`).
+    Mcap,
+}
+
+impl Recording {
+    /// In the order the suite runs them: the baseline first.
+    pub const ALL: [Recording; 3] = [Recording::Off, Recording::Csv, Recording::Mcap];
+
+    /// File stems of the row's logs.
+    pub fn key(self) -> &'static str {
+        match self {
+            Recording::Off => "off",
+            Recording::Csv => "csv",
+            Recording::Mcap => "mcap",
+        }
+    }
+
+    /// The daemon's record file in the pair's namespace; `None` when not recording.
+    pub fn file_name(self) -> Option<&'static str> {
+        match self {
+            Recording::Off => None,
+            Recording::Csv => Some("record.csv"),
+            Recording::Mcap => Some("record.mcap"),
+        }
+    }
+
+    /// How the row is named in the report: the daemon's flag as the user types it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Recording::Off => "no --record",
+            Recording::Csv => "--record x.csv",
+            Recording::Mcap => "--record x.mcap",
+        }
+    }
+}
+
 /// The exit report the daemon wrote to `path` (`balanced --report-json`).
 pub fn read_daemon_report(path: &Path) -> Result<ExitReport, String> {
     ExitReport::read_json(path).map_err(|e| format!("{}: {e}", path.display()))
@@ -335,6 +382,8 @@ pub struct PairRun {
     pub plant_cycles: u64,
     /// The daemon's "#n From -> To on event (cause C)" lines, with their times.
     pub transitions: Vec<String>,
+    /// Size of the daemon's `--record` file once it exited, bytes; `None` without one.
+    pub record_bytes: Option<u64>,
 }
 
 impl PairRun {
@@ -402,8 +451,11 @@ pub fn run_pairs(
             .arg("--hlog")
             .arg(&pair.hlog)
             .arg("--report-json")
-            .arg(pair.ns.path("report.json"))
-            .stdout(output_file(&pair.ns.path("daemon.out")).map_err(|e| e.to_string())?)
+            .arg(pair.ns.path("report.json"));
+        if let Some(name) = pair.daemon.record.file_name() {
+            cmd.arg("--record").arg(pair.ns.path(name));
+        }
+        cmd.stdout(output_file(&pair.ns.path("daemon.out")).map_err(|e| e.to_string())?)
             .stderr(output_file(&pair.ns.path("daemon.err")).map_err(|e| e.to_string())?);
         let mut guard = Guard::spawn(&mut cmd, "balanced", None)
             .map_err(|e| format!("cannot start {}: {e}", bins.daemon.display()))?;
@@ -484,6 +536,19 @@ pub fn run_pairs(
                 continue;
             }
         };
+        let record_bytes = match pair.daemon.record.file_name() {
+            None => None,
+            Some(name) => match std::fs::metadata(pair.ns.path(name)) {
+                Ok(meta) => Some(meta.len()),
+                Err(e) => {
+                    errors.push(format!(
+                        "daemon {i} ({}) exited cleanly but its --record {name} is unreadable: {e}",
+                        pair.ns.robot
+                    ));
+                    continue;
+                }
+            },
+        };
         let histograms = read_interval_log(&pair.hlog).map_err(|e| e.to_string())?;
         let trajectory = read_trajectory(&pair.ns.path("trajectory.csv")).unwrap_or_default();
         let fell_at_s = trajectory
@@ -513,6 +578,7 @@ pub fn run_pairs(
                 .filter(|l| l.contains("] #") && l.contains(" -> "))
                 .map(|l| l.trim_start_matches("balanced: ").to_string())
                 .collect(),
+            record_bytes,
         });
     }
     if errors.is_empty() {
@@ -582,8 +648,8 @@ pub fn parse_lockstep(line: &str) -> Option<(u64, f64)> {
 mod tests {
     use super::*;
 
-    /// A real daemon and plant for two seconds: the bench gets its numbers from the JSON the
-    /// daemon wrote, and they agree with the daemon's own interval log.
+    /// A real daemon and plant for two seconds, recording MCAP: the bench gets its numbers from
+    /// the JSON the daemon wrote, and they agree with the daemon's own interval log.
     #[test]
     fn the_bench_reads_a_real_daemons_json_report() {
         let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
@@ -597,6 +663,7 @@ mod tests {
                 cpu: None,
                 priority: 10,
                 budget_us: 500,
+                record: Recording::Mcap,
             },
             hlog: ns.path("latency.hlog"),
             plant_cpu: None,
@@ -631,6 +698,18 @@ mod tests {
         assert_eq!(e2e.max, logged.max());
         assert!(e2e.p50 > 0 && e2e.p50 <= e2e.p99 && e2e.p99 <= e2e.max);
         assert!((0.0..=1.0).contains(&run.miss_rate()));
+        // The recording-cost rows read these two: the record's size once the daemon closed
+        // it, and the statistics thread's own CPU share, which recording every cycle makes
+        // non-zero.
+        assert!(
+            run.record_bytes.is_some_and(|b| b > 0),
+            "{:?}",
+            run.record_bytes
+        );
+        assert!(
+            report.stats_thread_cpu_duty > 0.0 && report.stats_thread_cpu_duty <= 1.0,
+            "{report:?}"
+        );
     }
 
     #[test]
@@ -643,6 +722,7 @@ mod tests {
             cpu: Some(0),
             priority: 42,
             budget_us: 250,
+            record: Recording::Off,
         };
         let load = |mode| {
             let args = daemon_sets(&ns, &spec, mode);

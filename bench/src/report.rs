@@ -7,9 +7,10 @@ use hdrhistogram::Histogram;
 
 use crate::compute::linear_fit;
 use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
-use crate::product::PairRun;
+use crate::product::{PairRun, Recording};
 use crate::results::{
-    budget_for, policy_text, timer_share_above, us_percentiles, Results, BUDGET_US,
+    budget_for, policy_text, timer_share_above, us_percentiles, RecordingCost, RecordingRow,
+    Results, BUDGET_US,
 };
 
 /// The goals the suite checks, as the project states them.
@@ -125,6 +126,7 @@ impl<'a> Report<'a> {
         self.machine();
         self.floors();
         self.product();
+        self.recording();
         self.ratios();
         self.scaling();
         self.goals();
@@ -391,6 +393,30 @@ impl<'a> Report<'a> {
             }
         }
         rows
+    }
+
+    fn recording(&mut self) {
+        self.line("## The cost of recording (event wait, `--record` off, CSV, MCAP)");
+        self.line("");
+        self.line(
+            "The event row again, three times back to back: without `--record`, with a CSV \
+             record and with an MCAP record (zstd chunks). The statistics thread writes the \
+             record, never the control thread, so recording should show in the statistics \
+             thread's CPU (its CPU time over the daemon's uptime, from the exit report; it also \
+             folds, publishes telemetry and the per-cycle trace in every row) and leave \
+             end-to-end latency (from the exit report) within the spread the host's noise \
+             gives. Bytes per cycle is the record file's size over the cycles it holds, header, \
+             MCAP summary and index included.",
+        );
+        self.line("");
+        self.out.push_str(&recording_table(&self.r.recordings));
+        self.line("");
+        let timer = us_percentiles(self.r.floor("timer").and_then(|f| f.get("lateness")));
+        if let Some(summary) = recording_summary(&self.r.recordings, self.r.options.rate_hz, timer)
+        {
+            self.line(&summary);
+            self.line("");
+        }
     }
 
     fn ratios(&mut self) {
@@ -725,10 +751,115 @@ impl<'a> Report<'a> {
         self.line(
             "`latency.png` (all rows on one chart), one HdrHistogram interval log per row \
              (`<row>.hlog`: floors with tags `lateness`, `latency`, `one_way`, `round_trip`; \
-             product rows are the daemon's own `--hlog` with its stage tags), scaling rows in \
+             product and recording rows (`record-off`, `record-csv`, `record-mcap`) are the \
+             daemon's own `--hlog` with its stage tags), scaling rows in \
              `scaling/`. Values in ns; `balance-report` or HdrHistogram's tools read them.",
         );
     }
+}
+
+/// The recording-cost table: one line per row, MCAP's bytes per cycle also as a multiple of
+/// the CSV's.
+fn recording_table(rows: &[RecordingRow]) -> String {
+    let mut out = header(&[
+        "record",
+        "cycles",
+        "end-to-end p50",
+        "end-to-end p99",
+        "statistics thread CPU",
+        "control thread CPU",
+        "record file",
+        "bytes per cycle",
+        "deadline misses",
+        "plant",
+    ]);
+    let csv_per_cycle = recorded(rows, Recording::Csv).and_then(RecordingCost::bytes_per_cycle);
+    for row in rows {
+        let label = row.recording.label();
+        let c = match &row.outcome {
+            Ok(c) => c,
+            Err(why) => {
+                let _ = writeln!(out, "| {label} | failed: {why} | | | | | | | | |");
+                continue;
+            }
+        };
+        let per_cycle = match (c.bytes_per_cycle(), row.recording, csv_per_cycle) {
+            (None, _, _) => "–".to_string(),
+            (Some(b), Recording::Mcap, Some(csv)) if csv > 0.0 => {
+                format!("{b:.1} ({:.2}× the CSV's)", b / csv)
+            }
+            (Some(b), _, _) => format!("{b:.1}"),
+        };
+        let plant = match c.fell_at_s {
+            Some(t) => format!("**fell at {t:.2} s**"),
+            None => "upright".into(),
+        };
+        let _ = writeln!(
+            out,
+            "| {label} | {} | {} | {} | {:.2} % | {} | {} | {per_cycle} | {} | {plant} |",
+            c.cycles,
+            fmt_us(c.end_to_end.p50 as f64 / 1e3),
+            fmt_us(c.end_to_end.p99 as f64 / 1e3),
+            c.stats_thread_cpu_duty * 100.0,
+            c.control_thread_cpu
+                .map_or("not readable".into(), |s| format!("{:.1} %", s * 100.0)),
+            c.record_bytes
+                .map_or("none".into(), |b| format!("{:.2} MB", b as f64 / 1e6)),
+            c.deadline_misses,
+        );
+    }
+    out
+}
+
+/// The row with `recording`, when it ran.
+fn recorded(rows: &[RecordingRow], recording: Recording) -> Option<&RecordingCost> {
+    rows.iter()
+        .find(|r| r.recording == recording)
+        .and_then(|r| r.outcome.as_ref().ok())
+}
+
+/// What the table says, in one sentence, beside the timer floor's p50 / p99 of the same run
+/// (`timer`, µs): the host's noise, against which a latency difference has to be read. The
+/// hourly sizes are at the rows' `rate_hz`. `None` unless all three rows ran.
+fn recording_summary(
+    rows: &[RecordingRow],
+    rate_hz: u32,
+    timer: Option<[f64; 6]>,
+) -> Option<String> {
+    let off = recorded(rows, Recording::Off)?;
+    let csv = recorded(rows, Recording::Csv)?;
+    let mcap = recorded(rows, Recording::Mcap)?;
+    let (csv_b, mcap_b) = (csv.bytes_per_cycle()?, mcap.bytes_per_cycle()?);
+    let hour = 3600.0 * f64::from(rate_hz);
+    let e2e = |c: &RecordingCost| {
+        format!(
+            "{} / {}",
+            fmt_us(c.end_to_end.p50 as f64 / 1e3),
+            fmt_us(c.end_to_end.p99 as f64 / 1e3)
+        )
+    };
+    let noise = timer.map_or(String::new(), |t| {
+        format!(
+            " (the timer floor of this run, the host's noise: p50 {} µs, p99 {} µs)",
+            fmt_us(t[0]),
+            fmt_us(t[2])
+        )
+    });
+    Some(format!(
+        "In this run MCAP took {mcap_b:.1} bytes a cycle, {:.2}× the CSV's {csv_b:.1} \
+         ({:.0} MB against {:.0} MB an hour at {rate_hz} Hz); the statistics thread used {:.2} % of a \
+         core without a record, {:.2} % with CSV and {:.2} % with MCAP; end-to-end p50 / p99 \
+         was {} µs, {} µs and {} µs{noise}.",
+        mcap_b / csv_b,
+        mcap_b * hour / 1e6,
+        csv_b * hour / 1e6,
+        off.stats_thread_cpu_duty * 100.0,
+        csv.stats_thread_cpu_duty * 100.0,
+        mcap.stats_thread_cpu_duty * 100.0,
+        e2e(off),
+        e2e(csv),
+        e2e(mcap),
+    ))
 }
 
 /// The daemon's spin duty, and for the hybrid wait its cap and the waits it sent to the event.
@@ -742,5 +873,91 @@ fn spin_duty(w: &balanced::stats::WaitSummary) -> String {
         )
     } else {
         format!("{:.1} %", w.spin_duty * 100.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use balanced::stats::StageLatency;
+
+    fn cost(bytes: Option<u64>, stats_cpu: f64, p50_ns: u64, p99_ns: u64) -> RecordingCost {
+        RecordingCost {
+            cycles: 10_000,
+            end_to_end: StageLatency {
+                samples: 10_000,
+                p50: p50_ns,
+                p99: p99_ns,
+                ..StageLatency::default()
+            },
+            stats_thread_cpu_duty: stats_cpu,
+            control_thread_cpu: Some(0.031),
+            record_bytes: bytes,
+            deadline_misses: 2,
+            fell_at_s: None,
+        }
+    }
+
+    fn rows() -> Vec<RecordingRow> {
+        vec![
+            RecordingRow {
+                recording: Recording::Off,
+                outcome: Ok(cost(None, 0.012, 40_000, 300_000)),
+            },
+            RecordingRow {
+                recording: Recording::Csv,
+                outcome: Ok(cost(Some(3_710_000), 0.020, 41_000, 310_000)),
+            },
+            RecordingRow {
+                recording: Recording::Mcap,
+                outcome: Ok(cost(Some(1_000_000), 0.025, 42_000, 320_000)),
+            },
+        ]
+    }
+
+    fn line_of<'a>(table: &'a str, label: &str) -> &'a str {
+        table
+            .lines()
+            .find(|l| l.starts_with(&format!("| {label} |")))
+            .unwrap_or_else(|| panic!("no row {label} in\n{table}"))
+    }
+
+    #[test]
+    fn the_recording_table_gives_each_rows_size_per_cycle_and_mcap_against_csv() {
+        let table = recording_table(&rows());
+        let off = line_of(&table, "no --record");
+        assert!(off.contains("| none | – |"), "{off}");
+        assert!(off.contains("| 1.20 % |"), "{off}");
+        assert!(off.contains("| 40.0 | 300 |"), "{off}");
+        let csv = line_of(&table, "--record x.csv");
+        assert!(csv.contains("| 3.71 MB | 371.0 |"), "{csv}");
+        let mcap = line_of(&table, "--record x.mcap");
+        assert!(mcap.contains("| 100.0 (0.27× the CSV's) |"), "{mcap}");
+        assert!(mcap.contains("| 2.50 % |"), "{mcap}");
+        // Every line has as many cells as the header.
+        let cells = |l: &str| l.matches('|').count();
+        let widths: Vec<usize> = table.lines().map(cells).collect();
+        assert!(widths.iter().all(|w| *w == widths[0]), "{table}");
+    }
+
+    #[test]
+    fn a_failed_row_says_why_and_the_summary_needs_all_three() {
+        let mut rows = rows();
+        let summary = recording_summary(&rows, 1000, Some([30.0, 0.0, 250.0, 0.0, 0.0, 0.0]))
+            .expect("all three rows ran");
+        assert!(summary.contains("MCAP took 100.0 bytes a cycle, 0.27× the CSV's 371.0"));
+        assert!(summary.contains("(360 MB against 1336 MB an hour at 1000 Hz)"));
+        assert!(summary.contains("1.20 % of a core without a record, 2.00 % with CSV"));
+        assert!(summary.contains("p50 30.0 µs, p99 250 µs"), "{summary}");
+
+        rows[2].outcome = Err("daemon 0 ended with Some(1)".into());
+        let table = recording_table(&rows);
+        let mcap = line_of(&table, "--record x.mcap");
+        assert!(
+            mcap.contains("failed: daemon 0 ended with Some(1)"),
+            "{mcap}"
+        );
+        assert_eq!(mcap.matches('|').count(), 11, "{mcap}");
+        assert_eq!(recording_summary(&rows, 1000, None), None);
     }
 }

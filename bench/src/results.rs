@@ -6,10 +6,12 @@ use std::time::Duration;
 
 use hdrhistogram::Histogram;
 
+use balanced::stats::{Stage, StageLatency};
+
 use crate::compute::RbfTiming;
 use crate::hist::{percentiles, share_above};
 use crate::machine::Machine;
-use crate::product::{DaemonSpec, PairRun};
+use crate::product::{DaemonSpec, PairRun, Recording};
 
 /// The suite's settings, from the command line.
 #[derive(Debug, Clone)]
@@ -78,6 +80,61 @@ pub struct ProductRow {
     pub outcome: Result<PairRun, String>,
 }
 
+/// What one recording-cost row measured, taken from the daemon's exit report and the size of
+/// its record file: plain numbers, so the table can be rendered (and tested) without a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingCost {
+    /// Cycles the statistics thread folded, i.e. the cycles the record holds (a cycle the
+    /// ring dropped is neither).
+    pub cycles: u64,
+    /// End-to-end latency over the run, from the exit report, ns.
+    pub end_to_end: StageLatency,
+    /// The statistics thread's CPU time over the daemon's uptime, 0..=1.
+    pub stats_thread_cpu_duty: f64,
+    /// The control thread's CPU share while the plant ran, when readable.
+    pub control_thread_cpu: Option<f64>,
+    /// Size of the record file, bytes; `None` without `--record`.
+    pub record_bytes: Option<u64>,
+    /// Deadline misses, from the exit report.
+    pub deadline_misses: u64,
+    /// When the plant's robot fell, s.
+    pub fell_at_s: Option<f64>,
+}
+
+impl RecordingCost {
+    /// The numbers of `run`.
+    pub fn of(run: &PairRun) -> RecordingCost {
+        RecordingCost {
+            cycles: run.report.counts.cycles,
+            end_to_end: run.report.stage(Stage::EndToEnd),
+            stats_thread_cpu_duty: run.report.stats_thread_cpu_duty,
+            control_thread_cpu: run.cpu.map(|c| c.share),
+            record_bytes: run.record_bytes,
+            deadline_misses: run.report.deadline_misses,
+            fell_at_s: run.fell_at_s,
+        }
+    }
+
+    /// The record's size per recorded cycle; `None` without a record or without cycles.
+    pub fn bytes_per_cycle(&self) -> Option<f64> {
+        bytes_per_cycle(self.record_bytes?, self.cycles)
+    }
+}
+
+/// `bytes / cycles`, the file's whole size (CSV header, MCAP summary and index included)
+/// spread over its cycles; `None` for no cycles, where there is nothing to spread it over.
+pub fn bytes_per_cycle(bytes: u64, cycles: u64) -> Option<f64> {
+    (cycles > 0).then(|| bytes as f64 / cycles as f64)
+}
+
+/// One row of the recording-cost table: the event product row run with `recording`.
+pub struct RecordingRow {
+    /// What the daemon recorded.
+    pub recording: Recording,
+    /// The row's numbers, or why there are none.
+    pub outcome: Result<RecordingCost, String>,
+}
+
 /// One control rate of the scaling section.
 pub struct RateRow {
     /// Hz.
@@ -116,6 +173,8 @@ pub struct Results {
     pub cyclictest: Result<(String, String), String>,
     /// Product rows.
     pub products: Vec<ProductRow>,
+    /// The event product row without a record, with CSV and with MCAP.
+    pub recordings: Vec<RecordingRow>,
     /// Rates.
     pub rates: Vec<RateRow>,
     /// RBF widths.
@@ -184,4 +243,30 @@ pub fn timer_share_above(results: &Results, budget_ns: u64) -> Option<f64> {
 
 fn us(ns: u64) -> f64 {
     ns as f64 / 1e3
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bytes_per_cycle_spreads_the_whole_file_and_has_no_value_without_cycles() {
+        assert_eq!(bytes_per_cycle(3_710_000, 10_000), Some(371.0));
+        assert_eq!(bytes_per_cycle(1234, 0), None);
+        let cost = RecordingCost {
+            cycles: 4,
+            end_to_end: StageLatency::default(),
+            stats_thread_cpu_duty: 0.0,
+            control_thread_cpu: None,
+            record_bytes: None,
+            deadline_misses: 0,
+            fell_at_s: None,
+        };
+        assert_eq!(cost.bytes_per_cycle(), None, "no record, no size");
+        let cost = RecordingCost {
+            record_bytes: Some(10),
+            ..cost
+        };
+        assert_eq!(cost.bytes_per_cycle(), Some(2.5));
+    }
 }

@@ -24,12 +24,12 @@ use crate::plot::{plot_percentiles, Series};
 use crate::procs::{sweep_stale, Guard, Namespace};
 use crate::product::{
     check_config, config_file, daemon_sets, parse_lockstep, run_pairs, Binaries, DaemonSpec,
-    PairRun, PairSpec, PlantMode,
+    PairRun, PairSpec, PlantMode, Recording,
 };
 use crate::report::Report;
 use crate::results::{
-    budget_for, policy_text, FloorRow, LockstepRow, Options, ProductRow, RateRow, Results,
-    RobotsRow, BUDGET_US,
+    budget_for, policy_text, FloorRow, LockstepRow, Options, ProductRow, RateRow, RecordingCost,
+    RecordingRow, Results, RobotsRow, BUDGET_US,
 };
 use crate::timer::{cyclictest_path, run_cyclictest, timer_floor};
 
@@ -230,6 +230,7 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         cpu: options.control_cpu,
         priority: options.priority,
         budget_us: budget_for(options.rate_hz),
+        record: Recording::Off,
     };
     let strategies = [
         (
@@ -275,6 +276,32 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
             spec,
             outcome,
         });
+    }
+
+    // The cost of recording: the event row again, without a record, with CSV and with MCAP,
+    // back to back so that the three see the same host.
+    let mut recordings = Vec::new();
+    for recording in Recording::ALL {
+        progress.row(&format!("recording: event wait, {}", recording.label()));
+        let key = recording.key();
+        let ns = Namespace::new(&format!("record-{key}")).map_err(|e| e.to_string())?;
+        let outcome = one_pair(
+            &bins,
+            &ns,
+            &DaemonSpec {
+                record: recording,
+                ..spec("on-state", "event")
+            },
+            &out.join(format!("record-{key}.hlog")),
+            &logs_dir.join(format!("record-{key}")),
+            &options,
+            d,
+        )
+        .map(|run| RecordingCost::of(&run));
+        if let Err(e) = &outcome {
+            eprintln!("balance-bench: recording {}: {e}", recording.label());
+        }
+        recordings.push(RecordingRow { recording, outcome });
     }
 
     // Scaling.
@@ -398,6 +425,7 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         floors,
         cyclictest,
         products,
+        recordings,
         rates,
         rbf,
         robots,
