@@ -796,7 +796,7 @@ fn recording_table(rows: &[RecordingRow]) -> String {
         };
         let _ = writeln!(
             out,
-            "| {label} | {} | {} | {} | {:.2} % | {} | {} | {per_cycle} | {} | {plant} |",
+            "| {label} | {} | {} | {} | {:.2} % | {} | {} | {per_cycle} | {} ({}) | {plant} |",
             c.cycles,
             fmt_us(c.end_to_end.p50 as f64 / 1e3),
             fmt_us(c.end_to_end.p99 as f64 / 1e3),
@@ -806,6 +806,11 @@ fn recording_table(rows: &[RecordingRow]) -> String {
             c.record_bytes
                 .map_or("none".into(), |b| format!("{:.2} MB", b as f64 / 1e6)),
             c.deadline_misses,
+            percent(if c.cycles > 0 {
+                c.deadline_misses as f64 / c.cycles as f64
+            } else {
+                0.0
+            }),
         );
     }
     out
@@ -934,6 +939,7 @@ mod tests {
         let mcap = line_of(&table, "--record x.mcap");
         assert!(mcap.contains("| 100.0 (0.27× the CSV's) |"), "{mcap}");
         assert!(mcap.contains("| 2.50 % |"), "{mcap}");
+        assert!(mcap.contains("| 2 (0.020 %) |"), "{mcap}");
         // Every line has as many cells as the header.
         let cells = |l: &str| l.matches('|').count();
         let widths: Vec<usize> = table.lines().map(cells).collect();
