@@ -48,7 +48,7 @@ pub mod error;
 mod ipc;
 pub mod messages;
 mod monitor;
-mod names;
+pub mod names;
 pub mod rt;
 pub mod shm;
 mod telemetry;

@@ -6,6 +6,31 @@ use core::fmt;
 /// Longest accepted robot name, in characters.
 pub const MAX_ROBOT_NAME_LEN: usize = 64;
 
+// The parts of every service name, `<SERVICE_ROOT>/<robot>/<channel>`. They are constants,
+// not literals inside `ServiceNames::new`, so the C header (generated from this file) and
+// any other binding state them from the one definition.
+
+/// First segment of every service name.
+pub const SERVICE_ROOT: &str = "balanced";
+/// [`StateSample`](crate::StateSample), driver → daemon.
+pub const STATE_CHANNEL: &str = "state";
+/// Event notified by the driver after each state sample.
+pub const STATE_EVENT_CHANNEL: &str = "state-event";
+/// [`CurrentCommand`](crate::CurrentCommand), daemon → driver.
+pub const COMMAND_CHANNEL: &str = "command";
+/// Event notified by the daemon after each command.
+pub const COMMAND_EVENT_CHANNEL: &str = "command-event";
+/// [`Setpoint`](crate::Setpoint), operators → daemon (it has no event service).
+pub const SETPOINT_CHANNEL: &str = "setpoint";
+/// [`Telemetry`](crate::Telemetry), daemon → monitors.
+pub const TELEMETRY_CHANNEL: &str = "telemetry";
+/// Event notified by the daemon after each telemetry message.
+pub const TELEMETRY_EVENT_CHANNEL: &str = "telemetry-event";
+/// [`TraceBatch`](crate::TraceBatch), daemon → recorders and live viewers.
+pub const TRACE_CHANNEL: &str = "trace";
+/// Event notified by the daemon after each trace batch.
+pub const TRACE_EVENT_CHANNEL: &str = "trace-event";
+
 /// The iceoryx2 service names of one robot: `balanced/<robot>/<channel>`.
 ///
 /// Every publish-subscribe service has its own event service (`…-event`) that the publisher
@@ -31,18 +56,18 @@ impl ServiceNames {
     /// `/dev/shm` and the iceoryx2 root path; a `/` or `..` would escape the namespace.
     pub fn new(robot_name: &str) -> Result<Self, InvalidRobotNameError> {
         validate_robot_name(robot_name)?;
-        let n = |channel: &str| format!("balanced/{robot_name}/{channel}");
+        let n = |channel: &str| format!("{SERVICE_ROOT}/{robot_name}/{channel}");
         Ok(Self {
             robot: robot_name.to_owned(),
-            state: n("state"),
-            state_event: n("state-event"),
-            command: n("command"),
-            command_event: n("command-event"),
-            setpoint: n("setpoint"),
-            telemetry: n("telemetry"),
-            telemetry_event: n("telemetry-event"),
-            trace: n("trace"),
-            trace_event: n("trace-event"),
+            state: n(STATE_CHANNEL),
+            state_event: n(STATE_EVENT_CHANNEL),
+            command: n(COMMAND_CHANNEL),
+            command_event: n(COMMAND_EVENT_CHANNEL),
+            setpoint: n(SETPOINT_CHANNEL),
+            telemetry: n(TELEMETRY_CHANNEL),
+            telemetry_event: n(TELEMETRY_EVENT_CHANNEL),
+            trace: n(TRACE_CHANNEL),
+            trace_event: n(TRACE_EVENT_CHANNEL),
         })
     }
 
