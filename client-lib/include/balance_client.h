@@ -1,0 +1,1356 @@
+/*
+ * balance_client.h: the wire protocol of the balanced daemon for C and C++ drivers
+ * and monitors: the messages, their flags and codes, the iceoryx2 type names, the
+ * service names and their QoS.
+ *
+ * Generated from client-lib's Rust sources by client-lib/tests/c_header.rs; do not
+ * edit. Regenerate with `BLESS=1 cargo test -p balance-client --test c_header`.
+ *
+ * Codes (mode, fault, request...) travel as uint32_t, never as C enums: another
+ * process can write any value, so compare against the enumerators and treat an
+ * unknown code as the Rust side does, as an error.
+ */
+#ifndef BALANCE_CLIENT_H
+#define BALANCE_CLIENT_H
+
+#include <stdint.h>
+
+/**
+ * The iceoryx2 type name of each message. iceoryx2 compares it, with the size and the
+ * alignment, when a service is opened: open every service with the name of its payload
+ * (C: `iox2_service_builder_pub_sub_set_payload_type_details`; C++: the
+ * `IOX2_TYPE_NAME` of the `balanced::` types below), or the daemon's peers refuse it.
+ */
+#define balanced_StateSample_TYPE_NAME "balanced.StateSample.v1"
+#define balanced_CurrentCommand_TYPE_NAME "balanced.CurrentCommand.v1"
+#define balanced_TrajectoryWire_TYPE_NAME "balanced.TrajectoryWire.v1"
+#define balanced_Setpoint_TYPE_NAME "balanced.Setpoint.v1"
+#define balanced_VerdictEntry_TYPE_NAME "balanced.VerdictEntry.v1"
+#define balanced_Telemetry_TYPE_NAME "balanced.Telemetry.v5"
+#define balanced_CycleRecord_TYPE_NAME "balanced.CycleRecord.v1"
+#define balanced_TransitionTrace_TYPE_NAME "balanced.TransitionTrace.v1"
+#define balanced_TraceBatch_TYPE_NAME "balanced.TraceBatch.v1"
+
+/**
+ * First segment of every service name.
+ */
+#define balanced_SERVICE_ROOT "balanced"
+
+/**
+ * [`StateSample`](crate::StateSample), driver → daemon.
+ */
+#define balanced_STATE_CHANNEL "state"
+
+/**
+ * Event notified by the driver after each state sample.
+ */
+#define balanced_STATE_EVENT_CHANNEL "state-event"
+
+/**
+ * [`CurrentCommand`](crate::CurrentCommand), daemon → driver.
+ */
+#define balanced_COMMAND_CHANNEL "command"
+
+/**
+ * Event notified by the daemon after each command.
+ */
+#define balanced_COMMAND_EVENT_CHANNEL "command-event"
+
+/**
+ * [`Setpoint`](crate::Setpoint), operators → daemon (it has no event service).
+ */
+#define balanced_SETPOINT_CHANNEL "setpoint"
+
+/**
+ * [`Telemetry`](crate::Telemetry), daemon → monitors.
+ */
+#define balanced_TELEMETRY_CHANNEL "telemetry"
+
+/**
+ * Event notified by the daemon after each telemetry message.
+ */
+#define balanced_TELEMETRY_EVENT_CHANNEL "telemetry-event"
+
+/**
+ * [`TraceBatch`](crate::TraceBatch), daemon → recorders and live viewers.
+ */
+#define balanced_TRACE_CHANNEL "trace"
+
+/**
+ * Event notified by the daemon after each trace batch.
+ */
+#define balanced_TRACE_EVENT_CHANNEL "trace-event"
+
+/**
+ * The QoS of every service. iceoryx2 fixes them when the first peer creates a service
+ * and refuses a peer that asks for other values, so pass exactly these to the service
+ * builder (`max_publishers`, ..., `enable_safe_overflow`, `max_nodes`).
+ */
+
+/**
+ * State, driver → daemon. Newest value wins: a one-slot buffer with safe overflow and
+ * no history, so the daemon never computes on a queued old sample and a restarted
+ * daemon never sees one from before it started. Exactly one publisher: one driver per
+ * robot. A second process cannot publish samples at all (its publisher fails to
+ * connect), so no other process can feed the controller a fake state or interleave
+ * samples with the genuine driver's. A restarted driver gets in once iceoryx2 has
+ * reclaimed its dead predecessor's slot (dead-node cleanup when the new node is created,
+ * see [`IpcSettings::to_config`](super::IpcSettings::to_config)).
+ */
+#define balanced_QOS_STATE_MAX_PUBLISHERS 1
+#define balanced_QOS_STATE_MAX_SUBSCRIBERS 4
+#define balanced_QOS_STATE_SUBSCRIBER_MAX_BUFFER_SIZE 1
+#define balanced_QOS_STATE_HISTORY_SIZE 0
+#define balanced_QOS_STATE_ENABLE_SAFE_OVERFLOW 1
+#define balanced_QOS_STATE_MAX_NODES 8
+
+/**
+ * Commands, daemon → driver. Newest value wins, as for state. Exactly one publisher, so
+ * a second daemon for the same robot cannot create its command publisher: two
+ * controllers commanding one motor is the failure this prevents.
+ */
+#define balanced_QOS_COMMAND_MAX_PUBLISHERS 1
+#define balanced_QOS_COMMAND_MAX_SUBSCRIBERS 4
+#define balanced_QOS_COMMAND_SUBSCRIBER_MAX_BUFFER_SIZE 1
+#define balanced_QOS_COMMAND_HISTORY_SIZE 0
+#define balanced_QOS_COMMAND_ENABLE_SAFE_OVERFLOW 1
+#define balanced_QOS_COMMAND_MAX_NODES 8
+
+/**
+ * Setpoints and requests, operators → daemon. Several `balancectl` processes may
+ * publish; a small queue keeps a request that arrives right after a setpoint. No
+ * history: a daemon started later must never act on an old "arm".
+ */
+#define balanced_QOS_SETPOINT_MAX_PUBLISHERS 8
+#define balanced_QOS_SETPOINT_MAX_SUBSCRIBERS 2
+#define balanced_QOS_SETPOINT_SUBSCRIBER_MAX_BUFFER_SIZE 8
+#define balanced_QOS_SETPOINT_HISTORY_SIZE 0
+#define balanced_QOS_SETPOINT_ENABLE_SAFE_OVERFLOW 1
+#define balanced_QOS_SETPOINT_MAX_NODES 12
+
+/**
+ * Telemetry, daemon → monitors. History 1 so a monitor that connects late sees the
+ * last message at once; many monitors; one publisher (the daemon).
+ */
+#define balanced_QOS_TELEMETRY_MAX_PUBLISHERS 1
+#define balanced_QOS_TELEMETRY_MAX_SUBSCRIBERS 8
+#define balanced_QOS_TELEMETRY_SUBSCRIBER_MAX_BUFFER_SIZE 1
+#define balanced_QOS_TELEMETRY_HISTORY_SIZE 1
+#define balanced_QOS_TELEMETRY_ENABLE_SAFE_OVERFLOW 1
+#define balanced_QOS_TELEMETRY_MAX_NODES 12
+
+/**
+ * Trace batches (every cycle), daemon → recorders and live viewers. A deep queue, so a
+ * viewer that is descheduled for a while still sees every cycle (48 batches hold about a
+ * second up to 3.2 kHz: a batch is flushed every 20 ms or when 64 cycles fill it); safe
+ * overflow, so a stuck viewer costs itself the oldest batches (a gap in `batch_seq`) and
+ * never blocks the daemon. No history: a viewer shows the run from when it connects.
+ * Three viewers at most: each costs the daemon about 1 MiB of `/dev/shm`.
+ */
+#define balanced_QOS_TRACE_MAX_PUBLISHERS 1
+#define balanced_QOS_TRACE_MAX_SUBSCRIBERS 3
+#define balanced_QOS_TRACE_SUBSCRIBER_MAX_BUFFER_SIZE 48
+#define balanced_QOS_TRACE_HISTORY_SIZE 0
+#define balanced_QOS_TRACE_ENABLE_SAFE_OVERFLOW 1
+#define balanced_QOS_TRACE_MAX_NODES 12
+
+/**
+ * Every `…-event` service. Generous: exclusivity is enforced by the publisher limits.
+ */
+#define balanced_QOS_EVENT_MAX_NOTIFIERS 4
+#define balanced_QOS_EVENT_MAX_LISTENERS 8
+#define balanced_QOS_EVENT_MAX_NODES 12
+
+/**
+ * Bit of `balanced_Telemetry::rt_status`: the daemon's `mlockall` step succeeded.
+ */
+#define balanced_RT_STATUS_MLOCKALL (1u << 0)
+/**
+ * Bit of `balanced_Telemetry::rt_status`: the daemon's `cpu_affinity` step succeeded.
+ */
+#define balanced_RT_STATUS_CPU_AFFINITY (1u << 1)
+/**
+ * Bit of `balanced_Telemetry::rt_status`: the daemon's `sched_fifo` step succeeded.
+ */
+#define balanced_RT_STATUS_SCHED_FIFO (1u << 2)
+/**
+ * Bit of `balanced_Telemetry::rt_status`: the daemon's `cpu_dma_latency` step succeeded.
+ */
+#define balanced_RT_STATUS_CPU_DMA_LATENCY (1u << 3)
+/**
+ * Bit of `balanced_Telemetry::rt_status`: the daemon's `stack_prefaulted` step succeeded.
+ */
+#define balanced_RT_STATUS_STACK_PREFAULTED (1u << 4)
+
+/**
+ * Bytes of [`Telemetry::controller_name`].
+ */
+#define balanced_Telemetry_CONTROLLER_NAME_LEN 16
+
+/**
+ * Length of [`Telemetry::verdicts`]: more than the setpoint queue holds, so a burst of
+ * requests from several operators still finds every verdict.
+ */
+#define balanced_Telemetry_VERDICTS 16
+
+/**
+ * Number of latency stages (rows of `latency_ns`).
+ */
+#define balanced_Telemetry_STAGES 5
+
+/**
+ * Number of percentiles per stage (columns of `latency_ns`).
+ */
+#define balanced_Telemetry_PERCENTILES 6
+
+/**
+ * Length of [`Telemetry::rejected_by_reason`].
+ */
+#define balanced_RejectReason_COUNT 12
+
+/**
+ * Room for the description, bytes.
+ */
+#define balanced_TransitionTrace_TEXT_CAPACITY 112
+
+/**
+ * Cycles per batch. With the statistics thread's flush every
+ * [`TraceBatch::FLUSH_INTERVAL_NS`], a batch fills at 3.2 kHz and above; below that it
+ * is flushed part-full so a viewer lags at most that long.
+ */
+#define balanced_TraceBatch_RECORDS 64
+
+/**
+ * Transitions per batch: a cycle makes at most two; more in one batch wait for the next.
+ */
+#define balanced_TraceBatch_TRANSITIONS 8
+
+/**
+ * The state sample was rejected (stale, out of sequence, non-finite...); see
+ * [`CycleRecord::reject_reason`](super::CycleRecord::reject_reason).
+ */
+#define balanced_CycleRecord_FLAG_REJECTED (1u << 0)
+
+/**
+ * The commanded current hit the `limits.i_max_a` clamp on at least one wheel.
+ */
+#define balanced_CycleRecord_FLAG_SATURATED (1u << 1)
+
+/**
+ * The control thread itself saw the cycle overrun its budget (the statistics thread also
+ * counts end-to-end latencies above the budget).
+ */
+#define balanced_CycleRecord_FLAG_DEADLINE_MISS (1u << 2)
+
+/**
+ * The cycle waited by spinning rather than sleeping on an event.
+ */
+#define balanced_CycleRecord_FLAG_SPUN (1u << 3)
+
+/**
+ * No state arrived within `loop.event_timeout_ms`; the cycle holds no fresh state.
+ */
+#define balanced_CycleRecord_FLAG_TIMED_OUT (1u << 4)
+
+/**
+ * The command was limited by `limits.slew_a_per_ms`.
+ */
+#define balanced_CycleRecord_FLAG_SLEW_LIMITED (1u << 5)
+
+/**
+ * AHSMC projected its RBF weights back onto the configured ball this cycle.
+ */
+#define balanced_CycleRecord_FLAG_WEIGHTS_CLAMPED (1u << 6)
+
+/**
+ * The position reference was held at the edge of the setpoint envelope.
+ */
+#define balanced_CycleRecord_FLAG_REFERENCE_HELD (1u << 7)
+
+/**
+ * Not set by the control thread: marks a gap row in the `--record` CSV, standing for
+ * records the ring dropped.
+ */
+#define balanced_CycleRecord_FLAG_GAP (1u << 31)
+
+/**
+ * Longest accepted robot name, in characters.
+ */
+#define balanced_MAX_ROBOT_NAME_LEN 64
+
+/**
+ * What the daemon is doing. Travels as a `u32` in [`CurrentCommand::mode`] and in
+ * telemetry.
+ */
+enum balanced_Mode
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * Not driving the motors: zero current, waiting for an arm request.
+   */
+  balanced_Mode_Disarmed = 0,
+  /**
+   * The controller is closing the loop and commanding currents.
+   */
+  balanced_Mode_Balancing = 1,
+  /**
+   * Stopping on purpose (shutdown, operator disarm while moving): zero current, then
+   * disarmed.
+   */
+  balanced_Mode_SafeStop = 2,
+  /**
+   * A fault latched: zero current until the operator sends a reset request.
+   */
+  balanced_Mode_Fault = 3,
+  /**
+   * Armed (by `arm`, or by `auto_arm` at start or after a reset) and waiting for an
+   * accepted sample with the robot upright: zero current until then.
+   */
+  balanced_Mode_Armed = 4,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_Mode balanced_Mode;
+#else
+typedef uint32_t balanced_Mode;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * Why the daemon left [`Mode::Balancing`]. Travels as a `u32` in
+ * [`CurrentCommand::fault`] and in telemetry.
+ */
+enum balanced_FaultCode
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * No fault.
+   */
+  balanced_FaultCode_None = 0,
+  /**
+   * State samples stopped arriving, or arrived older than the staleness limit: the
+   * driver or the sensor path is dead or late.
+   */
+  balanced_FaultCode_StaleSamples = 1,
+  /**
+   * A sample failed validation (non-finite, out of bounds, seq not increasing, stamp
+   * in the future, unknown flags or wrong clock).
+   */
+  balanced_FaultCode_InvalidSample = 2,
+  /**
+   * The pitch left the recoverable range: the robot has fallen or is falling.
+   */
+  balanced_FaultCode_Fall = 3,
+  /**
+   * The controller produced a NaN or infinite current; nothing was applied.
+   */
+  balanced_FaultCode_NonFiniteOutput = 4,
+  /**
+   * Too many consecutive samples were rejected, each individually tolerable.
+   */
+  balanced_FaultCode_ConsecutiveRejections = 5,
+  /**
+   * The daemon was asked to stop (signal or operator) while balancing.
+   */
+  balanced_FaultCode_ShutdownRequested = 6,
+  /**
+   * Real-time or IPC setup failed at startup; the daemon never balanced.
+   */
+  balanced_FaultCode_StartupFailure = 7,
+  /**
+   * The daemon's own control thread woke later than the stale limit after its previous
+   * cycle (it was stopped, starved or descheduled): the commands the driver applied
+   * meanwhile were not corrections, so the daemon stops as for stale samples.
+   */
+  balanced_FaultCode_DaemonStall = 8,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_FaultCode balanced_FaultCode;
+#else
+typedef uint32_t balanced_FaultCode;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * Why the daemon rejected a state sample; indexes [`Telemetry::rejected_by_reason`].
+ */
+enum balanced_RejectReason
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * A state field is NaN or infinite.
+   */
+  balanced_RejectReason_NonFinite = 0,
+  /**
+   * A state field is outside its configured physical bounds.
+   */
+  balanced_RejectReason_OutOfBounds = 1,
+  /**
+   * `seq` did not increase within the session (replay or reordering).
+   */
+  balanced_RejectReason_SeqNotIncreasing = 2,
+  /**
+   * `stamp_ns` is later than the daemon's clock allows.
+   */
+  balanced_RejectReason_StampInFuture = 3,
+  /**
+   * `stamp_ns` is older than the staleness limit.
+   */
+  balanced_RejectReason_Stale = 4,
+  /**
+   * The sample's clock (simulated or monotonic) is not the one the daemon expects.
+   */
+  balanced_RejectReason_WrongClock = 5,
+  /**
+   * `flags` has bits this protocol version does not define.
+   */
+  balanced_RejectReason_UnknownFlags = 6,
+  /**
+   * Any other reason.
+   */
+  balanced_RejectReason_Other = 7,
+  /**
+   * `session_id` is 0, which no driver may use: commands answering session 0 would be
+   * indistinguishable from commands that answer no sample.
+   */
+  balanced_RejectReason_ZeroSession = 8,
+  /**
+   * Another session's sample while the current driver session is still alive (it
+   * sampled within the stale limit): one driver per robot at a time.
+   */
+  balanced_RejectReason_ForeignSession = 9,
+  /**
+   * `seq` jumped further ahead than the time since the previous sample allows; accepted,
+   * it would make the genuine driver's next samples look like replays.
+   */
+  balanced_RejectReason_SeqJump = 10,
+  /**
+   * `stamp_ns` is earlier than the previous accepted sample's (or, on a simulated clock,
+   * further ahead than `seq` allows).
+   */
+  balanced_RejectReason_StampOutOfOrder = 11,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_RejectReason balanced_RejectReason;
+#else
+typedef uint32_t balanced_RejectReason;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * What caused the last mode change; travels in [`Telemetry::last_transition_cause`].
+ */
+enum balanced_TransitionCause
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * No transition yet.
+   */
+  balanced_TransitionCause_None = 0,
+  /**
+   * The daemon started (initial mode).
+   */
+  balanced_TransitionCause_Startup = 1,
+  /**
+   * The operator asked to arm.
+   */
+  balanced_TransitionCause_ArmRequest = 2,
+  /**
+   * The operator asked to disarm.
+   */
+  balanced_TransitionCause_DisarmRequest = 3,
+  /**
+   * The operator reset a fault.
+   */
+  balanced_TransitionCause_ResetFaultRequest = 4,
+  /**
+   * A fault latched; see [`Telemetry::fault`].
+   */
+  balanced_TransitionCause_Fault = 5,
+  /**
+   * A safe stop finished.
+   */
+  balanced_TransitionCause_SafeStopComplete = 6,
+  /**
+   * The daemon is shutting down.
+   */
+  balanced_TransitionCause_Shutdown = 7,
+  /**
+   * Samples of the same driver came back after a brief stale-sample or stall stop, and
+   * the daemon took the robot back without a new arm (`limits.resume_within_ms`).
+   */
+  balanced_TransitionCause_Resumed = 8,
+  /**
+   * `auto_arm` armed the daemon: at start or after a reset.
+   */
+  balanced_TransitionCause_AutoArm = 9,
+  /**
+   * Armed and the robot upright: balancing starts.
+   */
+  balanced_TransitionCause_Upright = 10,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_TransitionCause balanced_TransitionCause;
+#else
+typedef uint32_t balanced_TransitionCause;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * The daemon's answer to one [`Setpoint`](super::Setpoint) or request; travels in
+ * [`VerdictEntry::verdict`]. Everything but `Accepted` is a refusal, and nothing changed.
+ */
+enum balanced_RequestVerdict
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * Taken: the reference changed or the request was acted on (or was already true).
+   */
+  balanced_RequestVerdict_Accepted = 0,
+  /**
+   * A trajectory parameter or `theta_d_rad` is NaN or infinite.
+   */
+  balanced_RequestVerdict_NonFinite = 1,
+  /**
+   * `request` is not a known [`Request`](super::Request) code.
+   */
+  balanced_RequestVerdict_UnknownRequest = 2,
+  /**
+   * A trajectory `kind` is not a known [`TrajectoryKind`](super::TrajectoryKind) code.
+   */
+  balanced_RequestVerdict_UnknownTrajectory = 3,
+  /**
+   * The x trajectory leaves `[limits.x_min_m, limits.x_max_m]` or is faster than
+   * `limits.speed_max_m_s`.
+   */
+  balanced_RequestVerdict_OutsideEnvelopeX = 4,
+  /**
+   * The heading trajectory turns faster than `limits.yaw_rate_max_rad_s`.
+   */
+  balanced_RequestVerdict_OutsideEnvelopeYawRate = 5,
+  /**
+   * |theta_d| is larger than the envelope allows.
+   */
+  balanced_RequestVerdict_OutsideEnvelopeThetaD = 6,
+  /**
+   * A fault is latched (the robot fell or the controller failed): only `reset` clears it.
+   */
+  balanced_RequestVerdict_FaultLatched = 7,
+  /**
+   * `reset` while balancing: there is nothing to reset, and a reset must never cut a
+   * standing robot's current.
+   */
+  balanced_RequestVerdict_NothingToReset = 8,
+  /**
+   * The daemon is shutting down.
+   */
+  balanced_RequestVerdict_ShuttingDown = 9,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_RequestVerdict balanced_RequestVerdict;
+#else
+typedef uint32_t balanced_RequestVerdict;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * A mode change the operator asks for. Travels as a `u32` in [`Setpoint::request`].
+ */
+enum balanced_Request
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * No request: the message is a reference change.
+   */
+  balanced_Request_None = 0,
+  /**
+   * Start balancing (from [`Mode::Disarmed`](super::Mode::Disarmed)).
+   */
+  balanced_Request_Arm = 1,
+  /**
+   * Stop balancing: safe stop, then disarmed.
+   */
+  balanced_Request_Disarm = 2,
+  /**
+   * Clear a latched fault (back to disarmed, never straight to balancing).
+   */
+  balanced_Request_ResetFault = 3,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_Request balanced_Request;
+#else
+typedef uint32_t balanced_Request;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * Which shape a [`TrajectoryWire`] encodes. Travels as a `u32` in
+ * [`TrajectoryWire::kind`].
+ */
+enum balanced_TrajectoryKind
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * `params = [value, 0, 0, 0]`.
+   */
+  balanced_TrajectoryKind_Hold = 0,
+  /**
+   * `params = [initial, final, at_s, 0]`.
+   */
+  balanced_TrajectoryKind_Step = 1,
+  /**
+   * `params = [initial, rate_per_s, start_s, 0]`.
+   */
+  balanced_TrajectoryKind_Ramp = 2,
+  /**
+   * `params = [offset, amplitude, frequency_hz, phase_rad]`.
+   */
+  balanced_TrajectoryKind_Sine = 3,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_TrajectoryKind balanced_TrajectoryKind;
+#else
+typedef uint32_t balanced_TrajectoryKind;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * One sensed state of the robot, published by the motor driver every control period.
+ *
+ * The daemon checks every field before it uses a sample (finite, within bounds, `seq`
+ * increasing within a session, stamp not in the future, not stale) and counts rejections
+ * by [`RejectReason`](super::RejectReason).
+ */
+typedef struct balanced_StateSample {
+  /**
+   * Increases by at least one with every sample of one publisher session, starting at 1,
+   * so the daemon can detect gaps and replays. It restarts when `session_id` changes.
+   */
+  uint64_t seq;
+  /**
+   * Random and non-zero, drawn once per publisher session: a restarted driver starts a new
+   * session, so its `seq = 1` is told apart from an old sample replayed from shared memory.
+   * 0 is never valid: the daemon rejects it, because a command answering session 0 could
+   * not be told from one that answers no sample.
+   */
+  uint64_t session_id;
+  /**
+   * When the state was sensed: `CLOCK_MONOTONIC` in ns (see [`crate::clock`]), or the
+   * simulated time in ns when `flags` has [`StateSample::FLAG_SIMULATED_CLOCK`].
+   */
+  uint64_t stamp_ns;
+  /**
+   * Wheel-axle position along the ground, m.
+   */
+  double x_m;
+  /**
+   * Wheel-axle velocity along the ground, m/s.
+   */
+  double x_dot_m_s;
+  /**
+   * Body pitch from upright, rad (positive leans forward).
+   */
+  double pitch_rad;
+  /**
+   * Body pitch rate, rad/s.
+   */
+  double pitch_rate_rad_s;
+  /**
+   * Heading, rad.
+   */
+  double yaw_rad;
+  /**
+   * Heading rate, rad/s.
+   */
+  double yaw_rate_rad_s;
+  /**
+   * Bit set of `StateSample::FLAG_*`. Unknown bits make the daemon reject the sample.
+   */
+  uint32_t flags;
+  /**
+   * Keeps the size a multiple of 8 without implicit padding; write 0.
+   */
+  uint32_t _reserved;
+} balanced_StateSample;
+/**
+ * `stamp_ns` is simulated time, not `CLOCK_MONOTONIC`: the plant runs in lockstep and
+ * waits for the command answering each sample, so the daemon must not judge staleness
+ * against its own clock.
+ */
+#define balanced_StateSample_FLAG_SIMULATED_CLOCK (1u << 0)
+/**
+ * A connection probe: the driver wants to know the daemon hears it before it starts.
+ * The daemon validates a probe like any sample (it counts in the session's seq and
+ * stamps) and answers it with zero current, but it is no event of the lifecycle: it
+ * neither arms nor balances, and the controller never steps on it. A lockstep plant
+ * probes until answered and then runs in the same session, so the controller's first
+ * step is the run's first sample.
+ */
+#define balanced_StateSample_FLAG_PROBE (1u << 1)
+/**
+ * Every flag bit this protocol version defines.
+ */
+#define balanced_StateSample_KNOWN_FLAGS (balanced_StateSample_FLAG_SIMULATED_CLOCK | balanced_StateSample_FLAG_PROBE)
+
+/**
+ * The motor currents the daemon wants applied, published once per control cycle.
+ *
+ * The `answers_*` fields echo the [`StateSample`](super::StateSample) the command was
+ * computed from, so a driver (or a lockstep plant) can tell which sample it answers and
+ * can refuse a command computed from a previous driver session's state.
+ */
+typedef struct balanced_CurrentCommand {
+  /**
+   * Increases with every command of one daemon run.
+   */
+  uint64_t seq;
+  /**
+   * `seq` of the state sample this command answers; 0 when it answers none (e.g. the
+   * zero command sent while disarmed before any sample arrived).
+   */
+  uint64_t answers_seq;
+  /**
+   * `session_id` of the state sample this command answers; 0 when it answers none. A
+   * [`Driver`](crate::Driver) applies current only from a command that answers its own
+   * session: 0 (answers no sample) and any other session get zero current.
+   */
+  uint64_t answers_session_id;
+  /**
+   * `stamp_ns` of the state sample this command answers.
+   */
+  uint64_t answers_stamp_ns;
+  /**
+   * `CLOCK_MONOTONIC` in ns when the daemon published the command.
+   */
+  uint64_t issued_ns;
+  /**
+   * Left wheel motor current, A.
+   */
+  double i_left_a;
+  /**
+   * Right wheel motor current, A.
+   */
+  double i_right_a;
+  /**
+   * The daemon's [`Mode`] code.
+   */
+  uint32_t mode;
+  /**
+   * The daemon's [`FaultCode`] code; [`FaultCode::None`] unless `mode` is
+   * [`Mode::Fault`] or [`Mode::SafeStop`].
+   */
+  uint32_t fault;
+} balanced_CurrentCommand;
+
+/**
+ * A reference trajectory as it travels: a [`TrajectoryKind`] code and four parameters
+ * whose meaning depends on the kind. Build with the constructors, read with
+ * [`TrajectoryWire::decode`]. Times are seconds since the setpoint was accepted.
+ */
+typedef struct balanced_TrajectoryWire {
+  /**
+   * A [`TrajectoryKind`] code.
+   */
+  uint32_t kind;
+  /**
+   * Aligns `params` to 8 bytes without implicit padding; write 0.
+   */
+  uint32_t _pad;
+  /**
+   * Kind-specific parameters, see [`TrajectoryKind`]; unused entries are 0.
+   */
+  double params[4];
+} balanced_TrajectoryWire;
+
+/**
+ * A new reference for the controller, or a mode request.
+ *
+ * Protocol rule: when `request` is not [`Request::None`] the message is a mode request only
+ * and the daemon ignores the trajectories and `theta_d_rad`. That way `balancectl arm` cannot
+ * move the robot's target by accident; send a setpoint and a request as two messages.
+ */
+typedef struct balanced_Setpoint {
+  /**
+   * Filled by [`Monitor`](crate::Monitor) with `CLOCK_MONOTONIC` ns at send time (strictly
+   * increasing per monitor). The clock is machine-wide, so setpoints from several
+   * `balancectl` processes still order correctly.
+   */
+  uint64_t seq;
+  /**
+   * Reference for the wheel-axle position x, m (rates in m/s).
+   */
+  struct balanced_TrajectoryWire x_trajectory;
+  /**
+   * Reference for the heading psi, rad (rates in rad/s).
+   */
+  struct balanced_TrajectoryWire psi_trajectory;
+  /**
+   * Desired pitch offset from upright, rad (compensates a known centre-of-mass offset).
+   */
+  double theta_d_rad;
+  /**
+   * A [`Request`] code.
+   */
+  uint32_t request;
+  /**
+   * Keeps the size a multiple of 8 without implicit padding; write 0.
+   */
+  uint32_t _reserved;
+} balanced_Setpoint;
+
+/**
+ * One verdict: which request (`seq`, the sender's [`Setpoint::seq`](super::Setpoint::seq)),
+ * what it asked for, and the answer.
+ */
+typedef struct balanced_VerdictEntry {
+  /**
+   * The request's `seq`; 0 marks an unused entry.
+   */
+  uint64_t seq;
+  /**
+   * The [`Request`](super::Request) code the message carried (as sent, maybe unknown).
+   */
+  uint32_t request;
+  /**
+   * The [`RequestVerdict`] code.
+   */
+  uint32_t verdict;
+} balanced_VerdictEntry;
+
+/**
+ * A snapshot of the daemon's health. Counters are totals since start; latencies cover the
+ * window since the previous telemetry message unless the daemon documents otherwise.
+ */
+typedef struct balanced_Telemetry {
+  /**
+   * Increases with every telemetry message of one daemon run.
+   */
+  uint64_t seq;
+  /**
+   * Time since the daemon started, ns.
+   */
+  uint64_t uptime_ns;
+  /**
+   * Hash of the validated configuration, so a monitor can tell which config is running.
+   */
+  uint64_t config_hash;
+  /**
+   * `seq` of the newest [`Setpoint`](super::Setpoint) (or request) the daemon has taken
+   * from its queue, acted on or not; 0 before the first. A sender waits for this to reach
+   * its `seq` before exiting, because iceoryx2 discards samples of a publisher that is
+   * gone before the subscriber received them.
+   */
+  uint64_t last_setpoint_seq;
+  /**
+   * Control cycles run.
+   */
+  uint64_t cycles;
+  /**
+   * Cycles whose command (the controller's, or zero current for a rejected sample or while
+   * not balancing) was published; equal to `cycles` unless publishing failed.
+   */
+  uint64_t commands_published;
+  /**
+   * Samples rejected by validation (the sum of `rejected_by_reason`).
+   */
+  uint64_t rejected;
+  /**
+   * Rejections indexed by [`RejectReason::index`].
+   */
+  uint64_t rejected_by_reason[balanced_RejectReason_COUNT];
+  /**
+   * Cycles whose command was published after the cycle's deadline.
+   */
+  uint64_t deadline_misses;
+  /**
+   * Samples never answered: gaps in the sample `seq` within one session.
+   */
+  uint64_t seq_gap_samples;
+  /**
+   * Records the control thread dropped because the stats ring was full.
+   */
+  uint64_t ring_drops;
+  /**
+   * Times the control thread's allocator fell back to the system heap.
+   */
+  uint64_t allocator_fallbacks;
+  /**
+   * Cycles in which a commanded current was clipped to its limit.
+   */
+  uint64_t saturated_cycles;
+  /**
+   * Cycles whose command the slew limit (`limits.slew_a_per_ms`) changed.
+   */
+  uint64_t slew_limited_cycles;
+  /**
+   * Cycles in which AHSMC projected its RBF weights back onto the configured ‖Ŵ‖ ball.
+   */
+  uint64_t weight_clamps;
+  /**
+   * Setpoints and requests refused (see [`RequestVerdict`]): non-finite, an unknown code,
+   * outside the setpoint envelope, or not allowed in the current mode.
+   */
+  uint64_t setpoint_rejections;
+  /**
+   * Mode or fault changes since start, every one logged with its cause.
+   */
+  uint64_t transitions;
+  /**
+   * Transitions the control thread could not hand to the statistics thread (its ring was
+   * full): non-zero means the log misses some; never expected.
+   */
+  uint64_t transitions_lost;
+  /**
+   * Failed writes of `--record` or `--hlog` since start (each is also logged at once).
+   */
+  uint64_t record_write_errors;
+  /**
+   * Hybrid waits that slept on the event instead of spinning because spinning would have
+   * taken more than `loop.hybrid_max_spin_duty` of the last second.
+   */
+  uint64_t hybrid_fallbacks;
+  /**
+   * The daemon's verdicts on the newest requests, newest first; a sender finds its own by
+   * [`VerdictEntry::seq`]. Unused entries have `seq` 0.
+   */
+  struct balanced_VerdictEntry verdicts[balanced_Telemetry_VERDICTS];
+  /**
+   * Latency percentiles, ns, indexed `[Telemetry::STAGE_*][Telemetry::P*]`.
+   */
+  uint64_t latency_ns[balanced_Telemetry_STAGES][balanced_Telemetry_PERCENTILES];
+  /**
+   * Sliding variable s of the sliding-mode controller ("s" is the variable, not seconds).
+   */
+  double sliding_s;
+  /**
+   * Second sliding variable (s3, the heading subsystem).
+   */
+  double sliding_s3;
+  /**
+   * Euclidean norms of the adaptive RBF weight vectors, one per adapted channel.
+   */
+  double weight_norms[3];
+  /**
+   * Estimated lumped uncertainty per adapted channel.
+   */
+  double f_hat[3];
+  /**
+   * Nominal-model term per adapted channel, to compare with `f_hat`.
+   */
+  double f_nominal[3];
+  /**
+   * Fraction of the control thread's time spent spinning (0..=1), for a hybrid
+   * sleep-then-spin wait strategy; 0 when the thread only sleeps.
+   */
+  double spin_duty;
+  /**
+   * The hybrid wait's spin duty over the last second (0..=1), the number its cap judges;
+   * 0 for the other strategies.
+   */
+  double hybrid_spin_duty;
+  /**
+   * The cap on `hybrid_spin_duty` (`loop.hybrid_max_spin_duty`); 0 when the wait is not
+   * hybrid.
+   */
+  double hybrid_max_spin_duty;
+  /**
+   * The robot as the newest cycle saw it: the state sample it answered, `[x m, x_dot m/s,
+   * theta rad, theta_dot rad/s, psi rad, psi_dot rad/s]` in the order of
+   * [`StateSample::state_array`](super::StateSample::state_array) (names in
+   * [`Telemetry::STATE_NAMES`]), also when the daemon rejected it (then `rejected` grew, and
+   * a value may be out of bounds or not finite). All zero before the first cycle.
+   */
+  double state[6];
+  /**
+   * The reference the newest cycle's controller step followed, `[x_d m, x_d_dot m/s,
+   * x_d_ddot m/s², theta_d rad, theta_d_dot rad/s, theta_d_ddot rad/s², psi_d rad,
+   * psi_d_dot rad/s, psi_d_ddot rad/s²]` (indices `Telemetry::REFERENCE_*`), after the
+   * envelope held it. All zero when that cycle ran no controller step (not balancing, or
+   * a rejected sample), as in the daemon's `--record`.
+   */
+  double reference[9];
+  /**
+   * The command the newest cycle published, `[i_left A, i_right A]`, after the current
+   * and slew limits: zero while not balancing.
+   */
+  double command_a[2];
+  /**
+   * The daemon's [`Mode`] code.
+   */
+  uint32_t mode;
+  /**
+   * The daemon's [`FaultCode`] code.
+   */
+  uint32_t fault;
+  /**
+   * [`TransitionCause`] code of the last mode change.
+   */
+  uint32_t last_transition_cause;
+  /**
+   * Bit set of `Telemetry::MLOCK_OK` etc. (the steps of [`crate::rt::STEPS`]): which
+   * real-time setup steps succeeded.
+   */
+  uint32_t rt_status;
+  /**
+   * Name of the running controller ("ahsmc", "hsmc", "lqr"), ASCII, NUL-padded: the name
+   * itself rather than a code, so that a controller added to balance-control's registry
+   * needs no new code here, and a monitor in any language can print it. Read it with
+   * [`Telemetry::controller`].
+   */
+  uint8_t controller_name[balanced_Telemetry_CONTROLLER_NAME_LEN];
+} balanced_Telemetry;
+/**
+ * Wheel-axle position x in [`Telemetry::state`].
+ */
+#define balanced_Telemetry_STATE_X 0
+/**
+ * Wheel-axle velocity.
+ */
+#define balanced_Telemetry_STATE_X_DOT 1
+/**
+ * Body pitch theta from upright.
+ */
+#define balanced_Telemetry_STATE_THETA 2
+/**
+ * Pitch rate.
+ */
+#define balanced_Telemetry_STATE_THETA_DOT 3
+/**
+ * Heading psi.
+ */
+#define balanced_Telemetry_STATE_PSI 4
+/**
+ * Heading rate.
+ */
+#define balanced_Telemetry_STATE_PSI_DOT 5
+/**
+ * Position reference x_d in [`Telemetry::reference`]; like the other two references it
+ * is followed by its first and second time derivative.
+ */
+#define balanced_Telemetry_REFERENCE_X_D 0
+/**
+ * Pitch reference theta_d.
+ */
+#define balanced_Telemetry_REFERENCE_THETA_D 3
+/**
+ * Heading reference psi_d.
+ */
+#define balanced_Telemetry_REFERENCE_PSI_D 6
+/**
+ * Left wheel current in [`Telemetry::command_a`].
+ */
+#define balanced_Telemetry_COMMAND_LEFT 0
+/**
+ * Right wheel current.
+ */
+#define balanced_Telemetry_COMMAND_RIGHT 1
+/**
+ * From the intended wake-up time to the control thread running.
+ */
+#define balanced_Telemetry_STAGE_WAKE 0
+/**
+ * Validation plus controller step.
+ */
+#define balanced_Telemetry_STAGE_COMPUTE 1
+/**
+ * Loaning, writing, sending and notifying the command.
+ */
+#define balanced_Telemetry_STAGE_PUBLISH 2
+/**
+ * From the sample's `stamp_ns` to the command being sent.
+ */
+#define balanced_Telemetry_STAGE_END_TO_END 3
+/**
+ * Lateness of periodic wake-ups against the period grid.
+ */
+#define balanced_Telemetry_STAGE_PERIODIC_LATENESS 4
+/**
+ * Median.
+ */
+#define balanced_Telemetry_P50 0
+/**
+ * 90th percentile.
+ */
+#define balanced_Telemetry_P90 1
+/**
+ * 99th percentile.
+ */
+#define balanced_Telemetry_P99 2
+/**
+ * 99.9th percentile.
+ */
+#define balanced_Telemetry_P99_9 3
+/**
+ * 99.99th percentile.
+ */
+#define balanced_Telemetry_P99_99 4
+/**
+ * Largest value seen.
+ */
+#define balanced_Telemetry_MAX 5
+
+/**
+ * Everything the control thread knows about one cycle. Times are `CLOCK_MONOTONIC`
+ * nanoseconds ([`monotonic_now_ns`](crate::clock::monotonic_now_ns)); 0 means "did not
+ * happen this cycle".
+ */
+typedef struct balanced_CycleRecord {
+  /**
+   * Sequence number of the state sample this cycle answered.
+   */
+  uint64_t seq;
+  /**
+   * Session of the plant or driver that sent the state.
+   */
+  uint64_t session_id;
+  /**
+   * When the plant measured the state (the state sample's stamp), ns.
+   */
+  uint64_t stamp_ns;
+  /**
+   * When the control thread woke up for this cycle, ns.
+   */
+  uint64_t woke_ns;
+  /**
+   * When the command was computed, ns.
+   */
+  uint64_t computed_ns;
+  /**
+   * When the command was published, ns (0 when nothing was published).
+   */
+  uint64_t published_ns;
+  /**
+   * The wake-up time the periodic trigger aimed for, ns; 0 with the on-state trigger.
+   */
+  uint64_t ideal_wake_ns;
+  /**
+   * State `[x m, x_dot m/s, theta rad, theta_dot rad/s, psi rad, psi_dot rad/s]`.
+   */
+  double state[6];
+  /**
+   * Reference `[x_d m, x_d_dot m/s, x_d_ddot m/s², theta_d rad, theta_d_dot rad/s,
+   * theta_d_ddot rad/s², psi_d rad, psi_d_dot rad/s, psi_d_ddot rad/s²]`.
+   */
+  double reference[9];
+  /**
+   * Commanded left wheel current, A.
+   */
+  double i_l_a;
+  /**
+   * Commanded right wheel current, A.
+   */
+  double i_r_a;
+  /**
+   * Daemon mode ([`Mode`](super::Mode) code).
+   */
+  uint32_t mode;
+  /**
+   * Fault code ([`FaultCode`](super::FaultCode) code; 0 = none).
+   */
+  uint32_t fault;
+  /**
+   * [`flags`] bits.
+   */
+  uint32_t flags;
+  /**
+   * Why the state was rejected, when [`flags::REJECTED`] is set
+   * ([`RejectReason`](super::RejectReason) code).
+   */
+  uint32_t reject_reason;
+  /**
+   * Hierarchical sliding surface S.
+   */
+  double sliding_s;
+  /**
+   * Third-layer sliding variable s3.
+   */
+  double s3;
+  /**
+   * Norms of the adaptive (RBF) weight vectors, one per subsystem.
+   */
+  double weight_norms[3];
+  /**
+   * Estimated unknown dynamics f̂, one per subsystem.
+   */
+  double f_hat[3];
+  /**
+   * Nominal model dynamics f, one per subsystem.
+   */
+  double f_nominal[3];
+  /**
+   * State samples skipped (by sequence number) between the previous answered one and this.
+   */
+  uint64_t seq_gap;
+  /**
+   * Records the daemon's internal ring dropped right before this one.
+   */
+  uint64_t ring_dropped_before;
+} balanced_CycleRecord;
+
+/**
+ * One lifecycle transition as a recorder shows it: the daemon's own description (its
+ * states and events are the daemon's, not the wire's), with the wire mode and cause beside
+ * it so a reader can filter without parsing the text.
+ */
+typedef struct balanced_TransitionTrace {
+  /**
+   * Counts every transition of one daemon run from 1.
+   */
+  uint64_t index;
+  /**
+   * `CLOCK_MONOTONIC` ns when it happened.
+   */
+  uint64_t at_ns;
+  /**
+   * The [`Mode`](super::Mode) code entered.
+   */
+  uint32_t mode;
+  /**
+   * The [`FaultCode`](super::FaultCode) code entered.
+   */
+  uint32_t fault;
+  /**
+   * The [`TransitionCause`](super::TransitionCause) code.
+   */
+  uint32_t cause;
+  /**
+   * Bytes of `text` in use.
+   */
+  uint32_t text_len;
+  /**
+   * UTF-8 description, e.g. `Balancing -> SafeStop(StaleSamples) on stale (cause …)`,
+   * cut at a character boundary if longer than the field.
+   */
+  uint8_t text[balanced_TransitionTrace_TEXT_CAPACITY];
+} balanced_TransitionTrace;
+
+/**
+ * The cycles (and transitions) the statistics thread collected since its previous batch.
+ */
+typedef struct balanced_TraceBatch {
+  /**
+   * Counts the batches of one daemon run from 1: a gap means batches the reader missed.
+   */
+  uint64_t batch_seq;
+  /**
+   * `CLOCK_MONOTONIC` ns when the daemon started: a new value means a new daemon run.
+   */
+  uint64_t daemon_started_ns;
+  /**
+   * Records the daemon's internal ring dropped so far in this run (they are in no batch).
+   */
+  uint64_t ring_drops_total;
+  /**
+   * Entries of `records` in use.
+   */
+  uint32_t record_count;
+  /**
+   * Entries of `transitions` in use.
+   */
+  uint32_t transition_count;
+  /**
+   * The cycles, oldest first.
+   */
+  struct balanced_CycleRecord records[balanced_TraceBatch_RECORDS];
+  /**
+   * The transitions, oldest first.
+   */
+  struct balanced_TransitionTrace transitions[balanced_TraceBatch_TRANSITIONS];
+} balanced_TraceBatch;
+/**
+ * Longest a collected cycle waits before its batch is published, ns.
+ */
+#define balanced_TraceBatch_FLUSH_INTERVAL_NS 20000000ull
+
+/**
+ * The compiler including this header must lay the structs out as Rust does. A packing
+ * pragma or flag in force before the #include would silently shift fields; these fail
+ * the build instead (sizes of the 64-bit Linux targets the daemon runs on).
+ */
+#if defined(__cplusplus)
+#define balanced_LAYOUT_CHECK(type, size, align) \
+  static_assert(sizeof(type) == (size) && alignof(type) == (align), \
+                #type " is not laid out as the Rust wire type")
+#else
+#define balanced_LAYOUT_CHECK(type, size, align) \
+  _Static_assert(sizeof(type) == (size) && _Alignof(type) == (align), \
+                 #type " is not laid out as the Rust wire type")
+#endif
+balanced_LAYOUT_CHECK(balanced_StateSample, 80, 8);
+balanced_LAYOUT_CHECK(balanced_CurrentCommand, 64, 8);
+balanced_LAYOUT_CHECK(balanced_TrajectoryWire, 40, 8);
+balanced_LAYOUT_CHECK(balanced_Setpoint, 104, 8);
+balanced_LAYOUT_CHECK(balanced_VerdictEntry, 16, 8);
+balanced_LAYOUT_CHECK(balanced_Telemetry, 1024, 8);
+balanced_LAYOUT_CHECK(balanced_CycleRecord, 312, 8);
+balanced_LAYOUT_CHECK(balanced_TransitionTrace, 144, 8);
+balanced_LAYOUT_CHECK(balanced_TraceBatch, 21152, 8);
+#undef balanced_LAYOUT_CHECK
+
+#if defined(__cplusplus)
+/**
+ * The messages as C++ payload types: each is its C struct (same size, alignment and
+ * fields) with the `IOX2_TYPE_NAME` iceoryx2's C++ bindings look up, so
+ * `publish_subscribe<balanced::StateSample>()` opens the daemon's service.
+ */
+namespace balanced {
+struct StateSample : ::balanced_StateSample {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_StateSample_TYPE_NAME;
+};
+static_assert(sizeof(StateSample) == sizeof(::balanced_StateSample) && alignof(StateSample) == alignof(::balanced_StateSample), "StateSample adds nothing to the wire");
+struct CurrentCommand : ::balanced_CurrentCommand {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_CurrentCommand_TYPE_NAME;
+};
+static_assert(sizeof(CurrentCommand) == sizeof(::balanced_CurrentCommand) && alignof(CurrentCommand) == alignof(::balanced_CurrentCommand), "CurrentCommand adds nothing to the wire");
+struct TrajectoryWire : ::balanced_TrajectoryWire {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_TrajectoryWire_TYPE_NAME;
+};
+static_assert(sizeof(TrajectoryWire) == sizeof(::balanced_TrajectoryWire) && alignof(TrajectoryWire) == alignof(::balanced_TrajectoryWire), "TrajectoryWire adds nothing to the wire");
+struct Setpoint : ::balanced_Setpoint {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_Setpoint_TYPE_NAME;
+};
+static_assert(sizeof(Setpoint) == sizeof(::balanced_Setpoint) && alignof(Setpoint) == alignof(::balanced_Setpoint), "Setpoint adds nothing to the wire");
+struct VerdictEntry : ::balanced_VerdictEntry {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_VerdictEntry_TYPE_NAME;
+};
+static_assert(sizeof(VerdictEntry) == sizeof(::balanced_VerdictEntry) && alignof(VerdictEntry) == alignof(::balanced_VerdictEntry), "VerdictEntry adds nothing to the wire");
+struct Telemetry : ::balanced_Telemetry {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_Telemetry_TYPE_NAME;
+};
+static_assert(sizeof(Telemetry) == sizeof(::balanced_Telemetry) && alignof(Telemetry) == alignof(::balanced_Telemetry), "Telemetry adds nothing to the wire");
+struct CycleRecord : ::balanced_CycleRecord {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_CycleRecord_TYPE_NAME;
+};
+static_assert(sizeof(CycleRecord) == sizeof(::balanced_CycleRecord) && alignof(CycleRecord) == alignof(::balanced_CycleRecord), "CycleRecord adds nothing to the wire");
+struct TransitionTrace : ::balanced_TransitionTrace {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_TransitionTrace_TYPE_NAME;
+};
+static_assert(sizeof(TransitionTrace) == sizeof(::balanced_TransitionTrace) && alignof(TransitionTrace) == alignof(::balanced_TransitionTrace), "TransitionTrace adds nothing to the wire");
+struct TraceBatch : ::balanced_TraceBatch {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_TraceBatch_TYPE_NAME;
+};
+static_assert(sizeof(TraceBatch) == sizeof(::balanced_TraceBatch) && alignof(TraceBatch) == alignof(::balanced_TraceBatch), "TraceBatch adds nothing to the wire");
+}  // namespace balanced
+#endif
+
+#endif  /* BALANCE_CLIENT_H */
