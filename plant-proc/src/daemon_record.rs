@@ -1,28 +1,30 @@
-//! The daemon's record of every cycle (`balanced --record FILE.csv`), read by column name.
+//! The daemon's record of every cycle (`balanced --record FILE.csv` or `FILE.mcap`).
 //!
 //! This crate must not depend on the daemon, so it reads only the columns it needs, by the
 //! names of the daemon's documented header (`RECORD_HEADER` in daemon/src/stats/record.rs):
 //! a column the daemon adds or moves changes nothing here, and a column it renames is an error
-//! that names the column. [`RecordRow`] is the one row type of a record, whatever file it came
-//! from: [`read_record_csv`] returns it from the CSV, and a reader of another format (the MCAP
-//! record) returns the same rows, so that replay and the figures read both through one type.
+//! that names the column. The MCAP record is read through balance-foxglove, which owns its
+//! topics. [`RecordRow`] is the one row type of a record, whatever file it came from:
+//! [`read_record_csv`] and [`read_record_mcap`] return the same rows for the same cycles, so
+//! that replay and the figures read both through one type ([`read_record`] picks by the
+//! extension).
 
 use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::Path;
 
+use balance_client::{FaultCode, Mode};
 use balance_control::model::State;
 use balance_control::WheelCurrents;
+use balance_foxglove::read_recording;
 
+use crate::recording::is_mcap;
 use crate::trajectory_csv::CsvError;
 
-/// The daemon's cycle flags this crate reads (`balanced::cycle::flags`, the same bits).
-pub mod flags {
-    /// The state sample was rejected and answered with zero current.
-    pub const REJECTED: u32 = 1 << 0;
-    /// A gap row: records the daemon's ring dropped, with no values.
-    pub const GAP: u32 = 1 << 31;
-}
+/// The daemon's cycle flags (the wire's: `CycleRecord::flags`). This crate reads
+/// `REJECTED` (the sample was refused and answered with zero current) and `GAP` (a CSV gap
+/// row: records the daemon's ring dropped, with no values).
+pub use balance_client::messages::trace::flags;
 
 /// The columns a record must have, by name, in no particular order.
 pub const REQUIRED_COLUMNS: [&str; 16] = [
@@ -57,7 +59,10 @@ pub fn is_record_header(columns: &[String]) -> bool {
 /// One cycle of the daemon.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RecordedCycle {
-    /// Where it is in its file, for messages (the 1-based line of a CSV).
+    /// Where it is in its file, for messages: the 1-based line of a CSV. An MCAP record's
+    /// rows are numbered as the daemon's CSV of the same cycles numbers its lines (the
+    /// header is line 1, a gap row takes a line), so a message points at the same cycle in
+    /// either file.
     pub line: usize,
     /// The record's time axis, s since its first row: the sample's stamp, or the daemon's
     /// wake-up for a sample on the simulated clock.
@@ -307,6 +312,113 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
     Ok(Record { file, rows })
 }
 
+/// Reads a daemon record: MCAP when the file's extension is `.mcap` (any case), the CSV
+/// otherwise.
+pub fn read_record(path: &Path) -> Result<Record, CsvError> {
+    if is_mcap(path) {
+        read_record_mcap(path)
+    } else {
+        read_record_csv(path)
+    }
+}
+
+/// The code of a mode or fault name as balance-foxglove's topics write it (the variant's
+/// `Debug` name, or `unknown(N)` for a code the writer did not know).
+fn code_of<T: Copy + std::fmt::Debug>(
+    name: &str,
+    all: &[T],
+    code: impl Fn(T) -> u32,
+) -> Option<u32> {
+    if let Some(&v) = all.iter().find(|v| format!("{v:?}") == name) {
+        return Some(code(v));
+    }
+    name.strip_prefix("unknown(")?
+        .strip_suffix(')')?
+        .parse()
+        .ok()
+}
+
+fn names<T: std::fmt::Debug>(all: &[T]) -> String {
+    all.iter()
+        .map(|v| format!("{v:?}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// Reads an MCAP record (`balanced --record FILE.mcap`, or the `--record` of balance-sim or
+/// balance-plant, which write the same topics): one row per `/state` message with the
+/// `/command` that answered it, preceded by a gap row when the daemon's ring dropped cycles
+/// before it. A file cut short by a SIGKILL is read up to its last complete chunk. The time
+/// axis counts from the first cycle's log time, which is its stamp (or wake-up) on the
+/// writer's clock, as the CSV's `t_s` does. The flags are those the topics carry (rejected,
+/// saturated, slew-limited).
+pub fn read_record_mcap(path: &Path) -> Result<Record, CsvError> {
+    let file = path.display().to_string();
+    let recording = read_recording(path).map_err(|e| CsvError {
+        file: file.clone(),
+        line: None,
+        message: e.detail,
+    })?;
+    let origin_ns = recording.cycles.first().map_or(0, |c| c.log_time_ns);
+    let mut rows = Vec::with_capacity(recording.cycles.len());
+    for cycle in &recording.cycles {
+        let (state, command) = (&cycle.state, &cycle.command);
+        let bad_name = |what: &str, value: &str, allowed: String| CsvError {
+            file: file.clone(),
+            line: None,
+            message: format!(
+                "/command of seq {}: {what} {value:?} is not one of {allowed} (or unknown(N))",
+                command.seq
+            ),
+        };
+        let mode = code_of(&command.mode, Mode::ALL, Mode::code)
+            .ok_or_else(|| bad_name("mode", &command.mode, names(Mode::ALL)))?;
+        let fault = code_of(&command.fault, FaultCode::ALL, FaultCode::code)
+            .ok_or_else(|| bad_name("fault", &command.fault, names(FaultCode::ALL)))?;
+        let t_s = cycle.log_time_ns.saturating_sub(origin_ns) as f64 / 1e9;
+        if state.dropped_before > 0 {
+            rows.push(RecordRow::Gap(RecordGap {
+                line: rows.len() + 2,
+                t_s,
+                dropped: state.dropped_before,
+            }));
+        }
+        let mut cycle_flags = 0;
+        for (set, bit) in [
+            (state.rejected, flags::REJECTED),
+            (command.saturated, flags::SATURATED),
+            (command.slew_limited, flags::SLEW_LIMITED),
+        ] {
+            if set {
+                cycle_flags |= bit;
+            }
+        }
+        rows.push(RecordRow::Cycle(RecordedCycle {
+            line: rows.len() + 2,
+            t_s,
+            seq: state.seq,
+            session_id: state.session_id,
+            stamp_ns: state.stamp_ns,
+            state: [
+                state.x_m,
+                state.x_dot_m_s,
+                state.pitch_rad,
+                state.pitch_rate_rad_s,
+                state.yaw_rad,
+                state.yaw_rate_rad_s,
+            ],
+            currents: WheelCurrents {
+                left_a: command.i_left_a,
+                right_a: command.i_right_a,
+            },
+            mode,
+            fault,
+            flags: cycle_flags,
+        }));
+    }
+    Ok(Record { file, rows })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -373,5 +485,122 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
                 .contains("bad.csv:2: column `stamp_ns` = \"later\" is not a whole number"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn an_mcap_record_gives_the_rows_its_csv_would() {
+        use balance_client::messages::trace::{flags as wire, CycleRecord};
+        use balance_foxglove::{McapRecorder, WallClock};
+
+        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("record.MCAP");
+        let clock = WallClock::starting_at(0, 1_700_000_000_000_000_000);
+        let base = 5_000_000_000;
+        let cycle = |seq: u64| CycleRecord {
+            seq,
+            session_id: 7,
+            stamp_ns: base + seq * 1_000_000,
+            state: [0.1, 0.2, 0.3, 0.4, 0.5, seq as f64 / 3.0],
+            i_l_a: -1.5,
+            i_r_a: 1.0 / 3.0,
+            mode: Mode::Balancing.code(),
+            flags: wire::SATURATED | wire::DEADLINE_MISS,
+            ..CycleRecord::default()
+        };
+        let mut after_gap = cycle(5);
+        after_gap.ring_dropped_before = 3;
+        let rejected = CycleRecord {
+            state: [f64::NAN; 6],
+            i_l_a: 0.0,
+            i_r_a: 0.0,
+            mode: Mode::SafeStop.code(),
+            fault: FaultCode::StaleSamples.code(),
+            flags: wire::REJECTED,
+            ..cycle(6)
+        };
+        let unknown = CycleRecord {
+            mode: 99,
+            fault: 42,
+            ..cycle(7)
+        };
+        let mut recorder = McapRecorder::create(&path, None, "test").unwrap();
+        for r in [cycle(1), after_gap, rejected, unknown] {
+            recorder
+                .write_cycle(&r, clock.unix_ns(r.time_ns()))
+                .unwrap();
+        }
+        recorder.finish().unwrap();
+
+        let record = read_record(&path).unwrap();
+        assert_eq!(record.rows.len(), 5);
+        let RecordRow::Cycle(first) = record.rows[0] else {
+            panic!("{:?}", record.rows[0])
+        };
+        assert_eq!(
+            first,
+            RecordedCycle {
+                line: 2,
+                t_s: 0.0,
+                seq: 1,
+                session_id: 7,
+                stamp_ns: base + 1_000_000,
+                state: [0.1, 0.2, 0.3, 0.4, 0.5, 1.0 / 3.0],
+                currents: WheelCurrents {
+                    left_a: -1.5,
+                    right_a: 1.0 / 3.0
+                },
+                mode: Mode::Balancing.code(),
+                fault: 0,
+                // What the topics carry of the flags: not the deadline miss (that is /timing's).
+                flags: flags::SATURATED,
+            }
+        );
+        assert_eq!(
+            record.rows[1],
+            RecordRow::Gap(RecordGap {
+                line: 3,
+                t_s: 0.004,
+                dropped: 3
+            })
+        );
+        let cycles: Vec<_> = record.cycles().collect();
+        assert_eq!(
+            (cycles[1].line, cycles[1].seq, cycles[1].t_s),
+            (4, 5, 0.004)
+        );
+        assert!(cycles[2].is_rejected() && cycles[2].state.iter().all(|v| v.is_nan()));
+        assert_eq!((cycles[2].mode, cycles[2].fault), (2, 1));
+        assert_eq!(
+            (cycles[3].mode, cycles[3].fault),
+            (99, 42),
+            "unknown(N) keeps N"
+        );
+    }
+
+    #[test]
+    fn a_name_the_topics_never_write_is_no_code() {
+        assert_eq!(code_of("SafeStop", Mode::ALL, Mode::code), Some(2));
+        assert_eq!(code_of("unknown(12)", Mode::ALL, Mode::code), Some(12));
+        for bad in ["safestop", "unknown(x)", "unknown(12", ""] {
+            assert_eq!(code_of(bad, Mode::ALL, Mode::code), None, "{bad:?}");
+        }
+        assert!(names(FaultCode::ALL).starts_with("None, StaleSamples, "));
+    }
+
+    #[test]
+    fn a_file_that_is_no_mcap_is_refused_naming_it() {
+        for (name, text) in [("not.mcap", "t_s,seq\n"), ("empty.mcap", "")] {
+            let path = write(name, text);
+            let err = read_record(&path).unwrap_err();
+            assert_eq!(
+                err.to_string(),
+                format!(
+                    "{}: is not an MCAP file (it does not start with the MCAP magic); \
+                     `balanced --record FILE.mcap` writes one",
+                    path.display()
+                )
+            );
+        }
     }
 }
