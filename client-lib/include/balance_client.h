@@ -37,7 +37,7 @@
 #define balanced_SERVICE_ROOT "balanced"
 
 /**
- * [`StateSample`](crate::StateSample), driver → daemon.
+ * `StateSample`, driver → daemon.
  */
 #define balanced_STATE_CHANNEL "state"
 
@@ -47,7 +47,7 @@
 #define balanced_STATE_EVENT_CHANNEL "state-event"
 
 /**
- * [`CurrentCommand`](crate::CurrentCommand), daemon → driver.
+ * `CurrentCommand`, daemon → driver.
  */
 #define balanced_COMMAND_CHANNEL "command"
 
@@ -57,12 +57,12 @@
 #define balanced_COMMAND_EVENT_CHANNEL "command-event"
 
 /**
- * [`Setpoint`](crate::Setpoint), operators → daemon (it has no event service).
+ * `Setpoint`, operators → daemon (it has no event service).
  */
 #define balanced_SETPOINT_CHANNEL "setpoint"
 
 /**
- * [`Telemetry`](crate::Telemetry), daemon → monitors.
+ * `Telemetry`, daemon → monitors.
  */
 #define balanced_TELEMETRY_CHANNEL "telemetry"
 
@@ -72,7 +72,7 @@
 #define balanced_TELEMETRY_EVENT_CHANNEL "telemetry-event"
 
 /**
- * [`TraceBatch`](crate::TraceBatch), daemon → recorders and live viewers.
+ * `TraceBatch`, daemon → recorders and live viewers.
  */
 #define balanced_TRACE_CHANNEL "trace"
 
@@ -95,7 +95,7 @@
  * connect), so no other process can feed the controller a fake state or interleave
  * samples with the genuine driver's. A restarted driver gets in once iceoryx2 has
  * reclaimed its dead predecessor's slot (dead-node cleanup when the new node is created,
- * see [`IpcSettings::to_config`](super::IpcSettings::to_config)).
+ * see `IpcSettings::to_config`).
  */
 #define balanced_QOS_STATE_MAX_PUBLISHERS 1
 #define balanced_QOS_STATE_MAX_SUBSCRIBERS 4
@@ -183,12 +183,12 @@
 #define balanced_RT_STATUS_STACK_PREFAULTED (1u << 4)
 
 /**
- * Bytes of [`Telemetry::controller_name`].
+ * Bytes of `Telemetry::controller_name`.
  */
 #define balanced_Telemetry_CONTROLLER_NAME_LEN 16
 
 /**
- * Length of [`Telemetry::verdicts`]: more than the setpoint queue holds, so a burst of
+ * Length of `Telemetry::verdicts`: more than the setpoint queue holds, so a burst of
  * requests from several operators still finds every verdict.
  */
 #define balanced_Telemetry_VERDICTS 16
@@ -204,7 +204,7 @@
 #define balanced_Telemetry_PERCENTILES 6
 
 /**
- * Length of [`Telemetry::rejected_by_reason`].
+ * Length of `Telemetry::rejected_by_reason`.
  */
 #define balanced_RejectReason_COUNT 12
 
@@ -215,7 +215,7 @@
 
 /**
  * Cycles per batch. With the statistics thread's flush every
- * [`TraceBatch::FLUSH_INTERVAL_NS`], a batch fills at 3.2 kHz and above; below that it
+ * `TraceBatch::FLUSH_INTERVAL_NS`, a batch fills at 3.2 kHz and above; below that it
  * is flushed part-full so a viewer lags at most that long.
  */
 #define balanced_TraceBatch_RECORDS 64
@@ -227,7 +227,7 @@
 
 /**
  * The state sample was rejected (stale, out of sequence, non-finite...); see
- * [`CycleRecord::reject_reason`](super::CycleRecord::reject_reason).
+ * `CycleRecord::reject_reason`.
  */
 #define balanced_CycleRecord_FLAG_REJECTED (1u << 0)
 
@@ -279,7 +279,7 @@
 #define balanced_MAX_ROBOT_NAME_LEN 64
 
 /**
- * What the daemon is doing. Travels as a `u32` in [`CurrentCommand::mode`] and in
+ * What the daemon is doing. Travels as a `u32` in `CurrentCommand::mode` and in
  * telemetry.
  */
 enum balanced_Mode
@@ -319,8 +319,8 @@ typedef uint32_t balanced_Mode;
 #endif // __cplusplus
 
 /**
- * Why the daemon left [`Mode::Balancing`]. Travels as a `u32` in
- * [`CurrentCommand::fault`] and in telemetry.
+ * Why the daemon left `Mode::Balancing`. Travels as a `u32` in
+ * `CurrentCommand::fault` and in telemetry.
  */
 enum balanced_FaultCode
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
@@ -377,7 +377,7 @@ typedef uint32_t balanced_FaultCode;
 #endif // __cplusplus
 
 /**
- * Why the daemon rejected a state sample; indexes [`Telemetry::rejected_by_reason`].
+ * Why the daemon rejected a state sample; indexes `Telemetry::rejected_by_reason`.
  */
 enum balanced_RejectReason
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
@@ -446,7 +446,7 @@ typedef uint32_t balanced_RejectReason;
 #endif // __cplusplus
 
 /**
- * What caused the last mode change; travels in [`Telemetry::last_transition_cause`].
+ * What caused the last mode change; travels in `Telemetry::last_transition_cause`.
  */
 enum balanced_TransitionCause
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
@@ -474,7 +474,7 @@ enum balanced_TransitionCause
    */
   balanced_TransitionCause_ResetFaultRequest = 4,
   /**
-   * A fault latched; see [`Telemetry::fault`].
+   * A fault latched; see `Telemetry::fault`.
    */
   balanced_TransitionCause_Fault = 5,
   /**
@@ -508,8 +508,8 @@ typedef uint32_t balanced_TransitionCause;
 #endif // __cplusplus
 
 /**
- * The daemon's answer to one [`Setpoint`](super::Setpoint) or request; travels in
- * [`VerdictEntry::verdict`]. Everything but `Accepted` is a refusal, and nothing changed.
+ * The daemon's answer to one `Setpoint` or request; travels in
+ * `VerdictEntry::verdict`. Everything but `Accepted` is a refusal, and nothing changed.
  */
 enum balanced_RequestVerdict
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
@@ -525,11 +525,11 @@ enum balanced_RequestVerdict
    */
   balanced_RequestVerdict_NonFinite = 1,
   /**
-   * `request` is not a known [`Request`](super::Request) code.
+   * `request` is not a known `Request` code.
    */
   balanced_RequestVerdict_UnknownRequest = 2,
   /**
-   * A trajectory `kind` is not a known [`TrajectoryKind`](super::TrajectoryKind) code.
+   * A trajectory `kind` is not a known `TrajectoryKind` code.
    */
   balanced_RequestVerdict_UnknownTrajectory = 3,
   /**
@@ -568,7 +568,7 @@ typedef uint32_t balanced_RequestVerdict;
 #endif // __cplusplus
 
 /**
- * A mode change the operator asks for. Travels as a `u32` in [`Setpoint::request`].
+ * A mode change the operator asks for. Travels as a `u32` in `Setpoint::request`.
  */
 enum balanced_Request
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
@@ -580,7 +580,7 @@ enum balanced_Request
    */
   balanced_Request_None = 0,
   /**
-   * Start balancing (from [`Mode::Disarmed`](super::Mode::Disarmed)).
+   * Start balancing (from `Mode::Disarmed`).
    */
   balanced_Request_Arm = 1,
   /**
@@ -601,8 +601,8 @@ typedef uint32_t balanced_Request;
 #endif // __cplusplus
 
 /**
- * Which shape a [`TrajectoryWire`] encodes. Travels as a `u32` in
- * [`TrajectoryWire::kind`].
+ * Which shape a `TrajectoryWire` encodes. Travels as a `u32` in
+ * `TrajectoryWire::kind`.
  */
 enum balanced_TrajectoryKind
 #if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
@@ -639,7 +639,7 @@ typedef uint32_t balanced_TrajectoryKind;
  *
  * The daemon checks every field before it uses a sample (finite, within bounds, `seq`
  * increasing within a session, stamp not in the future, not stale) and counts rejections
- * by [`RejectReason`](super::RejectReason).
+ * by `RejectReason`.
  */
 typedef struct balanced_StateSample {
   /**
@@ -655,8 +655,8 @@ typedef struct balanced_StateSample {
    */
   uint64_t session_id;
   /**
-   * When the state was sensed: `CLOCK_MONOTONIC` in ns (see [`crate::clock`]), or the
-   * simulated time in ns when `flags` has [`StateSample::FLAG_SIMULATED_CLOCK`].
+   * When the state was sensed: `CLOCK_MONOTONIC` in ns (see `crate::clock`), or the
+   * simulated time in ns when `flags` has `StateSample::FLAG_SIMULATED_CLOCK`.
    */
   uint64_t stamp_ns;
   /**
@@ -715,7 +715,7 @@ typedef struct balanced_StateSample {
 /**
  * The motor currents the daemon wants applied, published once per control cycle.
  *
- * The `answers_*` fields echo the [`StateSample`](super::StateSample) the command was
+ * The `answers_*` fields echo the `StateSample` the command was
  * computed from, so a driver (or a lockstep plant) can tell which sample it answers and
  * can refuse a command computed from a previous driver session's state.
  */
@@ -731,7 +731,7 @@ typedef struct balanced_CurrentCommand {
   uint64_t answers_seq;
   /**
    * `session_id` of the state sample this command answers; 0 when it answers none. A
-   * [`Driver`](crate::Driver) applies current only from a command that answers its own
+   * `Driver` applies current only from a command that answers its own
    * session: 0 (answers no sample) and any other session get zero current.
    */
   uint64_t answers_session_id;
@@ -752,24 +752,24 @@ typedef struct balanced_CurrentCommand {
    */
   double i_right_a;
   /**
-   * The daemon's [`Mode`] code.
+   * The daemon's `Mode` code.
    */
   uint32_t mode;
   /**
-   * The daemon's [`FaultCode`] code; [`FaultCode::None`] unless `mode` is
-   * [`Mode::Fault`] or [`Mode::SafeStop`].
+   * The daemon's `FaultCode` code; `FaultCode::None` unless `mode` is
+   * `Mode::Fault` or `Mode::SafeStop`.
    */
   uint32_t fault;
 } balanced_CurrentCommand;
 
 /**
- * A reference trajectory as it travels: a [`TrajectoryKind`] code and four parameters
+ * A reference trajectory as it travels: a `TrajectoryKind` code and four parameters
  * whose meaning depends on the kind. Build with the constructors, read with
- * [`TrajectoryWire::decode`]. Times are seconds since the setpoint was accepted.
+ * `TrajectoryWire::decode`. Times are seconds since the setpoint was accepted.
  */
 typedef struct balanced_TrajectoryWire {
   /**
-   * A [`TrajectoryKind`] code.
+   * A `TrajectoryKind` code.
    */
   uint32_t kind;
   /**
@@ -777,7 +777,7 @@ typedef struct balanced_TrajectoryWire {
    */
   uint32_t _pad;
   /**
-   * Kind-specific parameters, see [`TrajectoryKind`]; unused entries are 0.
+   * Kind-specific parameters, see `TrajectoryKind`; unused entries are 0.
    */
   double params[4];
 } balanced_TrajectoryWire;
@@ -785,13 +785,13 @@ typedef struct balanced_TrajectoryWire {
 /**
  * A new reference for the controller, or a mode request.
  *
- * Protocol rule: when `request` is not [`Request::None`] the message is a mode request only
+ * Protocol rule: when `request` is not `Request::None` the message is a mode request only
  * and the daemon ignores the trajectories and `theta_d_rad`. That way `balancectl arm` cannot
  * move the robot's target by accident; send a setpoint and a request as two messages.
  */
 typedef struct balanced_Setpoint {
   /**
-   * Filled by [`Monitor`](crate::Monitor) with `CLOCK_MONOTONIC` ns at send time (strictly
+   * Filled by `Monitor` with `CLOCK_MONOTONIC` ns at send time (strictly
    * increasing per monitor). The clock is machine-wide, so setpoints from several
    * `balancectl` processes still order correctly.
    */
@@ -809,7 +809,7 @@ typedef struct balanced_Setpoint {
    */
   double theta_d_rad;
   /**
-   * A [`Request`] code.
+   * A `Request` code.
    */
   uint32_t request;
   /**
@@ -819,7 +819,7 @@ typedef struct balanced_Setpoint {
 } balanced_Setpoint;
 
 /**
- * One verdict: which request (`seq`, the sender's [`Setpoint::seq`](super::Setpoint::seq)),
+ * One verdict: which request (`seq`, the sender's `Setpoint::seq`),
  * what it asked for, and the answer.
  */
 typedef struct balanced_VerdictEntry {
@@ -828,11 +828,11 @@ typedef struct balanced_VerdictEntry {
    */
   uint64_t seq;
   /**
-   * The [`Request`](super::Request) code the message carried (as sent, maybe unknown).
+   * The `Request` code the message carried (as sent, maybe unknown).
    */
   uint32_t request;
   /**
-   * The [`RequestVerdict`] code.
+   * The `RequestVerdict` code.
    */
   uint32_t verdict;
 } balanced_VerdictEntry;
@@ -855,7 +855,7 @@ typedef struct balanced_Telemetry {
    */
   uint64_t config_hash;
   /**
-   * `seq` of the newest [`Setpoint`](super::Setpoint) (or request) the daemon has taken
+   * `seq` of the newest `Setpoint` (or request) the daemon has taken
    * from its queue, acted on or not; 0 before the first. A sender waits for this to reach
    * its `seq` before exiting, because iceoryx2 discards samples of a publisher that is
    * gone before the subscriber received them.
@@ -875,7 +875,7 @@ typedef struct balanced_Telemetry {
    */
   uint64_t rejected;
   /**
-   * Rejections indexed by [`RejectReason::index`].
+   * Rejections indexed by `RejectReason::index`.
    */
   uint64_t rejected_by_reason[balanced_RejectReason_COUNT];
   /**
@@ -907,7 +907,7 @@ typedef struct balanced_Telemetry {
    */
   uint64_t weight_clamps;
   /**
-   * Setpoints and requests refused (see [`RequestVerdict`]): non-finite, an unknown code,
+   * Setpoints and requests refused (see `RequestVerdict`): non-finite, an unknown code,
    * outside the setpoint envelope, or not allowed in the current mode.
    */
   uint64_t setpoint_rejections;
@@ -931,7 +931,7 @@ typedef struct balanced_Telemetry {
   uint64_t hybrid_fallbacks;
   /**
    * The daemon's verdicts on the newest requests, newest first; a sender finds its own by
-   * [`VerdictEntry::seq`]. Unused entries have `seq` 0.
+   * `VerdictEntry::seq`. Unused entries have `seq` 0.
    */
   struct balanced_VerdictEntry verdicts[balanced_Telemetry_VERDICTS];
   /**
@@ -976,8 +976,8 @@ typedef struct balanced_Telemetry {
   /**
    * The robot as the newest cycle saw it: the state sample it answered, `[x m, x_dot m/s,
    * theta rad, theta_dot rad/s, psi rad, psi_dot rad/s]` in the order of
-   * [`StateSample::state_array`](super::StateSample::state_array) (names in
-   * [`Telemetry::STATE_NAMES`]), also when the daemon rejected it (then `rejected` grew, and
+   * `StateSample::state_array` (names in
+   * `Telemetry::STATE_NAMES`), also when the daemon rejected it (then `rejected` grew, and
    * a value may be out of bounds or not finite). All zero before the first cycle.
    */
   double state[6];
@@ -995,19 +995,19 @@ typedef struct balanced_Telemetry {
    */
   double command_a[2];
   /**
-   * The daemon's [`Mode`] code.
+   * The daemon's `Mode` code.
    */
   uint32_t mode;
   /**
-   * The daemon's [`FaultCode`] code.
+   * The daemon's `FaultCode` code.
    */
   uint32_t fault;
   /**
-   * [`TransitionCause`] code of the last mode change.
+   * `TransitionCause` code of the last mode change.
    */
   uint32_t last_transition_cause;
   /**
-   * Bit set of `Telemetry::MLOCK_OK` etc. (the steps of [`crate::rt::STEPS`]): which
+   * Bit set of `Telemetry::MLOCK_OK` etc. (the steps of `crate::rt::STEPS`): which
    * real-time setup steps succeeded.
    */
   uint32_t rt_status;
@@ -1015,12 +1015,12 @@ typedef struct balanced_Telemetry {
    * Name of the running controller ("ahsmc", "hsmc", "lqr"), ASCII, NUL-padded: the name
    * itself rather than a code, so that a controller added to balance-control's registry
    * needs no new code here, and a monitor in any language can print it. Read it with
-   * [`Telemetry::controller`].
+   * `Telemetry::controller`.
    */
   uint8_t controller_name[balanced_Telemetry_CONTROLLER_NAME_LEN];
 } balanced_Telemetry;
 /**
- * Wheel-axle position x in [`Telemetry::state`].
+ * Wheel-axle position x in `Telemetry::state`.
  */
 #define balanced_Telemetry_STATE_X 0
 /**
@@ -1044,7 +1044,7 @@ typedef struct balanced_Telemetry {
  */
 #define balanced_Telemetry_STATE_PSI_DOT 5
 /**
- * Position reference x_d in [`Telemetry::reference`]; like the other two references it
+ * Position reference x_d in `Telemetry::reference`; like the other two references it
  * is followed by its first and second time derivative.
  */
 #define balanced_Telemetry_REFERENCE_X_D 0
@@ -1057,7 +1057,7 @@ typedef struct balanced_Telemetry {
  */
 #define balanced_Telemetry_REFERENCE_PSI_D 6
 /**
- * Left wheel current in [`Telemetry::command_a`].
+ * Left wheel current in `Telemetry::command_a`.
  */
 #define balanced_Telemetry_COMMAND_LEFT 0
 /**
@@ -1111,7 +1111,7 @@ typedef struct balanced_Telemetry {
 
 /**
  * Everything the control thread knows about one cycle. Times are `CLOCK_MONOTONIC`
- * nanoseconds ([`monotonic_now_ns`](crate::clock::monotonic_now_ns)); 0 means "did not
+ * nanoseconds (`monotonic_now_ns`); 0 means "did not
  * happen this cycle".
  */
 typedef struct balanced_CycleRecord {
@@ -1161,20 +1161,20 @@ typedef struct balanced_CycleRecord {
    */
   double i_r_a;
   /**
-   * Daemon mode ([`Mode`](super::Mode) code).
+   * Daemon mode (`Mode` code).
    */
   uint32_t mode;
   /**
-   * Fault code ([`FaultCode`](super::FaultCode) code; 0 = none).
+   * Fault code (`FaultCode` code; 0 = none).
    */
   uint32_t fault;
   /**
-   * [`flags`] bits.
+   * `flags` bits.
    */
   uint32_t flags;
   /**
-   * Why the state was rejected, when [`flags::REJECTED`] is set
-   * ([`RejectReason`](super::RejectReason) code).
+   * Why the state was rejected, when `flags::REJECTED` is set
+   * (`RejectReason` code).
    */
   uint32_t reject_reason;
   /**
@@ -1222,15 +1222,15 @@ typedef struct balanced_TransitionTrace {
    */
   uint64_t at_ns;
   /**
-   * The [`Mode`](super::Mode) code entered.
+   * The `Mode` code entered.
    */
   uint32_t mode;
   /**
-   * The [`FaultCode`](super::FaultCode) code entered.
+   * The `FaultCode` code entered.
    */
   uint32_t fault;
   /**
-   * The [`TransitionCause`](super::TransitionCause) code.
+   * The `TransitionCause` code.
    */
   uint32_t cause;
   /**

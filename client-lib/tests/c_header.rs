@@ -108,6 +108,30 @@ fn doc_block(lines: &[String]) -> String {
     out
 }
 
+/// Rustdoc links (`` [`Mode`](super::Mode) ``, `` [`flags`] ``) as the plain code spans a C
+/// reader can follow: the path after them means nothing outside Rust.
+fn plain_links(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find("[`") {
+        out.push_str(&rest[..start]);
+        let after = &rest[start + 1..];
+        let Some(end) = after.find("`]") else {
+            out.push_str(&rest[start..]);
+            return out;
+        };
+        out.push_str(&after[..end + 1]);
+        rest = &after[end + 2..];
+        if rest.starts_with('(') {
+            if let Some(close) = rest.find(')') {
+                rest = &rest[close + 1..];
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
 // ---- the copy of the sources cbindgen reads ----
 
 /// Every variant's Debug name and wire code, from the compiled enum.
@@ -358,6 +382,17 @@ fn module_constant_renames(files: &[(PathBuf, syn::File)]) -> BTreeMap<String, S
 
 // ---- what cbindgen cannot render ----
 
+/// A C string literal; names and type names are plain ASCII, so nothing needs escaping.
+fn c_string(value: &str) -> String {
+    assert!(
+        value
+            .bytes()
+            .all(|b| b.is_ascii_graphic() && b != b'"' && b != b'\\'),
+        "{value:?} would need escaping in C"
+    );
+    format!("\"{value}\"")
+}
+
 /// Every top-level `pub const NAME: &str` as a string macro with its docs.
 fn string_constants(files: &[(PathBuf, syn::File)]) -> String {
     let mut out = String::new();
@@ -377,7 +412,13 @@ fn string_constants(files: &[(PathBuf, syn::File)]) -> String {
             panic!("{}: only a literal &str can become a C string", c.ident);
         };
         out.push_str(&doc_block(&docs(&c.attrs)));
-        writeln!(out, "#define {PREFIX}{} {:?}", c.ident, value.value()).unwrap();
+        writeln!(
+            out,
+            "#define {PREFIX}{} {}",
+            c.ident,
+            c_string(&value.value())
+        )
+        .unwrap();
         out.push('\n');
     }
     out
@@ -396,8 +437,9 @@ fn type_names(layouts: &[TypeLayout]) -> String {
     for t in layouts {
         writeln!(
             out,
-            "#define {PREFIX}{}_TYPE_NAME {:?}",
-            t.name, t.type_name
+            "#define {PREFIX}{}_TYPE_NAME {}",
+            t.name,
+            c_string(t.type_name)
         )
         .unwrap();
     }
@@ -650,7 +692,16 @@ fn render_header() -> String {
         .generate()
         .expect("cbindgen could not render the header")
         .write(&mut out);
-    String::from_utf8(out).unwrap()
+    plain_links(&String::from_utf8(out).unwrap())
+}
+
+#[test]
+fn rustdoc_links_become_code_spans() {
+    assert_eq!(
+        plain_links("A [`Mode`](super::Mode) code, see [`flags`] and [`A::b`]; [x] stays."),
+        "A `Mode` code, see `flags` and `A::b`; [x] stays."
+    );
+    assert_eq!(plain_links("open [`end"), "open [`end");
 }
 
 #[test]
