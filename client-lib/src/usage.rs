@@ -2,7 +2,7 @@
 //! (`balanced`'s tools, the plant, a driver built on this crate) so that each prints a usage
 //! error the same way: one line naming the flag, the value and the reason, never a screen of
 //! help, never a backtrace. Text in, text out, so a driver can use it with any parser; the
-//! `clap` feature adds [`clap_error_line`], the whole rule for the workspace's clap binaries.
+//! `clap` feature adds `clap_error_line`, the whole rule for the workspace's clap binaries.
 
 /// The first non-empty line of a parser's rendered error, without its `error: ` prefix: clap
 /// puts the flag, the value and the reason there, and the usage and hints below it.
