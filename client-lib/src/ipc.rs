@@ -254,6 +254,12 @@ pub(crate) type Sub<T> = Subscriber<ipc::Service, T, ()>;
 pub(crate) type IpcNotifier = Notifier<ipc::Service>;
 pub(crate) type IpcListener = Listener<ipc::Service>;
 
+/// The iceoryx2 node name of one role of one robot, `balanced-<role>-<robot>`: what
+/// `iox2 node list` shows, and how [`crate::discovery`] tells the daemon's node from a monitor's.
+pub(crate) fn node_name(role: &str, robot: &str) -> String {
+    format!("balanced-{role}-{robot}")
+}
+
 /// One robot's connection context: who connects and with which config. Setup only.
 pub(crate) struct Connector {
     pub(crate) robot: String,
@@ -280,8 +286,8 @@ impl Connector {
             role,
             detail,
         };
-        let name = NodeName::new(&format!("balanced-{role}-{}", self.robot))
-            .map_err(|e| err(format!("{e:?}")))?;
+        let name =
+            NodeName::new(&node_name(role, &self.robot)).map_err(|e| err(format!("{e:?}")))?;
         NodeBuilder::new()
             .name(&name)
             .config(&self.config)

@@ -4,7 +4,8 @@
 //! code-built iceoryx2 configuration, the project's only clock, and one small API per role:
 //! [`Driver`] for a motor driver or simulated plant, [`ControlPorts`],
 //! [`SetpointSubscriber`], [`TelemetryPublisher`] and [`TracePublisher`] for the daemon,
-//! [`Monitor`] for `balancectl`, [`TraceSubscriber`] for recorders and live viewers.
+//! [`Monitor`] for `balancectl`, [`TraceSubscriber`] for recorders and live viewers, and
+//! [`list_robots`] for finding which robots have a daemon.
 //!
 //! This is the one crate a motor-driver process links, so it must never depend on the
 //! control math (`balance-control`) or on the daemon, never read iceoryx2 configuration
@@ -43,6 +44,7 @@
 
 pub mod clock;
 mod control_ports;
+pub mod discovery;
 mod driver;
 pub mod error;
 mod ipc;
@@ -58,6 +60,7 @@ pub mod usage;
 pub use control_ports::{
     ControlPorts, ControlPortsBuilder, SetpointSubscriber, SetpointSubscriberBuilder,
 };
+pub use discovery::{list_robots, DaemonNode, RobotListError, RobotService};
 pub use driver::{CommandSource, CommandView, Driver, DriverBuilder, StateReading};
 pub use error::{
     ConnectError, InvalidRobotNameError, IpcSettingsError, MessagePublishError,

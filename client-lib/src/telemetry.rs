@@ -5,6 +5,10 @@ use crate::ipc::{self, qos, Connector, IpcNode, IpcNotifier, IpcSettings, Pub};
 use crate::messages::Telemetry;
 use crate::names::ServiceNames;
 
+/// The role in the daemon's telemetry node name: the one node of a robot that only its daemon
+/// creates, which is how [`crate::discovery`] knows whether a robot's daemon is alive.
+pub(crate) const NODE_ROLE: &str = "telemetry";
+
 /// Builder for [`TelemetryPublisher`]; see [`TelemetryPublisher::builder`].
 #[derive(Debug, Clone)]
 pub struct TelemetryPublisherBuilder {
@@ -24,7 +28,7 @@ impl TelemetryPublisherBuilder {
     pub fn create(self) -> Result<TelemetryPublisher, ConnectError> {
         let names = ServiceNames::new(&self.robot)?;
         let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("telemetry")?;
+        let node = c.node(NODE_ROLE)?;
         let telemetry = c.pubsub::<Telemetry>(&node, names.telemetry(), &qos::TELEMETRY)?;
         let publisher = c.publisher(
             &telemetry,
