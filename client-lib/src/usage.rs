@@ -5,13 +5,24 @@
 //! `clap` feature adds [`clap_error_line`], the whole rule for the workspace's clap binaries.
 
 /// The first non-empty line of a parser's rendered error, without its `error: ` prefix: clap
-/// puts the flag, the value and the reason there, and the usage and hints below it.
-pub fn first_error_line(rendered: &str) -> &str {
-    let line = rendered
-        .lines()
-        .find(|l| !l.trim().is_empty())
-        .unwrap_or("invalid command line");
-    line.strip_prefix("error: ").unwrap_or(line)
+/// puts the flag, the value and the reason there, and the usage and hints below it. A line
+/// that ends in a colon introduces a list (clap's "the following required arguments were not
+/// provided:" and the indented flags under it), which is joined on, so the flags are named.
+pub fn first_error_line(rendered: &str) -> String {
+    let mut lines = rendered.lines().skip_while(|l| l.trim().is_empty());
+    let first = lines.next().unwrap_or("invalid command line");
+    let first = first.strip_prefix("error: ").unwrap_or(first);
+    if !first.ends_with(':') {
+        return first.to_owned();
+    }
+    let items: Vec<&str> = lines
+        .take_while(|l| l.starts_with(char::is_whitespace) && !l.trim().is_empty())
+        .map(str::trim)
+        .collect();
+    if items.is_empty() {
+        return first.to_owned();
+    }
+    format!("{first} {}", items.join(", "))
 }
 
 /// What a clap binary does with a parse error: help and version (and the help a bare command
@@ -67,5 +78,16 @@ mod tests {
             "invalid value 'x' for '--duration <S>': not a number"
         );
         assert_eq!(first_error_line(""), "invalid command line");
+    }
+
+    #[test]
+    fn a_list_under_the_first_line_is_joined_on() {
+        let rendered = "error: the following required arguments were not provided:\n  \
+                        --rt-priority <N>\n  --scenario <FILE>\n\nUsage: x --cpu <N>\n";
+        assert_eq!(
+            first_error_line(rendered),
+            "the following required arguments were not provided: --rt-priority <N>, \
+             --scenario <FILE>"
+        );
     }
 }
