@@ -2,97 +2,134 @@
 //! newest valid command, at 1 kHz. The sensor and motor here are fakes so it runs anywhere:
 //!
 //! ```text
-//! cargo run -p balance-client --example motor_driver -- --robot-name NAME --seconds 2
+//! cargo run -p balance-client --example motor_driver -- --help
+//! cargo run -p balance-client --example motor_driver -- --robot-name sim --seconds 2
 //! cargo run -p balance-client --example motor_driver -- --rt-priority 70 --cpu 1
 //! ```
 //!
-//! Without a daemon every cycle applies zero current (`never received`); with one, cycles
-//! get fresh commands. Replace `FakeSensor` and `FakeMotors` with your hardware.
+//! Replace `FakeSensor` and `FakeMotors` with your hardware and keep the rest: the pacing, the
+//! watchdog (zero current unless the newest command is fresh) and the no-daemon check.
+//!
+//! A driver started with a robot name or IPC prefix no daemon uses would run on the watchdog's
+//! zero current forever and look healthy. So if no fresh command has come one second after the
+//! loop started, it says which robot, prefix and root it tried and how to see the robots that
+//! do run, and exits with `EXIT_NO_DAEMON` (3).
 //!
 //! A real driver's loop is as time-critical as the daemon's: a state published late is a
 //! command computed late. `--rt-priority` runs the same real-time setup as the daemon's control
 //! thread (`balance_client::rt`: mlockall, pinning to `--cpu`, SCHED_FIFO, stack pre-fault) and
 //! prints what each step did or why it failed; `--rt-required` makes a failure fatal.
 
-use balance_client::clock::monotonic_now_ns;
+use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
+use balance_client::discovery::ipc_root;
 use balance_client::rt::{setup_realtime, RtSettings};
+use balance_client::usage::{clap_error_line, IpcArgs};
 use balance_client::{CommandSource, Driver, IpcSettings, StateReading};
+use clap::Parser;
 use std::process::ExitCode;
-use std::time::Duration;
 
 const PERIOD_NS: u64 = 1_000_000; // 1 kHz
 
-const USAGE: &str = "\
-usage: motor_driver [OPTIONS]
+/// How long after the loop starts the first fresh command must have come, ns. A daemon answers
+/// each sample within a period once connected; a second covers connecting on a loaded machine.
+const ANSWER_WINDOW_NS: u64 = 1_000_000_000;
 
-  --robot-name NAME     robot whose daemon to serve (default demo)
-  --seconds S           how long to run, seconds (default 2)
-  --ipc-prefix PREFIX   iceoryx2 file prefix; must match the daemon's ipc.prefix
-  --rt-priority N       real-time setup: mlockall, stack pre-fault and SCHED_FIFO N (1..=99);
-                        without it the loop runs at normal priority
-  --cpu N               with --rt-priority: pin the loop to CPU N
-  --rt-required         with --rt-priority: exit if any real-time step fails
-  --help                print this";
+/// Exit code when no daemon answered within [`ANSWER_WINDOW_NS`].
+const EXIT_NO_DAEMON: u8 = 3;
+
+const EXIT_CODES: &str = "Exit codes:
+  0  ran for --seconds, with a daemon answering
+  1  could not connect or publish, or a required real-time step failed
+  2  usage error: bad flag or value
+  3  no fresh command within 1 s of starting: no daemon serves this robot name, prefix and root";
+
+/// Longest `--seconds`: a day. A longer run is never meant, and the bound keeps the deadline
+/// arithmetic far from overflow.
+const MAX_SECONDS: f64 = 86_400.0;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "motor_driver",
+    about = "Example motor driver: publish the state at 1 kHz, apply the daemon's newest fresh \
+             command, zero current otherwise",
+    after_help = EXIT_CODES
+)]
+struct Args {
+    /// Robot whose daemon to serve (the daemon's `robot_name`).
+    #[arg(long, value_name = "NAME", default_value = "sim")]
+    robot_name: String,
+    /// How long to run, s (above 0, at most 86400).
+    #[arg(long, value_name = "S", default_value = "2", value_parser = parse_seconds)]
+    seconds: f64,
+    #[command(flatten)]
+    ipc: IpcArgs,
+    /// Real-time setup: mlockall, stack pre-fault and SCHED_FIFO at this priority (1..=99);
+    /// without it the loop runs at normal priority.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=99))]
+    rt_priority: Option<u8>,
+    /// With --rt-priority: pin the loop to this CPU.
+    #[arg(long, value_name = "N", requires = "rt_priority")]
+    cpu: Option<usize>,
+    /// With --rt-priority: exit if any real-time step fails.
+    #[arg(long, requires = "rt_priority")]
+    rt_required: bool,
+}
+
+fn parse_seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s > 0.0 && s <= MAX_SECONDS => Ok(s),
+        _ => Err(format!(
+            "allowed: a number above 0 and at most {MAX_SECONDS}"
+        )),
+    }
+}
+
+/// Why the run did not succeed; each maps to one line of [`EXIT_CODES`].
+enum RunError {
+    Failed(Box<dyn std::error::Error>),
+    NoDaemon(String),
+}
+
+impl<E: Into<Box<dyn std::error::Error>>> From<E> for RunError {
+    fn from(e: E) -> Self {
+        RunError::Failed(e.into())
+    }
+}
 
 fn main() -> ExitCode {
     // A full /dev/shm kills a process with SIGBUS; say so instead of dying silently.
     balance_client::install_sigbus_report("motor_driver");
+    let args = match Args::try_parse() {
+        Ok(args) => args,
+        Err(e) => {
+            eprintln!("motor_driver: {}", clap_error_line(e, "motor_driver"));
+            return ExitCode::from(2);
+        }
+    };
     // Errors print with Display, one readable line, not main's default Debug dump.
-    match run() {
+    match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(error) => {
+        Err(RunError::Failed(error)) => {
             eprintln!("motor_driver: {error}");
             ExitCode::FAILURE
+        }
+        Err(RunError::NoDaemon(warning)) => {
+            eprintln!("motor_driver: {warning}");
+            ExitCode::from(EXIT_NO_DAEMON)
         }
     }
 }
 
-fn run() -> Result<(), Box<dyn std::error::Error>> {
-    let mut robot = String::from("demo");
-    let mut seconds = 2.0_f64;
-    let mut ipc = IpcSettings::default();
-    let mut rt_priority: Option<u8> = None;
-    let mut cpu: Option<usize> = None;
-    let mut rt_required = false;
-    let mut args = std::env::args().skip(1);
-    while let Some(arg) = args.next() {
-        let mut value = || args.next().ok_or(format!("{arg} needs a value"));
-        match arg.as_str() {
-            "--robot-name" => robot = value()?,
-            "--seconds" => seconds = value()?.parse()?,
-            "--ipc-prefix" => ipc.prefix = value()?,
-            "--rt-priority" => {
-                let text = value()?;
-                match text.parse::<u8>() {
-                    Ok(n @ 1..=99) => rt_priority = Some(n),
-                    _ => return Err(format!("--rt-priority {text}: allowed 1..=99").into()),
-                }
-            }
-            "--cpu" => {
-                let text = value()?;
-                let n = text
-                    .parse()
-                    .map_err(|_| format!("--cpu {text}: not a CPU number"))?;
-                cpu = Some(n);
-            }
-            "--rt-required" => rt_required = true,
-            "--help" | "-h" => {
-                println!("{USAGE}");
-                return Ok(());
-            }
-            other => return Err(format!("unknown argument {other:?}\n{USAGE}").into()),
-        }
-    }
-
+fn run(args: &Args) -> Result<(), RunError> {
     // Real-time setup before connecting, as the daemon's control thread does, so that the
     // memory iceoryx2 maps is locked too. The loop below runs on this thread, which is why
     // the setup runs here and not on a helper thread.
-    let _rt = match rt_priority {
+    let _rt = match args.rt_priority {
         Some(priority) => {
             let settings = RtSettings {
-                cpu,
+                cpu: args.cpu,
                 priority,
-                required: rt_required,
+                required: args.rt_required,
                 ..RtSettings::default()
             };
             // Every step's line either way, then (if required and one failed) the error.
@@ -102,9 +139,6 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             report.print_to_stderr();
             Some(report)
         }
-        None if cpu.is_some() || rt_required => {
-            return Err("--cpu and --rt-required need --rt-priority".into());
-        }
         None => {
             eprintln!("motor_driver: real-time setup off (--rt-priority N turns it on)");
             None
@@ -113,16 +147,24 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     // Connect once, before the loop. The default 20 ms command timeout is the watchdog:
     // if the daemon dies, latest_command() returns zero current after 20 ms.
-    let mut driver = Driver::builder(&robot).ipc(ipc).create()?;
-    let mut sensor = FakeSensor::default();
+    let ipc = args.ipc.settings();
+    let robot = args.robot_name.as_str();
+    let mut driver = Driver::builder(robot).ipc(ipc.clone()).create()?;
+    let mut sensor = FakeSensor;
     let mut motors = FakeMotors::default();
     let mut counts = [0u64; 5]; // indexed like `source_index`
 
-    let cycles = (seconds * 1e9 / PERIOD_NS as f64) as u64;
-    let mut next_wake_ns = monotonic_now_ns();
-    for _ in 0..cycles {
+    // Deadline k is start + k periods: sleeping to absolute instants keeps the rate exact
+    // whatever each cycle costs, where a relative sleep would add every overshoot.
+    let periods = (args.seconds * 1e9 / PERIOD_NS as f64) as u64;
+    let start_ns = monotonic_now_ns();
+    let mut answered = false;
+    let mut cycles = 0u64;
+    let mut skipped = 0u64;
+    let mut k = 0u64;
+    while k < periods {
         // 1. Read the sensors, 2. publish at once so the stamp is the sensing time.
-        let reading = sensor.read();
+        let reading = sensor.read(monotonic_now_ns() - start_ns);
         driver.publish_state(&reading)?;
 
         // 3. Apply what the watchdog allows: the newest fresh command, else zero current.
@@ -132,21 +174,60 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let (left_a, right_a) = view.currents_a();
         motors.apply(left_a, right_a);
         counts[source_index(view.source)] += 1;
+        cycles += 1;
+        answered |= view.source == CommandSource::Fresh;
 
-        // Pace on absolute deadlines so sleep overshoot does not accumulate.
-        next_wake_ns += PERIOD_NS;
         let now = monotonic_now_ns();
-        if next_wake_ns > now {
-            std::thread::sleep(Duration::from_nanos(next_wake_ns - now));
+        if !answered && now - start_ns >= ANSWER_WINDOW_NS {
+            return Err(RunError::NoDaemon(no_daemon_warning(robot, &ipc, &counts)));
         }
+        let next = next_period(k, start_ns, now);
+        skipped += next - k - 1;
+        k = next;
+        sleep_until_ns(start_ns + k * PERIOD_NS);
+    }
+    // A run shorter than the answer window ends with the same check.
+    if !answered {
+        return Err(RunError::NoDaemon(no_daemon_warning(robot, &ipc, &counts)));
     }
 
     println!(
         "{cycles} cycles for robot {robot}: {} fresh, {} timed out, {} never received, \
-         {} non-finite, {} other session; last current applied {:?} A",
+         {} non-finite, {} other session; {skipped} periods skipped after overruns; last \
+         current applied {:?} A",
         counts[0], counts[1], counts[4], counts[2], counts[3], motors.last_a
     );
     Ok(())
+}
+
+/// The deadline after period `k`'s work, ending at `now_ns`: the next period, or, after an
+/// overrun, the first period at least half a period ahead. A driver never catches up with a
+/// burst of samples: the daemon would see many samples for little stamp time, and each would
+/// be a stale reading by the time it was answered.
+fn next_period(k: u64, start_ns: u64, now_ns: u64) -> u64 {
+    let next = k + 1;
+    if start_ns + next * PERIOD_NS >= now_ns {
+        return next;
+    }
+    (now_ns - start_ns + PERIOD_NS / 2).div_ceil(PERIOD_NS)
+}
+
+/// One line: what was tried, what came instead, and the command that shows which robots run.
+fn no_daemon_warning(robot: &str, ipc: &IpcSettings, counts: &[u64; 5]) -> String {
+    let mut list = format!("balancectl list --ipc-prefix {}", ipc.prefix);
+    if let Some(root) = &ipc.root_path {
+        list.push_str(&format!(" --ipc-root {}", root.display()));
+    }
+    format!(
+        "no daemon answered within 1 s: no fresh command for robot {robot:?} under ipc prefix \
+         {:?} and root {} ({} never received, {} other session, {} timed out, so zero current \
+         was applied); `{list}` shows the robots that run there",
+        ipc.prefix,
+        ipc_root(ipc).display(),
+        counts[4],
+        counts[3],
+        counts[1],
+    )
 }
 
 fn source_index(source: CommandSource) -> usize {
@@ -160,18 +241,16 @@ fn source_index(source: CommandSource) -> usize {
 }
 
 /// Stands in for encoders and an IMU: a robot wobbling gently in place.
-#[derive(Default)]
-struct FakeSensor {
-    t_s: f64,
-}
+struct FakeSensor;
 
 impl FakeSensor {
-    fn read(&mut self) -> StateReading {
-        self.t_s += PERIOD_NS as f64 * 1e-9;
+    /// The reading `elapsed_ns` after the loop started.
+    fn read(&mut self, elapsed_ns: u64) -> StateReading {
+        let t_s = elapsed_ns as f64 * 1e-9;
         let w = 2.0 * std::f64::consts::PI * 0.5; // 0.5 Hz wobble
         StateReading {
-            pitch_rad: 0.02 * (w * self.t_s).sin(),
-            pitch_rate_rad_s: 0.02 * w * (w * self.t_s).cos(),
+            pitch_rad: 0.02 * (w * t_s).sin(),
+            pitch_rate_rad_s: 0.02 * w * (w * t_s).cos(),
             ..StateReading::default()
         }
     }
