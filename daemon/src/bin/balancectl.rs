@@ -1,8 +1,8 @@
-//! `balancectl`: the operator's command line for a running `balanced` daemon. It reads
-//! telemetry (`status`, and `watch`: a live terminal view, [`watch_view`], or one line per
-//! refresh) and sends setpoints and mode requests (`setpoint`, `arm`,
-//! `disarm`, `reset`) through the monitor side of `balance-client`, and nothing else: it
-//! never touches the daemon's configuration or the motor-driver services.
+//! `balancectl`: the operator's command line for a running `balanced` daemon. It finds the
+//! robots that run (`list`, [`list`]), reads telemetry (`status`, and `watch`: a live terminal
+//! view, [`watch_view`], or one line per refresh) and sends setpoints and mode requests
+//! (`setpoint`, `arm`, `disarm`, `reset`) through the monitor side of `balance-client`, and
+//! nothing else: it never touches the daemon's configuration or the motor-driver services.
 //!
 //! Exit codes (also in `--help` and the README): see [`EXIT_CODES`]. A request exits 0 only
 //! when the daemon's verdict says it was accepted. Every error is one line on stderr, and
@@ -50,13 +50,17 @@ const STOP_CHECK: Duration = Duration::from_millis(50);
 const LINE_REFRESH_MS: u64 = 500;
 const SCREEN_REFRESH_MS: u64 = 100;
 
+#[path = "balancectl/list.rs"]
+mod list;
 #[path = "balancectl/watch_view.rs"]
 mod watch_view;
 
 /// What each exit code means; printed at the end of `--help`.
 const EXIT_CODES: &str = "Exit codes:
-  0  done; for arm, disarm, reset and setpoint: the daemon accepted the request
-  1  the daemon is not reachable (no telemetry, or it did not take the request in time)
+  0  done; for arm, disarm, reset and setpoint: the daemon accepted the request; for list: the
+     listing worked, even if it found no robot
+  1  the daemon is not reachable (no telemetry, or it did not take the request in time); for
+     list: iceoryx2's files could not be read
   2  usage error: bad flag or value, malformed trajectory, invalid robot name or IPC setting
   3  the daemon refused the request; the reason is on stderr
   4  the daemon took the request but its verdict is unknown (no longer in telemetry after a
@@ -100,6 +104,14 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// List every robot with a daemon under --ipc-prefix and --ipc-root, with its mode,
+    /// controller and uptime; a robot whose daemon died or is silent is listed as such
+    /// (--robot-name is not used).
+    List {
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Print one telemetry snapshot.
     Status {
         /// One JSON object instead of the table.
@@ -221,10 +233,14 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
         root_path: cli.ipc_root.clone(),
         prefix: cli.ipc_prefix.clone(),
     };
-    let mut monitor = Monitor::builder(&cli.robot_name).ipc(ipc).create()?;
+    // Every command but `list` talks to one robot. `list` must not open a monitor: one for
+    // --robot-name would create that robot's telemetry service, and the listing would show it.
+    let connect = || Monitor::builder(&cli.robot_name).ipc(ipc.clone()).create();
     let timeout = Duration::from_millis(cli.timeout_ms);
     match &cli.command {
+        Command::List { json } => list::list(&ipc, cli.timeout_ms, *json),
         Command::Status { json } => {
+            let mut monitor = connect()?;
             let t = require_telemetry(&mut monitor, cli, timeout)?;
             let text = if *json {
                 serde_json::to_string_pretty(&status_json(&cli.robot_name, &t))
@@ -240,6 +256,7 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
             count,
             plain,
         } => {
+            let mut monitor = connect()?;
             let screen = !*plain && count.is_none() && io::stdout().is_terminal();
             let default_ms = if screen {
                 SCREEN_REFRESH_MS
@@ -256,11 +273,11 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
                 describe_trajectory(x, "m"),
                 describe_trajectory(psi, "rad"),
             );
-            send(&mut monitor, cli, timeout, &setpoint, "setpoint", &what)
+            send(&mut connect()?, cli, timeout, &setpoint, "setpoint", &what)
         }
-        Command::Arm => send_request(&mut monitor, cli, timeout, Request::Arm),
-        Command::Disarm => send_request(&mut monitor, cli, timeout, Request::Disarm),
-        Command::Reset => send_request(&mut monitor, cli, timeout, Request::ResetFault),
+        Command::Arm => send_request(&mut connect()?, cli, timeout, Request::Arm),
+        Command::Disarm => send_request(&mut connect()?, cli, timeout, Request::Disarm),
+        Command::Reset => send_request(&mut connect()?, cli, timeout, Request::ResetFault),
     }
 }
 
