@@ -2,9 +2,10 @@
 //! receives setpoints with `SetpointSubscriber` and publishes telemetry with `TelemetryPublisher`,
 //! acknowledging each setpoint it took in `last_setpoint_seq` and putting a verdict on it
 //! into `Telemetry::verdicts` (newest first) as the daemon does. The robot's values are
-//! checked against the real `balanced` too, with the test as its motor driver. Every test
-//! has its own iceoryx2 prefix, so the tests run in parallel without seeing each other's
-//! services.
+//! checked against the real `balanced` too, with the test as its motor driver; `list` against
+//! several real daemons; and the shipped `motor_driver` example against a real daemon, whose
+//! warning on a wrong robot name points at `list`. Every test has its own iceoryx2 prefix, so
+//! the tests run in parallel without seeing each other's services.
 
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
@@ -26,8 +27,32 @@ const ROBOT: &str = "ctltest";
 const SETPOINT_WAIT: Duration = Duration::from_secs(2);
 
 /// Unique per process and test, so parallel tests and concurrent runs never share services.
-fn prefix(test: &str) -> String {
-    format!("ctl{}_{test}_", std::process::id())
+fn prefix(test: &str) -> TestPrefix {
+    TestPrefix(format!("ctl{}_{test}_", std::process::id()))
+}
+
+/// A test's iceoryx2 prefix. Dropping it removes what iceoryx2 leaves of the prefix even after
+/// a clean shutdown (its `global_mgmt` segment in /dev/shm), so repeated runs do not fill
+/// /dev/shm. Bind it first in a test, so that it is dropped after every process and port.
+struct TestPrefix(String);
+
+impl std::ops::Deref for TestPrefix {
+    type Target = str;
+    fn deref(&self) -> &str {
+        &self.0
+    }
+}
+
+impl std::fmt::Display for TestPrefix {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Drop for TestPrefix {
+    fn drop(&mut self) {
+        remove_ipc_files(&self.0);
+    }
 }
 
 fn balancectl(prefix: &str, args: &[&str]) -> Output {
@@ -714,9 +739,14 @@ struct RealDaemon {
 
 impl RealDaemon {
     fn start(prefix: &str, log: &Path) -> Self {
+        Self::for_robot(prefix, ROBOT, &[], log)
+    }
+
+    /// A daemon for `robot`, with `more` `--set` overrides after the test's own.
+    fn for_robot(prefix: &str, robot: &str, more: &[&str], log: &Path) -> Self {
         let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/balanced.toml");
         let sets = [
-            format!("robot_name=\"{ROBOT}\""),
+            format!("robot_name=\"{robot}\""),
             format!("ipc.prefix=\"{prefix}\""),
             "auto_arm=true".to_owned(),
             // SCHED_FIFO 10 without mlockall, as the cross-process tests run the daemon, so
@@ -731,7 +761,7 @@ impl RealDaemon {
         ];
         let mut daemon = Command::new(env!("CARGO_BIN_EXE_balanced"));
         daemon.arg("--config").arg(config);
-        for set in &sets {
+        for set in sets.iter().map(String::as_str).chain(more.iter().copied()) {
             daemon.args(["--set", set]);
         }
         let child = daemon
@@ -749,8 +779,11 @@ impl RealDaemon {
 
 impl Drop for RealDaemon {
     fn drop(&mut self) {
-        // SAFETY: signals our own child, not yet waited for.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        // A test may have killed and reaped it already; its pid may be another process's now.
+        if let Ok(None) = self.child.try_wait() {
+            // SAFETY: signals our own child, not yet reaped.
+            unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        }
         let deadline = Instant::now() + Duration::from_secs(10);
         while Instant::now() < deadline {
             if let Ok(Some(_)) = self.child.try_wait() {
@@ -899,6 +932,298 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
         );
     }
     drop(driver);
+    drop(daemon);
+    let _ = std::fs::remove_file(&log);
+}
+
+/// `balancectl list` with one prefix, as JSON.
+fn list_json(prefix: &str) -> serde_json::Value {
+    let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
+        .args(["--ipc-prefix", prefix, "list", "--json"])
+        .output()
+        .expect("balancectl starts");
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("not JSON ({e}): {}", text(&out.stdout)))
+}
+
+/// The listed robot named `robot`, if any.
+fn listed<'a>(listing: &'a serde_json::Value, robot: &str) -> Option<&'a serde_json::Value> {
+    listing["robots"]
+        .as_array()
+        .expect("a robots array")
+        .iter()
+        .find(|r| r["robot"] == robot)
+}
+
+#[test]
+fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
+    let prefix = prefix("list");
+    let log = |robot: &str| std::env::temp_dir().join(format!("{prefix}{robot}.err"));
+    // Without auto_arm a daemon stays disarmed, so the mode each row must show is known.
+    let mut alpha = RealDaemon::for_robot(
+        &prefix,
+        "alpha",
+        &["controller=\"hsmc\"", "auto_arm=false"],
+        &log("a"),
+    );
+    let bravo = RealDaemon::for_robot(
+        &prefix,
+        "bravo",
+        &["controller=\"lqr\"", "auto_arm=false"],
+        &log("b"),
+    );
+    // Another prefix's daemon is not listed.
+    let other_prefix = format!("{prefix}other_");
+    let other = RealDaemon::for_robot(&other_prefix, "charlie", &[], &log("c"));
+
+    // Both daemons start on their own; a give-up limit for a broken build, not a timing
+    // requirement.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let listing = loop {
+        let listing = list_json(&prefix);
+        let running = |robot| listed(&listing, robot).is_some_and(|r| r["daemon"] == "running");
+        if running("alpha") && running("bravo") {
+            break listing;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "both daemons never listed running: {listing:#}\n{}\n{}",
+            std::fs::read_to_string(log("a")).unwrap_or_default(),
+            std::fs::read_to_string(log("b")).unwrap_or_default()
+        );
+        sleep(Duration::from_millis(50));
+    };
+    assert_eq!(listing["ipc_prefix"], &*prefix);
+    let robots = listing["robots"].as_array().unwrap();
+    assert_eq!(robots.len(), 2, "{listing:#}");
+    // Each row is that daemon's own telemetry: its controller, its process, its mode.
+    for (robot, daemon, controller) in [("alpha", &alpha, "hsmc"), ("bravo", &bravo, "lqr")] {
+        let row = listed(&listing, robot).unwrap();
+        assert_eq!(row["pid"], daemon.child.id(), "{row:#}");
+        assert_eq!(row["controller"], controller, "{row:#}");
+        assert_eq!(row["mode"], "disarmed", "{row:#}");
+        assert_eq!(row["fault"], "none", "{row:#}");
+        assert!(row["uptime_ns"].as_u64().is_some(), "{row:#}");
+        assert!(row["note"].is_null(), "{row:#}");
+    }
+
+    let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
+        .args(["--ipc-prefix", &prefix, "list"])
+        .output()
+        .expect("balancectl starts");
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let table = text(&out.stdout);
+    let lines: Vec<&str> = table.lines().collect();
+    assert_eq!(lines.len(), 3, "{table}");
+    assert!(lines[0].starts_with("robot"), "{table}");
+    for (line, robot, daemon, controller) in [
+        (lines[1], "alpha", &alpha, "hsmc"),
+        (lines[2], "bravo", &bravo, "lqr"),
+    ] {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        let pid = format!("{})", daemon.child.id());
+        assert_eq!(
+            words[..6],
+            [robot, "running", "(pid", &pid, "disarmed", controller],
+            "{table}"
+        );
+    }
+
+    // Killed, the daemon leaves its services behind with a dead node: listed dead, not hidden.
+    let alpha_pid = alpha.child.id();
+    alpha.child.kill().expect("SIGKILL alpha's daemon");
+    alpha.child.wait().expect("reap alpha's daemon");
+    let listing = list_json(&prefix);
+    let row = listed(&listing, "alpha").unwrap_or_else(|| panic!("alpha hidden: {listing:#}"));
+    assert_eq!(row["daemon"], "dead", "{row:#}");
+    assert_eq!(row["pid"], alpha_pid, "{row:#}");
+    assert!(row["mode"].is_null(), "{row:#}");
+    assert!(
+        row["note"]
+            .as_str()
+            .unwrap()
+            .contains("died without cleaning up"),
+        "{row:#}"
+    );
+    assert_eq!(listed(&listing, "bravo").unwrap()["daemon"], "running");
+
+    // The live daemons first: removing a prefix's files under a running daemon is not a test.
+    drop(other);
+    drop(bravo);
+    drop(alpha);
+    for robot in ["a", "b", "c"] {
+        let _ = std::fs::remove_file(log(robot));
+    }
+}
+
+#[test]
+fn list_of_a_prefix_without_daemons_says_no_robots_and_exits_0() {
+    let prefix = prefix("list_none");
+    let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
+        .args(["--ipc-prefix", &prefix, "list"])
+        .output()
+        .expect("balancectl starts");
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    assert_eq!(text(&out.stdout), "");
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.starts_with("balancectl: no robots under ipc prefix"),
+        "{stderr}"
+    );
+    assert!(stderr.contains(&*prefix), "{stderr}");
+    assert_eq!(list_json(&prefix)["robots"], serde_json::json!([]));
+
+    // A root iceoryx2 cannot read as a directory: the listing failed, exit 1.
+    let file = std::env::temp_dir().join(format!("{prefix}not-a-dir"));
+    std::fs::write(&file, "").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
+        .args(["--ipc-prefix", &prefix, "--ipc-root"])
+        .arg(&file)
+        .arg("list")
+        .output()
+        .expect("balancectl starts");
+    let _ = std::fs::remove_file(&file);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("cannot list the iceoryx2 services"),
+        "{stderr}"
+    );
+    assert!(stderr.contains(&file.display().to_string()), "{stderr}");
+}
+
+/// `target/<profile>/examples/motor_driver`, built once for this test binary: cargo builds
+/// the examples of the package under test only, and this one belongs to balance-client.
+fn motor_driver_example() -> std::path::PathBuf {
+    static BUILT: std::sync::Once = std::sync::Once::new();
+    let exe = std::env::current_exe().expect("the test binary knows its path");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("test binaries live in target/<profile>/deps");
+    BUILT.call_once(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut build = Command::new(cargo);
+        build
+            .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+            .args(["build", "-p", "balance-client", "--example", "motor_driver"]);
+        if profile_dir.file_name().is_some_and(|n| n == "release") {
+            build.arg("--release");
+        }
+        let status = build.status().expect("cargo runs");
+        assert!(status.success(), "building the motor_driver example failed");
+    });
+    profile_dir.join("examples").join("motor_driver")
+}
+
+/// Runs the example to its end; a give-up limit (then SIGKILL) only for a broken build.
+fn run_motor_driver(args: &[&str]) -> Output {
+    let mut child = Command::new(motor_driver_example())
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the example starts");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while child
+        .try_wait()
+        .expect("the example can be waited for")
+        .is_none()
+    {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let out = child.wait_with_output().unwrap();
+            panic!("the example never exited on its own: {}", text(&out.stderr));
+        }
+        sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().expect("the example's output")
+}
+
+/// The monitor side's wait for a started daemon: telemetry means its loop is up.
+fn wait_for_daemon(prefix: &str, log: &Path) {
+    let mut monitor = balance_client::Monitor::builder(ROBOT)
+        .ipc(IpcSettings::with_prefix(prefix))
+        .create()
+        .expect("the monitor connects");
+    let up = (0..40).any(|_| {
+        monitor
+            .wait_telemetry(Duration::from_millis(500))
+            .is_ok_and(|t| t.is_some())
+    });
+    assert!(
+        up,
+        "the daemon never published telemetry: {}",
+        std::fs::read_to_string(log).unwrap_or_default()
+    );
+}
+
+#[test]
+fn the_motor_driver_example_as_shipped_is_answered_by_a_real_daemon() {
+    let prefix = prefix("example");
+    let log = std::env::temp_dir().join(format!("{prefix}daemon.err"));
+    let daemon = RealDaemon::start(&prefix, &log);
+    wait_for_daemon(&prefix, &log);
+
+    let out = run_motor_driver(&[
+        "--robot-name",
+        ROBOT,
+        "--ipc-prefix",
+        &prefix,
+        "--seconds",
+        "1.5",
+    ]);
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
+    // "N cycles for robot R: F fresh, …"
+    let (cycles, rest) = stdout
+        .split_once(&format!(" cycles for robot {ROBOT}: "))
+        .unwrap_or_else(|| panic!("no summary: {stdout}"));
+    let cycles: u64 = cycles.trim().parse().unwrap();
+    let fresh: u64 = rest.split(' ').next().unwrap().parse().unwrap();
+    assert!(fresh > 0 && fresh <= cycles, "{stdout}");
+    drop(daemon);
+    let _ = std::fs::remove_file(&log);
+}
+
+#[test]
+fn the_motor_driver_example_with_a_wrong_robot_name_says_so_and_exits_3() {
+    let prefix = prefix("example_wrong");
+    let log = std::env::temp_dir().join(format!("{prefix}daemon.err"));
+    let daemon = RealDaemon::start(&prefix, &log);
+    wait_for_daemon(&prefix, &log);
+
+    let out = run_motor_driver(&["--robot-name", "no-such-bot", "--ipc-prefix", &prefix]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert_eq!(
+        text(&out.stdout),
+        "",
+        "no summary for a run nobody answered"
+    );
+    let warning = stderr
+        .lines()
+        .find(|l| l.contains("no daemon answered"))
+        .unwrap_or_else(|| panic!("no warning: {stderr}"));
+    let root = balance_client::discovery::ipc_root(&IpcSettings::default());
+    for part in [
+        "\"no-such-bot\"".to_owned(),
+        format!("prefix \"{prefix}\""),
+        format!("root {}", root.display()),
+    ] {
+        assert!(warning.contains(&part), "{part} missing: {warning}");
+    }
+    // The command it suggests finds the robot that does run.
+    let suggested = format!("`balancectl list --ipc-prefix {prefix}`");
+    assert!(warning.contains(&suggested), "{warning}");
+    let listing = list_json(&prefix);
+    assert_eq!(
+        listed(&listing, ROBOT).map(|r| &r["daemon"]),
+        Some(&serde_json::json!("running")),
+        "{listing:#}"
+    );
     drop(daemon);
     let _ = std::fs::remove_file(&log);
 }
