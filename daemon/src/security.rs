@@ -26,33 +26,18 @@
 //! (`RuntimeDirectory=balanced` → `/run/balanced`, mode `0700`) leaves no such window; that is
 //! what config/systemd/balanced.service sets up.
 
-use std::ffi::OsString;
 use std::fmt;
 use std::io;
-use std::os::unix::ffi::OsStringExt;
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
-
-use balance_client::IpcSettings;
 
 /// Permission bits that let group or others create, remove or rename entries.
 const GROUP_OR_OTHER_WRITE: u32 = 0o022;
 /// The sticky bit: in a directory, only an entry's owner may remove or rename it.
 const STICKY: u32 = 0o1000;
 
-/// The root path iceoryx2 will use for `settings`: the configured one, or iceoryx2's own
-/// default (`/tmp/iceoryx2/` on Linux) taken from iceoryx2 itself rather than spelled here.
-pub fn ipc_root(settings: &IpcSettings) -> PathBuf {
-    match &settings.root_path {
-        Some(root) => root.clone(),
-        None => {
-            use iceoryx2::prelude::SemanticString;
-            let default = iceoryx2::prelude::Config::default();
-            let bytes = default.global.root_path().as_bytes().to_vec();
-            PathBuf::from(OsString::from_vec(bytes))
-        }
-    }
-}
+/// The root path iceoryx2 will use: defined once, beside the robot discovery that needs it too.
+pub use balance_client::discovery::ipc_root;
 
 /// This process's effective uid.
 pub fn effective_uid() -> u32 {
@@ -543,6 +528,7 @@ mod tests {
 
     #[test]
     fn the_default_root_is_iceoryx2s() {
+        use balance_client::IpcSettings;
         assert_eq!(
             ipc_root(&IpcSettings::default()),
             PathBuf::from("/tmp/iceoryx2/")
