@@ -6,7 +6,7 @@
 //! live view (the `balance-foxglove` bridge) carry the same data under the same names and
 //! open side by side in Foxglove.
 //!
-//! It links the client library only (the wire's [`CycleRecord`](balance_client::CycleRecord)
+//! It links the client library only (the wire's [`CycleRecord`](balance_client::messages::CycleRecord)
 //! and trace service), never the control math or the daemon. The live server is behind the
 //! default `websocket` feature; recorders leave it off.
 

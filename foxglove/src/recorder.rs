@@ -8,8 +8,8 @@
 //!
 //! The Foxglove SDK's writer reports an I/O error only to its log, and a recorder that
 //! silently stops is the failure an operator must hear about at once. So the file sits
-//! behind [`WatchedFile`], which remembers the first error and counts the bytes (for the
-//! rotation); [`McapRecorder::check`] turns both into a `Result` after every write.
+//! behind `WatchedFile`, which remembers the first error and counts the bytes (for the
+//! rotation); `McapRecorder::check` turns both into a `Result` after every write.
 
 use std::collections::BTreeMap;
 use std::fs::File;
