@@ -142,6 +142,39 @@ impl Guard {
         }
     }
 
+    /// [`Guard::wait_for`], and the child's CPU time (user + system, its own children's
+    /// included) from the kernel's accounting at its exit: exact, where sampling `/proc` would
+    /// miss whatever it ran after the last sample. Reaps with wait4(2) itself, so the std
+    /// `Child` is dropped unwaited (its drop neither signals nor waits).
+    pub fn wait_for_with_cpu(&mut self, limit: Duration) -> Option<(ExitStatus, Duration)> {
+        use std::os::unix::process::ExitStatusExt;
+        let pid = self.child.as_ref()?.id() as libc::pid_t;
+        let deadline = Instant::now() + limit;
+        loop {
+            let mut status = 0;
+            // SAFETY: an all-zero rusage is a valid value for wait4 to overwrite.
+            let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+            // SAFETY: wait4 on our own unreaped child, writing into the two locals.
+            let reaped = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut usage) };
+            if reaped == pid {
+                self.child = None;
+                let time = |t: libc::timeval| {
+                    Duration::from_secs(t.tv_sec as u64) + Duration::from_micros(t.tv_usec as u64)
+                };
+                return Some((
+                    ExitStatus::from_raw(status),
+                    time(usage.ru_utime) + time(usage.ru_stime),
+                ));
+            }
+            let interrupted =
+                reaped < 0 && io::Error::last_os_error().kind() == io::ErrorKind::Interrupted;
+            if (reaped < 0 && !interrupted) || Instant::now() >= deadline {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     /// SIGTERM, then up to `within` for the child to exit, then SIGKILL. Returns the exit
     /// status if it exited after SIGTERM (the daemon prints its report only then).
     pub fn terminate(&mut self, within: Duration) -> Option<ExitStatus> {

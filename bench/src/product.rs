@@ -46,15 +46,7 @@ impl Binaries {
     /// The binaries next to this one (`target/<profile>/`; a test binary's `deps/` counts as
     /// its profile's), built first when `build`.
     pub fn beside_this_exe(build: bool) -> Result<Binaries, String> {
-        let exe = std::env::current_exe().map_err(|e| e.to_string())?;
-        let dir = exe
-            .parent()
-            .ok_or("the executable has no directory")?
-            .to_path_buf();
-        let dir = match dir.file_name() {
-            Some(name) if name == "deps" => dir.parent().unwrap_or(&dir).to_path_buf(),
-            _ => dir,
-        };
+        let dir = profile_dir()?;
         if build {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let mut cmd = Command::new(cargo);
@@ -94,6 +86,29 @@ impl Binaries {
         }
         Ok(bins)
     }
+}
+
+/// `target/<profile>/` of this executable (a test binary's `deps/` counts as its profile's).
+fn profile_dir() -> Result<PathBuf, String> {
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let dir = exe
+        .parent()
+        .ok_or("the executable has no directory")?
+        .to_path_buf();
+    Ok(match dir.file_name() {
+        Some(name) if name == "deps" => dir.parent().unwrap_or(&dir).to_path_buf(),
+        _ => dir,
+    })
+}
+
+/// The cargo target directory this executable was built into: where `.ci/run` makes the
+/// Python test venv (`<target>/py-venv`).
+pub fn target_dir() -> Result<PathBuf, String> {
+    let profile = profile_dir()?;
+    profile
+        .parent()
+        .map(Path::to_path_buf)
+        .ok_or_else(|| format!("{} has no parent directory", profile.display()))
 }
 
 /// How one daemon runs: the `[loop]` and `[rt]` keys the suite varies.
@@ -384,6 +399,9 @@ pub struct PairRun {
     pub transitions: Vec<String>,
     /// Size of the daemon's `--record` file once it exited, bytes; `None` without one.
     pub record_bytes: Option<u64>,
+    /// The driver process's CPU time over its life (start-up included) as a share of one
+    /// core, from the kernel's accounting at its exit.
+    pub driver_cpu: Option<f64>,
 }
 
 impl PairRun {
@@ -409,6 +427,111 @@ pub enum PlantMode {
     Realtime,
     /// As fast as the daemon answers.
     Lockstep,
+}
+
+/// The motor-driver process a pair's daemon serves.
+#[derive(Debug, Clone)]
+pub enum DriverProgram {
+    /// `balance-plant`: the Rust `Driver` with the simulated robot behind it.
+    Plant,
+    /// `client-lib/python/examples/motor_driver.py` under this interpreter, its stand-in
+    /// hardware reporting a robot at rest (the daemon balances a robot that does not move).
+    /// Realtime only: the example paces itself by the clock.
+    PythonExample {
+        /// A Python with `balance_client` importable.
+        python: PathBuf,
+    },
+}
+
+impl DriverProgram {
+    /// The Python example's path in the workspace.
+    pub fn python_example() -> PathBuf {
+        workspace().join("client-lib/python/examples/motor_driver.py")
+    }
+
+    /// For messages.
+    fn name(&self) -> &'static str {
+        match self {
+            DriverProgram::Plant => "balance-plant",
+            DriverProgram::PythonExample { .. } => "motor_driver.py",
+        }
+    }
+
+    /// Whether `line` of the driver's stdout is the one the suite quotes: balance-plant's
+    /// summary, or the example's round-trip line.
+    fn is_summary(&self, line: &str) -> bool {
+        match self {
+            DriverProgram::Plant => line.starts_with("balance-plant"),
+            DriverProgram::PythonExample { .. } => {
+                line.starts_with("motor_driver: state published ->")
+            }
+        }
+    }
+
+    /// The driver's command for `pair`, running `duration`; stdout and stderr are the
+    /// caller's.
+    fn command(
+        &self,
+        bins: &Binaries,
+        pair: &PairSpec,
+        mode: PlantMode,
+        duration: Duration,
+    ) -> Result<Command, String> {
+        let seconds = format!("{:.3}", duration.as_secs_f64());
+        match self {
+            DriverProgram::Plant => {
+                let scenario = scenario_for_rate(pair.ns, pair.daemon.rate_hz)?;
+                let mut cmd = Command::new(&bins.plant);
+                cmd.current_dir(workspace())
+                    .arg("--scenario")
+                    .arg(&scenario)
+                    .args([
+                        "--mode",
+                        match mode {
+                            PlantMode::Realtime => "realtime",
+                            PlantMode::Lockstep => "lockstep",
+                        },
+                    ])
+                    .args([
+                        "--robot-name",
+                        &pair.ns.robot,
+                        "--ipc-prefix",
+                        &pair.ns.prefix,
+                    ])
+                    .arg("--out")
+                    .arg(pair.ns.path("trajectory.csv"))
+                    .args(["--duration", &seconds]);
+                Ok(cmd)
+            }
+            DriverProgram::PythonExample { python } => {
+                if mode != PlantMode::Realtime {
+                    return Err("the Python example runs in realtime only".into());
+                }
+                if pair.daemon.rate_hz != 1000 {
+                    return Err(format!(
+                        "the Python example runs at its CONFIG's 1000 Hz, not {} Hz",
+                        pair.daemon.rate_hz
+                    ));
+                }
+                let mut cmd = Command::new(python);
+                cmd.current_dir(&pair.ns.dir)
+                    .arg(DriverProgram::python_example())
+                    .args([
+                        "--robot-name",
+                        &pair.ns.robot,
+                        "--ipc-prefix",
+                        &pair.ns.prefix,
+                    ])
+                    .args(["--seconds", &seconds]);
+                // SCHED_FIFO is inherited from the spawn already; the flag adds the example's
+                // mlockall, as balance-plant locks its memory.
+                if let Some(priority) = pair.plant_priority {
+                    cmd.args(["--rt-priority", &priority.to_string()]);
+                }
+                Ok(cmd)
+            }
+        }
+    }
 }
 
 /// One pair to run: its namespace, daemon spec, and where its hlog goes.
@@ -442,6 +565,18 @@ pub fn run_pairs(
     mode: PlantMode,
     duration: Duration,
 ) -> Result<Vec<PairRun>, String> {
+    run_pairs_driven_by(bins, pairs, mode, duration, &DriverProgram::Plant)
+}
+
+/// [`run_pairs`] with `driver` in place of balance-plant. Without the plant there is no
+/// trajectory: such a run has no plant periods and no fall.
+pub fn run_pairs_driven_by(
+    bins: &Binaries,
+    pairs: &[PairSpec],
+    mode: PlantMode,
+    duration: Duration,
+    driver: &DriverProgram,
+) -> Result<Vec<PairRun>, String> {
     let mut daemons = Vec::new();
     for pair in pairs {
         let mut cmd = Command::new(&bins.daemon);
@@ -464,57 +599,47 @@ pub fn run_pairs(
     }
     let mut plants = Vec::new();
     for pair in pairs {
-        let scenario = scenario_for_rate(pair.ns, pair.daemon.rate_hz)?;
-        let mut cmd = Command::new(&bins.plant);
-        cmd.current_dir(workspace())
-            .arg("--scenario")
-            .arg(&scenario)
-            .args([
-                "--mode",
-                match mode {
-                    PlantMode::Realtime => "realtime",
-                    PlantMode::Lockstep => "lockstep",
-                },
-            ])
-            .args([
-                "--robot-name",
-                &pair.ns.robot,
-                "--ipc-prefix",
-                &pair.ns.prefix,
-            ])
-            .arg("--out")
-            .arg(pair.ns.path("trajectory.csv"))
-            .args(["--duration", &format!("{:.3}", duration.as_secs_f64())])
-            .stdout(output_file(&pair.ns.path("plant.out")).map_err(|e| e.to_string())?)
+        let mut cmd = driver.command(bins, pair, mode, duration)?;
+        cmd.stdout(output_file(&pair.ns.path("plant.out")).map_err(|e| e.to_string())?)
             .stderr(output_file(&pair.ns.path("plant.err")).map_err(|e| e.to_string())?);
         let cpus = pair.plant_cpu.map(|c| vec![c]);
-        plants.push(
+        let started = Instant::now();
+        plants.push((
             Guard::spawn_with(
                 &mut cmd,
-                "balance-plant",
+                driver.name(),
                 cpus.as_deref(),
                 pair.plant_priority,
             )
-            .map_err(|e| format!("cannot start {}: {e}", bins.plant.display()))?,
-        );
+            .map_err(|e| format!("cannot start {}: {e}", driver.name()))?,
+            started,
+        ));
     }
     let before: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
     // A realtime plant runs `duration`; a lockstep one as long as the daemon takes, bounded
     // by the plant's own per-step timeout.
     let bound = duration * 3 + Duration::from_secs(30);
     let mut plant_failures = Vec::new();
-    for (i, plant) in plants.iter_mut().enumerate() {
-        match plant.wait_for(bound) {
-            Some(status) if status.success() => {}
-            Some(status) => plant_failures.push(format!(
-                "plant {i} exited with {status}: {}",
+    let mut driver_cpu = vec![None; plants.len()];
+    for (i, (plant, started)) in plants.iter_mut().enumerate() {
+        match plant.wait_for_with_cpu(bound) {
+            Some((status, cpu)) if status.success() => {
+                let wall = started.elapsed().as_secs_f64();
+                driver_cpu[i] = (wall > 0.0).then(|| cpu.as_secs_f64() / wall);
+            }
+            Some((status, _)) => plant_failures.push(format!(
+                "{} {i} exited with {status}: {}",
+                driver.name(),
                 std::fs::read_to_string(pairs[i].ns.path("plant.err"))
                     .unwrap_or_default()
                     .trim()
             )),
             None => {
                 plant.kill();
-                plant_failures.push(format!("plant {i} did not finish within {bound:?}; killed"));
+                plant_failures.push(format!(
+                    "{} {i} did not finish within {bound:?}; killed",
+                    driver.name()
+                ));
             }
         }
     }
@@ -561,7 +686,7 @@ pub fn run_pairs(
         let plant_line = std::fs::read_to_string(pair.ns.path("plant.out"))
             .unwrap_or_default()
             .lines()
-            .find(|l| l.starts_with("balance-plant"))
+            .find(|l| driver.is_summary(l))
             .unwrap_or("")
             .to_string();
         runs.push(PairRun {
@@ -579,6 +704,7 @@ pub fn run_pairs(
                 .map(|l| l.trim_start_matches("balanced: ").to_string())
                 .collect(),
             record_bytes,
+            driver_cpu: driver_cpu[i],
         });
     }
     if errors.is_empty() {
@@ -642,6 +768,86 @@ pub fn parse_lockstep(line: &str) -> Option<(u64, f64)> {
     let _ = words.next()?; // "in"
     let seconds = words.next()?.parse().ok()?;
     Some((cycles, seconds))
+}
+
+/// A driver's round trip, state published → the command answering it received, as its
+/// summary line reports it (µs, on the driver's clock).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoundTrip {
+    /// Median.
+    pub p50_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+    /// Largest.
+    pub max_us: f64,
+    /// Samples answered within the driver's wait: the only ones measured, so the
+    /// percentiles say nothing about the rest.
+    pub answered: u64,
+}
+
+/// The round trip of a driver's summary line: balance-plant's "state published -> command
+/// arrived: p50 X us, p99 Y us, max Z us (N answered …" or the Python example's "state
+/// published -> its answer received: …" (the same words after the colon).
+pub fn parse_round_trip(line: &str) -> Option<RoundTrip> {
+    let rest = &line[line.find("state published ->")?..];
+    let word_after = |key: &str| {
+        rest[rest.find(key)? + key.len()..]
+            .split_whitespace()
+            .next()
+    };
+    let us = |key: &str| {
+        word_after(key)?
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite() && *v >= 0.0)
+    };
+    Some(RoundTrip {
+        p50_us: us("p50 ")?,
+        p99_us: us("p99 ")?,
+        max_us: us("max ")?,
+        answered: word_after(" (")?.parse().ok()?,
+    })
+}
+
+/// The Python that runs [`DriverProgram::PythonExample`]: `override_python` (the
+/// `BALANCE_PYTHON` variable) or `<target>/py-venv/bin/python`, the venv `.ci/run` makes;
+/// checked to import `balance_client`, or why not, in words a report can show.
+pub fn locate_python(
+    override_python: Option<std::ffi::OsString>,
+    target: &Path,
+) -> Result<PathBuf, String> {
+    let from_env = override_python.is_some();
+    let python = override_python
+        .map(PathBuf::from)
+        .unwrap_or_else(|| target.join("py-venv").join("bin").join("python"));
+    if !python.is_file() {
+        return Err(if from_env {
+            format!("BALANCE_PYTHON={} is not a file", python.display())
+        } else {
+            format!(
+                "no Python venv at {} (make it as .ci/run does: python3 -m venv target/py-venv; \
+                 target/py-venv/bin/pip install ./client-lib/python), or set BALANCE_PYTHON",
+                python.display()
+            )
+        });
+    }
+    let example = DriverProgram::python_example();
+    if !example.is_file() {
+        return Err(format!("{} is missing", example.display()));
+    }
+    let out = Command::new(&python)
+        .args(["-c", "import balance_client"])
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", python.display()))?;
+    if !out.status.success() {
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        return Err(format!(
+            "{} cannot import balance_client ({}); pip install ./client-lib/python into it",
+            python.display(),
+            stderr.lines().last().unwrap_or("no message").trim()
+        ));
+    }
+    Ok(python)
 }
 
 #[cfg(test)]
@@ -751,6 +957,108 @@ mod tests {
             load(PlantMode::Lockstep).control_loop.clock,
             SampleClock::Simulated
         );
+    }
+
+    #[test]
+    fn both_drivers_round_trip_lines_parse_and_others_do_not() {
+        let rust = "balance-plant realtime: 3000 cycles, 2998 with a fresh command, 2 on the \
+                    watchdog's zero current; state published -> command arrived: p50 61.2 us, \
+                    p99 240.5 us, max 1204.0 us (2996 answered within half a period)";
+        assert_eq!(
+            parse_round_trip(rust),
+            Some(RoundTrip {
+                p50_us: 61.2,
+                p99_us: 240.5,
+                max_us: 1204.0,
+                answered: 2996
+            })
+        );
+        let python = "motor_driver: state published -> its answer received: p50 180.3 us, \
+                      p99 395.0 us, max 399.9 us (2871 answered within 400 us)";
+        assert_eq!(
+            parse_round_trip(python),
+            Some(RoundTrip {
+                p50_us: 180.3,
+                p99_us: 395.0,
+                max_us: 399.9,
+                answered: 2871
+            })
+        );
+        // The example's other summary line, a cut-off line and a garbled number are not one.
+        assert_eq!(
+            parse_round_trip("motor_driver: 3000 cycles at 1000 Hz for robot sim: 3000 fresh"),
+            None
+        );
+        assert_eq!(
+            parse_round_trip(&python[..python.find("max").unwrap()]),
+            None
+        );
+        assert_eq!(parse_round_trip(&python.replace("180.3", "NaN")), None);
+    }
+
+    #[test]
+    fn a_missing_python_says_where_it_looked() {
+        let target = std::env::temp_dir().join(format!("bench-nopy-{}", std::process::id()));
+        let venv = locate_python(None, &target).unwrap_err();
+        assert!(venv.contains("py-venv/bin/python"), "{venv}");
+        assert!(venv.contains("BALANCE_PYTHON"), "{venv}");
+        let given = locate_python(Some(target.join("python").into()), &target).unwrap_err();
+        assert!(given.starts_with("BALANCE_PYTHON="), "{given}");
+    }
+
+    /// The Python example as the driver of a real daemon, when the venv is there (CI makes it
+    /// before the tests): the suite gets its round trip, the daemon's latencies and its CPU.
+    #[test]
+    fn the_python_example_drives_a_daemon_the_suite_reads() {
+        let python = match target_dir()
+            .and_then(|t| locate_python(std::env::var_os("BALANCE_PYTHON"), &t))
+        {
+            Ok(python) => python,
+            Err(why) => {
+                eprintln!("skipped, no Python driver: {why}");
+                return;
+            }
+        };
+        let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
+        let ns = Namespace::new("pydriver").unwrap();
+        let pair = PairSpec {
+            ns: &ns,
+            daemon: DaemonSpec {
+                rate_hz: 1000,
+                trigger: "on-state",
+                wait: "event",
+                cpu: None,
+                priority: 10,
+                budget_us: 500,
+                record: Recording::Off,
+            },
+            hlog: ns.path("latency.hlog"),
+            plant_cpu: None,
+            plant_priority: Some(5),
+            logs: None,
+        };
+        let run = run_pairs_driven_by(
+            &bins,
+            std::slice::from_ref(&pair),
+            PlantMode::Realtime,
+            Duration::from_secs(2),
+            &DriverProgram::PythonExample { python },
+        )
+        .unwrap_or_else(|e| panic!("{e}"))
+        .pop()
+        .unwrap();
+        let rt = parse_round_trip(&run.plant_line)
+            .unwrap_or_else(|| panic!("no round trip in {:?}", run.plant_line));
+        assert!(rt.answered > 0 && rt.answered <= 2000, "{rt:?}");
+        assert!(rt.p50_us > 0.0 && rt.p50_us <= rt.p99_us && rt.p99_us <= rt.max_us);
+        // Every answered sample was a daemon cycle.
+        assert!(run.report.counts.cycles >= rt.answered, "{:?}", run.report);
+        assert!(run.stage("end_to_end").is_some());
+        // A process that ran a 1 kHz loop for 2 s used some CPU, and at most the two cores
+        // a Python process with a helper thread could.
+        let cpu = run.driver_cpu.expect("the driver's CPU at its exit");
+        assert!(cpu > 0.0 && cpu <= 2.0, "{cpu}");
+        assert_eq!((run.plant_cycles, run.fell_at_s), (0, None));
     }
 
     #[test]

@@ -9,8 +9,8 @@ use crate::compute::linear_fit;
 use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
 use crate::product::{PairRun, Recording};
 use crate::results::{
-    budget_for, policy_text, timer_share_above, us_percentiles, RecordingCost, RecordingRow,
-    Results, BUDGET_US,
+    budget_for, policy_text, timer_share_above, us_percentiles, DriverRow, RecordingCost,
+    RecordingRow, Results, BUDGET_US,
 };
 
 /// The goals the suite checks, as the project states them.
@@ -127,6 +127,7 @@ impl<'a> Report<'a> {
         self.floors();
         self.product();
         self.recording();
+        self.drivers();
         self.ratios();
         self.scaling();
         self.goals();
@@ -417,6 +418,37 @@ impl<'a> Report<'a> {
             self.line(&summary);
             self.line("");
         }
+    }
+
+    fn drivers(&mut self) {
+        self.line("## Drivers: Rust and Python");
+        self.line("");
+        self.line(
+            "The event row's daemon (on-state trigger, event wait, 1 kHz, budget 500 µs) served \
+             by two motor drivers in turn, each on the plant side's CPU and priority: \
+             balance-plant, the Rust `Driver` with the simulated robot behind it, and the Python \
+             example driver (`balance_client` over iceoryx2's Python bindings) with its stand-in \
+             hardware, a robot at rest. The driver's round trip is its own clock from the \
+             sample's stamp to the command answering it received, as its summary line reports \
+             it; a driver stops waiting after its answer wait and applies the newest command, \
+             so only the samples answered within it are measured. End-to-end is the daemon's \
+             (stamp → command published, exit report). Driver CPU is the driver process's CPU \
+             time over its life, start-up (the interpreter, imports, iceoryx2 node) included.",
+        );
+        self.line("");
+        self.out.push_str(&drivers_table(&self.r.drivers));
+        self.line("");
+        let timer = us_percentiles(self.r.floor("timer").and_then(|f| f.get("lateness")));
+        if let Some(summary) = drivers_summary(&self.r.drivers, timer) {
+            self.line(&summary);
+            self.line("");
+        }
+        for row in &self.r.drivers {
+            if let Ok(run) = &row.outcome {
+                self.line(&format!("- {}: `{}`", row.name, run.line));
+            }
+        }
+        self.line("");
     }
 
     fn ratios(&mut self) {
@@ -867,6 +899,84 @@ fn recording_summary(
     ))
 }
 
+/// The drivers table: one line per driver, "not run: …" or "failed: …" in place of numbers.
+fn drivers_table(rows: &[DriverRow]) -> String {
+    let mut out = header(&[
+        "driver",
+        "answer wait",
+        "daemon cycles",
+        "answered in the wait",
+        "round trip p50",
+        "round trip p99",
+        "round trip max",
+        "daemon end-to-end p50",
+        "daemon end-to-end p99",
+        "deadline misses",
+        "driver CPU",
+    ]);
+    for row in rows {
+        let r = match &row.outcome {
+            Ok(r) => r,
+            Err(why) => {
+                let _ = writeln!(
+                    out,
+                    "| {} | {} | {why} | | | | | | | | |",
+                    row.name, row.answer_wait
+                );
+                continue;
+            }
+        };
+        let rt = &r.round_trip;
+        let _ = writeln!(
+            out,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            row.name,
+            row.answer_wait,
+            r.cycles,
+            rt.answered,
+            fmt_us(rt.p50_us),
+            fmt_us(rt.p99_us),
+            fmt_us(rt.max_us),
+            fmt_us(r.end_to_end.p50 as f64 / 1e3),
+            fmt_us(r.end_to_end.p99 as f64 / 1e3),
+            r.deadline_misses,
+            r.driver_cpu
+                .map_or("not readable".into(), |c| format!("{:.1} %", c * 100.0)),
+        );
+    }
+    out
+}
+
+/// The Python round trip against the Rust one, beside the timer floor's p50 / p99 (`timer`,
+/// µs): the host's noise. `None` unless both rows ran.
+fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String> {
+    let ran = |key: &str| {
+        rows.iter()
+            .find(|r| r.key == key)
+            .and_then(|r| r.outcome.as_ref().ok())
+    };
+    let (rust, python) = (ran("driver-rust")?, ran("driver-python")?);
+    let noise = timer.map_or(String::new(), |t| {
+        format!(
+            "; the timer floor of this run, the host's noise, is p50 {} µs, p99 {} µs",
+            fmt_us(t[0]),
+            fmt_us(t[2])
+        )
+    });
+    Some(format!(
+        "In this run the Python driver's round trip was p50 {} µs, p99 {} µs against the Rust \
+         Driver's {} µs and {} µs ({:+.1} µs at p50), with {} and {} samples answered in the \
+         wait{noise}.",
+        fmt_us(python.round_trip.p50_us),
+        fmt_us(python.round_trip.p99_us),
+        fmt_us(rust.round_trip.p50_us),
+        fmt_us(rust.round_trip.p99_us),
+        python.round_trip.p50_us - rust.round_trip.p50_us,
+        python.round_trip.answered,
+        rust.round_trip.answered,
+    ))
+}
+
 /// The daemon's spin duty, and for the hybrid wait its cap and the waits it sent to the event.
 fn spin_duty(w: &balanced::stats::WaitSummary) -> String {
     if w.hybrid_max_spin_duty > 0.0 {
@@ -944,6 +1054,69 @@ mod tests {
         let cells = |l: &str| l.matches('|').count();
         let widths: Vec<usize> = table.lines().map(cells).collect();
         assert!(widths.iter().all(|w| *w == widths[0]), "{table}");
+    }
+
+    fn driver_rows() -> Vec<DriverRow> {
+        let run = crate::results::DriverRun {
+            round_trip: crate::product::RoundTrip {
+                p50_us: 61.2,
+                p99_us: 240.5,
+                max_us: 1204.0,
+                answered: 2996,
+            },
+            cycles: 3000,
+            end_to_end: StageLatency {
+                samples: 3000,
+                p50: 45_000,
+                p99: 200_000,
+                ..StageLatency::default()
+            },
+            deadline_misses: 1,
+            driver_cpu: Some(0.052),
+            line: "balance-plant realtime: …".into(),
+        };
+        vec![
+            DriverRow {
+                key: "driver-rust",
+                name: "Rust",
+                answer_wait: "500 µs",
+                outcome: Ok(run),
+            },
+            DriverRow {
+                key: "driver-python",
+                name: "Python",
+                answer_wait: "400 µs",
+                outcome: Err("not run: no Python venv at /t/py-venv/bin/python".into()),
+            },
+        ]
+    }
+
+    #[test]
+    fn the_drivers_table_shows_a_missing_python_as_not_run_and_needs_both_for_a_summary() {
+        let mut rows = driver_rows();
+        let table = drivers_table(&rows);
+        let rust = line_of(&table, "Rust");
+        assert!(
+            rust.contains("| 3000 | 2996 | 61.2 | 240 | 1204 | 45.0 | 200 | 1 | 5.2 % |"),
+            "{rust}"
+        );
+        let python = line_of(&table, "Python");
+        assert!(python.contains("| not run: no Python venv"), "{python}");
+        let cells = |l: &str| l.matches('|').count();
+        let widths: Vec<usize> = table.lines().map(cells).collect();
+        assert!(widths.iter().all(|w| *w == widths[0]), "{table}");
+        assert_eq!(drivers_summary(&rows, None), None);
+
+        let mut python_run = rows[0].outcome.clone().unwrap();
+        python_run.round_trip.p50_us = 181.2;
+        rows[1].outcome = Ok(python_run);
+        let summary = drivers_summary(&rows, Some([30.0, 0.0, 250.0, 0.0, 0.0, 0.0])).unwrap();
+        assert!(
+            summary.contains("p50 181 µs, p99 240 µs against the Rust"),
+            "{summary}"
+        );
+        assert!(summary.contains("(+120.0 µs at p50)"), "{summary}");
+        assert!(summary.contains("p50 30.0 µs, p99 250 µs"), "{summary}");
     }
 
     #[test]

@@ -11,7 +11,7 @@ use balanced::stats::{Stage, StageLatency};
 use crate::compute::RbfTiming;
 use crate::hist::{percentiles, share_above};
 use crate::machine::Machine;
-use crate::product::{DaemonSpec, PairRun, Recording};
+use crate::product::{parse_round_trip, DaemonSpec, PairRun, Recording, RoundTrip};
 
 /// The suite's settings, from the command line.
 #[derive(Debug, Clone)]
@@ -135,6 +135,56 @@ pub struct RecordingRow {
     pub outcome: Result<RecordingCost, String>,
 }
 
+/// What one row of the drivers section measured: the driver's own round trip beside the
+/// daemon's view of the same run, as plain numbers (so the table renders without a run).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DriverRun {
+    /// From the driver's summary line.
+    pub round_trip: RoundTrip,
+    /// The daemon's cycles, from its exit report.
+    pub cycles: u64,
+    /// The daemon's end-to-end (sample stamp → command published), from its exit report, ns.
+    pub end_to_end: StageLatency,
+    /// Deadline misses, from the exit report.
+    pub deadline_misses: u64,
+    /// The driver process's CPU over its life, share of a core.
+    pub driver_cpu: Option<f64>,
+    /// The driver's summary line, quoted in the report.
+    pub line: String,
+}
+
+impl DriverRun {
+    /// The numbers of `run`, or why its driver printed no round trip.
+    pub fn of(run: &PairRun) -> Result<DriverRun, String> {
+        Ok(DriverRun {
+            round_trip: parse_round_trip(&run.plant_line).ok_or_else(|| {
+                format!(
+                    "no round-trip line in the driver's output: {:?}",
+                    run.plant_line
+                )
+            })?,
+            cycles: run.report.counts.cycles,
+            end_to_end: run.report.stage(Stage::EndToEnd),
+            deadline_misses: run.report.deadline_misses,
+            driver_cpu: run.driver_cpu,
+            line: run.plant_line.clone(),
+        })
+    }
+}
+
+/// One row of the drivers section: the same daemon config served by one driver.
+pub struct DriverRow {
+    /// File stem of its interval log.
+    pub key: &'static str,
+    /// Which driver, as the report names it.
+    pub name: &'static str,
+    /// How long it waits for the answer to its sample before it applies the newest command:
+    /// the round trips it can measure end there.
+    pub answer_wait: &'static str,
+    /// The row's numbers, or why there are none ("not run: …" when the driver is missing).
+    pub outcome: Result<DriverRun, String>,
+}
+
 /// One control rate of the scaling section.
 pub struct RateRow {
     /// Hz.
@@ -175,6 +225,8 @@ pub struct Results {
     pub products: Vec<ProductRow>,
     /// The event product row without a record, with CSV and with MCAP.
     pub recordings: Vec<RecordingRow>,
+    /// The event row's daemon at 1 kHz served by the Rust Driver and by the Python example.
+    pub drivers: Vec<DriverRow>,
     /// Rates.
     pub rates: Vec<RateRow>,
     /// RBF widths.

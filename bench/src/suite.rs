@@ -23,13 +23,14 @@ use crate::pingpong::{ping_pong, PingPongResult, Transport, REPLY_TIMEOUT};
 use crate::plot::{plot_percentiles, Series};
 use crate::procs::{sweep_stale, Guard, Namespace};
 use crate::product::{
-    check_config, config_file, daemon_sets, parse_lockstep, run_pairs, Binaries, DaemonSpec,
-    PairRun, PairSpec, PlantMode, Recording,
+    check_config, config_file, daemon_sets, locate_python, parse_lockstep, run_pairs,
+    run_pairs_driven_by, target_dir, Binaries, DaemonSpec, DriverProgram, PairRun, PairSpec,
+    PlantMode, Recording,
 };
 use crate::report::Report;
 use crate::results::{
-    budget_for, policy_text, FloorRow, LockstepRow, Options, ProductRow, RateRow, RecordingCost,
-    RecordingRow, Results, RobotsRow, BUDGET_US,
+    budget_for, policy_text, DriverRow, DriverRun, FloorRow, LockstepRow, Options, ProductRow,
+    RateRow, RecordingCost, RecordingRow, Results, RobotsRow, BUDGET_US,
 };
 use crate::timer::{cyclictest_path, run_cyclictest, timer_floor};
 
@@ -304,6 +305,61 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         recordings.push(RecordingRow { recording, outcome });
     }
 
+    // Drivers: the event row's daemon at 1 kHz (the rate the Python example runs at) served
+    // by the Rust Driver and by the Python example, back to back on the same host.
+    let python = target_dir()
+        .and_then(|target| locate_python(std::env::var_os("BALANCE_PYTHON"), &target))
+        .map(|python| DriverProgram::PythonExample { python });
+    let driver_spec = DaemonSpec {
+        rate_hz: 1000,
+        budget_us: budget_for(1000),
+        ..spec("on-state", "event")
+    };
+    let mut drivers = Vec::new();
+    for (key, name, answer_wait, program) in [
+        (
+            "driver-rust",
+            "Rust Driver (balance-plant --mode realtime)",
+            "half a period, 500 µs",
+            Ok(DriverProgram::Plant),
+        ),
+        (
+            "driver-python",
+            "Python (client-lib/python/examples/motor_driver.py)",
+            "its CONFIG's answer_wait_ms, 400 µs",
+            python,
+        ),
+    ] {
+        progress.row(&format!("drivers: {name}"));
+        let outcome = match program {
+            Err(why) => Err(format!("not run: {why}")),
+            Ok(program) => Namespace::new(key)
+                .map_err(|e| e.to_string())
+                .and_then(|ns| {
+                    one_pair_driven_by(
+                        &bins,
+                        &ns,
+                        &driver_spec,
+                        &out.join(format!("{key}.hlog")),
+                        &logs_dir.join(key),
+                        &options,
+                        d,
+                        &program,
+                    )
+                })
+                .and_then(|run| DriverRun::of(&run)),
+        };
+        if let Err(e) = &outcome {
+            eprintln!("balance-bench: {name}: {e}");
+        }
+        drivers.push(DriverRow {
+            key,
+            name,
+            answer_wait,
+            outcome,
+        });
+    }
+
     // Scaling.
     let scaling_dir = out.join("scaling");
     std::fs::create_dir_all(&scaling_dir).map_err(|e| e.to_string())?;
@@ -426,6 +482,7 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         cyclictest,
         products,
         recordings,
+        drivers,
         rates,
         rbf,
         robots,
@@ -455,6 +512,29 @@ fn one_pair(
     options: &Options,
     duration: Duration,
 ) -> Result<PairRun, String> {
+    one_pair_driven_by(
+        bins,
+        ns,
+        spec,
+        hlog,
+        logs,
+        options,
+        duration,
+        &DriverProgram::Plant,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn one_pair_driven_by(
+    bins: &Binaries,
+    ns: &Namespace,
+    spec: &DaemonSpec,
+    hlog: &Path,
+    logs: &Path,
+    options: &Options,
+    duration: Duration,
+    driver: &DriverProgram,
+) -> Result<PairRun, String> {
     let pair = PairSpec {
         ns,
         daemon: spec.clone(),
@@ -463,11 +543,12 @@ fn one_pair(
         plant_priority: options.plant_priority,
         logs: Some(logs.to_path_buf()),
     };
-    let mut runs = run_pairs(
+    let mut runs = run_pairs_driven_by(
         bins,
         std::slice::from_ref(&pair),
         PlantMode::Realtime,
         duration,
+        driver,
     )?;
     runs.pop().ok_or_else(|| "no run".to_string())
 }
