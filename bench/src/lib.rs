@@ -6,7 +6,8 @@
 //! - The latency suite (`balance-bench latency`): floors measured in the same run (timer,
 //!   cyclictest, iceoryx2 and Unix-socket ping-pong), the product itself (`balanced` +
 //!   `balance-plant` as separate processes, once per wait strategy, and the event row again
-//!   without `--record`, with CSV and with MCAP for what recording costs), ratios, scaling,
+//!   without `--record`, with CSV and with MCAP for what recording costs; served by the Rust and by the Python
+//!   driver for what Python costs), ratios, scaling,
 //!   and the goals, written to a Markdown report beside one interval log per row: [`suite`] measures
 //!   into [`results`], [`report`] writes from it (neither imports the other).
 //! - `benches/`: criterion step times of the controllers and the simulator.

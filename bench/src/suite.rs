@@ -1,5 +1,5 @@
 //! The latency suite (`balance-bench latency`): floors, the product once per wait strategy,
-//! the cost of recording, ratios, scaling and goals, all measured in one run on one machine, written to
+//! the cost of recording, the Rust and the Python driver, ratios, scaling and goals, all measured in one run on one machine, written to
 //! `DIR/report.md`, `DIR/latency.png` and one interval log per row.
 //!
 //! Layout on the CPUs (`--cpus A,B`): A is the control side (the daemon's control thread, the
