@@ -1015,8 +1015,10 @@ mod tests {
         {
             Ok(python) => python,
             Err(why) => {
-                eprintln!("skipped, no Python driver: {why}");
-                return;
+                if !balance_tests::precondition(false, &format!("the Python driver: {why}")) {
+                    return;
+                }
+                unreachable!("precondition(false) either returns false or panics")
             }
         };
         let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
