@@ -11,7 +11,60 @@ pub struct WheelCurrents {
     pub right_a: f64,
 }
 
+/// One of the two wheels. Eq. 2 orders its input columns [i_L, i_R]; looking along +x (the
+/// robot's forward direction), the left wheel is on the left.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Wheel {
+    Left,
+    Right,
+}
+
+impl Wheel {
+    /// Both wheels, left first (the order of eq. 2's input columns).
+    pub const BOTH: [Wheel; 2] = [Wheel::Left, Wheel::Right];
+
+    /// `left` or `right`, as the command lines and the reports spell it.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Wheel::Left => "left",
+            Wheel::Right => "right",
+        }
+    }
+
+    /// The wheel on the other side.
+    pub const fn other(self) -> Wheel {
+        match self {
+            Wheel::Left => Wheel::Right,
+            Wheel::Right => Wheel::Left,
+        }
+    }
+}
+
 impl WheelCurrents {
+    /// `amps` in `wheel` and exactly zero in the other.
+    #[inline]
+    pub const fn only(wheel: Wheel, amps: f64) -> Self {
+        match wheel {
+            Wheel::Left => WheelCurrents {
+                left_a: amps,
+                right_a: 0.0,
+            },
+            Wheel::Right => WheelCurrents {
+                left_a: 0.0,
+                right_a: amps,
+            },
+        }
+    }
+
+    /// The current of `wheel`.
+    #[inline]
+    pub const fn of(&self, wheel: Wheel) -> f64 {
+        match wheel {
+            Wheel::Left => self.left_a,
+            Wheel::Right => self.right_a,
+        }
+    }
+
     /// The safe state: no torque on either wheel.
     pub const ZERO: WheelCurrents = WheelCurrents {
         left_a: 0.0,

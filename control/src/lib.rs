@@ -34,7 +34,7 @@ pub mod time;
 #[cfg(feature = "config")]
 pub mod config;
 
-pub use controller::{ControlOutput, Controller, Diagnostics, WheelCurrents};
+pub use controller::{ControlOutput, Controller, Diagnostics, Wheel, WheelCurrents};
 pub use model::{GeneralizedForce, State};
 pub use reference::{Reference, Trajectory};
 pub use robot::RobotParams;

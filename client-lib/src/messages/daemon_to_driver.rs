@@ -86,6 +86,12 @@ wire_code_enum! {
         /// Armed (by `arm`, or by `auto_arm` at start or after a reset) and waiting for an
         /// accepted sample with the robot upright: zero current until then.
         Armed = 4,
+        /// A bring-up pulse (`balancectl bringup`, from [`Mode::Disarmed`] only): the daemon
+        /// commands `limits.bringup_current_a` in one wheel and exactly zero in the other, for
+        /// at most `limits.bringup_duration_ms` on its own clock, then zero in
+        /// [`Mode::Disarmed`], so that the wiring can be checked with the wheels off the
+        /// ground. A driver applies these commands like any other fresh command.
+        BringUp = 5,
     }
 }
 
@@ -138,10 +144,10 @@ mod tests {
 
     #[test]
     fn unknown_codes_are_errors_that_name_the_field() {
-        let e = Mode::from_code(5).unwrap_err();
+        let e = Mode::from_code(6).unwrap_err();
         assert_eq!(e.field, "Mode");
-        assert_eq!(e.code, 5);
-        assert_eq!(e.to_string(), "unknown Mode code 5");
+        assert_eq!(e.code, 6);
+        assert_eq!(e.to_string(), "unknown Mode code 6");
         let e = FaultCode::try_from(u32::MAX).unwrap_err();
         assert_eq!(e.field, "FaultCode");
         assert_eq!(e.code, u32::MAX);

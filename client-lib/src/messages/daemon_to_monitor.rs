@@ -373,6 +373,10 @@ wire_code_enum! {
         AutoArm = 9,
         /// Armed and the robot upright: balancing starts.
         Upright = 10,
+        /// The operator asked for a bring-up pulse (`balancectl bringup`).
+        BringUpRequest = 11,
+        /// A bring-up pulse ran its full `limits.bringup_duration_ms`: zero current, disarmed.
+        PulseComplete = 12,
     }
 }
 
@@ -402,6 +406,35 @@ wire_code_enum! {
         NothingToReset = 8,
         /// The daemon is shutting down.
         ShuttingDown = 9,
+        /// A bring-up request outside [`Mode::Disarmed`]: bring-up drives the wheels open
+        /// loop, so it never starts from a state that balances or may balance.
+        BringUpNeedsDisarmed = 10,
+        /// A request other than `disarm` while a bring-up pulse runs: the pulse ends by itself
+        /// within `limits.bringup_duration_ms`, and `disarm` ends it at once.
+        BringUpRunning = 11,
+        /// A bring-up request without fresh samples from the driver: the pulse is judged from
+        /// the samples, and current flows only in answer to them.
+        BringUpNeedsSamples = 12,
+        /// A bring-up request while the newest sample shows a wheel turning faster than
+        /// `limits.bringup_min_speed_m_s`: the samples could not tell what the pulse did.
+        BringUpWheelsTurning = 13,
+        /// Bring-up result: the wheel turned the documented way (x_dot and psi_dot signs).
+        BringUpAsDocumented = 14,
+        /// Bring-up result: x_dot and psi_dot both have the wrong sign.
+        BringUpReversed = 15,
+        /// Bring-up result: x_dot has the documented sign, psi_dot the wrong one.
+        BringUpYawReversed = 16,
+        /// Bring-up result: psi_dot has the documented sign, x_dot the wrong one.
+        BringUpForwardReversed = 17,
+        /// Bring-up result: neither x_dot nor psi_dot moved by the wheel speed
+        /// `limits.bringup_min_speed_m_s`.
+        BringUpNoMotion = 18,
+        /// Bring-up result: one of x_dot and psi_dot moved and the other did not, which no
+        /// single wheel turning gives.
+        BringUpInconsistent = 19,
+        /// Bring-up result: the pulse was cut short (stale samples, a rejected sample, a
+        /// stall, `disarm` or shutdown); zero current at once.
+        BringUpAborted = 20,
     }
 }
 
@@ -411,7 +444,24 @@ impl RequestVerdict {
         matches!(self, RequestVerdict::Accepted)
     }
 
-    /// Why the request was refused, in words for an operator; "accepted" when it was not.
+    /// A bring-up pulse's result rather than a verdict on a request: the daemon reports it in
+    /// a second [`VerdictEntry`] with the request's `seq` once the pulse is over (the first,
+    /// [`RequestVerdict::Accepted`], came when the pulse started). Never a refusal.
+    pub const fn is_bringup_result(self) -> bool {
+        matches!(
+            self,
+            RequestVerdict::BringUpAsDocumented
+                | RequestVerdict::BringUpReversed
+                | RequestVerdict::BringUpYawReversed
+                | RequestVerdict::BringUpForwardReversed
+                | RequestVerdict::BringUpNoMotion
+                | RequestVerdict::BringUpInconsistent
+                | RequestVerdict::BringUpAborted
+        )
+    }
+
+    /// Why the request was refused, or what a bring-up pulse found, in words for an
+    /// operator; "accepted" when it was accepted.
     pub const fn describe(self) -> &'static str {
         match self {
             RequestVerdict::Accepted => "accepted",
@@ -426,6 +476,33 @@ impl RequestVerdict {
             RequestVerdict::FaultLatched => "a fault is latched; reset first",
             RequestVerdict::NothingToReset => "balancing: nothing to reset",
             RequestVerdict::ShuttingDown => "the daemon is shutting down",
+            RequestVerdict::BringUpNeedsDisarmed => {
+                "bring-up runs only from disarmed (disarm first; a latched fault needs reset)"
+            }
+            RequestVerdict::BringUpRunning => {
+                "a bring-up pulse is running (it ends by itself; disarm ends it now)"
+            }
+            RequestVerdict::BringUpNeedsSamples => {
+                "no fresh samples from the motor driver: bring-up needs it running"
+            }
+            RequestVerdict::BringUpWheelsTurning => {
+                "a wheel is turning: bring-up starts only with both wheels at rest"
+            }
+            RequestVerdict::BringUpAsDocumented => "the wheel turned the documented way",
+            RequestVerdict::BringUpReversed => "x_dot and psi_dot both have the wrong sign",
+            RequestVerdict::BringUpYawReversed => {
+                "x_dot has the documented sign but psi_dot the wrong one"
+            }
+            RequestVerdict::BringUpForwardReversed => {
+                "psi_dot has the documented sign but x_dot the wrong one"
+            }
+            RequestVerdict::BringUpNoMotion => {
+                "no motion: below limits.bringup_min_speed_m_s in x_dot and psi_dot"
+            }
+            RequestVerdict::BringUpInconsistent => {
+                "one of x_dot and psi_dot moved and the other did not"
+            }
+            RequestVerdict::BringUpAborted => "the pulse was cut short",
         }
     }
 }

@@ -76,6 +76,14 @@ wire_code_enum! {
         Disarm = 2,
         /// Clear a latched fault (back to disarmed, never straight to balancing).
         ResetFault = 3,
+        /// A bring-up pulse in the left wheel (`balancectl bringup`): only from
+        /// [`Mode::Disarmed`](super::Mode::Disarmed), with the driver's samples fresh and the
+        /// wheels at rest. The verdict comes at once; the pulse's result follows in a second
+        /// verdict entry with the same `seq` when the pulse is over
+        /// ([`RequestVerdict::is_bringup_result`](super::RequestVerdict::is_bringup_result)).
+        BringUpLeft = 4,
+        /// The same for the right wheel.
+        BringUpRight = 5,
     }
 }
 
@@ -328,7 +336,8 @@ mod tests {
             Ok(Request::Arm)
         );
         assert_eq!(Request::from_code(3), Ok(Request::ResetFault));
-        assert_eq!(Request::from_code(4).unwrap_err().field, "Request");
+        assert_eq!(Request::from_code(5), Ok(Request::BringUpRight));
+        assert_eq!(Request::from_code(6).unwrap_err().field, "Request");
         let s = Setpoint::new(TrajectoryWire::hold(1.0), TrajectoryWire::hold(0.0), 0.0);
         assert_eq!(s.decode_request(), Ok(Request::None));
     }
