@@ -11,8 +11,9 @@ use balance_client::{
 };
 use balance_control::reference::{ReferencePlan, Trajectory};
 use balance_control::time::seconds_from_ns;
-use balance_control::{AnyController, Controller};
+use balance_control::{AnyController, Controller, Wheel, WheelCurrents};
 
+use crate::bringup::{BringUpParams, Pulse};
 use crate::cycle::{flags, CycleRecord};
 use crate::lifecycle::{transition, Current, Event, Outcome, Policy, State, Transition};
 
@@ -141,6 +142,8 @@ pub struct LoopParams {
     /// After a stale or stall stop, samples of the same session that resume within this time
     /// of the outage's start put the robot back to balancing without a new arm; 0 never does.
     pub resume_within_ns: u64,
+    /// The bring-up pulse (`limits.bringup_*` and the robot's track width).
+    pub bringup: BringUpParams,
 }
 
 /// What one cycle produced.
@@ -228,6 +231,11 @@ pub struct ControlLoop {
     command_seq: u64,
     /// The currents of the last command, for the slew limit.
     last_currents: (f64, f64),
+    /// x_dot and ψ_dot of the newest accepted sample: a bring-up starts only with the wheels
+    /// at rest.
+    last_rates: (f64, f64),
+    /// The bring-up pulse while the state is `BringUp`.
+    pulse: Option<Pulse>,
     /// Setpoints and requests refused.
     setpoint_rejections: u64,
     transitions: PendingTransitions,
@@ -259,6 +267,8 @@ impl ControlLoop {
             rejected_ahead: 0,
             command_seq: 0,
             last_currents: (0.0, 0.0),
+            last_rates: (0.0, 0.0),
+            pulse: None,
             setpoint_rejections: 0,
             transitions: PendingTransitions {
                 buffer: [None; PendingTransitions::CAPACITY],
@@ -310,6 +320,25 @@ impl ControlLoop {
         pending.len = 0;
     }
 
+    /// The running bring-up pulse, if any.
+    pub fn pulse(&self) -> Option<&Pulse> {
+        self.pulse.as_ref()
+    }
+
+    /// How long the control thread may wait for the next sample at `now_ns`: while current
+    /// flows, no longer than the silence limit (a stale stop must come on time), and during
+    /// a pulse not past its end (the zero command then goes out even without a sample);
+    /// otherwise `idle_timeout_ns`.
+    pub fn wait_timeout_ns(&self, now_ns: u64, idle_timeout_ns: u64) -> u64 {
+        match (&self.pulse, self.state.drives_current()) {
+            (Some(pulse), _) => self
+                .silence_limit_ns()
+                .min(pulse.ends_ns.saturating_sub(now_ns)),
+            (None, true) => self.silence_limit_ns(),
+            (None, false) => idle_timeout_ns,
+        }
+    }
+
     /// Transitions that did not fit the pending buffer between two drains (never expected: a
     /// cycle makes at most two, and the control thread drains after every call).
     pub fn transitions_lost(&self) -> u64 {
@@ -321,6 +350,14 @@ impl ControlLoop {
         let outcome = transition(self.state, event, self.policy);
         if outcome.next != self.state {
             let from = self.state;
+            // Leaving a pulse, whatever the reason: what it did goes with the transition.
+            let pulse = match from {
+                State::BringUp(_) => self
+                    .pulse
+                    .take()
+                    .map(|p| p.report(event == Event::PulseEnd, &self.params.bringup)),
+                _ => None,
+            };
             self.state = outcome.next;
             self.last_cause = event.cause();
             if outcome.next == State::Balancing && event != Event::Resume {
@@ -338,6 +375,7 @@ impl ControlLoop {
                 to: outcome.next,
                 event,
                 cause: self.last_cause,
+                pulse,
             });
         }
         outcome
@@ -483,7 +521,7 @@ impl ControlLoop {
         // stale limit, whatever this sample says.
         let previous_cycle = self.last_cycle_ns.replace(woke_ns);
         let stalled_since = previous_cycle.filter(|&previous| {
-            self.state == State::Balancing
+            self.state.drives_current()
                 && woke_ns.saturating_sub(previous) > self.silence_limit_ns()
         });
         let event = match self.admit(sample, woke_ns) {
@@ -517,9 +555,13 @@ impl ControlLoop {
             }
             Ok(admission) => {
                 self.consecutive_rejections = 0;
-                if let Admission::Continues { seq_gap } = admission {
-                    record.seq_gap = seq_gap.saturating_sub(self.rejected_ahead);
-                }
+                let adopted = match admission {
+                    Admission::Continues { seq_gap } => {
+                        record.seq_gap = seq_gap.saturating_sub(self.rejected_ahead);
+                        false
+                    }
+                    Admission::Adopts => true,
+                };
                 self.rejected_ahead = 0;
                 self.session = Some(Session {
                     id: sample.session_id,
@@ -527,30 +569,53 @@ impl ControlLoop {
                     last_stamp_ns: sample.stamp_ns,
                     last_accepted_ns: woke_ns,
                 });
+                self.last_rates = (sample.x_dot_m_s, sample.yaw_rate_rad_s);
                 if stalled_since.is_some() {
                     Event::Stall
                 } else if sample.is_probe() {
-                    // A probe is heard and answered, and is no event of the lifecycle.
-                    let command = self.zero_command(Some(sample), clock());
-                    return self.finish(record, command);
+                    // A probe is heard and answered, and is no event of the lifecycle, except
+                    // that it ends a pulse whose time is up, as every cycle does.
+                    if !self.pulse.is_some_and(|p| p.is_over(woke_ns)) {
+                        let command = self.zero_command(Some(sample), clock());
+                        return self.finish(record, command);
+                    }
+                    Event::PulseEnd
+                } else if let Some(pulse) = self.pulse.as_mut() {
+                    if adopted {
+                        // A new session is adopted only after the pulse's own went silent
+                        // for the silence limit: that is a stale stop.
+                        Event::Stale
+                    } else {
+                        pulse.observe(sample.x_dot_m_s, sample.yaw_rate_rad_s);
+                        if pulse.is_over(woke_ns) {
+                            Event::PulseEnd
+                        } else {
+                            self.classify(sample, woke_ns)
+                        }
+                    }
                 } else {
                     self.classify(sample, woke_ns)
                 }
             }
         };
-        if let (Event::Stall, Some(started_ns), Some(session)) =
-            (event, stalled_since, self.session)
+        // Only a balancing robot's stall may resume by itself: a pulse never leads back to
+        // current without an operator.
+        if let (Event::Stall, Some(started_ns), Some(session), State::Balancing) =
+            (event, stalled_since, self.session, self.state)
         {
             self.outage = Some(Outage {
                 session_id: session.id,
                 started_ns,
             });
         }
-        if self.apply(event, woke_ns).current == Current::Zero {
-            let command = self.zero_command(Some(sample), clock());
-            return self.finish(record, command);
+        match self.apply(event, woke_ns).current {
+            Current::Zero => {
+                let command = self.zero_command(Some(sample), clock());
+                self.finish(record, command)
+            }
+            Current::Controller => self.balance(sample, record, clock),
+            Current::Pulse(wheel) => self.pulse_command(sample, record, wheel, clock),
         }
-        self.balance(sample, record, clock)
     }
 
     /// The controller's command for `sample` while balancing: reference, controller step,
@@ -598,7 +663,22 @@ impl ControlLoop {
         {
             record.flags |= flags::SATURATED;
         }
-        let (left, right) = (left.clamp(-limit, limit), right.clamp(-limit, limit));
+        let limited = WheelCurrents {
+            left_a: left.clamp(-limit, limit),
+            right_a: right.clamp(-limit, limit),
+        };
+        self.limited_command(sample, record, limited, clock)
+    }
+
+    /// The controller's `currents` (within the current limit) after the slew limit.
+    fn limited_command(
+        &mut self,
+        sample: &StateSample,
+        mut record: CycleRecord,
+        currents: WheelCurrents,
+        clock: impl FnMut() -> u64,
+    ) -> CycleOutput {
+        let (left, right) = (currents.left_a, currents.right_a);
         let slew = self.params.slew_a_per_period;
         let (previous_left, previous_right) = self.last_currents;
         let left_limited = left.clamp(previous_left - slew, previous_left + slew);
@@ -606,7 +686,48 @@ impl ControlLoop {
         if left_limited != left || right_limited != right {
             record.flags |= flags::SLEW_LIMITED;
         }
-        let (left, right) = (left_limited, right_limited);
+        let limited = WheelCurrents {
+            left_a: left_limited,
+            right_a: right_limited,
+        };
+        self.command_of(sample, record, limited, clock)
+    }
+
+    /// The bring-up pulse's command: `limits.bringup_current_a` (at most `limits.i_max_a`)
+    /// in `wheel`, reached at the slew rate from what that wheel had (a soft start, as for
+    /// every command, but never from below zero), and exactly zero in the other wheel at
+    /// once, whatever it had: cutting is never slowed, and the pulse must show one wheel
+    /// alone. (The previous command need not be zero: `disarm` and a new request can come
+    /// between two samples.)
+    fn pulse_command(
+        &mut self,
+        sample: &StateSample,
+        mut record: CycleRecord,
+        wheel: Wheel,
+        clock: impl FnMut() -> u64,
+    ) -> CycleOutput {
+        let target = self.params.bringup.current_a.min(self.params.i_max_a);
+        let (previous_left, previous_right) = self.last_currents;
+        let previous = match wheel {
+            Wheel::Left => previous_left,
+            Wheel::Right => previous_right,
+        };
+        let amps = target.min(previous.max(0.0) + self.params.slew_a_per_period);
+        if amps != target {
+            record.flags |= flags::SLEW_LIMITED;
+        }
+        self.command_of(sample, record, WheelCurrents::only(wheel, amps), clock)
+    }
+
+    /// The command of `currents`, already limited, answering `sample`.
+    fn command_of(
+        &mut self,
+        sample: &StateSample,
+        record: CycleRecord,
+        currents: WheelCurrents,
+        mut clock: impl FnMut() -> u64,
+    ) -> CycleOutput {
+        let (left, right) = (currents.left_a, currents.right_a);
         self.last_currents = (left, right);
         self.command_seq += 1;
         let command = CurrentCommand {
@@ -638,7 +759,13 @@ impl ControlLoop {
         self.last_cycle_ns = Some(now_ns);
         let session = self.session?;
         if now_ns.saturating_sub(session.last_accepted_ns) <= self.silence_limit_ns() {
-            return None;
+            if !self.pulse.is_some_and(|p| p.is_over(now_ns)) {
+                return None;
+            }
+            // The pulse's time is up without a sample to answer: end it on the daemon's
+            // clock, and tell the driver at once.
+            self.apply(Event::PulseEnd, now_ns);
+            return Some(self.zero_command(None, now_ns));
         }
         self.note_outage_if_balancing();
         self.apply(Event::Stale, now_ns);
@@ -675,11 +802,40 @@ impl ControlLoop {
             Ok(Request::Arm) => self.apply(Event::Arm, now_ns).verdict,
             Ok(Request::Disarm) => self.apply(Event::Disarm, now_ns).verdict,
             Ok(Request::ResetFault) => self.apply(Event::Reset, now_ns).verdict,
+            Ok(Request::BringUpLeft) => self.request_bringup(Wheel::Left, setpoint.seq, now_ns),
+            Ok(Request::BringUpRight) => self.request_bringup(Wheel::Right, setpoint.seq, now_ns),
         };
         if !verdict.is_accepted() {
             self.setpoint_rejections += 1;
         }
         verdict
+    }
+
+    /// A bring-up pulse in `wheel` for the request `seq`. Where the table would start one, it
+    /// needs the followed driver session's samples fresh (current flows only in answer to
+    /// them, and they are what the pulse is judged on) and both wheels at rest (or the
+    /// samples could not tell what the pulse did); elsewhere the table's verdict stands.
+    fn request_bringup(&mut self, wheel: Wheel, seq: u64, now_ns: u64) -> RequestVerdict {
+        let event = Event::BringUp(wheel);
+        let starts = transition(self.state, event, self.policy).next == State::BringUp(wheel)
+            && self.state != State::BringUp(wheel);
+        if starts {
+            let fresh = self.session.is_some_and(|s| {
+                now_ns.saturating_sub(s.last_accepted_ns) <= self.silence_limit_ns()
+            });
+            if !fresh {
+                return RequestVerdict::BringUpNeedsSamples;
+            }
+            let (x_dot, yaw_rate) = self.last_rates;
+            if !self.params.bringup.at_rest(x_dot, yaw_rate) {
+                return RequestVerdict::BringUpWheelsTurning;
+            }
+        }
+        let outcome = self.apply(event, now_ns);
+        if starts {
+            self.pulse = Some(Pulse::start(wheel, seq, now_ns, &self.params.bringup));
+        }
+        outcome.verdict
     }
 
     /// A new reference, if it decodes, is finite and stays in the envelope.
@@ -780,6 +936,14 @@ mod tests {
             auto_arm,
             rejection_limit: 3,
             resume_within_ns: 50 * PERIOD,
+            bringup: BringUpParams::new(
+                &crate::config::BringUpConfig {
+                    current_a: 0.3,
+                    duration_ns: 400 * PERIOD,
+                    min_speed_m_s: 0.02,
+                },
+                &RobotParams::default(),
+            ),
         }
     }
 
@@ -1194,6 +1358,214 @@ mod tests {
         let out = out.unwrap();
         assert_eq!(out.record.reference[0], 5.0);
         assert!(out.record.flags & flags::REFERENCE_HELD != 0);
+    }
+
+    /// A fresh sample of session 7 with the wheels at these rates.
+    fn turning(seq: u64, now: u64, x_dot: f64, yaw_rate: f64) -> StateSample {
+        StateSample {
+            x_dot_m_s: x_dot,
+            yaw_rate_rad_s: yaw_rate,
+            ..sample(seq, now, 0.0)
+        }
+    }
+
+    fn bringup(c: &mut ControlLoop, wheel: Wheel, seq: u64, now: u64) -> RequestVerdict {
+        let request = match wheel {
+            Wheel::Left => Request::BringUpLeft,
+            Wheel::Right => Request::BringUpRight,
+        };
+        let mut setpoint = Setpoint::request(request);
+        setpoint.seq = seq;
+        c.on_request(&setpoint, now)
+    }
+
+    /// A disarmed loop that has heard one sample at `now`.
+    fn disarmed_at(now: u64) -> ControlLoop {
+        let mut c = control(params(false));
+        step(&mut c, &sample(1, now, 0.0), now);
+        assert_eq!(c.state(), State::Disarmed);
+        c
+    }
+
+    fn drained(c: &mut ControlLoop) -> Vec<Transition> {
+        let mut seen = Vec::new();
+        c.drain_transitions(|t| seen.push(t));
+        seen
+    }
+
+    #[test]
+    fn a_pulse_drives_one_wheel_until_its_time_is_up_then_zero_and_disarmed() {
+        let now = 10 * PERIOD;
+        let d = RobotParams::default().d;
+        for (wheel, sign, expected) in [
+            (Wheel::Left, 1.0, RequestVerdict::BringUpAsDocumented),
+            (Wheel::Right, 1.0, RequestVerdict::BringUpAsDocumented),
+            // The samples show the wheel turning backwards: its current or its encoder has
+            // the wrong sign.
+            (Wheel::Left, -1.0, RequestVerdict::BringUpReversed),
+        ] {
+            let mut c = disarmed_at(now);
+            drained(&mut c);
+            assert_eq!(bringup(&mut c, wheel, 42, now), RequestVerdict::Accepted);
+            assert_eq!(c.state(), State::BringUp(wheel));
+            assert_eq!(c.mode(), Mode::BringUp);
+            let ends = c.pulse().unwrap().ends_ns;
+            assert_eq!(ends, now + 400 * PERIOD);
+            // The wheel's rim speed grows; a left wheel turns ψ negative, a right one positive.
+            let yaw_sign = if wheel == Wheel::Left { -1.0 } else { 1.0 };
+            let mut k = 1;
+            loop {
+                let t = now + k * PERIOD;
+                let v = sign * 0.002 * k as f64;
+                let out = step(&mut c, &turning(1 + k, t, v / 2.0, yaw_sign * v / d), t);
+                if t >= ends {
+                    assert!(is_zero(&out), "no current from the pulse's end on");
+                    break;
+                }
+                let currents = WheelCurrents {
+                    left_a: out.command.i_left_a,
+                    right_a: out.command.i_right_a,
+                };
+                assert_eq!(currents, WheelCurrents::only(wheel, 0.3), "sample {k}");
+                assert_eq!(out.command.decode_mode(), Ok(Mode::BringUp));
+                assert_eq!(out.command.answers_seq, 1 + k);
+                k += 1;
+            }
+            assert_eq!(k, 400, "one answer with current per period of the pulse");
+            assert_eq!(c.state(), State::Disarmed);
+            assert_eq!(c.last_cause(), TransitionCause::PulseComplete);
+            let seen = drained(&mut c);
+            let [start, end] = &seen[..] else {
+                panic!("{seen:?}")
+            };
+            assert_eq!((start.to, start.pulse), (State::BringUp(wheel), None));
+            assert_eq!(end.event, Event::PulseEnd);
+            let report = end.pulse.expect("the end carries the pulse's report");
+            assert_eq!(
+                (report.wheel, report.request_seq, report.result),
+                (wheel, 42, expected)
+            );
+            assert_eq!(report.samples, 399, "every sample after the first");
+            // Afterwards nothing flows, whatever comes.
+            let t = ends + PERIOD;
+            assert!(is_zero(&step(&mut c, &sample(402, t, 0.0), t)));
+        }
+    }
+
+    #[test]
+    fn a_pulse_starts_only_disarmed_with_fresh_samples_and_the_wheels_at_rest() {
+        let now = 10 * PERIOD;
+        // Balancing, armed: refused, nothing changes.
+        let mut c = balancing_at(now);
+        assert_eq!(
+            bringup(&mut c, Wheel::Left, 1, now),
+            RequestVerdict::BringUpNeedsDisarmed
+        );
+        assert_eq!(c.state(), State::Balancing);
+        let mut armed = control(params(true));
+        assert_eq!(
+            bringup(&mut armed, Wheel::Right, 1, now),
+            RequestVerdict::BringUpNeedsDisarmed
+        );
+        // Disarmed, but no driver yet, or its samples stale.
+        let mut c = control(params(false));
+        assert_eq!(
+            bringup(&mut c, Wheel::Left, 1, now),
+            RequestVerdict::BringUpNeedsSamples
+        );
+        let mut c = disarmed_at(now);
+        assert_eq!(
+            bringup(&mut c, Wheel::Left, 1, now + 4 * PERIOD),
+            RequestVerdict::BringUpNeedsSamples
+        );
+        // A wheel still coasting.
+        let mut c = control(params(false));
+        step(&mut c, &turning(1, now, 0.05, 0.0), now);
+        assert_eq!(
+            bringup(&mut c, Wheel::Left, 1, now),
+            RequestVerdict::BringUpWheelsTurning
+        );
+        assert_eq!(c.state(), State::Disarmed);
+        assert_eq!(c.setpoint_rejections(), 1);
+        // While one runs, only disarm is taken, and it ends the pulse at once.
+        let mut c = disarmed_at(now);
+        assert!(bringup(&mut c, Wheel::Left, 1, now).is_accepted());
+        for asked in [Request::Arm, Request::ResetFault, Request::BringUpRight] {
+            assert_eq!(
+                request(&mut c, asked),
+                RequestVerdict::BringUpRunning,
+                "{asked:?}"
+            );
+        }
+        assert_eq!(request(&mut c, Request::Disarm), RequestVerdict::Accepted);
+        assert_eq!(c.state(), State::Disarmed);
+        let report = drained(&mut c).last().unwrap().pulse.unwrap();
+        assert_eq!(report.result, RequestVerdict::BringUpAborted);
+    }
+
+    #[test]
+    fn the_pulse_ends_on_the_daemons_clock_even_without_a_sample() {
+        let now = 10 * PERIOD;
+        let mut c = disarmed_at(now);
+        assert!(bringup(&mut c, Wheel::Right, 5, now).is_accepted());
+        // Samples every period keep it alive; the wait never runs past the end.
+        let mut t = now;
+        for k in 2..=399 {
+            t = now + (k - 1) * PERIOD;
+            assert!(!is_zero(&step(&mut c, &sample(k, t, 0.0), t)));
+        }
+        let ends = c.pulse().unwrap().ends_ns;
+        let wait = c.wait_timeout_ns(t, 1_000 * PERIOD);
+        assert!(wait <= c.silence_limit_ns(), "{wait}");
+        assert_eq!(t + wait, ends, "the control thread wakes at the end");
+        let zero = c.on_silence(ends).expect("a zero command at the end");
+        assert_eq!((zero.i_left_a, zero.i_right_a), (0.0, 0.0));
+        assert_eq!(c.state(), State::Disarmed);
+        let end = drained(&mut c).pop().unwrap();
+        assert_eq!(end.event, Event::PulseEnd);
+        // No samples moved the wheel: no motion.
+        assert_eq!(end.pulse.unwrap().result, RequestVerdict::BringUpNoMotion);
+    }
+
+    #[test]
+    fn stale_samples_and_stalls_abort_a_pulse_and_never_resume_into_balancing() {
+        let now = 10 * PERIOD;
+        // The driver falls silent: a stale stop, which its return does not resume.
+        let mut c = control(params(false));
+        step(&mut c, &sample(1, now, 0.0), now);
+        assert!(bringup(&mut c, Wheel::Left, 1, now).is_accepted());
+        step(&mut c, &sample(2, now + PERIOD, 0.0), now + PERIOD);
+        assert!(c.on_silence(now + 5 * PERIOD).is_some());
+        assert_eq!(c.state(), State::StoppedStale);
+        let back = now + 6 * PERIOD;
+        assert!(is_zero(&step(&mut c, &sample(3, back, 0.0), back)));
+        assert_eq!(c.state(), State::StoppedStale);
+        let stop = drained(&mut c).pop().unwrap();
+        assert_eq!(stop.event, Event::Stale);
+        assert_eq!(stop.pulse.unwrap().result, RequestVerdict::BringUpAborted);
+        // The daemon itself stalls mid-pulse: a stall stop, which does not resume either.
+        let mut c = disarmed_at(now);
+        assert!(bringup(&mut c, Wheel::Left, 1, now).is_accepted());
+        step(&mut c, &sample(2, now + PERIOD, 0.0), now + PERIOD);
+        let woke = now + 10 * PERIOD;
+        assert!(is_zero(&step(&mut c, &sample(11, woke, 0.0), woke)));
+        assert_eq!(c.state(), State::StoppedStall);
+        let next = woke + PERIOD;
+        assert!(is_zero(&step(&mut c, &sample(12, next, 0.0), next)));
+        assert_eq!(c.state(), State::StoppedStall);
+        // A rejected sample ends it too.
+        let mut c = disarmed_at(now);
+        assert!(bringup(&mut c, Wheel::Left, 1, now).is_accepted());
+        let mut nan = sample(2, now + PERIOD, 0.0);
+        nan.x_dot_m_s = f64::NAN;
+        assert!(is_zero(&step(&mut c, &nan, now + PERIOD)));
+        assert_eq!(c.state(), State::Disarmed);
+        // A shutdown ends it with the shutdown's stop.
+        let mut c = disarmed_at(now);
+        assert!(bringup(&mut c, Wheel::Right, 1, now).is_accepted());
+        let command = c.shutdown_command(now + PERIOD);
+        assert_eq!((command.i_left_a, command.i_right_a), (0.0, 0.0));
+        assert_eq!(c.state(), State::ShuttingDown);
     }
 
     #[test]

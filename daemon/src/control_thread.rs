@@ -7,7 +7,7 @@ use std::sync::{mpsc, Arc};
 use std::thread;
 
 use balance_client::rt::{setup_realtime, RtReport, RtSettings};
-use balance_client::{ControlPorts, CurrentCommand, IpcSettings, Mode, VerdictEntry};
+use balance_client::{ControlPorts, CurrentCommand, IpcSettings, VerdictEntry};
 
 use crate::alloc_pool;
 use crate::control_loop::{ControlLoop, CycleOutput};
@@ -145,11 +145,7 @@ pub fn run_control(
         }
         answer_requests(&mut control, &mut producer, shared);
         control.drain_transitions(|t| producer.push_transition(t));
-        let timeout_ns = if control.mode() == Mode::Balancing {
-            control.silence_limit_ns()
-        } else {
-            settings.idle_timeout_ns
-        };
+        let timeout_ns = control.wait_timeout_ns(monotonic_ns(), settings.idle_timeout_ns);
 
         let wake = waiter.next(ports, timeout_ns, &shared.stop);
 

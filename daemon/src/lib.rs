@@ -20,6 +20,8 @@
 //!   between records (mode, heartbeat, counters).
 //! - [`lifecycle`]: the lifecycle as one table, (state, event) → (state, current, verdict);
 //!   the only place that decides whether current may flow.
+//! - [`bringup`]: the bring-up pulse's bookkeeping and the judgement of whether a wheel turned
+//!   the way eq. 2's input matrix says.
 //! - [`cycle`]: the per-cycle record the control thread produces and the wait-free ring that
 //!   carries it to the statistics thread.
 //! - [`stats`]: what the statistics thread makes of the records, one module per job: the
@@ -39,6 +41,7 @@
 //! blocks or writes happens on another thread, from the records it pops.
 
 pub mod alloc_pool;
+pub mod bringup;
 pub mod config;
 pub mod control_loop;
 pub mod control_thread;

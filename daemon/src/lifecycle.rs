@@ -11,6 +11,9 @@
 //! lifecycle cannot drift apart.
 
 use balance_client::{FaultCode, Mode, RequestVerdict, TransitionCause};
+pub use balance_control::Wheel;
+
+use crate::bringup::PulseReport;
 
 /// Where the daemon is. Each state is one (mode, fault) pair on the wire; the table keeps the
 /// causes of a stop apart because they recover differently.
@@ -22,6 +25,10 @@ pub enum State {
     Armed,
     /// The controller's current flows.
     Balancing,
+    /// A bring-up pulse: `limits.bringup_current_a` in this wheel, exactly 0 in the other,
+    /// in answer to each accepted sample until `limits.bringup_duration_ms` from the
+    /// request; then zero current and disarmed. Anything else ends it at once with zero.
+    BringUp(Wheel),
     /// Zero current: the samples stopped or came too late while balancing. A brief outage of
     /// the same driver session resumes by itself.
     StoppedStale,
@@ -41,10 +48,12 @@ pub enum State {
 
 impl State {
     /// Every state, in the README's row order.
-    pub const ALL: [State; 9] = [
+    pub const ALL: [State; 11] = [
         State::Disarmed,
         State::Armed,
         State::Balancing,
+        State::BringUp(Wheel::Left),
+        State::BringUp(Wheel::Right),
         State::StoppedStale,
         State::StoppedStall,
         State::StoppedRejections,
@@ -59,6 +68,7 @@ impl State {
             State::Disarmed => Mode::Disarmed,
             State::Armed => Mode::Armed,
             State::Balancing => Mode::Balancing,
+            State::BringUp(_) => Mode::BringUp,
             State::StoppedStale
             | State::StoppedStall
             | State::StoppedRejections
@@ -70,7 +80,9 @@ impl State {
     /// The wire fault code of this state.
     pub const fn fault(self) -> FaultCode {
         match self {
-            State::Disarmed | State::Armed | State::Balancing => FaultCode::None,
+            State::Disarmed | State::Armed | State::Balancing | State::BringUp(_) => {
+                FaultCode::None
+            }
             State::StoppedStale => FaultCode::StaleSamples,
             State::StoppedStall => FaultCode::DaemonStall,
             State::StoppedRejections => FaultCode::ConsecutiveRejections,
@@ -86,6 +98,8 @@ impl State {
             State::Disarmed => "Disarmed",
             State::Armed => "Armed",
             State::Balancing => "Balancing",
+            State::BringUp(Wheel::Left) => "BringUp(Left)",
+            State::BringUp(Wheel::Right) => "BringUp(Right)",
             State::StoppedStale => "SafeStop(StaleSamples)",
             State::StoppedStall => "SafeStop(DaemonStall)",
             State::StoppedRejections => "SafeStop(ConsecutiveRejections)",
@@ -103,6 +117,20 @@ impl State {
     /// A stop that a brief outage of the same driver session may resume from.
     pub const fn resumable(self) -> bool {
         matches!(self, State::StoppedStale | State::StoppedStall)
+    }
+
+    /// The wheel of a bring-up pulse in this state.
+    pub const fn pulse_wheel(self) -> Option<Wheel> {
+        match self {
+            State::BringUp(wheel) => Some(wheel),
+            _ => None,
+        }
+    }
+
+    /// A state whose rows command current (the controller's or a pulse's): the daemon's own
+    /// stall and the samples' staleness are watched as closely here as while balancing.
+    pub const fn drives_current(self) -> bool {
+        matches!(self, State::Balancing | State::BringUp(_))
     }
 }
 
@@ -136,13 +164,20 @@ pub enum Event {
     Disarm,
     /// `balancectl reset`.
     Reset,
+    /// `balancectl bringup`'s request for a pulse in this wheel, taken while the driver's
+    /// samples are fresh and both wheels at rest (otherwise it is refused before it becomes
+    /// an event: [`RequestVerdict::BringUpNeedsSamples`], [`RequestVerdict::BringUpWheelsTurning`]).
+    BringUp(Wheel),
+    /// An accepted sample or a silent wait at or after `limits.bringup_duration_ms` from the
+    /// pulse's start, on the daemon's clock.
+    PulseEnd,
     /// SIGTERM or SIGINT.
     Shutdown,
 }
 
 impl Event {
     /// Every event, in the README's column order.
-    pub const ALL: [Event; 13] = [
+    pub const ALL: [Event; 16] = [
         Event::Upright,
         Event::Tilted,
         Event::Fell,
@@ -155,6 +190,9 @@ impl Event {
         Event::Arm,
         Event::Disarm,
         Event::Reset,
+        Event::BringUp(Wheel::Left),
+        Event::BringUp(Wheel::Right),
+        Event::PulseEnd,
         Event::Shutdown,
     ];
 
@@ -173,13 +211,19 @@ impl Event {
             Event::Arm => "arm",
             Event::Disarm => "disarm",
             Event::Reset => "reset",
+            Event::BringUp(Wheel::Left) => "bring-up left",
+            Event::BringUp(Wheel::Right) => "bring-up right",
+            Event::PulseEnd => "pulse end",
             Event::Shutdown => "shutdown",
         }
     }
 
     /// An operator request (it gets a verdict; it commands no current by itself).
     pub const fn is_request(self) -> bool {
-        matches!(self, Event::Arm | Event::Disarm | Event::Reset)
+        matches!(
+            self,
+            Event::Arm | Event::Disarm | Event::Reset | Event::BringUp(_)
+        )
     }
 
     /// The cause reported for a state change this event makes.
@@ -190,6 +234,8 @@ impl Event {
             Event::Arm => TransitionCause::ArmRequest,
             Event::Disarm => TransitionCause::DisarmRequest,
             Event::Reset => TransitionCause::ResetFaultRequest,
+            Event::BringUp(_) => TransitionCause::BringUpRequest,
+            Event::PulseEnd => TransitionCause::PulseComplete,
             Event::Shutdown => TransitionCause::Shutdown,
             Event::Tilted
             | Event::Fell
@@ -209,6 +255,9 @@ pub enum Current {
     Zero,
     /// What the controller computes for this sample (limited, slew-limited).
     Controller,
+    /// The bring-up pulse: `limits.bringup_current_a` in this wheel (slew-limited), exactly
+    /// zero in the other.
+    Pulse(Wheel),
 }
 
 /// The configuration the table depends on.
@@ -257,6 +306,14 @@ impl Outcome {
         }
     }
 
+    const fn pulse(wheel: Wheel) -> Outcome {
+        Outcome {
+            next: State::BringUp(wheel),
+            current: Current::Pulse(wheel),
+            verdict: RequestVerdict::Accepted,
+        }
+    }
+
     const fn refused(state: State, verdict: RequestVerdict) -> Outcome {
         Outcome {
             next: state,
@@ -266,18 +323,39 @@ impl Outcome {
     }
 }
 
-/// The lifecycle. Total: every (state, event) pair has an answer. Current flows only in the
-/// rows that end in `Balancing` with [`Current::Controller`], and only for sample events.
+/// The lifecycle. Total: every (state, event) pair has an answer. Current flows only for
+/// sample events, in two kinds of row: those that end in `Balancing` with
+/// [`Current::Controller`], and those that keep a `BringUp` pulse with [`Current::Pulse`].
 pub const fn transition(state: State, event: Event, policy: Policy) -> Outcome {
     use Event as E;
     use State as S;
     match (state, event) {
         // Shutting down is terminal: nothing but more shutdown.
-        (S::ShuttingDown, E::Arm | E::Disarm | E::Reset) => {
+        (S::ShuttingDown, E::Arm | E::Disarm | E::Reset | E::BringUp(_)) => {
             Outcome::refused(state, RequestVerdict::ShuttingDown)
         }
         (S::ShuttingDown, _) => Outcome::to(state),
         (_, E::Shutdown) => Outcome::to(S::ShuttingDown),
+
+        // A bring-up pulse flows for accepted samples until its time is up (the body's pitch
+        // does not matter on the bench: a robot on its back is fine). Everything else ends it
+        // with zero current: the usual stops for stale samples, a stall or the rejection
+        // limit, and disarmed otherwise. Only disarm is taken while it runs.
+        (S::BringUp(wheel), E::Upright | E::Tilted | E::Fell | E::Resume) => Outcome::pulse(wheel),
+        (S::BringUp(_), E::PulseEnd | E::Rejected | E::ControllerFault | E::Disarm) => {
+            Outcome::to(S::Disarmed)
+        }
+        (S::BringUp(_), E::RejectionLimit) => Outcome::to(S::StoppedRejections),
+        (S::BringUp(_), E::Stale) => Outcome::to(S::StoppedStale),
+        (S::BringUp(_), E::Stall) => Outcome::to(S::StoppedStall),
+        (S::BringUp(_), E::Arm | E::Reset | E::BringUp(_)) => {
+            Outcome::refused(state, RequestVerdict::BringUpRunning)
+        }
+        // It starts only from Disarmed: bring-up drives the wheels open loop, never from a
+        // state that balances or may start to.
+        (S::Disarmed, E::BringUp(wheel)) => Outcome::to(S::BringUp(wheel)),
+        (_, E::BringUp(_)) => Outcome::refused(state, RequestVerdict::BringUpNeedsDisarmed),
+        (_, E::PulseEnd) => Outcome::to(state),
 
         // Balancing: the only state with current.
         (S::Balancing, E::Upright | E::Tilted | E::Resume) => Outcome::balancing(),
@@ -324,7 +402,7 @@ pub const fn transition(state: State, event: Event, policy: Policy) -> Outcome {
 }
 
 /// One state change, as the log and telemetry report it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Transition {
     /// Counts every transition of one daemon run from 1, so a reader sees a lost one.
     pub index: u64,
@@ -334,6 +412,8 @@ pub struct Transition {
     pub to: State,
     pub event: Event,
     pub cause: TransitionCause,
+    /// What the pulse did, on every transition out of a `BringUp` state (and only there).
+    pub pulse: Option<PulseReport>,
 }
 
 impl Transition {
@@ -373,12 +453,26 @@ mod tests {
             for state in State::ALL {
                 for event in Event::ALL {
                     let out = transition(state, event, policy);
-                    if out.current == Current::Controller {
-                        assert_eq!(out.next, State::Balancing, "{state:?} {event:?}");
-                        assert!(
-                            matches!(event, Event::Upright | Event::Tilted | Event::Resume),
-                            "{state:?} {event:?}"
-                        );
+                    match out.current {
+                        Current::Zero => {}
+                        Current::Controller => {
+                            assert_eq!(out.next, State::Balancing, "{state:?} {event:?}");
+                            assert!(
+                                matches!(event, Event::Upright | Event::Tilted | Event::Resume),
+                                "{state:?} {event:?}"
+                            );
+                        }
+                        Current::Pulse(wheel) => {
+                            assert_eq!(state, State::BringUp(wheel), "{event:?}");
+                            assert_eq!(out.next, state, "{event:?}");
+                            assert!(
+                                matches!(
+                                    event,
+                                    Event::Upright | Event::Tilted | Event::Fell | Event::Resume
+                                ),
+                                "{state:?} {event:?}"
+                            );
+                        }
                     }
                     if !out.verdict.is_accepted() {
                         assert!(event.is_request(), "{state:?} {event:?}");
@@ -391,15 +485,16 @@ mod tests {
 
     #[test]
     fn every_state_but_shutdown_has_a_way_back_to_balancing() {
-        // The documented recovery: reset (to the ready state), arm if that left it disarmed,
-        // then an upright sample. From a resumable stop, resume alone.
+        // The documented recovery: the end of a bring-up pulse, reset (to the ready state),
+        // arm if that left it disarmed, then an upright sample. From a resumable stop, resume
+        // alone.
         for policy in POLICIES {
             for state in State::ALL {
                 if state == State::ShuttingDown {
                     continue;
                 }
                 let mut s = state;
-                for event in [Event::Reset, Event::Arm, Event::Upright] {
+                for event in [Event::PulseEnd, Event::Reset, Event::Arm, Event::Upright] {
                     s = transition(s, event, policy).next;
                 }
                 assert_eq!(s, State::Balancing, "from {state:?} with {policy:?}");
@@ -423,6 +518,46 @@ mod tests {
             assert_eq!(s, State::Disarmed, "{event:?}");
         }
         assert_eq!(transition(s, Event::Arm, policy).next, State::Armed);
+    }
+
+    #[test]
+    fn a_pulse_starts_only_from_disarmed_and_never_leads_to_current_of_the_controller() {
+        for policy in POLICIES {
+            for state in State::ALL {
+                for wheel in Wheel::BOTH {
+                    let out = transition(state, Event::BringUp(wheel), policy);
+                    let starts = out.next == State::BringUp(wheel) && state != out.next;
+                    assert_eq!(starts, state == State::Disarmed, "{state:?} {wheel:?}");
+                    assert_eq!(out.current, Current::Zero, "a request commands nothing");
+                }
+            }
+            for wheel in Wheel::BOTH {
+                let pulse = State::BringUp(wheel);
+                for event in Event::ALL {
+                    let out = transition(pulse, event, policy);
+                    // Out of a pulse only into a state of zero current that needs an
+                    // operator's arm (or reset) before the controller may run.
+                    if out.next != pulse {
+                        assert!(
+                            matches!(
+                                out.next,
+                                State::Disarmed
+                                    | State::StoppedStale
+                                    | State::StoppedStall
+                                    | State::StoppedRejections
+                                    | State::ShuttingDown
+                            ),
+                            "{event:?} -> {:?}",
+                            out.next
+                        );
+                        assert_eq!(out.current, Current::Zero);
+                    }
+                    if out.current != Current::Zero {
+                        assert_eq!(out.current, Current::Pulse(wheel));
+                    }
+                }
+            }
+        }
     }
 
     #[test]

@@ -8,6 +8,7 @@ use std::sync::Arc;
 
 use balance_client::rt::rt_throttling_note;
 use balanced::alloc_pool::{self, PoolAllocator};
+use balanced::bringup::BringUpParams;
 use balanced::config::{ConfigOverrides, DaemonConfig, SetOverride, WaitStrategy};
 use balanced::control_loop::{ControlLoop, LoopParams};
 use balanced::control_thread::{spawn_control_thread, ControlThreadSettings, LoopSettings};
@@ -149,6 +150,7 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
         config_hash,
         ipc,
         plan,
+        robot,
         ..
     } = ready;
     let shared = Arc::new(SharedStatus::default());
@@ -176,6 +178,7 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
         auto_arm: config.auto_arm,
         rejection_limit: config.limits.consecutive_rejections,
         resume_within_ns: config.limits.resume_within_ns,
+        bringup: BringUpParams::new(&config.limits.bringup, &robot),
     };
     let control = ControlLoop::new(controller, params, plan);
     let (producer, consumer) = CycleRing::with_capacity(RING_CAPACITY);

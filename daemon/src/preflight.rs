@@ -16,7 +16,7 @@ use balance_client::rt::{allowed_cpus, format_cpu_list};
 use balance_client::IpcSettings;
 use balance_control::config::{load_gains, load_robot};
 use balance_control::reference::ReferencePlan;
-use balance_control::AnyController;
+use balance_control::{AnyController, RobotParams};
 
 use crate::config::{ConfigError, ConfigProblem, DaemonConfig};
 use crate::security::{check_ipc_root, ipc_root, InsecureRootError};
@@ -44,6 +44,8 @@ pub struct Preflight {
     pub ipc: IpcSettings,
     /// The reference of `[reference]`, inside the setpoint envelope.
     pub plan: ReferencePlan,
+    /// The robot model the controller was built for (bring-up judges the wheels with it).
+    pub robot: RobotParams,
 }
 
 /// Why the daemon cannot start.
@@ -190,6 +192,7 @@ pub fn preflight(
         warnings: loaded.warnings,
         ipc,
         plan,
+        robot,
     })
 }
 

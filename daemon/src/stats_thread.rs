@@ -14,7 +14,7 @@ use balance_client::{
     IpcSettings, Mode, RejectReason, Request, RequestVerdict, Telemetry, TelemetryPublisher,
     VerdictEntry,
 };
-use balance_control::ControllerKind;
+use balance_control::{ControllerKind, Wheel};
 
 use crate::alloc_pool;
 use crate::cycle::{monotonic_ns, CycleConsumer, CycleRecord};
@@ -82,9 +82,20 @@ pub struct ReportState {
 impl ReportState {
     /// Keeps `verdict` as the newest.
     pub fn remember(&mut self, verdict: VerdictEntry) {
+        self.push_verdict(verdict);
+        self.last_setpoint_seq = verdict.seq;
+    }
+
+    /// Keeps a bring-up pulse's result as the newest verdict, under the seq of the request
+    /// that started it. `last_setpoint_seq` stays: the request was taken long before, and a
+    /// newer one may have been since.
+    pub fn remember_result(&mut self, result: VerdictEntry) {
+        self.push_verdict(result);
+    }
+
+    fn push_verdict(&mut self, verdict: VerdictEntry) {
         self.verdicts.copy_within(0..Telemetry::VERDICTS - 1, 1);
         self.verdicts[0] = verdict;
-        self.last_setpoint_seq = verdict.seq;
     }
 
     /// Counts `t`, and any transitions between the previous one and it that never arrived.
@@ -387,9 +398,28 @@ impl StatsLoop {
 
     /// Logs every transition and verdict the control thread pushed; true when a verdict came.
     fn log_transitions_and_verdicts(&mut self) -> bool {
+        let mut new_verdicts = false;
         while let Some(t) = self.consumer.pop_transition() {
-            log_transition(t.at_ns.saturating_sub(self.started_ns), &t);
+            let uptime_ns = t.at_ns.saturating_sub(self.started_ns);
+            log_transition(uptime_ns, &t);
             self.reports.count(&t);
+            if let Some(pulse) = t.pulse {
+                eprintln!(
+                    "balanced: [{:.3} s] {}",
+                    uptime_ns as f64 / 1e9,
+                    pulse.describe()
+                );
+                self.reports.remember_result(VerdictEntry {
+                    seq: pulse.request_seq,
+                    request: match pulse.wheel {
+                        Wheel::Left => Request::BringUpLeft,
+                        Wheel::Right => Request::BringUpRight,
+                    }
+                    .code(),
+                    verdict: pulse.result.code(),
+                });
+                new_verdicts = true;
+            }
             let trace = t.to_trace();
             if let Some(out) = self.outputs.trace.as_mut() {
                 out.transition(&trace, monotonic_ns(), self.consumer.drops());
@@ -401,7 +431,6 @@ impl StatsLoop {
                 }
             }
         }
-        let mut new_verdicts = false;
         while let Some(v) = self.consumer.pop_verdict() {
             log_verdict(monotonic_ns() - self.started_ns, &v);
             self.reports.remember(v);

@@ -4,8 +4,8 @@
 //!
 //! Cell syntax (the README's legend): `=` stays; a state name moves there; `ready` moves to
 //! the ready state (Armed with `auto_arm`, else Disarmed); ` +i` after either means the
-//! controller's current flows this cycle (otherwise zero); `refused (Verdict)` refuses the
-//! request and changes nothing.
+//! controller's current flows this cycle, ` +p` the bring-up pulse of the state's wheel
+//! (otherwise zero); `refused (Verdict)` refuses the request and changes nothing.
 
 use balance_client::RequestVerdict;
 use balanced::lifecycle::{transition, Current, Event, Outcome, Policy, State};
@@ -54,14 +54,25 @@ fn parse_cell(cell: &str, state: State, policy: Policy) -> Result<Outcome, Strin
             verdict,
         });
     }
-    let (target, current) = match cell.strip_suffix(" +i") {
-        Some(target) => (target, Current::Controller),
-        None => (cell, Current::Zero),
+    let (target, flows) = if let Some(target) = cell.strip_suffix(" +i") {
+        (target, Some('i'))
+    } else if let Some(target) = cell.strip_suffix(" +p") {
+        (target, Some('p'))
+    } else {
+        (cell, None)
     };
     let next = match target {
         "=" => state,
         "ready" => policy.ready(),
         name => State::from_name(name).ok_or_else(|| format!("unknown state {name:?}"))?,
+    };
+    let current = match flows {
+        None => Current::Zero,
+        Some('i') => Current::Controller,
+        _ => Current::Pulse(
+            next.pulse_wheel()
+                .ok_or_else(|| format!("+p leads to {}, not a bring-up state", next.name()))?,
+        ),
     };
     Ok(Outcome {
         next,
@@ -87,6 +98,7 @@ fn cell_of(state: State, event: Event) -> String {
     };
     match off.current {
         Current::Controller => format!("{target} +i"),
+        Current::Pulse(_) => format!("{target} +p"),
         Current::Zero => target,
     }
 }

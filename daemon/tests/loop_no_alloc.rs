@@ -21,7 +21,8 @@ use balance_control::gains::GainSet;
 use balance_control::reference::{ReferencePlan, Trajectory};
 use balance_control::{AnyController, ControllerKind, RobotParams};
 use balanced::alloc_pool::{self, PoolAllocator};
-use balanced::config::{SampleClock, Trigger, WaitStrategy};
+use balanced::bringup::BringUpParams;
+use balanced::config::{BringUpConfig, SampleClock, Trigger, WaitStrategy};
 use balanced::control_loop::{ControlLoop, LoopParams, SetpointEnvelope};
 use balanced::control_thread::{run_control, LoopSettings};
 use balanced::cycle::{flags, monotonic_ns, CycleRecord, CycleRing};
@@ -34,8 +35,11 @@ static ALLOCATOR: PoolAllocator = PoolAllocator;
 
 const CYCLES: u64 = 3_000;
 const PERIOD_NS: u64 = 1_000_000;
-/// A request pair (disarm, arm) every this many cycles.
+/// A round of requests every this many cycles: disarm and a bring-up pulse in the left wheel,
+/// then, after the pulse, arm.
 const REQUEST_EVERY: u64 = 500;
+/// The bring-up pulse's length, cycles.
+const PULSE_CYCLES: u64 = 50;
 /// How long the driver waits for the answer to one sample before the test gives up: a bound
 /// on a hang, far above any scheduling delay, not a latency requirement.
 const ANSWER_PATIENCE: Duration = Duration::from_secs(10);
@@ -67,6 +71,14 @@ fn control_loop(clock: SampleClock) -> ControlLoop {
         auto_arm: true,
         rejection_limit: 3,
         resume_within_ns: 100_000_000,
+        bringup: BringUpParams::new(
+            &BringUpConfig {
+                current_a: 0.3,
+                duration_ns: PULSE_CYCLES * PERIOD_NS,
+                min_speed_m_s: 0.02,
+            },
+            &RobotParams::default(),
+        ),
     };
     let plan = ReferencePlan {
         x: Trajectory::Step {
@@ -90,6 +102,8 @@ struct ControlSide {
 struct StatsSide {
     records: Vec<CycleRecord>,
     transitions: u64,
+    /// Transitions that carried a bring-up pulse's report.
+    pulse_reports: u64,
     verdicts: Vec<balance_client::VerdictEntry>,
 }
 
@@ -181,8 +195,9 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
         while let Some(record) = rings.pop() {
             stats.records.push(record);
         }
-        while rings.pop_transition().is_some() {
+        while let Some(t) = rings.pop_transition() {
             stats.transitions += 1;
+            stats.pulse_reports += u64::from(t.pulse.is_some());
         }
         while let Some(v) = rings.pop_verdict() {
             stats.verdicts.push(v);
@@ -190,15 +205,18 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
     };
     let start = monotonic_ns();
     for k in 1..=CYCLES {
-        if k % REQUEST_EVERY == REQUEST_EVERY / 2 {
-            // As the statistics thread hands them over: through the request ring.
-            for request in [Request::Disarm, Request::Arm] {
-                let setpoint = Setpoint {
-                    seq: k * 10 + u64::from(request.code()),
-                    ..Setpoint::request(request)
-                };
-                rings.push_request(setpoint).unwrap();
-            }
+        let requests: &[Request] = match k % REQUEST_EVERY {
+            250 => &[Request::Disarm, Request::BringUpLeft],
+            400 => &[Request::Arm],
+            _ => &[],
+        };
+        // As the statistics thread hands them over: through the request ring.
+        for &request in requests {
+            let setpoint = Setpoint {
+                seq: k * 10 + u64::from(request.code()),
+                ..Setpoint::request(request)
+            };
+            rings.push_request(setpoint).unwrap();
         }
         // Paced on the period grid, so that the hybrid wait learns a phase and the periodic
         // trigger finds a new sample on most ticks.
@@ -214,13 +232,15 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
     }
     pop(&mut rings, &mut stats);
     let rounds = CYCLES / REQUEST_EVERY;
-    // Armed -> Balancing at the first sample, then per round Disarmed, Armed, Balancing.
-    assert_eq!(stats.transitions, 1 + 3 * rounds, "{name}");
+    // Armed -> Balancing at the first sample, then per round Disarmed, BringUp(Left),
+    // Disarmed at the pulse's end, Armed, Balancing.
+    assert_eq!(stats.transitions, 1 + 5 * rounds, "{name}");
+    assert_eq!(stats.pulse_reports, rounds, "{name}");
     shared.stop.store(true, Ordering::Relaxed);
     let control = control_thread.join().unwrap();
     pop(&mut rings, &mut stats);
     // Stopping stops the robot (the event wait may first time out into a stale stop).
-    assert!(stats.transitions > 1 + 3 * rounds, "{name}");
+    assert!(stats.transitions > 1 + 5 * rounds, "{name}");
 
     assert_eq!(
         control.fallbacks, 0,
@@ -231,7 +251,7 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
         "{name}: iceoryx2's per-loan allocation should have been served by the pool"
     );
     assert_eq!(shared.publish_errors.load(Ordering::Relaxed), 0, "{name}");
-    assert_eq!(stats.verdicts.len() as u64, 2 * rounds, "{name}");
+    assert_eq!(stats.verdicts.len() as u64, 3 * rounds, "{name}");
     for v in &stats.verdicts {
         assert_eq!(
             v.decode_verdict(),
@@ -245,8 +265,22 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
         .filter(|r| r.mode == Mode::Balancing.code())
         .count() as u64;
     assert!(
-        balancing > CYCLES - 10 * rounds,
+        balancing > CYCLES - 160 * rounds,
         "{name}: the controller really ran: {balancing} balancing cycles"
+    );
+    let pulsed: Vec<&CycleRecord> = stats
+        .records
+        .iter()
+        .filter(|r| r.mode == Mode::BringUp.code())
+        .collect();
+    assert!(
+        pulsed.len() as u64 >= rounds * PULSE_CYCLES / 2,
+        "{name}: the pulse really ran: {} cycles",
+        pulsed.len()
+    );
+    assert!(
+        pulsed.iter().all(|r| r.i_r_a == 0.0 && r.i_l_a <= 0.3),
+        "{name}"
     );
     stats
 }

@@ -2,19 +2,27 @@
 //! from the genuine driver and from strays), operator requests and clock steps, with an
 //! injected clock. These are the safety contract, stated as invariants rather than examples:
 //!
-//! - current flows only in answer to an accepted, fresh sample of the followed session while
-//!   balancing; it is never non-finite, never above the limit, and the slew limit holds;
+//! - current flows only in answer to an accepted, fresh sample, and only in two ways: the
+//!   controller's while balancing, or a bring-up pulse: in one wheel only (exactly 0 in the
+//!   other), positive and at most `limits.bringup_current_a`, only before
+//!   `limits.bringup_duration_ms` from the pulse's start on the daemon's clock; it is never
+//!   non-finite, never above the limit, and the slew limit holds;
+//! - a pulse starts only from Disarmed, ends at the first cycle at or after its time is up
+//!   whatever else happens, reports what it did on the transition that ends it, and never
+//!   leads back to current without an operator's arm or reset;
 //! - every state change is reported, in order, with the cause its event gives;
 //! - from every state the documented recovery reaches balancing again;
 //! - no single stray sample locks the genuine driver out.
 
-use balance_client::{Mode, Request, Setpoint, StateSample, TrajectoryWire};
+use balance_client::{Mode, Request, RequestVerdict, Setpoint, StateSample, TrajectoryWire};
 use balance_control::gains::GainSet;
 use balance_control::reference::ReferencePlan;
-use balance_control::{AnyController, ControllerKind, RobotParams};
+use balance_control::{AnyController, ControllerKind, RobotParams, Wheel};
+use balanced::bringup::BringUpParams;
+use balanced::config::BringUpConfig;
 use balanced::control_loop::{ControlLoop, CycleOutput, LoopParams, SampleClock, SetpointEnvelope};
 use balanced::cycle::flags;
-use balanced::lifecycle::{State, Transition};
+use balanced::lifecycle::{Event, State, Transition};
 use proptest::prelude::*;
 
 const PERIOD: u64 = 1_000_000;
@@ -22,6 +30,10 @@ const STALE: u64 = 20 * PERIOD;
 const FUTURE: u64 = PERIOD / 4;
 const I_MAX: f64 = 8.0;
 const SLEW: f64 = 0.5;
+/// `limits.bringup_current_a`: above the slew step, so the pulse's ramp is exercised.
+const PULSE_A: f64 = 0.8;
+/// `limits.bringup_duration_ms`, short against the sequences so that they see pulses end.
+const PULSE_NS: u64 = 40 * PERIOD;
 /// The genuine driver's session (strays may use it too).
 const GENUINE: u64 = 0x5eed_0000_0000_0001;
 /// The session the recovery property starts; never generated.
@@ -48,6 +60,14 @@ fn params(auto_arm: bool, clock: SampleClock) -> LoopParams {
         auto_arm,
         rejection_limit: 3,
         resume_within_ns: 100 * PERIOD,
+        bringup: BringUpParams::new(
+            &BringUpConfig {
+                current_a: PULSE_A,
+                duration_ns: PULSE_NS,
+                min_speed_m_s: 0.02,
+            },
+            &RobotParams::default(),
+        ),
     }
 }
 
@@ -107,10 +127,13 @@ fn stray() -> impl Strategy<Value = Stray> {
 
 #[derive(Debug, Clone)]
 enum Op {
-    /// The genuine driver's next sample, `pitch` rad, after `gap_periods` periods.
+    /// The genuine driver's next sample, `pitch` rad, the wheels at `x_dot` m/s and
+    /// `yaw_rate` rad/s, after `gap_periods` periods.
     Genuine {
         pitch: f64,
         gap_periods: u64,
+        x_dot: f64,
+        yaw_rate: f64,
     },
     Stray(Stray),
     Request(u32),
@@ -126,16 +149,44 @@ enum Op {
 }
 
 fn op() -> impl Strategy<Value = Op> {
+    op_with(6, 3)
+}
+
+/// Mostly the genuine driver, few strays: long enough stretches of accepted samples that
+/// pulses run to their end (a rejected stray ends one at once).
+fn quiet_op() -> impl Strategy<Value = Op> {
+    op_with(40, 1)
+}
+
+/// Operations with these weights of genuine samples and strays (requests 2, setpoints and
+/// silent waits 1 each).
+fn op_with(genuine: u32, strays: u32) -> impl Strategy<Value = Op> {
     prop_oneof![
-        6 => (-0.6f64..0.6, prop_oneof![4 => Just(1u64), 1 => 0u64..150])
-            .prop_map(|(pitch, gap_periods)| Op::Genuine { pitch, gap_periods }),
-        3 => stray().prop_map(Op::Stray),
-        1 => prop_oneof![0u32..4, any::<u32>()].prop_map(Op::Request),
+        genuine => (
+            -0.6f64..0.6,
+            prop_oneof![4 => Just(1u64), 1 => 0u64..150],
+            rate(),
+            rate(),
+        )
+            .prop_map(|(pitch, gap_periods, x_dot, yaw_rate)| Op::Genuine {
+                pitch,
+                gap_periods,
+                x_dot,
+                yaw_rate,
+            }),
+        strays => stray().prop_map(Op::Stray),
+        // Every request code (bring-up included) often, and any other code now and then.
+        2 => prop_oneof![4 => 0u32..6, 1 => any::<u32>()].prop_map(Op::Request),
         1 => (-10.0f64..10.0, -0.5f64..0.5, prop_oneof![0u32..4, any::<u32>()])
             .prop_map(|(x, theta_d, kind)| Op::Setpoint { x, theta_d, kind }),
         1 => prop_oneof![0u64..(2 * PERIOD), 0u64..(300 * PERIOD)]
             .prop_map(|ns| Op::Silence { ns }),
     ]
+}
+
+/// A wheel speed: mostly at rest (a bring-up may start), sometimes turning.
+fn rate() -> impl Strategy<Value = f64> {
+    prop_oneof![6 => Just(0.0), 1 => -2.0f64..2.0]
 }
 
 /// Drives a loop and checks every output against the contract.
@@ -146,6 +197,16 @@ struct Harness {
     last_currents: (f64, f64),
     last_index: u64,
     reported_state: State,
+    /// The running pulse as the transitions reported it: its wheel, when it started and
+    /// the seq of the request that started it.
+    pulse: Option<(Wheel, u64, u64)>,
+    /// Set when a pulse ends; cleared by an accepted arm or reset. No transition may enter
+    /// Balancing while it is set.
+    pulse_needs_operator: bool,
+    next_request_seq: u64,
+    /// Pulses started and cycles with pulse current, for the coverage checks.
+    pulses: u64,
+    pulse_cycles: u64,
 }
 
 impl Harness {
@@ -159,6 +220,11 @@ impl Harness {
             last_currents: (0.0, 0.0),
             last_index: 0,
             reported_state,
+            pulse: None,
+            pulse_needs_operator: false,
+            next_request_seq: 0,
+            pulses: 0,
+            pulse_cycles: 0,
         }
     }
 
@@ -171,6 +237,15 @@ impl Harness {
             pitch_rad: pitch,
             ..StateSample::zeroed()
         }
+    }
+
+    /// A request with a seq of its own, as `balancectl` sends one.
+    fn request_code(&mut self, code: u32) {
+        self.next_request_seq += 1;
+        let mut setpoint = Setpoint::request(Request::Arm);
+        setpoint.request = code;
+        setpoint.seq = self.next_request_seq;
+        self.request(&setpoint);
     }
 
     fn stray_sample(&self, s: &Stray) -> StateSample {
@@ -204,6 +279,7 @@ impl Harness {
             l.abs() <= I_MAX && r.abs() <= I_MAX,
             "above the limit {out:?}"
         );
+        let (pl, pr) = self.last_currents;
         if l != 0.0 || r != 0.0 {
             let accepted = out.record.flags & flags::REJECTED == 0;
             let fresh = s.flags == 0
@@ -212,23 +288,56 @@ impl Harness {
                 && now.saturating_sub(s.stamp_ns) <= STALE;
             assert!(accepted, "current for a rejected sample {s:?} {out:?}");
             assert!(fresh, "current for a sample that is not fresh {s:?}");
-            assert_eq!(self.control.mode(), Mode::Balancing, "{out:?}");
-            assert_eq!(out.command.mode, Mode::Balancing.code());
+            match self.control.state() {
+                State::Balancing => {
+                    assert_eq!(out.command.mode, Mode::Balancing.code());
+                    assert!(
+                        (l - pl).abs() <= SLEW + 1e-9 && (r - pr).abs() <= SLEW + 1e-9,
+                        "slew limit: {:?} -> {:?}",
+                        self.last_currents,
+                        (l, r)
+                    );
+                }
+                State::BringUp(wheel) => {
+                    assert_eq!(out.command.mode, Mode::BringUp.code());
+                    let (reported, started_ns, _) =
+                        self.pulse.expect("pulse current with no pulse reported");
+                    assert_eq!(wheel, reported);
+                    assert!(
+                        now < started_ns + PULSE_NS,
+                        "pulse current {} ns after the pulse's start",
+                        now - started_ns
+                    );
+                    let (pulsed, other, before) = match wheel {
+                        Wheel::Left => (l, r, pl),
+                        Wheel::Right => (r, l, pr),
+                    };
+                    // The other wheel is cut to exactly zero at once; the pulse's wheel
+                    // rises at the slew rate at most (from zero if it had less).
+                    assert_eq!(other, 0.0, "the other wheel's current in {out:?}");
+                    assert!(
+                        pulsed > 0.0 && pulsed <= PULSE_A.min(I_MAX),
+                        "pulse current {pulsed}"
+                    );
+                    assert!(
+                        pulsed - before.max(0.0) <= SLEW + 1e-9,
+                        "slew limit: {:?} -> {:?}",
+                        self.last_currents,
+                        (l, r)
+                    );
+                    self.pulse_cycles += 1;
+                }
+                other => panic!("current in {other:?}: {out:?}"),
+            }
             assert_eq!(
                 (out.command.answers_seq, out.command.answers_session_id),
                 (s.seq, s.session_id),
                 "current that answers another sample"
             );
-            let (pl, pr) = self.last_currents;
-            assert!(
-                (l - pl).abs() <= SLEW + 1e-9 && (r - pr).abs() <= SLEW + 1e-9,
-                "slew limit: {:?} -> {:?}",
-                self.last_currents,
-                (l, r)
-            );
         }
         self.last_currents = (l, r);
         self.check_transitions();
+        self.check_pulse_ended();
         out
     }
 
@@ -239,13 +348,38 @@ impl Harness {
             self.last_currents = (0.0, 0.0);
         }
         self.check_transitions();
+        self.check_pulse_ended();
+    }
+
+    /// After any cycle (a sample or a silent wait) at or after a pulse's end, the pulse is
+    /// over, whatever the cycle brought.
+    fn check_pulse_ended(&self) {
+        if let Some((_, started_ns, _)) = self.pulse {
+            assert!(
+                self.now < started_ns + PULSE_NS,
+                "still {:?} {} ns after the pulse's start",
+                self.control.state(),
+                self.now - started_ns
+            );
+        }
     }
 
     fn request(&mut self, setpoint: &Setpoint) {
         let before = self.control.state();
         let verdict = self.control.on_request(setpoint, self.now);
+        assert!(!verdict.is_bringup_result(), "a result as a verdict");
         if !verdict.is_accepted() {
             assert_eq!(self.control.state(), before, "a refusal changed the state");
+        }
+        match Request::from_code(setpoint.request) {
+            Ok(Request::BringUpLeft | Request::BringUpRight) if verdict.is_accepted() => {
+                assert_eq!(before, State::Disarmed, "a pulse started from {before:?}");
+                assert!(matches!(self.control.state(), State::BringUp(_)));
+            }
+            Ok(Request::Arm | Request::ResetFault) if verdict.is_accepted() => {
+                self.pulse_needs_operator = false;
+            }
+            _ => {}
         }
         self.check_transitions();
     }
@@ -264,6 +398,36 @@ impl Harness {
             assert_eq!(t.from, self.reported_state, "{t:?} does not follow on");
             assert_ne!(t.from, t.to);
             assert_eq!(t.cause, t.event.cause());
+            // A pulse's report rides on the transition that ends it, and only there.
+            match (t.from, self.pulse.take()) {
+                (State::BringUp(wheel), Some((reported, _, seq))) => {
+                    assert_eq!(wheel, reported);
+                    let report = t.pulse.expect("a pulse ended without its report");
+                    assert_eq!((report.wheel, report.request_seq), (wheel, seq));
+                    assert!(report.result.is_bringup_result(), "{report:?}");
+                    if t.event != Event::PulseEnd {
+                        assert_eq!(report.result, RequestVerdict::BringUpAborted, "{t:?}");
+                    }
+                    self.pulse_needs_operator = true;
+                }
+                (State::BringUp(_), None) => panic!("{t:?} ends a pulse never reported"),
+                (_, running) => {
+                    assert_eq!(running, None, "{t:?} while a pulse runs");
+                    assert_eq!(t.pulse, None, "{t:?}");
+                }
+            }
+            if let (State::BringUp(wheel), Event::BringUp(asked)) = (t.to, t.event) {
+                assert_eq!(wheel, asked);
+                assert_eq!(t.from, State::Disarmed);
+                self.pulse = Some((wheel, t.at_ns, self.next_request_seq));
+                self.pulses += 1;
+            }
+            if t.to == State::Balancing {
+                assert!(
+                    !self.pulse_needs_operator,
+                    "{t:?}: balancing after a pulse without an arm or reset"
+                );
+            }
             self.last_index = t.index;
             self.reported_state = t.to;
         }
@@ -277,9 +441,18 @@ impl Harness {
 
     fn run(&mut self, op: &Op) {
         match op {
-            Op::Genuine { pitch, gap_periods } => {
+            Op::Genuine {
+                pitch,
+                gap_periods,
+                x_dot,
+                yaw_rate,
+            } => {
                 self.now += gap_periods * PERIOD;
-                let s = self.genuine(*pitch, GENUINE);
+                let s = StateSample {
+                    x_dot_m_s: *x_dot,
+                    yaw_rate_rad_s: *yaw_rate,
+                    ..self.genuine(*pitch, GENUINE)
+                };
                 self.sample(&s);
                 self.now += PERIOD;
             }
@@ -287,11 +460,7 @@ impl Harness {
                 let s = self.stray_sample(stray);
                 self.sample(&s);
             }
-            Op::Request(code) => {
-                let mut setpoint = Setpoint::request(Request::Arm);
-                setpoint.request = *code;
-                self.request(&setpoint);
-            }
+            Op::Request(code) => self.request_code(*code),
             Op::Setpoint { x, theta_d, kind } => {
                 let mut setpoint = Setpoint::new(
                     TrajectoryWire::hold(*x),
@@ -318,6 +487,31 @@ proptest! {
         for op in &ops {
             h.run(op);
         }
+    }
+
+    #[test]
+    fn a_pulse_stays_in_one_wheel_and_within_its_time_whatever_follows(
+        right in any::<bool>(),
+        auto_arm in any::<bool>(),
+        ops in prop::collection::vec(quiet_op(), 1..150),
+    ) {
+        // Every case starts a pulse: disarmed, a fresh sample of wheels at rest, the request.
+        let mut h = Harness::new(params(auto_arm, SampleClock::Monotonic));
+        if auto_arm {
+            h.request_code(Request::Disarm.code());
+        }
+        let s = h.genuine(0.0, GENUINE);
+        h.sample(&s);
+        h.now += PERIOD;
+        let wheel = if right { Request::BringUpRight } else { Request::BringUpLeft };
+        h.request_code(wheel.code());
+        prop_assert_eq!(h.pulses, 1);
+        for op in &ops {
+            h.run(op);
+        }
+        // However the sequence ended, the pulse's time runs out on the daemon's clock.
+        h.silence(PULSE_NS);
+        prop_assert!(!matches!(h.control.state(), State::BringUp(_)));
     }
 
     #[test]

@@ -266,6 +266,31 @@ pub const RESUME_WITHIN_MS: Key<Int> = Key::new(
      0 means always re-arm.",
 );
 
+pub const BRINGUP_CURRENT_A: Key<Float> = Key::new(
+    "limits.bringup_current_a",
+    Float::new(Interval::AboveUpTo(0.0, 5.0)).or(0.3),
+    "Current of a bring-up pulse (`balancectl bringup`, wheels off the ground), A, in one \
+     wheel at a time and exactly 0 in the other: enough to turn a free wheel, small enough \
+     that a robot left on the ground is only nudged. Like every command it is held to \
+     limits.i_max_a.",
+);
+
+pub const BRINGUP_DURATION_MS: Key<Int> = Key::new(
+    "limits.bringup_duration_ms",
+    Int::new(50, 2000).or(400),
+    "Length of a bring-up pulse on the daemon's clock, ms: current flows only in answer to \
+     samples within this time of the pulse's start, then zero current and disarmed, \
+     whatever the operator does.",
+);
+
+pub const BRINGUP_MIN_SPEED_M_S: Key<Float> = Key::new(
+    "limits.bringup_min_speed_m_s",
+    Float::new(Interval::AboveUpTo(0.0, 1.0)).or(0.02),
+    "Wheel rim speed (radius times the wheel's rate), m/s, that tells motion from noise in \
+     bring-up: a pulse whose mean change of x_dot and psi_dot is below what one wheel this \
+     fast gives is \"no motion\", and a pulse starts only while both wheels are slower.",
+);
+
 pub const X_MIN_M: Key<Float> = Key::new(
     "limits.x_min_m",
     Float::new(Interval::Finite).or(-100.0),
@@ -361,6 +386,9 @@ pub const KEYS: &[&dyn AnyKey] = &[
     &SLEW_A_PER_MS,
     &CONSECUTIVE_REJECTIONS,
     &RESUME_WITHIN_MS,
+    &BRINGUP_CURRENT_A,
+    &BRINGUP_DURATION_MS,
+    &BRINGUP_MIN_SPEED_M_S,
     &X_MIN_M,
     &X_MAX_M,
     &SPEED_MAX_M_S,

@@ -165,6 +165,8 @@ pub struct LimitsConfig {
     pub consecutive_rejections: u32,
     /// `limits.resume_within_ms`, in ns (0: always re-arm).
     pub resume_within_ns: u64,
+    /// `limits.bringup_*`: the bring-up pulse.
+    pub bringup: BringUpConfig,
     /// `limits.x_min_m`, `x_max_m`, `speed_max_m_s`, `yaw_rate_max_rad_s`, and
     /// [`keys::THETA_D_MAX_RAD`]: the envelope a setpoint must stay in.
     pub envelope: SetpointEnvelope,
@@ -172,6 +174,17 @@ pub struct LimitsConfig {
     pub fall_angle_rad: f64,
     /// `limits.arm_angle_deg`, in rad.
     pub arm_angle_rad: f64,
+}
+
+/// `limits.bringup_current_a`, `bringup_duration_ms` and `bringup_min_speed_m_s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BringUpConfig {
+    /// `limits.bringup_current_a`, A (commanded at most `limits.i_max_a`).
+    pub current_a: f64,
+    /// `limits.bringup_duration_ms`, in ns.
+    pub duration_ns: u64,
+    /// `limits.bringup_min_speed_m_s`, m/s.
+    pub min_speed_m_s: f64,
 }
 
 /// `[reference]`: the default reference used until a setpoint arrives.

@@ -73,6 +73,14 @@ fn defaults_fill_everything_optional() {
     assert_eq!(c.rt.settings(), RtSettings::default());
     assert_eq!(c.limits.i_max_a, 20.0);
     assert!((c.limits.arm_angle_rad - 5f64.to_radians()).abs() < 1e-15);
+    assert_eq!(
+        c.limits.bringup,
+        super::BringUpConfig {
+            current_a: 0.3,
+            duration_ns: 400_000_000,
+            min_speed_m_s: 0.02,
+        }
+    );
     assert_eq!(c.reference.x, Trajectory::Hold { value: 0.0 });
     assert!(!c.auto_arm);
     assert_eq!(c.telemetry.rate_hz, 10.0);
@@ -134,6 +142,16 @@ fn bad_files() -> Vec<(&'static str, String, Vec<&'static str>)> {
             "current limit out of range",
             with("[limits]\ni_max_a = 150.0\n"),
             vec!["limits.i_max_a = 150", "0 < v <= 100"],
+        ),
+        (
+            "bring-up current out of range",
+            with("[limits]\nbringup_current_a = 6.0\n"),
+            vec!["limits.bringup_current_a = 6", "0 < v <= 5"],
+        ),
+        (
+            "bring-up pulse too long",
+            with("[limits]\nbringup_duration_ms = 5000\n"),
+            vec!["limits.bringup_duration_ms = 5000", "50..=2000"],
         ),
         (
             "arm angle above fall angle",

@@ -12,8 +12,8 @@ use super::keys::{
     TrajectoryKind,
 };
 use super::{
-    config_dir, lookup, DaemonConfig, IpcConfig, LimitsConfig, LoopConfig, ReferenceConfig,
-    RtConfig, SetpointEnvelope, TelemetryConfig,
+    config_dir, lookup, BringUpConfig, DaemonConfig, IpcConfig, LimitsConfig, LoopConfig,
+    ReferenceConfig, RtConfig, SetpointEnvelope, TelemetryConfig,
 };
 
 /// Builds validation errors for one origin (a file, a `--set` or the command line) and reads
@@ -352,6 +352,11 @@ pub(super) fn validate(check: &Check<'_>, path: &Path) -> Result<DaemonConfig, C
     let slew_a_per_ms = check.float(&keys::SLEW_A_PER_MS)?;
     let consecutive_rejections = check.int(&keys::CONSECUTIVE_REJECTIONS)? as u32;
     let resume_within_ns = check.int(&keys::RESUME_WITHIN_MS)? as u64 * 1_000_000;
+    let bringup = BringUpConfig {
+        current_a: check.float(&keys::BRINGUP_CURRENT_A)?,
+        duration_ns: check.int(&keys::BRINGUP_DURATION_MS)? as u64 * 1_000_000,
+        min_speed_m_s: check.float(&keys::BRINGUP_MIN_SPEED_M_S)?,
+    };
     let x_min_m = check.float(&keys::X_MIN_M)?;
     let x_max_m = check.float(&keys::X_MAX_M)?;
     check.cross(
@@ -367,6 +372,7 @@ pub(super) fn validate(check: &Check<'_>, path: &Path) -> Result<DaemonConfig, C
         arm_angle_rad: arm_deg.to_radians(),
         consecutive_rejections,
         resume_within_ns,
+        bringup,
         envelope: SetpointEnvelope {
             x_min_m,
             x_max_m,

@@ -180,6 +180,7 @@ fn mode_color(t: &Telemetry) -> Color {
     match t.decode_mode() {
         Ok(Mode::Balancing) => Color::Green,
         Ok(Mode::Armed) => Color::Cyan,
+        Ok(Mode::BringUp) => Color::Magenta,
         Ok(Mode::SafeStop) => Color::Yellow,
         Ok(Mode::Fault) | Err(_) => Color::Red,
         Ok(Mode::Disarmed) => Color::Reset,
