@@ -1,7 +1,8 @@
 //! `balancectl`: the operator's command line for a running `balanced` daemon. It reads
 //! telemetry (`status`, and `watch`: a live terminal view, [`watch_view`], or one line per
 //! refresh) and sends setpoints and mode requests (`setpoint`, `arm`,
-//! `disarm`, `reset`) through the monitor side of `balance-client`, and nothing else: it
+//! `disarm`, `reset`, and `bringup`'s pulses, [`bringup`]) through the monitor side of
+//! `balance-client`, and nothing else: it
 //! never touches the daemon's configuration or the motor-driver services.
 //!
 //! Exit codes (also in `--help` and the README): see [`EXIT_CODES`]. A request exits 0 only
@@ -53,6 +54,9 @@ const SCREEN_REFRESH_MS: u64 = 100;
 #[path = "balancectl/watch_view.rs"]
 mod watch_view;
 
+#[path = "balancectl/bringup.rs"]
+mod bringup;
+
 /// What each exit code means; printed at the end of `--help`.
 const EXIT_CODES: &str = "Exit codes:
   0  done; for arm, disarm, reset and setpoint: the daemon accepted the request
@@ -60,7 +64,9 @@ const EXIT_CODES: &str = "Exit codes:
   2  usage error: bad flag or value, malformed trajectory, invalid robot name or IPC setting
   3  the daemon refused the request; the reason is on stderr
   4  the daemon took the request but its verdict is unknown (no longer in telemetry after a
-     burst of requests, or a verdict code this balancectl does not know): check `status`";
+     burst of requests, or a verdict code this balancectl does not know): check `status`
+  5  bringup: a wheel did not turn the documented way; the fix is printed
+  6  bringup: the daemon aborted a pulse (zero current); its log says why";
 
 /// Longest `--timeout-ms` and `--interval-ms`, ms (one hour): longer is never meant, and the
 /// bound keeps deadline arithmetic far from overflow.
@@ -158,6 +164,24 @@ enum Command {
     Disarm,
     /// Clear a latched fault (back to disarmed, never straight to balancing).
     Reset,
+    /// Check the wiring before the first balance, wheels off the ground: the daemon (only
+    /// from disarmed) drives each wheel in turn with limits.bringup_current_a for
+    /// limits.bringup_duration_ms and judges from the samples whether it turned the
+    /// documented way (x_dot, psi_dot); prints the fix for the driver if not.
+    Bringup {
+        /// Confirms that both wheels are off the ground and free to turn; without it nothing
+        /// is sent.
+        #[arg(long)]
+        wheels_off_ground: bool,
+        /// How long to wait for the wheels to coast to rest before a pulse, ms (1..=3600000).
+        #[arg(
+            long,
+            value_name = "N",
+            default_value_t = 10_000,
+            value_parser = clap::value_parser!(u64).range(1..=MAX_WAIT_MS)
+        )]
+        settle_timeout_ms: u64,
+    },
 }
 
 /// Why a command did not succeed; each variant maps to one exit code of [`EXIT_CODES`].
@@ -171,6 +195,10 @@ enum CommandRunError {
     Refused(String),
     /// The daemon took the request, but its verdict is not known: exit 4.
     Unconfirmed(String),
+    /// Bring-up found a wheel that did not turn the documented way: exit 5.
+    NotAsDocumented(String),
+    /// The daemon aborted a bring-up pulse: exit 6.
+    Aborted(String),
 }
 
 impl CommandRunError {
@@ -180,6 +208,8 @@ impl CommandRunError {
             CommandRunError::Unreachable(m) => (m, 1),
             CommandRunError::Refused(m) => (m, 3),
             CommandRunError::Unconfirmed(m) => (m, 4),
+            CommandRunError::NotAsDocumented(m) => (m, 5),
+            CommandRunError::Aborted(m) => (m, 6),
         };
         let _ = writeln!(io::stderr(), "balancectl: {message}");
         ExitCode::from(code)
@@ -217,6 +247,12 @@ fn clap_failure(err: clap::Error) -> ExitCode {
 }
 
 fn run(cli: &Cli) -> Result<(), CommandRunError> {
+    if let Command::Bringup {
+        wheels_off_ground, ..
+    } = cli.command
+    {
+        bringup::confirm(wheels_off_ground)?;
+    }
     let ipc = IpcSettings {
         root_path: cli.ipc_root.clone(),
         prefix: cli.ipc_prefix.clone(),
@@ -261,6 +297,14 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
         Command::Arm => send_request(&mut monitor, cli, timeout, Request::Arm),
         Command::Disarm => send_request(&mut monitor, cli, timeout, Request::Disarm),
         Command::Reset => send_request(&mut monitor, cli, timeout, Request::ResetFault),
+        Command::Bringup {
+            settle_timeout_ms, ..
+        } => bringup::run(
+            &mut monitor,
+            cli,
+            timeout,
+            Duration::from_millis(*settle_timeout_ms),
+        ),
     }
 }
 
@@ -274,6 +318,7 @@ fn send_request(
         Request::Arm => "arm",
         Request::Disarm => "disarm",
         Request::ResetFault => "reset",
+        Request::BringUpLeft | Request::BringUpRight => "bringup",
         Request::None => "setpoint",
     };
     let what = format!("request {}", snake_case(&format!("{request:?}")));
