@@ -7,13 +7,18 @@
 //! hold, as a motor driver holds its last setpoint). The offline simulator and the plant
 //! process drive this same type, so that a run over iceoryx2 in lockstep and an in-process run
 //! step identical arithmetic.
+//!
+//! Two bench set-ups of a real robot's first day can be simulated too: the robot held with
+//! its wheels off the ground ([`Support::WheelsOffGround`], for `balancectl bringup`), and a
+//! wheel wired backwards ([`PlantConfig::reversed_wheel`]), the mistake bring-up exists to
+//! catch.
 
 use core::fmt;
 
 use balance_control::integrator::rk4_step;
-use balance_control::model::{all_finite, GeneralizedForce, State};
+use balance_control::model::{all_finite, idx, GeneralizedForce, State};
 use balance_control::time::seconds_from_ns;
-use balance_control::{RobotParams, WheelCurrents};
+use balance_control::{RobotParams, Wheel, WheelCurrents};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
@@ -68,6 +73,22 @@ impl SensorNoise {
     }
 }
 
+/// How the robot is held.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Support {
+    /// On its wheels on level ground: eq. 2.
+    #[default]
+    OnGround,
+    /// Held upright on a stand with both wheels off the ground, as for `balancectl bringup`:
+    /// θ = θ̇ = 0 throughout, and each wheel spins on its own, J φ̈ = K_m i − cα φ̇ (eq. 2's
+    /// wheel torque K_m i and the bearing friction of D, whose relative rate is φ̇ with the
+    /// body still). The samples report x and ψ from the wheel angles as a driver's encoder
+    /// formulas do, x = r(φ_L + φ_R)/2 and ψ = r(φ_R − φ_L)/d, so that
+    /// ẍ = r K_m (i_L + i_R)/(2J) − (cα/J) ẋ and ψ̈ = r K_m (i_R − i_L)/(d J) − (cα/J) ψ̇.
+    /// The scenario's disturbances act on the body, which the stand holds: they are ignored.
+    WheelsOffGround,
+}
+
 /// Everything a [`SimulatedPlant`] is built from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantConfig {
@@ -84,6 +105,11 @@ pub struct PlantConfig {
     pub noise: SensorNoise,
     /// Whole control periods between computing a command and its taking effect.
     pub delay_periods: usize,
+    /// On the ground, or held with the wheels off it.
+    pub support: Support,
+    /// A wiring mistake: this wheel's motor gets the negated current (the command and the
+    /// trajectory keep the current as commanded; only the motor sees the sign flipped).
+    pub reversed_wheel: Option<Wheel>,
 }
 
 /// Why a [`PlantConfig`] cannot make a plant; each variant carries the numbers that explain it.
@@ -178,6 +204,8 @@ pub struct SimulatedPlant {
     /// Ring of commands indexed by `step % DELAY_SLOTS`: slot k holds the command for period
     /// k's computation (the latest `apply` during that period, else the one before it).
     commands: [WheelCurrents; DELAY_SLOTS],
+    support: Support,
+    reversed_wheel: Option<Wheel>,
 }
 
 impl SimulatedPlant {
@@ -244,9 +272,16 @@ impl SimulatedPlant {
                 });
             }
         }
+        let mut state = config.initial;
+        if config.support == Support::WheelsOffGround {
+            // Held upright, the wheels at rest when the run starts.
+            for i in [idx::X_DOT, idx::THETA, idx::THETA_DOT, idx::PSI_DOT] {
+                state[i] = 0.0;
+            }
+        }
         Ok(SimulatedPlant {
             robot: config.robot,
-            state: config.initial,
+            state,
             step: 0,
             period_ns,
             substep_ns,
@@ -258,6 +293,8 @@ impl SimulatedPlant {
             rng: ChaCha8Rng::seed_from_u64(config.noise.seed),
             delay_periods: config.delay_periods,
             commands: [WheelCurrents::ZERO; DELAY_SLOTS],
+            support: config.support,
+            reversed_wheel: config.reversed_wheel,
         })
     }
 
@@ -298,23 +335,45 @@ impl SimulatedPlant {
     /// Integrate one control period in RK4 substeps with the active current held, the
     /// disturbance evaluated at the start of each substep (t_ns = k·period_ns + i·substep_ns).
     pub fn advance_period(&mut self) {
-        let command = self.active_command();
+        let command = self.motor_currents(self.active_command());
         let currents = [command.left_a, command.right_a];
         for i in 0..self.substeps_per_period {
-            let t_ns = substep_start_ns(self.step, self.period_ns, i, self.substep_ns);
-            let external = self.external_force_at(t_ns);
-            self.state = rk4_step(
-                &self.robot,
-                &self.state,
-                currents,
-                &external,
-                self.substep_s,
-            );
+            self.state = match self.support {
+                Support::OnGround => {
+                    let t_ns = substep_start_ns(self.step, self.period_ns, i, self.substep_ns);
+                    let external = self.external_force_at(t_ns);
+                    rk4_step(
+                        &self.robot,
+                        &self.state,
+                        currents,
+                        &external,
+                        self.substep_s,
+                    )
+                }
+                Support::WheelsOffGround => {
+                    free_wheels_step(&self.robot, &self.state, currents, self.substep_s)
+                }
+            };
         }
         // The next period starts holding this period's command; its own `apply` overwrites
         // it. The slot being overwritten is DELAY_SLOTS periods old, older than any delay reads.
         self.commands[slot(self.step + 1)] = self.commands[slot(self.step)];
         self.step += 1;
+    }
+
+    /// What the motors get for `command`: the command, with a reversed wheel's sign flipped.
+    pub fn motor_currents(&self, command: WheelCurrents) -> WheelCurrents {
+        match self.reversed_wheel {
+            None => command,
+            Some(Wheel::Left) => WheelCurrents {
+                left_a: -command.left_a,
+                ..command
+            },
+            Some(Wheel::Right) => WheelCurrents {
+                right_a: -command.right_a,
+                ..command
+            },
+        }
     }
 
     /// The sum of the pulses active at `t_ns`, [F_x N, T_θ N·m, T_ψ N·m].
@@ -357,6 +416,42 @@ impl SimulatedPlant {
     }
 }
 
+/// One step of `h` seconds of [`Support::WheelsOffGround`] with the currents held: the
+/// exact solution of the two first-order equations, v' = g u − v/τ with τ = J/cα, for
+/// v = ẋ (g = r K_m/(2J), u = i_L + i_R) and v = ψ̇ (g = r K_m/(d J), u = i_R − i_L):
+/// v(h) = v∞ + (v − v∞) e^(−h/τ) with v∞ = g u τ, and the position by its integral.
+pub fn free_wheels_step(robot: &RobotParams, s: &State, currents: [f64; 2], h: f64) -> State {
+    let tau = robot.j / robot.c_alpha;
+    let decay = (-h / tau).exp();
+    let [left, right] = currents;
+    let settle = |position: f64, rate: f64, gain: f64, input: f64| -> (f64, f64) {
+        let terminal = gain * input * tau;
+        let excess = rate - terminal;
+        (
+            position + terminal * h + excess * tau * (1.0 - decay),
+            terminal + excess * decay,
+        )
+    };
+    let (x, x_dot) = settle(
+        s[idx::X],
+        s[idx::X_DOT],
+        robot.r * robot.k_m / (2.0 * robot.j),
+        left + right,
+    );
+    let (psi, psi_dot) = settle(
+        s[idx::PSI],
+        s[idx::PSI_DOT],
+        robot.r * robot.k_m / (robot.d * robot.j),
+        right - left,
+    );
+    let mut next = *s;
+    next[idx::X] = x;
+    next[idx::X_DOT] = x_dot;
+    next[idx::PSI] = psi;
+    next[idx::PSI_DOT] = psi_dot;
+    next
+}
+
 #[inline]
 fn slot(step: u64) -> usize {
     (step % DELAY_SLOTS as u64) as usize
@@ -375,6 +470,8 @@ mod tests {
             disturbances: Vec::new(),
             noise: SensorNoise::NONE,
             delay_periods,
+            support: Support::OnGround,
+            reversed_wheel: None,
         }
     }
 
@@ -459,6 +556,85 @@ mod tests {
                 index: 2,
                 std: -1.0
             }
+        );
+    }
+
+    /// A plant with `support` and `reversed`, `amps` in `wheel` for `periods` periods.
+    fn pulsed(
+        support: Support,
+        reversed: Option<Wheel>,
+        wheel: Wheel,
+        amps: f64,
+        periods: u64,
+    ) -> SimulatedPlant {
+        let mut cfg = config(0);
+        cfg.initial = [0.5, 0.3, 0.2, 0.1, 0.4, 0.2];
+        cfg.support = support;
+        cfg.reversed_wheel = reversed;
+        let mut plant = SimulatedPlant::new(cfg).unwrap();
+        plant.apply(WheelCurrents::only(wheel, amps));
+        for _ in 0..periods {
+            plant.advance_period();
+        }
+        plant
+    }
+
+    #[test]
+    fn off_the_ground_one_wheel_spins_up_as_its_own_first_order_system() {
+        let robot = RobotParams::default();
+        let plant = pulsed(Support::WheelsOffGround, None, Wheel::Left, 0.3, 400);
+        let s = plant.true_state();
+        assert_eq!(
+            (s[idx::THETA], s[idx::THETA_DOT]),
+            (0.0, 0.0),
+            "held upright"
+        );
+        // The left rim speed r φ̇_L = ẋ − ψ̇ d/2 follows (r K_m i/cα)(1 − e^(−t cα/J)); the
+        // right wheel, unpowered and at rest, stays there.
+        let left_rim = s[idx::X_DOT] - s[idx::PSI_DOT] * robot.d / 2.0;
+        let right_rim = s[idx::X_DOT] + s[idx::PSI_DOT] * robot.d / 2.0;
+        let expected = robot.r * robot.k_m * 0.3 / robot.c_alpha
+            * (1.0 - (-0.4 * robot.c_alpha / robot.j).exp());
+        assert!(
+            (left_rim - expected).abs() < 1e-9,
+            "{left_rim} vs {expected}"
+        );
+        assert!(right_rim.abs() < 1e-12, "{right_rim}");
+        // The wheel's angle, seen as x, is the integral of its speed (x started at 0.5 m).
+        let tau = robot.j / robot.c_alpha;
+        let terminal = robot.r * robot.k_m * 0.3 / robot.c_alpha;
+        let travelled = terminal * (0.4 - tau * (1.0 - (-0.4 / tau).exp()));
+        assert!((s[idx::X] - 0.5 - travelled / 2.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_wheel_off_the_ground_turns_the_way_the_model_turns_the_robot_on_it() {
+        // Positive current in the left wheel: forward and clockwise (ψ down), on the ground
+        // (eq. 2) as off it, and the opposite with the left wheel wired backwards.
+        for (reversed, sign) in [(None, 1.0), (Some(Wheel::Left), -1.0)] {
+            let ground = pulsed(Support::OnGround, reversed, Wheel::Left, 1.0, 1);
+            let free = pulsed(Support::WheelsOffGround, reversed, Wheel::Left, 1.0, 1);
+            let on_ground = pulsed(Support::OnGround, None, Wheel::Left, 0.0, 1).true_state();
+            let g = ground.true_state();
+            assert!(sign * (g[idx::X_DOT] - on_ground[idx::X_DOT]) > 0.0);
+            assert!(sign * (g[idx::PSI_DOT] - on_ground[idx::PSI_DOT]) < 0.0);
+            let f = free.true_state();
+            assert!(sign * f[idx::X_DOT] > 0.0 && sign * f[idx::PSI_DOT] < 0.0);
+        }
+        // The right wheel turns ψ up.
+        let right = pulsed(Support::WheelsOffGround, None, Wheel::Right, 1.0, 1).true_state();
+        assert!(right[idx::X_DOT] > 0.0 && right[idx::PSI_DOT] > 0.0);
+        // A reversed right wheel leaves the left one alone.
+        let plant = pulsed(
+            Support::WheelsOffGround,
+            Some(Wheel::Right),
+            Wheel::Left,
+            1.0,
+            1,
+        );
+        assert_eq!(
+            plant.motor_currents(WheelCurrents::only(Wheel::Left, 1.0)),
+            WheelCurrents::only(Wheel::Left, 1.0)
         );
     }
 

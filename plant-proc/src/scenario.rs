@@ -16,7 +16,7 @@ use balance_control::reference::ReferencePlan;
 use balance_control::{RobotParams, Trajectory};
 
 use crate::plant::{
-    PlantBuildError, PlantConfig, Pulse, SensorNoise, SimulatedPlant, MAX_DELAY_PERIODS,
+    PlantBuildError, PlantConfig, Pulse, SensorNoise, SimulatedPlant, Support, MAX_DELAY_PERIODS,
 };
 
 /// Default control period, s (the daemon's 1 kHz loop).
@@ -283,6 +283,8 @@ impl Scenario {
             disturbances: self.disturbances.clone(),
             noise: self.noise,
             delay_periods: self.delay_periods,
+            support: Support::OnGround,
+            reversed_wheel: None,
         }
     }
 

@@ -12,6 +12,10 @@
 //! created before connecting, so a bad command line fails at once with one line on stderr
 //! (exit 2) instead of after a run, or with a panic.
 //!
+//! `--wheels-off-ground` holds the simulated robot on a stand with its wheels spinning freely
+//! (the bench of `balancectl bringup`), and `--reverse-wheel left|right` wires one motor
+//! backwards, the first-day mistake bring-up catches.
+//!
 //! `--record FILE.mcap` writes every step on the daemon's Foxglove topics (the state sent,
 //! the currents applied, the daemon's mode as its commands said, the round trip as
 //! end-to-end), from a thread of its own so that the loop never formats or compresses.
@@ -35,11 +39,11 @@ use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
 use balance_client::rt::{setup_realtime, RtSettings};
 use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
 use balance_control::config::load_robot;
-use balance_control::WheelCurrents;
+use balance_control::{Wheel, WheelCurrents};
 use balance_foxglove::WallClock;
 use balance_plant::closed_loop::{has_fallen, StepRecord};
 use balance_plant::paths::resolve_config_path;
-use balance_plant::plant::SimulatedPlant;
+use balance_plant::plant::{SimulatedPlant, Support};
 use balance_plant::recording::{plant_cycle, HeardModes, PlantStep, RunRecording};
 use balance_plant::scenario::Scenario;
 use balance_plant::timing::reference_time_s;
@@ -50,6 +54,22 @@ use clap::{Parser, ValueEnum};
 enum Mode {
     Realtime,
     Lockstep,
+}
+
+/// A wheel as `--reverse-wheel` names it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum WheelArg {
+    Left,
+    Right,
+}
+
+impl From<WheelArg> for Wheel {
+    fn from(w: WheelArg) -> Wheel {
+        match w {
+            WheelArg::Left => Wheel::Left,
+            WheelArg::Right => Wheel::Right,
+        }
+    }
 }
 
 /// Longest `--duration`, s (24 h). The trajectory is kept in memory until the end, about 100
@@ -121,6 +141,16 @@ struct Args {
     /// driver would; without it a busy machine delays the plant, not just the daemon.
     #[arg(long, value_name = "PRIORITY", value_parser = clap::value_parser!(u8).range(1..=99))]
     rt_priority: Option<u8>,
+    /// The bench of `balancectl bringup`: the body held upright on a stand, both wheels off
+    /// the ground and spinning freely (J φ̈ = K_m i − cα φ̇ each); the samples report x and ψ
+    /// from the wheel angles as a driver's encoder formulas do. The scenario's disturbances
+    /// act on the held body and are ignored.
+    #[arg(long)]
+    wheels_off_ground: bool,
+    /// Simulates a wiring mistake: this wheel's motor gets the negated current. The
+    /// trajectory's i_l and i_r stay the currents the daemon commanded.
+    #[arg(long, value_enum, value_name = "WHEEL")]
+    reverse_wheel: Option<WheelArg>,
     /// Lockstep: how long to wait for the daemon to appear before the run, ms (1..=3600000).
     #[arg(long, default_value_t = 10_000,
           value_parser = clap::value_parser!(u64).range(1..=MAX_WAIT_MS))]
@@ -248,9 +278,12 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     // Before connecting: a run must not end with nowhere to put its trajectory.
     std::fs::File::create(&args.out)
         .map_err(|e| format!("--out {}: cannot create: {e}", args.out.display()))?;
-    let plant = scenario
-        .plant(&nominal)
-        .map_err(|e| format!("{}: {e}", scenario.file))?;
+    let mut plant_config = scenario.plant_config(&nominal);
+    if args.wheels_off_ground {
+        plant_config.support = Support::WheelsOffGround;
+    }
+    plant_config.reversed_wheel = args.reverse_wheel.map(Wheel::from);
+    let plant = SimulatedPlant::new(plant_config).map_err(|e| format!("{}: {e}", scenario.file))?;
     // Started before the loop's thread may take SCHED_FIFO, so the writer does not inherit it.
     let recorder = args.record.as_deref().map(Recorder::start).transpose()?;
     let connected = Driver::builder(&args.robot_name)
