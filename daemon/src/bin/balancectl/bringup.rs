@@ -19,7 +19,7 @@ use super::{mode_text, receive_failure, refusal_text, require_telemetry, Cli, Co
 
 /// How often a request refused because a wheel still turns is sent again while the wheels
 /// coast to rest.
-const SETTLE_RETRY: Duration = Duration::from_millis(250);
+const SETTLE_RETRY: Duration = Duration::from_millis(500);
 
 /// The longest a pulse can last (the largest `limits.bringup_duration_ms`): how long after the
 /// start this side waits for the result, beyond `--timeout-ms`.
