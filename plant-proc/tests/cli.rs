@@ -839,6 +839,7 @@ fn balance_plant_refuses_unbounded_and_non_finite_numbers_in_one_line() {
             "--command-timeout-ms",
         ),
         (&["--rt-priority", "100"][..], "--rt-priority"),
+        (&["--reverse-wheel", "middle"][..], "--reverse-wheel"),
     ] {
         let args = plant_args(&out, extra);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
