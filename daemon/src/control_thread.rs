@@ -28,7 +28,7 @@ pub struct ControlThreadSettings {
 pub struct LoopSettings {
     /// How to wait for each sample.
     pub wait: WaitSettings,
-    /// Longest wait for a sample while not balancing, ns.
+    /// Longest wait for a sample while no current flows (not balancing, no pulse), ns.
     pub idle_timeout_ns: u64,
 }
 

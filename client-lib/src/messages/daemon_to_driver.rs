@@ -38,7 +38,7 @@ pub struct CurrentCommand {
 
 impl CurrentCommand {
     /// A command with zero current in both wheels: what a driver applies when it has nothing
-    /// better, and what the daemon sends outside [`Mode::Balancing`].
+    /// better, and what the daemon sends outside [`Mode::Balancing`] and [`Mode::BringUp`].
     pub const fn zero(mode: Mode, fault: FaultCode) -> Self {
         Self {
             seq: 0,

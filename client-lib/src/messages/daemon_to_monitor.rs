@@ -94,7 +94,7 @@ pub struct Telemetry {
     /// a rejected sample), as in the daemon's `--record`.
     pub reference: [f64; 9],
     /// The command the newest cycle published, `[i_left A, i_right A]`, after the current
-    /// and slew limits: zero while not balancing.
+    /// and slew limits: zero unless balancing or in a bring-up pulse.
     pub command_a: [f64; 2],
     /// The daemon's [`Mode`] code.
     pub mode: u32,
