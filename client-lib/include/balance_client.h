@@ -309,6 +309,14 @@ enum balanced_Mode
    * accepted sample with the robot upright: zero current until then.
    */
   balanced_Mode_Armed = 4,
+  /**
+   * A bring-up pulse (`balancectl bringup`, from `Mode::Disarmed` only): the daemon
+   * commands `limits.bringup_current_a` in one wheel and exactly zero in the other, for
+   * at most `limits.bringup_duration_ms` on its own clock, then zero in
+   * `Mode::Disarmed`, so that the wiring can be checked with the wheels off the
+   * ground. A driver applies these commands like any other fresh command.
+   */
+  balanced_Mode_BringUp = 5,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -498,6 +506,14 @@ enum balanced_TransitionCause
    * Armed and the robot upright: balancing starts.
    */
   balanced_TransitionCause_Upright = 10,
+  /**
+   * The operator asked for a bring-up pulse (`balancectl bringup`).
+   */
+  balanced_TransitionCause_BringUpRequest = 11,
+  /**
+   * A bring-up pulse ran its full `limits.bringup_duration_ms`: zero current, disarmed.
+   */
+  balanced_TransitionCause_PulseComplete = 12,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -558,6 +574,57 @@ enum balanced_RequestVerdict
    * The daemon is shutting down.
    */
   balanced_RequestVerdict_ShuttingDown = 9,
+  /**
+   * A bring-up request outside `Mode::Disarmed`: bring-up drives the wheels open
+   * loop, so it never starts from a state that balances or may balance.
+   */
+  balanced_RequestVerdict_BringUpNeedsDisarmed = 10,
+  /**
+   * A request other than `disarm` while a bring-up pulse runs: the pulse ends by itself
+   * within `limits.bringup_duration_ms`, and `disarm` ends it at once.
+   */
+  balanced_RequestVerdict_BringUpRunning = 11,
+  /**
+   * A bring-up request without fresh samples from the driver: the pulse is judged from
+   * the samples, and current flows only in answer to them.
+   */
+  balanced_RequestVerdict_BringUpNeedsSamples = 12,
+  /**
+   * A bring-up request while the newest sample shows a wheel turning faster than
+   * `limits.bringup_min_speed_m_s`: the samples could not tell what the pulse did.
+   */
+  balanced_RequestVerdict_BringUpWheelsTurning = 13,
+  /**
+   * Bring-up result: the wheel turned the documented way (x_dot and psi_dot signs).
+   */
+  balanced_RequestVerdict_BringUpAsDocumented = 14,
+  /**
+   * Bring-up result: x_dot and psi_dot both have the wrong sign.
+   */
+  balanced_RequestVerdict_BringUpReversed = 15,
+  /**
+   * Bring-up result: x_dot has the documented sign, psi_dot the wrong one.
+   */
+  balanced_RequestVerdict_BringUpYawReversed = 16,
+  /**
+   * Bring-up result: psi_dot has the documented sign, x_dot the wrong one.
+   */
+  balanced_RequestVerdict_BringUpForwardReversed = 17,
+  /**
+   * Bring-up result: neither x_dot nor psi_dot moved by the wheel speed
+   * `limits.bringup_min_speed_m_s`.
+   */
+  balanced_RequestVerdict_BringUpNoMotion = 18,
+  /**
+   * Bring-up result: one of x_dot and psi_dot moved and the other did not, which no
+   * single wheel turning gives.
+   */
+  balanced_RequestVerdict_BringUpInconsistent = 19,
+  /**
+   * Bring-up result: the pulse was cut short (stale samples, a rejected sample, a
+   * stall, `disarm` or shutdown); zero current at once.
+   */
+  balanced_RequestVerdict_BringUpAborted = 20,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -591,6 +658,18 @@ enum balanced_Request
    * Clear a latched fault (back to disarmed, never straight to balancing).
    */
   balanced_Request_ResetFault = 3,
+  /**
+   * A bring-up pulse in the left wheel (`balancectl bringup`): only from
+   * `Mode::Disarmed`, with the driver's samples fresh and the
+   * wheels at rest. The verdict comes at once; the pulse's result follows in a second
+   * verdict entry with the same `seq` when the pulse is over
+   * (`RequestVerdict::is_bringup_result`).
+   */
+  balanced_Request_BringUpLeft = 4,
+  /**
+   * The same for the right wheel.
+   */
+  balanced_Request_BringUpRight = 5,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -991,7 +1070,7 @@ typedef struct balanced_Telemetry {
   double reference[9];
   /**
    * The command the newest cycle published, `[i_left A, i_right A]`, after the current
-   * and slew limits: zero while not balancing.
+   * and slew limits: zero unless balancing or in a bring-up pulse.
    */
   double command_a[2];
   /**

@@ -28,6 +28,7 @@ class Mode(enum.IntEnum):
     SafeStop = 2
     Fault = 3
     Armed = 4
+    BringUp = 5  # `balancectl bringup`: a short current pulse in one wheel, wheels off the ground
 
 
 class FaultCode(enum.IntEnum):
@@ -75,6 +76,8 @@ class TransitionCause(enum.IntEnum):
     Resumed = 8
     AutoArm = 9
     Upright = 10
+    BringUpRequest = 11
+    PulseComplete = 12
 
 
 class Request(enum.IntEnum):
@@ -84,6 +87,8 @@ class Request(enum.IntEnum):
     Arm = 1
     Disarm = 2
     ResetFault = 3
+    BringUpLeft = 4
+    BringUpRight = 5
 
 
 class TrajectoryKind(enum.IntEnum):
@@ -108,6 +113,18 @@ class RequestVerdict(enum.IntEnum):
     FaultLatched = 7
     NothingToReset = 8
     ShuttingDown = 9
+    BringUpNeedsDisarmed = 10
+    BringUpRunning = 11
+    BringUpNeedsSamples = 12
+    BringUpWheelsTurning = 13
+    # A bring-up pulse's result, a second verdict under the request's seq (not a refusal).
+    BringUpAsDocumented = 14
+    BringUpReversed = 15
+    BringUpYawReversed = 16
+    BringUpForwardReversed = 17
+    BringUpNoMotion = 18
+    BringUpInconsistent = 19
+    BringUpAborted = 20
 
 
 # Rust spells these variants `None`, a keyword in Python; `wire_name` gives the Rust spelling
