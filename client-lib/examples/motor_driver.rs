@@ -21,7 +21,7 @@
 //! prints what each step did or why it failed; `--rt-required` makes a failure fatal.
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
-use balance_client::discovery::ipc_root;
+use balance_client::discovery::{no_daemon_answered, ANSWER_WINDOW};
 use balance_client::rt::{setup_realtime, RtSettings};
 use balance_client::usage::{clap_error_line, IpcArgs};
 use balance_client::{CommandSource, Driver, IpcSettings, StateReading};
@@ -30,9 +30,9 @@ use std::process::ExitCode;
 
 const PERIOD_NS: u64 = 1_000_000; // 1 kHz
 
-/// How long after the loop starts the first fresh command must have come, ns. A daemon answers
-/// each sample within a period once connected; a second covers connecting on a loaded machine.
-const ANSWER_WINDOW_NS: u64 = 1_000_000_000;
+/// How long after the loop starts the first fresh command must have come, ns
+/// (`balance_client::discovery::ANSWER_WINDOW`, which every driver shares).
+const ANSWER_WINDOW_NS: u64 = ANSWER_WINDOW.as_nanos() as u64;
 
 /// Exit code when no daemon answered within [`ANSWER_WINDOW_NS`].
 const EXIT_NO_DAEMON: u8 = 3;
@@ -214,16 +214,9 @@ fn next_period(k: u64, start_ns: u64, now_ns: u64) -> u64 {
 
 /// One line: what was tried, what came instead, and the command that shows which robots run.
 fn no_daemon_warning(robot: &str, ipc: &IpcSettings, counts: &[u64; 5]) -> String {
-    let mut list = format!("balancectl list --ipc-prefix {}", ipc.prefix);
-    if let Some(root) = &ipc.root_path {
-        list.push_str(&format!(" --ipc-root {}", root.display()));
-    }
     format!(
-        "no daemon answered within 1 s: no fresh command for robot {robot:?} under ipc prefix \
-         {:?} and root {} ({} never received, {} other session, {} timed out, so zero current \
-         was applied); `{list}` shows the robots that run there",
-        ipc.prefix,
-        ipc_root(ipc).display(),
+        "{} ({} never received, {} other session, {} timed out, so zero current was applied)",
+        no_daemon_answered(robot, ipc),
         counts[4],
         counts[3],
         counts[1],

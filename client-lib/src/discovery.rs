@@ -110,6 +110,28 @@ pub fn ipc_root(settings: &IpcSettings) -> PathBuf {
     }
 }
 
+/// How long a driver waits for its first fresh command before it says no daemon answers: a
+/// daemon answers each sample within a period once connected, and a second covers connecting
+/// on a loaded machine.
+pub const ANSWER_WINDOW: core::time::Duration = core::time::Duration::from_secs(1);
+
+/// The one line a driver prints when no daemon answered within [`ANSWER_WINDOW`]: what it
+/// tried (robot name, prefix, root: a typo in any of them leaves the driver on zero current,
+/// looking healthy) and the command that lists the robots that do run there.
+pub fn no_daemon_answered(robot: &str, settings: &IpcSettings) -> String {
+    let mut list = format!("balancectl list --ipc-prefix {}", settings.prefix);
+    if let Some(root) = &settings.root_path {
+        list.push_str(&format!(" --ipc-root {}", root.display()));
+    }
+    format!(
+        "no daemon answered within {} s: no fresh command for robot {robot:?} under ipc prefix \
+         {:?} and root {}; `{list}` shows the robots that run there",
+        ANSWER_WINDOW.as_secs(),
+        settings.prefix,
+        ipc_root(settings).display(),
+    )
+}
+
 /// Every robot with a telemetry service under `settings`, sorted by name, with what iceoryx2
 /// knows of its daemon. An empty list means no daemon runs there (or none ever did since the
 /// last reboot). A robot whose daemon died is listed with [`DaemonNode::Dead`], not left out:

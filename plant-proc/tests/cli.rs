@@ -933,3 +933,36 @@ fn sigbus_in_balance_plant_prints_one_line_and_exits_135() {
         "balance-plant: shared memory exhausted (SIGBUS): /dev/shm is full\n"
     );
 }
+
+#[test]
+fn a_realtime_plant_that_no_daemon_answers_says_so_and_fails_after_a_second() {
+    let dir = scratch("plant-no-daemon");
+    let out = dir.join("t.csv");
+    let mut args = plant_args(
+        &out,
+        &["--robot-name", "nobody-serves-this", "--duration", "30"],
+    );
+    // The same run in realtime: a wrong robot name would otherwise run 30 s on zero current.
+    let mode = args.iter().position(|a| a == "lockstep").unwrap();
+    args[mode] = "realtime".into();
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let started = std::time::Instant::now();
+    let ran = plant(&args);
+    let err = text(&ran.stderr);
+    assert_eq!(ran.status.code(), Some(2), "{err}");
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(20),
+        "it gave up long before the 30 s run would end"
+    );
+    for part in [
+        "no daemon answered within 1 s",
+        "\"nobody-serves-this\"",
+        &format!("ipc prefix \"{}\"", plant_prefix()),
+        "balancectl list --ipc-prefix",
+    ] {
+        assert!(err.contains(part), "missing {part:?} in: {err}");
+    }
+    // What it ran on the way (zero current) is still written.
+    let trajectory = std::fs::read_to_string(&out).unwrap();
+    assert!(trajectory.lines().count() > 1, "{trajectory}");
+}

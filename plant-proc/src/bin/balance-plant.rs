@@ -311,7 +311,24 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     }
     let outcome = match args.mode {
         Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps, stop, &record),
-        Mode::Realtime => realtime(&scenario, plant, &mut driver, steps, stop, &record),
+        Mode::Realtime => {
+            let no_daemon = balance_client::discovery::no_daemon_answered(
+                &args.robot_name,
+                &IpcSettings {
+                    root_path: args.ipc_root.clone(),
+                    prefix: args.ipc_prefix.clone(),
+                },
+            );
+            realtime(
+                &scenario,
+                plant,
+                &mut driver,
+                steps,
+                stop,
+                &record,
+                &no_daemon,
+            )
+        }
     };
     let written = write_trajectory(&args.out, &outcome.records)
         .map_err(|e| format!("--out {}: {e}", args.out.display()));
@@ -684,6 +701,12 @@ fn percentile(sorted: &[u64], q: f64) -> u64 {
     sorted[index]
 }
 
+/// The realtime loop. A run that has had no fresh command [`ANSWER_WINDOW`] after it started
+/// ends with `no_daemon` as its failure: a plant (or driver) started with a robot name, prefix
+/// or root no daemon uses would otherwise run on the watchdog's zero current to the end and
+/// exit 0, looking healthy.
+///
+/// [`ANSWER_WINDOW`]: balance_client::discovery::ANSWER_WINDOW
 fn realtime(
     scenario: &Scenario,
     mut plant: SimulatedPlant,
@@ -691,6 +714,7 @@ fn realtime(
     steps: u64,
     stop: &StopSignal,
     record: &dyn Fn(PlantStep),
+    no_daemon: &str,
 ) -> LoopOutcome {
     let period = scenario.period_ns;
     let mut outcome = LoopOutcome {
@@ -700,7 +724,9 @@ fn realtime(
     };
     let mut latencies_ns = Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize);
     let (mut fresh, mut substituted) = (0u64, 0u64);
-    let mut next = monotonic_now_ns() + period;
+    let started_ns = monotonic_now_ns();
+    let answer_window_ns = balance_client::discovery::ANSWER_WINDOW.as_nanos() as u64;
+    let mut next = started_ns + period;
     for k in 0..steps {
         sleep_until_ns(next);
         if let Some(signal) = stop.received() {
@@ -744,6 +770,10 @@ fn realtime(
             fresh += 1;
         } else {
             substituted += 1;
+        }
+        if fresh == 0 && monotonic_now_ns().saturating_sub(started_ns) >= answer_window_ns {
+            outcome.failure = Some(no_daemon.to_owned());
+            break;
         }
         let (left_a, right_a) = view.currents_a();
         let currents = WheelCurrents { left_a, right_a };
