@@ -593,6 +593,12 @@ impl ControlLoop {
                             self.classify(sample, woke_ns)
                         }
                     }
+                } else if adopted && self.state == State::Balancing {
+                    // The same rule while balancing: the followed driver went silent for the
+                    // silence limit and another session spoke first. That is a stale stop, and
+                    // the new session is balanced only after `arm` (it is no resume: the
+                    // outage, if any, belongs to the old session).
+                    Event::Stale
                 } else {
                     self.classify(sample, woke_ns)
                 }
@@ -762,10 +768,16 @@ impl ControlLoop {
             if !self.pulse.is_some_and(|p| p.is_over(now_ns)) {
                 return None;
             }
-            // The pulse's time is up without a sample to answer: end it on the daemon's
-            // clock, and tell the driver at once.
+            // The pulse's time is up without a new sample: end it on the daemon's clock, and
+            // tell the driver at once. The zero command answers the last sample again, so a
+            // driver still waiting for that sample's answer (the command service keeps only
+            // the newest) takes this one: its current for that sample is now zero.
             self.apply(Event::PulseEnd, now_ns);
-            return Some(self.zero_command(None, now_ns));
+            let mut command = self.zero_command(None, now_ns);
+            command.answers_seq = session.last_seq;
+            command.answers_session_id = session.id;
+            command.answers_stamp_ns = session.last_stamp_ns;
+            return Some(command);
         }
         self.note_outage_if_balancing();
         self.apply(Event::Stale, now_ns);
@@ -1207,6 +1219,43 @@ mod tests {
             ..sample(2, now + 11 * PERIOD, 0.0)
         };
         assert!(!is_zero(&step(&mut c, &again, now + 11 * PERIOD)));
+    }
+
+    #[test]
+    fn a_new_session_that_speaks_first_after_silence_stops_the_robot_until_arm() {
+        // The followed driver went silent past the stale limit, and before the daemon woke to
+        // notice, another session's sample came: it must not take over the current.
+        let now = 10 * PERIOD;
+        let mut c = balancing_at(now);
+        let other = |seq, at| StateSample {
+            session_id: 9,
+            ..sample(seq, at, 0.0)
+        };
+        assert_eq!(
+            c.on_silence(now + 2 * PERIOD),
+            None,
+            "within the stale limit"
+        );
+        let at = now + 4 * PERIOD;
+        let out = step(&mut c, &other(1, at), at);
+        assert_eq!(
+            out.record.flags & flags::REJECTED,
+            0,
+            "accepted: the old one is silent"
+        );
+        assert!(is_zero(&out), "no current for a session nobody armed");
+        assert_eq!(c.state(), State::StoppedStale);
+        let out = step(&mut c, &other(2, at + PERIOD), at + PERIOD);
+        assert!(
+            is_zero(&out) && c.state() == State::StoppedStale,
+            "no resume either"
+        );
+        assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
+        assert!(!is_zero(&step(
+            &mut c,
+            &other(3, at + 2 * PERIOD),
+            at + 2 * PERIOD
+        )));
     }
 
     #[test]
