@@ -146,7 +146,15 @@ fn field<'a>(fields: &'a [(String, String)], key: &str) -> &'a str {
 #[test]
 fn sd_notify_says_ready_feeds_the_watchdog_reports_status_and_says_stopping() {
     let ns = Namespace::new("sdnotify");
-    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    // This test proves the notification protocol (READY, pings while healthy, STATUS,
+    // STOPPING), not the host's latency: with the 500 µs budget and the 20 ms stale limit a
+    // loaded machine (p99 11 ms seen while the starvation test beside it ran) makes enough
+    // misses and stale stops to withhold the pings it waits for. Withholding itself is proven
+    // by `the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_after`.
+    let config = ns
+        .daemon_config("hsmc", EVENT_LOOP)
+        .set("loop.deadline_budget_us=100000")
+        .set("loop.stale_limit_ms=200");
     let mut socket = NotifySocket::bind(&ns);
     // Resolved (and built, once per test process) before the clock starts.
     binary("balanced");
