@@ -213,13 +213,18 @@ impl ReplayInputs {
 
     /// A daemon record: every accepted cycle's command, held from its sample's stamp until the
     /// next one's (a real robot's samples are not evenly spaced, and each command acted for the
-    /// interval its sample opened); the first accepted cycle's state is the initial state, and
-    /// times count from its stamp (the record's `t_s` when that is its first row). Gap rows and
-    /// rejected cycles are bridged ([`Bridged`]).
+    /// interval its sample opened); the first accepted cycle's state is the initial state.
+    ///
+    /// Times are the record's own axis: a row stands at its cycle's `t_s`, whatever came
+    /// before the first accepted cycle. Rejected samples or gaps at the start move where the
+    /// record's axis begins, so replay places the first accepted cycle at its `t_s` and
+    /// counts the rest from its stamp, rather than starting its own axis at 0. Gap rows and
+    /// rejected cycles after it are bridged ([`Bridged`]).
     pub fn from_record(record: &Record) -> Result<ReplayInputs, ReplayError> {
         let mut rows = Vec::with_capacity(record.rows.len());
         let mut bridged = Bridged::default();
-        let mut start: Option<(u64, State)> = None;
+        // (first accepted stamp, its state, its t_s on the record's axis in ns)
+        let mut start: Option<(u64, State, u64)> = None;
         for row in &record.rows {
             match row {
                 RecordRow::Gap(gap) => {
@@ -237,16 +242,21 @@ impl ReplayInputs {
                     }
                 }
                 RecordRow::Cycle(cycle) => {
-                    let (origin, _) = *start.get_or_insert((cycle.stamp_ns, cycle.state));
-                    let t_ns =
-                        cycle
-                            .stamp_ns
-                            .checked_sub(origin)
-                            .ok_or_else(|| ReplayError::BadTime {
-                                file: record.file.clone(),
-                                line: cycle.line,
-                                t: cycle.t_s,
-                            })?;
+                    let bad_time = || ReplayError::BadTime {
+                        file: record.file.clone(),
+                        line: cycle.line,
+                        t: cycle.t_s,
+                    };
+                    if start.is_none() {
+                        let axis_ns = ns_on_axis(cycle.t_s).ok_or_else(bad_time)?;
+                        start = Some((cycle.stamp_ns, cycle.state, axis_ns));
+                    }
+                    let (origin, _, axis_ns) = start.expect("set above");
+                    let t_ns = cycle
+                        .stamp_ns
+                        .checked_sub(origin)
+                        .and_then(|since| since.checked_add(axis_ns))
+                        .ok_or_else(bad_time)?;
                     rows.push(InputRow {
                         line: cycle.line,
                         t_ns,
@@ -255,7 +265,7 @@ impl ReplayInputs {
                 }
             }
         }
-        let initial = start.map(|(_, state)| state);
+        let initial = start.map(|(_, state, _)| state);
         ReplayInputs::checked(record.file.clone(), rows, initial, bridged)
     }
 
@@ -305,6 +315,14 @@ impl ReplayInputs {
             .map(|pair| pair[1].t_ns - pair[0].t_ns)
             .chain(std::iter::once(last))
     }
+}
+
+/// A record's `t_s` back in whole nanoseconds: the writers print `ns / 1e9` in the shortest
+/// form that parses back, so rounding recovers the nanosecond exactly (below 2⁵² ns, about
+/// 52 days). `None` for a negative or non-finite time.
+fn ns_on_axis(t_s: f64) -> Option<u64> {
+    let ns = (t_s * 1e9).round();
+    (ns.is_finite() && ns >= 0.0 && ns < u64::MAX as f64).then_some(ns as u64)
 }
 
 fn first_line(path: &Path) -> Result<String, CsvError> {

@@ -536,7 +536,14 @@ fn record_csv(cycles: &[CycleRecord]) -> String {
         }
         let s = &r.state;
         let d = &r.reference;
-        let stage = |from: u64, to: u64| (to - from).to_string();
+        // As `Stage::duration_ns`: signed, empty when a stage did not happen.
+        let stage = |from: u64, to: u64| {
+            if from == 0 || to == 0 {
+                String::new()
+            } else {
+                (i128::from(to) - i128::from(from)).to_string()
+            }
+        };
         let row = [
             t_s.to_string(),
             r.seq.to_string(),
@@ -660,6 +667,54 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
         assert_eq!(&record.state, state, "t = {t}");
     }
     assert!((states[500].0 - 0.503).abs() < 1e-12, "{:?}", states[500].0);
+
+    // The first samples were rejected (a stale one, then one stamped far in the future):
+    // the record's axis starts at the first row's wake-up, and replay keeps that axis, so
+    // every replayed row stands at its cycle's t_s (not at t_s minus where the first
+    // accepted cycle happens to fall), and the trajectory is the closed loop's, shifted.
+    let mut late = even.clone();
+    let rejected = |seq: u64, stamp_ns: u64, woke_ns: u64| CycleRecord {
+        seq,
+        session_id: 42,
+        stamp_ns,
+        woke_ns,
+        flags: 1,
+        reject_reason: 3,
+        mode: 1,
+        ..CycleRecord::default()
+    };
+    late.splice(
+        0..0,
+        [
+            rejected(1, BASE_NS - 51_000_000, BASE_NS - 2_000_000),
+            rejected(2, u64::MAX / 2, BASE_NS - 1_000_000),
+        ],
+    );
+    let (replayed, stderr) = replay_both_records(&dir, "late", &late);
+    assert_eq!(
+        stderr, "",
+        "rejected rows before the first accepted bridge nothing"
+    );
+    let record = read_record(&dir.join("late-record.csv")).unwrap();
+    let accepted: Vec<_> = record.cycles().filter(|c| !c.is_rejected()).collect();
+    let states = read_states(&replayed).unwrap();
+    assert_eq!(states.len(), accepted.len() + 1);
+    assert!(
+        (accepted[0].t_s - 0.002).abs() < 1e-12,
+        "{}",
+        accepted[0].t_s
+    );
+    for (cycle, (t, _)) in accepted.iter().zip(&states) {
+        assert!(
+            (cycle.t_s - t).abs() < 1e-12,
+            "line {}: {} vs {t}",
+            cycle.line,
+            cycle.t_s
+        );
+    }
+    for (record, (_, state)) in records.iter().zip(&states) {
+        assert_eq!(&record.state, state);
+    }
 
     // A robot's samples are not evenly spaced: each command is held for its own interval,
     // and every output row is at its sample's time.

@@ -93,10 +93,13 @@ pub struct CycleRecord {
 }
 
 impl CycleRecord {
-    /// The time that anchors this record on a time axis: the state stamp if there is one,
-    /// otherwise the wake-up.
+    /// The time that anchors this record on a time axis (the `--record` CSV's `t_s`, MCAP log
+    /// times): the state stamp of an accepted sample, otherwise the wake-up. A rejected
+    /// sample's stamp is what the daemon refused (stale, from the future, garbage), so it
+    /// must not set a record's origin: one hostile first stamp would fold every later row
+    /// onto t = 0.
     pub fn time_ns(&self) -> u64 {
-        if self.stamp_ns != 0 {
+        if self.stamp_ns != 0 && self.flags & flags::REJECTED == 0 {
             self.stamp_ns
         } else {
             self.woke_ns
@@ -403,5 +406,7 @@ mod tests {
         assert_eq!(r.time_ns(), 10);
         r.stamp_ns = 5;
         assert_eq!(r.time_ns(), 5);
+        r.flags = flags::REJECTED;
+        assert_eq!(r.time_ns(), 10, "a refused stamp anchors nothing");
     }
 }
