@@ -1006,12 +1006,17 @@ mod tests {
         assert!(given.starts_with("BALANCE_PYTHON="), "{given}");
     }
 
-    /// The Python example as the driver of a real daemon, when the venv is there (CI makes it
-    /// before the tests): the suite gets its round trip, the daemon's latencies and its CPU.
+    /// The Python example as the driver of a real daemon: the suite gets its round trip, the
+    /// daemon's latencies and its CPU. The Python is `BALANCE_PYTHON` or the tests' venv,
+    /// made here if missing by the helper every Python test shares, so a fresh clone's
+    /// `cargo test --workspace` needs nothing prepared.
     #[test]
     fn the_python_example_drives_a_daemon_the_suite_reads() {
-        let python = match target_dir()
-            .and_then(|t| locate_python(std::env::var_os("BALANCE_PYTHON"), &t))
+        let given = std::env::var_os("BALANCE_PYTHON")
+            .map(Ok)
+            .unwrap_or_else(|| balance_tests::python::python_with_client().map(Into::into));
+        let python = match given
+            .and_then(|python| target_dir().and_then(|t| locate_python(Some(python), &t)))
         {
             Ok(python) => python,
             Err(why) => {

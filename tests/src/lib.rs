@@ -52,9 +52,8 @@ pub fn precondition(present: bool, missing: &str) -> bool {
         return false;
     }
     panic!(
-        "this host lacks what the test needs: {missing}. Run the tests as root with \
-         util-linux and systemd installed (as .ci/run does), or set {ALLOW_SKIP}=1 to skip \
-         such tests knowingly"
+        "this host lacks what the test needs: {missing}. Install it (README.md, \
+         \"Prerequisites\"), or set {ALLOW_SKIP}=1 to skip such tests knowingly"
     );
 }
 

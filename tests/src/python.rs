@@ -1,16 +1,23 @@
-//! A Python with the independent readers the observability tests use (the `mcap` and
-//! `hdrhistogram` packages from PyPI, pinned in `tests/python/requirements.txt`): a file written by our Rust is only proven readable when
-//! someone else's code reads it.
+//! The tests' Python: one venv, made the same way for every test that needs it, so the README's
+//! `cargo test --workspace` works on a fresh clone with nothing prepared but `python3` (with
+//! its `venv` module) and access to PyPI.
 //!
-//! The venv lives in the target directory, made once per machine (`.ci/run` makes it before
-//! the tests; a test makes it itself if it is missing), so a clean checkout needs nothing but
-//! `python3` and access to PyPI.
+//! Two kinds of test use it. The observability tests read our MCAP and hlog files with
+//! independent readers (PyPI's `mcap` and `hdrhistogram`): a file written by our Rust is only
+//! proven readable when someone else's code reads it. The Python driver tests (and the
+//! bench's Python-driver row) run this checkout's `balance_client` package over PyPI's
+//! `iceoryx2`. Versions are pinned in `tests/python/requirements.txt`.
+//!
+//! The venv lives in the target directory (`target/py-venv`), made once per machine by
+//! whichever test needs it first (`.ci/run` makes it up front only to fail earlier); each
+//! process installs this checkout's package into it once, so a test never runs an older copy.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 static MADE: Mutex<Option<Result<PathBuf, String>>> = Mutex::new(None);
+static WITH_CLIENT: OnceLock<Result<PathBuf, String>> = OnceLock::new();
 
 /// Where the venv is: `target/py-venv` of the workspace (or of `CARGO_TARGET_DIR`).
 pub fn venv_dir() -> PathBuf {
@@ -20,61 +27,98 @@ pub fn venv_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("target/py-venv"))
 }
 
-fn has_packages(python: &PathBuf) -> bool {
+/// Whether `python` imports every module of `modules` (a Python import list).
+fn imports(python: &Path, modules: &str) -> bool {
     Command::new(python)
-        .args(["-c", "import mcap.reader, hdrh.log"])
+        .args(["-c", &format!("import {modules}")])
         .output()
         .is_ok_and(|o| o.status.success())
+}
+
+/// The modules `requirements.txt` brings.
+const REQUIRED_MODULES: &str = "mcap.reader, hdrh.log, iceoryx2";
+
+/// Runs `cmd`; the error names `what` and carries its stderr, which says what is missing
+/// (`ensurepip is not available`: the python3-venv package; a connection error: no PyPI).
+fn run(cmd: &mut Command, what: &str) -> Result<(), String> {
+    let out = cmd.output().map_err(|e| format!("{what}: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{what} failed: {}",
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+fn pip_install(python: &Path) -> Command {
+    let mut cmd = Command::new(python);
+    cmd.args([
+        "-m",
+        "pip",
+        "install",
+        "--quiet",
+        "--disable-pip-version-check",
+    ]);
+    cmd
 }
 
 fn make() -> Result<PathBuf, String> {
     let dir = venv_dir();
     let python = dir.join("bin/python");
-    if has_packages(&python) {
+    if imports(&python, REQUIRED_MODULES) {
         return Ok(python);
     }
-    let run = |cmd: &mut Command, what: &str| -> Result<(), String> {
-        let out = cmd.output().map_err(|e| format!("{what}: {e}"))?;
-        if out.status.success() {
-            Ok(())
-        } else {
-            Err(format!(
-                "{what} failed: {}",
-                String::from_utf8_lossy(&out.stderr)
-            ))
-        }
-    };
+    if !python.is_file() {
+        run(
+            Command::new("python3").args(["-m", "venv"]).arg(&dir),
+            &format!("python3 -m venv {}", dir.display()),
+        )?;
+    }
     run(
-        Command::new("python3").args(["-m", "venv"]).arg(&dir),
-        "python3 -m venv",
-    )?;
-    run(
-        Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-                "-r",
-            ])
+        pip_install(&python)
+            .arg("-r")
             .arg(script("requirements.txt")),
-        "pip install",
+        "pip install -r tests/python/requirements.txt",
     )?;
-    if has_packages(&python) {
+    if imports(&python, REQUIRED_MODULES) {
         Ok(python)
     } else {
         Err(format!(
-            "{} has no mcap or hdrh after pip install",
+            "{} cannot import {REQUIRED_MODULES} after pip install",
             python.display()
         ))
     }
 }
 
-/// The venv's python, made on first use; the error says what failed (no python3, no PyPI).
+/// The venv's python with the pinned requirements, made on first use; the error says what
+/// failed (no python3, no venv module, no PyPI).
 pub fn python() -> Result<PathBuf, String> {
     let mut made = MADE.lock().unwrap_or_else(|p| p.into_inner());
     made.get_or_insert_with(make).clone()
+}
+
+/// [`python`] with this checkout's `balance_client` installed the way a user installs it
+/// (`pip install ./client-lib/python`), once per process.
+pub fn python_with_client() -> Result<PathBuf, String> {
+    WITH_CLIENT
+        .get_or_init(|| {
+            let python = python()?;
+            run(
+                pip_install(&python).arg(crate::workspace().join("client-lib/python")),
+                "pip install ./client-lib/python",
+            )?;
+            if imports(&python, "balance_client") {
+                Ok(python)
+            } else {
+                Err(format!(
+                    "{} cannot import balance_client after pip install",
+                    python.display()
+                ))
+            }
+        })
+        .clone()
 }
 
 /// A script of `tests/python/`.

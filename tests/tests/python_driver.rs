@@ -11,7 +11,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::{Mutex, MutexGuard, OnceLock};
+use std::sync::{Mutex, MutexGuard};
 
 use balance_client::wire_layout::{self, TypeLayout};
 use balance_client::{
@@ -33,41 +33,18 @@ const PYTHON_TYPES: [&str; 6] = [
     "Telemetry",
 ];
 
-static INSTALLED: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-
 /// The venv's python with this checkout's package installed; `None` (after the precondition
 /// has said why) when the host has no python3 or no PyPI and skipping is allowed.
 fn python_with_package() -> Option<PathBuf> {
-    let installed = INSTALLED.get_or_init(|| {
-        let python = python::python()?;
-        let out = Command::new(&python)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-            ])
-            .arg(workspace().join("client-lib/python"))
-            .output()
-            .map_err(|e| format!("pip: {e}"))?;
-        if out.status.success() {
-            Ok(python)
-        } else {
-            Err(format!(
-                "pip install ./client-lib/python failed: {}",
-                String::from_utf8_lossy(&out.stderr)
-            ))
-        }
-    });
+    let installed = python::python_with_client();
     let present = precondition(
         installed.is_ok(),
         &format!(
-            "a python3 venv with the balance_client package: {:?}",
-            installed.as_ref().err()
+            "a python3 venv with the balance_client package: {}",
+            installed.as_ref().err().map_or("", String::as_str)
         ),
     );
-    present.then(|| installed.clone().unwrap())
+    present.then(|| installed.unwrap())
 }
 
 /// The tests that run a daemon run one at a time: each keeps a core busy (lockstep polls, the
