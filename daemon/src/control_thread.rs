@@ -126,6 +126,13 @@ pub fn run_control(
     // counters (commands_published == cycles) say whether the driver was ever left without an answer.
     let publish = |command: &CurrentCommand| -> bool {
         let sent = ports.publish_command(command).is_ok();
+        for (shown, current) in shared
+            .commanded_a_bits
+            .iter()
+            .zip([command.i_left_a, command.i_right_a])
+        {
+            shown.store(current.to_bits(), Ordering::Relaxed);
+        }
         if !sent {
             shared.publish_errors.fetch_add(1, Ordering::Relaxed);
         }
@@ -189,6 +196,11 @@ pub fn run_control(
 fn answer_requests(control: &mut ControlLoop, producer: &mut CycleProducer, shared: &SharedStatus) {
     while let Some(setpoint) = producer.pop_request() {
         let verdict = control.on_request(&setpoint, monotonic_ns());
+        // The mode first: the statistics thread publishes telemetry as soon as it pops the
+        // verdict, and `balancectl` prints that telemetry's mode as the request's effect. Left
+        // to the end of the iteration, after a wait of up to the idle timeout when no samples
+        // flow, `arm` would read `disarmed -> disarmed`.
+        publish_mode(control, shared);
         producer.push_verdict(VerdictEntry {
             seq: setpoint.seq,
             request: setpoint.request,

@@ -19,6 +19,11 @@ pub struct SharedStatus {
     pub hybrid_spin_duty_bits: AtomicU64,
     /// `loop.hybrid_max_spin_duty` (`f64::to_bits`) when the wait is hybrid, else 0.
     pub hybrid_max_spin_duty_bits: AtomicU64,
+    /// The currents of the newest command the control thread published (`f64::to_bits`,
+    /// left then right): what telemetry shows as the command. A cycle's record has the
+    /// command that answered its sample, but a stop's zero command answers none, so the last
+    /// record alone would keep showing the last balancing current during a stop.
+    pub commanded_a_bits: [AtomicU64; 2],
     /// Set by the signal handler (SIGTERM, SIGINT) or the caller.
     pub stop: Arc<AtomicBool>,
     /// Publish errors seen by the control thread (counted, not logged, on the hot path).

@@ -141,7 +141,10 @@ pub fn telemetry_snapshot(
     t.f_nominal = latest.f_nominal;
     t.state = latest.state;
     t.reference = latest.reference;
-    t.command_a = [latest.i_l_a, latest.i_r_a];
+    t.command_a = shared
+        .commanded_a_bits
+        .each_ref()
+        .map(|bits| f64::from_bits(bits.load(Ordering::Relaxed)));
     t.spin_duty = if uptime_ns > 0 {
         shared.spin_ns.load(Ordering::Relaxed) as f64 / uptime_ns as f64
     } else {

@@ -931,7 +931,40 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
             "{line}"
         );
     }
+
+    // The samples stop: a stale stop, and the command shown is what the daemon now sends,
+    // zero, not the last balancing current.
     drop(driver);
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let v = loop {
+        match status_json(&prefix) {
+            Some(v) if v["mode"] == "safe_stop" => break v,
+            _ if Instant::now() > deadline => panic!(
+                "no stale stop after the driver stopped: {}",
+                std::fs::read_to_string(&log).unwrap_or_default()
+            ),
+            _ => sleep(Duration::from_millis(20)),
+        }
+    };
+    assert_eq!(
+        v["command"],
+        serde_json::json!({ "i_left_a": 0.0, "i_right_a": 0.0 }),
+        "{v:#}"
+    );
+
+    // With no samples flowing the control thread has no cycle to run, yet disarm and arm
+    // print the mode the daemon took on the verdict, not the one before it.
+    for (request, after) in [("disarm", "-> disarmed;"), ("arm", "disarmed -> armed;")] {
+        let out = balancectl(&prefix, &[request]);
+        assert!(out.status.success(), "{request}: {}", text(&out.stderr));
+        let said = text(&out.stdout);
+        assert!(said.contains(after), "{request}: {said}");
+        assert_eq!(
+            status_json(&prefix).map(|v| v["mode"].clone()),
+            Some(serde_json::json!(request.to_owned() + "ed")),
+            "{request}"
+        );
+    }
     drop(daemon);
     let _ = std::fs::remove_file(&log);
 }

@@ -93,8 +93,9 @@ pub struct Telemetry {
     /// envelope held it. All zero when that cycle ran no controller step (not balancing, or
     /// a rejected sample), as in the daemon's `--record`.
     pub reference: [f64; 9],
-    /// The command the newest cycle published, `[i_left A, i_right A]`, after the current
-    /// and slew limits: zero unless balancing or in a bring-up pulse.
+    /// What the newest command the daemon published carries, `[i_left A, i_right A]`, after
+    /// the current and slew limits: what a driver applies now, so zero unless balancing or
+    /// in a bring-up pulse (also when a stop's zero command answered no sample).
     pub command_a: [f64; 2],
     /// The daemon's [`Mode`] code.
     pub mode: u32,
