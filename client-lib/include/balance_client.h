@@ -514,6 +514,12 @@ enum balanced_TransitionCause
    * A bring-up pulse ran its full `limits.bringup_duration_ms`: zero current, disarmed.
    */
   balanced_TransitionCause_PulseComplete = 12,
+  /**
+   * The followed driver said it stops (its last sample carries
+   * `StateSample::FLAG_SESSION_END`): the end of a run, not a fault. Zero current, and
+   * the next driver needs `arm`.
+   */
+  balanced_TransitionCause_DriverEnded = 13,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L
@@ -787,9 +793,18 @@ typedef struct balanced_StateSample {
  */
 #define balanced_StateSample_FLAG_PROBE (1u << 1)
 /**
+ * The driver's last sample: it stops now (its run is over, it was told to quit), so the
+ * silence that follows is an end, not an outage. The daemon validates it like any
+ * sample and answers it with zero; from the followed session it ends that session
+ * (`driver end` in the lifecycle table): a balancing robot is disarmed, nothing resumes
+ * it, and the next driver needs `arm`. Without it, a driver that simply stops looks the
+ * same as one that died: a stale-sample stop.
+ */
+#define balanced_StateSample_FLAG_SESSION_END (1u << 2)
+/**
  * Every flag bit this protocol version defines.
  */
-#define balanced_StateSample_KNOWN_FLAGS (balanced_StateSample_FLAG_SIMULATED_CLOCK | balanced_StateSample_FLAG_PROBE)
+#define balanced_StateSample_KNOWN_FLAGS ((balanced_StateSample_FLAG_SIMULATED_CLOCK | balanced_StateSample_FLAG_PROBE) | balanced_StateSample_FLAG_SESSION_END)
 
 /**
  * The motor currents the daemon wants applied, published once per control cycle.
@@ -1069,8 +1084,9 @@ typedef struct balanced_Telemetry {
    */
   double reference[9];
   /**
-   * The command the newest cycle published, `[i_left A, i_right A]`, after the current
-   * and slew limits: zero unless balancing or in a bring-up pulse.
+   * What the newest command the daemon published carries, `[i_left A, i_right A]`, after
+   * the current and slew limits: what a driver applies now, so zero unless balancing or
+   * in a bring-up pulse (also when a stop's zero command answered no sample).
    */
   double command_a[2];
   /**

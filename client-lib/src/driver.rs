@@ -28,6 +28,22 @@ pub struct StateReading {
     pub yaw_rate_rad_s: f64,
 }
 
+impl StateReading {
+    /// A reading from a state vector in the controller's order
+    /// `[x, x_dot, theta, theta_dot, psi, psi_dot]` (theta = pitch, psi = yaw), as a
+    /// simulator or an estimator holds it.
+    pub const fn from_state_array(s: [f64; 6]) -> Self {
+        Self {
+            x_m: s[0],
+            x_dot_m_s: s[1],
+            pitch_rad: s[2],
+            pitch_rate_rad_s: s[3],
+            yaw_rad: s[4],
+            yaw_rate_rad_s: s[5],
+        }
+    }
+}
+
 /// Why [`CommandView::command`] is what it is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandSource {
@@ -212,6 +228,26 @@ impl Driver {
         &mut self,
         reading: &StateReading,
     ) -> Result<StateSample, StatePublishError> {
+        self.publish_reading(reading, 0)
+    }
+
+    /// Publishes `reading` as this driver's last sample ([`StateSample::FLAG_SESSION_END`]):
+    /// call it once when the driver stops on purpose (its run is over, it was told to quit),
+    /// so that the daemon ends the session (a balancing robot is disarmed, cause
+    /// `DriverEnded`) instead of waiting for the samples to go stale, and the log says the
+    /// run ended rather than that it stopped on stale samples. Apply zero current afterwards.
+    pub fn end_session(
+        &mut self,
+        reading: &StateReading,
+    ) -> Result<StateSample, StatePublishError> {
+        self.publish_reading(reading, StateSample::FLAG_SESSION_END)
+    }
+
+    fn publish_reading(
+        &mut self,
+        reading: &StateReading,
+        flags: u32,
+    ) -> Result<StateSample, StatePublishError> {
         let sample = StateSample {
             seq: self.next_seq,
             session_id: self.session_id,
@@ -222,7 +258,7 @@ impl Driver {
             pitch_rate_rad_s: reading.pitch_rate_rad_s,
             yaw_rad: reading.yaw_rad,
             yaw_rate_rad_s: reading.yaw_rate_rad_s,
-            flags: 0,
+            flags,
             _reserved: 0,
         };
         self.publish_state_sample(sample)?;

@@ -572,6 +572,13 @@ impl ControlLoop {
                 self.last_rates = (sample.x_dot_m_s, sample.yaw_rate_rad_s);
                 if stalled_since.is_some() {
                     Event::Stall
+                } else if sample.is_session_end() {
+                    // The driver stops on purpose: its session is over. Forgetting it means
+                    // the next driver is adopted at once instead of after the silence limit,
+                    // and the outage no one will come back from is no longer resumable.
+                    self.session = None;
+                    self.outage = None;
+                    Event::DriverEnd
                 } else if sample.is_probe() {
                     // A probe is heard and answered, and is no event of the lifecycle, except
                     // that it ends a pulse whose time is up, as every cycle does.
@@ -1256,6 +1263,61 @@ mod tests {
             &other(3, at + 2 * PERIOD),
             at + 2 * PERIOD
         )));
+    }
+
+    /// The last sample of session 7: the driver stops on purpose.
+    fn session_end(seq: u64, now: u64) -> StateSample {
+        StateSample {
+            flags: StateSample::FLAG_SESSION_END,
+            ..sample(seq, now, 0.0)
+        }
+    }
+
+    #[test]
+    fn a_driver_that_ends_its_session_disarms_the_robot_and_the_next_driver_needs_arm() {
+        let now = 10 * PERIOD;
+        let mut c = balancing_at(now);
+        drained(&mut c);
+        let out = step(&mut c, &session_end(2, now + PERIOD), now + PERIOD);
+        assert!(is_zero(&out), "the end is answered with zero");
+        assert_eq!(out.record.flags & flags::REJECTED, 0, "a valid sample");
+        assert_eq!(c.state(), State::Disarmed);
+        assert_eq!(c.last_cause(), TransitionCause::DriverEnded);
+        let log = drained(&mut c);
+        assert_eq!(log.len(), 1, "{log:?}");
+        assert_eq!(
+            log[0].describe(),
+            "Balancing -> Disarmed on driver end (cause DriverEnded)"
+        );
+        // The silence after it is no stale stop, and a new driver (auto_arm notwithstanding)
+        // gets current only after arm; it is adopted at once, not after the silence limit.
+        assert_eq!(c.on_silence(now + 10 * PERIOD), None);
+        assert_eq!(c.state(), State::Disarmed);
+        let next = |seq, at| StateSample {
+            session_id: 8,
+            ..sample(seq, at, 0.0)
+        };
+        let at = now + 2 * PERIOD;
+        let out = step(&mut c, &next(1, at), at);
+        assert!(out.record.flags & flags::REJECTED == 0 && is_zero(&out));
+        assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
+        assert!(!is_zero(&step(&mut c, &next(2, at + PERIOD), at + PERIOD)));
+    }
+
+    #[test]
+    fn an_ended_session_never_resumes_a_stale_stop() {
+        let now = 10 * PERIOD;
+        let mut c = balancing_at(now);
+        assert!(c.on_silence(now + 4 * PERIOD).is_some());
+        assert_eq!(c.state(), State::StoppedStale);
+        // Back within the resume window, but only to say it ends: disarmed, and a later
+        // sample of that session resumes nothing.
+        let back = now + 5 * PERIOD;
+        assert!(is_zero(&step(&mut c, &session_end(2, back), back)));
+        assert_eq!(c.state(), State::Disarmed);
+        let out = step(&mut c, &sample(3, back + PERIOD, 0.0), back + PERIOD);
+        assert!(is_zero(&out));
+        assert_eq!(c.state(), State::Disarmed);
     }
 
     #[test]

@@ -171,13 +171,19 @@ pub enum Event {
     /// An accepted sample or a silent wait at or after `limits.bringup_duration_ms` from the
     /// pulse's start, on the daemon's clock.
     PulseEnd,
+    /// An accepted sample of the followed session with [`StateSample::FLAG_SESSION_END`]:
+    /// the driver stops on purpose. Its silence is an end, not an outage: nothing resumes
+    /// the session, and a balancing robot is disarmed.
+    ///
+    /// [`StateSample::FLAG_SESSION_END`]: balance_client::StateSample::FLAG_SESSION_END
+    DriverEnd,
     /// SIGTERM or SIGINT.
     Shutdown,
 }
 
 impl Event {
     /// Every event, in the README's column order.
-    pub const ALL: [Event; 16] = [
+    pub const ALL: [Event; 17] = [
         Event::Upright,
         Event::Tilted,
         Event::Fell,
@@ -193,6 +199,7 @@ impl Event {
         Event::BringUp(Wheel::Left),
         Event::BringUp(Wheel::Right),
         Event::PulseEnd,
+        Event::DriverEnd,
         Event::Shutdown,
     ];
 
@@ -214,6 +221,7 @@ impl Event {
             Event::BringUp(Wheel::Left) => "bring-up left",
             Event::BringUp(Wheel::Right) => "bring-up right",
             Event::PulseEnd => "pulse end",
+            Event::DriverEnd => "driver end",
             Event::Shutdown => "shutdown",
         }
     }
@@ -236,6 +244,7 @@ impl Event {
             Event::Reset => TransitionCause::ResetFaultRequest,
             Event::BringUp(_) => TransitionCause::BringUpRequest,
             Event::PulseEnd => TransitionCause::PulseComplete,
+            Event::DriverEnd => TransitionCause::DriverEnded,
             Event::Shutdown => TransitionCause::Shutdown,
             Event::Tilted
             | Event::Fell
@@ -342,9 +351,10 @@ pub const fn transition(state: State, event: Event, policy: Policy) -> Outcome {
         // with zero current: the usual stops for stale samples, a stall or the rejection
         // limit, and disarmed otherwise. Only disarm is taken while it runs.
         (S::BringUp(wheel), E::Upright | E::Tilted | E::Fell | E::Resume) => Outcome::pulse(wheel),
-        (S::BringUp(_), E::PulseEnd | E::Rejected | E::ControllerFault | E::Disarm) => {
-            Outcome::to(S::Disarmed)
-        }
+        (
+            S::BringUp(_),
+            E::PulseEnd | E::Rejected | E::ControllerFault | E::Disarm | E::DriverEnd,
+        ) => Outcome::to(S::Disarmed),
         (S::BringUp(_), E::RejectionLimit) => Outcome::to(S::StoppedRejections),
         (S::BringUp(_), E::Stale) => Outcome::to(S::StoppedStale),
         (S::BringUp(_), E::Stall) => Outcome::to(S::StoppedStall),
@@ -368,6 +378,9 @@ pub const fn transition(state: State, event: Event, policy: Policy) -> Outcome {
         (S::Balancing, E::Stall) => Outcome::to(S::StoppedStall),
         (S::Balancing, E::Arm) => Outcome::to(S::Balancing),
         (S::Balancing, E::Disarm) => Outcome::to(S::Disarmed),
+        // The driver stopped on purpose: the end of a run, zero current, and the next
+        // driver (a new session) is balanced only after arm.
+        (S::Balancing, E::DriverEnd) => Outcome::to(S::Disarmed),
         (S::Balancing, E::Reset) => Outcome::refused(state, RequestVerdict::NothingToReset),
 
         // Armed: balancing starts on an upright sample.
@@ -383,6 +396,9 @@ pub const fn transition(state: State, event: Event, policy: Policy) -> Outcome {
 
         // Stops: a brief outage resumes by itself; otherwise arm or reset.
         (S::StoppedStale | S::StoppedStall, E::Resume) => Outcome::balancing(),
+        // A driver that comes back only to say it ends will not resume: nothing is left to
+        // wait for.
+        (S::StoppedStale | S::StoppedStall, E::DriverEnd) => Outcome::to(S::Disarmed),
         (S::StoppedStale | S::StoppedStall | S::StoppedRejections, E::Arm) => Outcome::to(S::Armed),
         (S::StoppedStale | S::StoppedStall | S::StoppedRejections, E::Disarm) => {
             Outcome::to(S::Disarmed)

@@ -306,6 +306,7 @@ impl Namespace {
             record,
             stdout: String::from_utf8_lossy(&plant.stdout).into_owned(),
             report: self.read("daemon.out"),
+            daemon_log: self.read("daemon.err"),
             exit_report: balanced::stats::ExitReport::read_json(&report_json)
                 .unwrap_or_else(|e| panic!("{}: {e}", report_json.display())),
         }
@@ -405,6 +406,8 @@ pub struct PlantRun {
     pub stdout: String,
     /// The daemon's report, printed at its shutdown.
     pub report: String,
+    /// The daemon's stderr: its set-up lines and every transition.
+    pub daemon_log: String,
     /// The same report as the daemon wrote it for programs (`--report-json`).
     pub exit_report: balanced::stats::ExitReport,
 }

@@ -23,6 +23,7 @@ struct Realtime {
     report: String,
     exit_report: ExitReport,
     plant_out: String,
+    daemon_log: String,
     /// Rows of the daemon's `--record` that stand for a cycle, and gap rows (ring drops).
     record_cycles: usize,
     record_gaps: usize,
@@ -99,6 +100,7 @@ fn realtime_run(test: &str, controller: &str, loop_sets: &[&str], seconds: usize
         report,
         exit_report,
         plant_out: plant.stdout,
+        daemon_log: plant.daemon_log,
         record_cycles: record_rows.len() - record_gaps,
         record_gaps,
         cycles,
@@ -161,7 +163,8 @@ impl Realtime {
         // first and last seq, and the daemon's counters, so a sample counted twice or skipped
         // unnoticed breaks the sum. A cycle whose record the ring dropped hides its seq gap,
         // so with ring drops the sum can only be bounded.
-        let sent = self.rows.len() as u64;
+        // One sample per row, and the last one that ends the session.
+        let sent = self.rows.len() as u64 + 1;
         let (first, last) = (recorded[0].seq, recorded.last().unwrap().seq);
         assert!(last <= sent, "seq {last} of {sent} samples sent");
         let missed = exit_report.counts.missed;
@@ -180,6 +183,38 @@ impl Realtime {
                 accounted <= sent,
                 "{accounted} accounted of {sent}\n{report}"
             );
+        }
+        self.assert_the_run_ends_as_an_end(sent);
+    }
+
+    /// The plant's last sample ends its session: when the daemon took it (it is the last
+    /// cycle recorded, accepted), the log's last transition before shutdown is the end of the
+    /// run, `… -> Disarmed on driver end`, not a stale-sample stop; and no other transition
+    /// is. A loaded machine may still delay that sample past the stale limit, so the
+    /// assertion is on what the daemon saw, not on luck.
+    fn assert_the_run_ends_as_an_end(&self, end_seq: u64) {
+        let transitions: Vec<&str> = self
+            .daemon_log
+            .lines()
+            .filter(|l| l.contains(" -> ") && l.contains("(cause "))
+            .filter(|l| !l.contains("(cause Shutdown)"))
+            .collect();
+        let ends: Vec<usize> = transitions
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.contains("(cause DriverEnded)"))
+            .map(|(i, _)| i)
+            .collect();
+        let last = self.cycles.last().expect("cycles recorded");
+        if last.seq == end_seq && !last.rejected {
+            assert_eq!(ends, [transitions.len() - 1], "{transitions:#?}");
+            let line = transitions[transitions.len() - 1];
+            assert!(
+                line.contains("-> Disarmed on driver end (cause DriverEnded)"),
+                "{line}"
+            );
+        } else {
+            assert!(ends.is_empty(), "{transitions:#?}");
         }
     }
 }

@@ -378,6 +378,10 @@ wire_code_enum! {
         BringUpRequest = 11,
         /// A bring-up pulse ran its full `limits.bringup_duration_ms`: zero current, disarmed.
         PulseComplete = 12,
+        /// The followed driver said it stops (its last sample carries
+        /// `StateSample::FLAG_SESSION_END`): the end of a run, not a fault. Zero current, and
+        /// the next driver needs `arm`.
+        DriverEnded = 13,
     }
 }
 

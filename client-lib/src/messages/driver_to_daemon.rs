@@ -54,8 +54,17 @@ impl StateSample {
     /// step is the run's first sample.
     pub const FLAG_PROBE: u32 = 1 << 1;
 
+    /// The driver's last sample: it stops now (its run is over, it was told to quit), so the
+    /// silence that follows is an end, not an outage. The daemon validates it like any
+    /// sample and answers it with zero; from the followed session it ends that session
+    /// (`driver end` in the lifecycle table): a balancing robot is disarmed, nothing resumes
+    /// it, and the next driver needs `arm`. Without it, a driver that simply stops looks the
+    /// same as one that died: a stale-sample stop.
+    pub const FLAG_SESSION_END: u32 = 1 << 2;
+
     /// Every flag bit this protocol version defines.
-    pub const KNOWN_FLAGS: u32 = Self::FLAG_SIMULATED_CLOCK | Self::FLAG_PROBE;
+    pub const KNOWN_FLAGS: u32 =
+        Self::FLAG_SIMULATED_CLOCK | Self::FLAG_PROBE | Self::FLAG_SESSION_END;
 
     /// An all-zero sample (`seq` 0 is never published; use it as a starting value).
     pub const fn zeroed() -> Self {
@@ -100,6 +109,11 @@ impl StateSample {
     /// True for a connection probe (see [`StateSample::FLAG_PROBE`]).
     pub const fn is_probe(&self) -> bool {
         self.flags & Self::FLAG_PROBE != 0
+    }
+
+    /// True for a driver's last sample (see [`StateSample::FLAG_SESSION_END`]).
+    pub const fn is_session_end(&self) -> bool {
+        self.flags & Self::FLAG_SESSION_END != 0
     }
 
     /// Flag bits this protocol version does not define (non-zero means reject).

@@ -355,8 +355,10 @@ mod tests {
         assert_eq!(gap.flags, flags::GAP);
         assert_eq!(gap.dropped, 3);
         assert_eq!((gap.x, gap.i_l, gap.end_to_end_ns), (None, None, None));
-        assert_eq!(gap.t_s, 0.004);
-        assert_eq!(rows[2], CsvRow::cycle(0.004, &next));
+        // The first record was a rejected sample: its refused stamp anchors nothing, so the
+        // axis starts at its wake-up, 10 µs after that stamp.
+        assert_eq!(gap.t_s, 0.00399);
+        assert_eq!(rows[2], CsvRow::cycle(0.00399, &next));
         // A cycle that published nothing has no publish or end-to-end time.
         assert_eq!(rows[3].publish_ns, None);
         assert_eq!(rows[3].end_to_end_ns, None);

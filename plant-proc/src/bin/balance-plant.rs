@@ -37,7 +37,7 @@ use std::time::{Duration, Instant};
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
 use balance_client::rt::{setup_realtime, RtSettings};
-use balance_client::{CommandSource, Driver, IpcSettings, StateSample};
+use balance_client::{CommandSource, Driver, IpcSettings, StateReading, StateSample};
 use balance_control::config::load_robot;
 use balance_control::{Wheel, WheelCurrents};
 use balance_foxglove::WallClock;
@@ -739,14 +739,7 @@ fn realtime(
         next = (next + period).max(monotonic_now_ns() + period / 2);
         let truth = plant.true_state();
         let measured = plant.measure();
-        let reading = balance_client::StateReading {
-            x_m: measured[0],
-            x_dot_m_s: measured[1],
-            pitch_rad: measured[2],
-            pitch_rate_rad_s: measured[3],
-            yaw_rad: measured[4],
-            yaw_rate_rad_s: measured[5],
-        };
+        let reading = StateReading::from_state_array(measured);
         let sent = match driver.publish_state(&reading) {
             Ok(sent) => sent,
             Err(e) => {
@@ -793,6 +786,11 @@ fn realtime(
         plant.apply(currents);
         plant.advance_period();
     }
+    // However the loop ended (the scenario's end, a signal, a fall), the plant stops on
+    // purpose: its last sample says so, and the daemon logs the end of a run (`Balancing ->
+    // Disarmed on driver end`) rather than a stale-sample stop. Nothing waits for the answer:
+    // no current is applied after this.
+    let _ = driver.end_session(&StateReading::from_state_array(plant.measure()));
     latencies_ns.sort_unstable();
     let us = |ns: u64| ns as f64 / 1e3;
     say(&format!(

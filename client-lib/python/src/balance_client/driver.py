@@ -123,6 +123,16 @@ class Driver:
         """Publishes a reading stamped now (CLOCK_MONOTONIC) with the next ``seq`` of this
         session and wakes the daemon; call it right after reading the sensors so the stamp is
         the sensing time. Returns the sample as sent."""
+        return self._publish_reading(reading, 0)
+
+    def end_session(self, reading):
+        """Publishes ``reading`` as this driver's last sample (``FLAG_SESSION_END``): call it
+        once when the driver stops on purpose, so the daemon ends the session (a balancing
+        robot is disarmed with cause ``DriverEnded``) instead of waiting for the samples to
+        go stale. Apply zero current afterwards. Returns the sample as sent."""
+        return self._publish_reading(reading, StateSample.FLAG_SESSION_END)
+
+    def _publish_reading(self, reading, flags):
         sample = StateSample(
             seq=self._next_seq,
             session_id=self.session_id,
@@ -133,7 +143,7 @@ class Driver:
             pitch_rate_rad_s=reading.pitch_rate_rad_s,
             yaw_rad=reading.yaw_rad,
             yaw_rate_rad_s=reading.yaw_rate_rad_s,
-            flags=0,
+            flags=flags,
         )
         self.publish_state_sample(sample)
         return sample

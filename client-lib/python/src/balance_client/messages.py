@@ -78,6 +78,7 @@ class TransitionCause(enum.IntEnum):
     Upright = 10
     BringUpRequest = 11
     PulseComplete = 12
+    DriverEnded = 13
 
 
 class Request(enum.IntEnum):
@@ -201,8 +202,11 @@ class StateSample(_Wire):
     FLAG_SIMULATED_CLOCK = 1 << 0
     #: A connection probe: answered with zero current, never steps the controller.
     FLAG_PROBE = 1 << 1
+    #: The driver's last sample: it stops now, so the silence after it is an end, not an
+    #: outage (the daemon disarms instead of a stale-sample stop).
+    FLAG_SESSION_END = 1 << 2
     #: Every flag bit this protocol version defines; others make the daemon reject a sample.
-    KNOWN_FLAGS = FLAG_SIMULATED_CLOCK | FLAG_PROBE
+    KNOWN_FLAGS = FLAG_SIMULATED_CLOCK | FLAG_PROBE | FLAG_SESSION_END
 
     def state_array(self):
         """``[x, x_dot, theta, theta_dot, psi, psi_dot]``, the controller's order."""
