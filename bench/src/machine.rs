@@ -14,7 +14,7 @@ pub struct Machine {
     pub preemption: String,
     /// `model name` of /proc/cpuinfo and the number of online CPUs.
     pub cpu: String,
-    /// `sched_rt_runtime_us` of `sched_rt_period_us`, with what it means.
+    /// `sched_rt_runtime_us` and `sched_rt_period_us`, with what they mean ([`rt_throttling`]).
     pub rt_throttling: String,
     /// UTC date and time.
     pub date: String,
@@ -44,6 +44,41 @@ fn read(path: &str) -> Option<String> {
     std::fs::read_to_string(path)
         .ok()
         .map(|s| s.trim().to_string())
+}
+
+/// Whether the kernel throttles RT tasks with these settings (µs). -1 is "no limit", and the
+/// kernel skips the check when the runtime is at least the period (`sched_rt_runtime_exceeded`
+/// in kernel/sched/rt.c), so only 0 <= runtime < period throttles: the same rule as
+/// `balance_client::rt::throttling_note`, which the daemon prints for the spin wait.
+pub fn rt_throttled(runtime_us: i64, period_us: i64) -> bool {
+    (0..period_us).contains(&runtime_us)
+}
+
+/// The machine table's RT-throttling line for `sched_rt_runtime_us` and `sched_rt_period_us`
+/// (µs): off, or on with how long RT tasks stop. The stop only comes once a CPU's RT tasks have
+/// used the whole runtime, which a spinning SCHED_FIFO thread (the spin wait) does and a loop
+/// that sleeps most of each period does not, so the line says which kind it hits.
+pub fn rt_throttling(runtime_us: i64, period_us: i64) -> String {
+    let settings = format!("sched_rt_runtime_us = {runtime_us}, sched_rt_period_us = {period_us}");
+    if runtime_us < 0 {
+        format!("off ({settings}: no limit)")
+    } else if !rt_throttled(runtime_us, period_us) {
+        format!("off ({settings}: the runtime covers the whole period)")
+    } else {
+        format!(
+            "on ({settings}): RT tasks stop for {} ms of every {} ms once they have run {} ms of \
+             it on a CPU, which a spinning SCHED_FIFO thread does",
+            ms(period_us - runtime_us),
+            ms(period_us),
+            ms(runtime_us)
+        )
+    }
+}
+
+/// µs as ms, without trailing zeros: 50000 → "50", 49500 → "49.5".
+fn ms(us: i64) -> String {
+    let text = format!("{:.3}", us as f64 / 1e3);
+    text.trim_end_matches('0').trim_end_matches('.').to_string()
 }
 
 impl Machine {
@@ -91,15 +126,13 @@ impl Machine {
                 ""
             }
         );
-        let runtime = read("/proc/sys/kernel/sched_rt_runtime_us").unwrap_or_else(|| "?".into());
-        let period = read("/proc/sys/kernel/sched_rt_period_us").unwrap_or_else(|| "?".into());
-        let rt_throttling = if runtime == "-1" {
-            "off (sched_rt_runtime_us = -1)".to_string()
-        } else {
-            format!(
-                "on: sched_rt_runtime_us = {runtime} of sched_rt_period_us = {period} (a \
-                 spinning SCHED_FIFO thread is stopped for the rest of every period)"
-            )
+        let rt_us = |path: &str| read(path).and_then(|v| v.parse::<i64>().ok());
+        let rt_throttling = match (
+            rt_us("/proc/sys/kernel/sched_rt_runtime_us"),
+            rt_us("/proc/sys/kernel/sched_rt_period_us"),
+        ) {
+            (Some(runtime), Some(period)) => rt_throttling(runtime, period),
+            _ => "not readable (/proc/sys/kernel/sched_rt_{runtime,period}_us)".to_string(),
         };
         let date = run("date", &["-u", "+%Y-%m-%d %H:%M:%S UTC"]).unwrap_or_else(|| "?".into());
         let root = crate::product::workspace();
@@ -125,6 +158,51 @@ impl Machine {
             commit,
             virtualised,
             load_before: load_average(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rt_throttling_is_off_for_minus_one_and_for_a_runtime_of_the_whole_period() {
+        let off = rt_throttling(-1, 1_000_000);
+        assert!(off.starts_with("off (sched_rt_runtime_us = -1,"), "{off}");
+        assert!(!off.contains("stop"), "{off}");
+        let equal = rt_throttling(1_000_000, 1_000_000);
+        assert!(equal.starts_with("off ("), "{equal}");
+        assert!(equal.contains("covers the whole period"), "{equal}");
+        assert!(!equal.contains("stop"), "{equal}");
+    }
+
+    #[test]
+    fn rt_throttling_on_says_how_long_rt_tasks_stop() {
+        let on = rt_throttling(950_000, 1_000_000);
+        assert!(on.starts_with("on (sched_rt_runtime_us = 950000"), "{on}");
+        assert!(
+            on.contains("RT tasks stop for 50 ms of every 1000 ms once they have run 950 ms"),
+            "{on}"
+        );
+        assert!(rt_throttling(950_500, 1_000_000).contains("stop for 49.5 ms"));
+    }
+
+    #[test]
+    fn rt_throttling_agrees_with_the_daemons_spin_note() {
+        for (runtime, period) in [
+            (-1, 1_000_000),
+            (0, 1_000_000),
+            (950_000, 1_000_000),
+            (999_999, 1_000_000),
+            (1_000_000, 1_000_000),
+            (500, 0),
+        ] {
+            assert_eq!(
+                rt_throttled(runtime, period),
+                balance_client::rt::throttling_note(runtime, period).is_some(),
+                "{runtime} of {period}"
+            );
         }
     }
 }
