@@ -9,8 +9,8 @@ use crate::compute::linear_fit;
 use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
 use crate::product::{PairRun, Recording};
 use crate::results::{
-    budget_for, policy_text, timer_share_above, us_percentiles, DriverRow, RecordingCost,
-    RecordingRow, Results, BUDGET_US,
+    budget_for, policy_text, us_percentiles, DriverRow, RecordingCost, RecordingRow, Results,
+    BUDGET_US,
 };
 
 /// The goals the suite checks, as the project states them.
@@ -29,13 +29,56 @@ pub struct Report<'a> {
 }
 
 fn fmt_us(v: f64) -> String {
+    format!("{v:.*}", decimals(v))
+}
+
+/// The decimals [`fmt_us`] gives `v`: three significant digits from 10 µs on, like the
+/// histograms themselves.
+fn decimals(v: f64) -> usize {
     if v >= 100.0 {
-        format!("{v:.0}")
+        0
     } else if v >= 10.0 {
-        format!("{v:.1}")
+        1
     } else {
-        format!("{v:.2}")
+        2
     }
+}
+
+/// More decimals than any value of this report carries (ns in µs is 3, × 1.2 adds one).
+const MAX_DECIMALS: usize = 9;
+
+/// `a` and `b` printed with the same decimals, at least `min`, and as many more as it takes
+/// for two different values to print differently. A verdict compares exact values; printed
+/// with the usual rounding they can read the same ("0.167 % vs 0.167 %, not met"), and then
+/// the reader cannot see why the verdict went the way it did. Rounding is monotonic, so two
+/// texts that differ at the same decimals are in the order of their values.
+fn apart(a: f64, b: f64, min: usize) -> (String, String) {
+    let mut d = min;
+    while a != b && d < MAX_DECIMALS && format!("{a:.d$}") == format!("{b:.d$}") {
+        d += 1;
+    }
+    (format!("{a:.d$}"), format!("{b:.d$}"))
+}
+
+/// Two latencies, µs, for a comparison: [`fmt_us`]'s precision of the finer one, then
+/// [`apart`].
+fn us_apart(a: f64, b: f64) -> (String, String) {
+    apart(a, b, decimals(a).max(decimals(b)))
+}
+
+/// Two shares (0..=1) for a comparison, in one unit: ppm when both are below 100 ppm, as
+/// [`percent`] would print them, else %; then [`apart`].
+fn percent_apart(a: f64, b: f64) -> (String, String) {
+    if a == b {
+        return (percent(a), percent(b));
+    }
+    let (scale, min, unit) = if a < 0.0001 && b < 0.0001 {
+        (1e6, 2, "ppm")
+    } else {
+        (100.0, 3, "%")
+    };
+    let (a, b) = apart(a * scale, b * scale, min);
+    (format!("{a} {unit}"), format!("{b} {unit}"))
 }
 
 fn cells(p: Option<[f64; 6]>) -> String {
@@ -638,7 +681,7 @@ impl<'a> Report<'a> {
         let r = self.r;
         self.line("## Goals");
         self.line("");
-        let verdict = |met: bool| if met { "**met**" } else { "**not met**" };
+        let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5);
 
         // 1. event p50 against raw event one way + compute.
         let g1 = match (
@@ -647,20 +690,7 @@ impl<'a> Report<'a> {
                 .and_then(|f| f.get("one_way")),
         ) {
             (Some(run), Some(raw)) => match (run.stage("end_to_end"), run.stage("compute")) {
-                (Some(e2e), Some(compute)) => {
-                    let p = e2e.value_at_quantile(0.5) as f64 / 1e3;
-                    let floor = raw.value_at_quantile(0.5) as f64 / 1e3
-                        + compute.value_at_quantile(0.5) as f64 / 1e3;
-                    format!(
-                        "{}: event p50 {} µs vs 1.2 × ({} + {}) = {} µs ({:.2}×)",
-                        verdict(p <= 1.2 * floor),
-                        fmt_us(p),
-                        fmt_us(raw.value_at_quantile(0.5) as f64 / 1e3),
-                        fmt_us(compute.value_at_quantile(0.5) as f64 / 1e3),
-                        fmt_us(1.2 * floor),
-                        p / floor
-                    )
-                }
+                (Some(e2e), Some(compute)) => event_p50_goal(p50(e2e), p50(raw), p50(compute)),
                 _ => "not evaluated: the event row has no end-to-end or compute samples".into(),
             },
             _ => "not evaluated: the event row or the raw event floor did not run".into(),
@@ -669,22 +699,7 @@ impl<'a> Report<'a> {
         let g2 = match (r.product("hybrid"), r.product("spin")) {
             (Some(hybrid), Some(spin)) => {
                 match (hybrid.stage("end_to_end"), spin.stage("end_to_end")) {
-                    (Some(h), Some(s)) => {
-                        let hp = h.value_at_quantile(0.5) as f64 / 1e3;
-                        let sp = s.value_at_quantile(0.5) as f64 / 1e3;
-                        let share = hybrid.cpu.map(|c| c.share);
-                        let cpu_ok = share.is_some_and(|c| c < 0.10);
-                        format!(
-                            "{}: hybrid p50 {} µs vs 2 × spin p50 {} µs = {} µs ({:.2}×), control \
-                             thread CPU {}",
-                            verdict(hp <= 2.0 * sp && cpu_ok),
-                            fmt_us(hp),
-                            fmt_us(sp),
-                            fmt_us(2.0 * sp),
-                            hp / sp,
-                            share.map_or("not readable".into(), |c| format!("{:.1} %", c * 100.0))
-                        )
-                    }
+                    (Some(h), Some(s)) => hybrid_goal(p50(h), p50(s), hybrid.cpu.map(|c| c.share)),
                     _ => "not evaluated: no end-to-end samples".into(),
                 }
             }
@@ -708,29 +723,26 @@ impl<'a> Report<'a> {
                 .and_then(|row| row.outcome.as_ref().ok())
         };
         let budget_ns = budget_for(1000) * 1000;
-        let g3 = match (at_1khz, timer_share_above(r, budget_ns)) {
-            (Some(run), Some(timer_share)) => {
-                let floor_n = r
-                    .floor("timer")
-                    .and_then(|f| f.get("lateness"))
-                    .map(|h| {
-                        let late = h.len() - h.count_between(0, budget_ns);
-                        format!("{late} of {}", h.len())
-                    })
-                    .unwrap_or_default();
+        let timer = r.floor("timer").and_then(|f| f.get("lateness"));
+        let g3 = match (at_1khz, timer) {
+            (Some(run), Some(timer)) => {
+                let late = timer.len() - timer.count_between(0, budget_ns);
+                let note = if r.options.rate_hz == 1000 {
+                    ""
+                } else {
+                    " (the 1 kHz scaling row, since this run's rate is not 1 kHz)"
+                };
+                let misses = Count {
+                    of: run.report.deadline_misses,
+                    total: run.report.counts.cycles,
+                };
+                let timer_late = Count {
+                    of: late,
+                    total: timer.len(),
+                };
                 format!(
-                    "{}: event misses {} ({}) vs the timer floor's wake-ups later than {} µs: {} \
-                     ({floor_n}){}",
-                    verdict(run.miss_rate() <= timer_share),
-                    run.report.deadline_misses,
-                    percent(run.miss_rate()),
-                    budget_ns / 1000,
-                    percent(timer_share),
-                    if r.options.rate_hz == 1000 {
-                        ""
-                    } else {
-                        " (the 1 kHz scaling row, since this run's rate is not 1 kHz)"
-                    }
+                    "{}{note}",
+                    misses_goal(misses, timer_late, budget_ns / 1000)
                 )
             }
             _ => "not evaluated: no event run at 1 kHz or no timer floor".into(),
@@ -739,12 +751,7 @@ impl<'a> Report<'a> {
         let mut g4 = Vec::new();
         for row in r.lockstep.iter().filter(|l| l.name.contains("IPC")) {
             if let Ok((cycles, seconds)) = row.outcome {
-                let rate = cycles as f64 / seconds.max(1e-9);
-                g4.push(format!(
-                    "{} with {}: {rate:.0} cycles/s",
-                    verdict(rate >= 50_000.0),
-                    row.name
-                ));
+                g4.push(lockstep_goal(&row.name, cycles, seconds));
             }
         }
         let g4 = if g4.is_empty() {
@@ -760,9 +767,9 @@ impl<'a> Report<'a> {
             let mut s = String::new();
             let _ = write!(
                 s,
-                "Context: the timer floor's own share of wake-ups later than 500 µs is {}, \
-                 and its p50 is {} µs",
-                percent(share_above(timer, 500_000)),
+                "Context: the timer floor's own share of wake-ups later than {BUDGET_US} µs is \
+                 {}, and its p50 is {} µs",
+                percent(share_above(timer, BUDGET_US * 1000)),
                 percentiles(timer).map_or("–".into(), |p| fmt_us(p[0] as f64 / 1e3))
             );
             if r.machine.virtualised {
@@ -788,6 +795,94 @@ impl<'a> Report<'a> {
              `scaling/`. Values in ns; `balance-report` or HdrHistogram's tools read them.",
         );
     }
+}
+
+fn verdict(met: bool) -> &'static str {
+    if met {
+        "**met**"
+    } else {
+        "**not met**"
+    }
+}
+
+/// Goal 1: the event row's end-to-end p50 against 1.2 × (the raw event floor's one-way p50 +
+/// the row's compute p50), all ns. Compared in integers (p · 5 ≤ 6 · sum), so that no float
+/// rounding decides it, and printed with the digits that show the comparison.
+fn event_p50_goal(p_ns: u64, raw_ns: u64, compute_ns: u64) -> String {
+    let sum = raw_ns + compute_ns;
+    let met = u128::from(p_ns) * 5 <= u128::from(sum) * 6;
+    let (p, limit) = us_apart(p_ns as f64 / 1e3, sum as f64 * 1.2 / 1e3);
+    let (ratio, _) = apart(p_ns as f64 / sum.max(1) as f64, 1.2, 2);
+    format!(
+        "{}: event p50 {p} µs vs 1.2 × ({} + {}) = {limit} µs ({ratio}×)",
+        verdict(met),
+        fmt_us(raw_ns as f64 / 1e3),
+        fmt_us(compute_ns as f64 / 1e3),
+    )
+}
+
+/// Goal 2: the hybrid row's end-to-end p50 within 2 × the spin row's (ns, compared exactly)
+/// at a control-thread CPU share below 10 %; an unreadable CPU does not meet it.
+fn hybrid_goal(hybrid_ns: u64, spin_ns: u64, cpu: Option<f64>) -> String {
+    let met = u128::from(hybrid_ns) <= 2 * u128::from(spin_ns) && cpu.is_some_and(|c| c < 0.10);
+    let (hp, limit) = us_apart(hybrid_ns as f64 / 1e3, 2.0 * spin_ns as f64 / 1e3);
+    let (ratio, _) = apart(hybrid_ns as f64 / spin_ns.max(1) as f64, 2.0, 2);
+    let cpu = cpu.map_or("not readable".into(), |c| {
+        format!("{} %", apart(c * 100.0, 10.0, 1).0)
+    });
+    format!(
+        "{}: hybrid p50 {hp} µs vs 2 × spin p50 {} µs = {limit} µs ({ratio}×), control thread \
+         CPU {cpu}",
+        verdict(met),
+        fmt_us(spin_ns as f64 / 1e3),
+    )
+}
+
+/// `of` events out of `total`, e.g. deadline misses out of cycles.
+#[derive(Debug, Clone, Copy)]
+struct Count {
+    of: u64,
+    total: u64,
+}
+
+impl Count {
+    /// `of / total`; 0 for no total (nothing happened, so nothing went wrong).
+    fn share(self) -> f64 {
+        if self.total == 0 {
+            0.0
+        } else {
+            self.of as f64 / self.total as f64
+        }
+    }
+}
+
+/// Goal 3: the event row's deadline misses against the timer floor's wake-ups later than the
+/// budget (µs). The shares are compared exactly (cross-multiplied counts) and printed as the
+/// counts themselves and as shares with the digits that show the comparison.
+fn misses_goal(misses: Count, timer_late: Count, budget_us: u64) -> String {
+    let met = u128::from(misses.of) * u128::from(timer_late.total)
+        <= u128::from(timer_late.of) * u128::from(misses.total);
+    let (ours, floor) = percent_apart(misses.share(), timer_late.share());
+    format!(
+        "{}: event misses {} of {} ({ours}) vs the timer floor's wake-ups later than {budget_us} \
+         µs: {} of {} ({floor})",
+        verdict(met),
+        misses.of,
+        misses.total,
+        timer_late.of,
+        timer_late.total
+    )
+}
+
+/// Goal 4 for the lockstep path `name`: at least 50 000 cycles a second, printed with the
+/// digits that show the comparison.
+fn lockstep_goal(name: &str, cycles: u64, seconds: f64) -> String {
+    let rate = cycles as f64 / seconds.max(1e-9);
+    let (shown, _) = apart(rate, 50_000.0, 0);
+    format!(
+        "{} with {name}: {shown} cycles/s",
+        verdict(rate >= 50_000.0)
+    )
 }
 
 /// The recording-cost table: one line per row, MCAP's bytes per cycle also as a multiple of
@@ -1138,5 +1233,67 @@ mod tests {
         );
         assert_eq!(mcap.matches('|').count(), 11, "{mcap}");
         assert_eq!(recording_summary(&rows, 1000, None), None);
+    }
+
+    #[test]
+    fn a_goal_whose_shares_round_alike_prints_the_counts_and_the_digits_that_decide_it() {
+        let misses = Count {
+            of: 167,
+            total: 100_000,
+        };
+        let timer = Count {
+            of: 1669,
+            total: 1_000_000,
+        };
+        // The usual rounding hides why the goal is not met.
+        assert_eq!(percent(misses.share()), percent(timer.share()));
+        let line = misses_goal(misses, timer, 500);
+        assert!(line.starts_with("**not met**: "), "{line}");
+        assert!(line.contains("167 of 100000 (0.1670 %)"), "{line}");
+        assert!(
+            line.contains("500 µs: 1669 of 1000000 (0.1669 %)"),
+            "{line}"
+        );
+        // Equal shares meet it and print alike.
+        let line = misses_goal(misses, Count { of: 1670, ..timer }, 500);
+        assert!(line.starts_with("**met**: "), "{line}");
+        assert!(
+            line.contains("(0.167 %) vs") && line.ends_with("(0.167 %)"),
+            "{line}"
+        );
+        // Below 100 ppm both are in ppm.
+        let line = misses_goal(Count { of: 1, ..misses }, Count { of: 0, ..timer }, 500);
+        assert!(
+            line.contains("(10.00 ppm) vs") && line.ends_with("(0.00 ppm)"),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn goals_compare_exact_values_and_print_them_apart() {
+        // 37.010 µs against 1.2 × 30.840 = 37.008 µs: both "37.0" at the usual precision.
+        let line = event_p50_goal(37_010, 29_640, 1_200);
+        assert!(line.starts_with("**not met**: "), "{line}");
+        assert!(
+            line.contains("p50 37.010 µs vs 1.2 × (29.6 + 1.20) = 37.008 µs"),
+            "{line}"
+        );
+        assert!(line.contains("(1.2001×)"), "{line}");
+        // Exactly at the limit is met; integers decide, not 1.2 in binary.
+        let line = event_p50_goal(36_000, 29_000, 1_000);
+        assert!(line.starts_with("**met**: "), "{line}");
+        assert!(
+            line.contains("36.0 µs vs 1.2 × (29.0 + 1.00) = 36.0 µs (1.20×)"),
+            "{line}"
+        );
+        let line = hybrid_goal(8_000, 4_000, Some(0.0997));
+        assert!(line.starts_with("**met**: "), "{line}");
+        assert!(line.contains("control thread CPU 9.97 %"), "{line}");
+        let line = hybrid_goal(8_000, 4_000, Some(0.1));
+        assert!(line.starts_with("**not met**: "), "{line}");
+        assert!(line.contains("CPU 10.0 %"), "{line}");
+        let line = lockstep_goal("lockstep over IPC", 49_999_600, 1000.0);
+        assert_eq!(line, "**not met** with lockstep over IPC: 49999.6 cycles/s");
+        assert_eq!(apart(1.5, 1.5, 2), ("1.50".into(), "1.50".into()));
     }
 }

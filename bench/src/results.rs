@@ -9,7 +9,7 @@ use hdrhistogram::Histogram;
 use balanced::stats::{Stage, StageLatency};
 
 use crate::compute::RbfTiming;
-use crate::hist::{percentiles, share_above};
+use crate::hist::percentiles;
 use crate::machine::Machine;
 use crate::product::{parse_round_trip, DaemonSpec, PairRun, Recording, RoundTrip};
 
@@ -283,14 +283,6 @@ impl Options {
 /// Percentiles of `h` in µs, or `None`.
 pub fn us_percentiles(h: Option<&Histogram<u64>>) -> Option<[f64; 6]> {
     percentiles(h?).map(|p| p.map(us))
-}
-
-/// The share of the timer floor's wake-ups later than `budget_ns`.
-pub fn timer_share_above(results: &Results, budget_ns: u64) -> Option<f64> {
-    results
-        .floor("timer")
-        .and_then(|f| f.get("lateness"))
-        .map(|h| share_above(h, budget_ns))
 }
 
 fn us(ns: u64) -> f64 {
