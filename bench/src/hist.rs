@@ -25,6 +25,13 @@ pub const QUANTILES: [f64; 5] = [0.5, 0.9, 0.99, 0.999, 0.9999];
 /// Column titles of [`QUANTILES`] and the maximum.
 pub const QUANTILE_LABELS: [&str; 6] = ["p50", "p90", "p99", "p99.9", "p99.99", "max"];
 
+/// How many samples a histogram needs before its value at quantile `q` can be anything but
+/// its max: HdrHistogram takes the sample of rank ⌈q·n⌉, which is the n-th, the largest, while
+/// n < 1 / (1 − q). p50 needs 2, p99 100, p99.99 10 000.
+pub fn samples_to_resolve(q: f64) -> u64 {
+    (1.0 / (1.0 - q)).round() as u64
+}
+
 /// An empty histogram, 1 ns..=[`HIGH_NS`] at 3 significant digits (0.1 % resolution), the
 /// daemon's precision.
 pub fn new_histogram() -> Histogram<u64> {
@@ -183,6 +190,29 @@ mod tests {
         assert_eq!(p[0], 500);
         assert_eq!(p[5], 1000);
         let _ = std::fs::remove_file(path);
+    }
+
+    #[test]
+    fn a_quantile_with_fewer_samples_than_it_needs_is_the_max() {
+        let needed: Vec<u64> = QUANTILES.iter().map(|q| samples_to_resolve(*q)).collect();
+        assert_eq!(needed, [2, 10, 100, 1000, 10_000]);
+        for (q, n) in QUANTILES.iter().zip(needed) {
+            // n − 1 samples, one of them far above the rest: the quantile is that one.
+            let mut h = new_histogram();
+            record(&mut h, 1_000_000);
+            for _ in 2..n {
+                record(&mut h, 1000);
+            }
+            assert_eq!(
+                h.value_at_quantile(*q),
+                h.max(),
+                "q {q} with {} samples",
+                n - 1
+            );
+            // One more and its rank is below the largest.
+            record(&mut h, 1000);
+            assert!(h.value_at_quantile(*q) < h.max(), "q {q} with {n} samples");
+        }
     }
 
     #[test]

@@ -6,11 +6,11 @@ use std::fmt::Write as _;
 use hdrhistogram::Histogram;
 
 use crate::compute::linear_fit;
-use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
+use crate::hist::{percentiles, samples_to_resolve, share_above, QUANTILES, QUANTILE_LABELS};
 use crate::product::{PairRun, Recording};
 use crate::results::{
-    budget_for, policy_text, us_percentiles, DriverRow, RecordingCost, RecordingRow, Results,
-    BUDGET_US,
+    budget_for, policy_text, us_percentiles, DriverRow, ProductRow, RecordingCost, RecordingRow,
+    Results, BUDGET_US,
 };
 
 /// The goals the suite checks, as the project states them.
@@ -81,11 +81,78 @@ fn percent_apart(a: f64, b: f64) -> (String, String) {
     (format!("{a} {unit}"), format!("{b} {unit}"))
 }
 
-fn cells(p: Option<[f64; 6]>) -> String {
+/// Marks a percentile that its row's sample count does not resolve.
+const UNRESOLVED: &str = "†";
+
+/// Whether `samples` resolve column `i` of [`QUANTILE_LABELS`] (the max always is).
+fn resolved(i: usize, samples: u64) -> bool {
+    QUANTILES
+        .get(i)
+        .is_none_or(|q| samples >= samples_to_resolve(*q))
+}
+
+/// The mark column `i` gets in a row of `samples`: [`UNRESOLVED`] or nothing.
+fn mark(i: usize, samples: u64) -> &'static str {
+    if resolved(i, samples) {
+        ""
+    } else {
+        UNRESOLVED
+    }
+}
+
+/// Percentile cell `i` of a row of `samples`.
+fn cell(v: f64, i: usize, samples: u64) -> String {
+    format!("{}{}", fmt_us(v), mark(i, samples))
+}
+
+fn cells(p: Option<[f64; 6]>, samples: u64) -> String {
     match p {
-        Some(p) => p.iter().map(|v| fmt_us(*v)).collect::<Vec<_>>().join(" | "),
+        Some(p) => p
+            .iter()
+            .enumerate()
+            .map(|(i, v)| cell(*v, i, samples))
+            .collect::<Vec<_>>()
+            .join(" | "),
         None => ["–"; 6].join(" | "),
     }
+}
+
+/// What a marked cell of an HdrHistogram table is instead of a tail estimate.
+const EQUALS_MAX: &str = "the value equals the row's max, not a tail estimate";
+
+/// The percentile columns (indices into [`QUANTILES`]) of a table with all of them.
+const EVERY_PERCENTILE: &[usize] = &[0, 1, 2, 3, 4];
+
+/// The percentile columns of a table with p50 and p99 only.
+const P50_P99: &[usize] = &[0, 2];
+
+/// The line under a table whose rows hold `samples` each (rows without samples show no
+/// numbers and are skipped) and which shows the percentile columns `shown`: which of them some
+/// row has too few samples for, and what such a cell is instead (`what`). `None` when every
+/// shown cell is resolved.
+fn tail_legend(
+    samples: impl IntoIterator<Item = u64>,
+    shown: &[usize],
+    what: &str,
+) -> Option<String> {
+    let fewest = samples.into_iter().filter(|n| *n > 0).min()?;
+    let short: Vec<String> = shown
+        .iter()
+        .filter(|i| !resolved(**i, fewest))
+        .map(|i| {
+            format!(
+                "{} needs {}",
+                QUANTILE_LABELS[*i],
+                samples_to_resolve(QUANTILES[*i])
+            )
+        })
+        .collect();
+    (!short.is_empty()).then(|| {
+        format!(
+            "{UNRESOLVED} fewer samples than the percentile needs ({}): {what}.",
+            short.join(", ")
+        )
+    })
 }
 
 fn percent(v: f64) -> String {
@@ -114,8 +181,57 @@ fn quantile_columns(first: &[&str], last: &[&str]) -> String {
     header(&cols)
 }
 
+/// Percentile cell `i` of an exit report's [`balanced::stats::StageLatency`], given in ns.
+fn ns_cell(ns: u64, i: usize, samples: u64) -> String {
+    cell(ns as f64 / 1e3, i, samples)
+}
+
+/// One histogram's percentiles (µs) and its sample count: what a cell and its mark need.
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    p: [f64; 6],
+    samples: u64,
+}
+
+impl Measured {
+    fn of(h: Option<&Histogram<u64>>) -> Option<Measured> {
+        Some(Measured {
+            p: us_percentiles(h)?,
+            samples: h?.len(),
+        })
+    }
+}
+
+/// A product row against its floor.
+struct RatioRow {
+    product: String,
+    floor: String,
+    p: Measured,
+    f: Measured,
+}
+
+/// Column `i` of a ratio row: product ÷ floor with both values, marked when either side has
+/// too few samples for the percentile.
+fn ratio_cell(p: &Measured, f: &Measured, i: usize) -> String {
+    let (pv, fv) = (p.p[i], f.p[i]);
+    if fv <= 0.0 {
+        return "–".into();
+    }
+    let m = if resolved(i, p.samples) && resolved(i, f.samples) {
+        ""
+    } else {
+        UNRESOLVED
+    };
+    format!("{:.2}×{m} ({} / {})", pv / fv, fmt_us(pv), fmt_us(fv))
+}
+
+/// Samples of a histogram that may be missing.
+fn samples(h: Option<&Histogram<u64>>) -> u64 {
+    h.map_or(0, Histogram::len)
+}
+
 fn count(h: Option<&Histogram<u64>>) -> String {
-    h.map(|h| h.len().to_string()).unwrap_or_else(|| "0".into())
+    samples(h).to_string()
 }
 
 fn misses(run: &PairRun) -> String {
@@ -183,6 +299,14 @@ impl<'a> Report<'a> {
         self.out.push('\n');
     }
 
+    /// A table's legend and the blank line after it, when there is one.
+    fn legend(&mut self, legend: Option<String>) {
+        if let Some(legend) = legend {
+            self.line(&legend);
+            self.line("");
+        }
+    }
+
     fn title(&mut self) {
         let o = &self.r.options;
         self.line("# balanced latency suite");
@@ -248,11 +372,17 @@ impl<'a> Report<'a> {
                     "| {}{leg} | {} | {} | {notes} |",
                     f.name,
                     h.len(),
-                    cells(us_percentiles(Some(h)))
+                    cells(us_percentiles(Some(h)), h.len())
                 ));
             }
         }
         self.line("");
+        let counts = self
+            .r
+            .floors
+            .iter()
+            .flat_map(|f| f.histograms.iter().map(|(_, h)| h.len()));
+        self.legend(tail_legend(counts, EVERY_PERCENTILE, EQUALS_MAX));
         for f in &self.r.floors {
             self.line(&format!("- **{}**: {}.", f.name, f.what));
         }
@@ -298,7 +428,7 @@ impl<'a> Report<'a> {
                         row.name,
                         row.spec.budget_us,
                         count(e2e),
-                        cells(us_percentiles(e2e)),
+                        cells(us_percentiles(e2e), samples(e2e)),
                         misses(run),
                         cpu(run),
                         spin_duty(&run.report.wait),
@@ -315,6 +445,8 @@ impl<'a> Report<'a> {
             }
         }
         self.line("");
+        let e2e_counts = self.ran().map(|(_, run)| samples(run.stage("end_to_end")));
+        self.legend(tail_legend(e2e_counts, EVERY_PERCENTILE, EQUALS_MAX));
         if !sources.is_empty() {
             self.line(&format!("CPU source: {}.", sources.join("; ")));
             self.line("");
@@ -332,23 +464,31 @@ impl<'a> Report<'a> {
             "publish",
             "periodic lateness",
         ]));
-        let stage = |run: &PairRun, tag: &str| match us_percentiles(run.stage(tag)) {
-            Some(p) => format!("{} / {} / {}", fmt_us(p[0]), fmt_us(p[2]), fmt_us(p[5])),
-            None => "–".into(),
-        };
-        for row in &self.r.products {
-            if let Ok(run) = &row.outcome {
-                self.line(&format!(
-                    "| {} | {} | {} | {} | {} |",
-                    row.name,
-                    stage(run, "wake_latency"),
-                    stage(run, "compute"),
-                    stage(run, "publish"),
-                    stage(run, "periodic_lateness")
-                ));
+        const STAGES: [&str; 4] = ["wake_latency", "compute", "publish", "periodic_lateness"];
+        let stage = |run: &PairRun, tag: &str| {
+            let (h, n) = (run.stage(tag), samples(run.stage(tag)));
+            match us_percentiles(h) {
+                Some(p) => format!(
+                    "{} / {} / {}",
+                    cell(p[0], 0, n),
+                    cell(p[2], 2, n),
+                    fmt_us(p[5])
+                ),
+                None => "–".into(),
             }
+        };
+        for (row, run) in self.ran() {
+            let [wake, compute, publish, lateness] = STAGES.map(|tag| stage(run, tag));
+            self.line(&format!(
+                "| {} | {wake} | {compute} | {publish} | {lateness} |",
+                row.name
+            ));
         }
         self.line("");
+        let stage_counts = self
+            .ran()
+            .flat_map(|(_, run)| STAGES.map(|tag| samples(run.stage(tag))));
+        self.legend(tail_legend(stage_counts, P50_P99, EQUALS_MAX));
         for row in &self.r.products {
             if let Ok(run) = &row.outcome {
                 self.line(&format!(
@@ -378,16 +518,45 @@ impl<'a> Report<'a> {
         self.line("");
     }
 
-    /// (product row, floor name, the product's percentiles, the floor's), µs.
-    fn ratio_rows(&self) -> Vec<(String, String, [f64; 6], [f64; 6])> {
+    /// The timer floor's wake-up lateness: the host's noise, beside which the report reads
+    /// the product's numbers.
+    fn timer_floor(&self) -> Option<Measured> {
+        Measured::of(self.r.floor("timer").and_then(|f| f.get("lateness")))
+    }
+
+    /// The product rows that ran, with their runs.
+    fn ran(&self) -> impl Iterator<Item = (&'a ProductRow, &'a PairRun)> {
+        let products: &'a [ProductRow] = &self.r.products;
+        products
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok().map(|run| (row, run)))
+    }
+
+    /// Each product row against its floor, per percentile.
+    fn ratio_rows(&self) -> Vec<RatioRow> {
         let r = self.r;
         let mut rows = Vec::new();
-        let floor_plus_compute = |floor_key: &str, tag: &str, run: &PairRun| {
-            let floor = us_percentiles(r.floor(floor_key).and_then(|f| f.get(tag)))?;
-            let compute = us_percentiles(run.stage("compute"))?[0];
-            Some(floor.map(|v| v + compute))
+        let mut push = |product: &str, floor: &str, p: Option<Measured>, f: Option<Measured>| {
+            if let (Some(p), Some(f)) = (p, f) {
+                rows.push(RatioRow {
+                    product: product.into(),
+                    floor: floor.into(),
+                    p,
+                    f,
+                });
+            }
         };
-        let e2e = |run: &PairRun| us_percentiles(run.stage("end_to_end"));
+        // The floor's percentiles plus the row's compute p50; the floor's count resolves them
+        // (a p50 needs only two compute samples).
+        let floor_plus_compute = |floor_key: &str, run: &PairRun| {
+            let floor = Measured::of(r.floor(floor_key).and_then(|f| f.get("one_way")))?;
+            let compute = us_percentiles(run.stage("compute"))?[0];
+            Some(Measured {
+                p: floor.p.map(|v| v + compute),
+                ..floor
+            })
+        };
+        let e2e = |run: &PairRun| Measured::of(run.stage("end_to_end"));
         if let Some(run) = r.product("event") {
             for (key, name) in [
                 (
@@ -399,42 +568,29 @@ impl<'a> Report<'a> {
                     "Driver ↔ ControlPorts one way + compute p50",
                 ),
             ] {
-                if let (Some(p), Some(f)) = (e2e(run), floor_plus_compute(key, "one_way", run)) {
-                    rows.push(("event".into(), name.into(), p, f));
-                }
+                push("event", name, e2e(run), floor_plus_compute(key, run));
             }
         }
         for key in ["spin", "hybrid"] {
             if let Some(run) = r.product(key) {
-                if let (Some(p), Some(f)) = (
+                push(
+                    key,
+                    "raw iceoryx2 busy-poll one way + compute p50",
                     e2e(run),
-                    floor_plus_compute("transport-raw-busy", "one_way", run),
-                ) {
-                    rows.push((
-                        key.into(),
-                        "raw iceoryx2 busy-poll one way + compute p50".into(),
-                        p,
-                        f,
-                    ));
-                }
+                    floor_plus_compute("transport-raw-busy", run),
+                );
             }
         }
         if let (Some(hybrid), Some(spin)) = (r.product("hybrid"), r.product("spin")) {
-            if let (Some(p), Some(f)) = (e2e(hybrid), e2e(spin)) {
-                rows.push(("hybrid".into(), "spin end-to-end".into(), p, f));
-            }
+            push("hybrid", "spin end-to-end", e2e(hybrid), e2e(spin));
         }
         if let Some(run) = r.product("periodic") {
-            let lateness = us_percentiles(run.stage("periodic_lateness"));
-            let timer = us_percentiles(r.floor("timer").and_then(|f| f.get("lateness")));
-            if let (Some(p), Some(f)) = (lateness, timer) {
-                rows.push((
-                    "periodic (timer lateness)".into(),
-                    "timer floor lateness".into(),
-                    p,
-                    f,
-                ));
-            }
+            push(
+                "periodic (timer lateness)",
+                "timer floor lateness",
+                Measured::of(run.stage("periodic_lateness")),
+                Measured::of(r.floor("timer").and_then(|f| f.get("lateness"))),
+            );
         }
         rows
     }
@@ -455,7 +611,14 @@ impl<'a> Report<'a> {
         self.line("");
         self.out.push_str(&recording_table(&self.r.recordings));
         self.line("");
-        let timer = us_percentiles(self.r.floor("timer").and_then(|f| f.get("lateness")));
+        let counts = self
+            .r
+            .recordings
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .map(|c| c.end_to_end.samples);
+        self.legend(tail_legend(counts, P50_P99, EQUALS_MAX));
+        let timer = self.timer_floor();
         if let Some(summary) = recording_summary(&self.r.recordings, self.r.options.rate_hz, timer)
         {
             self.line(&summary);
@@ -481,7 +644,19 @@ impl<'a> Report<'a> {
         self.line("");
         self.out.push_str(&drivers_table(&self.r.drivers));
         self.line("");
-        let timer = us_percentiles(self.r.floor("timer").and_then(|f| f.get("lateness")));
+        let counts = self
+            .r
+            .drivers
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .flat_map(|r| [r.round_trip.answered, r.end_to_end.samples]);
+        self.legend(tail_legend(
+            counts,
+            P50_P99,
+            "the daemon's value equals its max and the driver's own is one of its two largest \
+             samples, not a tail estimate",
+        ));
+        let timer = self.timer_floor();
         if let Some(summary) = drivers_summary(&self.r.drivers, timer) {
             self.line(&summary);
             self.line("");
@@ -505,21 +680,22 @@ impl<'a> Report<'a> {
         }
         let table = quantile_columns(&["product row", "floor"], &[]);
         self.out.push_str(&table);
-        for (row, floor, p, f) in rows {
-            let ratios: Vec<String> = p
-                .iter()
-                .zip(f.iter())
-                .map(|(p, f)| {
-                    if *f > 0.0 {
-                        format!("{:.2}× ({} / {})", p / f, fmt_us(*p), fmt_us(*f))
-                    } else {
-                        "–".into()
-                    }
-                })
-                .collect();
-            self.line(&format!("| {row} | {floor} | {} |", ratios.join(" | ")));
+        for row in &rows {
+            let ratios: Vec<String> = (0..6).map(|i| ratio_cell(&row.p, &row.f, i)).collect();
+            self.line(&format!(
+                "| {} | {} | {} |",
+                row.product,
+                row.floor,
+                ratios.join(" | ")
+            ));
         }
         self.line("");
+        let counts = rows.iter().flat_map(|r| [r.p.samples, r.f.samples]);
+        self.legend(tail_legend(
+            counts,
+            EVERY_PERCENTILE,
+            "one side of the ratio is that row's max, not a tail estimate",
+        ));
     }
 
     fn scaling(&mut self) {
@@ -541,7 +717,7 @@ impl<'a> Report<'a> {
                         row.rate_hz,
                         row.budget_us,
                         count(e2e),
-                        cells(us_percentiles(e2e)),
+                        cells(us_percentiles(e2e), samples(e2e)),
                         misses(run),
                         cpu(run),
                         plant(run)
@@ -551,11 +727,17 @@ impl<'a> Report<'a> {
                     "| {} Hz | {} | – | {} | failed: {why} | | |",
                     row.rate_hz,
                     row.budget_us,
-                    cells(None)
+                    cells(None, 0)
                 )),
             }
         }
         self.line("");
+        let counts = r
+            .rates
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .map(|run| samples(run.stage("end_to_end")));
+        self.legend(tail_legend(counts, EVERY_PERCENTILE, EQUALS_MAX));
         self.line(&format!(
             "The budget is {BUDGET_US} µs, or one period where that is shorter (above 2 kHz)."
         ));
@@ -630,11 +812,12 @@ impl<'a> Report<'a> {
                 Ok(runs) => {
                     let cycles: u64 = runs.iter().map(|r| r.report.counts.cycles).sum();
                     let missed: u64 = runs.iter().map(|r| r.report.deadline_misses).sum();
+                    // The worst pair's value, marked when that pair has too few samples for it.
                     let worst = |i: usize| {
                         runs.iter()
-                            .filter_map(|r| us_percentiles(r.stage("end_to_end")))
-                            .map(|p| p[i])
-                            .fold(0.0, f64::max)
+                            .filter_map(|r| Measured::of(r.stage("end_to_end")))
+                            .max_by(|a, b| a.p[i].total_cmp(&b.p[i]))
+                            .map_or_else(|| fmt_us(0.0), |m| cell(m.p[i], i, m.samples))
                     };
                     let cpu: f64 = runs.iter().filter_map(|r| r.cpu).map(|c| c.share).sum();
                     let rate = if cycles > 0 {
@@ -647,10 +830,10 @@ impl<'a> Report<'a> {
                         "| {} | {cycles} | {missed} ({}) | {} | {} | {} | {} | {:.1} % | {fallen} of {} |",
                         row.n,
                         percent(rate),
-                        fmt_us(worst(0)),
-                        fmt_us(worst(2)),
-                        fmt_us(worst(3)),
-                        fmt_us(worst(5)),
+                        worst(0),
+                        worst(2),
+                        worst(3),
+                        worst(5),
                         cpu * 100.0,
                         runs.len()
                     ));
@@ -659,6 +842,17 @@ impl<'a> Report<'a> {
             }
         }
         self.line("");
+        let counts = r
+            .robots
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .flatten()
+            .map(|run| samples(run.stage("end_to_end")));
+        self.legend(tail_legend(
+            counts,
+            &[0, 2, 3],
+            "the value equals that pair's max, not a tail estimate",
+        ));
 
         self.line("### Lockstep over IPC against the in-process simulator");
         self.line("");
@@ -925,8 +1119,8 @@ fn recording_table(rows: &[RecordingRow]) -> String {
             out,
             "| {label} | {} | {} | {} | {:.2} % | {} | {} | {per_cycle} | {} ({}) | {plant} |",
             c.cycles,
-            fmt_us(c.end_to_end.p50 as f64 / 1e3),
-            fmt_us(c.end_to_end.p99 as f64 / 1e3),
+            ns_cell(c.end_to_end.p50, 0, c.end_to_end.samples),
+            ns_cell(c.end_to_end.p99, 2, c.end_to_end.samples),
             c.stats_thread_cpu_duty * 100.0,
             c.control_thread_cpu
                 .map_or("not readable".into(), |s| format!("{:.1} %", s * 100.0)),
@@ -956,7 +1150,7 @@ fn recorded(rows: &[RecordingRow], recording: Recording) -> Option<&RecordingCos
 fn recording_summary(
     rows: &[RecordingRow],
     rate_hz: u32,
-    timer: Option<[f64; 6]>,
+    timer: Option<Measured>,
 ) -> Option<String> {
     let off = recorded(rows, Recording::Off)?;
     let csv = recorded(rows, Recording::Csv)?;
@@ -964,17 +1158,18 @@ fn recording_summary(
     let (csv_b, mcap_b) = (csv.bytes_per_cycle()?, mcap.bytes_per_cycle()?);
     let hour = 3600.0 * f64::from(rate_hz);
     let e2e = |c: &RecordingCost| {
+        let n = c.end_to_end.samples;
         format!(
             "{} / {}",
-            fmt_us(c.end_to_end.p50 as f64 / 1e3),
-            fmt_us(c.end_to_end.p99 as f64 / 1e3)
+            ns_cell(c.end_to_end.p50, 0, n),
+            ns_cell(c.end_to_end.p99, 2, n)
         )
     };
     let noise = timer.map_or(String::new(), |t| {
         format!(
             " (the timer floor of this run, the host's noise: p50 {} µs, p99 {} µs)",
-            fmt_us(t[0]),
-            fmt_us(t[2])
+            cell(t.p[0], 0, t.samples),
+            cell(t.p[2], 2, t.samples)
         )
     });
     Some(format!(
@@ -1029,11 +1224,11 @@ fn drivers_table(rows: &[DriverRow]) -> String {
             row.answer_wait,
             r.cycles,
             rt.answered,
-            fmt_us(rt.p50_us),
-            fmt_us(rt.p99_us),
+            cell(rt.p50_us, 0, rt.answered),
+            cell(rt.p99_us, 2, rt.answered),
             fmt_us(rt.max_us),
-            fmt_us(r.end_to_end.p50 as f64 / 1e3),
-            fmt_us(r.end_to_end.p99 as f64 / 1e3),
+            ns_cell(r.end_to_end.p50, 0, r.end_to_end.samples),
+            ns_cell(r.end_to_end.p99, 2, r.end_to_end.samples),
             r.deadline_misses,
             r.driver_cpu
                 .map_or("not readable".into(), |c| format!("{:.1} %", c * 100.0)),
@@ -1044,7 +1239,7 @@ fn drivers_table(rows: &[DriverRow]) -> String {
 
 /// The Python round trip against the Rust one, beside the timer floor's p50 / p99 (`timer`,
 /// µs): the host's noise. `None` unless both rows ran.
-fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String> {
+fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String> {
     let ran = |key: &str| {
         rows.iter()
             .find(|r| r.key == key)
@@ -1054,8 +1249,8 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String
     let noise = timer.map_or(String::new(), |t| {
         format!(
             "; the timer floor of this run, the host's noise, is p50 {} µs, p99 {} µs",
-            fmt_us(t[0]),
-            fmt_us(t[2])
+            cell(t.p[0], 0, t.samples),
+            cell(t.p[2], 2, t.samples)
         )
     });
     Some(format!(
@@ -1063,9 +1258,9 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String
          Driver's {} µs and {} µs ({:+.1} µs at p50), with {} and {} samples answered in the \
          wait{noise}.",
         fmt_us(python.round_trip.p50_us),
-        fmt_us(python.round_trip.p99_us),
+        cell(python.round_trip.p99_us, 2, python.round_trip.answered),
         fmt_us(rust.round_trip.p50_us),
-        fmt_us(rust.round_trip.p99_us),
+        cell(rust.round_trip.p99_us, 2, rust.round_trip.answered),
         python.round_trip.p50_us - rust.round_trip.p50_us,
         python.round_trip.answered,
         rust.round_trip.answered,
@@ -1105,6 +1300,14 @@ mod tests {
             record_bytes: bytes,
             deadline_misses: 2,
             fell_at_s: None,
+        }
+    }
+
+    /// A timer floor of 10 000 wake-ups with this p50 and p99, µs.
+    fn timer(p50: f64, p99: f64) -> Measured {
+        Measured {
+            p: [p50, 0.0, p99, 0.0, 0.0, 0.0],
+            samples: 10_000,
         }
     }
 
@@ -1205,7 +1408,7 @@ mod tests {
         let mut python_run = rows[0].outcome.clone().unwrap();
         python_run.round_trip.p50_us = 181.2;
         rows[1].outcome = Ok(python_run);
-        let summary = drivers_summary(&rows, Some([30.0, 0.0, 250.0, 0.0, 0.0, 0.0])).unwrap();
+        let summary = drivers_summary(&rows, Some(timer(30.0, 250.0))).unwrap();
         assert!(
             summary.contains("p50 181 µs, p99 240 µs against the Rust"),
             "{summary}"
@@ -1217,8 +1420,8 @@ mod tests {
     #[test]
     fn a_failed_row_says_why_and_the_summary_needs_all_three() {
         let mut rows = rows();
-        let summary = recording_summary(&rows, 1000, Some([30.0, 0.0, 250.0, 0.0, 0.0, 0.0]))
-            .expect("all three rows ran");
+        let summary =
+            recording_summary(&rows, 1000, Some(timer(30.0, 250.0))).expect("all three rows ran");
         assert!(summary.contains("MCAP took 100.0 bytes a cycle, 0.27× the CSV's 371.0"));
         assert!(summary.contains("(360 MB against 1336 MB an hour at 1000 Hz)"));
         assert!(summary.contains("1.20 % of a core without a record, 2.00 % with CSV"));
@@ -1295,5 +1498,39 @@ mod tests {
         let line = lockstep_goal("lockstep over IPC", 49_999_600, 1000.0);
         assert_eq!(line, "**not met** with lockstep over IPC: 49999.6 cycles/s");
         assert_eq!(apart(1.5, 1.5, 2), ("1.50".into(), "1.50".into()));
+    }
+
+    #[test]
+    fn percentiles_without_the_samples_for_their_rank_are_marked_with_a_legend() {
+        let p = Some([1.0, 2.0, 3.0, 4.0, 5.0, 5.0]);
+        // A --quick row at 1 kHz: 3000 samples resolve p99.9, not p99.99.
+        assert_eq!(cells(p, 3000), "1.00 | 2.00 | 3.00 | 4.00 | 5.00† | 5.00");
+        assert_eq!(cells(p, 150), "1.00 | 2.00 | 3.00 | 4.00† | 5.00† | 5.00");
+        assert_eq!(cells(p, 10_000), "1.00 | 2.00 | 3.00 | 4.00 | 5.00 | 5.00");
+        assert_eq!(
+            tail_legend([10_000, 20_000], EVERY_PERCENTILE, EQUALS_MAX),
+            None
+        );
+        // Rows without samples show no numbers, so they need no legend.
+        assert_eq!(tail_legend([10_000, 0], EVERY_PERCENTILE, EQUALS_MAX), None);
+        let legend = tail_legend([10_000, 150, 3000], EVERY_PERCENTILE, EQUALS_MAX).unwrap();
+        // A table of p50 and p99 only has nothing to mark at 150 samples.
+        assert_eq!(tail_legend([150], P50_P99, EQUALS_MAX), None);
+        assert_eq!(
+            legend,
+            "† fewer samples than the percentile needs (p99.9 needs 1000, p99.99 needs 10000): \
+             the value equals the row's max, not a tail estimate."
+        );
+        let both = Measured {
+            p: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+            samples: 10_000,
+        };
+        let short = Measured {
+            samples: 50,
+            ..both
+        };
+        assert_eq!(ratio_cell(&both, &both, 4), "1.00× (5.00 / 5.00)");
+        assert_eq!(ratio_cell(&both, &short, 2), "1.00×† (3.00 / 3.00)");
+        assert_eq!(ratio_cell(&short, &both, 5), "1.00× (6.00 / 6.00)");
     }
 }
