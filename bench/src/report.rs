@@ -7,7 +7,7 @@ use hdrhistogram::Histogram;
 
 use crate::compute::linear_fit;
 use crate::hist::{percentiles, samples_to_resolve, share_above, QUANTILES, QUANTILE_LABELS};
-use crate::product::{PairRun, Recording};
+use crate::product::{DaemonSpec, PairRun, Recording};
 use crate::results::{
     budget_for, policy_text, us_percentiles, DriverRow, ProductRow, RecordingCost, RecordingRow,
     Results, BUDGET_US,
@@ -234,6 +234,37 @@ fn count(h: Option<&Histogram<u64>>) -> String {
     samples(h).to_string()
 }
 
+/// The deadline-miss cell of a product row. The periodic trigger's share, often large, comes
+/// from its design, not from a fault, so the cell says why where the number is.
+fn product_misses(spec: &DaemonSpec, run: &PairRun) -> String {
+    if spec.trigger != "periodic" {
+        return misses(run);
+    }
+    let p50 = |tag| us_percentiles(run.stage(tag)).map(|p| p[0]);
+    format!(
+        "{}, {}",
+        misses(run),
+        tick_wait(p50("wake_latency"), p50("periodic_lateness"))
+    )
+}
+
+/// Why a periodic trigger misses, in one phrase: it answers the newest sample at its own timer
+/// tick, so a sample first waits for that tick, and the budget (stamp → command published)
+/// counts the wait. The wait is wake latency (stamp → awake) less timer lateness (tick →
+/// awake), estimated from their p50s (µs) when both were measured.
+fn tick_wait(wake_p50_us: Option<f64>, lateness_p50_us: Option<f64>) -> String {
+    let here = match (wake_p50_us, lateness_p50_us) {
+        (Some(wake), Some(late)) => {
+            format!(" (≈ {} µs at p50 here)", fmt_us((wake - late).max(0.0)))
+        }
+        _ => String::new(),
+    };
+    format!(
+        "by design: each sample waits for the daemon's next timer tick{here} and the budget \
+         counts that wait"
+    )
+}
+
 fn misses(run: &PairRun) -> String {
     format!(
         "{} / {} ({})",
@@ -429,7 +460,7 @@ impl<'a> Report<'a> {
                         row.spec.budget_us,
                         count(e2e),
                         cells(us_percentiles(e2e), samples(e2e)),
-                        misses(run),
+                        product_misses(&row.spec, run),
                         cpu(run),
                         spin_duty(&run.report.wait),
                         run.report.allocator_fallbacks,
@@ -510,9 +541,13 @@ impl<'a> Report<'a> {
             .any(|p| p.key == "periodic" && p.outcome.is_ok())
         {
             self.line(
-                "- The periodic trigger's end-to-end includes the phase between the plant's \
-                 clock and the daemon's timer (both at the same rate, started independently): \
-                 up to one period by design. Its timer lateness is the comparable number.",
+                "- The periodic trigger's end-to-end includes each sample's wait for the daemon's \
+                 tick (wake latency − periodic lateness), set by the phase between the plant's \
+                 clock and the daemon's timer: both tick at the same rate but start \
+                 independently, and each moves its grid after a late enough wake-up (the plant \
+                 after half a period, the daemon after a whole one), so the wait is anywhere up \
+                 to one period and can change within a run. Its timer lateness, \
+                 against the timer floor under Ratios, is the comparable number.",
             );
         }
         self.line("");
@@ -1532,5 +1567,16 @@ mod tests {
         assert_eq!(ratio_cell(&both, &both, 4), "1.00× (5.00 / 5.00)");
         assert_eq!(ratio_cell(&both, &short, 2), "1.00×† (3.00 / 3.00)");
         assert_eq!(ratio_cell(&short, &both, 5), "1.00× (6.00 / 6.00)");
+    }
+
+    #[test]
+    fn the_periodic_miss_cell_says_the_tick_wait_is_by_design() {
+        let why = tick_wait(Some(521.0), Some(56.1));
+        assert_eq!(
+            why,
+            "by design: each sample waits for the daemon's next timer tick (≈ 465 µs at p50 \
+             here) and the budget counts that wait"
+        );
+        assert!(!tick_wait(None, Some(56.1)).contains('≈'));
     }
 }
