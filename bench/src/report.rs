@@ -313,6 +313,7 @@ impl<'a> Report<'a> {
     /// The whole document.
     pub fn render(mut self) -> String {
         self.title();
+        self.headroom();
         self.machine();
         self.floors();
         self.product();
@@ -358,6 +359,24 @@ impl<'a> Report<'a> {
             self.r.load.as_deref().unwrap_or("none"),
             self.r.wall.as_secs_f64()
         ));
+        self.line("");
+    }
+
+    /// The one line near the top: how close the control loop runs to the machine's limit.
+    fn headroom(&mut self) {
+        let rate_hz = self.r.options.rate_hz;
+        let event = self.r.products.iter().find(|p| p.key == "event");
+        let e2e = match event.map(|row| &row.outcome) {
+            None => Err("the event row was not run".to_string()),
+            Some(Err(why)) => Err(format!("the event row did not run: {why}")),
+            Some(Ok(run)) => Measured::of(run.stage("end_to_end"))
+                .ok_or_else(|| "the event row has no end-to-end samples".to_string()),
+        };
+        let budget_us = event.map_or(budget_for(rate_hz), |row| row.spec.budget_us);
+        let period_us = 1e6 / f64::from(rate_hz.max(1));
+        let name = event.map_or("on-state trigger, event wait", |row| &row.name);
+        let line = headroom_line(name, e2e, self.timer_floor(), period_us, budget_us);
+        self.line(&line);
         self.line("");
     }
 
@@ -1026,6 +1045,80 @@ impl<'a> Report<'a> {
     }
 }
 
+/// A share of a whole (1.0 = all of it) as a percentage, with three significant digits at
+/// most and at least one below 1 %.
+fn share(x: f64) -> String {
+    let pct = x * 100.0;
+    let d = if pct >= 10.0 {
+        0
+    } else if pct >= 1.0 {
+        1
+    } else {
+        2
+    };
+    format!("{pct:.d$} %")
+}
+
+/// How close the control loop runs to the machine's limit, in one line: the event row's
+/// end-to-end p99 and max (`e2e`, or why there is none; `row` says how it waits) as shares of
+/// the control period and of the deadline budget, and the timer floor of the same run
+/// (`timer`: the OS's wake-up lateness alone, on the daemon's CPU and priority) as shares of
+/// the period. The reader sees how much of the period the loop uses and how much of that the
+/// OS takes before the product does anything. All µs.
+fn headroom_line(
+    row: &str,
+    e2e: Result<Measured, String>,
+    timer: Option<Measured>,
+    period_us: f64,
+    budget_us: u64,
+) -> String {
+    let budget = budget_us as f64;
+    let period = fmt_us(period_us);
+    let looped = match &e2e {
+        Ok(m) => format!(
+            "end-to-end p99 {} µs uses {} of the {period} µs period and {} of the \
+             {budget_us} µs deadline budget (max {} µs: {} and {})",
+            cell(m.p[2], 2, m.samples),
+            share(m.p[2] / period_us),
+            share(m.p[2] / budget),
+            fmt_us(m.p[5]),
+            share(m.p[5] / period_us),
+            share(m.p[5] / budget),
+        ),
+        Err(why) => format!("the loop's end-to-end is not measured ({why})"),
+    };
+    let floor = match &timer {
+        Some(t) => format!(
+            "the OS timer floor alone (wake-up lateness, same run, CPU and priority) is p99 {} \
+             µs, {} of the period (max {} µs, {})",
+            cell(t.p[2], 2, t.samples),
+            share(t.p[2] / period_us),
+            fmt_us(t.p[5]),
+            share(t.p[5] / period_us),
+        ),
+        None => "the timer floor has no samples in this run".into(),
+    };
+    let versus = match (&e2e, &timer) {
+        (Ok(m), Some(t)) if t.p[2] > 0.0 => {
+            format!("; the loop's p99 is {:.1}× the floor's", m.p[2] / t.p[2])
+        }
+        _ => String::new(),
+    };
+    let short = [e2e.as_ref().ok(), timer.as_ref()]
+        .into_iter()
+        .flatten()
+        .any(|m| !resolved(2, m.samples));
+    let legend = if short {
+        format!(
+            " ({UNRESOLVED} fewer than {} samples: that p99 is the max)",
+            samples_to_resolve(QUANTILES[2])
+        )
+    } else {
+        String::new()
+    };
+    format!("**Headroom** (the event row, {row}): {looped}; {floor}{versus}{legend}.")
+}
+
 fn verdict(met: bool) -> &'static str {
     if met {
         "**met**"
@@ -1319,6 +1412,7 @@ fn spin_duty(w: &balanced::stats::WaitSummary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::results::FloorRow;
     use balanced::stats::StageLatency;
 
     fn cost(bytes: Option<u64>, stats_cpu: f64, p50_ns: u64, p99_ns: u64) -> RecordingCost {
@@ -1578,5 +1672,268 @@ mod tests {
              here) and the budget counts that wait"
         );
         assert!(!tick_wait(None, Some(56.1)).contains('≈'));
+    }
+
+    #[test]
+    fn the_headroom_line_gives_the_loop_and_the_floor_as_shares_of_period_and_budget() {
+        let e2e = Measured {
+            p: [40.0, 80.0, 231.0, 400.0, 900.0, 1204.0],
+            samples: 30_000,
+        };
+        let timer = Measured {
+            p: [30.0, 50.0, 120.0, 200.0, 300.0, 336.0],
+            samples: 30_000,
+        };
+        let line = headroom_line(
+            "on-state trigger, event wait",
+            Ok(e2e),
+            Some(timer),
+            1000.0,
+            500,
+        );
+        assert!(
+            line.contains(
+                "end-to-end p99 231 µs uses 23 % of the 1000 µs period and 46 % of the 500 µs \
+                 deadline budget (max 1204 µs: 120 % and 241 %)"
+            ),
+            "{line}"
+        );
+        assert!(
+            line.contains("is p99 120 µs, 12 % of the period (max 336 µs, 34 %)"),
+            "{line}"
+        );
+        assert!(
+            line.contains("the loop's p99 is 1.9× the floor's."),
+            "{line}"
+        );
+        assert!(!line.contains('†'), "{line}");
+        // 10 kHz: a 100 µs period, the budget capped at it; a short run's p99 is its max.
+        let short = Measured { samples: 60, ..e2e };
+        let line = headroom_line(
+            "on-state trigger, event wait",
+            Ok(short),
+            Some(timer),
+            100.0,
+            100,
+        );
+        assert!(
+            line.contains("p99 231† µs uses 231 % of the 100 µs period"),
+            "{line}"
+        );
+        assert!(
+            line.contains("(† fewer than 100 samples: that p99 is the max)"),
+            "{line}"
+        );
+        // What is missing is said, not invented.
+        let line = headroom_line(
+            "on-state trigger, event wait",
+            Err("the event row did not run: skipped".into()),
+            None,
+            1000.0,
+            500,
+        );
+        assert!(
+            line.contains(
+                "the loop's end-to-end is not measured (the event row did not run: skipped)"
+            ),
+            "{line}"
+        );
+        assert!(
+            line.contains("the timer floor has no samples in this run"),
+            "{line}"
+        );
+        assert!(!line.contains('×'), "{line}");
+        assert_eq!(share(0.0042), "0.42 %");
+        assert_eq!(share(0.042), "4.2 %");
+    }
+
+    /// A histogram of `n` samples spread evenly over `lo_ns..=hi_ns`.
+    fn spread(n: u64, lo_ns: u64, hi_ns: u64) -> Histogram<u64> {
+        let mut h = crate::hist::new_histogram();
+        for i in 0..n {
+            let v = lo_ns + (hi_ns - lo_ns) * i / (n - 1).max(1);
+            crate::hist::record(&mut h, i128::from(v));
+        }
+        h
+    }
+
+    /// A daemon + plant run with these stage histograms and `misses` of `cycles`.
+    fn pair_run(stages: Vec<(&str, Histogram<u64>)>, cycles: u64, misses: u64) -> PairRun {
+        let stats = balanced::stats::Stats::new(500_000);
+        let mut report = balanced::stats::ExitReport::new(
+            &stats,
+            balanced::stats::RunSummary {
+                wait: Default::default(),
+                ring_drops: 0,
+                allocator_fallbacks: 0,
+                lifecycle: Default::default(),
+                rt_status_bits: 0,
+                command_publish_errors: 0,
+                record_write_errors: 0,
+                stats_thread_cpu_duty: 0.02,
+                errors: Vec::new(),
+            },
+        );
+        report.counts.cycles = cycles;
+        report.deadline_misses = misses;
+        PairRun {
+            histograms: stages
+                .into_iter()
+                .map(|(t, h)| (t.to_string(), h))
+                .collect(),
+            report,
+            cpu: None,
+            plant_line: "balance-plant realtime: …".into(),
+            hlog: "x.hlog".into(),
+            fell_at_s: None,
+            plant_cycles: cycles,
+            transitions: Vec::new(),
+            record_bytes: None,
+            driver_cpu: None,
+        }
+    }
+
+    fn product_row(key: &str, name: &str, trigger: &'static str, run: PairRun) -> ProductRow {
+        ProductRow {
+            key: key.into(),
+            name: name.into(),
+            spec: DaemonSpec {
+                rate_hz: 1000,
+                trigger,
+                wait: "event",
+                cpu: Some(1),
+                priority: 80,
+                budget_us: 500,
+                record: Recording::Off,
+            },
+            outcome: Ok(run),
+        }
+    }
+
+    /// What a --quick run at 1 kHz gives: 3000 samples a row.
+    fn quick_results() -> Results {
+        let options = crate::results::Options {
+            quick: true,
+            rate_hz: 1000,
+            duration: std::time::Duration::from_secs(3),
+            control_cpu: Some(1),
+            plant_cpu: Some(0),
+            priority: 80,
+            plant_priority: Some(70),
+            load: false,
+            out: "bench-out".into(),
+            build: false,
+            command_line: "balance-bench latency --quick".into(),
+        };
+        let machine = crate::machine::Machine {
+            kernel: "6.18".into(),
+            kernel_version: "#1 SMP PREEMPT_DYNAMIC".into(),
+            preemption: "PREEMPT_DYNAMIC".into(),
+            cpu: "test CPU, 2 CPUs".into(),
+            rt_throttling: crate::machine::rt_throttling(1_000_000, 1_000_000),
+            date: "2026-12-18".into(),
+            commit: "abc".into(),
+            virtualised: false,
+            load_before: "0.1 0.1 0.1".into(),
+        };
+        let event = pair_run(
+            vec![
+                ("end_to_end", spread(3000, 20_000, 460_000)),
+                ("compute", spread(3000, 1_000, 3_000)),
+            ],
+            3000,
+            0,
+        );
+        // The plant's samples land 450–550 µs before the daemon's ticks.
+        let periodic = pair_run(
+            vec![
+                ("end_to_end", spread(3000, 470_000, 580_000)),
+                ("wake_latency", spread(3000, 460_000, 570_000)),
+                ("periodic_lateness", spread(3000, 5_000, 25_000)),
+            ],
+            3000,
+            1000,
+        );
+        Results {
+            options,
+            machine,
+            floors: vec![FloorRow {
+                key: "timer".into(),
+                name: "timer floor".into(),
+                what: "clock_nanosleep".into(),
+                histograms: vec![("lateness", spread(3000, 5_000, 120_000))],
+                notes: String::new(),
+            }],
+            cyclictest: Err("not installed (rt-tests)".into()),
+            products: vec![
+                product_row("event", "on-state trigger, event wait", "on-state", event),
+                product_row("periodic", "periodic trigger", "periodic", periodic),
+            ],
+            recordings: Vec::new(),
+            drivers: Vec::new(),
+            rates: Vec::new(),
+            rbf: Err("not run".into()),
+            robots: Vec::new(),
+            lockstep: Vec::new(),
+            load: None,
+            wall: std::time::Duration::from_secs(56),
+            load_after: "0.2 0.2 0.2".into(),
+        }
+    }
+
+    #[test]
+    fn a_quick_report_opens_with_its_headroom_and_marks_the_tails_it_cannot_resolve() {
+        let text = Report::new(&quick_results()).render();
+        if std::env::var_os("BENCH_SHOW_REPORT").is_some() {
+            println!("{text}");
+        }
+        let headroom = text.find("**Headroom**").expect("a headroom line");
+        assert!(headroom < text.find("## Machine").unwrap(), "{text}");
+        let line = text[headroom..].lines().next().unwrap();
+        assert!(
+            line.starts_with(
+                "**Headroom** (the event row, on-state trigger, event wait): end-to-end p99 456 µs"
+            ),
+            "{line}"
+        );
+        assert!(line.contains("uses 46 % of the 1000 µs period"), "{line}");
+        assert!(
+            line.contains("91 % of the 500 µs deadline budget"),
+            "{line}"
+        );
+        let rt = text
+            .lines()
+            .find(|l| l.starts_with("| RT throttling |"))
+            .unwrap();
+        assert!(rt.contains("| off ("), "{rt}");
+        let periodic = text
+            .lines()
+            .find(|l| l.starts_with("| periodic trigger (budget"))
+            .unwrap();
+        assert!(
+            periodic.contains("| 1000 / 3000 (33.333 %), by design: each sample waits for"),
+            "{periodic}"
+        );
+        assert!(periodic.contains("(≈ 500 µs at p50 here)"), "{periodic}");
+        let event = text
+            .lines()
+            .find(|l| l.starts_with("| on-state trigger, event wait (budget"))
+            .unwrap();
+        assert!(
+            event.contains("† | 460 |"),
+            "p99.99 of 3000 is marked: {event}"
+        );
+        assert!(
+            text.contains("† fewer samples than the percentile needs (p99.99 needs 10000)"),
+            "{text}"
+        );
+        // Every table line of the product section has as many cells as its header.
+        let section = &text[text.find("## The product").unwrap()..text.find("Stages").unwrap()];
+        let widths: Vec<usize> = section
+            .lines()
+            .filter(|l| l.starts_with('|'))
+            .map(|l| l.matches('|').count())
+            .collect();
+        assert!(widths.iter().all(|w| *w == widths[0]), "{section}");
     }
 }
