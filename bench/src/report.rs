@@ -6,11 +6,11 @@ use std::fmt::Write as _;
 use hdrhistogram::Histogram;
 
 use crate::compute::linear_fit;
-use crate::hist::{percentiles, share_above, QUANTILE_LABELS};
-use crate::product::{PairRun, Recording};
+use crate::hist::{percentiles, samples_to_resolve, share_above, QUANTILES, QUANTILE_LABELS};
+use crate::product::{DaemonSpec, PairRun, Recording};
 use crate::results::{
-    budget_for, policy_text, timer_share_above, us_percentiles, DriverRow, RecordingCost,
-    RecordingRow, Results, BUDGET_US,
+    budget_for, policy_text, us_percentiles, DriverRow, ProductRow, RecordingCost, RecordingRow,
+    Results, BUDGET_US,
 };
 
 /// The goals the suite checks, as the project states them.
@@ -29,20 +29,130 @@ pub struct Report<'a> {
 }
 
 fn fmt_us(v: f64) -> String {
+    format!("{v:.*}", decimals(v))
+}
+
+/// The decimals [`fmt_us`] gives `v`: three significant digits from 10 µs on, like the
+/// histograms themselves.
+fn decimals(v: f64) -> usize {
     if v >= 100.0 {
-        format!("{v:.0}")
+        0
     } else if v >= 10.0 {
-        format!("{v:.1}")
+        1
     } else {
-        format!("{v:.2}")
+        2
     }
 }
 
-fn cells(p: Option<[f64; 6]>) -> String {
+/// More decimals than any value of this report carries (ns in µs is 3, × 1.2 adds one).
+const MAX_DECIMALS: usize = 9;
+
+/// `a` and `b` printed with the same decimals, at least `min`, and as many more as it takes
+/// for two different values to print differently. A verdict compares exact values; printed
+/// with the usual rounding they can read the same ("0.167 % vs 0.167 %, not met"), and then
+/// the reader cannot see why the verdict went the way it did. Rounding is monotonic, so two
+/// texts that differ at the same decimals are in the order of their values.
+fn apart(a: f64, b: f64, min: usize) -> (String, String) {
+    let mut d = min;
+    while a != b && d < MAX_DECIMALS && format!("{a:.d$}") == format!("{b:.d$}") {
+        d += 1;
+    }
+    (format!("{a:.d$}"), format!("{b:.d$}"))
+}
+
+/// Two latencies, µs, for a comparison: [`fmt_us`]'s precision of the finer one, then
+/// [`apart`].
+fn us_apart(a: f64, b: f64) -> (String, String) {
+    apart(a, b, decimals(a).max(decimals(b)))
+}
+
+/// Two shares (0..=1) for a comparison, in one unit: ppm when both are below 100 ppm, as
+/// [`percent`] would print them, else %; then [`apart`].
+fn percent_apart(a: f64, b: f64) -> (String, String) {
+    if a == b {
+        return (percent(a), percent(b));
+    }
+    let (scale, min, unit) = if a < 0.0001 && b < 0.0001 {
+        (1e6, 2, "ppm")
+    } else {
+        (100.0, 3, "%")
+    };
+    let (a, b) = apart(a * scale, b * scale, min);
+    (format!("{a} {unit}"), format!("{b} {unit}"))
+}
+
+/// Marks a percentile that its row's sample count does not resolve.
+const UNRESOLVED: &str = "†";
+
+/// Whether `samples` resolve column `i` of [`QUANTILE_LABELS`] (the max always is).
+fn resolved(i: usize, samples: u64) -> bool {
+    QUANTILES
+        .get(i)
+        .is_none_or(|q| samples >= samples_to_resolve(*q))
+}
+
+/// The mark column `i` gets in a row of `samples`: [`UNRESOLVED`] or nothing.
+fn mark(i: usize, samples: u64) -> &'static str {
+    if resolved(i, samples) {
+        ""
+    } else {
+        UNRESOLVED
+    }
+}
+
+/// Percentile cell `i` of a row of `samples`.
+fn cell(v: f64, i: usize, samples: u64) -> String {
+    format!("{}{}", fmt_us(v), mark(i, samples))
+}
+
+fn cells(p: Option<[f64; 6]>, samples: u64) -> String {
     match p {
-        Some(p) => p.iter().map(|v| fmt_us(*v)).collect::<Vec<_>>().join(" | "),
+        Some(p) => p
+            .iter()
+            .enumerate()
+            .map(|(i, v)| cell(*v, i, samples))
+            .collect::<Vec<_>>()
+            .join(" | "),
         None => ["–"; 6].join(" | "),
     }
+}
+
+/// What a marked cell of an HdrHistogram table is instead of a tail estimate.
+const EQUALS_MAX: &str = "the value equals the row's max, not a tail estimate";
+
+/// The percentile columns (indices into [`QUANTILES`]) of a table with all of them.
+const EVERY_PERCENTILE: &[usize] = &[0, 1, 2, 3, 4];
+
+/// The percentile columns of a table with p50 and p99 only.
+const P50_P99: &[usize] = &[0, 2];
+
+/// The line under a table whose rows hold `samples` each (rows without samples show no
+/// numbers and are skipped) and which shows the percentile columns `shown`: which of them some
+/// row has too few samples for, and what such a cell is instead (`what`). `None` when every
+/// shown cell is resolved.
+fn tail_legend(
+    samples: impl IntoIterator<Item = u64>,
+    shown: &[usize],
+    what: &str,
+) -> Option<String> {
+    let fewest = samples.into_iter().filter(|n| *n > 0).min()?;
+    let short: Vec<String> = shown
+        .iter()
+        .filter(|i| !resolved(**i, fewest))
+        .map(|i| {
+            format!(
+                "{} needs {}",
+                QUANTILE_LABELS[*i],
+                samples_to_resolve(QUANTILES[*i])
+            )
+        })
+        .collect();
+    (!short.is_empty()).then(|| {
+        format!(
+            "{UNRESOLVED} fewer samples than the percentile needs ({}): {what}.",
+            short.join(", ")
+        )
+    })
 }
 
 fn percent(v: f64) -> String {
@@ -71,8 +181,88 @@ fn quantile_columns(first: &[&str], last: &[&str]) -> String {
     header(&cols)
 }
 
+/// Percentile cell `i` of an exit report's [`balanced::stats::StageLatency`], given in ns.
+fn ns_cell(ns: u64, i: usize, samples: u64) -> String {
+    cell(ns as f64 / 1e3, i, samples)
+}
+
+/// One histogram's percentiles (µs) and its sample count: what a cell and its mark need.
+#[derive(Debug, Clone, Copy)]
+struct Measured {
+    p: [f64; 6],
+    samples: u64,
+}
+
+impl Measured {
+    fn of(h: Option<&Histogram<u64>>) -> Option<Measured> {
+        Some(Measured {
+            p: us_percentiles(h)?,
+            samples: h?.len(),
+        })
+    }
+}
+
+/// A product row against its floor.
+struct RatioRow {
+    product: String,
+    floor: String,
+    p: Measured,
+    f: Measured,
+}
+
+/// Column `i` of a ratio row: product ÷ floor with both values, marked when either side has
+/// too few samples for the percentile.
+fn ratio_cell(p: &Measured, f: &Measured, i: usize) -> String {
+    let (pv, fv) = (p.p[i], f.p[i]);
+    if fv <= 0.0 {
+        return "–".into();
+    }
+    let m = if resolved(i, p.samples) && resolved(i, f.samples) {
+        ""
+    } else {
+        UNRESOLVED
+    };
+    format!("{:.2}×{m} ({} / {})", pv / fv, fmt_us(pv), fmt_us(fv))
+}
+
+/// Samples of a histogram that may be missing.
+fn samples(h: Option<&Histogram<u64>>) -> u64 {
+    h.map_or(0, Histogram::len)
+}
+
 fn count(h: Option<&Histogram<u64>>) -> String {
-    h.map(|h| h.len().to_string()).unwrap_or_else(|| "0".into())
+    samples(h).to_string()
+}
+
+/// The deadline-miss cell of a product row. The periodic trigger's share, often large, comes
+/// from its design, not from a fault, so the cell says why where the number is.
+fn product_misses(spec: &DaemonSpec, run: &PairRun) -> String {
+    if spec.trigger != "periodic" {
+        return misses(run);
+    }
+    let p50 = |tag| us_percentiles(run.stage(tag)).map(|p| p[0]);
+    format!(
+        "{}, {}",
+        misses(run),
+        tick_wait(p50("wake_latency"), p50("periodic_lateness"))
+    )
+}
+
+/// Why a periodic trigger misses, in one phrase: it answers the newest sample at its own timer
+/// tick, so a sample first waits for that tick, and the budget (stamp → command published)
+/// counts the wait. The wait is wake latency (stamp → awake) less timer lateness (tick →
+/// awake), estimated from their p50s (µs) when both were measured.
+fn tick_wait(wake_p50_us: Option<f64>, lateness_p50_us: Option<f64>) -> String {
+    let here = match (wake_p50_us, lateness_p50_us) {
+        (Some(wake), Some(late)) => {
+            format!(" (≈ {} µs at p50 here)", fmt_us((wake - late).max(0.0)))
+        }
+        _ => String::new(),
+    };
+    format!(
+        "by design: each sample waits for the daemon's next timer tick{here} and the budget \
+         counts that wait"
+    )
 }
 
 fn misses(run: &PairRun) -> String {
@@ -123,6 +313,7 @@ impl<'a> Report<'a> {
     /// The whole document.
     pub fn render(mut self) -> String {
         self.title();
+        self.headroom();
         self.machine();
         self.floors();
         self.product();
@@ -138,6 +329,14 @@ impl<'a> Report<'a> {
     fn line(&mut self, text: &str) {
         self.out.push_str(text);
         self.out.push('\n');
+    }
+
+    /// A table's legend and the blank line after it, when there is one.
+    fn legend(&mut self, legend: Option<String>) {
+        if let Some(legend) = legend {
+            self.line(&legend);
+            self.line("");
+        }
     }
 
     fn title(&mut self) {
@@ -160,6 +359,24 @@ impl<'a> Report<'a> {
             self.r.load.as_deref().unwrap_or("none"),
             self.r.wall.as_secs_f64()
         ));
+        self.line("");
+    }
+
+    /// The one line near the top: how close the control loop runs to the machine's limit.
+    fn headroom(&mut self) {
+        let rate_hz = self.r.options.rate_hz;
+        let event = self.r.products.iter().find(|p| p.key == "event");
+        let e2e = match event.map(|row| &row.outcome) {
+            None => Err("the event row was not run".to_string()),
+            Some(Err(why)) => Err(format!("the event row did not run: {why}")),
+            Some(Ok(run)) => Measured::of(run.stage("end_to_end"))
+                .ok_or_else(|| "the event row has no end-to-end samples".to_string()),
+        };
+        let budget_us = event.map_or(budget_for(rate_hz), |row| row.spec.budget_us);
+        let period_us = 1e6 / f64::from(rate_hz.max(1));
+        let name = event.map_or("on-state trigger, event wait", |row| &row.name);
+        let line = headroom_line(name, e2e, self.timer_floor(), period_us, budget_us);
+        self.line(&line);
         self.line("");
     }
 
@@ -205,11 +422,17 @@ impl<'a> Report<'a> {
                     "| {}{leg} | {} | {} | {notes} |",
                     f.name,
                     h.len(),
-                    cells(us_percentiles(Some(h)))
+                    cells(us_percentiles(Some(h)), h.len())
                 ));
             }
         }
         self.line("");
+        let counts = self
+            .r
+            .floors
+            .iter()
+            .flat_map(|f| f.histograms.iter().map(|(_, h)| h.len()));
+        self.legend(tail_legend(counts, EVERY_PERCENTILE, EQUALS_MAX));
         for f in &self.r.floors {
             self.line(&format!("- **{}**: {}.", f.name, f.what));
         }
@@ -255,8 +478,8 @@ impl<'a> Report<'a> {
                         row.name,
                         row.spec.budget_us,
                         count(e2e),
-                        cells(us_percentiles(e2e)),
-                        misses(run),
+                        cells(us_percentiles(e2e), samples(e2e)),
+                        product_misses(&row.spec, run),
                         cpu(run),
                         spin_duty(&run.report.wait),
                         run.report.allocator_fallbacks,
@@ -272,6 +495,8 @@ impl<'a> Report<'a> {
             }
         }
         self.line("");
+        let e2e_counts = self.ran().map(|(_, run)| samples(run.stage("end_to_end")));
+        self.legend(tail_legend(e2e_counts, EVERY_PERCENTILE, EQUALS_MAX));
         if !sources.is_empty() {
             self.line(&format!("CPU source: {}.", sources.join("; ")));
             self.line("");
@@ -289,23 +514,31 @@ impl<'a> Report<'a> {
             "publish",
             "periodic lateness",
         ]));
-        let stage = |run: &PairRun, tag: &str| match us_percentiles(run.stage(tag)) {
-            Some(p) => format!("{} / {} / {}", fmt_us(p[0]), fmt_us(p[2]), fmt_us(p[5])),
-            None => "–".into(),
-        };
-        for row in &self.r.products {
-            if let Ok(run) = &row.outcome {
-                self.line(&format!(
-                    "| {} | {} | {} | {} | {} |",
-                    row.name,
-                    stage(run, "wake_latency"),
-                    stage(run, "compute"),
-                    stage(run, "publish"),
-                    stage(run, "periodic_lateness")
-                ));
+        const STAGES: [&str; 4] = ["wake_latency", "compute", "publish", "periodic_lateness"];
+        let stage = |run: &PairRun, tag: &str| {
+            let (h, n) = (run.stage(tag), samples(run.stage(tag)));
+            match us_percentiles(h) {
+                Some(p) => format!(
+                    "{} / {} / {}",
+                    cell(p[0], 0, n),
+                    cell(p[2], 2, n),
+                    fmt_us(p[5])
+                ),
+                None => "–".into(),
             }
+        };
+        for (row, run) in self.ran() {
+            let [wake, compute, publish, lateness] = STAGES.map(|tag| stage(run, tag));
+            self.line(&format!(
+                "| {} | {wake} | {compute} | {publish} | {lateness} |",
+                row.name
+            ));
         }
         self.line("");
+        let stage_counts = self
+            .ran()
+            .flat_map(|(_, run)| STAGES.map(|tag| samples(run.stage(tag))));
+        self.legend(tail_legend(stage_counts, P50_P99, EQUALS_MAX));
         for row in &self.r.products {
             if let Ok(run) = &row.outcome {
                 self.line(&format!(
@@ -327,24 +560,57 @@ impl<'a> Report<'a> {
             .any(|p| p.key == "periodic" && p.outcome.is_ok())
         {
             self.line(
-                "- The periodic trigger's end-to-end includes the phase between the plant's \
-                 clock and the daemon's timer (both at the same rate, started independently): \
-                 up to one period by design. Its timer lateness is the comparable number.",
+                "- The periodic trigger's end-to-end includes each sample's wait for the daemon's \
+                 tick (wake latency − periodic lateness), set by the phase between the plant's \
+                 clock and the daemon's timer: both tick at the same rate but start \
+                 independently, and each moves its grid after a late enough wake-up (the plant \
+                 after half a period, the daemon after a whole one), so the wait is anywhere up \
+                 to one period and can change within a run. Its timer lateness, \
+                 against the timer floor under Ratios, is the comparable number.",
             );
         }
         self.line("");
     }
 
-    /// (product row, floor name, the product's percentiles, the floor's), µs.
-    fn ratio_rows(&self) -> Vec<(String, String, [f64; 6], [f64; 6])> {
+    /// The timer floor's wake-up lateness: the host's noise, beside which the report reads
+    /// the product's numbers.
+    fn timer_floor(&self) -> Option<Measured> {
+        Measured::of(self.r.floor("timer").and_then(|f| f.get("lateness")))
+    }
+
+    /// The product rows that ran, with their runs.
+    fn ran(&self) -> impl Iterator<Item = (&'a ProductRow, &'a PairRun)> {
+        let products: &'a [ProductRow] = &self.r.products;
+        products
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok().map(|run| (row, run)))
+    }
+
+    /// Each product row against its floor, per percentile.
+    fn ratio_rows(&self) -> Vec<RatioRow> {
         let r = self.r;
         let mut rows = Vec::new();
-        let floor_plus_compute = |floor_key: &str, tag: &str, run: &PairRun| {
-            let floor = us_percentiles(r.floor(floor_key).and_then(|f| f.get(tag)))?;
-            let compute = us_percentiles(run.stage("compute"))?[0];
-            Some(floor.map(|v| v + compute))
+        let mut push = |product: &str, floor: &str, p: Option<Measured>, f: Option<Measured>| {
+            if let (Some(p), Some(f)) = (p, f) {
+                rows.push(RatioRow {
+                    product: product.into(),
+                    floor: floor.into(),
+                    p,
+                    f,
+                });
+            }
         };
-        let e2e = |run: &PairRun| us_percentiles(run.stage("end_to_end"));
+        // The floor's percentiles plus the row's compute p50; the floor's count resolves them
+        // (a p50 needs only two compute samples).
+        let floor_plus_compute = |floor_key: &str, run: &PairRun| {
+            let floor = Measured::of(r.floor(floor_key).and_then(|f| f.get("one_way")))?;
+            let compute = us_percentiles(run.stage("compute"))?[0];
+            Some(Measured {
+                p: floor.p.map(|v| v + compute),
+                ..floor
+            })
+        };
+        let e2e = |run: &PairRun| Measured::of(run.stage("end_to_end"));
         if let Some(run) = r.product("event") {
             for (key, name) in [
                 (
@@ -356,42 +622,29 @@ impl<'a> Report<'a> {
                     "Driver ↔ ControlPorts one way + compute p50",
                 ),
             ] {
-                if let (Some(p), Some(f)) = (e2e(run), floor_plus_compute(key, "one_way", run)) {
-                    rows.push(("event".into(), name.into(), p, f));
-                }
+                push("event", name, e2e(run), floor_plus_compute(key, run));
             }
         }
         for key in ["spin", "hybrid"] {
             if let Some(run) = r.product(key) {
-                if let (Some(p), Some(f)) = (
+                push(
+                    key,
+                    "raw iceoryx2 busy-poll one way + compute p50",
                     e2e(run),
-                    floor_plus_compute("transport-raw-busy", "one_way", run),
-                ) {
-                    rows.push((
-                        key.into(),
-                        "raw iceoryx2 busy-poll one way + compute p50".into(),
-                        p,
-                        f,
-                    ));
-                }
+                    floor_plus_compute("transport-raw-busy", run),
+                );
             }
         }
         if let (Some(hybrid), Some(spin)) = (r.product("hybrid"), r.product("spin")) {
-            if let (Some(p), Some(f)) = (e2e(hybrid), e2e(spin)) {
-                rows.push(("hybrid".into(), "spin end-to-end".into(), p, f));
-            }
+            push("hybrid", "spin end-to-end", e2e(hybrid), e2e(spin));
         }
         if let Some(run) = r.product("periodic") {
-            let lateness = us_percentiles(run.stage("periodic_lateness"));
-            let timer = us_percentiles(r.floor("timer").and_then(|f| f.get("lateness")));
-            if let (Some(p), Some(f)) = (lateness, timer) {
-                rows.push((
-                    "periodic (timer lateness)".into(),
-                    "timer floor lateness".into(),
-                    p,
-                    f,
-                ));
-            }
+            push(
+                "periodic (timer lateness)",
+                "timer floor lateness",
+                Measured::of(run.stage("periodic_lateness")),
+                Measured::of(r.floor("timer").and_then(|f| f.get("lateness"))),
+            );
         }
         rows
     }
@@ -412,7 +665,14 @@ impl<'a> Report<'a> {
         self.line("");
         self.out.push_str(&recording_table(&self.r.recordings));
         self.line("");
-        let timer = us_percentiles(self.r.floor("timer").and_then(|f| f.get("lateness")));
+        let counts = self
+            .r
+            .recordings
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .map(|c| c.end_to_end.samples);
+        self.legend(tail_legend(counts, P50_P99, EQUALS_MAX));
+        let timer = self.timer_floor();
         if let Some(summary) = recording_summary(&self.r.recordings, self.r.options.rate_hz, timer)
         {
             self.line(&summary);
@@ -438,7 +698,19 @@ impl<'a> Report<'a> {
         self.line("");
         self.out.push_str(&drivers_table(&self.r.drivers));
         self.line("");
-        let timer = us_percentiles(self.r.floor("timer").and_then(|f| f.get("lateness")));
+        let counts = self
+            .r
+            .drivers
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .flat_map(|r| [r.round_trip.answered, r.end_to_end.samples]);
+        self.legend(tail_legend(
+            counts,
+            P50_P99,
+            "the daemon's value equals its max and the driver's own is one of its two largest \
+             samples, not a tail estimate",
+        ));
+        let timer = self.timer_floor();
         if let Some(summary) = drivers_summary(&self.r.drivers, timer) {
             self.line(&summary);
             self.line("");
@@ -462,21 +734,22 @@ impl<'a> Report<'a> {
         }
         let table = quantile_columns(&["product row", "floor"], &[]);
         self.out.push_str(&table);
-        for (row, floor, p, f) in rows {
-            let ratios: Vec<String> = p
-                .iter()
-                .zip(f.iter())
-                .map(|(p, f)| {
-                    if *f > 0.0 {
-                        format!("{:.2}× ({} / {})", p / f, fmt_us(*p), fmt_us(*f))
-                    } else {
-                        "–".into()
-                    }
-                })
-                .collect();
-            self.line(&format!("| {row} | {floor} | {} |", ratios.join(" | ")));
+        for row in &rows {
+            let ratios: Vec<String> = (0..6).map(|i| ratio_cell(&row.p, &row.f, i)).collect();
+            self.line(&format!(
+                "| {} | {} | {} |",
+                row.product,
+                row.floor,
+                ratios.join(" | ")
+            ));
         }
         self.line("");
+        let counts = rows.iter().flat_map(|r| [r.p.samples, r.f.samples]);
+        self.legend(tail_legend(
+            counts,
+            EVERY_PERCENTILE,
+            "one side of the ratio is that row's max, not a tail estimate",
+        ));
     }
 
     fn scaling(&mut self) {
@@ -498,7 +771,7 @@ impl<'a> Report<'a> {
                         row.rate_hz,
                         row.budget_us,
                         count(e2e),
-                        cells(us_percentiles(e2e)),
+                        cells(us_percentiles(e2e), samples(e2e)),
                         misses(run),
                         cpu(run),
                         plant(run)
@@ -508,11 +781,17 @@ impl<'a> Report<'a> {
                     "| {} Hz | {} | – | {} | failed: {why} | | |",
                     row.rate_hz,
                     row.budget_us,
-                    cells(None)
+                    cells(None, 0)
                 )),
             }
         }
         self.line("");
+        let counts = r
+            .rates
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .map(|run| samples(run.stage("end_to_end")));
+        self.legend(tail_legend(counts, EVERY_PERCENTILE, EQUALS_MAX));
         self.line(&format!(
             "The budget is {BUDGET_US} µs, or one period where that is shorter (above 2 kHz)."
         ));
@@ -587,11 +866,12 @@ impl<'a> Report<'a> {
                 Ok(runs) => {
                     let cycles: u64 = runs.iter().map(|r| r.report.counts.cycles).sum();
                     let missed: u64 = runs.iter().map(|r| r.report.deadline_misses).sum();
+                    // The worst pair's value, marked when that pair has too few samples for it.
                     let worst = |i: usize| {
                         runs.iter()
-                            .filter_map(|r| us_percentiles(r.stage("end_to_end")))
-                            .map(|p| p[i])
-                            .fold(0.0, f64::max)
+                            .filter_map(|r| Measured::of(r.stage("end_to_end")))
+                            .max_by(|a, b| a.p[i].total_cmp(&b.p[i]))
+                            .map_or_else(|| fmt_us(0.0), |m| cell(m.p[i], i, m.samples))
                     };
                     let cpu: f64 = runs.iter().filter_map(|r| r.cpu).map(|c| c.share).sum();
                     let rate = if cycles > 0 {
@@ -604,10 +884,10 @@ impl<'a> Report<'a> {
                         "| {} | {cycles} | {missed} ({}) | {} | {} | {} | {} | {:.1} % | {fallen} of {} |",
                         row.n,
                         percent(rate),
-                        fmt_us(worst(0)),
-                        fmt_us(worst(2)),
-                        fmt_us(worst(3)),
-                        fmt_us(worst(5)),
+                        worst(0),
+                        worst(2),
+                        worst(3),
+                        worst(5),
                         cpu * 100.0,
                         runs.len()
                     ));
@@ -616,6 +896,17 @@ impl<'a> Report<'a> {
             }
         }
         self.line("");
+        let counts = r
+            .robots
+            .iter()
+            .filter_map(|row| row.outcome.as_ref().ok())
+            .flatten()
+            .map(|run| samples(run.stage("end_to_end")));
+        self.legend(tail_legend(
+            counts,
+            &[0, 2, 3],
+            "the value equals that pair's max, not a tail estimate",
+        ));
 
         self.line("### Lockstep over IPC against the in-process simulator");
         self.line("");
@@ -638,7 +929,7 @@ impl<'a> Report<'a> {
         let r = self.r;
         self.line("## Goals");
         self.line("");
-        let verdict = |met: bool| if met { "**met**" } else { "**not met**" };
+        let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5);
 
         // 1. event p50 against raw event one way + compute.
         let g1 = match (
@@ -647,20 +938,7 @@ impl<'a> Report<'a> {
                 .and_then(|f| f.get("one_way")),
         ) {
             (Some(run), Some(raw)) => match (run.stage("end_to_end"), run.stage("compute")) {
-                (Some(e2e), Some(compute)) => {
-                    let p = e2e.value_at_quantile(0.5) as f64 / 1e3;
-                    let floor = raw.value_at_quantile(0.5) as f64 / 1e3
-                        + compute.value_at_quantile(0.5) as f64 / 1e3;
-                    format!(
-                        "{}: event p50 {} µs vs 1.2 × ({} + {}) = {} µs ({:.2}×)",
-                        verdict(p <= 1.2 * floor),
-                        fmt_us(p),
-                        fmt_us(raw.value_at_quantile(0.5) as f64 / 1e3),
-                        fmt_us(compute.value_at_quantile(0.5) as f64 / 1e3),
-                        fmt_us(1.2 * floor),
-                        p / floor
-                    )
-                }
+                (Some(e2e), Some(compute)) => event_p50_goal(p50(e2e), p50(raw), p50(compute)),
                 _ => "not evaluated: the event row has no end-to-end or compute samples".into(),
             },
             _ => "not evaluated: the event row or the raw event floor did not run".into(),
@@ -669,22 +947,7 @@ impl<'a> Report<'a> {
         let g2 = match (r.product("hybrid"), r.product("spin")) {
             (Some(hybrid), Some(spin)) => {
                 match (hybrid.stage("end_to_end"), spin.stage("end_to_end")) {
-                    (Some(h), Some(s)) => {
-                        let hp = h.value_at_quantile(0.5) as f64 / 1e3;
-                        let sp = s.value_at_quantile(0.5) as f64 / 1e3;
-                        let share = hybrid.cpu.map(|c| c.share);
-                        let cpu_ok = share.is_some_and(|c| c < 0.10);
-                        format!(
-                            "{}: hybrid p50 {} µs vs 2 × spin p50 {} µs = {} µs ({:.2}×), control \
-                             thread CPU {}",
-                            verdict(hp <= 2.0 * sp && cpu_ok),
-                            fmt_us(hp),
-                            fmt_us(sp),
-                            fmt_us(2.0 * sp),
-                            hp / sp,
-                            share.map_or("not readable".into(), |c| format!("{:.1} %", c * 100.0))
-                        )
-                    }
+                    (Some(h), Some(s)) => hybrid_goal(p50(h), p50(s), hybrid.cpu.map(|c| c.share)),
                     _ => "not evaluated: no end-to-end samples".into(),
                 }
             }
@@ -708,29 +971,26 @@ impl<'a> Report<'a> {
                 .and_then(|row| row.outcome.as_ref().ok())
         };
         let budget_ns = budget_for(1000) * 1000;
-        let g3 = match (at_1khz, timer_share_above(r, budget_ns)) {
-            (Some(run), Some(timer_share)) => {
-                let floor_n = r
-                    .floor("timer")
-                    .and_then(|f| f.get("lateness"))
-                    .map(|h| {
-                        let late = h.len() - h.count_between(0, budget_ns);
-                        format!("{late} of {}", h.len())
-                    })
-                    .unwrap_or_default();
+        let timer = r.floor("timer").and_then(|f| f.get("lateness"));
+        let g3 = match (at_1khz, timer) {
+            (Some(run), Some(timer)) => {
+                let late = timer.len() - timer.count_between(0, budget_ns);
+                let note = if r.options.rate_hz == 1000 {
+                    ""
+                } else {
+                    " (the 1 kHz scaling row, since this run's rate is not 1 kHz)"
+                };
+                let misses = Count {
+                    of: run.report.deadline_misses,
+                    total: run.report.counts.cycles,
+                };
+                let timer_late = Count {
+                    of: late,
+                    total: timer.len(),
+                };
                 format!(
-                    "{}: event misses {} ({}) vs the timer floor's wake-ups later than {} µs: {} \
-                     ({floor_n}){}",
-                    verdict(run.miss_rate() <= timer_share),
-                    run.report.deadline_misses,
-                    percent(run.miss_rate()),
-                    budget_ns / 1000,
-                    percent(timer_share),
-                    if r.options.rate_hz == 1000 {
-                        ""
-                    } else {
-                        " (the 1 kHz scaling row, since this run's rate is not 1 kHz)"
-                    }
+                    "{}{note}",
+                    misses_goal(misses, timer_late, budget_ns / 1000)
                 )
             }
             _ => "not evaluated: no event run at 1 kHz or no timer floor".into(),
@@ -739,12 +999,7 @@ impl<'a> Report<'a> {
         let mut g4 = Vec::new();
         for row in r.lockstep.iter().filter(|l| l.name.contains("IPC")) {
             if let Ok((cycles, seconds)) = row.outcome {
-                let rate = cycles as f64 / seconds.max(1e-9);
-                g4.push(format!(
-                    "{} with {}: {rate:.0} cycles/s",
-                    verdict(rate >= 50_000.0),
-                    row.name
-                ));
+                g4.push(lockstep_goal(&row.name, cycles, seconds));
             }
         }
         let g4 = if g4.is_empty() {
@@ -760,9 +1015,9 @@ impl<'a> Report<'a> {
             let mut s = String::new();
             let _ = write!(
                 s,
-                "Context: the timer floor's own share of wake-ups later than 500 µs is {}, \
-                 and its p50 is {} µs",
-                percent(share_above(timer, 500_000)),
+                "Context: the timer floor's own share of wake-ups later than {BUDGET_US} µs is \
+                 {}, and its p50 is {} µs",
+                percent(share_above(timer, BUDGET_US * 1000)),
                 percentiles(timer).map_or("–".into(), |p| fmt_us(p[0] as f64 / 1e3))
             );
             if r.machine.virtualised {
@@ -788,6 +1043,168 @@ impl<'a> Report<'a> {
              `scaling/`. Values in ns; `balance-report` or HdrHistogram's tools read them.",
         );
     }
+}
+
+/// A share of a whole (1.0 = all of it) as a percentage, with three significant digits at
+/// most and at least one below 1 %.
+fn share(x: f64) -> String {
+    let pct = x * 100.0;
+    let d = if pct >= 10.0 {
+        0
+    } else if pct >= 1.0 {
+        1
+    } else {
+        2
+    };
+    format!("{pct:.d$} %")
+}
+
+/// How close the control loop runs to the machine's limit, in one line: the event row's
+/// end-to-end p99 and max (`e2e`, or why there is none; `row` says how it waits) as shares of
+/// the control period and of the deadline budget, and the timer floor of the same run
+/// (`timer`: the OS's wake-up lateness alone, on the daemon's CPU and priority) as shares of
+/// the period. The reader sees how much of the period the loop uses and how much of that the
+/// OS takes before the product does anything. All µs.
+fn headroom_line(
+    row: &str,
+    e2e: Result<Measured, String>,
+    timer: Option<Measured>,
+    period_us: f64,
+    budget_us: u64,
+) -> String {
+    let budget = budget_us as f64;
+    let period = fmt_us(period_us);
+    let looped = match &e2e {
+        Ok(m) => format!(
+            "end-to-end p99 {} µs uses {} of the {period} µs period and {} of the \
+             {budget_us} µs deadline budget (max {} µs: {} and {})",
+            cell(m.p[2], 2, m.samples),
+            share(m.p[2] / period_us),
+            share(m.p[2] / budget),
+            fmt_us(m.p[5]),
+            share(m.p[5] / period_us),
+            share(m.p[5] / budget),
+        ),
+        Err(why) => format!("the loop's end-to-end is not measured ({why})"),
+    };
+    let floor = match &timer {
+        Some(t) => format!(
+            "the OS timer floor alone (wake-up lateness, same run, CPU and priority) is p99 {} \
+             µs, {} of the period (max {} µs, {})",
+            cell(t.p[2], 2, t.samples),
+            share(t.p[2] / period_us),
+            fmt_us(t.p[5]),
+            share(t.p[5] / period_us),
+        ),
+        None => "the timer floor has no samples in this run".into(),
+    };
+    let versus = match (&e2e, &timer) {
+        (Ok(m), Some(t)) if t.p[2] > 0.0 => {
+            format!("; the loop's p99 is {:.1}× the floor's", m.p[2] / t.p[2])
+        }
+        _ => String::new(),
+    };
+    let short = [e2e.as_ref().ok(), timer.as_ref()]
+        .into_iter()
+        .flatten()
+        .any(|m| !resolved(2, m.samples));
+    let legend = if short {
+        format!(
+            " ({UNRESOLVED} fewer than {} samples: that p99 is the max)",
+            samples_to_resolve(QUANTILES[2])
+        )
+    } else {
+        String::new()
+    };
+    format!("**Headroom** (the event row, {row}): {looped}; {floor}{versus}{legend}.")
+}
+
+fn verdict(met: bool) -> &'static str {
+    if met {
+        "**met**"
+    } else {
+        "**not met**"
+    }
+}
+
+/// Goal 1: the event row's end-to-end p50 against 1.2 × (the raw event floor's one-way p50 +
+/// the row's compute p50), all ns. Compared in integers (p · 5 ≤ 6 · sum), so that no float
+/// rounding decides it, and printed with the digits that show the comparison.
+fn event_p50_goal(p_ns: u64, raw_ns: u64, compute_ns: u64) -> String {
+    let sum = raw_ns + compute_ns;
+    let met = u128::from(p_ns) * 5 <= u128::from(sum) * 6;
+    let (p, limit) = us_apart(p_ns as f64 / 1e3, sum as f64 * 1.2 / 1e3);
+    let (ratio, _) = apart(p_ns as f64 / sum.max(1) as f64, 1.2, 2);
+    format!(
+        "{}: event p50 {p} µs vs 1.2 × ({} + {}) = {limit} µs ({ratio}×)",
+        verdict(met),
+        fmt_us(raw_ns as f64 / 1e3),
+        fmt_us(compute_ns as f64 / 1e3),
+    )
+}
+
+/// Goal 2: the hybrid row's end-to-end p50 within 2 × the spin row's (ns, compared exactly)
+/// at a control-thread CPU share below 10 %; an unreadable CPU does not meet it.
+fn hybrid_goal(hybrid_ns: u64, spin_ns: u64, cpu: Option<f64>) -> String {
+    let met = u128::from(hybrid_ns) <= 2 * u128::from(spin_ns) && cpu.is_some_and(|c| c < 0.10);
+    let (hp, limit) = us_apart(hybrid_ns as f64 / 1e3, 2.0 * spin_ns as f64 / 1e3);
+    let (ratio, _) = apart(hybrid_ns as f64 / spin_ns.max(1) as f64, 2.0, 2);
+    let cpu = cpu.map_or("not readable".into(), |c| {
+        format!("{} %", apart(c * 100.0, 10.0, 1).0)
+    });
+    format!(
+        "{}: hybrid p50 {hp} µs vs 2 × spin p50 {} µs = {limit} µs ({ratio}×), control thread \
+         CPU {cpu}",
+        verdict(met),
+        fmt_us(spin_ns as f64 / 1e3),
+    )
+}
+
+/// `of` events out of `total`, e.g. deadline misses out of cycles.
+#[derive(Debug, Clone, Copy)]
+struct Count {
+    of: u64,
+    total: u64,
+}
+
+impl Count {
+    /// `of / total`; 0 for no total (nothing happened, so nothing went wrong).
+    fn share(self) -> f64 {
+        if self.total == 0 {
+            0.0
+        } else {
+            self.of as f64 / self.total as f64
+        }
+    }
+}
+
+/// Goal 3: the event row's deadline misses against the timer floor's wake-ups later than the
+/// budget (µs). The shares are compared exactly (cross-multiplied counts) and printed as the
+/// counts themselves and as shares with the digits that show the comparison.
+fn misses_goal(misses: Count, timer_late: Count, budget_us: u64) -> String {
+    let met = u128::from(misses.of) * u128::from(timer_late.total)
+        <= u128::from(timer_late.of) * u128::from(misses.total);
+    let (ours, floor) = percent_apart(misses.share(), timer_late.share());
+    format!(
+        "{}: event misses {} of {} ({ours}) vs the timer floor's wake-ups later than {budget_us} \
+         µs: {} of {} ({floor})",
+        verdict(met),
+        misses.of,
+        misses.total,
+        timer_late.of,
+        timer_late.total
+    )
+}
+
+/// Goal 4 for the lockstep path `name`: at least 50 000 cycles a second, printed with the
+/// digits that show the comparison.
+fn lockstep_goal(name: &str, cycles: u64, seconds: f64) -> String {
+    let rate = cycles as f64 / seconds.max(1e-9);
+    let (shown, _) = apart(rate, 50_000.0, 0);
+    format!(
+        "{} with {name}: {shown} cycles/s",
+        verdict(rate >= 50_000.0)
+    )
 }
 
 /// The recording-cost table: one line per row, MCAP's bytes per cycle also as a multiple of
@@ -830,8 +1247,8 @@ fn recording_table(rows: &[RecordingRow]) -> String {
             out,
             "| {label} | {} | {} | {} | {:.2} % | {} | {} | {per_cycle} | {} ({}) | {plant} |",
             c.cycles,
-            fmt_us(c.end_to_end.p50 as f64 / 1e3),
-            fmt_us(c.end_to_end.p99 as f64 / 1e3),
+            ns_cell(c.end_to_end.p50, 0, c.end_to_end.samples),
+            ns_cell(c.end_to_end.p99, 2, c.end_to_end.samples),
             c.stats_thread_cpu_duty * 100.0,
             c.control_thread_cpu
                 .map_or("not readable".into(), |s| format!("{:.1} %", s * 100.0)),
@@ -861,7 +1278,7 @@ fn recorded(rows: &[RecordingRow], recording: Recording) -> Option<&RecordingCos
 fn recording_summary(
     rows: &[RecordingRow],
     rate_hz: u32,
-    timer: Option<[f64; 6]>,
+    timer: Option<Measured>,
 ) -> Option<String> {
     let off = recorded(rows, Recording::Off)?;
     let csv = recorded(rows, Recording::Csv)?;
@@ -869,17 +1286,18 @@ fn recording_summary(
     let (csv_b, mcap_b) = (csv.bytes_per_cycle()?, mcap.bytes_per_cycle()?);
     let hour = 3600.0 * f64::from(rate_hz);
     let e2e = |c: &RecordingCost| {
+        let n = c.end_to_end.samples;
         format!(
             "{} / {}",
-            fmt_us(c.end_to_end.p50 as f64 / 1e3),
-            fmt_us(c.end_to_end.p99 as f64 / 1e3)
+            ns_cell(c.end_to_end.p50, 0, n),
+            ns_cell(c.end_to_end.p99, 2, n)
         )
     };
     let noise = timer.map_or(String::new(), |t| {
         format!(
             " (the timer floor of this run, the host's noise: p50 {} µs, p99 {} µs)",
-            fmt_us(t[0]),
-            fmt_us(t[2])
+            cell(t.p[0], 0, t.samples),
+            cell(t.p[2], 2, t.samples)
         )
     });
     Some(format!(
@@ -934,11 +1352,11 @@ fn drivers_table(rows: &[DriverRow]) -> String {
             row.answer_wait,
             r.cycles,
             rt.answered,
-            fmt_us(rt.p50_us),
-            fmt_us(rt.p99_us),
+            cell(rt.p50_us, 0, rt.answered),
+            cell(rt.p99_us, 2, rt.answered),
             fmt_us(rt.max_us),
-            fmt_us(r.end_to_end.p50 as f64 / 1e3),
-            fmt_us(r.end_to_end.p99 as f64 / 1e3),
+            ns_cell(r.end_to_end.p50, 0, r.end_to_end.samples),
+            ns_cell(r.end_to_end.p99, 2, r.end_to_end.samples),
             r.deadline_misses,
             r.driver_cpu
                 .map_or("not readable".into(), |c| format!("{:.1} %", c * 100.0)),
@@ -949,7 +1367,7 @@ fn drivers_table(rows: &[DriverRow]) -> String {
 
 /// The Python round trip against the Rust one, beside the timer floor's p50 / p99 (`timer`,
 /// µs): the host's noise. `None` unless both rows ran.
-fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String> {
+fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String> {
     let ran = |key: &str| {
         rows.iter()
             .find(|r| r.key == key)
@@ -959,8 +1377,8 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String
     let noise = timer.map_or(String::new(), |t| {
         format!(
             "; the timer floor of this run, the host's noise, is p50 {} µs, p99 {} µs",
-            fmt_us(t[0]),
-            fmt_us(t[2])
+            cell(t.p[0], 0, t.samples),
+            cell(t.p[2], 2, t.samples)
         )
     });
     Some(format!(
@@ -968,9 +1386,9 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<[f64; 6]>) -> Option<String
          Driver's {} µs and {} µs ({:+.1} µs at p50), with {} and {} samples answered in the \
          wait{noise}.",
         fmt_us(python.round_trip.p50_us),
-        fmt_us(python.round_trip.p99_us),
+        cell(python.round_trip.p99_us, 2, python.round_trip.answered),
         fmt_us(rust.round_trip.p50_us),
-        fmt_us(rust.round_trip.p99_us),
+        cell(rust.round_trip.p99_us, 2, rust.round_trip.answered),
         python.round_trip.p50_us - rust.round_trip.p50_us,
         python.round_trip.answered,
         rust.round_trip.answered,
@@ -994,6 +1412,7 @@ fn spin_duty(w: &balanced::stats::WaitSummary) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::results::FloorRow;
     use balanced::stats::StageLatency;
 
     fn cost(bytes: Option<u64>, stats_cpu: f64, p50_ns: u64, p99_ns: u64) -> RecordingCost {
@@ -1010,6 +1429,14 @@ mod tests {
             record_bytes: bytes,
             deadline_misses: 2,
             fell_at_s: None,
+        }
+    }
+
+    /// A timer floor of 10 000 wake-ups with this p50 and p99, µs.
+    fn timer(p50: f64, p99: f64) -> Measured {
+        Measured {
+            p: [p50, 0.0, p99, 0.0, 0.0, 0.0],
+            samples: 10_000,
         }
     }
 
@@ -1110,7 +1537,7 @@ mod tests {
         let mut python_run = rows[0].outcome.clone().unwrap();
         python_run.round_trip.p50_us = 181.2;
         rows[1].outcome = Ok(python_run);
-        let summary = drivers_summary(&rows, Some([30.0, 0.0, 250.0, 0.0, 0.0, 0.0])).unwrap();
+        let summary = drivers_summary(&rows, Some(timer(30.0, 250.0))).unwrap();
         assert!(
             summary.contains("p50 181 µs, p99 240 µs against the Rust"),
             "{summary}"
@@ -1122,8 +1549,8 @@ mod tests {
     #[test]
     fn a_failed_row_says_why_and_the_summary_needs_all_three() {
         let mut rows = rows();
-        let summary = recording_summary(&rows, 1000, Some([30.0, 0.0, 250.0, 0.0, 0.0, 0.0]))
-            .expect("all three rows ran");
+        let summary =
+            recording_summary(&rows, 1000, Some(timer(30.0, 250.0))).expect("all three rows ran");
         assert!(summary.contains("MCAP took 100.0 bytes a cycle, 0.27× the CSV's 371.0"));
         assert!(summary.contains("(360 MB against 1336 MB an hour at 1000 Hz)"));
         assert!(summary.contains("1.20 % of a core without a record, 2.00 % with CSV"));
@@ -1138,5 +1565,375 @@ mod tests {
         );
         assert_eq!(mcap.matches('|').count(), 11, "{mcap}");
         assert_eq!(recording_summary(&rows, 1000, None), None);
+    }
+
+    #[test]
+    fn a_goal_whose_shares_round_alike_prints_the_counts_and_the_digits_that_decide_it() {
+        let misses = Count {
+            of: 167,
+            total: 100_000,
+        };
+        let timer = Count {
+            of: 1669,
+            total: 1_000_000,
+        };
+        // The usual rounding hides why the goal is not met.
+        assert_eq!(percent(misses.share()), percent(timer.share()));
+        let line = misses_goal(misses, timer, 500);
+        assert!(line.starts_with("**not met**: "), "{line}");
+        assert!(line.contains("167 of 100000 (0.1670 %)"), "{line}");
+        assert!(
+            line.contains("500 µs: 1669 of 1000000 (0.1669 %)"),
+            "{line}"
+        );
+        // Equal shares meet it and print alike.
+        let line = misses_goal(misses, Count { of: 1670, ..timer }, 500);
+        assert!(line.starts_with("**met**: "), "{line}");
+        assert!(
+            line.contains("(0.167 %) vs") && line.ends_with("(0.167 %)"),
+            "{line}"
+        );
+        // Below 100 ppm both are in ppm.
+        let line = misses_goal(Count { of: 1, ..misses }, Count { of: 0, ..timer }, 500);
+        assert!(
+            line.contains("(10.00 ppm) vs") && line.ends_with("(0.00 ppm)"),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn goals_compare_exact_values_and_print_them_apart() {
+        // 37.010 µs against 1.2 × 30.840 = 37.008 µs: both "37.0" at the usual precision.
+        let line = event_p50_goal(37_010, 29_640, 1_200);
+        assert!(line.starts_with("**not met**: "), "{line}");
+        assert!(
+            line.contains("p50 37.010 µs vs 1.2 × (29.6 + 1.20) = 37.008 µs"),
+            "{line}"
+        );
+        assert!(line.contains("(1.2001×)"), "{line}");
+        // Exactly at the limit is met; integers decide, not 1.2 in binary.
+        let line = event_p50_goal(36_000, 29_000, 1_000);
+        assert!(line.starts_with("**met**: "), "{line}");
+        assert!(
+            line.contains("36.0 µs vs 1.2 × (29.0 + 1.00) = 36.0 µs (1.20×)"),
+            "{line}"
+        );
+        let line = hybrid_goal(8_000, 4_000, Some(0.0997));
+        assert!(line.starts_with("**met**: "), "{line}");
+        assert!(line.contains("control thread CPU 9.97 %"), "{line}");
+        let line = hybrid_goal(8_000, 4_000, Some(0.1));
+        assert!(line.starts_with("**not met**: "), "{line}");
+        assert!(line.contains("CPU 10.0 %"), "{line}");
+        let line = lockstep_goal("lockstep over IPC", 49_999_600, 1000.0);
+        assert_eq!(line, "**not met** with lockstep over IPC: 49999.6 cycles/s");
+        assert_eq!(apart(1.5, 1.5, 2), ("1.50".into(), "1.50".into()));
+    }
+
+    #[test]
+    fn percentiles_without_the_samples_for_their_rank_are_marked_with_a_legend() {
+        let p = Some([1.0, 2.0, 3.0, 4.0, 5.0, 5.0]);
+        // A --quick row at 1 kHz: 3000 samples resolve p99.9, not p99.99.
+        assert_eq!(cells(p, 3000), "1.00 | 2.00 | 3.00 | 4.00 | 5.00† | 5.00");
+        assert_eq!(cells(p, 150), "1.00 | 2.00 | 3.00 | 4.00† | 5.00† | 5.00");
+        assert_eq!(cells(p, 10_000), "1.00 | 2.00 | 3.00 | 4.00 | 5.00 | 5.00");
+        assert_eq!(
+            tail_legend([10_000, 20_000], EVERY_PERCENTILE, EQUALS_MAX),
+            None
+        );
+        // Rows without samples show no numbers, so they need no legend.
+        assert_eq!(tail_legend([10_000, 0], EVERY_PERCENTILE, EQUALS_MAX), None);
+        let legend = tail_legend([10_000, 150, 3000], EVERY_PERCENTILE, EQUALS_MAX).unwrap();
+        // A table of p50 and p99 only has nothing to mark at 150 samples.
+        assert_eq!(tail_legend([150], P50_P99, EQUALS_MAX), None);
+        assert_eq!(
+            legend,
+            "† fewer samples than the percentile needs (p99.9 needs 1000, p99.99 needs 10000): \
+             the value equals the row's max, not a tail estimate."
+        );
+        let both = Measured {
+            p: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
+            samples: 10_000,
+        };
+        let short = Measured {
+            samples: 50,
+            ..both
+        };
+        assert_eq!(ratio_cell(&both, &both, 4), "1.00× (5.00 / 5.00)");
+        assert_eq!(ratio_cell(&both, &short, 2), "1.00×† (3.00 / 3.00)");
+        assert_eq!(ratio_cell(&short, &both, 5), "1.00× (6.00 / 6.00)");
+    }
+
+    #[test]
+    fn the_periodic_miss_cell_says_the_tick_wait_is_by_design() {
+        let why = tick_wait(Some(521.0), Some(56.1));
+        assert_eq!(
+            why,
+            "by design: each sample waits for the daemon's next timer tick (≈ 465 µs at p50 \
+             here) and the budget counts that wait"
+        );
+        assert!(!tick_wait(None, Some(56.1)).contains('≈'));
+    }
+
+    #[test]
+    fn the_headroom_line_gives_the_loop_and_the_floor_as_shares_of_period_and_budget() {
+        let e2e = Measured {
+            p: [40.0, 80.0, 231.0, 400.0, 900.0, 1204.0],
+            samples: 30_000,
+        };
+        let timer = Measured {
+            p: [30.0, 50.0, 120.0, 200.0, 300.0, 336.0],
+            samples: 30_000,
+        };
+        let line = headroom_line(
+            "on-state trigger, event wait",
+            Ok(e2e),
+            Some(timer),
+            1000.0,
+            500,
+        );
+        assert!(
+            line.contains(
+                "end-to-end p99 231 µs uses 23 % of the 1000 µs period and 46 % of the 500 µs \
+                 deadline budget (max 1204 µs: 120 % and 241 %)"
+            ),
+            "{line}"
+        );
+        assert!(
+            line.contains("is p99 120 µs, 12 % of the period (max 336 µs, 34 %)"),
+            "{line}"
+        );
+        assert!(
+            line.contains("the loop's p99 is 1.9× the floor's."),
+            "{line}"
+        );
+        assert!(!line.contains('†'), "{line}");
+        // 10 kHz: a 100 µs period, the budget capped at it; a short run's p99 is its max.
+        let short = Measured { samples: 60, ..e2e };
+        let line = headroom_line(
+            "on-state trigger, event wait",
+            Ok(short),
+            Some(timer),
+            100.0,
+            100,
+        );
+        assert!(
+            line.contains("p99 231† µs uses 231 % of the 100 µs period"),
+            "{line}"
+        );
+        assert!(
+            line.contains("(† fewer than 100 samples: that p99 is the max)"),
+            "{line}"
+        );
+        // What is missing is said, not invented.
+        let line = headroom_line(
+            "on-state trigger, event wait",
+            Err("the event row did not run: skipped".into()),
+            None,
+            1000.0,
+            500,
+        );
+        assert!(
+            line.contains(
+                "the loop's end-to-end is not measured (the event row did not run: skipped)"
+            ),
+            "{line}"
+        );
+        assert!(
+            line.contains("the timer floor has no samples in this run"),
+            "{line}"
+        );
+        assert!(!line.contains('×'), "{line}");
+        assert_eq!(share(0.0042), "0.42 %");
+        assert_eq!(share(0.042), "4.2 %");
+    }
+
+    /// A histogram of `n` samples spread evenly over `lo_ns..=hi_ns`.
+    fn spread(n: u64, lo_ns: u64, hi_ns: u64) -> Histogram<u64> {
+        let mut h = crate::hist::new_histogram();
+        for i in 0..n {
+            let v = lo_ns + (hi_ns - lo_ns) * i / (n - 1).max(1);
+            crate::hist::record(&mut h, i128::from(v));
+        }
+        h
+    }
+
+    /// A daemon + plant run with these stage histograms and `misses` of `cycles`.
+    fn pair_run(stages: Vec<(&str, Histogram<u64>)>, cycles: u64, misses: u64) -> PairRun {
+        let stats = balanced::stats::Stats::new(500_000);
+        let mut report = balanced::stats::ExitReport::new(
+            &stats,
+            balanced::stats::RunSummary {
+                wait: Default::default(),
+                ring_drops: 0,
+                allocator_fallbacks: 0,
+                lifecycle: Default::default(),
+                rt_status_bits: 0,
+                command_publish_errors: 0,
+                record_write_errors: 0,
+                stats_thread_cpu_duty: 0.02,
+                errors: Vec::new(),
+            },
+        );
+        report.counts.cycles = cycles;
+        report.deadline_misses = misses;
+        PairRun {
+            histograms: stages
+                .into_iter()
+                .map(|(t, h)| (t.to_string(), h))
+                .collect(),
+            report,
+            cpu: None,
+            plant_line: "balance-plant realtime: …".into(),
+            hlog: "x.hlog".into(),
+            fell_at_s: None,
+            plant_cycles: cycles,
+            transitions: Vec::new(),
+            record_bytes: None,
+            driver_cpu: None,
+        }
+    }
+
+    fn product_row(key: &str, name: &str, trigger: &'static str, run: PairRun) -> ProductRow {
+        ProductRow {
+            key: key.into(),
+            name: name.into(),
+            spec: DaemonSpec {
+                rate_hz: 1000,
+                trigger,
+                wait: "event",
+                cpu: Some(1),
+                priority: 80,
+                budget_us: 500,
+                record: Recording::Off,
+            },
+            outcome: Ok(run),
+        }
+    }
+
+    /// What a --quick run at 1 kHz gives: 3000 samples a row.
+    fn quick_results() -> Results {
+        let options = crate::results::Options {
+            quick: true,
+            rate_hz: 1000,
+            duration: std::time::Duration::from_secs(3),
+            control_cpu: Some(1),
+            plant_cpu: Some(0),
+            priority: 80,
+            plant_priority: Some(70),
+            load: false,
+            out: "bench-out".into(),
+            build: false,
+            command_line: "balance-bench latency --quick".into(),
+        };
+        let machine = crate::machine::Machine {
+            kernel: "6.18".into(),
+            kernel_version: "#1 SMP PREEMPT_DYNAMIC".into(),
+            preemption: "PREEMPT_DYNAMIC".into(),
+            cpu: "test CPU, 2 CPUs".into(),
+            rt_throttling: crate::machine::rt_throttling(1_000_000, 1_000_000),
+            date: "2026-12-18".into(),
+            commit: "abc".into(),
+            virtualised: false,
+            load_before: "0.1 0.1 0.1".into(),
+        };
+        let event = pair_run(
+            vec![
+                ("end_to_end", spread(3000, 20_000, 460_000)),
+                ("compute", spread(3000, 1_000, 3_000)),
+            ],
+            3000,
+            0,
+        );
+        // The plant's samples land 450–550 µs before the daemon's ticks.
+        let periodic = pair_run(
+            vec![
+                ("end_to_end", spread(3000, 470_000, 580_000)),
+                ("wake_latency", spread(3000, 460_000, 570_000)),
+                ("periodic_lateness", spread(3000, 5_000, 25_000)),
+            ],
+            3000,
+            1000,
+        );
+        Results {
+            options,
+            machine,
+            floors: vec![FloorRow {
+                key: "timer".into(),
+                name: "timer floor".into(),
+                what: "clock_nanosleep".into(),
+                histograms: vec![("lateness", spread(3000, 5_000, 120_000))],
+                notes: String::new(),
+            }],
+            cyclictest: Err("not installed (rt-tests)".into()),
+            products: vec![
+                product_row("event", "on-state trigger, event wait", "on-state", event),
+                product_row("periodic", "periodic trigger", "periodic", periodic),
+            ],
+            recordings: Vec::new(),
+            drivers: Vec::new(),
+            rates: Vec::new(),
+            rbf: Err("not run".into()),
+            robots: Vec::new(),
+            lockstep: Vec::new(),
+            load: None,
+            wall: std::time::Duration::from_secs(56),
+            load_after: "0.2 0.2 0.2".into(),
+        }
+    }
+
+    #[test]
+    fn a_quick_report_opens_with_its_headroom_and_marks_the_tails_it_cannot_resolve() {
+        let text = Report::new(&quick_results()).render();
+        if std::env::var_os("BENCH_SHOW_REPORT").is_some() {
+            println!("{text}");
+        }
+        let headroom = text.find("**Headroom**").expect("a headroom line");
+        assert!(headroom < text.find("## Machine").unwrap(), "{text}");
+        let line = text[headroom..].lines().next().unwrap();
+        assert!(
+            line.starts_with(
+                "**Headroom** (the event row, on-state trigger, event wait): end-to-end p99 456 µs"
+            ),
+            "{line}"
+        );
+        assert!(line.contains("uses 46 % of the 1000 µs period"), "{line}");
+        assert!(
+            line.contains("91 % of the 500 µs deadline budget"),
+            "{line}"
+        );
+        let rt = text
+            .lines()
+            .find(|l| l.starts_with("| RT throttling |"))
+            .unwrap();
+        assert!(rt.contains("| off ("), "{rt}");
+        let periodic = text
+            .lines()
+            .find(|l| l.starts_with("| periodic trigger (budget"))
+            .unwrap();
+        assert!(
+            periodic.contains("| 1000 / 3000 (33.333 %), by design: each sample waits for"),
+            "{periodic}"
+        );
+        assert!(periodic.contains("(≈ 500 µs at p50 here)"), "{periodic}");
+        let event = text
+            .lines()
+            .find(|l| l.starts_with("| on-state trigger, event wait (budget"))
+            .unwrap();
+        assert!(
+            event.contains("† | 460 |"),
+            "p99.99 of 3000 is marked: {event}"
+        );
+        assert!(
+            text.contains("† fewer samples than the percentile needs (p99.99 needs 10000)"),
+            "{text}"
+        );
+        // Every table line of the product section has as many cells as its header.
+        let section = &text[text.find("## The product").unwrap()..text.find("Stages").unwrap()];
+        let widths: Vec<usize> = section
+            .lines()
+            .filter(|l| l.starts_with('|'))
+            .map(|l| l.matches('|').count())
+            .collect();
+        assert!(widths.iter().all(|w| *w == widths[0]), "{section}");
     }
 }
