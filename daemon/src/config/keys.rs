@@ -101,8 +101,8 @@ pub const WAIT: Key<Choice<WaitStrategy>> = Key::new(
     },
     "How the control thread waits: \"event\" (sleeps on an iceoryx2 event; ~30 us \
      wake-up), \"spin\" (busy-polls; ~1 us, burns a core, and needs \
-     kernel.sched_rt_runtime_us = -1 or the kernel stops the thread for 50 ms every \
-     second) or \"hybrid\" (learns the sample period and phase, sleeps on the timer until \
+     kernel.sched_rt_runtime_us = -1 (or equal to sched_rt_period_us), or the kernel \
+     stops the thread for 50 ms every second) or \"hybrid\" (learns the sample period and phase, sleeps on the timer until \
      a guard before the predicted arrival, spins for the sample, and falls back to the \
      event when it is late: spin-like latency at a fraction of a core).",
 );
