@@ -524,6 +524,9 @@ impl ControlLoop {
             self.state.drives_current()
                 && woke_ns.saturating_sub(previous) > self.silence_limit_ns()
         });
+        // The session that was followed before this sample: admitting it may adopt a new
+        // one, and a stall's outage belongs to the session that was balancing.
+        let followed = self.session;
         let event = match self.admit(sample, woke_ns) {
             Err(reason) => {
                 record.flags |= flags::REJECTED;
@@ -605,9 +608,12 @@ impl ControlLoop {
             }
         };
         // Only a balancing robot's stall may resume by itself: a pulse never leads back to
-        // current without an operator.
+        // current without an operator. And only the session that was balancing: a new
+        // session whose first sample ended the wait (the loop waits at most the stale limit,
+        // so that sample can wake it just past the limit) was adopted above, and must not
+        // resume with nobody's arm.
         if let (Event::Stall, Some(started_ns), Some(session), State::Balancing) =
-            (event, stalled_since, self.session, self.state)
+            (event, stalled_since, followed, self.state)
         {
             self.outage = Some(Outage {
                 session_id: session.id,
@@ -1277,6 +1283,46 @@ mod tests {
                 assert!(is_zero(&out));
             }
         }
+    }
+
+    #[test]
+    fn a_new_session_whose_first_sample_ends_the_wait_past_the_stale_limit_needs_arm() {
+        // While balancing the loop waits at most the stale limit, so a restarted driver's
+        // first sample can end that wait just past the limit, before any silent wait saw the
+        // old session go: the wake-up is then a stall. The stall's outage belongs to the
+        // session that was balancing, never to the newcomer, or the newcomer's next sample
+        // would "resume" with nobody's arm (found by running the motor-driver example twice
+        // in a row).
+        let now = 10 * PERIOD;
+        let mut c = balancing_at(now);
+        let other = |seq, at| StateSample {
+            session_id: 9,
+            ..sample(seq, at, 0.0)
+        };
+        let at = now + 4 * PERIOD;
+        let out = step(&mut c, &other(1, at), at);
+        assert_eq!(
+            out.record.flags & flags::REJECTED,
+            0,
+            "accepted: the old one is silent"
+        );
+        assert!(is_zero(&out), "no current for a session nobody armed");
+        assert_eq!(c.state(), State::StoppedStall);
+        for k in 1..=10 {
+            let t = at + k * PERIOD;
+            let out = step(&mut c, &other(1 + k, t), t);
+            assert!(is_zero(&out), "sample {k} after: no resume");
+            assert_eq!(c.state(), State::StoppedStall);
+        }
+        assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
+        let t = at + 11 * PERIOD;
+        assert!(!is_zero(&step(&mut c, &other(12, t), t)));
+        // The balancing session itself coming back after such a stall still resumes.
+        let mut c = balancing_at(now);
+        let out = step(&mut c, &sample(5, at, 0.0), at);
+        assert!(is_zero(&out) && c.state() == State::StoppedStall);
+        step(&mut c, &sample(6, at + PERIOD, 0.0), at + PERIOD);
+        assert_eq!(c.state(), State::Balancing, "its own session resumes");
     }
 
     #[test]
