@@ -1,5 +1,6 @@
-//! Which robots have a daemon under one [`IpcSettings`]: `balancectl list`, and the hint a
-//! driver prints when nobody answers it.
+//! Which robots have a daemon under one [`IpcSettings`]: `balancectl list`, and the hints a
+//! driver or viewer prints when nobody answers it, or when the daemon that answers never
+//! balances.
 //!
 //! A robot is known by its telemetry service, `balanced/<robot>/telemetry`: the daemon creates it
 //! at start-up and iceoryx2 removes it when the last process using it goes, so it exists while
@@ -21,6 +22,7 @@ use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use iceoryx2::service::{Service, ServiceDetails};
 
 use crate::ipc::{node_name, IpcSettings, IpcSettingsError};
+use crate::messages::{CurrentCommand, FaultCode, Mode};
 use crate::names::ServiceNames;
 
 /// What the node list of a robot's telemetry service says about its daemon.
@@ -129,6 +131,88 @@ pub fn no_daemon_answered(robot: &str, settings: &IpcSettings) -> String {
         ANSWER_WINDOW.as_secs(),
         settings.prefix,
         ipc_root(settings).display(),
+    )
+}
+
+/// `balancectl` with the flags that reach `robot`'s daemon under `settings`, then `verb`:
+/// `--robot-name` always, `--ipc-prefix` and `--ipc-root` only when they differ from the
+/// defaults, so the line is what an operator would type. A root path that the shell would
+/// split is single-quoted.
+pub fn balancectl_command(robot: &str, settings: &IpcSettings, verb: &str) -> String {
+    let mut line = format!("balancectl --robot-name {robot}");
+    if settings.prefix != IpcSettings::DEFAULT_PREFIX {
+        line.push_str(&format!(" --ipc-prefix {}", settings.prefix));
+    }
+    if let Some(root) = &settings.root_path {
+        line.push_str(&format!(
+            " --ipc-root {}",
+            shell_word(&root.display().to_string())
+        ));
+    }
+    line.push(' ');
+    line.push_str(verb);
+    line
+}
+
+/// `word` as one shell word: as it is when it holds only characters no shell treats
+/// specially, else in single quotes. (Robot names and prefixes are validated to such
+/// characters; a root path is any path.)
+fn shell_word(word: &str) -> String {
+    let plain = |c: char| c.is_ascii_alphanumeric() || "_-./:=@%+,".contains(c);
+    if !word.is_empty() && word.chars().all(plain) {
+        word.to_owned()
+    } else {
+        format!("'{}'", word.replace('\'', "'\\''"))
+    }
+}
+
+/// The one line a driver prints when a daemon answered it (`fresh` fresh commands) but every
+/// command carried zero current because the daemon was never balancing: a driver that
+/// reports "N fresh" would otherwise look healthy while the motors got nothing. `last` is the
+/// newest fresh command, whose mode and fault say why; the line names the robot, that mode and
+/// fault, and what to do about it, as the exact `balancectl` command where one exists
+/// ([`balancectl_command`]). The usual case is a driver started again against a running
+/// daemon: the daemon stopped safely when the first one went silent, and a new driver session
+/// never resumes by itself (README, the lifecycle table).
+pub fn never_balanced(
+    robot: &str,
+    settings: &IpcSettings,
+    last: &CurrentCommand,
+    fresh: u64,
+) -> String {
+    let fault = match FaultCode::from_code(last.fault) {
+        Ok(FaultCode::None) => String::new(),
+        Ok(f) => format!(", fault {f:?}"),
+        Err(e) => format!(", fault code {}", e.code),
+    };
+    let mode = match Mode::from_code(last.mode) {
+        Ok(m) => format!("{m:?}"),
+        Err(e) => format!("code {}", e.code),
+    };
+    let run = |verb: &str| format!("run `{}`", balancectl_command(robot, settings, verb));
+    let shutting_down = last.fault == FaultCode::ShutdownRequested.code();
+    let (why, fix) = match Mode::from_code(last.mode) {
+        Ok(Mode::Disarmed) => ("it holds zero current until armed", run("arm")),
+        Ok(Mode::SafeStop) if shutting_down => {
+            ("it is shutting down", "start balanced again".to_owned())
+        }
+        Ok(Mode::SafeStop) => (
+            "a safe stop never resumes for a new driver session, only after arm or reset",
+            run("arm"),
+        ),
+        // arm is refused in a latched fault.
+        Ok(Mode::Fault) => ("a fault is latched until reset", run("reset")),
+        Ok(Mode::Armed) => (
+            "it waits for a sample with |pitch| below limits.arm_angle_deg",
+            "check the pitch the driver sends (rad, positive leaning forward)".to_owned(),
+        ),
+        // Not expected here (these modes drive current); said as it is rather than hidden.
+        Ok(Mode::Balancing | Mode::BringUp) => ("it drives current", run("status")),
+        Err(_) => ("this build does not know that mode", run("status")),
+    };
+    format!(
+        "the daemon answered but never balanced: {fresh} fresh commands for robot {robot:?}, \
+         all with zero current; its mode as last seen: {mode}{fault} ({why}); {fix}"
     )
 }
 
@@ -243,6 +327,73 @@ mod tests {
         ] {
             assert_eq!(robot_of_telemetry_service(other), None, "{other}");
         }
+    }
+
+    #[test]
+    fn the_balancectl_line_has_the_flags_that_differ_from_the_defaults() {
+        let default = IpcSettings::default();
+        assert_eq!(
+            balancectl_command("sim", &default, "arm"),
+            "balancectl --robot-name sim arm"
+        );
+        let own = IpcSettings {
+            root_path: Some("/run/balanced/iceoryx2".into()),
+            prefix: "p_".into(),
+        };
+        assert_eq!(
+            balancectl_command("wheelie", &own, "reset"),
+            "balancectl --robot-name wheelie --ipc-prefix p_ --ipc-root /run/balanced/iceoryx2 reset"
+        );
+        let odd = IpcSettings {
+            root_path: Some("/tmp/my robot's/iox".into()),
+            prefix: IpcSettings::DEFAULT_PREFIX.into(),
+        };
+        assert_eq!(
+            balancectl_command("sim", &odd, "arm"),
+            "balancectl --robot-name sim --ipc-root '/tmp/my robot'\\''s/iox' arm"
+        );
+    }
+
+    #[test]
+    fn never_balanced_names_robot_mode_fault_and_the_fix_for_each_mode() {
+        let ipc = IpcSettings::with_prefix("t1_");
+        let line = |mode: Mode, fault: FaultCode| {
+            never_balanced("wheelie", &ipc, &CurrentCommand::zero(mode, fault), 1999)
+        };
+        let stale = line(Mode::SafeStop, FaultCode::StaleSamples);
+        assert!(
+            stale.starts_with("the daemon answered but never balanced: 1999 fresh commands for robot \"wheelie\", all with zero current"),
+            "{stale}"
+        );
+        assert!(
+            stale.contains("mode as last seen: SafeStop, fault StaleSamples"),
+            "{stale}"
+        );
+        assert!(
+            stale.ends_with("run `balancectl --robot-name wheelie --ipc-prefix t1_ arm`"),
+            "{stale}"
+        );
+        let disarmed = line(Mode::Disarmed, FaultCode::None);
+        assert!(
+            disarmed.contains("mode as last seen: Disarmed ("),
+            "{disarmed}"
+        );
+        assert!(disarmed.ends_with("t1_ arm`"), "{disarmed}");
+        // arm is refused in a latched fault: the fix is reset.
+        let fall = line(Mode::Fault, FaultCode::Fall);
+        assert!(fall.contains("Fault, fault Fall"), "{fall}");
+        assert!(fall.ends_with("t1_ reset`"), "{fall}");
+        // Nothing to arm while the daemon shuts down, and nothing to type while it is armed.
+        let shutdown = line(Mode::SafeStop, FaultCode::ShutdownRequested);
+        assert!(shutdown.ends_with("start balanced again"), "{shutdown}");
+        let armed = line(Mode::Armed, FaultCode::None);
+        assert!(armed.contains("limits.arm_angle_deg"), "{armed}");
+        assert!(!armed.contains("balancectl"), "{armed}");
+        let mut unknown = CurrentCommand::zero(Mode::Disarmed, FaultCode::None);
+        unknown.mode = 77;
+        let unknown = never_balanced("wheelie", &ipc, &unknown, 5);
+        assert!(unknown.contains("mode as last seen: code 77"), "{unknown}");
+        assert!(unknown.ends_with("t1_ status`"), "{unknown}");
     }
 
     #[test]

@@ -95,6 +95,15 @@ wire_code_enum! {
     }
 }
 
+impl Mode {
+    /// Whether the daemon commands current in this mode: balancing, or a bring-up pulse. In
+    /// every other mode its commands carry zero current whatever the samples say, so a
+    /// driver that gets only such commands is answered but not driven.
+    pub const fn drives_current(self) -> bool {
+        matches!(self, Mode::Balancing | Mode::BringUp)
+    }
+}
+
 wire_code_enum! {
     /// Why the daemon left [`Mode::Balancing`]. Travels as a `u32` in
     /// [`CurrentCommand::fault`] and in telemetry.
@@ -140,6 +149,16 @@ mod tests {
         assert_eq!(FaultCode::ALL.len(), 9);
         assert_eq!(FaultCode::StartupFailure.code(), 7);
         assert_eq!(Mode::Fault.code(), 3);
+    }
+
+    #[test]
+    fn only_balancing_and_bring_up_drive_current() {
+        let driving: Vec<Mode> = Mode::ALL
+            .iter()
+            .copied()
+            .filter(|m| m.drives_current())
+            .collect();
+        assert_eq!(driving, [Mode::Balancing, Mode::BringUp]);
     }
 
     #[test]
