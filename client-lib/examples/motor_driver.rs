@@ -15,16 +15,24 @@
 //! loop started, it says which robot, prefix and root it tried and how to see the robots that
 //! do run, and exits with `EXIT_NO_DAEMON` (3).
 //!
+//! A daemon can also answer every sample and still never command current: it is disarmed,
+//! latched in a fault, or (the usual case) in the safe stop it made when the previous driver
+//! went silent, which a new driver session never leaves by itself. Those fresh commands carry
+//! zero current and the daemon's mode, so at the end a run that got fresh commands but none
+//! from a daemon driving current (balancing or a bring-up pulse) says which mode the daemon
+//! was in and the `balancectl` command that fixes it, and exits with `EXIT_NEVER_BALANCED` (4).
+//! A run that was driven at any point exits 0.
+//!
 //! A real driver's loop is as time-critical as the daemon's: a state published late is a
 //! command computed late. `--rt-priority` runs the same real-time setup as the daemon's control
 //! thread (`balance_client::rt`: mlockall, pinning to `--cpu`, SCHED_FIFO, stack pre-fault) and
 //! prints what each step did or why it failed; `--rt-required` makes a failure fatal.
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
-use balance_client::discovery::{no_daemon_answered, ANSWER_WINDOW};
+use balance_client::discovery::{never_balanced, no_daemon_answered, ANSWER_WINDOW};
 use balance_client::rt::{setup_realtime, RtSettings};
 use balance_client::usage::{clap_error_line, IpcArgs};
-use balance_client::{CommandSource, Driver, IpcSettings, StateReading};
+use balance_client::{CommandSource, CurrentCommand, Driver, IpcSettings, StateReading};
 use clap::Parser;
 use std::process::ExitCode;
 
@@ -37,11 +45,17 @@ const ANSWER_WINDOW_NS: u64 = ANSWER_WINDOW.as_nanos() as u64;
 /// Exit code when no daemon answered within [`ANSWER_WINDOW_NS`].
 const EXIT_NO_DAEMON: u8 = 3;
 
+/// Exit code when the daemon answered but never drove current during the run.
+const EXIT_NEVER_BALANCED: u8 = 4;
+
 const EXIT_CODES: &str = "Exit codes:
-  0  ran for --seconds, with a daemon answering
+  0  ran for --seconds, with a daemon answering that balanced (or pulsed) at some point
   1  could not connect or publish, or a required real-time step failed
   2  usage error: bad flag or value
-  3  no fresh command within 1 s of starting: no daemon serves this robot name, prefix and root";
+  3  no fresh command within 1 s of starting: no daemon serves this robot name, prefix and root
+  4  the daemon answered but never balanced: every fresh command carried zero current (it was
+     disarmed, stopped or in a fault; a new driver session needs `balancectl arm`); stderr
+     names its mode and the balancectl command to run";
 
 /// Longest `--seconds`: a day. A longer run is never meant, and the bound keeps the deadline
 /// arithmetic far from overflow.
@@ -88,6 +102,7 @@ fn parse_seconds(text: &str) -> Result<f64, String> {
 enum RunError {
     Failed(Box<dyn std::error::Error>),
     NoDaemon(String),
+    NeverBalanced(String),
 }
 
 impl<E: Into<Box<dyn std::error::Error>>> From<E> for RunError {
@@ -116,6 +131,10 @@ fn main() -> ExitCode {
         Err(RunError::NoDaemon(warning)) => {
             eprintln!("motor_driver: {warning}");
             ExitCode::from(EXIT_NO_DAEMON)
+        }
+        Err(RunError::NeverBalanced(warning)) => {
+            eprintln!("motor_driver: {warning}");
+            ExitCode::from(EXIT_NEVER_BALANCED)
         }
     }
 }
@@ -159,6 +178,10 @@ fn run(args: &Args) -> Result<(), RunError> {
     let periods = (args.seconds * 1e9 / PERIOD_NS as f64) as u64;
     let start_ns = monotonic_now_ns();
     let mut answered = false;
+    // Whether any fresh command came from a daemon driving current, and the newest fresh
+    // command, whose mode and fault explain a run that was never driven.
+    let mut driven = false;
+    let mut last_fresh: Option<CurrentCommand> = None;
     let mut cycles = 0u64;
     let mut skipped = 0u64;
     let mut k = 0u64;
@@ -175,7 +198,11 @@ fn run(args: &Args) -> Result<(), RunError> {
         motors.apply(left_a, right_a);
         counts[source_index(view.source)] += 1;
         cycles += 1;
-        answered |= view.source == CommandSource::Fresh;
+        if view.is_fresh() {
+            answered = true;
+            driven |= view.command.decode_mode().is_ok_and(|m| m.drives_current());
+            last_fresh = Some(view.command);
+        }
 
         let now = monotonic_now_ns();
         if !answered && now - start_ns >= ANSWER_WINDOW_NS {
@@ -197,6 +224,13 @@ fn run(args: &Args) -> Result<(), RunError> {
          current applied {:?} A",
         counts[0], counts[1], counts[4], counts[2], counts[3], motors.last_a
     );
+    // Answered, but never driven: the "N fresh" above alone would hide that every one of
+    // those commands was zero current.
+    if let (false, Some(last)) = (driven, last_fresh) {
+        return Err(RunError::NeverBalanced(never_balanced(
+            robot, &ipc, &last, counts[0],
+        )));
+    }
     Ok(())
 }
 
