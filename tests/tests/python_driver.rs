@@ -590,3 +590,168 @@ fn the_python_example_drives_a_balancing_daemon_with_its_signs_and_gearing() {
         balance_tests::BUILD
     );
 }
+
+/// The Python example's exit code for a run the daemon answered but never drove (its
+/// `--help`), the same as the Rust example's.
+const EXIT_NEVER_BALANCED: i32 = 4;
+
+fn run_example_for_a_second(python: &Path, ns: &Namespace) -> Output {
+    Command::new(python)
+        .arg(workspace().join("client-lib/python/examples/motor_driver.py"))
+        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+        .args(["--seconds", "1"])
+        .current_dir(&ns.dir)
+        .output()
+        .expect("the example runs")
+}
+
+#[test]
+fn the_python_example_run_again_names_the_daemons_mode_and_the_arm_command() {
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new("pyexample-again");
+    let help = Command::new(&python)
+        .arg(workspace().join("client-lib/python/examples/motor_driver.py"))
+        .arg("--help")
+        .output()
+        .expect("the example runs");
+    let help = String::from_utf8_lossy(&help.stdout);
+    assert!(
+        help.contains(&format!(
+            "  {EXIT_NEVER_BALANCED}    the daemon answered but never balanced"
+        )),
+        "documented beside the other exit codes: {help}"
+    );
+    let _alone = one_daemon_at_a_time();
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut monitor = ns.monitor();
+    assert!(
+        monitor
+            .wait_telemetry(balance_tests::PATIENCE)
+            .unwrap()
+            .is_some(),
+        "the daemon is not up: {}",
+        ns.read("daemon.err")
+    );
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+
+    // The first run balances (the daemon starts armed: auto_arm).
+    let first = run_example_for_a_second(&python, &ns);
+    println!("first run: {}", text(&first.stdout).trim());
+    assert!(
+        first.status.success(),
+        "{}\ndaemon: {}",
+        text(&first.stderr),
+        ns.read("daemon.err")
+    );
+
+    // At once again: a new session of a daemon in a safe stop, zero current throughout.
+    let second = run_example_for_a_second(&python, &ns);
+    let (stdout, stderr) = (text(&second.stdout), text(&second.stderr));
+    println!("second run: {}\n{}", stdout.trim(), stderr.trim());
+    assert_eq!(
+        second.status.code(),
+        Some(EXIT_NEVER_BALANCED),
+        "{stdout}{stderr}\ndaemon: {}",
+        ns.read("daemon.err")
+    );
+    assert!(!stdout.contains(" 0 fresh"), "it was answered: {stdout}");
+    let hints: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.contains("never balanced"))
+        .collect();
+    assert_eq!(hints.len(), 1, "one line: {stderr}");
+    let hint = hints[0];
+    assert!(hint.starts_with("motor_driver: "), "{hint}");
+    assert!(hint.contains(&format!("robot \"{}\"", ns.robot)), "{hint}");
+    assert!(
+        hint.contains("mode as last seen: SafeStop, fault "),
+        "{hint}"
+    );
+    let fix = format!(
+        "balancectl --robot-name {} --ipc-prefix {} arm",
+        ns.robot, ns.prefix
+    );
+    assert!(hint.ends_with(&format!("run `{fix}`")), "{hint}");
+
+    // Typed as printed, the command is accepted, and the next run balances.
+    let arm = Command::new(binary("balancectl"))
+        .args(fix.split_whitespace().skip(1))
+        .output()
+        .expect("balancectl runs");
+    assert_success(&arm);
+    let third = run_example_for_a_second(&python, &ns);
+    println!("after arm: {}", text(&third.stdout).trim());
+    assert!(
+        third.status.success(),
+        "{}\ndaemon: {}",
+        text(&third.stderr),
+        ns.read("daemon.err")
+    );
+    ns.terminate_daemon(&mut daemon, "daemon");
+}
+
+#[test]
+fn the_python_example_says_never_balanced_in_the_rust_words() {
+    // The two examples print one line for the same case: the Python example's
+    // `never_balanced` against `balance_client::discovery::never_balanced`, for every mode
+    // and fault code and one code of each that this build does not know.
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let mut modes: Vec<u32> = Mode::ALL.iter().map(|m| m.code()).collect();
+    modes.push(77);
+    let mut faults: Vec<u32> = FaultCode::ALL.iter().map(|f| f.code()).collect();
+    faults.push(99);
+    let settings = [
+        balance_client::IpcSettings::default(),
+        balance_client::IpcSettings {
+            root_path: Some("/run/balanced/iceoryx2".into()),
+            prefix: "t9_".into(),
+        },
+    ];
+    let script = "\
+import importlib.util, json, sys
+spec = importlib.util.spec_from_file_location('example', sys.argv[1])
+example = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(example)
+for case in json.loads(sys.argv[2]):
+    print(example.never_balanced(*case))
+";
+    let mut cases = Vec::new();
+    let mut expected = Vec::new();
+    for ipc in &settings {
+        for &mode in &modes {
+            for &fault in &faults {
+                let mut last =
+                    balance_client::CurrentCommand::zero(Mode::Disarmed, FaultCode::None);
+                last.mode = mode;
+                last.fault = fault;
+                let root = ipc.root_path.as_ref().map(|r| r.display().to_string());
+                cases.push(serde_json::json!([
+                    "wheelie", ipc.prefix, root, mode, fault, 1234
+                ]));
+                expected.push(balance_client::discovery::never_balanced(
+                    "wheelie", ipc, &last, 1234,
+                ));
+            }
+        }
+    }
+    let out = Command::new(&python)
+        .args(["-c", script])
+        .arg(workspace().join("client-lib/python/examples/motor_driver.py"))
+        .arg(Value::from(cases).to_string())
+        .output()
+        .expect("python runs");
+    assert_success(&out);
+    let got: Vec<String> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(str::to_owned)
+        .collect();
+    assert_eq!(got.len(), expected.len());
+    for (got, expected) in got.iter().zip(&expected) {
+        assert_eq!(got, expected);
+    }
+}

@@ -9,10 +9,16 @@ runs anywhere; replace it with your vendor SDK (ODrive, moteus, VESC, python-can
 encoder counts and IMU readings instead, one row per period, so the daemon balances "a robot"
 while you watch the loop work. ``--log FILE.csv`` writes every cycle; ``--help`` lists the rest.
 
-Exit codes: 0 the run ended with fresh commands applied; 1 no fresh command in the first
-second (or the whole run, if shorter): no daemon answers for this robot name and prefix, and
-the driver says so instead of running on zero current in silence; 2 a usage error; 128 + the
-signal after SIGINT / SIGTERM. Whatever ends the loop, the motors are left at zero current.
+Exit codes (also in ``--help``): 0 the run ended with fresh commands applied, from a daemon
+that balanced (or pulsed) at some point; 1 no fresh command in the first second (or the whole
+run, if shorter): no daemon answers for this robot name and prefix, and the driver says so
+instead of running on zero current in silence; 2 a usage error; 4 the daemon answered but
+never balanced: every fresh command carried zero current because it was disarmed, stopped or
+in a fault (the usual case: this is a second run against a daemon that stopped safely when the
+first run ended, and a new driver session needs ``balancectl arm``), and one line on stderr
+names its mode and the ``balancectl`` command that fixes it; 128 + the signal after SIGINT /
+SIGTERM (1 and 4 take precedence: they say why the motors got nothing). Whatever ends the
+loop, the motors are left at zero current.
 
 Everything robot-specific is in ``CONFIG`` below (or a TOML file with the same keys given
 with ``--config``): how raw encoder counts and motor currents relate to the daemon's state and
@@ -33,6 +39,7 @@ import ctypes
 import ctypes.util
 import math
 import os
+import shlex
 import signal
 import sys
 from collections import namedtuple
@@ -41,11 +48,29 @@ from balance_client import (
     CommandSource,
     ConnectError,
     Driver,
+    FaultCode,
     IpcSettings,
+    Mode,
     StateReading,
     monotonic_now_ns,
     sleep_until_ns,
 )
+
+#: Exit code when the daemon answered but never drove current (see the module docstring).
+EXIT_NEVER_BALANCED = 4
+
+EXIT_CODES = """exit codes:
+  0    the run ended with fresh commands applied, from a daemon that balanced (or pulsed)
+  1    no fresh command in the first second: no daemon answers this robot name and prefix
+       (also: could not connect, or a bad --config)
+  2    usage error: bad flag or value
+  4    the daemon answered but never balanced: every fresh command carried zero current (it
+       was disarmed, stopped or in a fault; a new driver session needs `balancectl arm`);
+       stderr names its mode and the balancectl command to run
+  128+N  ended by signal N (SIGINT, SIGTERM); 1 and 4 take precedence"""
+
+#: Modes in which the daemon commands current; in every other its commands carry zero.
+DRIVING_MODES = (Mode.Balancing, Mode.BringUp)
 
 CONFIG = {
     # The daemon to serve: its robot_name and [ipc] prefix / root_path.
@@ -201,6 +226,58 @@ def realtime_setup(priority):
         )
 
 
+def balancectl_command(robot, prefix, root, verb):
+    """``balancectl`` with the flags that reach this daemon, then ``verb``: ``--ipc-prefix`` and
+    ``--ipc-root`` only when they are not the defaults, so the line is what one would type."""
+    words = ["balancectl", "--robot-name", robot]
+    if prefix != IpcSettings().prefix:
+        words += ["--ipc-prefix", prefix]
+    if root is not None:
+        words += ["--ipc-root", shlex.quote(str(root))]
+    return " ".join(words + [verb])
+
+
+def never_balanced(robot, prefix, root, mode, fault, fresh):
+    """The one line for a run the daemon answered (``fresh`` fresh commands) but never drove:
+    the robot, the daemon's ``mode`` and ``fault`` codes from the newest fresh command, and what
+    fixes it. The same line as the Rust ``balance_client::discovery::never_balanced``."""
+
+    def name(codes, code):
+        try:
+            return codes(code).name
+        except ValueError:  # a code this build does not know
+            return "code %d" % code
+
+    mode_name = name(Mode, mode)
+    fault_text = "" if fault == FaultCode.None_ else ", fault %s" % name(FaultCode, fault)
+
+    def run(verb):
+        return "run `%s`" % balancectl_command(robot, prefix, root, verb)
+
+    if mode == Mode.Disarmed:
+        why, fix = "it holds zero current until armed", run("arm")
+    elif mode == Mode.SafeStop and fault == FaultCode.ShutdownRequested:
+        why, fix = "it is shutting down", "start balanced again"
+    elif mode == Mode.SafeStop:
+        why = "a safe stop never resumes for a new driver session, only after arm or reset"
+        fix = run("arm")
+    elif mode == Mode.Fault:
+        # arm is refused in a latched fault.
+        why, fix = "a fault is latched until reset", run("reset")
+    elif mode == Mode.Armed:
+        why = "it waits for a sample with |pitch| below limits.arm_angle_deg"
+        fix = "check the pitch the driver sends (rad, positive leaning forward)"
+    elif mode in DRIVING_MODES:
+        why, fix = "it drives current", run("status")
+    else:
+        why, fix = "this build does not know that mode", run("status")
+    return (
+        "the daemon answered but never balanced: %d fresh commands for robot \"%s\", all with "
+        "zero current; its mode as last seen: %s%s (%s); %s"
+        % (fresh, robot, mode_name, fault_text, why, fix)
+    )
+
+
 def load_config(path):
     config = dict(CONFIG)
     if path is None:
@@ -219,7 +296,11 @@ def load_config(path):
 
 
 def parse_args(argv):
-    p = argparse.ArgumentParser(description="A Python motor driver for balanced.")
+    p = argparse.ArgumentParser(
+        description="A Python motor driver for balanced.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--config", metavar="TOML", help="overrides of CONFIG's keys")
     p.add_argument("--robot-name", help="the daemon's robot_name (default: CONFIG)")
     p.add_argument("--ipc-prefix", help="iceoryx2 file prefix (default: CONFIG)")
@@ -293,6 +374,10 @@ def main(argv=None):
             "i_l,i_r,motor_l,motor_r\n"
         )
     by_source = {s: 0 for s in CommandSource}
+    # Whether any fresh command came from a daemon driving current, and the mode and fault of
+    # the newest fresh command, which explain a run that never was.
+    driven = False
+    last_fresh = None
     round_trips_ns = []
     cycles = round(args.seconds * rate_hz)
     next_wake = monotonic_now_ns() + period_ns
@@ -318,6 +403,9 @@ def main(argv=None):
             motor = conversion.motor_currents(*view.currents_a())
             hardware.apply_motor_currents(*motor)
             by_source[view.source] += 1
+            if view.source is CommandSource.FRESH:
+                last_fresh = (int(view.command.mode), int(view.command.fault))
+                driven = driven or last_fresh[0] in DRIVING_MODES
             done += 1
             if done == round(rate_hz) and by_source[CommandSource.FRESH] == 0:
                 # A driver started with the wrong robot name or prefix would otherwise run on
@@ -374,6 +462,22 @@ def main(argv=None):
             file=sys.stderr,
         )
         return 1
+    if not driven:
+        # Answered, but never driven: the "N fresh" above alone would hide that every one of
+        # those commands was zero current.
+        print(
+            "motor_driver: "
+            + never_balanced(
+                config["robot_name"],
+                config["ipc_prefix"],
+                config["ipc_root"],
+                last_fresh[0],
+                last_fresh[1],
+                by_source[CommandSource.FRESH],
+            ),
+            file=sys.stderr,
+        )
+        return EXIT_NEVER_BALANCED
     if stop:
         return 128 + stop[0]
     return 0
