@@ -121,17 +121,59 @@ pub const ANSWER_WINDOW: core::time::Duration = core::time::Duration::from_secs(
 /// tried (robot name, prefix, root: a typo in any of them leaves the driver on zero current,
 /// looking healthy) and the command that lists the robots that do run there.
 pub fn no_daemon_answered(robot: &str, settings: &IpcSettings) -> String {
-    let mut list = format!("balancectl list --ipc-prefix {}", settings.prefix);
-    if let Some(root) = &settings.root_path {
-        list.push_str(&format!(" --ipc-root {}", root.display()));
-    }
     format!(
-        "no daemon answered within {} s: no fresh command for robot {robot:?} under ipc prefix \
-         {:?} and root {}; `{list}` shows the robots that run there",
+        "no daemon answered within {} s: no fresh command for robot {robot:?} {}; {}",
         ANSWER_WINDOW.as_secs(),
+        under(settings),
+        list_shows(settings),
+    )
+}
+
+/// The one line a live viewer (`balance-foxglove`) prints when no trace batch came within
+/// [`ANSWER_WINDOW`] of subscribing: a viewer with a robot name, prefix or root no daemon uses
+/// serves an empty view and would otherwise say nothing. `daemon` is what [`list_robots`]
+/// found of the robot (`None`: no telemetry service, so no daemon), which tells "no daemon"
+/// from "a daemon without a driver" (the daemon traces a cycle per sample, so with no driver
+/// there is nothing to show). The viewer keeps serving: the daemon may start later.
+pub fn no_trace(robot: &str, settings: &IpcSettings, daemon: Option<DaemonNode>) -> String {
+    let why = match daemon {
+        None | Some(DaemonNode::Absent) => "no daemon runs for it".to_owned(),
+        Some(DaemonNode::Dead { pid }) => format!("its daemon (pid {pid}) died"),
+        Some(DaemonNode::Alive { pid }) => format!(
+            "its daemon runs (pid {pid}) but traced no cycle: no driver is sending it samples"
+        ),
+        Some(DaemonNode::Unknown) => {
+            "whether its daemon runs is unknown (another user's?)".to_owned()
+        }
+    };
+    format!(
+        "no trace within {} s for robot {robot:?} {} ({why}); {}; still serving, the view \
+         fills once the trace starts",
+        ANSWER_WINDOW.as_secs(),
+        under(settings),
+        list_shows(settings),
+    )
+}
+
+/// "under ipc prefix P and root D": where a program looked for the robot.
+fn under(settings: &IpcSettings) -> String {
+    format!(
+        "under ipc prefix {:?} and root {}",
         settings.prefix,
         ipc_root(settings).display(),
     )
+}
+
+/// "`balancectl list …` shows the robots that run there", for the same prefix and root.
+fn list_shows(settings: &IpcSettings) -> String {
+    let mut list = format!("balancectl list --ipc-prefix {}", settings.prefix);
+    if let Some(root) = &settings.root_path {
+        list.push_str(&format!(
+            " --ipc-root {}",
+            shell_word(&root.display().to_string())
+        ));
+    }
+    format!("`{list}` shows the robots that run there")
 }
 
 /// `balancectl` with the flags that reach `robot`'s daemon under `settings`, then `verb`:
@@ -394,6 +436,35 @@ mod tests {
         let unknown = never_balanced("wheelie", &ipc, &unknown, 5);
         assert!(unknown.contains("mode as last seen: code 77"), "{unknown}");
         assert!(unknown.ends_with("t1_ status`"), "{unknown}");
+    }
+
+    #[test]
+    fn no_daemon_and_no_trace_name_robot_prefix_root_and_the_list_command() {
+        let ipc = IpcSettings {
+            root_path: Some("/run/balanced/iceoryx2".into()),
+            prefix: "p_".into(),
+        };
+        let under = "under ipc prefix \"p_\" and root /run/balanced/iceoryx2";
+        let list = "`balancectl list --ipc-prefix p_ --ipc-root /run/balanced/iceoryx2` shows \
+                    the robots that run there";
+        assert_eq!(
+            no_daemon_answered("wheely", &ipc),
+            format!("no daemon answered within 1 s: no fresh command for robot \"wheely\" {under}; {list}")
+        );
+        assert_eq!(
+            no_trace("wheely", &ipc, None),
+            format!(
+                "no trace within 1 s for robot \"wheely\" {under} (no daemon runs for it); \
+                 {list}; still serving, the view fills once the trace starts"
+            )
+        );
+        let idle = no_trace("wheely", &ipc, Some(DaemonNode::Alive { pid: 42 }));
+        assert!(
+            idle.contains("(its daemon runs (pid 42) but traced no cycle: no driver"),
+            "{idle}"
+        );
+        let dead = no_trace("wheely", &ipc, Some(DaemonNode::Dead { pid: 7 }));
+        assert!(dead.contains("(its daemon (pid 7) died)"), "{dead}");
     }
 
     #[test]
