@@ -136,9 +136,14 @@ fn a_realtime_runs_mcap_and_hlog_open_in_independent_readers() {
 
 /// The bridge's announced port, from its first stderr line.
 fn bridge_port(ns: &Namespace, bridge: &mut Reaped) -> u16 {
+    bridge_port_in(ns, "bridge.err", bridge)
+}
+
+/// [`bridge_port`] of a bridge whose stderr is the namespace's file `log`.
+fn bridge_port_in(ns: &Namespace, log: &str, bridge: &mut Reaped) -> u16 {
     let deadline = Instant::now() + PATIENCE;
     loop {
-        let log = ns.read("bridge.err");
+        let log = ns.read(log);
         if let Some(port) = log
             .split("ws://127.0.0.1:")
             .nth(1)
@@ -290,4 +295,212 @@ fn the_live_bridge_serves_every_cycle_over_websocket() {
         "live: {} /state messages in 1 s, seq {first}..={last}",
         seqs.len()
     );
+}
+
+/// `balance-foxglove` for `robot` under the namespace's prefix on a free port, its stderr in
+/// the namespace's file `log`.
+fn spawn_bridge(ns: &Namespace, robot: &str, log: &str) -> Reaped {
+    Reaped(
+        Command::new(binary("balance-foxglove"))
+            .args(["--robot-name", robot, "--ipc-prefix", &ns.prefix])
+            .args(["--listen", "127.0.0.1:0"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path(log)).unwrap())
+            .spawn()
+            .expect("balance-foxglove starts"),
+    )
+}
+
+/// Waits (at most [`PATIENCE`]) for a line containing `needle` in the namespace's file `log`
+/// of the running `process`, and returns it.
+fn line_in(ns: &Namespace, log: &str, needle: &str, process: &mut Reaped) -> String {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let text = ns.read(log);
+        if let Some(line) = text.lines().find(|l| l.contains(needle)) {
+            return line.to_owned();
+        }
+        if let Ok(Some(status)) = process.0.try_wait() {
+            panic!("exited {status} before saying {needle:?}: {text}");
+        }
+        assert!(Instant::now() < deadline, "no {needle:?} in {log}: {text}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Reads messages until the first `/state` one; its seq.
+fn first_state_seq(socket: &mut Socket, ns: &Namespace, log: &str) -> u64 {
+    loop {
+        match socket.read() {
+            Ok(tungstenite::Message::Binary(data)) => {
+                let json: Value = serde_json::from_slice(&data[13..]).unwrap();
+                return json["seq"].as_u64().unwrap();
+            }
+            Ok(_) => {}
+            Err(e) => panic!("no /state: {e}: {}", ns.read(log)),
+        }
+    }
+}
+
+const NO_TRACE: &str = "no trace within 1 s";
+const STARTED: &str = "started";
+
+#[test]
+fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_starts() {
+    let ns = Namespace::new("bridge-early");
+    let mut early = spawn_bridge(&ns, &ns.robot, "early.err");
+    let port = bridge_port_in(&ns, "early.err", &mut early);
+    let warning = line_in(&ns, "early.err", NO_TRACE, &mut early);
+    println!("{warning}");
+    let root = balance_client::discovery::ipc_root(&ns.ipc());
+    for part in [
+        format!("robot {:?}", ns.robot),
+        format!("ipc prefix {:?}", ns.prefix),
+        format!("root {}", root.display()),
+        "(no daemon runs for it)".to_owned(),
+        format!("`balancectl list --ipc-prefix {}`", ns.prefix),
+    ] {
+        assert!(warning.contains(&part), "{part:?} in {warning}");
+    }
+    assert_eq!(early.0.try_wait().unwrap(), None, "it keeps serving");
+
+    // The daemon starts, but no driver: a second bridge says the daemon runs, with its pid.
+    let config = ns.daemon_config("hsmc", balance_tests::EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut monitor = ns.monitor();
+    assert!(
+        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
+        "{}",
+        ns.read("daemon.err")
+    );
+    let mut idle = spawn_bridge(&ns, &ns.robot, "idle.err");
+    let idle_warning = line_in(&ns, "idle.err", NO_TRACE, &mut idle);
+    println!("{idle_warning}");
+    assert!(
+        idle_warning.contains(&format!(
+            "(its daemon runs (pid {}) but traced no cycle: no driver is sending it samples)",
+            daemon.0.id()
+        )),
+        "{idle_warning}"
+    );
+
+    // A driver: both bridges say once that the trace started, and the early one serves it.
+    let plant_csv = ns.path("plant.csv");
+    let mut plant = Reaped(
+        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
+            .args(["--duration", "3", "--rt-priority", "5"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
+            .spawn()
+            .expect("balance-plant starts"),
+    );
+    for (log, bridge) in [("early.err", &mut early), ("idle.err", &mut idle)] {
+        let started = line_in(&ns, log, STARTED, bridge);
+        println!("{started}");
+        assert!(
+            started.contains(&format!("the trace of robot {:?} started", ns.robot)),
+            "{started}"
+        );
+    }
+    let mut socket = subscribe(port, "/state");
+    let seq = first_state_seq(&mut socket, &ns, "early.err");
+    println!("early bridge: /state seq {seq}");
+    drop(socket);
+    let plant_exit = plant.0.wait().expect("the plant ends");
+    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
+    ns.terminate_daemon(&mut daemon.0, "daemon");
+    for (log, bridge) in [("early.err", &mut early), ("idle.err", &mut idle)] {
+        assert_eq!(
+            terminate(&mut bridge.0, PATIENCE),
+            Some(0),
+            "{}",
+            ns.read(log)
+        );
+        let text = ns.read(log);
+        assert_eq!(text.matches(NO_TRACE).count(), 1, "warned once: {text}");
+        assert_eq!(
+            text.matches("the trace of robot").count(),
+            1,
+            "said once: {text}"
+        );
+    }
+}
+
+#[test]
+fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
+    let ns = Namespace::new("bridge-name");
+    let config = ns.daemon_config("hsmc", balance_tests::EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let mut monitor = ns.monitor();
+    assert!(
+        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
+        "{}",
+        ns.read("daemon.err")
+    );
+    let plant_csv = ns.path("plant.csv");
+    let mut plant = Reaped(
+        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
+            .args(["--duration", "5", "--rt-priority", "5"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
+            .spawn()
+            .expect("balance-plant starts"),
+    );
+    // The daemon traces before either bridge subscribes.
+    let deadline = Instant::now() + PATIENCE;
+    while monitor
+        .latest_telemetry()
+        .ok()
+        .flatten()
+        .is_none_or(|t| t.cycles == 0)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "no cycles: {}",
+            ns.read("daemon.err")
+        );
+        let _ = monitor.wait_telemetry(Duration::from_millis(100));
+    }
+    let started = Instant::now();
+    let mut right = spawn_bridge(&ns, &ns.robot, "right.err");
+    let typo = format!("{}-typo", ns.robot);
+    let mut wrong = spawn_bridge(&ns, &typo, "wrong.err");
+    let port = bridge_port_in(&ns, "right.err", &mut right);
+
+    let warning = line_in(&ns, "wrong.err", NO_TRACE, &mut wrong);
+    println!("{warning}");
+    assert!(warning.contains(&format!("robot {typo:?}")), "{warning}");
+    assert!(warning.contains("(no daemon runs for it)"), "{warning}");
+    assert!(
+        warning.contains(&format!("`balancectl list --ipc-prefix {}`", ns.prefix)),
+        "{warning}"
+    );
+
+    let mut socket = subscribe(port, "/state");
+    let seq = first_state_seq(&mut socket, &ns, "right.err");
+    println!("right bridge: /state seq {seq}");
+    drop(socket);
+    // Past the window (and the loop's 100 ms wait after it), the right bridge has said nothing.
+    if let Some(rest) = Duration::from_millis(1500).checked_sub(started.elapsed()) {
+        std::thread::sleep(rest);
+    }
+    let plant_exit = plant.0.wait().expect("the plant ends");
+    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
+    ns.terminate_daemon(&mut daemon.0, "daemon");
+    assert_eq!(
+        terminate(&mut right.0, PATIENCE),
+        Some(0),
+        "{}",
+        ns.read("right.err")
+    );
+    assert_eq!(
+        terminate(&mut wrong.0, PATIENCE),
+        Some(0),
+        "{}",
+        ns.read("wrong.err")
+    );
+    let text = ns.read("right.err");
+    assert!(!text.contains(NO_TRACE), "{text}");
+    assert!(!text.contains("the trace of robot"), "{text}");
+    assert_eq!(ns.read("wrong.err").matches(NO_TRACE).count(), 1);
 }

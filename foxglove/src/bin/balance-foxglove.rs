@@ -5,15 +5,23 @@
 //! It runs beside the daemon as its own process at normal priority: a slow viewer, a slow
 //! network or a crash here costs the live view, never a control cycle (the trace service
 //! overflows into this process's queue; the daemon never waits for it).
+//!
+//! A bridge started with a robot name, prefix or root no daemon uses would serve an empty view
+//! and say nothing. So when no trace batch has come a second after it subscribed, it prints
+//! one line naming robot, prefix and root, why (no daemon, or a daemon with no driver: the
+//! daemon traces one cycle per sample) and the `balancectl list` command that shows what runs
+//! there; it keeps serving, since the daemon may start later, and says once when the trace
+//! does start.
 
 use std::net::SocketAddr;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
+use balance_client::discovery::{list_robots, no_trace, ANSWER_WINDOW};
 use balance_client::usage::{clap_error_line, IpcArgs};
-use balance_client::{TraceBatch, TracePublisher, TraceSubscriber};
+use balance_client::{DaemonNode, IpcSettings, TraceBatch, TracePublisher, TraceSubscriber};
 use balance_foxglove::{topics, Topics, WallClock};
 use clap::Parser;
 use foxglove::WebSocketServer;
@@ -68,10 +76,12 @@ fn run(args: &Args) -> Result<(), String> {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
     }
+    let ipc = args.ipc.settings();
     let mut trace: TraceSubscriber = TracePublisher::builder(&args.robot_name)
-        .ipc(args.ipc.settings())
+        .ipc(ipc.clone())
         .subscriber()
         .map_err(|e| e.to_string())?;
+    let subscribed = Instant::now();
     let topics = Topics::new("balanced");
     let server = WebSocketServer::new()
         .name(format!("balanced {}", args.robot_name))
@@ -89,12 +99,28 @@ fn run(args: &Args) -> Result<(), String> {
     );
     let clock = WallClock::now();
     let mut forwarded = Forwarded::default();
+    let mut silence = Silence::Waiting;
     while !stop.load(Ordering::Relaxed) {
         // A signal interrupts the wait; the loop then sees the flag.
         let _ = trace.wait(Duration::from_millis(100));
         trace
             .receive(|batch| forwarded.forward(&topics, &clock, batch))
             .map_err(|e| format!("trace receive failed: {e}"))?;
+        let (next, say) = silence.next(trace.received_batches() > 0, subscribed.elapsed());
+        silence = next;
+        match say {
+            Say::Nothing => {}
+            Say::NoTrace => eprintln!(
+                "balance-foxglove: {}",
+                no_trace(&args.robot_name, &ipc, daemon_of(&args.robot_name, &ipc))
+            ),
+            Say::Started => eprintln!(
+                "balance-foxglove: the trace of robot {:?} started {:.1} s after subscribing; \
+                 serving it",
+                args.robot_name,
+                subscribed.elapsed().as_secs_f64()
+            ),
+        }
     }
     server.stop().wait_blocking();
     eprintln!(
@@ -107,6 +133,54 @@ fn run(args: &Args) -> Result<(), String> {
         forwarded.ring_drops_total
     );
     Ok(())
+}
+
+/// Whether the bridge has said that no trace came.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Silence {
+    /// Nothing received yet, within [`ANSWER_WINDOW`] of subscribing: quiet.
+    Waiting,
+    /// Nothing received for [`ANSWER_WINDOW`]: warned once, waiting on.
+    Warned,
+    /// The trace came: nothing more to say.
+    Flowing,
+}
+
+/// What to print on a step of [`Silence`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Say {
+    Nothing,
+    /// The one warning: no trace within the window.
+    NoTrace,
+    /// The trace started after that warning.
+    Started,
+}
+
+impl Silence {
+    /// The state after a wait, `received` saying whether any batch has come so far and
+    /// `elapsed` the time since subscribing, and what to print. Warns at most once, and says
+    /// the trace started only after a warning.
+    fn next(self, received: bool, elapsed: Duration) -> (Silence, Say) {
+        match (self, received) {
+            (Silence::Waiting, true) => (Silence::Flowing, Say::Nothing),
+            (Silence::Waiting, false) if elapsed >= ANSWER_WINDOW => {
+                (Silence::Warned, Say::NoTrace)
+            }
+            (Silence::Warned, true) => (Silence::Flowing, Say::Started),
+            (state, _) => (state, Say::Nothing),
+        }
+    }
+}
+
+/// What iceoryx2 knows of `robot`'s daemon under `ipc`: `None` when no daemon ever made its
+/// telemetry service there (or iceoryx2's files cannot be read, which the warning then
+/// treats alike: no daemon found).
+fn daemon_of(robot: &str, ipc: &IpcSettings) -> Option<DaemonNode> {
+    list_robots(ipc)
+        .ok()?
+        .into_iter()
+        .find(|r| r.robot == robot)
+        .map(|r| r.daemon)
 }
 
 /// What the bridge has passed on.
@@ -128,5 +202,45 @@ impl Forwarded {
         self.cycles += batch.records().len() as u64;
         self.transitions += batch.transitions().len() as u64;
         self.ring_drops_total = batch.ring_drops_total;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BEFORE: Duration = Duration::from_millis(500);
+    const AFTER: Duration = Duration::from_millis(1500);
+
+    #[test]
+    fn a_trace_within_the_window_says_nothing() {
+        assert_eq!(
+            Silence::Waiting.next(false, BEFORE),
+            (Silence::Waiting, Say::Nothing)
+        );
+        assert_eq!(
+            Silence::Waiting.next(true, BEFORE),
+            (Silence::Flowing, Say::Nothing)
+        );
+        assert_eq!(
+            Silence::Flowing.next(true, AFTER),
+            (Silence::Flowing, Say::Nothing)
+        );
+    }
+
+    #[test]
+    fn silence_past_the_window_warns_once_then_says_the_start_once() {
+        let (state, say) = Silence::Waiting.next(false, AFTER);
+        assert_eq!((state, say), (Silence::Warned, Say::NoTrace));
+        assert_eq!(
+            state.next(false, AFTER * 2),
+            (Silence::Warned, Say::Nothing)
+        );
+        let (state, say) = state.next(true, AFTER * 3);
+        assert_eq!((state, say), (Silence::Flowing, Say::Started));
+        assert_eq!(
+            state.next(true, AFTER * 4),
+            (Silence::Flowing, Say::Nothing)
+        );
     }
 }
