@@ -25,6 +25,13 @@
 //! nothing here can tell. A root path under a directory only the daemon's user can write
 //! (`RuntimeDirectory=balanced` → `/run/balanced`, mode `0700`) leaves no such window; that is
 //! what config/systemd/balanced.service sets up.
+//!
+//! The refusal says what to do, and that depends on who owns the failing path
+//! ([`InsecureRootError::remedy`]): a directory of the daemon's own user that is too open is
+//! fixed with `chmod go-w`; one that belongs to another user (typically the first user's
+//! `/tmp/iceoryx2`, met by a second user's daemon on the same machine) cannot be changed by
+//! this user at all, so the advice is a root path of one's own (`--set ipc.root_path=…`, and
+//! the same `--ipc-root` for every other program of the robot).
 
 use std::fmt;
 use std::io;
@@ -191,8 +198,25 @@ pub enum RootProblem {
     CannotInspect { error: String },
 }
 
+/// What the daemon's user can do about an [`InsecureRootError`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum RootRemedy {
+    /// The failing path is the daemon's user's own (or the daemon runs as root, who owns
+    /// whatever passed the owner check): remove the group and other write bits.
+    Chmod,
+    /// The failing path belongs to another user, who alone can change it: use a root path of
+    /// one's own, such as `suggestion`.
+    OwnRoot {
+        /// A root path that only the daemon's user can write on a usual system:
+        /// `/run/user/<uid>/iceoryx2` (the login session's runtime directory) or, for root,
+        /// `/run/balanced/iceoryx2` (the shipped systemd units' `RuntimeDirectory=`).
+        suggestion: PathBuf,
+    },
+}
+
 /// The iceoryx2 root path is writable by, or controlled by, someone other than the daemon's
-/// user. Names the root, the failing path, its mode and owner, and what is required.
+/// user. Names the root, the failing path, its mode and owner, what is required, and what to
+/// do ([`InsecureRootError::remedy`]).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct InsecureRootError {
     /// The root path that was checked.
@@ -206,6 +230,35 @@ pub struct InsecureRootError {
     pub euid: u32,
     /// What is wrong with it.
     pub problem: RootProblem,
+}
+
+impl InsecureRootError {
+    /// What the daemon's user can do: `chmod` a path it owns, or choose a root path of its
+    /// own when the path belongs to another user (chmod would fail with EPERM). `None` when
+    /// the requirement already says it (a relative path, a file in the way, a directory that
+    /// cannot be inspected).
+    pub fn remedy(&self) -> Option<RootRemedy> {
+        let own_root = || RootRemedy::OwnRoot {
+            suggestion: if self.euid == 0 {
+                PathBuf::from("/run/balanced/iceoryx2")
+            } else {
+                PathBuf::from(format!("/run/user/{}/iceoryx2", self.euid))
+            },
+        };
+        match &self.problem {
+            // The owner check passed, so the owner is this uid or root; only the owner (or
+            // root) may chmod.
+            RootProblem::WritableByOthers { owner_uid, .. } if *owner_uid == self.euid => {
+                Some(RootRemedy::Chmod)
+            }
+            RootProblem::WritableByOthers { .. } | RootProblem::OwnedByAnotherUser { .. } => {
+                Some(own_root())
+            }
+            RootProblem::NotADirectory { .. }
+            | RootProblem::NotAbsolute
+            | RootProblem::CannotInspect { .. } => None,
+        }
+    }
 }
 
 impl fmt::Display for InsecureRootError {
@@ -226,7 +279,7 @@ impl fmt::Display for InsecureRootError {
         let required = match self.role {
             PathRole::Root => format!(
                 "a directory owned by uid {euid} (this daemon's effective uid) and not \
-                 writable by group or others (chmod go-w, e.g. mode 0700 or 0750)"
+                 writable by group or others (e.g. mode 0700 or 0750)"
             ),
             PathRole::Symlink => format!(
                 "symbolic links on the root path owned by root (uid 0) or uid {euid}, since \
@@ -258,6 +311,28 @@ impl fmt::Display for InsecureRootError {
                 f,
                 "cannot be inspected: {error}; required: {required}, searchable by uid {euid}"
             )?,
+        }
+        match self.remedy() {
+            Some(RootRemedy::Chmod) => write!(f, "; fix: `chmod go-w {}`", self.path.display())?,
+            Some(RootRemedy::OwnRoot { suggestion }) => {
+                let owner = match &self.problem {
+                    RootProblem::WritableByOthers { owner_uid, .. }
+                    | RootProblem::OwnedByAnotherUser { owner_uid, .. } => {
+                        format!("uid {owner_uid}")
+                    }
+                    _ => "another user".to_owned(),
+                };
+                write!(
+                    f,
+                    "; it belongs to {owner}, so uid {euid} cannot chmod it: choose a root \
+                     path of your own, a directory only uid {euid} can write, e.g. `--set \
+                     {key}={root}`, and give balancectl, balance-plant, balance-foxglove and \
+                     the motor driver the same `--ipc-root {root}`",
+                    key = crate::config::keys::ROOT_PATH.name,
+                    root = suggestion.display()
+                )?
+            }
+            None => {}
         }
         write!(
             f,
@@ -312,6 +387,82 @@ mod tests {
 
     fn is_root() -> bool {
         me() == 0
+    }
+
+    #[test]
+    fn an_own_root_too_open_is_told_to_chmod() {
+        let t = TempDir::new("advice-chmod");
+        let root = t.dir("root", 0o777);
+        let e = check_ipc_root(&root).unwrap_err();
+        assert_eq!(e.remedy(), Some(RootRemedy::Chmod));
+        let msg = e.to_string();
+        assert!(msg.contains(&root.display().to_string()), "{msg}");
+        assert!(msg.contains("mode 0777"), "{msg}");
+        assert!(msg.contains(&format!("owner uid {}", me())), "{msg}");
+        assert!(
+            msg.contains(&format!("; fix: `chmod go-w {}`", root.display())),
+            "{msg}"
+        );
+        assert!(!msg.contains("ipc.root_path"), "{msg}");
+    }
+
+    #[test]
+    fn another_users_root_is_told_to_choose_a_root_of_ones_own() {
+        // The second user's daemon on the first user's /tmp/iceoryx2: judged for a daemon of
+        // another uid, our directory is someone else's, and no chmod of its can change that.
+        let t = TempDir::new("advice-own-root");
+        let root = t.dir("iceoryx2", 0o750);
+        let other = me().wrapping_add(4242);
+        let e = check_ipc_root_as(&root, other).unwrap_err();
+        let suggestion = PathBuf::from(format!("/run/user/{other}/iceoryx2"));
+        assert_eq!(
+            e.remedy(),
+            Some(RootRemedy::OwnRoot {
+                suggestion: suggestion.clone()
+            })
+        );
+        let msg = e.to_string();
+        assert!(msg.contains(&root.display().to_string()), "{msg}");
+        assert!(msg.contains("mode 0750"), "{msg}");
+        assert!(msg.contains(&format!("owner uid {}", me())), "{msg}");
+        assert!(
+            msg.contains(&format!(
+                "it belongs to uid {}, so uid {other} cannot chmod it: choose a root path of \
+                 your own",
+                me()
+            )),
+            "{msg}"
+        );
+        let set = format!("ipc.root_path={}", suggestion.display());
+        assert!(msg.contains(&format!("`--set {set}`")), "{msg}");
+        assert!(
+            msg.contains(&format!("the same `--ipc-root {}`", suggestion.display())),
+            "{msg}"
+        );
+        assert!(!msg.contains("fix: `chmod"), "{msg}");
+        // The suggested override is one the daemon takes as it is printed.
+        let parsed = crate::config::SetOverride::parse(&set).unwrap();
+        assert_eq!(parsed.key, crate::config::keys::ROOT_PATH.name);
+        assert_eq!(parsed.value.as_str(), Some(suggestion.to_str().unwrap()));
+        // The same for a root that would be created in a writable directory of another
+        // user (root's, when the tests run as root): chmod is not this uid's to run.
+        let open = t.dir("open", 0o777);
+        let e = check_ipc_root_as(&open.join("iceoryx2"), other).unwrap_err();
+        assert_eq!(e.role, PathRole::Parent);
+        assert!(
+            matches!(e.remedy(), Some(RootRemedy::OwnRoot { .. })),
+            "{e}"
+        );
+        // A daemon run as root on another user's root gets the shipped units' path.
+        let e = InsecureRootError {
+            euid: 0,
+            ..check_ipc_root_as(&root, other).unwrap_err()
+        };
+        assert!(
+            e.to_string()
+                .contains("`--set ipc.root_path=/run/balanced/iceoryx2`"),
+            "{e}"
+        );
     }
 
     #[test]
