@@ -213,6 +213,9 @@ fn run(args: &Args) -> Result<(), RunError> {
         k = next;
         sleep_until_ns(start_ns + k * PERIOD_NS);
     }
+    // The run is over: say so, so the daemon disarms (`driver end`) instead of waiting for the
+    // samples to go stale, then leave the motors without current.
+    driver.end_session(&sensor.read(monotonic_now_ns() - start_ns))?;
     // A run shorter than the answer window ends with the same check.
     if !answered {
         return Err(RunError::NoDaemon(no_daemon_warning(robot, &ipc, &counts)));

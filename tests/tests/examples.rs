@@ -99,10 +99,11 @@ fn a_second_run_against_the_same_daemon_names_the_mode_and_the_arm_command() {
     let hint = hints[0];
     assert!(hint.starts_with("motor_driver: "), "{hint}");
     assert!(hint.contains(&format!("robot {:?}", ns.robot)), "{hint}");
-    // Stale, stall or rejected (the second driver can speak before the first is judged
-    // gone): a safe stop in every case, which only arm (or reset) ends.
+    // The first run ended its session, so the daemon disarmed; were its last sample late
+    // (a loaded machine), a stale stop instead. Either needs arm.
     assert!(
-        hint.contains("mode as last seen: SafeStop, fault "),
+        hint.contains("mode as last seen: Disarmed")
+            || hint.contains("mode as last seen: SafeStop, fault "),
         "{hint}"
     );
     let fix = format!(

@@ -643,8 +643,10 @@ fn the_python_example_run_again_names_the_daemons_mode_and_the_arm_command() {
     let hint = hints[0];
     assert!(hint.starts_with("motor_driver: "), "{hint}");
     assert!(hint.contains(&format!("robot \"{}\"", ns.robot)), "{hint}");
+    // The first run ended its session (disarmed), or, its last sample late, a stale stop.
     assert!(
-        hint.contains("mode as last seen: SafeStop, fault "),
+        hint.contains("mode as last seen: Disarmed")
+            || hint.contains("mode as last seen: SafeStop, fault "),
         "{hint}"
     );
     let fix = format!(

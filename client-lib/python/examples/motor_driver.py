@@ -427,6 +427,9 @@ def main(argv=None):
                         + motor
                     )
                 )
+        # The run is over: say so, so the daemon disarms (``driver end``) instead of waiting
+        # for the samples to go stale.
+        driver.end_session(conversion.state(hardware.read()))
     finally:
         # Whatever ended the loop, the motors are left with zero current.
         hardware.apply_motor_currents(0.0, 0.0)
