@@ -26,7 +26,9 @@
 #define balanced_TrajectoryWire_TYPE_NAME "balanced.TrajectoryWire.v1"
 #define balanced_Setpoint_TYPE_NAME "balanced.Setpoint.v1"
 #define balanced_VerdictEntry_TYPE_NAME "balanced.VerdictEntry.v1"
-#define balanced_Telemetry_TYPE_NAME "balanced.Telemetry.v5"
+#define balanced_Telemetry_TYPE_NAME "balanced.Telemetry.v6"
+#define balanced_OperatorRequest_TYPE_NAME "balanced.OperatorRequest.v1"
+#define balanced_OperatorResponse_TYPE_NAME "balanced.OperatorResponse.v1"
 #define balanced_CycleRecord_TYPE_NAME "balanced.CycleRecord.v1"
 #define balanced_TransitionTrace_TYPE_NAME "balanced.TransitionTrace.v1"
 #define balanced_TraceBatch_TYPE_NAME "balanced.TraceBatch.v1"
@@ -57,11 +59,6 @@
 #define balanced_COMMAND_EVENT_CHANNEL "command-event"
 
 /**
- * `Setpoint`, operators → daemon (it has no event service).
- */
-#define balanced_SETPOINT_CHANNEL "setpoint"
-
-/**
  * `Telemetry`, daemon → monitors.
  */
 #define balanced_TELEMETRY_CHANNEL "telemetry"
@@ -82,10 +79,42 @@
 #define balanced_TRACE_EVENT_CHANNEL "trace-event"
 
 /**
+ * Operator channels, one request-response service per operator:
+ * `balanced/<robot>/operator/<id>` (see `crate::Monitor`).
+ */
+#define balanced_OPERATOR_CHANNEL "operator"
+
+/**
+ * Event an operator notifies (and lets go of at once) when its channel wants serving.
+ */
+#define balanced_OPERATOR_EVENT_CHANNEL "operator-event"
+
+/**
  * The QoS of every service. iceoryx2 fixes them when the first peer creates a service
  * and refuses a peer that asks for other values, so pass exactly these to the service
  * builder (`max_publishers`, ..., `enable_safe_overflow`, `max_nodes`).
  */
+
+/**
+ * An operator's own channel: the operator is its one client, the daemon its one server
+ * (so no third process can answer in the daemon's place once the daemon serves it).
+ * Four requests may wait unanswered: `balancectl` has one at a time, and a flood beyond
+ * that fails at its sender, which so learns. Two responses per request: a verdict and
+ * a bring-up pulse's result.
+ */
+#define balanced_QOS_OPERATOR_MAX_CLIENTS 1
+#define balanced_QOS_OPERATOR_MAX_SERVERS 1
+#define balanced_QOS_OPERATOR_MAX_ACTIVE_REQUESTS_PER_CLIENT 4
+#define balanced_QOS_OPERATOR_MAX_RESPONSE_BUFFER_SIZE 2
+#define balanced_QOS_OPERATOR_MAX_NODES 2
+
+/**
+ * The operators' knock: many notifiers, each held only for one notify; one listener,
+ * the daemon's statistics thread (a second daemon of the robot cannot start anyway).
+ */
+#define balanced_QOS_OPERATOR_EVENT_MAX_NOTIFIERS 16
+#define balanced_QOS_OPERATOR_EVENT_MAX_LISTENERS 2
+#define balanced_QOS_OPERATOR_EVENT_MAX_NODES 20
 
 /**
  * State, driver → daemon. Newest value wins: a one-slot buffer with safe overflow and
@@ -115,18 +144,6 @@
 #define balanced_QOS_COMMAND_HISTORY_SIZE 0
 #define balanced_QOS_COMMAND_ENABLE_SAFE_OVERFLOW 1
 #define balanced_QOS_COMMAND_MAX_NODES 8
-
-/**
- * Setpoints and requests, operators → daemon. Several `balancectl` processes may
- * publish; a small queue keeps a request that arrives right after a setpoint. No
- * history: a daemon started later must never act on an old "arm".
- */
-#define balanced_QOS_SETPOINT_MAX_PUBLISHERS 8
-#define balanced_QOS_SETPOINT_MAX_SUBSCRIBERS 2
-#define balanced_QOS_SETPOINT_SUBSCRIBER_MAX_BUFFER_SIZE 8
-#define balanced_QOS_SETPOINT_HISTORY_SIZE 0
-#define balanced_QOS_SETPOINT_ENABLE_SAFE_OVERFLOW 1
-#define balanced_QOS_SETPOINT_MAX_NODES 12
 
 /**
  * Telemetry, daemon → monitors. History 1 so a monitor that connects late sees the
@@ -641,6 +658,60 @@ typedef uint32_t balanced_RequestVerdict;
 #endif // __cplusplus
 
 /**
+ * What an `OperatorResponse` is. Travels as a `u32`.
+ */
+enum balanced_OperatorAnswer
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * The answer to `OperatorAsk::Status`.
+   */
+  balanced_OperatorAnswer_Status = 0,
+  /**
+   * The control loop's verdict on a setpoint or request.
+   */
+  balanced_OperatorAnswer_Verdict = 1,
+  /**
+   * A bring-up pulse's result, after its verdict.
+   */
+  balanced_OperatorAnswer_BringUpResult = 2,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_OperatorAnswer balanced_OperatorAnswer;
+#else
+typedef uint32_t balanced_OperatorAnswer;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
+ * What an `OperatorRequest` asks. Travels as a `u32`.
+ */
+enum balanced_OperatorAsk
+#if defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+  : uint32_t
+#endif // defined(__cplusplus) || __STDC_VERSION__ >= 202311L
+ {
+  /**
+   * The daemon's telemetry as of now; nothing else happens.
+   */
+  balanced_OperatorAsk_Status = 0,
+  /**
+   * Act on the request's setpoint; the answer is the daemon's verdict.
+   */
+  balanced_OperatorAsk_Setpoint = 1,
+};
+#ifndef __cplusplus
+#if __STDC_VERSION__ >= 202311L
+typedef enum balanced_OperatorAsk balanced_OperatorAsk;
+#else
+typedef uint32_t balanced_OperatorAsk;
+#endif // __STDC_VERSION__ >= 202311L
+#endif // __cplusplus
+
+/**
  * A mode change the operator asks for. Travels as a `u32` in `Setpoint::request`.
  */
 enum balanced_Request
@@ -885,9 +956,9 @@ typedef struct balanced_TrajectoryWire {
  */
 typedef struct balanced_Setpoint {
   /**
-   * Filled by `Monitor` with `CLOCK_MONOTONIC` ns at send time (strictly
-   * increasing per monitor). The clock is machine-wide, so setpoints from several
-   * `balancectl` processes still order correctly.
+   * On an operator channel, the operator's own number for the request
+   * (`Monitor` uses `CLOCK_MONOTONIC` ns), echoed in its answers. The
+   * daemon replaces it with its own number before its control loop sees the setpoint.
    */
   uint64_t seq;
   /**
@@ -949,10 +1020,10 @@ typedef struct balanced_Telemetry {
    */
   uint64_t config_hash;
   /**
-   * `seq` of the newest `Setpoint` (or request) the daemon has taken
-   * from its queue, acted on or not; 0 before the first. A sender waits for this to reach
-   * its `seq` before exiting, because iceoryx2 discards samples of a publisher that is
-   * gone before the subscriber received them.
+   * The daemon's number of the newest `Setpoint` (or request) its
+   * control loop acted on, accepted or not; 0 before the first. The daemon numbers every
+   * operator's requests itself (1, 2, …), so its log, the record and `Telemetry::verdicts`
+   * share one sequence whatever numbers the operators chose.
    */
   uint64_t last_setpoint_seq;
   /**
@@ -1023,6 +1094,20 @@ typedef struct balanced_Telemetry {
    * taken more than `loop.hybrid_max_spin_duty` of the last second.
    */
   uint64_t hybrid_fallbacks;
+  /**
+   * Operator requests taken from the operators' channels (statuses included).
+   */
+  uint64_t requests_received;
+  /**
+   * Operator requests answered (a status, or the control loop's verdict).
+   */
+  uint64_t requests_answered;
+  /**
+   * Operator requests lost: received but never answered, because the operator left (or
+   * its channel was closed) before the answer was ready. `requests_received =
+   * requests_answered + requests_unanswered` once none is in flight.
+   */
+  uint64_t requests_unanswered;
   /**
    * The daemon's verdicts on the newest requests, newest first; a sender finds its own by
    * `VerdictEntry::seq`. Unused entries have `seq` 0.
@@ -1203,6 +1288,57 @@ typedef struct balanced_Telemetry {
  * Largest value seen.
  */
 #define balanced_Telemetry_MAX 5
+
+/**
+ * What an operator asks on its own operator channel (`balanced/<robot>/operator/<id>`, see
+ * `crate::Monitor`): the daemon's status, or that a setpoint or mode request be acted on.
+ * Every request gets exactly one `OperatorResponse` (a bring-up
+ * request a second one, its result), or the daemon counts it as unanswered.
+ */
+typedef struct balanced_OperatorRequest {
+  /**
+   * An `OperatorAsk` code.
+   */
+  uint32_t ask;
+  /**
+   * Keeps the layout free of implicit padding; write 0.
+   */
+  uint32_t _reserved;
+  /**
+   * For `OperatorAsk::Setpoint`: the setpoint or mode request. Its `seq` is the
+   * operator's own number, echoed in the responses; the daemon numbers requests itself.
+   */
+  struct balanced_Setpoint setpoint;
+} balanced_OperatorRequest;
+
+/**
+ * The daemon's answer on an operator channel (see
+ * `OperatorRequest`): a status, or a verdict with the telemetry of
+ * the moment right after it, so the mode shown is the request's effect.
+ */
+typedef struct balanced_OperatorResponse {
+  /**
+   * The `seq` the operator gave its request's setpoint (0 for a status).
+   */
+  uint64_t operator_seq;
+  /**
+   * The daemon's own number for the request: what its log, the record and
+   * `Telemetry::verdicts` show; 0 for a status.
+   */
+  uint64_t daemon_seq;
+  /**
+   * An `OperatorAnswer` code.
+   */
+  uint32_t answer;
+  /**
+   * The `RequestVerdict` code of a verdict or a bring-up result; 0 for a status.
+   */
+  uint32_t verdict;
+  /**
+   * The daemon's telemetry when it answered.
+   */
+  struct balanced_Telemetry telemetry;
+} balanced_OperatorResponse;
 
 /**
  * Everything the control thread knows about one cycle. Times are `CLOCK_MONOTONIC`
@@ -1396,7 +1532,9 @@ balanced_LAYOUT_CHECK(balanced_CurrentCommand, 64, 8);
 balanced_LAYOUT_CHECK(balanced_TrajectoryWire, 40, 8);
 balanced_LAYOUT_CHECK(balanced_Setpoint, 104, 8);
 balanced_LAYOUT_CHECK(balanced_VerdictEntry, 16, 8);
-balanced_LAYOUT_CHECK(balanced_Telemetry, 1024, 8);
+balanced_LAYOUT_CHECK(balanced_Telemetry, 1048, 8);
+balanced_LAYOUT_CHECK(balanced_OperatorRequest, 112, 8);
+balanced_LAYOUT_CHECK(balanced_OperatorResponse, 1072, 8);
 balanced_LAYOUT_CHECK(balanced_CycleRecord, 312, 8);
 balanced_LAYOUT_CHECK(balanced_TransitionTrace, 144, 8);
 balanced_LAYOUT_CHECK(balanced_TraceBatch, 21152, 8);
@@ -1433,6 +1571,14 @@ struct Telemetry : ::balanced_Telemetry {
   static constexpr const char *IOX2_TYPE_NAME = balanced_Telemetry_TYPE_NAME;
 };
 static_assert(sizeof(Telemetry) == sizeof(::balanced_Telemetry) && alignof(Telemetry) == alignof(::balanced_Telemetry), "Telemetry adds nothing to the wire");
+struct OperatorRequest : ::balanced_OperatorRequest {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_OperatorRequest_TYPE_NAME;
+};
+static_assert(sizeof(OperatorRequest) == sizeof(::balanced_OperatorRequest) && alignof(OperatorRequest) == alignof(::balanced_OperatorRequest), "OperatorRequest adds nothing to the wire");
+struct OperatorResponse : ::balanced_OperatorResponse {
+  static constexpr const char *IOX2_TYPE_NAME = balanced_OperatorResponse_TYPE_NAME;
+};
+static_assert(sizeof(OperatorResponse) == sizeof(::balanced_OperatorResponse) && alignof(OperatorResponse) == alignof(::balanced_OperatorResponse), "OperatorResponse adds nothing to the wire");
 struct CycleRecord : ::balanced_CycleRecord {
   static constexpr const char *IOX2_TYPE_NAME = balanced_CycleRecord_TYPE_NAME;
 };

@@ -1,12 +1,12 @@
-//! The daemon's side of the robot's services: [`ControlPorts`] (state in, commands out) for
-//! the control thread, and [`SetpointSubscriber`] (operators' setpoints and requests) for a
-//! thread that is not real-time.
+//! The daemon's control-thread side of the robot's services: [`ControlPorts`] (state in,
+//! commands out). Operators' requests arrive elsewhere, on the statistics thread
+//! ([`crate::OperatorServer`]).
 //!
-//! Why two types: iceoryx2 connects new peers inside `receive`, `send` and `notify`
-//! (`update_connections`), mapping the peer's segment and allocating. Every `balancectl
-//! setpoint` or `arm` is a new setpoint publisher, so a setpoint subscriber on the control
-//! thread would make the real-time loop map and allocate whenever an operator types a command.
-//! The control thread's ports are therefore only the two whose peers are the one driver.
+//! Why apart: iceoryx2 connects new peers inside `receive`, `send` and `notify`
+//! (`update_connections`), mapping the peer's segment and allocating. Every `balancectl` run
+//! is a new operator, so serving operators on the control thread would make the real-time
+//! loop map and allocate whenever an operator types a command. The control thread's ports
+//! are therefore only the two whose peers are the one driver.
 
 use core::time::Duration;
 
@@ -14,7 +14,7 @@ use crate::error::{ConnectError, MessagePublishError, MessageReceiveError, Messa
 use crate::ipc::{
     self, qos, Connector, IpcNode, IpcNotifier, IpcSettings, PreciseListener, Pub, Sub,
 };
-use crate::messages::{CurrentCommand, Setpoint, StateSample};
+use crate::messages::{CurrentCommand, StateSample};
 use crate::names::ServiceNames;
 
 /// Builder for [`ControlPorts`]; see [`ControlPorts::builder`].
@@ -129,65 +129,5 @@ impl ControlPorts {
     /// Publishes a command and wakes the driver.
     pub fn publish_command(&self, command: &CurrentCommand) -> Result<(), MessagePublishError> {
         ipc::publish(&self.command_publisher, &self.command_notifier, command)
-    }
-}
-
-/// Builder for [`SetpointSubscriber`]; see [`SetpointSubscriber::builder`].
-#[derive(Debug, Clone)]
-pub struct SetpointSubscriberBuilder {
-    robot: String,
-    ipc: IpcSettings,
-}
-
-impl SetpointSubscriberBuilder {
-    /// Where iceoryx2 keeps its files; must match the operators'.
-    pub fn ipc(mut self, settings: IpcSettings) -> Self {
-        self.ipc = settings;
-        self
-    }
-
-    /// Opens (or creates) the setpoint service and subscribes to it, on a node of its own.
-    pub fn create(self) -> Result<SetpointSubscriber, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("setpoints")?;
-        let setpoint = c.pubsub::<Setpoint>(&node, names.setpoint(), &qos::SETPOINT)?;
-        let subscriber = c.subscriber(&setpoint, names.setpoint(), "setpoint subscriber")?;
-        Ok(SetpointSubscriber {
-            subscriber,
-            _node: node,
-        })
-    }
-}
-
-/// The daemon's subscriber to operators' setpoints and requests.
-///
-/// Meant for a thread that may allocate: every new publisher (each `balancectl` run) is
-/// connected inside [`SetpointSubscriber::try_setpoint`], which maps its segment. Not `Send`;
-/// build it on the thread that polls it.
-pub struct SetpointSubscriber {
-    // Declared before the node so it is dropped first.
-    subscriber: Sub<Setpoint>,
-    _node: IpcNode,
-}
-
-impl SetpointSubscriber {
-    /// Starts configuring the setpoint subscriber for `robot_name`.
-    pub fn builder(robot_name: &str) -> SetpointSubscriberBuilder {
-        SetpointSubscriberBuilder {
-            robot: robot_name.to_owned(),
-            ipc: IpcSettings::default(),
-        }
-    }
-
-    /// The oldest queued setpoint, or `None`. One per call and in order, unlike state:
-    /// a setpoint can carry a request (arm, reset) that must not be skipped. Call it until
-    /// it returns `None`.
-    pub fn try_setpoint(&self) -> Result<Option<Setpoint>, MessageReceiveError> {
-        match self.subscriber.receive() {
-            Ok(Some(sample)) => Ok(Some(*sample.payload())),
-            Ok(None) => Ok(None),
-            Err(e) => Err(MessageReceiveError(e)),
-        }
     }
 }

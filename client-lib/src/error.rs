@@ -210,6 +210,15 @@ pub enum MessagePublishError {
     Notify(NotifierNotifyError),
     /// Connecting to a newly arrived subscriber failed.
     Connection(ConnectionFailure),
+    /// No daemon opened this operator's channel within the patience: none runs for the
+    /// robot, prefix and root, or it is stopped.
+    NotServed {
+        /// How long the operator waited, ms.
+        waited_ms: u64,
+    },
+    /// The operator already has as many requests unanswered as its channel allows
+    /// (`qos::OPERATOR`): this one was not sent. Wait for an answer, then send again.
+    Busy,
 }
 
 impl fmt::Display for MessagePublishError {
@@ -223,6 +232,14 @@ impl fmt::Display for MessagePublishError {
             MessagePublishError::Connection(e) => {
                 write!(f, "cannot connect to a new subscriber: {e}")
             }
+            MessagePublishError::NotServed { waited_ms } => write!(
+                f,
+                "no daemon served this operator's channel within {waited_ms} ms"
+            ),
+            MessagePublishError::Busy => write!(
+                f,
+                "not sent: this operator already has its most unanswered requests outstanding"
+            ),
         }
     }
 }

@@ -22,7 +22,7 @@ use iceoryx2_bb_posix::file_descriptor_set::{
 };
 
 use crate::error::ConnectError;
-use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry, TraceBatch};
+use crate::messages::{CurrentCommand, StateSample, Telemetry, TraceBatch};
 
 /// Where iceoryx2 keeps its files, chosen in code.
 ///
@@ -143,9 +143,45 @@ pub struct EventQos {
     pub max_nodes: usize,
 }
 
+/// Request-response QoS, for the operator channels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RequestResponseQos {
+    /// Clients the service admits.
+    pub max_clients: usize,
+    /// Servers the service admits.
+    pub max_servers: usize,
+    /// Requests one client may have unanswered; one more fails at the sender.
+    pub max_active_requests_per_client: usize,
+    /// Responses queued for one request.
+    pub max_response_buffer_size: usize,
+    /// Processes (nodes) that may open the service.
+    pub max_nodes: usize,
+}
+
 /// The QoS of every service of a robot.
 pub mod qos {
-    use super::{EventQos, PubSubQos};
+    use super::{EventQos, PubSubQos, RequestResponseQos};
+
+    /// An operator's own channel: the operator is its one client, the daemon its one server
+    /// (so no third process can answer in the daemon's place once the daemon serves it).
+    /// Four requests may wait unanswered: `balancectl` has one at a time, and a flood beyond
+    /// that fails at its sender, which so learns. Two responses per request: a verdict and
+    /// a bring-up pulse's result.
+    pub const OPERATOR: RequestResponseQos = RequestResponseQos {
+        max_clients: 1,
+        max_servers: 1,
+        max_active_requests_per_client: 4,
+        max_response_buffer_size: 2,
+        max_nodes: 2,
+    };
+
+    /// The operators' knock: many notifiers, each held only for one notify; one listener,
+    /// the daemon's statistics thread (a second daemon of the robot cannot start anyway).
+    pub const OPERATOR_EVENT: EventQos = EventQos {
+        max_notifiers: 16,
+        max_listeners: 2,
+        max_nodes: 20,
+    };
 
     /// State, driver → daemon. Newest value wins: a one-slot buffer with safe overflow and
     /// no history, so the daemon never computes on a queued old sample and a restarted
@@ -174,18 +210,6 @@ pub mod qos {
         history_size: 0,
         enable_safe_overflow: true,
         max_nodes: 8,
-    };
-
-    /// Setpoints and requests, operators → daemon. Several `balancectl` processes may
-    /// publish; a small queue keeps a request that arrives right after a setpoint. No
-    /// history: a daemon started later must never act on an old "arm".
-    pub const SETPOINT: PubSubQos = PubSubQos {
-        max_publishers: 8,
-        max_subscribers: 2,
-        subscriber_max_buffer_size: 8,
-        history_size: 0,
-        enable_safe_overflow: true,
-        max_nodes: 12,
     };
 
     /// Telemetry, daemon → monitors. History 1 so a monitor that connects late sees the
@@ -236,14 +260,11 @@ impl WireMessage for StateSample {
 impl WireMessage for CurrentCommand {
     const TYPE_NAME: &'static str = "balanced.CurrentCommand.v1";
 }
-impl WireMessage for Setpoint {
-    const TYPE_NAME: &'static str = "balanced.Setpoint.v1";
-}
 impl WireMessage for TraceBatch {
     const TYPE_NAME: &'static str = "balanced.TraceBatch.v1";
 }
 impl WireMessage for Telemetry {
-    const TYPE_NAME: &'static str = "balanced.Telemetry.v5";
+    const TYPE_NAME: &'static str = "balanced.Telemetry.v6";
 }
 
 pub(crate) type IpcNode = Node<ipc::Service>;
@@ -261,6 +282,7 @@ pub(crate) fn node_name(role: &str, robot: &str) -> String {
 }
 
 /// One robot's connection context: who connects and with which config. Setup only.
+#[derive(Clone)]
 pub(crate) struct Connector {
     pub(crate) robot: String,
     pub(crate) config: Config,
@@ -295,7 +317,7 @@ impl Connector {
             .map_err(|e| err(e.to_string()))
     }
 
-    fn service_name(&self, service: &str) -> Result<ServiceName, ConnectError> {
+    pub(crate) fn service_name(&self, service: &str) -> Result<ServiceName, ConnectError> {
         ServiceName::new(service).map_err(|e| ConnectError::ServiceOpen {
             robot: self.robot.clone(),
             service: service.to_owned(),
@@ -456,6 +478,35 @@ impl Connector {
     }
 }
 
+/// Who holds a service's subscriber slots, for the message of a subscriber refused for want
+/// of one: "its 8 subscriber slots are held by pid 4242 (5), pid 4250 (3)". The operator can
+/// then stop those processes; the daemon cannot take a slot back from a live process.
+pub(crate) fn subscriber_holders<T: WireMessage>(factory: &PubSubFactory<T>) -> String {
+    let mut by_pid: std::collections::BTreeMap<String, usize> = Default::default();
+    use iceoryx2::prelude::{CallbackProgression, PortFactory};
+    factory.dynamic_config().list_subscribers(|details| {
+        let pid = details
+            .node_id
+            .pid::<ipc::Service>()
+            .map_or_else(|_| "an unknown process".to_owned(), |p| format!("pid {p}"));
+        *by_pid.entry(pid).or_default() += 1;
+        CallbackProgression::Continue
+    });
+    let total: usize = by_pid.values().sum();
+    let holders: Vec<String> = by_pid
+        .into_iter()
+        .map(|(pid, n)| format!("{pid} ({n})"))
+        .collect();
+    format!(
+        "its {total} subscriber slots are held by {}",
+        if holders.is_empty() {
+            "nobody any more".to_owned()
+        } else {
+            holders.join(", ")
+        }
+    )
+}
+
 /// Loan, write, send, then wake the receiver. The only allocation is the one inside
 /// iceoryx2's `loan_uninit` (an `Rc`, upstream issue #101).
 #[inline]
@@ -549,7 +600,14 @@ mod tests {
             derived_type_name::<CurrentCommand>(),
             CurrentCommand::TYPE_NAME
         );
-        assert_eq!(derived_type_name::<Setpoint>(), Setpoint::TYPE_NAME);
+        assert_eq!(
+            derived_type_name::<crate::OperatorRequest>(),
+            crate::OperatorRequest::TYPE_NAME
+        );
+        assert_eq!(
+            derived_type_name::<crate::OperatorResponse>(),
+            crate::OperatorResponse::TYPE_NAME
+        );
         assert_eq!(derived_type_name::<Telemetry>(), Telemetry::TYPE_NAME);
         assert_eq!(derived_type_name::<TraceBatch>(), TraceBatch::TYPE_NAME);
         assert_eq!(

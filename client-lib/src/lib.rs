@@ -51,6 +51,7 @@ mod ipc;
 pub mod messages;
 mod monitor;
 pub mod names;
+pub mod operator;
 pub mod rt;
 pub mod shm;
 mod telemetry;
@@ -58,23 +59,23 @@ mod trace;
 pub mod usage;
 pub mod wire_layout;
 
-pub use control_ports::{
-    ControlPorts, ControlPortsBuilder, SetpointSubscriber, SetpointSubscriberBuilder,
-};
+pub use control_ports::{ControlPorts, ControlPortsBuilder};
 pub use discovery::{list_robots, DaemonNode, RobotListError, RobotService};
 pub use driver::{CommandSource, CommandView, Driver, DriverBuilder, StateReading};
 pub use error::{
     ConnectError, InvalidRobotNameError, IpcSettingsError, MessagePublishError,
     MessageReceiveError, MessageWaitError, StatePublishError, UnknownCodeError,
 };
-pub use ipc::{qos, EventQos, IpcSettings, PubSubQos};
+pub use ipc::{qos, EventQos, IpcSettings, PubSubQos, RequestResponseQos};
 pub use messages::{
-    CurrentCommand, FaultCode, Mode, RejectReason, Request, RequestVerdict, Setpoint, StateSample,
-    Telemetry, TraceBatch, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause,
-    TransitionTrace, VerdictEntry,
+    CurrentCommand, FaultCode, Mode, OperatorAnswer, OperatorAsk, OperatorRequest,
+    OperatorResponse, RejectReason, Request, RequestVerdict, Setpoint, StateSample, Telemetry,
+    TraceBatch, Trajectory, TrajectoryKind, TrajectoryWire, TransitionCause, TransitionTrace,
+    VerdictEntry,
 };
 pub use monitor::{Monitor, MonitorBuilder, VerdictWait};
 pub use names::{ServiceNames, MAX_ROBOT_NAME_LEN};
+pub use operator::{ControlQueue, OperatorCounts, OperatorServer};
 pub use shm::install_sigbus_report;
 pub use telemetry::{TelemetryPublisher, TelemetryPublisherBuilder};
 pub use trace::{TraceBuilder, TracePublisher, TraceSubscriber};

@@ -1,12 +1,23 @@
 //! The operator side (`balancectl`): read telemetry, send setpoints and requests.
+//!
+//! Requests, their verdicts and `status` go over the monitor's own operator channel
+//! ([`crate::operator`]), so no number of idle monitors, viewers or hostile processes holding
+//! shared slots keeps an operator from the daemon. The telemetry feed (the daemon's 10 Hz
+//! publish-subscribe service) is a convenience for watching: when all its subscriber slots
+//! are taken the monitor says who holds them ([`Monitor::feed_refusal`]) and asks the daemon
+//! for its status over the channel instead.
 
 use core::time::Duration;
+use std::collections::VecDeque;
 
 use crate::clock::{duration_ns, monotonic_now_ns};
 use crate::error::{ConnectError, MessagePublishError, MessageReceiveError, MessageWaitError};
-use crate::ipc::{self, qos, Connector, IpcNode, IpcSettings, PreciseListener, Pub, Sub};
-use crate::messages::{Request, Setpoint, Telemetry, VerdictEntry};
+use crate::ipc::{self, qos, Connector, IpcNode, IpcSettings, PreciseListener, Sub};
+use crate::messages::{
+    OperatorAnswer, OperatorRequest, OperatorResponse, Request, Setpoint, Telemetry, VerdictEntry,
+};
 use crate::names::ServiceNames;
+use crate::operator::{Awaited, OperatorClient, SERVE_PATIENCE};
 
 /// Builder for [`Monitor`]; see [`Monitor::builder`].
 #[derive(Debug, Clone)]
@@ -22,30 +33,23 @@ impl MonitorBuilder {
         self
     }
 
-    /// Opens (or creates) the telemetry and setpoint services; works whether or not the
-    /// daemon runs.
+    /// Creates this monitor's operator channel and subscribes to the telemetry feed where a
+    /// slot is free; works whether or not the daemon runs.
     pub fn create(self) -> Result<Monitor, ConnectError> {
         let names = ServiceNames::new(&self.robot)?;
         let c = Connector::new(&self.robot, &self.ipc)?;
         let node = c.node("monitor")?;
-        let telemetry = c.pubsub::<Telemetry>(&node, names.telemetry(), &qos::TELEMETRY)?;
-        let telemetry_subscriber =
-            c.subscriber(&telemetry, names.telemetry(), "telemetry subscriber")?;
-        let event = c.event(&node, names.telemetry_event(), &qos::EVENT)?;
-        let telemetry_listener =
-            c.listener(&event, names.telemetry_event(), "telemetry listener")?;
-        // No setpoint event service: the daemon polls setpoints once per control cycle.
-        let setpoint = c.pubsub::<Setpoint>(&node, names.setpoint(), &qos::SETPOINT)?;
-        let setpoint_publisher = c.publisher(
-            &setpoint,
-            names.setpoint(),
-            "setpoint publisher",
-            ("operator", "setpoints"),
-        )?;
+        let (feed, feed_refusal) = match TelemetryFeed::open(&c, &node, &names) {
+            Ok(feed) => (Some(feed), None),
+            Err(why) => (None, Some(why)),
+        };
+        let operator = OperatorClient::open(&c, &node, &names)?;
         Ok(Monitor {
-            telemetry_subscriber,
-            telemetry_listener,
-            setpoint_publisher,
+            feed,
+            feed_refusal,
+            operator,
+            awaited: Vec::new(),
+            answers: VecDeque::new(),
             _node: node,
             names,
             latest: None,
@@ -54,23 +58,64 @@ impl MonitorBuilder {
     }
 }
 
-/// An operator's connection to a daemon: telemetry in, setpoints and requests out.
+/// The daemon's telemetry service, read as a subscriber.
+struct TelemetryFeed {
+    subscriber: Sub<Telemetry>,
+    listener: PreciseListener,
+}
+
+impl TelemetryFeed {
+    /// Subscribes; the error names who holds the slots when there is none.
+    fn open(c: &Connector, node: &IpcNode, names: &ServiceNames) -> Result<Self, String> {
+        let telemetry = c
+            .pubsub::<Telemetry>(node, names.telemetry(), &qos::TELEMETRY)
+            .map_err(|e| e.to_string())?;
+        let subscriber = match telemetry.subscriber_builder().create() {
+            Ok(subscriber) => subscriber,
+            Err(e) => {
+                return Err(format!(
+                    "{}: {e}; {}",
+                    names.telemetry(),
+                    ipc::subscriber_holders(&telemetry)
+                ))
+            }
+        };
+        let event = c
+            .event(node, names.telemetry_event(), &qos::EVENT)
+            .map_err(|e| e.to_string())?;
+        let listener = c
+            .listener(&event, names.telemetry_event(), "telemetry listener")
+            .map_err(|e| e.to_string())?;
+        Ok(Self {
+            subscriber,
+            listener,
+        })
+    }
+}
+
+/// An operator's connection to a daemon: telemetry in, setpoints and requests out, each
+/// request answered on the monitor's own channel.
 ///
-/// Setpoints have no history: one sent while no daemon runs is lost, by design (a daemon
-/// started later must not act on an old "arm"). A setpoint lives in this monitor's shared
-/// memory until the daemon takes it, and iceoryx2 discards it if the monitor is dropped
-/// first, so a CLI must call [`Monitor::wait_setpoint_taken`] before it exits.
+/// A request is sent only once the daemon serves the channel ([`Monitor::send_setpoint`]
+/// waits for that), so no request is left behind for a daemon started later: an old "arm"
+/// never acts.
 ///
 /// Not `Send`: build it on the thread that uses it.
 pub struct Monitor {
-    telemetry_subscriber: Sub<Telemetry>,
-    telemetry_listener: PreciseListener,
-    setpoint_publisher: Pub<Setpoint>,
+    feed: Option<TelemetryFeed>,
+    feed_refusal: Option<String>,
+    operator: OperatorClient,
+    awaited: Vec<Awaited>,
+    /// Responses received and not yet handed out, oldest first.
+    answers: VecDeque<(u64, VerdictEntry, Telemetry)>,
     _node: IpcNode,
     names: ServiceNames,
     latest: Option<Telemetry>,
     last_seq: u64,
 }
+
+/// How long a status request waits for its answer when the caller did not say.
+const STATUS_PATIENCE: Duration = Duration::from_millis(200);
 
 impl Monitor {
     /// Starts configuring a monitor for `robot_name`.
@@ -86,26 +131,70 @@ impl Monitor {
         &self.names
     }
 
-    /// The newest telemetry seen so far (kept across calls), or `None` if none arrived.
-    /// A monitor started after the daemon gets the last published message through the
-    /// service's history of 1 as soon as the daemon's publisher notices it (see
-    /// [`TelemetryPublisher::update_connections`](crate::TelemetryPublisher::update_connections)).
+    /// Why this monitor reads no telemetry feed (every subscriber slot was taken, naming the
+    /// processes that hold them); `None` when it is subscribed. Without the feed, telemetry
+    /// comes from status requests on the monitor's own channel.
+    pub fn feed_refusal(&self) -> Option<&str> {
+        self.feed_refusal.as_deref()
+    }
+
+    /// The daemon's telemetry as of now, asked on this monitor's own channel (never through
+    /// a shared slot); `Ok(None)` when no daemon answered within `timeout`.
+    pub fn status(&mut self, timeout: Duration) -> Result<Option<Telemetry>, MessageWaitError> {
+        let pending = match self
+            .operator
+            .send(&self._node, &OperatorRequest::status(), timeout)
+        {
+            Ok(pending) => pending,
+            Err(_) => return Ok(None),
+        };
+        let awaited = Awaited::new(0, Request::None.code(), pending);
+        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
+        loop {
+            for response in awaited
+                .responses()
+                .map_err(|e| MessageWaitError::Receive(e.0))?
+            {
+                if response.decode_answer() == Ok(OperatorAnswer::Status) {
+                    self.latest = Some(response.telemetry);
+                    return Ok(self.latest);
+                }
+            }
+            if monotonic_now_ns() >= deadline {
+                return Ok(None);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
+    /// The newest telemetry seen so far (kept across calls), or `None` if none arrived: from
+    /// the feed, or, without one, a status request.
     pub fn latest_telemetry(&mut self) -> Result<Option<Telemetry>, MessageReceiveError> {
-        if let Some(t) = ipc::receive_newest(&self.telemetry_subscriber)? {
-            self.latest = Some(t);
+        match &self.feed {
+            Some(feed) => {
+                if let Some(t) = ipc::receive_newest(&feed.subscriber)? {
+                    self.latest = Some(t);
+                }
+            }
+            None => {
+                let _ = self.status(STATUS_PATIENCE);
+            }
         }
         Ok(self.latest)
     }
 
     /// Waits up to `timeout` for telemetry newer than what this monitor has seen and
-    /// returns it; `Ok(None)` on timeout.
+    /// returns it; `Ok(None)` on timeout. Without a feed it asks for a status.
     pub fn wait_telemetry(
         &mut self,
         timeout: Duration,
     ) -> Result<Option<Telemetry>, MessageWaitError> {
+        let Some(feed) = &self.feed else {
+            return self.status(timeout);
+        };
         let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
         loop {
-            if let Some(t) = ipc::receive_newest(&self.telemetry_subscriber)? {
+            if let Some(t) = ipc::receive_newest(&feed.subscriber)? {
                 self.latest = Some(t);
                 return Ok(Some(t));
             }
@@ -113,100 +202,71 @@ impl Monitor {
             if now >= deadline {
                 return Ok(None);
             }
-            self.telemetry_listener
+            feed.listener
                 .wait_at_most(Duration::from_nanos(deadline - now))
                 .map_err(MessageWaitError::Wait)?;
         }
     }
 
-    /// Sends a setpoint. Overwrites `seq` with `CLOCK_MONOTONIC` ns (strictly increasing
-    /// for this monitor) so setpoints from several operators order by time; returns it.
+    /// Sends a setpoint on this monitor's channel, once the daemon serves it (waiting up to
+    /// [`SERVE_PATIENCE`]). Overwrites `seq` with `CLOCK_MONOTONIC` ns (strictly increasing
+    /// for this monitor), by which [`Monitor::wait_verdict`] finds its answer; returns it.
     pub fn send_setpoint(&mut self, setpoint: &Setpoint) -> Result<u64, MessagePublishError> {
         let seq = monotonic_now_ns().max(self.last_seq + 1);
         let mut s = *setpoint;
         s.seq = seq;
-        let sample = self
-            .setpoint_publisher
-            .loan_uninit()
-            .map_err(MessagePublishError::Loan)?;
-        sample
-            .write_payload(s)
-            .send()
-            .map_err(MessagePublishError::Send)?;
+        let pending =
+            self.operator
+                .send(&self._node, &OperatorRequest::setpoint(s), SERVE_PATIENCE)?;
+        self.awaited.push(Awaited::new(seq, s.request, pending));
         self.last_seq = seq;
         Ok(seq)
     }
 
-    /// Waits up to `timeout` until telemetry reports that the daemon has taken setpoint
-    /// `seq` from its queue ([`Telemetry::last_setpoint_seq`]). `Ok(false)` on timeout: no
-    /// daemon runs, or it is not publishing telemetry.
-    pub fn wait_setpoint_taken(
-        &mut self,
-        seq: u64,
-        timeout: Duration,
-    ) -> Result<bool, MessageWaitError> {
-        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
-        loop {
-            if let Some(t) = self.latest_telemetry()? {
-                if t.last_setpoint_seq >= seq {
-                    return Ok(true);
+    /// Moves every response that arrived into `answers`, and forgets requests whose every
+    /// answer came.
+    fn collect(&mut self) -> Result<(), MessageReceiveError> {
+        let mut finished = Vec::new();
+        for (i, awaited) in self.awaited.iter().enumerate() {
+            for response in awaited.responses()? {
+                let last = is_last_answer(&response, awaited.request);
+                self.latest = Some(response.telemetry);
+                self.answers.push_back((
+                    awaited.operator_seq,
+                    response.entry(awaited.request),
+                    response.telemetry,
+                ));
+                if last {
+                    finished.push(i);
                 }
             }
-            let now = monotonic_now_ns();
-            if now >= deadline {
-                return Ok(false);
-            }
-            self.wait_telemetry(Duration::from_nanos(deadline - now))?;
         }
+        for i in finished.into_iter().rev() {
+            self.awaited.remove(i);
+        }
+        Ok(())
     }
 
-    /// Waits up to `timeout` for the daemon's verdict on setpoint or request `seq` (the value
-    /// [`Monitor::send_setpoint`] returned) in [`Telemetry::verdicts`].
-    ///
-    /// The daemon keeps only its newest [`Telemetry::VERDICTS`] verdicts, so a burst of
-    /// requests from other operators can push this one out before this monitor sees it. That
-    /// case is [`VerdictWait::Unrecorded`]: telemetry shows the request taken
-    /// (`last_setpoint_seq` ≥ `seq`) but carries no verdict for it, in two successive
-    /// telemetry messages (the second rules out a verdict still on its way from the
-    /// daemon's control thread) or in the last one seen before `timeout`. Whether it was
-    /// accepted is then unknown; never report it as taken.
+    /// Waits up to `timeout` for the daemon's next answer to setpoint or request `seq` (the
+    /// value [`Monitor::send_setpoint`] returned): its verdict, under the daemon's own number
+    /// for the request (what its log shows), and the telemetry of right after it. A bring-up request is answered twice (the verdict, then the pulse's result,
+    /// [`crate::RequestVerdict::is_bringup_result`]): call again for the second.
     pub fn wait_verdict(
         &mut self,
         seq: u64,
         timeout: Duration,
     ) -> Result<VerdictWait, MessageWaitError> {
         let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
-        let mut taken_without_verdict: Option<Telemetry> = None;
         loop {
-            if let Some(t) = self.latest_telemetry()? {
-                if let Some(entry) = t.verdict_for(seq) {
-                    return Ok(VerdictWait::Verdict {
-                        entry,
-                        telemetry: t,
-                    });
-                }
-                if t.last_setpoint_seq >= seq {
-                    match taken_without_verdict {
-                        None => taken_without_verdict = Some(t),
-                        // seq restarts with a daemon run and uptime never repeats: either
-                        // change means a newer message.
-                        Some(first) if first.seq != t.seq || first.uptime_ns != t.uptime_ns => {
-                            return Ok(VerdictWait::Unrecorded { telemetry: t });
-                        }
-                        Some(_) => {}
-                    }
-                }
+            self.collect().map_err(|e| MessageWaitError::Receive(e.0))?;
+            if let Some(at) = self.answers.iter().position(|(s, _, _)| *s == seq) {
+                let (_, entry, telemetry) = self.answers.remove(at).expect("found above");
+                return Ok(VerdictWait::Verdict { entry, telemetry });
             }
-            let now = monotonic_now_ns();
-            if now >= deadline {
-                return Ok(match taken_without_verdict {
-                    Some(_) => VerdictWait::Unrecorded {
-                        telemetry: self.latest.unwrap_or_default(),
-                    },
-                    None => VerdictWait::NotTaken,
-                });
+            if monotonic_now_ns() >= deadline {
+                return Ok(VerdictWait::NotTaken);
             }
-            self.wait_telemetry(Duration::from_nanos(deadline - now))?;
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
 
@@ -217,8 +277,26 @@ impl Monitor {
     }
 }
 
+/// Whether `response` is the last one its request gets: a bring-up request accepted gets
+/// its pulse's result after the verdict.
+fn is_last_answer(response: &OperatorResponse, request: u32) -> bool {
+    let bringup = matches!(
+        Request::from_code(request),
+        Ok(Request::BringUpLeft | Request::BringUpRight)
+    );
+    let accepted =
+        crate::RequestVerdict::from_code(response.verdict).is_ok_and(|v| v.is_accepted());
+    match response.decode_answer() {
+        Ok(OperatorAnswer::Verdict) => !(bringup && accepted),
+        _ => true,
+    }
+}
+
 /// What became of one setpoint or request, as [`Monitor::wait_verdict`] found it.
 #[derive(Debug, Clone, Copy, PartialEq)]
+// Returned once per request and matched at once, never stored in bulk: boxing the
+// telemetry would cost an allocation per answer for nothing.
+#[allow(clippy::large_enum_variant)]
 pub enum VerdictWait {
     /// The daemon's verdict ([`VerdictEntry::decode_verdict`]) and the telemetry that carried
     /// it (its mode is the mode right after the verdict).
@@ -228,13 +306,7 @@ pub enum VerdictWait {
         /// The telemetry message that carried it.
         telemetry: Telemetry,
     },
-    /// The daemon took the message but its verdict is no longer in telemetry (pushed out by
-    /// newer requests): accepted or refused, nobody can tell from here.
-    Unrecorded {
-        /// The newest telemetry seen.
-        telemetry: Telemetry,
-    },
-    /// No telemetry within the timeout showed the message taken: no daemon runs, it is not
-    /// publishing telemetry, or it has not polled its setpoint queue yet.
+    /// No answer within the timeout: the daemon has not acted on it yet (a bring-up pulse
+    /// still runs), or it stopped.
     NotTaken,
 }

@@ -20,8 +20,6 @@ pub const STATE_EVENT_CHANNEL: &str = "state-event";
 pub const COMMAND_CHANNEL: &str = "command";
 /// Event notified by the daemon after each command.
 pub const COMMAND_EVENT_CHANNEL: &str = "command-event";
-/// [`Setpoint`](crate::Setpoint), operators → daemon (it has no event service).
-pub const SETPOINT_CHANNEL: &str = "setpoint";
 /// [`Telemetry`](crate::Telemetry), daemon → monitors.
 pub const TELEMETRY_CHANNEL: &str = "telemetry";
 /// Event notified by the daemon after each telemetry message.
@@ -30,6 +28,11 @@ pub const TELEMETRY_EVENT_CHANNEL: &str = "telemetry-event";
 pub const TRACE_CHANNEL: &str = "trace";
 /// Event notified by the daemon after each trace batch.
 pub const TRACE_EVENT_CHANNEL: &str = "trace-event";
+/// Operator channels, one request-response service per operator:
+/// `balanced/<robot>/operator/<id>` (see [`crate::Monitor`]).
+pub const OPERATOR_CHANNEL: &str = "operator";
+/// Event an operator notifies (and lets go of at once) when its channel wants serving.
+pub const OPERATOR_EVENT_CHANNEL: &str = "operator-event";
 
 /// The iceoryx2 service names of one robot: `balanced/<robot>/<channel>`.
 ///
@@ -42,11 +45,11 @@ pub struct ServiceNames {
     state_event: String,
     command: String,
     command_event: String,
-    setpoint: String,
     telemetry: String,
     telemetry_event: String,
     trace: String,
     trace_event: String,
+    operator_event: String,
 }
 
 impl ServiceNames {
@@ -63,11 +66,11 @@ impl ServiceNames {
             state_event: n(STATE_EVENT_CHANNEL),
             command: n(COMMAND_CHANNEL),
             command_event: n(COMMAND_EVENT_CHANNEL),
-            setpoint: n(SETPOINT_CHANNEL),
             telemetry: n(TELEMETRY_CHANNEL),
             telemetry_event: n(TELEMETRY_EVENT_CHANNEL),
             trace: n(TRACE_CHANNEL),
             trace_event: n(TRACE_EVENT_CHANNEL),
+            operator_event: n(OPERATOR_EVENT_CHANNEL),
         })
     }
 
@@ -91,10 +94,6 @@ impl ServiceNames {
     pub fn command_event(&self) -> &str {
         &self.command_event
     }
-    /// `balanced/<robot>/setpoint`: [`Setpoint`](crate::Setpoint), operator → daemon.
-    pub fn setpoint(&self) -> &str {
-        &self.setpoint
-    }
     /// `balanced/<robot>/telemetry`: [`Telemetry`](crate::Telemetry), daemon → monitors.
     pub fn telemetry(&self) -> &str {
         &self.telemetry
@@ -111,6 +110,15 @@ impl ServiceNames {
     /// `balanced/<robot>/trace-event`: notified after each trace batch.
     pub fn trace_event(&self) -> &str {
         &self.trace_event
+    }
+    /// `balanced/<robot>/operator/<id>`: one operator's channel (`id` is the operator's own;
+    /// an empty `id` gives the prefix every channel of this robot starts with).
+    pub fn operator_channel(&self, id: &str) -> String {
+        format!("{SERVICE_ROOT}/{}/{OPERATOR_CHANNEL}/{id}", self.robot)
+    }
+    /// `balanced/<robot>/operator-event`: an operator's knock.
+    pub fn operator_event(&self) -> &str {
+        &self.operator_event
     }
 }
 
@@ -157,7 +165,11 @@ mod tests {
         assert_eq!(n.state_event(), "balanced/wheelie-2_b/state-event");
         assert_eq!(n.command(), "balanced/wheelie-2_b/command");
         assert_eq!(n.command_event(), "balanced/wheelie-2_b/command-event");
-        assert_eq!(n.setpoint(), "balanced/wheelie-2_b/setpoint");
+        assert_eq!(
+            n.operator_channel("7-0-1f"),
+            "balanced/wheelie-2_b/operator/7-0-1f"
+        );
+        assert_eq!(n.operator_event(), "balanced/wheelie-2_b/operator-event");
         assert_eq!(n.telemetry(), "balanced/wheelie-2_b/telemetry");
         assert_eq!(n.telemetry_event(), "balanced/wheelie-2_b/telemetry-event");
         assert_eq!(n.trace(), "balanced/wheelie-2_b/trace");

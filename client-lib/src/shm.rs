@@ -17,7 +17,7 @@ use std::sync::OnceLock;
 
 use crate::error::ConnectError;
 use crate::ipc::{qos, EventQos, PubSubQos};
-use crate::messages::{CurrentCommand, Setpoint, StateSample, Telemetry, TraceBatch};
+use crate::messages::{CurrentCommand, StateSample, Telemetry, TraceBatch};
 
 /// Where iceoryx2 0.10 puts its segments on Linux (`shm_open`); not configurable there.
 pub const SHM_DIR: &str = "/dev/shm";
@@ -54,6 +54,18 @@ const fn pubsub_bytes(q: &PubSubQos, payload: usize) -> u64 {
     publishers * data + publishers * q.max_subscribers as u64 * PAGE + PAGE
 }
 
+/// Upper bound of one operator channel's segments: the client's requests, the server's
+/// responses (a buffer per request), a connection each way and the dynamic config, a page
+/// each at least.
+fn operator_channel_bytes() -> u64 {
+    let q = &qos::OPERATOR;
+    let requests = q.max_active_requests_per_client as u64
+        * core::mem::size_of::<crate::OperatorRequest>() as u64;
+    let responses = (q.max_active_requests_per_client * q.max_response_buffer_size) as u64
+        * core::mem::size_of::<crate::OperatorResponse>() as u64;
+    pages(requests) + pages(responses) + 5 * PAGE
+}
+
 /// Upper bound of one event service's segments: a page per listener and one dynamic config.
 const fn event_bytes(q: &EventQos) -> u64 {
     q.max_listeners as u64 * PAGE + PAGE
@@ -61,7 +73,8 @@ const fn event_bytes(q: &EventQos) -> u64 {
 
 /// Bytes of `/dev/shm` the iceoryx2 segments of one robot take at most, with every service
 /// at its QoS limits (eight monitors, four drivers' worth of subscribers…), times a margin
-/// of 2: 7.0 MiB with this crate's QoS and messages, most of it the trace service's queues
+/// of 2: 7.9 MiB with this crate's QoS and messages (1.2 MiB of it for the sixteen operator
+/// channels the daemon serves at once), most of the rest the trace service's queues
 /// for three live viewers (a robot with eight monitors and three viewers has segments of
 /// 3.3 MiB; tmpfs gives pages as they are touched, so it grows to that as batches cycle).
 ///
@@ -74,13 +87,13 @@ const fn event_bytes(q: &EventQos) -> u64 {
 pub fn robot_segments_bytes() -> u64 {
     let data = pubsub_bytes(&qos::STATE, core::mem::size_of::<StateSample>())
         + pubsub_bytes(&qos::COMMAND, core::mem::size_of::<CurrentCommand>())
-        + pubsub_bytes(&qos::SETPOINT, core::mem::size_of::<Setpoint>())
         + pubsub_bytes(&qos::TELEMETRY, core::mem::size_of::<Telemetry>())
         + pubsub_bytes(&qos::TRACE, core::mem::size_of::<TraceBatch>());
-    // state-event, command-event, telemetry-event, trace-event; plus the per-prefix node
-    // counter.
-    let events = 4 * event_bytes(&qos::EVENT) + PAGE;
-    pages(data + events) * MARGIN
+    // state-event, command-event, telemetry-event, trace-event, the operators' knock; plus
+    // the per-prefix node counter.
+    let events = 4 * event_bytes(&qos::EVENT) + event_bytes(&qos::OPERATOR_EVENT) + PAGE;
+    let operators = crate::operator::MAX_OPEN_CHANNELS as u64 * operator_channel_bytes();
+    pages(data + events + operators) * MARGIN
 }
 
 /// The check itself, a pure function so it is tested with numbers: refuses when `free_bytes`
@@ -241,7 +254,8 @@ mod tests {
         let telemetry_slots = 8 * 3 + 1 + 2;
         assert!(need > 2 * telemetry_slots * core::mem::size_of::<Telemetry>() as u64);
         assert!(need.is_multiple_of(PAGE));
-        assert!(need < 8 << 20, "{need}");
+        println!("measured: robot segments bound {need} B");
+        assert!(need < 10 << 20, "{need}");
     }
 
     #[test]

@@ -11,8 +11,8 @@
 use core::mem::{align_of, offset_of, size_of};
 
 use crate::messages::{
-    CurrentCommand, CycleRecord, Setpoint, StateSample, Telemetry, TraceBatch, TrajectoryWire,
-    TransitionTrace, VerdictEntry,
+    CurrentCommand, CycleRecord, OperatorRequest, OperatorResponse, Setpoint, StateSample,
+    Telemetry, TraceBatch, TrajectoryWire, TransitionTrace, VerdictEntry,
 };
 
 /// One field.
@@ -179,6 +179,9 @@ pub fn all() -> Vec<TypeLayout> {
             transitions_lost,
             record_write_errors,
             hybrid_fallbacks,
+            requests_received,
+            requests_answered,
+            requests_unanswered,
             verdicts,
             latency_ns,
             sliding_s,
@@ -197,6 +200,18 @@ pub fn all() -> Vec<TypeLayout> {
             last_transition_cause,
             rt_status,
             controller_name,
+        }),
+        layout!(OperatorRequest {
+            ask,
+            _reserved,
+            setpoint,
+        }),
+        layout!(OperatorResponse {
+            operator_seq,
+            daemon_seq,
+            answer,
+            verdict,
+            telemetry,
         }),
         layout!(CycleRecord {
             seq,
@@ -279,7 +294,7 @@ mod tests {
     fn the_type_names_are_the_wire_names() {
         let names: Vec<&str> = all().iter().map(|t| t.type_name).collect();
         assert!(names.contains(&"balanced.StateSample.v1"));
-        assert!(names.contains(&"balanced.Telemetry.v5"));
+        assert!(names.contains(&"balanced.Telemetry.v6"));
         assert!(all_json().contains("\"name\":\"pitch_rad\",\"offset\":40,\"size\":8"));
     }
 }

@@ -8,8 +8,7 @@
 mod common;
 
 use balance_client::{
-    clock::monotonic_now_ns, ControlPorts, CurrentCommand, Driver, FaultCode, Mode, Monitor,
-    Request, SetpointSubscriber, StateReading,
+    clock::monotonic_now_ns, ControlPorts, CurrentCommand, Driver, FaultCode, Mode, StateReading,
 };
 use common::{ipc, until, PATIENCE, ROBOT};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -74,11 +73,6 @@ fn per_cycle_paths_do_not_allocate() {
         .command_timeout(Duration::from_secs(60))
         .create()
         .unwrap();
-    let setpoints = SetpointSubscriber::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
 
     // Warm up until every connection exists: connection set-up allocates, steady state not.
     let sample = until(PATIENCE, || {
@@ -94,12 +88,6 @@ fn per_cycle_paths_do_not_allocate() {
         driver.wait_command(Duration::from_millis(1)).unwrap()
     })
     .unwrap();
-    until(PATIENCE, || {
-        monitor.send_request(Request::None).unwrap();
-        setpoints.try_setpoint().unwrap()
-    })
-    .unwrap();
-    while setpoints.try_setpoint().unwrap().is_some() {}
     assert!(driver.latest_command().is_fresh());
 
     let reading = StateReading::default();
@@ -112,7 +100,6 @@ fn per_cycle_paths_do_not_allocate() {
         for _ in 0..N {
             ports.wait_state_event(Duration::from_micros(50)).unwrap();
             let _ = ports.newest_state().unwrap();
-            let _ = setpoints.try_setpoint().unwrap();
             let _ = monotonic_now_ns();
         }
     });
@@ -130,10 +117,7 @@ fn per_cycle_paths_do_not_allocate() {
         }
     });
 
-    assert_eq!(
-        receive_state, 0,
-        "wait_state_event/newest_state/try_setpoint allocated"
-    );
+    assert_eq!(receive_state, 0, "wait_state_event/newest_state allocated");
     assert_eq!(receive_command, 0, "latest_command/wait_command allocated");
     // At most the one `Rc` in `loan_uninit` per publish; if upstream removes it, 0 passes.
     assert!(

@@ -29,8 +29,8 @@ use std::path::{Path, PathBuf};
 
 use balance_client::wire_layout::{self, TypeLayout};
 use balance_client::{
-    qos, rt, EventQos, FaultCode, Mode, PubSubQos, RejectReason, Request, RequestVerdict,
-    TrajectoryKind, TransitionCause,
+    qos, rt, EventQos, FaultCode, Mode, OperatorAnswer, OperatorAsk, PubSubQos, RejectReason,
+    Request, RequestResponseQos, RequestVerdict, TrajectoryKind, TransitionCause,
 };
 
 const PREFIX: &str = "balanced_";
@@ -150,6 +150,8 @@ fn compiled_codes(name: &str) -> Option<Vec<(String, u32)>> {
         "RejectReason" => codes_of(RejectReason::ALL),
         "TransitionCause" => codes_of(TransitionCause::ALL),
         "RequestVerdict" => codes_of(RequestVerdict::ALL),
+        "OperatorAsk" => codes_of(OperatorAsk::ALL),
+        "OperatorAnswer" => codes_of(OperatorAnswer::ALL),
         _ => return None,
     })
 }
@@ -494,13 +496,26 @@ fn compiled_qos(name: &str) -> Option<Vec<(String, String)>> {
             }
         )
     };
+    let request_response = |q: RequestResponseQos| {
+        qos_fields!(
+            q,
+            RequestResponseQos {
+                max_clients,
+                max_servers,
+                max_active_requests_per_client,
+                max_response_buffer_size,
+                max_nodes,
+            }
+        )
+    };
     Some(match name {
         "STATE" => pubsub(qos::STATE),
         "COMMAND" => pubsub(qos::COMMAND),
-        "SETPOINT" => pubsub(qos::SETPOINT),
         "TELEMETRY" => pubsub(qos::TELEMETRY),
         "TRACE" => pubsub(qos::TRACE),
         "EVENT" => event(qos::EVENT),
+        "OPERATOR" => request_response(qos::OPERATOR),
+        "OPERATOR_EVENT" => event(qos::OPERATOR_EVENT),
         _ => return None,
     })
 }

@@ -2,10 +2,12 @@
 
 mod common;
 
+use balance_client::clock::monotonic_now_ns;
 use balance_client::{
-    CommandSource, ControlPorts, CurrentCommand, Driver, FaultCode, Mode, Monitor, Request,
-    RequestVerdict, Setpoint, SetpointSubscriber, StateReading, Telemetry, TelemetryPublisher,
-    TrajectoryWire, VerdictEntry, VerdictWait,
+    CommandSource, ControlPorts, ControlQueue, CurrentCommand, Driver, FaultCode,
+    MessagePublishError, Mode, Monitor, OperatorCounts, OperatorServer, Request, RequestVerdict,
+    Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire, VerdictEntry,
+    VerdictWait,
 };
 use common::{ipc, until, PATIENCE, ROBOT};
 use std::time::Duration;
@@ -181,63 +183,152 @@ fn lockstep_loop_against_a_daemon_thread() {
     assert!(commands_sent >= answered);
 }
 
+/// The setpoints one pass of the daemon's side took.
+#[derive(Default)]
+struct Taken(Vec<Setpoint>);
+
+impl ControlQueue for Taken {
+    fn has_room(&self) -> bool {
+        true
+    }
+    fn push(&mut self, setpoint: Setpoint) {
+        self.0.push(setpoint);
+    }
+}
+
+/// Serves `server` until it hands a setpoint to the control loop, and returns it.
+fn next_taken(server: &mut OperatorServer, status: Telemetry) -> Setpoint {
+    until(PATIENCE, || {
+        let mut taken = Taken::default();
+        server.serve(monotonic_now_ns(), &mut taken, || status);
+        assert!(taken.0.len() <= 1, "one request per channel at a time");
+        taken.0.pop()
+    })
+    .expect("the request reached the daemon's side")
+}
+
 #[test]
-fn setpoints_and_requests_arrive_in_order_and_are_acknowledged_by_telemetry() {
+fn setpoints_and_requests_arrive_in_order_each_answered_on_the_operators_own_channel() {
     let ns = ipc("setpoints");
     let settings = ns.settings.clone();
-    let setpoints = SetpointSubscriber::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let telemetry = TelemetryPublisher::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
+    let mut server = OperatorServer::open(ROBOT, &settings).unwrap();
     let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
+    let status = Telemetry {
+        seq: 1,
+        mode: Mode::Disarmed.code(),
+        ..Telemetry::zeroed()
+    };
+    // The daemon's first pass finds the new channel.
+    server.serve(monotonic_now_ns(), &mut Taken::default(), || status);
+    assert_eq!(server.open_channels(), 1);
 
     let target = Setpoint::new(
         TrajectoryWire::ramp(0.0, 0.5, 1.0),
         TrajectoryWire::hold(0.25),
         0.01,
     );
-    let s1 = monitor.send_setpoint(&target).unwrap();
-    let s2 = monitor.send_request(Request::Arm).unwrap();
-    let s3 = monitor.send_request(Request::ResetFault).unwrap();
-    assert!(s1 < s2 && s2 < s3);
-
-    // The daemon's side: take everything, one per call, none skipped.
-    let mut got = Vec::new();
-    while let Some(s) = setpoints.try_setpoint().unwrap() {
-        got.push(s);
+    let mut daemon_seqs = Vec::new();
+    let mut last = 0;
+    for (sent, verdict) in [
+        (target, RequestVerdict::Accepted),
+        (Setpoint::request(Request::Arm), RequestVerdict::Accepted),
+        (
+            Setpoint::request(Request::ResetFault),
+            RequestVerdict::NothingToReset,
+        ),
+    ] {
+        let seq = monitor.send_setpoint(&sent).unwrap();
+        assert!(seq > last, "the operator's numbers increase");
+        last = seq;
+        let got = next_taken(&mut server, status);
+        assert_eq!(got.x_trajectory, sent.x_trajectory);
+        assert_eq!(got.psi_trajectory, sent.psi_trajectory);
+        assert_eq!(got.theta_d_rad, sent.theta_d_rad);
+        assert_eq!(got.request, sent.request);
+        daemon_seqs.push(got.seq);
+        let after = Telemetry {
+            seq: 2,
+            last_setpoint_seq: got.seq,
+            mode: Mode::Armed.code(),
+            ..Telemetry::zeroed()
+        };
+        let entry = VerdictEntry {
+            seq: got.seq,
+            request: got.request,
+            verdict: verdict.code(),
+        };
+        server.verdict(&entry, &after);
+        // The answer is this request's, under the daemon's number, with the telemetry of
+        // right after the verdict.
+        assert_eq!(
+            monitor.wait_verdict(seq, PATIENCE).unwrap(),
+            VerdictWait::Verdict {
+                entry,
+                telemetry: after
+            }
+        );
     }
-    assert_eq!(got.len(), 3, "{got:?}");
-    assert_eq!(got[0].seq, s1);
-    assert_eq!(got[0].x_trajectory, target.x_trajectory);
-    assert_eq!(got[0].psi_trajectory, target.psi_trajectory);
-    assert_eq!(got[0].theta_d_rad, 0.01);
-    assert_eq!(got[0].decode_request(), Ok(Request::None));
-    assert_eq!(got[1].decode_request(), Ok(Request::Arm));
-    assert_eq!(got[2].decode_request(), Ok(Request::ResetFault));
-    assert_eq!(got[2].seq, s3);
+    assert!(
+        daemon_seqs.windows(2).all(|w| w[0] < w[1]),
+        "{daemon_seqs:?}"
+    );
+    assert_eq!(
+        server.counts(),
+        OperatorCounts {
+            received: 3,
+            answered: 3,
+            unanswered: 0
+        }
+    );
+}
 
-    // Not yet acknowledged: the sender must not exit yet.
-    assert!(!monitor
-        .wait_setpoint_taken(s3, Duration::from_millis(5))
-        .unwrap());
-    // The daemon reports the newest seq it took; the sender may now exit.
-    let ack = Telemetry {
-        seq: 1,
-        last_setpoint_seq: got[2].seq,
-        ..Telemetry::zeroed()
-    };
-    let taken = until(PATIENCE, || {
-        telemetry.publish(&ack).unwrap();
+#[test]
+fn a_request_beyond_the_channels_backlog_fails_at_its_sender_and_a_leaver_is_counted() {
+    let ns = ipc("backlog");
+    let settings = ns.settings.clone();
+    let mut server = OperatorServer::open(ROBOT, &settings).unwrap();
+    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
+    let status = Telemetry::zeroed();
+    server.serve(monotonic_now_ns(), &mut Taken::default(), || status);
+
+    // The daemon takes the first request to its control loop and leaves the rest queued in
+    // the channel: the sender has at most `max_active_requests_per_client` outstanding.
+    let backlog = balance_client::qos::OPERATOR.max_active_requests_per_client;
+    let mut sent = Vec::new();
+    for _ in 0..backlog {
+        sent.push(monitor.send_request(Request::Arm).unwrap());
+    }
+    assert_eq!(
+        monitor.send_request(Request::Arm),
+        Err(MessagePublishError::Busy),
+        "one more than the backlog is refused at the sender, which so knows"
+    );
+    let first = next_taken(&mut server, status);
+    // No verdict yet: nothing comes.
+    assert_eq!(
         monitor
-            .wait_setpoint_taken(s3, Duration::from_millis(1))
-            .unwrap()
-            .then_some(())
-    });
-    assert!(taken.is_some(), "acknowledgement never seen");
+            .wait_verdict(sent[0], Duration::from_millis(5))
+            .unwrap(),
+        VerdictWait::NotTaken
+    );
+    // The operator leaves before its answer: the daemon counts the request unanswered.
+    drop(monitor);
+    server.verdict(
+        &VerdictEntry {
+            seq: first.seq,
+            request: first.request,
+            verdict: RequestVerdict::Accepted.code(),
+        },
+        &status,
+    );
+    assert_eq!(
+        server.counts(),
+        OperatorCounts {
+            received: 1,
+            answered: 0,
+            unanswered: 1
+        }
+    );
 }
 
 #[test]
@@ -281,86 +372,4 @@ fn a_late_monitor_sees_the_last_telemetry_and_then_waits_for_new() {
         monitor.wait_telemetry(Duration::from_secs(5)).unwrap(),
         Some(second)
     );
-}
-
-#[test]
-fn wait_verdict_finds_the_daemons_answer_or_says_it_was_pushed_out() {
-    let ns = ipc("verdicts");
-    let settings = ns.settings.clone();
-    let setpoints = SetpointSubscriber::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let telemetry = TelemetryPublisher::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
-
-    let arm = monitor.send_request(Request::Arm).unwrap();
-    let taken = until(PATIENCE, || setpoints.try_setpoint().unwrap()).expect("arm taken");
-    assert_eq!(taken.seq, arm);
-    // Nothing published yet: not taken, as far as the monitor can tell.
-    assert_eq!(
-        monitor.wait_verdict(arm, Duration::from_millis(5)).unwrap(),
-        VerdictWait::NotTaken
-    );
-
-    let mut answer = Telemetry {
-        seq: 1,
-        last_setpoint_seq: arm,
-        mode: Mode::Fault.code(),
-        ..Telemetry::zeroed()
-    };
-    answer.verdicts[0] = VerdictEntry {
-        seq: arm,
-        request: Request::Arm.code(),
-        verdict: RequestVerdict::FaultLatched.code(),
-    };
-    let found = until(PATIENCE, || {
-        telemetry.publish(&answer).unwrap();
-        match monitor.wait_verdict(arm, Duration::from_millis(1)).unwrap() {
-            VerdictWait::NotTaken => None,
-            other => Some(other),
-        }
-    })
-    .expect("verdict never seen");
-    assert_eq!(
-        found,
-        VerdictWait::Verdict {
-            entry: answer.verdicts[0],
-            telemetry: answer,
-        }
-    );
-
-    // A later request whose verdict a burst pushed out: taken, but no entry for it.
-    let reset = monitor.send_request(Request::ResetFault).unwrap();
-    until(PATIENCE, || setpoints.try_setpoint().unwrap()).expect("reset taken");
-    let mut burst = Telemetry {
-        seq: 2,
-        last_setpoint_seq: reset + 1_000,
-        ..Telemetry::zeroed()
-    };
-    for (i, v) in burst.verdicts.iter_mut().enumerate() {
-        *v = VerdictEntry {
-            seq: reset + 1 + i as u64,
-            request: Request::None.code(),
-            verdict: RequestVerdict::Accepted.code(),
-        };
-    }
-    let outcome = until(PATIENCE, || {
-        telemetry.publish(&burst).unwrap();
-        burst.seq += 1;
-        match monitor
-            .wait_verdict(reset, Duration::from_millis(2))
-            .unwrap()
-        {
-            VerdictWait::Unrecorded { telemetry } => Some(telemetry),
-            VerdictWait::NotTaken => None,
-            VerdictWait::Verdict { entry, .. } => panic!("no verdict was published: {entry:?}"),
-        }
-    })
-    .expect("never reported as unrecorded");
-    assert!(outcome.last_setpoint_seq > reset);
-    assert_eq!(outcome.verdict_for(reset), None);
 }

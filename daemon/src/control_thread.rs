@@ -194,7 +194,12 @@ pub fn run_control(
 /// Acts on every setpoint and request the statistics thread handed over, in order, and
 /// answers each with a verdict.
 fn answer_requests(control: &mut ControlLoop, producer: &mut CycleProducer, shared: &SharedStatus) {
-    while let Some(setpoint) = producer.pop_request() {
+    // Transitions are drained into their ring after each request, so the room checked here
+    // is room for this request's.
+    while producer.has_room_for_a_request() {
+        let Some(setpoint) = producer.pop_request() else {
+            break;
+        };
         let verdict = control.on_request(&setpoint, monotonic_ns());
         // The mode first: the statistics thread publishes telemetry as soon as it pops the
         // verdict, and `balancectl` prints that telemetry's mode as the request's effect. Left
@@ -209,6 +214,8 @@ fn answer_requests(control: &mut ControlLoop, producer: &mut CycleProducer, shar
         shared
             .setpoint_rejections
             .store(control.setpoint_rejections(), Ordering::Relaxed);
+        // Into their ring at once: the loop buffers only a few between drains.
+        control.drain_transitions(|t| producer.push_transition(t));
     }
 }
 

@@ -122,6 +122,14 @@ impl CycleProducer {
         self.drops.load(Ordering::Relaxed)
     }
 
+    /// Whether one more request can be answered without losing its verdict or a transition:
+    /// a request makes one verdict (a bring-up pulse a second, its result) and at most two
+    /// transitions. While this is false the control thread leaves requests in their ring, so
+    /// a flood of requests slows their own answers, never the log.
+    pub fn has_room_for_a_request(&self) -> bool {
+        self.verdicts.slots() >= 2 && self.transitions.slots() >= 2
+    }
+
     /// Hands a lifecycle transition to the statistics thread without blocking; a full ring
     /// counts a drop (the transition's index still shows the gap to the reader).
     pub fn push_transition(&mut self, transition: Transition) {
@@ -205,6 +213,19 @@ impl CycleConsumer {
     /// Whether the request ring has room for another request.
     pub fn has_request_room(&self) -> bool {
         !self.requests.is_full()
+    }
+}
+
+/// Operators' setpoints go to the control thread through the request ring; a full ring
+/// leaves them queued in their channels (the operators' own backpressure), never dropped.
+impl balance_client::ControlQueue for CycleConsumer {
+    fn has_room(&self) -> bool {
+        self.has_request_room()
+    }
+
+    fn push(&mut self, setpoint: Setpoint) {
+        // Room was checked by the caller, and only the statistics thread pushes.
+        let _ = self.push_request(setpoint);
     }
 }
 

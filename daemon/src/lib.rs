@@ -51,7 +51,6 @@ pub mod lifecycle;
 pub mod preflight;
 pub mod sdnotify;
 pub mod security;
-pub mod setpoint_intake;
 pub mod shared_status;
 pub mod stats;
 pub mod stats_thread;

@@ -11,8 +11,8 @@ use std::thread;
 use std::time::{Duration, SystemTime};
 
 use balance_client::{
-    IpcSettings, Mode, RejectReason, Request, RequestVerdict, Telemetry, TelemetryPublisher,
-    VerdictEntry,
+    IpcSettings, Mode, OperatorCounts, OperatorServer, RejectReason, Request, RequestVerdict,
+    Telemetry, TelemetryPublisher, VerdictEntry,
 };
 use balance_control::{ControllerKind, Wheel};
 
@@ -20,7 +20,6 @@ use crate::alloc_pool;
 use crate::cycle::{monotonic_ns, CycleConsumer, CycleRecord};
 use crate::lifecycle::Transition;
 use crate::sdnotify::{LoopHealth, SdNotify, StatusSummary};
-use crate::setpoint_intake::SetpointIntake;
 use crate::shared_status::SharedStatus;
 use crate::stats::{create_sink, HlogWriter, RecordSink, Stage, Stats, TraceOutput};
 
@@ -58,6 +57,8 @@ pub struct StatsOutcome {
     pub transitions_lost: u64,
     /// Transitions logged.
     pub transitions: u64,
+    /// Operators' requests received, answered and lost.
+    pub operators: OperatorCounts,
     /// How long the statistics thread ran, ns: the run's duration for duty cycles.
     pub uptime_ns: u64,
     /// CPU time the statistics thread used, ns: what recording and the live trace cost.
@@ -77,6 +78,8 @@ pub struct ReportState {
     pub last_setpoint_seq: u64,
     /// `--record` and `--hlog` write failures.
     pub record_write_errors: u64,
+    /// Operators' requests received, answered and lost.
+    pub operators: OperatorCounts,
 }
 
 impl ReportState {
@@ -164,6 +167,9 @@ pub fn telemetry_snapshot(
     t.transitions = reports.transitions;
     t.transitions_lost = reports.transition_gaps;
     t.record_write_errors = reports.record_write_errors;
+    t.requests_received = reports.operators.received;
+    t.requests_answered = reports.operators.answered;
+    t.requests_unanswered = reports.operators.unanswered;
     t
 }
 
@@ -233,7 +239,7 @@ fn log_verdict(uptime_ns: u64, v: &VerdictEntry) {
 }
 
 /// Start the statistics thread; it runs until the ring is abandoned and drained. Returns once
-/// it has subscribed to setpoints: a daemon that cannot hear its operators does not start.
+/// it serves operators: a daemon that cannot hear its operators does not start.
 pub fn spawn_stats_thread(
     settings: StatsThreadSettings,
     consumer: CycleConsumer,
@@ -243,7 +249,7 @@ pub fn spawn_stats_thread(
     let handle = thread::Builder::new()
         .name("balanced-stats".into())
         .spawn(move || {
-            let intake = match SetpointIntake::open(&settings.robot_name, &settings.ipc) {
+            let intake = match OperatorServer::open(&settings.robot_name, &settings.ipc) {
                 Ok(intake) => {
                     let _ = intake_ready.send(Ok(()));
                     Some(intake)
@@ -259,7 +265,7 @@ pub fn spawn_stats_thread(
         Ok(Ok(())) => Ok(handle),
         // The thread carries on until the control side of the rings is dropped, then ends.
         Ok(Err(e)) => Err(std::io::Error::other(format!(
-            "cannot subscribe to setpoints: {e}"
+            "cannot serve operators: {e}"
         ))),
         Err(_) => Err(std::io::Error::other(
             "the statistics thread died during setup",
@@ -281,7 +287,7 @@ struct StatsLoop {
     settings: StatsThreadSettings,
     consumer: CycleConsumer,
     shared: Arc<SharedStatus>,
-    intake: Option<SetpointIntake>,
+    operators: Option<OperatorServer>,
     stats: Stats,
     reports: ReportState,
     outputs: Outputs,
@@ -300,7 +306,7 @@ impl StatsLoop {
         settings: StatsThreadSettings,
         consumer: CycleConsumer,
         shared: Arc<SharedStatus>,
-        intake: Option<SetpointIntake>,
+        operators: Option<OperatorServer>,
     ) -> Self {
         let mut errors = Vec::new();
         let mut reports = ReportState::default();
@@ -356,7 +362,7 @@ impl StatsLoop {
             settings,
             consumer,
             shared,
-            intake,
+            operators,
             reports,
             outputs: Outputs {
                 record,
@@ -378,9 +384,7 @@ impl StatsLoop {
     fn run(mut self) -> StatsOutcome {
         loop {
             let abandoned = self.consumer.is_abandoned();
-            if let Some(intake) = self.intake.as_mut() {
-                intake.hand_over(&mut self.consumer);
-            }
+            self.serve_operators();
             // Transitions and verdicts first: they happened before the records that follow
             // them were pushed, and a request's sender is waiting.
             let new_verdicts = self.log_transitions_and_verdicts();
@@ -399,6 +403,63 @@ impl StatsLoop {
         self.finish()
     }
 
+    /// Answers operators' statuses and hands their setpoints to the control thread.
+    fn serve_operators(&mut self) {
+        let Some(mut operators) = self.operators.take() else {
+            return;
+        };
+        let now = monotonic_ns();
+        // The fields the answer reads, apart from the ring the setpoints go into.
+        let (stats, latest, shared, settings, reports) = (
+            &self.stats,
+            &self.latest,
+            &self.shared,
+            &self.settings,
+            &self.reports,
+        );
+        let (drops, uptime_ns, seq) = (
+            self.consumer.drops(),
+            now.saturating_sub(self.started_ns),
+            self.telemetry_seq,
+        );
+        operators.serve(now, &mut self.consumer, || {
+            let mut t =
+                telemetry_snapshot(stats, latest, shared, settings, reports, drops, uptime_ns);
+            t.seq = seq;
+            t
+        });
+        self.reports.operators = operators.counts();
+        self.operators = Some(operators);
+    }
+
+    /// Answers an operator with `answer`, given the telemetry of now (the mode the control
+    /// thread showed before it handed the verdict over).
+    fn answer_operator(&mut self, answer: impl FnOnce(&mut OperatorServer, &Telemetry)) {
+        let Some(mut operators) = self.operators.take() else {
+            return;
+        };
+        let t = self.telemetry_now(monotonic_ns());
+        answer(&mut operators, &t);
+        self.reports.operators = operators.counts();
+        self.operators = Some(operators);
+    }
+
+    /// Telemetry as of `now`, for an operator's answer (latencies as of the last telemetry
+    /// tick: syncing the histograms is the views' job).
+    fn telemetry_now(&self, now: u64) -> Telemetry {
+        let mut t = telemetry_snapshot(
+            &self.stats,
+            &self.latest,
+            &self.shared,
+            &self.settings,
+            &self.reports,
+            self.consumer.drops(),
+            now.saturating_sub(self.started_ns),
+        );
+        t.seq = self.telemetry_seq;
+        t
+    }
+
     /// Logs every transition and verdict the control thread pushed; true when a verdict came.
     fn log_transitions_and_verdicts(&mut self) -> bool {
         let mut new_verdicts = false;
@@ -412,7 +473,7 @@ impl StatsLoop {
                     uptime_ns as f64 / 1e9,
                     pulse.describe()
                 );
-                self.reports.remember_result(VerdictEntry {
+                let result = VerdictEntry {
                     seq: pulse.request_seq,
                     request: match pulse.wheel {
                         Wheel::Left => Request::BringUpLeft,
@@ -420,7 +481,9 @@ impl StatsLoop {
                     }
                     .code(),
                     verdict: pulse.result.code(),
-                });
+                };
+                self.reports.remember_result(result);
+                self.answer_operator(|operators, t| operators.bringup_result(&result, t));
                 new_verdicts = true;
             }
             let trace = t.to_trace();
@@ -437,6 +500,7 @@ impl StatsLoop {
         while let Some(v) = self.consumer.pop_verdict() {
             log_verdict(monotonic_ns() - self.started_ns, &v);
             self.reports.remember(v);
+            self.answer_operator(|operators, t| operators.verdict(&v, t));
             new_verdicts = true;
         }
         self.reports.transition_gaps = self
@@ -642,10 +706,10 @@ impl StatsLoop {
                 ));
             }
         }
-        if let Some(failed) = self.intake.as_ref().map(|i| i.receive_errors()) {
+        if let Some(failed) = self.operators.as_ref().map(|o| o.scan_errors()) {
             if failed > 0 {
                 self.errors
-                    .push(format!("{failed} setpoint receives failed"));
+                    .push(format!("{failed} listings of the operator channels failed"));
             }
         }
         StatsOutcome {
@@ -654,6 +718,7 @@ impl StatsLoop {
             record_write_errors: self.reports.record_write_errors,
             transitions_lost,
             transitions: self.reports.transitions,
+            operators: self.reports.operators,
             uptime_ns: monotonic_ns() - self.started_ns,
             stats_thread_cpu_ns: balance_client::clock::thread_cpu_ns(),
             stats: self.stats,

@@ -1,7 +1,7 @@
 //! `balancectl` as a real process over real iceoryx2. Most tests play the daemon: a thread
-//! receives setpoints with `SetpointSubscriber` and publishes telemetry with `TelemetryPublisher`,
-//! acknowledging each setpoint it took in `last_setpoint_seq` and putting a verdict on it
-//! into `Telemetry::verdicts` (newest first) as the daemon does. The robot's values are
+//! serves the operators' channels with `OperatorServer` and publishes telemetry with
+//! `TelemetryPublisher`, answering each setpoint it took with a verdict and putting it into
+//! `Telemetry::verdicts` (newest first) as the daemon does. The robot's values are
 //! checked against the real `balanced` too, with the test as its motor driver; `list` against
 //! several real daemons; and the shipped `motor_driver` example against a real daemon, whose
 //! warning on a wrong robot name points at `list`. Every test has its own iceoryx2 prefix, so
@@ -15,8 +15,8 @@ use std::thread::{self, sleep};
 use std::time::{Duration, Instant};
 
 use balance_client::{
-    Driver, FaultCode, IpcSettings, Mode, RejectReason, Request, RequestVerdict, Setpoint,
-    SetpointSubscriber, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
+    ControlQueue, Driver, FaultCode, IpcSettings, Mode, OperatorServer, RejectReason, Request,
+    RequestVerdict, Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
     TransitionCause, VerdictEntry,
 };
 
@@ -68,16 +68,30 @@ fn text(bytes: &[u8]) -> String {
 }
 
 /// The daemon's side of the operator services, on its own thread (iceoryx2 ports are not
-/// `Send`, so they are built there). Every 5 ms it drains the setpoint queue, forwards each
-/// setpoint to the test and acknowledges it in `last_setpoint_seq`, then publishes telemetry
-/// and connects late monitors, like the daemon's control and stats threads together.
-/// Without `telemetry` it only receives: a daemon whose telemetry never reaches balancectl.
-/// `judge` decides each verdict (and may change the published mode); `None` records none, as
-/// when a burst of other requests pushed it out of `verdicts`.
+/// `Send`, so they are built there). Every 5 ms it serves the operator channels, judges each
+/// setpoint, answers it, forwards it to the test and acknowledges it in `last_setpoint_seq`,
+/// then publishes telemetry and connects late monitors, like the daemon's control and stats
+/// threads together. Without `telemetry` it serves no operator: a daemon that never answers.
+/// `judge` decides each verdict (and may change the published mode); `None` answers nothing,
+/// as a daemon that stopped after taking the request.
 struct FakeDaemon {
     stop: Arc<AtomicBool>,
     setpoints: mpsc::Receiver<Setpoint>,
     thread: Option<thread::JoinHandle<()>>,
+}
+
+/// The setpoints one pass of the fake daemon took, in order (its control loop has room for
+/// all of them).
+#[derive(Default)]
+struct Taken(Vec<Setpoint>);
+
+impl ControlQueue for Taken {
+    fn has_room(&self) -> bool {
+        true
+    }
+    fn push(&mut self, setpoint: Setpoint) {
+        self.0.push(setpoint);
+    }
 }
 
 /// What the fake daemon makes of one message.
@@ -105,10 +119,9 @@ impl FakeDaemon {
         let ipc = IpcSettings::with_prefix(prefix);
         let flag = Arc::clone(&stop);
         let thread = thread::spawn(move || {
-            let setpoints = SetpointSubscriber::builder(ROBOT)
-                .ipc(ipc.clone())
-                .create()
-                .expect("setpoint subscriber");
+            let mut operators = telemetry.map(|_| {
+                OperatorServer::open(ROBOT, &ipc).expect("the operators' channels are served")
+            });
             let publisher = telemetry.map(|t| {
                 let p = TelemetryPublisher::builder(ROBOT)
                     .ipc(ipc)
@@ -119,19 +132,26 @@ impl FakeDaemon {
             ready_tx.send(()).expect("test waits for the fake daemon");
             let mut publisher = publisher;
             while !flag.load(Ordering::Relaxed) {
-                while let Some(s) = setpoints.try_setpoint().expect("setpoint receive") {
-                    if let Some((_, t)) = publisher.as_mut() {
+                let mut taken = Taken::default();
+                if let (Some(server), Some((_, t))) = (operators.as_mut(), publisher.as_ref()) {
+                    let now = balance_client::clock::monotonic_now_ns();
+                    server.serve(now, &mut taken, || *t);
+                }
+                for s in taken.0 {
+                    if let (Some(server), Some((_, t))) = (operators.as_mut(), publisher.as_mut()) {
                         t.last_setpoint_seq = s.seq;
                         if let Some(verdict) = judge(&s, t) {
-                            t.verdicts.copy_within(..Telemetry::VERDICTS - 1, 1);
-                            t.verdicts[0] = VerdictEntry {
+                            let entry = VerdictEntry {
                                 seq: s.seq,
                                 request: s.request,
                                 verdict: verdict.code(),
                             };
+                            t.verdicts.copy_within(..Telemetry::VERDICTS - 1, 1);
+                            t.verdicts[0] = entry;
                             if !verdict.is_accepted() {
                                 t.setpoint_rejections += 1;
                             }
+                            server.verdict(&entry, t);
                         }
                     }
                     // The test may have stopped listening; the daemon carries on regardless.
@@ -443,8 +463,8 @@ fn status_without_a_daemon_exits_1_and_says_why() {
     let err = text(&out.stderr);
     assert!(
         err.contains(&format!(
-            "no telemetry from robot {ROBOT} within 200 ms: is balanced running with the same \
-             robot name and ipc prefix"
+            "no answer from robot {ROBOT}'s daemon within 200 ms: is balanced running with \
+             the same robot name and ipc prefix"
         )),
         "{err}"
     );
@@ -548,27 +568,26 @@ fn a_refused_arm_exits_3_naming_the_latched_fault() {
     assert!(!text(&out.stdout).contains("accepted"));
 }
 
-/// Takes the message but records no verdict for it: what balancectl sees when a burst of
-/// other operators' requests pushed its verdict out of the 16 entries.
-fn no_verdict(_: &Setpoint, t: &mut Telemetry) -> Option<RequestVerdict> {
-    t.verdicts = [VerdictEntry::EMPTY; Telemetry::VERDICTS];
+/// Takes the message and never answers it: a daemon that stopped right after.
+fn no_verdict(_: &Setpoint, _: &mut Telemetry) -> Option<RequestVerdict> {
     None
 }
 
 #[test]
-fn a_verdict_pushed_out_of_telemetry_exits_4_and_never_claims_acceptance() {
+fn a_request_taken_but_never_answered_exits_1_and_never_claims_acceptance() {
     let prefix = prefix("lost");
-    let _daemon = FakeDaemon::judging(&prefix, Some(sample_telemetry()), no_verdict);
+    let daemon = FakeDaemon::judging(&prefix, Some(sample_telemetry()), no_verdict);
 
-    let out = balancectl(&prefix, &["disarm"]);
+    let out = balancectl(&prefix, &["--timeout-ms", "300", "disarm"]);
     let err = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(4), "{err}");
-    assert!(err.contains("disarm: the daemon of robot"), "{err}");
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(daemon.next_setpoint().is_some(), "the daemon took it");
     assert!(
-        err.contains("its verdict is no longer in telemetry"),
+        err.contains(&format!(
+            "sent disarm (request disarm) to robot {ROBOT}, but no verdict came within 300 ms"
+        )),
         "{err}"
     );
-    assert!(err.contains("unknown"), "{err}");
     assert_eq!(err.lines().count(), 1, "{err}");
     assert!(out.stdout.is_empty(), "{}", text(&out.stdout));
 }
@@ -624,7 +643,7 @@ fn requests_without_telemetry_exit_1_and_are_not_sent() {
 
     let out = balancectl(&prefix, &["--timeout-ms", "200", "arm"]);
     assert_eq!(out.status.code(), Some(1));
-    assert!(text(&out.stderr).contains("no telemetry from robot"));
+    assert!(text(&out.stderr).contains(&format!("no answer from robot {ROBOT}'s daemon")));
     assert!(out.stdout.is_empty(), "{}", text(&out.stdout));
     assert_eq!(daemon.next_setpoint(), None);
 }

@@ -8,7 +8,7 @@ use iceoryx2::prelude::ZeroCopySend;
 /// window since the previous telemetry message unless the daemon documents otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("balanced.Telemetry.v5")]
+#[type_name("balanced.Telemetry.v6")]
 pub struct Telemetry {
     /// Increases with every telemetry message of one daemon run.
     pub seq: u64,
@@ -16,10 +16,10 @@ pub struct Telemetry {
     pub uptime_ns: u64,
     /// Hash of the validated configuration, so a monitor can tell which config is running.
     pub config_hash: u64,
-    /// `seq` of the newest [`Setpoint`](super::Setpoint) (or request) the daemon has taken
-    /// from its queue, acted on or not; 0 before the first. A sender waits for this to reach
-    /// its `seq` before exiting, because iceoryx2 discards samples of a publisher that is
-    /// gone before the subscriber received them.
+    /// The daemon's number of the newest [`Setpoint`](super::Setpoint) (or request) its
+    /// control loop acted on, accepted or not; 0 before the first. The daemon numbers every
+    /// operator's requests itself (1, 2, …), so its log, the record and [`Telemetry::verdicts`]
+    /// share one sequence whatever numbers the operators chose.
     pub last_setpoint_seq: u64,
     /// Control cycles run.
     pub cycles: u64,
@@ -57,6 +57,14 @@ pub struct Telemetry {
     /// Hybrid waits that slept on the event instead of spinning because spinning would have
     /// taken more than `loop.hybrid_max_spin_duty` of the last second.
     pub hybrid_fallbacks: u64,
+    /// Operator requests taken from the operators' channels (statuses included).
+    pub requests_received: u64,
+    /// Operator requests answered (a status, or the control loop's verdict).
+    pub requests_answered: u64,
+    /// Operator requests lost: received but never answered, because the operator left (or
+    /// its channel was closed) before the answer was ready. `requests_received =
+    /// requests_answered + requests_unanswered` once none is in flight.
+    pub requests_unanswered: u64,
     /// The daemon's verdicts on the newest requests, newest first; a sender finds its own by
     /// [`VerdictEntry::seq`]. Unused entries have `seq` 0.
     pub verdicts: [VerdictEntry; Telemetry::VERDICTS],
@@ -240,6 +248,9 @@ impl Telemetry {
             transitions_lost: 0,
             record_write_errors: 0,
             hybrid_fallbacks: 0,
+            requests_received: 0,
+            requests_answered: 0,
+            requests_unanswered: 0,
             verdicts: [VerdictEntry::EMPTY; Self::VERDICTS],
             latency_ns: [[0; Self::PERCENTILES]; Self::STAGES],
             sliding_s: 0.0,
@@ -540,6 +551,55 @@ impl VerdictEntry {
     }
 }
 
+/// The daemon's answer on an operator channel (see
+/// [`OperatorRequest`](super::OperatorRequest)): a status, or a verdict with the telemetry of
+/// the moment right after it, so the mode shown is the request's effect.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("balanced.OperatorResponse.v1")]
+pub struct OperatorResponse {
+    /// The `seq` the operator gave its request's setpoint (0 for a status).
+    pub operator_seq: u64,
+    /// The daemon's own number for the request: what its log, the record and
+    /// [`Telemetry::verdicts`] show; 0 for a status.
+    pub daemon_seq: u64,
+    /// An [`OperatorAnswer`] code.
+    pub answer: u32,
+    /// The [`RequestVerdict`] code of a verdict or a bring-up result; 0 for a status.
+    pub verdict: u32,
+    /// The daemon's telemetry when it answered.
+    pub telemetry: Telemetry,
+}
+
+impl OperatorResponse {
+    /// Decodes [`OperatorResponse::answer`].
+    pub const fn decode_answer(&self) -> Result<OperatorAnswer, UnknownCodeError> {
+        OperatorAnswer::from_code(self.answer)
+    }
+
+    /// The verdict as telemetry's verdict list and the daemon's log carry it, under the
+    /// daemon's own number for the request.
+    pub const fn entry(&self, request: u32) -> VerdictEntry {
+        VerdictEntry {
+            seq: self.daemon_seq,
+            request,
+            verdict: self.verdict,
+        }
+    }
+}
+
+wire_code_enum! {
+    /// What an [`OperatorResponse`] is. Travels as a `u32`.
+    pub enum OperatorAnswer {
+        /// The answer to [`OperatorAsk::Status`](super::OperatorAsk::Status).
+        Status = 0,
+        /// The control loop's verdict on a setpoint or request.
+        Verdict = 1,
+        /// A bring-up pulse's result, after its verdict.
+        BringUpResult = 2,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -698,6 +758,8 @@ mod tests {
             + RejectReason::COUNT
             + 8
             + 4
+            // the operators' requests: received, answered, unanswered
+            + 3
             + 2 * Telemetry::VERDICTS
             + Telemetry::STAGES * Telemetry::PERCENTILES;
         // sliding s and s3, weights, f_hat, f_nominal, spin duty, hybrid duty and its cap; the

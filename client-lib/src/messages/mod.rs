@@ -18,10 +18,13 @@ pub mod trace;
 
 pub use daemon_to_driver::{CurrentCommand, FaultCode, Mode};
 pub use daemon_to_monitor::{
-    RejectReason, RequestVerdict, Telemetry, TransitionCause, VerdictEntry,
+    OperatorAnswer, OperatorResponse, RejectReason, RequestVerdict, Telemetry, TransitionCause,
+    VerdictEntry,
 };
 pub use driver_to_daemon::StateSample;
-pub use operator_to_daemon::{Request, Setpoint, Trajectory, TrajectoryKind, TrajectoryWire};
+pub use operator_to_daemon::{
+    OperatorAsk, OperatorRequest, Request, Setpoint, Trajectory, TrajectoryKind, TrajectoryWire,
+};
 pub use trace::{CycleRecord, Stage, TraceBatch, TransitionTrace};
 
 use core::fmt;

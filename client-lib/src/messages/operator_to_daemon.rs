@@ -12,9 +12,9 @@ use iceoryx2::prelude::ZeroCopySend;
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("balanced.Setpoint.v1")]
 pub struct Setpoint {
-    /// Filled by [`Monitor`](crate::Monitor) with `CLOCK_MONOTONIC` ns at send time (strictly
-    /// increasing per monitor). The clock is machine-wide, so setpoints from several
-    /// `balancectl` processes still order correctly.
+    /// On an operator channel, the operator's own number for the request
+    /// ([`Monitor`](crate::Monitor) uses `CLOCK_MONOTONIC` ns), echoed in its answers. The
+    /// daemon replaces it with its own number before its control loop sees the setpoint.
     pub seq: u64,
     /// Reference for the wheel-axle position x, m (rates in m/s).
     pub x_trajectory: TrajectoryWire,
@@ -62,6 +62,58 @@ impl Setpoint {
         self.theta_d_rad.is_finite()
             && self.x_trajectory.is_finite()
             && self.psi_trajectory.is_finite()
+    }
+}
+
+/// What an operator asks on its own operator channel (`balanced/<robot>/operator/<id>`, see
+/// [`crate::Monitor`]): the daemon's status, or that a setpoint or mode request be acted on.
+/// Every request gets exactly one [`OperatorResponse`](super::OperatorResponse) (a bring-up
+/// request a second one, its result), or the daemon counts it as unanswered.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("balanced.OperatorRequest.v1")]
+pub struct OperatorRequest {
+    /// An [`OperatorAsk`] code.
+    pub ask: u32,
+    /// Keeps the layout free of implicit padding; write 0.
+    pub _reserved: u32,
+    /// For [`OperatorAsk::Setpoint`]: the setpoint or mode request. Its `seq` is the
+    /// operator's own number, echoed in the responses; the daemon numbers requests itself.
+    pub setpoint: Setpoint,
+}
+
+impl OperatorRequest {
+    /// Asks for the daemon's telemetry now.
+    pub const fn status() -> Self {
+        Self {
+            ask: OperatorAsk::Status.code(),
+            _reserved: 0,
+            setpoint: Setpoint::request(Request::None),
+        }
+    }
+
+    /// Asks the daemon to act on `setpoint` (a reference change or a mode request).
+    pub const fn setpoint(setpoint: Setpoint) -> Self {
+        Self {
+            ask: OperatorAsk::Setpoint.code(),
+            _reserved: 0,
+            setpoint,
+        }
+    }
+
+    /// Decodes [`OperatorRequest::ask`].
+    pub const fn decode_ask(&self) -> Result<OperatorAsk, UnknownCodeError> {
+        OperatorAsk::from_code(self.ask)
+    }
+}
+
+wire_code_enum! {
+    /// What an [`OperatorRequest`] asks. Travels as a `u32`.
+    pub enum OperatorAsk {
+        /// The daemon's telemetry as of now; nothing else happens.
+        Status = 0,
+        /// Act on the request's setpoint; the answer is the daemon's verdict.
+        Setpoint = 1,
     }
 }
 

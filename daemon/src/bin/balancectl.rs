@@ -349,15 +349,13 @@ fn send_request(
     )
 }
 
-/// Sends only after telemetry has shown the daemon is there, then stays until telemetry
-/// carries the daemon's verdict on this message ([`Monitor::wait_verdict`]), and tells the
-/// truth about it: exit 0 only for "accepted".
+/// Asks the daemon's status first (on this run's own operator channel), sends, then stays
+/// until the daemon answers with its verdict and the telemetry of right after it
+/// ([`Monitor::wait_verdict`]), and tells the truth about it: exit 0 only for "accepted".
 ///
-/// The wait is also about delivery. Setpoints have no history, so one sent while no daemon
-/// runs is silently lost; refusing with exit 1 tells the operator (or a script) that nothing
-/// happened instead of printing a false "sent". And iceoryx2 discards a sample whose
-/// publisher is gone before the subscriber received it, so exiting right after the send
-/// could lose it before the daemon's control thread next polls setpoints.
+/// A request is sent only once the daemon serves the channel, so none is left for a daemon
+/// started later; no daemon is exit 1, telling the operator (or a script) that nothing
+/// happened instead of printing a false "sent".
 ///
 /// `name` is the command as typed (`arm`, `setpoint`…), `what` the message's content.
 fn send(
@@ -385,38 +383,36 @@ fn send(
     };
     match outcome {
         VerdictWait::NotTaken => Err(CommandRunError::Unreachable(format!(
-            "sent {name} ({what}) to robot {robot} (seq {seq}), but its telemetry did not \
-             show it taken within {} ms: the daemon may have stopped",
+            "sent {name} ({what}) to robot {robot}, but no verdict came within {} ms: the \
+             daemon may have stopped",
             cli.timeout_ms
         ))),
-        VerdictWait::Unrecorded { telemetry } => Err(CommandRunError::Unconfirmed(format!(
-            "{name}: the daemon of robot {robot} took it (seq {seq}), but its verdict is no \
-             longer in telemetry (pushed out by newer requests), so whether it was accepted \
-             is unknown; mode now {}: check `balancectl status`",
-            mode_text(&telemetry)
-        ))),
-        VerdictWait::Verdict { entry, telemetry } => match entry.decode_verdict() {
-            Ok(verdict) if verdict.is_accepted() => {
-                let _ = writeln!(
+        // From here on `seq` is the daemon's number for the request, as its log shows it.
+        VerdictWait::Verdict { entry, telemetry } => {
+            let seq = entry.seq;
+            match entry.decode_verdict() {
+                Ok(verdict) if verdict.is_accepted() => {
+                    let _ = writeln!(
                     io::stdout(),
                     "{name}: accepted by the daemon of robot {robot} (seq {seq}; mode {} -> {}; \
                      {what})",
                     mode_text(&before),
                     mode_text(&telemetry)
                 );
-                Ok(())
-            }
-            Ok(verdict) => Err(CommandRunError::Refused(refusal_text(
-                name, robot, seq, verdict, &telemetry,
-            ))),
-            Err(e) => Err(CommandRunError::Unconfirmed(format!(
-                "{name}: the daemon of robot {robot} answered seq {seq} with verdict code {}, \
+                    Ok(())
+                }
+                Ok(verdict) => Err(CommandRunError::Refused(refusal_text(
+                    name, robot, seq, verdict, &telemetry,
+                ))),
+                Err(e) => Err(CommandRunError::Unconfirmed(format!(
+                    "{name}: the daemon of robot {robot} answered seq {seq} with verdict code {}, \
                  which this balancectl does not know (the daemon is newer); mode now {}: check \
                  `balancectl status`",
-                e.code,
-                mode_text(&telemetry)
-            ))),
-        },
+                    e.code,
+                    mode_text(&telemetry)
+                ))),
+            }
+        }
     }
 }
 
@@ -436,7 +432,9 @@ fn refusal_text(
     )
 }
 
-/// The newest telemetry, waiting up to `timeout` for the first one; exit 1 if none comes.
+/// The daemon's status, asked on this run's own operator channel (so no number of idle
+/// monitors holding the telemetry feed's slots keeps it away); exit 1 if no daemon answers
+/// within `timeout`.
 fn require_telemetry(
     monitor: &mut Monitor,
     cli: &Cli,
@@ -444,24 +442,17 @@ fn require_telemetry(
 ) -> Result<Telemetry, CommandRunError> {
     let deadline = Instant::now() + timeout;
     loop {
-        let received = monitor
-            .latest_telemetry()
-            .map_err(|e| receive_failure(cli, e))?;
-        if let Some(t) = received {
-            return Ok(t);
-        }
-        let now = Instant::now();
-        if now >= deadline {
-            return Err(CommandRunError::Unreachable(format!(
-                "no telemetry from robot {} within {} ms: is balanced running with the same \
-                 robot name and ipc prefix ({})?",
-                cli.robot_name, cli.timeout_ms, cli.ipc_prefix
-            )));
-        }
-        match monitor.wait_telemetry((deadline - now).min(POLL_SLICE)) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match monitor.status(left) {
             Ok(Some(t)) => return Ok(t),
-            Ok(None) => {}
-            // A signal that did not end the process only cuts this slice short.
+            Ok(None) => {
+                return Err(CommandRunError::Unreachable(format!(
+                    "no answer from robot {}'s daemon within {} ms: is balanced running with \
+                     the same robot name and ipc prefix ({})?",
+                    cli.robot_name, cli.timeout_ms, cli.ipc_prefix
+                )))
+            }
+            // A signal that did not end the process only cuts the wait short.
             Err(e) if e.is_interrupt() => {}
             Err(e) => return Err(receive_failure(cli, e)),
         }
@@ -522,6 +513,12 @@ fn watch(
     count: Option<u64>,
     screen: bool,
 ) -> Result<(), CommandRunError> {
+    if let Some(why) = monitor.feed_refusal() {
+        eprintln!(
+            "balancectl: no telemetry feed ({why}); watching by asking the daemon for its \
+             status instead"
+        );
+    }
     // Ctrl-C only sets a flag, so the loop ends normally and the monitor's iceoryx2 node is
     // removed on drop instead of being left for the next process's dead-node cleanup. (In the
     // terminal view Ctrl-C is a key; SIGTERM and SIGINT from elsewhere still come here.)
@@ -757,6 +754,9 @@ fn status_table(robot: &str, t: &Telemetry) -> String {
     row(&mut s, "  transitions", &t.transitions);
     row(&mut s, "  transitions lost", &t.transitions_lost);
     row(&mut s, "  record write errors", &t.record_write_errors);
+    row(&mut s, "  requests received", &t.requests_received);
+    row(&mut s, "  requests answered", &t.requests_answered);
+    row(&mut s, "  requests unanswered", &t.requests_unanswered);
 
     let recent: Vec<_> = t.verdicts.iter().filter(|v| v.seq != 0).collect();
     if !recent.is_empty() {
@@ -908,6 +908,9 @@ fn status_json(robot: &str, t: &Telemetry) -> Value {
         "transitions": t.transitions,
         "transitions_lost": t.transitions_lost,
         "record_write_errors": t.record_write_errors,
+        "requests_received": t.requests_received,
+        "requests_answered": t.requests_answered,
+        "requests_unanswered": t.requests_unanswered,
         "verdicts": verdicts,
         "latency_ns": latency,
         // serde_json writes a non-finite float as null rather than failing.

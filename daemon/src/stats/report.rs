@@ -29,6 +29,15 @@ pub struct LifecycleCounts {
     pub transitions: u64,
     /// Transitions or verdicts that never reached the log.
     pub transitions_lost: u64,
+    /// Operator requests taken from the operators' channels (statuses included).
+    #[serde(default)]
+    pub requests_received: u64,
+    /// Operator requests answered.
+    #[serde(default)]
+    pub requests_answered: u64,
+    /// Operator requests lost: received, never answered (the operator left first).
+    #[serde(default)]
+    pub requests_unanswered: u64,
 }
 
 /// Where every state sample went. `samples = accepted + rejected + missed + unrecorded`:
@@ -296,6 +305,11 @@ impl fmt::Display for ExitReport {
         )?;
         writeln!(
             f,
+            "operator requests received {}, answered {}, unanswered {}",
+            l.requests_received, l.requests_answered, l.requests_unanswered
+        )?;
+        writeln!(
+            f,
             "deadline misses {} (budget {:.1} us), saturated {}, slew-limited {}, weight clamps \
              {}, seq gaps {} samples in {} gaps",
             self.deadline_misses,
@@ -371,6 +385,9 @@ mod tests {
                     setpoint_rejections: 4,
                     transitions: 5,
                     transitions_lost: 0,
+                    requests_received: 9,
+                    requests_answered: 8,
+                    requests_unanswered: 1,
                 },
                 rt_status_bits: MLOCK_OK | SCHED_FIFO_OK,
                 command_publish_errors: 6,

@@ -128,7 +128,7 @@ fn pulse(
     let robot = &cli.robot_name;
     let settle_deadline = Instant::now() + settle_timeout;
     let mut told_to_wait = false;
-    let (seq, mut latest) = loop {
+    let seq = loop {
         let seq = monitor.send_request(request).map_err(|e| {
             CommandRunError::Unreachable(format!(
                 "cannot send bringup ({} wheel) to robot {robot}: {e}",
@@ -148,8 +148,16 @@ fn pulse(
                 }
                 std::thread::sleep(SETTLE_RETRY);
             }
-            Ok(verdict) if verdict.is_accepted() || verdict.is_bringup_result() => {
-                break (seq, telemetry)
+            Ok(verdict) if verdict.is_accepted() => break seq,
+            // A result in place of the verdict: the pulse ended (aborted) before the verdict
+            // was read; it is the answer.
+            Ok(verdict) if verdict.is_bringup_result() => {
+                return Ok(WheelResult {
+                    wheel,
+                    result: verdict,
+                    x_dot_m_s: telemetry.state[Telemetry::STATE_X_DOT],
+                    yaw_rate_rad_s: telemetry.state[Telemetry::STATE_PSI_DOT],
+                })
             }
             Ok(verdict) => {
                 return Err(CommandRunError::Refused(refusal_text(
@@ -167,34 +175,44 @@ fn pulse(
             }
         }
     };
-    // The result arrives as a second entry under the same seq once the daemon's clock ends
-    // the pulse.
+    // The result arrives as the request's second answer once the daemon's clock ends the
+    // pulse.
     let deadline = Instant::now() + LONGEST_PULSE + timeout;
     loop {
-        if let Some(result) = result_entry(&latest, seq) {
-            return Ok(WheelResult {
-                wheel,
-                result,
-                x_dot_m_s: latest.state[Telemetry::STATE_X_DOT],
-                yaw_rate_rad_s: latest.state[Telemetry::STATE_PSI_DOT],
-            });
-        }
         let now = Instant::now();
-        if now >= deadline {
-            return Err(CommandRunError::Unconfirmed(format!(
-                "bringup: the daemon of robot {robot} started the {} wheel's pulse (seq {seq}) \
-                 but its result did not come within {} ms (mode now {}): check `balancectl \
-                 status` and the daemon's log",
-                wheel.name(),
-                (LONGEST_PULSE + timeout).as_millis(),
-                mode_text(&latest)
-            )));
-        }
-        match monitor.wait_telemetry(deadline - now) {
-            Ok(Some(t)) => latest = t,
-            Ok(None) => {}
-            Err(e) if e.is_interrupt() => {}
+        let outcome = match monitor.wait_verdict(seq, deadline.saturating_duration_since(now)) {
+            Ok(outcome) => outcome,
+            Err(e) if e.is_interrupt() => continue,
             Err(e) => return Err(receive_failure(cli, e)),
+        };
+        match outcome {
+            VerdictWait::Verdict { entry, telemetry } => {
+                if let Ok(result) = entry.decode_verdict() {
+                    if result.is_bringup_result() {
+                        return Ok(WheelResult {
+                            wheel,
+                            result,
+                            x_dot_m_s: telemetry.state[Telemetry::STATE_X_DOT],
+                            yaw_rate_rad_s: telemetry.state[Telemetry::STATE_PSI_DOT],
+                        });
+                    }
+                }
+            }
+            VerdictWait::NotTaken if Instant::now() < deadline => {}
+            VerdictWait::NotTaken => {
+                let mode = monitor
+                    .status(timeout)
+                    .ok()
+                    .flatten()
+                    .map_or_else(|| "unknown".to_owned(), |t| mode_text(&t));
+                return Err(CommandRunError::Unconfirmed(format!(
+                    "bringup: the daemon of robot {robot} started the {} wheel's pulse (seq \
+                     {seq}) but its result did not come within {} ms (mode now {mode}): check \
+                     `balancectl status` and the daemon's log",
+                    wheel.name(),
+                    (LONGEST_PULSE + timeout).as_millis(),
+                )));
+            }
         }
     }
 }
@@ -219,26 +237,11 @@ fn verdict(
     match outcome {
         VerdictWait::Verdict { entry, telemetry } => Ok((entry, telemetry)),
         VerdictWait::NotTaken => Err(CommandRunError::Unreachable(format!(
-            "sent bringup to robot {robot} (seq {seq}), but its telemetry did not show it taken \
-             within {} ms: the daemon may have stopped",
+            "sent bringup to robot {robot} (seq {seq}), but no verdict came within {} ms: the \
+             daemon may have stopped",
             cli.timeout_ms
         ))),
-        VerdictWait::Unrecorded { telemetry } => Err(CommandRunError::Unconfirmed(format!(
-            "bringup: the daemon of robot {robot} took it (seq {seq}), but its verdict is no \
-             longer in telemetry (pushed out by newer requests); mode now {}: check \
-             `balancectl status`",
-            mode_text(&telemetry)
-        ))),
     }
-}
-
-/// The bring-up result under `seq` in `t`, if it has come.
-fn result_entry(t: &Telemetry, seq: u64) -> Option<RequestVerdict> {
-    t.verdicts
-        .iter()
-        .filter(|v| v.seq == seq)
-        .filter_map(|v| v.decode_verdict().ok())
-        .find(|v| v.is_bringup_result())
 }
 
 /// The documented response of `wheel`, from the model (the signs do not depend on the
