@@ -437,10 +437,16 @@ impl Connector {
         service: &str,
         port: &'static str,
     ) -> Result<Sub<T>, ConnectError> {
-        factory
-            .subscriber_builder()
-            .create()
-            .map_err(|e| self.port_error(service, port, e.to_string()))
+        factory.subscriber_builder().create().map_err(|e| {
+            let mut detail = e.to_string();
+            // Nothing the daemon can do frees a slot a live process holds: say who does.
+            if e
+                == iceoryx2::port::subscriber::SubscriberCreateError::ExceedsMaxSupportedSubscribers
+            {
+                detail = format!("{detail}; {}", subscriber_holders(factory));
+            }
+            self.port_error(service, port, detail)
+        })
     }
 
     pub(crate) fn notifier(

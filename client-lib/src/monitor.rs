@@ -70,16 +70,9 @@ impl TelemetryFeed {
         let telemetry = c
             .pubsub::<Telemetry>(node, names.telemetry(), &qos::TELEMETRY)
             .map_err(|e| e.to_string())?;
-        let subscriber = match telemetry.subscriber_builder().create() {
-            Ok(subscriber) => subscriber,
-            Err(e) => {
-                return Err(format!(
-                    "{}: {e}; {}",
-                    names.telemetry(),
-                    ipc::subscriber_holders(&telemetry)
-                ))
-            }
-        };
+        let subscriber = c
+            .subscriber(&telemetry, names.telemetry(), "telemetry subscriber")
+            .map_err(|e| e.to_string())?;
         let event = c
             .event(node, names.telemetry_event(), &qos::EVENT)
             .map_err(|e| e.to_string())?;

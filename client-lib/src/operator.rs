@@ -347,7 +347,7 @@ impl OperatorServer {
             .is_some_and(|l| l.try_wait(|_| {}).is_ok_and(|n| n > 0));
         if knocked || now_ns >= self.next_scan_ns {
             self.next_scan_ns = now_ns + SCAN_INTERVAL.as_nanos() as u64;
-            self.scan(now_ns);
+            self.scan();
         }
         let n = self.channels.len();
         for i in 0..n {
@@ -480,7 +480,7 @@ impl OperatorServer {
 
     /// Lists the robot's operator channels: opens the new ones, closes those whose operator
     /// left, and keeps at most [`MAX_OPEN_CHANNELS`] (closing the least recently active).
-    fn scan(&mut self, now_ns: u64) {
+    fn scan(&mut self) {
         let mut listed: Vec<String> = Vec::new();
         let prefix = self.prefix.clone();
         let result = ipc::Service::list(&self.connector.config, |details| {
@@ -520,35 +520,37 @@ impl OperatorServer {
             if self.channels.len() >= MAX_OPEN_CHANNELS && !self.close_least_recent() {
                 break;
             }
-            if let Some(channel) = self.open_channel(&name, now_ns) {
+            if let Some(channel) = self.open_channel(&name) {
                 self.channels.push(channel);
             }
         }
     }
 
-    fn open_channel(&self, name: &str, now_ns: u64) -> Option<Channel> {
+    fn open_channel(&self, name: &str) -> Option<Channel> {
         let factory = channel_factory(&self.connector, &self.node, name).ok()?;
         if factory.dynamic_config().number_of_clients() == 0 {
             return None;
         }
         let server = factory.server_builder().create().ok()?;
+        // Never active yet: of the channels to close for a new one, those that never asked
+        // go first, so an operator that is being served keeps its channel.
         Some(Channel {
             name: name.to_owned(),
             _factory: factory,
             server,
             in_control: None,
-            last_active_ns: now_ns,
+            last_active_ns: 0,
         })
     }
 
-    /// Closes the least recently active channel that has nothing with the control loop;
-    /// false when every one has.
+    /// Closes the least recently active channel that has nothing with the control loop and
+    /// no request waiting (closing it would lose that request); false when none qualifies.
     fn close_least_recent(&mut self) -> bool {
         let victim = self
             .channels
             .iter()
             .enumerate()
-            .filter(|(_, c)| c.in_control.is_none())
+            .filter(|(_, c)| c.in_control.is_none() && c.server.has_requests() == Ok(false))
             .min_by_key(|(_, c)| c.last_active_ns)
             .map(|(i, _)| i);
         match victim {

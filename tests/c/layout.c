@@ -104,6 +104,9 @@ int main(void) {
     FIELD(Telemetry, transitions_lost);
     FIELD(Telemetry, record_write_errors);
     FIELD(Telemetry, hybrid_fallbacks);
+    FIELD(Telemetry, requests_received);
+    FIELD(Telemetry, requests_answered);
+    FIELD(Telemetry, requests_unanswered);
     FIELD(Telemetry, verdicts);
     FIELD(Telemetry, latency_ns);
     FIELD(Telemetry, sliding_s);
@@ -122,6 +125,20 @@ int main(void) {
     FIELD(Telemetry, last_transition_cause);
     FIELD(Telemetry, rt_status);
     FIELD(Telemetry, controller_name);
+    end_type();
+
+    TYPE(OperatorRequest);
+    FIELD(OperatorRequest, ask);
+    FIELD(OperatorRequest, _reserved);
+    FIELD(OperatorRequest, setpoint);
+    end_type();
+
+    TYPE(OperatorResponse);
+    FIELD(OperatorResponse, operator_seq);
+    FIELD(OperatorResponse, daemon_seq);
+    FIELD(OperatorResponse, answer);
+    FIELD(OperatorResponse, verdict);
+    FIELD(OperatorResponse, telemetry);
     end_type();
 
     TYPE(CycleRecord);

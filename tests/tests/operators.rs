@@ -1,0 +1,256 @@
+//! The operator always gets through, and every request is answered or counted: a real daemon
+//! balancing a real plant, with a second process of the same user (`balance-test-peer`)
+//! holding every shared slot it can, or flooding the daemon with requests, while `balancectl`
+//! works as the operator would.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Output, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use balance_tests::{binary, read_csv, Namespace, Reaped, EVENT_LOOP, PATIENCE};
+use serde_json::Value;
+
+/// One test at a time: each runs a 1 kHz daemon and plant, and the flood keeps a core busy.
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static TURN: Mutex<()> = Mutex::new(());
+    TURN.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn balancectl(ns: &Namespace, args: &[&str]) -> Output {
+    Command::new(binary("balancectl"))
+        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+        .args(args)
+        .stdin(Stdio::null())
+        .output()
+        .expect("balancectl runs")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn status(ns: &Namespace) -> Option<Value> {
+    let out = balancectl(ns, &["status", "--json"]);
+    out.status
+        .success()
+        .then(|| serde_json::from_slice(&out.stdout).ok())
+        .flatten()
+}
+
+/// A daemon (auto_arm, `--report-json`) and a realtime plant for `seconds`, balancing.
+struct Robot {
+    daemon: Reaped,
+    plant: Reaped,
+    /// The status requests it took to see the robot balance.
+    statuses: u64,
+}
+
+fn balancing_robot(ns: &Namespace, seconds: u32) -> Robot {
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let report = ns.path("report.json").display().to_string();
+    let daemon = ns.spawn_daemon(&config, &["--report-json", &report]);
+    let plant = Reaped(
+        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
+            .args(["--duration", &seconds.to_string(), "--rt-priority", "5"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
+            .spawn()
+            .expect("the plant starts"),
+    );
+    let deadline = Instant::now() + PATIENCE;
+    let mut statuses = 0;
+    loop {
+        statuses += 1;
+        if status(ns).is_some_and(|v| v["mode"] == "balancing") {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "never balancing: {}\n{}",
+            ns.read("daemon.err"),
+            ns.read("plant.err")
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Robot {
+        daemon,
+        plant,
+        statuses,
+    }
+}
+
+fn peer(ns: &Namespace, args: &[&str]) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_balance-test-peer"));
+    cmd.args(args)
+        .args([ns.robot.as_str(), ns.prefix.as_str()])
+        .stdin(Stdio::null())
+        .stderr(Stdio::inherit());
+    cmd
+}
+
+/// The plant's log says the robot stayed up: |theta| below the fall angle on every row.
+#[track_caller]
+fn assert_stayed_up(ns: &Namespace) {
+    let (header, rows) = read_csv(&ns.path("plant.csv"));
+    let theta = header.iter().position(|h| h == "theta").unwrap();
+    let max = rows
+        .iter()
+        .map(|r| r[theta].parse::<f64>().unwrap().abs())
+        .fold(0.0, f64::max);
+    assert!(!rows.is_empty());
+    assert!(max < 0.5, "the robot fell: max |theta| {max}");
+}
+
+#[test]
+fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("idle-peers");
+    let mut robot = balancing_robot(&ns, 60);
+    let mut idle = Reaped(
+        peer(&ns, &["idle"])
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("the peer starts"),
+    );
+    let mut ready = String::new();
+    BufReader::new(idle.stdout.take().unwrap())
+        .read_line(&mut ready)
+        .unwrap();
+    println!("peer {ready}");
+    assert!(
+        ready.starts_with(
+            "ready: 8 telemetry subscribers, 20 operator channels, 16 knock \
+             notifiers, 3 trace viewers"
+        ),
+        "the peer holds every slot: {ready}"
+    );
+
+    // Status: on the operator's own channel, with the knock's slots all taken (the daemon's
+    // own scan finds the channel).
+    let v = status(&ns).expect("status answers");
+    assert_eq!(v["mode"], "balancing", "{v:#}");
+
+    // watch cannot get the telemetry feed, says who holds it, and shows the robot anyway.
+    let out = balancectl(&ns, &["watch", "--count", "2", "--interval-ms", "50"]);
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let err = text(&out.stderr);
+    assert!(
+        err.contains(&format!("held by pid {} (8)", idle.id())),
+        "names the holder: {err}"
+    );
+    assert_eq!(text(&out.stdout).lines().count(), 2);
+
+    // The requests an operator needs most, each with its verdict and the mode it led to (an
+    // armed robot that is still upright may be balancing again by the time of the answer).
+    for (request, effects) in [
+        ("disarm", &["balancing -> disarmed"][..]),
+        ("arm", &["disarmed -> armed", "disarmed -> balancing"][..]),
+    ] {
+        let out = balancectl(&ns, &[request]);
+        assert!(
+            out.status.success(),
+            "{request}: {}\n{}",
+            text(&out.stderr),
+            ns.read("daemon.err")
+        );
+        let said = text(&out.stdout);
+        assert!(
+            effects.iter().any(|e| said.contains(e)),
+            "{request}: {said}"
+        );
+    }
+    // reset: accepted while armed, refused while balancing: a verdict either way.
+    let out = balancectl(&ns, &["reset"]);
+    let said = text(&out.stdout) + &text(&out.stderr);
+    assert!(
+        (out.status.code() == Some(0) && said.contains("accepted"))
+            || (out.status.code() == Some(3) && said.contains("nothing to reset")),
+        "reset: {said}"
+    );
+
+    // A live viewer is refused by the trace service's full slots, and told who holds them.
+    let out = Command::new(binary("balance-foxglove"))
+        .args([
+            "--robot-name",
+            &ns.robot,
+            "--ipc-prefix",
+            &ns.prefix,
+            "--listen",
+            "127.0.0.1:0",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .expect("balance-foxglove runs");
+    assert!(!out.status.success());
+    let err = text(&out.stderr);
+    assert!(
+        err.contains(&format!("held by pid {} (3)", idle.id())),
+        "names the holder: {err}"
+    );
+
+    drop(idle);
+    let _ = robot.plant.kill();
+    ns.terminate_daemon(&mut robot.daemon, "daemon");
+}
+
+#[test]
+fn a_flood_is_answered_or_refused_at_its_sender_and_starves_no_other_operator() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("flood");
+    let mut robot = balancing_robot(&ns, 8);
+    let flood = peer(&ns, &["flood"])
+        .arg("3")
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("the flood starts");
+    // Another operator meanwhile: every status answered, the robot balancing throughout.
+    let started = Instant::now();
+    let mut statuses = 0u64;
+    while started.elapsed() < Duration::from_secs(2) {
+        let asked = Instant::now();
+        let v = status(&ns).expect("status answers during the flood");
+        statuses += 1;
+        assert_eq!(v["mode"], "balancing", "{v:#}");
+        println!(
+            "measured: a status during the flood took {:.1} ms",
+            asked.elapsed().as_secs_f64() * 1e3
+        );
+    }
+    let out = flood.wait_with_output().expect("the flood ends");
+    assert!(out.status.success());
+    let counts: Value = serde_json::from_slice(&out.stdout).expect("the flood's counts");
+    println!("measured: flood {counts}, other operator's statuses {statuses}");
+    let n = |key: &str| counts[key].as_u64().unwrap();
+    assert!(n("sent") > 100, "a flood: {counts}");
+    assert_eq!(n("tried"), n("sent") + n("refused"));
+    assert_eq!(n("sent"), n("answered") + n("unanswered"), "{counts}");
+
+    let _ = robot.plant.wait();
+    ns.terminate_daemon(&mut robot.daemon, "daemon");
+    assert_stayed_up(&ns);
+
+    // The daemon counted exactly what was sent to it, and answered all it received but what
+    // nobody waited for any more.
+    let report: Value =
+        serde_json::from_str(&ns.read("report.json")).expect("the exit report's JSON");
+    let l = &report["lifecycle"];
+    let d = |key: &str| l[key].as_u64().unwrap();
+    let received = n("sent") + statuses + robot.statuses;
+    assert_eq!(d("requests_received"), received, "{l:#}");
+    assert_eq!(
+        d("requests_answered") + d("requests_unanswered"),
+        received,
+        "{l:#}"
+    );
+    assert!(d("requests_unanswered") <= n("unanswered"), "{l:#}");
+    // Every transition and verdict reached the log.
+    assert_eq!(d("transitions_lost"), 0, "{l:#}");
+    let log = ns.read("daemon.err");
+    let indices: Vec<u64> = log
+        .lines()
+        .filter_map(|l| l.split("] #").nth(1))
+        .filter_map(|rest| rest.split(' ').next()?.parse().ok())
+        .collect();
+    assert!(indices.windows(2).all(|w| w[1] == w[0] + 1), "{indices:?}");
+}
