@@ -567,10 +567,10 @@ pub fn pong(
                 let _ = ports
                     .wait_state_event(PONG_POLL)
                     .map_err(|e| e.to_string())?;
-                if let Some(sample) = ports.newest_state().map_err(|e| e.to_string())? {
+                if let Some(got) = ports.newest_state().map_err(|e| e.to_string())? {
                     let received = now_ns();
                     ports
-                        .publish_command(&reply_to(&sample, received))
+                        .publish_command(&reply_to(&got.sample, received))
                         .map_err(|e| e.to_string())?;
                 }
             }

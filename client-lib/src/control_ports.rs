@@ -7,6 +7,15 @@
 //! setpoint` or `arm` is a new setpoint publisher, so a setpoint subscriber on the control
 //! thread would make the real-time loop map and allocate whenever an operator types a command.
 //! The control thread's ports are therefore only the two whose peers are the one driver.
+//!
+//! # Who sent a state sample
+//! Every sample comes with the [`PublisherPort`] it arrived from ([`ReceivedState`]). The
+//! sample's own fields (`session_id`, `seq`, `stamp_ns`) are written by whoever sends it, and
+//! anything that reads the robot's traffic can copy them; the port is not in the payload at
+//! all. It is the id iceoryx2 gave the sending publisher when it was created, read on the
+//! receiving side from the connection the sample came through, so a process can only ever
+//! send from its own port, and a port dies with its process. The daemon follows one driver
+//! as (port, session): see `daemon/src/control_loop.rs`.
 
 use core::time::Duration;
 
@@ -16,6 +25,45 @@ use crate::ipc::{
 };
 use crate::messages::{CurrentCommand, Setpoint, StateSample};
 use crate::names::ServiceNames;
+
+/// The iceoryx2 publisher port a state sample came from: which driver sent it, as the
+/// transport knows it.
+///
+/// iceoryx2 gives every publisher a system-wide unique id when it is created (from the
+/// process, the time and a counter; a new publisher, a restarted driver's among them, never
+/// gets an old one). [`ControlPorts::newest_state`] takes it from the connection the sample
+/// arrived through (iceoryx2's `Sample::origin`), not from anything in shared memory that the
+/// sender writes per sample: neither the payload nor the sample header, which sits in the
+/// sender's own writable segment. So a process can learn a driver's session id and seq from
+/// any reader of the robot's traffic and still cannot send a sample that comes from the
+/// driver's port.
+///
+/// Opaque on purpose: the daemon only compares ports for equality. [`PublisherPort::from_raw`]
+/// exists so that the loop body can be tested with made-up ports; a value made that way names
+/// no port of this process and cannot be attached to a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PublisherPort(u128);
+
+impl PublisherPort {
+    /// The port whose iceoryx2 publisher id is `raw`.
+    pub const fn from_raw(raw: u128) -> Self {
+        PublisherPort(raw)
+    }
+
+    /// The iceoryx2 publisher id (`UniquePublisherId::value`), for logs and tests.
+    pub const fn raw(self) -> u128 {
+        self.0
+    }
+}
+
+/// A state sample as the daemon received it: the payload and the port that sent it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReceivedState {
+    /// The sample as the sender wrote it.
+    pub sample: StateSample,
+    /// The publisher port it came from, as iceoryx2 knows it.
+    pub port: PublisherPort,
+}
 
 /// Builder for [`ControlPorts`]; see [`ControlPorts::builder`].
 #[derive(Debug, Clone)]
@@ -120,10 +168,22 @@ impl ControlPorts {
         Ok(woken > 0)
     }
 
-    /// The newest state sample received since the last call, or `None`. Older queued
-    /// samples are dropped unread: the controller only ever wants the latest state.
-    pub fn newest_state(&self) -> Result<Option<StateSample>, MessageReceiveError> {
-        ipc::receive_newest(&self.state_subscriber)
+    /// The newest state sample received since the last call and the port it came from, or
+    /// `None`. Older queued samples are dropped unread: the controller only ever wants the
+    /// latest state. Allocation-free: the port is a copy of the connection's publisher id.
+    pub fn newest_state(&self) -> Result<Option<ReceivedState>, MessageReceiveError> {
+        let mut newest = None;
+        while let Some(sample) = self
+            .state_subscriber
+            .receive()
+            .map_err(MessageReceiveError)?
+        {
+            newest = Some(ReceivedState {
+                sample: *sample.payload(),
+                port: PublisherPort(sample.origin().value()),
+            });
+        }
+        Ok(newest)
     }
 
     /// Publishes a command and wakes the driver.

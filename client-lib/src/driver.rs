@@ -3,6 +3,7 @@
 use core::time::Duration;
 
 use crate::clock::{duration_ns, monotonic_now_ns};
+use crate::control_ports::PublisherPort;
 use crate::error::{ConnectError, MessageReceiveError, MessageWaitError, StatePublishError};
 use crate::ipc::{
     self, qos, Connector, IpcNode, IpcNotifier, IpcSettings, PreciseListener, Pub, Sub,
@@ -204,9 +205,19 @@ impl Driver {
         &self.names
     }
 
-    /// The random session id [`Driver::publish_state`] stamps on every sample.
+    /// The random session id [`Driver::publish_state`] stamps on every sample. It is the
+    /// driver's own bookkeeping (which commands answer this run's samples) and a label in
+    /// records and logs, not a credential: anything that reads the robot's traffic can learn
+    /// it. The daemon tells drivers apart by [`Driver::port`].
     pub fn session_id(&self) -> u64 {
         self.session_id
+    }
+
+    /// This driver's state publisher port, as the daemon sees it on every sample
+    /// ([`ReceivedState::port`](crate::ReceivedState::port)). iceoryx2 assigns it when the
+    /// driver is created; a new driver (a restarted process) has another one.
+    pub fn port(&self) -> PublisherPort {
+        PublisherPort::from_raw(self.state_publisher.id().value())
     }
 
     /// The command timeout in ns.

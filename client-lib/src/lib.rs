@@ -59,7 +59,8 @@ pub mod usage;
 pub mod wire_layout;
 
 pub use control_ports::{
-    ControlPorts, ControlPortsBuilder, SetpointSubscriber, SetpointSubscriberBuilder,
+    ControlPorts, ControlPortsBuilder, PublisherPort, ReceivedState, SetpointSubscriber,
+    SetpointSubscriberBuilder,
 };
 pub use discovery::{list_robots, DaemonNode, RobotListError, RobotService};
 pub use driver::{CommandSource, CommandView, Driver, DriverBuilder, StateReading};

@@ -83,7 +83,7 @@ fn per_cycle_paths_do_not_allocate() {
     // Warm up until every connection exists: connection set-up allocates, steady state not.
     let sample = until(PATIENCE, || {
         driver.publish_state(&StateReading::default()).unwrap();
-        ports.newest_state().unwrap()
+        ports.newest_state().unwrap().map(|r| r.sample)
     })
     .unwrap();
     let mut command = CurrentCommand::zero(Mode::Balancing, FaultCode::None);

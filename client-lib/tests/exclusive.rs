@@ -1,9 +1,10 @@
-//! One command publisher per robot: a second daemon must fail loudly.
+//! One command publisher per robot: a second daemon must fail loudly. The port every sample
+//! names is the sending driver's own.
 
 mod common;
 
-use balance_client::{ConnectError, ControlPorts, Driver, TelemetryPublisher};
-use common::{ipc, ROBOT};
+use balance_client::{ConnectError, ControlPorts, Driver, StateReading, TelemetryPublisher};
+use common::{ipc, until, PATIENCE, ROBOT};
 
 #[test]
 fn a_second_daemon_for_the_same_robot_cannot_publish_commands() {
@@ -89,4 +90,31 @@ fn invalid_ipc_settings_are_reported() {
         matches!(&err, ConnectError::InvalidIpcSettings(e) if e.field == "prefix"),
         "{err:?}"
     );
+}
+
+#[test]
+fn every_sample_names_the_port_of_the_driver_that_sent_it() {
+    let ns = ipc("ports");
+    let settings = ns.settings.clone();
+    let ports = ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap();
+    let mut seen = Vec::new();
+    for _ in 0..2 {
+        // A restarted driver: the same robot, a new process's publisher.
+        let mut driver = Driver::builder(ROBOT)
+            .ipc(settings.clone())
+            .create()
+            .unwrap();
+        let got = until(PATIENCE, || {
+            driver.publish_state(&StateReading::default()).unwrap();
+            ports.newest_state().unwrap()
+        })
+        .expect("no sample");
+        assert_eq!(got.port, driver.port());
+        assert_eq!(got.sample.session_id, driver.session_id());
+        seen.push(got.port);
+    }
+    assert_ne!(seen[0], seen[1], "a new driver is a new port");
 }

@@ -57,6 +57,12 @@ fn state_reaches_the_daemon_and_the_answer_reaches_the_driver() {
         ports.newest_state().unwrap().map(|got| (sent, got))
     })
     .expect("daemon side never received a state sample");
+    assert_eq!(
+        got.port,
+        driver.port(),
+        "the daemon sees the driver's own port"
+    );
+    let got = got.sample;
     assert_eq!(got, sent, "sample must arrive bit for bit");
     assert_eq!(got.session_id, driver.session_id());
     assert_eq!(got.x_m, 0.5 + f64::from(k));
@@ -104,7 +110,7 @@ fn seq_increases_and_only_the_newest_state_is_returned() {
     assert!(a.seq < b.seq && b.seq < c.seq);
     assert_eq!(c.seq, a.seq + 2);
     // Buffer 1 with safe overflow: the newest wins, older samples are gone.
-    assert_eq!(ports.newest_state().unwrap(), Some(c));
+    assert_eq!(ports.newest_state().unwrap().map(|r| r.sample), Some(c));
     assert_eq!(ports.newest_state().unwrap(), None);
 }
 
@@ -152,7 +158,7 @@ fn lockstep_loop_against_a_daemon_thread() {
         let mut seq = 0;
         while stop_rx.try_recv().is_err() {
             ports.wait_state_event(Duration::from_millis(2)).unwrap();
-            if let Some(s) = ports.newest_state().unwrap() {
+            if let Some(s) = ports.newest_state().unwrap().map(|r| r.sample) {
                 seq += 1;
                 ports.publish_command(&answer(seq, &s)).unwrap();
             }

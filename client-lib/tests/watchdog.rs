@@ -33,7 +33,7 @@ impl Rig {
             .unwrap();
         let sample = until(PATIENCE, || {
             driver.publish_state(&StateReading::default()).unwrap();
-            ports.newest_state().unwrap()
+            ports.newest_state().unwrap().map(|r| r.sample)
         })
         .expect("connection never formed");
         Rig {
@@ -231,6 +231,7 @@ fn caller_filled_samples_must_increase_within_a_session() {
         rig.ports
             .newest_state()
             .unwrap()
+            .map(|r| r.sample)
             .filter(|s| s.session_id == 43)
     })
     .expect("caller-filled sample never arrived");

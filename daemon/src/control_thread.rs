@@ -7,7 +7,7 @@ use std::sync::{mpsc, Arc};
 use std::thread;
 
 use balance_client::rt::{setup_realtime, RtReport, RtSettings};
-use balance_client::{ControlPorts, CurrentCommand, IpcSettings, VerdictEntry};
+use balance_client::{ControlPorts, CurrentCommand, IpcSettings, ReceivedState, VerdictEntry};
 
 use crate::alloc_pool;
 use crate::control_loop::{ControlLoop, CycleOutput};
@@ -158,7 +158,7 @@ pub fn run_control(
 
         let woke_ns = monotonic_ns();
         match wake.sample {
-            Some(sample) => {
+            Some(ReceivedState { sample, .. }) => {
                 let CycleOutput {
                     command,
                     mut record,

@@ -22,7 +22,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 use balance_client::clock::sleep_until_ns;
-use balance_client::{ControlPorts, StateSample};
+use balance_client::{ControlPorts, ReceivedState};
 
 use crate::config::{SampleClock, Trigger, WaitStrategy};
 use crate::cycle::monotonic_ns;
@@ -37,8 +37,8 @@ pub const LOCKSTEP_POLL_NS: u64 = 200_000;
 /// Where a waiter reads state samples: the control thread's iceoryx2 ports in the daemon.
 /// Errors count as "nothing yet": the loop's silence handling covers a source that stays mute.
 pub trait StateSource {
-    /// The newest sample since the last call, if any.
-    fn newest_state(&self) -> Option<StateSample>;
+    /// The newest sample since the last call, with the port it came from, if any.
+    fn newest_state(&self) -> Option<ReceivedState>;
     /// Sleeps until the driver signals a sample or `timeout_ns` passes, then consumes every
     /// pending signal. `0` only consumes.
     fn wait_state_event(&self, timeout_ns: u64);
@@ -46,7 +46,7 @@ pub trait StateSource {
 
 impl StateSource for ControlPorts {
     #[inline]
-    fn newest_state(&self) -> Option<StateSample> {
+    fn newest_state(&self) -> Option<ReceivedState> {
         ControlPorts::newest_state(self).ok().flatten()
     }
 
@@ -59,8 +59,8 @@ impl StateSource for ControlPorts {
 /// What one wait produced.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Wake {
-    /// The sample to answer; `None` when the wait timed out (or was stopped).
-    pub sample: Option<StateSample>,
+    /// The sample to answer and its port; `None` when the wait timed out (or was stopped).
+    pub sample: Option<ReceivedState>,
     /// The tick a periodic wait aimed at, ns; 0 for the on-state strategies.
     pub ideal_wake_ns: u64,
     /// The sample was taken by polling: its event is still pending, and the record is
@@ -105,7 +105,7 @@ fn poll_until<S: StateSource>(
     start_ns: u64,
     until_ns: u64,
     stop: &AtomicBool,
-) -> (Option<StateSample>, u64) {
+) -> (Option<ReceivedState>, u64) {
     let mut found = source.newest_state();
     let mut now = monotonic_ns();
     while found.is_none() && now < until_ns && !stop.load(Ordering::Relaxed) {
@@ -119,7 +119,7 @@ fn poll_until<S: StateSource>(
 /// may still be pending and would end the sleep at once, so drain them first, look once more
 /// (the sample may have landed between the poll and the drain), then sleep.
 #[inline]
-fn sleep_on_event<S: StateSource>(source: &S, timeout_ns: u64) -> Option<StateSample> {
+fn sleep_on_event<S: StateSource>(source: &S, timeout_ns: u64) -> Option<ReceivedState> {
     source.wait_state_event(0);
     if let Some(sample) = source.newest_state() {
         return Some(sample);
@@ -203,8 +203,8 @@ impl HybridWaiter {
     /// Learns the phase from the sensing stamp (same clock): a sample noticed late through
     /// the event must not shift the next prediction late as well. A simulated stamp is not
     /// on this clock; then the moment of noticing is all there is.
-    fn learn(&mut self, sample: &Option<StateSample>) {
-        if let Some(sample) = sample {
+    fn learn(&mut self, received: &Option<ReceivedState>) {
+        if let Some(ReceivedState { sample, .. }) = received {
             let arrival = if sample.has_simulated_clock() {
                 monotonic_ns()
             } else {
@@ -381,6 +381,7 @@ impl Waiter for AnyWaiter {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use balance_client::{PublisherPort, StateSample};
     use std::cell::{Cell, RefCell};
 
     /// A source that hands out a scripted sample on the `n`-th look (0 = never) and logs the
@@ -401,16 +402,19 @@ mod tests {
         }
     }
 
-    fn sample() -> StateSample {
-        StateSample {
-            seq: 7,
-            session_id: 1,
-            ..StateSample::default()
+    fn sample() -> ReceivedState {
+        ReceivedState {
+            sample: StateSample {
+                seq: 7,
+                session_id: 1,
+                ..StateSample::default()
+            },
+            port: PublisherPort::from_raw(3),
         }
     }
 
     impl StateSource for Scripted {
-        fn newest_state(&self) -> Option<StateSample> {
+        fn newest_state(&self) -> Option<ReceivedState> {
             self.looks.set(self.looks.get() + 1);
             (self.looks.get() == self.sample_on_look).then(sample)
         }
