@@ -430,8 +430,9 @@ enum balanced_RejectReason
    */
   balanced_RejectReason_ZeroSession = 8,
   /**
-   * Another session's sample while the current driver session is still alive (it
-   * sampled within the stale limit): one driver per robot at a time.
+   * A sample of another driver (another publisher port, or another session id) while
+   * the followed driver is still alive (it sampled within the stale limit): one driver
+   * per robot at a time.
    */
   balanced_RejectReason_ForeignSession = 9,
   /**
@@ -494,8 +495,9 @@ enum balanced_TransitionCause
    */
   balanced_TransitionCause_Shutdown = 7,
   /**
-   * Samples of the same driver came back after a brief stale-sample or stall stop, and
-   * the daemon took the robot back without a new arm (`limits.resume_within_ms`).
+   * Samples of the same driver (its publisher port and session) came back after a brief
+   * stale-sample or stall stop, and the daemon took the robot back without a new arm
+   * (`limits.resume_within_ms`).
    */
   balanced_TransitionCause_Resumed = 8,
   /**

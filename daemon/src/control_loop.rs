@@ -4,10 +4,23 @@
 //! clock, so every lifecycle and validation rule is tested deterministically.
 //!
 //! Nothing here allocates, locks or logs: it runs on the real-time thread.
+//!
+//! # Which driver is followed
+//! A driver is the iceoryx2 publisher port its samples come from ([`PublisherPort`], taken
+//! by the control thread from the transport with every sample), together with the session
+//! id it writes. The session id and seq are payload: the driver's own bookkeeping, and
+//! anyone who reads the robot's traffic (a recorder of the trace, say) can copy them into a
+//! sample of its own. The port it cannot copy: iceoryx2 assigns it, and a process sends only
+//! from its own. So the loop follows (port, session): a sample from another port, whatever
+//! session and seq it writes, is another driver. While the followed one is alive such a
+//! sample is rejected ([`RejectReason::ForeignSession`]); after the followed one has been
+//! silent for the silence limit it is adopted like any new driver, and it never resumes a
+//! stop, because a resume ([`Event::Resume`]) needs the very port and session that was
+//! balancing. A new driver gets current only after `arm` (or from Armed, upright).
 
 use balance_client::{
-    CurrentCommand, FaultCode, Mode, RejectReason, Request, RequestVerdict, Setpoint, StateSample,
-    TransitionCause,
+    CurrentCommand, FaultCode, Mode, PublisherPort, RejectReason, Request, RequestVerdict,
+    Setpoint, StateSample, TransitionCause,
 };
 use balance_control::reference::{ReferencePlan, Trajectory};
 use balance_control::time::seconds_from_ns;
@@ -153,11 +166,14 @@ pub struct CycleOutput {
     pub record: CycleRecord,
 }
 
-/// The driver session the loop follows, and where its sequence stands. Only an accepted sample
-/// moves it: a rejected sample changes no validation state, so no single sample can make the
-/// genuine driver's next samples look like replays.
+/// The driver the loop follows (its port and session), and where its sequence stands. Only an
+/// accepted sample moves it: a rejected sample changes no validation state, so no single
+/// sample can make the genuine driver's next samples look like replays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Session {
+    /// The publisher port its samples come from: who the driver is.
+    port: PublisherPort,
+    /// The session id its samples carry (the driver's own bookkeeping).
     id: u64,
     last_seq: u64,
     last_stamp_ns: u64,
@@ -165,19 +181,33 @@ struct Session {
     last_accepted_ns: u64,
 }
 
-/// A stale or stall stop that may resume: which session was balancing and when the outage
-/// began.
+/// A stale or stall stop that may resume: which driver (port and session) was balancing and
+/// when the outage began. Only that port's samples of that session resume it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Outage {
+    port: PublisherPort,
     session_id: u64,
     started_ns: u64,
 }
 
-/// How an accepted sample relates to the followed session.
+impl Outage {
+    /// The outage of the driver `session`, which went quiet at `started_ns`.
+    fn of(session: Session, started_ns: u64) -> Outage {
+        Outage {
+            port: session.port,
+            session_id: session.id,
+            started_ns,
+        }
+    }
+}
+
+/// How an accepted sample relates to the followed driver.
 enum Admission {
-    /// The followed session's next sample; `seq_gap` samples were skipped.
+    /// The followed driver's next sample (same port, same session); `seq_gap` samples were
+    /// skipped.
     Continues { seq_gap: u64 },
-    /// The first sample of a new session (none was followed, or the followed one went silent).
+    /// The first sample of a new driver: another port or another session (none was
+    /// followed, or the followed one went silent).
     Adopts,
 }
 
@@ -396,9 +426,14 @@ impl ControlLoop {
         command
     }
 
-    /// Whether `sample` may reach the controller, and how it relates to the followed session;
-    /// or why not. Reads the loop's state, changes nothing.
-    fn admit(&self, sample: &StateSample, now_ns: u64) -> Result<Admission, RejectReason> {
+    /// Whether `sample`, sent from `port`, may reach the controller, and how it relates to the
+    /// followed driver; or why not. Reads the loop's state, changes nothing.
+    fn admit(
+        &self,
+        sample: &StateSample,
+        port: PublisherPort,
+        now_ns: u64,
+    ) -> Result<Admission, RejectReason> {
         if sample.unknown_flags() != 0 {
             return Err(RejectReason::UnknownFlags);
         }
@@ -433,7 +468,9 @@ impl ControlLoop {
         let Some(session) = self.session else {
             return Ok(Admission::Adopts);
         };
-        if session.id != sample.session_id {
+        // Another port is another driver, whatever session and seq it writes: the seq checks
+        // below belong to the followed driver's own stream and say nothing about it.
+        if session.port != port || session.id != sample.session_id {
             let alive = now_ns.saturating_sub(session.last_accepted_ns) <= self.silence_limit_ns();
             return if alive {
                 Err(RejectReason::ForeignSession)
@@ -475,16 +512,20 @@ impl ControlLoop {
         Ok(Admission::Continues { seq_gap: jump - 1 })
     }
 
-    /// The event an accepted sample of the followed session makes.
-    fn classify(&self, sample: &StateSample, now_ns: u64) -> Event {
+    /// The event an accepted sample of the followed driver, sent from `port`, makes.
+    fn classify(&self, sample: &StateSample, port: PublisherPort, now_ns: u64) -> Event {
         let pitch = sample.pitch_rad.abs();
         if pitch > self.params.fall_angle_rad {
             return Event::Fell;
         }
+        // Only the driver that was balancing resumes: its port and its session. A sample that
+        // copies the session id (and a seq past the last one) from another port is a new
+        // driver, which needs `arm`.
         let resumes = self.state.resumable()
             && self.params.resume_within_ns > 0
             && self.outage.is_some_and(|o| {
-                o.session_id == sample.session_id
+                o.port == port
+                    && o.session_id == sample.session_id
                     && now_ns.saturating_sub(o.started_ns) <= self.params.resume_within_ns
             });
         if resumes {
@@ -496,11 +537,14 @@ impl ControlLoop {
         }
     }
 
-    /// One cycle for a newly received `sample`. `woke_ns` is when the thread woke for it;
-    /// `clock` reads CLOCK_MONOTONIC (injected so tests control time).
+    /// One cycle for a newly received `sample`, which came from the publisher `port` (the
+    /// transport's identity of its sender, [`balance_client::ReceivedState::port`]).
+    /// `woke_ns` is when the thread woke for it; `clock` reads CLOCK_MONOTONIC (injected so
+    /// tests control time).
     pub fn on_sample(
         &mut self,
         sample: &StateSample,
+        port: PublisherPort,
         woke_ns: u64,
         mut clock: impl FnMut() -> u64,
     ) -> CycleOutput {
@@ -524,15 +568,17 @@ impl ControlLoop {
             self.state.drives_current()
                 && woke_ns.saturating_sub(previous) > self.silence_limit_ns()
         });
-        let event = match self.admit(sample, woke_ns) {
+        // The driver followed before this sample: a stall's outage is its, even when this
+        // sample adopts another driver.
+        let followed = self.session;
+        let event = match self.admit(sample, port, woke_ns) {
             Err(reason) => {
                 record.flags |= flags::REJECTED;
                 record.reject_reason = reason.code();
                 self.consecutive_rejections = self.consecutive_rejections.saturating_add(1);
-                if self
-                    .session
-                    .is_some_and(|s| s.id == sample.session_id && sample.seq > s.last_seq)
-                {
+                if self.session.is_some_and(|s| {
+                    s.port == port && s.id == sample.session_id && sample.seq > s.last_seq
+                }) {
                     self.rejected_ahead += 1;
                 }
                 // Rejected samples do not keep the session alive: without an accepted one for
@@ -564,6 +610,7 @@ impl ControlLoop {
                 };
                 self.rejected_ahead = 0;
                 self.session = Some(Session {
+                    port,
                     id: sample.session_id,
                     last_seq: sample.seq,
                     last_stamp_ns: sample.stamp_ns,
@@ -597,29 +644,27 @@ impl ControlLoop {
                         if pulse.is_over(woke_ns) {
                             Event::PulseEnd
                         } else {
-                            self.classify(sample, woke_ns)
+                            self.classify(sample, port, woke_ns)
                         }
                     }
                 } else if adopted && self.state == State::Balancing {
                     // The same rule while balancing: the followed driver went silent for the
-                    // silence limit and another session spoke first. That is a stale stop, and
-                    // the new session is balanced only after `arm` (it is no resume: the
-                    // outage, if any, belongs to the old session).
+                    // silence limit and another driver (another port, or another session)
+                    // spoke first. That is a stale stop, and the new driver is balanced only
+                    // after `arm` (it is no resume: the outage belongs to the old driver).
                     Event::Stale
                 } else {
-                    self.classify(sample, woke_ns)
+                    self.classify(sample, port, woke_ns)
                 }
             }
         };
         // Only a balancing robot's stall may resume by itself: a pulse never leads back to
-        // current without an operator.
+        // current without an operator. The outage is the driver's that was balancing, not the
+        // one this sample may have adopted: only the former may resume.
         if let (Event::Stall, Some(started_ns), Some(session), State::Balancing) =
-            (event, stalled_since, self.session, self.state)
+            (event, stalled_since, followed, self.state)
         {
-            self.outage = Some(Outage {
-                session_id: session.id,
-                started_ns,
-            });
+            self.outage = Some(Outage::of(session, started_ns));
         }
         match self.apply(event, woke_ns).current {
             Current::Zero => {
@@ -792,14 +837,11 @@ impl ControlLoop {
         Some(self.zero_command(None, now_ns))
     }
 
-    /// Remembers, before a stale stop, which session was balancing and since when it has
+    /// Remembers, before a stale stop, which driver was balancing and since when it has
     /// been silent, so that its return may resume.
     fn note_outage_if_balancing(&mut self) {
         if let (State::Balancing, Some(session)) = (self.state, self.session) {
-            self.outage = Some(Outage {
-                session_id: session.id,
-                started_ns: session.last_accepted_ns,
-            });
+            self.outage = Some(Outage::of(session, session.last_accepted_ns));
         }
     }
 
@@ -995,8 +1037,22 @@ mod tests {
         }
     }
 
+    /// The port of the driver every test sample comes from unless a test says otherwise.
+    const DRIVER: PublisherPort = PublisherPort::from_raw(0xd71e);
+    /// Another process's publisher port.
+    const OTHER: PublisherPort = PublisherPort::from_raw(0x0bad);
+
     fn step(c: &mut ControlLoop, s: &StateSample, now: u64) -> CycleOutput {
-        c.on_sample(s, now, || now)
+        step_from(c, DRIVER, s, now)
+    }
+
+    fn step_from(
+        c: &mut ControlLoop,
+        port: PublisherPort,
+        s: &StateSample,
+        now: u64,
+    ) -> CycleOutput {
+        c.on_sample(s, port, now, || now)
     }
 
     fn request(c: &mut ControlLoop, r: Request) -> RequestVerdict {
@@ -1263,6 +1319,112 @@ mod tests {
             &other(3, at + 2 * PERIOD),
             at + 2 * PERIOD
         )));
+    }
+
+    #[test]
+    fn another_port_that_continues_the_session_gets_no_current_and_never_resumes() {
+        // The attack: read the driver's session and seq, wait for the driver to die, publish
+        // from a port of one's own within the resume window, session copied, seq a few past
+        // the last one, stamped now.
+        for copy_session in [true, false] {
+            let now = 10 * PERIOD;
+            let mut c = balancing_at(now);
+            for seq in 2..=5 {
+                let t = now + (seq - 1) * PERIOD;
+                assert!(!is_zero(&step(&mut c, &sample(seq, t, 0.0), t)));
+            }
+            // While the driver is alive, the other port is refused whatever it writes.
+            let t = now + 5 * PERIOD;
+            let out = step_from(&mut c, OTHER, &sample(6, t, 0.0), t);
+            assert!(rejected(&out, RejectReason::ForeignSession), "{out:?}");
+            let out = step(&mut c, &sample(6, t, 0.0), t);
+            assert!(!is_zero(&out), "the driver is not locked out");
+            // The driver dies: a stale stop.
+            assert!(c.on_silence(t + 4 * PERIOD).is_some());
+            assert_eq!(c.state(), State::StoppedStale);
+            drained(&mut c);
+            let session = if copy_session { 7 } else { 0xbad };
+            for k in 0..20 {
+                let at = t + (5 + k) * PERIOD;
+                let impostor = StateSample {
+                    session_id: session,
+                    ..sample(9 + k, at, 0.0)
+                };
+                let out = step_from(&mut c, OTHER, &impostor, at);
+                assert_eq!(
+                    out.record.flags & flags::REJECTED,
+                    0,
+                    "a new driver: adopted"
+                );
+                assert!(is_zero(&out), "sample {k}: {out:?}");
+                assert_eq!(c.state(), State::StoppedStale);
+            }
+            assert!(
+                drained(&mut c).is_empty(),
+                "no resume, no transition at all"
+            );
+            // The operator decides: after arm the new driver is balanced.
+            assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
+            let at = t + 25 * PERIOD;
+            let out = step_from(
+                &mut c,
+                OTHER,
+                &StateSample {
+                    session_id: session,
+                    ..sample(29, at, 0.0)
+                },
+                at,
+            );
+            assert!(!is_zero(&out) && c.state() == State::Balancing);
+            assert_eq!(c.last_cause(), TransitionCause::Upright);
+        }
+    }
+
+    #[test]
+    fn the_same_port_and_session_resume_and_nothing_else_does() {
+        let now = 10 * PERIOD;
+        for (port, session, resumes) in [
+            (DRIVER, 7, true),
+            (OTHER, 7, false),
+            (DRIVER, 8, false),
+            (OTHER, 8, false),
+        ] {
+            let mut c = balancing_at(now);
+            assert!(c.on_silence(now + 4 * PERIOD).is_some());
+            let back = now + 10 * PERIOD;
+            // Tilted beyond the arm angle: only a resume can take it back.
+            let s = StateSample {
+                session_id: session,
+                ..sample(3, back, 0.2)
+            };
+            let out = step_from(&mut c, port, &s, back);
+            assert_eq!(out.record.flags & flags::REJECTED, 0);
+            assert_eq!(
+                c.state() == State::Balancing,
+                resumes,
+                "{port:?} session {session}"
+            );
+            assert_eq!(!is_zero(&out), resumes);
+        }
+    }
+
+    #[test]
+    fn another_port_that_speaks_first_after_a_daemon_stall_does_not_resume_it() {
+        // The daemon stalled while its driver died; the first sample after the stall comes
+        // from another port that copied the session. The stall's outage is the dead
+        // driver's: the newcomer must not resume it.
+        let now = 10 * PERIOD;
+        let mut c = balancing_at(now);
+        let woke = now + 10 * PERIOD;
+        let out = step_from(&mut c, OTHER, &sample(11, woke, 0.0), woke);
+        assert!(is_zero(&out));
+        assert_eq!(c.state(), State::StoppedStall);
+        for k in 1..10 {
+            let at = woke + k * PERIOD;
+            let out = step_from(&mut c, OTHER, &sample(11 + k, at, 0.0), at);
+            assert!(is_zero(&out), "sample {k} after the stall: {out:?}");
+            assert_eq!(c.state(), State::StoppedStall);
+        }
     }
 
     /// The last sample of session 7: the driver stops on purpose.

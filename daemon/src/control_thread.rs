@@ -158,11 +158,11 @@ pub fn run_control(
 
         let woke_ns = monotonic_ns();
         match wake.sample {
-            Some(ReceivedState { sample, .. }) => {
+            Some(ReceivedState { sample, port }) => {
                 let CycleOutput {
                     command,
                     mut record,
-                } = control.on_sample(&sample, woke_ns, monotonic_ns);
+                } = control.on_sample(&sample, port, woke_ns, monotonic_ns);
                 if publish(&command) {
                     record.published_ns = monotonic_ns();
                 }

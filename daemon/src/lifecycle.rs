@@ -30,7 +30,7 @@ pub enum State {
     /// request; then zero current and disarmed. Anything else ends it at once with zero.
     BringUp(Wheel),
     /// Zero current: the samples stopped or came too late while balancing. A brief outage of
-    /// the same driver session resumes by itself.
+    /// the same driver (its publisher port and session) resumes by itself.
     StoppedStale,
     /// Zero current: the daemon itself woke later than the stale limit (stopped, starved).
     /// Recovers like [`State::StoppedStale`].
@@ -114,7 +114,7 @@ impl State {
         State::ALL.into_iter().find(|s| s.name() == name)
     }
 
-    /// A stop that a brief outage of the same driver session may resume from.
+    /// A stop that a brief outage of the same driver (port and session) may resume from.
     pub const fn resumable(self) -> bool {
         matches!(self, State::StoppedStale | State::StoppedStall)
     }
@@ -145,8 +145,11 @@ pub enum Event {
     Tilted,
     /// Accepted sample, |θ| beyond `limits.fall_angle_deg`.
     Fell,
-    /// Accepted sample of the session that was balancing before a stale or stall stop, within
-    /// `limits.resume_within_ms` of the start of the outage, |θ| not beyond the fall angle.
+    /// Accepted sample of the driver that was balancing before a stale or stall stop: from
+    /// the same iceoryx2 publisher port and with the same session id, within
+    /// `limits.resume_within_ms` of the start of the outage, |θ| not beyond the fall angle. A
+    /// sample from another port is another driver whatever session and seq it carries, and
+    /// never resumes.
     Resume,
     /// A rejected sample, fewer than `limits.consecutive_rejections` in a row.
     Rejected,

@@ -14,7 +14,9 @@
 //! - from every state the documented recovery reaches balancing again;
 //! - no single stray sample locks the genuine driver out.
 
-use balance_client::{Mode, Request, RequestVerdict, Setpoint, StateSample, TrajectoryWire};
+use balance_client::{
+    Mode, PublisherPort, Request, RequestVerdict, Setpoint, StateSample, TrajectoryWire,
+};
 use balance_control::gains::GainSet;
 use balance_control::reference::ReferencePlan;
 use balance_control::{AnyController, ControllerKind, RobotParams, Wheel};
@@ -36,6 +38,8 @@ const PULSE_A: f64 = 0.8;
 const PULSE_NS: u64 = 40 * PERIOD;
 /// The genuine driver's session (strays may use it too).
 const GENUINE: u64 = 0x5eed_0000_0000_0001;
+/// The port every sample comes from.
+const PORT: PublisherPort = PublisherPort::from_raw(0x9e40);
 /// The session the recovery property starts; never generated.
 const RECOVERY: u64 = 0x7e57_0000_0000_0002;
 
@@ -272,7 +276,7 @@ impl Harness {
     /// One sample through the loop; returns the output after checking it.
     fn sample(&mut self, s: &StateSample) -> CycleOutput {
         let now = self.now;
-        let out = self.control.on_sample(s, now, || now);
+        let out = self.control.on_sample(s, PORT, now, || now);
         let (l, r) = (out.command.i_left_a, out.command.i_right_a);
         assert!(l.is_finite() && r.is_finite(), "non-finite current {out:?}");
         assert!(
@@ -597,7 +601,7 @@ proptest! {
                 flags: s.flags,
                 ..StateSample::zeroed()
             };
-            let out = c.on_sample(&sample, now, || now);
+            let out = c.on_sample(&sample, PORT, now, || now);
             if out.command.i_left_a != 0.0 || out.command.i_right_a != 0.0 {
                 prop_assert_eq!(sample.flags, StateSample::FLAG_SIMULATED_CLOCK);
                 prop_assert!(sample.session_id != 0);

@@ -326,8 +326,9 @@ wire_code_enum! {
         /// `session_id` is 0, which no driver may use: commands answering session 0 would be
         /// indistinguishable from commands that answer no sample.
         ZeroSession = 8,
-        /// Another session's sample while the current driver session is still alive (it
-        /// sampled within the stale limit): one driver per robot at a time.
+        /// A sample of another driver (another publisher port, or another session id) while
+        /// the followed driver is still alive (it sampled within the stale limit): one driver
+        /// per robot at a time.
         ForeignSession = 9,
         /// `seq` jumped further ahead than the time since the previous sample allows; accepted,
         /// it would make the genuine driver's next samples look like replays.
@@ -367,8 +368,9 @@ wire_code_enum! {
         SafeStopComplete = 6,
         /// The daemon is shutting down.
         Shutdown = 7,
-        /// Samples of the same driver came back after a brief stale-sample or stall stop, and
-        /// the daemon took the robot back without a new arm (`limits.resume_within_ms`).
+        /// Samples of the same driver (its publisher port and session) came back after a brief
+        /// stale-sample or stall stop, and the daemon took the robot back without a new arm
+        /// (`limits.resume_within_ms`).
         Resumed = 8,
         /// `auto_arm` armed the daemon: at start or after a reset.
         AutoArm = 9,

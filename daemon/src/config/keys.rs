@@ -260,10 +260,11 @@ pub const RESUME_WITHIN_MS: Key<Int> = Key::new(
     "limits.resume_within_ms",
     Int::new(0, 10_000).or(100),
     "After a stale-sample stop (zero current) while balancing, samples of the same driver \
-     session that come back within this silence resume balancing without a new arm, \
-     keeping what the controller learned: a late sample must not drop a robot that was \
-     standing. A longer silence or a new driver session needs an arm (or auto_arm). ms; \
-     0 means always re-arm.",
+     (its iceoryx2 publisher port and session) that come back within this silence resume \
+     balancing without a new arm, keeping what the controller learned: a late sample must \
+     not drop a robot that was standing. A longer silence or a new driver (a restarted \
+     process, any other port, whatever session it writes) needs an arm. ms; 0 means \
+     always re-arm.",
 );
 
 pub const BRINGUP_CURRENT_A: Key<Float> = Key::new(
