@@ -619,6 +619,14 @@ impl ControlLoop {
                 self.last_rates = (sample.x_dot_m_s, sample.yaw_rate_rad_s);
                 if stalled_since.is_some() {
                     Event::Stall
+                } else if adopted && self.state.drives_current() {
+                    // The followed driver went silent for the silence limit and another driver
+                    // (another port, or another session) spoke first, before a silent cycle
+                    // noticed. That is a stale stop, whatever the sample is (a probe or an
+                    // end would otherwise adopt the newcomer without one, and its next sample
+                    // would find the robot still balancing). The new driver is balanced only
+                    // after `arm`; it is no resume: the outage belongs to the old driver.
+                    Event::Stale
                 } else if sample.is_session_end() {
                     // The driver stops on purpose: its session is over. Forgetting it means
                     // the next driver is adopted at once instead of after the silence limit,
@@ -635,24 +643,12 @@ impl ControlLoop {
                     }
                     Event::PulseEnd
                 } else if let Some(pulse) = self.pulse.as_mut() {
-                    if adopted {
-                        // A new session is adopted only after the pulse's own went silent
-                        // for the silence limit: that is a stale stop.
-                        Event::Stale
+                    pulse.observe(sample.x_dot_m_s, sample.yaw_rate_rad_s);
+                    if pulse.is_over(woke_ns) {
+                        Event::PulseEnd
                     } else {
-                        pulse.observe(sample.x_dot_m_s, sample.yaw_rate_rad_s);
-                        if pulse.is_over(woke_ns) {
-                            Event::PulseEnd
-                        } else {
-                            self.classify(sample, port, woke_ns)
-                        }
+                        self.classify(sample, port, woke_ns)
                     }
-                } else if adopted && self.state == State::Balancing {
-                    // The same rule while balancing: the followed driver went silent for the
-                    // silence limit and another driver (another port, or another session)
-                    // spoke first. That is a stale stop, and the new driver is balanced only
-                    // after `arm` (it is no resume: the outage belongs to the old driver).
-                    Event::Stale
                 } else {
                     self.classify(sample, port, woke_ns)
                 }
@@ -1425,6 +1421,29 @@ mod tests {
             assert!(is_zero(&out), "sample {k} after the stall: {out:?}");
             assert_eq!(c.state(), State::StoppedStall);
         }
+    }
+
+    #[test]
+    fn a_probe_from_another_port_after_the_drivers_silence_is_a_stale_stop() {
+        // A probe adopts its sender without a lifecycle event; while balancing that would
+        // hand the newcomer a robot that is still Balancing, and its next sample current.
+        let now = 10 * PERIOD;
+        let mut c = balancing_at(now);
+        assert_eq!(
+            c.on_silence(now + 2 * PERIOD),
+            None,
+            "within the stale limit"
+        );
+        let at = now + 4 * PERIOD;
+        let probe = StateSample {
+            flags: StateSample::FLAG_PROBE,
+            ..sample(3, at, 0.0)
+        };
+        let out = step_from(&mut c, OTHER, &probe, at);
+        assert!(is_zero(&out));
+        assert_eq!(c.state(), State::StoppedStale);
+        let out = step_from(&mut c, OTHER, &sample(4, at + PERIOD, 0.0), at + PERIOD);
+        assert!(is_zero(&out) && c.state() == State::StoppedStale, "{out:?}");
     }
 
     /// The last sample of session 7: the driver stops on purpose.

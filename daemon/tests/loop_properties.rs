@@ -12,7 +12,11 @@
 //!   leads back to current without an operator's arm or reset;
 //! - every state change is reported, in order, with the cause its event gives;
 //! - from every state the documented recovery reaches balancing again;
-//! - no single stray sample locks the genuine driver out.
+//! - no single stray sample locks the genuine driver out;
+//! - a driver is its publisher port: current flows only for the port that balancing (after
+//!   arm, upright) or a pulse was started for, and only that port resumes a stop, whatever
+//!   session, seq and stamp another port's samples copy (the walk has impersonators that
+//!   continue the genuine session, restarted drivers with new ports, strays from any port).
 
 use balance_client::{
     Mode, PublisherPort, Request, RequestVerdict, Setpoint, StateSample, TrajectoryWire,
@@ -38,10 +42,12 @@ const PULSE_A: f64 = 0.8;
 const PULSE_NS: u64 = 40 * PERIOD;
 /// The genuine driver's session (strays may use it too).
 const GENUINE: u64 = 0x5eed_0000_0000_0001;
-/// The port every sample comes from.
-const PORT: PublisherPort = PublisherPort::from_raw(0x9e40);
+/// The genuine driver's first publisher port (a restart gives it another).
+const GENUINE_PORT: u128 = 0x9e40_0000_0000_0000_0000_0000_0000_0001;
 /// The session the recovery property starts; never generated.
 const RECOVERY: u64 = 0x7e57_0000_0000_0002;
+/// The port of the driver the recovery property starts (a restarted process's).
+const RECOVERY_PORT: u128 = 0x7e57_0000_0000_0000_0000_0000_0000_0002;
 
 fn params(auto_arm: bool, clock: SampleClock) -> LoopParams {
     LoopParams {
@@ -88,6 +94,8 @@ fn control(p: LoopParams) -> ControlLoop {
 /// A stray sample's fields: interesting values more often than uniform bits would give them.
 #[derive(Debug, Clone)]
 struct Stray {
+    /// The port it comes from: the genuine driver's (a bug in the driver itself) or any.
+    port: Option<u128>,
     session: u64,
     seq_offset: i64,
     stamp_offset: i64,
@@ -99,6 +107,7 @@ struct Stray {
 
 fn stray() -> impl Strategy<Value = Stray> {
     (
+        prop_oneof![Just(None), any::<u128>().prop_map(Some)],
         prop_oneof![Just(GENUINE), Just(0u64), any::<u64>()],
         prop_oneof![-3i64..=5, Just(1i64 << 62), Just(i64::MIN), any::<i64>()],
         prop_oneof![
@@ -117,7 +126,8 @@ fn stray() -> impl Strategy<Value = Stray> {
         ],
     )
         .prop_map(
-            |(session, seq_offset, stamp_offset, state_bits, use_bits, pitch, flags)| Stray {
+            |(port, session, seq_offset, stamp_offset, state_bits, use_bits, pitch, flags)| Stray {
+                port,
                 session,
                 seq_offset,
                 stamp_offset,
@@ -140,6 +150,22 @@ enum Op {
         yaw_rate: f64,
     },
     Stray(Stray),
+    /// Another process on a port of its own that has read the genuine driver's session and
+    /// seq: the genuine session (or `session`), a seq `seq_ahead` past the genuine driver's
+    /// last, stamped now, valid in every field (sometimes a probe).
+    Impersonate {
+        port: u128,
+        session: Option<u64>,
+        seq_ahead: u64,
+        pitch: f64,
+        probe: bool,
+    },
+    /// The genuine driver restarts: a new publisher port, seq from 1, its session id kept
+    /// (a driver may reuse one) or a new one.
+    Restart {
+        port: u128,
+        session: Option<u64>,
+    },
     Request(u32),
     Setpoint {
         x: f64,
@@ -179,6 +205,22 @@ fn op_with(genuine: u32, strays: u32) -> impl Strategy<Value = Op> {
                 yaw_rate,
             }),
         strays => stray().prop_map(Op::Stray),
+        strays => (
+            any::<u128>(),
+            prop_oneof![3 => Just(None), 1 => any::<u64>().prop_map(Some)],
+            prop_oneof![3 => 1u64..=5, 1 => any::<u64>()],
+            -0.6f64..0.6,
+            prop_oneof![4 => Just(false), 1 => Just(true)],
+        )
+            .prop_map(|(port, session, seq_ahead, pitch, probe)| Op::Impersonate {
+                port,
+                session,
+                seq_ahead,
+                pitch,
+                probe,
+            }),
+        1 => (any::<u128>(), prop_oneof![Just(None), any::<u64>().prop_map(Some)])
+            .prop_map(|(port, session)| Op::Restart { port, session }),
         // Every request code (bring-up included) often, and any other code now and then.
         2 => prop_oneof![4 => 0u32..6, 1 => any::<u32>()].prop_map(Op::Request),
         1 => (-10.0f64..10.0, -0.5f64..0.5, prop_oneof![0u32..4, any::<u32>()])
@@ -197,7 +239,15 @@ fn rate() -> impl Strategy<Value = f64> {
 struct Harness {
     control: ControlLoop,
     now: u64,
+    /// The genuine driver: its port, session and last seq.
+    genuine_port: PublisherPort,
+    genuine_session: u64,
     genuine_seq: u64,
+    /// The port of the newest accepted sample: the driver the loop follows.
+    followed: Option<PublisherPort>,
+    /// The port that may get current: the one balancing started for (an accepted sample
+    /// from Armed, upright) or a pulse was started for. Only this port may resume a stop.
+    entitled: Option<PublisherPort>,
     last_currents: (f64, f64),
     last_index: u64,
     reported_state: State,
@@ -220,7 +270,11 @@ impl Harness {
         Harness {
             control,
             now: 1_000 * PERIOD,
+            genuine_port: PublisherPort::from_raw(GENUINE_PORT),
+            genuine_session: GENUINE,
             genuine_seq: 0,
+            followed: None,
+            entitled: None,
             last_currents: (0.0, 0.0),
             last_index: 0,
             reported_state,
@@ -232,11 +286,12 @@ impl Harness {
         }
     }
 
-    fn genuine(&mut self, pitch: f64, session: u64) -> StateSample {
+    /// The genuine driver's next sample.
+    fn genuine(&mut self, pitch: f64) -> StateSample {
         self.genuine_seq += 1;
         StateSample {
             seq: self.genuine_seq,
-            session_id: session,
+            session_id: self.genuine_session,
             stamp_ns: self.now,
             pitch_rad: pitch,
             ..StateSample::zeroed()
@@ -273,10 +328,20 @@ impl Harness {
         sample
     }
 
-    /// One sample through the loop; returns the output after checking it.
-    fn sample(&mut self, s: &StateSample) -> CycleOutput {
+    /// The genuine driver's next sample through the loop, from its port.
+    fn genuine_sample(&mut self, pitch: f64) -> CycleOutput {
+        let s = self.genuine(pitch);
+        self.sample(&s, self.genuine_port)
+    }
+
+    /// One sample from `port` through the loop; returns the output after checking it.
+    fn sample(&mut self, s: &StateSample, port: PublisherPort) -> CycleOutput {
         let now = self.now;
-        let out = self.control.on_sample(s, PORT, now, || now);
+        let state_before = self.control.state();
+        let out = self.control.on_sample(s, port, now, || now);
+        if out.record.flags & flags::REJECTED == 0 {
+            self.followed = Some(port);
+        }
         let (l, r) = (out.command.i_left_a, out.command.i_right_a);
         assert!(l.is_finite() && r.is_finite(), "non-finite current {out:?}");
         assert!(
@@ -340,7 +405,29 @@ impl Harness {
             );
         }
         self.last_currents = (l, r);
-        self.check_transitions();
+        for t in self.check_transitions() {
+            if t.to == State::Balancing {
+                match t.event {
+                    Event::Upright => {
+                        assert_eq!(t.from, State::Armed, "{t:?}");
+                        self.entitled = Some(port);
+                    }
+                    Event::Resume => assert_eq!(
+                        self.entitled,
+                        Some(port),
+                        "{t:?}: a resume by another port ({state_before:?}, sample {s:?})"
+                    ),
+                    other => panic!("balancing on {other:?}: {t:?}"),
+                }
+            }
+        }
+        if l != 0.0 || r != 0.0 {
+            assert_eq!(
+                self.entitled,
+                Some(port),
+                "current for a port that neither arm nor a pulse was for: {s:?} {out:?}"
+            );
+        }
         self.check_pulse_ended();
         out
     }
@@ -379,6 +466,8 @@ impl Harness {
             Ok(Request::BringUpLeft | Request::BringUpRight) if verdict.is_accepted() => {
                 assert_eq!(before, State::Disarmed, "a pulse started from {before:?}");
                 assert!(matches!(self.control.state(), State::BringUp(_)));
+                // A pulse is for the driver whose fresh samples it needs: the followed one.
+                self.entitled = self.followed;
             }
             Ok(Request::Arm | Request::ResetFault) if verdict.is_accepted() => {
                 self.pulse_needs_operator = false;
@@ -389,8 +478,8 @@ impl Harness {
     }
 
     /// Every transition since the last check: contiguous indices, a chain from the state
-    /// reported last to the state the loop is in, each with its event's cause.
-    fn check_transitions(&mut self) {
+    /// reported last to the state the loop is in, each with its event's cause. Returns them.
+    fn check_transitions(&mut self) -> Vec<Transition> {
         let mut seen: Vec<Transition> = Vec::new();
         self.control.drain_transitions(|t| seen.push(t));
         for t in &seen {
@@ -441,6 +530,7 @@ impl Harness {
             "an unreported change"
         );
         assert_eq!(self.control.transitions_lost(), 0);
+        seen
     }
 
     fn run(&mut self, op: &Op) {
@@ -455,14 +545,46 @@ impl Harness {
                 let s = StateSample {
                     x_dot_m_s: *x_dot,
                     yaw_rate_rad_s: *yaw_rate,
-                    ..self.genuine(*pitch, GENUINE)
+                    ..self.genuine(*pitch)
                 };
-                self.sample(&s);
+                self.sample(&s, self.genuine_port);
                 self.now += PERIOD;
             }
             Op::Stray(stray) => {
                 let s = self.stray_sample(stray);
-                self.sample(&s);
+                let port = stray
+                    .port
+                    .map_or(self.genuine_port, PublisherPort::from_raw);
+                self.sample(&s, port);
+            }
+            Op::Impersonate {
+                port,
+                session,
+                seq_ahead,
+                pitch,
+                probe,
+            } => {
+                let port = PublisherPort::from_raw(*port);
+                if port == self.genuine_port {
+                    return;
+                }
+                let s = StateSample {
+                    seq: self.genuine_seq.wrapping_add(*seq_ahead),
+                    session_id: session.unwrap_or(self.genuine_session),
+                    stamp_ns: self.now,
+                    pitch_rad: *pitch,
+                    flags: if *probe { StateSample::FLAG_PROBE } else { 0 },
+                    ..StateSample::zeroed()
+                };
+                self.sample(&s, port);
+                self.now += PERIOD;
+            }
+            Op::Restart { port, session } => {
+                self.genuine_port = PublisherPort::from_raw(*port);
+                if let Some(session) = session.filter(|&s| s != 0) {
+                    self.genuine_session = session;
+                }
+                self.genuine_seq = 0;
             }
             Op::Request(code) => self.request_code(*code),
             Op::Setpoint { x, theta_d, kind } => {
@@ -504,8 +626,7 @@ proptest! {
         if auto_arm {
             h.request_code(Request::Disarm.code());
         }
-        let s = h.genuine(0.0, GENUINE);
-        h.sample(&s);
+        h.genuine_sample(0.0);
         h.now += PERIOD;
         let wheel = if right { Request::BringUpRight } else { Request::BringUpLeft };
         h.request_code(wheel.code());
@@ -532,11 +653,12 @@ proptest! {
         h.silence(STALE + PERIOD);
         h.request(&Setpoint::request(Request::ResetFault));
         h.request(&Setpoint::request(Request::Arm));
+        h.genuine_port = PublisherPort::from_raw(RECOVERY_PORT);
+        h.genuine_session = RECOVERY;
         h.genuine_seq = 0;
         let mut balanced = false;
         for _ in 0..5 {
-            let s = h.genuine(0.0, RECOVERY);
-            let out = h.sample(&s);
+            let out = h.genuine_sample(0.0);
             h.now += PERIOD;
             balanced = out.record.flags & flags::REJECTED == 0
                 && h.control.state() == State::Balancing;
@@ -553,29 +675,27 @@ proptest! {
         let mut without = Harness::new(params(true, SampleClock::Monotonic));
         for _ in 0..3 {
             for h in [&mut with, &mut without] {
-                let s = h.genuine(0.0, GENUINE);
-                h.sample(&s);
+                h.genuine_sample(0.0);
                 h.now += PERIOD;
             }
         }
         let mut strays_all_rejected = true;
         for (stray, genuine_after) in &strays {
             let s = with.stray_sample(stray);
-            let out = with.sample(&s);
+            let port = stray.port.map_or(with.genuine_port, PublisherPort::from_raw);
+            let out = with.sample(&s, port);
             strays_all_rejected &= out.record.flags & flags::REJECTED != 0;
             // The next three genuine samples: at most two rejected, the third accepted.
             let mut rejected = 0;
             for k in 0..(genuine_after + 3) {
-                let s = with.genuine(0.0, GENUINE);
-                let out = with.sample(&s);
+                let out = with.genuine_sample(0.0);
                 with.now += PERIOD;
                 let r = out.record.flags & flags::REJECTED != 0;
                 if k < 3 && r {
                     rejected += 1;
                 }
                 prop_assert!(!(k >= 2 && r), "genuine sample {k} after {stray:?} rejected");
-                let s = without.genuine(0.0, GENUINE);
-                without.sample(&s);
+                without.genuine_sample(0.0);
                 without.now += PERIOD;
             }
             prop_assert!(rejected <= 2);
@@ -584,6 +704,87 @@ proptest! {
                 prop_assert_eq!(with.control.state(), without.control.state());
             }
         }
+    }
+
+    #[test]
+    fn another_port_never_resumes_a_stop_whatever_it_copies(
+        balanced in 1u64..50,
+        outage in 0u8..3,
+        silence_periods in 21u64..=100,
+        other in any::<u128>(),
+        seq_ahead in 1u64..6,
+        probe_first in any::<bool>(),
+        pitches in prop::collection::vec(-0.4f64..0.4, 1..30),
+    ) {
+        // The genuine driver balances, then falls silent for longer than the stale limit
+        // (20 periods) and no longer than the resume window (100): its own port would
+        // resume. Another port speaks, copying the session and a seq just past the last.
+        prop_assume!(other != GENUINE_PORT);
+        let mut h = Harness::new(params(true, SampleClock::Monotonic));
+        for _ in 0..balanced {
+            h.genuine_sample(0.0);
+            h.now += PERIOD;
+        }
+        prop_assert_eq!(h.control.state(), State::Balancing);
+        let silent = silence_periods * PERIOD;
+        match outage {
+            // The daemon notices the silence: a stale stop.
+            0 => h.silence(silent),
+            // The daemon itself stalls: its next cycle is the impostor's sample.
+            1 => h.now += silent,
+            // The daemon waits, within the limit, and the impostor speaks first just after
+            // the genuine driver's samples went stale, before any silent cycle noticed.
+            _ => {
+                h.silence(STALE - PERIOD);
+                h.now += silent - (STALE - PERIOD);
+            }
+        }
+        let port = PublisherPort::from_raw(other);
+        for (k, pitch) in pitches.iter().enumerate() {
+            let s = StateSample {
+                seq: h.genuine_seq + seq_ahead + k as u64,
+                session_id: GENUINE,
+                stamp_ns: h.now,
+                pitch_rad: *pitch,
+                flags: if probe_first && k == 0 { StateSample::FLAG_PROBE } else { 0 },
+                ..StateSample::zeroed()
+            };
+            let out = h.sample(&s, port);
+            prop_assert_eq!(
+                (out.command.i_left_a, out.command.i_right_a),
+                (0.0, 0.0),
+                "impostor sample {}: {:?}", k, out
+            );
+            prop_assert_ne!(h.control.state(), State::Balancing);
+            h.now += PERIOD;
+        }
+    }
+
+    #[test]
+    fn the_balancing_port_resumes_its_own_stop(
+        balanced in 1u64..50,
+        stall in any::<bool>(),
+        silence_periods in 21u64..=90,
+    ) {
+        // The positive control of the property above: the same port and session, back
+        // within the window (100 periods from its last sample), resume without an operator.
+        let mut h = Harness::new(params(true, SampleClock::Monotonic));
+        for _ in 0..balanced {
+            h.genuine_sample(0.0);
+            h.now += PERIOD;
+        }
+        let silent = silence_periods * PERIOD;
+        if stall {
+            h.now += silent;
+            // The first sample after a stall is answered with zero, the next resumes.
+            h.genuine_sample(0.0);
+            h.now += PERIOD;
+        } else {
+            h.silence(silent);
+        }
+        let out = h.genuine_sample(0.2);
+        prop_assert_eq!(h.control.state(), State::Balancing);
+        prop_assert!(out.command.i_left_a != 0.0 || out.command.i_right_a != 0.0);
     }
 
     #[test]
@@ -601,7 +802,8 @@ proptest! {
                 flags: s.flags,
                 ..StateSample::zeroed()
             };
-            let out = c.on_sample(&sample, PORT, now, || now);
+            let port = PublisherPort::from_raw(s.port.unwrap_or(GENUINE_PORT));
+            let out = c.on_sample(&sample, port, now, || now);
             if out.command.i_left_a != 0.0 || out.command.i_right_a != 0.0 {
                 prop_assert_eq!(sample.flags, StateSample::FLAG_SIMULATED_CLOCK);
                 prop_assert!(sample.session_id != 0);
