@@ -96,9 +96,15 @@
  * samples with the genuine driver's. A restarted driver gets in once iceoryx2 has
  * reclaimed its dead predecessor's slot (dead-node cleanup when the new node is created,
  * see `IpcSettings::to_config`).
+ *
+ * Exactly one subscriber, the daemon's control thread: nothing else in the design reads
+ * state (recorders and viewers read the daemon's `trace`, which carries every sample
+ * the daemon took), and a second reader would only watch the driver's session and seq.
+ * Those do not identify a driver (the daemon follows the sample's publisher port,
+ * `PublisherPort`); still, nothing needs them handed out.
  */
 #define balanced_QOS_STATE_MAX_PUBLISHERS 1
-#define balanced_QOS_STATE_MAX_SUBSCRIBERS 4
+#define balanced_QOS_STATE_MAX_SUBSCRIBERS 1
 #define balanced_QOS_STATE_SUBSCRIBER_MAX_BUFFER_SIZE 1
 #define balanced_QOS_STATE_HISTORY_SIZE 0
 #define balanced_QOS_STATE_ENABLE_SAFE_OVERFLOW 1
@@ -107,10 +113,14 @@
 /**
  * Commands, daemon → driver. Newest value wins, as for state. Exactly one publisher, so
  * a second daemon for the same robot cannot create its command publisher: two
- * controllers commanding one motor is the failure this prevents.
+ * controllers commanding one motor is the failure this prevents. Exactly one
+ * subscriber, the driver's: a command answers the driver's sample (`answers_seq`,
+ * `answers_session_id`), and the driver is the only process that applies one; a viewer
+ * sees every command in the `trace`. A process that wants to read the commands must
+ * take the driver's slot, which only a driver that has died frees.
  */
 #define balanced_QOS_COMMAND_MAX_PUBLISHERS 1
-#define balanced_QOS_COMMAND_MAX_SUBSCRIBERS 4
+#define balanced_QOS_COMMAND_MAX_SUBSCRIBERS 1
 #define balanced_QOS_COMMAND_SUBSCRIBER_MAX_BUFFER_SIZE 1
 #define balanced_QOS_COMMAND_HISTORY_SIZE 0
 #define balanced_QOS_COMMAND_ENABLE_SAFE_OVERFLOW 1

@@ -82,7 +82,8 @@ impl ControlPortsBuilder {
     /// Opens (or creates) the services. The command publisher is created first, so a
     /// second daemon for the same robot fails before it touches anything else, with
     /// [`ConnectError::AlreadyPublished`] ("another balanced daemon already publishes
-    /// commands for robot X").
+    /// commands for robot X"). The state service admits one subscriber, this one: if another
+    /// process holds it, the daemon does not start ([`ConnectError::AlreadySubscribed`]).
     pub fn create(self) -> Result<ControlPorts, ConnectError> {
         let names = ServiceNames::new(&self.robot)?;
         let c = Connector::new(&self.robot, &self.ipc)?;
@@ -100,7 +101,12 @@ impl ControlPortsBuilder {
             c.notifier(&command_event, names.command_event(), "command notifier")?;
 
         let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
-        let state_subscriber = c.subscriber(&state, names.state(), "state subscriber")?;
+        let state_subscriber = c.exclusive_subscriber(
+            &state,
+            names.state(),
+            "state subscriber",
+            ("balanced daemon", "state samples"),
+        )?;
         let state_event = c.event(&node, names.state_event(), &qos::EVENT)?;
         let state_listener = c.listener(&state_event, names.state_event(), "state listener")?;
 

@@ -130,7 +130,12 @@ impl DriverBuilder {
         let state_notifier = c.notifier(&state_event, names.state_event(), "state notifier")?;
 
         let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
-        let command_subscriber = c.subscriber(&command, names.command(), "command subscriber")?;
+        let command_subscriber = c.exclusive_subscriber(
+            &command,
+            names.command(),
+            "command subscriber",
+            ("motor driver", "commands"),
+        )?;
         let command_event = c.event(&node, names.command_event(), &qos::EVENT)?;
         let command_listener =
             c.listener(&command_event, names.command_event(), "command listener")?;

@@ -86,6 +86,19 @@ pub enum ConnectError {
         /// What is published, e.g. `"commands"`.
         what: &'static str,
     },
+    /// The subscriber slot of a one-subscriber service (state, command) is taken: another
+    /// process reads what only the daemon (state) or the driver (commands) may read, or the
+    /// dead holder's slot has not been reclaimed yet.
+    AlreadySubscribed {
+        /// Robot the service belongs to.
+        robot: String,
+        /// Full service name.
+        service: String,
+        /// Who the one subscriber is for, e.g. `"motor driver"`.
+        by: &'static str,
+        /// What it reads, e.g. `"commands"`.
+        what: &'static str,
+    },
     /// Creating a publisher, subscriber, notifier or listener failed for another reason.
     PortCreate {
         /// Robot the service belongs to.
@@ -162,6 +175,16 @@ impl fmt::Display for ConnectError {
                 f,
                 "another {by} already publishes {what} for robot {robot} (service {service} \
                  admits no more publishers)"
+            ),
+            ConnectError::AlreadySubscribed {
+                robot,
+                service,
+                by,
+                what,
+            } => write!(
+                f,
+                "another process already reads the {what} of robot {robot} (service {service} \
+                 admits one subscriber, the {by})"
             ),
             ConnectError::PortCreate {
                 robot,

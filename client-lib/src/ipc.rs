@@ -10,13 +10,13 @@ use iceoryx2::node::{Node, NodeBuilder};
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::{ipc, Config, FileName, NodeName, Path, SemanticString, ServiceName};
 use iceoryx2::service::builder::event::EventOpenOrCreateError;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
-use iceoryx2::service::port_factory::{event, publish_subscribe};
+use iceoryx2::service::port_factory::{event, publish_subscribe, PortFactory};
 use iceoryx2_bb_posix::file_descriptor_set::{
     FileDescriptorSet, FileDescriptorSetWaitError, FileEvent,
 };
@@ -115,7 +115,11 @@ impl fmt::Display for IpcSettingsError {
 impl std::error::Error for IpcSettingsError {}
 
 /// Publish-subscribe QoS. iceoryx2 fixes these when the first peer creates the service and
-/// checks them when another opens it, so they live here, once.
+/// checks them when another opens it, so they live here, once. iceoryx2's own check on open
+/// is a minimum (a service that admits 8 subscribers satisfies a request for 1), so
+/// [`Connector::pubsub`] also compares the opened service's settings with these, field by
+/// field: a service that some other process created with more slots is refused, instead of
+/// quietly admitting the ports these limits exist to keep out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PubSubQos {
     /// Publishers the service admits; 1 makes a second publisher fail to connect.
@@ -155,9 +159,15 @@ pub mod qos {
     /// samples with the genuine driver's. A restarted driver gets in once iceoryx2 has
     /// reclaimed its dead predecessor's slot (dead-node cleanup when the new node is created,
     /// see [`IpcSettings::to_config`](super::IpcSettings::to_config)).
+    ///
+    /// Exactly one subscriber, the daemon's control thread: nothing else in the design reads
+    /// state (recorders and viewers read the daemon's `trace`, which carries every sample
+    /// the daemon took), and a second reader would only watch the driver's session and seq.
+    /// Those do not identify a driver (the daemon follows the sample's publisher port,
+    /// [`PublisherPort`](crate::PublisherPort)); still, nothing needs them handed out.
     pub const STATE: PubSubQos = PubSubQos {
         max_publishers: 1,
-        max_subscribers: 4,
+        max_subscribers: 1,
         subscriber_max_buffer_size: 1,
         history_size: 0,
         enable_safe_overflow: true,
@@ -166,10 +176,14 @@ pub mod qos {
 
     /// Commands, daemon → driver. Newest value wins, as for state. Exactly one publisher, so
     /// a second daemon for the same robot cannot create its command publisher: two
-    /// controllers commanding one motor is the failure this prevents.
+    /// controllers commanding one motor is the failure this prevents. Exactly one
+    /// subscriber, the driver's: a command answers the driver's sample (`answers_seq`,
+    /// `answers_session_id`), and the driver is the only process that applies one; a viewer
+    /// sees every command in the `trace`. A process that wants to read the commands must
+    /// take the driver's slot, which only a driver that has died frees.
     pub const COMMAND: PubSubQos = PubSubQos {
         max_publishers: 1,
-        max_subscribers: 4,
+        max_subscribers: 1,
         subscriber_max_buffer_size: 1,
         history_size: 0,
         enable_safe_overflow: true,
@@ -319,6 +333,38 @@ impl Connector {
             .max_nodes(qos.max_nodes)
             .open_or_create()
             .map_err(|e| self.map_pubsub_error::<T>(service, e))
+            .and_then(|factory| {
+                let c = factory.static_config();
+                let found = PubSubQos {
+                    max_publishers: c.max_publishers(),
+                    max_subscribers: c.max_subscribers(),
+                    subscriber_max_buffer_size: c.subscriber_max_buffer_size(),
+                    history_size: c.history_size(),
+                    enable_safe_overflow: c.has_safe_overflow(),
+                    max_nodes: c.max_nodes(),
+                };
+                self.exact_qos(service, &found, qos)?;
+                Ok(factory)
+            })
+    }
+
+    /// iceoryx2 opens a service whose limits are at least the requested ones; ours must be
+    /// exactly these, or a service created elsewhere with room for more publishers or
+    /// subscribers would admit them (see [`PubSubQos`]).
+    fn exact_qos<Q: fmt::Debug + PartialEq>(
+        &self,
+        service: &str,
+        found: &Q,
+        wanted: &Q,
+    ) -> Result<(), ConnectError> {
+        if found == wanted {
+            return Ok(());
+        }
+        Err(ConnectError::QosMismatch {
+            robot: self.robot.clone(),
+            service: service.to_owned(),
+            detail: format!("it has {found:?}; this process needs exactly {wanted:?}"),
+        })
     }
 
     fn map_pubsub_error<T: WireMessage>(
@@ -387,6 +433,16 @@ impl Connector {
                     },
                 }
             })
+            .and_then(|factory| {
+                let c = factory.static_config();
+                let found = EventQos {
+                    max_notifiers: c.max_notifiers(),
+                    max_listeners: c.max_listeners(),
+                    max_nodes: c.max_nodes(),
+                };
+                self.exact_qos(service, &found, qos)?;
+                Ok(factory)
+            })
     }
 
     /// `exclusive` names the holder and the payload for the "already published" error of a
@@ -419,6 +475,29 @@ impl Connector {
             .subscriber_builder()
             .create()
             .map_err(|e| self.port_error(service, port, e.to_string()))
+    }
+
+    /// The one subscriber of a one-subscriber service (state, command): `exclusive` names
+    /// the reader it is for and what it reads, for the error when another process holds the
+    /// slot.
+    pub(crate) fn exclusive_subscriber<T: WireMessage>(
+        &self,
+        factory: &PubSubFactory<T>,
+        service: &str,
+        port: &'static str,
+        exclusive: (&'static str, &'static str),
+    ) -> Result<Sub<T>, ConnectError> {
+        factory.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                ConnectError::AlreadySubscribed {
+                    robot: self.robot.clone(),
+                    service: service.to_owned(),
+                    by: exclusive.0,
+                    what: exclusive.1,
+                }
+            }
+            other => self.port_error(service, port, other.to_string()),
+        })
     }
 
     pub(crate) fn notifier(

@@ -60,8 +60,8 @@ const fn event_bytes(q: &EventQos) -> u64 {
 }
 
 /// Bytes of `/dev/shm` the iceoryx2 segments of one robot take at most, with every service
-/// at its QoS limits (eight monitors, four drivers' worth of subscribers…), times a margin
-/// of 2: 7.0 MiB with this crate's QoS and messages, most of it the trace service's queues
+/// at its QoS limits (eight monitors, three trace viewers…), times a margin of 2: 6.9 MiB
+/// with this crate's QoS and messages, most of it the trace service's queues
 /// for three live viewers (a robot with eight monitors and three viewers has segments of
 /// 3.3 MiB; tmpfs gives pages as they are touched, so it grows to that as batches cycle).
 ///

@@ -5,7 +5,8 @@ Everything is read from ctypes itself (`sizeof`, `alignment`, the field descript
 restated, so what is printed is what the package puts into shared memory.
 
 With `--codes`: the wire's code enumerations instead, `{"Mode": {"Disarmed": 0, ...}, ...}`,
-with Rust's variant names.
+with Rust's variant names. With `--qos`: every service QoS of the package,
+`{"STATE": {"max_publishers": 1, ...}, ...}`.
 
 tests/tests/python_driver.rs compares both with the Rust side's, type by type and field by
 field.
@@ -16,6 +17,7 @@ import json
 import sys
 
 from balance_client import messages
+from balance_client.ipc import qos
 
 
 def type_layout(cls):
@@ -46,13 +48,23 @@ def codes():
     }
 
 
+def qos_settings():
+    return {
+        name: dict(value._asdict())
+        for name, value in vars(qos).items()
+        if not name.startswith("_") and hasattr(value, "_asdict")
+    }
+
+
 def main(argv):
     if argv == ["--codes"]:
         json.dump(codes(), sys.stdout)
+    elif argv == ["--qos"]:
+        json.dump(qos_settings(), sys.stdout)
     elif not argv:
         json.dump([type_layout(t) for t in messages.WIRE_TYPES], sys.stdout)
     else:
-        sys.exit("usage: print_layouts.py [--codes]")
+        sys.exit("usage: print_layouts.py [--codes | --qos]")
     sys.stdout.write("\n")
 
 

@@ -215,6 +215,63 @@ class ConnectErrorTest(unittest.TestCase):
         with self.assertRaisesRegex(bc.IpcSettingsError, "root_path = 'relative/dir': must be an absolute path"):
             bc.Driver(robot(), bc.IpcSettings(prefix=PREFIX, root_path="relative/dir"))
 
+    def raw_subscriber(self, node, service, payload, q):
+        return (
+            node.service_builder(iox2.ServiceName.new(service))
+            .publish_subscribe(payload)
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+            .history_size(q.history_size)
+            .enable_safe_overflow(q.enable_safe_overflow)
+            .max_nodes(q.max_nodes)
+            .open_or_create()
+            .subscriber_builder()
+            .create()
+        )
+
+    def test_state_and_commands_admit_one_reader_each(self):
+        # The daemon reads state, the driver reads commands; nobody else gets a subscriber,
+        # and a process that took the slot first keeps the driver out, with the reason.
+        name = robot()
+        names = bc.ServiceNames(name)
+        daemon, driver = connected(name)
+        node = self.raw_node()
+        for service, payload, q in (
+            (names.state, bc.StateSample, qos.STATE),
+            (names.command, bc.CurrentCommand, qos.COMMAND),
+        ):
+            with self.assertRaisesRegex(Exception, "ExceedsMaxSupportedSubscribers"):
+                self.raw_subscriber(node, service, payload, q)
+        driver.close()
+        snooper = self.raw_subscriber(node, names.command, bc.CurrentCommand, qos.COMMAND)
+        with self.assertRaisesRegex(
+            bc.AlreadySubscribedError,
+            "another process already reads the commands of robot %s" % name,
+        ):
+            bc.Driver(name, settings())
+        del snooper, daemon
+
+    def test_a_service_made_elsewhere_with_room_for_more_readers_is_a_qos_mismatch(self):
+        # iceoryx2 alone would open it (8 >= 1); the package compares exactly.
+        name = robot()
+        node = self.raw_node()
+        q = qos.STATE
+        roomy = (
+            node.service_builder(iox2.ServiceName.new(bc.ServiceNames(name).state))
+            .publish_subscribe(bc.StateSample)
+            .max_publishers(q.max_publishers)
+            .max_subscribers(8)
+            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+            .history_size(q.history_size)
+            .enable_safe_overflow(q.enable_safe_overflow)
+            .max_nodes(q.max_nodes)
+            .create()
+        )
+        with self.assertRaisesRegex(bc.QosMismatchError, "max_subscribers=8"):
+            bc.Driver(name, settings())
+        del roomy
+
     def test_a_service_with_other_qos_is_a_qos_mismatch(self):
         name = robot()
         node = self.raw_node()

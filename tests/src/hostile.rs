@@ -1,8 +1,9 @@
 //! A hostile (or merely buggy) process on the robot's own services, written against iceoryx2
 //! directly as such a process would be: no `Driver` checks stand between it and the state
-//! service, so it can publish any bytes with any session, seq, stamp and flags. And an
-//! observer that only listens to the daemon's commands, so a test can watch what a plant
-//! process is told without taking the state service's one publisher slot.
+//! service, so it can publish any bytes with any session, seq, stamp and flags. Its command
+//! subscriber takes the command service's one subscriber slot, the driver's, so it connects
+//! only where no driver runs (or after iceoryx2 reclaimed a dead one's); [`snoop`] is the
+//! reader a process would add beside a running driver and daemon, and is refused.
 
 use balance_client::{qos, CurrentCommand, IpcSettings, ServiceNames, StateSample};
 use iceoryx2::port::notifier::Notifier;
@@ -98,7 +99,8 @@ impl RawStatePublisher {
     }
 }
 
-/// Subscribes to a robot's commands without publishing anything.
+/// Subscribes to a robot's commands without publishing anything: the driver's side of the
+/// command service, so it is refused while a driver holds the one subscriber slot.
 pub struct CommandObserver {
     subscriber: Subscriber<Svc, CurrentCommand, ()>,
     _node: Node<Svc>,
@@ -128,4 +130,23 @@ impl CommandObserver {
         }
         out
     }
+}
+
+/// A second reader of a robot's state or commands, as a process beside the running driver
+/// and daemon would try to open one: the error iceoryx2 gives it (`Ok` if it was admitted).
+pub fn snoop(robot: &str, ipc: &IpcSettings, commands: bool) -> Result<(), String> {
+    let names = ServiceNames::new(robot).map_err(|e| e.to_string())?;
+    let node = node(ipc, "snooper")?;
+    let created = if commands {
+        pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?
+            .subscriber_builder()
+            .create()
+            .map(drop)
+    } else {
+        pubsub::<StateSample>(&node, names.state(), &qos::STATE)?
+            .subscriber_builder()
+            .create()
+            .map(drop)
+    };
+    created.map_err(|e| format!("{e:?}"))
 }

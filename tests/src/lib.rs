@@ -5,12 +5,15 @@
 //!
 //! What more than one test file does lives here, so that every test says the same thing the
 //! same way: [`process`] starts, signals and reaps processes, [`drive`] plays the motor
-//! driver's side of the protocol, [`python`] gives the independent readers.
+//! driver's side of the protocol, [`hostile`] a process that speaks raw iceoryx2,
+//! [`trace_view`] watches every cycle as a viewer does, [`python`] gives the independent
+//! readers.
 
 pub mod drive;
 pub mod hostile;
 pub mod process;
 pub mod python;
+pub mod trace_view;
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};

@@ -13,6 +13,7 @@ use std::process::Stdio;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use balance_client::clock::monotonic_now_ns;
 use balance_client::{
     CommandSource, CurrentCommand, Driver, FaultCode, Mode, Monitor, Request, StateReading,
 };
@@ -21,7 +22,7 @@ use balance_tests::drive::{
     drive_for, drive_until, drive_until_balancing, is, listen_until, sigterm_to_safe_stop,
     telemetry_until,
 };
-use balance_tests::hostile::CommandObserver;
+use balance_tests::trace_view::{Seen, TraceView};
 use balance_tests::{
     ms, read_csv, sigkill, terminate, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
@@ -294,21 +295,34 @@ fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
     ns.terminate_daemon(&mut daemon, "daemon2");
 }
 
-/// Polls `observer` until a command satisfies `done` or `limit` passes; returns it and when
-/// it was seen (within about 0.2 ms of its arrival).
-fn observe_until(
-    observer: &CommandObserver,
-    limit: Duration,
-    mut done: impl FnMut(&CurrentCommand) -> bool,
-) -> Option<(Instant, CurrentCommand)> {
-    let deadline = Instant::now() + limit;
-    while Instant::now() < deadline {
-        if let Some(c) = observer.drain().into_iter().find(|c| done(c)) {
-            return Some((Instant::now(), c));
-        }
-        std::thread::sleep(Duration::from_micros(200));
-    }
-    None
+/// Asserts what the trace shows of a new driver session after a stop until an operator arms:
+/// cycles answering its samples, each with zero current and none Balancing. Returns how many.
+#[track_caller]
+fn assert_cycles_not_balanced(seen: &[Seen], session: u64, ns: &Namespace) -> usize {
+    let answered: Vec<_> = seen
+        .iter()
+        .filter_map(Seen::cycle)
+        .filter(|c| c.session_id == session)
+        .collect();
+    assert!(
+        !answered.is_empty(),
+        "the new session is answered: {}",
+        ns.read("daemon.err")
+    );
+    let moving: Vec<_> = answered
+        .iter()
+        .filter(|c| c.mode == Mode::Balancing.code() || (c.i_l_a, c.i_r_a) != (0.0, 0.0))
+        .collect();
+    assert!(
+        moving.is_empty(),
+        "a new session after a stop waits for an arm request, but {} of {} cycles balanced, \
+         first {:?}\n{}",
+        moving.len(),
+        answered.len(),
+        moving.first(),
+        ns.read("daemon.err")
+    );
+    answered.len()
 }
 
 #[test]
@@ -329,10 +343,9 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
     let config = config.set("reference.x={kind = \"hold\", value = 0.0}");
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut telemetry = ns.monitor();
-    // Listens to the commands the plant gets, to time the safe stop to the millisecond
-    // (telemetry comes at 10 Hz). It subscribes to commands only: the state service admits
-    // one publisher, the plant's.
-    let observer = CommandObserver::connect(&ns.robot, &ns.ipc()).expect("observer connects");
+    // Watches every cycle the daemon runs for the plant, on the daemon's clock, through the
+    // trace, as a viewer does: the command service admits one subscriber, the plant's.
+    let mut trace = TraceView::connect(&ns.robot, &ns.ipc()).expect("the trace viewer connects");
 
     let mut plant = spawn_plant(&ns, "plant");
     let up = telemetry_until(&mut telemetry, PATIENCE, |t| {
@@ -353,12 +366,26 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
         ns.read("plant.out"),
         ns.read("daemon.err")
     );
-    let (_, balancing) = observe_until(&observer, PATIENCE, |c| is(c, Mode::Balancing))
-        .expect("the observer sees the plant balanced");
-    let first_session = balancing.answers_session_id;
+    let balancing = trace
+        .until(
+            PATIENCE,
+            |_| {},
+            |s| s.cycle().is_some_and(|c| c.mode == Mode::Balancing.code()),
+        )
+        .and_then(|s| s.cycle().copied())
+        .expect("the trace shows the plant balanced");
+    let first_session = balancing.session_id;
 
+    let killed_ns = monotonic_now_ns();
     let killed = sigkill(&mut plant);
-    let command = observe_until(&observer, Duration::from_secs(2), |c| is(c, Mode::SafeStop));
+    let stopped_in_trace = trace.until(
+        Duration::from_secs(2),
+        |_| {},
+        |s| {
+            s.transition()
+                .is_some_and(|t| t.mode == Mode::SafeStop.code())
+        },
+    );
     let stopped = telemetry_until(&mut telemetry, Duration::from_secs(5), |t| {
         t.decode_mode() == Ok(Mode::SafeStop)
     });
@@ -369,24 +396,38 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
         )
     });
     assert_eq!(t.decode_fault(), Ok(FaultCode::StaleSamples));
-    let (command_at, command) = command.expect("a safe-stop command after the plant died");
-    assert_eq!(command.decode_fault(), Ok(FaultCode::StaleSamples));
-    assert_eq!((command.i_left_a, command.i_right_a), (0.0, 0.0));
+    let stop = stopped_in_trace
+        .and_then(|s| s.transition().copied())
+        .expect("a safe stop in the trace after the plant died");
+    assert_eq!(
+        stop.fault,
+        FaultCode::StaleSamples.code(),
+        "{}",
+        stop.text()
+    );
     println!(
-        "timing: plant SIGKILL -> SafeStop command: {:.1} ms; -> SafeStop in telemetry: {:.1} ms \
-         (10 Hz telemetry)",
-        ms(command_at - killed),
+        "timing: plant SIGKILL -> SafeStop(StaleSamples) on the daemon's clock: {:.1} ms; -> \
+         SafeStop in telemetry: {:.1} ms (10 Hz telemetry)",
+        stop.at_ns.saturating_sub(killed_ns) as f64 / 1e6,
         ms(seen_at - killed)
     );
-    assert!(command_at - killed < Duration::from_millis(500));
+    assert!(stop.at_ns.saturating_sub(killed_ns) < 500_000_000);
 
     // The restarted plant is a new session: answered with zero current, still in the safe
     // stop, until the operator arms.
-    let restarted = Instant::now();
+    let restarted_ns = monotonic_now_ns();
     let mut plant = spawn_plant(&ns, "plant2");
-    let new_session =
-        |c: &CurrentCommand| c.answers_session_id != first_session && c.answers_session_id != 0;
-    let (answered_at, first_answer) = observe_until(&observer, PATIENCE, new_session)
+    let mut waiting = Vec::new();
+    let first_answer = trace
+        .until(
+            PATIENCE,
+            |s| waiting.push(*s),
+            |s| {
+                s.cycle()
+                    .is_some_and(|c| c.session_id != first_session && c.session_id != 0)
+            },
+        )
+        .and_then(|s| s.cycle().copied())
         .unwrap_or_else(|| {
             panic!(
                 "the restarted plant was never answered: {}\nplant: {}",
@@ -394,18 +435,17 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
                 ns.read("plant2.err")
             )
         });
-    let session = first_answer.answers_session_id;
-    let mut waiting = vec![first_answer];
+    let session = first_answer.session_id;
     let hold_until = Instant::now() + Duration::from_millis(300);
     while Instant::now() < hold_until {
-        waiting.extend(observer.drain());
-        std::thread::sleep(Duration::from_micros(200));
+        waiting.extend(trace.drain());
+        std::thread::sleep(Duration::from_millis(5));
     }
-    let answers = assert_answered_but_not_balanced(&waiting, session, &ns);
+    let answers = assert_cycles_not_balanced(&waiting, session, &ns);
     println!(
         "timing: plant restart (spawn, {BUILD}) -> first answer to its new session: {:.1} ms; \
          {answers} answers in the next 300 ms, none balancing",
-        ms(answered_at - restarted)
+        first_answer.woke_ns.saturating_sub(restarted_ns) as f64 / 1e6
     );
     assert_eq!(
         plant.try_wait().unwrap(),
@@ -414,7 +454,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
         ns.read("plant2.out")
     );
 
-    let arm_sent = Instant::now();
+    let arm_sent_ns = monotonic_now_ns();
     let seq = telemetry.send_request(Request::Arm).expect("send arm");
     let verdict = telemetry
         .wait_verdict(seq, PATIENCE)
@@ -425,19 +465,26 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
         "{verdict:?}\n{}",
         ns.read("daemon.err")
     );
-    let back = observe_until(&observer, PATIENCE, |c| {
-        is(c, Mode::Balancing) && c.answers_session_id == session
-    });
-    let (back_at, _) = back.unwrap_or_else(|| {
-        panic!(
-            "the restarted plant was not balanced after arm: {}\nplant: {}",
-            ns.read("daemon.err"),
-            ns.read("plant2.err")
+    let back = trace
+        .until(
+            PATIENCE,
+            |_| {},
+            |s| {
+                s.cycle()
+                    .is_some_and(|c| c.mode == Mode::Balancing.code() && c.session_id == session)
+            },
         )
-    });
+        .and_then(|s| s.cycle().copied())
+        .unwrap_or_else(|| {
+            panic!(
+                "the restarted plant was not balanced after arm: {}\nplant: {}",
+                ns.read("daemon.err"),
+                ns.read("plant2.err")
+            )
+        });
     println!(
         "timing: arm request -> the restarted plant's session Balancing: {:.1} ms",
-        ms(back_at - arm_sent)
+        back.woke_ns.saturating_sub(arm_sent_ns) as f64 / 1e6
     );
     // Still up and balanced a moment later: it did not just arm and fall.
     std::thread::sleep(Duration::from_millis(500));

@@ -1,5 +1,6 @@
 //! The Python package `balance_client` (client-lib/python) against the Rust side: its ctypes
-//! layouts equal the compiled Rust types field by field, its lockstep replay makes a real daemon
+//! layouts equal the compiled Rust types field by field, its codes and service QoS equal the
+//! Rust enums and `balance_client::qos`, its lockstep replay makes a real daemon
 //! answer exactly what balance-sim's controller computed, and its motor-driver example drives a
 //! real daemon that balances for the whole run.
 //!
@@ -15,7 +16,8 @@ use std::sync::{Mutex, MutexGuard};
 
 use balance_client::wire_layout::{self, TypeLayout};
 use balance_client::{
-    FaultCode, Mode, RejectReason, Request, RequestVerdict, TrajectoryKind, TransitionCause,
+    qos, EventQos, FaultCode, Mode, PubSubQos, RejectReason, Request, RequestVerdict,
+    TrajectoryKind, TransitionCause,
 };
 use balance_tests::{
     assert_success, binary, config_file, precondition, python, read_csv, workspace, Namespace,
@@ -241,6 +243,60 @@ fn the_python_codes_are_the_rust_codes() {
     let py: BTreeMap<String, BTreeMap<String, u64>> =
         serde_json::from_slice(&out.stdout).expect("the script prints the codes as JSON");
     assert_eq!(py, rust_codes());
+}
+
+/// `{"STATE": {"max_publishers": 1, ...}, ...}` of every `balance_client::qos` constant, as
+/// the script prints the package's. A constant added on one side only is a difference too.
+fn rust_qos() -> BTreeMap<String, BTreeMap<String, Value>> {
+    fn pubsub(q: PubSubQos) -> BTreeMap<String, Value> {
+        BTreeMap::from([
+            ("max_publishers".into(), q.max_publishers.into()),
+            ("max_subscribers".into(), q.max_subscribers.into()),
+            (
+                "subscriber_max_buffer_size".into(),
+                q.subscriber_max_buffer_size.into(),
+            ),
+            ("history_size".into(), q.history_size.into()),
+            ("enable_safe_overflow".into(), q.enable_safe_overflow.into()),
+            ("max_nodes".into(), q.max_nodes.into()),
+        ])
+    }
+    fn event(q: EventQos) -> BTreeMap<String, Value> {
+        BTreeMap::from([
+            ("max_notifiers".into(), q.max_notifiers.into()),
+            ("max_listeners".into(), q.max_listeners.into()),
+            ("max_nodes".into(), q.max_nodes.into()),
+        ])
+    }
+    BTreeMap::from([
+        ("STATE".into(), pubsub(qos::STATE)),
+        ("COMMAND".into(), pubsub(qos::COMMAND)),
+        ("SETPOINT".into(), pubsub(qos::SETPOINT)),
+        ("TELEMETRY".into(), pubsub(qos::TELEMETRY)),
+        ("TRACE".into(), pubsub(qos::TRACE)),
+        ("EVENT".into(), event(qos::EVENT)),
+    ])
+}
+
+#[test]
+fn the_python_qos_is_the_rust_qos() {
+    // iceoryx2 refuses a peer that asks for fewer slots than a service has only because
+    // the package checks exactly; both sides must ask for the same numbers.
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let out = run_python(
+        &python,
+        &[
+            python::script("print_layouts.py").as_os_str(),
+            "--qos".as_ref(),
+        ],
+        &std::env::temp_dir(),
+    );
+    assert_success(&out);
+    let py: BTreeMap<String, BTreeMap<String, Value>> =
+        serde_json::from_slice(&out.stdout).expect("the script prints the QoS as JSON");
+    assert_eq!(py, rust_qos());
 }
 
 #[test]

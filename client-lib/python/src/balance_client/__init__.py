@@ -29,6 +29,7 @@ from .driver import (
 )
 from .ipc import (
     AlreadyPublishedError,
+    AlreadySubscribedError,
     ConnectError,
     IpcSettings,
     IpcSettingsError,

@@ -87,7 +87,9 @@ class Driver:
         state_event = c.event(self._node, self.names.state_event, qos.EVENT)
         self._state_notifier = c.notifier(state_event, self.names.state_event)
         command = c.pubsub(self._node, self.names.command, CurrentCommand, qos.COMMAND)
-        self._command_subscriber = c.subscriber(command, self.names.command)
+        self._command_subscriber = c.subscriber(
+            command, self.names.command, "motor driver", "commands"
+        )
         command_event = c.event(self._node, self.names.command_event, qos.EVENT)
         self._command_listener = c.listener(command_event, self.names.command_event)
         # The factories are kept so the ports' services stay open as long as the driver.

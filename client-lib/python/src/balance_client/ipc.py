@@ -2,7 +2,9 @@
 
 This mirrors ``client-lib/src/ipc.rs``. iceoryx2 fixes a service's QoS when the first peer
 creates it and checks it when another opens it, so every number here must equal the Rust
-one; a peer asking for other numbers gets ``QosMismatchError``. The config is built in code,
+one; a peer asking for other numbers gets ``QosMismatchError``. iceoryx2's check treats the
+numbers as minimums, so ``Connector`` also compares the opened service's settings with these
+exactly: a service made elsewhere with room for more publishers or subscribers is refused. The config is built in code,
 never read from a file: iceoryx2's global config would load ``./config/iceoryx2.toml``
 relative to the working directory, and this repository has a ``config/`` folder.
 """
@@ -35,6 +37,11 @@ class QosMismatchError(ConnectError):
 
 class AlreadyPublishedError(ConnectError):
     """A one-publisher service already has its publisher (another driver or daemon)."""
+
+
+class AlreadySubscribedError(ConnectError):
+    """A one-subscriber service (state, command) already has its reader: another process
+    reads what only the daemon (state) or the driver (commands) may read."""
 
 
 class IpcSettingsError(ValueError):
@@ -99,8 +106,10 @@ EventQos = namedtuple("EventQos", "max_notifiers max_listeners max_nodes")
 class qos:
     """The QoS of every service of a robot (``balance_client::qos``); the reasons are there."""
 
-    STATE = PubSubQos(1, 4, 1, 0, True, 8)
-    COMMAND = PubSubQos(1, 4, 1, 0, True, 8)
+    # One publisher and one subscriber each: the driver and the daemon (state), the daemon
+    # and the driver (commands). Viewers read the daemon's trace instead.
+    STATE = PubSubQos(1, 1, 1, 0, True, 8)
+    COMMAND = PubSubQos(1, 1, 1, 0, True, 8)
     SETPOINT = PubSubQos(8, 2, 8, 0, True, 12)
     TELEMETRY = PubSubQos(1, 8, 1, 1, True, 12)
     TRACE = PubSubQos(1, 3, 48, 0, True, 12)
@@ -144,7 +153,7 @@ class Connector:
 
     def pubsub(self, node, service, payload, q):
         try:
-            return (
+            factory = (
                 node.service_builder(iox2.ServiceName.new(service))
                 .publish_subscribe(payload)
                 .max_publishers(q.max_publishers)
@@ -170,10 +179,21 @@ class Connector:
             raise ConnectError(
                 "cannot open or create service %s of robot %s: %s" % (service, self.robot, detail)
             ) from None
+        c = factory.static_config
+        found = PubSubQos(
+            c.max_publishers,
+            c.max_subscribers,
+            c.subscriber_max_buffer_size,
+            c.history_size,
+            c.has_safe_overflow,
+            c.max_nodes,
+        )
+        self._exact_qos(service, found, q)
+        return factory
 
     def event(self, node, service, q):
         try:
-            return (
+            factory = (
                 node.service_builder(iox2.ServiceName.new(service))
                 .event()
                 .max_notifiers(q.max_notifiers)
@@ -185,6 +205,19 @@ class Connector:
             raise ConnectError(
                 "cannot open or create service %s of robot %s: %s" % (service, self.robot, e)
             ) from None
+        c = factory.static_config
+        self._exact_qos(service, EventQos(c.max_notifiers, c.max_listeners, c.max_nodes), q)
+        return factory
+
+    def _exact_qos(self, service, found, wanted):
+        """iceoryx2 opens a service whose limits are at least the requested ones; ours must be
+        exactly these, or whoever created the service decides how many may publish or read."""
+        if tuple(found) != tuple(wanted):
+            raise QosMismatchError(
+                "service %s of robot %s exists with different QoS settings; the peer was "
+                "built from another balance-client version (it has %r; this process needs "
+                "exactly %r)" % (service, self.robot, found, wanted)
+            )
 
     def publisher(self, factory, service, by, what):
         try:
@@ -197,10 +230,17 @@ class Connector:
                 ) from None
             raise self._port_error(service, "publisher", e) from None
 
-    def subscriber(self, factory, service):
+    def subscriber(self, factory, service, by=None, what=None):
+        """A subscriber; for a one-subscriber service pass ``by`` (who the one reader is for)
+        and ``what`` (what it reads), for the error when another process holds the slot."""
         try:
             return factory.subscriber_builder().create()
         except Exception as e:
+            if by is not None and "ExceedsMaxSupportedSubscribers" in str(e):
+                raise AlreadySubscribedError(
+                    "another process already reads the %s of robot %s (service %s admits one "
+                    "subscriber, the %s)" % (what, self.robot, service, by)
+                ) from None
             raise self._port_error(service, "subscriber", e) from None
 
     def notifier(self, factory, service):
