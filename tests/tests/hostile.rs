@@ -20,10 +20,12 @@ use balance_client::{
     StateSample, Telemetry,
 };
 use balance_tests::drive::{drive_at_fifo_priority, drive_until, drive_until_balancing, is};
-use balance_tests::hostile::RawStatePublisher;
+use balance_tests::hostile::{snoop, RawStatePublisher};
+use balance_tests::trace_view::{Seen, TraceView};
 use balance_tests::{
-    binary, ms, precondition, sigkill, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
+    binary, ms, precondition, read_csv, sigkill, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
+use balanced::cycle::flags;
 
 /// The cases take turns: each runs a real-time daemon and a 1 kHz driver, on two cores.
 static SERIAL: Mutex<()> = Mutex::new(());
@@ -63,8 +65,12 @@ struct Raw {
 
 impl Raw {
     fn connect(ns: &Namespace) -> Raw {
+        Raw::of(RawStatePublisher::connect(&ns.robot, &ns.ipc()).expect("raw publisher"))
+    }
+
+    fn of(raw: RawStatePublisher) -> Raw {
         Raw {
-            raw: RawStatePublisher::connect(&ns.robot, &ns.ipc()).expect("raw publisher"),
+            raw,
             published: Default::default(),
             answers_seen: Default::default(),
         }
@@ -340,6 +346,240 @@ fn a_second_process_cannot_publish_state_and_a_killed_driver_is_taken_over() {
     );
     drop(driver);
     ns.terminate_daemon(&mut d, "daemon");
+}
+
+/// One cycle of the daemon's `--record` CSV, the columns this file reads.
+#[derive(Debug, Clone, Copy)]
+struct Row {
+    stamp_ns: u64,
+    session: u64,
+    seq: u64,
+    current: (f64, f64),
+    mode: u32,
+    flags: u32,
+}
+
+impl Row {
+    /// Every cycle row of the record at `path` (gap rows, which have no stamp, left out).
+    fn read_all(path: &std::path::Path) -> Vec<Row> {
+        let (header, rows) = read_csv(path);
+        let column = |name: &str| {
+            header
+                .iter()
+                .position(|h| h == name)
+                .unwrap_or_else(|| panic!("no column {name} in {header:?}"))
+        };
+        let [stamp, session, seq, il, ir, mode, flags] = [
+            "stamp_ns",
+            "session_id",
+            "seq",
+            "i_l",
+            "i_r",
+            "mode",
+            "flags",
+        ]
+        .map(column);
+        rows.iter()
+            .filter(|r| !r[stamp].is_empty())
+            .map(|r| Row {
+                stamp_ns: r[stamp].parse().unwrap(),
+                session: r[session].parse().unwrap(),
+                seq: r[seq].parse().unwrap(),
+                current: (r[il].parse().unwrap(), r[ir].parse().unwrap()),
+                mode: r[mode].parse().unwrap(),
+                flags: r[flags].parse().unwrap(),
+            })
+            .collect()
+    }
+
+    fn accepted(&self) -> bool {
+        self.flags & flags::REJECTED == 0
+    }
+
+    fn drives(&self) -> bool {
+        self.current != (0.0, 0.0) || self.mode == Mode::Balancing.code()
+    }
+}
+
+#[test]
+fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
+    // The attack of the issue: a process learns the driver's session and seq, cannot read
+    // the commands beside the driver, waits for the driver's kill -9, takes the freed state
+    // publisher and continues the session (seq a few past the last one, stamped now) well
+    // within limits.resume_within_ms. A session copied from another port is a new driver:
+    // zero current until an operator's arm, and never "on resume".
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("hostile-impostor");
+    // The resume window far above what taking the slot can take on any machine: the old
+    // rule (the same session resumes) would certainly have resumed, so the test is about who
+    // may resume, not about how fast the impostor is.
+    let config = ns
+        .daemon_config("hsmc", EVENT_LOOP)
+        .set("reference.x={kind = \"hold\", value = 0.0}")
+        .set("limits.resume_within_ms=10000");
+    let resume_within_ns = config.load().limits.resume_within_ns;
+    let record = ns.path("cycles.csv");
+    let mut d = ns.spawn_daemon(&config, &["--record", record.to_str().unwrap()]);
+    // What the impostor can see: the daemon's trace, which any viewer may read, with the
+    // session id and seq of every sample the daemon took.
+    let mut trace = TraceView::connect(&ns.robot, &ns.ipc()).expect("the trace viewer connects");
+    let mut plant = Reaped(
+        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
+            .args(["--duration", "60", "--rt-priority", "5"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
+            .spawn()
+            .expect("plant"),
+    );
+    let balancing = trace
+        .until(
+            PATIENCE,
+            |_| {},
+            |s| s.cycle().is_some_and(|c| c.mode == Mode::Balancing.code()),
+        )
+        .and_then(|s| s.cycle().copied())
+        .unwrap_or_else(|| {
+            panic!(
+                "the plant was never balanced: {}\n{}",
+                ns.read("daemon.err"),
+                ns.read("plant.err")
+            )
+        });
+    let session = balancing.session_id;
+
+    // Beside the running driver it can neither read the commands or the state nor publish.
+    for (what, commands) in [("command", true), ("state", false)] {
+        let err = snoop(&ns.robot, &ns.ipc(), commands)
+            .expect_err("a second reader beside the driver and the daemon is refused");
+        println!("measured: a second {what} subscriber: {err}");
+        assert!(
+            err.contains("ExceedsMaxSupportedSubscribers"),
+            "{what}: {err}"
+        );
+    }
+    assert!(RawStatePublisher::connect(&ns.robot, &ns.ipc()).is_err());
+
+    let killed = sigkill(&mut plant);
+    // Reaped: nothing stamped from here on is the plant's.
+    let dead_ns = monotonic_now_ns();
+    let mut last_seq = balancing.seq;
+    let mut note = |s: &Seen| {
+        if let Some(c) = s.cycle().filter(|c| c.session_id == session) {
+            last_seq = last_seq.max(c.seq);
+        }
+    };
+    let stop = trace
+        .until(PATIENCE, &mut note, |s| {
+            s.transition()
+                .is_some_and(|t| t.mode == Mode::SafeStop.code())
+        })
+        .and_then(|s| s.transition().copied())
+        .unwrap_or_else(|| panic!("no stop after the kill: {}", ns.read("daemon.err")));
+    assert_eq!(
+        stop.fault,
+        FaultCode::StaleSamples.code(),
+        "{}",
+        stop.text()
+    );
+    // The batches still on their way carry the driver's last cycles.
+    trace.until(Duration::from_millis(200), &mut note, |_| false);
+
+    let raw = loop {
+        match RawStatePublisher::connect(&ns.robot, &ns.ipc()) {
+            Ok(raw) => break Raw::of(raw),
+            Err(e) => {
+                assert!(killed.elapsed() < PATIENCE, "the slot never freed: {e}");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    };
+    let took_slot = killed.elapsed();
+    drive_at_fifo_priority(5);
+    let mut impostor = Genuine::new(session);
+    impostor.next_seq = last_seq + 3;
+    let p = impostor.play(&raw, 300, Duration::from_secs(5), |_| false);
+    println!(
+        "measured: kill -9 of the driver -> the impostor holds the state publisher: {:.1} ms \
+         ({BUILD}); it continued session {session:#x} from seq {}: {} of {} samples answered, \
+         {} with zero current, last {:?}",
+        ms(took_slot),
+        last_seq + 3,
+        p.answered,
+        p.sent,
+        p.zero,
+        p.last.map(|c| (c.decode_mode(), c.decode_fault()))
+    );
+    assert!(p.answered > 0, "{p:?}\n{}", ns.read("daemon.err"));
+    assert_eq!(p.zero, p.answered, "current for the impostor: {p:?}");
+
+    // The operator decides: after arm the new driver is balanced, and the record shows it.
+    let arm_ns = monotonic_now_ns();
+    balancectl_accepted(&ns, &raw, &mut impostor, &["arm"]);
+    impostor.until_balancing(&raw, &ns);
+    impostor.play(&raw, 100, Duration::from_secs(2), |_| false);
+    drop(raw);
+    ns.terminate_daemon(&mut d, "daemon");
+
+    let rows = Row::read_all(&record);
+    let (genuine, after): (Vec<Row>, Vec<Row>) = rows.iter().partition(|r| r.stamp_ns < dead_ns);
+    let last_genuine = genuine
+        .iter()
+        .filter(|r| r.session == session && r.accepted())
+        .max_by_key(|r| r.seq)
+        .copied()
+        .expect("the driver's cycles are in the record");
+    let (before_arm, after_arm): (Vec<Row>, Vec<Row>) =
+        after.iter().partition(|r| r.stamp_ns < arm_ns);
+    let first = *before_arm.first().unwrap_or_else(|| {
+        panic!(
+            "no cycle of the impostor before the arm: {}",
+            ns.read("daemon.err")
+        )
+    });
+    // The attack as the issue describes it: the same session, past the daemon's last seq of
+    // it, within the resume window.
+    assert_eq!(first.session, session, "{first:?}");
+    assert!(
+        first.seq > last_genuine.seq,
+        "{first:?} after {last_genuine:?}"
+    );
+    assert!(
+        first.stamp_ns - last_genuine.stamp_ns < resume_within_ns,
+        "the impostor came {} ms after the driver's last sample, outside the resume window: \
+         the old rule would not have resumed either",
+        (first.stamp_ns - last_genuine.stamp_ns) / 1_000_000
+    );
+    let accepted = before_arm.iter().filter(|r| r.accepted()).count();
+    let with_current: Vec<&Row> = before_arm.iter().filter(|r| r.drives()).collect();
+    println!(
+        "measured: the record after the kill: {} cycles of the impostor before the arm \
+         ({accepted} accepted as a new driver), {} with current; {} after the arm, {} with \
+         current",
+        before_arm.len(),
+        with_current.len(),
+        after_arm.len(),
+        after_arm.iter().filter(|r| r.current != (0.0, 0.0)).count()
+    );
+    assert!(
+        accepted > 0,
+        "the impostor's samples were valid: {before_arm:?}"
+    );
+    assert!(
+        with_current.is_empty(),
+        "current before an arm for a session continued from another port: {:?}\n{}",
+        with_current.first(),
+        ns.read("daemon.err")
+    );
+    assert!(
+        after_arm.iter().any(|r| r.current != (0.0, 0.0)),
+        "the record shows current once there is some"
+    );
+    let log = ns.read("daemon.err");
+    assert!(!log.contains("on resume"), "{log}");
+    assert!(
+        log.contains("Balancing -> SafeStop(StaleSamples) on stale"),
+        "{log}"
+    );
 }
 
 #[test]
