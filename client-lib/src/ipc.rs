@@ -116,10 +116,11 @@ impl std::error::Error for IpcSettingsError {}
 
 /// Publish-subscribe QoS. iceoryx2 fixes these when the first peer creates the service and
 /// checks them when another opens it, so they live here, once. iceoryx2's own check on open
-/// is a minimum (a service that admits 8 subscribers satisfies a request for 1), so
-/// [`Connector::pubsub`] also compares the opened service's settings with these, field by
-/// field: a service that some other process created with more slots is refused, instead of
-/// quietly admitting the ports these limits exist to keep out.
+/// is a minimum (a service that admits 8 subscribers satisfies a request for 1), so every
+/// connection of this crate also compares the opened service's settings with these, field by
+/// field: a service that some other process created with more slots is refused
+/// ([`ConnectError::QosMismatch`](crate::ConnectError::QosMismatch)), instead of quietly
+/// admitting the ports these limits exist to keep out.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PubSubQos {
     /// Publishers the service admits; 1 makes a second publisher fail to connect.

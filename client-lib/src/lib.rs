@@ -15,6 +15,15 @@
 //! system calls of [`clock`], [`shm`] and [`rt`] (`clock_gettime`, `statvfs`, `sigaction`,
 //! `mlockall`, `getrlimit`, the thread's stack bounds).
 //!
+//! # Who a driver is
+//! The daemon tells drivers apart by the iceoryx2 publisher port their samples come from
+//! ([`PublisherPort`], handed out with every sample by [`ControlPorts::newest_state`]), not
+//! by anything a sample carries: `session_id` and `seq` are the driver's own bookkeeping, and
+//! anything that reads the robot's traffic can copy them. The state and command services
+//! admit one publisher and one subscriber each ([`qos`]), checked exactly when a service is
+//! opened, so beside a running driver and daemon no other process can publish state or read
+//! either stream; recorders and viewers read the daemon's trace ([`TraceSubscriber`]).
+//!
 //! [`rt`] is the real-time setup of a thread (memory locking, pinning, SCHED_FIFO, the DMA
 //! latency hold, the stack pre-fault), each step reported loudly: the daemon's control thread
 //! and a motor driver's loop need the same, so it lives here rather than in the daemon.
