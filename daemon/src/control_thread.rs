@@ -7,7 +7,7 @@ use std::sync::{mpsc, Arc};
 use std::thread;
 
 use balance_client::rt::{setup_realtime, RtReport, RtSettings};
-use balance_client::{ControlPorts, CurrentCommand, IpcSettings, VerdictEntry};
+use balance_client::{ControlPorts, CurrentCommand, IpcSettings, ReceivedState, VerdictEntry};
 
 use crate::alloc_pool;
 use crate::control_loop::{ControlLoop, CycleOutput};
@@ -158,11 +158,11 @@ pub fn run_control(
 
         let woke_ns = monotonic_ns();
         match wake.sample {
-            Some(sample) => {
+            Some(ReceivedState { sample, port }) => {
                 let CycleOutput {
                     command,
                     mut record,
-                } = control.on_sample(&sample, woke_ns, monotonic_ns);
+                } = control.on_sample(&sample, port, woke_ns, monotonic_ns);
                 if publish(&command) {
                     record.published_ns = monotonic_ns();
                 }
