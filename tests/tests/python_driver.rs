@@ -15,7 +15,8 @@ use std::sync::{Mutex, MutexGuard};
 
 use balance_client::wire_layout::{self, TypeLayout};
 use balance_client::{
-    FaultCode, Mode, RejectReason, Request, RequestVerdict, TrajectoryKind, TransitionCause,
+    FaultCode, Mode, OperatorAnswer, OperatorAsk, RejectReason, Request, RequestVerdict,
+    TrajectoryKind, TransitionCause,
 };
 use balance_tests::{
     assert_success, binary, config_file, precondition, python, read_csv, workspace, Namespace,
@@ -24,13 +25,15 @@ use balance_tests::{
 use serde_json::Value;
 
 /// The structures the Python package defines; the layout test fails if it stops defining one.
-const PYTHON_TYPES: [&str; 6] = [
+const PYTHON_TYPES: [&str; 8] = [
     "StateSample",
     "CurrentCommand",
     "TrajectoryWire",
     "Setpoint",
     "VerdictEntry",
     "Telemetry",
+    "OperatorRequest",
+    "OperatorResponse",
 ];
 
 /// The venv's python with this checkout's package installed; `None` (after the precondition
@@ -220,6 +223,14 @@ fn rust_codes() -> BTreeMap<String, BTreeMap<String, u64>> {
         (
             "RequestVerdict".into(),
             of(RequestVerdict::ALL, RequestVerdict::code),
+        ),
+        (
+            "OperatorAsk".into(),
+            of(OperatorAsk::ALL, OperatorAsk::code),
+        ),
+        (
+            "OperatorAnswer".into(),
+            of(OperatorAnswer::ALL, OperatorAnswer::code),
         ),
     ])
 }

@@ -92,6 +92,21 @@ class Request(enum.IntEnum):
     BringUpRight = 5
 
 
+class OperatorAsk(enum.IntEnum):
+    """What an ``OperatorRequest`` asks on an operator's own channel (``OperatorRequest.ask``)."""
+
+    Status = 0  # the daemon's telemetry as of now; nothing else happens
+    Setpoint = 1  # act on the request's setpoint; the answer is the daemon's verdict
+
+
+class OperatorAnswer(enum.IntEnum):
+    """What an ``OperatorResponse`` is (``OperatorResponse.answer``)."""
+
+    Status = 0  # the answer to a status request
+    Verdict = 1  # the control loop's verdict on a setpoint or request
+    BringUpResult = 2  # a bring-up pulse's result, after its verdict
+
+
 class TrajectoryKind(enum.IntEnum):
     """The shape a ``TrajectoryWire`` encodes; the meaning of its four parameters."""
 
@@ -127,6 +142,14 @@ class RequestVerdict(enum.IntEnum):
     BringUpInconsistent = 19
     BringUpAborted = 20
 
+    def is_accepted(self):
+        return self is RequestVerdict.Accepted
+
+    def is_bringup_result(self):
+        """A bring-up pulse's result (the second answer to an accepted bring-up request), never
+        a refusal."""
+        return RequestVerdict.BringUpAsDocumented <= self <= RequestVerdict.BringUpAborted
+
 
 # Rust spells these variants `None`, a keyword in Python; `wire_name` gives the Rust spelling
 # (the layout test compares the codes by it).
@@ -144,6 +167,8 @@ CODE_ENUMS = (
     Request,
     TrajectoryKind,
     RequestVerdict,
+    OperatorAsk,
+    OperatorAnswer,
 )
 
 
@@ -290,7 +315,10 @@ class TrajectoryWire(_Wire):
 
 
 class Setpoint(_Wire):
-    """Operator -> daemon: a new reference, or (``request`` not None) a mode request only."""
+    """Operator -> daemon, inside an ``OperatorRequest``: a new reference, or (``request`` not
+    None) a mode request only. ``seq`` is the operator's own number for it (``Monitor`` uses
+    CLOCK_MONOTONIC ns), echoed in the answers; the daemon renumbers it before its control loop
+    sees it."""
 
     TYPE_NAME = "balanced.Setpoint.v1"
     _fields_ = [
@@ -351,7 +379,7 @@ CONTROLLER_NAME_LEN = 16
 class Telemetry(_Wire):
     """Daemon -> monitors: counters, latencies and controller diagnostics."""
 
-    TYPE_NAME = "balanced.Telemetry.v5"
+    TYPE_NAME = "balanced.Telemetry.v6"
     _fields_ = [
         ("seq", u64),
         ("uptime_ns", u64),
@@ -373,6 +401,11 @@ class Telemetry(_Wire):
         ("transitions_lost", u64),
         ("record_write_errors", u64),
         ("hybrid_fallbacks", u64),
+        # The operators' requests: taken from their channels (statuses included), answered,
+        # and lost because the operator left before its answer was ready.
+        ("requests_received", u64),
+        ("requests_answered", u64),
+        ("requests_unanswered", u64),
         ("verdicts", VerdictEntry * VERDICTS),
         ("latency_ns", (u64 * PERCENTILES) * STAGES),
         ("sliding_s", f64),
@@ -434,5 +467,69 @@ class Telemetry(_Wire):
         return TransitionCause(self.last_transition_cause)
 
 
+class OperatorRequest(_Wire):
+    """Operator -> daemon, on the operator's own channel: a status request, or a setpoint or
+    mode request to act on (``operator_to_daemon.rs``). Every request gets an
+    ``OperatorResponse`` (a bring-up request accepted a second one, the pulse's result), or the
+    daemon counts it in ``Telemetry.requests_unanswered``."""
+
+    TYPE_NAME = "balanced.OperatorRequest.v1"
+    _fields_ = [
+        ("ask", u32),
+        ("_reserved", u32),
+        # For OperatorAsk.Setpoint: its seq is the operator's own number, echoed in the
+        # responses; the daemon numbers requests itself.
+        ("setpoint", Setpoint),
+    ]
+
+    @classmethod
+    def status(cls):
+        """Asks for the daemon's telemetry now."""
+        return cls(ask=int(OperatorAsk.Status), setpoint=Setpoint.mode_request(Request.None_))
+
+    @classmethod
+    def for_setpoint(cls, setpoint):
+        """Asks the daemon to act on ``setpoint`` (a reference change or a mode request).
+        (Rust's ``OperatorRequest::setpoint``; here that name is the field.)"""
+        return cls(ask=int(OperatorAsk.Setpoint), setpoint=setpoint)
+
+    def decode_ask(self):
+        return OperatorAsk(self.ask)
+
+
+class OperatorResponse(_Wire):
+    """Daemon -> operator, on its channel: a status, or a verdict with the telemetry of the
+    moment right after it, so the mode shown is the request's effect (``daemon_to_monitor.rs``)."""
+
+    TYPE_NAME = "balanced.OperatorResponse.v1"
+    # operator_seq: the seq the operator gave its request's setpoint; daemon_seq: the daemon's
+    # own number for the request (its log, Telemetry.verdicts); verdict: the RequestVerdict code
+    # of a verdict or a bring-up result. All three are 0 for a status.
+    _fields_ = [
+        ("operator_seq", u64),
+        ("daemon_seq", u64),
+        ("answer", u32),  # an OperatorAnswer code
+        ("verdict", u32),
+        ("telemetry", Telemetry),  # the daemon's telemetry when it answered
+    ]
+
+    def decode_answer(self):
+        return OperatorAnswer(self.answer)
+
+    def entry(self, request):
+        """The verdict as ``Telemetry.verdicts`` and the daemon's log carry it, under the daemon's
+        own number for the request; ``request`` is the ``Request`` code the operator sent."""
+        return VerdictEntry(seq=self.daemon_seq, request=int(request), verdict=self.verdict)
+
+
 #: Every structure this package puts on or reads from the wire, nested ones included.
-WIRE_TYPES = (StateSample, CurrentCommand, TrajectoryWire, Setpoint, VerdictEntry, Telemetry)
+WIRE_TYPES = (
+    StateSample,
+    CurrentCommand,
+    TrajectoryWire,
+    Setpoint,
+    VerdictEntry,
+    Telemetry,
+    OperatorRequest,
+    OperatorResponse,
+)
