@@ -94,6 +94,10 @@ PubSubQos = namedtuple(
     "enable_safe_overflow max_nodes",
 )
 EventQos = namedtuple("EventQos", "max_notifiers max_listeners max_nodes")
+RequestResponseQos = namedtuple(
+    "RequestResponseQos",
+    "max_clients max_servers max_active_requests_per_client max_response_buffer_size max_nodes",
+)
 
 
 class qos:
@@ -105,6 +109,12 @@ class qos:
     TELEMETRY = PubSubQos(1, 8, 1, 1, True, 12)
     TRACE = PubSubQos(1, 3, 48, 0, True, 12)
     EVENT = EventQos(4, 8, 12)
+    #: An operator's own channel: it is the one client, the daemon the one server; four
+    #: requests may wait unanswered (one more fails at the sender); two responses per request
+    #: (a verdict and a bring-up pulse's result).
+    OPERATOR = RequestResponseQos(1, 1, 4, 2, 2)
+    #: The operators' knock: many notifiers, each held for one notify only; the daemon listens.
+    OPERATOR_EVENT = EventQos(16, 2, 20)
 
 
 _QOS_ERRORS = (
@@ -116,6 +126,14 @@ _QOS_ERRORS = (
     "DoesNotSupportRequestedAmountOfNodes",
     "IncompatibleOverflowBehavior",
     "IncompatibleAttributes",
+    # request-response (the operator channels)
+    "DoesNotSupportRequestedAmountOfClientRequestLoans",
+    "DoesNotSupportRequestedAmountOfActiveRequestsPerClient",
+    "DoesNotSupportRequestedResponseBufferSize",
+    "DoesNotSupportRequestedAmountOfServers",
+    "DoesNotSupportRequestedAmountOfClients",
+    "DoesNotSupportRequestedAmountOfBorrowedResponsesPerPendingResponse",
+    "IncompatibleBehaviorForFireAndForgetRequests",
 )
 
 
@@ -156,20 +174,43 @@ class Connector:
                 .open_or_create()
             )
         except Exception as e:
-            detail = str(e)
-            if "IncompatibleTypes" in detail:
-                raise LayoutMismatchError(
-                    "message layout/version mismatch on service %s of robot %s: this process "
-                    "speaks %s (%s)" % (service, self.robot, payload.type_name(), detail)
-                ) from None
-            if any(q_err in detail for q_err in _QOS_ERRORS):
-                raise QosMismatchError(
-                    "service %s of robot %s exists with different QoS settings; the peer was "
-                    "built from another balance-client version (%s)" % (service, self.robot, detail)
-                ) from None
-            raise ConnectError(
-                "cannot open or create service %s of robot %s: %s" % (service, self.robot, detail)
-            ) from None
+            raise self._service_error(service, payload.type_name(), e) from None
+
+    def request_response(self, node, service, request, response, q):
+        """Opens (or creates) a request-response service with QoS ``q``; its header types are
+        ``()``, as the Rust side's ``request_response::<Request, Response>()``."""
+        try:
+            return (
+                node.service_builder(iox2.ServiceName.new(service))
+                .request_response(request, response)
+                .max_clients(q.max_clients)
+                .max_servers(q.max_servers)
+                .max_active_requests_per_client(q.max_active_requests_per_client)
+                .max_response_buffer_size(q.max_response_buffer_size)
+                .max_nodes(q.max_nodes)
+                .open_or_create()
+            )
+        except Exception as e:
+            speaks = "%s and %s" % (request.type_name(), response.type_name())
+            raise self._service_error(service, speaks, e) from None
+
+    def _service_error(self, service, speaks, e):
+        detail = str(e)
+        # iceoryx2 names a type mismatch IncompatibleTypes for publish-subscribe and
+        # IncompatibleRequestOrResponseType for request-response.
+        if "IncompatibleTypes" in detail or "IncompatibleRequestOrResponseType" in detail:
+            return LayoutMismatchError(
+                "message layout/version mismatch on service %s of robot %s: this process "
+                "speaks %s (%s)" % (service, self.robot, speaks, detail)
+            )
+        if any(q_err in detail for q_err in _QOS_ERRORS):
+            return QosMismatchError(
+                "service %s of robot %s exists with different QoS settings; the peer was "
+                "built from another balance-client version (%s)" % (service, self.robot, detail)
+            )
+        return ConnectError(
+            "cannot open or create service %s of robot %s: %s" % (service, self.robot, detail)
+        )
 
     def event(self, node, service, q):
         try:
@@ -215,10 +256,42 @@ class Connector:
         except Exception as e:
             raise self._port_error(service, "listener", e) from None
 
+    def client(self, factory, service):
+        try:
+            return factory.client_builder().create()
+        except Exception as e:
+            raise self._port_error(service, "operator client", e) from None
+
     def _port_error(self, service, port, e):
         return ConnectError(
             "cannot create the %s of service %s of robot %s: %s" % (port, service, self.robot, e)
         )
+
+
+def subscriber_holders(factory):
+    """Who has a publish-subscribe service open, for the message of a subscriber refused for
+    want of a slot: "its 8 subscriber slots are all taken; it is open in pid 4242
+    (balanced-monitor-sim), pid 4250 (...)". The Rust side counts the slots per process; the
+    Python bindings tell the service's processes only, so these are the candidates: stop the
+    idle ones (the daemon cannot take a slot back from a live process).
+    """
+    holders = []
+    for state in factory.nodes:
+        view = state[0] if isinstance(state, iox2.NodeState.Alive) else None
+        details = view.details if view is not None else None
+        if details is None:
+            continue
+        about = [details.name.as_str()]
+        if details.process_id == os.getpid():
+            about.append("this process")
+        about = ", ".join(a for a in about if a)
+        pid = "pid %d" % details.process_id
+        holders.append("%s (%s)" % (pid, about) if about else pid)
+    total = factory.dynamic_config.number_of_subscribers
+    return "its %d subscriber slots are all taken; it is open in %s" % (
+        total,
+        ", ".join(holders) if holders else "no live process any more",
+    )
 
 
 def receive_newest(subscriber, payload):

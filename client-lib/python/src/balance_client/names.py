@@ -1,6 +1,10 @@
 """Service names, built from the robot name exactly as ``client-lib/src/names.rs`` builds them."""
 
+import itertools
+import os
 import re
+
+from .clock import monotonic_now_ns
 
 #: Longest accepted robot name, in characters.
 MAX_ROBOT_NAME_LEN = 64
@@ -23,8 +27,10 @@ class ServiceNames:
     """The iceoryx2 service names of one robot: ``balanced/<robot>/<channel>``.
 
     Every publish-subscribe service has an event service (``...-event``) that the publisher
-    notifies after each send, so a receiver can sleep instead of polling. The character set
-    is restricted because the name becomes part of file names under /dev/shm.
+    notifies after each send, so a receiver can sleep instead of polling. Each operator has a
+    request-response channel of its own, ``operator_channel(id)``, and knocks on
+    ``operator_event`` for the daemon to find it. The character set is restricted because the
+    name becomes part of file names under /dev/shm.
     """
 
     def __init__(self, robot_name):
@@ -41,3 +47,20 @@ class ServiceNames:
         self.telemetry_event = n % "telemetry-event"
         self.trace = n % "trace"
         self.trace_event = n % "trace-event"
+        self.operator_event = n % "operator-event"
+
+    def operator_channel(self, channel_id):
+        """``balanced/<robot>/operator/<id>``: one operator's channel (``channel_id`` is the
+        operator's own, ``new_operator_id()``; an empty one gives the prefix every channel of
+        this robot starts with, which is how the daemon finds them)."""
+        return "balanced/%s/operator/%s" % (self.robot, channel_id)
+
+
+_operator_ids = itertools.count()
+
+
+def new_operator_id():
+    """A channel id no other operator has: ``<pid>-<counter>-<CLOCK_MONOTONIC ns, hex>``, as
+    the Rust side builds it (a per-process counter for several monitors in one process, the
+    clock for a pid reused after a crash whose channel is not cleaned up yet)."""
+    return "%d-%d-%x" % (os.getpid(), next(_operator_ids), monotonic_now_ns())
