@@ -1,6 +1,8 @@
 """The balance_client package's Driver and Monitor against a stand-in daemon in this process,
 so every branch of the watchdog and of the answer judgement is reached on purpose: a real
-daemon sends NaN, a foreign session or silence only when something is broken.
+daemon sends NaN, a foreign session or silence only when something is broken. The Monitor's
+stand-in serves the operator channels from a thread of its own; test_monitor_daemon.py runs a
+Monitor against the real daemon.
 
 Run by tests/tests/python_driver.rs with BALANCE_TEST_PREFIX set to the test's iceoryx2 prefix
 (its files are removed by the test afterwards); `python3 test_driver_semantics.py` alone uses
@@ -11,6 +13,8 @@ import ctypes
 import itertools
 import math
 import os
+import queue
+import threading
 import time
 import unittest
 
@@ -270,46 +274,256 @@ class ConnectErrorTest(unittest.TestCase):
         self.assertTrue(g.service.cleanup_dead_nodes_on_open)
 
 
+class StandInOperators(threading.Thread):
+    """The daemon's end of the robot's operator channels, on a thread of its own (``status``
+    blocks the monitor's thread until its answer comes; iceoryx2 ports stay on the thread that
+    made them, so this thread makes its own). It finds channels by listing the robot's services
+    as the daemon does and answers each request with what ``answer(request)`` returns, in
+    order; every request it took is put on ``requests``."""
+
+    def __init__(self, robot_name, answer):
+        super().__init__(daemon=True)
+        self.robot = robot_name
+        self.answer = answer
+        self.requests = queue.Queue()
+        self._stopping = threading.Event()
+        self._ready = threading.Event()
+        self.start()
+        if not self._ready.wait(5):
+            raise AssertionError("the stand-in operator server did not start")
+
+    def stop(self):
+        self._stopping.set()
+        self.join(5)
+
+    def run(self):
+        names = bc.ServiceNames(self.robot)
+        c = Connector(self.robot, settings())
+        node = c.node("operators")
+        prefix = names.operator_channel("")
+        channels = {}
+        taken = []  # every request stays active, answered or not, until the thread ends
+        self._ready.set()
+        while not self._stopping.is_set():
+            for details in iox2.Service.list(c.config, iox2.ServiceType.Ipc):
+                name = details.name().to_string()
+                rr = details.messaging_pattern() == iox2.MessagingPattern.RequestResponse
+                if rr and name.startswith(prefix) and name not in channels:
+                    try:
+                        f = c.request_response(node, name, bc.OperatorRequest, bc.OperatorResponse, qos.OPERATOR)
+                    except bc.ConnectError:
+                        continue  # still being created: the next pass opens it
+                    channels[name] = (f, f.server_builder().create())
+            for _, server in channels.values():
+                active = server.receive()
+                while active is not None:
+                    request = bc.OperatorRequest.from_buffer_copy(active.payload().contents)
+                    for response in self.answer(request):
+                        active.send_copy(response)
+                    taken.append(active)
+                    self.requests.put(request)
+                    active = server.receive()
+            time.sleep(0.002)
+        for active in taken:
+            active.delete()
+        for _, server in channels.values():
+            server.delete()
+
+    def taken(self, timeout_s=2.0):
+        return self.requests.get(timeout=timeout_s)
+
+
+def telemetry(**fields):
+    t = bc.Telemetry(**fields)
+    t.controller_name[:3] = b"lqr"
+    return t
+
+
+def verdict(request, code, daemon_seq, answer=bc.OperatorAnswer.Verdict, mode=bc.Mode.Balancing):
+    """The stand-in's answer to a setpoint request: ``code`` under ``daemon_seq``."""
+    return bc.OperatorResponse(
+        operator_seq=request.setpoint.seq,
+        daemon_seq=daemon_seq,
+        answer=int(answer),
+        verdict=int(code),
+        telemetry=telemetry(seq=daemon_seq, last_setpoint_seq=daemon_seq, mode=int(mode)),
+    )
+
+
 class MonitorTest(unittest.TestCase):
-    def test_setpoints_carry_increasing_seqs_and_verdicts_are_found(self):
+    def serve(self, name, answer):
+        operators = StandInOperators(name, answer)
+        self.addCleanup(operators.stop)
+        return operators
+
+    def monitor(self, name):
+        monitor = bc.Monitor(name, settings())
+        self.addCleanup(monitor.close)
+        return monitor
+
+    def test_without_a_daemon_a_request_is_not_served_and_the_knocks_hold_no_notifier(self):
         name = robot()
         names = bc.ServiceNames(name)
         c = Connector(name, settings())
         node = c.node("stats")
-        setpoints_service = c.pubsub(node, names.setpoint, bc.Setpoint, qos.SETPOINT)
-        setpoints = c.subscriber(setpoints_service, names.setpoint)
-        telemetry_service = c.pubsub(node, names.telemetry, bc.Telemetry, qos.TELEMETRY)
-        telemetry = c.publisher(telemetry_service, names.telemetry, "balanced daemon", "telemetry")
-        event = c.event(node, names.telemetry_event, qos.EVENT)
-        notifier = c.notifier(event, names.telemetry_event)
-
-        monitor = bc.Monitor(name, settings())
+        knock_service = c.event(node, names.operator_event, qos.OPERATOR_EVENT)
+        knocks = c.listener(knock_service, names.operator_event)
+        monitor = self.monitor(name)
+        self.assertRegex(
+            monitor._operator.service, r"^balanced/%s/operator/%d-\d+-[0-9a-f]+$" % (name, os.getpid())
+        )
+        started = time.monotonic()
+        not_served = r"no daemon served this operator's channel within \d+ ms"
+        with self.assertRaisesRegex(bc.NotServedError, not_served) as e:
+            monitor.send_request(bc.Request.Arm)
+        waited = time.monotonic() - started
+        self.assertGreaterEqual(e.exception.waited_ms, 1000)
+        self.assertGreaterEqual(waited, 1.0)
+        self.assertLess(waited, 3.0)
+        # It knocked while it waited, and let go of each notifier at once.
+        self.assertGreater(len(knocks.try_wait()), 0)
+        self.assertEqual(knock_service.dynamic_config.number_of_notifiers, 0)
+        started = time.monotonic()
+        self.assertIsNone(monitor.status(0.1))
+        self.assertLess(time.monotonic() - started, 1.0)
         self.assertIsNone(monitor.latest_telemetry())
+
+    def test_setpoints_carry_increasing_seqs_and_verdicts_come_under_the_daemons_number(self):
+        def answer(request):
+            code = bc.RequestVerdict.Accepted if request.setpoint.request else bc.RequestVerdict.OutsideEnvelopeX
+            return [verdict(request, code, 40 + request.setpoint.request)]
+
+        name = robot()
+        operators = self.serve(name, answer)
+        monitor = self.monitor(name)
         sent = bc.Setpoint.reference(bc.TrajectoryWire.step(0.0, 0.5, 1.0), bc.TrajectoryWire.hold(0.0))
         seqs = [monitor.send_setpoint(sent), monitor.send_request(bc.Request.Arm)]
         self.assertLess(seqs[0], seqs[1])
-        got = []
-        deadline = time.monotonic() + 2
-        while len(got) < 2 and time.monotonic() < deadline:
-            s = ipc.receive_newest(setpoints, bc.Setpoint)
-            got += [s] if s is not None else []
-        self.assertEqual([s.seq for s in got][-1], seqs[1])
-        self.assertEqual(got[-1].request, bc.Request.Arm)
+        got = [operators.taken(), operators.taken()]
+        self.assertEqual([r.decode_ask() for r in got], [bc.OperatorAsk.Setpoint] * 2)
+        self.assertEqual([r.setpoint.seq for r in got], seqs)
+        self.assertEqual(got[0].setpoint.x_trajectory, sent.x_trajectory)
+        self.assertEqual(got[1].setpoint.request, bc.Request.Arm)
 
-        t = bc.Telemetry(seq=7, last_setpoint_seq=seqs[1], mode=int(bc.Mode.Balancing))
-        t.verdicts[2] = bc.VerdictEntry(seq=seqs[1], request=1, verdict=int(bc.RequestVerdict.Accepted))
-        t.controller_name[:3] = b"lqr"
-        for _ in range(200):
-            telemetry.send_copy(t)
-            notifier.notify()
-            if monitor.wait_telemetry(0.01) is not None:
-                break
-        verdict = monitor.wait_verdict(seqs[1], 1.0)
-        self.assertEqual(verdict.kind, "verdict")
-        self.assertEqual(verdict.entry.decode_verdict(), bc.RequestVerdict.Accepted)
-        self.assertEqual(verdict.telemetry.controller(), "lqr")
-        self.assertTrue(monitor.wait_setpoint_taken(seqs[1], 1.0))
-        self.assertEqual(monitor.wait_verdict(seqs[0], 0.05).kind, "unrecorded")
+        # Asked in the other order: each answer is found by the operator's seq.
+        arm = monitor.wait_verdict(seqs[1], 1.0)
+        self.assertEqual(arm.kind, "verdict")
+        self.assertEqual((arm.entry.seq, arm.entry.request), (41, int(bc.Request.Arm)))
+        self.assertEqual(arm.entry.decode_verdict(), bc.RequestVerdict.Accepted)
+        self.assertEqual(arm.telemetry.controller(), "lqr")
+        self.assertEqual(arm.telemetry.decode_mode(), bc.Mode.Balancing)
+        refused = monitor.wait_verdict(seqs[0], 1.0)
+        self.assertEqual((refused.entry.seq, refused.entry.request), (40, int(bc.Request.None_)))
+        self.assertEqual(refused.entry.decode_verdict(), bc.RequestVerdict.OutsideEnvelopeX)
+        # Each answer is handed out once; none comes for a seq never sent.
+        self.assertEqual(monitor.wait_verdict(seqs[1], 0.05), ("not taken", None, None))
+        self.assertEqual(monitor.wait_verdict(seqs[1] + 1, 0.05).kind, "not taken")
+        # No feed publisher: the newest telemetry is the one the newest answer carried.
+        self.assertEqual(monitor.latest_telemetry().seq, 41)
+
+    def test_status_is_asked_on_the_channel(self):
+        def answer(request):
+            return [
+                bc.OperatorResponse(
+                    answer=int(bc.OperatorAnswer.Status),
+                    telemetry=telemetry(seq=7, requests_received=3, requests_answered=2, mode=int(bc.Mode.Armed)),
+                )
+            ]
+
+        name = robot()
+        operators = self.serve(name, answer)
+        monitor = self.monitor(name)
+        t = monitor.status(1.0)
+        self.assertEqual(operators.taken().decode_ask(), bc.OperatorAsk.Status)
+        self.assertEqual((t.seq, t.requests_received, t.requests_answered), (7, 3, 2))
+        self.assertEqual(t.decode_mode(), bc.Mode.Armed)
+        self.assertEqual(monitor.latest_telemetry().seq, 7)
+
+    def test_an_accepted_bringup_is_answered_twice_a_refused_one_once(self):
+        def answer(request):
+            if request.setpoint.request == bc.Request.BringUpLeft:
+                return [
+                    verdict(request, bc.RequestVerdict.Accepted, 5, mode=bc.Mode.BringUp),
+                    verdict(
+                        request,
+                        bc.RequestVerdict.BringUpAsDocumented,
+                        5,
+                        bc.OperatorAnswer.BringUpResult,
+                        bc.Mode.Disarmed,
+                    ),
+                ]
+            return [verdict(request, bc.RequestVerdict.BringUpNeedsDisarmed, 6)]
+
+        name = robot()
+        self.serve(name, answer)
+        monitor = self.monitor(name)
+        seq = monitor.send_request(bc.Request.BringUpLeft)
+        first = monitor.wait_verdict(seq, 1.0)
+        self.assertEqual(first.entry.decode_verdict(), bc.RequestVerdict.Accepted)
+        self.assertEqual(first.telemetry.decode_mode(), bc.Mode.BringUp)
+        result = monitor.wait_verdict(seq, 1.0)
+        self.assertEqual(result.entry.seq, 5)
+        self.assertTrue(result.entry.decode_verdict().is_bringup_result())
+        self.assertEqual(result.telemetry.decode_mode(), bc.Mode.Disarmed)
+        seq = monitor.send_request(bc.Request.BringUpRight)
+        refused = monitor.wait_verdict(seq, 1.0)
+        self.assertFalse(refused.entry.decode_verdict().is_bringup_result())
+        self.assertEqual(monitor.wait_verdict(seq, 0.05).kind, "not taken")
+        # Every request got its last answer: none is left waiting.
+        self.assertEqual(monitor._awaited, [])
+
+    def test_a_fifth_unanswered_request_is_refused_at_the_sender(self):
+        name = robot()
+        operators = self.serve(name, lambda request: [])
+        monitor = self.monitor(name)
+        for _ in range(bc.qos.OPERATOR.max_active_requests_per_client):
+            monitor.send_request(bc.Request.Disarm)
+        with self.assertRaisesRegex(bc.BusyError, "most unanswered requests outstanding"):
+            monitor.send_request(bc.Request.Disarm)
+        for _ in range(4):
+            operators.taken()
+        self.assertRaises(queue.Empty, operators.requests.get, timeout=0.1)
+
+    def test_with_every_feed_slot_taken_telemetry_comes_from_status_requests(self):
+        def answer(request):
+            return [bc.OperatorResponse(answer=int(bc.OperatorAnswer.Status), telemetry=telemetry(seq=9))]
+
+        name = robot()
+        names = bc.ServiceNames(name)
+        c = Connector(name, settings())
+        node = c.node("idle")
+        feed = c.pubsub(node, names.telemetry, bc.Telemetry, qos.TELEMETRY)
+        idle = [c.subscriber(feed, names.telemetry) for _ in range(qos.TELEMETRY.max_subscribers)]
+        self.serve(name, answer)
+        monitor = self.monitor(name)
+        self.assertIn("its 8 subscriber slots are all taken", monitor.feed_refusal)
+        self.assertIn("pid %d (balanced-idle-%s, this process)" % (os.getpid(), name), monitor.feed_refusal)
+        self.assertEqual(monitor.wait_telemetry(1.0).seq, 9)
+        self.assertEqual(monitor.latest_telemetry().seq, 9)
+        for subscriber in idle:
+            subscriber.delete()
+        # With a slot free, a new monitor reads the feed.
+        self.assertIsNone(self.monitor(name).feed_refusal)
+
+    def test_a_channel_with_another_layout_is_a_layout_mismatch(self):
+        class Shorter(ctypes.Structure):
+            _fields_ = [("ask", ctypes.c_uint32)]
+
+            @staticmethod
+            def type_name():
+                return bc.OperatorRequest.TYPE_NAME
+
+        name = robot()
+        c = Connector(name, settings())
+        node = c.node("other")
+        service = bc.ServiceNames(name).operator_channel(bc.new_operator_id())
+        q = qos.OPERATOR
+        other = c.request_response(node, service, bc.OperatorRequest, bc.OperatorResponse, q)
+        with self.assertRaisesRegex(bc.LayoutMismatchError, "balanced.OperatorRequest.v1"):
+            c.request_response(node, service, Shorter, bc.OperatorResponse, q)
+        with self.assertRaisesRegex(bc.QosMismatchError, "different QoS"):
+            c.request_response(node, service, bc.OperatorRequest, bc.OperatorResponse, q._replace(max_servers=2))
+        del other
 
 
 class ReplayStampTest(unittest.TestCase):

@@ -14,7 +14,14 @@ A motor driver in brief::
         view = driver.latest_command()   # zero current unless fresh, finite, ours
         left_a, right_a = view.currents_a()  # apply to the motors
 
-``examples/motor_driver.py`` is the full, paced version.
+``examples/motor_driver.py`` is the full, paced version. An operator in brief::
+
+    from balance_client import Monitor, Request
+    monitor = Monitor("sim")             # its own channel to the daemon
+    seq = monitor.send_request(Request.Arm)
+    answer = monitor.wait_verdict(seq, 1.0)  # the daemon's verdict, or "not taken"
+
+``examples/monitor.py`` prints the telemetry as it comes.
 """
 
 from .clock import monotonic_now_ns, sleep_until_ns
@@ -34,12 +41,17 @@ from .ipc import (
     IpcSettingsError,
     LayoutMismatchError,
     QosMismatchError,
+    RequestResponseQos,
     qos,
 )
 from .messages import (
     CurrentCommand,
     FaultCode,
     Mode,
+    OperatorAnswer,
+    OperatorAsk,
+    OperatorRequest,
+    OperatorResponse,
     RejectReason,
     Request,
     RequestVerdict,
@@ -52,4 +64,5 @@ from .messages import (
     VerdictEntry,
 )
 from .monitor import Monitor, VerdictWait
-from .names import MAX_ROBOT_NAME_LEN, InvalidRobotNameError, ServiceNames
+from .names import MAX_ROBOT_NAME_LEN, InvalidRobotNameError, ServiceNames, new_operator_id
+from .operator import BusyError, NotServedError, OperatorSendError

@@ -105,7 +105,6 @@ class qos:
 
     STATE = PubSubQos(1, 4, 1, 0, True, 8)
     COMMAND = PubSubQos(1, 4, 1, 0, True, 8)
-    SETPOINT = PubSubQos(8, 2, 8, 0, True, 12)
     TELEMETRY = PubSubQos(1, 8, 1, 1, True, 12)
     TRACE = PubSubQos(1, 3, 48, 0, True, 12)
     EVENT = EventQos(4, 8, 12)

@@ -42,7 +42,6 @@ class ServiceNames:
         self.state_event = n % "state-event"
         self.command = n % "command"
         self.command_event = n % "command-event"
-        self.setpoint = n % "setpoint"
         self.telemetry = n % "telemetry"
         self.telemetry_event = n % "telemetry-event"
         self.trace = n % "trace"
