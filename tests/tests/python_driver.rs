@@ -1,7 +1,8 @@
 //! The Python package `balance_client` (client-lib/python) against the Rust side: its ctypes
 //! layouts equal the compiled Rust types field by field, its lockstep replay makes a real daemon
-//! answer exactly what balance-sim's controller computed, and its motor-driver example drives a
-//! real daemon that balances for the whole run.
+//! answer exactly what balance-sim's controller computed, its motor-driver example drives a
+//! real daemon that balances for the whole run, and its Monitor gets a real daemon's verdicts
+//! over its own operator channel.
 //!
 //! The package is installed the way a user installs it (`pip install ./client-lib/python`,
 //! which brings `iceoryx2` from PyPI) into the tests' venv (`target/py-venv`, see
@@ -271,6 +272,66 @@ fn the_python_driver_and_monitor_keep_the_rust_semantics() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("\nOK"), "{stderr}");
+}
+
+#[test]
+fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
+    // tests/python/test_monitor_daemon.py: arm and disarm from a Python Monitor, with and
+    // without a telemetry feed slot, against a real daemon (armed at start, no driver).
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new("pymonitor");
+    let _alone = one_daemon_at_a_time();
+    let report = ns.path("report.json");
+    let report_arg = report.display().to_string();
+    let mut daemon = ns.spawn_daemon(
+        &ns.daemon_config("hsmc", EVENT_LOOP),
+        &["--report-json", &report_arg],
+    );
+    {
+        // Up and serving operators; this monitor's feed slot goes with it, before the script
+        // counts on all eight.
+        let mut monitor = ns.monitor();
+        assert!(
+            monitor.status(balance_tests::PATIENCE).unwrap().is_some(),
+            "the daemon is not up: {}",
+            ns.read("daemon.err")
+        );
+    }
+    let out = Command::new(&python)
+        .arg(python::script("test_monitor_daemon.py"))
+        .env("BALANCE_TEST_ROBOT", &ns.robot)
+        .env("BALANCE_TEST_PREFIX", &ns.prefix)
+        .current_dir(&ns.dir)
+        .output()
+        .expect("python runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stderr.contains("\nOK"),
+        "{stderr}\ndaemon: {}",
+        ns.read("daemon.err")
+    );
+    ns.terminate_daemon(&mut daemon, "daemon");
+    // The daemon logged the script's requests under its own numbers, and answered every
+    // request it received: the Rust monitor's status and the script's statuses and requests.
+    let log = ns.read("daemon.err");
+    for line in [
+        "request Disarm (seq ",
+        "request Arm (seq ",
+        "request BringUpLeft (seq ",
+    ] {
+        assert!(log.contains(line), "no {line:?} in the daemon's log: {log}");
+    }
+    let lifecycle = balanced::stats::ExitReport::read_json(&report)
+        .unwrap_or_else(|e| panic!("{}: {e}", report.display()))
+        .lifecycle;
+    assert!(lifecycle.requests_received >= 6, "{lifecycle:?}");
+    assert_eq!(
+        (lifecycle.requests_answered, lifecycle.requests_unanswered),
+        (lifecycle.requests_received, 0),
+        "{lifecycle:?}"
+    );
 }
 
 /// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s).
