@@ -277,7 +277,8 @@ fn the_python_driver_and_monitor_keep_the_rust_semantics() {
 #[test]
 fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
     // tests/python/test_monitor_daemon.py: arm and disarm from a Python Monitor, with and
-    // without a telemetry feed slot, against a real daemon (armed at start, no driver).
+    // without a telemetry feed slot, against a real daemon (armed at start, no driver); then
+    // examples/monitor.py --request.
     let Some(python) = python_with_package() else {
         return;
     };
@@ -312,9 +313,36 @@ fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
         "{stderr}\ndaemon: {}",
         ns.read("daemon.err")
     );
+    // The example's --request prints the verdict with the mode after it, and exits 0 for an
+    // accepted request, 3 for a refused one (a bring-up without a driver's samples).
+    for (request, code, said) in [
+        ("disarm", 0, "Accepted; mode now Disarmed"),
+        ("bringup-left", 3, "BringUpNeedsSamples; mode now Disarmed"),
+        ("arm", 0, "Accepted; mode now Armed"),
+    ] {
+        let out = Command::new(&python)
+            .arg(workspace().join("client-lib/python/examples/monitor.py"))
+            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+            .args(["--request", request])
+            .current_dir(&ns.dir)
+            .output()
+            .expect("the example runs");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(
+            out.status.code(),
+            Some(code),
+            "{request}: {stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            stdout.starts_with(&format!("{request} (daemon seq ")) && stdout.contains(said),
+            "{request}: {stdout}"
+        );
+    }
     ns.terminate_daemon(&mut daemon, "daemon");
     // The daemon logged the script's requests under its own numbers, and answered every
-    // request it received: the Rust monitor's status and the script's statuses and requests.
+    // request it received: the Rust monitor's status, the script's statuses and requests and
+    // the example's.
     let log = ns.read("daemon.err");
     for line in [
         "request Disarm (seq ",
@@ -326,7 +354,7 @@ fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
     let lifecycle = balanced::stats::ExitReport::read_json(&report)
         .unwrap_or_else(|e| panic!("{}: {e}", report.display()))
         .lifecycle;
-    assert!(lifecycle.requests_received >= 6, "{lifecycle:?}");
+    assert!(lifecycle.requests_received >= 9, "{lifecycle:?}");
     assert_eq!(
         (lifecycle.requests_answered, lifecycle.requests_unanswered),
         (lifecycle.requests_received, 0),
