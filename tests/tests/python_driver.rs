@@ -1,8 +1,9 @@
 //! The Python package `balance_client` (client-lib/python) against the Rust side: its ctypes
 //! layouts equal the compiled Rust types field by field, its codes and service QoS equal the
-//! Rust enums and `balance_client::qos`, its lockstep replay makes a real daemon
-//! answer exactly what balance-sim's controller computed, and its motor-driver example drives a
-//! real daemon that balances for the whole run.
+//! Rust enums and `balance_client::qos`, its lockstep replay makes a real daemon answer exactly
+//! what balance-sim's controller computed, its motor-driver example drives a real daemon that
+//! balances for the whole run, and its Monitor gets a real daemon's verdicts over its own
+//! operator channel.
 //!
 //! The package is installed the way a user installs it (`pip install ./client-lib/python`,
 //! which brings `iceoryx2` from PyPI) into the tests' venv (`target/py-venv`, see
@@ -16,8 +17,8 @@ use std::sync::{Mutex, MutexGuard};
 
 use balance_client::wire_layout::{self, TypeLayout};
 use balance_client::{
-    qos, EventQos, FaultCode, Mode, PubSubQos, RejectReason, Request, RequestResponseQos,
-    RequestVerdict, TrajectoryKind, TransitionCause,
+    qos, EventQos, FaultCode, Mode, OperatorAnswer, OperatorAsk, PubSubQos, RejectReason, Request,
+    RequestResponseQos, RequestVerdict, TrajectoryKind, TransitionCause,
 };
 use balance_tests::{
     assert_success, binary, config_file, precondition, python, read_csv, workspace, Namespace,
@@ -26,13 +27,15 @@ use balance_tests::{
 use serde_json::Value;
 
 /// The structures the Python package defines; the layout test fails if it stops defining one.
-const PYTHON_TYPES: [&str; 6] = [
+const PYTHON_TYPES: [&str; 8] = [
     "StateSample",
     "CurrentCommand",
     "TrajectoryWire",
     "Setpoint",
     "VerdictEntry",
     "Telemetry",
+    "OperatorRequest",
+    "OperatorResponse",
 ];
 
 /// The venv's python with this checkout's package installed; `None` (after the precondition
@@ -223,6 +226,14 @@ fn rust_codes() -> BTreeMap<String, BTreeMap<String, u64>> {
             "RequestVerdict".into(),
             of(RequestVerdict::ALL, RequestVerdict::code),
         ),
+        (
+            "OperatorAsk".into(),
+            of(OperatorAsk::ALL, OperatorAsk::code),
+        ),
+        (
+            "OperatorAnswer".into(),
+            of(OperatorAnswer::ALL, OperatorAnswer::code),
+        ),
     ])
 }
 
@@ -332,6 +343,94 @@ fn the_python_driver_and_monitor_keep_the_rust_semantics() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("\nOK"), "{stderr}");
+}
+
+#[test]
+fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
+    // tests/python/test_monitor_daemon.py: arm and disarm from a Python Monitor, with and
+    // without a telemetry feed slot, against a real daemon (armed at start, no driver); then
+    // examples/monitor.py --request.
+    let Some(python) = python_with_package() else {
+        return;
+    };
+    let ns = Namespace::new("pymonitor");
+    let _alone = one_daemon_at_a_time();
+    let report = ns.path("report.json");
+    let report_arg = report.display().to_string();
+    let mut daemon = ns.spawn_daemon(
+        &ns.daemon_config("hsmc", EVENT_LOOP),
+        &["--report-json", &report_arg],
+    );
+    {
+        // Up and serving operators; this monitor's feed slot goes with it, before the script
+        // counts on all eight.
+        let mut monitor = ns.monitor();
+        assert!(
+            monitor.status(balance_tests::PATIENCE).unwrap().is_some(),
+            "the daemon is not up: {}",
+            ns.read("daemon.err")
+        );
+    }
+    let out = Command::new(&python)
+        .arg(python::script("test_monitor_daemon.py"))
+        .env("BALANCE_TEST_ROBOT", &ns.robot)
+        .env("BALANCE_TEST_PREFIX", &ns.prefix)
+        .current_dir(&ns.dir)
+        .output()
+        .expect("python runs");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success() && stderr.contains("\nOK"),
+        "{stderr}\ndaemon: {}",
+        ns.read("daemon.err")
+    );
+    // The example's --request prints the verdict with the mode after it, and exits 0 for an
+    // accepted request, 3 for a refused one (a bring-up without a driver's samples).
+    for (request, code, said) in [
+        ("disarm", 0, "Accepted; mode now Disarmed"),
+        ("bringup-left", 3, "BringUpNeedsSamples; mode now Disarmed"),
+        ("arm", 0, "Accepted; mode now Armed"),
+    ] {
+        let out = Command::new(&python)
+            .arg(workspace().join("client-lib/python/examples/monitor.py"))
+            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+            .args(["--request", request])
+            .current_dir(&ns.dir)
+            .output()
+            .expect("the example runs");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert_eq!(
+            out.status.code(),
+            Some(code),
+            "{request}: {stdout}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(
+            stdout.starts_with(&format!("{request} (daemon seq ")) && stdout.contains(said),
+            "{request}: {stdout}"
+        );
+    }
+    ns.terminate_daemon(&mut daemon, "daemon");
+    // The daemon logged the script's requests under its own numbers, and answered every
+    // request it received: the Rust monitor's status, the script's statuses and requests and
+    // the example's.
+    let log = ns.read("daemon.err");
+    for line in [
+        "request Disarm (seq ",
+        "request Arm (seq ",
+        "request BringUpLeft (seq ",
+    ] {
+        assert!(log.contains(line), "no {line:?} in the daemon's log: {log}");
+    }
+    let lifecycle = balanced::stats::ExitReport::read_json(&report)
+        .unwrap_or_else(|e| panic!("{}: {e}", report.display()))
+        .lifecycle;
+    assert!(lifecycle.requests_received >= 9, "{lifecycle:?}");
+    assert_eq!(
+        (lifecycle.requests_answered, lifecycle.requests_unanswered),
+        (lifecycle.requests_received, 0),
+        "{lifecycle:?}"
+    );
 }
 
 /// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s).
