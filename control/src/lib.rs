@@ -29,6 +29,7 @@ pub mod reference;
 pub mod riccati;
 pub mod robot;
 pub mod select;
+pub mod shaping;
 pub mod time;
 
 #[cfg(feature = "config")]

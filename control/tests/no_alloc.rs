@@ -9,6 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use balance_control::gains::GainSet;
 use balance_control::integrator::rk4_step;
 use balance_control::reference::{ReferencePlan, Trajectory};
+use balance_control::shaping::{ReferenceShaper, ShapingLimits};
 use balance_control::{AnyController, Controller, ControllerKind, RobotParams};
 
 struct CountingAllocator;
@@ -55,7 +56,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
 static GLOBAL: CountingAllocator = CountingAllocator;
 
 #[test]
-fn controller_and_plant_steps_allocate_nothing() {
+fn shaper_controller_and_plant_steps_allocate_nothing() {
     let robot = RobotParams::default();
     let plan = ReferencePlan {
         x: Trajectory::Step {
@@ -73,10 +74,13 @@ fn controller_and_plant_steps_allocate_nothing() {
     };
     for &kind in ControllerKind::ALL {
         let mut controller = AnyController::build(kind, robot, &GainSet::DEFAULT).unwrap();
+        let mut shaper = ReferenceShaper::new(&ShapingLimits::DEFAULT, 1e-3).unwrap();
         let mut state = [0.0; 6];
+        shaper.reset_to(&state);
         let mut run = |steps: usize, state: &mut [f64; 6]| {
             for k in 0..steps {
-                let out = controller.step(state, &plan.at(k as f64 * 1e-3), 1e-3);
+                let reference = shaper.step(&plan.at(k as f64 * 1e-3)).reference;
+                let out = controller.step(state, &reference, 1e-3);
                 let currents = [out.currents.left_a, out.currents.right_a];
                 *state = rk4_step(&robot, state, currents, &[0.0; 3], 1e-3);
             }
