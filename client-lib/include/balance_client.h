@@ -555,8 +555,9 @@ enum balanced_RequestVerdict
    */
   balanced_RequestVerdict_UnknownTrajectory = 3,
   /**
-   * The x trajectory leaves `[limits.x_min_m, limits.x_max_m]` or is faster than
-   * `limits.speed_max_m_s`.
+   * The x trajectory leaves `[limits.x_min_m, limits.x_max_m]` (a hold, a step's
+   * either value, a ramp's start, a sine's offset ± amplitude). (Before code 21 this
+   * code also covered a trajectory faster than `limits.speed_max_m_s`.)
    */
   balanced_RequestVerdict_OutsideEnvelopeX = 4,
   /**
@@ -631,6 +632,39 @@ enum balanced_RequestVerdict
    * stall, `disarm` or shutdown); zero current at once.
    */
   balanced_RequestVerdict_BringUpAborted = 20,
+  /**
+   * The x trajectory asks for more than `limits.speed_max_m_s`: a ramp's rate or a
+   * sine's peak rate |amplitude| · 2π · frequency. (A step or a far hold is not refused:
+   * the daemon shapes it into a motion within the limits.)
+   */
+  balanced_RequestVerdict_OutsideEnvelopeXSpeed = 21,
+  /**
+   * A sine on x whose peak acceleration |amplitude| · (2π · frequency)² exceeds
+   * `limits.accel_max_m_s2`: the reference would leave the robot behind at every turn.
+   */
+  balanced_RequestVerdict_OutsideEnvelopeXAccel = 22,
+  /**
+   * A sine on psi whose peak acceleration exceeds `limits.yaw_accel_max_rad_s2`.
+   */
+  balanced_RequestVerdict_OutsideEnvelopeYawAccel = 23,
+  /**
+   * The heading trajectory leaves ±1e6 rad (a hold, a step's either value, a ramp's
+   * start, a sine's offset ± amplitude): the daemon rejects a sample whose heading is
+   * beyond that as a sensor fault, so such a reference would end in a stop.
+   */
+  balanced_RequestVerdict_OutsideEnvelopePsi = 24,
+  /**
+   * Every parameter is finite but the trajectory's value, rate or acceleration is not:
+   * it overflows f64 (a sine's offset + amplitude, amplitude · 2π · frequency or
+   * amplitude · (2π · frequency)² beyond 1.8e308, e.g. amplitude 5e-324 at 1e308 Hz).
+   * The controller would be handed an infinite or NaN reference.
+   */
+  balanced_RequestVerdict_DerivativeNotFinite = 25,
+  /**
+   * A sine faster than half the control rate (`loop.rate_hz` / 2): sampled once a
+   * period it is another, aliased signal, and its phase 2π f t overflows far sooner.
+   */
+  balanced_RequestVerdict_FrequencyAboveNyquist = 26,
 };
 #ifndef __cplusplus
 #if __STDC_VERSION__ >= 202311L

@@ -516,7 +516,7 @@ fn a_refused_setpoint_exits_3_with_the_reason_on_stderr() {
     assert!(
         err.starts_with(
             "balancectl: setpoint refused by the daemon: x leaves [limits.x_min_m, \
-             limits.x_max_m] or exceeds limits.speed_max_m_s"
+             limits.x_max_m] (robot"
         ),
         "{err}"
     );

@@ -397,8 +397,9 @@ wire_code_enum! {
         UnknownRequest = 2,
         /// A trajectory `kind` is not a known [`TrajectoryKind`](super::TrajectoryKind) code.
         UnknownTrajectory = 3,
-        /// The x trajectory leaves `[limits.x_min_m, limits.x_max_m]` or is faster than
-        /// `limits.speed_max_m_s`.
+        /// The x trajectory leaves `[limits.x_min_m, limits.x_max_m]` (a hold, a step's
+        /// either value, a ramp's start, a sine's offset ± amplitude). (Before code 21 this
+        /// code also covered a trajectory faster than `limits.speed_max_m_s`.)
         OutsideEnvelopeX = 4,
         /// The heading trajectory turns faster than `limits.yaw_rate_max_rad_s`.
         OutsideEnvelopeYawRate = 5,
@@ -440,6 +441,27 @@ wire_code_enum! {
         /// Bring-up result: the pulse was cut short (stale samples, a rejected sample, a
         /// stall, `disarm` or shutdown); zero current at once.
         BringUpAborted = 20,
+        /// The x trajectory asks for more than `limits.speed_max_m_s`: a ramp's rate or a
+        /// sine's peak rate |amplitude| · 2π · frequency. (A step or a far hold is not refused:
+        /// the daemon shapes it into a motion within the limits.)
+        OutsideEnvelopeXSpeed = 21,
+        /// A sine on x whose peak acceleration |amplitude| · (2π · frequency)² exceeds
+        /// `limits.accel_max_m_s2`: the reference would leave the robot behind at every turn.
+        OutsideEnvelopeXAccel = 22,
+        /// A sine on psi whose peak acceleration exceeds `limits.yaw_accel_max_rad_s2`.
+        OutsideEnvelopeYawAccel = 23,
+        /// The heading trajectory leaves ±1e6 rad (a hold, a step's either value, a ramp's
+        /// start, a sine's offset ± amplitude): the daemon rejects a sample whose heading is
+        /// beyond that as a sensor fault, so such a reference would end in a stop.
+        OutsideEnvelopePsi = 24,
+        /// Every parameter is finite but the trajectory's value, rate or acceleration is not:
+        /// it overflows f64 (a sine's offset + amplitude, amplitude · 2π · frequency or
+        /// amplitude · (2π · frequency)² beyond 1.8e308, e.g. amplitude 5e-324 at 1e308 Hz).
+        /// The controller would be handed an infinite or NaN reference.
+        DerivativeNotFinite = 25,
+        /// A sine faster than half the control rate (`loop.rate_hz` / 2): sampled once a
+        /// period it is another, aliased signal, and its phase 2π f t overflows far sooner.
+        FrequencyAboveNyquist = 26,
     }
 }
 
@@ -473,9 +495,7 @@ impl RequestVerdict {
             RequestVerdict::NonFinite => "a value is NaN or infinite",
             RequestVerdict::UnknownRequest => "unknown request code",
             RequestVerdict::UnknownTrajectory => "unknown trajectory kind",
-            RequestVerdict::OutsideEnvelopeX => {
-                "x leaves [limits.x_min_m, limits.x_max_m] or exceeds limits.speed_max_m_s"
-            }
+            RequestVerdict::OutsideEnvelopeX => "x leaves [limits.x_min_m, limits.x_max_m]",
             RequestVerdict::OutsideEnvelopeYawRate => "yaw rate exceeds limits.yaw_rate_max_rad_s",
             RequestVerdict::OutsideEnvelopeThetaD => "theta_d outside the envelope",
             RequestVerdict::FaultLatched => "a fault is latched; reset first",
@@ -508,6 +528,26 @@ impl RequestVerdict {
                 "one of x_dot and psi_dot moved and the other did not"
             }
             RequestVerdict::BringUpAborted => "the pulse was cut short",
+            RequestVerdict::OutsideEnvelopeXSpeed => {
+                "x is faster than limits.speed_max_m_s (a ramp's rate or a sine's peak rate)"
+            }
+            RequestVerdict::OutsideEnvelopeXAccel => {
+                "x accelerates faster than limits.accel_max_m_s2 (a sine's peak acceleration)"
+            }
+            RequestVerdict::OutsideEnvelopeYawAccel => {
+                "psi accelerates faster than limits.yaw_accel_max_rad_s2 (a sine's peak \
+                 acceleration)"
+            }
+            RequestVerdict::OutsideEnvelopePsi => {
+                "psi leaves [-1e6, 1e6] rad, the heading a valid sample may report"
+            }
+            RequestVerdict::DerivativeNotFinite => {
+                "the trajectory's value, rate or acceleration overflows f64 (e.g. a sine's \
+                 amplitude x 2 pi x frequency)"
+            }
+            RequestVerdict::FrequencyAboveNyquist => {
+                "a sine's frequency is above half the control rate (loop.rate_hz / 2)"
+            }
         }
     }
 }

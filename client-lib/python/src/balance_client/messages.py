@@ -126,6 +126,13 @@ class RequestVerdict(enum.IntEnum):
     BringUpNoMotion = 18
     BringUpInconsistent = 19
     BringUpAborted = 20
+    # Refusals of a reference the robot could not follow (see the daemon's envelope).
+    OutsideEnvelopeXSpeed = 21
+    OutsideEnvelopeXAccel = 22
+    OutsideEnvelopeYawAccel = 23
+    OutsideEnvelopePsi = 24
+    DerivativeNotFinite = 25
+    FrequencyAboveNyquist = 26
 
 
 # Rust spells these variants `None`, a keyword in Python; `wire_name` gives the Rust spelling
