@@ -10,10 +10,12 @@ use balance_client::{
     TransitionCause,
 };
 use balance_control::reference::{ReferencePlan, Trajectory};
+use balance_control::shaping::{AxisLimits, ReferenceShaper, ShaperBuildError, ShapingLimits};
 use balance_control::time::seconds_from_ns;
-use balance_control::{AnyController, Controller, Wheel, WheelCurrents};
+use balance_control::{AnyController, Controller, RobotParams, Wheel, WheelCurrents};
 
 use crate::bringup::{BringUpParams, Pulse};
+use crate::config::DaemonConfig;
 use crate::cycle::{flags, CycleRecord};
 use crate::lifecycle::{transition, Current, Event, Outcome, Policy, State, Transition};
 
@@ -32,77 +34,174 @@ pub mod bounds {
     pub const YAW_RAD: f64 = 1.0e6;
 }
 
-/// The envelope a setpoint must stay in. A setpoint outside it is rejected whole and counted;
-/// at run time the position reference is also held inside [x_min, x_max], because a ramp
-/// leaves any bounded range eventually.
+/// What a setpoint may ask for, and the limits every reference is shaped to.
+///
+/// A reference the robot cannot follow is either refused here, with the limit it breaks, or
+/// made followable by the [`ReferenceShaper`] at run time: a ramp or a sine asks for a rate
+/// (and a sine for an acceleration) for as long as it runs, so one beyond the limits is
+/// refused; a hold or a step asks for a place, and the shaper drives there within the
+/// limits, however far (inside the range) it is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SetpointEnvelope {
     pub x_min_m: f64,
     pub x_max_m: f64,
-    /// Largest |ẋ_d| a trajectory may ask for, m/s.
+    /// Largest |ẋ_d|, m/s: of a ramp or a sine, and of every shaped reference.
     pub speed_max_m_s: f64,
-    /// Largest |ψ̇_d| a trajectory may ask for, rad/s.
+    /// Largest |ẍ_d|, m/s²: of a sine, and of every shaped reference.
+    pub accel_max_m_s2: f64,
+    /// Largest |ψ̇_d|, rad/s.
     pub yaw_rate_max_rad_s: f64,
+    /// Largest |ψ̈_d|, rad/s².
+    pub yaw_accel_max_rad_s2: f64,
     /// Largest |θ_d|, rad.
     pub theta_d_max_rad: f64,
+    /// Highest sine frequency, Hz: half the control rate (the config's own bound).
+    pub frequency_max_hz: f64,
 }
 
-impl SetpointEnvelope {
-    /// How `plan` leaves the envelope, if it does, as the refusal a request gets
-    /// ([`RequestVerdict::describe`] words it).
-    pub fn violation(&self, plan: &ReferencePlan) -> Option<RequestVerdict> {
-        if !(plan.x.is_finite() && plan.psi.is_finite() && plan.theta_d.is_finite()) {
-            return Some(RequestVerdict::NonFinite);
-        }
-        let in_range = |v: f64| v >= self.x_min_m && v <= self.x_max_m;
-        let x_ok = match plan.x {
-            Trajectory::Hold { value } => in_range(value),
+/// The most a trajectory asks for over all time: its lowest and highest value (a ramp's
+/// start: it leaves any range eventually and is held at run time), its largest |rate| and
+/// |acceleration| (zero for a hold or a step, whose jump the shaper smooths). Computed in
+/// the same order as [`Trajectory::evaluate`], so a finite extent means every value the
+/// trajectory evaluates to is finite.
+struct Extent {
+    low: f64,
+    high: f64,
+    rate: f64,
+    accel: f64,
+    frequency_hz: f64,
+}
+
+impl Extent {
+    fn of(t: &Trajectory) -> Extent {
+        match *t {
+            Trajectory::Hold { value } => Extent::place(value, value),
             Trajectory::Step {
                 initial,
                 final_value,
                 ..
-            } => in_range(initial) && in_range(final_value),
+            } => Extent::place(initial.min(final_value), initial.max(final_value)),
             Trajectory::Ramp {
                 initial,
                 rate_per_s,
                 ..
-            } => in_range(initial) && rate_per_s.abs() <= self.speed_max_m_s,
+            } => Extent {
+                rate: rate_per_s.abs(),
+                ..Extent::place(initial, initial)
+            },
             Trajectory::Sine {
                 offset,
                 amplitude,
                 frequency_hz,
                 ..
             } => {
-                in_range(offset - amplitude.abs())
-                    && in_range(offset + amplitude.abs())
-                    && peak_rate(amplitude, frequency_hz) <= self.speed_max_m_s
+                let omega = core::f64::consts::TAU * frequency_hz.abs();
+                let a = amplitude.abs();
+                Extent {
+                    low: offset - a,
+                    high: offset + a,
+                    rate: a * omega,
+                    accel: a * omega * omega,
+                    frequency_hz: frequency_hz.abs(),
+                }
             }
-        };
-        if !x_ok {
-            return Some(RequestVerdict::OutsideEnvelopeX);
         }
-        let psi_ok = match plan.psi {
-            Trajectory::Hold { .. } | Trajectory::Step { .. } => true,
-            Trajectory::Ramp { rate_per_s, .. } => rate_per_s.abs() <= self.yaw_rate_max_rad_s,
-            Trajectory::Sine {
-                amplitude,
-                frequency_hz,
-                ..
-            } => peak_rate(amplitude, frequency_hz) <= self.yaw_rate_max_rad_s,
-        };
-        if !psi_ok {
-            return Some(RequestVerdict::OutsideEnvelopeYawRate);
+    }
+
+    fn place(low: f64, high: f64) -> Extent {
+        Extent {
+            low,
+            high,
+            rate: 0.0,
+            accel: 0.0,
+            frequency_hz: 0.0,
         }
-        if plan.theta_d.abs() > self.theta_d_max_rad {
-            return Some(RequestVerdict::OutsideEnvelopeThetaD);
-        }
-        None
+    }
+
+    fn is_finite(&self) -> bool {
+        self.low.is_finite()
+            && self.high.is_finite()
+            && self.rate.is_finite()
+            && self.accel.is_finite()
+    }
+
+    fn within(&self, min: f64, max: f64) -> bool {
+        self.low >= min && self.high <= max
     }
 }
 
-/// Peak rate of A sin(2π f t), unit/s.
-fn peak_rate(amplitude: f64, frequency_hz: f64) -> f64 {
-    amplitude.abs() * core::f64::consts::TAU * frequency_hz.abs()
+impl SetpointEnvelope {
+    /// How `plan` leaves the envelope, if it does, as the refusal a request gets
+    /// ([`RequestVerdict::describe`] words it). The checks run in this order: parameters
+    /// finite, the trajectories' values and derivatives finite, a sine below Nyquist, then x
+    /// (range, speed, acceleration), ψ (range, rate, acceleration) and θ_d.
+    pub fn violation(&self, plan: &ReferencePlan) -> Option<RequestVerdict> {
+        if !(plan.x.is_finite() && plan.psi.is_finite() && plan.theta_d.is_finite()) {
+            return Some(RequestVerdict::NonFinite);
+        }
+        let (x, psi) = (Extent::of(&plan.x), Extent::of(&plan.psi));
+        if !(x.is_finite() && psi.is_finite()) {
+            return Some(RequestVerdict::DerivativeNotFinite);
+        }
+        if x.frequency_hz > self.frequency_max_hz || psi.frequency_hz > self.frequency_max_hz {
+            return Some(RequestVerdict::FrequencyAboveNyquist);
+        }
+        let limits = self.shaping_limits();
+        let checks = [
+            (
+                x.within(limits.x.min, limits.x.max),
+                RequestVerdict::OutsideEnvelopeX,
+            ),
+            (
+                x.rate <= limits.x.rate_max,
+                RequestVerdict::OutsideEnvelopeXSpeed,
+            ),
+            (
+                x.accel <= limits.x.accel_max,
+                RequestVerdict::OutsideEnvelopeXAccel,
+            ),
+            (
+                psi.within(limits.psi.min, limits.psi.max),
+                RequestVerdict::OutsideEnvelopePsi,
+            ),
+            (
+                psi.rate <= limits.psi.rate_max,
+                RequestVerdict::OutsideEnvelopeYawRate,
+            ),
+            (
+                psi.accel <= limits.psi.accel_max,
+                RequestVerdict::OutsideEnvelopeYawAccel,
+            ),
+            (
+                plan.theta_d.abs() <= self.theta_d_max_rad,
+                RequestVerdict::OutsideEnvelopeThetaD,
+            ),
+        ];
+        checks
+            .iter()
+            .find(|(ok, _)| !ok)
+            .map(|&(_, verdict)| verdict)
+    }
+
+    /// The limits the reference is shaped to: x inside [x_min_m, x_max_m] at
+    /// `speed_max_m_s` and `accel_max_m_s2`, ψ inside the heading a valid sample may report
+    /// (±[`bounds::YAW_RAD`]) at `yaw_rate_max_rad_s` and `yaw_accel_max_rad_s2`.
+    pub fn shaping_limits(&self) -> ShapingLimits {
+        ShapingLimits {
+            x: AxisLimits {
+                min: self.x_min_m,
+                max: self.x_max_m,
+                rate_max: self.speed_max_m_s,
+                accel_max: self.accel_max_m_s2,
+            },
+            psi: AxisLimits {
+                min: -bounds::YAW_RAD,
+                max: bounds::YAW_RAD,
+                rate_max: self.yaw_rate_max_rad_s,
+                accel_max: self.yaw_accel_max_rad_s2,
+            },
+        }
+    }
 }
 
 /// Which clock the daemon judges sample stamps on (`loop.clock`).
@@ -144,6 +243,33 @@ pub struct LoopParams {
     pub resume_within_ns: u64,
     /// The bring-up pulse (`limits.bringup_*` and the robot's track width).
     pub bringup: BringUpParams,
+}
+
+impl LoopParams {
+    /// The loop's settings from the validated `config`, exactly as the daemon runs them
+    /// (`robot` is the model the controller was built for; bring-up judges the wheels with
+    /// it). Tests that drive the loop body with the shipped config build it here too.
+    pub fn from_config(config: &DaemonConfig, robot: &RobotParams) -> LoopParams {
+        let lp = &config.control_loop;
+        LoopParams {
+            period_ns: lp.period_ns(),
+            clock: lp.clock,
+            stale_limit_ns: lp.stale_limit_ns,
+            simulated_silence_ns: lp.event_timeout_ns,
+            // Both clocks are this machine's CLOCK_MONOTONIC: a stamp can only be "ahead" by
+            // the read order of two cores, far below a quarter period.
+            future_tolerance_ns: lp.period_ns() / 4,
+            i_max_a: config.limits.i_max_a,
+            slew_a_per_period: config.limits.slew_a_per_ms * lp.period_ns() as f64 / 1e6,
+            envelope: config.limits.envelope,
+            fall_angle_rad: config.limits.fall_angle_rad,
+            arm_angle_rad: config.limits.arm_angle_rad,
+            auto_arm: config.auto_arm,
+            rejection_limit: config.limits.consecutive_rejections,
+            resume_within_ns: config.limits.resume_within_ns,
+            bringup: BringUpParams::new(&config.limits.bringup, robot),
+        }
+    }
 }
 
 /// What one cycle produced.
@@ -217,6 +343,13 @@ pub struct ControlLoop {
     /// Stamp at which the current plan's time is 0; set at the first sample after balancing
     /// starts or a new setpoint is accepted.
     plan_start_ns: Option<u64>,
+    /// Shapes the plan's raw reference into one within the envelope's rate and acceleration
+    /// limits. It advances one control period per controller step, and carries its motion
+    /// across a new setpoint (the reference stays continuous) and a resume.
+    shaper: ReferenceShaper,
+    /// The shaper must start again where the robot is: set when balancing starts afresh, so
+    /// that the first reference is the robot's own position and heading, not a jump.
+    shaper_from_robot: bool,
     state: State,
     last_cause: TransitionCause,
     session: Option<Session>,
@@ -243,17 +376,27 @@ pub struct ControlLoop {
 
 impl ControlLoop {
     /// A loop in its ready state (Armed with `auto_arm`, else Disarmed) with the default `plan`.
-    pub fn new(controller: AnyController, params: LoopParams, plan: ReferencePlan) -> Self {
+    /// Fails only when the envelope's limits or the period cannot make a shaper (not finite,
+    /// not positive, x_min_m not below x_max_m), which the config's ranges rule out.
+    pub fn new(
+        controller: AnyController,
+        params: LoopParams,
+        plan: ReferencePlan,
+    ) -> Result<Self, ShaperBuildError> {
         let policy = Policy {
             auto_arm: params.auto_arm,
         };
-        ControlLoop {
+        let dt = seconds_from_ns(params.period_ns);
+        let shaper = ReferenceShaper::new(&params.envelope.shaping_limits(), dt)?;
+        Ok(ControlLoop {
             controller,
-            dt: seconds_from_ns(params.period_ns),
+            dt,
             params,
             policy,
             plan,
             plan_start_ns: None,
+            shaper,
+            shaper_from_robot: true,
             state: policy.ready(),
             last_cause: if params.auto_arm {
                 TransitionCause::AutoArm
@@ -276,7 +419,7 @@ impl ControlLoop {
                 next_index: 0,
                 lost: 0,
             },
-        }
+        })
     }
 
     /// Setpoints and requests refused so far.
@@ -361,9 +504,11 @@ impl ControlLoop {
             self.state = outcome.next;
             self.last_cause = event.cause();
             if outcome.next == State::Balancing && event != Event::Resume {
-                // A fresh start: forget what the controller learned and restart the plan.
+                // A fresh start: forget what the controller learned, restart the plan, and
+                // shape it from where the robot is.
                 self.controller.reset();
                 self.plan_start_ns = None;
+                self.shaper_from_robot = true;
             }
             if !outcome.next.resumable() {
                 self.outage = None;
@@ -640,17 +785,20 @@ impl ControlLoop {
         mut clock: impl FnMut() -> u64,
     ) -> CycleOutput {
         let start = *self.plan_start_ns.get_or_insert(sample.stamp_ns);
-        let mut reference = self
+        let raw = self
             .plan
             .at(seconds_from_ns(sample.stamp_ns.saturating_sub(start)));
-        let envelope = &self.params.envelope;
-        if reference.x_d < envelope.x_min_m || reference.x_d > envelope.x_max_m {
-            // A ramp has run to the edge of the envelope: hold it there.
-            reference.x_d = reference.x_d.clamp(envelope.x_min_m, envelope.x_max_m);
-            reference.x_d_dot = 0.0;
-            reference.x_d_ddot = 0.0;
+        if self.shaper_from_robot {
+            self.shaper.reset_to(&sample.state_array());
+            self.shaper_from_robot = false;
+        }
+        let shaped = self.shaper.step(&raw);
+        if shaped.held {
+            // A ramp has run to the edge of the envelope (or a target lies beyond it): the
+            // reference stops at the edge.
             record.flags |= flags::REFERENCE_HELD;
         }
+        let reference = shaped.reference;
         let out = self
             .controller
             .step(&sample.state_array(), &reference, self.dt);
@@ -947,8 +1095,11 @@ mod tests {
                 x_min_m: -5.0,
                 x_max_m: 5.0,
                 speed_max_m_s: 1.0,
+                accel_max_m_s2: 0.5,
                 yaw_rate_max_rad_s: 2.0,
+                yaw_accel_max_rad_s2: 5.0,
                 theta_d_max_rad: 0.5,
+                frequency_max_hz: 500.0,
             },
             fall_angle_rad: 0.5,
             arm_angle_rad: 0.1,
@@ -981,7 +1132,7 @@ mod tests {
             },
             ..ReferencePlan::HOLD_ORIGIN
         };
-        ControlLoop::new(controller, p, plan)
+        ControlLoop::new(controller, p, plan).unwrap()
     }
 
     /// A fresh sample of session 7 at time `now`.
@@ -1408,46 +1559,126 @@ mod tests {
     #[test]
     fn setpoints_outside_the_envelope_are_refused_with_the_reason_and_counted() {
         let mut c = control(params(true));
-        let too_far = Setpoint::new(TrajectoryWire::hold(50.0), TrajectoryWire::hold(0.0), 0.0);
-        let too_fast = Setpoint::new(
-            TrajectoryWire::ramp(0.0, 3.0, 0.0),
-            TrajectoryWire::hold(0.0),
-            0.0,
-        );
-        let spinning = Setpoint::new(
-            TrajectoryWire::hold(0.0),
-            TrajectoryWire::sine(0.0, 1.0, 1.0, 0.0),
-            0.0,
-        );
+        let x = |x: TrajectoryWire| Setpoint::new(x, TrajectoryWire::hold(0.0), 0.0);
+        let psi = |psi: TrajectoryWire| Setpoint::new(TrajectoryWire::hold(0.0), psi, 0.0);
         let leaning = Setpoint::new(TrajectoryWire::hold(0.0), TrajectoryWire::hold(0.0), 0.7);
-        let not_finite = Setpoint::new(
-            TrajectoryWire::hold(f64::NAN),
-            TrajectoryWire::hold(0.0),
-            0.0,
-        );
-        let mut unknown_kind = too_far;
+        let mut unknown_kind = x(TrajectoryWire::hold(50.0));
         unknown_kind.x_trajectory.kind = 99;
         let mut unknown_request = Setpoint::request(Request::Arm);
         unknown_request.request = 77;
-        for (setpoint, verdict) in [
-            (too_far, RequestVerdict::OutsideEnvelopeX),
-            (too_fast, RequestVerdict::OutsideEnvelopeX),
-            (spinning, RequestVerdict::OutsideEnvelopeYawRate),
+        let cases = [
+            (
+                x(TrajectoryWire::hold(50.0)),
+                RequestVerdict::OutsideEnvelopeX,
+            ),
+            (
+                x(TrajectoryWire::step(0.0, -5.5, 1.0)),
+                RequestVerdict::OutsideEnvelopeX,
+            ),
+            (
+                x(TrajectoryWire::ramp(0.0, 3.0, 0.0)),
+                RequestVerdict::OutsideEnvelopeXSpeed,
+            ),
+            // 0.1 m at 1.5 Hz: 0.94 m/s at most, but 8.9 m/s² against 0.5.
+            (
+                x(TrajectoryWire::sine(0.0, 0.1, 1.5, 0.0)),
+                RequestVerdict::OutsideEnvelopeXAccel,
+            ),
+            (
+                psi(TrajectoryWire::sine(0.0, 1.0, 1.0, 0.0)),
+                RequestVerdict::OutsideEnvelopeYawRate,
+            ),
+            // 0.3 rad at 1 Hz: 1.9 rad/s, but 11.8 rad/s² against 5.
+            (
+                psi(TrajectoryWire::sine(0.0, 0.3, 1.0, 0.0)),
+                RequestVerdict::OutsideEnvelopeYawAccel,
+            ),
+            (
+                psi(TrajectoryWire::hold(1e300)),
+                RequestVerdict::OutsideEnvelopePsi,
+            ),
+            (
+                psi(TrajectoryWire::step(0.0, -2e6, 0.0)),
+                RequestVerdict::OutsideEnvelopePsi,
+            ),
             (leaning, RequestVerdict::OutsideEnvelopeThetaD),
-            (not_finite, RequestVerdict::NonFinite),
+            (x(TrajectoryWire::hold(f64::NAN)), RequestVerdict::NonFinite),
+            // Finite parameters whose derivatives are not: ω = 2π·1e308 overflows, and so do
+            // amplitude · ω (0 · ∞) and offset + amplitude.
+            (
+                x(TrajectoryWire::sine(0.0, 5e-324, 1e308, 0.0)),
+                RequestVerdict::DerivativeNotFinite,
+            ),
+            (
+                psi(TrajectoryWire::sine(0.0, 0.0, 1e308, 0.0)),
+                RequestVerdict::DerivativeNotFinite,
+            ),
+            (
+                psi(TrajectoryWire::sine(1e308, 1e308, 0.0, 0.0)),
+                RequestVerdict::DerivativeNotFinite,
+            ),
+            (
+                x(TrajectoryWire::sine(0.0, 1e-9, 600.0, 0.0)),
+                RequestVerdict::FrequencyAboveNyquist,
+            ),
             (unknown_kind, RequestVerdict::UnknownTrajectory),
             (unknown_request, RequestVerdict::UnknownRequest),
-        ] {
+        ];
+        for (setpoint, verdict) in cases {
             assert_eq!(c.on_request(&setpoint, 0), verdict, "{setpoint:?}");
         }
-        assert_eq!(c.setpoint_rejections(), 7);
-        let fine = Setpoint::new(
-            TrajectoryWire::ramp(0.0, 0.5, 0.0),
-            TrajectoryWire::sine(0.0, 0.1, 1.0, 0.0),
+        assert_eq!(c.setpoint_rejections(), cases.len() as u64);
+        // Inside the envelope: taken. A step or a hold however far inside the range is
+        // shaped, not refused.
+        for fine in [
+            Setpoint::new(
+                TrajectoryWire::ramp(0.0, 0.5, 0.0),
+                TrajectoryWire::sine(0.0, 0.1, 1.0, 0.0),
+                0.0,
+            ),
+            Setpoint::new(
+                TrajectoryWire::step(0.0, 5.0, 0.0),
+                TrajectoryWire::hold(-1e6),
+                -0.5,
+            ),
+        ] {
+            assert_eq!(c.on_request(&fine, 0), RequestVerdict::Accepted, "{fine:?}");
+        }
+        assert_eq!(c.setpoint_rejections(), cases.len() as u64);
+    }
+
+    #[test]
+    fn a_far_step_is_shaped_from_where_the_robot_is_within_the_limits() {
+        let mut c = control(params(true));
+        let far = Setpoint::new(
+            TrajectoryWire::step(0.0, 5.0, 0.0),
+            TrajectoryWire::hold(1e6),
             0.0,
         );
-        assert_eq!(c.on_request(&fine, 0), RequestVerdict::Accepted);
-        assert_eq!(c.setpoint_rejections(), 7);
+        assert!(c.on_request(&far, 0).is_accepted());
+        let at = |x: f64, psi: f64, seq: u64| StateSample {
+            x_m: x,
+            yaw_rad: psi,
+            ..sample(seq, seq * PERIOD, 0.0)
+        };
+        // The first reference is the robot's own position and heading, not the step's 5 m.
+        let first = step(&mut c, &at(-0.25, 0.5, 1), PERIOD);
+        assert_eq!(first.record.reference[0], -0.25);
+        assert_eq!(first.record.reference[6], 0.5);
+        let (mut x_d, mut psi_d) = (0.0, 0.0);
+        for k in 2..=12_000 {
+            let out = step(&mut c, &at(-0.25, 0.5, k), k * PERIOD);
+            let r = out.record.reference;
+            assert!(r[1].abs() <= 1.0 && r[2].abs() <= 0.5, "x at {k}: {r:?}");
+            assert!(r[7].abs() <= 2.0 && r[8].abs() <= 5.0, "psi at {k}: {r:?}");
+            (x_d, psi_d) = (r[0], r[6]);
+        }
+        // 5.25 m at 1 m/s and 0.5 m/s²: 2 s each way to and from full speed, 3.25 s at it.
+        assert!((x_d - 5.0).abs() < 1e-9, "x_d {x_d} after 12 s");
+        assert!(
+            (psi_d - (0.5 + 2.0 * 12.0 - 0.4)).abs() < 1e-2,
+            "psi_d {psi_d}"
+        );
     }
 
     #[test]

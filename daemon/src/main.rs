@@ -8,7 +8,6 @@ use std::sync::Arc;
 
 use balance_client::rt::rt_throttling_note;
 use balanced::alloc_pool::{self, PoolAllocator};
-use balanced::bringup::BringUpParams;
 use balanced::config::{ConfigOverrides, DaemonConfig, SetOverride, WaitStrategy};
 use balanced::control_loop::{ControlLoop, LoopParams};
 use balanced::control_thread::{spawn_control_thread, ControlThreadSettings, LoopSettings};
@@ -162,25 +161,11 @@ fn run(config: DaemonConfig, ready: Preflight, args: &Args) -> ExitCode {
         }
     }
     let lp = &config.control_loop;
-    let params = LoopParams {
-        period_ns: lp.period_ns(),
-        clock: lp.clock,
-        stale_limit_ns: lp.stale_limit_ns,
-        simulated_silence_ns: lp.event_timeout_ns,
-        // Both clocks are this machine's CLOCK_MONOTONIC: a stamp can only be "ahead" by the
-        // read order of two cores, far below a quarter period.
-        future_tolerance_ns: lp.period_ns() / 4,
-        i_max_a: config.limits.i_max_a,
-        slew_a_per_period: config.limits.slew_a_per_ms * lp.period_ns() as f64 / 1e6,
-        envelope: config.limits.envelope,
-        fall_angle_rad: config.limits.fall_angle_rad,
-        arm_angle_rad: config.limits.arm_angle_rad,
-        auto_arm: config.auto_arm,
-        rejection_limit: config.limits.consecutive_rejections,
-        resume_within_ns: config.limits.resume_within_ns,
-        bringup: BringUpParams::new(&config.limits.bringup, &robot),
+    let params = LoopParams::from_config(&config, &robot);
+    let control = match ControlLoop::new(controller, params, plan) {
+        Ok(control) => control,
+        Err(err) => return fail(format!("cannot shape references: {err}")),
     };
-    let control = ControlLoop::new(controller, params, plan);
     let (producer, consumer) = CycleRing::with_capacity(RING_CAPACITY);
     if matches!(lp.wait, WaitStrategy::Spin | WaitStrategy::Hybrid) {
         if let Some(note) = rt_throttling_note() {

@@ -63,8 +63,11 @@ fn control_loop(clock: SampleClock) -> ControlLoop {
             x_min_m: -100.0,
             x_max_m: 100.0,
             speed_max_m_s: 1.0,
+            accel_max_m_s2: 0.5,
             yaw_rate_max_rad_s: 2.0,
+            yaw_accel_max_rad_s2: 5.0,
             theta_d_max_rad: 0.5,
+            frequency_max_hz: 500.0,
         },
         fall_angle_rad: 0.5,
         arm_angle_rad: 0.1,
@@ -88,7 +91,7 @@ fn control_loop(clock: SampleClock) -> ControlLoop {
         },
         ..ReferencePlan::HOLD_ORIGIN
     };
-    ControlLoop::new(controller, params, plan)
+    ControlLoop::new(controller, params, plan).unwrap()
 }
 
 /// What the control thread reports after `run_control` returned.

@@ -52,8 +52,11 @@ fn params(auto_arm: bool, clock: SampleClock) -> LoopParams {
             x_min_m: -5.0,
             x_max_m: 5.0,
             speed_max_m_s: 1.0,
+            accel_max_m_s2: 0.5,
             yaw_rate_max_rad_s: 2.0,
+            yaw_accel_max_rad_s2: 5.0,
             theta_d_max_rad: 0.3,
+            frequency_max_hz: 500.0,
         },
         fall_angle_rad: 0.5,
         arm_angle_rad: 0.1,
@@ -78,7 +81,7 @@ fn control(p: LoopParams) -> ControlLoop {
         &GainSet::DEFAULT,
     )
     .unwrap();
-    ControlLoop::new(controller, p, ReferencePlan::HOLD_ORIGIN)
+    ControlLoop::new(controller, p, ReferencePlan::HOLD_ORIGIN).unwrap()
 }
 
 /// A stray sample's fields: interesting values more often than uniform bits would give them.
@@ -137,10 +140,11 @@ enum Op {
     },
     Stray(Stray),
     Request(u32),
+    /// A reference: both axes' kind codes and parameters as they would come off the wire.
     Setpoint {
-        x: f64,
+        x: TrajectoryWire,
+        psi: TrajectoryWire,
         theta_d: f64,
-        kind: u32,
     },
     /// The clock moves on; the control thread's wait times out (a silent cycle).
     Silence {
@@ -177,10 +181,34 @@ fn op_with(genuine: u32, strays: u32) -> impl Strategy<Value = Op> {
         strays => stray().prop_map(Op::Stray),
         // Every request code (bring-up included) often, and any other code now and then.
         2 => prop_oneof![4 => 0u32..6, 1 => any::<u32>()].prop_map(Op::Request),
-        1 => (-10.0f64..10.0, -0.5f64..0.5, prop_oneof![0u32..4, any::<u32>()])
-            .prop_map(|(x, theta_d, kind)| Op::Setpoint { x, theta_d, kind }),
+        1 => (trajectory(), trajectory(), prop_oneof![-0.5f64..0.5, wire_number()])
+            .prop_map(|(x, psi, theta_d)| Op::Setpoint { x, psi, theta_d }),
         1 => prop_oneof![0u64..(2 * PERIOD), 0u64..(300 * PERIOD)]
             .prop_map(|ns| Op::Silence { ns }),
+    ]
+}
+
+/// A trajectory as the wire carries it: a kind code (mostly known) and four numbers.
+fn trajectory() -> impl Strategy<Value = TrajectoryWire> {
+    (
+        prop_oneof![8 => 0u32..4, 1 => any::<u32>()],
+        [wire_number(), wire_number(), wire_number(), wire_number()],
+    )
+        .prop_map(|(kind, params)| TrajectoryWire {
+            kind,
+            _pad: 0,
+            params,
+        })
+}
+
+/// A number a setpoint may carry: mostly ordinary, often one that breaks arithmetic.
+fn wire_number() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -10.0f64..10.0,
+        1 => Just(0.0),
+        1 => prop_oneof![Just(1e308), Just(-1e308), Just(f64::MAX), Just(5e-324), Just(-5e-324)],
+        1 => prop_oneof![Just(f64::NAN), Just(f64::INFINITY), Just(f64::NEG_INFINITY)],
+        1 => any::<f64>(),
     ]
 }
 
@@ -278,6 +306,23 @@ impl Harness {
         assert!(
             l.abs() <= I_MAX && r.abs() <= I_MAX,
             "above the limit {out:?}"
+        );
+        // Whatever was asked, the reference a controller step followed is finite and inside
+        // the rate and acceleration limits of params' envelope (zero when no step ran). Its
+        // position may lie outside the envelope's range: it starts where the robot is.
+        let reference = out.record.reference;
+        assert!(reference.iter().all(|v| v.is_finite()), "{out:?}");
+        assert!(
+            reference[1].abs() <= 1.0 && reference[2].abs() <= 0.5,
+            "x_d: {out:?}"
+        );
+        assert!(
+            reference[7].abs() <= 2.0 && reference[8].abs() <= 5.0,
+            "psi_d: {out:?}"
+        );
+        assert!(
+            reference[3].abs() <= 0.3,
+            "theta_d outside the envelope: {out:?}"
         );
         let (pl, pr) = self.last_currents;
         if l != 0.0 || r != 0.0 {
@@ -461,14 +506,8 @@ impl Harness {
                 self.sample(&s);
             }
             Op::Request(code) => self.request_code(*code),
-            Op::Setpoint { x, theta_d, kind } => {
-                let mut setpoint = Setpoint::new(
-                    TrajectoryWire::hold(*x),
-                    TrajectoryWire::hold(0.0),
-                    *theta_d,
-                );
-                setpoint.x_trajectory.kind = *kind;
-                self.request(&setpoint);
+            Op::Setpoint { x, psi, theta_d } => {
+                self.request(&Setpoint::new(*x, *psi, *theta_d));
             }
             Op::Silence { ns } => self.silence(*ns),
         }

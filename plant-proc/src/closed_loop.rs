@@ -2,7 +2,8 @@
 //! and the plant process, in lockstep, must reproduce.
 
 use balance_control::model::{all_finite, idx, State};
-use balance_control::reference::Reference;
+use balance_control::reference::{Reference, ReferencePlan};
+use balance_control::shaping::{ReferenceShaper, ShaperBuildError};
 use balance_control::{ControlOutput, Controller, RobotParams, WheelCurrents};
 
 use crate::plant::PlantBuildError;
@@ -66,17 +67,73 @@ pub struct ControlStep<'a> {
     pub fell: bool,
 }
 
+/// The scenario's reference as the daemon hands it to its controller: the plan at the
+/// step's time, shaped to the scenario's `[limits]` by the control crate's shaper, which
+/// starts at the first step's sample (where the robot is) and advances one period a step, as
+/// the daemon's does from the sample that starts balancing.
+#[derive(Debug, Clone)]
+pub struct ShapedPlan {
+    plan: ReferencePlan,
+    period_ns: u64,
+    shaper: ReferenceShaper,
+    started: bool,
+}
+
+impl ShapedPlan {
+    /// The shaped plan of `scenario`; fails only on limits its loader refuses.
+    pub fn new(scenario: &Scenario) -> Result<ShapedPlan, ShaperBuildError> {
+        Ok(ShapedPlan {
+            plan: scenario.reference,
+            period_ns: scenario.period_ns,
+            shaper: ReferenceShaper::new(&scenario.shaping, control_dt_s(scenario.period_ns))?,
+            started: false,
+        })
+    }
+
+    /// The reference of step `step`, called once per step in order; `sample` is what the
+    /// controller sees at this step (the first one starts the shaper).
+    pub fn step(&mut self, step: u64, sample: &State) -> Reference {
+        if !self.started {
+            self.shaper.reset_to(sample);
+            self.started = true;
+        }
+        let raw = self.plan.at(reference_time_s(step, self.period_ns));
+        self.shaper.step(&raw).reference
+    }
+}
+
+/// Why a closed-loop run could not start.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ClosedLoopError {
+    /// The scenario's plant.
+    Plant(PlantBuildError),
+    /// The scenario's shaping limits.
+    Shaping(ShaperBuildError),
+}
+
+impl core::fmt::Display for ClosedLoopError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            ClosedLoopError::Plant(e) => write!(f, "{e}"),
+            ClosedLoopError::Shaping(e) => write!(f, "[limits]: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ClosedLoopError {}
+
 /// Run `scenario` with `controller`, whose nominal model is `nominal`; the plant is `nominal`
 /// scaled by the scenario's `[plant]` section.
 ///
-/// Step k: sample y = plant.measure(); reference = plan.at(reference_time_s(k));
-/// out = controller.step(y, reference, control_dt_s()); record; plant.apply; advance one
-/// period. The run stops after recording the first step whose true state has fallen.
+/// Step k: sample y = plant.measure(); reference = the plan at reference_time_s(k), shaped
+/// ([`ShapedPlan`]); out = controller.step(y, reference, control_dt_s()); record; plant.apply;
+/// advance one period. The run stops after recording the first step whose true state has
+/// fallen.
 pub fn run<C: Controller>(
     scenario: &Scenario,
     nominal: &RobotParams,
     controller: &mut C,
-) -> Result<ClosedLoopRun, PlantBuildError> {
+) -> Result<ClosedLoopRun, ClosedLoopError> {
     run_observed(scenario, nominal, controller, |_| {})
 }
 
@@ -87,8 +144,9 @@ pub fn run_observed<C: Controller>(
     nominal: &RobotParams,
     controller: &mut C,
     mut observe: impl FnMut(&ControlStep),
-) -> Result<ClosedLoopRun, PlantBuildError> {
-    let mut plant = scenario.plant(nominal)?;
+) -> Result<ClosedLoopRun, ClosedLoopError> {
+    let mut plant = scenario.plant(nominal).map_err(ClosedLoopError::Plant)?;
+    let mut plan = ShapedPlan::new(scenario).map_err(ClosedLoopError::Shaping)?;
     let steps = scenario.steps();
     let dt = control_dt_s(scenario.period_ns);
     let mut records = Vec::with_capacity(steps as usize);
@@ -97,7 +155,7 @@ pub fn run_observed<C: Controller>(
         let t = reference_time_s(k, scenario.period_ns);
         let truth = plant.true_state();
         let sample = plant.measure();
-        let reference = scenario.reference.at(t);
+        let reference = plan.step(k, &sample);
         let out = controller.step(&sample, &reference, dt);
         let record = StepRecord {
             t,

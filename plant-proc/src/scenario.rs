@@ -13,6 +13,7 @@ use std::path::Path;
 use balance_control::config::{read_file, Allowed, ConfigError, ConfigErrorKind, TableReader};
 use balance_control::model::State;
 use balance_control::reference::ReferencePlan;
+use balance_control::shaping::{AxisLimits, ShapingLimits};
 use balance_control::{RobotParams, Trajectory};
 
 use crate::plant::{
@@ -62,16 +63,28 @@ const STATE_KEYS: [&str; 6] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_d
 
 const NOISE_KEYS: [&str; 7] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot", "seed"];
 
-const TOP_KEYS: [&str; 9] = [
+const TOP_KEYS: [&str; 10] = [
     "duration_s",
     "control_period_s",
     "substep_s",
     "delay_periods",
     "initial",
     "reference",
+    "limits",
     "plant",
     "disturbance",
     "noise",
+];
+
+/// The `[limits]` keys: the daemon's `limits.*` names for the limits it shapes every
+/// reference to.
+const LIMIT_KEYS: [&str; 6] = [
+    "x_min_m",
+    "x_max_m",
+    "speed_max_m_s",
+    "accel_max_m_s2",
+    "yaw_rate_max_rad_s",
+    "yaw_accel_max_rad_s2",
 ];
 
 const TRAJECTORY_KEYS: [&str; 11] = [
@@ -101,8 +114,11 @@ pub struct Scenario {
     pub substep_ns: u64,
     /// True state at t = 0 [x, ẋ, θ, θ̇, ψ, ψ̇].
     pub initial: State,
-    /// What the controller is asked to follow.
+    /// What the controller is asked to follow, before shaping.
     pub reference: ReferencePlan,
+    /// What the reference is shaped to, as the daemon shapes it (`[limits]`, the daemon's
+    /// defaults when absent), so that a lockstep run and this simulator agree.
+    pub shaping: ShapingLimits,
     /// Multipliers of the true robot's parameters, in [`RobotParams::named_values`] order.
     pub plant_scales: [f64; 13],
     /// External force pulses, in file order.
@@ -187,6 +203,8 @@ impl Scenario {
         let psi = read_trajectory(&mut reference_section, "psi")?;
         reference_section.finish()?;
 
+        let shaping = read_limits(&mut reader)?;
+
         let mut plant_section = reader.table("plant")?;
         plant_section.expect_only(&SCALE_KEYS)?;
         let mut plant_scales = [1.0; 13];
@@ -240,6 +258,7 @@ impl Scenario {
             substep_ns,
             initial,
             reference: ReferencePlan { x, theta_d, psi },
+            shaping,
             plant_scales,
             disturbances,
             noise: SensorNoise { std, seed },
@@ -341,6 +360,45 @@ fn read_trajectory(
     Ok(trajectory)
 }
 
+/// `[limits]`: the daemon's shaping limits, each defaulting to the daemon's own default
+/// (`ShapingLimits::DEFAULT`, defined once in balance-control). The heading's range is the
+/// daemon's fixed ±1e6 rad, not a key.
+fn read_limits(reader: &mut TableReader) -> Result<ShapingLimits, ConfigError> {
+    let defaults = ShapingLimits::DEFAULT;
+    let mut section = reader.table("limits")?;
+    section.expect_only(&LIMIT_KEYS)?;
+    let x_min = section.f64_or("x_min_m", defaults.x.min, Allowed::Finite)?;
+    let x_max = section.f64_or("x_max_m", defaults.x.max, Allowed::Finite)?;
+    if x_max <= x_min {
+        return Err(section.error(ConfigErrorKind::OutOfRange {
+            key: section.key_path("x_max_m"),
+            value: format!("{x_max}"),
+            allowed: format!("> x_min_m = {x_min}"),
+        }));
+    }
+    let x = AxisLimits {
+        min: x_min,
+        max: x_max,
+        rate_max: section.f64_or("speed_max_m_s", defaults.x.rate_max, Allowed::Positive)?,
+        accel_max: section.f64_or("accel_max_m_s2", defaults.x.accel_max, Allowed::Positive)?,
+    };
+    let psi = AxisLimits {
+        rate_max: section.f64_or(
+            "yaw_rate_max_rad_s",
+            defaults.psi.rate_max,
+            Allowed::Positive,
+        )?,
+        accel_max: section.f64_or(
+            "yaw_accel_max_rad_s2",
+            defaults.psi.accel_max,
+            Allowed::Positive,
+        )?,
+        ..defaults.psi
+    };
+    section.finish()?;
+    Ok(ShapingLimits { x, psi })
+}
+
 /// Write the defaults of optional sections and integers into the document and turn the
 /// `[[disturbance]]` array into a table, so that [`TableReader`] can read every key as present
 /// (and list every key in an unknown-key error).
@@ -401,7 +459,7 @@ fn normalize(file: &str, text: &str) -> Result<String, ConfigError> {
     }
     doc.insert("disturbance".to_string(), toml::Value::Table(pulses));
 
-    for section in ["initial", "reference", "plant", "noise"] {
+    for section in ["initial", "reference", "limits", "plant", "noise"] {
         doc.entry(section)
             .or_insert_with(|| toml::Value::Table(toml::Table::new()));
     }
@@ -463,6 +521,45 @@ mod tests {
         assert!(s.disturbances.is_empty());
         assert_eq!(s.noise, SensorNoise::NONE);
         assert_eq!(s.delay_periods, 0);
+        assert_eq!(s.shaping, ShapingLimits::DEFAULT);
+    }
+
+    #[test]
+    fn limits_take_the_daemons_names_and_defaults() {
+        let s = parse(
+            "duration_s = 1\n[limits]\nspeed_max_m_s = 0.5\naccel_max_m_s2 = 0.25\n\
+             yaw_accel_max_rad_s2 = 2\nx_max_m = 3",
+        )
+        .unwrap();
+        let expected = ShapingLimits {
+            x: AxisLimits {
+                max: 3.0,
+                rate_max: 0.5,
+                accel_max: 0.25,
+                ..ShapingLimits::DEFAULT.x
+            },
+            psi: AxisLimits {
+                accel_max: 2.0,
+                ..ShapingLimits::DEFAULT.psi
+            },
+        };
+        assert_eq!(s.shaping, expected);
+        for (text, says) in [
+            (
+                "[limits]\nx_min_m = 2\nx_max_m = 1",
+                "limits.x_max_m` = 1 is out of range; allowed > x_min_m = 2",
+            ),
+            ("[limits]\naccel_max_m_s2 = 0", "limits.accel_max_m_s2"),
+            (
+                "[limits]\nheading_max = 1",
+                "unknown key `limits.heading_max`",
+            ),
+        ] {
+            let err = parse(&format!("duration_s = 1\n{text}"))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(says), "{text}: {err}");
+        }
     }
 
     #[test]

@@ -30,7 +30,8 @@ pub mod flags {
     pub const SLEW_LIMITED: u32 = 1 << 5;
     /// AHSMC projected its RBF weights back onto the configured ball this cycle.
     pub const WEIGHTS_CLAMPED: u32 = 1 << 6;
-    /// The position reference was held at the edge of the setpoint envelope.
+    /// The position or heading target lay beyond the setpoint envelope: the shaped reference
+    /// was held at (or braking toward) its edge.
     pub const REFERENCE_HELD: u32 = 1 << 7;
     /// Not set by the control thread: marks a gap row in the `--record` CSV, standing for
     /// records the ring dropped.

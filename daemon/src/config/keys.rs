@@ -8,6 +8,7 @@
 //! (the stale limit against the rate, `x_max_m` against `x_min_m`, …) is a [`Cross`] in the
 //! entry: its text is here, its check is explicit in validation, where both values are known.
 
+use balance_control::shaping::ShapingLimits;
 use balance_control::ControllerKind;
 
 pub use super::kinds::*;
@@ -293,43 +294,87 @@ pub const BRINGUP_MIN_SPEED_M_S: Key<Float> = Key::new(
 
 pub const X_MIN_M: Key<Float> = Key::new(
     "limits.x_min_m",
-    Float::new(Interval::Finite).or(-100.0),
-    "Lower end of the position envelope, m. Every setpoint (and the reference below) must \
-     stay in the envelope; a setpoint outside it is refused and counted. The position \
-     reference is also held inside [x_min_m, x_max_m] at run time, because a ramp leaves \
-     any range eventually.",
+    Float::new(Interval::Finite).or(ShapingLimits::DEFAULT.x.min),
+    "Lower end of the position envelope, m. A setpoint (or the reference below) that \
+     holds, steps to, starts a ramp at or swings a sine outside [x_min_m, x_max_m] is \
+     refused (outside_envelope_x). The reference is also held inside it at run time, and \
+     brakes to stop on its ends, because a ramp leaves any range eventually.",
 );
 
 pub const X_MAX_M: Key<Float> = Key::new(
     "limits.x_max_m",
     Float::new(Interval::Finite)
-        .or(100.0)
+        .or(ShapingLimits::DEFAULT.x.max)
         .cross(Cross::Above("limits.x_min_m")),
     "Upper end of the position envelope, m.",
 );
 
 pub const SPEED_MAX_M_S: Key<Float> = Key::new(
     "limits.speed_max_m_s",
-    Float::new(Interval::AboveUpTo(0.0, 10.0)).or(1.0),
-    "Largest forward speed a trajectory may ask for (ramp rate, sine peak), m/s.",
+    Float::new(Interval::AboveUpTo(0.0, 10.0)).or(ShapingLimits::DEFAULT.x.rate_max),
+    "Largest forward speed of the reference, m/s. A ramp or sine that asks for more is \
+     refused (outside_envelope_x_speed); a step or a far hold is shaped into a motion that \
+     never exceeds it. 1 m/s is a walking pace.",
+);
+
+pub const ACCEL_MAX_M_S2: Key<Float> = Key::new(
+    "limits.accel_max_m_s2",
+    Float::new(Interval::AboveUpTo(0.0, 5.0)).or(ShapingLimits::DEFAULT.x.accel_max),
+    "Largest forward acceleration of the reference, m/s^2: every reference is shaped so \
+     that it never accelerates harder (a step becomes a move at this acceleration up to \
+     speed_max_m_s and back), and a sine whose peak acceleration amplitude * (2 pi \
+     frequency)^2 is larger is refused (outside_envelope_x_accel). Why 0.5: to accelerate \
+     at a the body must first lean by about atan(a/g) into the motion, atan(0.5/9.81) = \
+     2.9 deg with config/robot.toml, and to get there the wheels roll the other way first, \
+     so the lean peaks at about 6 deg when the acceleration switches (all three \
+     controllers, offline simulator), a fifth of fall_angle_deg and near arm_angle_deg; 1 \
+     m/s^2 peaked at 12 deg. The push it takes is (m_b + 2 m_w + 2 J/r^2) a = 7.5 N, 0.75 \
+     A of the motors' 2 x 20 A. At most 5: atan(5/9.81) = 27 deg, near the 30 deg fall \
+     angle.",
 );
 
 pub const YAW_RATE_MAX_RAD_S: Key<Float> = Key::new(
     "limits.yaw_rate_max_rad_s",
-    Float::new(Interval::AboveUpTo(0.0, 20.0)).or(2.0),
-    "Largest yaw rate a trajectory may ask for, rad/s.",
+    Float::new(Interval::AboveUpTo(0.0, 20.0)).or(ShapingLimits::DEFAULT.psi.rate_max),
+    "Largest yaw rate of the reference, rad/s. A ramp or sine on psi that asks for more \
+     is refused (outside_envelope_yaw_rate); a heading step is shaped into a turn that \
+     never exceeds it.",
+);
+
+pub const YAW_ACCEL_MAX_RAD_S2: Key<Float> = Key::new(
+    "limits.yaw_accel_max_rad_s2",
+    Float::new(Interval::AboveUpTo(0.0, 100.0)).or(ShapingLimits::DEFAULT.psi.accel_max),
+    "Largest yaw acceleration of the reference, rad/s^2: every heading reference is shaped \
+     to it, and a sine on psi whose peak acceleration is larger is refused \
+     (outside_envelope_yaw_accel). Why 5: the yaw inertia m33 = I3 + 2K + (m_w + J/r^2) \
+     d^2/2 = 0.237 kg m^2 of config/robot.toml turns at k_m d/(2r)/m33 = 4.0 rad/s^2 per \
+     ampere of i_R - i_L, so 5 rad/s^2 takes 1.25 A of differential current and leaves \
+     both wheels the current that balances; and the paper's psi_d = 0.1 sin(2 pi t), whose \
+     peak is 3.95 rad/s^2, is inside it.",
 );
 
 /// The largest |θ_d| of the reference and of every setpoint, rad: the file's bound on
 /// `reference.theta_d_rad` and the setpoint envelope's `theta_d_max_rad` are this one number.
 /// Inclusive in both, because a "largest" value is allowed (as `i_max_a` and `speed_max_m_s`
 /// are).
-pub const THETA_D_MAX_RAD: f64 = 0.5;
+///
+/// θ_d is the lean the controllers hold, to compensate a centre of mass off the axle's
+/// vertical by atan(δ/l): 0.05 rad is δ = l tan 0.05 = 1.2 cm at config/robot.toml's
+/// l = 0.23 m. A new θ_d is a step the controllers take as it comes (it is not shaped): from
+/// −0.05 to +0.05 rad the body swings to at most 7.6° (LQR; 4.5° HSMC, 5.6° AHSMC, in the
+/// offline simulator while also driving to and fro), and from −0.3 to +0.3 rad LQR falls.
+/// The former bound, 0.5 rad, was an accepted setpoint that made LQR fall from upright in
+/// 0.18 s.
+pub const THETA_D_MAX_RAD: f64 = 0.05;
 
 pub const THETA_D_RAD: Key<Float> = Key::new(
     "reference.theta_d_rad",
     Float::new(Interval::Closed(-THETA_D_MAX_RAD, THETA_D_MAX_RAD)).or(0.0),
-    "Commanded body pitch, rad; setpoints are held to the same bound.",
+    "Commanded body pitch, rad: the lean that compensates a centre of mass off the axle's \
+     vertical (0.05 rad is 1.2 cm at l = 0.23 m); setpoints are held to the same bound. A \
+     new theta_d is a step the controllers take unshaped: from -0.05 to +0.05 rad the body \
+     swings to 7.6 deg at most (offline simulator, LQR), while from -0.3 to +0.3 LQR \
+     falls, and 0.5, the former bound, felled it from upright.",
 );
 
 pub const TELEMETRY_RATE_HZ: Key<Float> = Key::new(
@@ -392,7 +437,9 @@ pub const KEYS: &[&dyn AnyKey] = &[
     &X_MIN_M,
     &X_MAX_M,
     &SPEED_MAX_M_S,
+    &ACCEL_MAX_M_S2,
     &YAW_RATE_MAX_RAD_S,
+    &YAW_ACCEL_MAX_RAD_S2,
     &THETA_D_RAD,
     &TELEMETRY_RATE_HZ,
     &ROOT_PATH,

@@ -166,7 +166,7 @@ fn bad_files() -> Vec<(&'static str, String, Vec<&'static str>)> {
         (
             "theta_d out of range",
             with("[reference]\ntheta_d_rad = 0.7\n"),
-            vec!["reference.theta_d_rad = 0.7", "-0.5..=0.5"],
+            vec!["reference.theta_d_rad = 0.7", "-0.05..=0.05"],
         ),
         (
             "non-finite",
@@ -803,10 +803,10 @@ fn range_errors_quote_the_key_definition() {
 fn the_file_and_the_setpoint_envelope_bound_theta_d_alike() {
     // The reference's pitch and every setpoint's are held to one bound, inclusive in both.
     for (theta_d, ok) in [
-        (0.5, true),
-        (-0.5, true),
-        (0.5000001, false),
-        (-0.51, false),
+        (0.05, true),
+        (-0.05, true),
+        (0.0500001, false),
+        (-0.051, false),
     ] {
         let text = format!("{MINIMAL}[reference]\ntheta_d_rad = {theta_d:?}\n");
         let result = parse(&text);

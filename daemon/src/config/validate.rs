@@ -377,8 +377,12 @@ pub(super) fn validate(check: &Check<'_>, path: &Path) -> Result<DaemonConfig, C
             x_min_m,
             x_max_m,
             speed_max_m_s: check.float(&keys::SPEED_MAX_M_S)?,
+            accel_max_m_s2: check.float(&keys::ACCEL_MAX_M_S2)?,
             yaw_rate_max_rad_s: check.float(&keys::YAW_RATE_MAX_RAD_S)?,
+            yaw_accel_max_rad_s2: check.float(&keys::YAW_ACCEL_MAX_RAD_S2)?,
             theta_d_max_rad: keys::THETA_D_MAX_RAD,
+            // The file's own sines are held to the same bound (`reference.*.frequency_hz`).
+            frequency_max_hz: f64::from(rate_hz) / 2.0,
         },
     };
 

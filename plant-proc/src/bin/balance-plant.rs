@@ -41,7 +41,7 @@ use balance_client::{CommandSource, Driver, IpcSettings, StateReading, StateSamp
 use balance_control::config::load_robot;
 use balance_control::{Wheel, WheelCurrents};
 use balance_foxglove::WallClock;
-use balance_plant::closed_loop::{has_fallen, StepRecord};
+use balance_plant::closed_loop::{has_fallen, ShapedPlan, StepRecord};
 use balance_plant::paths::resolve_config_path;
 use balance_plant::plant::{SimulatedPlant, Support};
 use balance_plant::recording::{plant_cycle, HeardModes, PlantStep, RunRecording};
@@ -455,14 +455,20 @@ fn sample_of(
     }
 }
 
+/// The trajectory row of step `step`. Its reference is the scenario's shaped as the daemon
+/// shapes it, from the run's first sample (`measured`, what the daemon was sent); a daemon
+/// that starts balancing later starts its shaper there, so in realtime runs the two can
+/// differ by that start.
 fn record_of(
     scenario: &Scenario,
+    plan: &mut ShapedPlan,
     step: u64,
+    measured: &[f64; 6],
     truth: [f64; 6],
     currents: WheelCurrents,
 ) -> StepRecord {
     let t = reference_time_s(step, scenario.period_ns);
-    let reference = scenario.reference.at(t);
+    let reference = plan.step(step, measured);
     StepRecord {
         t,
         state: truth,
@@ -488,6 +494,13 @@ fn lockstep(
         records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
         stopped_by: None,
         failure: None,
+    };
+    let mut plan = match ShapedPlan::new(scenario) {
+        Ok(plan) => plan,
+        Err(e) => {
+            outcome.failure = Some(format!("[limits]: {e}"));
+            return outcome;
+        }
     };
     // The first samples are lost while the daemon's subscriber connects, so probe until a
     // command answers. Probes (FLAG_PROBE, at simulated time 0) are answered with zero and
@@ -592,9 +605,9 @@ fn lockstep(
             heard: Some(command),
             applied: currents,
         });
-        outcome
-            .records
-            .push(record_of(scenario, k, truth, currents));
+        outcome.records.push(record_of(
+            scenario, &mut plan, k, &measured, truth, currents,
+        ));
         if has_fallen(&truth) {
             break;
         }
@@ -722,6 +735,13 @@ fn realtime(
         stopped_by: None,
         failure: None,
     };
+    let mut plan = match ShapedPlan::new(scenario) {
+        Ok(plan) => plan,
+        Err(e) => {
+            outcome.failure = Some(format!("[limits]: {e}"));
+            return outcome;
+        }
+    };
     let mut latencies_ns = Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize);
     let (mut fresh, mut substituted) = (0u64, 0u64);
     let started_ns = monotonic_now_ns();
@@ -777,9 +797,9 @@ fn realtime(
             heard: view.received,
             applied: currents,
         });
-        outcome
-            .records
-            .push(record_of(scenario, k, truth, currents));
+        outcome.records.push(record_of(
+            scenario, &mut plan, k, &measured, truth, currents,
+        ));
         if has_fallen(&truth) {
             break;
         }
