@@ -62,11 +62,13 @@ impl ShapingLimits {
     /// - ẍ ≤ 0.5 m/s²: to accelerate at a the body must lean by about atan(a/g) into the
     ///   motion, atan(0.5/9.81) = 2.9°, and to get there the wheels first roll the other way
     ///   (the zero dynamics of a wheeled pendulum), so the lean peaks higher when the
-    ///   acceleration switches: about 6° with all three controllers in the offline simulator
-    ///   (a 100 m move, and moves reversed every 0.37 s), a fifth of the 30° fall angle and
-    ///   about the 5° arm angle the controllers start from. 1 m/s² peaked at 12°. The wheels
-    ///   then push (m_b + 2 m_w + 2 J/r²) a = (11.6 + 2.28 + 1.14) kg × 0.5 m/s² = 7.5 N,
-    ///   0.75 N·m at r = 0.1 m: 0.75 A of the 2 × 20 A the motors may carry (k_m = 1 N·m/A).
+    ///   acceleration switches. Measured in the offline simulator with all three controllers:
+    ///   5.7–6.2° for a 100 m move, 7.1–7.8° for the paper's 1 m step (whose acceleration
+    ///   reverses at once, from +a to −a), at most 10.7° over 3000 arbitrary setpoint
+    ///   sequences per controller (tests/tests/setpoint_shaping.rs, θ_d changes included): a
+    ///   third of the 30° fall angle. 1 m/s² peaked at 12° on a single move. The wheels then
+    ///   push (m_b + 2 m_w + 2 J/r²) a = (11.6 + 2.28 + 1.14) kg × 0.5 m/s² = 7.5 N, 0.75 N·m
+    ///   at r = 0.1 m: 0.75 A of the 2 × 20 A the motors may carry (k_m = 1 N·m/A).
     /// - ψ in ±1e6 rad: the bound of a valid sample's heading (the daemon rejects a sample
     ///   beyond it as a sensor fault), so a reference never leads the robot there.
     /// - ψ̇ ≤ 2 rad/s: a third of a turn per second.

@@ -326,11 +326,12 @@ pub const ACCEL_MAX_M_S2: Key<Float> = Key::new(
      frequency)^2 is larger is refused (outside_envelope_x_accel). Why 0.5: to accelerate \
      at a the body must first lean by about atan(a/g) into the motion, atan(0.5/9.81) = \
      2.9 deg with config/robot.toml, and to get there the wheels roll the other way first, \
-     so the lean peaks at about 6 deg when the acceleration switches (all three \
-     controllers, offline simulator), a fifth of fall_angle_deg and near arm_angle_deg; 1 \
-     m/s^2 peaked at 12 deg. The push it takes is (m_b + 2 m_w + 2 J/r^2) a = 7.5 N, 0.75 \
-     A of the motors' 2 x 20 A. At most 5: atan(5/9.81) = 27 deg, near the 30 deg fall \
-     angle.",
+     so the lean peaks higher when the acceleration switches: 6 deg on a 100 m move, 8 \
+     deg on a 1 m step (its acceleration reverses at once), at most 10.7 deg over \
+     thousands of arbitrary setpoint sequences (all three controllers, offline simulator), \
+     a third of fall_angle_deg; 1 m/s^2 peaked at 12 deg on one move. The push it takes \
+     is (m_b + 2 m_w + 2 J/r^2) a = 7.5 N, 0.75 A of the motors' 2 x 20 A. At most 5: \
+     atan(5/9.81) = 27 deg, near the 30 deg fall angle.",
 );
 
 pub const YAW_RATE_MAX_RAD_S: Key<Float> = Key::new(
