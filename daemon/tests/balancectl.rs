@@ -617,6 +617,80 @@ fn setpoint_delivers_the_parsed_trajectories() {
     assert_eq!(s.theta_d_rad, 0.0);
 }
 
+/// Accepts the setpoint, and the robot falls: the telemetry carrying the verdict shows
+/// Fault(Fall), as a daemon's would for a reference that dropped the robot at once.
+fn accept_then_fall(_: &Setpoint, t: &mut Telemetry) -> Option<RequestVerdict> {
+    t.mode = Mode::Fault.code();
+    t.fault = FaultCode::Fall.code();
+    t.last_transition_cause = TransitionCause::Fault.code();
+    Some(RequestVerdict::Accepted)
+}
+
+/// Accepts the setpoint, and the controller's output goes non-finite.
+fn accept_then_non_finite(_: &Setpoint, t: &mut Telemetry) -> Option<RequestVerdict> {
+    t.mode = Mode::Fault.code();
+    t.fault = FaultCode::NonFiniteOutput.code();
+    t.last_transition_cause = TransitionCause::Fault.code();
+    Some(RequestVerdict::Accepted)
+}
+
+#[test]
+fn an_accepted_setpoint_whose_effect_is_a_fault_exits_7_or_8_naming_it() {
+    for (judge, code, fault) in [
+        (accept_then_fall as Judge, 7, "fault (fall)"),
+        (accept_then_non_finite, 8, "fault (non_finite_output)"),
+    ] {
+        let prefix = prefix(&format!("fault{code}"));
+        let daemon = FakeDaemon::judging(&prefix, Some(sample_telemetry()), judge);
+        let out = balancectl(&prefix, &["setpoint", "--x", "step:0:100:0"]);
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{err}");
+        let s = daemon.next_setpoint().expect("the daemon took a setpoint");
+        // The acceptance is reported as it happened, and then what it led to.
+        assert!(text(&out.stdout).starts_with("setpoint: accepted"), "{err}");
+        assert!(
+            err.starts_with(&format!(
+                "balancectl: setpoint: accepted by the daemon of robot {ROBOT} (seq {}), but \
+                 its telemetry showed mode {fault}",
+                s.seq
+            )),
+            "{err}"
+        );
+        assert!(err.contains("balancectl reset"), "{err}");
+        assert_eq!(err.lines().count(), 1, "{err}");
+    }
+}
+
+#[test]
+fn a_fault_latched_before_the_setpoint_is_not_its_effect() {
+    let prefix = prefix("latched");
+    let latched = Telemetry {
+        mode: Mode::Fault.code(),
+        fault: FaultCode::Fall.code(),
+        ..sample_telemetry()
+    };
+    let _daemon = FakeDaemon::start(&prefix, Some(latched));
+    let out = balancectl(&prefix, &["setpoint", "--x", "hold:1"]);
+    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+}
+
+#[test]
+fn a_setpoint_watches_no_longer_than_its_fault_window() {
+    let prefix = prefix("window");
+    let _daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
+    for (window, at_least) in [("0", 0), ("300", 300)] {
+        let started = std::time::Instant::now();
+        let out = balancectl(&prefix, &["setpoint", "--fault-window-ms", window]);
+        assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+        assert!(
+            started.elapsed() >= Duration::from_millis(at_least),
+            "{window}"
+        );
+    }
+    let out = balancectl(&prefix, &["setpoint", "--fault-window-ms", "3600001"]);
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out.stderr));
+}
+
 #[test]
 fn requests_without_telemetry_exit_1_and_are_not_sent() {
     let prefix = prefix("norequest");
@@ -723,7 +797,8 @@ const DRIVEN: StateReading = StateReading {
 };
 
 /// The reference the real daemon is configured with: constant, so the one telemetry shows is
-/// known (a step from and to 0.25 m, a sine of amplitude 0 around 0.05 rad).
+/// known once the shaped reference, which starts where the robot is, has arrived there (a
+/// step from and to 0.25 m, a sine of amplitude 0 around 0.05 rad).
 const X_D_M: f64 = 0.25;
 const PSI_D_RAD: f64 = 0.05;
 
@@ -860,12 +935,26 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     let daemon = RealDaemon::start(&prefix, &log);
     let driver = TestDriver::start(&prefix);
 
-    // auto_arm arms on the first fresh samples and balances once the robot is upright; a
-    // give-up limit for a broken build, not a timing requirement.
+    // auto_arm arms on the first fresh samples and balances once the robot is upright; the
+    // shaped reference starts where the robot is and arrives at the configured one within
+    // about a second (0.125 m at limits.accel_max_m_s2). A give-up limit for a broken build,
+    // not a timing requirement.
     let deadline = Instant::now() + Duration::from_secs(20);
+    let arrived = |v: &serde_json::Value| {
+        let near = |key: &str, target: f64| {
+            v["reference"][key]
+                .as_f64()
+                .is_some_and(|r| (r - target).abs() < 1e-9)
+        };
+        near("x_m", X_D_M) && near("yaw_rad", PSI_D_RAD)
+    };
     let v = loop {
         match status_json(&prefix) {
-            Some(v) if v["mode"] == "balancing" && v["state"]["pitch_rad"] == DRIVEN.pitch_rad => {
+            Some(v)
+                if v["mode"] == "balancing"
+                    && v["state"]["pitch_rad"] == DRIVEN.pitch_rad
+                    && arrived(&v) =>
+            {
                 break v
             }
             _ if Instant::now() > deadline => panic!(
@@ -888,11 +977,8 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
         }),
         "{v:#}"
     );
-    assert_eq!(
-        v["reference"],
-        serde_json::json!({ "x_m": X_D_M, "yaw_rad": PSI_D_RAD }),
-        "{v:#}"
-    );
+    let reference = v["reference"].as_object().expect("a reference object");
+    assert_eq!(reference.len(), 2, "{reference:?}");
     let command = v["command"].as_object().expect("a command object");
     assert_eq!(command.len(), 2, "{command:?}");
     for key in ["i_left_a", "i_right_a"] {

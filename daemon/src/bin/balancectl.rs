@@ -24,8 +24,8 @@ use std::time::{Duration, Instant};
 
 use balance_client::rt;
 use balance_client::{
-    ConnectError, FaultCode, IpcSettings, Monitor, RejectReason, Request, RequestVerdict, Setpoint,
-    Telemetry, Trajectory, TrajectoryWire, UnknownCodeError, VerdictWait,
+    ConnectError, FaultCode, IpcSettings, Mode, Monitor, RejectReason, Request, RequestVerdict,
+    Setpoint, Telemetry, Trajectory, TrajectoryWire, UnknownCodeError, VerdictWait,
 };
 use clap::{Parser, Subcommand};
 use serde_json::{json, Map, Value};
@@ -70,11 +70,22 @@ const EXIT_CODES: &str = "Exit codes:
   4  the daemon took the request but its verdict is unknown (no longer in telemetry after a
      burst of requests, or a verdict code this balancectl does not know): check `status`
   5  bringup: a wheel did not turn the documented way; the fix is printed
-  6  bringup: the daemon aborted a pulse (zero current); its log says why";
+  6  bringup: the daemon aborted a pulse (zero current); its log says why
+  7  setpoint: accepted, but within --fault-window-ms (1000 ms) of the verdict the daemon's
+     telemetry showed the robot fallen, Fault(Fall); `balancectl reset` clears it
+  8  setpoint: accepted, but within --fault-window-ms the daemon latched another fault,
+     Fault(NonFiniteOutput) (the controller's current was not finite); the fault is named";
 
 /// Longest `--timeout-ms` and `--interval-ms`, ms (one hour): longer is never meant, and the
 /// bound keeps deadline arithmetic far from overflow.
 const MAX_WAIT_MS: u64 = 3_600_000;
+
+/// `setpoint --fault-window-ms` when not given, ms. A reference the robot cannot follow made
+/// it fall 86 to 243 ms after it was accepted (before the daemon shaped references), and the
+/// body falls from the 5° arm angle to the 30° fall angle in about 190 ms without current: a
+/// second covers either several times over, and is short enough to wait for on every
+/// setpoint.
+const FAULT_WINDOW_MS: u64 = 1000;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -142,7 +153,15 @@ enum Command {
         #[arg(long)]
         plain: bool,
     },
-    /// Send new reference trajectories for x (m) and psi (rad) and a pitch offset.
+    /// Send new reference trajectories for x (m) and psi (rad) and a pitch offset. The daemon
+    /// shapes every reference it accepts to limits.speed_max_m_s and limits.accel_max_m_s2
+    /// (x) and limits.yaw_rate_max_rad_s and limits.yaw_accel_max_rad_s2 (psi), starting from
+    /// where the robot is: a step or a hold far away becomes a move at those limits. It
+    /// refuses, naming the limit (exit 3): x outside [limits.x_min_m, limits.x_max_m]; psi
+    /// outside +-1e6 rad; a ramp's rate or a sine's peak rate or acceleration beyond the
+    /// limits; a sine above loop.rate_hz / 2; a value or derivative that overflows f64 (e.g.
+    /// sine:0:5e-324:1e308:0); |theta_d| > 0.05 rad. After "accepted" it watches telemetry for
+    /// --fault-window-ms and exits 7 or 8 if the robot faulted.
     Setpoint {
         /// Wheel-axle position reference, m (rates in m/s).
         #[arg(
@@ -160,7 +179,7 @@ enum Command {
             value_parser = parse_trajectory
         )]
         psi: TrajectoryWire,
-        /// Desired pitch offset from upright, rad.
+        /// Desired pitch offset from upright, rad (at most 0.05 in magnitude).
         #[arg(
             long,
             value_name = "RAD",
@@ -169,6 +188,17 @@ enum Command {
             allow_negative_numbers = true
         )]
         theta_d: f64,
+        /// After the daemon accepted the setpoint, how long to watch its telemetry for a
+        /// fault the setpoint may have caused, ms (0..=3600000; 0 does not watch): Fault(Fall)
+        /// exits 7, any other fault 8. A fault already latched before the setpoint is not
+        /// counted.
+        #[arg(
+            long,
+            value_name = "N",
+            default_value_t = FAULT_WINDOW_MS,
+            value_parser = clap::value_parser!(u64).range(0..=MAX_WAIT_MS)
+        )]
+        fault_window_ms: u64,
     },
     /// Ask the daemon to start balancing.
     Arm,
@@ -211,6 +241,10 @@ enum CommandRunError {
     NotAsDocumented(String),
     /// The daemon aborted a bring-up pulse: exit 6.
     Aborted(String),
+    /// An accepted setpoint was followed by Fault(Fall) within the fault window: exit 7.
+    FellAfter(String),
+    /// An accepted setpoint was followed by another fault within the fault window: exit 8.
+    FaultedAfter(String),
 }
 
 impl CommandRunError {
@@ -222,6 +256,8 @@ impl CommandRunError {
             CommandRunError::Unconfirmed(m) => (m, 4),
             CommandRunError::NotAsDocumented(m) => (m, 5),
             CommandRunError::Aborted(m) => (m, 6),
+            CommandRunError::FellAfter(m) => (m, 7),
+            CommandRunError::FaultedAfter(m) => (m, 8),
         };
         let _ = writeln!(io::stderr(), "balancectl: {message}");
         ExitCode::from(code)
@@ -302,14 +338,26 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
             let interval = Duration::from_millis(interval_ms.unwrap_or(default_ms));
             watch(&mut monitor, cli, timeout, interval, *count, screen)
         }
-        Command::Setpoint { x, psi, theta_d } => {
+        Command::Setpoint {
+            x,
+            psi,
+            theta_d,
+            fault_window_ms,
+        } => {
             let setpoint = Setpoint::new(*x, *psi, *theta_d);
             let what = format!(
                 "x = {}, psi = {}, theta_d = {theta_d} rad",
                 describe_trajectory(x, "m"),
                 describe_trajectory(psi, "rad"),
             );
-            send(&mut connect()?, cli, timeout, &setpoint, "setpoint", &what)
+            let mut monitor = connect()?;
+            let accepted = send(&mut monitor, cli, timeout, &setpoint, "setpoint", &what)?;
+            watch_for_fault(
+                &mut monitor,
+                cli,
+                &accepted,
+                Duration::from_millis(*fault_window_ms),
+            )
         }
         Command::Arm => send_request(&mut connect()?, cli, timeout, Request::Arm),
         Command::Disarm => send_request(&mut connect()?, cli, timeout, Request::Disarm),
@@ -347,6 +395,64 @@ fn send_request(
         name,
         &what,
     )
+    .map(|_| ())
+}
+
+/// What `send` saw of an accepted request: the telemetry before it was sent and the one that
+/// carried the verdict, and its seq.
+struct Accepted {
+    before: Telemetry,
+    verdict: Telemetry,
+    seq: u64,
+}
+
+/// After an accepted setpoint, watches telemetry for `window` and fails with exit 7
+/// (Fault(Fall)) or 8 (another fault) if the daemon latched a fault in that time: a
+/// setpoint whose effect was a fault must not exit 0. A fault already latched before the
+/// setpoint was sent is not its effect, and is not watched for.
+fn watch_for_fault(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    accepted: &Accepted,
+    window: Duration,
+) -> Result<(), CommandRunError> {
+    let latched = |t: &Telemetry| t.decode_mode() == Ok(Mode::Fault);
+    if window.is_zero() || latched(&accepted.before) {
+        return Ok(());
+    }
+    let started = Instant::now();
+    let deadline = started + window;
+    let mut seen = accepted.verdict;
+    loop {
+        if latched(&seen) {
+            let robot = &cli.robot_name;
+            let seq = accepted.seq;
+            let fault = code_text(seen.decode_fault());
+            let after = started.elapsed().as_millis();
+            let text = format!(
+                "setpoint: accepted by the daemon of robot {robot} (seq {seq}), but its \
+                 telemetry showed mode {} {after} ms after the verdict (fault {fault}; last \
+                 transition cause {}); `balancectl reset` clears it",
+                mode_text(&seen),
+                code_text(seen.decode_transition_cause()),
+            );
+            return Err(match seen.decode_fault() {
+                Ok(FaultCode::Fall) => CommandRunError::FellAfter(text),
+                _ => CommandRunError::FaultedAfter(text),
+            });
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return Ok(());
+        }
+        match monitor.wait_telemetry(deadline - now) {
+            Ok(Some(t)) => seen = t,
+            Ok(None) => {}
+            // A signal that did not end the process only cuts this wait short.
+            Err(e) if e.is_interrupt() => {}
+            Err(e) => return Err(receive_failure(cli, e)),
+        }
+    }
 }
 
 /// Sends only after telemetry has shown the daemon is there, then stays until telemetry
@@ -367,7 +473,7 @@ fn send(
     setpoint: &Setpoint,
     name: &str,
     what: &str,
-) -> Result<(), CommandRunError> {
+) -> Result<Accepted, CommandRunError> {
     let before = require_telemetry(monitor, cli, timeout)?;
     let robot = &cli.robot_name;
     let seq = monitor.send_setpoint(setpoint).map_err(|e| {
@@ -404,7 +510,11 @@ fn send(
                     mode_text(&before),
                     mode_text(&telemetry)
                 );
-                Ok(())
+                Ok(Accepted {
+                    before,
+                    verdict: telemetry,
+                    seq,
+                })
             }
             Ok(verdict) => Err(CommandRunError::Refused(refusal_text(
                 name, robot, seq, verdict, &telemetry,
