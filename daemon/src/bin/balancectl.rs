@@ -6,7 +6,8 @@
 //! configuration or the motor-driver services.
 //!
 //! Exit codes (also in `--help` and the README): see [`EXIT_CODES`]. A request exits 0 only
-//! when the daemon's verdict says it was accepted. Every error is one line on stderr, and
+//! when the daemon's verdict says it was accepted, and a setpoint only if no fault followed
+//! it within `--fault-window-ms`. Every error is one line on stderr, and
 //! nothing here panics on a closed stdout or stderr: output is written with
 //! `let _ = writeln!(..)`.
 
@@ -61,8 +62,9 @@ mod bringup;
 
 /// What each exit code means; printed at the end of `--help`.
 const EXIT_CODES: &str = "Exit codes:
-  0  done; for arm, disarm, reset and setpoint: the daemon accepted the request; for list: the
-     listing worked, even if it found no robot
+  0  done; for arm, disarm, reset: the daemon accepted the request; for setpoint: accepted,
+     and no fault followed within --fault-window-ms; for list: the listing worked, even if it
+     found no robot
   1  the daemon is not reachable (no telemetry, or it did not take the request in time); for
      list: iceoryx2's files could not be read
   2  usage error: bad flag or value, malformed trajectory, invalid robot name or IPC setting
