@@ -263,7 +263,8 @@
 #define balanced_CycleRecord_FLAG_WEIGHTS_CLAMPED (1u << 6)
 
 /**
- * The position reference was held at the edge of the setpoint envelope.
+ * The position or heading target lay beyond the setpoint envelope: the shaped reference
+ * was held at (or braking toward) its edge.
  */
 #define balanced_CycleRecord_FLAG_REFERENCE_HELD (1u << 7)
 
