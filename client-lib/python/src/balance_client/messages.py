@@ -141,6 +141,13 @@ class RequestVerdict(enum.IntEnum):
     BringUpNoMotion = 18
     BringUpInconsistent = 19
     BringUpAborted = 20
+    # Refusals of a reference the robot could not follow (see the daemon's envelope).
+    OutsideEnvelopeXSpeed = 21
+    OutsideEnvelopeXAccel = 22
+    OutsideEnvelopeYawAccel = 23
+    OutsideEnvelopePsi = 24
+    DerivativeNotFinite = 25
+    FrequencyAboveNyquist = 26
 
     def is_accepted(self):
         return self is RequestVerdict.Accepted
