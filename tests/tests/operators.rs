@@ -254,3 +254,46 @@ fn a_flood_is_answered_or_refused_at_its_sender_and_starves_no_other_operator() 
         .collect();
     assert!(indices.windows(2).all(|w| w[1] == w[0] + 1), "{indices:?}");
 }
+
+#[test]
+fn setpoints_from_another_process_are_shaped_or_refused_and_the_robot_stays_up() {
+    let _turn = one_at_a_time();
+    let ns = Namespace::new("far-setpoints");
+    let mut robot = balancing_robot(&ns, 12);
+    // The setpoints that once made the robot fall or latch a fault, sent as an operator
+    // would: each is accepted and followed as a limited motion, or refused with its limit.
+    for x_or_psi in [
+        ["--x", "step:0:100:0"],
+        ["--x", "hold:100"],
+        ["--psi", "hold:1e300"],
+        ["--psi", "step:0:1e300:0"],
+        ["--psi", "hold:1e7"],
+        ["--x", "sine:0:5e-324:1e308:0"],
+        ["--x", "hold:0.5"],
+    ] {
+        let mut args = vec!["setpoint", "--fault-window-ms", "300"];
+        args.extend(x_or_psi);
+        let out = balancectl(&ns, &args);
+        let said = text(&out.stdout) + &text(&out.stderr);
+        println!(
+            "measured: {}: exit {:?}: {}",
+            x_or_psi.join(" "),
+            out.status.code(),
+            said.trim()
+        );
+        assert!(
+            matches!(out.status.code(), Some(0) | Some(3)),
+            "{x_or_psi:?}: accepted and followed, or refused; never a fault: {said}"
+        );
+        let mode = status(&ns).map(|v| v["mode"].clone());
+        assert_eq!(mode, Some(Value::from("balancing")), "after {x_or_psi:?}");
+    }
+    let _ = robot.plant.wait();
+    ns.terminate_daemon(&mut robot.daemon, "daemon");
+    assert_stayed_up(&ns);
+    assert!(
+        !ns.read("daemon.err").contains("-> Fault("),
+        "{}",
+        ns.read("daemon.err")
+    );
+}
