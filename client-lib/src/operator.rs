@@ -276,6 +276,18 @@ pub trait ControlQueue {
     fn push(&mut self, setpoint: Setpoint);
 }
 
+/// A queue with room for everything, in arrival order: a stand-in daemon's, or a test's, that
+/// judges each setpoint itself right after the pass that took it.
+impl ControlQueue for Vec<Setpoint> {
+    fn has_room(&self) -> bool {
+        true
+    }
+
+    fn push(&mut self, setpoint: Setpoint) {
+        Vec::push(self, setpoint);
+    }
+}
+
 /// The daemon's end of every operator channel of one robot (the statistics thread's).
 pub struct OperatorServer {
     node: IpcNode,

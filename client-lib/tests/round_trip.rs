@@ -4,10 +4,9 @@ mod common;
 
 use balance_client::clock::monotonic_now_ns;
 use balance_client::{
-    CommandSource, ControlPorts, ControlQueue, CurrentCommand, Driver, FaultCode,
-    MessagePublishError, Mode, Monitor, OperatorCounts, OperatorServer, Request, RequestVerdict,
-    Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire, VerdictEntry,
-    VerdictWait,
+    CommandSource, ControlPorts, CurrentCommand, Driver, FaultCode, MessagePublishError, Mode,
+    Monitor, OperatorCounts, OperatorServer, Request, RequestVerdict, Setpoint, StateReading,
+    Telemetry, TelemetryPublisher, TrajectoryWire, VerdictEntry, VerdictWait,
 };
 use common::{ipc, until, PATIENCE, ROBOT};
 use std::time::Duration;
@@ -189,26 +188,13 @@ fn lockstep_loop_against_a_daemon_thread() {
     assert!(commands_sent >= answered);
 }
 
-/// The setpoints one pass of the daemon's side took.
-#[derive(Default)]
-struct Taken(Vec<Setpoint>);
-
-impl ControlQueue for Taken {
-    fn has_room(&self) -> bool {
-        true
-    }
-    fn push(&mut self, setpoint: Setpoint) {
-        self.0.push(setpoint);
-    }
-}
-
 /// Serves `server` until it hands a setpoint to the control loop, and returns it.
 fn next_taken(server: &mut OperatorServer, status: Telemetry) -> Setpoint {
     until(PATIENCE, || {
-        let mut taken = Taken::default();
+        let mut taken = Vec::<Setpoint>::new();
         server.serve(monotonic_now_ns(), &mut taken, || status);
-        assert!(taken.0.len() <= 1, "one request per channel at a time");
-        taken.0.pop()
+        assert!(taken.len() <= 1, "one request per channel at a time");
+        taken.pop()
     })
     .expect("the request reached the daemon's side")
 }
@@ -225,7 +211,7 @@ fn setpoints_and_requests_arrive_in_order_each_answered_on_the_operators_own_cha
         ..Telemetry::zeroed()
     };
     // The daemon's first pass finds the new channel.
-    server.serve(monotonic_now_ns(), &mut Taken::default(), || status);
+    server.serve(monotonic_now_ns(), &mut Vec::<Setpoint>::new(), || status);
     assert_eq!(server.open_channels(), 1);
 
     let target = Setpoint::new(
@@ -295,7 +281,7 @@ fn a_request_beyond_the_channels_backlog_fails_at_its_sender_and_a_leaver_is_cou
     let mut server = OperatorServer::open(ROBOT, &settings).unwrap();
     let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
     let status = Telemetry::zeroed();
-    server.serve(monotonic_now_ns(), &mut Taken::default(), || status);
+    server.serve(monotonic_now_ns(), &mut Vec::<Setpoint>::new(), || status);
 
     // The daemon takes the first request to its control loop and leaves the rest queued in
     // the channel: the sender has at most `max_active_requests_per_client` outstanding.

@@ -616,17 +616,8 @@ impl StatsLoop {
     /// Publishes one telemetry sample, and flushes `--record` with it: a SIGKILL loses at most
     /// one telemetry period of the record.
     fn publish_telemetry(&mut self, now: u64) {
-        let mut t = telemetry_snapshot(
-            &self.stats,
-            &self.latest,
-            &self.shared,
-            &self.settings,
-            &self.reports,
-            self.consumer.drops(),
-            now - self.started_ns,
-        );
         self.telemetry_seq += 1;
-        t.seq = self.telemetry_seq;
+        let t = self.telemetry_now(now);
         if let Some(p) = &self.publisher {
             let _ = p.publish(&t);
         }

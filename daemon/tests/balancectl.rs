@@ -15,9 +15,9 @@ use std::thread::{self, sleep};
 use std::time::{Duration, Instant};
 
 use balance_client::{
-    ControlQueue, Driver, FaultCode, IpcSettings, Mode, OperatorServer, RejectReason, Request,
-    RequestVerdict, Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
-    TransitionCause, VerdictEntry,
+    Driver, FaultCode, IpcSettings, Mode, OperatorServer, RejectReason, Request, RequestVerdict,
+    Setpoint, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire, TransitionCause,
+    VerdictEntry,
 };
 
 const ROBOT: &str = "ctltest";
@@ -80,20 +80,6 @@ struct FakeDaemon {
     thread: Option<thread::JoinHandle<()>>,
 }
 
-/// The setpoints one pass of the fake daemon took, in order (its control loop has room for
-/// all of them).
-#[derive(Default)]
-struct Taken(Vec<Setpoint>);
-
-impl ControlQueue for Taken {
-    fn has_room(&self) -> bool {
-        true
-    }
-    fn push(&mut self, setpoint: Setpoint) {
-        self.0.push(setpoint);
-    }
-}
-
 /// What the fake daemon makes of one message.
 type Judge = fn(&Setpoint, &mut Telemetry) -> Option<RequestVerdict>;
 
@@ -132,12 +118,12 @@ impl FakeDaemon {
             ready_tx.send(()).expect("test waits for the fake daemon");
             let mut publisher = publisher;
             while !flag.load(Ordering::Relaxed) {
-                let mut taken = Taken::default();
+                let mut taken = Vec::<Setpoint>::new();
                 if let (Some(server), Some((_, t))) = (operators.as_mut(), publisher.as_ref()) {
                     let now = balance_client::clock::monotonic_now_ns();
                     server.serve(now, &mut taken, || *t);
                 }
-                for s in taken.0 {
+                for s in taken {
                     if let (Some(server), Some((_, t))) = (operators.as_mut(), publisher.as_mut()) {
                         t.last_setpoint_seq = s.seq;
                         if let Some(verdict) = judge(&s, t) {

@@ -17,7 +17,7 @@ pub mod trace_view;
 
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Once;
 use std::time::Duration;
@@ -58,6 +58,20 @@ pub fn precondition(present: bool, missing: &str) -> bool {
         "this host lacks what the test needs: {missing}. Install it (README.md, \
          \"Prerequisites\"), or set {ALLOW_SKIP}=1 to skip such tests knowingly"
     );
+}
+
+/// The turn of one test among those of its test binary that must not share the machine's two
+/// cores (each runs a real-time daemon and a 1 kHz driver). A test that failed while holding
+/// it does not block the rest. Every test binary links its own copy of this crate, so the
+/// turns are per binary; cargo runs the binaries one after another.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// A process's output as text.
+pub fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
 }
 
 /// A duration in milliseconds, for the `timing:` lines the tests print.
@@ -313,6 +327,43 @@ impl Namespace {
             exit_report: balanced::stats::ExitReport::read_json(&report_json)
                 .unwrap_or_else(|e| panic!("{}: {e}", report_json.display())),
         }
+    }
+
+    /// `balancectl` for this namespace's robot and prefix, run to its end.
+    pub fn balancectl(&self, args: &[&str]) -> Output {
+        Command::new(binary("balancectl"))
+            .args(["--robot-name", &self.robot, "--ipc-prefix", &self.prefix])
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .expect("balancectl runs")
+    }
+
+    /// Asserts that an example driver's stderr has the one "never balanced" line for this
+    /// robot, naming a mode that needs `arm` and the exact `balancectl … arm` that fixes it,
+    /// and returns that command's words after `balancectl`. The daemon is disarmed when the
+    /// previous driver ended its session, or in a stale stop when its last sample came late.
+    #[track_caller]
+    pub fn assert_arm_hint(&self, stderr: &str) -> Vec<String> {
+        let hints: Vec<&str> = stderr
+            .lines()
+            .filter(|l| l.contains("never balanced"))
+            .collect();
+        assert_eq!(hints.len(), 1, "one line: {stderr}");
+        let hint = hints[0];
+        assert!(hint.starts_with("motor_driver: "), "{hint}");
+        assert!(hint.contains(&format!("robot {:?}", self.robot)), "{hint}");
+        assert!(
+            hint.contains("mode as last seen: Disarmed")
+                || hint.contains("mode as last seen: SafeStop, fault "),
+            "{hint}"
+        );
+        let fix = format!(
+            "balancectl --robot-name {} --ipc-prefix {} arm",
+            self.robot, self.prefix
+        );
+        assert!(hint.ends_with(&format!("run `{fix}`")), "{hint}");
+        fix.split_whitespace().skip(1).map(String::from).collect()
     }
 
     pub fn read(&self, name: &str) -> String {

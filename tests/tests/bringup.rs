@@ -9,38 +9,18 @@
 //! has two cores.
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
-use std::sync::Mutex;
+use std::process::{Output, Stdio};
 use std::time::Duration;
 
 use balance_client::{Mode, Monitor};
 use balance_tests::drive::telemetry_until;
-use balance_tests::{binary, read_csv, terminate, Namespace, Reaped, EVENT_LOOP, PATIENCE};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
-}
+use balance_tests::{
+    one_at_a_time, read_csv, terminate, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
+};
 
 /// The shipped defaults the assertions hold the run to (`limits.bringup_*`).
 const PULSE_A: f64 = 0.3;
 const PULSE_NS: u64 = 400_000_000;
-
-fn balancectl(ns: &Namespace, args: &[&str]) -> Output {
-    Command::new(binary("balancectl"))
-        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("balancectl runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
 
 /// The realtime plant for a minute, `extra` added, its output in `plant.out` / `plant.err`.
 fn spawn_plant(ns: &Namespace, scenario: &str, extra: &[&str]) -> Reaped {
@@ -81,7 +61,7 @@ fn bench_run(ns: &Namespace, plant_args: &[&str]) -> Output {
     args.extend_from_slice(plant_args);
     let mut plant = spawn_plant(ns, "short.toml", &args);
     wait_for(&mut ns.monitor(), ns, Mode::Disarmed);
-    let out = balancectl(ns, &["bringup", "--wheels-off-ground"]);
+    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
     println!(
         "balancectl bringup (exit {:?}):\n{}{}",
         out.status.code(),
@@ -277,7 +257,7 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
     let _turn = one_at_a_time();
     let ns = Namespace::new("bringup-refused");
     // Without the flag nothing is sent, daemon or not.
-    let out = balancectl(&ns, &["bringup"]);
+    let out = ns.balancectl(&["bringup"]);
     assert_eq!(out.status.code(), Some(2));
     let stderr = text(&out.stderr);
     assert!(
@@ -295,7 +275,7 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
         t.decode_mode() == Ok(Mode::Armed)
     })
     .expect("the daemon starts armed");
-    let out = balancectl(&ns, &["bringup", "--wheels-off-ground"]);
+    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
     assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
     assert!(
         text(&out.stderr).contains("bring-up runs only from disarmed"),
@@ -306,7 +286,7 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
     // Balancing on the ground: refused, and the robot keeps balancing.
     let mut plant = spawn_plant(&ns, "paper-nominal.toml", &[]);
     wait_for(&mut monitor, &ns, Mode::Balancing);
-    let out = balancectl(&ns, &["bringup", "--wheels-off-ground"]);
+    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(
@@ -319,9 +299,9 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
 
     // Disarmed, but the driver gone: no fresh samples, refused too.
     assert_eq!(terminate(&mut plant, Duration::from_secs(10)), Some(143));
-    let out = balancectl(&ns, &["disarm"]);
+    let out = ns.balancectl(&["disarm"]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    let out = balancectl(&ns, &["bringup", "--wheels-off-ground"]);
+    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
     assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
     assert!(
         text(&out.stderr).contains("no fresh samples"),

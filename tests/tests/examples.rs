@@ -91,33 +91,12 @@ fn a_second_run_against_the_same_daemon_names_the_mode_and_the_arm_command() {
         stdout.contains("last current applied (0.0, 0.0) A"),
         "{stdout}"
     );
-    let hints: Vec<&str> = stderr
-        .lines()
-        .filter(|l| l.contains("never balanced"))
-        .collect();
-    assert_eq!(hints.len(), 1, "one line: {stderr}");
-    let hint = hints[0];
-    assert!(hint.starts_with("motor_driver: "), "{hint}");
-    assert!(hint.contains(&format!("robot {:?}", ns.robot)), "{hint}");
-    // The first run ended its session, so the daemon disarmed; were its last sample late
-    // (a loaded machine), a stale stop instead. Either needs arm.
-    assert!(
-        hint.contains("mode as last seen: Disarmed")
-            || hint.contains("mode as last seen: SafeStop, fault "),
-        "{hint}"
-    );
-    let fix = format!(
-        "balancectl --robot-name {} --ipc-prefix {} arm",
-        ns.robot, ns.prefix
-    );
-    assert!(hint.ends_with(&format!("run `{fix}`")), "{hint}");
+    let fix = ns.assert_arm_hint(&stderr);
 
     // The command it names is the fix: typed as printed, it is accepted, and the next run
     // balances.
-    let mut words = fix.split_whitespace();
-    assert_eq!(words.next(), Some("balancectl"));
     let arm = Command::new(binary("balancectl"))
-        .args(words)
+        .args(&fix)
         .stdin(Stdio::null())
         .output()
         .expect("balancectl runs");

@@ -10,7 +10,6 @@
 //! a property of the daemon.
 
 use std::process::Stdio;
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use balance_client::clock::monotonic_now_ns;
@@ -26,15 +25,6 @@ use balance_tests::trace_view::{Seen, TraceView};
 use balance_tests::{
     ms, read_csv, sigkill, terminate, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-/// Takes this file's turn lock; a test that failed while holding it does not block the rest.
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL
-        .lock()
-        .unwrap_or_else(|poisoned| poisoned.into_inner())
-}
 
 /// Starts the realtime plant (paper-nominal, 60 s), its output in `<name>.out` / `.err`.
 fn spawn_plant(ns: &Namespace, name: &str) -> Reaped {
@@ -109,7 +99,7 @@ fn assert_answered_but_not_balanced(
 
 #[test]
 fn silent_samples_safe_stop_and_a_new_driver_session_is_balanced_only_after_arm() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-stale");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     assert!(config.load().auto_arm);
@@ -177,7 +167,7 @@ fn silent_samples_safe_stop_and_a_new_driver_session_is_balanced_only_after_arm(
 
 #[test]
 fn without_auto_arm_the_daemon_waits_disarmed_and_a_new_session_waits_for_an_arm_request() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-arm");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     assert!(config.load().auto_arm);
@@ -225,7 +215,7 @@ fn without_auto_arm_the_daemon_waits_disarmed_and_a_new_session_waits_for_an_arm
 
 #[test]
 fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-killd");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
@@ -327,7 +317,7 @@ fn assert_cycles_not_balanced(seen: &[Seen], session: u64, ns: &Namespace) -> us
 
 #[test]
 fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_arm() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-killp");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     // Hold x = 0 instead of the shipped 1 m step: a robot driving off leans by more than the
@@ -508,7 +498,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
 
 #[test]
 fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_running() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-second");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut first = ns.spawn_daemon(&config, &[]);
@@ -570,7 +560,7 @@ fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_runni
 
 #[test]
 fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-term");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let record = ns.path("cycles.csv");
@@ -684,7 +674,7 @@ fn read_intervals(
 
 #[test]
 fn a_sigkilled_daemon_leaves_every_hlog_interval_and_mcap_chunk_but_the_last_second() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-kill-hlog");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let hlog = ns.path("latency.hlog");

@@ -11,7 +11,6 @@
 //! is the long fuzz run.
 
 use std::process::{Command, Output, Stdio};
-use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
 use balance_client::clock::monotonic_now_ns;
@@ -26,13 +25,6 @@ use balance_tests::{
     binary, ms, precondition, read_csv, sigkill, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
 use balanced::cycle::flags;
-
-/// The cases take turns: each runs a real-time daemon and a 1 kHz driver, on two cores.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 const PERIOD: Duration = Duration::from_millis(1);
 
@@ -266,7 +258,7 @@ fn daemon(ns: &Namespace, sets: &[&str]) -> Reaped {
 
 #[test]
 fn a_second_process_cannot_publish_state_and_a_killed_driver_is_taken_over() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-second");
     let mut d = daemon(&ns, &["reference.x={kind = \"hold\", value = 0.0}"]);
     let mut monitor = ns.monitor();
@@ -408,7 +400,7 @@ fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
     // publisher and continues the session (seq a few past the last one, stamped now) well
     // within limits.resume_within_ms. A session copied from another port is a new driver:
     // zero current until an operator's arm, and never "on resume".
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-impostor");
     // The resume window far above what taking the slot can take on any machine: the old
     // rule (the same session resumes) would certainly have resumed, so the test is about who
@@ -584,7 +576,7 @@ fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
 
 #[test]
 fn session_zero_gets_no_current() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-zero");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
@@ -622,7 +614,7 @@ fn session_zero_gets_no_current() {
 
 #[test]
 fn the_sample_does_not_choose_its_clock_and_silence_stops_the_robot() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-clock");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
@@ -774,7 +766,7 @@ fn settled_telemetry_while(raw: &Raw, g: &mut Genuine, monitor: &mut Monitor) ->
 
 #[test]
 fn one_stray_sample_does_not_lock_the_genuine_driver_out() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-stray");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
@@ -831,7 +823,7 @@ fn one_stray_sample_does_not_lock_the_genuine_driver_out() {
 
 #[test]
 fn consecutive_rejections_recover_only_by_request_and_disarm_holds() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-reject");
     let mut d = daemon(&ns, &[]);
     let raw = Raw::connect(&ns);
@@ -908,7 +900,7 @@ fn consecutive_rejections_recover_only_by_request_and_disarm_holds() {
 
 #[test]
 fn the_operator_is_told_the_truth() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-operator");
     let mut d = daemon(&ns, &[]);
     let raw = Raw::connect(&ns);
@@ -968,7 +960,7 @@ fn the_operator_is_told_the_truth() {
 
 #[test]
 fn a_stalled_daemon_does_not_resume_silently() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-stall");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
@@ -1074,7 +1066,7 @@ impl Rng {
 
 #[test]
 fn fuzz_random_samples_never_get_current_they_should_not() {
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let n: u64 = std::env::var("BALANCE_FUZZ_SAMPLES")
         .ok()
         .and_then(|v| v.parse().ok())
@@ -1228,7 +1220,7 @@ fn fuzz_random_samples_never_get_current_they_should_not() {
 fn a_record_that_cannot_be_written_is_reported_at_once_and_in_the_exit_code() {
     // /dev/full opens and truncates like a file, so it passes the start-up check, and every
     // write then fails with ENOSPC: a disk that fills up while the robot runs.
-    let _turn = one_at_a_time();
+    let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-record");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut d = ns.spawn_daemon(&config, &["--record", "/dev/full"]);

@@ -4,34 +4,16 @@
 //! works as the operator would.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Output, Stdio};
-use std::sync::Mutex;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use balance_tests::{binary, read_csv, Namespace, Reaped, EVENT_LOOP, PATIENCE};
+use balance_tests::{
+    binary, one_at_a_time, read_csv, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
+};
 use serde_json::Value;
 
-/// One test at a time: each runs a 1 kHz daemon and plant, and the flood keeps a core busy.
-fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
-    static TURN: Mutex<()> = Mutex::new(());
-    TURN.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn balancectl(ns: &Namespace, args: &[&str]) -> Output {
-    Command::new(binary("balancectl"))
-        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .expect("balancectl runs")
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
 fn status(ns: &Namespace) -> Option<Value> {
-    let out = balancectl(ns, &["status", "--json"]);
+    let out = ns.balancectl(&["status", "--json"]);
     out.status
         .success()
         .then(|| serde_json::from_slice(&out.stdout).ok())
@@ -132,7 +114,7 @@ fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
     assert_eq!(v["mode"], "balancing", "{v:#}");
 
     // watch cannot get the telemetry feed, says who holds it, and shows the robot anyway.
-    let out = balancectl(&ns, &["watch", "--count", "2", "--interval-ms", "50"]);
+    let out = ns.balancectl(&["watch", "--count", "2", "--interval-ms", "50"]);
     assert!(out.status.success(), "{}", text(&out.stderr));
     let err = text(&out.stderr);
     assert!(
@@ -147,7 +129,7 @@ fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
         ("disarm", &["balancing -> disarmed"][..]),
         ("arm", &["disarmed -> armed", "disarmed -> balancing"][..]),
     ] {
-        let out = balancectl(&ns, &[request]);
+        let out = ns.balancectl(&[request]);
         assert!(
             out.status.success(),
             "{request}: {}\n{}",
@@ -161,7 +143,7 @@ fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
         );
     }
     // reset: accepted while armed, refused while balancing: a verdict either way.
-    let out = balancectl(&ns, &["reset"]);
+    let out = ns.balancectl(&["reset"]);
     let said = text(&out.stdout) + &text(&out.stderr);
     assert!(
         (out.status.code() == Some(0) && said.contains("accepted"))
@@ -273,7 +255,7 @@ fn setpoints_from_another_process_are_shaped_or_refused_and_the_robot_stays_up()
     ] {
         let mut args = vec!["setpoint", "--fault-window-ms", "300"];
         args.extend(x_or_psi);
-        let out = balancectl(&ns, &args);
+        let out = ns.balancectl(&args);
         let said = text(&out.stdout) + &text(&out.stderr);
         println!(
             "measured: {}: exit {:?}: {}",

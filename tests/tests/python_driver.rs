@@ -806,29 +806,11 @@ fn the_python_example_run_again_names_the_daemons_mode_and_the_arm_command() {
         ns.read("daemon.err")
     );
     assert!(!stdout.contains(" 0 fresh"), "it was answered: {stdout}");
-    let hints: Vec<&str> = stderr
-        .lines()
-        .filter(|l| l.contains("never balanced"))
-        .collect();
-    assert_eq!(hints.len(), 1, "one line: {stderr}");
-    let hint = hints[0];
-    assert!(hint.starts_with("motor_driver: "), "{hint}");
-    assert!(hint.contains(&format!("robot \"{}\"", ns.robot)), "{hint}");
-    // The first run ended its session (disarmed), or, its last sample late, a stale stop.
-    assert!(
-        hint.contains("mode as last seen: Disarmed")
-            || hint.contains("mode as last seen: SafeStop, fault "),
-        "{hint}"
-    );
-    let fix = format!(
-        "balancectl --robot-name {} --ipc-prefix {} arm",
-        ns.robot, ns.prefix
-    );
-    assert!(hint.ends_with(&format!("run `{fix}`")), "{hint}");
+    let fix = ns.assert_arm_hint(&stderr);
 
     // Typed as printed, the command is accepted, and the next run balances.
     let arm = Command::new(binary("balancectl"))
-        .args(fix.split_whitespace().skip(1))
+        .args(&fix)
         .output()
         .expect("balancectl runs");
     assert_success(&arm);
