@@ -62,6 +62,11 @@ impl WireMessage for OperatorResponse {
 /// knocks.
 pub const SCAN_INTERVAL: Duration = Duration::from_millis(200);
 
+/// The shortest time between two listings however often operators knock: a process that
+/// knocks without pause costs the daemon's statistics thread one listing per this, not one
+/// per pass.
+pub const MIN_SCAN_INTERVAL: Duration = Duration::from_millis(10);
+
 /// Operator channels the daemon keeps open at once; a new one beyond this closes the least
 /// recently active (whose owner is served again when it next asks).
 pub const MAX_OPEN_CHANNELS: usize = 16;
@@ -298,6 +303,8 @@ pub struct OperatorServer {
     channels: Vec<Channel>,
     in_control: VecDeque<InControl>,
     next_scan_ns: u64,
+    /// When the last listing was made.
+    last_scan_ns: u64,
     /// Where the round-robin pass starts next time.
     turn: usize,
     next_daemon_seq: u64,
@@ -322,6 +329,7 @@ impl OperatorServer {
             channels: Vec::new(),
             in_control: VecDeque::new(),
             next_scan_ns: 0,
+            last_scan_ns: 0,
             turn: 0,
             next_daemon_seq: 1,
             counts: OperatorCounts::default(),
@@ -357,8 +365,11 @@ impl OperatorServer {
             .knock
             .as_ref()
             .is_some_and(|l| l.try_wait(|_| {}).is_ok_and(|n| n > 0));
-        if knocked || now_ns >= self.next_scan_ns {
+        let knock_heard = knocked
+            && now_ns.saturating_sub(self.last_scan_ns) >= MIN_SCAN_INTERVAL.as_nanos() as u64;
+        if knock_heard || now_ns >= self.next_scan_ns {
             self.next_scan_ns = now_ns + SCAN_INTERVAL.as_nanos() as u64;
+            self.last_scan_ns = now_ns;
             self.scan();
         }
         let n = self.channels.len();
