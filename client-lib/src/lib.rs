@@ -3,8 +3,9 @@
 //! direction), the service names and QoS (defined once, so both sides always agree), the
 //! code-built iceoryx2 configuration, the project's only clock, and one small API per role:
 //! [`Driver`] for a motor driver or simulated plant, [`ControlPorts`],
-//! [`SetpointSubscriber`], [`TelemetryPublisher`] and [`TracePublisher`] for the daemon,
-//! [`Monitor`] for `balancectl`, [`TraceSubscriber`] for recorders and live viewers, and
+//! [`OperatorServer`], [`TelemetryPublisher`] and [`TracePublisher`] for the daemon,
+//! [`Monitor`] for `balancectl` (each on an operator channel of its own, [`operator`]),
+//! [`TraceSubscriber`] for recorders and live viewers, and
 //! [`list_robots`] for finding which robots have a daemon.
 //!
 //! This is the one crate a motor-driver process links, so it must never depend on the
@@ -31,7 +32,7 @@
 //! # Threads
 //! iceoryx2 `ipc::Service` nodes and ports are not `Send`. Every handle here owns its own
 //! node; build each one on the thread that uses it (the daemon's control thread builds
-//! [`ControlPorts`], its stats thread a [`SetpointSubscriber`] and a [`TelemetryPublisher`]).
+//! [`ControlPorts`], its stats thread an [`OperatorServer`] and a [`TelemetryPublisher`]).
 //!
 //! # A motor driver in brief
 //! ```no_run

@@ -40,8 +40,9 @@ pub struct CycleRing;
 /// Transitions the ring holds before the statistics thread must catch up. It drains every
 /// 2 ms; a cycle makes at most two transitions, so this is seconds of the worst case.
 pub const TRANSITION_CAPACITY: usize = 4096;
-/// Request verdicts the ring holds: more than the setpoint service queues (8) times the
-/// requests one drain interval can bring.
+/// Request verdicts the ring holds: more than the request ring's 64, so a full request ring
+/// answered in one iteration fits; the control thread takes a request only while two
+/// places are free here.
 pub const VERDICT_CAPACITY: usize = 256;
 /// Setpoints and requests on their way to the control thread. It pops them all at the top of
 /// every iteration, at least every `loop.event_timeout_ms`; when the ring is full the

@@ -14,8 +14,8 @@
 //!   call that yields the next sample.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
 //!   the record and the interval log as it runs, and speaks to systemd.
-//! - [`setpoint_intake`]: operators' setpoints, taken from iceoryx2 on the statistics thread
-//!   and handed to the control thread through a wait-free ring.
+//!   It serves the operators' channels (`balance_client::OperatorServer`) and hands their
+//!   setpoints to the control thread through a wait-free ring.
 //! - [`shared_status`]: the few relaxed atomics the control thread shows the statistics thread
 //!   between records (mode, heartbeat, counters).
 //! - [`lifecycle`]: the lifecycle as one table, (state, event) → (state, current, verdict);
