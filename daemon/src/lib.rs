@@ -10,8 +10,12 @@
 //! - real-time setup of a thread is `balance_client::rt`: a motor driver needs the same steps.
 //! - [`control_thread`]: the real-time thread: wait for a sample, run the loop body, publish,
 //!   push a record.
+//! - [`control_loop`]: the loop body without threads or IPC: admits each sample, classifies
+//!   what happened into a lifecycle event, asks the table, shapes the reference and runs the
+//!   controller within the current and slew limits; tested with an injected clock.
 //! - [`waiter`]: the wait strategies (event, spin, hybrid, periodic), one type each behind one
-//!   call that yields the next sample.
+//!   call that yields the next sample; [`hybrid`]: the hybrid wait's arrival predictor and
+//!   spin-duty cap, pure arithmetic.
 //! - [`stats_thread`]: the thread that folds the records, logs, publishes telemetry, writes
 //!   the record and the interval log as it runs, and speaks to systemd.
 //!   It serves the operators' channels (`balance_client::OperatorServer`) and hands their

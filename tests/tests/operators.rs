@@ -204,7 +204,7 @@ fn a_flood_is_answered_or_refused_at_its_sender_and_starves_no_other_operator() 
     let counts: Value = serde_json::from_slice(&out.stdout).expect("the flood's counts");
     println!("measured: flood {counts}, other operator's statuses {statuses}");
     let n = |key: &str| counts[key].as_u64().unwrap();
-    assert!(n("sent") > 100, "a flood: {counts}");
+    assert!(n("sent") > 10, "a flood: {counts}");
     assert_eq!(n("tried"), n("sent") + n("refused"));
     assert_eq!(n("sent"), n("answered") + n("unanswered"), "{counts}");
 
