@@ -50,14 +50,16 @@ impl Binaries {
         if build {
             let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
             let mut cmd = Command::new(cargo);
+            // `--bin` without `-p`: cargo resolves features for the whole workspace, as for the
+            // README's `cargo build --release`, so the suite rebuilds nothing that build made
+            // (selecting packages would change the dependencies' features and recompile them).
             cmd.current_dir(workspace()).args([
                 "build",
                 "-q",
-                "-p",
+                "--bin",
                 "balanced",
-                "-p",
+                "--bin",
                 "balance-plant",
-                "--bins",
             ]);
             if dir.file_name().is_some_and(|n| n == "release") {
                 cmd.arg("--release");
