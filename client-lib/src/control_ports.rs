@@ -178,18 +178,10 @@ impl ControlPorts {
     /// `None`. Older queued samples are dropped unread: the controller only ever wants the
     /// latest state. Allocation-free: the port is a copy of the connection's publisher id.
     pub fn newest_state(&self) -> Result<Option<ReceivedState>, MessageReceiveError> {
-        let mut newest = None;
-        while let Some(sample) = self
-            .state_subscriber
-            .receive()
-            .map_err(MessageReceiveError)?
-        {
-            newest = Some(ReceivedState {
-                sample: *sample.payload(),
-                port: PublisherPort(sample.origin().value()),
-            });
-        }
-        Ok(newest)
+        ipc::receive_newest_by(&self.state_subscriber, |sample| ReceivedState {
+            sample: *sample.payload(),
+            port: PublisherPort(sample.origin().value()),
+        })
     }
 
     /// Publishes a command and wakes the driver.

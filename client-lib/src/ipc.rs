@@ -659,9 +659,19 @@ impl PreciseListener {
 pub(crate) fn receive_newest<T: WireMessage>(
     subscriber: &Sub<T>,
 ) -> Result<Option<T>, crate::MessageReceiveError> {
+    receive_newest_by(subscriber, |sample| *sample.payload())
+}
+
+/// [`receive_newest`], keeping what `read` takes from the newest sample (its payload and,
+/// for the daemon's state, the port it came from) before the sample goes back.
+#[inline]
+pub(crate) fn receive_newest_by<T: WireMessage, R>(
+    subscriber: &Sub<T>,
+    mut read: impl FnMut(&iceoryx2::sample::Sample<ipc::Service, T, ()>) -> R,
+) -> Result<Option<R>, crate::MessageReceiveError> {
     let mut newest = None;
     while let Some(sample) = subscriber.receive().map_err(crate::MessageReceiveError)? {
-        newest = Some(*sample.payload());
+        newest = Some(read(&sample));
     }
     Ok(newest)
 }

@@ -273,14 +273,8 @@ impl Monitor {
 /// Whether `response` is the last one its request gets: a bring-up request accepted gets
 /// its pulse's result after the verdict.
 fn is_last_answer(response: &OperatorResponse, request: u32) -> bool {
-    let bringup = matches!(
-        Request::from_code(request),
-        Ok(Request::BringUpLeft | Request::BringUpRight)
-    );
-    let accepted =
-        crate::RequestVerdict::from_code(response.verdict).is_ok_and(|v| v.is_accepted());
     match response.decode_answer() {
-        Ok(OperatorAnswer::Verdict) => !(bringup && accepted),
+        Ok(OperatorAnswer::Verdict) => !response.entry(request).result_follows(),
         _ => true,
     }
 }

@@ -39,8 +39,8 @@ use crate::clock::monotonic_now_ns;
 use crate::error::{ConnectError, MessagePublishError, MessageReceiveError};
 use crate::ipc::{qos, Connector, IpcNode, IpcSettings, WireMessage};
 use crate::messages::{
-    OperatorAnswer, OperatorAsk, OperatorRequest, OperatorResponse, Request, RequestVerdict,
-    Setpoint, Telemetry, VerdictEntry,
+    OperatorAnswer, OperatorAsk, OperatorRequest, OperatorResponse, RequestVerdict, Setpoint,
+    Telemetry, VerdictEntry,
 };
 use crate::names::ServiceNames;
 
@@ -110,8 +110,7 @@ pub(crate) struct OperatorClient {
     client: OpClient,
     factory: Factory,
     knock_service: String,
-    robot: String,
-    config: iceoryx2::config::Config,
+    connector: Connector,
 }
 
 impl OperatorClient {
@@ -136,19 +135,17 @@ impl OperatorClient {
             client,
             factory,
             knock_service: names.operator_event().to_owned(),
-            robot: c.robot.clone(),
-            config: c.config.clone(),
+            connector: c.clone(),
         })
     }
 
     /// Tells the daemon a channel wants serving: notify once on the robot's operator event,
     /// holding the notifier only for that. Best effort: the daemon also scans on its own.
     fn knock(&self, node: &IpcNode) {
-        let c = Connector {
-            robot: self.robot.clone(),
-            config: self.config.clone(),
-        };
-        if let Ok(event) = c.event(node, &self.knock_service, &qos::OPERATOR_EVENT) {
+        if let Ok(event) = self
+            .connector
+            .event(node, &self.knock_service, &qos::OPERATOR_EVENT)
+        {
             if let Ok(notifier) = event.notifier_builder().create() {
                 let _ = notifier.notify();
             }
@@ -203,14 +200,6 @@ impl OperatorClient {
     }
 }
 
-/// Copies every response that has arrived for `pending` into `out`.
-fn drain(pending: &OpPending, out: &mut Vec<OperatorResponse>) -> Result<(), MessageReceiveError> {
-    while let Some(response) = pending.receive().map_err(MessageReceiveError)? {
-        out.push(*response.payload());
-    }
-    Ok(())
-}
-
 /// One request an operator is waiting on.
 pub(crate) struct Awaited {
     pub(crate) operator_seq: u64,
@@ -230,7 +219,9 @@ impl Awaited {
     /// Responses that arrived since the last call.
     pub(crate) fn responses(&self) -> Result<Vec<OperatorResponse>, MessageReceiveError> {
         let mut out = Vec::new();
-        drain(&self.pending, &mut out)?;
+        while let Some(response) = self.pending.receive().map_err(MessageReceiveError)? {
+            out.push(*response.payload());
+        }
         Ok(out)
     }
 }
@@ -252,7 +243,7 @@ pub struct OperatorCounts {
 /// A channel the daemon serves.
 struct Channel {
     name: String,
-    _factory: Factory,
+    factory: Factory,
     server: OpServer,
     /// The request handed to the control loop, whose verdict this channel waits for: at most
     /// one at a time, so channels take turns.
@@ -299,7 +290,7 @@ pub struct OperatorServer {
     connector: Connector,
     prefix: String,
     knock: Option<iceoryx2::port::listener::Listener<ipc::Service>>,
-    _knock_factory: Option<crate::ipc::EventFactory>,
+    _knock_factory: crate::ipc::EventFactory,
     channels: Vec<Channel>,
     in_control: VecDeque<InControl>,
     next_scan_ns: u64,
@@ -325,7 +316,7 @@ impl OperatorServer {
             prefix: names.operator_channel(""),
             connector,
             knock,
-            _knock_factory: Some(knock_factory),
+            _knock_factory: knock_factory,
             channels: Vec::new(),
             in_control: VecDeque::new(),
             next_scan_ns: 0,
@@ -429,13 +420,15 @@ impl OperatorServer {
     }
 
     /// Sends `response`; counts the request answered or, when its operator is gone,
-    /// unanswered.
-    fn respond(&mut self, request: &OpActive, response: &OperatorResponse) {
-        if request.is_connected() && request.send_copy(*response).is_ok() {
+    /// unanswered. Returns whether it was delivered.
+    fn respond(&mut self, request: &OpActive, response: &OperatorResponse) -> bool {
+        let delivered = deliver(request, response);
+        if delivered {
             self.counts.answered += 1;
         } else {
             self.counts.unanswered += 1;
         }
+        delivered
     }
 
     /// The control loop's verdict on request `entry.seq` (the daemon's number), with the
@@ -456,27 +449,15 @@ impl OperatorServer {
             verdict: entry.verdict,
             telemetry: *telemetry,
         };
-        let request = &self.in_control[at].request;
-        let delivered = request.is_connected() && request.send_copy(response).is_ok();
-        if delivered {
-            self.counts.answered += 1;
-        } else {
-            self.counts.unanswered += 1;
-        }
-        let channel = self.in_control[at].channel.clone();
-        if let Some(c) = self.channels.iter_mut().find(|c| c.name == channel) {
+        let mut taken = self.in_control.remove(at).expect("found above");
+        let delivered = self.respond(&taken.request, &response);
+        if let Some(c) = self.channels.iter_mut().find(|c| c.name == taken.channel) {
             c.in_control = None;
         }
-        let is_bringup = matches!(
-            Request::from_code(entry.request),
-            Ok(Request::BringUpLeft | Request::BringUpRight)
-        );
-        let accepted = RequestVerdict::from_code(entry.verdict).is_ok_and(|v| v.is_accepted());
-        if delivered && is_bringup && accepted {
+        if delivered && entry.result_follows() {
             // The pulse's result is a second response to the same request.
-            self.in_control[at].awaiting_result = true;
-        } else {
-            self.in_control.remove(at);
+            taken.awaiting_result = true;
+            self.in_control.push_back(taken);
         }
     }
 
@@ -498,7 +479,7 @@ impl OperatorServer {
             telemetry: *telemetry,
         };
         // Its request was answered already; a result nobody reads is not counted again.
-        let _ = done.request.is_connected() && done.request.send_copy(response).is_ok();
+        let _ = deliver(&done.request, &response);
     }
 
     /// Lists the robot's operator channels: opens the new ones, closes those whose operator
@@ -524,7 +505,7 @@ impl OperatorServer {
         // Close channels whose operator is gone (no client port left).
         let mut closed = Vec::new();
         self.channels.retain(|c| {
-            let alive = c._factory.dynamic_config().number_of_clients() > 0;
+            let alive = c.factory.dynamic_config().number_of_clients() > 0;
             if !alive {
                 closed.push(c.name.clone());
             }
@@ -559,7 +540,7 @@ impl OperatorServer {
         // go first, so an operator that is being served keeps its channel.
         Some(Channel {
             name: name.to_owned(),
-            _factory: factory,
+            factory,
             server,
             in_control: None,
             last_active_ns: 0,
@@ -589,7 +570,6 @@ impl OperatorServer {
     /// Drops what a closed channel still had with the control loop: counted unanswered
     /// unless it was only waiting for a bring-up result (its request was answered).
     fn forget_channel(&mut self, name: &str) {
-        let before = self.in_control.len();
         let mut unanswered = 0;
         self.in_control.retain(|r| {
             let keep = r.channel != name;
@@ -598,7 +578,11 @@ impl OperatorServer {
             }
             keep
         });
-        debug_assert!(self.in_control.len() <= before);
         self.counts.unanswered += unanswered;
     }
+}
+
+/// Sends `response` to the operator of `request`; false when it is gone.
+fn deliver(request: &OpActive, response: &OperatorResponse) -> bool {
+    request.is_connected() && request.send_copy(*response).is_ok()
 }

@@ -591,6 +591,16 @@ impl VerdictEntry {
     pub const fn decode_verdict(&self) -> Result<RequestVerdict, UnknownCodeError> {
         RequestVerdict::from_code(self.verdict)
     }
+
+    /// Whether a second verdict will follow this one under the same seq: an accepted
+    /// bring-up request is answered again with its pulse's result.
+    pub fn result_follows(&self) -> bool {
+        let bringup = matches!(
+            super::Request::from_code(self.request),
+            Ok(super::Request::BringUpLeft | super::Request::BringUpRight)
+        );
+        bringup && self.decode_verdict().is_ok_and(|v| v.is_accepted())
+    }
 }
 
 /// The daemon's answer on an operator channel (see
