@@ -63,6 +63,7 @@ mod control_ports;
 pub mod discovery;
 mod driver;
 pub mod error;
+pub mod fleet;
 mod ipc;
 pub mod messages;
 mod monitor;
@@ -71,6 +72,8 @@ pub mod operator;
 pub mod qos;
 pub mod rt;
 pub mod shm;
+#[cfg(feature = "json")]
+pub mod status_report;
 mod telemetry;
 mod trace;
 pub mod usage;

@@ -19,7 +19,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use balance_client::rt;
+use balance_client::status_report::{
+    self as status, code_text, micros, mode_text, snake_case, uptime_text,
+};
 use balance_client::{
     ConnectError, FaultCode, IpcSettings, Mode, Monitor, Request, RequestVerdict, Setpoint, Stage,
     Telemetry, TrajectoryWire, UnknownCodeError, VerdictEntry, VerdictWait,
@@ -51,8 +53,6 @@ const SCREEN_REFRESH_MS: u64 = 100;
 
 #[path = "balancectl/list.rs"]
 mod list;
-#[path = "balancectl/status.rs"]
-mod status;
 #[path = "balancectl/watch_view.rs"]
 mod watch_view;
 
@@ -791,98 +791,6 @@ fn watch_line(t: &Telemetry) -> String {
     )
 }
 
-/// The `rt_status` word as the names of the steps that succeeded and of those that did not.
-fn rt_text(bits: u32) -> String {
-    let (ok, missing): (Vec<_>, Vec<_>) = rt::STEPS
-        .iter()
-        .partition(|step| bits & step.status_bit != 0);
-    let names = |v: &[&rt::StepSpec]| {
-        if v.is_empty() {
-            "none".to_owned()
-        } else {
-            v.iter()
-                .map(|step| step.name)
-                .collect::<Vec<_>>()
-                .join(", ")
-        }
-    };
-    let mut text = format!(
-        "{bits:#04x}  ok: {}  missing: {}",
-        names(&ok),
-        names(&missing)
-    );
-    let unknown = bits & !rt::KNOWN_STATUS_BITS;
-    if unknown != 0 {
-        let _ = write!(text, "  unknown bits: {unknown:#x}");
-    }
-    text
-}
-
-/// "balancing", or "fault (fall)" when a fault is latched, for one-line summaries.
-fn mode_text(t: &Telemetry) -> String {
-    let mode = code_text(t.decode_mode());
-    match t.decode_fault() {
-        Ok(FaultCode::None) => mode,
-        fault => format!("{mode} ({})", code_text(fault)),
-    }
-}
-
-/// The wire enums derive `Debug` with their variant names; snake_case of that is the name
-/// the daemon's config and logs use ("safe_stop", "arm_request", "ahsmc").
-fn code_name<E: std::fmt::Debug>(decoded: Result<E, UnknownCodeError>) -> String {
-    match decoded {
-        Ok(v) => snake_case(&format!("{v:?}")),
-        Err(_) => "unknown".to_owned(),
-    }
-}
-
-fn code_text<E: std::fmt::Debug>(decoded: Result<E, UnknownCodeError>) -> String {
-    match decoded {
-        Ok(v) => snake_case(&format!("{v:?}")),
-        Err(e) => format!("unknown code {}", e.code),
-    }
-}
-
-fn snake_case(camel: &str) -> String {
-    let mut out = String::with_capacity(camel.len() + 4);
-    for (i, c) in camel.chars().enumerate() {
-        if c.is_ascii_uppercase() {
-            if i > 0 {
-                out.push('_');
-            }
-            out.push(c.to_ascii_lowercase());
-        } else {
-            out.push(c);
-        }
-    }
-    out
-}
-
-fn micros(ns: u64) -> String {
-    format!("{:.3}", ns as f64 / 1_000.0)
-}
-
-fn triple(v: &[f64; 3]) -> String {
-    format!("[{:+.4e}, {:+.4e}, {:+.4e}]", v[0], v[1], v[2])
-}
-
-fn uptime_text(ns: u64) -> String {
-    let ms = ns / 1_000_000;
-    let (h, m, s, frac) = (
-        ms / 3_600_000,
-        ms / 60_000 % 60,
-        ms / 1_000 % 60,
-        ms % 1_000,
-    );
-    if h > 0 {
-        format!("{h}h{m:02}m{s:02}.{frac:03}s")
-    } else if m > 0 {
-        format!("{m}m{s:02}.{frac:03}s")
-    } else {
-        format!("{s}.{frac:03}s")
-    }
-}
-
 fn describe_trajectory(w: &TrajectoryWire, unit: &str) -> String {
     match decode_trajectory(w) {
         Ok(Trajectory::Hold { value }) => format!("hold {value} {unit}"),
@@ -962,6 +870,7 @@ fn parse_finite(text: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use balance_client::status_report::{code_name, rt_text};
     use balance_client::{Mode, TransitionCause};
 
     #[test]

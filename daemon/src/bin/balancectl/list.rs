@@ -14,7 +14,8 @@ use balance_client::discovery::ipc_root;
 use balance_client::{list_robots, DaemonNode, IpcSettings, Monitor, RobotListError, Telemetry};
 use serde_json::{json, Value};
 
-use super::{code_name, mode_text, uptime_text, CommandRunError, POLL_SLICE};
+use super::{CommandRunError, POLL_SLICE};
+use balance_client::status_report::{code_name, mode_text, uptime_text};
 
 /// What `list` found of one robot.
 enum Found {

@@ -18,7 +18,7 @@ use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph, Sparkline};
 use ratatui::{DefaultTerminal, Frame};
 
-use super::{code_text, micros, mode_text, uptime_text};
+use balance_client::status_report::{code_text, micros, mode_text, uptime_text};
 
 /// The counts the view's header shows, named as `Counters::FIELDS` names them (a test holds
 /// them to it).

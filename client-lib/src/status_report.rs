@@ -1,5 +1,8 @@
-//! `balancectl status`: one telemetry snapshot as sections of rows, built once by [`rows`],
-//! written as a table by [`table`] and as JSON by [`json`](fn@json). A row's key is its JSON
+//! The daemon's status as `balancectl status` and the fleet bridge (`balance-zenoh`) show it:
+//! one telemetry snapshot as sections of rows, built once by [`rows`], written as a table by
+//! [`table`] and as JSON by [`json`](fn@json). The bridge publishes the very JSON of
+//! `balancectl status --json`, so a desk reads one robot's status the same way over ssh or
+//! over the network. A row's key is its JSON
 //! key and the table's row name, so the two forms cannot name anything differently; every
 //! count and stage is named by balance-client's tables (`Counters::FIELDS`, [`Stage::name`]).
 //!
@@ -9,10 +12,11 @@
 
 use std::fmt::Write as _;
 
-use balance_client::{rt, RejectReason, Request, RequestVerdict, Stage, Telemetry};
+use crate::messages::{
+    FaultCode, RejectReason, Request, RequestVerdict, Stage, Telemetry, UnknownCodeError,
+};
+use crate::rt;
 use serde_json::{json, Map, Value};
-
-use super::{code_name, code_text, micros, rt_text, snake_case, triple, uptime_text};
 
 /// One row: what the table shows and what JSON carries, either of which may be absent (a raw
 /// code only JSON carries, a heading row only the table shows).
@@ -65,6 +69,7 @@ pub struct Section {
     pub json: Option<&'static str>,
     /// The table's heading; empty for none.
     pub heading: &'static str,
+    /// The rows, in the order both forms show them.
     pub rows: Vec<Row>,
 }
 
@@ -351,4 +356,101 @@ pub fn json(sections: &[Section]) -> Value {
         }
     }
     Value::Object(top)
+}
+
+/// The `rt_status` word as the names of the steps that succeeded and of those that did not.
+pub fn rt_text(bits: u32) -> String {
+    let (ok, missing): (Vec<_>, Vec<_>) = rt::STEPS
+        .iter()
+        .partition(|step| bits & step.status_bit != 0);
+    let names = |v: &[&rt::StepSpec]| {
+        if v.is_empty() {
+            "none".to_owned()
+        } else {
+            v.iter()
+                .map(|step| step.name)
+                .collect::<Vec<_>>()
+                .join(", ")
+        }
+    };
+    let mut text = format!(
+        "{bits:#04x}  ok: {}  missing: {}",
+        names(&ok),
+        names(&missing)
+    );
+    let unknown = bits & !rt::KNOWN_STATUS_BITS;
+    if unknown != 0 {
+        let _ = write!(text, "  unknown bits: {unknown:#x}");
+    }
+    text
+}
+
+/// "balancing", or "fault (fall)" when a fault is latched, for one-line summaries.
+pub fn mode_text(t: &Telemetry) -> String {
+    let mode = code_text(t.decode_mode());
+    match t.decode_fault() {
+        Ok(FaultCode::None) => mode,
+        fault => format!("{mode} ({})", code_text(fault)),
+    }
+}
+
+/// The wire enums derive `Debug` with their variant names; snake_case of that is the name
+/// the daemon's config and logs use ("safe_stop", "arm_request", "ahsmc").
+pub fn code_name<E: std::fmt::Debug>(decoded: Result<E, UnknownCodeError>) -> String {
+    match decoded {
+        Ok(v) => snake_case(&format!("{v:?}")),
+        Err(_) => "unknown".to_owned(),
+    }
+}
+
+/// As [`code_name`], but an unknown code shows its number.
+pub fn code_text<E: std::fmt::Debug>(decoded: Result<E, UnknownCodeError>) -> String {
+    match decoded {
+        Ok(v) => snake_case(&format!("{v:?}")),
+        Err(e) => format!("unknown code {}", e.code),
+    }
+}
+
+/// `SafeStop` → `safe_stop`: a wire enum's variant name as every output spells it.
+pub fn snake_case(camel: &str) -> String {
+    let mut out = String::with_capacity(camel.len() + 4);
+    for (i, c) in camel.chars().enumerate() {
+        if c.is_ascii_uppercase() {
+            if i > 0 {
+                out.push('_');
+            }
+            out.push(c.to_ascii_lowercase());
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+/// Nanoseconds as microseconds with three decimals (the tables' unit).
+pub fn micros(ns: u64) -> String {
+    format!("{:.3}", ns as f64 / 1_000.0)
+}
+
+/// Three floats in the diagnostics' scientific form.
+pub fn triple(v: &[f64; 3]) -> String {
+    format!("[{:+.4e}, {:+.4e}, {:+.4e}]", v[0], v[1], v[2])
+}
+
+/// An uptime as `1h02m03.456s`, `2m03.456s` or `3.456s`.
+pub fn uptime_text(ns: u64) -> String {
+    let ms = ns / 1_000_000;
+    let (h, m, s, frac) = (
+        ms / 3_600_000,
+        ms / 60_000 % 60,
+        ms / 1_000 % 60,
+        ms % 1_000,
+    );
+    if h > 0 {
+        format!("{h}h{m:02}m{s:02}.{frac:03}s")
+    } else if m > 0 {
+        format!("{m}m{s:02}.{frac:03}s")
+    } else {
+        format!("{s}.{frac:03}s")
+    }
 }
