@@ -11,7 +11,7 @@ use std::sync::Arc;
 
 use balance_client::messages::trace::{flags, CycleRecord, TransitionTrace};
 use balance_client::Stage;
-use balance_client::{FaultCode, Mode};
+use balance_client::{FaultCode, Mode, TransitionCause};
 use foxglove::messages::{Log, Timestamp};
 use foxglove::{Channel, ChannelBuilder, Context};
 use schemars::JsonSchema;
@@ -276,23 +276,88 @@ impl CycleMessages {
     }
 }
 
+/// `balanced/<robot>/state` on zenoh: one cycle's state, reference and command, the very
+/// messages of the `/state`, `/reference` and `/command` topics, so the fleet bridge and the
+/// Foxglove bridge share one definition (a desk's `balance-foxglove --zenoh` logs them under
+/// `/<robot>/state`... unchanged).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct FleetStateMessage {
+    pub state: StateMessage,
+    pub reference: ReferenceMessage,
+    pub command: CommandMessage,
+}
+
+impl FleetStateMessage {
+    /// The fleet message of `r`.
+    pub fn of(r: &CycleRecord) -> FleetStateMessage {
+        let m = CycleMessages::of(r);
+        FleetStateMessage {
+            state: m.state,
+            reference: m.reference,
+            command: m.command,
+        }
+    }
+}
+
+/// `balanced/<robot>/transitions` on zenoh: one lifecycle transition, with the names and the
+/// raw codes (an unknown code stays visible) and the daemon's own text.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct TransitionMessage {
+    /// Counts the daemon run's transitions from 1: a gap is a lost transition.
+    pub index: u64,
+    /// The robot computer's `CLOCK_MONOTONIC` ns when it happened.
+    pub at_ns: u64,
+    pub mode: String,
+    pub mode_code: u32,
+    pub fault: String,
+    pub fault_code: u32,
+    pub cause: String,
+    pub cause_code: u32,
+    /// The daemon's description (`Balancing -> SafeStop on stale (cause StaleSamples)`).
+    pub text: String,
+}
+
+impl TransitionMessage {
+    /// The fleet message of `t`.
+    pub fn of(t: &TransitionTrace) -> TransitionMessage {
+        TransitionMessage {
+            index: t.index,
+            at_ns: t.at_ns,
+            mode: mode_name(t.mode),
+            mode_code: t.mode,
+            fault: fault_name(t.fault),
+            fault_code: t.fault,
+            cause: match TransitionCause::from_code(t.cause) {
+                Ok(c) => format!("{c:?}"),
+                Err(_) => format!("unknown({})", t.cause),
+            },
+            cause_code: t.cause,
+            text: t.text().into_owned(),
+        }
+    }
+
+    /// The `/mode` log of this transition at `unix_ns`, as [`mode_log`] writes a local one.
+    pub fn log(&self, unix_ns: u64, process: &str) -> Log {
+        use foxglove::messages::log::Level;
+        let stopped = matches!(self.mode.as_str(), "SafeStop" | "Fault") || self.fault != "None";
+        Log {
+            timestamp: Some(Timestamp::new(
+                (unix_ns / 1_000_000_000) as u32,
+                (unix_ns % 1_000_000_000) as u32,
+            )),
+            level: if stopped { Level::Warning } else { Level::Info } as i32,
+            message: format!("#{} {}", self.index, self.text),
+            name: process.to_owned(),
+            file: String::new(),
+            line: 0,
+        }
+    }
+}
+
 /// The `/mode` message of a transition at `unix_ns`: a warning when it leaves the robot
 /// without current (SafeStop, Fault), information otherwise.
 pub fn mode_log(t: &TransitionTrace, unix_ns: u64, process: &str) -> Log {
-    use foxglove::messages::log::Level;
-    let stopped = matches!(Mode::from_code(t.mode), Ok(Mode::SafeStop | Mode::Fault))
-        || !matches!(FaultCode::from_code(t.fault), Ok(FaultCode::None));
-    Log {
-        timestamp: Some(Timestamp::new(
-            (unix_ns / 1_000_000_000) as u32,
-            (unix_ns % 1_000_000_000) as u32,
-        )),
-        level: if stopped { Level::Warning } else { Level::Info } as i32,
-        message: format!("#{} {}", t.index, t.text()),
-        name: process.to_owned(),
-        file: String::new(),
-        line: 0,
-    }
+    TransitionMessage::of(t).log(unix_ns, process)
 }
 
 /// The six topics' channels in one Foxglove context, so a recorder or a live server attached
