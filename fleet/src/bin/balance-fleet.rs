@@ -1,0 +1,204 @@
+//! `balance-fleet`: the desk's side of the fleet. `list` is what `balancectl fleet` shows
+//! (balancectl runs this binary, so the daemon's package links no network stack); `disarm`
+//! asks one robot's bridge to disarm it; `router` is the desk's zenoh router the robots
+//! connect to.
+
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use balance_client::usage::clap_error_line;
+use balance_zenoh::desk::{self, FleetWatch};
+use balance_zenoh::session::{self, Role, SessionArgs};
+use clap::{Args, Parser, Subcommand};
+use zenoh::Wait;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balance-fleet",
+    version,
+    about = "Every robot of a fleet, from one desk"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Args, Debug, Clone)]
+struct Session {
+    /// A zenoh endpoint to connect to (the desk's router, or a robot's bridge), e.g.
+    /// `tcp/127.0.0.1:7447`. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A zenoh endpoint to listen on. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// A zenoh json5 config file (TLS certificates, …).
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<std::path::PathBuf>,
+}
+
+impl Session {
+    fn args(&self) -> SessionArgs {
+        SessionArgs {
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            zenoh_config: self.zenoh_config.clone(),
+        }
+    }
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// List every robot this desk can see: name, alive or gone, mode, fault, deadline
+    /// misses, end-to-end p99, last seen.
+    List {
+        #[command(flatten)]
+        session: Session,
+        /// One JSON object instead of the table.
+        #[arg(long)]
+        json: bool,
+        /// How long to listen before printing, ms: telemetry comes at 10 Hz, a status query
+        /// answers at once.
+        #[arg(long, value_name = "MS", default_value_t = 1500)]
+        listen_ms: u64,
+        /// Keep printing the listing every second (a JSON line each with --json); a robot
+        /// whose liveliness ends stays listed as gone.
+        #[arg(long)]
+        follow: bool,
+    },
+    /// Ask one robot's bridge to disarm it (mutual TLS and the robot's access control must
+    /// allow this desk); prints the daemon's verdict.
+    Disarm {
+        /// The robot to disarm.
+        robot: String,
+        #[command(flatten)]
+        session: Session,
+        /// How long to wait for the verdict, ms.
+        #[arg(long, value_name = "MS", default_value_t = 3000)]
+        timeout_ms: u64,
+    },
+    /// Run the desk's zenoh router: robots connect to it, desk tools too.
+    Router {
+        #[command(flatten)]
+        session: Session,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            eprintln!("balance-fleet: {}", clap_error_line(e, "balance-fleet"));
+            return ExitCode::from(2);
+        }
+    };
+    zenoh::init_log_from_env_or("error");
+    match run(cli.command) {
+        Ok(code) => code,
+        Err(message) => {
+            eprintln!("balance-fleet: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn open(session: &Session, role: Role) -> Result<zenoh::Session, String> {
+    let config = session::config(&session.args(), role)?;
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| format!("cannot open the zenoh session: {e}"))
+}
+
+fn stop_flag() -> Result<Arc<AtomicBool>, String> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+    }
+    Ok(stop)
+}
+
+fn run(command: Command) -> Result<ExitCode, String> {
+    match command {
+        Command::List {
+            session,
+            json,
+            listen_ms,
+            follow,
+        } => {
+            let stop = stop_flag()?;
+            let z = open(&session, Role::Desk)?;
+            let watch = FleetWatch::start(&z)?;
+            let print = |watch: &FleetWatch| {
+                let now = Instant::now();
+                watch.with(|v| {
+                    if json {
+                        println!("{}", v.json(now));
+                    } else {
+                        print!("{}", v.table(now));
+                    }
+                })
+            };
+            sleep_unless(&stop, Duration::from_millis(listen_ms));
+            print(&watch);
+            while follow && !stop.load(Ordering::Relaxed) {
+                sleep_unless(&stop, Duration::from_secs(1));
+                if !json {
+                    println!();
+                }
+                print(&watch);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Disarm {
+            robot,
+            session,
+            timeout_ms,
+        } => {
+            let z = open(&session, Role::Desk)?;
+            match desk::disarm(&z, &robot, Duration::from_millis(timeout_ms)) {
+                Ok(answer) => {
+                    println!("{answer}");
+                    Ok(if answer["accepted"] == true {
+                        ExitCode::SUCCESS
+                    } else {
+                        ExitCode::from(4)
+                    })
+                }
+                Err(why) => {
+                    eprintln!("balance-fleet: disarm {robot}: {why}");
+                    Ok(ExitCode::from(3))
+                }
+            }
+        }
+        Command::Router { session } => {
+            let stop = stop_flag()?;
+            let config = session::config(&session.args(), Role::Router)?;
+            let listening = session::endpoints(&config, "listen/endpoints");
+            let z = zenoh::open(config)
+                .wait()
+                .map_err(|e| format!("cannot open the zenoh router: {e}"))?;
+            eprintln!(
+                "balance-fleet: router {} listening on {listening:?}",
+                z.zid()
+            );
+            while !stop.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(100));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn sleep_unless(stop: &AtomicBool, total: Duration) {
+    let end = Instant::now() + total;
+    while !stop.load(Ordering::Relaxed) {
+        let left = end.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return;
+        }
+        std::thread::sleep(left.min(Duration::from_millis(50)));
+    }
+}

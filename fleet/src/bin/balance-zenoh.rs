@@ -1,0 +1,95 @@
+//! `balance-zenoh`: publishes one robot's daemon on zenoh (see the crate's docs and the
+//! README's "A fleet from one desk").
+
+use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+use balance_client::usage::{clap_error_line, IpcArgs};
+use balance_zenoh::bridge::{self, BridgeSettings};
+use balance_zenoh::session::SessionArgs;
+use clap::Parser;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "balance-zenoh",
+    version,
+    about = "Publish a robot's telemetry, state and transitions on zenoh; nothing received moves the robot"
+)]
+struct Args {
+    /// Robot whose daemon to publish (the daemon's `robot_name`); also the key
+    /// `balanced/<robot>/…` on zenoh.
+    #[arg(long, value_name = "NAME", default_value = "sim")]
+    robot_name: String,
+    #[command(flatten)]
+    ipc: IpcArgs,
+    /// A zenoh endpoint to connect to (the desk's router), e.g. `tcp/192.0.2.10:7447` or
+    /// `tls/desk.lab:7447`. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    connect: Vec<String>,
+    /// A zenoh endpoint to listen on, e.g. `tls/0.0.0.0:7447`. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Vec<String>,
+    /// A zenoh json5 config file (TLS, access control, …); the command line's endpoints
+    /// replace its own, and the fleet's defaults fill what it leaves out.
+    #[arg(long, value_name = "FILE")]
+    zenoh_config: Option<std::path::PathBuf>,
+    /// Cycles per second on `balanced/<robot>/state`, at most the daemon's 1000.
+    #[arg(long, value_name = "HZ", default_value_t = 50.0)]
+    state_hz: f64,
+    /// Serve `balanced/<robot>/disarm`. Refused unless the zenoh config is TLS only, with
+    /// mutual TLS and an access-control rule naming the clients that may disarm.
+    #[arg(long)]
+    allow_disarm: bool,
+    /// State and telemetry items queued for zenoh before the oldest is dropped.
+    #[arg(long, value_name = "N", default_value_t = 256)]
+    queue: usize,
+}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(args) => args,
+        Err(e) => {
+            eprintln!("balance-zenoh: {}", clap_error_line(e, "balance-zenoh"));
+            return ExitCode::from(2);
+        }
+    };
+    zenoh::init_log_from_env_or("error");
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            eprintln!("balance-zenoh: cannot handle signal {signal}: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
+    let settings = BridgeSettings {
+        robot: args.robot_name.clone(),
+        ipc: args.ipc.settings(),
+        session: SessionArgs {
+            connect: args.connect,
+            listen: args.listen,
+            zenoh_config: args.zenoh_config,
+        },
+        state_hz: args.state_hz,
+        allow_disarm: args.allow_disarm,
+        queue_capacity: args.queue,
+    };
+    eprintln!(
+        "balance-zenoh: robot {} on balanced/{}/… (state at {} Hz, disarm {})",
+        settings.robot,
+        settings.robot,
+        settings.state_hz,
+        if settings.allow_disarm {
+            "served"
+        } else {
+            "not served"
+        }
+    );
+    match bridge::run(&settings, &stop) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(message) => {
+            eprintln!("balance-zenoh: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,20 @@
+//! `balance-zenoh`: the fleet over zenoh. Every robot computer runs the bridge
+//! ([`bridge`], binary `balance-zenoh`) beside its daemon; the desk runs `balance-fleet`
+//! (a router, the fleet listing `balancectl fleet` shows, and the remote disarm) and
+//! `balance-foxglove --zenoh`.
+//!
+//! The bridge reads the daemon through `balance-client`, as the Foxglove bridge does: there is
+//! no iceoryx2 tunnel for 0.10, and a reader of the public services can do nothing a monitor
+//! could not. It links neither the daemon nor the control math, and the daemon links no
+//! network stack: a robot whose bridge or network fails keeps balancing.
+//!
+//! Keys and the attachment are [`balance_client::fleet`]'s; the state and transition messages
+//! are the Foxglove topics' ([`balance_foxglove::topics`]); the telemetry object is
+//! `balancectl status --json`'s ([`balance_client::status_report`]). So no fleet reader needs
+//! a definition of its own.
+
+pub mod bridge;
+pub mod desk;
+pub mod queue;
+pub mod remote;
+pub mod session;

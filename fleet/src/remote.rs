@@ -1,0 +1,195 @@
+//! What the network may ask of a robot, and the checks before the bridge lets it.
+//!
+//! Nothing `balance-zenoh` receives reaches the daemon, with one exception a config must opt
+//! into: `disarm`, which only ever takes current away. Even that is served only when the
+//! session can say who asks, so `--allow-disarm` is refused unless the zenoh config:
+//! - speaks TLS only (every listen and connect endpoint `tls/…`, `transport/link/protocols`
+//!   exactly `["tls"]`), so no plain-TCP peer can reach the queryable;
+//! - demands a certificate from the other side (`transport/link/tls/enable_mtls: true`) and
+//!   has a CA to check it against (`root_ca_certificate`);
+//! - enables access control with `default_permission: "deny"` and has a policy that allows
+//!   `query` on this robot's disarm key to a subject named by certificate common name
+//!   (`cert_common_names`), so "has a certificate of our CA" is not yet "may disarm".
+//!
+//! `arm`, `reset`, `bringup` and setpoints have no such switch: the bridge answers each with
+//! an error, whatever the config, because starting a robot needs an operator beside it.
+
+use serde_json::Value;
+use zenoh::key_expr::KeyExpr;
+use zenoh::Config;
+
+use crate::session::endpoints;
+
+/// Why a config may not serve `disarm`: each item names the key, the value it has, and the
+/// value it needs.
+pub fn disarm_refusals(config: &Config, disarm_key: &str) -> Vec<String> {
+    let mut why = Vec::new();
+    let json = |key: &str| -> Value {
+        config
+            .get_json(key)
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(Value::Null)
+    };
+    let mut all = endpoints(config, "listen/endpoints");
+    all.extend(endpoints(config, "connect/endpoints"));
+    if all.is_empty() {
+        why.push("no listen or connect endpoint: nothing could authenticate a client".into());
+    }
+    for e in all.iter().filter(|e| !e.starts_with("tls/")) {
+        why.push(format!(
+            "endpoint {e:?} is not tls/…: a peer on it is not authenticated"
+        ));
+    }
+    let protocols = json("transport/link/protocols");
+    if protocols != serde_json::json!(["tls"]) {
+        why.push(format!(
+            "transport/link/protocols is {protocols}, needs [\"tls\"] (no other transport)"
+        ));
+    }
+    if json("transport/link/tls/enable_mtls") != Value::Bool(true) {
+        why.push(format!(
+            "transport/link/tls/enable_mtls is {}, needs true (the client's certificate is \
+             what the access rules name)",
+            json("transport/link/tls/enable_mtls")
+        ));
+    }
+    if !json("transport/link/tls/root_ca_certificate").is_string() {
+        why.push(
+            "transport/link/tls/root_ca_certificate is not set: no CA to check a client against"
+                .into(),
+        );
+    }
+    let acl = json("access_control");
+    if acl.get("enabled") != Some(&Value::Bool(true)) {
+        why.push("access_control/enabled is not true".into());
+    }
+    let default = acl
+        .get("default_permission")
+        .cloned()
+        .unwrap_or(Value::Null);
+    if default != Value::String("deny".into()) {
+        why.push(format!(
+            "access_control/default_permission is {default}, needs \"deny\""
+        ));
+    }
+    if !acl_names_a_disarming_subject(&acl, disarm_key) {
+        why.push(format!(
+            "no access_control policy allows ingress `query` on {disarm_key} to a subject named \
+             by cert_common_names"
+        ));
+    }
+    why
+}
+
+/// Whether some policy gives a certificate-named subject an `allow` rule for ingress queries
+/// on a key expression that meets `disarm_key`.
+fn acl_names_a_disarming_subject(acl: &Value, disarm_key: &str) -> bool {
+    let Ok(disarm) = KeyExpr::new(disarm_key) else {
+        return false;
+    };
+    let list = |v: &Value, k: &str| -> Vec<Value> {
+        v.get(k)
+            .and_then(Value::as_array)
+            .cloned()
+            .unwrap_or_default()
+    };
+    let has = |v: &Value, k: &str, want: &str| list(v, k).iter().any(|x| x == want);
+    let allowing: Vec<String> = list(acl, "rules")
+        .iter()
+        .filter(|r| r.get("permission") == Some(&Value::String("allow".into())))
+        .filter(|r| has(r, "flows", "ingress") && has(r, "messages", "query"))
+        .filter(|r| {
+            list(r, "key_exprs").iter().any(|k| {
+                k.as_str()
+                    .and_then(|k| KeyExpr::new(k.to_owned()).ok())
+                    .is_some_and(|k| k.intersects(&disarm))
+            })
+        })
+        .filter_map(|r| r.get("id").and_then(Value::as_str).map(str::to_owned))
+        .collect();
+    let named: Vec<String> = list(acl, "subjects")
+        .iter()
+        .filter(|s| !list(s, "cert_common_names").is_empty())
+        .filter_map(|s| s.get("id").and_then(Value::as_str).map(str::to_owned))
+        .collect();
+    list(acl, "policies").iter().any(|p| {
+        list(p, "rules")
+            .iter()
+            .any(|r| r.as_str().is_some_and(|r| allowing.iter().any(|a| a == r)))
+            && list(p, "subjects")
+                .iter()
+                .any(|s| s.as_str().is_some_and(|s| named.iter().any(|n| n == s)))
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const KEY: &str = "balanced/r1/disarm";
+
+    fn config(json5: &str) -> Config {
+        Config::from_json5(json5).unwrap()
+    }
+
+    const GOOD: &str = r#"{ mode: "peer", listen: { endpoints: ["tls/127.0.0.1:7511"] },
+      scouting: { multicast: { enabled: false } },
+      transport: { link: { protocols: ["tls"], tls: { root_ca_certificate: "ca.pem",
+        listen_private_key: "r.key", listen_certificate: "r.pem", enable_mtls: true } } },
+      access_control: { enabled: true, default_permission: "deny",
+        rules: [ { id: "disarm-in", permission: "allow", flows: ["ingress"],
+                   key_exprs: ["balanced/*/disarm"], messages: ["query"] } ],
+        subjects: [ { id: "desk", cert_common_names: ["desk-ok"] } ],
+        policies: [ { id: "p", rules: ["disarm-in"], subjects: ["desk"] } ] } }"#;
+
+    #[test]
+    fn mutual_tls_with_a_named_subject_may_disarm() {
+        assert_eq!(disarm_refusals(&config(GOOD), KEY), Vec::<String>::new());
+    }
+
+    #[test]
+    fn each_missing_guard_is_named() {
+        let cases = [
+            (GOOD.replace("tls/127", "tcp/127"), "is not tls/"),
+            (
+                GOOD.replace("protocols: [\"tls\"]", "protocols: [\"tls\", \"tcp\"]"),
+                "protocols",
+            ),
+            (
+                GOOD.replace("enable_mtls: true", "enable_mtls: false"),
+                "enable_mtls",
+            ),
+            (
+                GOOD.replace(
+                    "default_permission: \"deny\"",
+                    "default_permission: \"allow\"",
+                ),
+                "default_permission",
+            ),
+            (
+                GOOD.replace("enabled: true, default", "enabled: false, default"),
+                "access_control/enabled",
+            ),
+            (
+                GOOD.replace("balanced/*/disarm", "balanced/*/status"),
+                "no access_control policy",
+            ),
+            (
+                GOOD.replace("cert_common_names: [\"desk-ok\"]", "interfaces: [\"lo\"]"),
+                "no access_control policy",
+            ),
+            (
+                GOOD.replace("\"query\"", "\"put\""),
+                "no access_control policy",
+            ),
+        ];
+        for (json5, expected) in cases {
+            let why = disarm_refusals(&config(&json5), KEY);
+            assert!(
+                why.iter().any(|w| w.contains(expected)),
+                "{expected}: {why:?}"
+            );
+        }
+    }
+}
