@@ -36,7 +36,7 @@ use zenoh::{Session, Wait};
 
 use crate::queue::{DropOldest, QueueCounts};
 use crate::remote;
-use crate::session::{self, Role, SessionArgs};
+use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 
 /// What a bridge serves, from its command line.
 #[derive(Debug, Clone)]

@@ -9,7 +9,8 @@
 //! network stack: a robot whose bridge or network fails keeps balancing.
 //!
 //! Keys and the attachment are [`balance_client::fleet`]'s; the state and transition messages
-//! are the Foxglove topics' ([`balance_foxglove::topics`]); the telemetry object is
+//! are the Foxglove topics' ([`balance_foxglove::topics`]) and the session is
+//! [`balance_foxglove::fleet_session`], as `balance-foxglove --zenoh` opens it; the telemetry object is
 //! `balancectl status --json`'s ([`balance_client::status_report`]). So no fleet reader needs
 //! a definition of its own.
 
@@ -17,4 +18,3 @@ pub mod bridge;
 pub mod desk;
 pub mod queue;
 pub mod remote;
-pub mod session;

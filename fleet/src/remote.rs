@@ -18,7 +18,7 @@ use serde_json::Value;
 use zenoh::key_expr::KeyExpr;
 use zenoh::Config;
 
-use crate::session::endpoints;
+use balance_foxglove::fleet_session::endpoints;
 
 /// Why a config may not serve `disarm`: each item names the key, the value it has, and the
 /// value it needs.

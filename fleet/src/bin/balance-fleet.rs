@@ -9,8 +9,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use balance_client::usage::clap_error_line;
+use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 use balance_zenoh::desk::{self, FleetWatch};
-use balance_zenoh::session::{self, Role, SessionArgs};
 use clap::{Args, Parser, Subcommand};
 use zenoh::Wait;
 

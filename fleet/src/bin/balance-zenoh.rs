@@ -6,8 +6,8 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 
 use balance_client::usage::{clap_error_line, IpcArgs};
+use balance_foxglove::fleet_session::SessionArgs;
 use balance_zenoh::bridge::{self, BridgeSettings};
-use balance_zenoh::session::SessionArgs;
 use clap::Parser;
 
 #[derive(Parser, Debug)]
