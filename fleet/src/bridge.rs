@@ -149,9 +149,7 @@ pub fn run(settings: &BridgeSettings, stop: &AtomicBool) -> Result<(), String> {
             settings.state_hz
         ));
     }
-    let session = zenoh::open(config)
-        .wait()
-        .map_err(|e| format!("cannot open the zenoh session: {e}"))?;
+    let session = session::open(config)?;
     let shared = Arc::new(Shared {
         stream: DropOldest::new(settings.queue_capacity),
         transitions: DropOldest::new(TRANSITION_QUEUE),

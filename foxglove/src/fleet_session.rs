@@ -104,6 +104,18 @@ pub fn config(args: &SessionArgs, role: Role) -> Result<Config, String> {
     Ok(config)
 }
 
+/// Opens a session with `config`. zenoh's error text ends in the source location of its own
+/// code (`… at /root/.cargo/registry/…/orchestrator.rs:447.`), which tells a user nothing:
+/// that part is cut.
+pub fn open(config: Config) -> Result<zenoh::Session, String> {
+    use zenoh::Wait as _;
+    zenoh::open(config).wait().map_err(|e| {
+        let text = e.to_string();
+        let cut = text.find(" at /").map_or(text.as_str(), |at| &text[..at]);
+        format!("cannot open the zenoh session: {}", cut.trim_end())
+    })
+}
+
 fn load(path: &Path) -> Result<Config, String> {
     Config::from_file(path).map_err(|e| format!("--zenoh-config {}: {e}", path.display()))
 }

@@ -8,9 +8,11 @@
 //! driver's side of the protocol, [`hostile`] a process that speaks raw iceoryx2,
 //! [`trace_view`] watches every cycle as a viewer does, [`python`] gives the independent
 //! readers, [`hardware`] runs the daemon with `balance-odrive` against the emulated ODrive
-//! axes and IIO IMU and reads the emulator's logs.
+//! axes and IIO IMU and reads the emulator's logs, [`fleet`] starts robots with their zenoh
+//! bridges and the desk's router.
 
 pub mod drive;
+pub mod fleet;
 pub mod hardware;
 pub mod hostile;
 pub mod process;
@@ -129,6 +131,8 @@ pub fn binary(name: &str) -> PathBuf {
             "balance-foxglove",
             "-p",
             "balance-odrive",
+            "-p",
+            "balance-zenoh",
             "--bins",
         ]);
     });

@@ -38,7 +38,7 @@ fn imports(python: &Path, modules: &str) -> bool {
 
 /// The modules `requirements.txt` brings. Not `odrive_can`: the codec test only reads the DBC
 /// it ships, never runs its code (and its script says so if the package is missing).
-const REQUIRED_MODULES: &str = "mcap.reader, hdrh.log, iceoryx2, cantools";
+const REQUIRED_MODULES: &str = "mcap.reader, hdrh.log, iceoryx2, cantools, zenoh";
 
 /// Runs `cmd`; the error names `what` and carries its stderr, which says what is missing
 /// (`ensurepip is not available`: the python3-venv package; a connection error: no PyPI).

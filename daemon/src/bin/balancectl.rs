@@ -130,6 +130,20 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Every robot of the fleet over zenoh: name, alive or gone, mode, fault, misses, p99,
+    /// last seen (`balancectl fleet --connect tcp/DESK:7447 [--json] [--follow]`). Runs
+    /// `balance-fleet list` (or `balance-fleet disarm ROBOT …` after `disarm`), found beside
+    /// balancectl or on PATH, so that this package links no network stack. See `balance-fleet
+    /// list --help` for its flags.
+    Fleet {
+        /// Passed to `balance-fleet`.
+        #[arg(
+            trailing_var_arg = true,
+            allow_hyphen_values = true,
+            value_name = "ARGS"
+        )]
+        args: Vec<String>,
+    },
     /// Print one telemetry snapshot.
     Status {
         /// One JSON object instead of the table.
@@ -312,6 +326,7 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
     let timeout = Duration::from_millis(cli.timeout_ms);
     match &cli.command {
         Command::List { json } => list::list(&ipc, cli.timeout_ms, *json),
+        Command::Fleet { args } => Err(run_fleet_tool(args)),
         Command::Status { json } => {
             let mut monitor = connect()?;
             let t = require_telemetry(&mut monitor, cli, timeout)?;
@@ -373,6 +388,30 @@ fn run(cli: &Cli) -> Result<(), CommandRunError> {
             Duration::from_millis(*settle_timeout_ms),
         ),
     }
+}
+
+/// Replaces this process with `balance-fleet`: its exit code and signals are the command's.
+/// Only returns when that fails.
+fn run_fleet_tool(args: &[String]) -> CommandRunError {
+    use std::os::unix::process::CommandExt as _;
+    let beside = std::env::current_exe()
+        .ok()
+        .map(|exe| exe.with_file_name("balance-fleet"))
+        .filter(|path| path.is_file());
+    let program = beside.unwrap_or_else(|| PathBuf::from("balance-fleet"));
+    let subcommand = match args.first().map(String::as_str) {
+        Some("disarm" | "router" | "list") => None,
+        _ => Some("list"),
+    };
+    let err = std::process::Command::new(&program)
+        .args(subcommand)
+        .args(args)
+        .exec();
+    CommandRunError::Unreachable(format!(
+        "fleet: cannot run {}: {err} (build it with `cargo build --release --bin balance-fleet`; \
+         it is part of the workspace)",
+        program.display()
+    ))
 }
 
 fn send_request(

@@ -12,7 +12,6 @@ use balance_client::usage::clap_error_line;
 use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 use balance_zenoh::desk::{self, FleetWatch};
 use clap::{Args, Parser, Subcommand};
-use zenoh::Wait;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -105,10 +104,7 @@ fn main() -> ExitCode {
 }
 
 fn open(session: &Session, role: Role) -> Result<zenoh::Session, String> {
-    let config = session::config(&session.args(), role)?;
-    zenoh::open(config)
-        .wait()
-        .map_err(|e| format!("cannot open the zenoh session: {e}"))
+    session::open(session::config(&session.args(), role)?)
 }
 
 fn stop_flag() -> Result<Arc<AtomicBool>, String> {
@@ -177,9 +173,7 @@ fn run(command: Command) -> Result<ExitCode, String> {
             let stop = stop_flag()?;
             let config = session::config(&session.args(), Role::Router)?;
             let listening = session::endpoints(&config, "listen/endpoints");
-            let z = zenoh::open(config)
-                .wait()
-                .map_err(|e| format!("cannot open the zenoh router: {e}"))?;
+            let z = session::open(config)?;
             eprintln!(
                 "balance-fleet: router {} listening on {listening:?}",
                 z.zid()
