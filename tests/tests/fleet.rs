@@ -218,3 +218,36 @@ fn a_subscriber_that_stops_reading_for_10_s_slows_nothing_and_recovers() {
     assert!(count(&fresh, &ns.robot, "state") > count(&flowing, &ns.robot, "state"));
     sigkill(&mut r.bridge.0);
 }
+
+/// The robot's real-time processes link no network stack: the fleet lives in its own
+/// process, so a bug or a flood in zenoh (or tokio under it) cannot reach the control loop or
+/// a motor driver. Checked on the binaries this build made, by their symbols: the workspace
+/// builds zenoh, but only the fleet's binaries may contain it.
+#[test]
+fn the_daemon_and_the_drivers_link_no_network_stack() {
+    let nm = Command::new("nm").arg("--version").output();
+    if !precondition(nm.is_ok(), "nm (binutils), to read the binaries' symbols") {
+        return;
+    }
+    let network = |name: &str| -> usize {
+        let out = Command::new("nm")
+            .arg("-C")
+            .arg(binary(name))
+            .output()
+            .expect("nm runs");
+        assert!(out.status.success(), "nm {name}");
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter(|l| {
+                ["zenoh", "tokio", "tungstenite"]
+                    .iter()
+                    .any(|c| l.contains(&format!(" {c}::")) || l.contains(&format!("<{c}::")))
+            })
+            .count()
+    };
+    for name in ["balanced", "balancectl", "balance-plant", "balance-odrive"] {
+        assert_eq!(network(name), 0, "{name} links zenoh, tokio or tungstenite");
+    }
+    // The check can fail: the bridge's symbols are found.
+    assert!(network("balance-zenoh") > 0);
+}

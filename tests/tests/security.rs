@@ -582,6 +582,7 @@ fn the_service_units_agree_with_their_config_and_verify() {
     let plant_unit = unit_entries(&dir.join("balance-plant.service"));
     let viewer_unit = unit_entries(&dir.join("balance-foxglove.service"));
     let odrive_unit = unit_entries(&dir.join("balance-odrive.service"));
+    let bridge_unit = unit_entries(&dir.join("balance-zenoh.service"));
 
     // The config as installed (/etc/balanced with the robot and gains files beside it)
     // passes the daemon's own check.
@@ -640,7 +641,13 @@ fn the_service_units_agree_with_their_config_and_verify() {
 
     // One user, one owner-only runtime directory that holds the iceoryx2 root path, and no
     // capability at all: real time comes from the rlimits alone.
-    for unit in [&daemon_unit, &plant_unit, &viewer_unit, &odrive_unit] {
+    for unit in [
+        &daemon_unit,
+        &plant_unit,
+        &viewer_unit,
+        &odrive_unit,
+        &bridge_unit,
+    ] {
         assert_eq!(unit_value(unit, "User"), "balanced");
         assert_eq!(unit_value(unit, "Group"), "balanced");
         assert_eq!(unit_value(unit, "RuntimeDirectory"), "balanced");
@@ -719,6 +726,21 @@ fn the_service_units_agree_with_their_config_and_verify() {
             .all(|c| !affinity.contains(&c.parse().unwrap())),
         "the viewer shares a CPU with the daemon"
     );
+    // The fleet bridge: the daemon's robot and root, its zenoh config from /etc/balanced, no
+    // real time, a firewall that denies by default, off the control thread's CPU.
+    let bridge_exec = unit_value(&bridge_unit, "ExecStart");
+    assert_eq!(Path::new(flag_value(bridge_exec, "--ipc-root")), root);
+    assert_eq!(flag_value(bridge_exec, "--robot-name"), config.robot_name);
+    assert!(flag_value(bridge_exec, "--zenoh-config").starts_with("/etc/balanced/"));
+    assert_eq!(unit_value(&bridge_unit, "RestrictRealtime"), "yes");
+    assert_eq!(unit_value(&bridge_unit, "IPAddressDeny"), "any");
+    assert!(unit_value(&bridge_unit, "After").contains("balanced.service"));
+    assert!(
+        unit_value(&bridge_unit, "CPUAffinity")
+            .split(' ')
+            .all(|c| !affinity.contains(&c.parse().unwrap())),
+        "the bridge shares a CPU with the daemon"
+    );
     let plant_priority: u8 = flag_value(plant_exec, "--rt-priority").parse().unwrap();
     let plant_rtprio: u8 = unit_value(&plant_unit, "LimitRTPRIO").parse().unwrap();
     assert!(plant_priority <= plant_rtprio && plant_priority < config.rt.priority);
@@ -751,7 +773,12 @@ fn the_service_units_agree_with_their_config_and_verify() {
     for d in [&bin, &units, &system] {
         std::fs::create_dir_all(d).unwrap();
     }
-    for name in ["balanced", "balance-plant", "balance-foxglove"] {
+    for name in [
+        "balanced",
+        "balance-plant",
+        "balance-foxglove",
+        "balance-zenoh",
+    ] {
         std::fs::copy(binary(name), bin.join(name)).unwrap();
     }
     // balance-odrive is not a binary of this build yet; verify checks only that ExecStart
