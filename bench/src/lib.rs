@@ -14,6 +14,8 @@
 //!   into [`results`], [`report`] writes from it (neither imports the other).
 //! - The hardware chain row of the suite ([`chain`]): `balanced` + `balance-odrive` + the
 //!   emulated ODrive axes and IIO IMU, timed from the IMU sample to the torque frame.
+//! - The fleet row ([`fleet`]): the zenoh bridge's latency from the daemon's stamp to a
+//!   subscriber, its CPU, and the control loop with the relay on against off.
 //! - The simulator at its limit (`balance-bench simulator`, [`simulator`]): steps per second
 //!   against the cost floor, settled against transient, the fast plant mode's error, sweep grids.
 //! - `benches/`: criterion step times of the controllers and the simulator.
@@ -26,6 +28,7 @@
 pub mod chain;
 pub mod compute;
 pub mod estimate;
+pub mod fleet;
 pub mod hist;
 pub mod machine;
 pub mod pingpong;

@@ -43,6 +43,9 @@ pub struct Binaries {
     /// `balance-odrive`, the real robot's driver: only the hardware chain row needs it, and
     /// says "not run" when it is missing.
     pub odrive: PathBuf,
+    /// `balance-zenoh`, the fleet bridge: only the fleet row needs it, and says "not run"
+    /// when it is missing.
+    pub zenoh: PathBuf,
 }
 
 impl Binaries {
@@ -65,17 +68,19 @@ impl Binaries {
                 "balance-plant",
                 "--bin",
                 "balance-odrive",
+                "--bin",
+                "balance-zenoh",
             ]);
             if dir.file_name().is_some_and(|n| n == "release") {
                 cmd.arg("--release");
             }
             eprintln!(
-                "balance-bench: building balanced, balance-plant and balance-odrive ({cmd:?})"
+                "balance-bench: building balanced, balance-plant, balance-odrive and balance-zenoh ({cmd:?})"
             );
             let status = cmd.status().map_err(|e| format!("cannot run cargo: {e}"))?;
             if !status.success() {
                 return Err(format!(
-                    "building balanced, balance-plant and balance-odrive failed ({status}); fix the build or pass \
+                    "building balanced, balance-plant, balance-odrive and balance-zenoh failed ({status}); fix the build or pass \
                  --no-build to use the binaries already in {}",
                     dir.display()
                 ));
@@ -85,6 +90,7 @@ impl Binaries {
             daemon: dir.join("balanced"),
             plant: dir.join("balance-plant"),
             odrive: dir.join("balance-odrive"),
+            zenoh: dir.join("balance-zenoh"),
         };
         for path in [&bins.daemon, &bins.plant] {
             if !path.is_file() {

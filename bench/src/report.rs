@@ -7,6 +7,7 @@ use hdrhistogram::Histogram;
 
 use crate::chain::{ChainRun, Upright};
 use crate::compute::linear_fit;
+use crate::fleet::FleetRun;
 use crate::hist::{percentiles, samples_to_resolve, share_above, QUANTILES, QUANTILE_LABELS};
 use crate::product::{DaemonSpec, PairRun, Recording};
 use crate::results::{
@@ -325,6 +326,7 @@ impl<'a> Report<'a> {
         self.recording();
         self.drivers();
         self.chain();
+        self.fleet();
         self.ratios();
         self.scaling();
         self.goals();
@@ -753,6 +755,39 @@ impl<'a> Report<'a> {
                 "the value equals the row's max, not a tail estimate",
             ));
             self.line(&format!("- balance-odrive: `{}`", run.driver_line));
+            self.line("");
+        }
+    }
+
+    fn fleet(&mut self) {
+        self.line("## The fleet bridge: balance-zenoh on against off");
+        self.line("");
+        self.line(
+            "The event row's pair twice, one run after the other: without a bridge, and with \
+             `balance-zenoh --state-hz 1000` (every cycle, the worst case; the default is 50 Hz) \
+             at normal priority on the plant side's CPU, publishing to a zenoh subscriber in \
+             this process over loopback TCP. Relay latency is from the daemon's stamp (the \
+             cycle's command publish, in the sample's attachment) to the subscriber's \
+             callback, same host. Most of it is the daemon's trace batching: the stats thread \
+             sends cycles in batches at most 20 ms old, so a cycle waits up to 20 ms before the \
+             bridge can read it; zenoh's own loopback hop is about a tenth of a millisecond. \
+             Relay CPU is the bridge's CPU time over its life.",
+        );
+        self.line("");
+        self.out.push_str(&fleet_table(&self.r.fleet));
+        self.line("");
+        if let Ok(run) = &self.r.fleet {
+            let (off, on) = (&run.off, &run.on);
+            self.line(&format!(
+                "- Goal, no measurable change to the loop with the relay on — {}: end-to-end \
+                 p99 {} µs on against {} µs off (within 10 % + 5 µs), misses {:.4} % against \
+                 {:.4} % (within 0.01 points).",
+                verdict(run.no_measurable_change()),
+                fmt_us(on.end_to_end.p99 as f64 / 1e3),
+                fmt_us(off.end_to_end.p99 as f64 / 1e3),
+                on.miss_rate() * 100.0,
+                off.miss_rate() * 100.0,
+            ));
             self.line("");
         }
     }
@@ -1437,6 +1472,49 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String
     ))
 }
 
+/// The fleet table: the relay's latency and CPU, the loop off and on.
+fn fleet_table(fleet: &Result<FleetRun, String>) -> String {
+    let mut out = header(&[
+        "row",
+        "cycles relayed",
+        "relay p50",
+        "relay p99",
+        "relay max",
+        "relay CPU",
+        "loop p99 off",
+        "loop p99 on",
+        "misses off",
+        "misses on",
+    ]);
+    let name = "balanced + balance-plant + balance-zenoh → zenoh subscriber";
+    match fleet {
+        Err(why) => {
+            let _ = writeln!(out, "| {name} | {why} | | | | | | | | |");
+        }
+        Ok(r) => {
+            let p = r.relay_percentiles().unwrap_or_default();
+            let cpu = r
+                .relay_cpu
+                .map_or("–".to_string(), |c| format!("{:.1} %", c * 100.0));
+            let _ = writeln!(
+                out,
+                "| {name} | {} | {} | {} | {} | {cpu} | {} | {} | {} of {} | {} of {} |",
+                r.received,
+                ns_cell(p[0], 0, r.received),
+                ns_cell(p[2], 2, r.received),
+                fmt_us(p[5] as f64 / 1e3),
+                ns_cell(r.off.end_to_end.p99, 2, r.off.end_to_end.samples),
+                ns_cell(r.on.end_to_end.p99, 2, r.on.end_to_end.samples),
+                r.off.deadline_misses,
+                r.off.cycles,
+                r.on.deadline_misses,
+                r.on.cycles,
+            );
+        }
+    }
+    out
+}
+
 /// The chain table: one row, "not run: …" or "failed: …" in place of numbers.
 fn chain_table(chain: &Result<ChainRun, String>) -> String {
     let mut out = header(&[
@@ -1996,6 +2074,7 @@ mod tests {
             recordings: Vec::new(),
             drivers: Vec::new(),
             chain: Err("not run: test".into()),
+            fleet: Err("not run: test".into()),
             rates: Vec::new(),
             rbf: Err("not run".into()),
             robots: Vec::new(),

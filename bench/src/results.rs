@@ -10,6 +10,7 @@ use balanced::stats::{Stage, StageLatency};
 
 use crate::chain::ChainRun;
 use crate::compute::RbfTiming;
+use crate::fleet::FleetRun;
 use crate::hist::percentiles;
 use crate::machine::Machine;
 use crate::product::{parse_round_trip, DaemonSpec, PairRun, Recording, RoundTrip};
@@ -231,6 +232,9 @@ pub struct Results {
     /// The event row's daemon at 1 kHz served by balance-odrive on emulated hardware: the IMU
     /// sample → torque frame chain, or why it did not run.
     pub chain: Result<ChainRun, String>,
+    /// The event row's pair with and without `balance-zenoh` publishing every cycle, or why
+    /// it did not run.
+    pub fleet: Result<FleetRun, String>,
     /// Rates.
     pub rates: Vec<RateRow>,
     /// RBF widths.

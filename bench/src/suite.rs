@@ -1,6 +1,6 @@
 //! The latency suite (`balance-bench latency`): floors, the product once per wait strategy,
 //! the cost of recording, the Rust and the Python driver, the hardware chain (IMU sample →
-//! torque frame through balance-odrive), ratios, scaling and goals, all measured in one run on one machine, written to
+//! torque frame through balance-odrive), the fleet bridge (balance-zenoh on against off), ratios, scaling and goals, all measured in one run on one machine, written to
 //! `DIR/report.md`, `DIR/latency.png` and one interval log per row.
 //!
 //! Layout on the CPUs (`--cpus A,B`): A is the control side (the daemon's control thread, the
@@ -19,6 +19,7 @@ use hdrhistogram::Histogram;
 
 use crate::chain::run_chain;
 use crate::compute::{in_process_loop, rbf_scaling};
+use crate::fleet::run_fleet;
 use crate::hist::write_interval_log;
 use crate::machine::Machine;
 use crate::pingpong::{ping_pong, PingPongResult, Transport, REPLY_TIMEOUT};
@@ -382,6 +383,30 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         eprintln!("balance-bench: hardware chain: {e}");
     }
 
+    // The fleet bridge: the event row's pair without and with balance-zenoh.
+    progress.row("fleet: the event row without and with balance-zenoh publishing every cycle");
+    let event_spec = spec("on-state", "event");
+    let fleet = run_fleet(
+        &bins,
+        &logs_dir.join("fleet"),
+        options.plant_cpu,
+        &mut |ns, key| {
+            one_pair_driven_by(
+                &bins,
+                ns,
+                &event_spec,
+                &out.join(format!("{key}.hlog")),
+                &logs_dir.join(key),
+                &options,
+                d,
+                &DriverProgram::Plant,
+            )
+        },
+    );
+    if let Err(e) = &fleet {
+        eprintln!("balance-bench: fleet: {e}");
+    }
+
     // Scaling.
     let scaling_dir = out.join("scaling");
     std::fs::create_dir_all(&scaling_dir).map_err(|e| e.to_string())?;
@@ -504,6 +529,7 @@ pub fn run(options: Options) -> Result<PathBuf, String> {
         recordings,
         drivers,
         chain,
+        fleet,
         rates,
         rbf,
         robots,

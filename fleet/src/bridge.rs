@@ -254,7 +254,8 @@ fn read_loop(
 /// The reader's state between batches: what was seen last, to decimate and to find gaps.
 struct Reader {
     state_period_ns: u64,
-    next_state_ns: u64,
+    /// The slot (publish time ÷ period) of the newest cycle put out.
+    last_state_slot: Option<u64>,
     last_telemetry_seq: u64,
     /// `(daemon run, newest transition index)`.
     last_transition: Option<(u64, u64)>,
@@ -264,23 +265,26 @@ struct Reader {
 impl Reader {
     fn new(state_hz: f64) -> Reader {
         Reader {
-            state_period_ns: (1e9 / state_hz) as u64,
-            next_state_ns: 0,
+            state_period_ns: ((1e9 / state_hz) as u64).max(1),
+            last_state_slot: None,
             last_telemetry_seq: 0,
             last_transition: None,
             daemon_started_ns: None,
         }
     }
 
-    /// A cycle goes out when its publish time reaches the next slot: decimated by the
-    /// daemon's clock, so the rate holds whatever the batching.
+    /// The first cycle of each slot of the daemon's clock goes out (slot = publish time ÷
+    /// period): decimated by the daemon's clock, so the rate holds whatever the batching, and
+    /// at the daemon's own rate every cycle goes out but those whose jitter puts two in one
+    /// slot.
     fn cycle(&mut self, r: &CycleRecord, shared: &Shared) {
         add(&shared.counts.cycles_read, 1);
         let at = r.published_ns.max(r.woke_ns);
-        if at < self.next_state_ns {
+        let slot = at / self.state_period_ns;
+        if self.last_state_slot.is_some_and(|last| slot <= last) {
             return;
         }
-        self.next_state_ns = at.saturating_add(self.state_period_ns);
+        self.last_state_slot = Some(slot);
         let stamp = SampleStamp {
             seq: r.seq,
             stamp_ns: at,
@@ -553,4 +557,64 @@ fn bridge_report(shared: &Shared) -> serde_json::Value {
         shared.transitions.counts(),
         shared.disarm_enabled,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shared() -> Shared {
+        Shared {
+            keys: FleetKeys::new("r1").unwrap(),
+            stream: DropOldest::new(10_000),
+            transitions: DropOldest::new(100),
+            counts: BridgeCounts::default(),
+            latest_status: Mutex::new(None),
+            started: Instant::now(),
+            disarm_enabled: false,
+        }
+    }
+
+    fn cycles(reader: &mut Reader, shared: &Shared, n: u64, jitter_ns: u64) {
+        for k in 0..n {
+            let mut r = CycleRecord::uncomputed();
+            r.seq = k + 1;
+            // Alternately early and late around the 1 ms grid, as a loaded loop's cycles are.
+            r.published_ns = 5_000_000_000 + k * 1_000_000 + (k % 2) * jitter_ns;
+            reader.cycle(&r, shared);
+        }
+    }
+
+    #[test]
+    fn decimation_holds_the_rate_by_the_daemons_clock() {
+        let s = shared();
+        cycles(&mut Reader::new(50.0), &s, 2000, 300_000);
+        assert_eq!(s.stream.counts().pushed, 100, "2 s at 50 Hz");
+        let s = shared();
+        cycles(&mut Reader::new(1000.0), &s, 2000, 300_000);
+        assert_eq!(
+            s.stream.counts().pushed,
+            2000,
+            "every cycle at the daemon's rate"
+        );
+        assert_eq!(get(&s.counts.cycles_read), 2000);
+    }
+
+    #[test]
+    fn a_transition_gap_within_a_run_is_counted_and_a_new_run_starts_afresh() {
+        let s = shared();
+        let mut reader = Reader::new(50.0);
+        let t = |index| TransitionTrace::new(index, index * 10, 0, 0, 0, "x");
+        for i in [3, 4, 7] {
+            reader.transition(1, &t(i), &s);
+        }
+        assert_eq!(get(&s.counts.transitions_lost), 2, "5 and 6");
+        reader.transition(2, &t(1), &s);
+        assert_eq!(
+            get(&s.counts.transitions_lost),
+            2,
+            "a restarted daemon counts from 1"
+        );
+        assert_eq!(s.transitions.counts().pushed, 4, "every one goes out");
+    }
 }
