@@ -354,25 +354,11 @@ fn tick(v: &f64) -> String {
     }
 }
 
-/// y range of finite values with 5 % margin (and room above for the legend); a flat series
-/// gets a small band around it.
+/// [`balance_plant::plot::y_range`] with room above for the legend, which takes the top of
+/// the panel: a third of the data's span more.
 fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values
-        .filter(|v| v.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-            (lo.min(v), hi.max(v))
-        });
-    if !lo.is_finite() {
-        return (-1.0, 1.0);
-    }
-    let span = hi - lo;
-    let margin = if span > 0.0 {
-        0.05 * span
-    } else {
-        1e-3_f64.max(1e-3 * lo.abs())
-    };
-    // The legend takes the top of the panel: a third more room above the data.
-    (lo - margin, hi + margin + span / 3.0)
+    let (lo, hi) = balance_plant::plot::y_range(values);
+    (lo, hi + (hi - lo) / 3.0)
 }
 
 #[cfg(test)]

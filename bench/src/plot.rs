@@ -5,34 +5,16 @@
 //! room as the body from 0 to 90 %, and y is the latency on a log axis, so a 2 µs busy-poll and
 //! a 10 ms host stall fit on one chart; the deadline budget is a line across it.
 
-use std::fmt;
 use std::path::Path;
 
 use balance_client::{FaultCode, Mode};
 use balance_plant::closed_loop::{has_fallen, ClosedLoopRun};
 use balance_plant::daemon_record::{Record, RecordRow, RecordedCycle};
 use balance_plant::plot::plot_comparison_with_reference;
-pub use balance_plant::plot::{pulse_spans, Reference, Span, SpanKind};
+pub use balance_plant::plot::{pulse_spans, PlotError, Reference, Span, SpanKind};
 use balance_plant::trajectory_csv::read_trajectory;
 use hdrhistogram::Histogram;
 use plotters::prelude::*;
-
-/// A figure that could not be drawn or whose data could not be read.
-#[derive(Debug, Clone, PartialEq)]
-pub struct PlotError {
-    /// The file being read or written.
-    pub file: String,
-    /// What went wrong.
-    pub message: String,
-}
-
-impl fmt::Display for PlotError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: {}", self.file, self.message)
-    }
-}
-
-impl std::error::Error for PlotError {}
 
 /// The spans of a daemon record in which the daemon stood in SafeStop or Fault, one per run of
 /// consecutive cycles with the same mode and fault, labelled "daemon in SafeStop

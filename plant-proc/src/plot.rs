@@ -15,16 +15,19 @@ use crate::scenario::Scenario;
 /// Size of the figure, px: five panels of about 290 px, readable without zooming.
 pub const SIZE_PX: (u32, u32) = (1200, 1500);
 
-/// The figure could not be drawn or saved.
+/// A figure that could not be drawn or saved, or whose data could not be read: every figure
+/// of the workspace (balance-sim's, balance-report's, the bench's) fails with this one type.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlotError {
+    /// The file being read or written.
     pub file: String,
+    /// What went wrong.
     pub message: String,
 }
 
 impl fmt::Display for PlotError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}: cannot draw the plot: {}", self.file, self.message)
+        write!(f, "{}: {}", self.file, self.message)
     }
 }
 
@@ -179,12 +182,12 @@ pub fn plot_comparison_with_reference(
 ) -> Result<(), PlotError> {
     draw(path, title, runs, spans, reference).map_err(|message| PlotError {
         file: path.display().to_string(),
-        message,
+        message: format!("cannot draw the plot: {message}"),
     })
 }
 
 /// y range of finite values with 5 % margin; a flat series gets a small band around it.
-fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+pub fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = values
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {

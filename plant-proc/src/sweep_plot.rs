@@ -80,7 +80,7 @@ pub fn plot_sweep(
 ) -> Result<(), PlotError> {
     draw(path, title, sweep, cells, axis_labels).map_err(|message| PlotError {
         file: path.display().to_string(),
-        message,
+        message: format!("cannot draw the plot: {message}"),
     })
 }
 
