@@ -18,3 +18,17 @@ pub mod bridge;
 pub mod desk;
 pub mod queue;
 pub mod remote;
+
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+
+/// A flag SIGINT and SIGTERM set, for a fleet process's loop to poll: the handler only sets
+/// it, so the process ends between two steps (a bridge drains its queues, a listing prints).
+pub fn stop_on_signals() -> Result<Arc<AtomicBool>, String> {
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
+    }
+    Ok(stop)
+}

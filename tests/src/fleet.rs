@@ -72,14 +72,7 @@ pub fn robot(ns: &Namespace, bridge_args: &[&str], seconds: u32) -> FleetRobot {
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(500));
-    let plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
-            .args(["--duration", &seconds.to_string(), "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("the plant starts"),
-    );
+    let plant = ns.spawn_realtime_plant(seconds);
     FleetRobot {
         daemon,
         bridge,

@@ -278,6 +278,20 @@ impl Namespace {
         cmd
     }
 
+    /// A realtime plant of paper-nominal for `seconds` at SCHED_FIFO 5, its trajectory in
+    /// `plant.csv` and its stderr in `plant.err`: the driver of the tests that watch a robot
+    /// balance while something else happens.
+    pub fn spawn_realtime_plant(&self, seconds: u32) -> Reaped {
+        Reaped(
+            self.plant("paper-nominal.toml", "realtime", &self.path("plant.csv"))
+                .args(["--duration", &seconds.to_string(), "--rt-priority", "5"])
+                .stdout(Stdio::null())
+                .stderr(std::fs::File::create(self.path("plant.err")).unwrap())
+                .spawn()
+                .expect("the plant starts"),
+        )
+    }
+
     /// Runs the daemon with `config` against a plant run of `scenario` in `mode` (with
     /// `plant_args`) to the plant's end, then SIGTERMs the daemon. The closed-loop tests
     /// judge the run by its logs, so this asserts first that both processes exited cleanly

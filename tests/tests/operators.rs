@@ -32,14 +32,7 @@ fn balancing_robot(ns: &Namespace, seconds: u32) -> Robot {
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let report = ns.path("report.json").display().to_string();
     let daemon = ns.spawn_daemon(&config, &["--report-json", &report]);
-    let plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
-            .args(["--duration", &seconds.to_string(), "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("the plant starts"),
-    );
+    let plant = ns.spawn_realtime_plant(seconds);
     let deadline = Instant::now() + PATIENCE;
     let mut statuses = 0;
     loop {

@@ -5,7 +5,6 @@
 
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use balance_client::usage::clap_error_line;
@@ -107,15 +106,6 @@ fn open(session: &Session, role: Role) -> Result<zenoh::Session, String> {
     session::open(session::config(&session.args(), role)?)
 }
 
-fn stop_flag() -> Result<Arc<AtomicBool>, String> {
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        signal_hook::flag::register(signal, Arc::clone(&stop))
-            .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
-    }
-    Ok(stop)
-}
-
 fn run(command: Command) -> Result<ExitCode, String> {
     match command {
         Command::List {
@@ -124,7 +114,7 @@ fn run(command: Command) -> Result<ExitCode, String> {
             listen_ms,
             follow,
         } => {
-            let stop = stop_flag()?;
+            let stop = balance_zenoh::stop_on_signals()?;
             let z = open(&session, Role::Desk)?;
             let watch = FleetWatch::start(&z)?;
             let print = |watch: &FleetWatch| {
@@ -170,7 +160,7 @@ fn run(command: Command) -> Result<ExitCode, String> {
             }
         }
         Command::Router { session } => {
-            let stop = stop_flag()?;
+            let stop = balance_zenoh::stop_on_signals()?;
             let config = session::config(&session.args(), Role::Router)?;
             let listening = session::endpoints(&config, "listen/endpoints");
             let z = session::open(config)?;

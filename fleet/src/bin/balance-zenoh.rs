@@ -2,8 +2,6 @@
 //! README's "A fleet from one desk").
 
 use std::process::ExitCode;
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 
 use balance_client::usage::{clap_error_line, IpcArgs};
 use balance_foxglove::fleet_session::SessionArgs;
@@ -55,13 +53,13 @@ fn main() -> ExitCode {
         }
     };
     zenoh::init_log_from_env_or("error");
-    let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
-            eprintln!("balance-zenoh: cannot handle signal {signal}: {e}");
+    let stop = match balance_zenoh::stop_on_signals() {
+        Ok(stop) => stop,
+        Err(e) => {
+            eprintln!("balance-zenoh: {e}");
             return ExitCode::FAILURE;
         }
-    }
+    };
     let settings = BridgeSettings {
         robot: args.robot_name.clone(),
         ipc: args.ipc.settings(),
