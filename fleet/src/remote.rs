@@ -126,6 +126,7 @@ fn acl_names_a_disarming_subject(acl: &Value, disarm_key: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 
     const KEY: &str = "balanced/r1/disarm";
 
@@ -146,6 +147,47 @@ mod tests {
     #[test]
     fn mutual_tls_with_a_named_subject_may_disarm() {
         assert_eq!(disarm_refusals(&config(GOOD), KEY), Vec::<String>::new());
+    }
+
+    /// The shipped config/zenoh/*.json5, as the bridge and the desk tools load them.
+    fn shipped(name: &str, role: Role) -> Config {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../config/zenoh")
+            .join(name);
+        let args = SessionArgs {
+            zenoh_config: Some(path),
+            ..SessionArgs::default()
+        };
+        session::config(&args, role).unwrap_or_else(|e| panic!("{name}: {e}"))
+    }
+
+    #[test]
+    fn the_shipped_robot_config_may_disarm_and_the_desk_config_sends_its_certificate() {
+        let robot = shipped("robot-tls.json5", Role::Bridge);
+        assert_eq!(disarm_refusals(&robot, KEY), Vec::<String>::new());
+        let desk = shipped("desk-tls.json5", Role::Desk);
+        assert_eq!(desk.get_json("mode").unwrap(), "\"client\"");
+        assert_eq!(
+            desk.get_json("transport/link/tls/enable_mtls").unwrap(),
+            "true"
+        );
+        assert!(endpoints(&desk, "connect/endpoints")
+            .iter()
+            .all(|e| e.starts_with("tls/")));
+        // The robot's listen endpoint given on the command line replaces the file's: a
+        // tcp/ one there undoes the guard, and is named.
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../config/zenoh/robot-tls.json5");
+        let args = SessionArgs {
+            listen: vec!["tcp/127.0.0.1:7447".into()],
+            zenoh_config: Some(path),
+            ..SessionArgs::default()
+        };
+        let why = disarm_refusals(&session::config(&args, Role::Bridge).unwrap(), KEY);
+        assert!(
+            why.iter().any(|w| w.contains("tcp/127.0.0.1:7447")),
+            "{why:?}"
+        );
     }
 
     #[test]
