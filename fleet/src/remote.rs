@@ -9,7 +9,10 @@
 //!   has a CA to check it against (`root_ca_certificate`);
 //! - enables access control with `default_permission: "deny"` and has a policy that allows
 //!   `query` on this robot's disarm key to a subject named by certificate common name
-//!   (`cert_common_names`), so "has a certificate of our CA" is not yet "may disarm".
+//!   (`cert_common_names`), so "has a certificate of our CA" is not yet "may disarm";
+//! - lets that subject also hear the answer (egress `reply` on the key): without it the
+//!   query would reach the queryable and disarm the robot, and the desk would be told "no
+//!   reply", as if it had been denied.
 //!
 //! `arm`, `reset`, `bringup` and setpoints have no such switch: the bridge answers each with
 //! an error, whatever the config, because starting a robot needs an operator beside it.
@@ -73,20 +76,29 @@ pub fn disarm_refusals(config: &Config, disarm_key: &str) -> Vec<String> {
             "access_control/default_permission is {default}, needs \"deny\""
         ));
     }
-    if !acl_names_a_disarming_subject(&acl, disarm_key) {
+    let may_ask = subjects_allowed(&acl, "ingress", "query", disarm_key);
+    if may_ask.is_empty() {
         why.push(format!(
             "no access_control policy allows ingress `query` on {disarm_key} to a subject named \
              by cert_common_names"
         ));
+    } else {
+        let may_hear = subjects_allowed(&acl, "egress", "reply", disarm_key);
+        if !may_ask.iter().any(|s| may_hear.contains(s)) {
+            why.push(format!(
+                "no access_control policy allows egress `reply` on {disarm_key} to {may_ask:?}, \
+                 which may query it: their disarm would run and its verdict never reach them"
+            ));
+        }
     }
     why
 }
 
-/// Whether some policy gives a certificate-named subject an `allow` rule for ingress queries
-/// on a key expression that meets `disarm_key`.
-fn acl_names_a_disarming_subject(acl: &Value, disarm_key: &str) -> bool {
+/// The certificate-named subjects (by id) to which some policy gives an `allow` rule for
+/// `message` in `flow` on a key expression that meets `disarm_key`.
+fn subjects_allowed(acl: &Value, flow: &str, message: &str, disarm_key: &str) -> Vec<String> {
     let Ok(disarm) = KeyExpr::new(disarm_key) else {
-        return false;
+        return Vec::new();
     };
     let list = |v: &Value, k: &str| -> Vec<Value> {
         v.get(k)
@@ -98,7 +110,7 @@ fn acl_names_a_disarming_subject(acl: &Value, disarm_key: &str) -> bool {
     let allowing: Vec<String> = list(acl, "rules")
         .iter()
         .filter(|r| r.get("permission") == Some(&Value::String("allow".into())))
-        .filter(|r| has(r, "flows", "ingress") && has(r, "messages", "query"))
+        .filter(|r| has(r, "flows", flow) && has(r, "messages", message))
         .filter(|r| {
             list(r, "key_exprs").iter().any(|k| {
                 k.as_str()
@@ -113,14 +125,20 @@ fn acl_names_a_disarming_subject(acl: &Value, disarm_key: &str) -> bool {
         .filter(|s| !list(s, "cert_common_names").is_empty())
         .filter_map(|s| s.get("id").and_then(Value::as_str).map(str::to_owned))
         .collect();
-    list(acl, "policies").iter().any(|p| {
-        list(p, "rules")
-            .iter()
-            .any(|r| r.as_str().is_some_and(|r| allowing.iter().any(|a| a == r)))
-            && list(p, "subjects")
+    let mut out: Vec<String> = list(acl, "policies")
+        .iter()
+        .filter(|p| {
+            list(p, "rules")
                 .iter()
-                .any(|s| s.as_str().is_some_and(|s| named.iter().any(|n| n == s)))
-    })
+                .any(|r| r.as_str().is_some_and(|r| allowing.iter().any(|a| a == r)))
+        })
+        .flat_map(|p| list(p, "subjects"))
+        .filter_map(|s| s.as_str().map(str::to_owned))
+        .filter(|s| named.contains(s))
+        .collect();
+    out.sort();
+    out.dedup();
+    out
 }
 
 #[cfg(test)]
@@ -140,9 +158,13 @@ mod tests {
         listen_private_key: "r.key", listen_certificate: "r.pem", enable_mtls: true } } },
       access_control: { enabled: true, default_permission: "deny",
         rules: [ { id: "disarm-in", permission: "allow", flows: ["ingress"],
-                   key_exprs: ["balanced/*/disarm"], messages: ["query"] } ],
-        subjects: [ { id: "desk", cert_common_names: ["desk-ok"] } ],
-        policies: [ { id: "p", rules: ["disarm-in"], subjects: ["desk"] } ] } }"#;
+                   key_exprs: ["balanced/*/disarm"], messages: ["query"] },
+                 { id: "disarm-out", permission: "allow", flows: ["egress"],
+                   key_exprs: ["balanced/*/disarm"], messages: ["reply"] } ],
+        subjects: [ { id: "desk", cert_common_names: ["desk-ok"] },
+                    { id: "viewer", cert_common_names: ["desk-bad"] } ],
+        policies: [ { id: "p", rules: ["disarm-in"], subjects: ["desk"] },
+                    { id: "q", rules: ["disarm-out"], subjects: ["desk"] } ] } }"#;
 
     #[test]
     fn mutual_tls_with_a_named_subject_may_disarm() {
@@ -224,6 +246,19 @@ mod tests {
             (
                 GOOD.replace("\"query\"", "\"put\""),
                 "no access_control policy",
+            ),
+            // The query would reach the queryable and disarm, and the verdict never leave:
+            // the desk would be told "no reply" about a robot it had just disarmed.
+            (
+                GOOD.replace("messages: [\"reply\"]", "messages: [\"put\"]"),
+                "egress `reply`",
+            ),
+            (
+                GOOD.replace(
+                    "rules: [\"disarm-out\"], subjects: [\"desk\"]",
+                    "rules: [\"disarm-out\"], subjects: [\"viewer\"]",
+                ),
+                "egress `reply`",
             ),
         ];
         for (json5, expected) in cases {
