@@ -772,7 +772,7 @@ fn the_network_never_arms_even_when_the_access_rules_allow_everything() {
 }
 
 #[test]
-fn allow_disarm_over_plain_tcp_is_refused_at_start_naming_every_missing_guard() {
+fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
     let ns = Namespace::new("fleet-tls-tcp");
     let port = free_port();
     let tcp = ns.path("tcp.json5");
@@ -823,6 +823,36 @@ fn allow_disarm_over_plain_tcp_is_refused_at_start_naming_every_missing_guard() 
     assert!(
         run.stderr
             .contains(&format!("endpoint \"tcp/127.0.0.1:{port}\" is not tls/")),
+        "{}",
+        run.stderr
+    );
+
+    // The shipped rules without the disarm's reply let out are refused as well: the query
+    // would reach the daemon and the desk be told it had been denied.
+    let shipped = std::fs::read_to_string(config_file("zenoh/robot-tls.json5")).unwrap();
+    let no_reply = ns.path("robot-no-reply.json5");
+    std::fs::write(
+        &no_reply,
+        replaced(
+            &shipped,
+            "key_exprs: [\"balanced/*/disarm\"], messages: [\"reply\", \"declare_queryable\"]",
+            "key_exprs: [\"balanced/*/disarm\"], messages: [\"declare_queryable\"]",
+            1,
+        ),
+    )
+    .unwrap();
+    let mut cmd = Command::new(fleet_binary("balance-zenoh"));
+    cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+        .arg("--allow-disarm")
+        .arg("--zenoh-config")
+        .arg(&no_reply);
+    let run = run_bounded(&ns, cmd, "bridge-no-reply", PATIENCE);
+    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    assert!(
+        run.stderr.contains(&format!(
+            "no access_control policy allows egress `reply` on balanced/{}/disarm",
+            ns.robot
+        )),
         "{}",
         run.stderr
     );
