@@ -29,7 +29,7 @@ use balance_client::{
 use balance_foxglove::topics::{FleetStateMessage, TransitionMessage};
 use serde_json::json;
 use zenoh::bytes::Encoding;
-use zenoh::handlers::FifoChannelHandler;
+use zenoh::handlers::RingChannelHandler;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 use zenoh::{Session, Wait};
@@ -170,7 +170,9 @@ pub fn run(settings: &BridgeSettings, stop: &AtomicBool) -> Result<(), String> {
         Some(
             session
                 .declare_queryable(&disarm_key)
-                .with(zenoh::handlers::FifoChannel::new(8))
+                // A ring drops the oldest query when full; a FIFO would stall zenoh's receive
+                // thread, and with it every stream, behind a flood of disarms.
+                .with(zenoh::handlers::RingChannel::new(8))
                 .wait()
                 .map_err(|e| format!("cannot declare {disarm_key}: {e}"))?,
         )
@@ -197,7 +199,7 @@ pub fn run(settings: &BridgeSettings, stop: &AtomicBool) -> Result<(), String> {
 fn read_loop(
     settings: &BridgeSettings,
     shared: &Shared,
-    disarm: Option<&Queryable<FifoChannelHandler<Query>>>,
+    disarm: Option<&Queryable<RingChannelHandler<Query>>>,
     stop: &AtomicBool,
 ) -> Result<(), String> {
     let robot = &settings.robot;
@@ -212,6 +214,18 @@ fn read_loop(
         .ipc(settings.ipc.clone())
         .subscriber()
         .map_err(|e| format!("robot {robot:?}: cannot read the trace: {e}"))?;
+    // Said once every port is open: from here no transition is missed.
+    eprintln!(
+        "balance-zenoh: robot {} on balanced/{}/… (state at {} Hz, disarm {})",
+        settings.robot,
+        settings.robot,
+        settings.state_hz,
+        if settings.allow_disarm {
+            "served: the config passed the mutual-TLS and access checks"
+        } else {
+            "not served"
+        }
+    );
     let mut reader = Reader::new(settings.state_hz);
     let mut last_status_poll = Instant::now() - STATUS_POLL;
     while !stop.load(Ordering::Relaxed) {

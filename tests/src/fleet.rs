@@ -61,7 +61,8 @@ pub fn robot(ns: &Namespace, bridge_args: &[&str], seconds: u32) -> FleetRobot {
             .expect("balance-zenoh starts"),
     );
     // The bridge's trace subscriber must exist before the first transition (auto_arm on the
-    // plant's first samples) for the test to see every one.
+    // plant's first samples) for the test to see every one: the bridge says its start line
+    // once its ports are open.
     let deadline = Instant::now() + PATIENCE;
     while !ns.read("bridge.err").contains("on balanced/") {
         assert!(
@@ -71,7 +72,6 @@ pub fn robot(ns: &Namespace, bridge_args: &[&str], seconds: u32) -> FleetRobot {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    std::thread::sleep(Duration::from_millis(500));
     let plant = ns.spawn_realtime_plant(seconds);
     FleetRobot {
         daemon,

@@ -140,17 +140,6 @@ pub fn binary(name: &str) -> PathBuf {
     path
 }
 
-static FLEET_BUILT: Once = Once::new();
-
-/// The path of a binary of the fleet package (`balance-zenoh`, `balance-fleet`), built once if
-/// needed. Apart from [`binary`], so that only the tests that use the fleet build zenoh.
-pub fn fleet_binary(name: &str) -> PathBuf {
-    let path = profile_dir().join(name);
-    FLEET_BUILT.call_once(|| cargo_build(&["-p", "balance-zenoh", "--bins"]));
-    assert!(path.exists(), "{} was not built", path.display());
-    path
-}
-
 /// A private namespace: a temp directory, an iceoryx2 prefix and a robot name of its own.
 ///
 /// Dropping it removes what iceoryx2 leaves of the namespace in the default root (the

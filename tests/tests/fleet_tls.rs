@@ -16,7 +16,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::{
-    config_file, fleet_binary, ms, one_at_a_time, precondition, terminate, text, Namespace, Reaped,
+    binary, config_file, ms, one_at_a_time, precondition, terminate, text, Namespace, Reaped,
     EVENT_LOOP, PATIENCE,
 };
 use serde_json::Value;
@@ -408,7 +408,7 @@ impl Robot {
 /// goes to `bridge.out` and `bridge.err`.
 fn spawn_bridge(ns: &Namespace, config: &Path) -> Reaped {
     Reaped(
-        Command::new(fleet_binary("balance-zenoh"))
+        Command::new(binary("balance-zenoh"))
             .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
             .arg("--allow-disarm")
             .arg("--zenoh-config")
@@ -472,7 +472,7 @@ fn run_bounded(ns: &Namespace, mut cmd: Command, log: &str, within: Duration) ->
 /// `balance-fleet ARGS` with `--zenoh-config config` when given.
 #[track_caller]
 fn fleet(ns: &Namespace, args: &[&str], config: Option<&Path>, log: &str) -> Run {
-    let mut cmd = Command::new(fleet_binary("balance-fleet"));
+    let mut cmd = Command::new(binary("balance-fleet"));
     cmd.args(args);
     if let Some(config) = config {
         cmd.arg("--zenoh-config").arg(config);
@@ -784,7 +784,7 @@ fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
         ),
     )
     .unwrap();
-    let mut cmd = Command::new(fleet_binary("balance-zenoh"));
+    let mut cmd = Command::new(binary("balance-zenoh"));
     cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
         .arg("--allow-disarm")
         .arg("--zenoh-config")
@@ -812,7 +812,7 @@ fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
 
     // The shipped TLS config with a tcp/ listener on the command line is refused too: the
     // command line's endpoints replace the file's, and the check sees what will run.
-    let mut cmd = Command::new(fleet_binary("balance-zenoh"));
+    let mut cmd = Command::new(binary("balance-zenoh"));
     cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
         .arg("--allow-disarm")
         .arg("--zenoh-config")
@@ -841,7 +841,7 @@ fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
         ),
     )
     .unwrap();
-    let mut cmd = Command::new(fleet_binary("balance-zenoh"));
+    let mut cmd = Command::new(binary("balance-zenoh"));
     cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
         .arg("--allow-disarm")
         .arg("--zenoh-config")

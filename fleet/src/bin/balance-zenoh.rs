@@ -72,17 +72,6 @@ fn main() -> ExitCode {
         allow_disarm: args.allow_disarm,
         queue_capacity: args.queue,
     };
-    eprintln!(
-        "balance-zenoh: robot {} on balanced/{}/… (state at {} Hz, disarm {})",
-        settings.robot,
-        settings.robot,
-        settings.state_hz,
-        if settings.allow_disarm {
-            "served"
-        } else {
-            "not served"
-        }
-    );
     match bridge::run(&settings, &stop) {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
