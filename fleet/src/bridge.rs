@@ -192,6 +192,7 @@ pub fn run(settings: &BridgeSettings, stop: &AtomicBool) -> Result<(), String> {
     let published = publisher
         .join()
         .map_err(|_| "the publisher thread panicked".to_owned())?;
+    eprintln!("balance-zenoh: stopped: {}", bridge_report(&shared));
     read.and(published)
 }
 

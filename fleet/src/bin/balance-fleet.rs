@@ -3,6 +3,7 @@
 //! asks one robot's bridge to disarm it; `router` is the desk's zenoh router the robots
 //! connect to.
 
+use std::io::Write as _;
 use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -117,26 +118,34 @@ fn run(command: Command) -> Result<ExitCode, String> {
             let stop = balance_zenoh::stop_on_signals()?;
             let z = open(&session, Role::Desk)?;
             let watch = FleetWatch::start(&z)?;
-            let print = |watch: &FleetWatch| {
+            // A reader that goes away (`| head`) ends the listing, as it ends any filter.
+            let print = |watch: &FleetWatch, first: bool| -> std::io::Result<()> {
                 let now = Instant::now();
-                watch.with(|v| {
+                let text = watch.with(|v| {
                     if json {
-                        println!("{}", v.json(now));
+                        format!("{}\n", v.json(now))
+                    } else if first {
+                        v.table(now)
                     } else {
-                        print!("{}", v.table(now));
+                        format!("\n{}", v.table(now))
                     }
-                })
+                });
+                let mut out = std::io::stdout().lock();
+                out.write_all(text.as_bytes())?;
+                out.flush()
             };
             sleep_unless(&stop, Duration::from_millis(listen_ms));
-            print(&watch);
-            while follow && !stop.load(Ordering::Relaxed) {
+            let mut printed = print(&watch, true);
+            while printed.is_ok() && follow && !stop.load(Ordering::Relaxed) {
                 sleep_unless(&stop, Duration::from_secs(1));
-                if !json {
-                    println!();
-                }
-                print(&watch);
+                printed = print(&watch, false);
             }
-            Ok(ExitCode::SUCCESS)
+            match printed {
+                Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => {
+                    Err(format!("cannot write the listing: {e}"))
+                }
+                _ => Ok(ExitCode::SUCCESS),
+            }
         }
         Command::Disarm {
             robot,
