@@ -7,7 +7,9 @@
 //! proven readable when someone else's code reads it. The Python driver tests (and the
 //! bench's Python-driver row) run this checkout's `balance_client` package over PyPI's
 //! `iceoryx2`. The ODrive codec test checks balance-odrive's CAN frames against PyPI's
-//! `cantools` reading ODrive's DBC. Versions are pinned in `tests/python/requirements.txt`.
+//! `cantools` reading ODrive's DBC, and the fleet tests read every robot's zenoh keys with
+//! PyPI's `eclipse-zenoh` (tests/python/fleet_subscriber.py). Versions are pinned in
+//! `tests/python/requirements.txt`.
 //!
 //! The venv lives in the target directory (`target/py-venv`), made once per machine by
 //! whichever test needs it first (`.ci/run` makes it up front only to fail earlier); each
