@@ -6,6 +6,11 @@
 //! JSON with a JSON schema (schemars), which Foxglove's Plot, Raw Messages and Log panels read
 //! with no set-up, and which any reader decodes without generated code. Field names carry
 //! their units, like the wire messages.
+//!
+//! The desk's fleet view (`balance-foxglove --zenoh`, [`FleetTopics`]) carries the same
+//! messages per robot under `/<robot>` ([`ROBOT_TOPICS`], [`robot_topic`]), with the same
+//! schemas, and again on the combined `/fleet/…` topics with a `robot` field ([`OfRobot`]),
+//! which a layout's `{robot==$robot}` filter selects.
 
 use std::sync::Arc;
 
@@ -341,10 +346,7 @@ impl TransitionMessage {
         use foxglove::messages::log::Level;
         let stopped = matches!(self.mode.as_str(), "SafeStop" | "Fault") || self.fault != "None";
         Log {
-            timestamp: Some(Timestamp::new(
-                (unix_ns / 1_000_000_000) as u32,
-                (unix_ns % 1_000_000_000) as u32,
-            )),
+            timestamp: Some(timestamp(unix_ns)),
             level: if stopped { Level::Warning } else { Level::Info } as i32,
             message: format!("#{} {}", self.index, self.text),
             name: process.to_owned(),
@@ -352,6 +354,14 @@ impl TransitionMessage {
             line: 0,
         }
     }
+}
+
+/// A `foxglove.Log`'s timestamp of Unix time `unix_ns`.
+fn timestamp(unix_ns: u64) -> Timestamp {
+    Timestamp::new(
+        (unix_ns / 1_000_000_000) as u32,
+        (unix_ns % 1_000_000_000) as u32,
+    )
 }
 
 /// The `/mode` message of a transition at `unix_ns`: a warning when it leaves the robot
@@ -444,6 +454,259 @@ impl WallClock {
     /// Unix ns of monotonic `ns` (saturating at the ends of u64).
     pub fn unix_ns(&self, ns: u64) -> u64 {
         (i128::from(ns) + self.offset_ns).clamp(0, i128::from(u64::MAX)) as u64
+    }
+}
+
+/// `/telemetry`: a robot's `balancectl status --json` object as its fleet bridge publishes it
+/// (10 Hz). Only the desk's fleet view has it; a local view has the per-cycle topics instead.
+pub const TELEMETRY: &str = "/telemetry";
+/// The topics of every robot in the desk's fleet view (`balance-foxglove --zenoh`), each under
+/// `/<robot>` ([`robot_topic`]) and again, for every robot with its name, under `/fleet`.
+pub const ROBOT_TOPICS: [&str; 5] = [STATE, REFERENCE, COMMAND, MODE, TELEMETRY];
+/// The combined topics' first level: `/fleet/state`... carry every robot's messages with a
+/// `robot` field. Foxglove's message paths take a variable in a filter
+/// (`/fleet/state{robot==$robot}.pitch_rad`) but never in a topic name, so a layout whose
+/// panels follow a `robot` variable reads these. A robot of this name gets no topics of its
+/// own (they would be these); it is on the combined ones like any other.
+pub const FLEET: &str = "fleet";
+/// The schema name of `/<robot>/telemetry` and `/fleet/telemetry`.
+pub const STATUS_SCHEMA: &str = "balanced.Status";
+
+/// `/<robot><topic>`: one of [`ROBOT_TOPICS`] for one robot (or for [`FLEET`]).
+pub fn robot_topic(robot: &str, topic: &str) -> String {
+    format!("/{robot}{topic}")
+}
+
+/// A message of a combined `/fleet/…` topic: the robot's name beside the message's own
+/// fields, so `{robot==$robot}` picks one robot's messages and the fields keep their paths.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct OfRobot<T> {
+    /// The robot (its daemon's `robot_name`, the key `balanced/<robot>/…` it came on).
+    pub robot: String,
+    #[serde(flatten)]
+    pub message: T,
+}
+
+impl<T> OfRobot<T> {
+    /// `message` of `robot`.
+    pub fn new(robot: &str, message: T) -> OfRobot<T> {
+        OfRobot {
+            robot: robot.to_owned(),
+            message,
+        }
+    }
+}
+
+json_topic!(OfRobot<StateMessage>, "balanced.fleet.State");
+json_topic!(OfRobot<CommandMessage>, "balanced.fleet.Command");
+json_topic!(OfRobot<ReferenceMessage>, "balanced.fleet.Reference");
+
+/// The JSON schema of the status object (`balancectl status --json`, `/<robot>/telemetry`),
+/// derived from the object [`status_report`](balance_client::status_report) builds, so a
+/// field added there is in the schema with nothing to change here. A number may be `null`
+/// (a float that is not finite has no JSON form).
+#[cfg(feature = "zenoh")]
+pub fn status_schema() -> foxglove::Schema {
+    use balance_client::status_report;
+    let mut sample = balance_client::Telemetry::default();
+    // One verdict, so that the list's items have their shape in the schema.
+    sample.verdicts[0].seq = 1;
+    let mut schema = schema_of_value(&status_report::json(&status_report::rows("robot", &sample)));
+    schema["title"] = STATUS_SCHEMA.into();
+    foxglove::Schema::new(
+        STATUS_SCHEMA,
+        "jsonschema",
+        serde_json::to_vec(&schema).expect("a schema serialises"),
+    )
+}
+
+/// A JSON schema that `value`'s shape satisfies, and any value of the same shape.
+#[cfg(feature = "zenoh")]
+fn schema_of_value(value: &serde_json::Value) -> serde_json::Value {
+    use serde_json::{json, Value};
+    match value {
+        Value::Object(fields) => json!({
+            "type": "object",
+            "properties": fields
+                .iter()
+                .map(|(k, v)| (k.clone(), schema_of_value(v)))
+                .collect::<serde_json::Map<_, _>>(),
+        }),
+        Value::Array(items) => json!({
+            "type": "array",
+            "items": items.first().map_or_else(|| json!({}), schema_of_value),
+        }),
+        Value::String(_) => json!({ "type": "string" }),
+        Value::Bool(_) => json!({ "type": "boolean" }),
+        Value::Number(_) | Value::Null => json!({ "type": ["number", "null"] }),
+    }
+}
+
+/// The status object's channel on `topic`: JSON, which Foxglove's WebSocket client takes
+/// only with a schema.
+#[cfg(feature = "zenoh")]
+fn status_channel(context: &Arc<Context>, topic: &str) -> Arc<foxglove::RawChannel> {
+    ChannelBuilder::new(topic)
+        .context(context)
+        .message_encoding("json")
+        .schema(status_schema())
+        .build_raw()
+        .expect("a message encoding is given")
+}
+
+/// One robot's topics in the fleet view, `/<robot>/state`... ([`ROBOT_TOPICS`]), with the
+/// local topics' schemas, so a panel made on a robot's own `/state` reads `/<robot>/state`.
+#[cfg(feature = "zenoh")]
+pub struct RobotTopics {
+    state: Channel<StateMessage>,
+    reference: Channel<ReferenceMessage>,
+    command: Channel<CommandMessage>,
+    mode: Channel<Log>,
+    telemetry: Arc<foxglove::RawChannel>,
+}
+
+#[cfg(feature = "zenoh")]
+impl RobotTopics {
+    fn new(context: &Arc<Context>, robot: &str) -> RobotTopics {
+        let channel = |topic: &str| ChannelBuilder::new(robot_topic(robot, topic)).context(context);
+        RobotTopics {
+            state: channel(STATE).build(),
+            reference: channel(REFERENCE).build(),
+            command: channel(COMMAND).build(),
+            mode: channel(MODE).build(),
+            telemetry: status_channel(context, &robot_topic(robot, TELEMETRY)),
+        }
+    }
+}
+
+/// The combined topics of the fleet view: `/fleet/state`... ([`FLEET`]).
+#[cfg(feature = "zenoh")]
+struct CombinedTopics {
+    state: Channel<OfRobot<StateMessage>>,
+    reference: Channel<OfRobot<ReferenceMessage>>,
+    command: Channel<OfRobot<CommandMessage>>,
+    mode: Channel<Log>,
+    telemetry: Arc<foxglove::RawChannel>,
+}
+
+/// The desk's fleet view: the combined `/fleet/…` topics from the start, and each robot's own
+/// topics from the first time anything of it is logged (they stay when its bridge goes, so a
+/// layout keeps its last messages). Every `log_*` writes the message on both.
+///
+/// The caller gives each message's time: `balance-foxglove --zenoh` uses the desk's wall
+/// clock when the sample arrived, because a robot's stamps are its own `CLOCK_MONOTONIC`,
+/// which no other computer can read (the stamps stay in the messages: `/state`'s `stamp_ns`).
+#[cfg(feature = "zenoh")]
+pub struct FleetTopics {
+    context: Arc<Context>,
+    combined: CombinedTopics,
+    robots: std::sync::Mutex<std::collections::BTreeMap<String, Arc<RobotTopics>>>,
+}
+
+#[cfg(feature = "zenoh")]
+impl Default for FleetTopics {
+    fn default() -> FleetTopics {
+        FleetTopics::new()
+    }
+}
+
+#[cfg(feature = "zenoh")]
+impl FleetTopics {
+    /// The combined topics in a new context of their own.
+    pub fn new() -> FleetTopics {
+        let context = Context::new();
+        let channel =
+            |topic: &str| ChannelBuilder::new(robot_topic(FLEET, topic)).context(&context);
+        FleetTopics {
+            combined: CombinedTopics {
+                state: channel(STATE).build(),
+                reference: channel(REFERENCE).build(),
+                command: channel(COMMAND).build(),
+                mode: channel(MODE).build(),
+                telemetry: status_channel(&context, &robot_topic(FLEET, TELEMETRY)),
+            },
+            robots: Default::default(),
+            context,
+        }
+    }
+
+    /// The context recorders and servers attach to.
+    pub fn context(&self) -> &Arc<Context> {
+        &self.context
+    }
+
+    /// The combined topics, in the order of [`ROBOT_TOPICS`].
+    pub fn combined_topics() -> [String; 5] {
+        ROBOT_TOPICS.map(|t| robot_topic(FLEET, t))
+    }
+
+    /// `robot`'s own topics, made the first time; `None` for a robot named [`FLEET`].
+    fn robot(&self, robot: &str) -> Option<Arc<RobotTopics>> {
+        if robot == FLEET {
+            return None;
+        }
+        let mut robots = self.robots.lock().unwrap_or_else(|e| e.into_inner());
+        let topics = robots
+            .entry(robot.to_owned())
+            .or_insert_with(|| Arc::new(RobotTopics::new(&self.context, robot)));
+        Some(Arc::clone(topics))
+    }
+
+    /// One cycle of `robot` at `unix_ns`: `/state`, `/reference` and `/command`.
+    pub fn log_state(&self, robot: &str, m: &FleetStateMessage, unix_ns: u64) {
+        if let Some(own) = self.robot(robot) {
+            own.state.log_with_time(&m.state, unix_ns);
+            own.reference.log_with_time(&m.reference, unix_ns);
+            own.command.log_with_time(&m.command, unix_ns);
+        }
+        let c = &self.combined;
+        c.state
+            .log_with_time(&OfRobot::new(robot, m.state), unix_ns);
+        c.reference
+            .log_with_time(&OfRobot::new(robot, m.reference), unix_ns);
+        c.command
+            .log_with_time(&OfRobot::new(robot, m.command.clone()), unix_ns);
+    }
+
+    /// One transition of `robot` on `/mode` at `unix_ns`, the robot named as the log's writer
+    /// (Foxglove's Log panel shows it beside each line).
+    pub fn log_transition(&self, robot: &str, t: &TransitionMessage, unix_ns: u64) {
+        self.log_mode(robot, &t.log(unix_ns, robot), unix_ns);
+    }
+
+    /// A line of the desk's own on `robot`'s `/mode` at `unix_ns` (its bridge came or went).
+    pub fn log_note(
+        &self,
+        robot: &str,
+        level: foxglove::messages::log::Level,
+        text: &str,
+        unix_ns: u64,
+    ) {
+        let log = Log {
+            timestamp: Some(timestamp(unix_ns)),
+            level: level as i32,
+            message: text.to_owned(),
+            name: robot.to_owned(),
+            file: String::new(),
+            line: 0,
+        };
+        self.log_mode(robot, &log, unix_ns);
+    }
+
+    fn log_mode(&self, robot: &str, log: &Log, unix_ns: u64) {
+        if let Some(own) = self.robot(robot) {
+            own.mode.log_with_time(log, unix_ns);
+        }
+        self.combined.mode.log_with_time(log, unix_ns);
+    }
+
+    /// `robot`'s status object (JSON text, with its `robot` field) on `/telemetry` at `unix_ns`.
+    pub fn log_telemetry(&self, robot: &str, status_json: &[u8], unix_ns: u64) {
+        let meta = foxglove::PartialMetadata::with_log_time(unix_ns);
+        if let Some(own) = self.robot(robot) {
+            own.telemetry.log_with_meta(status_json, meta);
+        }
+        self.combined.telemetry.log_with_meta(status_json, meta);
     }
 }
 
@@ -610,5 +873,42 @@ mod layout_tests {
         for id in panels.keys() {
             assert!(mosaic.contains(&format!("\"{id}\"")), "{id} is not placed");
         }
+    }
+
+    /// Whether the dotted `fields` name a property of the JSON schema `schema`.
+    #[cfg(feature = "zenoh")]
+    fn schema_has(schema: &serde_json::Value, fields: &str) -> bool {
+        fields
+            .split('.')
+            .try_fold(schema, |s, field| s["properties"].get(field))
+            .is_some()
+    }
+
+    #[cfg(feature = "zenoh")]
+    #[test]
+    fn a_combined_message_is_the_robots_message_with_its_name() {
+        let m = OfRobot::new("r1", CycleMessages::of(&CycleRecord::default()).state);
+        let json = serde_json::to_value(&m).unwrap();
+        assert_eq!(json["robot"], "r1");
+        assert_eq!(json["pitch_rad"], 0.0);
+        let back: OfRobot<StateMessage> = serde_json::from_value(json).unwrap();
+        assert_eq!(back, m);
+        let schema = OfRobot::<StateMessage>::get_schema().unwrap();
+        let schema: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+        for field in fields(STATE).iter().map(String::as_str).chain(["robot"]) {
+            assert!(schema_has(&schema, field), "{field}: {schema}");
+        }
+        let status = status_schema();
+        let status: serde_json::Value = serde_json::from_slice(&status.data).unwrap();
+        for field in [
+            "robot",
+            "mode",
+            "counters.deadline_misses",
+            "latency_ns.end_to_end.p99",
+            "state.pitch_rad",
+        ] {
+            assert!(schema_has(&status, field), "status has {field}: {status}");
+        }
+        assert_eq!(status["properties"]["verdicts"]["items"]["type"], "object");
     }
 }
