@@ -9,11 +9,15 @@
 //! It links the client library only (the wire's [`CycleRecord`](balance_client::messages::CycleRecord)
 //! and trace service), never the control math or the daemon. The live server is behind the
 //! default `websocket` feature; recorders leave it off. The fleet's zenoh session
-//! ([`fleet_session`]), which both the fleet bridge and `balance-foxglove --zenoh` open, is
-//! behind the default `zenoh` feature, beside the topics both carry.
+//! ([`fleet_session`]), which both the fleet bridge and `balance-foxglove --zenoh` open, and
+//! the desk's reading of it into one robot-per-prefix view ([`fleet_view`],
+//! [`topics::FleetTopics`]) are behind the default `zenoh` feature, beside the topics both
+//! carry.
 
 #[cfg(feature = "zenoh")]
 pub mod fleet_session;
+#[cfg(feature = "zenoh")]
+pub mod fleet_view;
 pub mod read;
 pub mod recorder;
 pub mod topics;
