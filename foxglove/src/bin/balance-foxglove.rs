@@ -12,6 +12,11 @@
 //! daemon traces one cycle per sample) and the `balancectl list` command that shows what runs
 //! there; it keeps serving, since the daemon may start later, and says once when the trace
 //! does start.
+//!
+//! With `--zenoh ENDPOINT` it shows the fleet instead: it reads no iceoryx2, connects to the
+//! fleet's zenoh (the desk's router, or a robot's bridge) and serves every robot whose bridge
+//! publishes there, under `/<robot>/…` and on the combined `/fleet/…` topics whose messages
+//! carry the robot's name ([`balance_foxglove::fleet_view`]).
 
 use std::net::SocketAddr;
 use std::process::ExitCode;
@@ -44,6 +49,31 @@ struct Args {
     /// free port (printed at start).
     #[arg(long, value_name = "ADDR:PORT", default_value = "127.0.0.1:8765")]
     listen: SocketAddr,
+    /// Serve the fleet instead of one robot: connect to this zenoh endpoint (the desk's
+    /// router, e.g. `tcp/192.0.2.10:7447`, or a robot's bridge) and serve every robot seen
+    /// there under `/<robot>/…` and on `/fleet/…`. Reads no iceoryx2. Repeatable (a client
+    /// takes the first that answers).
+    #[arg(
+        long,
+        value_name = "ENDPOINT",
+        conflicts_with_all = ["robot_name", "ipc_prefix", "ipc_root"]
+    )]
+    zenoh: Vec<String>,
+    /// A zenoh json5 config file for the fleet view (TLS, a router list, …); `--zenoh`
+    /// endpoints replace its own. Alone, it also selects the fleet view.
+    #[arg(
+        long,
+        value_name = "FILE",
+        conflicts_with_all = ["robot_name", "ipc_prefix", "ipc_root"]
+    )]
+    zenoh_config: Option<std::path::PathBuf>,
+}
+
+impl Args {
+    /// `--zenoh` or `--zenoh-config`: the fleet view.
+    fn fleet(&self) -> bool {
+        !self.zenoh.is_empty() || self.zenoh_config.is_some()
+    }
 }
 
 /// Messages the server queues per client before it drops the oldest: 4 s of all five
@@ -61,7 +91,12 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    match run(&args) {
+    let served = if args.fleet() {
+        run_fleet(&args)
+    } else {
+        run(&args)
+    };
+    match served {
         Ok(()) => ExitCode::SUCCESS,
         Err(message) => {
             eprintln!("balance-foxglove: {message}");
@@ -70,12 +105,103 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(args: &Args) -> Result<(), String> {
+/// A flag SIGINT and SIGTERM set.
+fn stop_flag() -> Result<Arc<AtomicBool>, String> {
     let stop = Arc::new(AtomicBool::new(false));
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop))
             .map_err(|e| format!("cannot handle signal {signal}: {e}"))?;
     }
+    Ok(stop)
+}
+
+/// The fleet view: zenoh in, one WebSocket server out, until a signal.
+#[cfg(feature = "zenoh")]
+fn run_fleet(args: &Args) -> Result<(), String> {
+    use balance_foxglove::fleet_session::{self, Role, SessionArgs};
+    use balance_foxglove::fleet_view::FleetWatch;
+    use balance_foxglove::topics::{FleetTopics, ROBOT_TOPICS};
+    use zenoh::Wait;
+
+    zenoh::init_log_from_env_or("error");
+    let stop = stop_flag()?;
+    let session_args = SessionArgs {
+        connect: args.zenoh.clone(),
+        listen: Vec::new(),
+        zenoh_config: args.zenoh_config.clone(),
+    };
+    let config = fleet_session::config(&session_args, Role::Desk)?;
+    let connect = fleet_session::endpoints(&config, "connect/endpoints");
+    let session = zenoh::open(config).wait().map_err(|e| {
+        format!(
+            "cannot open the zenoh session (connect {connect:?}): {e} (does the desk's \
+             router or a robot's bridge listen there?)"
+        )
+    })?;
+    let topics = Arc::new(FleetTopics::new());
+    let server = WebSocketServer::new()
+        .name("balanced fleet")
+        .bind(args.listen.ip().to_string(), args.listen.port())
+        .message_backlog_size(CLIENT_BACKLOG)
+        .context(topics.context())
+        .start_blocking()
+        .map_err(|e| format!("--listen {}: cannot serve: {e}", args.listen))?;
+    eprintln!(
+        "balance-foxglove: the fleet on zenoh {} on ws://{}:{} (topics /<robot>{{{}}} for each \
+         robot, and {} with every robot's name in `robot`; times are this desk's arrival \
+         times)",
+        connect.join(" "),
+        args.listen.ip(),
+        server.port(),
+        ROBOT_TOPICS.join(","),
+        FleetTopics::combined_topics().join(" "),
+    );
+    let watch = FleetWatch::start(&session, Arc::clone(&topics))?;
+    let watching = Instant::now();
+    let mut warned = false;
+    while !stop.load(Ordering::Relaxed) {
+        std::thread::sleep(Duration::from_millis(100));
+        for note in watch.take_notes() {
+            eprintln!("balance-foxglove: {note}");
+        }
+        // The liveliness history answers within the window: no token by then is no bridge.
+        if !warned && watching.elapsed() >= ANSWER_WINDOW && watch.counts().is_empty() {
+            warned = true;
+            eprintln!(
+                "balance-foxglove: no robot's bridge answered on zenoh {} within {:.0} s (no \
+                 balance-zenoh publishes there, or its access control refuses this desk); \
+                 serving, and a robot appears when its bridge does",
+                connect.join(" "),
+                ANSWER_WINDOW.as_secs_f64()
+            );
+        }
+    }
+    let counts = watch.counts();
+    drop(watch);
+    server.stop().wait_blocking();
+    if let Err(e) = session.close().wait() {
+        eprintln!("balance-foxglove: closing the zenoh session: {e}");
+    }
+    if counts.is_empty() {
+        eprintln!("balance-foxglove: no robot was seen");
+    }
+    for (robot, c) in counts {
+        eprintln!(
+            "balance-foxglove: robot {robot:?}: {} cycles, {} transitions, {} status objects; \
+             {} undecodable, {} without a stamp; bridge alive {} times, gone {} times",
+            c.state, c.transitions, c.telemetry, c.undecodable, c.unstamped, c.alive, c.gone
+        );
+    }
+    Ok(())
+}
+
+#[cfg(not(feature = "zenoh"))]
+fn run_fleet(_: &Args) -> Result<(), String> {
+    Err("--zenoh: this balance-foxglove was built without the `zenoh` feature".to_owned())
+}
+
+fn run(args: &Args) -> Result<(), String> {
+    let stop = stop_flag()?;
     let ipc = args.ipc.settings();
     let mut trace: TraceSubscriber = TracePublisher::builder(&args.robot_name)
         .ipc(ipc.clone())
