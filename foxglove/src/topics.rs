@@ -875,6 +875,23 @@ mod layout_tests {
         }
     }
 
+    /// The fleet layout's message paths: `(panel, path, whether the panel plots fields)`.
+    #[cfg(feature = "zenoh")]
+    fn fleet_layout_paths(layout: &serde_json::Value) -> Vec<(String, String, bool)> {
+        let mut out = Vec::new();
+        for (id, panel) in layout["configById"].as_object().unwrap() {
+            for path in panel["paths"].as_array().into_iter().flatten() {
+                out.push((id.clone(), path["value"].as_str().unwrap().to_owned(), true));
+            }
+            for key in ["topicPath", "topicToRender"] {
+                if let Some(path) = panel[key].as_str() {
+                    out.push((id.clone(), path.to_owned(), false));
+                }
+            }
+        }
+        out
+    }
+
     /// Whether the dotted `fields` name a property of the JSON schema `schema`.
     #[cfg(feature = "zenoh")]
     fn schema_has(schema: &serde_json::Value, fields: &str) -> bool {
@@ -882,6 +899,62 @@ mod layout_tests {
             .split('.')
             .try_fold(schema, |s, field| s["properties"].get(field))
             .is_some()
+    }
+
+    #[cfg(feature = "zenoh")]
+    #[test]
+    fn the_fleet_layout_reads_the_combined_topics_of_the_robot_variable() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/foxglove/balanced-fleet.json"
+        );
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        assert!(
+            layout["globalVariables"]["robot"].is_string(),
+            "the layout defines the robot variable"
+        );
+        let fleet = FleetTopics::new();
+        let combined = FleetTopics::combined_topics();
+        let filter = "{robot==$robot}";
+        let mut fields = 0;
+        for (id, path, plots) in fleet_layout_paths(&layout) {
+            let end = path.find(['{', '.']).unwrap_or(path.len());
+            let (topic, rest) = path.split_at(end);
+            assert!(
+                combined.iter().any(|t| t == topic),
+                "{id} reads {path}: {topic} is none of {combined:?}"
+            );
+            let channel = fleet.context().get_channel_by_topic(topic).unwrap();
+            let schema = channel.schema().unwrap();
+            if topic == robot_topic(FLEET, MODE) {
+                assert_eq!(schema.name, "foxglove.Log");
+                assert_eq!(rest, "", "{id}: the Log panel shows every robot's lines");
+                continue;
+            }
+            let rest = rest
+                .strip_prefix(filter)
+                .unwrap_or_else(|| panic!("{id} reads {path} without {filter}"));
+            let json: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+            assert!(schema_has(&json, "robot"), "{topic} has no robot field");
+            match rest.strip_prefix('.') {
+                Some(field) => {
+                    assert!(plots, "{id}: {path}");
+                    assert!(
+                        schema_has(&json, field),
+                        "{id} reads {path}: {topic} ({}) has no {field}",
+                        schema.name
+                    );
+                    fields += 1;
+                }
+                None => assert!(rest.is_empty() && !plots, "{id}: {path}"),
+            }
+        }
+        assert!(fields >= 10, "θ, x, ψ, currents, latency, mode: {fields}");
+        let mosaic = layout["layout"].to_string();
+        for id in layout["configById"].as_object().unwrap().keys() {
+            assert!(mosaic.contains(&format!("\"{id}\"")), "{id} is not placed");
+        }
     }
 
     #[cfg(feature = "zenoh")]
