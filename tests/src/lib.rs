@@ -129,6 +129,8 @@ pub fn binary(name: &str) -> PathBuf {
             "balance-foxglove",
             "-p",
             "balance-odrive",
+            "-p",
+            "balance-zenoh",
             "--bins",
         ]);
     });

@@ -1,0 +1,366 @@
+//! A fleet from one desk in Foxglove: two robots (a daemon, a plant and a fleet bridge each)
+//! on zenoh over 127.0.0.1, one `balance-foxglove --zenoh` serving both on one WebSocket
+//! server, and a raw WebSocket client speaking the Foxglove protocol, as Foxglove does.
+
+use std::collections::BTreeMap;
+use std::net::{TcpListener, TcpStream};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use balance_tests::{binary, sigterm, terminate, Namespace, Reaped, EVENT_LOOP, PATIENCE};
+use serde_json::Value;
+
+type Socket = tungstenite::WebSocket<TcpStream>;
+
+/// A port nothing listens on now (the bridge binds it a moment later).
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+/// Waits until something accepts TCP connections on `port`, while `process` runs.
+fn wait_listening(port: u16, process: &mut Reaped, ns: &Namespace, log: &str) {
+    let deadline = Instant::now() + PATIENCE;
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        if let Ok(Some(status)) = process.0.try_wait() {
+            panic!("exited {status} before listening: {}", ns.read(log));
+        }
+        assert!(
+            Instant::now() < deadline,
+            "nothing listens on {port}: {}",
+            ns.read(log)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The WebSocket port `balance-foxglove` announces in the namespace's file `log`.
+fn announced_port(ns: &Namespace, log: &str, desk: &mut Reaped) -> u16 {
+    let deadline = Instant::now() + PATIENCE;
+    loop {
+        let text = ns.read(log);
+        if let Some(port) = text
+            .split("ws://127.0.0.1:")
+            .nth(1)
+            .and_then(|rest| rest.split_whitespace().next())
+            .and_then(|p| p.parse().ok())
+        {
+            return port;
+        }
+        if let Ok(Some(status)) = desk.0.try_wait() {
+            panic!("balance-foxglove exited {status}: {text}");
+        }
+        assert!(Instant::now() < deadline, "never listened: {text}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn connect(port: u16) -> Socket {
+    use tungstenite::client::IntoClientRequest;
+    let stream = TcpStream::connect(("127.0.0.1", port)).expect("the server accepts");
+    stream.set_read_timeout(Some(PATIENCE)).unwrap();
+    let mut request = format!("ws://127.0.0.1:{port}")
+        .into_client_request()
+        .unwrap();
+    request
+        .headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    tungstenite::client(request, stream)
+        .expect("WebSocket handshake")
+        .0
+}
+
+/// Reads advertisements (the server sends one for each batch of new channels) until every
+/// topic of `wanted` is advertised; every channel advertised by then, by topic.
+fn advertised(socket: &mut Socket, wanted: &[String], desk_log: impl Fn() -> String) -> Channels {
+    let deadline = Instant::now() + PATIENCE;
+    let mut channels = Channels::new();
+    while !wanted.iter().all(|t| channels.contains_key(t)) {
+        assert!(
+            Instant::now() < deadline,
+            "advertised {:?}, not all of {wanted:?}: {}",
+            channels.keys().collect::<Vec<_>>(),
+            desk_log()
+        );
+        let message = socket
+            .read()
+            .unwrap_or_else(|e| panic!("no advertisement: {e}: {}", desk_log()));
+        let tungstenite::Message::Text(text) = message else {
+            continue;
+        };
+        let json: Value = serde_json::from_str(&text).unwrap();
+        if json["op"] != "advertise" {
+            continue;
+        }
+        for c in json["channels"].as_array().unwrap() {
+            channels.insert(c["topic"].as_str().unwrap().to_owned(), c.clone());
+        }
+    }
+    channels
+}
+
+type Channels = BTreeMap<String, Value>;
+
+/// Subscribes to `topics`; the topic of each subscription id.
+fn subscribe(socket: &mut Socket, channels: &Channels, topics: &[String]) -> BTreeMap<u32, String> {
+    let subscriptions: Vec<Value> = topics
+        .iter()
+        .enumerate()
+        .map(|(i, t)| serde_json::json!({"id": i, "channelId": channels[t]["id"]}))
+        .collect();
+    let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": subscriptions});
+    socket
+        .send(tungstenite::Message::text(subscribe.to_string()))
+        .unwrap();
+    topics
+        .iter()
+        .enumerate()
+        .map(|(i, t)| (i as u32, t.clone()))
+        .collect()
+}
+
+/// The next messageData frame: its subscription id and payload.
+fn next_message(socket: &mut Socket, desk_log: impl Fn() -> String) -> (u32, Vec<u8>) {
+    loop {
+        match socket.read() {
+            Ok(tungstenite::Message::Binary(data)) => {
+                assert_eq!(data[0], 1, "messageData opcode");
+                let id = u32::from_le_bytes(data[1..5].try_into().unwrap());
+                return (id, data[13..].to_vec());
+            }
+            Ok(_) => {}
+            Err(e) => panic!("no message: {e}: {}", desk_log()),
+        }
+    }
+}
+
+/// The fleet bridge of `ns`'s robot with `zenoh` endpoint flags, its stderr in `log`.
+fn spawn_bridge(ns: &Namespace, zenoh: &[&str], log: &str) -> Reaped {
+    Reaped(
+        Command::new(binary("balance-zenoh"))
+            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+            .args(zenoh)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path(log)).unwrap())
+            .spawn()
+            .expect("balance-zenoh starts"),
+    )
+}
+
+/// A realtime plant for `ns`'s robot that runs until the test stops it.
+fn spawn_plant(ns: &Namespace) -> Reaped {
+    let csv = ns.path("plant.csv");
+    Reaped(
+        ns.plant("paper-nominal.toml", "realtime", &csv)
+            .args(["--duration", "120", "--rt-priority", "5"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
+            .spawn()
+            .expect("balance-plant starts"),
+    )
+}
+
+#[test]
+fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_goes() {
+    let a = Namespace::new("fleet-a");
+    let b = Namespace::new("fleet-b");
+    let mut daemons: Vec<Reaped> = [&a, &b]
+        .iter()
+        .map(|ns| ns.spawn_daemon(&ns.daemon_config("hsmc", EVENT_LOOP), &[]))
+        .collect();
+    // Robot a's bridge listens (a zenoh peer); b's connects to it, and so does the desk.
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut bridge_a = spawn_bridge(&a, &["--listen", &endpoint], "bridge.err");
+    wait_listening(port, &mut bridge_a, &a, "bridge.err");
+    let mut bridge_b = spawn_bridge(&b, &["--connect", &endpoint], "bridge.err");
+    let mut desk = Reaped(
+        Command::new(binary("balance-foxglove"))
+            .args(["--zenoh", &endpoint, "--listen", "127.0.0.1:0"])
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(a.path("desk.err")).unwrap())
+            .spawn()
+            .expect("balance-foxglove starts"),
+    );
+    let desk_log = || a.read("desk.err");
+    let ws_port = announced_port(&a, "desk.err", &mut desk);
+    let mut socket = connect(ws_port);
+
+    // Each robot's channels come with its first sample (the liveliness token's, from the
+    // history, or its 10 Hz telemetry); the combined ones are there from the start.
+    let own = |ns: &Namespace, topic: &str| format!("/{}{topic}", ns.robot);
+    let mut wanted: Vec<String> = Vec::new();
+    for ns in [&a, &b] {
+        for topic in ["/state", "/reference", "/command", "/mode", "/telemetry"] {
+            wanted.push(own(ns, topic));
+        }
+    }
+    for topic in ["/state", "/command", "/mode", "/telemetry"] {
+        wanted.push(format!("/fleet{topic}"));
+    }
+    let channels = advertised(&mut socket, &wanted, desk_log);
+
+    // The same schemas as a robot's own bridge serves, and a robot field on the combined ones.
+    let local = balance_foxglove::Topics::new("test");
+    for topic in ["/state", "/reference", "/command", "/mode"] {
+        let schema = local
+            .context()
+            .get_channel_by_topic(topic)
+            .and_then(|c| c.schema().map(|s| s.name.clone()))
+            .unwrap();
+        for ns in [&a, &b] {
+            assert_eq!(
+                channels[&own(ns, topic)]["schemaName"],
+                schema.as_str(),
+                "{topic}"
+            );
+        }
+    }
+    for ns in [&a, &b] {
+        assert_eq!(
+            channels[&own(ns, "/telemetry")]["schemaName"],
+            "balanced.Status"
+        );
+        assert_eq!(channels[&own(ns, "/telemetry")]["encoding"], "json");
+    }
+    assert_eq!(
+        channels["/fleet/state"]["schemaName"],
+        "balanced.fleet.State"
+    );
+    let fleet_state_schema: Value =
+        serde_json::from_str(channels["/fleet/state"]["schema"].as_str().unwrap()).unwrap();
+    for field in ["robot", "seq", "pitch_rad"] {
+        assert!(
+            fleet_state_schema["properties"].get(field).is_some(),
+            "/fleet/state has {field}: {fleet_state_schema}"
+        );
+    }
+
+    let topics = [
+        own(&a, "/state"),
+        own(&b, "/state"),
+        "/fleet/state".to_owned(),
+        own(&a, "/telemetry"),
+        "/fleet/mode".to_owned(),
+        own(&b, "/mode"),
+    ];
+    let by_id = subscribe(&mut socket, &channels, &topics);
+    // The drivers start after the subscription, so each robot's arm shows on /fleet/mode.
+    let mut plants: Vec<Reaped> = [&a, &b].iter().map(|ns| spawn_plant(ns)).collect();
+
+    let mut seqs: BTreeMap<String, Vec<u64>> = BTreeMap::new();
+    let mut fleet_robots: BTreeMap<String, u64> = BTreeMap::new();
+    let mut telemetry_robot = None;
+    let mut mode_lines: Vec<String> = Vec::new();
+    let enough = |seqs: &BTreeMap<String, Vec<u64>>, fleet: &BTreeMap<String, u64>| {
+        [own(&a, "/state"), own(&b, "/state")]
+            .iter()
+            .all(|t| seqs.get(t).is_some_and(|s| s.len() >= 25))
+            && [&a.robot, &b.robot]
+                .iter()
+                .all(|r| fleet.get(*r).is_some_and(|n| *n >= 25))
+    };
+    let deadline = Instant::now() + PATIENCE * 2;
+    while !(enough(&seqs, &fleet_robots) && telemetry_robot.is_some()) {
+        assert!(
+            Instant::now() < deadline,
+            "in {:?}: {:?} per-robot cycles, {fleet_robots:?} combined; telemetry {telemetry_robot:?}: {}",
+            PATIENCE * 2,
+            seqs.iter().map(|(t, s)| (t, s.len())).collect::<Vec<_>>(),
+            desk_log()
+        );
+        let (id, payload) = next_message(&mut socket, desk_log);
+        let topic = &by_id[&id];
+        if topic.ends_with("/mode") {
+            mode_lines.push(String::from_utf8_lossy(&payload).into_owned());
+            continue;
+        }
+        let json: Value = serde_json::from_slice(&payload).unwrap();
+        if topic == "/fleet/state" {
+            let robot = json["robot"].as_str().unwrap().to_owned();
+            assert!(json["pitch_rad"].is_number(), "{json}");
+            *fleet_robots.entry(robot).or_default() += 1;
+        } else if topic.ends_with("/telemetry") {
+            telemetry_robot = json["robot"].as_str().map(str::to_owned);
+        } else {
+            assert!(json.get("robot").is_none(), "a robot's own topic: {json}");
+            assert!(json["pitch_rad"].is_number(), "{json}");
+            seqs.entry(topic.clone())
+                .or_default()
+                .push(json["seq"].as_u64().unwrap());
+        }
+    }
+    assert_eq!(telemetry_robot.as_deref(), Some(a.robot.as_str()));
+    for (topic, s) in &seqs {
+        assert!(s.windows(2).all(|w| w[0] < w[1]), "{topic} in order: {s:?}");
+    }
+    assert_eq!(
+        fleet_robots.len(),
+        2,
+        "only the two robots: {fleet_robots:?}"
+    );
+
+    // Robot b's bridge stops: its /mode says so, and the desk keeps serving a.
+    sigterm(&bridge_b.0);
+    let gone_deadline = Instant::now() + PATIENCE;
+    let gone = loop {
+        assert!(
+            Instant::now() < gone_deadline,
+            "no \"bridge gone\" on /{}/mode: {mode_lines:?}: {}",
+            b.robot,
+            desk_log()
+        );
+        let (id, payload) = next_message(&mut socket, desk_log);
+        if by_id[&id] == own(&b, "/mode") {
+            let line = String::from_utf8_lossy(&payload).into_owned();
+            if line.contains("bridge gone") {
+                break line;
+            }
+            mode_lines.push(line);
+        }
+    };
+    assert!(gone.contains(&b.robot), "the log names the robot: {gone:?}");
+    let transitions: Vec<&String> = mode_lines.iter().filter(|l| l.contains(" -> ")).collect();
+    assert!(
+        !transitions.is_empty(),
+        "the arms reached /fleet/mode: {mode_lines:?}"
+    );
+    drop(socket);
+
+    assert_eq!(terminate(&mut desk.0, PATIENCE), Some(0), "{}", desk_log());
+    let text = desk_log();
+    for ns in [&a, &b] {
+        assert!(
+            text.contains(&format!(
+                "robot {:?} seen: serving /{}/state",
+                ns.robot, ns.robot
+            )),
+            "{text}"
+        );
+    }
+    assert!(
+        text.contains(&format!("robot {:?}: bridge gone", b.robot)),
+        "{text}"
+    );
+    println!("{text}");
+    assert_eq!(
+        bridge_b.0.wait().ok().and_then(|s| s.code()),
+        Some(0),
+        "{}",
+        b.read("bridge.err")
+    );
+    assert_eq!(
+        terminate(&mut bridge_a.0, PATIENCE),
+        Some(0),
+        "{}",
+        a.read("bridge.err")
+    );
+    for plant in &mut plants {
+        terminate(&mut plant.0, PATIENCE);
+    }
+    for (ns, daemon) in [&a, &b].into_iter().zip(&mut daemons) {
+        ns.terminate_daemon(&mut daemon.0, "daemon");
+    }
+}
