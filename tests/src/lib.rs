@@ -106,6 +106,25 @@ pub fn cargo_build(args: &[&str]) {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let mut build = Command::new(cargo);
     build.current_dir(workspace()).arg("build").args(args);
+    // `cargo test` gives a test binary the package's variables (CARGO_PKG_NAME,
+    // CARGO_MANIFEST_DIR, ...). A build script that tracks one (ring's, under zenoh) would
+    // see it change from a plain `cargo build` and rerun, rebuilding zenoh and every binary
+    // above it on each test run: build with the environment a plain `cargo build` has.
+    for (key, _) in std::env::vars_os() {
+        let key = key.to_string_lossy();
+        if key.starts_with("CARGO_PKG_")
+            || key.starts_with("CARGO_MANIFEST_")
+            || [
+                "CARGO_CRATE_NAME",
+                "CARGO_BIN_NAME",
+                "CARGO_PRIMARY_PACKAGE",
+                "CARGO_TARGET_TMPDIR",
+            ]
+            .contains(&&*key)
+        {
+            build.env_remove(&*key);
+        }
+    }
     if profile_dir().file_name().is_some_and(|n| n == "release") {
         build.arg("--release");
     }
