@@ -7,12 +7,14 @@
 //! loses messages at its WebSocket clients, never holds up zenoh, so a bridge's publisher (a
 //! `Drop` one) never sees it.
 //!
-//! A message's time is the desk's wall clock when it arrived: the stamp in its attachment
-//! ([`SampleStamp`]) is the robot computer's `CLOCK_MONOTONIC`, which says nothing on another
-//! computer. So two robots' plots line up as the desk received them, within the network's
-//! delay (about a millisecond on a lab network). The stamps stay in the messages (`/state`'s
-//! `stamp_ns`, a transition's `at_ns`) for intervals on the robot's own clock.
-
+//! A message's time is its robot's stamp (the attachment's [`SampleStamp`]) placed on the
+//! desk's wall clock by [`StampClock`]: the stamp is the robot computer's `CLOCK_MONOTONIC`,
+//! which no other computer can read, so the desk takes the offset from its own arrival times
+//! (the smallest `arrival − stamp` of the last 10 to 20 s: the fastest delivery). A robot's
+//! messages then keep its own intervals (the arrival times bunch by tens of ms: batches,
+//! the bridge's queue, the network), no time is later than its arrival, and two robots line up
+//! within the difference of their fastest deliveries (well under a millisecond on loopback).
+//! A sample without a stamp gets its arrival time.
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 
@@ -36,7 +38,8 @@ pub struct RobotCounts {
     pub telemetry: u64,
     /// Samples whose payload is not the message its key says: not logged.
     pub undecodable: u64,
-    /// Logged samples without a 16-byte [`SampleStamp`] attachment (not from a bridge).
+    /// Logged samples without a 16-byte [`SampleStamp`] attachment (not from a bridge): they
+    /// are logged at their arrival time.
     pub unstamped: u64,
     /// Times the bridge's liveliness token appeared.
     pub alive: u64,
@@ -48,11 +51,63 @@ pub struct RobotCounts {
 /// callback never writes to a pipe that could be full). Bounded: a flapping link cannot grow it.
 const NOTES: usize = 256;
 
+/// Places one robot's `CLOCK_MONOTONIC` stamps on the desk's wall clock: stamp plus the
+/// smallest `arrival − stamp` of the window that is filling and of the one before it, so the
+/// offset follows the fastest delivery and a drift between the two clocks (tens of ppm)
+/// within two windows.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct StampClock {
+    /// The window that is filling: its first arrival and its smallest `arrival − stamp`.
+    window: Option<(u64, i128)>,
+    /// The smallest `arrival − stamp` of the window before.
+    previous: Option<i128>,
+    /// The newest stamp seen.
+    newest_stamp: u64,
+}
+
+impl StampClock {
+    /// One window of arrivals, ns.
+    pub const WINDOW_NS: u64 = 10_000_000_000;
+    /// A stamp this far behind the newest one is a new clock (the robot computer restarted):
+    /// the mapping starts over. Far beyond any queue a bridge keeps.
+    pub const RESTART_NS: u64 = 5_000_000_000;
+
+    /// The desk's Unix time of a sample stamped `stamp_ns` that arrived at `arrival_ns`;
+    /// never after its arrival.
+    pub fn time(&mut self, stamp_ns: u64, arrival_ns: u64) -> u64 {
+        if stamp_ns.saturating_add(Self::RESTART_NS) < self.newest_stamp {
+            *self = StampClock::default();
+        }
+        self.newest_stamp = self.newest_stamp.max(stamp_ns);
+        let delay = i128::from(arrival_ns) - i128::from(stamp_ns);
+        let current = match self.window {
+            Some((start, least)) if arrival_ns < start.saturating_add(Self::WINDOW_NS) => {
+                least.min(delay)
+            }
+            Some((_, least)) => {
+                self.previous = Some(least);
+                self.window = Some((arrival_ns, delay));
+                delay
+            }
+            None => delay,
+        };
+        self.window = Some((self.window.map_or(arrival_ns, |(start, _)| start), current));
+        let offset = self.previous.map_or(current, |p| p.min(current));
+        (i128::from(stamp_ns) + offset).clamp(0, i128::from(arrival_ns)) as u64
+    }
+}
+
 #[derive(Default)]
 struct State {
-    robots: BTreeMap<String, RobotCounts>,
+    robots: BTreeMap<String, RobotEntry>,
     notes: VecDeque<String>,
     notes_dropped: u64,
+}
+
+#[derive(Default)]
+struct RobotEntry {
+    counts: RobotCounts,
+    clock: StampClock,
 }
 
 impl State {
@@ -65,7 +120,7 @@ impl State {
     }
 
     /// `robot`'s entry; the first time, a note of what it is served on.
-    fn robot(&mut self, robot: &str) -> &mut RobotCounts {
+    fn robot(&mut self, robot: &str) -> &mut RobotEntry {
         if !self.robots.contains_key(robot) {
             let line = if robot == FLEET {
                 format!(
@@ -185,7 +240,7 @@ impl FleetWatch {
         lock(&self.state)
             .robots
             .iter()
-            .map(|(robot, c)| (robot.clone(), *c))
+            .map(|(robot, r)| (robot.clone(), r.counts))
             .collect()
     }
 }
@@ -200,11 +255,13 @@ fn liveliness(state: &Mutex<State>, topics: &FleetTopics, sample: &Sample) {
     let alive = sample.kind() == SampleKind::Put;
     {
         let mut s = lock(state);
-        let c = s.robot(robot);
+        let r = s.robot(robot);
         if alive {
-            c.alive += 1;
+            r.counts.alive += 1;
+            // A new bridge, maybe on a restarted computer: its clock is learnt afresh.
+            r.clock = StampClock::default();
         } else {
-            c.gone += 1;
+            r.counts.gone += 1;
         }
         s.note(if alive {
             format!("robot {robot:?}: bridge alive ({key})")
@@ -235,27 +292,32 @@ fn received(state: &Mutex<State>, topics: &FleetTopics, channel: &str, sample: &
     let now = arrival_ns();
     let payload = sample.payload().to_bytes();
     let decoded = decode(channel, robot, &payload);
-    let stamped = sample
+    let stamp = sample
         .attachment()
-        .and_then(|a| SampleStamp::from_bytes(&a.to_bytes()))
-        .is_some();
-    {
+        .and_then(|a| SampleStamp::from_bytes(&a.to_bytes()));
+    let time = {
         let mut s = lock(state);
-        let c = s.robot(robot);
+        let r = s.robot(robot);
+        let c = &mut r.counts;
         match &decoded {
             None => c.undecodable += 1,
             Some(Decoded::State(_)) => c.state += 1,
             Some(Decoded::Transition(_)) => c.transitions += 1,
             Some(Decoded::Telemetry) => c.telemetry += 1,
         }
-        if decoded.is_some() && !stamped {
-            c.unstamped += 1;
+        match stamp {
+            _ if decoded.is_none() => now,
+            Some(stamp) => r.clock.time(stamp.stamp_ns, now),
+            None => {
+                c.unstamped += 1;
+                now
+            }
         }
-    }
+    };
     match decoded {
-        Some(Decoded::State(m)) => topics.log_state(robot, &m, now),
-        Some(Decoded::Transition(t)) => topics.log_transition(robot, &t, now),
-        Some(Decoded::Telemetry) => topics.log_telemetry(robot, &payload, now),
+        Some(Decoded::State(m)) => topics.log_state(robot, &m, time),
+        Some(Decoded::Transition(t)) => topics.log_transition(robot, &t, time),
+        Some(Decoded::Telemetry) => topics.log_telemetry(robot, &payload, time),
         None => {}
     }
 }
@@ -281,11 +343,55 @@ mod tests {
         assert!(decode(fleet::BRIDGE_KEY, "r1", status).is_none());
     }
 
+    const MS: u64 = 1_000_000;
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn stamps_keep_the_robots_intervals_at_the_fastest_delivery() {
+        let mut c = StampClock::default();
+        let wall = 1_700_000_000 * S;
+        // The robot's clock reads 5 s when the desk's reads `wall`; deliveries take 30, 2, 12 ms.
+        assert_eq!(c.time(5 * S, wall + 30 * MS), wall + 30 * MS);
+        assert_eq!(c.time(5 * S + 20 * MS, wall + 22 * MS), wall + 22 * MS);
+        assert_eq!(
+            c.time(5 * S + 40 * MS, wall + 52 * MS),
+            wall + 42 * MS,
+            "20 ms after the previous on the robot's clock, not 30 as it arrived"
+        );
+        // A later, slower window keeps the faster offset of the window before.
+        let t = c.time(16 * S, wall + 11 * S + 50 * MS);
+        assert_eq!(t, wall + 11 * S + 2 * MS);
+        let t = c.time(27 * S, wall + 22 * S + 50 * MS);
+        assert_eq!(
+            t,
+            wall + 22 * S + 50 * MS,
+            "the 2 ms window is two windows old"
+        );
+    }
+
+    #[test]
+    fn no_time_is_after_its_arrival_and_a_restarted_clock_starts_over() {
+        let mut c = StampClock::default();
+        let wall = 1_700_000_000 * S;
+        for i in 0..1000 {
+            let stamp = 100 * S + i * 10 * MS;
+            let arrival = wall + i * 10 * MS + (i * 7919 % 40) * MS;
+            assert!(c.time(stamp, arrival) <= arrival);
+        }
+        // The robot computer rebooted: its clock reads 3 s.
+        let arrival = wall + 20 * S;
+        assert_eq!(c.time(3 * S, arrival), arrival);
+        assert_eq!(
+            c.time(3 * S + 10 * MS, arrival + 15 * MS),
+            arrival + 10 * MS
+        );
+    }
+
     #[test]
     fn a_robot_is_noted_once_with_its_topics_and_the_notes_are_bounded() {
         let mut s = State::default();
-        s.robot("r1").state += 1;
-        s.robot("r1").state += 1;
+        s.robot("r1").counts.state += 1;
+        s.robot("r1").counts.state += 1;
         s.robot(FLEET);
         assert_eq!(s.notes.len(), 2);
         assert!(
@@ -294,7 +400,7 @@ mod tests {
             s.notes
         );
         assert!(s.notes[1].contains("combined topics only"), "{:?}", s.notes);
-        assert_eq!(s.robots["r1"].state, 2);
+        assert_eq!(s.robots["r1"].counts.state, 2);
         for i in 0..NOTES + 3 {
             s.note(format!("line {i}"));
         }

@@ -593,9 +593,10 @@ struct CombinedTopics {
 /// topics from the first time anything of it is logged (they stay when its bridge goes, so a
 /// layout keeps its last messages). Every `log_*` writes the message on both.
 ///
-/// The caller gives each message's time: `balance-foxglove --zenoh` uses the desk's wall
-/// clock when the sample arrived, because a robot's stamps are its own `CLOCK_MONOTONIC`,
-/// which no other computer can read (the stamps stay in the messages: `/state`'s `stamp_ns`).
+/// The caller gives each message's time on the desk's wall clock: a robot's stamps are its
+/// own `CLOCK_MONOTONIC`, which no other computer can read, so `balance-foxglove --zenoh`
+/// places them by the samples' arrival ([`crate::fleet_view::StampClock`]); the stamps stay
+/// in the messages (`/state`'s `stamp_ns`, a transition's `at_ns`).
 #[cfg(feature = "zenoh")]
 pub struct FleetTopics {
     context: Arc<Context>,

@@ -148,8 +148,8 @@ fn run_fleet(args: &Args) -> Result<(), String> {
         .map_err(|e| format!("--listen {}: cannot serve: {e}", args.listen))?;
     eprintln!(
         "balance-foxglove: the fleet on zenoh {} on ws://{}:{} (topics /<robot>{{{}}} for each \
-         robot, and {} with every robot's name in `robot`; times are this desk's arrival \
-         times)",
+         robot, and {} with every robot's name in `robot`; times are each robot's stamps on \
+         this desk's clock, offset by the fastest arrival)",
         connect.join(" "),
         args.listen.ip(),
         server.port(),
