@@ -14,7 +14,9 @@
 //! messages then keep its own intervals (the arrival times bunch by tens of ms: batches,
 //! the bridge's queue, the network), no time is later than its arrival, and two robots line up
 //! within the difference of their fastest deliveries (well under a millisecond on loopback).
-//! A sample without a stamp gets its arrival time.
+//! A sample without a stamp gets its arrival time. Each robot's topics keep their times in
+//! order; a combined `/fleet/…` topic is in order per robot (each has its own clock), which is
+//! how a `{robot==$robot}` filter reads it.
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex};
 
@@ -108,6 +110,36 @@ struct State {
 struct RobotEntry {
     counts: RobotCounts,
     clock: StampClock,
+    /// The time of the newest message on each [`Lane`].
+    newest_ns: [u64; Lane::COUNT],
+}
+
+/// The robot's topics that each keep their messages' times in order.
+#[derive(Debug, Clone, Copy)]
+enum Lane {
+    /// `/state`, `/reference`, `/command`: one sample each.
+    Cycles,
+    /// `/mode`: transitions and the desk's notes.
+    Mode,
+    /// `/telemetry`.
+    Telemetry,
+}
+
+impl Lane {
+    const COUNT: usize = 3;
+}
+
+impl RobotEntry {
+    /// The time of a message on `lane` stamped `stamp_ns` (none: its arrival) that arrived at
+    /// `arrival_ns`: never before the lane's previous one, since a faster delivery can move
+    /// the clock's offset back by more than the stamps advanced (while it learns, at the
+    /// start) and Foxglove draws a live topic in the order its times say.
+    fn place(&mut self, lane: Lane, stamp_ns: Option<u64>, arrival_ns: u64) -> u64 {
+        let t = stamp_ns.map_or(arrival_ns, |s| self.clock.time(s, arrival_ns));
+        let newest = &mut self.newest_ns[lane as usize];
+        *newest = t.max(*newest);
+        *newest
+    }
 }
 
 impl State {
@@ -253,7 +285,7 @@ fn liveliness(state: &Mutex<State>, topics: &FleetTopics, sample: &Sample) {
     };
     let now = arrival_ns();
     let alive = sample.kind() == SampleKind::Put;
-    {
+    let time = {
         let mut s = lock(state);
         let r = s.robot(robot);
         if alive {
@@ -263,14 +295,16 @@ fn liveliness(state: &Mutex<State>, topics: &FleetTopics, sample: &Sample) {
         } else {
             r.counts.gone += 1;
         }
+        let time = r.place(Lane::Mode, None, now);
         s.note(if alive {
             format!("robot {robot:?}: bridge alive ({key})")
         } else {
             format!("robot {robot:?}: bridge gone ({key} ended); its topics stay")
         });
-    }
+        time
+    };
     if alive {
-        topics.log_note(robot, Level::Info, &format!("bridge alive: {key}"), now);
+        topics.log_note(robot, Level::Info, &format!("bridge alive: {key}"), time);
     } else {
         topics.log_note(
             robot,
@@ -279,7 +313,7 @@ fn liveliness(state: &Mutex<State>, topics: &FleetTopics, sample: &Sample) {
                 "bridge gone: {key} ended (the bridge stopped, its link was cut or its lease ran \
                  out); the robot's last messages are the last it sent"
             ),
-            now,
+            time,
         );
     }
 }
@@ -299,20 +333,28 @@ fn received(state: &Mutex<State>, topics: &FleetTopics, channel: &str, sample: &
         let mut s = lock(state);
         let r = s.robot(robot);
         let c = &mut r.counts;
-        match &decoded {
-            None => c.undecodable += 1,
-            Some(Decoded::State(_)) => c.state += 1,
-            Some(Decoded::Transition(_)) => c.transitions += 1,
-            Some(Decoded::Telemetry) => c.telemetry += 1,
-        }
-        match stamp {
-            _ if decoded.is_none() => now,
-            Some(stamp) => r.clock.time(stamp.stamp_ns, now),
+        let lane = match &decoded {
             None => {
-                c.unstamped += 1;
-                now
+                c.undecodable += 1;
+                return;
             }
+            Some(Decoded::State(_)) => {
+                c.state += 1;
+                Lane::Cycles
+            }
+            Some(Decoded::Transition(_)) => {
+                c.transitions += 1;
+                Lane::Mode
+            }
+            Some(Decoded::Telemetry) => {
+                c.telemetry += 1;
+                Lane::Telemetry
+            }
+        };
+        if stamp.is_none() {
+            c.unstamped += 1;
         }
+        r.place(lane, stamp.map(|s| s.stamp_ns), now)
     };
     match decoded {
         Some(Decoded::State(m)) => topics.log_state(robot, &m, time),
@@ -384,6 +426,36 @@ mod tests {
         assert_eq!(
             c.time(3 * S + 10 * MS, arrival + 15 * MS),
             arrival + 10 * MS
+        );
+    }
+
+    #[test]
+    fn each_lane_keeps_its_times_in_order_while_the_clock_learns() {
+        let mut r = RobotEntry::default();
+        let wall = 1_700_000_000 * S;
+        // The first delivery took 30 ms, the next 2 ms: 20 ms of robot time later, it would
+        // be placed 8 ms before the first.
+        assert_eq!(
+            r.place(Lane::Cycles, Some(5 * S), wall + 30 * MS),
+            wall + 30 * MS
+        );
+        assert_eq!(
+            r.place(Lane::Cycles, Some(5 * S + 20 * MS), wall + 22 * MS),
+            wall + 30 * MS
+        );
+        assert_eq!(
+            r.place(Lane::Cycles, Some(5 * S + 40 * MS), wall + 43 * MS),
+            wall + 42 * MS
+        );
+        // Another lane has its own order; a sample without a stamp is placed at its arrival.
+        assert_eq!(
+            r.place(Lane::Telemetry, Some(5 * S + 10 * MS), wall + 45 * MS),
+            wall + 12 * MS
+        );
+        assert_eq!(r.place(Lane::Mode, None, wall + 50 * MS), wall + 50 * MS);
+        assert_eq!(
+            r.place(Lane::Mode, Some(5 * S + 45 * MS), wall + 51 * MS),
+            wall + 50 * MS
         );
     }
 

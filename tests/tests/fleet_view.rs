@@ -121,14 +121,24 @@ fn subscribe(socket: &mut Socket, channels: &Channels, topics: &[String]) -> BTr
         .collect()
 }
 
-/// The next messageData frame: its subscription id and payload.
-fn next_message(socket: &mut Socket, desk_log: impl Fn() -> String) -> (u32, Vec<u8>) {
+/// A messageData frame: its subscription id, log time (Unix ns) and payload.
+struct Message {
+    subscription: u32,
+    log_time_ns: u64,
+    payload: Vec<u8>,
+}
+
+/// The next messageData frame.
+fn next_message(socket: &mut Socket, desk_log: impl Fn() -> String) -> Message {
     loop {
         match socket.read() {
             Ok(tungstenite::Message::Binary(data)) => {
                 assert_eq!(data[0], 1, "messageData opcode");
-                let id = u32::from_le_bytes(data[1..5].try_into().unwrap());
-                return (id, data[13..].to_vec());
+                return Message {
+                    subscription: u32::from_le_bytes(data[1..5].try_into().unwrap()),
+                    log_time_ns: u64::from_le_bytes(data[5..13].try_into().unwrap()),
+                    payload: data[13..].to_vec(),
+                };
             }
             Ok(_) => {}
             Err(e) => panic!("no message: {e}: {}", desk_log()),
@@ -254,6 +264,7 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
     let mut fleet_robots: BTreeMap<String, u64> = BTreeMap::new();
     let mut telemetry_robot = None;
     let mut mode_lines: Vec<String> = Vec::new();
+    let mut newest_ns: BTreeMap<String, u64> = BTreeMap::new();
     let enough = |seqs: &BTreeMap<String, Vec<u64>>, fleet: &BTreeMap<String, u64>| {
         [own(&a, "/state"), own(&b, "/state")]
             .iter()
@@ -271,20 +282,39 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
             seqs.iter().map(|(t, s)| (t, s.len())).collect::<Vec<_>>(),
             desk_log()
         );
-        let (id, payload) = next_message(&mut socket, desk_log);
-        let topic = &by_id[&id];
+        let m = next_message(&mut socket, desk_log);
+        let topic = &by_id[&m.subscription];
+        // A robot's stamps on the desk's clock: never after the message reached this client,
+        // never before the previous message of the robot on that topic (each robot has its
+        // own clock, so a combined topic is in order per robot, as {robot==$robot} reads it).
+        let now_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as u64;
+        assert!(m.log_time_ns <= now_ns, "{topic}: a time in the future");
+        let mut in_order = |key: String| {
+            let newest = newest_ns.entry(key.clone()).or_insert(0);
+            assert!(m.log_time_ns >= *newest, "{key}: a time out of order");
+            *newest = m.log_time_ns;
+        };
         if topic.ends_with("/mode") {
-            mode_lines.push(String::from_utf8_lossy(&payload).into_owned());
+            if !topic.starts_with("/fleet/") {
+                in_order(topic.clone());
+            }
+            mode_lines.push(String::from_utf8_lossy(&m.payload).into_owned());
             continue;
         }
-        let json: Value = serde_json::from_slice(&payload).unwrap();
+        let json: Value = serde_json::from_slice(&m.payload).unwrap();
         if topic == "/fleet/state" {
             let robot = json["robot"].as_str().unwrap().to_owned();
+            in_order(format!("{topic} of {robot}"));
             assert!(json["pitch_rad"].is_number(), "{json}");
             *fleet_robots.entry(robot).or_default() += 1;
         } else if topic.ends_with("/telemetry") {
+            in_order(topic.clone());
             telemetry_robot = json["robot"].as_str().map(str::to_owned);
         } else {
+            in_order(topic.clone());
             assert!(json.get("robot").is_none(), "a robot's own topic: {json}");
             assert!(json["pitch_rad"].is_number(), "{json}");
             seqs.entry(topic.clone())
@@ -312,9 +342,9 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
             b.robot,
             desk_log()
         );
-        let (id, payload) = next_message(&mut socket, desk_log);
-        if by_id[&id] == own(&b, "/mode") {
-            let line = String::from_utf8_lossy(&payload).into_owned();
+        let m = next_message(&mut socket, desk_log);
+        if by_id[&m.subscription] == own(&b, "/mode") {
+            let line = String::from_utf8_lossy(&m.payload).into_owned();
             if line.contains("bridge gone") {
                 break line;
             }
