@@ -35,7 +35,8 @@ use foxglove::WebSocketServer;
 #[command(
     name = "balance-foxglove",
     version,
-    about = "Serve a robot's every control cycle live to Foxglove over WebSocket"
+    about = "Serve a robot's every control cycle live to Foxglove over WebSocket, or with --zenoh \
+             every robot of the fleet"
 )]
 struct Args {
     /// Robot whose daemon to show (the daemon's `robot_name`).
