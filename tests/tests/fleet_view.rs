@@ -103,22 +103,37 @@ fn advertised(socket: &mut Socket, wanted: &[String], desk_log: impl Fn() -> Str
 
 type Channels = BTreeMap<String, Value>;
 
-/// Subscribes to `topics`; the topic of each subscription id.
-fn subscribe(socket: &mut Socket, channels: &Channels, topics: &[String]) -> BTreeMap<u32, String> {
-    let subscriptions: Vec<Value> = topics
-        .iter()
-        .enumerate()
-        .map(|(i, t)| serde_json::json!({"id": i, "channelId": channels[t]["id"]}))
-        .collect();
-    let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": subscriptions});
+/// The subscriptions a client made.
+struct Subscribed {
+    /// The topic of each subscription id.
+    topics: BTreeMap<u32, String>,
+    /// The subscription id of each channel id.
+    of_channel: BTreeMap<u64, u32>,
+}
+
+/// Subscribes to `topics`.
+fn subscribe(socket: &mut Socket, channels: &Channels, topics: &[String]) -> Subscribed {
+    let mut subscribed = Subscribed {
+        topics: BTreeMap::new(),
+        of_channel: BTreeMap::new(),
+    };
+    for (i, topic) in topics.iter().enumerate() {
+        let channel = channels[topic]["id"].as_u64().unwrap();
+        send_subscribe(socket, i as u32, channel);
+        subscribed.topics.insert(i as u32, topic.clone());
+        subscribed.of_channel.insert(channel, i as u32);
+    }
+    subscribed
+}
+
+fn send_subscribe(socket: &mut Socket, id: u32, channel: u64) {
+    let subscribe = serde_json::json!({
+        "op": "subscribe",
+        "subscriptions": [{"id": id, "channelId": channel}],
+    });
     socket
         .send(tungstenite::Message::text(subscribe.to_string()))
         .unwrap();
-    topics
-        .iter()
-        .enumerate()
-        .map(|(i, t)| (i as u32, t.clone()))
-        .collect()
 }
 
 /// A messageData frame: its subscription id, log time (Unix ns) and payload.
@@ -129,7 +144,16 @@ struct Message {
 }
 
 /// The next messageData frame.
-fn next_message(socket: &mut Socket, desk_log: impl Fn() -> String) -> Message {
+///
+/// The Foxglove SDK's server (0.30.3) sends a channel's advertisement before it enters the
+/// channel in the client's table, so a subscription sent at once can be refused with
+/// "Unknown channel ID" when the thread that made the channel is preempted in between (the
+/// plants' and daemons' real-time threads do that here): the client then subscribes again.
+fn next_message(
+    socket: &mut Socket,
+    subscribed: &Subscribed,
+    desk_log: impl Fn() -> String,
+) -> Message {
     loop {
         match socket.read() {
             Ok(tungstenite::Message::Binary(data)) => {
@@ -139,6 +163,17 @@ fn next_message(socket: &mut Socket, desk_log: impl Fn() -> String) -> Message {
                     log_time_ns: u64::from_le_bytes(data[5..13].try_into().unwrap()),
                     payload: data[13..].to_vec(),
                 };
+            }
+            Ok(tungstenite::Message::Text(text)) => {
+                let json: Value = serde_json::from_str(&text).unwrap();
+                let refused = json["message"]
+                    .as_str()
+                    .and_then(|m| m.strip_prefix("Unknown channel ID: "))
+                    .and_then(|id| id.parse::<u64>().ok());
+                if let Some(channel) = refused.filter(|_| json["op"] == "status") {
+                    println!("subscribing again to channel {channel}: {text}");
+                    send_subscribe(socket, subscribed.of_channel[&channel], channel);
+                }
             }
             Ok(_) => {}
             Err(e) => panic!("no message: {e}: {}", desk_log()),
@@ -189,7 +224,7 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
     let mut desk = Reaped(
         Command::new(binary("balance-foxglove"))
             .args(["--zenoh", &endpoint, "--listen", "127.0.0.1:0"])
-            .stdout(Stdio::null())
+            .stdout(std::fs::File::create(a.path("desk.out")).unwrap())
             .stderr(std::fs::File::create(a.path("desk.err")).unwrap())
             .spawn()
             .expect("balance-foxglove starts"),
@@ -256,7 +291,8 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
         "/fleet/mode".to_owned(),
         own(&b, "/mode"),
     ];
-    let by_id = subscribe(&mut socket, &channels, &topics);
+    let subscribed = subscribe(&mut socket, &channels, &topics);
+    let by_id = &subscribed.topics;
     // The drivers start after the subscription, so each robot's arm shows on /fleet/mode.
     let mut plants: Vec<Reaped> = [&a, &b].iter().map(|ns| spawn_plant(ns)).collect();
 
@@ -275,14 +311,19 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
     };
     let deadline = Instant::now() + PATIENCE * 2;
     while !(enough(&seqs, &fleet_robots) && telemetry_robot.is_some()) {
-        assert!(
-            Instant::now() < deadline,
-            "in {:?}: {:?} per-robot cycles, {fleet_robots:?} combined; telemetry {telemetry_robot:?}: {}",
-            PATIENCE * 2,
-            seqs.iter().map(|(t, s)| (t, s.len())).collect::<Vec<_>>(),
-            desk_log()
-        );
-        let m = next_message(&mut socket, desk_log);
+        if Instant::now() >= deadline {
+            // The desk's counts at its exit say what reached it.
+            terminate(&mut desk.0, PATIENCE);
+            panic!(
+                "in {:?}: {:?} per-robot cycles, {fleet_robots:?} combined; telemetry \
+                 {telemetry_robot:?}: {}\nbridge a: {}",
+                PATIENCE * 2,
+                seqs.iter().map(|(t, s)| (t, s.len())).collect::<Vec<_>>(),
+                desk_log(),
+                a.read("bridge.err") + &a.read("desk.out")
+            );
+        }
+        let m = next_message(&mut socket, &subscribed, desk_log);
         let topic = &by_id[&m.subscription];
         // A robot's stamps on the desk's clock: never after the message reached this client,
         // never before the previous message of the robot on that topic (each robot has its
@@ -342,7 +383,7 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
             b.robot,
             desk_log()
         );
-        let m = next_message(&mut socket, desk_log);
+        let m = next_message(&mut socket, &subscribed, desk_log);
         if by_id[&m.subscription] == own(&b, "/mode") {
             let line = String::from_utf8_lossy(&m.payload).into_owned();
             if line.contains("bridge gone") {
