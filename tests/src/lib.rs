@@ -380,6 +380,15 @@ impl Namespace {
             .expect("balancectl runs")
     }
 
+    /// The daemon's `balancectl status --json` object, or `None` when no daemon answered.
+    pub fn status_json(&self) -> Option<serde_json::Value> {
+        let out = self.balancectl(&["status", "--json"]);
+        out.status
+            .success()
+            .then(|| serde_json::from_slice(&out.stdout).ok())
+            .flatten()
+    }
+
     /// Asserts that an example driver's stderr has the one "never balanced" line for this
     /// robot, naming a mode that needs `arm` and the exact `balancectl … arm` that fixes it,
     /// and returns that command's words after `balancectl`. The daemon is disarmed when the

@@ -32,8 +32,7 @@ fn subscriber(connect: &str, seconds: u32, stall: Option<(u32, u32)>) -> Command
 }
 
 fn status(ns: &Namespace) -> Value {
-    let out = ns.balancectl(&["status", "--json"]);
-    serde_json::from_slice(&out.stdout).unwrap_or(Value::Null)
+    ns.status_json().unwrap_or(Value::Null)
 }
 
 /// The robot's entry in a subscriber summary line.

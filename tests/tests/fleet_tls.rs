@@ -10,7 +10,7 @@
 //! checked on the daemon itself (`balancectl status --json` on the robot's side): its mode,
 //! and the verdicts of every request that reached it.
 
-use std::net::TcpListener;
+use balance_tests::fleet::free_port;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -278,28 +278,13 @@ fn allow_everything_config(ns: &Namespace, pki: &Pki, port: u16) -> PathBuf {
     path
 }
 
-/// A port of 127.0.0.1 nothing listens on now.
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free port")
-        .port()
-}
-
 // --- processes --------------------------------------------------------------------------
-
-/// The daemon's status, from the robot's side (`balancectl status --json`).
-fn status(ns: &Namespace) -> Option<Value> {
-    let out = ns.balancectl(&["status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).ok())
-        .flatten()
-}
 
 #[track_caller]
 fn mode(ns: &Namespace) -> String {
-    let v = status(ns).unwrap_or_else(|| panic!("no status: {}", ns.read("daemon.err")));
+    let v = ns
+        .status_json()
+        .unwrap_or_else(|| panic!("no status: {}", ns.read("daemon.err")));
     v["mode"].as_str().unwrap_or_default().to_owned()
 }
 
@@ -324,7 +309,7 @@ fn await_mode(ns: &Namespace, want: &str) {
 /// The requests that reached the daemon, as its telemetry lists its recent verdicts, oldest
 /// first: `(seq, request, verdict)`.
 fn verdicts(ns: &Namespace) -> Vec<(u64, String, String)> {
-    let v = status(ns).expect("status answers");
+    let v = ns.status_json().expect("status answers");
     let mut list: Vec<_> = v["verdicts"]
         .as_array()
         .unwrap_or_else(|| panic!("no verdicts in {v:#}"))

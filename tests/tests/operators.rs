@@ -12,14 +12,6 @@ use balance_tests::{
 };
 use serde_json::Value;
 
-fn status(ns: &Namespace) -> Option<Value> {
-    let out = ns.balancectl(&["status", "--json"]);
-    out.status
-        .success()
-        .then(|| serde_json::from_slice(&out.stdout).ok())
-        .flatten()
-}
-
 /// A daemon (auto_arm, `--report-json`) and a realtime plant for `seconds`, balancing.
 struct Robot {
     daemon: Reaped,
@@ -37,7 +29,7 @@ fn balancing_robot(ns: &Namespace, seconds: u32) -> Robot {
     let mut statuses = 0;
     loop {
         statuses += 1;
-        if status(ns).is_some_and(|v| v["mode"] == "balancing") {
+        if ns.status_json().is_some_and(|v| v["mode"] == "balancing") {
             break;
         }
         assert!(
@@ -103,7 +95,7 @@ fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
 
     // Status: on the operator's own channel, with the knock's slots all taken (the daemon's
     // own scan finds the channel).
-    let v = status(&ns).expect("status answers");
+    let v = ns.status_json().expect("status answers");
     assert_eq!(v["mode"], "balancing", "{v:#}");
 
     // watch cannot get the telemetry feed, says who holds it, and shows the robot anyway.
@@ -184,7 +176,7 @@ fn a_flood_is_answered_or_refused_at_its_sender_and_starves_no_other_operator() 
     let mut statuses = 0u64;
     while started.elapsed() < Duration::from_secs(2) {
         let asked = Instant::now();
-        let v = status(&ns).expect("status answers during the flood");
+        let v = ns.status_json().expect("status answers during the flood");
         statuses += 1;
         assert_eq!(v["mode"], "balancing", "{v:#}");
         println!(
@@ -261,7 +253,7 @@ fn setpoints_from_another_process_are_shaped_or_refused_and_the_robot_stays_up()
             matches!(out.status.code(), Some(0) | Some(3)),
             "{x_or_psi:?}: accepted and followed, or refused; never a fault: {said}"
         );
-        let mode = status(&ns).map(|v| v["mode"].clone());
+        let mode = ns.status_json().map(|v| v["mode"].clone());
         assert_eq!(mode, Some(Value::from("balancing")), "after {x_or_psi:?}");
     }
     let _ = robot.plant.wait();
