@@ -9,10 +9,11 @@
 //! [`trace_view`] watches every cycle as a viewer does, [`python`] gives the independent
 //! readers, [`hardware`] runs the daemon with `balance-odrive` against the emulated ODrive
 //! axes and IIO IMU and reads the emulator's logs, [`fleet`] starts robots with their zenoh
-//! bridges and the desk's router.
+//! bridges and the desk's router, [`foxglove_ws`] is a Foxglove viewer's client.
 
 pub mod drive;
 pub mod fleet;
+pub mod foxglove_ws;
 pub mod hardware;
 pub mod hostile;
 pub mod process;

@@ -7,10 +7,9 @@ use std::net::{TcpListener, TcpStream};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use balance_tests::foxglove_ws::{announced_port, connect, Socket};
 use balance_tests::{binary, sigterm, terminate, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 use serde_json::Value;
-
-type Socket = tungstenite::WebSocket<TcpStream>;
 
 /// A port nothing listens on now (the bridge binds it a moment later).
 fn free_port() -> u16 {
@@ -34,42 +33,6 @@ fn wait_listening(port: u16, process: &mut Reaped, ns: &Namespace, log: &str) {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-}
-
-/// The WebSocket port `balance-foxglove` announces in the namespace's file `log`.
-fn announced_port(ns: &Namespace, log: &str, desk: &mut Reaped) -> u16 {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let text = ns.read(log);
-        if let Some(port) = text
-            .split("ws://127.0.0.1:")
-            .nth(1)
-            .and_then(|rest| rest.split_whitespace().next())
-            .and_then(|p| p.parse().ok())
-        {
-            return port;
-        }
-        if let Ok(Some(status)) = desk.0.try_wait() {
-            panic!("balance-foxglove exited {status}: {text}");
-        }
-        assert!(Instant::now() < deadline, "never listened: {text}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn connect(port: u16) -> Socket {
-    use tungstenite::client::IntoClientRequest;
-    let stream = TcpStream::connect(("127.0.0.1", port)).expect("the server accepts");
-    stream.set_read_timeout(Some(PATIENCE)).unwrap();
-    let mut request = format!("ws://127.0.0.1:{port}")
-        .into_client_request()
-        .unwrap();
-    request
-        .headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-    tungstenite::client(request, stream)
-        .expect("WebSocket handshake")
-        .0
 }
 
 /// Reads advertisements (the server sends one for each batch of new channels) until every

@@ -5,10 +5,10 @@
 
 use std::collections::BTreeMap;
 use std::io::ErrorKind;
-use std::net::TcpStream;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use balance_tests::foxglove_ws::{announced_port, connect, Socket};
 use balance_tests::{
     binary, precondition, python, read_csv, terminate, Namespace, Reaped, PATIENCE,
 };
@@ -136,48 +136,13 @@ fn a_realtime_runs_mcap_and_hlog_open_in_independent_readers() {
 
 /// The bridge's announced port, from its first stderr line.
 fn bridge_port(ns: &Namespace, bridge: &mut Reaped) -> u16 {
-    bridge_port_in(ns, "bridge.err", bridge)
+    announced_port(ns, "bridge.err", bridge)
 }
-
-/// [`bridge_port`] of a bridge whose stderr is the namespace's file `log`.
-fn bridge_port_in(ns: &Namespace, log: &str, bridge: &mut Reaped) -> u16 {
-    let deadline = Instant::now() + PATIENCE;
-    loop {
-        let log = ns.read(log);
-        if let Some(port) = log
-            .split("ws://127.0.0.1:")
-            .nth(1)
-            .and_then(|rest| rest.split_whitespace().next())
-            .and_then(|p| p.parse().ok())
-        {
-            return port;
-        }
-        if let Ok(Some(status)) = bridge.0.try_wait() {
-            panic!("balance-foxglove exited {status}: {log}");
-        }
-        assert!(
-            Instant::now() < deadline,
-            "balance-foxglove never listened: {log}"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-type Socket = tungstenite::WebSocket<TcpStream>;
 
 /// Connects with the Foxglove subprotocol, waits for the channel advertisement and
 /// subscribes to `topic`.
 fn subscribe(port: u16, topic: &str) -> Socket {
-    use tungstenite::client::IntoClientRequest;
-    let stream = TcpStream::connect(("127.0.0.1", port)).expect("the bridge accepts");
-    stream.set_read_timeout(Some(PATIENCE)).unwrap();
-    let mut request = format!("ws://127.0.0.1:{port}")
-        .into_client_request()
-        .unwrap();
-    request
-        .headers_mut()
-        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
-    let (mut socket, _) = tungstenite::client(request, stream).expect("WebSocket handshake");
+    let mut socket = connect(port);
     loop {
         let message = socket.read().expect("the advertisement arrives");
         let tungstenite::Message::Text(text) = message else {
@@ -349,7 +314,7 @@ const STARTED: &str = "started";
 fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_starts() {
     let ns = Namespace::new("bridge-early");
     let mut early = spawn_bridge(&ns, &ns.robot, "early.err");
-    let port = bridge_port_in(&ns, "early.err", &mut early);
+    let port = announced_port(&ns, "early.err", &mut early);
     let warning = line_in(&ns, "early.err", NO_TRACE, &mut early);
     println!("{warning}");
     let root = balance_client::discovery::ipc_root(&ns.ipc());
@@ -465,7 +430,7 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
     let mut right = spawn_bridge(&ns, &ns.robot, "right.err");
     let typo = format!("{}-typo", ns.robot);
     let mut wrong = spawn_bridge(&ns, &typo, "wrong.err");
-    let port = bridge_port_in(&ns, "right.err", &mut right);
+    let port = announced_port(&ns, "right.err", &mut right);
 
     let warning = line_in(&ns, "wrong.err", NO_TRACE, &mut wrong);
     println!("{warning}");
