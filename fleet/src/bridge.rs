@@ -6,7 +6,7 @@
 //!   [`TraceSubscriber`] for every cycle and transition. It decimates cycles to `--state-hz`,
 //!   turns telemetry into the `balancectl status --json` object, and pushes items into two
 //!   [`DropOldest`] queues without ever waiting;
-//! - the **publisher** ([`publish_loop`]) owns the zenoh publishers (all
+//! - the **publisher** (`publish_loop`) owns the zenoh publishers (all
 //!   `CongestionControl::Drop`), takes items from the queues and puts them, each with its
 //!   [`SampleStamp`] attachment, and once a second puts the bridge's own counts.
 //!
