@@ -20,7 +20,7 @@ pub fn rk4_step(
 /// ([`RobotParams::constants`]): the same arithmetic in the same order, so the same bits, without
 /// the divisions by r and r² of every call. A plant that holds its robot fixed computes them
 /// once in its constructor.
-#[inline]
+#[inline(always)]
 pub fn rk4_step_with(
     model: &ModelConstants,
     s: &State,
@@ -39,7 +39,26 @@ pub fn rk4_step_with(
     next
 }
 
-#[inline]
+/// `substeps` RK4 steps of `h` with the currents and the external force held: the
+/// integration of one control period, stepped exactly as that many [`rk4_step_with`] calls
+/// (same arithmetic, same order, so the same bits). One loop that keeps the state in
+/// registers; the plant and the benchmark's cost floor both integrate through it.
+pub fn rk4_steps_with(
+    model: &ModelConstants,
+    s: &State,
+    currents: [f64; 2],
+    external: &GeneralizedForce,
+    h: f64,
+    substeps: u64,
+) -> State {
+    let mut state = *s;
+    for _ in 0..substeps {
+        state = rk4_step_with(model, &state, currents, external, h);
+    }
+    state
+}
+
+#[inline(always)]
 fn offset(s: &State, k: &State, h: f64) -> State {
     let mut out = *s;
     for i in 0..6 {

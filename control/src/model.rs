@@ -232,7 +232,7 @@ pub struct ModelConstants {
 
 impl ModelConstants {
     /// q̈ = M⁻¹(Bτ + τ_ext − (C + D) q̇ − G).
-    #[inline]
+    #[inline(always)]
     pub fn accelerations(
         &self,
         s: &State,
@@ -244,7 +244,7 @@ impl ModelConstants {
     }
 
     /// [`ModelConstants::accelerations`] with sin θ and cos θ already known.
-    #[inline]
+    #[inline(always)]
     fn accelerations_at(
         &self,
         s: &State,
@@ -281,7 +281,7 @@ impl ModelConstants {
     }
 
     /// ṡ = [ẋ, ẍ, θ̇, θ̈, ψ̇, ψ̈].
-    #[inline]
+    #[inline(always)]
     pub fn state_derivative(
         &self,
         s: &State,

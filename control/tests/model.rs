@@ -1,7 +1,7 @@
 //! The model's physics: energy, the Coriolis skew property, the unstable upright equilibrium,
 //! controllability, the control-affine split and the integrator's order.
 
-use balance_control::integrator::rk4_step;
+use balance_control::integrator::{rk4_step, rk4_steps_with};
 use balance_control::model::State;
 use balance_control::RobotParams;
 use nalgebra::{Matrix4, Vector4};
@@ -217,4 +217,21 @@ fn the_written_out_dynamics_equal_eq_2_in_matrix_form() {
             );
         }
     }
+}
+
+#[test]
+fn a_period_of_substeps_is_that_many_single_steps_to_the_bit() {
+    let robot = RobotParams::default();
+    let model = robot.constants();
+    let external = [0.4, -0.02, 0.01];
+    let mut stepped = swinging_start();
+    for _ in 0..10 {
+        stepped = rk4_step(&robot, &stepped, [0.3, -0.1], &external, 1e-4);
+    }
+    let period = rk4_steps_with(&model, &swinging_start(), [0.3, -0.1], &external, 1e-4, 10);
+    assert_eq!(period.map(f64::to_bits), stepped.map(f64::to_bits));
+    assert_eq!(
+        rk4_steps_with(&model, &swinging_start(), [0.3, -0.1], &external, 1e-4, 0),
+        swinging_start()
+    );
 }

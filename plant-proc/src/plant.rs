@@ -15,7 +15,7 @@
 
 use core::fmt;
 
-use balance_control::integrator::rk4_step_with;
+use balance_control::integrator::{rk4_step_with, rk4_steps_with};
 use balance_control::model::{all_finite, idx, GeneralizedForce, ModelConstants, State};
 use balance_control::time::seconds_from_ns;
 use balance_control::{RobotParams, Wheel, WheelCurrents};
@@ -338,31 +338,54 @@ impl SimulatedPlant {
 
     /// Integrate one control period in RK4 substeps with the active current held, the
     /// disturbance evaluated at the start of each substep (t_ns = k·period_ns + i·substep_ns).
+    ///
+    /// A period that no pulse touches integrates through `rk4_steps_with` with τ_ext = 0,
+    /// the same zero the sum of no pulses gives, so the same bits. That one loop, with the
+    /// model evaluated inline, is what the benchmark's floor integrates with; stepping
+    /// `rk4_step_with` from here per substep, with the pulses looked up each time, cost
+    /// 950 ns a period against its 790 (`balance-bench simulator`, bench/README.md).
     pub fn advance_period(&mut self) {
         let command = self.motor_currents(self.active_command());
         let currents = [command.left_a, command.right_a];
-        for i in 0..self.substeps_per_period {
-            self.state = match self.support {
-                Support::OnGround => {
+        let substeps = self.substeps_per_period;
+        let h = self.substep_s;
+        let mut state = self.state;
+        match self.support {
+            Support::OnGround if !self.pulse_touches_period() => {
+                state = rk4_steps_with(&self.model, &state, currents, &[0.0; 3], h, substeps);
+            }
+            Support::OnGround => {
+                for i in 0..substeps {
                     let t_ns = substep_start_ns(self.step, self.period_ns, i, self.substep_ns);
                     let external = self.external_force_at(t_ns);
-                    rk4_step_with(
-                        &self.model,
-                        &self.state,
-                        currents,
-                        &external,
-                        self.substep_s,
-                    )
+                    state = rk4_step_with(&self.model, &state, currents, &external, h);
                 }
-                Support::WheelsOffGround => {
-                    free_wheels_step(&self.robot, &self.state, currents, self.substep_s)
+            }
+            Support::WheelsOffGround => {
+                for _ in 0..substeps {
+                    state = free_wheels_step(&self.robot, &state, currents, h);
                 }
-            };
+            }
         }
+        self.state = state;
         // The next period starts holding this period's command; its own `apply` overwrites
         // it. The slot being overwritten is DELAY_SLOTS periods old, older than any delay reads.
         self.commands[slot(self.step + 1)] = self.commands[slot(self.step)];
         self.step += 1;
+    }
+
+    /// Whether any pulse acts at some substep start of the current period.
+    fn pulse_touches_period(&self) -> bool {
+        let first = substep_start_ns(self.step, self.period_ns, 0, self.substep_ns);
+        let last = substep_start_ns(
+            self.step,
+            self.period_ns,
+            self.substeps_per_period.saturating_sub(1),
+            self.substep_ns,
+        );
+        self.disturbances
+            .iter()
+            .any(|p| p.start_ns <= last && first < p.end_ns)
     }
 
     /// What the motors get for `command`: the command, with a reversed wheel's sign flipped.
