@@ -231,10 +231,19 @@ impl AxisShaper {
         // into the end at full rate would overshoot it by rate²/(2 accel_max) when the held
         // target stops there. Never accelerate harder toward an end than the minimum-time
         // stop on it allows (far from the ends this is accel_max and changes nothing).
-        let u = toward_goal
-            .min(fhan(self.value - max, self.rate, accel_max, h))
-            .max(fhan(self.value - min, self.rate, accel_max, h))
-            .clamp(-accel_max, accel_max);
+        //
+        // Far from an end its `fhan` is exactly ±accel_max, which the clamp below already
+        // applies; `pushes_at_full` says so without the square root and the division (the
+        // walls were two fifths of a shaper step, measured), and the result is the same bits.
+        let mut u = toward_goal;
+        let (to_max, to_min) = (self.value - max, self.value - min);
+        if !pushes_at_full(to_max, self.rate, accel_max, h) {
+            u = u.min(fhan(to_max, self.rate, accel_max, h));
+        }
+        if !pushes_at_full(to_min, self.rate, accel_max, h) {
+            u = u.max(fhan(to_min, self.rate, accel_max, h));
+        }
+        let u = u.clamp(-accel_max, accel_max);
         let next_rate = (self.rate + h * u).clamp(-rate_max, rate_max);
         // The acceleration actually applied, after the rate limit, so that the three outputs
         // describe one motion: rate(k+1) = rate(k) + h·accel(k) (to rounding; the clamp only
@@ -291,6 +300,23 @@ fn fhan(x1: f64, x2: f64, r: f64, h: f64) -> f64 {
     } else {
         0.0
     }
+}
+
+/// Whether `fhan(x1, x2, r, h)` is certainly `−r·sign(x1)` at full authority: the point
+/// lies outside the boundary layer (|y| > d) and so far beyond the switching curve that
+/// |a| > d with a's sign that of y, whatever the rounding of `fhan`'s own arithmetic.
+///
+/// With y = x1 + h·x2 outside the layer, a = h·x2 + sign(y)·(√(d² + 8d|y|) − d)/2, and
+/// |a| > d with sign(a) = sign(y) holds once √(d² + 8d|y|) > 2|h·x2| + 3d, that is once
+/// d(d + 8|y|) > (2|h·x2| + 3d)²; a relative margin of 1e-6 covers every rounding (each
+/// term is exact to a few ulps, 1e-15 relative). A NaN or an overflow on the right answers
+/// `false`, and `fhan` itself decides.
+fn pushes_at_full(x1: f64, x2: f64, r: f64, h: f64) -> bool {
+    let d = r * h * h;
+    let a0 = h * x2;
+    let y = x1 + a0;
+    let reach = 2.0 * a0.abs() + 3.0 * d;
+    y.abs() > d && d * (d + 8.0 * y.abs()) > reach * reach * (1.0 + 1e-6)
 }
 
 /// −1, 0 or 1 (`f64::signum` gives ±1 for ±0, which `fhan` must not see as a direction).
@@ -367,6 +393,7 @@ impl ReferenceShaper {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     const H: f64 = 1e-3;
 
@@ -537,6 +564,50 @@ mod tests {
         for (l, h) in bad {
             assert!(AxisShaper::new(l, h).is_err(), "{l:?} {h}");
         }
+    }
+
+    /// A point near where the wall shortcut begins to answer: the step a0 = h·x2 a
+    /// log-uniform multiple of the boundary layer d = r h², and y = x1 + a0 within a factor
+    /// of ten of the threshold |y| = ((2|a0| + 3d)² − d²)/8d, either sign for each.
+    fn near_the_threshold() -> impl Strategy<Value = (f64, f64, f64, f64)> {
+        (
+            (-3.0..10.0f64, any::<bool>()),
+            (-1.0..1.0f64, any::<bool>()),
+            -3.0..3.0f64,
+            -5.0..-1.0f64,
+        )
+            .prop_map(|((a0_exp, a0_neg), (y_exp, y_neg), r_exp, h_exp)| {
+                let (r, h) = (10f64.powf(r_exp), 10f64.powf(h_exp));
+                let d = r * h * h;
+                let a0 = if a0_neg { -d } else { d } * 10f64.powf(a0_exp);
+                let reach = 2.0 * a0.abs() + 3.0 * d;
+                let threshold = (reach * reach - d * d) / (8.0 * d);
+                let y = if y_neg { -threshold } else { threshold } * 10f64.powf(y_exp);
+                (y - a0, a0 / h, r, h)
+            })
+    }
+
+    proptest::proptest! {
+        /// Wherever the shortcut skips a wall's `fhan`, that `fhan` was exactly full authority
+        /// away from the wall: the shaper's output is the same bits with or without it.
+        #[test]
+        fn the_wall_shortcut_is_fhan_to_the_bit((x1, x2, r, h) in near_the_threshold()) {
+            if pushes_at_full(x1, x2, r, h) {
+                let full = -r * sign(x1 + h * x2);
+                proptest::prop_assert_eq!(fhan(x1, x2, r, h).to_bits(), full.to_bits());
+            }
+        }
+    }
+
+    #[test]
+    fn the_wall_shortcut_answers_far_from_the_wall_and_not_near_it() {
+        // The shipped x range is ±100 m: a robot 10 m inside it at full speed is far.
+        assert!(pushes_at_full(-10.0, 1.0, 1.0, H));
+        assert!(pushes_at_full(10.0, -1.0, 1.0, H));
+        // Inside the boundary layer, on the switching line, or not a number: fhan decides.
+        assert!(!pushes_at_full(0.0, 0.0, 1.0, H));
+        assert!(!pushes_at_full(-1e-3 * 1.0, 1.0, 1.0, H));
+        assert!(!pushes_at_full(f64::NAN, 0.0, 1.0, H));
     }
 
     #[test]
