@@ -1,10 +1,12 @@
 //! `balance-bench simulator`: the offline simulator at its limit, in one run.
 //!
-//! - **Steps per second of one core** for each controller on paper-nominal (20 s): the loop of
-//!   `balance-sim run` (trajectory kept) and of a sweep's cell (folded into a summary), in the
-//!   reference and the fast plant mode, against the **cost floor** measured in the same run:
-//!   the controller's step plus its RK4 substeps and nothing else (no sample, no shaping, no
-//!   record, no fall check), stepped over the same references.
+//! - **Steps per second of one core** (the timing thread's CPU time; the wall clock beside
+//!   it) for each controller on paper-nominal (20 s): the loop of `balance-sim run`
+//!   (trajectory kept) and of a sweep's cell (folded into a summary), in the reference and
+//!   the fast plant mode, against the **cost floor** measured in the same run: the
+//!   controller's step plus the plant's RK4 substeps (`rk4_steps_with`, the plant's own
+//!   integration) and nothing else (no sample, no shaping, no record, no fall check),
+//!   stepped over the same references.
 //! - **Settled against transient**: a noise-free run from a 0.05 rad lean to rest, its step
 //!   time in the first seconds against the last (a subnormal slowdown shows there), with a
 //!   count of subnormal numbers in its records.
@@ -21,7 +23,7 @@ use std::time::Instant;
 
 use balance_control::config::{load_gains, load_robot};
 use balance_control::gains::GainSet;
-use balance_control::integrator::rk4_step_with;
+use balance_control::integrator::rk4_steps_with;
 use balance_control::model::idx;
 use balance_control::reference::Reference;
 use balance_control::time::seconds_from_ns;
@@ -31,6 +33,8 @@ use balance_plant::metrics::RunSummary;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 use balance_plant::sweep::{Sweep, SweepParam};
 use balance_plant::timing::control_dt_s;
+
+use balance_client::clock::thread_cpu_ns;
 
 use crate::machine::{load_average, Machine};
 
@@ -87,56 +91,78 @@ impl Setup {
     }
 }
 
-/// ns per step of `balance-sim run`'s loop.
-fn time_run(setup: &Setup, scenario: &Scenario, kind: ControllerKind) -> f64 {
-    let mut c = setup.controller(kind);
-    let start = Instant::now();
-    let run = closed_loop::run(scenario, &setup.robot, &mut c).expect("scenario runs");
-    let ns = start.elapsed().as_nanos() as f64;
-    ns / run.records.len() as f64
+/// What a timed loop cost per step: the CPU time of this thread, what one core spent on the
+/// work (the figure the goals judge: a neighbour's load takes the core away from the loop, it
+/// does not make the loop's work bigger), and the wall time it took, load included.
+#[derive(Debug, Clone, Copy)]
+struct PerStep {
+    cpu_ns: f64,
+    wall_ns: f64,
 }
 
-/// ns per step of a sweep cell's loop.
-fn time_drive(setup: &Setup, scenario: &Scenario, kind: ControllerKind) -> f64 {
+/// Times `work`, which returns how many steps it took.
+fn per_step(work: impl FnOnce() -> usize) -> PerStep {
+    let (cpu, wall) = (thread_cpu_ns(), Instant::now());
+    let steps = work() as f64;
+    PerStep {
+        cpu_ns: thread_cpu_ns().saturating_sub(cpu) as f64 / steps,
+        wall_ns: wall.elapsed().as_nanos() as f64 / steps,
+    }
+}
+
+/// Per step, `balance-sim run`'s loop.
+fn time_run(setup: &Setup, scenario: &Scenario, kind: ControllerKind) -> PerStep {
+    let mut c = setup.controller(kind);
+    per_step(|| {
+        closed_loop::run(scenario, &setup.robot, &mut c)
+            .expect("scenario runs")
+            .records
+            .len()
+    })
+}
+
+/// Per step, a sweep cell's loop.
+fn time_drive(setup: &Setup, scenario: &Scenario, kind: ControllerKind) -> PerStep {
     let mut c = setup.controller(kind);
     let mut summary = RunSummary::new();
-    let mut steps = 0u64;
-    let start = Instant::now();
-    closed_loop::drive(scenario, &setup.robot, &mut c, |s| {
-        summary.add(s.record);
-        steps += 1;
-    })
-    .expect("scenario runs");
-    let ns = start.elapsed().as_nanos() as f64;
+    let mut steps = 0usize;
+    let cost = per_step(|| {
+        closed_loop::drive(scenario, &setup.robot, &mut c, |s| {
+            summary.add(s.record);
+            steps += 1;
+        })
+        .expect("scenario runs");
+        steps
+    });
     std::hint::black_box(summary);
-    ns / steps as f64
+    cost
 }
 
-/// ns per step of the floor: the controller's step on the true state with the run's
-/// references, then the plant's RK4 substeps with its current, and nothing else.
+/// Per step, the floor: the controller's step on the true state with the run's references,
+/// then the plant's RK4 substeps with its current (the integration the plant itself runs),
+/// and nothing else.
 fn time_floor(
     setup: &Setup,
     scenario: &Scenario,
     kind: ControllerKind,
     references: &[Reference],
-) -> f64 {
+) -> PerStep {
     let model = scenario.true_robot(&setup.robot).constants();
     let substeps = scenario.period_ns / scenario.substep_ns;
     let h = seconds_from_ns(scenario.substep_ns);
     let dt = control_dt_s(scenario.period_ns);
     let mut c = setup.controller(kind);
     let mut state = scenario.initial;
-    let start = Instant::now();
-    for reference in references {
-        let out = c.step(&state, reference, dt);
-        let currents = [out.currents.left_a, out.currents.right_a];
-        for _ in 0..substeps {
-            state = rk4_step_with(&model, &state, currents, &[0.0; 3], h);
+    let cost = per_step(|| {
+        for reference in references {
+            let out = c.step(&state, reference, dt);
+            let currents = [out.currents.left_a, out.currents.right_a];
+            state = rk4_steps_with(&model, &state, currents, &[0.0; 3], h, substeps);
         }
-    }
-    let ns = start.elapsed().as_nanos() as f64;
+        references.len()
+    });
     std::hint::black_box(state);
-    ns / references.len() as f64
+    cost
 }
 
 /// The references the run of `records` tracked (paper-nominal has no noise: the sample is
@@ -190,18 +216,21 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
     let real_s = seconds_from_ns(nominal.duration_ns);
     let _ = writeln!(
         out,
-        "## One core, paper-nominal ({real_s} s, {} steps)\n",
+        "## One core, paper-nominal ({real_s} s, {} steps)\n\n\
+         CPU time of the timing thread per step, so that a neighbour's load, which takes the \
+         core away, does not count as work; the last column is the wall clock, load \
+         included.\n",
         nominal.steps()
     );
     let _ = writeln!(
         out,
-        "| controller | mode | floor (ns/step) | `run` loop (ns/step) | × floor | steps/s | × real time | sweep cell (ns/step) |"
+        "| controller | mode | floor (ns/step) | `run` loop (ns/step) | × floor | steps/s | × real time | sweep cell (ns/step) | `run` loop, wall clock (ns/step) |"
     );
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
     let mut goals = String::new();
     for &kind in ControllerKind::ALL {
         let refs = references_of(&nominal, &records(&setup, &nominal, kind));
-        let mut t: [Vec<f64>; 6] = Default::default();
+        let mut t: [Vec<PerStep>; 6] = Default::default();
         for _ in 0..repeats {
             t[0].push(time_floor(&setup, &nominal, kind, &refs));
             t[1].push(time_run(&setup, &nominal, kind));
@@ -210,25 +239,29 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
             t[4].push(time_run(&setup, &fast, kind));
             t[5].push(time_drive(&setup, &fast, kind));
         }
-        let [floor, run, cell, fast_floor, fast_run, fast_cell] = t.map(median);
-        for (mode, floor, run, cell) in [
-            ("reference", floor, run, cell),
-            ("fast", fast_floor, fast_run, fast_cell),
+        let cpu = |v: &Vec<PerStep>| median(v.iter().map(|p| p.cpu_ns).collect());
+        let wall = |v: &Vec<PerStep>| median(v.iter().map(|p| p.wall_ns).collect());
+        let [floor, run, cell, fast_floor, fast_run, fast_cell] = t.each_ref().map(cpu);
+        let (run_wall, fast_run_wall) = (wall(&t[1]), wall(&t[4]));
+        for (mode, floor, run, run_wall, cell) in [
+            ("reference", floor, run, run_wall, cell),
+            ("fast", fast_floor, fast_run, fast_run_wall, fast_cell),
         ] {
+            // 1 ms of simulated time per step: real-time factor = 1e6 ns / (ns per step).
             let _ = writeln!(
                 out,
-                "| {kind} | {mode} | {floor:.0} | {run:.0} | {:.2} | {:.0} | {:.0} | {cell:.0} |",
+                "| {kind} | {mode} | {floor:.0} | {run:.0} | {:.2} | {:.0} | {:.0} | {cell:.0} | {run_wall:.0} ({:.0}×) |",
                 run / floor,
                 1e9 / run,
                 1e6 / run,
-                // 1 ms of simulated time per step: real-time factor = 1e6 ns / (ns per step).
+                1e6 / run_wall,
             );
         }
         let ratio = run / floor;
         let _ = writeln!(
             goals,
             "- Reference mode within {FLOOR_FACTOR_GOAL}× of its floor, {kind}: {run:.0} ns vs \
-             {floor:.0} ns per step, {ratio:.3}×: {}",
+             {floor:.0} ns of CPU per step, {ratio:.3}×: {}",
             verdict(ratio <= FLOOR_FACTOR_GOAL)
         );
         if kind == ControllerKind::Ahsmc {
@@ -236,7 +269,9 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
             let _ = writeln!(
                 goals,
                 "- Fast mode ≥ {FAST_REAL_TIME_GOAL:.0}× real time on one core, ahsmc: \
-                 {factor:.0}× ({fast_run:.0} ns per 1 ms step): {}",
+                 {factor:.0}× ({fast_run:.0} ns of CPU per 1 ms step; {:.0}× by the wall \
+                 clock): {}",
+                1e6 / fast_run_wall,
                 verdict(factor >= FAST_REAL_TIME_GOAL)
             );
         }
