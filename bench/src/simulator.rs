@@ -281,7 +281,7 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
     let settled = settled_scenario(options.settled_s)?;
     let _ = writeln!(
         out,
-        "\n## Settled against transient (noise-free, from θ = 0.05 rad to rest, {} s, reference mode)\n",
+        "\n## Settled against transient (noise-free, from θ = 0.05 rad to rest, {} s, reference mode, CPU time)\n",
         options.settled_s
     );
     let _ = writeln!(
@@ -429,7 +429,7 @@ fn settled_scenario(seconds: f64) -> Result<Scenario, String> {
     .map_err(|e| e.to_string())
 }
 
-/// ns per step over the first 2 s and the last 10 s of `scenario`, the subnormal numbers in
+/// CPU ns per step over the first 2 s and the last 10 s of `scenario`, the subnormal numbers in
 /// its records, and its last state.
 fn settled_windows(
     setup: &Setup,
@@ -444,7 +444,7 @@ fn settled_windows(
     let mut c = setup.controller(kind);
     closed_loop::drive(scenario, &setup.robot, &mut c, |s| {
         if s.step % CHUNK == 0 {
-            stamps.push(Instant::now());
+            stamps.push(thread_cpu_ns());
         }
         let r = s.record;
         subnormal += r
@@ -457,7 +457,7 @@ fn settled_windows(
     })
     .expect("scenario runs");
     let per_step = |from: usize, to: usize| {
-        (stamps[to] - stamps[from]).as_nanos() as f64 / ((to - from) as u64 * CHUNK) as f64
+        (stamps[to] - stamps[from]) as f64 / ((to - from) as u64 * CHUNK) as f64
     };
     let n = stamps.len() - 1;
     (
