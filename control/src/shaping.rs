@@ -227,23 +227,7 @@ impl AxisShaper {
         // least keeps the boundary layer d = r h² from vanishing.
         let authority = (accel_max - goal_accel.abs()).max(accel_max / 20.0);
         let toward_goal = goal_accel + fhan(e1, e2, authority, h);
-        // The ends of the range are walls, not only targets: a reference following a ramp
-        // into the end at full rate would overshoot it by rate²/(2 accel_max) when the held
-        // target stops there. Never accelerate harder toward an end than the minimum-time
-        // stop on it allows (far from the ends this is accel_max and changes nothing).
-        //
-        // Far from an end its `fhan` is exactly ±accel_max, which the clamp below already
-        // applies; `pushes_at_full` says so without the square root and the division (the
-        // walls were two fifths of a shaper step, measured), and the result is the same bits.
-        let mut u = toward_goal;
-        let (to_max, to_min) = (self.value - max, self.value - min);
-        if !pushes_at_full(to_max, self.rate, accel_max, h) {
-            u = u.min(fhan(to_max, self.rate, accel_max, h));
-        }
-        if !pushes_at_full(to_min, self.rate, accel_max, h) {
-            u = u.max(fhan(to_min, self.rate, accel_max, h));
-        }
-        let u = u.clamp(-accel_max, accel_max);
+        let u = self.short_of_the_ends(toward_goal);
         let next_rate = (self.rate + h * u).clamp(-rate_max, rate_max);
         // The acceleration actually applied, after the rate limit, so that the three outputs
         // describe one motion: rate(k+1) = rate(k) + h·accel(k) (to rounding; the clamp only
@@ -274,6 +258,33 @@ impl AxisShaper {
             0.0
         };
         out
+    }
+
+    /// `u` within ±accel_max, and never accelerating toward an end of the range harder than
+    /// the minimum-time stop on it allows: the ends are walls, not only targets, and a
+    /// reference following a ramp into an end at full rate would otherwise overshoot it by
+    /// rate²/(2 accel_max) when the held target stops there. Far from the ends this is
+    /// accel_max and changes nothing.
+    ///
+    /// Far from an end its `fhan` is exactly ±accel_max, which the clamp applies anyway;
+    /// `pushes_at_full` says so without the square root and the division, with the same
+    /// bits as the result.
+    fn short_of_the_ends(&self, u: f64) -> f64 {
+        let AxisLimits {
+            min,
+            max,
+            accel_max,
+            ..
+        } = self.limits;
+        let (to_max, to_min, h) = (self.value - max, self.value - min, self.h);
+        let mut u = u;
+        if !pushes_at_full(to_max, self.rate, accel_max, h) {
+            u = u.min(fhan(to_max, self.rate, accel_max, h));
+        }
+        if !pushes_at_full(to_min, self.rate, accel_max, h) {
+            u = u.max(fhan(to_min, self.rate, accel_max, h));
+        }
+        u.clamp(-accel_max, accel_max)
     }
 }
 
