@@ -8,22 +8,18 @@ use balance_client::{
     qos, ConnectError, ControlPorts, CurrentCommand, Driver, PubSubQos, ServiceNames, StateReading,
     StateSample, TelemetryPublisher,
 };
-use common::{ipc, until, PATIENCE, ROBOT};
+use common::{ipc, open_driver, open_ports, raw_node, raw_pubsub, refused, until, PATIENCE, ROBOT};
 use iceoryx2::port::subscriber::SubscriberCreateError;
-use iceoryx2::prelude::{ipc, ZeroCopySend};
 
 #[test]
 fn a_second_daemon_for_the_same_robot_cannot_publish_commands() {
     let ns = ipc("second_daemon");
     let settings = ns.settings.clone();
-    let first = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let err = match ControlPorts::builder(ROBOT).ipc(settings.clone()).create() {
-        Ok(_) => panic!("a second command publisher was admitted"),
-        Err(e) => e,
-    };
+    let first = open_ports(&settings);
+    let err = refused(
+        ControlPorts::builder(ROBOT).ipc(settings.clone()).create(),
+        "a second command publisher was admitted",
+    );
     assert!(
         matches!(&err, ConnectError::AlreadyPublished { robot, what: "commands", .. } if robot == ROBOT),
         "{err:?}"
@@ -43,7 +39,7 @@ fn a_second_daemon_for_the_same_robot_cannot_publish_commands() {
 
     // The slot frees when the first daemon goes away.
     drop(first);
-    ControlPorts::builder(ROBOT).ipc(settings).create().unwrap();
+    open_ports(&settings);
 }
 
 #[test]
@@ -54,10 +50,10 @@ fn a_second_telemetry_publisher_is_refused() {
         .ipc(settings.clone())
         .create()
         .unwrap();
-    let err = match TelemetryPublisher::builder(ROBOT).ipc(settings).create() {
-        Ok(_) => panic!("a second telemetry publisher was admitted"),
-        Err(e) => e,
-    };
+    let err = refused(
+        TelemetryPublisher::builder(ROBOT).ipc(settings).create(),
+        "a second telemetry publisher was admitted",
+    );
     assert!(
         matches!(
             err,
@@ -72,13 +68,12 @@ fn a_second_telemetry_publisher_is_refused() {
 
 #[test]
 fn invalid_robot_names_fail_before_touching_iceoryx2() {
-    let err = match Driver::builder("no/slashes")
-        .ipc(ipc("badname").settings.clone())
-        .create()
-    {
-        Ok(_) => panic!("accepted a robot name with a slash"),
-        Err(e) => e,
-    };
+    let err = refused(
+        Driver::builder("no/slashes")
+            .ipc(ipc("badname").settings.clone())
+            .create(),
+        "accepted a robot name with a slash",
+    );
     assert!(matches!(&err, ConnectError::InvalidRobotName(e) if e.name == "no/slashes"));
     assert!(err.to_string().contains("\"no/slashes\""), "{err}");
 }
@@ -88,40 +83,14 @@ fn invalid_ipc_settings_are_reported() {
     let ns = ipc("badprefix");
     let mut settings = ns.settings.clone();
     settings.prefix = "bad/prefix".into();
-    let err = match ControlPorts::builder(ROBOT).ipc(settings).create() {
-        Ok(_) => panic!("accepted a prefix with a slash"),
-        Err(e) => e,
-    };
+    let err = refused(
+        ControlPorts::builder(ROBOT).ipc(settings).create(),
+        "accepted a prefix with a slash",
+    );
     assert!(
         matches!(&err, ConnectError::InvalidIpcSettings(e) if e.field == "prefix"),
         "{err:?}"
     );
-}
-
-/// A raw iceoryx2 node of `settings`, as a process outside this crate would make one.
-fn raw_node(settings: &balance_client::IpcSettings) -> iceoryx2::node::Node<ipc::Service> {
-    iceoryx2::node::NodeBuilder::new()
-        .config(&settings.to_config().unwrap())
-        .create::<ipc::Service>()
-        .unwrap()
-}
-
-/// Opens `service` with the crate's QoS `q`, or with `q` but room for more subscribers.
-fn raw_pubsub<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
-    node: &iceoryx2::node::Node<ipc::Service>,
-    service: &str,
-    q: &PubSubQos,
-) -> iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()> {
-    node.service_builder(&service.try_into().unwrap())
-        .publish_subscribe::<T>()
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-        .history_size(q.history_size)
-        .enable_safe_overflow(q.enable_safe_overflow)
-        .max_nodes(q.max_nodes)
-        .open_or_create()
-        .unwrap()
 }
 
 #[test]
@@ -129,17 +98,15 @@ fn state_and_commands_have_one_reader_each_and_a_second_is_refused() {
     let ns = ipc("one_reader");
     let settings = ns.settings.clone();
     let names = ServiceNames::new(ROBOT).unwrap();
-    let ports = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let driver = Driver::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
+    let ports = open_ports(&settings);
+    let driver = open_driver(&settings);
     let node = raw_node(&settings);
-    let state = raw_pubsub::<StateSample>(&node, names.state(), &qos::STATE);
-    let command = raw_pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND);
+    let state = raw_pubsub::<StateSample>(&node, names.state(), &qos::STATE)
+        .open_or_create()
+        .unwrap();
+    let command = raw_pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)
+        .open_or_create()
+        .unwrap();
     assert!(matches!(
         state.subscriber_builder().create(),
         Err(SubscriberCreateError::ExceedsMaxSupportedSubscribers)
@@ -152,10 +119,10 @@ fn state_and_commands_have_one_reader_each_and_a_second_is_refused() {
 
     // A process that took a slot first keeps the daemon or the driver out, and they say so.
     let snooper = state.subscriber_builder().create().unwrap();
-    let err = match ControlPorts::builder(ROBOT).ipc(settings.clone()).create() {
-        Ok(_) => panic!("the daemon started beside another state reader"),
-        Err(e) => e,
-    };
+    let err = refused(
+        ControlPorts::builder(ROBOT).ipc(settings.clone()).create(),
+        "the daemon started beside another state reader",
+    );
     assert!(
         matches!(
             &err,
@@ -173,10 +140,10 @@ fn state_and_commands_have_one_reader_each_and_a_second_is_refused() {
     );
     drop(snooper);
     let _snooper = command.subscriber_builder().create().unwrap();
-    let err = match Driver::builder(ROBOT).ipc(settings).create() {
-        Ok(_) => panic!("the driver started beside another command reader"),
-        Err(e) => e,
-    };
+    let err = refused(
+        Driver::builder(ROBOT).ipc(settings).create(),
+        "the driver started beside another command reader",
+    );
     assert!(
         matches!(
             &err,
@@ -201,7 +168,9 @@ fn a_service_made_elsewhere_with_room_for_more_readers_is_refused() {
         max_subscribers: 8,
         ..qos::STATE
     };
-    let _state = raw_pubsub::<StateSample>(&node, names.state(), &roomy);
+    let _state = raw_pubsub::<StateSample>(&node, names.state(), &roomy)
+        .open_or_create()
+        .unwrap();
     for (who, result) in [
         (
             "driver",
@@ -231,17 +200,11 @@ fn a_service_made_elsewhere_with_room_for_more_readers_is_refused() {
 fn every_sample_names_the_port_of_the_driver_that_sent_it() {
     let ns = ipc("ports");
     let settings = ns.settings.clone();
-    let ports = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
+    let ports = open_ports(&settings);
     let mut seen = Vec::new();
     for _ in 0..2 {
         // A restarted driver: the same robot, a new process's publisher.
-        let mut driver = Driver::builder(ROBOT)
-            .ipc(settings.clone())
-            .create()
-            .unwrap();
+        let mut driver = open_driver(&settings);
         let got = until(PATIENCE, || {
             driver.publish_state(&StateReading::default()).unwrap();
             ports.newest_state().unwrap()

@@ -4,11 +4,11 @@ mod common;
 
 use balance_client::clock::monotonic_now_ns;
 use balance_client::{
-    CommandSource, ControlPorts, Counters, CurrentCommand, Driver, FaultCode, MessagePublishError,
-    Mode, Monitor, OperatorCounts, OperatorServer, Request, RequestVerdict, Setpoint, StateReading,
-    Telemetry, TelemetryPublisher, TrajectoryWire, VerdictEntry, VerdictWait,
+    CommandSource, Counters, CurrentCommand, FaultCode, MessagePublishError, Mode, Monitor,
+    OperatorCounts, OperatorServer, Request, RequestVerdict, Setpoint, StateReading, Telemetry,
+    TelemetryPublisher, TrajectoryWire, VerdictEntry, VerdictWait,
 };
-use common::{ipc, until, PATIENCE, ROBOT};
+use common::{connect, ipc, open_driver, open_ports, until, Namespace, PATIENCE, ROBOT};
 use std::time::Duration;
 
 fn reading(k: u32) -> StateReading {
@@ -42,11 +42,8 @@ fn answer(seq: u64, s: &balance_client::StateSample) -> CurrentCommand {
 fn state_reaches_the_daemon_and_the_answer_reaches_the_driver() {
     let ns = ipc("round_trip");
     let settings = ns.settings.clone();
-    let ports = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
+    let ports = open_ports(&settings);
+    let mut driver = open_driver(&settings);
     assert_eq!(driver.latest_command().source, CommandSource::NeverReceived);
 
     // The first samples can be lost while the connection forms: publish until one arrives.
@@ -94,16 +91,9 @@ fn state_reaches_the_daemon_and_the_answer_reaches_the_driver() {
 fn seq_increases_and_only_the_newest_state_is_returned() {
     let ns = ipc("newest_state");
     let settings = ns.settings.clone();
-    let ports = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
-    until(PATIENCE, || {
-        driver.publish_state(&reading(0)).unwrap();
-        ports.newest_state().unwrap()
-    })
-    .expect("connection never formed");
+    let ports = open_ports(&settings);
+    let mut driver = open_driver(&settings);
+    connect(&ports, &mut driver);
 
     let a = driver.publish_state(&reading(1)).unwrap();
     let b = driver.publish_state(&reading(2)).unwrap();
@@ -120,16 +110,9 @@ fn state_event_wakes_the_daemon() {
     // Also covers the zero-timeout wait: iceoryx2's `timed_wait(0)` would block forever.
     let ns = ipc("state_event");
     let settings = ns.settings.clone();
-    let ports = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
-    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
-    until(PATIENCE, || {
-        driver.publish_state(&reading(0)).unwrap();
-        ports.newest_state().unwrap()
-    })
-    .expect("connection never formed");
+    let ports = open_ports(&settings);
+    let mut driver = open_driver(&settings);
+    connect(&ports, &mut driver);
     // Consume any notification left from the connection phase.
     while ports.wait_state_event(Duration::ZERO).unwrap() {}
 
@@ -151,10 +134,7 @@ fn lockstep_loop_against_a_daemon_thread() {
     let (stop_tx, stop_rx) = std::sync::mpsc::channel::<()>();
     let daemon_settings = settings.clone();
     let daemon = std::thread::spawn(move || {
-        let ports = ControlPorts::builder(ROBOT)
-            .ipc(daemon_settings)
-            .create()
-            .unwrap();
+        let ports = open_ports(&daemon_settings);
         ready_tx.send(()).unwrap();
         let mut seq = 0;
         while stop_rx.try_recv().is_err() {
@@ -167,7 +147,7 @@ fn lockstep_loop_against_a_daemon_thread() {
         seq
     });
     ready_rx.recv().unwrap();
-    let mut driver = Driver::builder(ROBOT).ipc(settings).create().unwrap();
+    let mut driver = open_driver(&settings);
 
     let mut answered = 0;
     for k in 0..200 {
@@ -188,6 +168,20 @@ fn lockstep_loop_against_a_daemon_thread() {
     assert!(commands_sent >= answered);
 }
 
+/// An operator's channel to the daemon's server in a namespace of its own, once the daemon's
+/// first pass (answering `status`) has found it.
+fn operator_channel(test_name: &str, status: Telemetry) -> (Namespace, OperatorServer, Monitor) {
+    let ns = ipc(test_name);
+    let mut server = OperatorServer::open(ROBOT, &ns.settings).unwrap();
+    let monitor = Monitor::builder(ROBOT)
+        .ipc(ns.settings.clone())
+        .create()
+        .unwrap();
+    server.serve(monotonic_now_ns(), &mut Vec::<Setpoint>::new(), || status);
+    assert_eq!(server.open_channels(), 1);
+    (ns, server, monitor)
+}
+
 /// Serves `server` until it hands a setpoint to the control loop, and returns it.
 fn next_taken(server: &mut OperatorServer, status: Telemetry) -> Setpoint {
     until(PATIENCE, || {
@@ -201,18 +195,12 @@ fn next_taken(server: &mut OperatorServer, status: Telemetry) -> Setpoint {
 
 #[test]
 fn setpoints_and_requests_arrive_in_order_each_answered_on_the_operators_own_channel() {
-    let ns = ipc("setpoints");
-    let settings = ns.settings.clone();
-    let mut server = OperatorServer::open(ROBOT, &settings).unwrap();
-    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
     let status = Telemetry {
         seq: 1,
         mode: Mode::Disarmed.code(),
         ..Telemetry::zeroed()
     };
-    // The daemon's first pass finds the new channel.
-    server.serve(monotonic_now_ns(), &mut Vec::<Setpoint>::new(), || status);
-    assert_eq!(server.open_channels(), 1);
+    let (_ns, mut server, mut monitor) = operator_channel("setpoints", status);
 
     let target = Setpoint::new(
         TrajectoryWire::ramp(0.0, 0.5, 1.0),
@@ -276,12 +264,8 @@ fn setpoints_and_requests_arrive_in_order_each_answered_on_the_operators_own_cha
 
 #[test]
 fn a_request_beyond_the_channels_backlog_fails_at_its_sender_and_a_leaver_is_counted() {
-    let ns = ipc("backlog");
-    let settings = ns.settings.clone();
-    let mut server = OperatorServer::open(ROBOT, &settings).unwrap();
-    let mut monitor = Monitor::builder(ROBOT).ipc(settings).create().unwrap();
     let status = Telemetry::zeroed();
-    server.serve(monotonic_now_ns(), &mut Vec::<Setpoint>::new(), || status);
+    let (_ns, mut server, mut monitor) = operator_channel("backlog", status);
 
     // The daemon takes the first request to its control loop and leaves the rest queued in
     // the channel: the sender has at most `max_active_requests_per_client` outstanding.

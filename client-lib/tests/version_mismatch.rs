@@ -3,7 +3,7 @@
 mod common;
 
 use balance_client::{qos, ConnectError, Driver, ServiceNames, StateSample};
-use common::{ipc, ROBOT};
+use common::{ipc, raw_node, raw_pubsub, refused, ROBOT};
 use iceoryx2::prelude::*;
 
 /// Same layout as `StateSample`, previous version name: what an old driver would send.
@@ -19,36 +19,20 @@ struct StateSampleV0 {
     _reserved: u32,
 }
 
-fn old_peer_node(settings: &balance_client::IpcSettings) -> Node<ipc::Service> {
-    NodeBuilder::new()
-        .config(&settings.to_config().unwrap())
-        .create::<ipc::Service>()
-        .unwrap()
-}
-
 #[test]
 fn another_message_version_on_the_state_service_is_a_layout_mismatch() {
     let ns = ipc("version_mismatch");
     let settings = ns.settings.clone();
     let names = ServiceNames::new(ROBOT).unwrap();
-    let node = old_peer_node(&settings);
-    let q = qos::STATE;
-    let _old = node
-        .service_builder(&names.state().try_into().unwrap())
-        .publish_subscribe::<StateSampleV0>()
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-        .history_size(q.history_size)
-        .enable_safe_overflow(q.enable_safe_overflow)
-        .max_nodes(q.max_nodes)
+    let node = raw_node(&settings);
+    let _old = raw_pubsub::<StateSampleV0>(&node, names.state(), &qos::STATE)
         .create()
         .unwrap();
 
-    let err = match Driver::builder(ROBOT).ipc(settings).create() {
-        Ok(_) => panic!("connected to a service of another message version"),
-        Err(e) => e,
-    };
+    let err = refused(
+        Driver::builder(ROBOT).ipc(settings).create(),
+        "connected to a service of another message version",
+    );
     match &err {
         ConnectError::LayoutMismatch {
             robot,
@@ -73,7 +57,7 @@ fn other_qos_on_an_existing_service_is_a_qos_mismatch() {
     let ns = ipc("qos_mismatch");
     let settings = ns.settings.clone();
     let names = ServiceNames::new(ROBOT).unwrap();
-    let node = old_peer_node(&settings);
+    let node = raw_node(&settings);
     // Right type, but fewer subscribers than this version asks for (qos::STATE wants 4).
     let _old = node
         .service_builder(&names.state().try_into().unwrap())
@@ -82,10 +66,10 @@ fn other_qos_on_an_existing_service_is_a_qos_mismatch() {
         .create()
         .unwrap();
 
-    let err = match Driver::builder(ROBOT).ipc(settings).create() {
-        Ok(_) => panic!("connected despite different QoS"),
-        Err(e) => e,
-    };
+    let err = refused(
+        Driver::builder(ROBOT).ipc(settings).create(),
+        "connected despite different QoS",
+    );
     assert!(matches!(&err, ConnectError::QosMismatch { .. }), "{err:?}");
     assert!(err.to_string().contains("different QoS"), "{err}");
 }

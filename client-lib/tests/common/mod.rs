@@ -3,7 +3,11 @@
 //! a daemon running on the machine.
 #![allow(dead_code)]
 
-use balance_client::{ControlPorts, Driver, IpcSettings, StateReading, StateSample};
+use balance_client::{
+    ConnectError, ControlPorts, Driver, IpcSettings, PubSubQos, StateReading, StateSample,
+};
+use iceoryx2::prelude::{ipc, ZeroCopySend};
+use iceoryx2::service::builder::publish_subscribe;
 use std::time::{Duration, Instant};
 
 pub const ROBOT: &str = "testbot";
@@ -69,26 +73,78 @@ pub fn until<T>(limit: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> 
 
 pub const PATIENCE: Duration = Duration::from_secs(5);
 
-/// The control side and a driver on `settings`, connected: returns once the driver's first
-/// state sample has reached the ports (connection set-up takes time and allocates; the steady
-/// state does neither), with that sample.
+/// The control side on `settings`, as the daemon opens it.
+pub fn open_ports(settings: &IpcSettings) -> ControlPorts {
+    ControlPorts::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap()
+}
+
+/// A driver on `settings` with the default command timeout.
+pub fn open_driver(settings: &IpcSettings) -> Driver {
+    Driver::builder(ROBOT)
+        .ipc(settings.clone())
+        .create()
+        .unwrap()
+}
+
+/// Publishes from `driver` until a state sample reaches `ports` (connection set-up takes time
+/// and allocates; the steady state does neither), and returns that sample.
+pub fn connect(ports: &ControlPorts, driver: &mut Driver) -> StateSample {
+    until(PATIENCE, || {
+        driver.publish_state(&StateReading::default()).unwrap();
+        ports.newest_state().unwrap().map(|r| r.sample)
+    })
+    .expect("connection never formed")
+}
+
+/// The control side and a driver on `settings`, connected by [`connect`], with the sample
+/// that connected them.
 pub fn connected(
     settings: &IpcSettings,
     command_timeout: Duration,
 ) -> (ControlPorts, Driver, StateSample) {
-    let ports = ControlPorts::builder(ROBOT)
-        .ipc(settings.clone())
-        .create()
-        .unwrap();
+    let ports = open_ports(settings);
     let mut driver = Driver::builder(ROBOT)
         .ipc(settings.clone())
         .command_timeout(command_timeout)
         .create()
         .unwrap();
-    let sample = until(PATIENCE, || {
-        driver.publish_state(&StateReading::default()).unwrap();
-        ports.newest_state().unwrap().map(|r| r.sample)
-    })
-    .expect("connection never formed");
+    let sample = connect(&ports, &mut driver);
     (ports, driver, sample)
+}
+
+/// The error a connect that must fail gave; a success panics with `admitted`, saying what
+/// got in that should not have (the port types are not `Debug`, so `expect_err` cannot).
+pub fn refused<T>(result: Result<T, ConnectError>, admitted: &str) -> ConnectError {
+    match result {
+        Ok(_) => panic!("{admitted}"),
+        Err(e) => e,
+    }
+}
+
+/// A raw iceoryx2 node of `settings`, as a process outside this crate would make one.
+pub fn raw_node(settings: &IpcSettings) -> iceoryx2::node::Node<ipc::Service> {
+    iceoryx2::node::NodeBuilder::new()
+        .config(&settings.to_config().unwrap())
+        .create::<ipc::Service>()
+        .unwrap()
+}
+
+/// The builder of `service` for payload `T` with every limit of `q`, as another process
+/// would set it up: the caller creates or opens it.
+pub fn raw_pubsub<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
+    node: &iceoryx2::node::Node<ipc::Service>,
+    service: &str,
+    q: &PubSubQos,
+) -> publish_subscribe::Builder<T, (), ipc::Service> {
+    node.service_builder(&service.try_into().unwrap())
+        .publish_subscribe::<T>()
+        .max_publishers(q.max_publishers)
+        .max_subscribers(q.max_subscribers)
+        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
+        .history_size(q.history_size)
+        .enable_safe_overflow(q.enable_safe_overflow)
+        .max_nodes(q.max_nodes)
 }
