@@ -252,26 +252,34 @@ fn suffix_literals(ty: &syn::Type, expr: &mut syn::Expr) {
     }
 }
 
+/// `array`'s length as `(owner, name)` where it is an associated constant `Owner::NAME`
+/// (`Self::NAME` in a struct named `owner_of_self`).
+fn associated_length(array: &syn::TypeArray, owner_of_self: &str) -> Option<(String, String)> {
+    let syn::Expr::Path(p) = &array.len else {
+        return None;
+    };
+    let segments: Vec<String> = p
+        .path
+        .segments
+        .iter()
+        .map(|s| s.ident.to_string())
+        .collect();
+    let [owner, name] = segments.as_slice() else {
+        return None;
+    };
+    let owner = if owner == "Self" {
+        owner_of_self
+    } else {
+        owner
+    };
+    Some((owner.to_owned(), name.clone()))
+}
+
 /// The associated constants used as array lengths in the structs, as `(owner, name)`.
 fn array_lengths(files: &[(PathBuf, syn::File)]) -> BTreeSet<(String, String)> {
     fn visit(ty: &syn::Type, owner_of_self: &str, found: &mut BTreeSet<(String, String)>) {
         let syn::Type::Array(array) = ty else { return };
-        if let syn::Expr::Path(p) = &array.len {
-            let segments: Vec<String> = p
-                .path
-                .segments
-                .iter()
-                .map(|s| s.ident.to_string())
-                .collect();
-            if let [owner, name] = segments.as_slice() {
-                let owner = if owner == "Self" {
-                    owner_of_self
-                } else {
-                    owner
-                };
-                found.insert((owner.to_owned(), name.clone()));
-            }
-        }
+        found.extend(associated_length(array, owner_of_self));
         visit(&array.elem, owner_of_self, found);
     }
     let mut found = BTreeSet::new();
@@ -290,21 +298,8 @@ fn array_lengths(files: &[(PathBuf, syn::File)]) -> BTreeSet<(String, String)> {
 /// `[T; Owner::NAME]` → `[T; Owner_NAME]`, the free constant [`lengths_hoisted`] makes.
 fn rename_array_lengths(ty: &mut syn::Type, owner_of_self: &str) {
     let syn::Type::Array(array) = ty else { return };
-    if let syn::Expr::Path(p) = &array.len {
-        let segments: Vec<String> = p
-            .path
-            .segments
-            .iter()
-            .map(|s| s.ident.to_string())
-            .collect();
-        if let [owner, name] = segments.as_slice() {
-            let owner = if owner == "Self" {
-                owner_of_self
-            } else {
-                owner
-            };
-            array.len = syn::parse_str(&format!("{owner}_{name}")).unwrap();
-        }
+    if let Some((owner, name)) = associated_length(array, owner_of_self) {
+        array.len = syn::parse_str(&format!("{owner}_{name}")).unwrap();
     }
     rename_array_lengths(&mut array.elem, owner_of_self);
 }
