@@ -67,6 +67,18 @@ fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
+/// Runs `balancectl` with `args` and asserts it exits 0, showing the arguments and its
+/// stderr where it does not.
+fn balancectl_ok(prefix: &str, args: &[&str]) -> Output {
+    let out = balancectl(prefix, args);
+    assert!(
+        out.status.success(),
+        "balancectl {args:?}: {}",
+        text(&out.stderr)
+    );
+    out
+}
+
 /// The daemon's side of the operator services, on its own thread (iceoryx2 ports are not
 /// `Send`, so they are built there). Every 5 ms it serves the operator channels, judges each
 /// setpoint, answers it, forwards it to the test and acknowledges it in `last_setpoint_seq`,
@@ -238,8 +250,7 @@ fn status_json_reports_what_the_daemon_published() {
     let published = sample_telemetry();
     let _daemon = FakeDaemon::start(&prefix, Some(published));
 
-    let out = balancectl(&prefix, &["status", "--json"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["status", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("not JSON ({e}): {}", text(&out.stdout)));
     assert_eq!(v["robot"], ROBOT);
@@ -333,8 +344,7 @@ fn status_names_the_armed_mode_and_the_daemon_stall_fault() {
         ..sample_telemetry()
     };
     let daemon = FakeDaemon::start(&armed_prefix, Some(armed));
-    let out = balancectl(&armed_prefix, &["status", "--json"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&armed_prefix, &["status", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["mode"], "armed");
     assert_eq!(v["last_transition_cause"], "auto_arm");
@@ -347,8 +357,7 @@ fn status_names_the_armed_mode_and_the_daemon_stall_fault() {
         ..sample_telemetry()
     };
     let _daemon = FakeDaemon::start(&stall_prefix, Some(stalled));
-    let out = balancectl(&stall_prefix, &["status"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&stall_prefix, &["status"]);
     let table = text(&out.stdout);
     assert!(table.contains("safe_stop"), "{table}");
     assert!(table.contains("daemon_stall"), "{table}");
@@ -358,8 +367,7 @@ fn status_names_the_armed_mode_and_the_daemon_stall_fault() {
 fn status_shows_the_hybrid_spin_duty_against_its_cap_and_the_fallbacks() {
     let hybrid_prefix = prefix("hybrid");
     let _daemon = FakeDaemon::start(&hybrid_prefix, Some(sample_telemetry()));
-    let out = balancectl(&hybrid_prefix, &["status"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&hybrid_prefix, &["status"]);
     let table = text(&out.stdout);
     let duty = table
         .lines()
@@ -419,8 +427,7 @@ fn status_table_shows_names_units_and_decoded_bits() {
     let prefix = prefix("table");
     let _daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
 
-    let out = balancectl(&prefix, &["status"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["status"]);
     let table = text(&out.stdout);
     for expected in [
         "balancing",
@@ -501,8 +508,7 @@ fn an_accepted_arm_exits_0_and_shows_the_mode_change() {
     let prefix = prefix("arm");
     let daemon = FakeDaemon::start(&prefix, Some(disarmed_telemetry()));
 
-    let out = balancectl(&prefix, &["arm"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["arm"]);
     let s = daemon.next_setpoint().expect("the daemon took a setpoint");
     assert_eq!(s.decode_request(), Ok(Request::Arm));
     assert_ne!(s.seq, 0, "the monitor stamps seq");
@@ -596,8 +602,7 @@ fn disarm_and_reset_send_their_requests() {
     let prefix = prefix("requests");
     let daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
     for (command, request) in [("disarm", Request::Disarm), ("reset", Request::ResetFault)] {
-        let out = balancectl(&prefix, &[command]);
-        assert!(out.status.success(), "{command}: {}", text(&out.stderr));
+        let out = balancectl_ok(&prefix, &[command]);
         let s = daemon.next_setpoint().expect("the daemon took a setpoint");
         assert_eq!(s.decode_request(), Ok(request), "{command}");
     }
@@ -608,7 +613,7 @@ fn setpoint_delivers_the_parsed_trajectories() {
     let prefix = prefix("setpoint");
     let daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
 
-    let out = balancectl(
+    let out = balancectl_ok(
         &prefix,
         &[
             "setpoint",
@@ -620,15 +625,13 @@ fn setpoint_delivers_the_parsed_trajectories() {
             "-0.02",
         ],
     );
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
     let s = daemon.next_setpoint().expect("the daemon took a setpoint");
     assert_eq!(s.decode_request(), Ok(Request::None));
     assert_eq!(s.x_trajectory, TrajectoryWire::step(0.0, 1.5, 2.0));
     assert_eq!(s.psi_trajectory, TrajectoryWire::sine(0.0, 0.1, 0.5, 0.25));
     assert_eq!(s.theta_d_rad, -0.02);
 
-    let out = balancectl(&prefix, &["setpoint"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["setpoint"]);
     let s = daemon.next_setpoint().expect("the daemon took a setpoint");
     assert_eq!(s.x_trajectory, TrajectoryWire::hold(0.0));
     assert_eq!(s.psi_trajectory, TrajectoryWire::hold(0.0));
@@ -688,8 +691,7 @@ fn a_fault_latched_before_the_setpoint_is_not_its_effect() {
         ..sample_telemetry()
     };
     let _daemon = FakeDaemon::start(&prefix, Some(latched));
-    let out = balancectl(&prefix, &["setpoint", "--x", "hold:1"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["setpoint", "--x", "hold:1"]);
 }
 
 #[test]
@@ -698,8 +700,7 @@ fn a_setpoint_watches_no_longer_than_its_fault_window() {
     let _daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
     for (window, at_least) in [("0", 0), ("300", 300)] {
         let started = Instant::now();
-        let out = balancectl(&prefix, &["setpoint", "--fault-window-ms", window]);
-        assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+        let out = balancectl_ok(&prefix, &["setpoint", "--fault-window-ms", window]);
         assert!(
             started.elapsed() >= Duration::from_millis(at_least),
             "{window}"
@@ -726,8 +727,7 @@ fn watch_prints_one_line_per_refresh_and_stops_after_count() {
     let prefix = prefix("watch");
     let _daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
 
-    let out = balancectl(&prefix, &["watch", "--interval-ms", "20", "--count", "3"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["watch", "--interval-ms", "20", "--count", "3"]);
     let stdout = text(&out.stdout);
     let lines: Vec<&str> = stdout.lines().collect();
     assert_eq!(lines.len(), 3, "{stdout}");
@@ -946,6 +946,27 @@ fn status_json(prefix: &str) -> Option<serde_json::Value> {
         .flatten()
 }
 
+/// The first `status --json` that `wanted` accepts. Gives up after 20 s, a limit for a
+/// broken build and not a timing requirement, with `never` and the daemon's log at `log`.
+fn first_status_where(
+    prefix: &str,
+    log: &Path,
+    never: &str,
+    wanted: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        match status_json(prefix) {
+            Some(v) if wanted(&v) => return v,
+            _ if Instant::now() > deadline => panic!(
+                "{never}: {}",
+                std::fs::read_to_string(log).unwrap_or_default()
+            ),
+            _ => sleep(Duration::from_millis(50)),
+        }
+    }
+}
+
 #[test]
 fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     let prefix = prefix("real");
@@ -957,7 +978,6 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     // shaped reference starts where the robot is and arrives at the configured one within
     // about a second (0.125 m at limits.accel_max_m_s2). A give-up limit for a broken build,
     // not a timing requirement.
-    let deadline = Instant::now() + Duration::from_secs(20);
     let arrived = |v: &serde_json::Value| {
         let near = |key: &str, target: f64| {
             v["reference"][key]
@@ -966,22 +986,12 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
         };
         near("x_m", X_D_M) && near("yaw_rad", PSI_D_RAD)
     };
-    let v = loop {
-        match status_json(&prefix) {
-            Some(v)
-                if v["mode"] == "balancing"
-                    && v["state"]["pitch_rad"] == DRIVEN.pitch_rad
-                    && arrived(&v) =>
-            {
-                break v
-            }
-            _ if Instant::now() > deadline => panic!(
-                "the daemon never balanced with the driven state in telemetry: {}",
-                std::fs::read_to_string(&log).unwrap_or_default()
-            ),
-            _ => sleep(Duration::from_millis(50)),
-        }
-    };
+    let v = first_status_where(
+        &prefix,
+        &log,
+        "the daemon never balanced with the driven state in telemetry",
+        |v| v["mode"] == "balancing" && v["state"]["pitch_rad"] == DRIVEN.pitch_rad && arrived(v),
+    );
     // The state is what the driver sent, value for value: the daemon passes it through.
     assert_eq!(
         v["state"],
@@ -1015,8 +1025,7 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     );
     assert!(v["counters"]["cycles"].as_u64().unwrap() > 0);
 
-    let out = balancectl(&prefix, &["status"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["status"]);
     let table = text(&out.stdout);
     let pitch = table
         .lines()
@@ -1025,8 +1034,7 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     assert!(pitch.contains("+0.020000 rad"), "{pitch}");
 
     // Not a terminal: one line per refresh, with the robot in it.
-    let out = balancectl(&prefix, &["watch", "--interval-ms", "20", "--count", "2"]);
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = balancectl_ok(&prefix, &["watch", "--interval-ms", "20", "--count", "2"]);
     let stdout = text(&out.stdout);
     assert_eq!(stdout.lines().count(), 2, "{stdout}");
     for line in stdout.lines() {
@@ -1039,17 +1047,12 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     // The samples stop: a stale stop, and the command shown is what the daemon now sends,
     // zero, not the last balancing current.
     drop(driver);
-    let deadline = Instant::now() + Duration::from_secs(20);
-    let v = loop {
-        match status_json(&prefix) {
-            Some(v) if v["mode"] == "safe_stop" => break v,
-            _ if Instant::now() > deadline => panic!(
-                "no stale stop after the driver stopped: {}",
-                std::fs::read_to_string(&log).unwrap_or_default()
-            ),
-            _ => sleep(Duration::from_millis(20)),
-        }
-    };
+    let v = first_status_where(
+        &prefix,
+        &log,
+        "no stale stop after the driver stopped",
+        |v| v["mode"] == "safe_stop",
+    );
     assert_eq!(
         v["command"],
         serde_json::json!({ "i_left_a": 0.0, "i_right_a": 0.0 }),
@@ -1059,8 +1062,7 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     // With no samples flowing the control thread has no cycle to run, yet disarm and arm
     // print the mode the daemon took on the verdict, not the one before it.
     for (request, after) in [("disarm", "-> disarmed;"), ("arm", "disarmed -> armed;")] {
-        let out = balancectl(&prefix, &[request]);
-        assert!(out.status.success(), "{request}: {}", text(&out.stderr));
+        let out = balancectl_ok(&prefix, &[request]);
         let said = text(&out.stdout);
         assert!(said.contains(after), "{request}: {said}");
         assert_eq!(
@@ -1073,13 +1075,20 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     let _ = std::fs::remove_file(&log);
 }
 
-/// `balancectl list` with one prefix, as JSON.
-fn list_json(prefix: &str) -> serde_json::Value {
+/// `balancectl list` with one prefix, no robot named, and `more` arguments; asserts it exits 0.
+fn list_ok(prefix: &str, more: &[&str]) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
-        .args(["--ipc-prefix", prefix, "list", "--json"])
+        .args(["--ipc-prefix", prefix, "list"])
+        .args(more)
         .output()
         .expect("balancectl starts");
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    assert!(out.status.success(), "list {more:?}: {}", text(&out.stderr));
+    out
+}
+
+/// `balancectl list` with one prefix, as JSON.
+fn list_json(prefix: &str) -> serde_json::Value {
+    let out = list_ok(prefix, &["--json"]);
     serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("not JSON ({e}): {}", text(&out.stdout)))
 }
@@ -1145,11 +1154,7 @@ fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
         assert!(row["note"].is_null(), "{row:#}");
     }
 
-    let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
-        .args(["--ipc-prefix", &prefix, "list"])
-        .output()
-        .expect("balancectl starts");
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = list_ok(&prefix, &[]);
     let table = text(&out.stdout);
     let lines: Vec<&str> = table.lines().collect();
     assert_eq!(lines.len(), 3, "{table}");
@@ -1197,11 +1202,7 @@ fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
 #[test]
 fn list_of_a_prefix_without_daemons_says_no_robots_and_exits_0() {
     let prefix = prefix("list_none");
-    let out = Command::new(env!("CARGO_BIN_EXE_balancectl"))
-        .args(["--ipc-prefix", &prefix, "list"])
-        .output()
-        .expect("balancectl starts");
-    assert!(out.status.success(), "stderr: {}", text(&out.stderr));
+    let out = list_ok(&prefix, &[]);
     assert_eq!(text(&out.stdout), "");
     let stderr = text(&out.stderr);
     assert!(
