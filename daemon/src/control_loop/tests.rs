@@ -51,12 +51,42 @@ fn rejected(out: &CycleOutput, reason: RejectReason) -> bool {
     out.record.flags & flags::REJECTED != 0 && out.record.reject_reason == reason.code()
 }
 
+/// An upright sample like `sample`'s, of session `session_id` instead of 7.
+fn sample_of(session_id: u64, seq: u64, now: u64) -> StateSample {
+    StateSample {
+        session_id,
+        ..sample(seq, now, 0.0)
+    }
+}
+
 /// A loop balancing session 7 after one sample at `now`.
 fn balancing_at(now: u64) -> ControlLoop {
     let mut c = control(params(true));
     step(&mut c, &sample(1, now, 0.0), now);
     assert_eq!(c.state(), State::Balancing);
     c
+}
+
+/// A loop balancing session 7 from `now` whose driver then went quiet: a silent wait at
+/// `now + 2 PERIOD`, within the stale limit, changed nothing yet.
+fn quiet_within_the_stale_limit(now: u64) -> ControlLoop {
+    let mut c = balancing_at(now);
+    assert_eq!(
+        c.on_silence(now + 2 * PERIOD),
+        None,
+        "within the stale limit"
+    );
+    c
+}
+
+/// The answer to a newcomer's first sample while the followed driver is silent.
+fn assert_accepted_with_no_current(out: &CycleOutput) {
+    assert_eq!(
+        out.record.flags & flags::REJECTED,
+        0,
+        "accepted: the old one is silent"
+    );
+    assert!(is_zero(out), "no current for a session nobody armed");
 }
 
 #[test]
@@ -117,20 +147,8 @@ fn bad_samples_are_rejected_by_reason_and_never_reach_the_controller() {
             },
             RejectReason::WrongClock,
         ),
-        (
-            StateSample {
-                session_id: 0,
-                ..sample(2, now, 0.0)
-            },
-            RejectReason::ZeroSession,
-        ),
-        (
-            StateSample {
-                session_id: 8,
-                ..sample(1, now, 0.0)
-            },
-            RejectReason::ForeignSession,
-        ),
+        (sample_of(0, 2, now), RejectReason::ZeroSession),
+        (sample_of(8, 1, now), RejectReason::ForeignSession),
     ];
     for (s, reason) in cases {
         let mut c = balancing_at(now);
@@ -242,29 +260,18 @@ fn reset_while_balancing_is_refused_and_changes_nothing() {
 #[test]
 fn silence_stops_the_robot_and_a_new_session_needs_arming() {
     let now = 10 * PERIOD;
-    let mut c = balancing_at(now);
-    assert_eq!(
-        c.on_silence(now + 2 * PERIOD),
-        None,
-        "within the stale limit"
-    );
+    let mut c = quiet_within_the_stale_limit(now);
     let command = c.on_silence(now + 4 * PERIOD).expect("a zero command");
     assert_eq!((command.i_left_a, command.i_right_a), (0.0, 0.0));
     assert_eq!(c.state(), State::StoppedStale);
     // A restarted plant: new session, seq starts over. Accepted, but not balanced.
-    let restarted = StateSample {
-        session_id: 8,
-        ..sample(1, now + 10 * PERIOD, 0.0)
-    };
+    let restarted = sample_of(8, 1, now + 10 * PERIOD);
     let out = step(&mut c, &restarted, now + 10 * PERIOD);
     assert!(out.record.flags & flags::REJECTED == 0);
     assert!(is_zero(&out));
     assert_eq!(c.state(), State::StoppedStale);
     assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
-    let again = StateSample {
-        session_id: 8,
-        ..sample(2, now + 11 * PERIOD, 0.0)
-    };
+    let again = sample_of(8, 2, now + 11 * PERIOD);
     assert!(!is_zero(&step(&mut c, &again, now + 11 * PERIOD)));
 }
 
@@ -273,26 +280,12 @@ fn a_new_session_that_speaks_first_after_silence_stops_the_robot_until_arm() {
     // The followed driver went silent past the stale limit, and before the daemon woke to
     // notice, another session's sample came: it must not take over the current.
     let now = 10 * PERIOD;
-    let mut c = balancing_at(now);
-    let other = |seq, at| StateSample {
-        session_id: 9,
-        ..sample(seq, at, 0.0)
-    };
-    assert_eq!(
-        c.on_silence(now + 2 * PERIOD),
-        None,
-        "within the stale limit"
-    );
+    let mut c = quiet_within_the_stale_limit(now);
     let at = now + 4 * PERIOD;
-    let out = step(&mut c, &other(1, at), at);
-    assert_eq!(
-        out.record.flags & flags::REJECTED,
-        0,
-        "accepted: the old one is silent"
-    );
-    assert!(is_zero(&out), "no current for a session nobody armed");
+    let out = step(&mut c, &sample_of(9, 1, at), at);
+    assert_accepted_with_no_current(&out);
     assert_eq!(c.state(), State::StoppedStale);
-    let out = step(&mut c, &other(2, at + PERIOD), at + PERIOD);
+    let out = step(&mut c, &sample_of(9, 2, at + PERIOD), at + PERIOD);
     assert!(
         is_zero(&out) && c.state() == State::StoppedStale,
         "no resume either"
@@ -300,7 +293,7 @@ fn a_new_session_that_speaks_first_after_silence_stops_the_robot_until_arm() {
     assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
     assert!(!is_zero(&step(
         &mut c,
-        &other(3, at + 2 * PERIOD),
+        &sample_of(9, 3, at + 2 * PERIOD),
         at + 2 * PERIOD
     )));
 }
@@ -311,17 +304,9 @@ fn a_stale_stop_that_a_newcomer_reveals_is_the_balancing_drivers_outage_like_any
     // driver's first sample after the followed one went quiet), the cell is the same: the
     // outage is the driver's that was balancing, and only its own return resumes.
     let now = 10 * PERIOD;
-    let mut c = balancing_at(now);
-    assert_eq!(
-        c.on_silence(now + 2 * PERIOD),
-        None,
-        "within the stale limit"
-    );
+    let mut c = quiet_within_the_stale_limit(now);
     let at = now + 4 * PERIOD;
-    let newcomer = StateSample {
-        session_id: 9,
-        ..sample(1, at, 0.0)
-    };
+    let newcomer = sample_of(9, 1, at);
     assert!(is_zero(&step_from(&mut c, OTHER, &newcomer, at)));
     assert_eq!(c.state(), State::StoppedStale);
     // The newcomer goes quiet in turn; the balancing driver is back within the window.
@@ -358,10 +343,7 @@ fn another_port_that_continues_the_session_gets_no_current_and_never_resumes() {
         let session = if copy_session { 7 } else { 0xbad };
         for k in 0..20 {
             let at = t + (5 + k) * PERIOD;
-            let impostor = StateSample {
-                session_id: session,
-                ..sample(9 + k, at, 0.0)
-            };
+            let impostor = sample_of(session, 9 + k, at);
             let out = step_from(&mut c, OTHER, &impostor, at);
             assert_eq!(
                 out.record.flags & flags::REJECTED,
@@ -378,15 +360,7 @@ fn another_port_that_continues_the_session_gets_no_current_and_never_resumes() {
         // The operator decides: after arm the new driver is balanced.
         assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
         let at = t + 25 * PERIOD;
-        let out = step_from(
-            &mut c,
-            OTHER,
-            &StateSample {
-                session_id: session,
-                ..sample(29, at, 0.0)
-            },
-            at,
-        );
+        let out = step_from(&mut c, OTHER, &sample_of(session, 29, at), at);
         assert!(!is_zero(&out) && c.state() == State::Balancing);
         assert_eq!(c.last_cause(), TransitionCause::Upright);
     }
@@ -444,12 +418,7 @@ fn a_probe_from_another_port_after_the_drivers_silence_is_a_stale_stop() {
     // A probe adopts its sender without a lifecycle event; while balancing that would
     // hand the newcomer a robot that is still Balancing, and its next sample current.
     let now = 10 * PERIOD;
-    let mut c = balancing_at(now);
-    assert_eq!(
-        c.on_silence(now + 2 * PERIOD),
-        None,
-        "within the stale limit"
-    );
+    let mut c = quiet_within_the_stale_limit(now);
     let at = now + 4 * PERIOD;
     let probe = StateSample {
         flags: StateSample::FLAG_PROBE,
@@ -490,15 +459,15 @@ fn a_driver_that_ends_its_session_disarms_the_robot_and_the_next_driver_needs_ar
     // gets current only after arm; it is adopted at once, not after the silence limit.
     assert_eq!(c.on_silence(now + 10 * PERIOD), None);
     assert_eq!(c.state(), State::Disarmed);
-    let next = |seq, at| StateSample {
-        session_id: 8,
-        ..sample(seq, at, 0.0)
-    };
     let at = now + 2 * PERIOD;
-    let out = step(&mut c, &next(1, at), at);
+    let out = step(&mut c, &sample_of(8, 1, at), at);
     assert!(out.record.flags & flags::REJECTED == 0 && is_zero(&out));
     assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
-    assert!(!is_zero(&step(&mut c, &next(2, at + PERIOD), at + PERIOD)));
+    assert!(!is_zero(&step(
+        &mut c,
+        &sample_of(8, 2, at + PERIOD),
+        at + PERIOD
+    )));
 }
 
 #[test]
@@ -548,28 +517,19 @@ fn a_new_session_whose_first_sample_ends_the_wait_past_the_stale_limit_needs_arm
     // in a row).
     let now = 10 * PERIOD;
     let mut c = balancing_at(now);
-    let other = |seq, at| StateSample {
-        session_id: 9,
-        ..sample(seq, at, 0.0)
-    };
     let at = now + 4 * PERIOD;
-    let out = step(&mut c, &other(1, at), at);
-    assert_eq!(
-        out.record.flags & flags::REJECTED,
-        0,
-        "accepted: the old one is silent"
-    );
-    assert!(is_zero(&out), "no current for a session nobody armed");
+    let out = step(&mut c, &sample_of(9, 1, at), at);
+    assert_accepted_with_no_current(&out);
     assert_eq!(c.state(), State::StoppedStall);
     for k in 1..=10 {
         let t = at + k * PERIOD;
-        let out = step(&mut c, &other(1 + k, t), t);
+        let out = step(&mut c, &sample_of(9, 1 + k, t), t);
         assert!(is_zero(&out), "sample {k} after: no resume");
         assert_eq!(c.state(), State::StoppedStall);
     }
     assert_eq!(request(&mut c, Request::Arm), RequestVerdict::Accepted);
     let t = at + 11 * PERIOD;
-    assert!(!is_zero(&step(&mut c, &other(12, t), t)));
+    assert!(!is_zero(&step(&mut c, &sample_of(9, 12, t), t)));
     // The balancing session itself coming back after such a stall still resumes.
     let mut c = balancing_at(now);
     let out = step(&mut c, &sample(5, at, 0.0), at);
