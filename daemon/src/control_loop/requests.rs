@@ -108,6 +108,29 @@ impl Extent {
     fn within(&self, min: f64, max: f64) -> bool {
         self.low >= min && self.high <= max
     }
+
+    /// The first of `[range, rate, acceleration]` whose limit in `limits` this extent
+    /// breaks, in that order.
+    fn violation(
+        &self,
+        limits: &AxisLimits,
+        verdicts: [RequestVerdict; 3],
+    ) -> Option<RequestVerdict> {
+        let [range, rate, accel] = verdicts;
+        first_failed([
+            (self.within(limits.min, limits.max), range),
+            (self.rate <= limits.rate_max, rate),
+            (self.accel <= limits.accel_max, accel),
+        ])
+    }
+}
+
+/// The verdict of the first check that does not hold.
+fn first_failed<const N: usize>(checks: [(bool, RequestVerdict); N]) -> Option<RequestVerdict> {
+    checks
+        .into_iter()
+        .find(|(ok, _)| !ok)
+        .map(|(_, verdict)| verdict)
 }
 
 impl SetpointEnvelope {
@@ -127,40 +150,30 @@ impl SetpointEnvelope {
             return Some(RequestVerdict::FrequencyAboveNyquist);
         }
         let limits = self.shaping_limits();
-        let checks = [
-            (
-                x.within(limits.x.min, limits.x.max),
+        x.violation(
+            &limits.x,
+            [
                 RequestVerdict::OutsideEnvelopeX,
-            ),
-            (
-                x.rate <= limits.x.rate_max,
                 RequestVerdict::OutsideEnvelopeXSpeed,
-            ),
-            (
-                x.accel <= limits.x.accel_max,
                 RequestVerdict::OutsideEnvelopeXAccel,
-            ),
-            (
-                psi.within(limits.psi.min, limits.psi.max),
-                RequestVerdict::OutsideEnvelopePsi,
-            ),
-            (
-                psi.rate <= limits.psi.rate_max,
-                RequestVerdict::OutsideEnvelopeYawRate,
-            ),
-            (
-                psi.accel <= limits.psi.accel_max,
-                RequestVerdict::OutsideEnvelopeYawAccel,
-            ),
-            (
+            ],
+        )
+        .or_else(|| {
+            psi.violation(
+                &limits.psi,
+                [
+                    RequestVerdict::OutsideEnvelopePsi,
+                    RequestVerdict::OutsideEnvelopeYawRate,
+                    RequestVerdict::OutsideEnvelopeYawAccel,
+                ],
+            )
+        })
+        .or_else(|| {
+            first_failed([(
                 plan.theta_d.abs() <= self.theta_d_max_rad,
                 RequestVerdict::OutsideEnvelopeThetaD,
-            ),
-        ];
-        checks
-            .iter()
-            .find(|(ok, _)| !ok)
-            .map(|&(_, verdict)| verdict)
+            )])
+        })
     }
 
     /// The limits the reference is shaped to: x inside [x_min_m, x_max_m] at

@@ -79,14 +79,17 @@ fn quiet_within_the_stale_limit(now: u64) -> ControlLoop {
     c
 }
 
-/// The answer to a newcomer's first sample while the followed driver is silent.
-fn assert_accepted_with_no_current(out: &CycleOutput) {
+/// A newcomer's (session 9's) first sample at `at` while the followed driver is silent:
+/// accepted, but no current for a session nobody armed, and the robot stopped in `stop`.
+fn newcomer_stops(c: &mut ControlLoop, at: u64, stop: State) {
+    let out = step(c, &sample_of(9, 1, at), at);
     assert_eq!(
         out.record.flags & flags::REJECTED,
         0,
         "accepted: the old one is silent"
     );
-    assert!(is_zero(out), "no current for a session nobody armed");
+    assert!(is_zero(&out), "no current for a session nobody armed");
+    assert_eq!(c.state(), stop);
 }
 
 #[test]
@@ -282,9 +285,7 @@ fn a_new_session_that_speaks_first_after_silence_stops_the_robot_until_arm() {
     let now = 10 * PERIOD;
     let mut c = quiet_within_the_stale_limit(now);
     let at = now + 4 * PERIOD;
-    let out = step(&mut c, &sample_of(9, 1, at), at);
-    assert_accepted_with_no_current(&out);
-    assert_eq!(c.state(), State::StoppedStale);
+    newcomer_stops(&mut c, at, State::StoppedStale);
     let out = step(&mut c, &sample_of(9, 2, at + PERIOD), at + PERIOD);
     assert!(
         is_zero(&out) && c.state() == State::StoppedStale,
@@ -518,9 +519,7 @@ fn a_new_session_whose_first_sample_ends_the_wait_past_the_stale_limit_needs_arm
     let now = 10 * PERIOD;
     let mut c = balancing_at(now);
     let at = now + 4 * PERIOD;
-    let out = step(&mut c, &sample_of(9, 1, at), at);
-    assert_accepted_with_no_current(&out);
-    assert_eq!(c.state(), State::StoppedStall);
+    newcomer_stops(&mut c, at, State::StoppedStall);
     for k in 1..=10 {
         let t = at + k * PERIOD;
         let out = step(&mut c, &sample_of(9, 1 + k, t), t);
@@ -693,15 +692,19 @@ fn setpoints_outside_the_envelope_are_refused_with_the_reason_and_counted() {
     assert_eq!(c.setpoint_rejections(), cases.len() as u64);
 }
 
+/// A loop that arms on an upright sample and has accepted the references `x` and `psi`.
+fn following(x: TrajectoryWire, psi: TrajectoryWire) -> ControlLoop {
+    let mut c = control(params(true));
+    assert!(c.on_request(&Setpoint::new(x, psi, 0.0), 0).is_accepted());
+    c
+}
+
 #[test]
 fn a_far_step_is_shaped_from_where_the_robot_is_within_the_limits() {
-    let mut c = control(params(true));
-    let far = Setpoint::new(
+    let mut c = following(
         TrajectoryWire::step(0.0, 5.0, 0.0),
         TrajectoryWire::hold(1e6),
-        0.0,
     );
-    assert!(c.on_request(&far, 0).is_accepted());
     let at = |x: f64, psi: f64, seq: u64| StateSample {
         x_m: x,
         yaw_rad: psi,
@@ -729,13 +732,10 @@ fn a_far_step_is_shaped_from_where_the_robot_is_within_the_limits() {
 
 #[test]
 fn a_ramp_is_held_at_the_edge_of_the_envelope() {
-    let mut c = control(params(true));
-    let ramp = Setpoint::new(
+    let mut c = following(
         TrajectoryWire::ramp(0.0, 1.0, 0.0),
         TrajectoryWire::hold(0.0),
-        0.0,
     );
-    assert!(c.on_request(&ramp, 0).is_accepted());
     step(&mut c, &sample(1, 0, 0.0), 0);
     // 10 s into a 1 m/s ramp the reference would be at 10 m; the envelope ends at 5 m.
     // Samples every period keep the daemon from seeing a stall.
