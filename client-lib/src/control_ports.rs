@@ -86,9 +86,7 @@ impl ControlPortsBuilder {
     /// commands for robot X"). The state service admits one subscriber, this one: if another
     /// process holds it, the daemon does not start ([`ConnectError::AlreadySubscribed`]).
     pub fn create(self) -> Result<ControlPorts, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("control")?;
+        let (names, c, node) = Connector::open(&self.robot, &self.ipc, "control")?;
 
         let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
         let command_publisher = c.publisher(

@@ -118,9 +118,7 @@ impl DriverBuilder {
     /// Opens the state and command services (creating them if the daemon is not running
     /// yet, so the driver can start first).
     pub fn create(self) -> Result<Driver, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("driver")?;
+        let (names, c, node) = Connector::open(&self.robot, &self.ipc, "driver")?;
 
         let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
         let state_publisher = c.publisher(

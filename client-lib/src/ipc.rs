@@ -26,7 +26,7 @@ use iceoryx2::port::update_connections::ConnectionFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 
 use crate::messages::{CurrentCommand, StateSample, Telemetry, TraceBatch};
-use crate::names::InvalidRobotNameError;
+use crate::names::{InvalidRobotNameError, ServiceNames};
 use crate::qos::{EventQos, PubSubQos};
 use crate::shm::SharedMemoryFullError;
 
@@ -367,6 +367,19 @@ impl Connector {
             robot: robot.to_owned(),
             config,
         })
+    }
+
+    /// What every role opens first, in this order: the robot's service names (a bad robot
+    /// name fails here, before iceoryx2 is touched), the connector, and the role's node.
+    pub(crate) fn open(
+        robot: &str,
+        settings: &IpcSettings,
+        role: &'static str,
+    ) -> Result<(ServiceNames, Self, IpcNode), ConnectError> {
+        let names = ServiceNames::new(robot)?;
+        let c = Self::new(robot, settings)?;
+        let node = c.node(role)?;
+        Ok((names, c, node))
     }
 
     /// Every node is created with our config; iceoryx2's global config (which reads files)

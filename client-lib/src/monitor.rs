@@ -39,9 +39,7 @@ impl MonitorBuilder {
     /// Creates this monitor's operator channel and subscribes to the telemetry feed where a
     /// slot is free; works whether or not the daemon runs.
     pub fn create(self) -> Result<Monitor, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("monitor")?;
+        let (names, c, node) = Connector::open(&self.robot, &self.ipc, "monitor")?;
         let (feed, feed_refusal) = match TelemetryFeed::open(&c, &node, &names) {
             Ok(feed) => (Some(feed), None),
             Err(why) => (None, Some(why)),

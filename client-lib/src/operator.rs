@@ -307,9 +307,7 @@ pub struct OperatorServer {
 impl OperatorServer {
     /// Listens for knocks on `robot`'s operator event; channels are found by [`Self::serve`].
     pub fn open(robot: &str, settings: &IpcSettings) -> Result<Self, ConnectError> {
-        let names = ServiceNames::new(robot)?;
-        let connector = Connector::new(robot, settings)?;
-        let node = connector.node("operators")?;
+        let (names, connector, node) = Connector::open(robot, settings, "operators")?;
         let knock_factory = connector.event(&node, names.operator_event(), &qos::OPERATOR_EVENT)?;
         let knock = knock_factory.listener_builder().create().ok();
         Ok(Self {

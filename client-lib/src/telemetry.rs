@@ -28,9 +28,7 @@ impl TelemetryPublisherBuilder {
     /// Opens (or creates) the telemetry services. Fails with
     /// [`ConnectError::AlreadyPublished`] if another daemon publishes telemetry for the robot.
     pub fn create(self) -> Result<TelemetryPublisher, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node(NODE_ROLE)?;
+        let (names, c, node) = Connector::open(&self.robot, &self.ipc, NODE_ROLE)?;
         let telemetry = c.pubsub::<Telemetry>(&node, names.telemetry(), &qos::TELEMETRY)?;
         let publisher = c.publisher(
             &telemetry,

@@ -8,7 +8,6 @@ use crate::ipc::{
     MessageReceiveError, MessageWaitError, PreciseListener, Pub, Sub,
 };
 use crate::messages::TraceBatch;
-use crate::names::ServiceNames;
 use crate::qos;
 
 /// Builder for [`TracePublisher`] and [`TraceSubscriber`].
@@ -28,9 +27,7 @@ impl TraceBuilder {
     /// The daemon's end. Fails with [`ConnectError::AlreadyPublished`] if another daemon
     /// traces the robot.
     pub fn publisher(self) -> Result<TracePublisher, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("trace")?;
+        let (names, c, node) = Connector::open(&self.robot, &self.ipc, "trace")?;
         let service = c.pubsub::<TraceBatch>(&node, names.trace(), &qos::TRACE)?;
         let publisher = c.publisher(
             &service,
@@ -49,9 +46,7 @@ impl TraceBuilder {
 
     /// A viewer's end; works whether or not the daemon runs (batches arrive once it does).
     pub fn subscriber(self) -> Result<TraceSubscriber, ConnectError> {
-        let names = ServiceNames::new(&self.robot)?;
-        let c = Connector::new(&self.robot, &self.ipc)?;
-        let node = c.node("trace-viewer")?;
+        let (names, c, node) = Connector::open(&self.robot, &self.ipc, "trace-viewer")?;
         let service = c.pubsub::<TraceBatch>(&node, names.trace(), &qos::TRACE)?;
         let subscriber = c.subscriber(&service, names.trace(), "trace subscriber")?;
         let event = c.event(&node, names.trace_event(), &qos::EVENT)?;
