@@ -602,7 +602,7 @@ fn disarm_and_reset_send_their_requests() {
     let prefix = prefix("requests");
     let daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
     for (command, request) in [("disarm", Request::Disarm), ("reset", Request::ResetFault)] {
-        let out = balancectl_ok(&prefix, &[command]);
+        balancectl_ok(&prefix, &[command]);
         let s = daemon.next_setpoint().expect("the daemon took a setpoint");
         assert_eq!(s.decode_request(), Ok(request), "{command}");
     }
@@ -613,7 +613,7 @@ fn setpoint_delivers_the_parsed_trajectories() {
     let prefix = prefix("setpoint");
     let daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
 
-    let out = balancectl_ok(
+    balancectl_ok(
         &prefix,
         &[
             "setpoint",
@@ -631,7 +631,7 @@ fn setpoint_delivers_the_parsed_trajectories() {
     assert_eq!(s.psi_trajectory, TrajectoryWire::sine(0.0, 0.1, 0.5, 0.25));
     assert_eq!(s.theta_d_rad, -0.02);
 
-    let out = balancectl_ok(&prefix, &["setpoint"]);
+    balancectl_ok(&prefix, &["setpoint"]);
     let s = daemon.next_setpoint().expect("the daemon took a setpoint");
     assert_eq!(s.x_trajectory, TrajectoryWire::hold(0.0));
     assert_eq!(s.psi_trajectory, TrajectoryWire::hold(0.0));
@@ -691,7 +691,7 @@ fn a_fault_latched_before_the_setpoint_is_not_its_effect() {
         ..sample_telemetry()
     };
     let _daemon = FakeDaemon::start(&prefix, Some(latched));
-    let out = balancectl_ok(&prefix, &["setpoint", "--x", "hold:1"]);
+    balancectl_ok(&prefix, &["setpoint", "--x", "hold:1"]);
 }
 
 #[test]
@@ -700,7 +700,7 @@ fn a_setpoint_watches_no_longer_than_its_fault_window() {
     let _daemon = FakeDaemon::start(&prefix, Some(sample_telemetry()));
     for (window, at_least) in [("0", 0), ("300", 300)] {
         let started = Instant::now();
-        let out = balancectl_ok(&prefix, &["setpoint", "--fault-window-ms", window]);
+        balancectl_ok(&prefix, &["setpoint", "--fault-window-ms", window]);
         assert!(
             started.elapsed() >= Duration::from_millis(at_least),
             "{window}"

@@ -99,7 +99,7 @@ pub fn connect(ports: &ControlPorts, driver: &mut Driver) -> StateSample {
     .expect("connection never formed")
 }
 
-/// The control side and a driver on `settings`, connected by [`connect`], with the sample
+/// The control side and a driver on `settings`, connected by `connect`, with the sample
 /// that connected them.
 pub fn connected(
     settings: &IpcSettings,
