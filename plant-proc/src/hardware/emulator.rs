@@ -14,18 +14,19 @@
 use std::collections::VecDeque;
 use std::fmt::Write as _;
 use std::io::{self, Write};
+use std::ops::ControlFlow;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 
 use balance_client::clock::{monotonic_now_ns, sleep_until_ns};
 use balance_control::model::{idx, State};
-use balance_control::WheelCurrents;
+use balance_control::{RobotParams, WheelCurrents};
 use balance_odrive::can_simple::{axis_error, axis_state, CanFrame, Command, RAW_FRAME_LEN};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use super::config::{HardwareConfig, Side};
+use super::config::{AxisErrorFault, HardwareConfig, Side};
 use super::iio::IioDevice;
 use super::imu::{body_reading, ImuSensor};
 use super::odrive::{Axis, AxisChange, Cadence, Readings};
@@ -323,12 +324,18 @@ fn realtime_now_ns() -> u64 {
 /// done, the robot falls, or `stop()` says so.
 pub fn run(
     setup: &Setup<'_>,
-    mut plant: SimulatedPlant,
+    plant: SimulatedPlant,
     support: Support,
     stop: &dyn Fn() -> bool,
 ) -> Result<Outcome, String> {
+    let mut emulator = Emulator::new(setup, plant, support)?;
+    let stopped = emulator.run_until_end(stop);
+    Ok(emulator.outcome(stopped))
+}
+
+/// The sample interval of `imu.rate_hz`, ns, at most one sample per control period.
+fn imu_interval_ns(setup: &Setup<'_>) -> Result<u64, String> {
     let hw = setup.hardware;
-    let od = &hw.odrive;
     let period = setup.scenario.period_ns;
     let imu_interval_ns = (1e9 / hw.imu.rate_hz).round() as u64;
     if imu_interval_ns < period {
@@ -341,129 +348,250 @@ pub fn run(
             setup.scenario.file
         ));
     }
-    let mut bus = Bus::bind(&hw.can.path)?;
+    Ok(imu_interval_ns)
+}
+
+/// The IIO tree and its buffer's FIFO, created afresh over whatever a previous run left.
+fn create_iio(
+    hw: &HardwareConfig,
+    make_fifo: &dyn Fn(&Path) -> io::Result<()>,
+) -> Result<IioDevice, String> {
     if let Some(parent) = hw.imu.buffer.parent() {
         std::fs::create_dir_all(parent)
             .map_err(|e| format!("[imu] buffer: cannot create {}: {e}", parent.display()))?;
     }
     let _ = std::fs::remove_file(&hw.imu.buffer);
-    (setup.make_fifo)(&hw.imu.buffer)
+    make_fifo(&hw.imu.buffer)
         .map_err(|e| format!("[imu] buffer {}: mkfifo: {e}", hw.imu.buffer.display()))?;
-    let mut iio = IioDevice::create(
+    IioDevice::create(
         &hw.imu.dir,
         &hw.imu.buffer,
         hw.imu.rate_hz,
         hw.imu.accel_scale,
         hw.imu.gyro_scale,
-    )?;
-    let mut sensor = ImuSensor::new(&hw.imu);
-    let mut vel_rng = ChaCha8Rng::seed_from_u64(hw.imu.seed ^ 0x0D21_7E00);
-    let vel_noise = Normal::new(0.0, od.vel_noise_turns_s).expect("validated std");
+    )
+}
 
-    let nodes = [od.left_node, od.right_node];
-    let mut axes =
-        nodes.map(|n| Axis::new(n, od.torque_limit_nm, od.motor_kt_nm_per_a, od.watchdog_ns));
-    let robot = *plant.robot();
-    let mount = [1.0, if od.right_mirrored { -1.0 } else { 1.0 }];
+/// The torque signs of the left and right motors: how each is mounted, then the fault
+/// that reverses one.
+fn motor_signs(hw: &HardwareConfig) -> ([f64; 2], [f64; 2]) {
+    let mount = [1.0, if hw.odrive.right_mirrored { -1.0 } else { 1.0 }];
     let reversed = match hw.faults.reversed_motor {
         None => [1.0, 1.0],
         Some(Side::Left) => [-1.0, 1.0],
         Some(Side::Right) => [1.0, -1.0],
     };
+    (mount, reversed)
+}
 
-    let mut summary = Summary {
-        nodes,
-        bitrate: hw.can.bitrate,
-        on_stand: support == Support::WheelsOffGround,
-        ..Summary::default()
-    };
-    let mut log = setup.log.then(|| HardwareLog {
-        frames: Vec::with_capacity(PREALLOC_FRAMES),
-        axes: Vec::with_capacity(1024),
-        truth: Vec::with_capacity(PREALLOC_PERIODS),
-    });
-    let mut records = Vec::with_capacity((setup.steps as usize).min(PREALLOC_PERIODS));
-    let mut plan = ShapedPlan::new(setup.scenario).map_err(|e| format!("[limits]: {e}"))?;
-    let mut rx_queue: VecDeque<(u64, CanFrame)> = VecDeque::with_capacity(QUEUE_FRAMES);
-    let mut tx_queue: VecDeque<(u64, CanFrame)> = VecDeque::with_capacity(QUEUE_FRAMES);
-    let latency = hw.can.latency_ns;
+/// The emulated robot between periods: plant, axes, bus, IMU and what is logged of them.
+struct Emulator<'a> {
+    setup: &'a Setup<'a>,
+    plant: SimulatedPlant,
+    support: Support,
+    robot: RobotParams,
+    bus: Bus,
+    iio: IioDevice,
+    sensor: ImuSensor,
+    vel_rng: ChaCha8Rng,
+    vel_noise: Normal<f64>,
+    nodes: [u8; 2],
+    axes: [Axis; 2],
+    mount: [f64; 2],
+    reversed: [f64; 2],
+    summary: Summary,
+    log: Option<HardwareLog>,
+    records: Vec<StepRecord>,
+    plan: ShapedPlan,
+    /// Frames on their way to the axes, and from them, each with the time it arrives.
+    rx_queue: VecDeque<(u64, CanFrame)>,
+    tx_queue: VecDeque<(u64, CanFrame)>,
+    started_ns: u64,
+    heartbeats: [Cadence; 2],
+    encoders: [Cadence; 2],
+    imu_cadence: Cadence,
+    iio_poll: Cadence,
+    error_fault: Option<AxisErrorFault>,
+    cut_at: Option<u64>,
+    last_changes: [AxisChange; 2],
+    /// On the stand the body never needs holding; on the ground it is held until armed.
+    held: bool,
+    released_at_ns: Option<u64>,
+    step: u64,
+}
 
-    let started_ns = monotonic_now_ns();
-    let mut heartbeats = [Cadence::new(od.heartbeat_ns, started_ns); 2];
-    let mut encoders = [Cadence::new(od.encoder_ns, started_ns); 2];
-    let mut imu_cadence = Cadence::new(imu_interval_ns, started_ns);
-    let mut iio_poll = Cadence::new(IIO_POLL_NS, started_ns);
-    let mut error_fault = hw.faults.axis_error;
-    let cut_at = hw.faults.cut_bus_at_ns.map(|t| started_ns + t);
-    let mut last_changes = axes.each_ref().map(|a| a.change());
-    if let Some(log) = log.as_mut() {
-        for change in last_changes {
-            log.axes.push((started_ns, change));
+impl<'a> Emulator<'a> {
+    fn new(
+        setup: &'a Setup<'a>,
+        plant: SimulatedPlant,
+        support: Support,
+    ) -> Result<Emulator<'a>, String> {
+        let hw = setup.hardware;
+        let od = &hw.odrive;
+        let imu_interval_ns = imu_interval_ns(setup)?;
+        let bus = Bus::bind(&hw.can.path)?;
+        let iio = create_iio(hw, setup.make_fifo)?;
+        let sensor = ImuSensor::new(&hw.imu);
+        let vel_rng = ChaCha8Rng::seed_from_u64(hw.imu.seed ^ 0x0D21_7E00);
+        let vel_noise = Normal::new(0.0, od.vel_noise_turns_s).expect("validated std");
+        let nodes = [od.left_node, od.right_node];
+        let axes =
+            nodes.map(|n| Axis::new(n, od.torque_limit_nm, od.motor_kt_nm_per_a, od.watchdog_ns));
+        let (mount, reversed) = motor_signs(hw);
+        let summary = Summary {
+            nodes,
+            bitrate: hw.can.bitrate,
+            on_stand: support == Support::WheelsOffGround,
+            ..Summary::default()
+        };
+        let mut log = setup.log.then(|| HardwareLog {
+            frames: Vec::with_capacity(PREALLOC_FRAMES),
+            axes: Vec::with_capacity(1024),
+            truth: Vec::with_capacity(PREALLOC_PERIODS),
+        });
+        let records = Vec::with_capacity((setup.steps as usize).min(PREALLOC_PERIODS));
+        let plan = ShapedPlan::new(setup.scenario).map_err(|e| format!("[limits]: {e}"))?;
+
+        let started_ns = monotonic_now_ns();
+        let last_changes = axes.each_ref().map(|a| a.change());
+        if let Some(log) = log.as_mut() {
+            for change in last_changes {
+                log.axes.push((started_ns, change));
+            }
+        }
+        let held = support == Support::OnGround;
+        Ok(Emulator {
+            setup,
+            robot: *plant.robot(),
+            plant,
+            support,
+            bus,
+            iio,
+            sensor,
+            vel_rng,
+            vel_noise,
+            nodes,
+            axes,
+            mount,
+            reversed,
+            summary,
+            log,
+            records,
+            plan,
+            rx_queue: VecDeque::with_capacity(QUEUE_FRAMES),
+            tx_queue: VecDeque::with_capacity(QUEUE_FRAMES),
+            started_ns,
+            heartbeats: [Cadence::new(od.heartbeat_ns, started_ns); 2],
+            encoders: [Cadence::new(od.encoder_ns, started_ns); 2],
+            imu_cadence: Cadence::new(imu_interval_ns, started_ns),
+            iio_poll: Cadence::new(IIO_POLL_NS, started_ns),
+            error_fault: hw.faults.axis_error,
+            cut_at: hw.faults.cut_bus_at_ns.map(|t| started_ns + t),
+            last_changes,
+            held,
+            released_at_ns: if held { None } else { Some(started_ns) },
+            step: 0,
+        })
+    }
+
+    /// Periods until the run ends; whether `stop()` ended it.
+    fn run_until_end(&mut self, stop: &dyn Fn() -> bool) -> bool {
+        let period = self.setup.scenario.period_ns;
+        let mut next = self.started_ns;
+        loop {
+            sleep_until_ns(next);
+            if stop() {
+                return true;
+            }
+            let now = monotonic_now_ns();
+            next = (next + period).max(now + period / 2);
+            if self.period(now).is_break() {
+                return false;
+            }
         }
     }
-    // On the stand the body never needs holding; on the ground it is held until armed.
-    let mut held = support == Support::OnGround;
-    let mut released_at_ns = if held { None } else { Some(started_ns) };
-    let mut step: u64 = 0;
-    let mut stopped = false;
-    let mut next = started_ns;
 
-    loop {
-        sleep_until_ns(next);
-        if stop() {
-            stopped = true;
-            break;
+    /// One period, in the order the module's docs give.
+    fn period(&mut self, now: u64) -> ControlFlow<()> {
+        let cut = self.cut_at.is_some_and(|t| now >= t);
+        let truth = self.plant.true_state();
+        let readings = self.readings(&truth);
+        self.receive_frames(now, cut);
+        self.deliver_frames(now, &readings);
+        self.fire_faults(now);
+        self.watch_axes(now);
+        self.queue_cyclic(now, &readings);
+        self.send_frames(now, cut);
+        // The hand lets go the first time both axes hold the robot.
+        if self.held && self.axes.iter().all(Axis::closed_loop) {
+            self.held = false;
+            self.released_at_ns = Some(now);
+            self.summary.held_s = (now - self.started_ns) as f64 * 1e-9;
         }
-        let now = monotonic_now_ns();
-        next = (next + period).max(now + period / 2);
-        let cut = cut_at.is_some_and(|t| now >= t);
+        let currents = self.apply_torques();
+        self.write_imu(now, &truth);
+        self.record(now, &truth, currents)
+    }
 
-        // What the axes report this period.
-        let truth = plant.true_state();
-        let turns = motor_turns(&truth, robot.r, robot.d, od.gear_ratio, mount, held);
+    /// What the axes report this period.
+    fn readings(&mut self, truth: &State) -> [Readings; 2] {
+        let od = &self.setup.hardware.odrive;
+        let robot = &self.robot;
+        let turns = motor_turns(
+            truth,
+            robot.r,
+            robot.d,
+            od.gear_ratio,
+            self.mount,
+            self.held,
+        );
         let cpr = f64::from(od.encoder_cpr);
         let mut readings = [Readings::default(); 2];
         let mut bus_current = [0.0; 2];
         for i in 0..2 {
             let omega = turns[i][1] * 2.0 * std::f64::consts::PI;
-            bus_current[i] = axes[i].motor_torque_nm() * omega / od.bus_voltage_v;
+            bus_current[i] = self.axes[i].motor_torque_nm() * omega / od.bus_voltage_v;
         }
         let voltage = od.bus_voltage_v - BUS_RESISTANCE_OHM * (bus_current[0] + bus_current[1]);
         for i in 0..2 {
             readings[i] = Readings {
                 pos_turns: ((turns[i][0] * cpr).round() / cpr) as f32,
-                vel_turns_s: (turns[i][1] + vel_noise.sample(&mut vel_rng)) as f32,
+                vel_turns_s: (turns[i][1] + self.vel_noise.sample(&mut self.vel_rng)) as f32,
                 bus_voltage_v: voltage as f32,
                 bus_current_a: bus_current[i] as f32,
             };
         }
+        readings
+    }
 
-        // Frames from the driver.
-        while let Some(received) = bus.recv() {
+    /// Frames from the driver, into the latency queue towards the axes.
+    fn receive_frames(&mut self, now: u64, cut: bool) {
+        let latency = self.setup.hardware.can.latency_ns;
+        while let Some(received) = self.bus.recv() {
             match received.map(|raw| CanFrame::from_raw(&raw)) {
-                _ if cut => summary.frames_cut += 1,
+                _ if cut => self.summary.frames_cut += 1,
                 Ok(Ok(frame)) => {
-                    if rx_queue.len() == QUEUE_FRAMES {
-                        summary.frames_queue_full += 1;
+                    if self.rx_queue.len() == QUEUE_FRAMES {
+                        self.summary.frames_queue_full += 1;
                     } else {
-                        rx_queue.push_back((now + latency, frame));
+                        self.rx_queue.push_back((now + latency, frame));
                     }
                 }
-                _ => summary.frames_bad += 1,
+                _ => self.summary.frames_bad += 1,
             }
         }
-        while rx_queue.front().is_some_and(|(due, _)| *due <= now) {
-            let (_, frame) = rx_queue.pop_front().expect("checked");
-            summary.bus_bits += u64::from(CanFrame::worst_case_bits(frame.len, frame.rtr));
-            if let Some(log) = log.as_mut() {
-                log.frames.push(FrameRow {
-                    mono_ns: now,
-                    tx: false,
-                    frame,
-                });
-            }
-            for (i, axis) in axes.iter_mut().enumerate() {
+    }
+
+    /// The frames whose latency has passed, to both axes; their answers queued.
+    fn deliver_frames(&mut self, now: u64, readings: &[Readings; 2]) {
+        let latency = self.setup.hardware.can.latency_ns;
+        while self.rx_queue.front().is_some_and(|(due, _)| *due <= now) {
+            let (_, frame) = self.rx_queue.pop_front().expect("checked");
+            self.summary.bus_bits += u64::from(CanFrame::worst_case_bits(frame.len, frame.rtr));
+            self.log_frame(now, false, frame);
+            for (i, axis) in self.axes.iter_mut().enumerate() {
                 let mut queue_full = false;
+                let tx_queue = &mut self.tx_queue;
                 axis.receive(&frame, now, &readings[i], &mut |answer| {
                     if tx_queue.len() == QUEUE_FRAMES {
                         queue_full = true;
@@ -471,160 +599,186 @@ pub fn run(
                         tx_queue.push_back((now + latency, answer));
                     }
                 });
-                summary.frames_queue_full += u64::from(queue_full);
+                self.summary.frames_queue_full += u64::from(queue_full);
             }
         }
+    }
 
-        // Faults and watchdogs.
-        if let Some(fault) = error_fault {
-            if now >= started_ns + fault.at_ns {
-                for axis in axes.iter_mut().filter(|a| a.node == fault.node) {
+    fn fire_faults(&mut self, now: u64) {
+        if let Some(fault) = self.error_fault {
+            if now >= self.started_ns + fault.at_ns {
+                for axis in self.axes.iter_mut().filter(|a| a.node == fault.node) {
                     axis.fault(fault.code);
                 }
-                error_fault = None;
+                self.error_fault = None;
             }
         }
-        for axis in axes.iter_mut() {
+    }
+
+    /// Watchdogs checked, and each axis's change of state or error logged.
+    fn watch_axes(&mut self, now: u64) {
+        for axis in self.axes.iter_mut() {
             axis.check_watchdog(now);
         }
-        for (i, axis) in axes.iter().enumerate() {
+        for (i, axis) in self.axes.iter().enumerate() {
             let change = axis.change();
-            if change != last_changes[i] {
-                last_changes[i] = change;
-                if let Some(log) = log.as_mut() {
+            if change != self.last_changes[i] {
+                self.last_changes[i] = change;
+                if let Some(log) = self.log.as_mut() {
                     log.axes.push((now, change));
                 }
             }
         }
+    }
 
-        // Cyclic messages, then everything due goes out.
+    /// The heartbeats and encoder estimates that are due.
+    fn queue_cyclic(&mut self, now: u64, readings: &[Readings; 2]) {
+        let latency = self.setup.hardware.can.latency_ns;
+        let (nodes, axes, tx_queue) = (self.nodes, &self.axes, &mut self.tx_queue);
         for i in 0..2 {
-            if heartbeats[i].due(now) && tx_queue.len() < QUEUE_FRAMES {
+            if self.heartbeats[i].due(now) && tx_queue.len() < QUEUE_FRAMES {
                 tx_queue.push_back((now + latency, axes[i].heartbeat_message().encode(nodes[i])));
             }
-            if encoders[i].due(now) && tx_queue.len() < QUEUE_FRAMES {
+            if self.encoders[i].due(now) && tx_queue.len() < QUEUE_FRAMES {
                 let message = axes[i].encoder_message(&readings[i]);
                 tx_queue.push_back((now + latency, message.encode(nodes[i])));
             }
         }
-        while tx_queue.front().is_some_and(|(due, _)| *due <= now) {
-            let (_, frame) = tx_queue.pop_front().expect("checked");
+    }
+
+    /// The frames from the axes whose latency has passed, to every driver end.
+    fn send_frames(&mut self, now: u64, cut: bool) {
+        while self.tx_queue.front().is_some_and(|(due, _)| *due <= now) {
+            let (_, frame) = self.tx_queue.pop_front().expect("checked");
             if cut {
-                summary.frames_cut += 1;
+                self.summary.frames_cut += 1;
                 continue;
             }
-            summary.bus_bits += u64::from(CanFrame::worst_case_bits(frame.len, frame.rtr));
-            if let Some(i) = nodes.iter().position(|n| *n == frame.node_id()) {
-                summary.frames_tx[i] += 1;
+            self.summary.bus_bits += u64::from(CanFrame::worst_case_bits(frame.len, frame.rtr));
+            if let Some(i) = self.nodes.iter().position(|n| *n == frame.node_id()) {
+                self.summary.frames_tx[i] += 1;
             }
-            summary.frames_undelivered += u64::from(bus.send(&frame));
-            if let Some(log) = log.as_mut() {
-                log.frames.push(FrameRow {
-                    mono_ns: now,
-                    tx: true,
-                    frame,
-                });
-            }
+            self.summary.frames_undelivered += u64::from(self.bus.send(&frame));
+            self.log_frame(now, true, frame);
         }
+    }
 
-        // The hand lets go the first time both axes hold the robot.
-        if held && axes.iter().all(Axis::closed_loop) {
-            held = false;
-            released_at_ns = Some(now);
-            summary.held_s = (now - started_ns) as f64 * 1e-9;
+    fn log_frame(&mut self, mono_ns: u64, tx: bool, frame: CanFrame) {
+        if let Some(log) = self.log.as_mut() {
+            log.frames.push(FrameRow { mono_ns, tx, frame });
         }
+    }
 
-        // The wheels: equivalent currents i = wheel torque / K_m of the true robot.
-        let wheel_torque =
-            [0, 1].map(|i| od.gear_ratio * axes[i].motor_torque_nm() * mount[i] * reversed[i]);
+    /// The wheels: equivalent currents i = wheel torque / K_m of the true robot, applied
+    /// unless the robot is held.
+    fn apply_torques(&mut self) -> WheelCurrents {
+        let gear_ratio = self.setup.hardware.odrive.gear_ratio;
+        let wheel_torque = [0, 1].map(|i| {
+            gear_ratio * self.axes[i].motor_torque_nm() * self.mount[i] * self.reversed[i]
+        });
         let currents = WheelCurrents {
-            left_a: wheel_torque[0] / robot.k_m,
-            right_a: wheel_torque[1] / robot.k_m,
+            left_a: wheel_torque[0] / self.robot.k_m,
+            right_a: wheel_torque[1] / self.robot.k_m,
         };
-        if !held {
-            plant.apply(currents);
+        if !self.held {
+            self.plant.apply(currents);
         }
+        currents
+    }
 
-        // The IMU: body rates and specific force; held or on the stand the body is still.
-        if iio_poll.due(now) {
-            iio.poll();
+    /// The IMU: body rates and specific force; held or on the stand the body is still.
+    fn write_imu(&mut self, now: u64, truth: &State) {
+        if self.iio_poll.due(now) {
+            self.iio.poll();
         }
-        if imu_cadence.due(now) {
-            let still = held || support == Support::WheelsOffGround;
-            let body = if still {
-                let mut at_rest = truth;
-                for i in [idx::X_DOT, idx::THETA_DOT, idx::PSI_DOT] {
-                    at_rest[i] = 0.0;
-                }
-                body_reading(&at_rest, [0.0; 3], hw.imu.height_m, robot.g)
-            } else {
-                let motor = plant.motor_currents(plant.active_command());
-                let external = plant.external_force_at(plant.time_ns());
-                let q_ddot = robot.accelerations(&truth, [motor.left_a, motor.right_a], &external);
-                body_reading(&truth, q_ddot, hw.imu.height_m, robot.g)
-            };
-            let counts = sensor.sample(&body);
-            if iio.enabled() {
-                iio.push(&counts, now, realtime_now_ns());
+        if !self.imu_cadence.due(now) {
+            return;
+        }
+        let (plant, robot) = (&self.plant, &self.robot);
+        let height_m = self.setup.hardware.imu.height_m;
+        let still = self.held || self.support == Support::WheelsOffGround;
+        let body = if still {
+            let mut at_rest = *truth;
+            for i in [idx::X_DOT, idx::THETA_DOT, idx::PSI_DOT] {
+                at_rest[i] = 0.0;
             }
+            body_reading(&at_rest, [0.0; 3], height_m, robot.g)
+        } else {
+            let motor = plant.motor_currents(plant.active_command());
+            let external = plant.external_force_at(plant.time_ns());
+            let q_ddot = robot.accelerations(truth, [motor.left_a, motor.right_a], &external);
+            body_reading(truth, q_ddot, height_m, robot.g)
+        };
+        let counts = self.sensor.sample(&body);
+        if self.iio.enabled() {
+            self.iio.push(&counts, now, realtime_now_ns());
         }
+    }
 
-        let t_s = if held {
+    /// The truth logged, and once released the step recorded and the plant advanced; breaks
+    /// when the robot fell or the steps are done.
+    fn record(&mut self, now: u64, truth: &State, currents: WheelCurrents) -> ControlFlow<()> {
+        let t_s = if self.held {
             f64::NAN
         } else {
-            crate::timing::reference_time_s(step, period)
+            crate::timing::reference_time_s(self.step, self.setup.scenario.period_ns)
         };
-        if let Some(log) = log.as_mut() {
+        if let Some(log) = self.log.as_mut() {
             log.truth.push(TruthRow {
                 mono_ns: now,
                 t_s,
-                state: truth,
+                state: *truth,
             });
         }
-        if held {
-            continue;
+        if self.held {
+            return ControlFlow::Continue(());
         }
-        records.push(record_of(
-            setup.scenario,
-            &mut plan,
-            step,
-            &truth,
+        self.records.push(record_of(
+            self.setup.scenario,
+            &mut self.plan,
+            self.step,
             truth,
+            *truth,
             currents,
         ));
-        if has_fallen(&truth) {
-            summary.fell_at_s = Some(t_s);
-            break;
+        if has_fallen(truth) {
+            self.summary.fell_at_s = Some(t_s);
+            return ControlFlow::Break(());
         }
-        step += 1;
-        if step >= setup.steps {
-            break;
+        self.step += 1;
+        if self.step >= self.setup.steps {
+            return ControlFlow::Break(());
         }
-        plant.advance_period();
+        self.plant.advance_period();
+        ControlFlow::Continue(())
     }
 
-    let end_ns = monotonic_now_ns();
-    summary.run_s = (end_ns - started_ns) as f64 * 1e-9;
-    summary.released = released_at_ns.is_some();
-    if held {
-        summary.held_s = summary.run_s;
+    /// The summary completed from the axes, the IMU and the clock.
+    fn outcome(self, stopped: bool) -> Outcome {
+        let mut summary = self.summary;
+        let end_ns = monotonic_now_ns();
+        summary.run_s = (end_ns - self.started_ns) as f64 * 1e-9;
+        summary.released = self.released_at_ns.is_some();
+        if self.held {
+            summary.held_s = summary.run_s;
+        }
+        summary.plant_s = self.step as f64 * self.setup.scenario.period_ns as f64 * 1e-9;
+        for (i, axis) in self.axes.iter().enumerate() {
+            summary.frames_rx[i] = axis.frames_rx;
+            summary.watchdog_trips[i] = axis.watchdog_trips;
+            summary.final_states[i] = (axis.state(), axis.error());
+        }
+        summary.imu_written = self.iio.written;
+        summary.imu_dropped = self.iio.dropped;
+        summary.imu_superseded = self.iio.superseded;
+        summary.imu_clipped = self.sensor.clipped;
+        Outcome {
+            records: self.records,
+            log: self.log,
+            summary,
+            stopped,
+        }
     }
-    summary.plant_s = step as f64 * period as f64 * 1e-9;
-    for (i, axis) in axes.iter().enumerate() {
-        summary.frames_rx[i] = axis.frames_rx;
-        summary.watchdog_trips[i] = axis.watchdog_trips;
-        summary.final_states[i] = (axis.state(), axis.error());
-    }
-    summary.imu_written = iio.written;
-    summary.imu_dropped = iio.dropped;
-    summary.imu_superseded = iio.superseded;
-    summary.imu_clipped = sensor.clipped;
-    Ok(Outcome {
-        records,
-        log,
-        summary,
-        stopped,
-    })
 }
 
 fn command_name(cmd_id: u8) -> String {
