@@ -356,6 +356,242 @@ impl Checker<'_> {
     }
 }
 
+/// The `[loop]` keys, validated, in ns.
+struct LoopTimes {
+    period_ns: u64,
+    command_timeout_ns: u64,
+    answer_wait_ns: u64,
+    sensor_timeout_ns: u64,
+    status_period_ns: u64,
+}
+
+/// The `[can]` keys, validated.
+struct CanLink {
+    bus: BusAddress,
+    bitrate: u32,
+    max_load_percent: f64,
+}
+
+/// The `[odrive]` keys, validated, in ns.
+struct OdriveSettings {
+    left_node: u8,
+    right_node: u8,
+    heartbeat_rate_ns: u64,
+    encoder_rate_ns: u64,
+    watchdog_timeout_ns: u64,
+    arm_timeout_ns: u64,
+    telemetry_rate_hz: u32,
+    torque_limit_nm: f64,
+}
+
+const NS_PER_MS: u64 = 1_000_000;
+
+/// The validation of one table (or one rule across tables) each, in the order a file's
+/// errors are reported.
+impl Checker<'_> {
+    /// The file's TOML, the overrides set in it, as the raw struct.
+    fn raw_config(&self, text: &str, overrides: &[String]) -> Result<RawConfig, DriverConfigError> {
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+            self.error(format!("invalid TOML: {}", e.to_string().trim_end()))
+        })?;
+        for o in overrides {
+            apply_override(&mut table, o).map_err(|problem| self.error(problem))?;
+        }
+        table.try_into().map_err(|e: toml::de::Error| {
+            self.error(format!("invalid config: {}", e.to_string().trim_end()))
+        })
+    }
+
+    fn loop_times(&self, l: &RawLoop) -> Result<LoopTimes, DriverConfigError> {
+        let period_ns = 1000 * self.within("loop.period_us", l.period_us, 100, 100_000)?;
+        let command_timeout_ns =
+            NS_PER_MS * self.within("loop.command_timeout_ms", l.command_timeout_ms, 1, 1000)?;
+        let answer_wait_us = self.within(
+            "loop.answer_wait_us",
+            l.answer_wait_us,
+            0,
+            l.period_us.saturating_sub(50),
+        )?;
+        let sensor_timeout_ns =
+            NS_PER_MS * self.within("loop.sensor_timeout_ms", l.sensor_timeout_ms, 1, 1000)?;
+        let status_period_ns =
+            NS_PER_MS * self.within("loop.status_period_ms", l.status_period_ms, 0, 3_600_000)?;
+        Ok(LoopTimes {
+            period_ns,
+            command_timeout_ns,
+            answer_wait_ns: 1000 * answer_wait_us,
+            sensor_timeout_ns,
+            status_period_ns,
+        })
+    }
+
+    fn can_link(&self, can: &RawCan) -> Result<CanLink, DriverConfigError> {
+        let bus = BusAddress::parse(&can.bus)
+            .map_err(|allowed| self.out_of_range("can.bus", format!("{:?}", can.bus), &allowed))?;
+        let bitrate = self.within("can.bitrate", u64::from(can.bitrate), 10_000, 1_000_000)? as u32;
+        let max_load_percent = can.max_load_percent;
+        if !(max_load_percent > 0.0 && max_load_percent <= 100.0) {
+            return Err(self.out_of_range(
+                "can.max_load_percent",
+                max_load_percent,
+                "0 < value <= 100",
+            ));
+        }
+        Ok(CanLink {
+            bus,
+            bitrate,
+            max_load_percent,
+        })
+    }
+
+    fn odrive(&self, o: &RawOdrive) -> Result<OdriveSettings, DriverConfigError> {
+        let left_node = self.node("odrive.left_node", o.left_node)?;
+        let right_node = self.node("odrive.right_node", o.right_node)?;
+        if left_node == right_node {
+            return Err(self.error(format!(
+                "keys `odrive.left_node` and `odrive.right_node` are both {left_node}; each axis \
+                 needs its own node id"
+            )));
+        }
+        Ok(OdriveSettings {
+            left_node,
+            right_node,
+            heartbeat_rate_ns: NS_PER_MS
+                * self.within("odrive.heartbeat_rate_ms", o.heartbeat_rate_ms, 1, 1000)?,
+            encoder_rate_ns: NS_PER_MS
+                * self.within("odrive.encoder_rate_ms", o.encoder_rate_ms, 1, 1000)?,
+            watchdog_timeout_ns: NS_PER_MS
+                * self.within(
+                    "odrive.watchdog_timeout_ms",
+                    o.watchdog_timeout_ms,
+                    1,
+                    10_000,
+                )?,
+            arm_timeout_ns: NS_PER_MS
+                * self.within("odrive.arm_timeout_ms", o.arm_timeout_ms, 1, 60_000)?,
+            telemetry_rate_hz: self.within(
+                "odrive.telemetry_rate_hz",
+                u64::from(o.telemetry_rate_hz),
+                0,
+                100,
+            )? as u32,
+            torque_limit_nm: self.positive("odrive.torque_limit_nm", o.torque_limit_nm)?,
+        })
+    }
+
+    /// The chain only works when each link is faster than the next: the driver's command
+    /// timeout must expire before the axis's watchdog, and an axis error (seen only in a
+    /// heartbeat) must be seen before the watchdog would have idled the other axis.
+    fn watchdog_chain(
+        &self,
+        raw: &RawConfig,
+        times: &LoopTimes,
+        odrive: &OdriveSettings,
+    ) -> Result<(), DriverConfigError> {
+        let (l, o) = (&raw.loop_, &raw.odrive);
+        if times.command_timeout_ns >= odrive.watchdog_timeout_ns {
+            return Err(self.error(format!(
+                "key `loop.command_timeout_ms` = {} must be below `odrive.watchdog_timeout_ms` = \
+                 {}: the driver stops the axes on a stale command, the ODrive's watchdog only \
+                 catches a driver that cannot",
+                l.command_timeout_ms, o.watchdog_timeout_ms
+            )));
+        }
+        if odrive.heartbeat_rate_ns > odrive.watchdog_timeout_ns {
+            return Err(self.error(format!(
+                "key `odrive.heartbeat_rate_ms` = {} is above `odrive.watchdog_timeout_ms` = {}: \
+                 an axis error shows only in a heartbeat, so the other wheel would drive alone \
+                 for up to {} ms; set `axis0.config.can.heartbeat_msg_rate_ms` on the ODrive to 10 \
+                 and here to match",
+                o.heartbeat_rate_ms, o.watchdog_timeout_ms, o.heartbeat_rate_ms
+            )));
+        }
+        if odrive.encoder_rate_ns > times.sensor_timeout_ns {
+            return Err(self.error(format!(
+                "key `odrive.encoder_rate_ms` = {} is above `loop.sensor_timeout_ms` = {}: every \
+                 sample would count as stale",
+                o.encoder_rate_ms, l.sensor_timeout_ms
+            )));
+        }
+        Ok(())
+    }
+
+    /// The worst-case traffic, refused when it is above `can.max_load_percent`.
+    fn bus_budget(
+        &self,
+        times: &LoopTimes,
+        can: &CanLink,
+        odrive: &OdriveSettings,
+    ) -> Result<BusBudget, DriverConfigError> {
+        let (bitrate, max_load_percent) = (can.bitrate, can.max_load_percent);
+        let bus_budget = BusBudget::of(
+            times.period_ns,
+            odrive.encoder_rate_ns,
+            odrive.heartbeat_rate_ns,
+            odrive.telemetry_rate_hz,
+            bitrate,
+        );
+        if bus_budget.load_percent() > max_load_percent {
+            return Err(self.error(format!(
+                "key `can.bitrate` = {bitrate} cannot carry this traffic: {}, above \
+                 `can.max_load_percent` = {max_load_percent}; raise the bitrate (1000000 on the \
+                 ODrive and the interface) or lower `odrive.encoder_rate_ms`'s rate",
+                bus_budget.arithmetic()
+            )));
+        }
+        Ok(bus_budget)
+    }
+
+    /// The left and right wheels' node and signs.
+    fn wiring(
+        &self,
+        w: &RawWheels,
+        odrive: &OdriveSettings,
+    ) -> Result<(WheelWiring, WheelWiring), DriverConfigError> {
+        let left = WheelWiring {
+            node_id: odrive.left_node,
+            motor_direction: self.sign("wheels.left_motor_direction", w.left_motor_direction)?,
+            encoder_direction: self
+                .sign("wheels.left_encoder_direction", w.left_encoder_direction)?,
+        };
+        let right = WheelWiring {
+            node_id: odrive.right_node,
+            motor_direction: self.sign("wheels.right_motor_direction", w.right_motor_direction)?,
+            encoder_direction: self
+                .sign("wheels.right_encoder_direction", w.right_encoder_direction)?,
+        };
+        Ok((left, right))
+    }
+
+    /// The estimator's settings, validated by the estimator, its errors named by this
+    /// file's keys.
+    fn estimator(
+        &self,
+        raw: &RawConfig,
+        left: &WheelWiring,
+        right: &WheelWiring,
+    ) -> Result<EstimatorConfig, DriverConfigError> {
+        let (i, w) = (&raw.imu, &raw.wheels);
+        let params = EstimatorParams {
+            imu_axes: i.axes.clone(),
+            imu_height_m: i.height_m,
+            wheel_radius_m: w.radius_m,
+            track_m: w.track_m,
+            gear_ratio: w.gear_ratio,
+            direction_left: left.encoder_direction,
+            direction_right: right.encoder_direction,
+            tuning: TuningParams {
+                complementary_tau_s: i.filter_time_constant_s,
+                calibration_s: i.calibration_s,
+                ..TuningParams::default()
+            },
+        };
+        params
+            .validate()
+            .map_err(|e| self.out_of_range(file_key(e.key), &e.value, &e.allowed))
+    }
+}
+
 /// The estimator's own key names, as this file spells them.
 const ESTIMATOR_KEYS: [(&str, &str); 8] = [
     ("imu_height_m", "imu.height_m"),
@@ -438,179 +674,46 @@ impl DriverConfig {
         overrides: &[String],
     ) -> Result<DriverConfig, DriverConfigError> {
         let check = Checker { file };
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| {
-            check.error(format!("invalid TOML: {}", e.to_string().trim_end()))
-        })?;
-        for o in overrides {
-            apply_override(&mut table, o).map_err(|problem| check.error(problem))?;
-        }
-        let raw: RawConfig = table.try_into().map_err(|e: toml::de::Error| {
-            check.error(format!("invalid config: {}", e.to_string().trim_end()))
-        })?;
-        let ms = 1_000_000u64;
-        let l = &raw.loop_;
-        let period_ns = 1000 * check.within("loop.period_us", l.period_us, 100, 100_000)?;
-        let command_timeout_ns =
-            ms * check.within("loop.command_timeout_ms", l.command_timeout_ms, 1, 1000)?;
-        let answer_wait_us = check.within(
-            "loop.answer_wait_us",
-            l.answer_wait_us,
-            0,
-            l.period_us.saturating_sub(50),
-        )?;
-        let sensor_timeout_ns =
-            ms * check.within("loop.sensor_timeout_ms", l.sensor_timeout_ms, 1, 1000)?;
-        let status_period_ns =
-            ms * check.within("loop.status_period_ms", l.status_period_ms, 0, 3_600_000)?;
-
-        let bus = BusAddress::parse(&raw.can.bus).map_err(|allowed| {
-            check.out_of_range("can.bus", format!("{:?}", raw.can.bus), &allowed)
-        })?;
-        let bitrate =
-            check.within("can.bitrate", u64::from(raw.can.bitrate), 10_000, 1_000_000)? as u32;
-        let max_load_percent = raw.can.max_load_percent;
-        if !(max_load_percent > 0.0 && max_load_percent <= 100.0) {
-            return Err(check.out_of_range(
-                "can.max_load_percent",
-                max_load_percent,
-                "0 < value <= 100",
-            ));
-        }
-
-        let o = &raw.odrive;
-        let left_node = check.node("odrive.left_node", o.left_node)?;
-        let right_node = check.node("odrive.right_node", o.right_node)?;
-        if left_node == right_node {
-            return Err(check.error(format!(
-                "keys `odrive.left_node` and `odrive.right_node` are both {left_node}; each axis \
-                 needs its own node id"
-            )));
-        }
-        let heartbeat_rate_ns =
-            ms * check.within("odrive.heartbeat_rate_ms", o.heartbeat_rate_ms, 1, 1000)?;
-        let encoder_rate_ns =
-            ms * check.within("odrive.encoder_rate_ms", o.encoder_rate_ms, 1, 1000)?;
-        let watchdog_timeout_ns = ms
-            * check.within(
-                "odrive.watchdog_timeout_ms",
-                o.watchdog_timeout_ms,
-                1,
-                10_000,
-            )?;
-        let arm_timeout_ns =
-            ms * check.within("odrive.arm_timeout_ms", o.arm_timeout_ms, 1, 60_000)?;
-        let telemetry_rate_hz = check.within(
-            "odrive.telemetry_rate_hz",
-            u64::from(o.telemetry_rate_hz),
-            0,
-            100,
-        )? as u32;
-        let torque_limit_nm = check.positive("odrive.torque_limit_nm", o.torque_limit_nm)?;
-
-        // The chain only works when each link is faster than the next: the driver's command
-        // timeout must expire before the axis's watchdog, and an axis error (seen only in a
-        // heartbeat) must be seen before the watchdog would have idled the other axis.
-        if command_timeout_ns >= watchdog_timeout_ns {
-            return Err(check.error(format!(
-                "key `loop.command_timeout_ms` = {} must be below `odrive.watchdog_timeout_ms` = \
-                 {}: the driver stops the axes on a stale command, the ODrive's watchdog only \
-                 catches a driver that cannot",
-                l.command_timeout_ms, o.watchdog_timeout_ms
-            )));
-        }
-        if heartbeat_rate_ns > watchdog_timeout_ns {
-            return Err(check.error(format!(
-                "key `odrive.heartbeat_rate_ms` = {} is above `odrive.watchdog_timeout_ms` = {}: \
-                 an axis error shows only in a heartbeat, so the other wheel would drive alone \
-                 for up to {} ms; set `axis0.config.can.heartbeat_msg_rate_ms` on the ODrive to 10 \
-                 and here to match",
-                o.heartbeat_rate_ms, o.watchdog_timeout_ms, o.heartbeat_rate_ms
-            )));
-        }
-        if encoder_rate_ns > sensor_timeout_ns {
-            return Err(check.error(format!(
-                "key `odrive.encoder_rate_ms` = {} is above `loop.sensor_timeout_ms` = {}: every \
-                 sample would count as stale",
-                o.encoder_rate_ms, l.sensor_timeout_ms
-            )));
-        }
-
-        let bus_budget = BusBudget::of(
-            period_ns,
-            encoder_rate_ns,
-            heartbeat_rate_ns,
-            telemetry_rate_hz,
-            bitrate,
-        );
-        if bus_budget.load_percent() > max_load_percent {
-            return Err(check.error(format!(
-                "key `can.bitrate` = {bitrate} cannot carry this traffic: {}, above \
-                 `can.max_load_percent` = {max_load_percent}; raise the bitrate (1000000 on the \
-                 ODrive and the interface) or lower `odrive.encoder_rate_ms`'s rate",
-                bus_budget.arithmetic()
-            )));
-        }
-
-        let w = &raw.wheels;
-        let left = WheelWiring {
-            node_id: left_node,
-            motor_direction: check.sign("wheels.left_motor_direction", w.left_motor_direction)?,
-            encoder_direction: check
-                .sign("wheels.left_encoder_direction", w.left_encoder_direction)?,
-        };
-        let right = WheelWiring {
-            node_id: right_node,
-            motor_direction: check.sign("wheels.right_motor_direction", w.right_motor_direction)?,
-            encoder_direction: check
-                .sign("wheels.right_encoder_direction", w.right_encoder_direction)?,
-        };
-        let i = &raw.imu;
-        let params = EstimatorParams {
-            imu_axes: i.axes.clone(),
-            imu_height_m: i.height_m,
-            wheel_radius_m: w.radius_m,
-            track_m: w.track_m,
-            gear_ratio: w.gear_ratio,
-            direction_left: left.encoder_direction,
-            direction_right: right.encoder_direction,
-            tuning: TuningParams {
-                complementary_tau_s: i.filter_time_constant_s,
-                calibration_s: i.calibration_s,
-                ..TuningParams::default()
-            },
-        };
-        let estimator = params
-            .validate()
-            .map_err(|e| check.out_of_range(file_key(e.key), &e.value, &e.allowed))?;
+        let raw = check.raw_config(text, overrides)?;
+        let times = check.loop_times(&raw.loop_)?;
+        let can = check.can_link(&raw.can)?;
+        let odrive = check.odrive(&raw.odrive)?;
+        check.watchdog_chain(&raw, &times, &odrive)?;
+        let bus_budget = check.bus_budget(&times, &can, &odrive)?;
+        let (left, right) = check.wiring(&raw.wheels, &odrive)?;
+        let estimator = check.estimator(&raw, &left, &right)?;
         let rt_priority = match raw.rt.priority {
             Some(p) if !(1..=99).contains(&p) => {
                 return Err(check.out_of_range("rt.priority", p, "1 <= value <= 99"))
             }
             p => p,
         };
+        let w = &raw.wheels;
+        let torque_per_amp_nm = check.positive("wheels.torque_per_amp_nm", w.torque_per_amp_nm)?;
+        let i = &raw.imu;
         Ok(DriverConfig {
             file: file.to_owned(),
             robot_name: raw.robot_name.clone(),
             ipc_prefix: raw.ipc.prefix.clone(),
             ipc_root: raw.ipc.root_path.clone(),
-            period_ns,
-            command_timeout_ns,
-            answer_wait_ns: 1000 * answer_wait_us,
-            sensor_timeout_ns,
-            status_period_ns,
-            bus,
-            bitrate,
-            max_load_percent,
+            period_ns: times.period_ns,
+            command_timeout_ns: times.command_timeout_ns,
+            answer_wait_ns: times.answer_wait_ns,
+            sensor_timeout_ns: times.sensor_timeout_ns,
+            status_period_ns: times.status_period_ns,
+            bus: can.bus,
+            bitrate: can.bitrate,
+            max_load_percent: can.max_load_percent,
             left,
             right,
-            heartbeat_rate_ns,
-            encoder_rate_ns,
-            watchdog_timeout_ns,
-            arm_timeout_ns,
-            telemetry_rate_hz,
-            torque_limit_nm,
+            heartbeat_rate_ns: odrive.heartbeat_rate_ns,
+            encoder_rate_ns: odrive.encoder_rate_ns,
+            watchdog_timeout_ns: odrive.watchdog_timeout_ns,
+            arm_timeout_ns: odrive.arm_timeout_ns,
+            telemetry_rate_hz: odrive.telemetry_rate_hz,
+            torque_limit_nm: odrive.torque_limit_nm,
             gear_ratio: w.gear_ratio,
-            torque_per_amp_nm: check.positive("wheels.torque_per_amp_nm", w.torque_per_amp_nm)?,
+            torque_per_amp_nm,
             imu_device_dir: i.device_dir.clone(),
             imu_buffer: i.buffer.clone(),
             imu_configure: i.configure,
