@@ -66,6 +66,40 @@ fn run_scenario_with(scenario: &Path, controller: &str, out: &Path, extra: &[&st
     sim(&args)
 }
 
+/// The short scenario with `controller`, recorded to `record` (`--record`).
+fn run_short_recorded(controller: &str, out: &Path, record: &Path) -> Output {
+    run_scenario_with(
+        &config("scenarios/short.toml"),
+        controller,
+        out,
+        &["--record", record.to_str().unwrap()],
+    )
+}
+
+/// The short scenario with hsmc on the gains file `gains`.
+fn run_short_hsmc_with_gains(gains: &Path, out: &Path) -> Output {
+    sim(&[
+        "run",
+        "--scenario",
+        config("scenarios/short.toml").to_str().unwrap(),
+        "--controller",
+        "hsmc",
+        "--gains",
+        gains.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+}
+
+/// Exit 2 and no panic; the stderr that explains the refusal.
+#[track_caller]
+fn refusal_stderr(out: &Output) -> String {
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
 /// `mcap` (balance-sim's `--record`) holds the run of trajectory `csv`: one /state and one
 /// /command per row, on the simulated clock, with the row's state (the sample is the truth
 /// in a scenario without noise) and currents to the bit, closed with its cycle count.
@@ -105,12 +139,7 @@ fn assert_recording_is_the_trajectory(mcap: &Path, csv: &Path) {
 fn run_all_on_short_writes_every_file() {
     let dir = scratch("short-all");
     let record = dir.join("run.mcap");
-    let out = run_scenario_with(
-        &config("scenarios/short.toml"),
-        "all",
-        &dir,
-        &["--record", record.to_str().unwrap()],
-    );
+    let out = run_short_recorded("all", &dir, &record);
     assert_ok(&out);
     assert!(
         !record.exists(),
@@ -173,12 +202,7 @@ fn run_all_on_short_writes_every_file() {
 fn a_runs_recording_replays_to_its_trajectory_like_its_csv() {
     let dir = scratch("short-record");
     let record = dir.join("ahsmc.mcap");
-    assert_ok(&run_scenario_with(
-        &config("scenarios/short.toml"),
-        "ahsmc",
-        &dir,
-        &["--record", record.to_str().unwrap()],
-    ));
+    assert_ok(&run_short_recorded("ahsmc", &dir, &record));
     let csv = dir.join("ahsmc.csv");
     assert_recording_is_the_trajectory(&record, &csv);
     let recording = balance_foxglove::read_recording(&record).unwrap();
@@ -206,12 +230,7 @@ fn a_runs_recording_replays_to_its_trajectory_like_its_csv() {
 fn a_recording_that_is_not_mcap_is_refused_before_the_run() {
     let dir = scratch("record-csv");
     let record = dir.join("run.csv");
-    let out = run_scenario_with(
-        &config("scenarios/short.toml"),
-        "lqr",
-        &dir,
-        &["--record", record.to_str().unwrap()],
-    );
+    let out = run_short_recorded("lqr", &dir, &record);
     assert_one_line_refusal(
         &out,
         &["--record", "run.csv", "records MCAP only", "FILE.mcap"],
@@ -293,19 +312,8 @@ fn the_papers_gains_without_the_override_exit_2_explaining_why() {
         .collect();
     let gains = dir.join("paper-strict.toml");
     std::fs::write(&gains, strict).unwrap();
-    let out = sim(&[
-        "run",
-        "--scenario",
-        config("scenarios/short.toml").to_str().unwrap(),
-        "--controller",
-        "hsmc",
-        "--gains",
-        gains.to_str().unwrap(),
-        "--out",
-        dir.join("out").to_str().unwrap(),
-    ]);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let out = run_short_hsmc_with_gains(&gains, &dir.join("out"));
+    let stderr = refusal_stderr(&out);
     for expected in [
         gains.to_str().unwrap(),
         "lambda1 = 3, beta1 = 0.1",
@@ -320,17 +328,7 @@ fn the_papers_gains_without_the_override_exit_2_explaining_why() {
 #[test]
 fn the_papers_gains_run_with_a_loud_warning() {
     let dir = scratch("paper-loud");
-    let out = sim(&[
-        "run",
-        "--scenario",
-        config("scenarios/short.toml").to_str().unwrap(),
-        "--controller",
-        "hsmc",
-        "--gains",
-        config("gains/paper.toml").to_str().unwrap(),
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
+    let out = run_short_hsmc_with_gains(&config("gains/paper.toml"), &dir);
     assert_ok(&out);
     assert!(
         text(&out.stderr).contains("WARNING"),
@@ -448,20 +446,17 @@ fn replay_holds_uneven_inputs_for_their_own_intervals_and_refuses_times_that_go_
     let back = dir.join("back.csv");
     std::fs::write(&back, "t,i_l,i_r\n0,0,0\n0.002,0,0\n0.001,0,0\n").unwrap();
     let out = run(&back, "0.0001");
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = refusal_stderr(&out);
     assert!(
         stderr.contains(&format!("{}:4:", back.display())),
         "{stderr}"
     );
     assert!(stderr.contains("after the previous row"), "{stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
 
     let not_numbers = dir.join("bad.csv");
     std::fs::write(&not_numbers, "t,i_l,i_r\n0,0,zero\n").unwrap();
     let out = run(&not_numbers, "0.0001");
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = refusal_stderr(&out);
     assert!(
         stderr.contains("bad.csv:2: column `i_r` = \"zero\""),
         "{stderr}"
@@ -471,8 +466,7 @@ fn replay_holds_uneven_inputs_for_their_own_intervals_and_refuses_times_that_go_
     let other = dir.join("other.csv");
     std::fs::write(&other, "time,left,right\n0,0,0\n").unwrap();
     let out = run(&other, "0.0001");
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = refusal_stderr(&out);
     for expected in [
         "other.csv:1: no column `t`",
         "daemon record",
@@ -757,24 +751,13 @@ fn design_reproduces_the_default_surface_and_its_file_runs() {
     let loaded = load_gains(&gains, &RobotParams::default()).unwrap();
     assert_eq!(loaded.gains, GainSet::DEFAULT);
     assert!(loaded.warnings.is_empty());
-    assert_ok(&sim(&[
-        "run",
-        "--scenario",
-        config("scenarios/short.toml").to_str().unwrap(),
-        "--controller",
-        "hsmc",
-        "--gains",
-        gains.to_str().unwrap(),
-        "--out",
-        dir.join("out").to_str().unwrap(),
-    ]));
+    assert_ok(&run_short_hsmc_with_gains(&gains, &dir.join("out")));
 }
 
 #[test]
 fn design_refuses_a_bad_omega() {
     let out = sim(&["design", "--omega", "-1"]);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = refusal_stderr(&out);
     assert!(stderr.contains("omega = -1"), "{stderr}");
 }
 
@@ -802,8 +785,7 @@ fn two_runs_of_noisy_delayed_are_identical() {
 
 /// Exit 2 with exactly one line on stderr that contains every `expected`, and no panic.
 fn assert_one_line_refusal(out: &Output, expected: &[&str]) {
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let stderr = refusal_stderr(out);
     assert_eq!(stderr.lines().count(), 1, "one line expected: {stderr}");
     assert!(
         !stderr.contains("panicked") && !stderr.contains("backtrace"),
@@ -848,7 +830,7 @@ fn plant_prefix() -> String {
     format!("plantcli{}_", std::process::id())
 }
 
-fn plant(args: &[&str]) -> Output {
+fn plant(args: &[String]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_balance-plant"))
         .args(args)
         .output()
@@ -897,7 +879,6 @@ fn balance_plant_refuses_unbounded_and_non_finite_numbers_in_one_line() {
         (&["--reverse-wheel", "middle"][..], "--reverse-wheel"),
     ] {
         let args = plant_args(&out, extra);
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         assert_one_line_refusal(&plant(&args), &["balance-plant:", flag]);
         assert!(
             !out.exists(),
@@ -912,7 +893,6 @@ fn balance_plant_checks_out_before_connecting() {
     let missing = dir.join("no-such-dir").join("t.csv");
     // No daemon runs: if --out were checked only at the end, this would wait for one first.
     let args = plant_args(&missing, &["--connect-timeout-ms", "600000"]);
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     assert_one_line_refusal(
         &plant(&args),
         &[
@@ -948,7 +928,6 @@ fn balance_plant_checks_out_before_connecting() {
                 record.to_str().unwrap(),
             ],
         );
-        let args: Vec<&str> = args.iter().map(String::as_str).collect();
         assert_one_line_refusal(&plant(&args), &expected);
     }
 }
@@ -1000,7 +979,6 @@ fn a_realtime_plant_that_no_daemon_answers_says_so_and_fails_after_a_second() {
     // The same run in realtime: a wrong robot name would otherwise run 30 s on zero current.
     let mode = args.iter().position(|a| a == "lockstep").unwrap();
     args[mode] = "realtime".into();
-    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let started = std::time::Instant::now();
     let ran = plant(&args);
     let err = text(&ran.stderr);
