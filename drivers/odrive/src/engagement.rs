@@ -135,21 +135,14 @@ pub fn next(state: Engagement, event: Event) -> (Engagement, Action) {
 
         (Engaging, Event::Drive | Event::Calibrated) => (Engaging, ZeroTorque),
         (Engaging, Event::ClosedLoop) => (Engaged, ZeroTorque),
-        (Engaging, Event::Disarmed | Event::Shutdown) => (Idle { cleared: false }, Stop),
-        (
-            Engaging,
-            Event::Stopped
-            | Event::CommandStale
-            | Event::SensorsStale
-            | Event::AxisFault
-            | Event::HeartbeatLost
-            | Event::EngageTimeout,
-        ) => (Idle { cleared: false }, StopAndEndSession),
 
         (Engaged, Event::Drive | Event::ClosedLoop | Event::Calibrated) => (Engaged, Torque),
-        (Engaged, Event::Disarmed | Event::Shutdown) => (Idle { cleared: false }, Stop),
+
+        // Armed, engaging or engaged alike: a stop the daemon ordered as Disarmed (or a
+        // shutdown) only idles the axes; any other ends the session as well.
+        (Engaging | Engaged, Event::Disarmed | Event::Shutdown) => (Idle { cleared: false }, Stop),
         (
-            Engaged,
+            Engaging | Engaged,
             Event::Stopped
             | Event::CommandStale
             | Event::SensorsStale
