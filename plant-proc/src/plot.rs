@@ -206,7 +206,7 @@ pub fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 /// A tick label without trailing zeros and without "-0" for a tick that is zero up to rounding.
-fn tick(v: &f64) -> String {
+pub(crate) fn tick(v: &f64) -> String {
     let text = format!("{v:.4}");
     let text = text.trim_end_matches('0').trim_end_matches('.');
     if text == "-0" {

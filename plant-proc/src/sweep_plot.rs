@@ -10,7 +10,7 @@ use balance_control::ControllerKind;
 use plotters::prelude::*;
 
 use crate::metrics::X_BAND_M;
-use crate::plot::PlotError;
+use crate::plot::{tick, PlotError};
 use crate::sweep::{CellResult, Sweep, MAX_PARAMS};
 
 const FELL: RGBColor = RGBColor(214, 72, 60);
@@ -27,17 +27,6 @@ fn mix(a: RGBColor, b: RGBColor, t: f64) -> RGBColor {
     let t = t.clamp(0.0, 1.0);
     let m = |x: u8, y: u8| (x as f64 + (y as f64 - x as f64) * t).round() as u8;
     RGBColor(m(a.0, b.0), m(a.1, b.1), m(a.2, b.2))
-}
-
-/// A tick label without trailing zeros (plot.rs's).
-fn tick(v: &f64) -> String {
-    let text = format!("{v:.4}");
-    let text = text.trim_end_matches('0').trim_end_matches('.');
-    if text == "-0" {
-        "0".to_string()
-    } else {
-        text.to_string()
-    }
 }
 
 /// An axis: the values' cell edges.
