@@ -236,6 +236,23 @@ fn load_nominal(robot: Option<PathBuf>) -> Result<RobotParams, CliError> {
     ))?)
 }
 
+/// The robot and the gains for it (the default files where none is given), with the gains'
+/// warnings on stderr; also the gains file's path, which the reports name.
+fn load_nominal_and_gains(
+    robot: Option<PathBuf>,
+    gains: Option<PathBuf>,
+) -> Result<(RobotParams, PathBuf, GainSet), CliError> {
+    let nominal = load_nominal(robot)?;
+    let gains_path = resolve_config_path(gains, "config/gains/default.toml");
+    let LoadedGains {
+        gains, warnings, ..
+    } = load_gains(&gains_path, &nominal)?;
+    for warning in &warnings {
+        eprintln!("balance-sim: {warning}");
+    }
+    Ok((nominal, gains_path, gains))
+}
+
 /// clap admits only the listed names.
 fn accuracy(name: &str) -> PlantAccuracy {
     PlantAccuracy::from_name(name).unwrap_or_default()
@@ -243,14 +260,7 @@ fn accuracy(name: &str) -> PlantAccuracy {
 
 fn run(args: RunArgs) -> Result<(), CliError> {
     let scenario = Scenario::load(&args.scenario)?.with_accuracy(accuracy(&args.plant_accuracy));
-    let nominal = load_nominal(args.robot)?;
-    let gains_path = resolve_config_path(args.gains, "config/gains/default.toml");
-    let LoadedGains {
-        gains, warnings, ..
-    } = load_gains(&gains_path, &nominal)?;
-    for warning in &warnings {
-        eprintln!("balance-sim: {warning}");
-    }
+    let (nominal, gains_path, gains) = load_nominal_and_gains(args.robot, args.gains)?;
     let one;
     let kinds: &[ControllerKind] = match ControllerKind::from_name(&args.controller) {
         Some(kind) => {
@@ -347,14 +357,7 @@ fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
 fn sweep(args: SweepArgs) -> Result<(), CliError> {
     let accuracy = accuracy(&args.plant_accuracy);
     let scenario = Scenario::load(&args.scenario)?.with_accuracy(accuracy);
-    let nominal = load_nominal(args.robot)?;
-    let gains_path = resolve_config_path(args.gains, "config/gains/default.toml");
-    let LoadedGains {
-        gains, warnings, ..
-    } = load_gains(&gains_path, &nominal)?;
-    for warning in &warnings {
-        eprintln!("balance-sim: {warning}");
-    }
+    let (nominal, gains_path, gains) = load_nominal_and_gains(args.robot, args.gains)?;
     let controllers: Vec<ControllerKind> = match ControllerKind::from_name(&args.controller) {
         Some(kind) => vec![kind],
         None => ControllerKind::ALL.to_vec(),
