@@ -281,6 +281,26 @@ struct LoopOutcome {
     failure: Option<String>,
 }
 
+impl LoopOutcome {
+    /// Keeps a step's record, then advances `plant` a period on `currents`; false when the
+    /// robot fell, which ends the run.
+    fn keep_and_advance(
+        &mut self,
+        kept: StepRecord,
+        plant: &mut SimulatedPlant,
+        truth: &[f64; 6],
+        currents: WheelCurrents,
+    ) -> bool {
+        self.records.push(kept);
+        if has_fallen(truth) {
+            return false;
+        }
+        plant.apply(currents);
+        plant.advance_period();
+        true
+    }
+}
+
 fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
     let robot_path = resolve_config_path(args.robot.clone(), "config/robot.toml");
@@ -701,14 +721,10 @@ fn lockstep(
             heard: Some(command),
             applied: currents,
         });
-        outcome.records.push(record_of(
-            scenario, &mut plan, k, &measured, truth, currents,
-        ));
-        if has_fallen(&truth) {
+        let kept = record_of(scenario, &mut plan, k, &measured, truth, currents);
+        if !outcome.keep_and_advance(kept, &mut plant, &truth, currents) {
             break;
         }
-        plant.apply(currents);
-        plant.advance_period();
     }
     let elapsed = started.elapsed().as_secs_f64();
     say(&format!(
@@ -885,14 +901,10 @@ fn realtime(
             heard: view.received,
             applied: currents,
         });
-        outcome.records.push(record_of(
-            scenario, &mut plan, k, &measured, truth, currents,
-        ));
-        if has_fallen(&truth) {
+        let kept = record_of(scenario, &mut plan, k, &measured, truth, currents);
+        if !outcome.keep_and_advance(kept, &mut plant, &truth, currents) {
             break;
         }
-        plant.apply(currents);
-        plant.advance_period();
     }
     // However the loop ended (the scenario's end, a signal, a fall), the plant stops on
     // purpose: its last sample says so, and the daemon logs the end of a run (`Balancing ->
