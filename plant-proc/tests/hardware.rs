@@ -78,6 +78,16 @@ fn start(dir: &Path, hardware: &Path, scenario: &Path, extra: &[&str]) -> Child 
         .expect("balance-plant starts")
 }
 
+/// The emulator with its wheels off the ground (nothing falls), for longer than a test takes.
+fn start_on_the_stand(dir: &Path, hardware: &Path, scenario: &Path) -> Child {
+    start(
+        dir,
+        hardware,
+        scenario,
+        &["--wheels-off-ground", "--duration", "120"],
+    )
+}
+
 /// SIGTERM, then everything it printed.
 fn finish(child: Child) -> Output {
     let pid = child.id().to_string();
@@ -219,12 +229,7 @@ fn axes_follow_the_odrive_semantics_on_the_bus() {
     let dir = scratch("axes");
     let hardware = hardware_file(&dir, 10, "");
     let scenario = scenario_file(&dir, 0.0);
-    let child = start(
-        &dir,
-        &hardware,
-        &scenario,
-        &["--wheels-off-ground", "--duration", "120"],
-    );
+    let child = start_on_the_stand(&dir, &hardware, &scenario);
     let mut d = Driver::connect(&dir);
 
     // Heartbeats about every 100 ms, IDLE without error.
@@ -529,12 +534,7 @@ fn injected_faults_act_as_the_file_says() {
     );
     let scenario = scenario_file(&dir, 0.0);
     let spawned = Instant::now();
-    let child = start(
-        &dir,
-        &hardware,
-        &scenario,
-        &["--wheels-off-ground", "--duration", "120"],
-    );
+    let child = start_on_the_stand(&dir, &hardware, &scenario);
     let mut d = Driver::connect(&dir);
     d.arm(0);
     d.arm(1);
