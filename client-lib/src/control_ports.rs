@@ -25,7 +25,6 @@ use crate::ipc::{
 };
 use crate::messages::{CurrentCommand, StateSample};
 use crate::names::ServiceNames;
-use crate::qos;
 
 /// The iceoryx2 publisher port a state sample came from: which driver sent it, as the
 /// transport knows it.
@@ -88,26 +87,10 @@ impl ControlPortsBuilder {
     pub fn create(self) -> Result<ControlPorts, ConnectError> {
         let (names, c, node) = Connector::open(&self.robot, &self.ipc, "control")?;
 
-        let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
-        let command_publisher = c.publisher(
-            &command,
-            names.command(),
-            "command publisher",
-            ("balanced daemon", "commands"),
-        )?;
-        let command_event = c.event(&node, names.command_event(), &qos::EVENT)?;
-        let command_notifier =
-            c.notifier(&command_event, names.command_event(), "command notifier")?;
-
-        let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
-        let state_subscriber = c.exclusive_subscriber(
-            &state,
-            names.state(),
-            "state subscriber",
-            ("balanced daemon", "state samples"),
-        )?;
-        let state_event = c.event(&node, names.state_event(), &qos::EVENT)?;
-        let state_listener = c.listener(&state_event, names.state_event(), "state listener")?;
+        let (command_publisher, command_notifier) =
+            c.publishing(&node, &names, &ipc::COMMAND, "balanced daemon")?;
+        let (state_subscriber, state_listener) =
+            c.exclusive_subscribing(&node, &names, &ipc::STATE, "balanced daemon")?;
 
         Ok(ControlPorts {
             command_publisher,

@@ -12,7 +12,6 @@ use crate::ipc::{
 };
 use crate::messages::{CurrentCommand, FaultCode, Mode, StateSample};
 use crate::names::ServiceNames;
-use crate::qos;
 
 /// One sensor reading, in the units of [`StateSample`]. [`Driver::publish_state`] adds
 /// `seq`, `session_id` and the stamp.
@@ -120,26 +119,10 @@ impl DriverBuilder {
     pub fn create(self) -> Result<Driver, ConnectError> {
         let (names, c, node) = Connector::open(&self.robot, &self.ipc, "driver")?;
 
-        let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
-        let state_publisher = c.publisher(
-            &state,
-            names.state(),
-            "state publisher",
-            ("motor driver", "state samples"),
-        )?;
-        let state_event = c.event(&node, names.state_event(), &qos::EVENT)?;
-        let state_notifier = c.notifier(&state_event, names.state_event(), "state notifier")?;
-
-        let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
-        let command_subscriber = c.exclusive_subscriber(
-            &command,
-            names.command(),
-            "command subscriber",
-            ("motor driver", "commands"),
-        )?;
-        let command_event = c.event(&node, names.command_event(), &qos::EVENT)?;
-        let command_listener =
-            c.listener(&command_event, names.command_event(), "command listener")?;
+        let (state_publisher, state_notifier) =
+            c.publishing(&node, &names, &ipc::STATE, "motor driver")?;
+        let (command_subscriber, command_listener) =
+            c.exclusive_subscribing(&node, &names, &ipc::COMMAND, "motor driver")?;
 
         let session_id = new_session_id();
         Ok(Driver {

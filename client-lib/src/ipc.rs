@@ -3,6 +3,7 @@
 //! they always ask for identical settings.
 
 use core::fmt;
+use core::marker::PhantomData;
 use std::os::unix::ffi::OsStrExt;
 use std::path::PathBuf;
 
@@ -148,6 +149,52 @@ pub(crate) type Pub<T> = Publisher<ipc::Service, T, ()>;
 pub(crate) type Sub<T> = Subscriber<ipc::Service, T, ()>;
 pub(crate) type IpcNotifier = Notifier<ipc::Service>;
 pub(crate) type IpcListener = Listener<ipc::Service>;
+
+/// One publish-subscribe stream of a robot: its service, the event service its publisher
+/// notifies after each send, its QoS, and the words a [`ConnectError`] uses for it. Each
+/// stream is one row of the table below, so its two ends open it with the same names and
+/// settings and report a failure in the same words.
+pub(crate) struct Stream<T> {
+    service: fn(&ServiceNames) -> &str,
+    event: fn(&ServiceNames) -> &str,
+    qos: &'static PubSubQos,
+    /// What it carries: "already publishes {carries}", "already reads the {carries}".
+    carries: &'static str,
+    publisher: &'static str,
+    notifier: &'static str,
+    subscriber: &'static str,
+    listener: &'static str,
+    message: PhantomData<fn() -> T>,
+}
+
+/// A macro because a port's label is the stream's topic and the port's kind ("command
+/// publisher"), and only `concat!` builds a `&'static str` from two literals.
+macro_rules! streams {
+    ($(
+        $name:ident: $message:ty = $topic:literal, $service:ident, $event:ident, $carries:literal;
+    )*) => {
+        $(pub(crate) const $name: Stream<$message> = Stream {
+            service: ServiceNames::$service,
+            event: ServiceNames::$event,
+            qos: &crate::qos::$name,
+            carries: $carries,
+            publisher: concat!($topic, " publisher"),
+            notifier: concat!($topic, " notifier"),
+            subscriber: concat!($topic, " subscriber"),
+            listener: concat!($topic, " listener"),
+            message: PhantomData,
+        };)*
+    };
+}
+
+// Each constant takes the QoS of the same name in `crate::qos`.
+streams! {
+    // name    message          topic        service    event            carries
+    STATE:     StateSample    = "state",     state,     state_event,     "state samples";
+    COMMAND:   CurrentCommand = "command",   command,   command_event,   "commands";
+    TELEMETRY: Telemetry      = "telemetry", telemetry, telemetry_event, "telemetry";
+    TRACE:     TraceBatch     = "trace",     trace,     trace_event,     "cycle traces";
+}
 
 /// The iceoryx2 node name of one role of one robot, `balanced-<role>-<robot>`: what
 /// `iox2 node list` shows, and how [`crate::discovery`] tells the daemon's node from a monitor's.
@@ -535,66 +582,90 @@ impl Connector {
             })
     }
 
-    /// `exclusive` names the holder and the payload for the "already published" error of a
-    /// one-publisher service.
-    pub(crate) fn publisher<T: WireMessage>(
+    /// The sending end of `stream`: its publisher and the notifier that wakes readers.
+    /// `by` is who publishes (`"balanced daemon"`), for the error when the publisher slot is
+    /// taken.
+    pub(crate) fn publishing<T: WireMessage>(
         &self,
-        factory: &PubSubFactory<T>,
-        service: &str,
-        port: &'static str,
-        exclusive: (&'static str, &'static str),
-    ) -> Result<Pub<T>, ConnectError> {
-        factory.publisher_builder().create().map_err(|e| match e {
+        node: &IpcNode,
+        names: &ServiceNames,
+        stream: &Stream<T>,
+        by: &'static str,
+    ) -> Result<(Pub<T>, IpcNotifier), ConnectError> {
+        let service = (stream.service)(names);
+        let factory = self.pubsub::<T>(node, service, stream.qos)?;
+        let publisher = factory.publisher_builder().create().map_err(|e| match e {
             PublisherCreateError::ExceedsMaxSupportedPublishers => ConnectError::AlreadyPublished {
                 robot: self.robot.clone(),
                 service: service.to_owned(),
-                by: exclusive.0,
-                what: exclusive.1,
+                by,
+                what: stream.carries,
             },
-            other => self.port_error(service, port, other.to_string()),
-        })
+            other => self.port_error(service, stream.publisher, other.to_string()),
+        })?;
+        let event_service = (stream.event)(names);
+        let event = self.event(node, event_service, &crate::qos::EVENT)?;
+        let notifier = self.notifier(&event, event_service, stream.notifier)?;
+        Ok((publisher, notifier))
     }
 
-    pub(crate) fn subscriber<T: WireMessage>(
+    /// The reading end of a stream that admits many readers: its subscriber and the listener
+    /// that wakes it.
+    pub(crate) fn subscribing<T: WireMessage>(
         &self,
-        factory: &PubSubFactory<T>,
-        service: &str,
-        port: &'static str,
-    ) -> Result<Sub<T>, ConnectError> {
-        factory.subscriber_builder().create().map_err(|e| {
-            let mut detail = e.to_string();
-            // Nothing the daemon can do frees a slot a live process holds: say who does.
-            if e == SubscriberCreateError::ExceedsMaxSupportedSubscribers {
-                detail = format!("{detail}; {}", subscriber_holders(factory));
-            }
-            self.port_error(service, port, detail)
-        })
+        node: &IpcNode,
+        names: &ServiceNames,
+        stream: &Stream<T>,
+    ) -> Result<(Sub<T>, PreciseListener), ConnectError> {
+        self.reading(node, names, stream, None)
     }
 
-    /// The one subscriber of a one-subscriber service (state, command): `exclusive` names
-    /// the reader it is for and what it reads, for the error when another process holds the
-    /// slot.
-    pub(crate) fn exclusive_subscriber<T: WireMessage>(
+    /// The one reading end of a one-subscriber stream (state, command). `by` is the reader
+    /// it is for (`"motor driver"`), for the error when another process holds the slot.
+    pub(crate) fn exclusive_subscribing<T: WireMessage>(
         &self,
-        factory: &PubSubFactory<T>,
-        service: &str,
-        port: &'static str,
-        exclusive: (&'static str, &'static str),
-    ) -> Result<Sub<T>, ConnectError> {
-        factory.subscriber_builder().create().map_err(|e| match e {
-            SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
-                ConnectError::AlreadySubscribed {
+        node: &IpcNode,
+        names: &ServiceNames,
+        stream: &Stream<T>,
+        by: &'static str,
+    ) -> Result<(Sub<T>, PreciseListener), ConnectError> {
+        self.reading(node, names, stream, Some(by))
+    }
+
+    fn reading<T: WireMessage>(
+        &self,
+        node: &IpcNode,
+        names: &ServiceNames,
+        stream: &Stream<T>,
+        exclusive_for: Option<&'static str>,
+    ) -> Result<(Sub<T>, PreciseListener), ConnectError> {
+        let service = (stream.service)(names);
+        let factory = self.pubsub::<T>(node, service, stream.qos)?;
+        let subscriber = factory.subscriber_builder().create().map_err(|e| {
+            let full = e == SubscriberCreateError::ExceedsMaxSupportedSubscribers;
+            match exclusive_for {
+                Some(by) if full => ConnectError::AlreadySubscribed {
                     robot: self.robot.clone(),
                     service: service.to_owned(),
-                    by: exclusive.0,
-                    what: exclusive.1,
-                }
+                    by,
+                    what: stream.carries,
+                },
+                // Nothing the daemon can do frees a slot a live process holds: say who does.
+                None if full => self.port_error(
+                    service,
+                    stream.subscriber,
+                    format!("{e}; {}", subscriber_holders(&factory)),
+                ),
+                _ => self.port_error(service, stream.subscriber, e.to_string()),
             }
-            other => self.port_error(service, port, other.to_string()),
-        })
+        })?;
+        let event_service = (stream.event)(names);
+        let event = self.event(node, event_service, &crate::qos::EVENT)?;
+        let listener = self.listener(&event, event_service, stream.listener)?;
+        Ok((subscriber, listener))
     }
 
-    pub(crate) fn notifier(
+    fn notifier(
         &self,
         factory: &EventFactory,
         service: &str,
@@ -606,7 +677,7 @@ impl Connector {
             .map_err(|e| self.port_error(service, port, e.to_string()))
     }
 
-    pub(crate) fn listener(
+    fn listener(
         &self,
         factory: &EventFactory,
         service: &str,
@@ -849,6 +920,54 @@ mod tests {
         unsafe {
             <T as iceoryx2::prelude::ZeroCopySend>::type_name()
         }
+    }
+
+    /// The labels are what a user reads in a connect error, and the names are both peers'
+    /// meeting point: a row of the table must not drift from either.
+    #[test]
+    fn each_stream_names_its_services_and_ports_after_its_topic() {
+        fn described<T>(s: &Stream<T>, names: &ServiceNames) -> Vec<String> {
+            let (service, event) = ((s.service)(names), (s.event)(names));
+            [
+                service,
+                event,
+                s.publisher,
+                s.notifier,
+                s.subscriber,
+                s.listener,
+            ]
+            .map(str::to_owned)
+            .to_vec()
+        }
+        let names = ServiceNames::new("r").unwrap();
+        let expected = |topic: &str| {
+            [
+                format!("balanced/r/{topic}"),
+                format!("balanced/r/{topic}-event"),
+                format!("{topic} publisher"),
+                format!("{topic} notifier"),
+                format!("{topic} subscriber"),
+                format!("{topic} listener"),
+            ]
+            .to_vec()
+        };
+        assert_eq!(described(&STATE, &names), expected("state"));
+        assert_eq!(described(&COMMAND, &names), expected("command"));
+        assert_eq!(described(&TELEMETRY, &names), expected("telemetry"));
+        assert_eq!(described(&TRACE, &names), expected("trace"));
+        assert_eq!(
+            [
+                STATE.carries,
+                COMMAND.carries,
+                TELEMETRY.carries,
+                TRACE.carries
+            ],
+            ["state samples", "commands", "telemetry", "cycle traces"]
+        );
+        assert_eq!(*STATE.qos, crate::qos::STATE);
+        assert_eq!(*COMMAND.qos, crate::qos::COMMAND);
+        assert_eq!(*TELEMETRY.qos, crate::qos::TELEMETRY);
+        assert_eq!(*TRACE.qos, crate::qos::TRACE);
     }
 
     #[test]

@@ -20,7 +20,6 @@ use crate::messages::{
 };
 use crate::names::ServiceNames;
 use crate::operator::{Awaited, OperatorClient, SERVE_PATIENCE};
-use crate::qos;
 
 /// Builder for [`Monitor`]; see [`Monitor::builder`].
 #[derive(Debug, Clone)]
@@ -68,17 +67,8 @@ struct TelemetryFeed {
 impl TelemetryFeed {
     /// Subscribes; the error names who holds the slots when there is none.
     fn open(c: &Connector, node: &IpcNode, names: &ServiceNames) -> Result<Self, String> {
-        let telemetry = c
-            .pubsub::<Telemetry>(node, names.telemetry(), &qos::TELEMETRY)
-            .map_err(|e| e.to_string())?;
-        let subscriber = c
-            .subscriber(&telemetry, names.telemetry(), "telemetry subscriber")
-            .map_err(|e| e.to_string())?;
-        let event = c
-            .event(node, names.telemetry_event(), &qos::EVENT)
-            .map_err(|e| e.to_string())?;
-        let listener = c
-            .listener(&event, names.telemetry_event(), "telemetry listener")
+        let (subscriber, listener) = c
+            .subscribing(node, names, &ipc::TELEMETRY)
             .map_err(|e| e.to_string())?;
         Ok(Self {
             subscriber,

@@ -5,7 +5,6 @@ use crate::ipc::{
 };
 use crate::messages::Telemetry;
 use crate::names::ServiceNames;
-use crate::qos;
 
 /// The role in the daemon's telemetry node name: the one node of a robot that only its daemon
 /// creates, which is how [`crate::discovery`] knows whether a robot's daemon is alive.
@@ -29,15 +28,8 @@ impl TelemetryPublisherBuilder {
     /// [`ConnectError::AlreadyPublished`] if another daemon publishes telemetry for the robot.
     pub fn create(self) -> Result<TelemetryPublisher, ConnectError> {
         let (names, c, node) = Connector::open(&self.robot, &self.ipc, NODE_ROLE)?;
-        let telemetry = c.pubsub::<Telemetry>(&node, names.telemetry(), &qos::TELEMETRY)?;
-        let publisher = c.publisher(
-            &telemetry,
-            names.telemetry(),
-            "telemetry publisher",
-            ("balanced daemon", "telemetry"),
-        )?;
-        let event = c.event(&node, names.telemetry_event(), &qos::EVENT)?;
-        let notifier = c.notifier(&event, names.telemetry_event(), "telemetry notifier")?;
+        let (publisher, notifier) =
+            c.publishing(&node, &names, &ipc::TELEMETRY, "balanced daemon")?;
         Ok(TelemetryPublisher {
             publisher,
             notifier,

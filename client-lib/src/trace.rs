@@ -8,7 +8,6 @@ use crate::ipc::{
     MessageReceiveError, MessageWaitError, PreciseListener, Pub, Sub,
 };
 use crate::messages::TraceBatch;
-use crate::qos;
 
 /// Builder for [`TracePublisher`] and [`TraceSubscriber`].
 #[derive(Debug, Clone)]
@@ -28,15 +27,7 @@ impl TraceBuilder {
     /// traces the robot.
     pub fn publisher(self) -> Result<TracePublisher, ConnectError> {
         let (names, c, node) = Connector::open(&self.robot, &self.ipc, "trace")?;
-        let service = c.pubsub::<TraceBatch>(&node, names.trace(), &qos::TRACE)?;
-        let publisher = c.publisher(
-            &service,
-            names.trace(),
-            "trace publisher",
-            ("balanced daemon", "cycle traces"),
-        )?;
-        let event = c.event(&node, names.trace_event(), &qos::EVENT)?;
-        let notifier = c.notifier(&event, names.trace_event(), "trace notifier")?;
+        let (publisher, notifier) = c.publishing(&node, &names, &ipc::TRACE, "balanced daemon")?;
         Ok(TracePublisher {
             publisher,
             notifier,
@@ -47,10 +38,7 @@ impl TraceBuilder {
     /// A viewer's end; works whether or not the daemon runs (batches arrive once it does).
     pub fn subscriber(self) -> Result<TraceSubscriber, ConnectError> {
         let (names, c, node) = Connector::open(&self.robot, &self.ipc, "trace-viewer")?;
-        let service = c.pubsub::<TraceBatch>(&node, names.trace(), &qos::TRACE)?;
-        let subscriber = c.subscriber(&service, names.trace(), "trace subscriber")?;
-        let event = c.event(&node, names.trace_event(), &qos::EVENT)?;
-        let listener = c.listener(&event, names.trace_event(), "trace listener")?;
+        let (subscriber, listener) = c.subscribing(&node, &names, &ipc::TRACE)?;
         Ok(TraceSubscriber {
             subscriber,
             listener,
@@ -88,7 +76,7 @@ impl TracePublisher {
 }
 
 /// A viewer's connection to the trace service: batches in order, with the ones it missed
-/// counted (its queue overflowed because it was too slow, see [`qos::TRACE`]).
+/// counted (its queue overflowed because it was too slow, see [`crate::qos::TRACE`]).
 ///
 /// Not `Send`: build it on the thread that uses it.
 pub struct TraceSubscriber {
