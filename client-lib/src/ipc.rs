@@ -397,6 +397,40 @@ impl From<SharedMemoryFullError> for ConnectError {
     }
 }
 
+/// The settings an opened service really has, as iceoryx2 reports them, in the form they
+/// were asked for in, so the two can be compared.
+trait ServiceQos {
+    type Qos: fmt::Debug + PartialEq;
+    fn qos(&self) -> Self::Qos;
+}
+
+impl<T: WireMessage> ServiceQos for PubSubFactory<T> {
+    type Qos = PubSubQos;
+    fn qos(&self) -> PubSubQos {
+        let c = self.static_config();
+        PubSubQos {
+            max_publishers: c.max_publishers(),
+            max_subscribers: c.max_subscribers(),
+            subscriber_max_buffer_size: c.subscriber_max_buffer_size(),
+            history_size: c.history_size(),
+            enable_safe_overflow: c.has_safe_overflow(),
+            max_nodes: c.max_nodes(),
+        }
+    }
+}
+
+impl ServiceQos for EventFactory {
+    type Qos = EventQos;
+    fn qos(&self) -> EventQos {
+        let c = self.static_config();
+        EventQos {
+            max_notifiers: c.max_notifiers(),
+            max_listeners: c.max_listeners(),
+            max_nodes: c.max_nodes(),
+        }
+    }
+}
+
 /// One robot's connection context: who connects and with which config. Setup only.
 #[derive(Clone)]
 pub(crate) struct Connector {
@@ -454,7 +488,7 @@ impl Connector {
         })
     }
 
-    pub(crate) fn pubsub<T: WireMessage>(
+    fn pubsub<T: WireMessage>(
         &self,
         node: &IpcNode,
         service: &str,
@@ -470,32 +504,21 @@ impl Connector {
             .max_nodes(qos.max_nodes)
             .open_or_create()
             .map_err(|e| self.map_pubsub_error::<T>(service, e))
-            .and_then(|factory| {
-                let c = factory.static_config();
-                let found = PubSubQos {
-                    max_publishers: c.max_publishers(),
-                    max_subscribers: c.max_subscribers(),
-                    subscriber_max_buffer_size: c.subscriber_max_buffer_size(),
-                    history_size: c.history_size(),
-                    enable_safe_overflow: c.has_safe_overflow(),
-                    max_nodes: c.max_nodes(),
-                };
-                self.exact_qos(service, &found, qos)?;
-                Ok(factory)
-            })
+            .and_then(|factory| self.exact_qos(service, factory, qos))
     }
 
     /// iceoryx2 opens a service whose limits are at least the requested ones; ours must be
     /// exactly these, or a service created elsewhere with room for more publishers or
     /// subscribers would admit them (see [`PubSubQos`]).
-    fn exact_qos<Q: fmt::Debug + PartialEq>(
+    fn exact_qos<F: ServiceQos>(
         &self,
         service: &str,
-        found: &Q,
-        wanted: &Q,
-    ) -> Result<(), ConnectError> {
-        if found == wanted {
-            return Ok(());
+        factory: F,
+        wanted: &F::Qos,
+    ) -> Result<F, ConnectError> {
+        let found = factory.qos();
+        if found == *wanted {
+            return Ok(factory);
         }
         Err(ConnectError::QosMismatch {
             robot: self.robot.clone(),
@@ -570,16 +593,7 @@ impl Connector {
                     },
                 }
             })
-            .and_then(|factory| {
-                let c = factory.static_config();
-                let found = EventQos {
-                    max_notifiers: c.max_notifiers(),
-                    max_listeners: c.max_listeners(),
-                    max_nodes: c.max_nodes(),
-                };
-                self.exact_qos(service, &found, qos)?;
-                Ok(factory)
-            })
+            .and_then(|factory| self.exact_qos(service, factory, qos))
     }
 
     /// The sending end of `stream`: its publisher and the notifier that wakes readers.
