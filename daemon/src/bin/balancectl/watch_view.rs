@@ -45,21 +45,19 @@ struct Point {
     x: f64,
     x_d: f64,
     command_a: [f64; 2],
-    e2e_p50_ns: u64,
-    e2e_p99_ns: u64,
+    /// End-to-end latency at every percentile, indexed like the message (`Telemetry::P50`).
+    e2e_ns: [u64; Telemetry::PERCENTILES],
 }
 
 impl Point {
     fn of(t: &Telemetry) -> Point {
-        let e2e = t.latency(Stage::EndToEnd);
         Point {
             uptime_s: t.uptime_ns as f64 / 1e9,
             theta: t.state[Telemetry::STATE_THETA],
             x: t.state[Telemetry::STATE_X],
             x_d: t.reference[Telemetry::REFERENCE_X_D],
             command_a: t.command_a,
-            e2e_p50_ns: e2e[Telemetry::P50],
-            e2e_p99_ns: e2e[Telemetry::P99],
+            e2e_ns: *t.latency(Stage::EndToEnd),
         }
     }
 }
@@ -156,24 +154,16 @@ pub fn render(frame: &mut Frame<'_>, view: &WatchView<'_>) {
         );
     }
     let e2e = t.latency(Stage::EndToEnd);
-    frame.render_widget(
-        latency_sparkline(
-            "p50",
-            e2e[Telemetry::P50],
-            points(p50).map(|p| p.e2e_p50_ns),
-            Color::Green,
-        ),
-        p50,
-    );
-    frame.render_widget(
-        latency_sparkline(
-            "p99",
-            e2e[Telemetry::P99],
-            points(p99).map(|p| p.e2e_p99_ns),
-            Color::Yellow,
-        ),
-        p99,
-    );
+    for (area, name, percentile, color) in [
+        (p50, "p50", Telemetry::P50, Color::Green),
+        (p99, "p99", Telemetry::P99, Color::Yellow),
+    ] {
+        let latencies = points(area).map(move |p| p.e2e_ns[percentile]);
+        frame.render_widget(
+            latency_sparkline(name, e2e[percentile], latencies, color),
+            area,
+        );
+    }
     frame.render_widget(
         Paragraph::new(Line::from(format!(
             " q or Ctrl-C quits \u{b7} redraw every {} ms \u{b7} {} messages of history \u{b7} \
