@@ -149,6 +149,23 @@ struct Received {
     received_ns: u64,
 }
 
+/// Receives everything queued; the newest becomes `newest`. Returns it if any arrived during
+/// this call. It takes the driver's two fields rather than the driver so that a wait can
+/// sleep on the listener beside them.
+fn receive_into(
+    subscriber: &Sub<CurrentCommand>,
+    newest: &mut Option<Received>,
+) -> Result<Option<CurrentCommand>, MessageReceiveError> {
+    let got = ipc::receive_newest(subscriber)?;
+    if let Some(command) = got {
+        *newest = Some(Received {
+            command,
+            received_ns: monotonic_now_ns(),
+        });
+    }
+    Ok(got)
+}
+
 /// The motor driver's connection to the daemon: publishes [`StateSample`]s, receives
 /// [`CurrentCommand`]s, and guards the motors with its own watchdog.
 ///
@@ -373,42 +390,16 @@ impl Driver {
         timeout: Duration,
         accept: impl Fn(&CurrentCommand) -> bool,
     ) -> Result<Option<CurrentCommand>, MessageWaitError> {
-        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
-        loop {
-            if let Some(c) = self.receive_into_newest()? {
-                if accept(&c) {
-                    return Ok(Some(c));
-                }
-            }
-            let now = monotonic_now_ns();
-            if now >= deadline {
-                return Ok(None);
-            }
-            // A wake-up may be left over from a command already drained; the loop then
-            // finds nothing new and sleeps again for the remaining time.
-            self.command_listener
-                .wait_at_most(Duration::from_nanos(deadline - now))
-                .map_err(MessageWaitError::Wait)?;
-        }
+        self.command_listener.wait_for(timeout, || {
+            let got = receive_into(&self.command_subscriber, &mut self.newest)?;
+            Ok(got.filter(|c| accept(c)))
+        })
     }
 
     fn drain_commands(&mut self) {
-        if self.receive_into_newest().is_err() {
+        if receive_into(&self.command_subscriber, &mut self.newest).is_err() {
             self.receive_errors += 1;
         }
-    }
-
-    /// Receives everything queued; the newest becomes `self.newest`. Returns it if any
-    /// arrived during this call.
-    fn receive_into_newest(&mut self) -> Result<Option<CurrentCommand>, MessageReceiveError> {
-        let got = ipc::receive_newest(&self.command_subscriber)?;
-        if let Some(command) = got {
-            self.newest = Some(Received {
-                command,
-                received_ns: monotonic_now_ns(),
-            });
-        }
-        Ok(got)
     }
 
     fn judge(&self, now_ns: u64) -> CommandView {

@@ -26,6 +26,7 @@ use iceoryx2::port::notifier::NotifierNotifyError;
 use iceoryx2::port::update_connections::ConnectionFailure;
 use iceoryx2::port::{LoanError, ReceiveError, SendError};
 
+use crate::clock::{duration_ns, monotonic_now_ns};
 use crate::messages::{CurrentCommand, StateSample, Telemetry, TraceBatch};
 use crate::names::{InvalidRobotNameError, ServiceNames};
 use crate::qos::{EventQos, PubSubQos};
@@ -800,6 +801,29 @@ impl PreciseListener {
             });
         }
         self.listener.try_wait(|_| {})
+    }
+
+    /// Tries `take` until it yields something, sleeping on this listener in between, for up
+    /// to `timeout` in all; `Ok(None)` once that has passed. A wake-up may be left over from
+    /// a message an earlier `take` drained: `take` then finds nothing new and the wait goes
+    /// on for the time left.
+    pub(crate) fn wait_for<R>(
+        &self,
+        timeout: core::time::Duration,
+        mut take: impl FnMut() -> Result<Option<R>, MessageWaitError>,
+    ) -> Result<Option<R>, MessageWaitError> {
+        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
+        loop {
+            if let Some(taken) = take()? {
+                return Ok(Some(taken));
+            }
+            let now = monotonic_now_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            self.wait_at_most(core::time::Duration::from_nanos(deadline - now))
+                .map_err(MessageWaitError::Wait)?;
+        }
     }
 }
 

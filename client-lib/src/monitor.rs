@@ -196,20 +196,13 @@ impl Monitor {
         let Some(feed) = &self.feed else {
             return self.status(timeout);
         };
-        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
-        loop {
-            if let Some(t) = ipc::receive_newest(&feed.subscriber)? {
-                self.latest = Some(t);
-                return Ok(Some(t));
+        feed.listener.wait_for(timeout, || {
+            let got = ipc::receive_newest(&feed.subscriber)?;
+            if got.is_some() {
+                self.latest = got;
             }
-            let now = monotonic_now_ns();
-            if now >= deadline {
-                return Ok(None);
-            }
-            feed.listener
-                .wait_at_most(Duration::from_nanos(deadline - now))
-                .map_err(MessageWaitError::Wait)?;
-        }
+            Ok(got)
+        })
     }
 
     /// Sends a setpoint on this monitor's channel, once the daemon serves it (waiting up to
