@@ -412,25 +412,24 @@ mod tests {
         assert_eq!(json["latency_ns"]["end_to_end"]["out_of_range"], 1);
         assert_eq!(json["counters"]["cycles"], 1001);
         assert_eq!(json["counters"]["samples"], 1004);
-        // Every count by its one name, and no other key.
-        let keys: Vec<&str> = json["counters"]
-            .as_object()
-            .unwrap()
-            .keys()
-            .map(String::as_str)
-            .collect();
-        let mut names: Vec<&str> = Counters::all_specs().map(|s| s.name).collect();
-        names.sort_unstable();
-        assert_eq!(keys, names);
-        let stages: Vec<&str> = json["latency_ns"]
-            .as_object()
-            .unwrap()
-            .keys()
-            .map(String::as_str)
-            .collect();
-        let mut stage_names = Stage::NAMES.to_vec();
-        stage_names.sort_unstable();
-        assert_eq!(stages, stage_names);
+        // Every count and stage by its one name, and no other key.
+        fn keys_of(object: &serde_json::Value) -> Vec<&str> {
+            object
+                .as_object()
+                .unwrap()
+                .keys()
+                .map(String::as_str)
+                .collect()
+        }
+        fn sorted(mut names: Vec<&str>) -> Vec<&str> {
+            names.sort_unstable();
+            names
+        }
+        assert_eq!(
+            keys_of(&json["counters"]),
+            sorted(Counters::all_specs().map(|s| s.name).collect())
+        );
+        assert_eq!(keys_of(&json["latency_ns"]), sorted(Stage::NAMES.to_vec()));
         assert_eq!(json["rt"]["sched_fifo"], true);
         assert_eq!(json["rt"]["affinity"], false);
         assert_eq!(json["errors"][0], "--record failed");
