@@ -679,16 +679,7 @@ mod tests {
 
     #[test]
     fn state_indices_and_names_follow_the_state_sample() {
-        use super::super::StateSample;
-        let sample = StateSample {
-            x_m: 1.0,
-            x_dot_m_s: 2.0,
-            pitch_rad: 3.0,
-            pitch_rate_rad_s: 4.0,
-            yaw_rad: 5.0,
-            yaw_rate_rad_s: 6.0,
-            ..StateSample::zeroed()
-        };
+        let sample = super::super::driver_to_daemon::tests::numbered_state();
         let t = Telemetry {
             state: sample.state_array(),
             ..Telemetry::zeroed()

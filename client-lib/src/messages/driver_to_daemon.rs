@@ -123,12 +123,13 @@ impl StateSample {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
 
-    #[test]
-    fn state_array_order_is_x_xdot_theta_thetadot_psi_psidot() {
-        let s = StateSample {
+    /// A sample whose six state fields are 1 to 6 in field order, so that a test reading them
+    /// back elsewhere can tell which field went where.
+    pub(in crate::messages) fn numbered_state() -> StateSample {
+        StateSample {
             x_m: 1.0,
             x_dot_m_s: 2.0,
             pitch_rad: 3.0,
@@ -136,7 +137,12 @@ mod tests {
             yaw_rad: 5.0,
             yaw_rate_rad_s: 6.0,
             ..StateSample::zeroed()
-        };
+        }
+    }
+
+    #[test]
+    fn state_array_order_is_x_xdot_theta_thetadot_psi_psidot() {
+        let s = numbered_state();
         assert_eq!(s.state_array(), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]);
     }
 
