@@ -12,7 +12,6 @@ use crate::ipc::{
 };
 use crate::messages::{CurrentCommand, FaultCode, Mode, StateSample};
 use crate::names::ServiceNames;
-use crate::qos;
 
 /// One sensor reading, in the units of [`StateSample`]. [`Driver::publish_state`] adds
 /// `seq`, `session_id` and the stamp.
@@ -120,26 +119,10 @@ impl DriverBuilder {
     pub fn create(self) -> Result<Driver, ConnectError> {
         let (names, c, node) = Connector::open(&self.robot, &self.ipc, "driver")?;
 
-        let state = c.pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
-        let state_publisher = c.publisher(
-            &state,
-            names.state(),
-            "state publisher",
-            ("motor driver", "state samples"),
-        )?;
-        let state_event = c.event(&node, names.state_event(), &qos::EVENT)?;
-        let state_notifier = c.notifier(&state_event, names.state_event(), "state notifier")?;
-
-        let command = c.pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
-        let command_subscriber = c.exclusive_subscriber(
-            &command,
-            names.command(),
-            "command subscriber",
-            ("motor driver", "commands"),
-        )?;
-        let command_event = c.event(&node, names.command_event(), &qos::EVENT)?;
-        let command_listener =
-            c.listener(&command_event, names.command_event(), "command listener")?;
+        let (state_publisher, state_notifier) =
+            c.publishing(&node, &names, &ipc::STATE, "motor driver")?;
+        let (command_subscriber, command_listener) =
+            c.exclusive_subscribing(&node, &names, &ipc::COMMAND, "motor driver")?;
 
         let session_id = new_session_id();
         Ok(Driver {
@@ -164,6 +147,23 @@ impl DriverBuilder {
 struct Received {
     command: CurrentCommand,
     received_ns: u64,
+}
+
+/// Receives everything queued; the newest becomes `newest`. Returns it if any arrived during
+/// this call. It takes the driver's two fields rather than the driver so that a wait can
+/// sleep on the listener beside them.
+fn receive_into(
+    subscriber: &Sub<CurrentCommand>,
+    newest: &mut Option<Received>,
+) -> Result<Option<CurrentCommand>, MessageReceiveError> {
+    let got = ipc::receive_newest(subscriber)?;
+    if let Some(command) = got {
+        *newest = Some(Received {
+            command,
+            received_ns: monotonic_now_ns(),
+        });
+    }
+    Ok(got)
 }
 
 /// The motor driver's connection to the daemon: publishes [`StateSample`]s, receives
@@ -390,42 +390,16 @@ impl Driver {
         timeout: Duration,
         accept: impl Fn(&CurrentCommand) -> bool,
     ) -> Result<Option<CurrentCommand>, MessageWaitError> {
-        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
-        loop {
-            if let Some(c) = self.receive_into_newest()? {
-                if accept(&c) {
-                    return Ok(Some(c));
-                }
-            }
-            let now = monotonic_now_ns();
-            if now >= deadline {
-                return Ok(None);
-            }
-            // A wake-up may be left over from a command already drained; the loop then
-            // finds nothing new and sleeps again for the remaining time.
-            self.command_listener
-                .wait_at_most(Duration::from_nanos(deadline - now))
-                .map_err(MessageWaitError::Wait)?;
-        }
+        self.command_listener.wait_for(timeout, || {
+            let got = receive_into(&self.command_subscriber, &mut self.newest)?;
+            Ok(got.filter(|c| accept(c)))
+        })
     }
 
     fn drain_commands(&mut self) {
-        if self.receive_into_newest().is_err() {
+        if receive_into(&self.command_subscriber, &mut self.newest).is_err() {
             self.receive_errors += 1;
         }
-    }
-
-    /// Receives everything queued; the newest becomes `self.newest`. Returns it if any
-    /// arrived during this call.
-    fn receive_into_newest(&mut self) -> Result<Option<CurrentCommand>, MessageReceiveError> {
-        let got = ipc::receive_newest(&self.command_subscriber)?;
-        if let Some(command) = got {
-            self.newest = Some(Received {
-                command,
-                received_ns: monotonic_now_ns(),
-            });
-        }
-        Ok(got)
     }
 
     fn judge(&self, now_ns: u64) -> CommandView {

@@ -20,7 +20,6 @@ use crate::messages::{
 };
 use crate::names::ServiceNames;
 use crate::operator::{Awaited, OperatorClient, SERVE_PATIENCE};
-use crate::qos;
 
 /// Builder for [`Monitor`]; see [`Monitor::builder`].
 #[derive(Debug, Clone)]
@@ -68,17 +67,8 @@ struct TelemetryFeed {
 impl TelemetryFeed {
     /// Subscribes; the error names who holds the slots when there is none.
     fn open(c: &Connector, node: &IpcNode, names: &ServiceNames) -> Result<Self, String> {
-        let telemetry = c
-            .pubsub::<Telemetry>(node, names.telemetry(), &qos::TELEMETRY)
-            .map_err(|e| e.to_string())?;
-        let subscriber = c
-            .subscriber(&telemetry, names.telemetry(), "telemetry subscriber")
-            .map_err(|e| e.to_string())?;
-        let event = c
-            .event(node, names.telemetry_event(), &qos::EVENT)
-            .map_err(|e| e.to_string())?;
-        let listener = c
-            .listener(&event, names.telemetry_event(), "telemetry listener")
+        let (subscriber, listener) = c
+            .subscribing(node, names, &ipc::TELEMETRY)
             .map_err(|e| e.to_string())?;
         Ok(Self {
             subscriber,
@@ -206,20 +196,13 @@ impl Monitor {
         let Some(feed) = &self.feed else {
             return self.status(timeout);
         };
-        let deadline = monotonic_now_ns().saturating_add(duration_ns(timeout));
-        loop {
-            if let Some(t) = ipc::receive_newest(&feed.subscriber)? {
-                self.latest = Some(t);
-                return Ok(Some(t));
+        feed.listener.wait_for(timeout, || {
+            let got = ipc::receive_newest(&feed.subscriber)?;
+            if got.is_some() {
+                self.latest = got;
             }
-            let now = monotonic_now_ns();
-            if now >= deadline {
-                return Ok(None);
-            }
-            feed.listener
-                .wait_at_most(Duration::from_nanos(deadline - now))
-                .map_err(MessageWaitError::Wait)?;
-        }
+            Ok(got)
+        })
     }
 
     /// Sends a setpoint on this monitor's channel, once the daemon serves it (waiting up to
