@@ -870,12 +870,15 @@ pub fn locate_python(
 mod tests {
     use super::*;
 
-    /// A real daemon and plant for two seconds, recording MCAP: the bench gets its numbers from
-    /// the JSON the daemon wrote, and they agree with the daemon's own interval log.
-    #[test]
-    fn the_bench_reads_a_real_daemons_json_report() {
+    /// Two seconds of one real daemon (on-state trigger, event wait, 1 kHz, 500 µs budget, low
+    /// priorities on any CPU) in a namespace of its own, its plant side played by `driver`.
+    fn two_seconds_of_one_pair(
+        namespace: &str,
+        record: Recording,
+        driver: &DriverProgram,
+    ) -> PairRun {
         let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
-        let ns = Namespace::new("report").unwrap();
+        let ns = Namespace::new(namespace).unwrap();
         let pair = PairSpec {
             ns: &ns,
             daemon: DaemonSpec {
@@ -885,21 +888,30 @@ mod tests {
                 cpu: None,
                 priority: 10,
                 budget_us: 500,
-                record: Recording::Mcap,
+                record,
             },
             hlog: ns.path("latency.hlog"),
             plant_cpu: None,
             plant_priority: Some(5),
             logs: None,
         };
-        let mut runs = run_pairs(
+        run_pairs_driven_by(
             &bins,
             std::slice::from_ref(&pair),
             PlantMode::Realtime,
             Duration::from_secs(2),
+            driver,
         )
-        .unwrap_or_else(|e| panic!("{e}"));
-        let run = runs.pop().unwrap();
+        .unwrap_or_else(|e| panic!("{e}"))
+        .pop()
+        .unwrap()
+    }
+
+    /// A real daemon and plant for two seconds, recording MCAP: the bench gets its numbers from
+    /// the JSON the daemon wrote, and they agree with the daemon's own interval log.
+    #[test]
+    fn the_bench_reads_a_real_daemons_json_report() {
+        let run = two_seconds_of_one_pair("report", Recording::Mcap, &DriverProgram::Plant);
         let report = &run.report;
         let c = &report.counters;
         assert_eq!(report.version, balanced::stats::EXIT_REPORT_VERSION);
@@ -1042,34 +1054,11 @@ mod tests {
                 unreachable!("precondition(false) either returns false or panics")
             }
         };
-        let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
-        let ns = Namespace::new("pydriver").unwrap();
-        let pair = PairSpec {
-            ns: &ns,
-            daemon: DaemonSpec {
-                rate_hz: 1000,
-                trigger: "on-state",
-                wait: "event",
-                cpu: None,
-                priority: 10,
-                budget_us: 500,
-                record: Recording::Off,
-            },
-            hlog: ns.path("latency.hlog"),
-            plant_cpu: None,
-            plant_priority: Some(5),
-            logs: None,
-        };
-        let run = run_pairs_driven_by(
-            &bins,
-            std::slice::from_ref(&pair),
-            PlantMode::Realtime,
-            Duration::from_secs(2),
+        let run = two_seconds_of_one_pair(
+            "pydriver",
+            Recording::Off,
             &DriverProgram::PythonExample { python },
-        )
-        .unwrap_or_else(|e| panic!("{e}"))
-        .pop()
-        .unwrap();
+        );
         let rt = parse_round_trip(&run.plant_line)
             .unwrap_or_else(|| panic!("no round trip in {:?}", run.plant_line));
         assert!(rt.answered > 0 && rt.answered <= 2000, "{rt:?}");
