@@ -19,8 +19,36 @@ pub mod desk;
 pub mod queue;
 pub mod remote;
 
+use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
+
+use balance_client::usage::clap_error_line;
+
+/// A fleet binary's whole `main`: parses the command line as `program`'s (a usage error is one
+/// line and exit code 2, as for every clap binary of the workspace), quiets zenoh's log to
+/// errors unless `RUST_LOG` asks for more, and runs `run`; its error is printed as
+/// `program: message`, exit code 1.
+pub fn main_of<Cli: clap::Parser>(
+    program: &str,
+    run: impl FnOnce(Cli) -> Result<ExitCode, String>,
+) -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            eprintln!("{program}: {}", clap_error_line(e, program));
+            return ExitCode::from(2);
+        }
+    };
+    zenoh::init_log_from_env_or("error");
+    match run(cli) {
+        Ok(code) => code,
+        Err(message) => {
+            eprintln!("{program}: {message}");
+            ExitCode::FAILURE
+        }
+    }
+}
 
 /// A flag SIGINT and SIGTERM set, for a fleet process's loop to poll: the handler only sets
 /// it, so the process ends between two steps (a bridge drains its queues, a listing prints).

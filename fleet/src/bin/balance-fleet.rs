@@ -8,7 +8,6 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use balance_client::usage::clap_error_line;
 use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 use balance_zenoh::desk::{self, FleetWatch};
 use clap::{Args, Parser, Subcommand};
@@ -86,21 +85,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = match Cli::try_parse() {
-        Ok(cli) => cli,
-        Err(e) => {
-            eprintln!("balance-fleet: {}", clap_error_line(e, "balance-fleet"));
-            return ExitCode::from(2);
-        }
-    };
-    zenoh::init_log_from_env_or("error");
-    match run(cli.command) {
-        Ok(code) => code,
-        Err(message) => {
-            eprintln!("balance-fleet: {message}");
-            ExitCode::FAILURE
-        }
-    }
+    balance_zenoh::main_of("balance-fleet", |cli: Cli| run(cli.command))
 }
 
 fn open(session: &Session, role: Role) -> Result<zenoh::Session, String> {

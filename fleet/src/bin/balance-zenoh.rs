@@ -3,7 +3,7 @@
 
 use std::process::ExitCode;
 
-use balance_client::usage::{clap_error_line, IpcArgs};
+use balance_client::usage::IpcArgs;
 use balance_foxglove::fleet_session::SessionArgs;
 use balance_zenoh::bridge::{self, BridgeSettings};
 use clap::Parser;
@@ -45,38 +45,21 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
-        Ok(args) => args,
-        Err(e) => {
-            eprintln!("balance-zenoh: {}", clap_error_line(e, "balance-zenoh"));
-            return ExitCode::from(2);
-        }
-    };
-    zenoh::init_log_from_env_or("error");
-    let stop = match balance_zenoh::stop_on_signals() {
-        Ok(stop) => stop,
-        Err(e) => {
-            eprintln!("balance-zenoh: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let settings = BridgeSettings {
-        robot: args.robot_name.clone(),
-        ipc: args.ipc.settings(),
-        session: SessionArgs {
-            connect: args.connect,
-            listen: args.listen,
-            zenoh_config: args.zenoh_config,
-        },
-        state_hz: args.state_hz,
-        allow_disarm: args.allow_disarm,
-        queue_capacity: args.queue,
-    };
-    match bridge::run(&settings, &stop) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(message) => {
-            eprintln!("balance-zenoh: {message}");
-            ExitCode::FAILURE
-        }
-    }
+    balance_zenoh::main_of("balance-zenoh", |args: Args| {
+        let stop = balance_zenoh::stop_on_signals()?;
+        let settings = BridgeSettings {
+            robot: args.robot_name.clone(),
+            ipc: args.ipc.settings(),
+            session: SessionArgs {
+                connect: args.connect,
+                listen: args.listen,
+                zenoh_config: args.zenoh_config,
+            },
+            state_hz: args.state_hz,
+            allow_disarm: args.allow_disarm,
+            queue_capacity: args.queue,
+        };
+        bridge::run(&settings, &stop)?;
+        Ok(ExitCode::SUCCESS)
+    })
 }
