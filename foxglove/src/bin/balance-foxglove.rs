@@ -29,7 +29,7 @@ use balance_client::usage::{clap_error_line, IpcArgs};
 use balance_client::{DaemonNode, IpcSettings, TraceBatch, TracePublisher, TraceSubscriber};
 use balance_foxglove::{topics, Topics, WallClock};
 use clap::Parser;
-use foxglove::WebSocketServer;
+use foxglove::{Context, WebSocketServer, WebSocketServerHandle};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -106,6 +106,21 @@ fn main() -> ExitCode {
     }
 }
 
+/// The WebSocket server at `--listen`, serving `context`'s channels.
+fn serve(
+    args: &Args,
+    name: String,
+    context: &Arc<Context>,
+) -> Result<WebSocketServerHandle, String> {
+    WebSocketServer::new()
+        .name(name)
+        .bind(args.listen.ip().to_string(), args.listen.port())
+        .message_backlog_size(CLIENT_BACKLOG)
+        .context(context)
+        .start_blocking()
+        .map_err(|e| format!("--listen {}: cannot serve: {e}", args.listen))
+}
+
 /// A flag SIGINT and SIGTERM set.
 fn stop_flag() -> Result<Arc<AtomicBool>, String> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -140,13 +155,7 @@ fn run_fleet(args: &Args) -> Result<(), String> {
         )
     })?;
     let topics = Arc::new(FleetTopics::new());
-    let server = WebSocketServer::new()
-        .name("balanced fleet")
-        .bind(args.listen.ip().to_string(), args.listen.port())
-        .message_backlog_size(CLIENT_BACKLOG)
-        .context(topics.context())
-        .start_blocking()
-        .map_err(|e| format!("--listen {}: cannot serve: {e}", args.listen))?;
+    let server = serve(args, "balanced fleet".into(), topics.context())?;
     eprintln!(
         "balance-foxglove: the fleet on zenoh {} on ws://{}:{} (topics /<robot>{{{}}} for each \
          robot, and {} with every robot's name in `robot`; times are each robot's stamps on \
@@ -210,13 +219,11 @@ fn run(args: &Args) -> Result<(), String> {
         .map_err(|e| e.to_string())?;
     let subscribed = Instant::now();
     let topics = Topics::new("balanced");
-    let server = WebSocketServer::new()
-        .name(format!("balanced {}", args.robot_name))
-        .bind(args.listen.ip().to_string(), args.listen.port())
-        .message_backlog_size(CLIENT_BACKLOG)
-        .context(topics.context())
-        .start_blocking()
-        .map_err(|e| format!("--listen {}: cannot serve: {e}", args.listen))?;
+    let server = serve(
+        args,
+        format!("balanced {}", args.robot_name),
+        topics.context(),
+    )?;
     eprintln!(
         "balance-foxglove: robot {} on ws://{}:{} (topics {})",
         args.robot_name,
