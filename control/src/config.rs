@@ -733,31 +733,19 @@ fn array_literal(values: &[f64]) -> String {
 
 fn law_lines(out: &mut String, law: &HsmcGains) {
     use std::fmt::Write;
-    let _ = writeln!(
-        out,
-        "lambda1 = {:?}   # weight of s1 = c1 e1 + e2 in S",
-        law.lambda1
-    );
-    let _ = writeln!(
-        out,
-        "beta1 = {:?}   # weight of s2 = c2 e3 + e4 in S",
-        law.beta1
-    );
-    let _ = writeln!(out, "c1 = {:?}   # 1/s", law.c1);
-    let _ = writeln!(out, "c2 = {:?}   # 1/s", law.c2);
-    let _ = writeln!(out, "k2 = {:?}   # linear reaching gain of S, 1/s", law.k2);
-    let _ = writeln!(
-        out,
-        "eta2 = {:?}   # switching reaching gain of S",
-        law.eta2
-    );
-    let _ = writeln!(out, "c3 = {:?}   # s3 = e6 + c3 e5, 1/s", law.c3);
-    let _ = writeln!(out, "k3 = {:?}   # switching reaching gain of s3", law.k3);
-    let _ = writeln!(
-        out,
-        "eta3 = {:?}   # linear reaching gain of s3, 1/s",
-        law.eta3
-    );
+    for (key, value, comment) in [
+        ("lambda1", law.lambda1, "weight of s1 = c1 e1 + e2 in S"),
+        ("beta1", law.beta1, "weight of s2 = c2 e3 + e4 in S"),
+        ("c1", law.c1, "1/s"),
+        ("c2", law.c2, "1/s"),
+        ("k2", law.k2, "linear reaching gain of S, 1/s"),
+        ("eta2", law.eta2, "switching reaching gain of S"),
+        ("c3", law.c3, "s3 = e6 + c3 e5, 1/s"),
+        ("k3", law.k3, "switching reaching gain of s3"),
+        ("eta3", law.eta3, "linear reaching gain of s3, 1/s"),
+    ] {
+        let _ = writeln!(out, "{key} = {value:?}   # {comment}");
+    }
 }
 
 /// A complete gains file for `gains`, loadable by [`parse_gains`] (used by the designer).
