@@ -28,40 +28,36 @@ fn robot_error(text: &str) -> String {
 
 #[test]
 fn robot_file_errors_name_file_key_value_and_range() {
-    let cases = [
+    // Each shipped line replaced by a bad one, and what the error must name.
+    let edits = [
         (
-            replace_line(ROBOT, "m_b", "m_b = -11.6"),
+            "m_b",
+            "m_b = -11.6",
             ["my-robot.toml", "m_b", "-11.6", "> 0"],
         ),
+        ("r", "r = 0.0", ["my-robot.toml", "`r`", "0", "> 0"]),
+        ("g", "g = nan", ["my-robot.toml", "`g`", "NaN", "finite"]),
         (
-            replace_line(ROBOT, "r", "r = 0.0"),
-            ["my-robot.toml", "`r`", "0", "> 0"],
-        ),
-        (
-            replace_line(ROBOT, "g", "g = nan"),
-            ["my-robot.toml", "`g`", "NaN", "finite"],
-        ),
-        (
-            replace_line(ROBOT, "k_m", "k_m = inf"),
+            "k_m",
+            "k_m = inf",
             ["my-robot.toml", "k_m", "inf", "finite"],
         ),
         (
-            replace_line(ROBOT, "l", "l = \"tall\""),
+            "l",
+            "l = \"tall\"",
             ["my-robot.toml", "`l`", "tall", "number"],
         ),
-        (
-            replace_line(ROBOT, "d", "dd = 0.19"),
-            ["my-robot.toml", "dd", "unknown", "m_b"],
-        ),
-        (
-            replace_line(ROBOT, "i3", ""),
-            ["my-robot.toml", "missing", "i3", "> 0"],
-        ),
-        (
-            "m_b = ".to_string(),
-            ["my-robot.toml", "invalid TOML", "line 1", ""],
-        ),
+        ("d", "dd = 0.19", ["my-robot.toml", "dd", "unknown", "m_b"]),
+        ("i3", "", ["my-robot.toml", "missing", "i3", "> 0"]),
     ];
+    let not_toml = (
+        "m_b = ".to_string(),
+        ["my-robot.toml", "invalid TOML", "line 1", ""],
+    );
+    let cases = edits
+        .map(|(key, line, expected)| (replace_line(ROBOT, key, line), expected))
+        .into_iter()
+        .chain([not_toml]);
     for (text, expected) in cases {
         let message = robot_error(&text);
         for part in expected {
