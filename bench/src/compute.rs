@@ -88,23 +88,17 @@ pub struct RbfTiming {
 /// The AHSMC step time at l = 15, 64, 256 and 1024 nodes (the capacity equals the width, as
 /// the daemon would build it).
 pub fn rbf_scaling(batches: usize, batch_ms: f64) -> Result<Vec<RbfTiming>, String> {
+    fn at_width<const L: usize>(batches: usize, batch_ms: f64) -> Result<RbfTiming, String> {
+        Ok(RbfTiming {
+            nodes: L,
+            step_ns: time_steps(&mut ahsmc::<L>(L)?, batches, batch_ms),
+        })
+    }
     Ok(vec![
-        RbfTiming {
-            nodes: 15,
-            step_ns: time_steps(&mut ahsmc::<15>(15)?, batches, batch_ms),
-        },
-        RbfTiming {
-            nodes: 64,
-            step_ns: time_steps(&mut ahsmc::<64>(64)?, batches, batch_ms),
-        },
-        RbfTiming {
-            nodes: 256,
-            step_ns: time_steps(&mut ahsmc::<256>(256)?, batches, batch_ms),
-        },
-        RbfTiming {
-            nodes: 1024,
-            step_ns: time_steps(&mut ahsmc::<1024>(1024)?, batches, batch_ms),
-        },
+        at_width::<15>(batches, batch_ms)?,
+        at_width::<64>(batches, batch_ms)?,
+        at_width::<256>(batches, batch_ms)?,
+        at_width::<1024>(batches, batch_ms)?,
     ])
 }
 
