@@ -464,6 +464,15 @@ impl<'a> Report<'a> {
              run, and for the hybrid wait the waits its spin-duty cap sent to the event.",
         );
         self.line("");
+        self.product_table();
+        self.product_stages();
+        self.product_notes();
+        self.line("");
+    }
+
+    /// One row per wait strategy: end-to-end percentiles, misses, CPU; then the rows that
+    /// did not run, and why.
+    fn product_table(&mut self) {
         let table = quantile_columns(
             &["wait strategy", "samples"],
             &[
@@ -513,6 +522,10 @@ impl<'a> Report<'a> {
             self.line(&s);
         }
         self.line("");
+    }
+
+    /// Each product row's stages: where its end-to-end time went.
+    fn product_stages(&mut self) {
         self.line("Stages (p50 / p99 / max, µs):");
         self.line("");
         self.out.push_str(&header(&[
@@ -547,6 +560,11 @@ impl<'a> Report<'a> {
             .ran()
             .flat_map(|(_, run)| STAGES.map(|tag| samples(run.stage(tag))));
         self.legend(tail_legend(stage_counts, P50_P99, EQUALS_MAX));
+    }
+
+    /// Each row's plant and real-time summary, and why the periodic trigger's end-to-end is
+    /// not comparable with the others'.
+    fn product_notes(&mut self) {
         for row in &self.r.products {
             if let Ok(run) = &row.outcome {
                 self.line(&format!(
@@ -577,7 +595,6 @@ impl<'a> Report<'a> {
                  against the timer floor under Ratios, is the comparable number.",
             );
         }
-        self.line("");
     }
 
     /// The timer floor's wake-up lateness: the host's noise, beside which the report reads
@@ -822,9 +839,16 @@ impl<'a> Report<'a> {
     }
 
     fn scaling(&mut self) {
-        let r = self.r;
         self.line("## Scaling");
         self.line("");
+        self.scaling_rates();
+        self.scaling_rbf();
+        self.scaling_robots();
+        self.scaling_lockstep();
+    }
+
+    fn scaling_rates(&mut self) {
+        let r = self.r;
         self.line("### Control rate (on-state trigger, event wait)");
         self.line("");
         self.out.push_str(&quantile_columns(
@@ -876,10 +900,12 @@ impl<'a> Report<'a> {
             }
         }
         self.line("");
+    }
 
+    fn scaling_rbf(&mut self) {
         self.line("### AHSMC step against RBF width l (in-process, median of batch means)");
         self.line("");
-        match &r.rbf {
+        match &self.r.rbf {
             Ok(timings) => {
                 self.out.push_str(&header(&[
                     "l",
@@ -916,7 +942,10 @@ impl<'a> Report<'a> {
             Err(why) => self.line(&format!("Not measured: {why}")),
         }
         self.line("");
+    }
 
+    fn scaling_robots(&mut self) {
+        let r = self.r;
         self.line("### N daemon + plant pairs on this machine (event wait, all daemons on the control CPU)");
         self.line("");
         self.out.push_str(&header(&[
@@ -976,12 +1005,14 @@ impl<'a> Report<'a> {
             &[0, 2, 3],
             "the value equals that pair's max, not a tail estimate",
         ));
+    }
 
+    fn scaling_lockstep(&mut self) {
         self.line("### Lockstep over IPC against the in-process simulator");
         self.line("");
         self.out
             .push_str(&header(&["path", "cycles", "seconds", "cycles/s"]));
-        for row in &r.lockstep {
+        for row in &self.r.lockstep {
             match &row.outcome {
                 Ok((cycles, seconds)) => self.line(&format!(
                     "| {} | {cycles} | {seconds:.3} | {:.0} |",
@@ -995,13 +1026,26 @@ impl<'a> Report<'a> {
     }
 
     fn goals(&mut self) {
-        let r = self.r;
         self.line("## Goals");
         self.line("");
-        let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5);
+        let verdicts = [
+            self.event_p50_verdict(),
+            self.hybrid_verdict(),
+            self.misses_verdict(),
+            self.lockstep_verdict(),
+        ];
+        for (goal, verdict) in GOALS.iter().zip(verdicts) {
+            self.line(&format!("- {goal} — {verdict}."));
+        }
+        self.line("");
+        self.goals_context();
+    }
 
-        // 1. event p50 against raw event one way + compute.
-        let g1 = match (
+    /// Goal 1: event p50 against raw event one way + compute.
+    fn event_p50_verdict(&self) -> String {
+        let r = self.r;
+        let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5);
+        match (
             r.product("event"),
             r.floor("transport-raw-event")
                 .and_then(|f| f.get("one_way")),
@@ -1011,9 +1055,14 @@ impl<'a> Report<'a> {
                 _ => "not evaluated: the event row has no end-to-end or compute samples".into(),
             },
             _ => "not evaluated: the event row or the raw event floor did not run".into(),
-        };
-        // 2. hybrid.
-        let g2 = match (r.product("hybrid"), r.product("spin")) {
+        }
+    }
+
+    /// Goal 2: the hybrid wait against spinning.
+    fn hybrid_verdict(&self) -> String {
+        let r = self.r;
+        let p50 = |h: &Histogram<u64>| h.value_at_quantile(0.5);
+        match (r.product("hybrid"), r.product("spin")) {
             (Some(hybrid), Some(spin)) => {
                 match (hybrid.stage("end_to_end"), spin.stage("end_to_end")) {
                     (Some(h), Some(s)) => hybrid_goal(p50(h), p50(s), hybrid.cpu.map(|c| c.share)),
@@ -1029,8 +1078,12 @@ impl<'a> Report<'a> {
                     .unwrap_or_else(|| "the spin row did not run".into());
                 format!("not evaluated: {why}")
             }
-        };
-        // 3. misses at 1 kHz / 500 µs against the timer floor.
+        }
+    }
+
+    /// Goal 3: misses at 1 kHz / 500 µs against the timer floor.
+    fn misses_verdict(&self) -> String {
+        let r = self.r;
         let at_1khz = if r.options.rate_hz == 1000 {
             r.product("event")
         } else {
@@ -1041,7 +1094,7 @@ impl<'a> Report<'a> {
         };
         let budget_ns = budget_for(1000) * 1000;
         let timer = r.floor("timer").and_then(|f| f.get("lateness"));
-        let g3 = match (at_1khz, timer) {
+        match (at_1khz, timer) {
             (Some(run), Some(timer)) => {
                 let late = timer.len() - timer.count_between(0, budget_ns);
                 let note = if r.options.rate_hz == 1000 {
@@ -1063,9 +1116,13 @@ impl<'a> Report<'a> {
                 )
             }
             _ => "not evaluated: no event run at 1 kHz or no timer floor".into(),
-        };
-        // 4. lockstep.
-        let mut g4 = Vec::new();
+        }
+    }
+
+    /// Goal 4: lockstep over IPC.
+    fn lockstep_verdict(&self) -> String {
+        let r = self.r;
+        let mut verdicts = Vec::new();
         // The goal is the default (event) wait's; the spinning daemon's rate is in the table.
         for row in r
             .lockstep
@@ -1073,18 +1130,19 @@ impl<'a> Report<'a> {
             .filter(|l| l.name.contains("IPC") && l.name.contains("wait = event"))
         {
             if let Ok((cycles, seconds)) = row.outcome {
-                g4.push(lockstep_goal(&row.name, cycles, seconds));
+                verdicts.push(lockstep_goal(&row.name, cycles, seconds));
             }
         }
-        let g4 = if g4.is_empty() {
+        if verdicts.is_empty() {
             "not evaluated: no lockstep run".to_string()
         } else {
-            g4.join("; ")
-        };
-        for (goal, verdict) in GOALS.iter().zip([g1, g2, g3, g4]) {
-            self.line(&format!("- {goal} — {verdict}."));
+            verdicts.join("; ")
         }
-        self.line("");
+    }
+
+    /// The host's noise the goals were measured against.
+    fn goals_context(&mut self) {
+        let r = self.r;
         if let Some(timer) = r.floor("timer").and_then(|f| f.get("lateness")) {
             let mut s = String::new();
             let _ = write!(
