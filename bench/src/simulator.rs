@@ -210,7 +210,26 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
         machine.load_before,
     );
 
-    // Steps per second against the floor.
+    let mut goals = String::new();
+    one_core(&setup, options, repeats, &mut out, &mut goals)?;
+    settled(&setup, options, repeats, &mut out)?;
+    fast_mode_error(&setup, options, &mut out, &mut goals)?;
+    if options.grid {
+        grids(&setup, options, &mut out, &mut goals)?;
+    }
+    let _ = writeln!(out, "\n## Goals\n\n{goals}");
+    let _ = writeln!(out, "Load average at the end: {}.", load_average());
+    Ok(out)
+}
+
+/// Steps per second of one core against the floor, both plant modes; its goals.
+fn one_core(
+    setup: &Setup,
+    options: &SimOptions,
+    repeats: usize,
+    out: &mut String,
+    goals: &mut String,
+) -> Result<(), String> {
     let nominal = load(&options.config, "paper-nominal")?;
     let fast = nominal.clone().with_accuracy(PlantAccuracy::Fast);
     let real_s = seconds_from_ns(nominal.duration_ns);
@@ -227,17 +246,16 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
         "| controller | mode | floor (ns/step) | `run` loop (ns/step) | × floor | steps/s | × real time | sweep cell (ns/step) | `run` loop, wall clock (ns/step) |"
     );
     let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|");
-    let mut goals = String::new();
     for &kind in ControllerKind::ALL {
-        let refs = references_of(&nominal, &records(&setup, &nominal, kind));
+        let refs = references_of(&nominal, &records(setup, &nominal, kind));
         let mut t: [Vec<PerStep>; 6] = Default::default();
         for _ in 0..repeats {
-            t[0].push(time_floor(&setup, &nominal, kind, &refs));
-            t[1].push(time_run(&setup, &nominal, kind));
-            t[2].push(time_drive(&setup, &nominal, kind));
-            t[3].push(time_floor(&setup, &fast, kind, &refs));
-            t[4].push(time_run(&setup, &fast, kind));
-            t[5].push(time_drive(&setup, &fast, kind));
+            t[0].push(time_floor(setup, &nominal, kind, &refs));
+            t[1].push(time_run(setup, &nominal, kind));
+            t[2].push(time_drive(setup, &nominal, kind));
+            t[3].push(time_floor(setup, &fast, kind, &refs));
+            t[4].push(time_run(setup, &fast, kind));
+            t[5].push(time_drive(setup, &fast, kind));
         }
         let cpu = |v: &Vec<PerStep>| median(v.iter().map(|p| p.cpu_ns).collect());
         let wall = |v: &Vec<PerStep>| median(v.iter().map(|p| p.wall_ns).collect());
@@ -276,8 +294,16 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
             );
         }
     }
+    Ok(())
+}
 
-    // Settled against transient.
+/// A settled noise-free run's step time against its transient's.
+fn settled(
+    setup: &Setup,
+    options: &SimOptions,
+    repeats: usize,
+    out: &mut String,
+) -> Result<(), String> {
     let settled = settled_scenario(options.settled_s)?;
     let _ = writeln!(
         out,
@@ -295,7 +321,7 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
         let mut subnormal = 0usize;
         let mut end_state = [0.0; 6];
         for _ in 0..repeats.min(3) {
-            let (f, l, s, e) = settled_windows(&setup, &settled, kind);
+            let (f, l, s, e) = settled_windows(setup, &settled, kind);
             first.push(f);
             last.push(l);
             subnormal = s;
@@ -309,8 +335,16 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
             l / f
         );
     }
+    Ok(())
+}
 
-    // The fast mode's error.
+/// The fast plant mode's error against the reference on the shipped scenarios; its goal.
+fn fast_mode_error(
+    setup: &Setup,
+    options: &SimOptions,
+    out: &mut String,
+    goals: &mut String,
+) -> Result<(), String> {
     let _ = writeln!(out, "\n## Fast mode against reference\n");
     let _ = writeln!(
         out,
@@ -322,8 +356,8 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
         let scenario = load(&options.config, name)?;
         let fast = scenario.clone().with_accuracy(PlantAccuracy::Fast);
         for &kind in ControllerKind::ALL {
-            let a = records(&setup, &scenario, kind);
-            let b = records(&setup, &fast, kind);
+            let a = records(setup, &scenario, kind);
+            let b = records(setup, &fast, kind);
             let mut theta: f64 = 0.0;
             let mut x: f64 = 0.0;
             for (ra, rb) in a.iter().zip(&b) {
@@ -355,70 +389,75 @@ pub fn run(options: &SimOptions) -> Result<String, String> {
          ahsmc, paper-nominal and paper-disturbed: {worst_ahsmc:.2e} rad: {}",
         verdict(worst_ahsmc <= FAST_THETA_ERROR_GOAL)
     );
+    Ok(())
+}
 
-    if options.grid {
-        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let disturbed = load(&options.config, "paper-disturbed")?;
-        let _ = writeln!(
-            out,
-            "\n## 20×20 grid of paper-disturbed (20 s runs), m_b_scale=0.6:2.5:0.1 × \
-             force_scale=0:4.75:0.25, {threads} threads\n"
-        );
-        let _ = writeln!(
-            out,
-            "| controller | mode | wall time (s) | runs up | steps/s, all threads |"
-        );
-        let _ = writeln!(out, "|---|---|---|---|---|");
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .map_err(|e| e.to_string())?;
-        for &kind in ControllerKind::ALL {
-            for accuracy in [PlantAccuracy::Reference, PlantAccuracy::Fast] {
-                let sweep = Sweep {
-                    scenario: disturbed.clone().with_accuracy(accuracy),
-                    params: vec![
-                        SweepParam::parse("m_b_scale=0.6:2.5:0.1").map_err(|e| e.to_string())?,
-                        SweepParam::parse("force_scale=0:4.75:0.25").map_err(|e| e.to_string())?,
-                    ],
-                    controllers: vec![kind],
-                    nominal: setup.robot,
-                    gains: setup.gains,
-                };
-                let start = Instant::now();
-                let cells = pool
-                    .install(|| sweep.run(&AtomicUsize::new(0)))
-                    .map_err(|e| e.to_string())?;
-                let wall = start.elapsed().as_secs_f64();
-                let up = cells.iter().filter(|c| !c.fell()).count();
-                let steps: f64 = cells
-                    .iter()
-                    .map(|c| {
-                        c.summary
-                            .fell_at_s
-                            .map_or(disturbed.steps() as f64, |t| t * 1e3 + 1.0)
-                    })
-                    .sum();
-                let _ = writeln!(
-                    out,
-                    "| {kind} | {} | {wall:.2} | {up} of {} | {:.0} |",
-                    accuracy.name(),
-                    cells.len(),
-                    steps / wall
-                );
-                let _ = writeln!(
-                    goals,
-                    "- 20×20 grid of 20 s runs under {GRID_GOAL_S} s on {threads} cores, {kind}, \
-                     {}: {wall:.2} s: {}",
-                    accuracy.name(),
-                    verdict(wall < GRID_GOAL_S)
-                );
-            }
+/// 20×20 grids of paper-disturbed on every core, both modes; their goals.
+fn grids(
+    setup: &Setup,
+    options: &SimOptions,
+    out: &mut String,
+    goals: &mut String,
+) -> Result<(), String> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let disturbed = load(&options.config, "paper-disturbed")?;
+    let _ = writeln!(
+        out,
+        "\n## 20×20 grid of paper-disturbed (20 s runs), m_b_scale=0.6:2.5:0.1 × \
+         force_scale=0:4.75:0.25, {threads} threads\n"
+    );
+    let _ = writeln!(
+        out,
+        "| controller | mode | wall time (s) | runs up | steps/s, all threads |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| e.to_string())?;
+    for &kind in ControllerKind::ALL {
+        for accuracy in [PlantAccuracy::Reference, PlantAccuracy::Fast] {
+            let sweep = Sweep {
+                scenario: disturbed.clone().with_accuracy(accuracy),
+                params: vec![
+                    SweepParam::parse("m_b_scale=0.6:2.5:0.1").map_err(|e| e.to_string())?,
+                    SweepParam::parse("force_scale=0:4.75:0.25").map_err(|e| e.to_string())?,
+                ],
+                controllers: vec![kind],
+                nominal: setup.robot,
+                gains: setup.gains,
+            };
+            let start = Instant::now();
+            let cells = pool
+                .install(|| sweep.run(&AtomicUsize::new(0)))
+                .map_err(|e| e.to_string())?;
+            let wall = start.elapsed().as_secs_f64();
+            let up = cells.iter().filter(|c| !c.fell()).count();
+            let steps: f64 = cells
+                .iter()
+                .map(|c| {
+                    c.summary
+                        .fell_at_s
+                        .map_or(disturbed.steps() as f64, |t| t * 1e3 + 1.0)
+                })
+                .sum();
+            let _ = writeln!(
+                out,
+                "| {kind} | {} | {wall:.2} | {up} of {} | {:.0} |",
+                accuracy.name(),
+                cells.len(),
+                steps / wall
+            );
+            let _ = writeln!(
+                goals,
+                "- 20×20 grid of 20 s runs under {GRID_GOAL_S} s on {threads} cores, {kind}, \
+                 {}: {wall:.2} s: {}",
+                accuracy.name(),
+                verdict(wall < GRID_GOAL_S)
+            );
         }
     }
-    let _ = writeln!(out, "\n## Goals\n\n{goals}");
-    let _ = writeln!(out, "Load average at the end: {}.", load_average());
-    Ok(out)
+    Ok(())
 }
 
 fn settled_scenario(seconds: f64) -> Result<Scenario, String> {
