@@ -525,8 +525,14 @@ fn normalize(file: &str, text: &str) -> Result<String, ConfigError> {
     Ok(doc.to_string())
 }
 
+/// The scenario text this module's tests share with the integration tests'.
+#[cfg(test)]
+#[path = "../tests/scenario_toml/mod.rs"]
+mod scenario_toml;
+
 #[cfg(test)]
 mod tests {
+    use super::scenario_toml::{Push, ScenarioToml};
     use super::*;
 
     fn parse(text: &str) -> Result<Scenario, ConfigError> {
@@ -609,31 +615,19 @@ mod tests {
     #[test]
     fn every_section_is_read() {
         let s = parse(
-            r#"
-            duration_s = 3
-            control_period_s = 0.002
-            substep_s = 0.0005
-            delay_periods = 2
-            [initial]
-            theta = 0.05
-            [reference]
-            x = { kind = "step", initial = 0.0, final = 1.0, at_s = 0.5 }
-            theta_d = 0.01
-            psi = { kind = "sine", offset = 0.0, amplitude = 0.1, frequency_hz = 1.0, phase_rad = 0.0 }
-            [plant]
-            m_b_scale = 1.3
-            [[disturbance]]
-            start_s = 1.0
-            end_s = 1.5
-            force = [10.0, 2.0, 0.5]
-            [[disturbance]]
-            start_s = 2.0
-            end_s = 2.1
-            force = [0, 0, 1]
-            [noise]
-            theta = 1e-3
-            seed = 42
-            "#,
+            &ScenarioToml {
+                top_level: "control_period_s = 0.002\nsubstep_s = 0.0005\ndelay_periods = 2",
+                initial: "theta = 0.05",
+                step_at_s: 0.5,
+                reference: "theta_d = 0.01",
+                second_push: Some(Push {
+                    start_s: 2.0,
+                    end_s: 2.1,
+                    force: [0.0, 0.0, 1.0],
+                }),
+                noise: "theta = 1e-3\nseed = 42",
+            }
+            .text(),
         )
         .unwrap();
         assert_eq!(

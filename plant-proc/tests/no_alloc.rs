@@ -14,6 +14,9 @@ use balance_plant::closed_loop;
 use balance_plant::metrics::RunSummary;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 
+mod scenario_toml;
+use scenario_toml::{Push, ScenarioToml};
+
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
 
@@ -24,27 +27,19 @@ fn config(path: &str) -> PathBuf {
 }
 
 /// A 3 s scenario with everything the plant models: noise, a delay and two pulses.
-const BUSY: &str = r#"
-duration_s = 3.0
-delay_periods = 2
-[reference]
-x = { kind = "step", initial = 0.0, final = 1.0, at_s = 0.0 }
-psi = { kind = "sine", offset = 0.0, amplitude = 0.1, frequency_hz = 1.0, phase_rad = 0.0 }
-[plant]
-m_b_scale = 1.3
-[[disturbance]]
-start_s = 1.0
-end_s = 1.5
-force = [10.0, 2.0, 0.5]
-[[disturbance]]
-start_s = 1.2
-end_s = 2.0
-force = [0.0, 0.0, 1.0]
-[noise]
-theta = 1e-3
-x_dot = 1e-3
-seed = 5
-"#;
+fn busy() -> String {
+    ScenarioToml {
+        top_level: "delay_periods = 2",
+        second_push: Some(Push {
+            start_s: 1.2,
+            end_s: 2.0,
+            force: [0.0, 0.0, 1.0],
+        }),
+        noise: "theta = 1e-3\nx_dot = 1e-3\nseed = 5",
+        ..ScenarioToml::default()
+    }
+    .text()
+}
 
 #[test]
 fn the_closed_loop_steps_allocate_nothing() {
@@ -52,7 +47,7 @@ fn the_closed_loop_steps_allocate_nothing() {
     let gains = load_gains(&config("gains/default.toml"), &robot)
         .unwrap()
         .gains;
-    let busy = Scenario::parse("busy.toml", BUSY).unwrap();
+    let busy = Scenario::parse("busy.toml", &busy()).unwrap();
     let disturbed = Scenario::load(&config("scenarios/paper-disturbed.toml")).unwrap();
     for base in [busy, disturbed] {
         for accuracy in [PlantAccuracy::Reference, PlantAccuracy::Fast] {

@@ -12,6 +12,9 @@ use balance_plant::metrics::Metrics;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 use balance_plant::sweep::{check_params, to_csv, Sweep, SweepParam};
 
+mod scenario_toml;
+use scenario_toml::ScenarioToml;
+
 fn config(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../config")
@@ -19,28 +22,20 @@ fn config(path: &str) -> PathBuf {
 }
 
 /// paper-disturbed cut to 3 s, the push earlier, with noise: every kind of key applies.
-const SMALL: &str = r#"
-duration_s = 3.0
-[reference]
-x = { kind = "step", initial = 0.0, final = 1.0, at_s = 0.0 }
-psi = { kind = "sine", offset = 0.0, amplitude = 0.1, frequency_hz = 1.0, phase_rad = 0.0 }
-[plant]
-m_b_scale = 1.3
-[[disturbance]]
-start_s = 1.0
-end_s = 1.5
-force = [10.0, 2.0, 0.5]
-[noise]
-theta = 1e-3
-seed = 3
-"#;
+fn small() -> String {
+    ScenarioToml {
+        noise: "theta = 1e-3\nseed = 3",
+        ..ScenarioToml::default()
+    }
+    .text()
+}
 
 fn sweep_of(params: &[&str], accuracy: PlantAccuracy) -> Sweep {
     let nominal = load_robot(&config("robot.toml")).unwrap();
     let gains = load_gains(&config("gains/default.toml"), &nominal)
         .unwrap()
         .gains;
-    let scenario = Scenario::parse("small.toml", SMALL)
+    let scenario = Scenario::parse("small.toml", &small())
         .unwrap()
         .with_accuracy(accuracy);
     let texts: Vec<String> = params.iter().map(|s| s.to_string()).collect();
@@ -137,7 +132,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
     );
     // At force_scale = 1 the cell is the scenario's own run, bit for bit.
     let written = cells.iter().find(|c| c.values[1] == 1.0).unwrap();
-    let scenario = Scenario::parse("small.toml", SMALL).unwrap();
+    let scenario = Scenario::parse("small.toml", &small()).unwrap();
     let mut controller =
         AnyController::build(written.controller, sweep.nominal, &sweep.gains).unwrap();
     let run = closed_loop::run(&scenario, &sweep.nominal, &mut controller).unwrap();
@@ -165,7 +160,7 @@ fn sim(args: &[&str]) -> std::process::Output {
 fn the_cli_writes_the_csv_the_map_and_one_line_per_controller() {
     let dir = scratch("cli");
     let scenario = dir.join("small.toml");
-    std::fs::write(&scenario, SMALL).unwrap();
+    std::fs::write(&scenario, small()).unwrap();
     let out = sim(&[
         "sweep",
         "--scenario",
