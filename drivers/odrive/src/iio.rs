@@ -482,178 +482,237 @@ fn scaled_field(
     })
 }
 
+/// Every channel this reader decodes; another enabled channel only takes room in the record.
+const WANTED: [&str; 7] = [
+    ACCEL[0], ACCEL[1], ACCEL[2], GYRO[0], GYRO[1], GYRO[2], STAMP,
+];
+
+fn buffer_enable_path(dir: &Path) -> PathBuf {
+    dir.join("buffer").join("enable")
+}
+
+fn timestamp_clock_path(dir: &Path) -> PathBuf {
+    dir.join("current_timestamp_clock")
+}
+
+/// The device's `scan_elements` directory, which only a device with a buffer has.
+fn scan_elements(dir: &Path) -> Result<PathBuf, IioOpenError> {
+    let scan = dir.join("scan_elements");
+    if !scan.is_dir() {
+        return Err(IioOpenError::Missing {
+            path: scan,
+            expected: "the scan_elements directory of a device with a buffer",
+        });
+    }
+    Ok(scan)
+}
+
+/// Stops the buffer and enables exactly the channels this reader needs, with monotonic
+/// stamps and the configured buffer length. The buffer stays stopped: `open` starts it once
+/// it has read the layout.
+fn configure_device(config: &IioConfig, scan: &Path) -> Result<(), IioOpenError> {
+    let dir = &config.device_dir;
+    // The kernel refuses scan-element changes while the buffer runs (EBUSY).
+    write_text(
+        &buffer_enable_path(dir),
+        "0",
+        "write \"0\" to it (stop the buffer)",
+    )?;
+    for name in &WANTED {
+        let en = scan.join(format!("{name}_en"));
+        if !en.exists() {
+            return Err(IioOpenError::Missing {
+                path: en,
+                expected: "a channel this IMU reader needs",
+            });
+        }
+        write_text(&en, "1", "write \"1\" to it (enable the channel)")?;
+    }
+    // Other channels (temperature, say) would only lengthen the record.
+    for prefix in enable_files(scan)? {
+        if !WANTED.contains(&prefix.as_str()) {
+            let en = scan.join(format!("{prefix}_en"));
+            write_text(&en, "0", "write \"0\" to it (disable an unused channel)")?;
+        }
+    }
+    let clock_path = timestamp_clock_path(dir);
+    if clock_path.exists() {
+        write_text(&clock_path, "monotonic", "write \"monotonic\" to it")?;
+    }
+    let length = dir.join("buffer").join("length");
+    if length.exists() {
+        write_text(
+            &length,
+            &config.buffer_length.to_string(),
+            "write the buffer length to it",
+        )?;
+    }
+    Ok(())
+}
+
+/// Every enabled channel, ours or not (each takes room in the record), in scan-index order,
+/// once every channel this reader needs is known to be among them.
+fn enabled_channels(scan: &Path) -> Result<Vec<ScanChannel>, IioOpenError> {
+    let mut enabled = Vec::new();
+    for prefix in enable_files(scan)? {
+        let en = scan.join(format!("{prefix}_en"));
+        let text = read_text(&en, "0 or 1")?;
+        let on = match text.trim() {
+            "1" => true,
+            "0" => false,
+            _ => {
+                return Err(IioOpenError::Unparsable {
+                    path: en,
+                    content: text,
+                    expected: "0 or 1",
+                })
+            }
+        };
+        if on {
+            enabled.push(scan_channel(scan, &prefix)?);
+        } else if WANTED.contains(&prefix.as_str()) {
+            return Err(IioOpenError::NotEnabled {
+                path: en,
+                content: text,
+            });
+        }
+    }
+    for name in &WANTED {
+        if !enabled.iter().any(|c| c.prefix == *name) {
+            return Err(IioOpenError::Missing {
+                path: scan.join(format!("{name}_en")),
+                expected: "a channel this IMU reader needs",
+            });
+        }
+    }
+    enabled.sort_by_key(|c| c.index);
+    refuse_duplicate_indices(&enabled)?;
+    Ok(enabled)
+}
+
+/// Two channels at one scan index would leave the record's layout undefined.
+fn refuse_duplicate_indices(sorted: &[ScanChannel]) -> Result<(), IioOpenError> {
+    let index_path = |c: &ScanChannel| c.type_path.with_file_name(format!("{}_index", c.prefix));
+    for pair in sorted.windows(2) {
+        if pair[0].index == pair[1].index {
+            return Err(IioOpenError::DuplicateIndex {
+                path: index_path(&pair[1]),
+                other: index_path(&pair[0]),
+                index: pair[0].index,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Where this reader's fields sit in a record, and how long a record is.
+struct RecordFields {
+    accel: [Field; 3],
+    gyro: [Field; 3],
+    stamp: Field,
+    record_bytes: usize,
+}
+
+/// Lays out the record of the `enabled` channels (in scan-index order) and reads the scale
+/// and offset of each channel this reader decodes.
+fn record_fields(dir: &Path, enabled: &[ScanChannel]) -> Result<RecordFields, IioOpenError> {
+    let types: Vec<ScanType> = enabled.iter().map(|c| c.ty).collect();
+    let mut offsets = vec![0usize; types.len()];
+    let Some(record_bytes) = record_layout(&types, &mut offsets) else {
+        let bad = enabled
+            .iter()
+            .find(|c| !c.ty.element_bytes().is_power_of_two())
+            .expect("record_layout fails only on such an element");
+        return Err(IioOpenError::Layout {
+            path: bad.type_path.clone(),
+            content: std::fs::read_to_string(&bad.type_path).unwrap_or_default(),
+        });
+    };
+    let find = |name: &str| {
+        let i = enabled
+            .iter()
+            .position(|c| c.prefix == name)
+            .expect("enabled_channels checked that every wanted channel is enabled");
+        (&enabled[i], offsets[i])
+    };
+    let field = |name: &str| {
+        let (ch, off) = find(name);
+        scaled_field(dir, name, ch, off)
+    };
+    let accel = [field(ACCEL[0])?, field(ACCEL[1])?, field(ACCEL[2])?];
+    let gyro = [field(GYRO[0])?, field(GYRO[1])?, field(GYRO[2])?];
+    let (ts, ts_off) = find(STAMP);
+    let stamp = Field {
+        byte_offset: ts_off,
+        ty: ts.ty,
+        offset: 0.0,
+        scale: 1.0,
+    };
+    Ok(RecordFields {
+        accel,
+        gyro,
+        stamp,
+        record_bytes,
+    })
+}
+
+/// Opens the character device `O_RDONLY | O_NONBLOCK` (which, for a FIFO, succeeds without
+/// a writer).
+fn open_buffer(path: &Path) -> Result<File, IioOpenError> {
+    OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|error| {
+            if error.kind() == io::ErrorKind::NotFound {
+                IioOpenError::Missing {
+                    path: path.to_owned(),
+                    expected: "the device's character device (or a FIFO)",
+                }
+            } else {
+                IioOpenError::Io {
+                    path: path.to_owned(),
+                    action: "open it for reading",
+                    error,
+                }
+            }
+        })
+}
+
 impl IioReader {
     /// Discovers the channels, configures the device if asked, computes the layout and opens
     /// the character device `O_RDONLY | O_NONBLOCK` (which, for a FIFO, succeeds without a
     /// writer).
     pub fn open(config: &IioConfig) -> Result<Self, IioOpenError> {
         let dir = &config.device_dir;
-        let scan = dir.join("scan_elements");
-        if !scan.is_dir() {
-            return Err(IioOpenError::Missing {
-                path: scan,
-                expected: "the scan_elements directory of a device with a buffer",
-            });
-        }
-        let wanted: Vec<&str> = ACCEL
-            .iter()
-            .chain(GYRO.iter())
-            .copied()
-            .chain([STAMP])
-            .collect();
-        let buffer_enable = dir.join("buffer").join("enable");
-        let clock_path = dir.join("current_timestamp_clock");
-
+        let scan = scan_elements(dir)?;
         if config.configure {
-            // The kernel refuses scan-element changes while the buffer runs (EBUSY).
-            write_text(&buffer_enable, "0", "write \"0\" to it (stop the buffer)")?;
-            for name in &wanted {
-                let en = scan.join(format!("{name}_en"));
-                if !en.exists() {
-                    return Err(IioOpenError::Missing {
-                        path: en,
-                        expected: "a channel this IMU reader needs",
-                    });
-                }
-                write_text(&en, "1", "write \"1\" to it (enable the channel)")?;
-            }
-            // Other channels (temperature, say) would only lengthen the record.
-            for prefix in enable_files(&scan)? {
-                if !wanted.contains(&prefix.as_str()) {
-                    let en = scan.join(format!("{prefix}_en"));
-                    write_text(&en, "0", "write \"0\" to it (disable an unused channel)")?;
-                }
-            }
-            if clock_path.exists() {
-                write_text(&clock_path, "monotonic", "write \"monotonic\" to it")?;
-            }
-            let length = dir.join("buffer").join("length");
-            if length.exists() {
-                write_text(
-                    &length,
-                    &config.buffer_length.to_string(),
-                    "write the buffer length to it",
-                )?;
-            }
+            configure_device(config, &scan)?;
         }
-
-        // Every enabled channel takes room in the record, ours or not.
-        let mut enabled = Vec::new();
-        for prefix in enable_files(&scan)? {
-            let en = scan.join(format!("{prefix}_en"));
-            let text = read_text(&en, "0 or 1")?;
-            let on = match text.trim() {
-                "1" => true,
-                "0" => false,
-                _ => {
-                    return Err(IioOpenError::Unparsable {
-                        path: en,
-                        content: text,
-                        expected: "0 or 1",
-                    })
-                }
-            };
-            if on {
-                enabled.push(scan_channel(&scan, &prefix)?);
-            } else if wanted.contains(&prefix.as_str()) {
-                return Err(IioOpenError::NotEnabled {
-                    path: en,
-                    content: text,
-                });
-            }
-        }
-        for name in &wanted {
-            if !enabled.iter().any(|c| c.prefix == *name) {
-                return Err(IioOpenError::Missing {
-                    path: scan.join(format!("{name}_en")),
-                    expected: "a channel this IMU reader needs",
-                });
-            }
-        }
-        enabled.sort_by_key(|c| c.index);
-        for pair in enabled.windows(2) {
-            if pair[0].index == pair[1].index {
-                return Err(IioOpenError::DuplicateIndex {
-                    path: pair[1]
-                        .type_path
-                        .with_file_name(format!("{}_index", pair[1].prefix)),
-                    other: pair[0]
-                        .type_path
-                        .with_file_name(format!("{}_index", pair[0].prefix)),
-                    index: pair[0].index,
-                });
-            }
-        }
-        let types: Vec<ScanType> = enabled.iter().map(|c| c.ty).collect();
-        let mut offsets = vec![0usize; types.len()];
-        let Some(record_bytes) = record_layout(&types, &mut offsets) else {
-            let bad = enabled
-                .iter()
-                .find(|c| !c.ty.element_bytes().is_power_of_two())
-                .expect("record_layout fails only on such an element");
-            return Err(IioOpenError::Layout {
-                path: bad.type_path.clone(),
-                content: std::fs::read_to_string(&bad.type_path).unwrap_or_default(),
-            });
-        };
-        let find = |name: &str| {
-            let i = enabled
-                .iter()
-                .position(|c| c.prefix == name)
-                .expect("checked above");
-            (&enabled[i], offsets[i])
-        };
-        let field = |name: &str| {
-            let (ch, off) = find(name);
-            scaled_field(dir, name, ch, off)
-        };
-        let accel = [field(ACCEL[0])?, field(ACCEL[1])?, field(ACCEL[2])?];
-        let gyro = [field(GYRO[0])?, field(GYRO[1])?, field(GYRO[2])?];
-        let (ts, ts_off) = find(STAMP);
-        let stamp = Field {
-            byte_offset: ts_off,
-            ty: ts.ty,
-            offset: 0.0,
-            scale: 1.0,
-        };
-
-        let stamps_monotonic = match std::fs::read_to_string(&clock_path) {
+        let enabled = enabled_channels(&scan)?;
+        let fields = record_fields(dir, &enabled)?;
+        let stamps_monotonic = match std::fs::read_to_string(timestamp_clock_path(dir)) {
             Ok(text) => text.trim() == "monotonic",
             Err(_) => false,
         };
-
         if config.configure {
-            write_text(&buffer_enable, "1", "write \"1\" to it (start the buffer)")?;
+            write_text(
+                &buffer_enable_path(dir),
+                "1",
+                "write \"1\" to it (start the buffer)",
+            )?;
         }
-
-        let file = OpenOptions::new()
-            .read(true)
-            .custom_flags(libc::O_NONBLOCK)
-            .open(&config.buffer_path)
-            .map_err(|error| {
-                if error.kind() == io::ErrorKind::NotFound {
-                    IioOpenError::Missing {
-                        path: config.buffer_path.clone(),
-                        expected: "the device's character device (or a FIFO)",
-                    }
-                } else {
-                    IioOpenError::Io {
-                        path: config.buffer_path.clone(),
-                        action: "open it for reading",
-                        error,
-                    }
-                }
-            })?;
+        let file = open_buffer(&config.buffer_path)?;
 
         // Room for many records per read (one syscall drains a backlog) and never less than
         // two, so a partial record and a whole one always fit.
-        let buf_len = (record_bytes * 64).max(4096);
+        let buf_len = (fields.record_bytes * 64).max(4096);
         Ok(Self {
             file,
-            accel,
-            gyro,
-            stamp,
-            record_bytes,
+            accel: fields.accel,
+            gyro: fields.gyro,
+            stamp: fields.stamp,
+            record_bytes: fields.record_bytes,
             buf: vec![0u8; buf_len].into_boxed_slice(),
             filled: 0,
             stamps_monotonic,
