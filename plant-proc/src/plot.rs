@@ -7,6 +7,7 @@ use std::fmt;
 use std::path::Path;
 
 use balance_control::model::idx;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use crate::closed_loop::{ClosedLoopRun, StepRecord};
@@ -223,6 +224,22 @@ fn finite_runs(points: &[(f64, f64)]) -> impl Iterator<Item = &[(f64, f64)]> {
         .filter(|run| !run.is_empty())
 }
 
+fn drawing_error<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String {
+    e.to_string()
+}
+
+/// A panel's axes: t (s) across, the panel's quantity up.
+type Chart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// What every panel of the figure is drawn from.
+struct Figure<'a> {
+    runs: &'a [ClosedLoopRun],
+    spans: &'a [Span],
+    given: Option<&'a Reference>,
+    /// The end of the longest run, s: every panel's time axis.
+    t_end: f64,
+}
+
 fn draw(
     path: &Path,
     title: &str,
@@ -230,40 +247,48 @@ fn draw(
     spans: &[Span],
     given: Option<&Reference>,
 ) -> Result<(), String> {
-    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let root = root.titled(title, ("sans-serif", 28)).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing_error)?;
+    let root = root
+        .titled(title, ("sans-serif", 28))
+        .map_err(drawing_error)?;
     let t_end = runs
         .iter()
         .filter_map(|run| run.records.last().map(|r| r.t))
         .fold(0.0, f64::max)
         .max(1e-3);
+    let figure = Figure {
+        runs,
+        spans,
+        given,
+        t_end,
+    };
     let areas = root.split_evenly((PANELS.len(), 1));
     for (n, (area, panel)) in areas.iter().zip(PANELS.iter()).enumerate() {
         // One legend, in the x panel's lower right, which a step response leaves empty; the
         // ψ panel is full of sine and would hide a legend's data.
         let with_legend = n == 0;
-        let series = runs
-            .iter()
-            .flat_map(|run| run.records.iter().map(panel.value));
-        let given_points = given.zip(panel.given).map_or(&[][..], |(g, of)| of(g));
-        let references = panel
-            .reference
-            .filter(|_| given.is_none())
-            .into_iter()
-            .flat_map(|f| runs.iter().flat_map(move |run| run.records.iter().map(f)));
-        let (y_lo, y_hi) = y_range(
-            series
-                .chain(references)
-                .chain(given_points.iter().map(|(_, v)| *v)),
-        );
+        figure.draw_panel(area, panel, with_legend)?;
+    }
+    root.present().map_err(drawing_error)?;
+    Ok(())
+}
+
+impl Figure<'_> {
+    fn draw_panel<DB: DrawingBackend>(
+        &self,
+        area: &DrawingArea<DB, plotters::coord::Shift>,
+        panel: &Panel,
+        with_legend: bool,
+    ) -> Result<(), String> {
+        let given_points = self.given.zip(panel.given).map_or(&[][..], |(g, of)| of(g));
+        let (y_lo, y_hi) = self.y_range(panel, given_points);
         let mut chart = ChartBuilder::on(area)
             .margin(8)
             .x_label_area_size(36)
             .y_label_area_size(80)
-            .build_cartesian_2d(0.0..t_end, y_lo..y_hi)
-            .map_err(err)?;
+            .build_cartesian_2d(0.0..self.t_end, y_lo..y_hi)
+            .map_err(drawing_error)?;
         chart
             .configure_mesh()
             .x_desc("t (s)")
@@ -274,10 +299,55 @@ fn draw(
             .axis_desc_style(("sans-serif", 18))
             .light_line_style(WHITE.mix(0.0))
             .draw()
-            .map_err(err)?;
-        // Behind the curves; only the first span of each label gets a legend entry.
+            .map_err(drawing_error)?;
+        self.draw_spans(&mut chart, (y_lo, y_hi), with_legend)?;
+        self.draw_runs(&mut chart, panel, with_legend)?;
+        self.draw_reference(&mut chart, panel, given_points, with_legend)?;
+        if with_legend {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 18))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(drawing_error)?;
+        }
+        Ok(())
+    }
+
+    /// The panel's y range: every run's curve and the reference drawn with them.
+    fn y_range(&self, panel: &Panel, given_points: &[(f64, f64)]) -> (f64, f64) {
+        let series = self
+            .runs
+            .iter()
+            .flat_map(|run| run.records.iter().map(panel.value));
+        let references = panel
+            .reference
+            .filter(|_| self.given.is_none())
+            .into_iter()
+            .flat_map(|f| {
+                self.runs
+                    .iter()
+                    .flat_map(move |run| run.records.iter().map(f))
+            });
+        y_range(
+            series
+                .chain(references)
+                .chain(given_points.iter().map(|(_, v)| *v)),
+        )
+    }
+
+    /// Behind the curves; only the first span of each label gets a legend entry.
+    fn draw_spans<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        (y_lo, y_hi): (f64, f64),
+        with_legend: bool,
+    ) -> Result<(), String> {
+        let t_end = self.t_end;
         let min_width = t_end * MIN_SPAN_SHARE;
-        for (index, span) in spans.iter().enumerate() {
+        for (index, span) in self.spans.iter().enumerate() {
             if span.start_s > t_end {
                 continue;
             }
@@ -288,15 +358,24 @@ fn draw(
                     [(span.start_s, y_lo), (end, y_hi)],
                     c.mix(0.22).filled(),
                 )))
-                .map_err(err)?;
-            let first_of_label = spans[..index].iter().all(|s| s.label != span.label);
+                .map_err(drawing_error)?;
+            let first_of_label = self.spans[..index].iter().all(|s| s.label != span.label);
             if with_legend && first_of_label {
                 drawn.label(span.label.clone()).legend(move |(x, y)| {
                     Rectangle::new([(x, y - 7), (x + 24, y + 7)], c.mix(0.4).filled())
                 });
             }
         }
-        for (i, run) in runs.iter().enumerate() {
+        Ok(())
+    }
+
+    fn draw_runs<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        panel: &Panel,
+        with_legend: bool,
+    ) -> Result<(), String> {
+        for (i, run) in self.runs.iter().enumerate() {
             let c = colour(run.controller, i);
             let drawn = chart
                 .draw_series(LineSeries::new(
@@ -306,7 +385,7 @@ fn draw(
                         .filter(|(_, v)| v.is_finite()),
                     c.stroke_width(2),
                 ))
-                .map_err(err)?;
+                .map_err(drawing_error)?;
             if with_legend {
                 let label = match run.fell_at_s {
                     Some(t) => format!("{} (fell at {t:.3} s)", run.controller),
@@ -317,9 +396,19 @@ fn draw(
                 });
             }
         }
-        // A given reference replaces the runs'; otherwise every run of a scenario has the
-        // same reference, and the longest run's is drawn.
-        if let (Some(given), Some(_)) = (given, panel.given) {
+        Ok(())
+    }
+
+    /// A given reference replaces the runs'; otherwise every run of a scenario has the same
+    /// reference, and the longest run's is drawn.
+    fn draw_reference<DB: DrawingBackend>(
+        &self,
+        chart: &mut Chart<'_, DB>,
+        panel: &Panel,
+        given_points: &[(f64, f64)],
+        with_legend: bool,
+    ) -> Result<(), String> {
+        if let (Some(given), Some(_)) = (self.given, panel.given) {
             for (k, run) in finite_runs(given_points).enumerate() {
                 let drawn = chart
                     .draw_series(DashedLineSeries::new(
@@ -328,7 +417,7 @@ fn draw(
                         6,
                         BLACK.stroke_width(2),
                     ))
-                    .map_err(err)?;
+                    .map_err(drawing_error)?;
                 if with_legend && k == 0 {
                     drawn.label(given.label.clone()).legend(|(x, y)| {
                         PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2))
@@ -337,7 +426,7 @@ fn draw(
             }
         } else if let (Some(reference), Some(longest)) = (
             panel.reference,
-            runs.iter().max_by_key(|run| run.records.len()),
+            self.runs.iter().max_by_key(|run| run.records.len()),
         ) {
             let drawn = chart
                 .draw_series(DashedLineSeries::new(
@@ -346,24 +435,13 @@ fn draw(
                     6,
                     BLACK.stroke_width(2),
                 ))
-                .map_err(err)?;
+                .map_err(drawing_error)?;
             if with_legend {
                 drawn.label("reference x_d, ψ_d (dashed)").legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 24, y)], BLACK.stroke_width(2))
                 });
             }
         }
-        if with_legend {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .label_font(("sans-serif", 18))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(err)?;
-        }
+        Ok(())
     }
-    root.present().map_err(err)?;
-    Ok(())
 }
