@@ -176,128 +176,27 @@ impl Scenario {
         // Each table is checked for unknown keys before any is read, so that a misspelt key
         // is reported as unknown rather than as the right key missing.
         reader.expect_only(&TOP_KEYS)?;
-
-        let duration_s = reader.f64("duration_s", Allowed::Inclusive(1e-6, MAX_DURATION_S))?;
-        let period_s = reader.f64_or(
-            "control_period_s",
-            DEFAULT_CONTROL_PERIOD_S,
-            Allowed::Inclusive(1e-6, 1.0),
-        )?;
-        let substep_s = reader.f64_or(
-            "substep_s",
-            DEFAULT_SUBSTEP_S,
-            Allowed::Inclusive(1e-7, 1.0),
-        )?;
-        let delay_periods = reader.usize_in("delay_periods", 0, MAX_DELAY_PERIODS)?;
-        let (duration_ns, period_ns, substep_ns) = (ns(duration_s), ns(period_s), ns(substep_s));
-        if !period_ns.is_multiple_of(substep_ns) {
-            return Err(reader.error(ConfigErrorKind::OutOfRange {
-                key: "control_period_s".to_string(),
-                value: format!("{period_s}"),
-                allowed: format!("a whole multiple of substep_s = {substep_s}"),
-            }));
-        }
-        if !duration_ns.is_multiple_of(period_ns) {
-            return Err(reader.error(ConfigErrorKind::OutOfRange {
-                key: "duration_s".to_string(),
-                value: format!("{duration_s}"),
-                allowed: format!("a whole multiple of control_period_s = {period_s}"),
-            }));
-        }
-
-        if duration_ns / period_ns > MAX_STEPS {
-            return Err(reader.error(ConfigErrorKind::OutOfRange {
-                key: "duration_s".to_string(),
-                value: format!("{duration_s}"),
-                allowed: format!(
-                    "at most {MAX_STEPS} control periods of control_period_s = {period_s}"
-                ),
-            }));
-        }
-
-        let mut initial_section = reader.table("initial")?;
-        initial_section.expect_only(&STATE_KEYS)?;
-        let mut initial = [0.0; 6];
-        for (value, key) in initial.iter_mut().zip(STATE_KEYS) {
-            let allowed = if key == "theta" {
-                // Beyond ±π/2 the body lies on the ground: the run would count as a fall at t = 0.
-                Allowed::Exclusive(-core::f64::consts::FRAC_PI_2, core::f64::consts::FRAC_PI_2)
-            } else {
-                Allowed::Finite
-            };
-            *value = initial_section.f64_or(key, 0.0, allowed)?;
-        }
-        initial_section.finish()?;
-
-        let mut reference_section = reader.table("reference")?;
-        reference_section.expect_only(&["x", "theta_d", "psi"])?;
-        let x = read_trajectory(&mut reference_section, "x")?;
-        // The laws are designed about upright; a desired lean beyond 0.5 rad is outside the
-        // region where the linearized surface design means anything.
-        let theta_d = reference_section.f64_or("theta_d", 0.0, Allowed::Inclusive(-0.5, 0.5))?;
-        let psi = read_trajectory(&mut reference_section, "psi")?;
-        reference_section.finish()?;
-
+        let timing = read_timing(&mut reader)?;
+        let initial = read_initial(&mut reader)?;
+        let reference = read_reference(&mut reader)?;
         let shaping = read_limits(&mut reader)?;
-
-        let mut plant_section = reader.table("plant")?;
-        plant_section.expect_only(&SCALE_KEYS)?;
-        let mut plant_scales = [1.0; 13];
-        for (scale, key) in plant_scales.iter_mut().zip(SCALE_KEYS) {
-            *scale = plant_section.f64_or(key, 1.0, SCALE_RANGE)?;
-        }
-        plant_section.finish()?;
-
-        let mut disturbance_section = reader.table("disturbance")?;
-        let mut disturbances = Vec::new();
-        for key in PULSE_KEYS {
-            if !disturbance_section.has(key) {
-                break;
-            }
-            let mut pulse = disturbance_section.table(key)?;
-            pulse.expect_only(&["start_s", "end_s", "force"])?;
-            let start_s = pulse.f64("start_s", Allowed::Inclusive(0.0, MAX_DURATION_S))?;
-            let end_s = pulse.f64("end_s", Allowed::Inclusive(0.0, MAX_DURATION_S))?;
-            if end_s <= start_s {
-                return Err(pulse.error(ConfigErrorKind::OutOfRange {
-                    key: pulse.key_path("end_s"),
-                    value: format!("{end_s}"),
-                    allowed: format!("> start_s = {start_s}"),
-                }));
-            }
-            let force = pulse.f64_array::<3>("force", Allowed::Finite)?;
-            pulse.finish()?;
-            disturbances.push(Pulse {
-                start_ns: ns(start_s),
-                end_ns: ns(end_s),
-                force,
-            });
-        }
-        disturbance_section.finish()?;
-
-        let mut noise_section = reader.table("noise")?;
-        noise_section.expect_only(&NOISE_KEYS)?;
-        let mut std = [0.0; 6];
-        for (value, key) in std.iter_mut().zip(STATE_KEYS) {
-            *value = noise_section.f64_or(key, 0.0, Allowed::NonNegative)?;
-        }
-        // TOML integers are i64, so that is the widest seed a file can hold.
-        let seed = noise_section.usize_in("seed", 0, i64::MAX as usize)? as u64;
-        noise_section.finish()?;
+        let plant_scales = read_plant_scales(&mut reader)?;
+        let disturbances = read_disturbances(&mut reader)?;
+        let noise = read_noise(&mut reader)?;
         reader.finish()?;
 
         Ok(Scenario {
             file: file.to_string(),
-            duration_ns,
-            period_ns,
-            substep_ns,
+            duration_ns: timing.duration_ns,
+            period_ns: timing.period_ns,
+            substep_ns: timing.substep_ns,
             initial,
-            reference: ReferencePlan { x, theta_d, psi },
+            reference,
             shaping,
             plant_scales,
             disturbances,
-            noise: SensorNoise { std, seed },
-            delay_periods,
+            noise,
+            delay_periods: timing.delay_periods,
         })
     }
 
@@ -402,6 +301,146 @@ fn read_trajectory(
     };
     table.finish()?;
     Ok(trajectory)
+}
+
+/// The scenario's clock: its length, control period, RK4 substep and delay.
+struct Timing {
+    duration_ns: u64,
+    period_ns: u64,
+    substep_ns: u64,
+    delay_periods: usize,
+}
+
+/// The top-level keys, each period a whole multiple of the next shorter one.
+fn read_timing(reader: &mut TableReader<'_>) -> Result<Timing, ConfigError> {
+    let duration_s = reader.f64("duration_s", Allowed::Inclusive(1e-6, MAX_DURATION_S))?;
+    let period_s = reader.f64_or(
+        "control_period_s",
+        DEFAULT_CONTROL_PERIOD_S,
+        Allowed::Inclusive(1e-6, 1.0),
+    )?;
+    let substep_s = reader.f64_or(
+        "substep_s",
+        DEFAULT_SUBSTEP_S,
+        Allowed::Inclusive(1e-7, 1.0),
+    )?;
+    let delay_periods = reader.usize_in("delay_periods", 0, MAX_DELAY_PERIODS)?;
+    let (duration_ns, period_ns, substep_ns) = (ns(duration_s), ns(period_s), ns(substep_s));
+    if !period_ns.is_multiple_of(substep_ns) {
+        return Err(reader.error(ConfigErrorKind::OutOfRange {
+            key: "control_period_s".to_string(),
+            value: format!("{period_s}"),
+            allowed: format!("a whole multiple of substep_s = {substep_s}"),
+        }));
+    }
+    if !duration_ns.is_multiple_of(period_ns) {
+        return Err(reader.error(ConfigErrorKind::OutOfRange {
+            key: "duration_s".to_string(),
+            value: format!("{duration_s}"),
+            allowed: format!("a whole multiple of control_period_s = {period_s}"),
+        }));
+    }
+
+    if duration_ns / period_ns > MAX_STEPS {
+        return Err(reader.error(ConfigErrorKind::OutOfRange {
+            key: "duration_s".to_string(),
+            value: format!("{duration_s}"),
+            allowed: format!(
+                "at most {MAX_STEPS} control periods of control_period_s = {period_s}"
+            ),
+        }));
+    }
+    Ok(Timing {
+        duration_ns,
+        period_ns,
+        substep_ns,
+        delay_periods,
+    })
+}
+
+fn read_initial(reader: &mut TableReader<'_>) -> Result<State, ConfigError> {
+    let mut initial_section = reader.table("initial")?;
+    initial_section.expect_only(&STATE_KEYS)?;
+    let mut initial = [0.0; 6];
+    for (value, key) in initial.iter_mut().zip(STATE_KEYS) {
+        let allowed = if key == "theta" {
+            // Beyond ±π/2 the body lies on the ground: the run would count as a fall at t = 0.
+            Allowed::Exclusive(-core::f64::consts::FRAC_PI_2, core::f64::consts::FRAC_PI_2)
+        } else {
+            Allowed::Finite
+        };
+        *value = initial_section.f64_or(key, 0.0, allowed)?;
+    }
+    initial_section.finish()?;
+    Ok(initial)
+}
+
+fn read_reference(reader: &mut TableReader<'_>) -> Result<ReferencePlan, ConfigError> {
+    let mut reference_section = reader.table("reference")?;
+    reference_section.expect_only(&["x", "theta_d", "psi"])?;
+    let x = read_trajectory(&mut reference_section, "x")?;
+    // The laws are designed about upright; a desired lean beyond 0.5 rad is outside the
+    // region where the linearized surface design means anything.
+    let theta_d = reference_section.f64_or("theta_d", 0.0, Allowed::Inclusive(-0.5, 0.5))?;
+    let psi = read_trajectory(&mut reference_section, "psi")?;
+    reference_section.finish()?;
+    Ok(ReferencePlan { x, theta_d, psi })
+}
+
+fn read_plant_scales(reader: &mut TableReader<'_>) -> Result<[f64; 13], ConfigError> {
+    let mut plant_section = reader.table("plant")?;
+    plant_section.expect_only(&SCALE_KEYS)?;
+    let mut plant_scales = [1.0; 13];
+    for (scale, key) in plant_scales.iter_mut().zip(SCALE_KEYS) {
+        *scale = plant_section.f64_or(key, 1.0, SCALE_RANGE)?;
+    }
+    plant_section.finish()?;
+    Ok(plant_scales)
+}
+
+/// The `[[disturbance]]` pulses, in file order (`normalize` re-keyed them under
+/// `PULSE_KEYS`).
+fn read_disturbances(reader: &mut TableReader<'_>) -> Result<Vec<Pulse>, ConfigError> {
+    let mut disturbance_section = reader.table("disturbance")?;
+    let mut disturbances = Vec::new();
+    for key in PULSE_KEYS {
+        if !disturbance_section.has(key) {
+            break;
+        }
+        let mut pulse = disturbance_section.table(key)?;
+        pulse.expect_only(&["start_s", "end_s", "force"])?;
+        let start_s = pulse.f64("start_s", Allowed::Inclusive(0.0, MAX_DURATION_S))?;
+        let end_s = pulse.f64("end_s", Allowed::Inclusive(0.0, MAX_DURATION_S))?;
+        if end_s <= start_s {
+            return Err(pulse.error(ConfigErrorKind::OutOfRange {
+                key: pulse.key_path("end_s"),
+                value: format!("{end_s}"),
+                allowed: format!("> start_s = {start_s}"),
+            }));
+        }
+        let force = pulse.f64_array::<3>("force", Allowed::Finite)?;
+        pulse.finish()?;
+        disturbances.push(Pulse {
+            start_ns: ns(start_s),
+            end_ns: ns(end_s),
+            force,
+        });
+    }
+    disturbance_section.finish()?;
+    Ok(disturbances)
+}
+
+fn read_noise(reader: &mut TableReader<'_>) -> Result<SensorNoise, ConfigError> {
+    let mut noise_section = reader.table("noise")?;
+    noise_section.expect_only(&NOISE_KEYS)?;
+    let mut std = [0.0; 6];
+    for (value, key) in std.iter_mut().zip(STATE_KEYS) {
+        *value = noise_section.f64_or(key, 0.0, Allowed::NonNegative)?;
+    }
+    // TOML integers are i64, so that is the widest seed a file can hold.
+    let seed = noise_section.usize_in("seed", 0, i64::MAX as usize)? as u64;
+    noise_section.finish()?;
+    Ok(SensorNoise { std, seed })
 }
 
 /// `[limits]`: the daemon's shaping limits, each defaulting to the daemon's own default
