@@ -199,118 +199,10 @@ impl HardwareConfig {
         })?;
         let mut top = TableReader::from_table(file, table);
         top.expect_only(&TOP_KEYS)?;
-
-        let mut can = required_section(&mut top, "can", &CAN_KEYS)?;
-        let can_path = path(&mut can, "path")?;
-        let bitrate = can.u64_in("bitrate", 1, u64::from(u32::MAX))?;
-        if !BITRATES.contains(&bitrate) {
-            return Err(can.out_of_range(
-                "bitrate",
-                bitrate.to_string(),
-                format!("one of {BITRATES:?}"),
-            ));
-        }
-        let latency_us = can.u64_or("latency_us", 0, 0, MAX_LATENCY_US)?;
-        let can = CanSettings {
-            path: can_path,
-            bitrate,
-            latency_ns: latency_us * 1_000,
-        };
-
-        let mut od = required_section(&mut top, "odrive", &ODRIVE_KEYS)?;
-        let node_max = u64::from(MAX_NODE_ID);
-        let left_node = od.u64_in("left_node", 0, node_max)? as u8;
-        let right_node = od.u64_in("right_node", 0, node_max)? as u8;
-        if left_node == right_node {
-            return Err(od.out_of_range(
-                "right_node",
-                right_node.to_string(),
-                format!("0..={node_max}, not left_node = {left_node}"),
-            ));
-        }
-        let heartbeat_ms = od.u64_or("heartbeat_rate_ms", 100, 0, MAX_RATE_MS)?;
-        let encoder_ms = od.u64_or("encoder_rate_ms", 1, 0, MAX_RATE_MS)?;
-        let watchdog_s = od.f64("watchdog_timeout_s", Allowed::Inclusive(0.0, 60.0))?;
-        let odrive = OdriveSettings {
-            left_node,
-            right_node,
-            heartbeat_ns: heartbeat_ms * 1_000_000,
-            encoder_ns: encoder_ms * 1_000_000,
-            watchdog_ns: ns(watchdog_s),
-            torque_limit_nm: od.f64("torque_limit_nm", Allowed::Inclusive(1e-6, 1000.0))?,
-            gear_ratio: od.f64("gear_ratio", Allowed::Inclusive(0.01, 1000.0))?,
-            encoder_cpr: od.u64_in("encoder_cpr", 1, 1 << 24)? as u32,
-            vel_noise_turns_s: od.f64("vel_noise_turns_s", Allowed::Inclusive(0.0, 100.0))?,
-            bus_voltage_v: od.f64("bus_voltage_v", Allowed::Inclusive(1.0, 100.0))?,
-            motor_kt_nm_per_a: od.f64("motor_kt_nm_per_a", Allowed::Inclusive(1e-4, 100.0))?,
-            right_mirrored: od.bool_or("right_mirrored", false)?,
-        };
-
-        let mut imu = required_section(&mut top, "imu", &IMU_KEYS)?;
-        let axes = read_axes(&mut imu)?;
-        let imu = ImuSettings {
-            dir: path(&mut imu, "dir")?,
-            buffer: path(&mut imu, "buffer")?,
-            rate_hz: imu.f64("rate_hz", Allowed::Inclusive(1.0, 8000.0))?,
-            height_m: imu.f64("height_m", Allowed::Inclusive(-2.0, 2.0))?,
-            gyro_bias_rad_s: imu
-                .f64_array::<3>("gyro_bias_rad_s", Allowed::Inclusive(-1.0, 1.0))?,
-            gyro_noise_rad_s: imu.f64("gyro_noise_rad_s", Allowed::Inclusive(0.0, 1.0))?,
-            accel_noise_m_s2: imu.f64("accel_noise_m_s2", Allowed::Inclusive(0.0, 10.0))?,
-            seed: imu.u64_in("seed", 0, i64::MAX as u64)?,
-            axes,
-            accel_scale: imu.f64_or(
-                "accel_scale",
-                DEFAULT_ACCEL_SCALE,
-                Allowed::Inclusive(1e-6, 1.0),
-            )?,
-            gyro_scale: imu.f64_or(
-                "gyro_scale",
-                DEFAULT_GYRO_SCALE,
-                Allowed::Inclusive(1e-7, 1.0),
-            )?,
-        };
-
-        let mut faults = Faults::default();
-        if let Some(mut f) = section(&mut top, "faults", &FAULT_KEYS)? {
-            let at = Allowed::Inclusive(0.0, MAX_FAULT_S);
-            faults.cut_bus_at_ns = f.f64_opt("cut_bus_at_s", at)?.map(ns);
-            let error_at = f.f64_opt("axis_error_at_s", at)?;
-            let error_node = f.u64_opt("axis_error_node", 0, node_max)?;
-            let error_code = f.u64_opt("axis_error_code", 1, u64::from(u32::MAX))?;
-            faults.axis_error = match (error_at, error_node, error_code) {
-                (None, None, None) => None,
-                (Some(at_s), Some(node), Some(code)) => {
-                    let node = node as u8;
-                    if node != left_node && node != right_node {
-                        return Err(f.out_of_range(
-                            "axis_error_node",
-                            node.to_string(),
-                            format!("left_node = {left_node} or right_node = {right_node}"),
-                        ));
-                    }
-                    Some(AxisErrorFault {
-                        at_ns: ns(at_s),
-                        node,
-                        code: code as u32,
-                    })
-                }
-                _ => {
-                    return Err(f.error(ConfigErrorKind::Rejected {
-                        section: "faults".to_string(),
-                        reason: "axis_error_at_s, axis_error_node and axis_error_code go \
-                                 together: give all three or none"
-                            .to_string(),
-                    }))
-                }
-            };
-            if f.has("reversed_motor") {
-                faults.reversed_motor = match f.choice("reversed_motor", &["left", "right"])? {
-                    "left" => Some(Side::Left),
-                    _ => Some(Side::Right),
-                };
-            }
-        }
+        let can = read_can(&mut top)?;
+        let odrive = read_odrive(&mut top)?;
+        let imu = read_imu(&mut top)?;
+        let faults = read_faults(&mut top, &odrive)?;
         Ok(HardwareConfig {
             file: file.to_string(),
             can,
@@ -318,6 +210,135 @@ impl HardwareConfig {
             imu,
             faults,
         })
+    }
+}
+
+fn read_can(top: &mut TableReader<'_>) -> Result<CanSettings, ConfigError> {
+    let mut can = required_section(top, "can", &CAN_KEYS)?;
+    let can_path = path(&mut can, "path")?;
+    let bitrate = can.u64_in("bitrate", 1, u64::from(u32::MAX))?;
+    if !BITRATES.contains(&bitrate) {
+        return Err(can.out_of_range(
+            "bitrate",
+            bitrate.to_string(),
+            format!("one of {BITRATES:?}"),
+        ));
+    }
+    let latency_us = can.u64_or("latency_us", 0, 0, MAX_LATENCY_US)?;
+    Ok(CanSettings {
+        path: can_path,
+        bitrate,
+        latency_ns: latency_us * 1_000,
+    })
+}
+
+fn read_odrive(top: &mut TableReader<'_>) -> Result<OdriveSettings, ConfigError> {
+    let mut od = required_section(top, "odrive", &ODRIVE_KEYS)?;
+    let node_max = u64::from(MAX_NODE_ID);
+    let left_node = od.u64_in("left_node", 0, node_max)? as u8;
+    let right_node = od.u64_in("right_node", 0, node_max)? as u8;
+    if left_node == right_node {
+        return Err(od.out_of_range(
+            "right_node",
+            right_node.to_string(),
+            format!("0..={node_max}, not left_node = {left_node}"),
+        ));
+    }
+    let heartbeat_ms = od.u64_or("heartbeat_rate_ms", 100, 0, MAX_RATE_MS)?;
+    let encoder_ms = od.u64_or("encoder_rate_ms", 1, 0, MAX_RATE_MS)?;
+    let watchdog_s = od.f64("watchdog_timeout_s", Allowed::Inclusive(0.0, 60.0))?;
+    Ok(OdriveSettings {
+        left_node,
+        right_node,
+        heartbeat_ns: heartbeat_ms * 1_000_000,
+        encoder_ns: encoder_ms * 1_000_000,
+        watchdog_ns: ns(watchdog_s),
+        torque_limit_nm: od.f64("torque_limit_nm", Allowed::Inclusive(1e-6, 1000.0))?,
+        gear_ratio: od.f64("gear_ratio", Allowed::Inclusive(0.01, 1000.0))?,
+        encoder_cpr: od.u64_in("encoder_cpr", 1, 1 << 24)? as u32,
+        vel_noise_turns_s: od.f64("vel_noise_turns_s", Allowed::Inclusive(0.0, 100.0))?,
+        bus_voltage_v: od.f64("bus_voltage_v", Allowed::Inclusive(1.0, 100.0))?,
+        motor_kt_nm_per_a: od.f64("motor_kt_nm_per_a", Allowed::Inclusive(1e-4, 100.0))?,
+        right_mirrored: od.bool_or("right_mirrored", false)?,
+    })
+}
+
+fn read_imu(top: &mut TableReader<'_>) -> Result<ImuSettings, ConfigError> {
+    let mut imu = required_section(top, "imu", &IMU_KEYS)?;
+    let axes = read_axes(&mut imu)?;
+    Ok(ImuSettings {
+        dir: path(&mut imu, "dir")?,
+        buffer: path(&mut imu, "buffer")?,
+        rate_hz: imu.f64("rate_hz", Allowed::Inclusive(1.0, 8000.0))?,
+        height_m: imu.f64("height_m", Allowed::Inclusive(-2.0, 2.0))?,
+        gyro_bias_rad_s: imu.f64_array::<3>("gyro_bias_rad_s", Allowed::Inclusive(-1.0, 1.0))?,
+        gyro_noise_rad_s: imu.f64("gyro_noise_rad_s", Allowed::Inclusive(0.0, 1.0))?,
+        accel_noise_m_s2: imu.f64("accel_noise_m_s2", Allowed::Inclusive(0.0, 10.0))?,
+        seed: imu.u64_in("seed", 0, i64::MAX as u64)?,
+        axes,
+        accel_scale: imu.f64_or(
+            "accel_scale",
+            DEFAULT_ACCEL_SCALE,
+            Allowed::Inclusive(1e-6, 1.0),
+        )?,
+        gyro_scale: imu.f64_or(
+            "gyro_scale",
+            DEFAULT_GYRO_SCALE,
+            Allowed::Inclusive(1e-7, 1.0),
+        )?,
+    })
+}
+
+/// `[faults]`, optional: none injected without it.
+fn read_faults(top: &mut TableReader<'_>, odrive: &OdriveSettings) -> Result<Faults, ConfigError> {
+    let mut faults = Faults::default();
+    if let Some(mut f) = section(top, "faults", &FAULT_KEYS)? {
+        let at = Allowed::Inclusive(0.0, MAX_FAULT_S);
+        faults.cut_bus_at_ns = f.f64_opt("cut_bus_at_s", at)?.map(ns);
+        faults.axis_error = read_axis_error(&mut f, odrive)?;
+        if f.has("reversed_motor") {
+            faults.reversed_motor = match f.choice("reversed_motor", &["left", "right"])? {
+                "left" => Some(Side::Left),
+                _ => Some(Side::Right),
+            };
+        }
+    }
+    Ok(faults)
+}
+
+/// The axis error an axis reports from a time on: all three keys or none, on one of the two
+/// axes.
+fn read_axis_error(
+    f: &mut TableReader<'_>,
+    odrive: &OdriveSettings,
+) -> Result<Option<AxisErrorFault>, ConfigError> {
+    let (left_node, right_node) = (odrive.left_node, odrive.right_node);
+    let error_at = f.f64_opt("axis_error_at_s", Allowed::Inclusive(0.0, MAX_FAULT_S))?;
+    let error_node = f.u64_opt("axis_error_node", 0, u64::from(MAX_NODE_ID))?;
+    let error_code = f.u64_opt("axis_error_code", 1, u64::from(u32::MAX))?;
+    match (error_at, error_node, error_code) {
+        (None, None, None) => Ok(None),
+        (Some(at_s), Some(node), Some(code)) => {
+            let node = node as u8;
+            if node != left_node && node != right_node {
+                return Err(f.out_of_range(
+                    "axis_error_node",
+                    node.to_string(),
+                    format!("left_node = {left_node} or right_node = {right_node}"),
+                ));
+            }
+            Ok(Some(AxisErrorFault {
+                at_ns: ns(at_s),
+                node,
+                code: code as u32,
+            }))
+        }
+        _ => Err(f.error(ConfigErrorKind::Rejected {
+            section: "faults".to_string(),
+            reason: "axis_error_at_s, axis_error_node and axis_error_code go \
+                     together: give all three or none"
+                .to_string(),
+        })),
     }
 }
 
