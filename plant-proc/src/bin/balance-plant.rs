@@ -47,7 +47,7 @@ use balance_control::{Wheel, WheelCurrents};
 use balance_foxglove::WallClock;
 use balance_plant::closed_loop::{has_fallen, record_of, ShapedPlan, StepRecord};
 use balance_plant::paths::resolve_config_path;
-use balance_plant::plant::{SimulatedPlant, Support};
+use balance_plant::plant::{PlantConfig, SimulatedPlant, Support};
 use balance_plant::recording::{plant_cycle, HeardModes, PlantStep, RunRecording};
 use balance_plant::scenario::Scenario;
 use balance_plant::trajectory_csv::write_trajectory;
@@ -281,43 +281,8 @@ struct LoopOutcome {
     failure: Option<String>,
 }
 
-impl LoopOutcome {
-    /// Keeps a step's record, then advances `plant` a period on `currents`; false when the
-    /// robot fell, which ends the run.
-    fn keep_and_advance(
-        &mut self,
-        kept: StepRecord,
-        plant: &mut SimulatedPlant,
-        truth: &[f64; 6],
-        currents: WheelCurrents,
-    ) -> bool {
-        self.records.push(kept);
-        if has_fallen(truth) {
-            return false;
-        }
-        plant.apply(currents);
-        plant.advance_period();
-        true
-    }
-}
-
 fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
-    let scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
-    let robot_path = resolve_config_path(args.robot.clone(), "config/robot.toml");
-    let nominal = load_robot(&robot_path).map_err(|e| e.to_string())?;
-    // The parser bounded the duration, so this cannot overflow: at most 24 h of periods.
-    let steps = match args.duration {
-        Some(seconds) => (seconds * 1e9 / scenario.period_ns as f64).round().max(1.0) as u64,
-        None => scenario.steps(),
-    };
-    // Before connecting: a run must not end with nowhere to put its trajectory.
-    std::fs::File::create(&args.out)
-        .map_err(|e| format!("--out {}: cannot create: {e}", args.out.display()))?;
-    let mut plant_config = scenario.plant_config(&nominal);
-    if args.wheels_off_ground {
-        plant_config.support = Support::WheelsOffGround;
-    }
-    plant_config.reversed_wheel = args.reverse_wheel.map(Wheel::from);
+    let (scenario, plant_config, steps) = load_plant(args)?;
     if args.mode == Mode::Hardware {
         return hardware(args, &scenario, plant_config, steps, stop);
     }
@@ -328,10 +293,7 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     // Started before the loop's thread may take SCHED_FIFO, so the writer does not inherit it.
     let recorder = args.record.as_deref().map(Recorder::start).transpose()?;
     let connected = Driver::builder(&args.robot_name)
-        .ipc(IpcSettings {
-            root_path: args.ipc_root.clone(),
-            prefix: args.ipc_prefix.clone(),
-        })
+        .ipc(ipc_settings(args))
         .command_timeout(Duration::from_millis(args.command_timeout_ms))
         .create();
     let mut driver = match connected {
@@ -350,28 +312,57 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     if let Some(priority) = args.rt_priority {
         set_fifo_priority(priority);
     }
-    let outcome = match args.mode {
-        Mode::Lockstep => lockstep(args, &scenario, plant, &mut driver, steps, stop, &record),
-        Mode::Hardware => unreachable!("hardware mode returned above"),
-        Mode::Realtime => {
-            let no_daemon = balance_client::discovery::no_daemon_answered(
+    let outcome = match PlantLoop::new(&scenario, plant, &mut driver, steps, stop, &record) {
+        Err(refused) => refused,
+        Ok(plant_loop) => match args.mode {
+            Mode::Lockstep => plant_loop.lockstep(args),
+            Mode::Hardware => unreachable!("hardware mode returned above"),
+            Mode::Realtime => plant_loop.realtime(&balance_client::discovery::no_daemon_answered(
                 &args.robot_name,
-                &IpcSettings {
-                    root_path: args.ipc_root.clone(),
-                    prefix: args.ipc_prefix.clone(),
-                },
-            );
-            realtime(
-                &scenario,
-                plant,
-                &mut driver,
-                steps,
-                stop,
-                &record,
-                &no_daemon,
-            )
-        }
+                &ipc_settings(args),
+            )),
+        },
     };
+    end_run(args, outcome, recorder, steps)
+}
+
+fn ipc_settings(args: &Args) -> IpcSettings {
+    IpcSettings {
+        root_path: args.ipc_root.clone(),
+        prefix: args.ipc_prefix.clone(),
+    }
+}
+
+/// The scenario, the plant it describes with the command line's changes, and the run's length
+/// in control periods.
+fn load_plant(args: &Args) -> Result<(Scenario, PlantConfig, u64), String> {
+    let scenario = Scenario::load(&args.scenario).map_err(|e| e.to_string())?;
+    let robot_path = resolve_config_path(args.robot.clone(), "config/robot.toml");
+    let nominal = load_robot(&robot_path).map_err(|e| e.to_string())?;
+    // The parser bounded the duration, so this cannot overflow: at most 24 h of periods.
+    let steps = match args.duration {
+        Some(seconds) => (seconds * 1e9 / scenario.period_ns as f64).round().max(1.0) as u64,
+        None => scenario.steps(),
+    };
+    // Before connecting: a run must not end with nowhere to put its trajectory.
+    std::fs::File::create(&args.out)
+        .map_err(|e| format!("--out {}: cannot create: {e}", args.out.display()))?;
+    let mut plant_config = scenario.plant_config(&nominal);
+    if args.wheels_off_ground {
+        plant_config.support = Support::WheelsOffGround;
+    }
+    plant_config.reversed_wheel = args.reverse_wheel.map(Wheel::from);
+    Ok((scenario, plant_config, steps))
+}
+
+/// Writes the trajectory and closes the recording whatever ended the loop, then says how it
+/// ended: the loop's failure as the error, a stop signal on stderr.
+fn end_run(
+    args: &Args,
+    outcome: LoopOutcome,
+    recorder: Option<Recorder>,
+    steps: u64,
+) -> Result<Ending, String> {
     let written = write_trajectory(&args.out, &outcome.records)
         .map_err(|e| format!("--out {}: {e}", args.out.display()));
     // Closed whatever happened to the trajectory: the recording is the other half of the run.
@@ -409,7 +400,7 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
 fn hardware(
     args: &Args,
     scenario: &Scenario,
-    mut plant_config: balance_plant::plant::PlantConfig,
+    mut plant_config: PlantConfig,
     steps: u64,
     stop: &StopSignal,
 ) -> Result<Ending, String> {
@@ -588,92 +579,155 @@ fn sample_of(
     }
 }
 
-/// An empty outcome with room for `steps` records and the scenario's shaped plan, or the
-/// outcome that says why the scenario's reference is refused (`[limits]: …`).
-fn begin(scenario: &Scenario, steps: u64) -> Result<(LoopOutcome, ShapedPlan), LoopOutcome> {
-    let mut outcome = LoopOutcome {
-        records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
-        stopped_by: None,
-        failure: None,
-    };
-    match ShapedPlan::new(scenario) {
-        Ok(plan) => Ok((outcome, plan)),
-        Err(e) => {
-            outcome.failure = Some(format!("[limits]: {e}"));
-            Err(outcome)
-        }
-    }
+/// What both loops run: the plant, its connection to the daemon and the scenario's shaped
+/// plan, for `steps` periods, each step handed to `record` and kept in `outcome`.
+struct PlantLoop<'a> {
+    scenario: &'a Scenario,
+    plant: SimulatedPlant,
+    driver: &'a mut Driver,
+    steps: u64,
+    stop: &'a StopSignal,
+    record: &'a dyn Fn(PlantStep),
+    plan: ShapedPlan,
+    outcome: LoopOutcome,
 }
 
-fn lockstep(
-    args: &Args,
-    scenario: &Scenario,
-    mut plant: SimulatedPlant,
-    driver: &mut Driver,
-    steps: u64,
-    stop: &StopSignal,
-    record: &dyn Fn(PlantStep),
-) -> LoopOutcome {
-    let (mut outcome, mut plan) = match begin(scenario, steps) {
-        Ok(begun) => begun,
-        Err(refused) => return refused,
-    };
-    // The first samples are lost while the daemon's subscriber connects, so probe until a
-    // command answers. Probes (FLAG_PROBE, at simulated time 0) are answered with zero and
-    // never step the controller; the run then goes on in the same session, so the daemon's
-    // controller starts at the run's first sample, as balance-sim's does.
-    let session = driver.session_id();
-    let connect_deadline = Instant::now() + Duration::from_millis(args.connect_timeout_ms);
-    let initial = plant.true_state();
-    let mut probe_seq = 0;
-    loop {
-        if let Some(signal) = stop.received() {
-            outcome.stopped_by = Some(signal);
-            return outcome;
-        }
-        probe_seq += 1;
-        let probe = sample_of(
-            &initial,
-            probe_seq,
-            session,
-            0,
-            StateSample::FLAG_SIMULATED_CLOCK | StateSample::FLAG_PROBE,
-        );
-        let answered = driver
-            .publish_state_sample(probe)
-            .map_err(|e| e.to_string())
-            .and_then(|()| {
-                driver
-                    .wait_command_answering(probe_seq, Duration::from_millis(20))
-                    .map_err(|e| e.to_string())
-            });
-        match answered {
-            Ok(Some(_)) => break,
-            Ok(None) => {}
-            Err(message) => {
-                outcome.failure = Some(message);
-                return outcome;
+impl<'a> PlantLoop<'a> {
+    /// A loop with an empty outcome, room for `steps` records, or the outcome that says why
+    /// the scenario's reference is refused (`[limits]: …`).
+    fn new(
+        scenario: &'a Scenario,
+        plant: SimulatedPlant,
+        driver: &'a mut Driver,
+        steps: u64,
+        stop: &'a StopSignal,
+        record: &'a dyn Fn(PlantStep),
+    ) -> Result<Self, LoopOutcome> {
+        let mut outcome = LoopOutcome {
+            records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
+            stopped_by: None,
+            failure: None,
+        };
+        match ShapedPlan::new(scenario) {
+            Ok(plan) => Ok(PlantLoop {
+                scenario,
+                plant,
+                driver,
+                steps,
+                stop,
+                record,
+                plan,
+                outcome,
+            }),
+            Err(e) => {
+                outcome.failure = Some(format!("[limits]: {e}"));
+                Err(outcome)
             }
         }
-        if Instant::now() > connect_deadline {
-            outcome.failure = Some(format!(
-                "no daemon answered for robot {:?} within {} ms; is balanced running with the same robot_name and ipc prefix?",
-                args.robot_name, args.connect_timeout_ms
-            ));
-            return outcome;
+    }
+
+    /// Hands step `k` to the recorder and keeps its record, then advances the plant a period
+    /// on the currents applied; false when the robot fell, which ends the run.
+    fn keep(&mut self, k: u64, step: PlantStep, measured: &[f64; 6], truth: [f64; 6]) -> bool {
+        let currents = step.applied;
+        (self.record)(step);
+        let kept = record_of(self.scenario, &mut self.plan, k, measured, truth, currents);
+        self.outcome.records.push(kept);
+        if has_fallen(&truth) {
+            return false;
+        }
+        self.plant.apply(currents);
+        self.plant.advance_period();
+        true
+    }
+
+    fn lockstep(mut self, args: &Args) -> LoopOutcome {
+        let session = self.driver.session_id();
+        let Some(probes) = self.probe_until_answered(args, session) else {
+            return self.outcome;
+        };
+        let timeout = Duration::from_millis(args.lockstep_timeout_ms);
+        let started = Instant::now();
+        for k in 0..self.steps {
+            if let Some(signal) = self.stop.received() {
+                self.outcome.stopped_by = Some(signal);
+                break;
+            }
+            if !self.lockstep_step(k, probes + k + 1, session, timeout, args) {
+                break;
+            }
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        say(&format!(
+            "balance-plant lockstep: {} cycles in {elapsed:.6} s ({:.0} cycles/s)",
+            self.outcome.records.len(),
+            self.outcome.records.len() as f64 / elapsed.max(1e-9)
+        ));
+        self.outcome
+    }
+
+    /// The first samples are lost while the daemon's subscriber connects, so probe until a
+    /// command answers. Probes (FLAG_PROBE, at simulated time 0) are answered with zero and
+    /// never step the controller; the run then goes on in the same session, so the daemon's
+    /// controller starts at the run's first sample, as balance-sim's does. The last probe's
+    /// seq, or none when a stop signal or a failure (in the outcome) ended the run.
+    fn probe_until_answered(&mut self, args: &Args, session: u64) -> Option<u64> {
+        let connect_deadline = Instant::now() + Duration::from_millis(args.connect_timeout_ms);
+        let initial = self.plant.true_state();
+        let mut probe_seq = 0;
+        loop {
+            if let Some(signal) = self.stop.received() {
+                self.outcome.stopped_by = Some(signal);
+                return None;
+            }
+            probe_seq += 1;
+            let probe = sample_of(
+                &initial,
+                probe_seq,
+                session,
+                0,
+                StateSample::FLAG_SIMULATED_CLOCK | StateSample::FLAG_PROBE,
+            );
+            let answered = self
+                .driver
+                .publish_state_sample(probe)
+                .map_err(|e| e.to_string())
+                .and_then(|()| {
+                    self.driver
+                        .wait_command_answering(probe_seq, Duration::from_millis(20))
+                        .map_err(|e| e.to_string())
+                });
+            match answered {
+                Ok(Some(_)) => return Some(probe_seq),
+                Ok(None) => {}
+                Err(message) => {
+                    self.outcome.failure = Some(message);
+                    return None;
+                }
+            }
+            if Instant::now() > connect_deadline {
+                self.outcome.failure = Some(format!(
+                    "no daemon answered for robot {:?} within {} ms; is balanced running with the same robot_name and ipc prefix?",
+                    args.robot_name, args.connect_timeout_ms
+                ));
+                return None;
+            }
         }
     }
-    let timeout = Duration::from_millis(args.lockstep_timeout_ms);
-    let started = Instant::now();
-    for k in 0..steps {
-        if let Some(signal) = stop.received() {
-            outcome.stopped_by = Some(signal);
-            break;
-        }
-        let truth = plant.true_state();
-        let measured = plant.measure();
-        let seq = probe_seq + k + 1;
-        let stamp = k * scenario.period_ns;
+
+    /// Step `k`: publish the measured state as sample `seq`, wait up to `timeout` for the
+    /// command that answers it, apply it; false when the run ends here.
+    fn lockstep_step(
+        &mut self,
+        k: u64,
+        seq: u64,
+        session: u64,
+        timeout: Duration,
+        args: &Args,
+    ) -> bool {
+        let truth = self.plant.true_state();
+        let measured = self.plant.measure();
+        let stamp = k * self.scenario.period_ns;
         let sent = sample_of(
             &measured,
             seq,
@@ -682,28 +736,28 @@ fn lockstep(
             StateSample::FLAG_SIMULATED_CLOCK,
         );
         let sent_at_ns = monotonic_now_ns();
-        if let Err(e) = driver.publish_state_sample(sent) {
-            outcome.failure = Some(format!("step {k}: {e}"));
-            break;
+        if let Err(e) = self.driver.publish_state_sample(sent) {
+            self.outcome.failure = Some(format!("step {k}: {e}"));
+            return false;
         }
-        let answer = poll_then_wait(driver, seq, timeout, stop);
+        let answer = poll_then_wait(self.driver, seq, timeout, self.stop);
         let arrived_ns = monotonic_now_ns();
         let command = match answer {
             Ok(Answer::Command(command)) => command,
             Ok(Answer::Stopped(signal)) => {
-                outcome.stopped_by = Some(signal);
-                break;
+                self.outcome.stopped_by = Some(signal);
+                return false;
             }
             Ok(Answer::TimedOut) => {
-                outcome.failure = Some(format!(
+                self.outcome.failure = Some(format!(
                     "step {k}: no command answered within {} ms",
                     args.lockstep_timeout_ms
                 ));
-                break;
+                return false;
             }
             Err(e) => {
-                outcome.failure = Some(format!("step {k}: {e}"));
-                break;
+                self.outcome.failure = Some(format!("step {k}: {e}"));
+                return false;
             }
         };
         let currents = if command.is_finite() {
@@ -714,25 +768,15 @@ fn lockstep(
         } else {
             WheelCurrents::ZERO
         };
-        record(PlantStep {
+        let step = PlantStep {
             sent,
             sent_at_ns,
             answer: Some((command, arrived_ns)),
             heard: Some(command),
             applied: currents,
-        });
-        let kept = record_of(scenario, &mut plan, k, &measured, truth, currents);
-        if !outcome.keep_and_advance(kept, &mut plant, &truth, currents) {
-            break;
-        }
+        };
+        self.keep(k, step, &measured, truth)
     }
-    let elapsed = started.elapsed().as_secs_f64();
-    say(&format!(
-        "balance-plant lockstep: {} cycles in {elapsed:.6} s ({:.0} cycles/s)",
-        outcome.records.len(),
-        outcome.records.len() as f64 / elapsed.max(1e-9)
-    ));
-    outcome
 }
 
 /// How long the lockstep plant polls for the daemon's answer before it sleeps on the command
@@ -826,102 +870,129 @@ fn percentile(sorted: &[u64], q: f64) -> u64 {
     sorted[index]
 }
 
-/// The realtime loop. A run that has had no fresh command [`ANSWER_WINDOW`] after it started
-/// ends with `no_daemon` as its failure: a plant (or driver) started with a robot name, prefix
-/// or root no daemon uses would otherwise run on the watchdog's zero current to the end and
-/// exit 0, looking healthy.
-///
-/// [`ANSWER_WINDOW`]: balance_client::discovery::ANSWER_WINDOW
-fn realtime(
-    scenario: &Scenario,
-    mut plant: SimulatedPlant,
-    driver: &mut Driver,
-    steps: u64,
-    stop: &StopSignal,
-    record: &dyn Fn(PlantStep),
-    no_daemon: &str,
-) -> LoopOutcome {
-    let period = scenario.period_ns;
-    let (mut outcome, mut plan) = match begin(scenario, steps) {
-        Ok(begun) => begun,
-        Err(refused) => return refused,
-    };
-    let mut latencies_ns = Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize);
-    let (mut fresh, mut substituted) = (0u64, 0u64);
-    let started_ns = monotonic_now_ns();
-    let answer_window_ns = balance_client::discovery::ANSWER_WINDOW.as_nanos() as u64;
-    let mut next = started_ns + period;
-    for k in 0..steps {
-        sleep_until_ns(next);
-        if let Some(signal) = stop.received() {
-            outcome.stopped_by = Some(signal);
-            break;
+/// How the daemon answered the realtime plant: the round trip of each sample answered within
+/// half a period, and how many steps ran on a fresh command or on the watchdog's zero.
+struct AnswerStats {
+    latencies_ns: Vec<u64>,
+    fresh: u64,
+    substituted: u64,
+}
+
+impl AnswerStats {
+    fn summary(&mut self, cycles: usize) -> String {
+        self.latencies_ns.sort_unstable();
+        let latencies_ns = &self.latencies_ns;
+        let us = |ns: u64| ns as f64 / 1e3;
+        format!(
+            "balance-plant realtime: {cycles} cycles, {} with a fresh command, {} on the \
+             watchdog's zero current; state published -> command arrived: p50 {:.1} us, p99 \
+             {:.1} us, max {:.1} us ({} answered within half a period)",
+            self.fresh,
+            self.substituted,
+            us(percentile(latencies_ns, 0.5)),
+            us(percentile(latencies_ns, 0.99)),
+            us(latencies_ns.last().copied().unwrap_or(0)),
+            latencies_ns.len()
+        )
+    }
+}
+
+impl PlantLoop<'_> {
+    /// The realtime loop. A run that has had no fresh command [`ANSWER_WINDOW`] after it
+    /// started ends with `no_daemon` as its failure: a plant (or driver) started with a robot
+    /// name, prefix or root no daemon uses would otherwise run on the watchdog's zero current
+    /// to the end and exit 0, looking healthy.
+    ///
+    /// [`ANSWER_WINDOW`]: balance_client::discovery::ANSWER_WINDOW
+    fn realtime(mut self, no_daemon: &str) -> LoopOutcome {
+        let period = self.scenario.period_ns;
+        let mut answers = AnswerStats {
+            latencies_ns: Vec::with_capacity(self.steps.min(PREALLOC_STEPS) as usize),
+            fresh: 0,
+            substituted: 0,
+        };
+        let started_ns = monotonic_now_ns();
+        let mut next = started_ns + period;
+        for k in 0..self.steps {
+            sleep_until_ns(next);
+            if let Some(signal) = self.stop.received() {
+                self.outcome.stopped_by = Some(signal);
+                break;
+            }
+            // A late wake-up does not catch up with a burst of samples: a driver publishes one
+            // sample per period, and the daemon bounds how far seq may advance by the time the
+            // stream advanced (a burst would look like a forged jump).
+            next = (next + period).max(monotonic_now_ns() + period / 2);
+            if !self.realtime_step(k, &mut answers, started_ns, no_daemon) {
+                break;
+            }
         }
-        // A late wake-up does not catch up with a burst of samples: a driver publishes one
-        // sample per period, and the daemon bounds how far seq may advance by the time the
-        // stream advanced (a burst would look like a forged jump).
-        next = (next + period).max(monotonic_now_ns() + period / 2);
-        let truth = plant.true_state();
-        let measured = plant.measure();
+        // However the loop ended (the scenario's end, a signal, a fall), the plant stops on
+        // purpose: its last sample says so, and the daemon logs the end of a run (`Balancing ->
+        // Disarmed on driver end`) rather than a stale-sample stop. Nothing waits for the
+        // answer: no current is applied after this.
+        let _ = self
+            .driver
+            .end_session(&StateReading::from_state_array(self.plant.measure()));
+        say(&answers.summary(self.outcome.records.len()));
+        self.outcome
+    }
+
+    /// Step `k`: publish the measured state, wait up to half a period for its answer, apply
+    /// the newest valid command; false when the run ends here.
+    fn realtime_step(
+        &mut self,
+        k: u64,
+        answers: &mut AnswerStats,
+        started_ns: u64,
+        no_daemon: &str,
+    ) -> bool {
+        let period = self.scenario.period_ns;
+        let answer_window_ns = balance_client::discovery::ANSWER_WINDOW.as_nanos() as u64;
+        let truth = self.plant.true_state();
+        let measured = self.plant.measure();
         let reading = StateReading::from_state_array(measured);
-        let sent = match driver.publish_state(&reading) {
+        let sent = match self.driver.publish_state(&reading) {
             Ok(sent) => sent,
             Err(e) => {
-                outcome.failure = Some(format!("step {k}: {e}"));
-                break;
+                self.outcome.failure = Some(format!("step {k}: {e}"));
+                return false;
             }
         };
         // Wait for the answer to this sample for up to half a period, then apply whatever is
         // newest and valid: the driver's watchdog substitutes zero current when it is stale.
-        let answer = match driver.wait_command_answering(sent.seq, Duration::from_nanos(period / 2))
+        let answer = match self
+            .driver
+            .wait_command_answering(sent.seq, Duration::from_nanos(period / 2))
         {
             Ok(Some(command)) => {
                 let arrived_ns = monotonic_now_ns();
-                latencies_ns.push(arrived_ns.saturating_sub(sent.stamp_ns));
+                answers
+                    .latencies_ns
+                    .push(arrived_ns.saturating_sub(sent.stamp_ns));
                 Some((command, arrived_ns))
             }
             _ => None,
         };
-        let view = driver.latest_command();
+        let view = self.driver.latest_command();
         if view.source == CommandSource::Fresh {
-            fresh += 1;
+            answers.fresh += 1;
         } else {
-            substituted += 1;
+            answers.substituted += 1;
         }
-        if fresh == 0 && monotonic_now_ns().saturating_sub(started_ns) >= answer_window_ns {
-            outcome.failure = Some(no_daemon.to_owned());
-            break;
+        if answers.fresh == 0 && monotonic_now_ns().saturating_sub(started_ns) >= answer_window_ns {
+            self.outcome.failure = Some(no_daemon.to_owned());
+            return false;
         }
         let (left_a, right_a) = view.currents_a();
         let currents = WheelCurrents { left_a, right_a };
-        record(PlantStep {
+        let step = PlantStep {
             sent,
             sent_at_ns: sent.stamp_ns,
             answer,
             heard: view.received,
             applied: currents,
-        });
-        let kept = record_of(scenario, &mut plan, k, &measured, truth, currents);
-        if !outcome.keep_and_advance(kept, &mut plant, &truth, currents) {
-            break;
-        }
+        };
+        self.keep(k, step, &measured, truth)
     }
-    // However the loop ended (the scenario's end, a signal, a fall), the plant stops on
-    // purpose: its last sample says so, and the daemon logs the end of a run (`Balancing ->
-    // Disarmed on driver end`) rather than a stale-sample stop. Nothing waits for the answer:
-    // no current is applied after this.
-    let _ = driver.end_session(&StateReading::from_state_array(plant.measure()));
-    latencies_ns.sort_unstable();
-    let us = |ns: u64| ns as f64 / 1e3;
-    say(&format!(
-        "balance-plant realtime: {} cycles, {fresh} with a fresh command, {substituted} on the \
-         watchdog's zero current; state published -> command arrived: p50 {:.1} us, p99 {:.1} us, \
-         max {:.1} us ({} answered within half a period)",
-        outcome.records.len(),
-        us(percentile(&latencies_ns, 0.5)),
-        us(percentile(&latencies_ns, 0.99)),
-        us(latencies_ns.last().copied().unwrap_or(0)),
-        latencies_ns.len()
-    ));
-    outcome
 }
