@@ -281,6 +281,26 @@ struct LoopOutcome {
     failure: Option<String>,
 }
 
+impl LoopOutcome {
+    /// No steps yet, and room for `steps` records (up to `PREALLOC_STEPS`).
+    fn with_room_for(steps: u64) -> Self {
+        LoopOutcome {
+            records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
+            stopped_by: None,
+            failure: None,
+        }
+    }
+
+    /// A run that ended before its first step.
+    fn failed(failure: String) -> Self {
+        LoopOutcome {
+            records: Vec::new(),
+            stopped_by: None,
+            failure: Some(failure),
+        }
+    }
+}
+
 fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     let (scenario, plant_config, steps) = load_plant(args)?;
     if args.mode == Mode::Hardware {
@@ -312,16 +332,30 @@ fn run(args: &Args, stop: &StopSignal) -> Result<Ending, String> {
     if let Some(priority) = args.rt_priority {
         set_fifo_priority(priority);
     }
-    let outcome = match PlantLoop::new(&scenario, plant, &mut driver, steps, stop, &record) {
-        Err(refused) => refused,
-        Ok(plant_loop) => match args.mode {
-            Mode::Lockstep => plant_loop.lockstep(args),
-            Mode::Hardware => unreachable!("hardware mode returned above"),
-            Mode::Realtime => plant_loop.realtime(&balance_client::discovery::no_daemon_answered(
-                &args.robot_name,
-                &ipc_settings(args),
-            )),
-        },
+    let outcome = match ShapedPlan::new(&scenario) {
+        Err(e) => LoopOutcome::failed(format!("[limits]: {e}")),
+        Ok(plan) => {
+            let plant_loop = PlantLoop {
+                scenario: &scenario,
+                plant,
+                driver: &mut driver,
+                steps,
+                stop,
+                record: &record,
+                plan,
+                outcome: LoopOutcome::with_room_for(steps),
+            };
+            match args.mode {
+                Mode::Lockstep => plant_loop.lockstep(args),
+                Mode::Hardware => unreachable!("hardware mode returned above"),
+                Mode::Realtime => {
+                    plant_loop.realtime(&balance_client::discovery::no_daemon_answered(
+                        &args.robot_name,
+                        &ipc_settings(args),
+                    ))
+                }
+            }
+        }
     };
     end_run(args, outcome, recorder, steps)
 }
@@ -592,40 +626,7 @@ struct PlantLoop<'a> {
     outcome: LoopOutcome,
 }
 
-impl<'a> PlantLoop<'a> {
-    /// A loop with an empty outcome, room for `steps` records, or the outcome that says why
-    /// the scenario's reference is refused (`[limits]: …`).
-    fn new(
-        scenario: &'a Scenario,
-        plant: SimulatedPlant,
-        driver: &'a mut Driver,
-        steps: u64,
-        stop: &'a StopSignal,
-        record: &'a dyn Fn(PlantStep),
-    ) -> Result<Self, LoopOutcome> {
-        let mut outcome = LoopOutcome {
-            records: Vec::with_capacity(steps.min(PREALLOC_STEPS) as usize),
-            stopped_by: None,
-            failure: None,
-        };
-        match ShapedPlan::new(scenario) {
-            Ok(plan) => Ok(PlantLoop {
-                scenario,
-                plant,
-                driver,
-                steps,
-                stop,
-                record,
-                plan,
-                outcome,
-            }),
-            Err(e) => {
-                outcome.failure = Some(format!("[limits]: {e}"));
-                Err(outcome)
-            }
-        }
-    }
-
+impl PlantLoop<'_> {
     /// Hands step `k` to the recorder and keeps its record, then advances the plant a period
     /// on the currents applied; false when the robot fell, which ends the run.
     fn keep(&mut self, k: u64, step: PlantStep, measured: &[f64; 6], truth: [f64; 6]) -> bool {
