@@ -342,38 +342,35 @@ pub struct IioReader {
     status: IioStatus,
 }
 
-fn read_text(path: &Path, expected: &'static str) -> Result<String, IioOpenError> {
-    std::fs::read_to_string(path).map_err(|error| {
-        if error.kind() == io::ErrorKind::NotFound {
-            IioOpenError::Missing {
-                path: path.to_owned(),
-                expected,
-            }
-        } else {
-            IioOpenError::Io {
-                path: path.to_owned(),
-                action: "read it",
-                error,
-            }
+/// What failing to `action` the file at `path` means: a file that is not there should have
+/// been `expected`; any other error is the operating system's.
+fn io_error(
+    path: &Path,
+    action: &'static str,
+    expected: &'static str,
+    error: io::Error,
+) -> IioOpenError {
+    if error.kind() == io::ErrorKind::NotFound {
+        IioOpenError::Missing {
+            path: path.to_owned(),
+            expected,
         }
-    })
+    } else {
+        IioOpenError::Io {
+            path: path.to_owned(),
+            action,
+            error,
+        }
+    }
+}
+
+fn read_text(path: &Path, expected: &'static str) -> Result<String, IioOpenError> {
+    std::fs::read_to_string(path).map_err(|error| io_error(path, "read it", expected, error))
 }
 
 fn write_text(path: &Path, value: &str, action: &'static str) -> Result<(), IioOpenError> {
-    std::fs::write(path, value).map_err(|error| {
-        if error.kind() == io::ErrorKind::NotFound {
-            IioOpenError::Missing {
-                path: path.to_owned(),
-                expected: "a writable IIO attribute",
-            }
-        } else {
-            IioOpenError::Io {
-                path: path.to_owned(),
-                action,
-                error,
-            }
-        }
-    })
+    std::fs::write(path, value)
+        .map_err(|error| io_error(path, action, "a writable IIO attribute", error))
 }
 
 fn parse_f64(path: &Path, content: &str, expected: &'static str) -> Result<f64, IioOpenError> {
@@ -664,18 +661,12 @@ fn open_buffer(path: &Path) -> Result<File, IioOpenError> {
         .custom_flags(libc::O_NONBLOCK)
         .open(path)
         .map_err(|error| {
-            if error.kind() == io::ErrorKind::NotFound {
-                IioOpenError::Missing {
-                    path: path.to_owned(),
-                    expected: "the device's character device (or a FIFO)",
-                }
-            } else {
-                IioOpenError::Io {
-                    path: path.to_owned(),
-                    action: "open it for reading",
-                    error,
-                }
-            }
+            io_error(
+                path,
+                "open it for reading",
+                "the device's character device (or a FIFO)",
+                error,
+            )
         })
 }
 
