@@ -140,7 +140,8 @@ impl Summary {
         ));
         if self.imu_superseded {
             out.push(
-                "imu: another emulator re-created the IIO tree and FIFO on these paths; this                  one stopped writing to them"
+                "imu: another emulator re-created the IIO tree and FIFO on these paths; this one \
+                 stopped writing to them"
                     .to_string(),
             );
         }
@@ -847,4 +848,26 @@ pub fn write_log(dir: &Path, log: &HardwareLog) -> Result<(), String> {
         }
         Ok(())
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn summary_lines_are_single_spaced() {
+        let summary = Summary {
+            imu_superseded: true,
+            ..Summary::default()
+        };
+        let lines = summary.lines();
+        assert!(lines.contains(
+            &"imu: another emulator re-created the IIO tree and FIFO on these paths; this one \
+              stopped writing to them"
+                .to_string()
+        ));
+        for line in &lines {
+            assert!(!line.contains("  "), "{line:?}");
+        }
+    }
 }
