@@ -747,7 +747,6 @@ impl Estimator {
         ];
         let f = self.cfg.axes.to_body(sample.accel_m_s2);
         let t = self.cfg.tuning;
-        let rate = omega[1];
 
         let dt = match self.last_imu_ns {
             Some(last) if sample.stamp_ns <= last => {
@@ -759,25 +758,39 @@ impl Estimator {
         };
         self.last_imu_ns = Some(sample.stamp_ns);
         self.stats.imu_samples += 1;
-        let dt = match dt {
-            Some(dt) if dt <= t.max_gap_s => dt,
+        match dt {
+            Some(dt) if dt <= t.max_gap_s => {
+                let theta_pred = self.propagate(omega, f, dt);
+                self.correct(theta_pred, dt);
+            }
             other => {
-                // First sample or a gap: nothing to integrate over, restart the derivative.
                 if other.is_some() {
                     self.stats.imu_gaps += 1;
                 }
-                self.theta_dot = rate;
-                self.rate_lpf = rate;
-                self.theta_ddot = 0.0;
-                let (s, c) = self.theta.sin_cos();
-                self.psi_dot = omega[2] * c - omega[0] * s;
-                self.theta_lpf = self.theta;
-                self.psi_dot_lpf = self.psi_dot;
-                self.accel_lpf = f;
-                return;
+                self.restart(omega, f);
             }
-        };
+        }
+    }
 
+    /// First sample or a gap: nothing to integrate over, so the rates and filters start again
+    /// from this sample and the derivative from zero.
+    fn restart(&mut self, omega: [f64; 3], f: [f64; 3]) {
+        let rate = omega[1];
+        self.theta_dot = rate;
+        self.rate_lpf = rate;
+        self.theta_ddot = 0.0;
+        let (s, c) = self.theta.sin_cos();
+        self.psi_dot = omega[2] * c - omega[0] * s;
+        self.theta_lpf = self.theta;
+        self.psi_dot_lpf = self.psi_dot;
+        self.accel_lpf = f;
+    }
+
+    /// Integrates the gyro over `dt` s and low-passes what the correction compares; returns
+    /// the predicted pitch.
+    fn propagate(&mut self, omega: [f64; 3], f: [f64; 3], dt: f64) -> f64 {
+        let t = self.cfg.tuning;
+        let rate = omega[1];
         // Trapezoidal integration of ω_y (θ̇ = ω_y by eq. E1).
         let theta_pred = self.theta + 0.5 * (self.theta_dot + rate) * dt;
         self.theta_dot = rate;
@@ -796,7 +809,14 @@ impl Estimator {
         for (m, v) in self.accel_lpf.iter_mut().zip(f) {
             *m += a * (v - *m);
         }
+        theta_pred
+    }
 
+    /// Pulls the predicted pitch towards the accelerometer's, once the body's own
+    /// acceleration is taken out of the specific force, by as much as the force's closeness
+    /// to gravity lets it.
+    fn correct(&mut self, theta_pred: f64, dt: f64) {
+        let t = self.cfg.tuning;
         let r = self.cfg.wheel_radius_m;
         let h = self.cfg.imu_height_m;
         let (x_ddot, x_dot) = match &self.wheels {
