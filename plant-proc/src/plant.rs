@@ -211,70 +211,88 @@ pub struct SimulatedPlant {
     reversed_wheel: Option<Wheel>,
 }
 
+/// The robot, the initial state, the intervals and the delay: what the plant's arithmetic
+/// divides by or indexes with.
+fn check_robot_and_timing(config: &PlantConfig) -> Result<(), PlantBuildError> {
+    if let Some((name, value)) = config.robot.first_invalid() {
+        return Err(PlantBuildError::InvalidRobot { name, value });
+    }
+    if let Some((index, &value)) = config
+        .initial
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite())
+    {
+        return Err(PlantBuildError::NonFiniteInitialState { index, value });
+    }
+    let (period_ns, substep_ns) = (config.period_ns, config.substep_ns);
+    if period_ns == 0 || substep_ns == 0 {
+        return Err(PlantBuildError::ZeroInterval {
+            period_ns,
+            substep_ns,
+        });
+    }
+    if !period_ns.is_multiple_of(substep_ns) {
+        return Err(PlantBuildError::PeriodNotMultipleOfSubstep {
+            period_ns,
+            substep_ns,
+        });
+    }
+    if config.delay_periods > MAX_DELAY_PERIODS {
+        return Err(PlantBuildError::DelayTooLong {
+            requested: config.delay_periods,
+            max: MAX_DELAY_PERIODS,
+        });
+    }
+    Ok(())
+}
+
+/// One zero-mean normal per state component, with that component's standard deviation.
+fn noise_distributions(noise: &SensorNoise) -> Result<[Normal<f64>; 6], PlantBuildError> {
+    let std = noise.std;
+    if let Some((index, &std)) = std
+        .iter()
+        .enumerate()
+        .find(|(_, s)| !(s.is_finite() && **s >= 0.0))
+    {
+        return Err(PlantBuildError::InvalidNoise { index, std });
+    }
+    let normal = |index: usize| {
+        Normal::new(0.0, std[index]).map_err(|_| PlantBuildError::InvalidNoise {
+            index,
+            std: std[index],
+        })
+    };
+    Ok([
+        normal(0)?,
+        normal(1)?,
+        normal(2)?,
+        normal(3)?,
+        normal(4)?,
+        normal(5)?,
+    ])
+}
+
+fn check_pulses(disturbances: &[Pulse]) -> Result<(), PlantBuildError> {
+    for (index, pulse) in disturbances.iter().enumerate() {
+        if pulse.end_ns <= pulse.start_ns || !all_finite(&pulse.force) {
+            return Err(PlantBuildError::InvalidPulse {
+                index,
+                start_ns: pulse.start_ns,
+                end_ns: pulse.end_ns,
+            });
+        }
+    }
+    Ok(())
+}
+
 impl SimulatedPlant {
     /// Validate `config` and build the plant at time 0.
     pub fn new(config: PlantConfig) -> Result<Self, PlantBuildError> {
-        if let Some((name, value)) = config.robot.first_invalid() {
-            return Err(PlantBuildError::InvalidRobot { name, value });
-        }
-        if let Some((index, &value)) = config
-            .initial
-            .iter()
-            .enumerate()
-            .find(|(_, v)| !v.is_finite())
-        {
-            return Err(PlantBuildError::NonFiniteInitialState { index, value });
-        }
+        check_robot_and_timing(&config)?;
+        let noise = noise_distributions(&config.noise)?;
+        check_pulses(&config.disturbances)?;
         let (period_ns, substep_ns) = (config.period_ns, config.substep_ns);
-        if period_ns == 0 || substep_ns == 0 {
-            return Err(PlantBuildError::ZeroInterval {
-                period_ns,
-                substep_ns,
-            });
-        }
-        if !period_ns.is_multiple_of(substep_ns) {
-            return Err(PlantBuildError::PeriodNotMultipleOfSubstep {
-                period_ns,
-                substep_ns,
-            });
-        }
-        if config.delay_periods > MAX_DELAY_PERIODS {
-            return Err(PlantBuildError::DelayTooLong {
-                requested: config.delay_periods,
-                max: MAX_DELAY_PERIODS,
-            });
-        }
-        let std = config.noise.std;
-        if let Some((index, &std)) = std
-            .iter()
-            .enumerate()
-            .find(|(_, s)| !(s.is_finite() && **s >= 0.0))
-        {
-            return Err(PlantBuildError::InvalidNoise { index, std });
-        }
-        let normal = |index: usize| {
-            Normal::new(0.0, std[index]).map_err(|_| PlantBuildError::InvalidNoise {
-                index,
-                std: std[index],
-            })
-        };
-        let noise = [
-            normal(0)?,
-            normal(1)?,
-            normal(2)?,
-            normal(3)?,
-            normal(4)?,
-            normal(5)?,
-        ];
-        for (index, pulse) in config.disturbances.iter().enumerate() {
-            if pulse.end_ns <= pulse.start_ns || !all_finite(&pulse.force) {
-                return Err(PlantBuildError::InvalidPulse {
-                    index,
-                    start_ns: pulse.start_ns,
-                    end_ns: pulse.end_ns,
-                });
-            }
-        }
         let mut state = config.initial;
         if config.support == Support::WheelsOffGround {
             // Held upright, the wheels at rest when the run starts.
