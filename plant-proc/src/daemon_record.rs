@@ -216,6 +216,41 @@ struct Fields<'a> {
 }
 
 impl Fields<'_> {
+    /// This line's row: a gap where its flags say so, else a cycle.
+    fn row(&self, c: &Columns) -> Result<RecordRow, CsvError> {
+        let line = self.line;
+        let flag_bits = self.u32(c.flags)?;
+        let t_s = self.f64(c.t_s)?;
+        if flag_bits & flags::GAP != 0 {
+            return Ok(RecordRow::Gap(RecordGap {
+                line,
+                t_s,
+                dropped: self.u64(c.dropped)?,
+            }));
+        }
+        let mut state = [0.0; 6];
+        for (value, &index) in state.iter_mut().zip(&c.state) {
+            *value = self.f64(index)?;
+        }
+        Ok(RecordRow::Cycle(RecordedCycle {
+            line,
+            t_s,
+            seq: self.u64(c.seq)?,
+            session_id: self.u64(c.session_id)?,
+            stamp_ns: self.u64(c.stamp_ns)?,
+            state,
+            x_d: self.finite(c.x_d)?,
+            psi_d: self.finite(c.psi_d)?,
+            currents: WheelCurrents {
+                left_a: self.f64(c.i_l)?,
+                right_a: self.f64(c.i_r)?,
+            },
+            mode: self.u32(c.mode)?,
+            fault: self.u32(c.fault)?,
+            flags: flag_bits,
+        }))
+    }
+
     fn error(&self, index: usize, what: &str) -> CsvError {
         CsvError {
             file: self.file.to_string(),
@@ -305,38 +340,7 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
                 ),
             });
         }
-        let c = &columns;
-        let flag_bits = fields.u32(c.flags)?;
-        let t_s = fields.f64(c.t_s)?;
-        if flag_bits & flags::GAP != 0 {
-            rows.push(RecordRow::Gap(RecordGap {
-                line,
-                t_s,
-                dropped: fields.u64(c.dropped)?,
-            }));
-            continue;
-        }
-        let mut state = [0.0; 6];
-        for (value, &index) in state.iter_mut().zip(&c.state) {
-            *value = fields.f64(index)?;
-        }
-        rows.push(RecordRow::Cycle(RecordedCycle {
-            line,
-            t_s,
-            seq: fields.u64(c.seq)?,
-            session_id: fields.u64(c.session_id)?,
-            stamp_ns: fields.u64(c.stamp_ns)?,
-            state,
-            x_d: fields.finite(c.x_d)?,
-            psi_d: fields.finite(c.psi_d)?,
-            currents: WheelCurrents {
-                left_a: fields.f64(c.i_l)?,
-                right_a: fields.f64(c.i_r)?,
-            },
-            mode: fields.u32(c.mode)?,
-            fault: fields.u32(c.fault)?,
-            flags: flag_bits,
-        }));
+        rows.push(fields.row(&columns)?);
     }
     Ok(Record { file, rows })
 }
