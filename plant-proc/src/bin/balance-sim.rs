@@ -12,7 +12,8 @@ use std::time::Instant;
 
 use balance_control::config::{gains_to_toml, load_gains, load_robot, LoadedGains};
 use balance_control::gains::{
-    check_surface, design_surface, round_significant, GainSet, HsmcGains,
+    check_surface, design_surface, round_significant, DesignedSurface, GainSet, HsmcGains,
+    UnstableSurfaceError, ZeroDynamics,
 };
 use balance_control::model::State;
 use balance_control::time::period_ns_from_seconds;
@@ -490,6 +491,21 @@ fn design(args: DesignArgs) -> Result<(), CliError> {
         c2: round_significant(surface.c2, 3),
         ..HsmcGains::DEFAULT
     };
+    let rounded_check = check_surface(&robot, &rounded);
+    say(&design_report(&surface, &rounded, &rounded_check));
+    rounded_check?;
+    if let Some(out) = &args.out {
+        write_designed_gains(out, (args.omega, args.lambda1), &rounded, &robot)?;
+    }
+    Ok(())
+}
+
+/// The designed surface, exact and rounded, its zero dynamics and the rounded gains' TOML.
+fn design_report(
+    surface: &DesignedSurface,
+    rounded: &HsmcGains,
+    rounded_check: &Result<ZeroDynamics, UnstableSurfaceError>,
+) -> String {
     let z = &surface.zero_dynamics;
     let roots = |r: &[balance_control::gains::Root; 3]| format!("{}, {}, {}", r[0], r[1], r[2]);
     let mut text = String::new();
@@ -520,8 +536,7 @@ fn design(args: DesignArgs) -> Result<(), CliError> {
         "  beta1/lambda1 = {:.4} > g1/|g2| = {:.4}, and c2 > c1 > 0",
         z.rho, z.rho_min
     );
-    let rounded_check = check_surface(&robot, &rounded);
-    match &rounded_check {
+    match rounded_check {
         Ok(zr) => {
             let _ = writeln!(
                 text,
@@ -538,27 +553,33 @@ fn design(args: DesignArgs) -> Result<(), CliError> {
     let _ = writeln!(text, "beta1 = {:?}", rounded.beta1);
     let _ = writeln!(text, "c1 = {:?}", rounded.c1);
     let _ = writeln!(text, "c2 = {:?}", rounded.c2);
-    say(&text);
-    rounded_check?;
+    text
+}
 
-    if let Some(out) = args.out {
-        let mut gains = GainSet::DEFAULT;
-        for law in [&mut gains.hsmc, &mut gains.ahsmc.law] {
-            law.lambda1 = rounded.lambda1;
-            law.beta1 = rounded.beta1;
-            law.c1 = rounded.c1;
-            law.c2 = rounded.c2;
-        }
-        let header = format!(
-            "Designed by `balance-sim design --omega {} --lambda1 {}`: the motion on S = 0 has a\n\
-             triple pole at -{} rad/s for the nominal robot; surface gains rounded to 3\n\
-             significant digits. Every other gain is the shipped default.",
-            args.omega, args.lambda1, args.omega
-        );
-        write_text(&out, &gains_to_toml(&gains, &header))?;
-        // Read the file back as `run --gains` will, so a file this writes is one it accepts.
-        load_gains(&out, &robot)?;
-        eprintln!("balance-sim: wrote {}", out.display());
+/// The shipped gains with the rounded surface in both sliding-mode laws, written to `out`
+/// with the `--omega` and `--lambda1` that designed it.
+fn write_designed_gains(
+    out: &Path,
+    (omega, lambda1): (f64, f64),
+    rounded: &HsmcGains,
+    robot: &RobotParams,
+) -> Result<(), CliError> {
+    let mut gains = GainSet::DEFAULT;
+    for law in [&mut gains.hsmc, &mut gains.ahsmc.law] {
+        law.lambda1 = rounded.lambda1;
+        law.beta1 = rounded.beta1;
+        law.c1 = rounded.c1;
+        law.c2 = rounded.c2;
     }
+    let header = format!(
+        "Designed by `balance-sim design --omega {} --lambda1 {}`: the motion on S = 0 has a\n\
+         triple pole at -{} rad/s for the nominal robot; surface gains rounded to 3\n\
+         significant digits. Every other gain is the shipped default.",
+        omega, lambda1, omega
+    );
+    write_text(out, &gains_to_toml(&gains, &header))?;
+    // Read the file back as `run --gains` will, so a file this writes is one it accepts.
+    load_gains(out, robot)?;
+    eprintln!("balance-sim: wrote {}", out.display());
     Ok(())
 }
