@@ -10,10 +10,11 @@ use balance_odrive::estimator::{
 };
 use balance_odrive::iio::{IioConfig, IioReader, ImuSample};
 use std::ffi::CString;
-use std::fs::OpenOptions;
+use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::os::unix::ffi::OsStrExt;
 use std::os::unix::fs::OpenOptionsExt;
+use std::path::Path;
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
@@ -41,10 +42,9 @@ fn record(k: i64) -> [u8; 24] {
     r
 }
 
-#[test]
-fn per_period_paths_do_not_allocate() {
-    let root = std::env::temp_dir().join(format!("balance-odrive-alloc-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&root);
+/// A device under `root` with the seven channels `record` lays out, its buffer a FIFO: the
+/// reader opened on it and the writer that feeds it.
+fn fake_device(root: &Path) -> (IioReader, File) {
     let dev = root.join("iio:device0");
     std::fs::create_dir_all(dev.join("scan_elements")).unwrap();
     for (i, name) in [
@@ -78,18 +78,26 @@ fn per_period_paths_do_not_allocate() {
     let c = CString::new(fifo.as_os_str().as_bytes()).unwrap();
     // SAFETY: a valid NUL-terminated path.
     assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0);
-    let mut reader = IioReader::open(&IioConfig {
+    let reader = IioReader::open(&IioConfig {
         device_dir: dev,
         buffer_path: fifo.clone(),
         configure: false,
         buffer_length: 100,
     })
     .unwrap();
-    let mut writer = OpenOptions::new()
+    let writer = OpenOptions::new()
         .write(true)
         .custom_flags(libc::O_NONBLOCK)
         .open(&fifo)
         .unwrap();
+    (reader, writer)
+}
+
+#[test]
+fn per_period_paths_do_not_allocate() {
+    let root = std::env::temp_dir().join(format!("balance-odrive-alloc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (mut reader, mut writer) = fake_device(&root);
 
     let cfg = EstimatorParams {
         imu_axes: ["+x", "+y", "+z"].map(String::from),
