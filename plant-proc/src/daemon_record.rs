@@ -570,16 +570,13 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
         );
     }
 
-    #[test]
-    fn an_mcap_record_gives_the_rows_its_csv_would() {
+    /// Records, as the daemon does, cycles 1 and 5 (after 3 dropped), a rejected cycle 6 and
+    /// a cycle 7 with a mode and fault no version knows, their stamps from `base` ns.
+    fn write_daemon_mcap(path: &Path, base: u64) {
         use balance_client::messages::trace::{flags as wire, CycleRecord};
         use balance_foxglove::{McapRecorder, WallClock};
 
-        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("record.MCAP");
         let clock = WallClock::starting_at(0, 1_700_000_000_000_000_000);
-        let base = 5_000_000_000;
         let cycle = |seq: u64| CycleRecord {
             seq,
             session_id: 7,
@@ -609,13 +606,22 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
             fault: 42,
             ..cycle(7)
         };
-        let mut recorder = McapRecorder::create(&path, None, "test").unwrap();
+        let mut recorder = McapRecorder::create(path, None, "test").unwrap();
         for r in [cycle(1), after_gap, rejected, unknown] {
             recorder
                 .write_cycle(&r, clock.unix_ns(r.time_ns()))
                 .unwrap();
         }
         recorder.finish().unwrap();
+    }
+
+    #[test]
+    fn an_mcap_record_gives_the_rows_its_csv_would() {
+        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("record.MCAP");
+        let base = 5_000_000_000;
+        write_daemon_mcap(&path, base);
 
         let record = read_record(&path).unwrap();
         assert_eq!(record.rows.len(), 5);
