@@ -3,7 +3,7 @@
 //! has its own directory, bus and IIO tree, so they run in parallel. Timing is asserted only
 //! as invariants with generous margins: the machine is shared and loaded.
 
-use std::fs::OpenOptions;
+use std::fs::{File, OpenOptions};
 use std::io::Read;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
@@ -223,16 +223,8 @@ fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
-/// The axes' firmware semantics over the bus, on the stand (no hold, no fall).
-#[test]
-fn axes_follow_the_odrive_semantics_on_the_bus() {
-    let dir = scratch("axes");
-    let hardware = hardware_file(&dir, 10, "");
-    let scenario = scenario_file(&dir, 0.0);
-    let child = start_on_the_stand(&dir, &hardware, &scenario);
-    let mut d = Driver::connect(&dir);
-
-    // Heartbeats about every 100 ms, IDLE without error.
+/// Heartbeats about every 100 ms, IDLE without error.
+fn check_heartbeats_every_100_ms(d: &mut Driver) {
     d.pump(Duration::from_millis(1000));
     let beats: Vec<Instant> = d
         .got
@@ -247,6 +239,52 @@ fn axes_follow_the_odrive_semantics_on_the_bus() {
     );
     assert_eq!(d.heartbeat(0), (0, axis_state::IDLE));
     assert_eq!(d.heartbeat(1), (0, axis_state::IDLE));
+}
+
+/// From the logs: each trip came between the timeout and the timeout + 200 ms after the last
+/// frame the axis received.
+fn check_each_trip_followed_the_timeout(dir: &Path) {
+    let frames = csv(&dir.join("log/frames.csv"));
+    let axes = csv(&dir.join("log/axes.csv"));
+    let trips: Vec<(u64, String)> = axes
+        .iter()
+        .filter(|r| r[3] == "WATCHDOG_TIMER_EXPIRED")
+        .map(|r| (r[0].parse().unwrap(), r[1].clone()))
+        .collect();
+    assert!(trips.len() >= 2, "{axes:?}");
+    let mut seen = [false; 2];
+    for (tripped_ns, node) in &trips {
+        let last_rx: u64 = frames
+            .iter()
+            .filter(|r| r[1] == "rx" && &r[2] == node)
+            .map(|r| r[0].parse::<u64>().unwrap())
+            .filter(|t| t < tripped_ns)
+            .max()
+            .unwrap();
+        let silent_ms = (tripped_ns - last_rx) as f64 / 1e6;
+        assert!(
+            (50.0..=250.0).contains(&silent_ms),
+            "node {node} tripped after {silent_ms} ms of silence"
+        );
+        seen[node.parse::<usize>().unwrap()] = true;
+    }
+    assert_eq!(seen, [true, true]);
+    for row in &frames {
+        assert!(row[1] == "rx" || row[1] == "tx");
+        assert!(row[4] == "0" || row[4] == "1");
+    }
+}
+
+/// The axes' firmware semantics over the bus, on the stand (no hold, no fall).
+#[test]
+fn axes_follow_the_odrive_semantics_on_the_bus() {
+    let dir = scratch("axes");
+    let hardware = hardware_file(&dir, 10, "");
+    let scenario = scenario_file(&dir, 0.0);
+    let child = start_on_the_stand(&dir, &hardware, &scenario);
+    let mut d = Driver::connect(&dir);
+
+    check_heartbeats_every_100_ms(&mut d);
 
     // Torque only in closed loop with torque control.
     d.send(0, Message::SetInputTorque { torque_nm: 0.5 });
@@ -312,37 +350,7 @@ fn axes_follow_the_odrive_semantics_on_the_bus() {
     let stderr = text(&out.stderr);
     assert!(stderr.contains("watchdog trips"), "{stderr}");
 
-    // From the logs: each trip came between the timeout and the timeout + 200 ms after the
-    // last frame the axis received.
-    let frames = csv(&dir.join("log/frames.csv"));
-    let axes = csv(&dir.join("log/axes.csv"));
-    let trips: Vec<(u64, String)> = axes
-        .iter()
-        .filter(|r| r[3] == "WATCHDOG_TIMER_EXPIRED")
-        .map(|r| (r[0].parse().unwrap(), r[1].clone()))
-        .collect();
-    assert!(trips.len() >= 2, "{axes:?}");
-    let mut seen = [false; 2];
-    for (tripped_ns, node) in &trips {
-        let last_rx: u64 = frames
-            .iter()
-            .filter(|r| r[1] == "rx" && &r[2] == node)
-            .map(|r| r[0].parse::<u64>().unwrap())
-            .filter(|t| t < tripped_ns)
-            .max()
-            .unwrap();
-        let silent_ms = (tripped_ns - last_rx) as f64 / 1e6;
-        assert!(
-            (50.0..=250.0).contains(&silent_ms),
-            "node {node} tripped after {silent_ms} ms of silence"
-        );
-        seen[node.parse::<usize>().unwrap()] = true;
-    }
-    assert_eq!(seen, [true, true]);
-    for row in &frames {
-        assert!(row[1] == "rx" || row[1] == "tx");
-        assert!(row[4] == "0" || row[4] == "1");
-    }
+    check_each_trip_followed_the_timeout(&dir);
 }
 
 fn read_trimmed(path: &Path) -> String {
@@ -352,23 +360,9 @@ fn read_trimmed(path: &Path) -> String {
         .to_owned()
 }
 
-/// The IIO tree and FIFO as a driver reads them, and the hold until both axes are armed.
-#[test]
-fn the_imu_streams_while_held_and_the_robot_is_released_when_armed() {
-    let dir = scratch("imu");
-    let hardware = hardware_file(&dir, 1, "");
-    let theta = 0.05;
-    let scenario = scenario_file(&dir, theta);
-    let child = start(&dir, &hardware, &scenario, &["--duration", "30"]);
-    let dev = dir.join("iio/iio:device0");
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while !dev.join("scan_elements/in_timestamp_type").exists() {
-        assert!(Instant::now() < deadline, "no IIO tree");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_millis(50));
-
-    // The tree, per Documentation/ABI/testing/sysfs-bus-iio.
+/// The tree per Documentation/ABI/testing/sysfs-bus-iio, then configured as a driver does:
+/// every channel on, monotonic stamps, a 256-record buffer. The accelerometer's scale.
+fn check_and_configure_iio_tree(dev: &Path) -> f64 {
     assert_eq!(read_trimmed(&dev.join("name")), "icm42688-emulated");
     let accel_scale: f64 = read_trimmed(&dev.join("in_accel_scale")).parse().unwrap();
     let gyro_scale: f64 = read_trimmed(&dev.join("in_anglvel_scale")).parse().unwrap();
@@ -397,8 +391,13 @@ fn the_imu_streams_while_held_and_the_robot_is_released_when_armed() {
     assert_eq!(index, ["0", "1", "2", "3", "4", "5", "6"]);
     std::fs::write(dev.join("current_timestamp_clock"), "monotonic\n").unwrap();
     std::fs::write(dev.join("buffer/length"), "256\n").unwrap();
+    accel_scale
+}
 
-    // A reader on the FIFO, then enable: 24-byte records at about 1 kHz.
+/// A reader on the FIFO, then enable: 24-byte records at about 1 kHz, stamped on
+/// CLOCK_MONOTONIC, measuring gravity at pitch `theta`. The reader stays open for the rest
+/// of the run, as a driver's would.
+fn check_imu_stream(dir: &Path, dev: &Path, accel_scale: f64, theta: f64) -> File {
     let mut fifo = OpenOptions::new()
         .read(true)
         .custom_flags(libc::O_NONBLOCK)
@@ -444,6 +443,59 @@ fn the_imu_streams_while_held_and_the_robot_is_released_when_armed() {
     let g = 9.81;
     assert!((sum_z / n - g * theta.cos()).abs() < 0.2, "z {}", sum_z / n);
     assert!((sum_x / n + g * theta.sin()).abs() < 0.2, "x {}", sum_x / n);
+    fifo
+}
+
+/// The truth: NaN plant time while held, then from 0 on; the trajectory from the release,
+/// which arming node 0 alone did not cause.
+fn check_the_release_in_the_logs(dir: &Path) {
+    let truth = csv(&dir.join("log/truth.csv"));
+    let held: Vec<&Vec<String>> = truth.iter().filter(|r| r[1] == "NaN").collect();
+    assert!(held.len() > 300, "{} held rows", held.len());
+    assert!(
+        held.iter().all(|r| r[4] == held[0][4]),
+        "theta constant while held"
+    );
+    let released: Vec<&Vec<String>> = truth.iter().filter(|r| r[1] != "NaN").collect();
+    assert_eq!(released[0][1], "0");
+    let trajectory = csv(&dir.join("trajectory.csv"));
+    assert_eq!(trajectory.len(), released.len());
+    let last_theta: f64 = trajectory.last().unwrap()[3].parse().unwrap();
+    assert!(
+        last_theta > std::f64::consts::FRAC_PI_2,
+        "fell forward: {last_theta}"
+    );
+    // Arming node 0 alone did not release it.
+    let axes = csv(&dir.join("log/axes.csv"));
+    let node0_armed: u64 = axes
+        .iter()
+        .find(|r| r[1] == "0" && r[2] == "CLOSED_LOOP_CONTROL")
+        .unwrap()[0]
+        .parse()
+        .unwrap();
+    let release_ns: u64 = released[0][0].parse().unwrap();
+    assert!(release_ns > node0_armed + 100_000_000);
+}
+
+/// The IIO tree and FIFO as a driver reads them, and the hold until both axes are armed.
+#[test]
+fn the_imu_streams_while_held_and_the_robot_is_released_when_armed() {
+    let dir = scratch("imu");
+    let hardware = hardware_file(&dir, 1, "");
+    let theta = 0.05;
+    let scenario = scenario_file(&dir, theta);
+    let child = start(&dir, &hardware, &scenario, &["--duration", "30"]);
+    let dev = dir.join("iio/iio:device0");
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while !dev.join("scan_elements/in_timestamp_type").exists() {
+        assert!(Instant::now() < deadline, "no IIO tree");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(50));
+
+    let accel_scale = check_and_configure_iio_tree(&dev);
+
+    let _fifo = check_imu_stream(&dir, &dev, accel_scale, theta);
 
     // Held: no plant time passes, the encoders stand still.
     let mut d = Driver::connect(&dir);
@@ -493,33 +545,7 @@ fn the_imu_streams_while_held_and_the_robot_is_released_when_armed() {
     assert_eq!(out.status.code(), Some(0), "{stderr}");
     assert!(stderr.contains("FELL"), "{stderr}");
 
-    // The truth: NaN plant time while held, then from 0 on; the trajectory from the release.
-    let truth = csv(&dir.join("log/truth.csv"));
-    let held: Vec<&Vec<String>> = truth.iter().filter(|r| r[1] == "NaN").collect();
-    assert!(held.len() > 300, "{} held rows", held.len());
-    assert!(
-        held.iter().all(|r| r[4] == held[0][4]),
-        "theta constant while held"
-    );
-    let released: Vec<&Vec<String>> = truth.iter().filter(|r| r[1] != "NaN").collect();
-    assert_eq!(released[0][1], "0");
-    let trajectory = csv(&dir.join("trajectory.csv"));
-    assert_eq!(trajectory.len(), released.len());
-    let last_theta: f64 = trajectory.last().unwrap()[3].parse().unwrap();
-    assert!(
-        last_theta > std::f64::consts::FRAC_PI_2,
-        "fell forward: {last_theta}"
-    );
-    // Arming node 0 alone did not release it.
-    let axes = csv(&dir.join("log/axes.csv"));
-    let node0_armed: u64 = axes
-        .iter()
-        .find(|r| r[1] == "0" && r[2] == "CLOSED_LOOP_CONTROL")
-        .unwrap()[0]
-        .parse()
-        .unwrap();
-    let release_ns: u64 = released[0][0].parse().unwrap();
-    assert!(release_ns > node0_armed + 100_000_000);
+    check_the_release_in_the_logs(&dir);
 }
 
 /// `[faults]`: a motor wired backwards, a latched DRV_FAULT, then the cable pulled.
