@@ -8,6 +8,7 @@ use balance_client::messages::trace::CycleRecord;
 use balance_control::config::load_gains;
 use balance_control::gains::GainSet;
 use balance_control::RobotParams;
+use balance_plant::closed_loop::StepRecord;
 use balance_plant::daemon_record::read_record;
 use balance_plant::trajectory_csv::{
     read_numeric, read_states, read_trajectory, STATES_HEADER, TRAJECTORY_HEADER,
@@ -484,10 +485,7 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
 
 /// The daemon's cycle records of `records`, the k-th sample stamped at `stamp(k)` on a
 /// monotonic clock far from zero (as a host's is), with stage stamps 1, 2 and 3 µs apart.
-fn cycles_of(
-    records: &[balance_plant::closed_loop::StepRecord],
-    stamp: impl Fn(usize) -> u64,
-) -> Vec<CycleRecord> {
+fn cycles_of(records: &[StepRecord], stamp: impl Fn(usize) -> u64) -> Vec<CycleRecord> {
     records
         .iter()
         .enumerate()
@@ -622,32 +620,26 @@ fn replay_both_records(dir: &Path, name: &str, cycles: &[CycleRecord]) -> (PathB
     (replayed, stderr)
 }
 
-#[test]
-fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
-    let dir = scratch("replay-record");
-    assert_ok(&run_scenario(&config("scenarios/short.toml"), "hsmc", &dir));
-    let closed_loop = dir.join("hsmc.csv");
-    let records = read_trajectory(&closed_loop).unwrap();
-    const BASE_NS: u64 = 7_200_000_000_000;
-    let even = cycles_of(&records, |k| BASE_NS + k as u64 * 1_000_000);
+/// Where the daemon's monotonic clock stands at the records' first cycle: far from zero,
+/// as a host's is.
+const BASE_NS: u64 = 7_200_000_000_000;
 
-    // Evenly stamped, no initial state given: the first row's state is the start, its
-    // commands are the inputs, and the times are the record's t_s.
-    let (replayed, stderr) = replay_both_records(&dir, "even", &even);
-    assert_eq!(stderr, "", "nothing was bridged");
-    assert_states_match(&closed_loop, &replayed);
-
-    // The ring dropped cycles 500..=502 (one gap row stands for them, as the daemon writes
-    // it) and the sample of cycle 900 was rejected (zero current): both are bridged by holding
-    // the current before them, so the replay matches up to the gap and has a row per cycle kept.
-    let mut holes = even.clone();
+/// The ring dropped cycles 500..=502 (one gap row stands for them, as the daemon writes
+/// it) and the sample of cycle 900 was rejected (zero current): both are bridged by holding
+/// the current before them, so the replay matches up to the gap and has a row per cycle kept.
+fn replay_bridges_dropped_and_rejected_cycles(
+    dir: &Path,
+    even: &[CycleRecord],
+    records: &[StepRecord],
+) {
+    let mut holes = even.to_vec();
     holes[900].i_l_a = 0.0;
     holes[900].i_r_a = 0.0;
     holes[900].flags = 1;
     holes[900].reject_reason = 3;
     holes[503].ring_dropped_before = 3;
     holes.drain(500..=502);
-    let (replayed, stderr) = replay_both_records(&dir, "holes", &holes);
+    let (replayed, stderr) = replay_both_records(dir, "holes", &holes);
     for expected in [
         "1 gap rows (3 cycles the daemon's ring dropped) and 1 rejected samples",
         "the first at line 502",
@@ -661,12 +653,18 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
         assert_eq!(&record.state, state, "t = {t}");
     }
     assert!((states[500].0 - 0.503).abs() < 1e-12, "{:?}", states[500].0);
+}
 
-    // The first samples were rejected (a stale one, then one stamped far in the future):
-    // the record's axis starts at the first row's wake-up, and replay keeps that axis, so
-    // every replayed row stands at its cycle's t_s (not at t_s minus where the first
-    // accepted cycle happens to fall), and the trajectory is the closed loop's, shifted.
-    let mut late = even.clone();
+/// The first samples were rejected (a stale one, then one stamped far in the future):
+/// the record's axis starts at the first row's wake-up, and replay keeps that axis, so
+/// every replayed row stands at its cycle's t_s (not at t_s minus where the first
+/// accepted cycle happens to fall), and the trajectory is the closed loop's, shifted.
+fn replay_keeps_the_axis_of_a_record_that_starts_rejected(
+    dir: &Path,
+    even: &[CycleRecord],
+    records: &[StepRecord],
+) {
+    let mut late = even.to_vec();
     let rejected = |seq: u64, stamp_ns: u64, woke_ns: u64| CycleRecord {
         seq,
         session_id: 42,
@@ -684,7 +682,7 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
             rejected(2, u64::MAX / 2, BASE_NS - 1_000_000),
         ],
     );
-    let (replayed, stderr) = replay_both_records(&dir, "late", &late);
+    let (replayed, stderr) = replay_both_records(dir, "late", &late);
     assert_eq!(
         stderr, "",
         "rejected rows before the first accepted bridge nothing"
@@ -709,12 +707,14 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
     for (record, (_, state)) in records.iter().zip(&states) {
         assert_eq!(&record.state, state);
     }
+}
 
-    // A robot's samples are not evenly spaced: each command is held for its own interval,
-    // and every output row is at its sample's time.
+/// A robot's samples are not evenly spaced: each command is held for its own interval,
+/// and every output row is at its sample's time.
+fn replay_holds_each_command_for_its_own_interval(dir: &Path, records: &[StepRecord]) {
     let jitter = |k: usize| [0, 170_000, 40_000, 310_000, 90_000][k % 5];
-    let uneven = cycles_of(&records, |k| BASE_NS + k as u64 * 1_000_000 + jitter(k));
-    let (replayed, _) = replay_both_records(&dir, "uneven", &uneven);
+    let uneven = cycles_of(records, |k| BASE_NS + k as u64 * 1_000_000 + jitter(k));
+    let (replayed, _) = replay_both_records(dir, "uneven", &uneven);
     let states = read_states(&replayed).unwrap();
     assert_eq!(states.len(), records.len() + 1);
     assert_eq!(states[0].1, records[0].state);
@@ -722,6 +722,25 @@ fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
         let expected = (k as u64 * 1_000_000 + jitter(k)) as f64 / 1e9;
         assert!((t - expected).abs() < 1e-12, "row {k}: {t} vs {expected}");
     }
+}
+
+#[test]
+fn replaying_the_daemons_record_of_a_run_reproduces_its_trajectory() {
+    let dir = scratch("replay-record");
+    assert_ok(&run_scenario(&config("scenarios/short.toml"), "hsmc", &dir));
+    let closed_loop = dir.join("hsmc.csv");
+    let records = read_trajectory(&closed_loop).unwrap();
+    let even = cycles_of(&records, |k| BASE_NS + k as u64 * 1_000_000);
+
+    // Evenly stamped, no initial state given: the first row's state is the start, its
+    // commands are the inputs, and the times are the record's t_s.
+    let (replayed, stderr) = replay_both_records(&dir, "even", &even);
+    assert_eq!(stderr, "", "nothing was bridged");
+    assert_states_match(&closed_loop, &replayed);
+
+    replay_bridges_dropped_and_rejected_cycles(&dir, &even, &records);
+    replay_keeps_the_axis_of_a_record_that_starts_rejected(&dir, &even, &records);
+    replay_holds_each_command_for_its_own_interval(&dir, &records);
 }
 
 #[test]
