@@ -216,6 +216,41 @@ struct Fields<'a> {
 }
 
 impl Fields<'_> {
+    /// This line's row: a gap where its flags say so, else a cycle.
+    fn row(&self, c: &Columns) -> Result<RecordRow, CsvError> {
+        let line = self.line;
+        let flag_bits = self.u32(c.flags)?;
+        let t_s = self.f64(c.t_s)?;
+        if flag_bits & flags::GAP != 0 {
+            return Ok(RecordRow::Gap(RecordGap {
+                line,
+                t_s,
+                dropped: self.u64(c.dropped)?,
+            }));
+        }
+        let mut state = [0.0; 6];
+        for (value, &index) in state.iter_mut().zip(&c.state) {
+            *value = self.f64(index)?;
+        }
+        Ok(RecordRow::Cycle(RecordedCycle {
+            line,
+            t_s,
+            seq: self.u64(c.seq)?,
+            session_id: self.u64(c.session_id)?,
+            stamp_ns: self.u64(c.stamp_ns)?,
+            state,
+            x_d: self.finite(c.x_d)?,
+            psi_d: self.finite(c.psi_d)?,
+            currents: WheelCurrents {
+                left_a: self.f64(c.i_l)?,
+                right_a: self.f64(c.i_r)?,
+            },
+            mode: self.u32(c.mode)?,
+            fault: self.u32(c.fault)?,
+            flags: flag_bits,
+        }))
+    }
+
     fn error(&self, index: usize, what: &str) -> CsvError {
         CsvError {
             file: self.file.to_string(),
@@ -305,38 +340,7 @@ pub fn read_record_csv(path: &Path) -> Result<Record, CsvError> {
                 ),
             });
         }
-        let c = &columns;
-        let flag_bits = fields.u32(c.flags)?;
-        let t_s = fields.f64(c.t_s)?;
-        if flag_bits & flags::GAP != 0 {
-            rows.push(RecordRow::Gap(RecordGap {
-                line,
-                t_s,
-                dropped: fields.u64(c.dropped)?,
-            }));
-            continue;
-        }
-        let mut state = [0.0; 6];
-        for (value, &index) in state.iter_mut().zip(&c.state) {
-            *value = fields.f64(index)?;
-        }
-        rows.push(RecordRow::Cycle(RecordedCycle {
-            line,
-            t_s,
-            seq: fields.u64(c.seq)?,
-            session_id: fields.u64(c.session_id)?,
-            stamp_ns: fields.u64(c.stamp_ns)?,
-            state,
-            x_d: fields.finite(c.x_d)?,
-            psi_d: fields.finite(c.psi_d)?,
-            currents: WheelCurrents {
-                left_a: fields.f64(c.i_l)?,
-                right_a: fields.f64(c.i_r)?,
-            },
-            mode: fields.u32(c.mode)?,
-            fault: fields.u32(c.fault)?,
-            flags: flag_bits,
-        }));
+        rows.push(fields.row(&columns)?);
     }
     Ok(Record { file, rows })
 }
@@ -566,16 +570,13 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
         );
     }
 
-    #[test]
-    fn an_mcap_record_gives_the_rows_its_csv_would() {
+    /// Records, as the daemon does, cycles 1 and 5 (after 3 dropped), a rejected cycle 6 and
+    /// a cycle 7 with a mode and fault no version knows, their stamps from `base` ns.
+    fn write_daemon_mcap(path: &Path, base: u64) {
         use balance_client::messages::trace::{flags as wire, CycleRecord};
         use balance_foxglove::{McapRecorder, WallClock};
 
-        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join("record.MCAP");
         let clock = WallClock::starting_at(0, 1_700_000_000_000_000_000);
-        let base = 5_000_000_000;
         let cycle = |seq: u64| CycleRecord {
             seq,
             session_id: 7,
@@ -605,13 +606,22 @@ fault,flags,reject_reason,S,s3,wake_ns,compute_ns,publish_ns,end_to_end_ns,dropp
             fault: 42,
             ..cycle(7)
         };
-        let mut recorder = McapRecorder::create(&path, None, "test").unwrap();
+        let mut recorder = McapRecorder::create(path, None, "test").unwrap();
         for r in [cycle(1), after_gap, rejected, unknown] {
             recorder
                 .write_cycle(&r, clock.unix_ns(r.time_ns()))
                 .unwrap();
         }
         recorder.finish().unwrap();
+    }
+
+    #[test]
+    fn an_mcap_record_gives_the_rows_its_csv_would() {
+        let dir = std::env::temp_dir().join(format!("daemon-record-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("record.MCAP");
+        let base = 5_000_000_000;
+        write_daemon_mcap(&path, base);
 
         let record = read_record(&path).unwrap();
         assert_eq!(record.rows.len(), 5);
