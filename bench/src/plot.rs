@@ -14,6 +14,8 @@ use balance_plant::plot::plot_comparison_with_reference;
 pub use balance_plant::plot::{pulse_spans, PlotError, Reference, Span, SpanKind};
 use balance_plant::trajectory_csv::read_trajectory;
 use hdrhistogram::Histogram;
+use plotters::coord::combinators::{LogCoord, WithKeyPoints};
+use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// The spans of a daemon record in which the daemon stood in SafeStop or Fault, one per run of
@@ -300,29 +302,8 @@ fn draw_percentiles(
     if series.is_empty() {
         return Err("no samples to plot".into());
     }
-    let err = |e: DrawingAreaErrorKind<_>| e.to_string();
-    let most = series.iter().map(|s| s.histogram.len()).max().unwrap_or(1) as f64;
-    // The x axis ends at the first power of ten beyond the largest sample count (at least
-    // 99 %): further right there is no data.
-    let x_hi = 10f64.powf(most.log10().ceil().clamp(2.0, 6.0));
-    let y_lo = series
-        .iter()
-        .map(|s| s.histogram.min().max(1) as f64 / 1e3)
-        .fold(f64::INFINITY, f64::min);
     let limit_us = limit.map(|l| l.value_ns as f64 / 1e3);
-    let y_lo = limit_us.map_or(y_lo, |l| y_lo.min(l));
-    let y_hi = series
-        .iter()
-        .map(|s| s.histogram.max() as f64 / 1e3)
-        .chain(limit_us)
-        .fold(0.0, f64::max);
-    // Whole 1-2-5 steps around the data so the extreme curves do not touch the frame.
-    let y_lo = decade_ticks(y_lo / 10.0, y_lo)
-        .last()
-        .copied()
-        .unwrap_or(y_lo)
-        .max(0.01);
-    let y_hi = (y_hi * 1.6).max(y_lo * 10.0);
+    let axes = PercentileAxes::around(&series, limit_us);
 
     // The legend gets its own band under the chart, one row per series, so that it never
     // hides a curve however many rows a suite has.
@@ -330,28 +311,110 @@ fn draw_percentiles(
     let legend_px = legend_rows as u32 * LEGEND_ROW_PX + 2 * LEGEND_PAD_PX;
     let size = (LATENCY_SIZE_PX.0, LATENCY_SIZE_PX.1 + legend_px);
     let root = BitMapBackend::new(png, size).into_drawing_area();
-    root.fill(&WHITE).map_err(err)?;
-    let root = root.titled(title, ("sans-serif", 28)).map_err(err)?;
+    root.fill(&WHITE).map_err(drawing_error)?;
+    let root = root
+        .titled(title, ("sans-serif", 28))
+        .map_err(drawing_error)?;
     let chart_px = root.dim_in_pixel().1.saturating_sub(legend_px);
     let (root, legend) = root.split_vertically(chart_px);
+    let mut chart = percentile_chart(&root, &axes)?;
+    for (i, s) in series.iter().enumerate() {
+        let style = colour(i).stroke_width(3);
+        let points = curve(s.histogram);
+        if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(points, 10, 6, style))
+                .map_err(drawing_error)?;
+        } else {
+            chart
+                .draw_series(LineSeries::new(points, style))
+                .map_err(drawing_error)?;
+        }
+        // Two segments either way; a gap between them marks a dashed (floor) series.
+        let gap = if s.dashed { 8 } else { 0 };
+        let segments = [(0, 18 - gap / 2), (18 + gap / 2, 36)];
+        draw_legend_row(&legend, i, segments, style, series_legend_text(s))?;
+    }
+    if let (Some(limit), Some(us)) = (limit, limit_us) {
+        let style = LIMIT_COLOUR.stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(1.0, us), (axes.x_hi, us)],
+                14,
+                8,
+                style,
+            ))
+            .map_err(drawing_error)?;
+        let segments = [(0, 12), (24, 36)];
+        draw_legend_row(&legend, series.len(), segments, style, limit.label.clone())?;
+    }
+    root.present().map_err(drawing_error)?;
+    Ok(())
+}
+
+fn drawing_error<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> String {
+    e.to_string()
+}
+
+/// The ranges of a percentile chart: x from 1 to `x_hi` (1/(1 − p)), y from `y_lo` to `y_hi`
+/// (µs).
+struct PercentileAxes {
+    x_hi: f64,
+    y_lo: f64,
+    y_hi: f64,
+}
+
+impl PercentileAxes {
+    /// Axes that hold every curve of `series` and the limit at `limit_us`.
+    fn around(series: &[&Series<'_>], limit_us: Option<f64>) -> Self {
+        let most = series.iter().map(|s| s.histogram.len()).max().unwrap_or(1) as f64;
+        // The x axis ends at the first power of ten beyond the largest sample count (at least
+        // 99 %): further right there is no data.
+        let x_hi = 10f64.powf(most.log10().ceil().clamp(2.0, 6.0));
+        let y_lo = series
+            .iter()
+            .map(|s| s.histogram.min().max(1) as f64 / 1e3)
+            .fold(f64::INFINITY, f64::min);
+        let y_lo = limit_us.map_or(y_lo, |l| y_lo.min(l));
+        let y_hi = series
+            .iter()
+            .map(|s| s.histogram.max() as f64 / 1e3)
+            .chain(limit_us)
+            .fold(0.0, f64::max);
+        // Whole 1-2-5 steps around the data so the extreme curves do not touch the frame.
+        let y_lo = decade_ticks(y_lo / 10.0, y_lo)
+            .last()
+            .copied()
+            .unwrap_or(y_lo)
+            .max(0.01);
+        let y_hi = (y_hi * 1.6).max(y_lo * 10.0);
+        Self { x_hi, y_lo, y_hi }
+    }
+}
+
+/// The chart area of a percentile chart with its log axes, ticks and grid drawn.
+fn percentile_chart<'a>(
+    root: &DrawingArea<BitMapBackend<'a>, Shift>,
+    axes: &PercentileAxes,
+) -> Result<PercentileChart<'a>, String> {
     let x_keys: Vec<f64> = X_TICKS
         .iter()
         .map(|(x, _)| *x)
-        .filter(|x| *x <= x_hi)
+        .filter(|x| *x <= axes.x_hi)
         .collect();
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .margin(16)
         // Room for the last percentile label, centred on the right edge.
         .margin_right(48)
         .x_label_area_size(56)
         .y_label_area_size(90)
         .build_cartesian_2d(
-            (1.0..x_hi).log_scale().with_key_points(x_keys),
-            (y_lo..y_hi)
+            (1.0..axes.x_hi).log_scale().with_key_points(x_keys),
+            (axes.y_lo..axes.y_hi)
                 .log_scale()
-                .with_key_points(decade_ticks(y_lo, y_hi)),
+                .with_key_points(decade_ticks(axes.y_lo, axes.y_hi)),
         )
-        .map_err(err)?;
+        .map_err(drawing_error)?;
     chart
         .configure_mesh()
         .x_desc("percentile")
@@ -369,85 +432,53 @@ fn draw_percentiles(
         .bold_line_style(BLACK.mix(0.15))
         .light_line_style(WHITE.mix(0.0))
         .draw()
-        .map_err(err)?;
-    for (i, s) in series.iter().enumerate() {
-        let c = colour(i);
-        let points = curve(s.histogram);
-        let style = c.stroke_width(3);
-        if s.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(points, 10, 6, style))
-                .map_err(err)?;
-        } else {
-            chart
-                .draw_series(LineSeries::new(points, style))
-                .map_err(err)?;
-        }
-        let q = |p: f64| s.histogram.value_at_quantile(p) as f64 / 1e3;
-        let label = format!(
-            "{} ({} samples): p50 {} · p99 {} · max {}",
-            s.label,
-            s.histogram.len(),
-            latency_text(q(0.5)),
-            latency_text(q(0.99)),
-            latency_text(s.histogram.max() as f64 / 1e3)
-        );
-        let y = (LEGEND_PAD_PX + i as u32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
-        let x = 110;
-        // Two segments either way; a gap between them marks a dashed (floor) series.
-        let gap = if s.dashed { 8 } else { 0 };
+        .map_err(drawing_error)?;
+    Ok(chart)
+}
+
+/// A percentile chart's drawing context: log x over log y, both with fixed ticks.
+type PercentileChart<'a> = ChartContext<
+    'a,
+    BitMapBackend<'a>,
+    Cartesian2d<WithKeyPoints<LogCoord<f64>>, WithKeyPoints<LogCoord<f64>>>,
+>;
+
+/// A series' legend text: its label, sample count, p50, p99 and maximum.
+fn series_legend_text(s: &Series<'_>) -> String {
+    let q = |p: f64| s.histogram.value_at_quantile(p) as f64 / 1e3;
+    format!(
+        "{} ({} samples): p50 {} · p99 {} · max {}",
+        s.label,
+        s.histogram.len(),
+        latency_text(q(0.5)),
+        latency_text(q(0.99)),
+        latency_text(s.histogram.max() as f64 / 1e3)
+    )
+}
+
+/// Draws legend row `row`: a sample line of two `segments` (px from the row's start) and
+/// `label` after it.
+fn draw_legend_row(
+    legend: &DrawingArea<BitMapBackend<'_>, Shift>,
+    row: usize,
+    segments: [(i32, i32); 2],
+    style: ShapeStyle,
+    label: String,
+) -> Result<(), String> {
+    let y = (LEGEND_PAD_PX + row as u32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
+    let x = 110;
+    for (from, to) in segments {
         legend
-            .draw(&PathElement::new(
-                vec![(x, y), (x + 18 - gap / 2, y)],
-                c.stroke_width(3),
-            ))
-            .map_err(err)?;
-        legend
-            .draw(&PathElement::new(
-                vec![(x + 18 + gap / 2, y), (x + 36, y)],
-                c.stroke_width(3),
-            ))
-            .map_err(err)?;
-        legend
-            .draw(&Text::new(
-                label,
-                (x + 46, y - 9),
-                ("sans-serif", 17).into_font(),
-            ))
-            .map_err(err)?;
+            .draw(&PathElement::new(vec![(x + from, y), (x + to, y)], style))
+            .map_err(drawing_error)?;
     }
-    if let (Some(limit), Some(us)) = (limit, limit_us) {
-        chart
-            .draw_series(DashedLineSeries::new(
-                [(1.0, us), (x_hi, us)],
-                14,
-                8,
-                LIMIT_COLOUR.stroke_width(2),
-            ))
-            .map_err(err)?;
-        let y = (LEGEND_PAD_PX + series.len() as u32 * LEGEND_ROW_PX + LEGEND_ROW_PX / 2) as i32;
-        let x = 110;
-        legend
-            .draw(&PathElement::new(
-                vec![(x, y), (x + 12, y)],
-                LIMIT_COLOUR.stroke_width(2),
-            ))
-            .map_err(err)?;
-        legend
-            .draw(&PathElement::new(
-                vec![(x + 24, y), (x + 36, y)],
-                LIMIT_COLOUR.stroke_width(2),
-            ))
-            .map_err(err)?;
-        legend
-            .draw(&Text::new(
-                limit.label.clone(),
-                (x + 46, y - 9),
-                ("sans-serif", 17).into_font(),
-            ))
-            .map_err(err)?;
-    }
-    root.present().map_err(err)?;
+    legend
+        .draw(&Text::new(
+            label,
+            (x + 46, y - 9),
+            ("sans-serif", 17).into_font(),
+        ))
+        .map_err(drawing_error)?;
     Ok(())
 }
 
