@@ -12,8 +12,8 @@
 //! the kernel puts it wherever there is room, as real hardware never waits for a CPU.
 
 use std::os::unix::fs::FileTypeExt;
-use std::path::Path;
-use std::process::Command;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use balanced::stats::{Stage, StageLatency};
@@ -132,19 +132,72 @@ pub fn run_chain(
             bins.odrive.display()
         ));
     }
-    let hw = ns.path("hw");
-    std::fs::create_dir_all(&hw).map_err(|e| format!("{}: {e}", hw.display()))?;
-    let shipped = config_file("hardware/emulated.toml");
-    let text =
-        std::fs::read_to_string(&shipped).map_err(|e| format!("{}: {e}", shipped.display()))?;
-    let hardware = ns.path("emulated.toml");
-    std::fs::write(
-        &hardware,
-        text.replace("/tmp/balanced-emu", &hw.display().to_string()),
-    )
-    .map_err(|e| format!("{}: {e}", hardware.display()))?;
-    let out = |name: &str| output_file(&ns.path(name)).map_err(|e| e.to_string());
+    let hw = EmulatedHardware::configure(ns)?;
+    let mut daemon = start_daemon(bins, ns, spec, hlog)?;
+    let mut emulator = start_emulator(bins, ns, &hw, duration, plant_priority)?;
+    wait_for_hardware(&mut emulator, ns, &hw)?;
 
+    // --seconds only bounds a driver whose emulator hangs; it is stopped when the plant ends.
+    let bound = duration * 3 + Duration::from_secs(30);
+    let mut driver = start_driver(bins, ns, &hw, bound, plant_cpu, plant_priority)?;
+
+    let emulator_status = emulator.wait_for(bound);
+    if emulator_status.is_none() {
+        emulator.kill();
+    }
+    let driver_status = driver.terminate(DAEMON_STOP);
+    let daemon_status = daemon.terminate(DAEMON_STOP);
+    keep_logs(ns, logs);
+    chain_result(ns, emulator_status, driver_status, daemon_status)
+}
+
+/// Where the emulator puts its bus and IMU: the shipped emulated-hardware config with its
+/// directory moved into the namespace, so that parallel runs do not share a bus.
+struct EmulatedHardware {
+    /// The emulator's directory.
+    dir: PathBuf,
+    /// The emulator's config file.
+    config: PathBuf,
+    /// The CAN bus (a Unix datagram socket).
+    socket: PathBuf,
+    /// The IIO buffer (a FIFO).
+    fifo: PathBuf,
+}
+
+impl EmulatedHardware {
+    fn configure(ns: &Namespace) -> Result<Self, String> {
+        let dir = ns.path("hw");
+        std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        let shipped = config_file("hardware/emulated.toml");
+        let text =
+            std::fs::read_to_string(&shipped).map_err(|e| format!("{}: {e}", shipped.display()))?;
+        let config = ns.path("emulated.toml");
+        std::fs::write(
+            &config,
+            text.replace("/tmp/balanced-emu", &dir.display().to_string()),
+        )
+        .map_err(|e| format!("{}: {e}", config.display()))?;
+        Ok(Self {
+            socket: dir.join("can0.sock"),
+            fifo: dir.join("iio-buffer"),
+            dir,
+            config,
+        })
+    }
+}
+
+/// A process's stdout or stderr file `name` in the namespace.
+fn log_file(ns: &Namespace, name: &str) -> Result<Stdio, String> {
+    output_file(&ns.path(name)).map_err(|e| e.to_string())
+}
+
+/// Starts the daemon as in the event product row and waits until it is ready.
+fn start_daemon(
+    bins: &Binaries,
+    ns: &Namespace,
+    spec: &DaemonSpec,
+    hlog: &Path,
+) -> Result<Guard, String> {
     let mut cmd = Command::new(&bins.daemon);
     cmd.arg("--config")
         .arg(config_file("balanced.toml"))
@@ -153,37 +206,55 @@ pub fn run_chain(
         .arg(hlog)
         .arg("--report-json")
         .arg(ns.path("report.json"))
-        .stdout(out("daemon.out")?)
-        .stderr(out("daemon.err")?);
+        .stdout(log_file(ns, "daemon.out")?)
+        .stderr(log_file(ns, "daemon.err")?);
     let mut daemon = Guard::spawn(&mut cmd, "balanced", None)
         .map_err(|e| format!("cannot start {}: {e}", bins.daemon.display()))?;
     wait_ready(&mut daemon, &ns.path("daemon.err"))?;
+    Ok(daemon)
+}
 
+/// Starts the emulated hardware around the simulated robot, paper-nominal for `duration`.
+fn start_emulator(
+    bins: &Binaries,
+    ns: &Namespace,
+    hw: &EmulatedHardware,
+    duration: Duration,
+    plant_priority: Option<u8>,
+) -> Result<Guard, String> {
     let seconds = format!("{:.3}", duration.as_secs_f64());
     let mut cmd = Command::new(&bins.plant);
     cmd.current_dir(workspace())
         .args(["--mode", "hardware", "--hardware"])
-        .arg(&hardware)
+        .arg(&hw.config)
         .arg("--scenario")
         .arg(config_file("scenarios/paper-nominal.toml"))
         .arg("--out")
         .arg(ns.path("trajectory.csv"))
         .args(["--duration", &seconds])
-        .stdout(out("plant.out")?)
-        .stderr(out("plant.err")?);
-    let mut emulator = Guard::spawn_with(
+        .stdout(log_file(ns, "plant.out")?)
+        .stderr(log_file(ns, "plant.err")?);
+    Guard::spawn_with(
         &mut cmd,
         "balance-plant --mode hardware",
         None,
         plant_priority,
     )
-    .map_err(|e| format!("cannot start {}: {e}", bins.plant.display()))?;
-    let (socket, fifo) = (hw.join("can0.sock"), hw.join("iio-buffer"));
+    .map_err(|e| format!("cannot start {}: {e}", bins.plant.display()))
+}
+
+/// Waits until the emulator has made its bus socket and IIO buffer, which the driver opens
+/// as it starts.
+fn wait_for_hardware(
+    emulator: &mut Guard,
+    ns: &Namespace,
+    hw: &EmulatedHardware,
+) -> Result<(), String> {
     let deadline = Instant::now() + HARDWARE_START;
     let is = |path: &Path, kind: fn(&std::fs::FileType) -> bool| {
         std::fs::symlink_metadata(path).is_ok_and(|m| kind(&m.file_type()))
     };
-    while !(is(&socket, |t| t.is_socket()) && is(&fifo, |t| t.is_fifo())) {
+    while !(is(&hw.socket, |t| t.is_socket()) && is(&hw.fifo, |t| t.is_fifo())) {
         if emulator.try_status().is_some() || Instant::now() > deadline {
             return Err(format!(
                 "the emulator made no bus and IIO buffer within {HARDWARE_START:?}: {}",
@@ -194,37 +265,49 @@ pub fn run_chain(
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    Ok(())
+}
 
-    // --seconds only bounds a driver whose emulator hangs; it is stopped when the plant ends.
-    let bound = duration * 3 + Duration::from_secs(30);
+/// Starts balance-odrive on the emulated bus and IMU, where balance-plant stands in the other
+/// rows; it gives up after `bound`.
+fn start_driver(
+    bins: &Binaries,
+    ns: &Namespace,
+    hw: &EmulatedHardware,
+    bound: Duration,
+    plant_cpu: Option<usize>,
+    plant_priority: Option<u8>,
+) -> Result<Guard, String> {
     let mut cmd = Command::new(&bins.odrive);
     let set = |key: &str, value: String| ["--set".to_string(), format!("{key}={value}")];
     cmd.arg("--config")
         .arg(config_file("odrive.toml"))
         .args(set("robot_name", format!("\"{}\"", ns.robot)))
         .args(set("ipc.prefix", format!("\"{}\"", ns.prefix)))
-        .args(set("can.bus", format!("\"unix:{}\"", socket.display())))
+        .args(set("can.bus", format!("\"unix:{}\"", hw.socket.display())))
         .args(set(
             "imu.device_dir",
-            format!("\"{}\"", hw.join("iio").join("iio:device0").display()),
+            format!("\"{}\"", hw.dir.join("iio").join("iio:device0").display()),
         ))
-        .args(set("imu.buffer", format!("\"{}\"", fifo.display())))
+        .args(set("imu.buffer", format!("\"{}\"", hw.fifo.display())))
         .args(["--seconds", &format!("{:.0}", bound.as_secs_f64())])
         .arg("--report-json")
         .arg(ns.path("driver.json"))
-        .stdout(out("driver.out")?)
-        .stderr(out("driver.err")?);
+        .stdout(log_file(ns, "driver.out")?)
+        .stderr(log_file(ns, "driver.err")?);
     let cpus = plant_cpu.map(|c| vec![c]);
-    let mut driver = Guard::spawn_with(&mut cmd, "balance-odrive", cpus.as_deref(), plant_priority)
-        .map_err(|e| format!("cannot start {}: {e}", bins.odrive.display()))?;
+    Guard::spawn_with(&mut cmd, "balance-odrive", cpus.as_deref(), plant_priority)
+        .map_err(|e| format!("cannot start {}: {e}", bins.odrive.display()))
+}
 
-    let emulator_status = emulator.wait_for(bound);
-    if emulator_status.is_none() {
-        emulator.kill();
-    }
-    let driver_status = driver.terminate(DAEMON_STOP);
-    let daemon_status = daemon.terminate(DAEMON_STOP);
-    keep_logs(ns, logs);
+/// The row's numbers from the three processes' exits and reports, or why there are none:
+/// the emulator's exit first, then the driver's, then the daemon's.
+fn chain_result(
+    ns: &Namespace,
+    emulator_status: Option<ExitStatus>,
+    driver_status: Option<ExitStatus>,
+    daemon_status: Option<ExitStatus>,
+) -> Result<ChainRun, String> {
     let read = |name: &str| std::fs::read_to_string(ns.path(name)).unwrap_or_default();
     let (plant_err, driver_err) = (read("plant.err"), read("driver.err"));
     match emulator_status {
@@ -279,7 +362,7 @@ fn keep_logs(ns: &Namespace, logs: &Path) {
     let with = |ext: &str| {
         let mut name = logs.as_os_str().to_owned();
         name.push(ext);
-        std::path::PathBuf::from(name)
+        PathBuf::from(name)
     };
     let read = |f: &str| std::fs::read_to_string(ns.path(f)).unwrap_or_default();
     for (ext, files) in [
