@@ -593,6 +593,35 @@ pub fn run_pairs_driven_by(
     duration: Duration,
     driver: &DriverProgram,
 ) -> Result<Vec<PairRun>, String> {
+    let mut daemons = start_daemons(bins, pairs, mode)?;
+    let mut plants = start_drivers(bins, pairs, mode, duration, driver)?;
+    let before: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
+    // A realtime plant runs `duration`; a lockstep one as long as the daemon takes, bounded
+    // by the plant's own per-step timeout.
+    let bound = duration * 3 + Duration::from_secs(30);
+    let (plant_failures, driver_cpu) = wait_for_drivers(&mut plants, pairs, driver, bound);
+    let after: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
+    let mut runs = Vec::new();
+    let mut errors = plant_failures;
+    for (i, (daemon, pair)) in daemons.iter_mut().zip(pairs).enumerate() {
+        let cpu = cpu_between(before[i], after[i]);
+        if let Some(run) = finish_pair(i, daemon, pair, driver, cpu, driver_cpu[i], &mut errors)? {
+            runs.push(run);
+        }
+    }
+    if errors.is_empty() {
+        Ok(runs)
+    } else {
+        Err(errors.join("; "))
+    }
+}
+
+/// Starts every pair's daemon, each ready before the next starts.
+fn start_daemons(
+    bins: &Binaries,
+    pairs: &[PairSpec<'_>],
+    mode: PlantMode,
+) -> Result<Vec<Guard>, String> {
     let mut daemons = Vec::new();
     for pair in pairs {
         let mut cmd = Command::new(&bins.daemon);
@@ -613,6 +642,18 @@ pub fn run_pairs_driven_by(
         wait_ready(&mut guard, &pair.ns.path("daemon.err"))?;
         daemons.push(guard);
     }
+    Ok(daemons)
+}
+
+/// Starts every pair's driver, each with the moment it started, from which its CPU share is
+/// taken.
+fn start_drivers(
+    bins: &Binaries,
+    pairs: &[PairSpec<'_>],
+    mode: PlantMode,
+    duration: Duration,
+    driver: &DriverProgram,
+) -> Result<Vec<(Guard, Instant)>, String> {
     let mut plants = Vec::new();
     for pair in pairs {
         let mut cmd = driver.command(bins, pair, mode, duration)?;
@@ -631,10 +672,18 @@ pub fn run_pairs_driven_by(
             started,
         ));
     }
-    let before: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
-    // A realtime plant runs `duration`; a lockstep one as long as the daemon takes, bounded
-    // by the plant's own per-step timeout.
-    let bound = duration * 3 + Duration::from_secs(30);
+    Ok(plants)
+}
+
+/// Waits up to `bound` for each driver in turn, killing one that does not end. Returns why
+/// drivers failed, and each driver's CPU time as a share of its wall time (`None` for one
+/// that failed).
+fn wait_for_drivers(
+    plants: &mut [(Guard, Instant)],
+    pairs: &[PairSpec<'_>],
+    driver: &DriverProgram,
+    bound: Duration,
+) -> (Vec<String>, Vec<Option<f64>>) {
     let mut plant_failures = Vec::new();
     let mut driver_cpu = vec![None; plants.len()];
     for (i, (plant, started)) in plants.iter_mut().enumerate() {
@@ -659,75 +708,81 @@ pub fn run_pairs_driven_by(
             }
         }
     }
-    let after: Vec<_> = daemons.iter().map(|d| cpu_sample(d.pid())).collect();
-    let mut runs = Vec::new();
-    let mut errors = plant_failures;
-    for (i, (daemon, pair)) in daemons.iter_mut().zip(pairs).enumerate() {
-        let status = daemon.terminate(DAEMON_STOP);
-        let err = std::fs::read_to_string(pair.ns.path("daemon.err")).unwrap_or_default();
-        let report = match (status, read_daemon_report(&pair.ns.path("report.json"))) {
-            (Some(s), Ok(report)) if s.success() => report,
-            (status, report) => {
-                let why = report.err().unwrap_or_default();
-                errors.push(format!(
-                    "daemon {i} ({}) ended with {status:?} without a report {why}: {}",
-                    pair.ns.robot,
-                    err.trim()
-                ));
-                continue;
-            }
-        };
-        let record_bytes = match pair.daemon.record.file_name() {
-            None => None,
-            Some(name) => match std::fs::metadata(pair.ns.path(name)) {
-                Ok(meta) => Some(meta.len()),
-                Err(e) => {
-                    errors.push(format!(
-                        "daemon {i} ({}) exited cleanly but its --record {name} is unreadable: {e}",
-                        pair.ns.robot
-                    ));
-                    continue;
-                }
-            },
-        };
-        let histograms = read_interval_log(&pair.hlog).map_err(|e| e.to_string())?;
-        let trajectory = read_trajectory(&pair.ns.path("trajectory.csv")).unwrap_or_default();
-        let fell_at_s = trajectory
-            .iter()
-            .find(|r| has_fallen(&r.state))
-            .map(|r| r.t);
-        if let Some(logs) = &pair.logs {
-            keep_logs(pair.ns, logs);
+    (plant_failures, driver_cpu)
+}
+
+/// Stops pair `i`'s daemon and reads what the pair left: its report, record, interval log,
+/// trajectory and the driver's summary line. A pair without a report or a readable record is
+/// pushed onto `errors` (`None`), so that every pair's failure is named; an unreadable
+/// interval log ends the run.
+fn finish_pair(
+    i: usize,
+    daemon: &mut Guard,
+    pair: &PairSpec<'_>,
+    driver: &DriverProgram,
+    cpu: Option<CpuUse>,
+    driver_cpu: Option<f64>,
+    errors: &mut Vec<String>,
+) -> Result<Option<PairRun>, String> {
+    let status = daemon.terminate(DAEMON_STOP);
+    let err = std::fs::read_to_string(pair.ns.path("daemon.err")).unwrap_or_default();
+    let report = match (status, read_daemon_report(&pair.ns.path("report.json"))) {
+        (Some(s), Ok(report)) if s.success() => report,
+        (status, report) => {
+            let why = report.err().unwrap_or_default();
+            errors.push(format!(
+                "daemon {i} ({}) ended with {status:?} without a report {why}: {}",
+                pair.ns.robot,
+                err.trim()
+            ));
+            return Ok(None);
         }
-        let plant_line = std::fs::read_to_string(pair.ns.path("plant.out"))
-            .unwrap_or_default()
+    };
+    let record_bytes = match pair.daemon.record.file_name() {
+        None => None,
+        Some(name) => match std::fs::metadata(pair.ns.path(name)) {
+            Ok(meta) => Some(meta.len()),
+            Err(e) => {
+                errors.push(format!(
+                    "daemon {i} ({}) exited cleanly but its --record {name} is unreadable: {e}",
+                    pair.ns.robot
+                ));
+                return Ok(None);
+            }
+        },
+    };
+    let histograms = read_interval_log(&pair.hlog).map_err(|e| e.to_string())?;
+    let trajectory = read_trajectory(&pair.ns.path("trajectory.csv")).unwrap_or_default();
+    let fell_at_s = trajectory
+        .iter()
+        .find(|r| has_fallen(&r.state))
+        .map(|r| r.t);
+    if let Some(logs) = &pair.logs {
+        keep_logs(pair.ns, logs);
+    }
+    let plant_line = std::fs::read_to_string(pair.ns.path("plant.out"))
+        .unwrap_or_default()
+        .lines()
+        .find(|l| driver.is_summary(l))
+        .unwrap_or("")
+        .to_string();
+    Ok(Some(PairRun {
+        histograms,
+        report,
+        cpu,
+        plant_line,
+        hlog: pair.hlog.clone(),
+        fell_at_s,
+        plant_cycles: trajectory.len() as u64,
+        transitions: err
             .lines()
-            .find(|l| driver.is_summary(l))
-            .unwrap_or("")
-            .to_string();
-        runs.push(PairRun {
-            histograms,
-            report,
-            cpu: cpu_between(before[i], after[i]),
-            plant_line,
-            hlog: pair.hlog.clone(),
-            fell_at_s,
-            plant_cycles: trajectory.len() as u64,
-            transitions: err
-                .lines()
-                // The daemon logs each transition as `[t s] #n From -> To on event (cause C)`.
-                .filter(|l| l.contains("] #") && l.contains(" -> "))
-                .map(|l| l.trim_start_matches("balanced: ").to_string())
-                .collect(),
-            record_bytes,
-            driver_cpu: driver_cpu[i],
-        });
-    }
-    if errors.is_empty() {
-        Ok(runs)
-    } else {
-        Err(errors.join("; "))
-    }
+            // The daemon logs each transition as `[t s] #n From -> To on event (cause C)`.
+            .filter(|l| l.contains("] #") && l.contains(" -> "))
+            .map(|l| l.trim_start_matches("balanced: ").to_string())
+            .collect(),
+        record_bytes,
+        driver_cpu,
+    }))
 }
 
 /// Copies a pair's outputs next to the report (best effort: they are for reading, the
