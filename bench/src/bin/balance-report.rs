@@ -19,6 +19,7 @@
 //! driver's seq numbers count its own samples from its calibration on, not plant steps, so
 //! each cycle goes where its stamp meets the truth's CLOCK_MONOTONIC.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -37,6 +38,7 @@ use balance_plant::trajectory_csv::read_trajectory;
 use balanced::config::DaemonConfig;
 use balanced::stats::Stage;
 use clap::Parser;
+use hdrhistogram::Histogram;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -257,6 +259,107 @@ fn daemon_reference(record: &Record, record_time: &RecordTime) -> Option<Referen
     Some(reference)
 }
 
+/// The deadline budget drawn across latency.png: `--budget-us` when given, else the
+/// config's, with the control period beside it so that the headroom can be read off.
+fn deadline_budget(budget_us: Option<u64>, config: Option<&DaemonConfig>) -> Option<Limit> {
+    match (budget_us, config) {
+        (Some(us), _) => Some(Limit {
+            value_ns: us * 1000,
+            label: format!("deadline budget {} (--budget-us)", latency_text(us as f64)),
+        }),
+        (None, Some(config)) => {
+            let lp = &config.control_loop;
+            Some(Limit {
+                value_ns: lp.deadline_budget_ns,
+                label: format!(
+                    "deadline budget {} (loop.deadline_budget_us; the control period is {})",
+                    latency_text(lp.deadline_budget_ns as f64 / 1e3),
+                    latency_text(lp.period_ns() as f64 / 1e3)
+                ),
+            })
+        }
+        (None, None) => None,
+    }
+}
+
+/// What trajectory.png draws over the trajectory: the scenario's pulses and the daemon's
+/// stops shaded, and the daemon's reference dashed (`None`: the trajectory's own). The
+/// record's cycles are placed by the truth's clock when there is one, else on the plant's
+/// time (`times`, the trajectory's, `length_s` long).
+fn trajectory_overlays(
+    scenario: Option<&Scenario>,
+    record: Option<&Record>,
+    truth: Option<&[TruthRow]>,
+    times: &[f64],
+    length_s: f64,
+) -> (Vec<Span>, Option<Reference>) {
+    let mut spans: Vec<Span> = scenario.map(pulse_spans).unwrap_or_default();
+    let mut reference = None;
+    if let Some(record) = record {
+        let record_time = match truth {
+            Some(truth) => RecordTime::Truth(TruthTime::new(record, truth)),
+            None => {
+                let plant_time = PlantTime::new(record, times);
+                plant_time.check(record, length_s);
+                RecordTime::Plant(plant_time)
+            }
+        };
+        spans.extend(stop_spans(record, |cycle| record_time.of(cycle)));
+        reference = daemon_reference(record, &record_time);
+    }
+    (spans, reference)
+}
+
+/// The curves of latency.png: the daemon's stages in its report order, then any other tag
+/// the log carries.
+fn stage_series(histograms: &BTreeMap<String, Histogram<u64>>) -> Vec<Series<'_>> {
+    let mut series = Vec::new();
+    for stage in Stage::ALL {
+        if let Some(h) = histograms.get(stage.name()) {
+            series.push(Series {
+                label: stage.name().to_string(),
+                histogram: h,
+                dashed: false,
+            });
+        }
+    }
+    for (tag, h) in histograms {
+        if !Stage::ALL.iter().any(|s| s.name() == tag) {
+            series.push(Series {
+                label: if tag.is_empty() {
+                    "untagged".into()
+                } else {
+                    tag.clone()
+                },
+                histogram: h,
+                dashed: false,
+            });
+        }
+    }
+    series
+}
+
+/// Draws DIR/estimate.png from the driver's estimate log `estimate` over `truth` and prints
+/// the error summary; returns the figure's path.
+fn estimate_figure(
+    estimate: &Path,
+    truth: &[TruthRow],
+    out_dir: &Path,
+    ran: &str,
+) -> Result<PathBuf, String> {
+    let estimates = read_estimate(estimate).map_err(|e| format!("--estimate: {e}"))?;
+    let joined = join(&estimates, truth);
+    let estimate_png = out_dir.join("estimate.png");
+    plot_estimate(
+        &estimate_png,
+        &format!("estimate (dashed) against the truth (solid): {ran}"),
+        &joined,
+    )
+    .map_err(|e| e.to_string())?;
+    println!("{}", summary_line(&joined));
+    Ok(estimate_png)
+}
+
 fn run(args: &Args) -> Result<(), String> {
     std::fs::create_dir_all(&args.out_dir)
         .map_err(|e| format!("{}: cannot create: {e}", args.out_dir.display()))?;
@@ -282,24 +385,7 @@ fn run(args: &Args) -> Result<(), String> {
         .controller
         .clone()
         .or_else(|| config.as_ref().map(|c| c.controller.name().to_string()));
-    let budget = match (args.budget_us, &config) {
-        (Some(us), _) => Some(Limit {
-            value_ns: us * 1000,
-            label: format!("deadline budget {} (--budget-us)", latency_text(us as f64)),
-        }),
-        (None, Some(config)) => {
-            let lp = &config.control_loop;
-            Some(Limit {
-                value_ns: lp.deadline_budget_ns,
-                label: format!(
-                    "deadline budget {} (loop.deadline_budget_us; the control period is {})",
-                    latency_text(lp.deadline_budget_ns as f64 / 1e3),
-                    latency_text(lp.period_ns() as f64 / 1e3)
-                ),
-            })
-        }
-        (None, None) => None,
-    };
+    let budget = deadline_budget(args.budget_us, config.as_ref());
 
     let times: Vec<f64> = read_trajectory(&args.trajectory)
         .map_err(|e| format!("--trajectory: {e}"))?
@@ -317,20 +403,13 @@ fn run(args: &Args) -> Result<(), String> {
         .transpose()
         .map_err(|e| format!("--truth: {e}"))?;
 
-    let mut spans: Vec<Span> = scenario.as_ref().map(pulse_spans).unwrap_or_default();
-    let mut reference = None;
-    if let Some(record) = &record {
-        let record_time = match &truth {
-            Some(truth) => RecordTime::Truth(TruthTime::new(record, truth)),
-            None => {
-                let plant_time = PlantTime::new(record, &times);
-                plant_time.check(record, length_s);
-                RecordTime::Plant(plant_time)
-            }
-        };
-        spans.extend(stop_spans(record, |cycle| record_time.of(cycle)));
-        reference = daemon_reference(record, &record_time);
-    }
+    let (spans, reference) = trajectory_overlays(
+        scenario.as_ref(),
+        record.as_ref(),
+        truth.as_deref(),
+        &times,
+        length_s,
+    );
     let trajectory_png = args.out_dir.join("trajectory.png");
     plot_trajectory(
         &args.trajectory,
@@ -343,51 +422,17 @@ fn run(args: &Args) -> Result<(), String> {
     .map_err(|e| e.to_string())?;
 
     let histograms = read_interval_log(&args.hlog).map_err(|e| e.to_string())?;
-    // The daemon's stages in its report order, then any other tag the log carries.
-    let mut series = Vec::new();
-    for stage in Stage::ALL {
-        if let Some(h) = histograms.get(stage.name()) {
-            series.push(Series {
-                label: stage.name().to_string(),
-                histogram: h,
-                dashed: false,
-            });
-        }
-    }
-    for (tag, h) in &histograms {
-        if !Stage::ALL.iter().any(|s| s.name() == tag) {
-            series.push(Series {
-                label: if tag.is_empty() {
-                    "untagged".into()
-                } else {
-                    tag.clone()
-                },
-                histogram: h,
-                dashed: false,
-            });
-        }
-    }
     let latency_png = args.out_dir.join("latency.png");
     plot_percentiles_with_limit(
         &latency_png,
         &format!("latency per stage: {ran}"),
-        &series,
+        &stage_series(&histograms),
         budget.as_ref(),
     )
     .map_err(|e| e.to_string())?;
     let mut figures = vec![trajectory_png, latency_png];
     if let (Some(estimate), Some(truth)) = (&args.estimate, &truth) {
-        let estimates = read_estimate(estimate).map_err(|e| format!("--estimate: {e}"))?;
-        let joined = join(&estimates, truth);
-        let estimate_png = args.out_dir.join("estimate.png");
-        plot_estimate(
-            &estimate_png,
-            &format!("estimate (dashed) against the truth (solid): {ran}"),
-            &joined,
-        )
-        .map_err(|e| e.to_string())?;
-        println!("{}", summary_line(&joined));
-        figures.push(estimate_png);
+        figures.push(estimate_figure(estimate, truth, &args.out_dir, &ran)?);
     }
     let names: Vec<String> = figures.iter().map(|f| f.display().to_string()).collect();
     println!("figures: {}", names.join(" "));
