@@ -627,68 +627,93 @@ pub fn parse_gains(
     let mut hsmc_section = reader.table("hsmc")?;
     let hsmc = read_law(&mut hsmc_section)?;
     hsmc_section.finish()?;
+    let ahsmc = read_ahsmc(reader.table("ahsmc")?)?;
+    let lqr = read_lqr(reader.table("lqr")?)?;
+    reader.finish()?;
 
-    let mut ahsmc_section = reader.table("ahsmc")?;
-    let law = read_law(&mut ahsmc_section)?;
+    let gains = GainSet {
+        hsmc,
+        ahsmc,
+        lqr,
+        i_max_a,
+        allow_unstable_surface,
+    };
+    check_gains(file, gains, robot)
+}
+
+/// The `[ahsmc]` section: the HSMC law's keys, then the adaptation's, then `[ahsmc.rbf]`.
+fn read_ahsmc(mut section: TableReader<'_>) -> Result<AhsmcGains, ConfigError> {
+    let law = read_law(&mut section)?;
     let nn = Allowed::NonNegative;
     let learning_rates = [
-        ahsmc_section.f64("f1", nn)?,
-        ahsmc_section.f64("f2", nn)?,
-        ahsmc_section.f64("f3", nn)?,
+        section.f64("f1", nn)?,
+        section.f64("f2", nn)?,
+        section.f64("f3", nn)?,
     ];
-    let alpha = ahsmc_section.f64("alpha", nn)?;
-    let sigma = ahsmc_section.f64("sigma", nn)?;
-    let form = match ahsmc_section.choice("form", &["paper", "residual"])? {
+    let alpha = section.f64("alpha", nn)?;
+    let sigma = section.f64("sigma", nn)?;
+    let form = match section.choice("form", &["paper", "residual"])? {
         "residual" => EstimateForm::Residual,
         _ => EstimateForm::Paper,
     };
-    let weight_norm_max = ahsmc_section.f64_or(
+    let weight_norm_max = section.f64_or(
         "weight_norm_max",
         AhsmcGains::DEFAULT.weight_norm_max,
         Allowed::Positive,
     )?;
-    let mut rbf_section = ahsmc_section.table("rbf")?;
-    let nodes = rbf_section.usize_in("nodes", 1, MAX_RBF_NODES)?;
-    let lo = rbf_section.f64_array::<6>("lo", Allowed::Finite)?;
-    let hi = rbf_section.f64_array::<6>("hi", Allowed::Finite)?;
+    let rbf = read_rbf(section.table("rbf")?)?;
+    section.finish()?;
+    Ok(AhsmcGains {
+        law,
+        learning_rates,
+        alpha,
+        sigma,
+        form,
+        rbf,
+        weight_norm_max,
+    })
+}
+
+/// The `[ahsmc.rbf]` section; each centre range must be non-empty (`hi > lo`).
+fn read_rbf(mut section: TableReader<'_>) -> Result<RbfLayout, ConfigError> {
+    let nodes = section.usize_in("nodes", 1, MAX_RBF_NODES)?;
+    let lo = section.f64_array::<6>("lo", Allowed::Finite)?;
+    let hi = section.f64_array::<6>("hi", Allowed::Finite)?;
     for j in 0..6 {
         if hi[j] <= lo[j] {
-            return Err(rbf_section.error(ConfigErrorKind::OutOfRange {
-                key: rbf_section.key_path(&format!("hi[{j}]")),
+            return Err(section.error(ConfigErrorKind::OutOfRange {
+                key: section.key_path(&format!("hi[{j}]")),
                 value: format!("{}", hi[j]),
                 allowed: format!("> lo[{j}] = {}", lo[j]),
             }));
         }
     }
-    let b = rbf_section.f64("b", Allowed::Positive)?;
-    rbf_section.finish()?;
-    ahsmc_section.finish()?;
+    let b = section.f64("b", Allowed::Positive)?;
+    section.finish()?;
+    Ok(RbfLayout { nodes, lo, hi, b })
+}
 
-    let mut lqr_section = reader.table("lqr")?;
+/// The `[lqr]` section.
+fn read_lqr(mut section: TableReader<'_>) -> Result<LqrWeights, ConfigError> {
+    let nn = Allowed::NonNegative;
     let lqr = LqrWeights {
-        q_pitch: lqr_section.f64_array::<4>("q_pitch", nn)?,
-        r_pitch: lqr_section.f64("r_pitch", Allowed::Positive)?,
-        q_yaw: lqr_section.f64_array::<2>("q_yaw", nn)?,
-        r_yaw: lqr_section.f64("r_yaw", Allowed::Positive)?,
+        q_pitch: section.f64_array::<4>("q_pitch", nn)?,
+        r_pitch: section.f64("r_pitch", Allowed::Positive)?,
+        q_yaw: section.f64_array::<2>("q_yaw", nn)?,
+        r_yaw: section.f64("r_yaw", Allowed::Positive)?,
     };
-    lqr_section.finish()?;
-    reader.finish()?;
+    section.finish()?;
+    Ok(lqr)
+}
 
-    let gains = GainSet {
-        hsmc,
-        ahsmc: AhsmcGains {
-            law,
-            learning_rates,
-            alpha,
-            sigma,
-            form,
-            rbf: RbfLayout { nodes, lo, hi, b },
-            weight_norm_max,
-        },
-        lqr,
-        i_max_a,
-        allow_unstable_surface,
-    };
+/// Checks in-range `gains` against the nominal `robot`: the HSMC surface, then the AHSMC
+/// surface (each refused when unstable, or let through with a warning when the file allows
+/// it), then the LQR's Riccati solution.
+fn check_gains(
+    file: &str,
+    gains: GainSet,
+    robot: &RobotParams,
+) -> Result<LoadedGains, ConfigError> {
     let rejected = |section: &str, err: ControllerBuildError| ConfigError {
         file: file.to_string(),
         kind: ConfigErrorKind::Rejected {
@@ -701,7 +726,7 @@ pub fn parse_gains(
         let zero_dynamics = validate_law(robot, law, SurfacePolicy::RequireStable);
         match zero_dynamics {
             Ok(z) => Ok(z),
-            Err(ControllerBuildError::UnstableSurface(err)) if allow_unstable_surface => {
+            Err(ControllerBuildError::UnstableSurface(err)) if gains.allow_unstable_surface => {
                 warnings.push(format!(
                     "WARNING: {file}: [{section}] allow_unstable_surface = true lets through {err}"
                 ));
