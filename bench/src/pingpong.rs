@@ -151,10 +151,9 @@ pub fn ping_pong(
     duration: Duration,
 ) -> Result<PingPongResult, String> {
     let Placement {
-        control_cpu,
-        control_priority: priority,
         plant_cpu,
         plant_priority,
+        ..
     } = *placement;
     let rendezvous = Rendezvous {
         ipc: ns.ipc(),
@@ -162,21 +161,8 @@ pub fn ping_pong(
         socket_dir: ns.dir.clone(),
     };
     let bound = CONNECT_TIMEOUT + duration + Duration::from_secs(5);
-    let mut cmd = Command::new(exe);
-    cmd.arg("pong")
-        .args(["--transport", transport.name()])
-        .args(["--prefix", &ns.prefix, "--robot", &ns.robot])
-        .arg("--socket-dir")
-        .arg(&ns.dir)
-        .args(["--priority", &priority.to_string()])
-        .args(["--seconds", &format!("{:.3}", bound.as_secs_f64())]);
-    if let Some(cpu) = control_cpu {
-        cmd.args(["--cpu", &cpu.to_string()]);
-    }
     let err_path = ns.path("pong.err");
-    cmd.stdout(output_file(&ns.path("pong.out")).map_err(|e| e.to_string())?)
-        .stderr(output_file(&err_path).map_err(|e| e.to_string())?);
-    let mut pong = Guard::spawn(&mut cmd, "pong", None).map_err(|e| e.to_string())?;
+    let mut pong = spawn_pong(exe, transport, ns, placement, bound)?;
     let ping = std::thread::Builder::new()
         .name("bench-ping".into())
         .spawn(move || -> Result<PingPongResult, String> {
@@ -187,37 +173,7 @@ pub fn ping_pong(
             if let Some(p) = plant_priority {
                 set_current_thread_fifo(p).map_err(|e| e.to_string())?;
             }
-            match transport {
-                Transport::RawBusy | Transport::RawEvent => {
-                    let ends =
-                        RawEnds::<StateSample, CurrentCommand>::open(&rendezvous, "ping", "pong")?;
-                    let event = transport == Transport::RawEvent;
-                    run_ping(period_ns, duration, |seq, timeout| {
-                        ends.exchange(seq, timeout, event)
-                    })
-                }
-                Transport::Ports => {
-                    let mut driver = Driver::builder(&rendezvous.robot)
-                        .ipc(rendezvous.ipc.clone())
-                        .create()
-                        .map_err(|e| e.to_string())?;
-                    run_ping(period_ns, duration, |_, timeout| {
-                        let sent = driver
-                            .publish_state(&StateReading::default())
-                            .map_err(|e| e.to_string())?;
-                        let reply = driver
-                            .wait_command_answering(sent.seq, timeout)
-                            .map_err(|e| e.to_string())?;
-                        Ok(reply.map(|c| (sent.stamp_ns, c.issued_ns, now_ns())))
-                    })
-                }
-                Transport::Unix => {
-                    let socket = UnixPing::open(&rendezvous)?;
-                    run_ping(period_ns, duration, |seq, timeout| {
-                        socket.exchange(seq, timeout)
-                    })
-                }
-            }
+            ping(transport, &rendezvous, period_ns, duration)
         })
         .map_err(|e| format!("cannot spawn the ping thread: {e}"))?;
     let result = ping
@@ -232,6 +188,70 @@ pub fn ping_pong(
             format!("{e}; pong: {}", pong_err.trim())
         }
     })
+}
+
+/// Starts the pong process on the control side (its CPU and priority); it ends by itself
+/// after `bound`, should the suite not stop it.
+fn spawn_pong(
+    exe: &Path,
+    transport: Transport,
+    ns: &Namespace,
+    placement: &Placement,
+    bound: Duration,
+) -> Result<Guard, String> {
+    let mut cmd = Command::new(exe);
+    cmd.arg("pong")
+        .args(["--transport", transport.name()])
+        .args(["--prefix", &ns.prefix, "--robot", &ns.robot])
+        .arg("--socket-dir")
+        .arg(&ns.dir)
+        .args(["--priority", &placement.control_priority.to_string()])
+        .args(["--seconds", &format!("{:.3}", bound.as_secs_f64())]);
+    if let Some(cpu) = placement.control_cpu {
+        cmd.args(["--cpu", &cpu.to_string()]);
+    }
+    cmd.stdout(output_file(&ns.path("pong.out")).map_err(|e| e.to_string())?)
+        .stderr(output_file(&ns.path("pong.err")).map_err(|e| e.to_string())?);
+    Guard::spawn(&mut cmd, "pong", None).map_err(|e| e.to_string())
+}
+
+/// The ping end over `transport`, on the calling thread.
+fn ping(
+    transport: Transport,
+    rendezvous: &Rendezvous,
+    period_ns: u64,
+    duration: Duration,
+) -> Result<PingPongResult, String> {
+    match transport {
+        Transport::RawBusy | Transport::RawEvent => {
+            let ends = RawEnds::<StateSample, CurrentCommand>::open(rendezvous, "ping", "pong")?;
+            let event = transport == Transport::RawEvent;
+            run_ping(period_ns, duration, |seq, timeout| {
+                ends.exchange(seq, timeout, event)
+            })
+        }
+        Transport::Ports => {
+            let mut driver = Driver::builder(&rendezvous.robot)
+                .ipc(rendezvous.ipc.clone())
+                .create()
+                .map_err(|e| e.to_string())?;
+            run_ping(period_ns, duration, |_, timeout| {
+                let sent = driver
+                    .publish_state(&StateReading::default())
+                    .map_err(|e| e.to_string())?;
+                let reply = driver
+                    .wait_command_answering(sent.seq, timeout)
+                    .map_err(|e| e.to_string())?;
+                Ok(reply.map(|c| (sent.stamp_ns, c.issued_ns, now_ns())))
+            })
+        }
+        Transport::Unix => {
+            let socket = UnixPing::open(rendezvous)?;
+            run_ping(period_ns, duration, |seq, timeout| {
+                socket.exchange(seq, timeout)
+            })
+        }
+    }
 }
 
 /// Confirms the connection, then paces exchanges at `period_ns` for `duration`. An exchange
@@ -543,71 +563,83 @@ pub fn pong(
     let end = now_ns() + (seconds.max(0.0) * 1e9) as u64;
     match transport {
         Transport::RawBusy | Transport::RawEvent => {
-            let event = transport == Transport::RawEvent;
-            let ends = RawEnds::<CurrentCommand, StateSample>::open(rendezvous, "pong", "ping")?;
-            while now_ns() < end {
-                let wait_until = if event {
-                    now_ns() + PONG_POLL.as_nanos() as u64
-                } else {
-                    // Spinning: return to the deadline check after every empty poll.
-                    0
-                };
-                if let Some(sample) = ends.receive_until(wait_until, event, |_| true)? {
-                    let received = now_ns();
-                    ends.send(reply_to(&sample, received), event)?;
-                }
-            }
+            pong_raw(rendezvous, transport == Transport::RawEvent, end)
         }
-        Transport::Ports => {
-            let ports = ControlPorts::builder(&rendezvous.robot)
-                .ipc(rendezvous.ipc.clone())
-                .create()
-                .map_err(|e| e.to_string())?;
-            while now_ns() < end {
-                let _ = ports
-                    .wait_state_event(PONG_POLL)
-                    .map_err(|e| e.to_string())?;
-                if let Some(got) = ports.newest_state().map_err(|e| e.to_string())? {
-                    let received = now_ns();
-                    ports
-                        .publish_command(&reply_to(&got.sample, received))
-                        .map_err(|e| e.to_string())?;
-                }
-            }
+        Transport::Ports => pong_ports(rendezvous, end),
+        Transport::Unix => pong_unix(rendezvous, end),
+    }
+}
+
+/// Answers over the raw iceoryx2 services until `end` (ns), waiting on their event when
+/// `event`, else spinning.
+fn pong_raw(rendezvous: &Rendezvous, event: bool, end: u64) -> Result<(), String> {
+    let ends = RawEnds::<CurrentCommand, StateSample>::open(rendezvous, "pong", "ping")?;
+    while now_ns() < end {
+        let wait_until = if event {
+            now_ns() + PONG_POLL.as_nanos() as u64
+        } else {
+            // Spinning: return to the deadline check after every empty poll.
+            0
+        };
+        if let Some(sample) = ends.receive_until(wait_until, event, |_| true)? {
+            let received = now_ns();
+            ends.send(reply_to(&sample, received), event)?;
         }
-        Transport::Unix => {
-            let path = rendezvous.pong_socket();
-            let _ = std::fs::remove_file(&path);
-            let socket =
-                UnixDatagram::bind(&path).map_err(|e| format!("{}: {e}", path.display()))?;
-            socket
-                .set_read_timeout(Some(PONG_POLL))
+    }
+    Ok(())
+}
+
+/// Answers through the daemon's own control ports until `end` (ns).
+fn pong_ports(rendezvous: &Rendezvous, end: u64) -> Result<(), String> {
+    let ports = ControlPorts::builder(&rendezvous.robot)
+        .ipc(rendezvous.ipc.clone())
+        .create()
+        .map_err(|e| e.to_string())?;
+    while now_ns() < end {
+        let _ = ports
+            .wait_state_event(PONG_POLL)
+            .map_err(|e| e.to_string())?;
+        if let Some(got) = ports.newest_state().map_err(|e| e.to_string())? {
+            let received = now_ns();
+            ports
+                .publish_command(&reply_to(&got.sample, received))
                 .map_err(|e| e.to_string())?;
-            let ping = rendezvous.ping_socket();
-            let mut buf = [0u8; STATE_BYTES];
-            while now_ns() < end {
-                match socket.recv(&mut buf) {
-                    Ok(n) if n == STATE_BYTES => {
-                        let received = now_ns();
-                        let mut out = [0u8; COMMAND_BYTES];
-                        put(&mut out, SEQ, get(&buf, SEQ));
-                        put(&mut out, ANSWERS_SEQ, get(&buf, SEQ));
-                        put(&mut out, ANSWERS_STAMP, get(&buf, STAMP));
-                        put(&mut out, ISSUED, received);
-                        // A ping that has gone away is not an error of the pong.
-                        let _ = socket.send_to(&out, &ping);
-                    }
-                    Ok(_) => {}
-                    Err(e)
-                        if matches!(
-                            e.kind(),
-                            std::io::ErrorKind::WouldBlock
-                                | std::io::ErrorKind::TimedOut
-                                | std::io::ErrorKind::Interrupted
-                        ) => {}
-                    Err(e) => return Err(format!("recv: {e}")),
-                }
+        }
+    }
+    Ok(())
+}
+
+/// Answers over a Unix datagram socket until `end` (ns).
+fn pong_unix(rendezvous: &Rendezvous, end: u64) -> Result<(), String> {
+    let path = rendezvous.pong_socket();
+    let _ = std::fs::remove_file(&path);
+    let socket = UnixDatagram::bind(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    socket
+        .set_read_timeout(Some(PONG_POLL))
+        .map_err(|e| e.to_string())?;
+    let ping = rendezvous.ping_socket();
+    let mut buf = [0u8; STATE_BYTES];
+    while now_ns() < end {
+        match socket.recv(&mut buf) {
+            Ok(n) if n == STATE_BYTES => {
+                let received = now_ns();
+                let mut out = [0u8; COMMAND_BYTES];
+                put(&mut out, SEQ, get(&buf, SEQ));
+                put(&mut out, ANSWERS_SEQ, get(&buf, SEQ));
+                put(&mut out, ANSWERS_STAMP, get(&buf, STAMP));
+                put(&mut out, ISSUED, received);
+                // A ping that has gone away is not an error of the pong.
+                let _ = socket.send_to(&out, &ping);
             }
+            Ok(_) => {}
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) => {}
+            Err(e) => return Err(format!("recv: {e}")),
         }
     }
     Ok(())
