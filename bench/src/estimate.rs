@@ -12,6 +12,7 @@
 
 use std::path::Path;
 
+use balance_plant::plot::{draw_legend, tick};
 use balance_plant::trajectory_csv::{read_numeric, CsvError, NumericTable};
 use plotters::prelude::*;
 
@@ -330,28 +331,10 @@ fn draw(png: &Path, title: &str, joined: &[Joined]) -> Result<(), String> {
             .legend(|(x, y)| {
                 PathElement::new(vec![(x, y), (x + 10, y)], ESTIMATE_COLOUR.stroke_width(3))
             });
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
-            .label_font(("sans-serif", 17))
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(err)?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperRight, 17).map_err(err)?;
     }
     root.present().map_err(err)?;
     Ok(())
-}
-
-/// A tick label without trailing zeros and without "-0" (plant-proc's figure does the same).
-fn tick(v: &f64) -> String {
-    let text = format!("{v:.4}");
-    let text = text.trim_end_matches('0').trim_end_matches('.');
-    if text == "-0" {
-        "0".to_string()
-    } else {
-        text.to_string()
-    }
 }
 
 /// [`balance_plant::plot::y_range`] with room above for the legend, which takes the top of

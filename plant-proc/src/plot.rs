@@ -207,7 +207,8 @@ pub fn y_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
 }
 
 /// A tick label without trailing zeros and without "-0" for a tick that is zero up to rounding.
-pub(crate) fn tick(v: &f64) -> String {
+/// Every figure of the project labels its axes with it (the bench's estimate figure too).
+pub fn tick(v: &f64) -> String {
     let text = format!("{v:.4}");
     let text = text.trim_end_matches('0').trim_end_matches('.');
     if text == "-0" {
@@ -215,6 +216,22 @@ pub(crate) fn tick(v: &f64) -> String {
     } else {
         text.to_string()
     }
+}
+
+/// The legend of a panel in the project's one style: a white box, mostly opaque so the curves
+/// behind it stay readable, with a black border, at `position`, in `font_px` sans-serif.
+pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    font_px: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .label_font(("sans-serif", font_px))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
 }
 
 /// The runs of finite values of `points`, each a line of its own.
@@ -304,14 +321,7 @@ impl Figure<'_> {
         self.draw_runs(&mut chart, panel, with_legend)?;
         self.draw_reference(&mut chart, panel, given_points, with_legend)?;
         if with_legend {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::LowerRight)
-                .label_font(("sans-serif", 18))
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(drawing_error)?;
+            draw_legend(&mut chart, SeriesLabelPosition::LowerRight, 18).map_err(drawing_error)?;
         }
         Ok(())
     }
