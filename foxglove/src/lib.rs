@@ -23,5 +23,5 @@ pub mod recorder;
 pub mod topics;
 
 pub use read::{read_recording, ReadError, RecordedCycle, Recording};
-pub use recorder::{rotated_path, FileCounts, McapRecorder};
+pub use recorder::{rotated_path, tagged_path, FileCounts, McapRecorder};
 pub use topics::{CycleMessages, Topics, WallClock};

@@ -77,13 +77,20 @@ pub fn rotated_path(base: &Path, index: u32) -> PathBuf {
     if index == 0 {
         return base.to_path_buf();
     }
+    tagged_path(base, &index.to_string())
+}
+
+/// `base` with `tag` before its extension (`run.mcap` → `run.<tag>.mcap`; `x` → `x.<tag>`), so
+/// that every file of one recording sorts and opens beside the others: the rotated files, and
+/// `balance-sim --record`'s one file per controller.
+pub fn tagged_path(base: &Path, tag: &str) -> PathBuf {
     let stem = base
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     let name = match base.extension() {
-        Some(ext) => format!("{stem}.{index}.{}", ext.to_string_lossy()),
-        None => format!("{stem}.{index}"),
+        Some(ext) => format!("{stem}.{tag}.{}", ext.to_string_lossy()),
+        None => format!("{stem}.{tag}"),
     };
     base.with_file_name(name)
 }
@@ -278,6 +285,10 @@ mod tests {
         assert_eq!(rotated_path(base, 0), base);
         assert_eq!(rotated_path(base, 2), Path::new("/var/log/run.2.mcap"));
         assert_eq!(rotated_path(Path::new("x"), 1), Path::new("x.1"));
+        assert_eq!(
+            tagged_path(base, "ahsmc"),
+            Path::new("/var/log/run.ahsmc.mcap")
+        );
     }
 
     #[test]

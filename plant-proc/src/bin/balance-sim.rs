@@ -329,18 +329,11 @@ fn run(args: RunArgs) -> Result<(), CliError> {
 /// Where `--record base` puts `kind`'s recording: `base` itself, or with several controllers
 /// `base` with the controller's name before the extension (`run.mcap` → `run.ahsmc.mcap`).
 fn record_path(base: &Path, kind: ControllerKind, several: bool) -> PathBuf {
-    if !several {
-        return base.to_path_buf();
+    if several {
+        balance_foxglove::tagged_path(base, kind.name())
+    } else {
+        base.to_path_buf()
     }
-    let stem = base
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let name = match base.extension() {
-        Some(ext) => format!("{stem}.{}.{}", kind.name(), ext.to_string_lossy()),
-        None => format!("{stem}.{}", kind.name()),
-    };
-    base.with_file_name(name)
 }
 
 fn file_stem(path: &Path) -> String {
