@@ -314,89 +314,13 @@ pub(super) fn validate(check: &Check<'_>, path: &Path) -> Result<DaemonConfig, C
     let auto_arm = check.bool(&keys::AUTO_ARM)?;
 
     let rate_hz = check.int(&keys::RATE_HZ)? as u32;
-    let control_loop = LoopConfig {
-        rate_hz,
-        trigger: check.choice(&keys::TRIGGER)?,
-        wait: check.choice(&keys::WAIT)?,
-        hybrid: crate::hybrid::HybridSettings {
-            min_guard_ns: check.int(&keys::HYBRID_GUARD_US)? as u64 * 1000,
-            min_window_ns: check.int(&keys::HYBRID_WINDOW_US)? as u64 * 1000,
-            adapt: check.bool(&keys::HYBRID_ADAPT)?,
-        },
-        hybrid_max_spin_duty: check.float(&keys::HYBRID_MAX_SPIN_DUTY)?,
-        deadline_budget_ns: check.int(&keys::DEADLINE_BUDGET_US)? as u64 * 1000,
-        stale_limit_ns: stale_limit_ns(check, rate_hz)?,
-        event_timeout_ns: check.int(&keys::EVENT_TIMEOUT_MS)? as u64 * 1_000_000,
-        clock: check.choice(&keys::CLOCK)?,
-    };
-
-    let rt = RtConfig {
-        cpu: check
-            .int_at(keys::CPU.name, &keys::CPU.kind)?
-            .map(|cpu| cpu as usize),
-        priority: check.int(&keys::PRIORITY)? as u8,
-        lock_memory: check.bool(&keys::LOCK_MEMORY)?,
-        hold_dma_latency: check.bool(&keys::HOLD_DMA_LATENCY)?,
-        required: check.bool(&keys::REQUIRED)?,
-    };
-
-    let i_max_a = check.float(&keys::I_MAX_A)?;
-    let fall_deg = check.float(&keys::FALL_ANGLE_DEG)?;
-    let arm_deg = check.float(&keys::ARM_ANGLE_DEG)?;
-    check.cross(
-        keys::ARM_ANGLE_DEG.name,
-        arm_deg.to_string(),
-        arm_deg < fall_deg,
-        keys::ARM_ANGLE_DEG.kind.allowed_given(fall_deg),
-    )?;
-    let slew_a_per_ms = check.float(&keys::SLEW_A_PER_MS)?;
-    let consecutive_rejections = check.int(&keys::CONSECUTIVE_REJECTIONS)? as u32;
-    let resume_within_ns = check.int(&keys::RESUME_WITHIN_MS)? as u64 * 1_000_000;
-    let bringup = BringUpConfig {
-        current_a: check.float(&keys::BRINGUP_CURRENT_A)?,
-        duration_ns: check.int(&keys::BRINGUP_DURATION_MS)? as u64 * 1_000_000,
-        min_speed_m_s: check.float(&keys::BRINGUP_MIN_SPEED_M_S)?,
-    };
-    let x_min_m = check.float(&keys::X_MIN_M)?;
-    let x_max_m = check.float(&keys::X_MAX_M)?;
-    check.cross(
-        keys::X_MAX_M.name,
-        x_max_m.to_string(),
-        x_max_m > x_min_m,
-        keys::X_MAX_M.kind.allowed_given(x_min_m),
-    )?;
-    let limits = LimitsConfig {
-        i_max_a,
-        slew_a_per_ms,
-        fall_angle_rad: fall_deg.to_radians(),
-        arm_angle_rad: arm_deg.to_radians(),
-        consecutive_rejections,
-        resume_within_ns,
-        bringup,
-        envelope: SetpointEnvelope {
-            x_min_m,
-            x_max_m,
-            speed_max_m_s: check.float(&keys::SPEED_MAX_M_S)?,
-            accel_max_m_s2: check.float(&keys::ACCEL_MAX_M_S2)?,
-            yaw_rate_max_rad_s: check.float(&keys::YAW_RATE_MAX_RAD_S)?,
-            yaw_accel_max_rad_s2: check.float(&keys::YAW_ACCEL_MAX_RAD_S2)?,
-            theta_d_max_rad: keys::THETA_D_MAX_RAD,
-            // The file's own sines are held to the same bound (`reference.*.frequency_hz`).
-            frequency_max_hz: f64::from(rate_hz) / 2.0,
-        },
-    };
-
-    let [x, psi] = keys::TRAJECTORY_AXES;
-    let reference = ReferenceConfig {
-        x: trajectory(check, x, rate_hz)?,
-        psi: trajectory(check, psi, rate_hz)?,
-        theta_d_rad: check.float(&keys::THETA_D_RAD)?,
-    };
-
+    let control_loop = loop_config(check, rate_hz)?;
+    let rt = rt_config(check)?;
+    let limits = limits_config(check, rate_hz)?;
+    let reference = reference_config(check, rate_hz)?;
     let telemetry = TelemetryConfig {
         rate_hz: check.float(&keys::TELEMETRY_RATE_HZ)?,
     };
-
     let ipc = IpcConfig {
         root_path: check.absolute_path(&keys::ROOT_PATH)?,
         prefix: check.name(&keys::PREFIX)?,
@@ -419,6 +343,105 @@ pub(super) fn validate(check: &Check<'_>, path: &Path) -> Result<DaemonConfig, C
         overrides: Vec::new(),
         sets: Vec::new(),
         file_text: String::new(),
+    })
+}
+
+/// `[loop]` after `loop.rate_hz`, which the other sections bound themselves by.
+fn loop_config(check: &Check<'_>, rate_hz: u32) -> Result<LoopConfig, ConfigError> {
+    Ok(LoopConfig {
+        rate_hz,
+        trigger: check.choice(&keys::TRIGGER)?,
+        wait: check.choice(&keys::WAIT)?,
+        hybrid: crate::hybrid::HybridSettings {
+            min_guard_ns: check.int(&keys::HYBRID_GUARD_US)? as u64 * 1000,
+            min_window_ns: check.int(&keys::HYBRID_WINDOW_US)? as u64 * 1000,
+            adapt: check.bool(&keys::HYBRID_ADAPT)?,
+        },
+        hybrid_max_spin_duty: check.float(&keys::HYBRID_MAX_SPIN_DUTY)?,
+        deadline_budget_ns: check.int(&keys::DEADLINE_BUDGET_US)? as u64 * 1000,
+        stale_limit_ns: stale_limit_ns(check, rate_hz)?,
+        event_timeout_ns: check.int(&keys::EVENT_TIMEOUT_MS)? as u64 * 1_000_000,
+        clock: check.choice(&keys::CLOCK)?,
+    })
+}
+
+fn rt_config(check: &Check<'_>) -> Result<RtConfig, ConfigError> {
+    Ok(RtConfig {
+        cpu: check
+            .int_at(keys::CPU.name, &keys::CPU.kind)?
+            .map(|cpu| cpu as usize),
+        priority: check.int(&keys::PRIORITY)? as u8,
+        lock_memory: check.bool(&keys::LOCK_MEMORY)?,
+        hold_dma_latency: check.bool(&keys::HOLD_DMA_LATENCY)?,
+        required: check.bool(&keys::REQUIRED)?,
+    })
+}
+
+/// `[limits]`, with the two bounds that only make sense against another key: the arm angle
+/// below the fall angle, and the track's ends in order.
+fn limits_config(check: &Check<'_>, rate_hz: u32) -> Result<LimitsConfig, ConfigError> {
+    let i_max_a = check.float(&keys::I_MAX_A)?;
+    let fall_deg = check.float(&keys::FALL_ANGLE_DEG)?;
+    let arm_deg = check.float(&keys::ARM_ANGLE_DEG)?;
+    check.cross(
+        keys::ARM_ANGLE_DEG.name,
+        arm_deg.to_string(),
+        arm_deg < fall_deg,
+        keys::ARM_ANGLE_DEG.kind.allowed_given(fall_deg),
+    )?;
+    let slew_a_per_ms = check.float(&keys::SLEW_A_PER_MS)?;
+    let consecutive_rejections = check.int(&keys::CONSECUTIVE_REJECTIONS)? as u32;
+    let resume_within_ns = check.int(&keys::RESUME_WITHIN_MS)? as u64 * 1_000_000;
+    let bringup = bringup_config(check)?;
+    Ok(LimitsConfig {
+        i_max_a,
+        slew_a_per_ms,
+        fall_angle_rad: fall_deg.to_radians(),
+        arm_angle_rad: arm_deg.to_radians(),
+        consecutive_rejections,
+        resume_within_ns,
+        bringup,
+        envelope: envelope(check, rate_hz)?,
+    })
+}
+
+fn bringup_config(check: &Check<'_>) -> Result<BringUpConfig, ConfigError> {
+    Ok(BringUpConfig {
+        current_a: check.float(&keys::BRINGUP_CURRENT_A)?,
+        duration_ns: check.int(&keys::BRINGUP_DURATION_MS)? as u64 * 1_000_000,
+        min_speed_m_s: check.float(&keys::BRINGUP_MIN_SPEED_M_S)?,
+    })
+}
+
+/// The setpoint envelope: what a client may ask of the robot.
+fn envelope(check: &Check<'_>, rate_hz: u32) -> Result<SetpointEnvelope, ConfigError> {
+    let x_min_m = check.float(&keys::X_MIN_M)?;
+    let x_max_m = check.float(&keys::X_MAX_M)?;
+    check.cross(
+        keys::X_MAX_M.name,
+        x_max_m.to_string(),
+        x_max_m > x_min_m,
+        keys::X_MAX_M.kind.allowed_given(x_min_m),
+    )?;
+    Ok(SetpointEnvelope {
+        x_min_m,
+        x_max_m,
+        speed_max_m_s: check.float(&keys::SPEED_MAX_M_S)?,
+        accel_max_m_s2: check.float(&keys::ACCEL_MAX_M_S2)?,
+        yaw_rate_max_rad_s: check.float(&keys::YAW_RATE_MAX_RAD_S)?,
+        yaw_accel_max_rad_s2: check.float(&keys::YAW_ACCEL_MAX_RAD_S2)?,
+        theta_d_max_rad: keys::THETA_D_MAX_RAD,
+        // The file's own sines are held to the same bound (`reference.*.frequency_hz`).
+        frequency_max_hz: f64::from(rate_hz) / 2.0,
+    })
+}
+
+fn reference_config(check: &Check<'_>, rate_hz: u32) -> Result<ReferenceConfig, ConfigError> {
+    let [x, psi] = keys::TRAJECTORY_AXES;
+    Ok(ReferenceConfig {
+        x: trajectory(check, x, rate_hz)?,
+        psi: trajectory(check, psi, rate_hz)?,
+        theta_d_rad: check.float(&keys::THETA_D_RAD)?,
     })
 }
 
