@@ -62,87 +62,120 @@ pub fn check_ipc_root(root: &Path) -> Result<(), InsecureRootError> {
 /// [`check_ipc_root`] for a daemon running as `euid` (tests judge paths for another user
 /// without being that user).
 pub fn check_ipc_root_as(root: &Path, euid: u32) -> Result<(), InsecureRootError> {
-    let error = |path: &Path, role: PathRole, problem: RootProblem| InsecureRootError {
-        root: root.to_path_buf(),
-        path: path.to_path_buf(),
-        role,
-        euid,
-        problem,
-    };
+    let judge = Judge { root, euid };
     if !root.is_absolute() {
-        return Err(error(root, PathRole::Root, RootProblem::NotAbsolute));
+        return Err(judge.error(root, PathRole::Root, RootProblem::NotAbsolute));
     }
-    let inspect = |path: &Path, e: io::Error| {
-        error(
+    let existing = judge.nearest_existing()?;
+    judge.check_symlinks_on(existing)?;
+    judge.check_directories_of(existing, existing == root)
+}
+
+/// The root path under judgement and the user it must be safe for; every refusal names both.
+struct Judge<'a> {
+    root: &'a Path,
+    euid: u32,
+}
+
+impl Judge<'_> {
+    fn error(&self, path: &Path, role: PathRole, problem: RootProblem) -> InsecureRootError {
+        InsecureRootError {
+            root: self.root.to_path_buf(),
+            path: path.to_path_buf(),
+            role,
+            euid: self.euid,
+            problem,
+        }
+    }
+
+    fn cannot_inspect(&self, path: &Path, e: io::Error) -> InsecureRootError {
+        self.error(
             path,
             PathRole::Ancestor,
             RootProblem::CannotInspect {
                 error: e.to_string(),
             },
         )
-    };
+    }
 
-    // The nearest existing path: the root itself, or the directory it would be created in.
-    let mut existing = root;
-    loop {
-        match std::fs::symlink_metadata(existing) {
-            Ok(_) => break,
-            // ENOTDIR: a file on the way; walk up to it and report it as not a directory.
-            Err(e)
-                if matches!(
-                    e.kind(),
-                    io::ErrorKind::NotFound | io::ErrorKind::NotADirectory
-                ) =>
-            {
-                match existing.parent() {
-                    Some(parent) => existing = parent,
-                    None => return Err(inspect(existing, e)),
+    /// The nearest existing path: the root itself, or the directory it would be created in.
+    fn nearest_existing(&self) -> Result<&Path, InsecureRootError> {
+        let mut existing = self.root;
+        loop {
+            match std::fs::symlink_metadata(existing) {
+                Ok(_) => return Ok(existing),
+                // ENOTDIR: a file on the way; walk up to it and report it as not a directory.
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        io::ErrorKind::NotFound | io::ErrorKind::NotADirectory
+                    ) =>
+                {
+                    match existing.parent() {
+                        Some(parent) => existing = parent,
+                        None => return Err(self.cannot_inspect(existing, e)),
+                    }
                 }
+                Err(e) => return Err(self.cannot_inspect(existing, e)),
             }
-            Err(e) => return Err(inspect(existing, e)),
-        }
-    }
-    let root_exists = existing == root;
-
-    // Pass 1, the path as written: every symbolic link on it must belong to root or us.
-    for path in existing.ancestors() {
-        let meta = std::fs::symlink_metadata(path).map_err(|e| inspect(path, e))?;
-        if meta.file_type().is_symlink() && !trusted_owner(meta.uid(), euid) {
-            return Err(error(
-                path,
-                PathRole::Symlink,
-                RootProblem::OwnedByAnotherUser {
-                    mode: mode_bits(&meta),
-                    owner_uid: meta.uid(),
-                },
-            ));
         }
     }
 
-    // Pass 2, where the links lead: the real directories.
-    let resolved = std::fs::canonicalize(existing).map_err(|e| inspect(existing, e))?;
-    for (depth, path) in resolved.ancestors().enumerate() {
-        let meta = std::fs::metadata(path).map_err(|e| inspect(path, e))?;
-        let role = match (depth, root_exists) {
-            (0, true) => PathRole::Root,
-            (0, false) => PathRole::Parent,
-            _ => PathRole::Ancestor,
-        };
-        let mode = mode_bits(&meta);
+    /// Pass 1, the path as written: every symbolic link on it must belong to root or us.
+    fn check_symlinks_on(&self, existing: &Path) -> Result<(), InsecureRootError> {
+        for path in existing.ancestors() {
+            let meta = std::fs::symlink_metadata(path).map_err(|e| self.cannot_inspect(path, e))?;
+            if meta.file_type().is_symlink() && !trusted_owner(meta.uid(), self.euid) {
+                return Err(self.error(
+                    path,
+                    PathRole::Symlink,
+                    RootProblem::OwnedByAnotherUser {
+                        mode: mode_bits(&meta),
+                        owner_uid: meta.uid(),
+                    },
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// Pass 2, where the links lead: the real directories.
+    fn check_directories_of(
+        &self,
+        existing: &Path,
+        root_exists: bool,
+    ) -> Result<(), InsecureRootError> {
+        let resolved =
+            std::fs::canonicalize(existing).map_err(|e| self.cannot_inspect(existing, e))?;
+        for (depth, path) in resolved.ancestors().enumerate() {
+            let meta = std::fs::metadata(path).map_err(|e| self.cannot_inspect(path, e))?;
+            let role = match (depth, root_exists) {
+                (0, true) => PathRole::Root,
+                (0, false) => PathRole::Parent,
+                _ => PathRole::Ancestor,
+            };
+            self.check_directory(path, role, &meta)?;
+        }
+        Ok(())
+    }
+
+    fn check_directory(
+        &self,
+        path: &Path,
+        role: PathRole,
+        meta: &std::fs::Metadata,
+    ) -> Result<(), InsecureRootError> {
+        let mode = mode_bits(meta);
         let owner_uid = meta.uid();
         if !meta.is_dir() {
-            return Err(error(
-                path,
-                role,
-                RootProblem::NotADirectory { mode, owner_uid },
-            ));
+            return Err(self.error(path, role, RootProblem::NotADirectory { mode, owner_uid }));
         }
         let owner_ok = match role {
-            PathRole::Root => owner_uid == euid,
-            _ => trusted_owner(owner_uid, euid),
+            PathRole::Root => owner_uid == self.euid,
+            _ => trusted_owner(owner_uid, self.euid),
         };
         if !owner_ok {
-            return Err(error(
+            return Err(self.error(
                 path,
                 role,
                 RootProblem::OwnedByAnotherUser { mode, owner_uid },
@@ -151,14 +184,14 @@ pub fn check_ipc_root_as(root: &Path, euid: u32) -> Result<(), InsecureRootError
         // The root itself gets no sticky exception: others must not add entries there at all.
         let sticky_ok = role != PathRole::Root && mode & STICKY != 0;
         if mode & GROUP_OR_OTHER_WRITE != 0 && !sticky_ok {
-            return Err(error(
+            return Err(self.error(
                 path,
                 role,
                 RootProblem::WritableByOthers { mode, owner_uid },
             ));
         }
+        Ok(())
     }
-    Ok(())
 }
 
 fn trusted_owner(uid: u32, euid: u32) -> bool {
