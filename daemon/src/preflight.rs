@@ -121,47 +121,8 @@ pub fn preflight(
             }
         })?;
     let config_hash = config.config_hash().map_err(PreflightError::Config)?;
-
-    let plan = ReferencePlan {
-        x: config.reference.x,
-        theta_d: config.reference.theta_d_rad,
-        psi: config.reference.psi,
-    };
-    if let Some(what) = config.limits.envelope.violation(&plan) {
-        // The last --set that moved the reference or the envelope, or else the file.
-        let origin = config
-            .sets()
-            .iter()
-            .rev()
-            .find(|set| set.key.starts_with("reference") || set.key.starts_with("limits"))
-            .map_or_else(|| config.path.display().to_string(), |set| set.origin());
-        return Err(PreflightError::Reference {
-            origin,
-            what: what.describe(),
-        });
-    }
-
-    if let Some(cpu) = config.rt.cpu {
-        let allowed = allowed_cpus().ok_or_else(|| {
-            PreflightError::Config(config.key_error(
-                "rt.cpu",
-                Some(cpu.to_string()),
-                ConfigProblem::OutOfRange,
-                "a CPU this process may run on (sched_getaffinity failed)".to_string(),
-            ))
-        })?;
-        if !allowed.contains(&cpu) {
-            return Err(PreflightError::Config(config.key_error(
-                "rt.cpu",
-                Some(cpu.to_string()),
-                ConfigProblem::OutOfRange,
-                format!(
-                    "a CPU this process may run on: {}",
-                    format_cpu_list(&allowed)
-                ),
-            )));
-        }
-    }
+    let plan = reference_inside_envelope(config)?;
+    check_rt_cpu(config)?;
 
     let ipc = IpcSettings {
         root_path: config.ipc.root_path.clone(),
@@ -172,6 +133,70 @@ pub fn preflight(
     check_ipc_root(&ipc_root(&ipc)).map_err(PreflightError::InsecureRoot)?;
 
     // Last, so that a run refused for another reason leaves an earlier record untouched.
+    create_outputs(outputs)?;
+
+    Ok(Preflight {
+        controller,
+        config_hash,
+        warnings: loaded.warnings,
+        ipc,
+        plan,
+        robot,
+    })
+}
+
+fn reference_inside_envelope(config: &DaemonConfig) -> Result<ReferencePlan, PreflightError> {
+    let plan = ReferencePlan {
+        x: config.reference.x,
+        theta_d: config.reference.theta_d_rad,
+        psi: config.reference.psi,
+    };
+    let Some(what) = config.limits.envelope.violation(&plan) else {
+        return Ok(plan);
+    };
+    // The last --set that moved the reference or the envelope, or else the file.
+    let origin = config
+        .sets()
+        .iter()
+        .rev()
+        .find(|set| set.key.starts_with("reference") || set.key.starts_with("limits"))
+        .map_or_else(|| config.path.display().to_string(), |set| set.origin());
+    Err(PreflightError::Reference {
+        origin,
+        what: what.describe(),
+    })
+}
+
+/// `rt.cpu` must be a CPU this process may run on; checked here so that `--check-config`
+/// refuses what pinning at start would.
+fn check_rt_cpu(config: &DaemonConfig) -> Result<(), PreflightError> {
+    let Some(cpu) = config.rt.cpu else {
+        return Ok(());
+    };
+    let allowed = allowed_cpus().ok_or_else(|| {
+        PreflightError::Config(config.key_error(
+            "rt.cpu",
+            Some(cpu.to_string()),
+            ConfigProblem::OutOfRange,
+            "a CPU this process may run on (sched_getaffinity failed)".to_string(),
+        ))
+    })?;
+    if !allowed.contains(&cpu) {
+        return Err(PreflightError::Config(config.key_error(
+            "rt.cpu",
+            Some(cpu.to_string()),
+            ConfigProblem::OutOfRange,
+            format!(
+                "a CPU this process may run on: {}",
+                format_cpu_list(&allowed)
+            ),
+        )));
+    }
+    Ok(())
+}
+
+/// Creates (truncates) each output file given, to prove it can be written.
+fn create_outputs(outputs: OutputFiles<'_>) -> Result<(), PreflightError> {
     for (flag, path) in [
         ("--record", outputs.record),
         ("--hlog", outputs.hlog),
@@ -185,15 +210,7 @@ pub fn preflight(
             })?;
         }
     }
-
-    Ok(Preflight {
-        controller,
-        config_hash,
-        warnings: loaded.warnings,
-        ipc,
-        plan,
-        robot,
-    })
+    Ok(())
 }
 
 #[cfg(test)]
