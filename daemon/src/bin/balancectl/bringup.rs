@@ -124,6 +124,29 @@ fn pulse(
     settle_timeout: Duration,
     wheel: Wheel,
 ) -> Result<WheelResult, CommandRunError> {
+    match start_pulse(monitor, cli, timeout, settle_timeout, wheel)? {
+        PulseStart::Accepted { seq } => await_pulse_result(monitor, cli, timeout, wheel, seq),
+        PulseStart::AlreadyEnded(result) => Ok(result),
+    }
+}
+
+/// How the daemon answered the request for a pulse.
+enum PulseStart {
+    /// The pulse runs; its result will be the request's second answer.
+    Accepted { seq: u64 },
+    /// The pulse ended (aborted) before the verdict was read; its result is the answer.
+    AlreadyEnded(WheelResult),
+}
+
+/// Sends the pulse's request until the daemon accepts it, retrying while a wheel still coasts
+/// (up to `settle_timeout`), and says once that it is waiting.
+fn start_pulse(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+    settle_timeout: Duration,
+    wheel: Wheel,
+) -> Result<PulseStart, CommandRunError> {
     let request = match wheel {
         Wheel::Left => Request::BringUpLeft,
         Wheel::Right => Request::BringUpRight,
@@ -131,7 +154,7 @@ fn pulse(
     let robot = &cli.robot_name;
     let settle_deadline = Instant::now() + settle_timeout;
     let mut told_to_wait = false;
-    let seq = loop {
+    loop {
         let seq = monitor.send_request(request).map_err(|e| {
             CommandRunError::Unreachable(format!(
                 "cannot send bringup ({} wheel) to robot {robot}: {e}",
@@ -152,16 +175,13 @@ fn pulse(
                 }
                 std::thread::sleep(SETTLE_RETRY);
             }
-            Ok(verdict) if verdict.is_accepted() => break seq,
+            Ok(verdict) if verdict.is_accepted() => return Ok(PulseStart::Accepted { seq }),
             // A result in place of the verdict: the pulse ended (aborted) before the verdict
             // was read; it is the answer.
             Ok(verdict) if verdict.is_bringup_result() => {
-                return Ok(WheelResult {
-                    wheel,
-                    result: verdict,
-                    x_dot_m_s: telemetry.state[Telemetry::STATE_X_DOT],
-                    yaw_rate_rad_s: telemetry.state[Telemetry::STATE_PSI_DOT],
-                })
+                return Ok(PulseStart::AlreadyEnded(wheel_result(
+                    wheel, verdict, &telemetry,
+                )))
             }
             Ok(verdict) => {
                 return Err(CommandRunError::Refused(refusal_text(
@@ -170,9 +190,19 @@ fn pulse(
             }
             Err(e) => return Err(unknown_verdict("bringup", robot, seq, e, &telemetry)),
         }
-    };
-    // The result arrives as the request's second answer once the daemon's clock ends the
-    // pulse.
+    }
+}
+
+/// The result arrives as the request's second answer once the daemon's clock ends the
+/// pulse.
+fn await_pulse_result(
+    monitor: &mut Monitor,
+    cli: &Cli,
+    timeout: Duration,
+    wheel: Wheel,
+    seq: u64,
+) -> Result<WheelResult, CommandRunError> {
+    let robot = &cli.robot_name;
     let deadline = Instant::now() + LONGEST_PULSE + timeout;
     loop {
         let now = Instant::now();
@@ -185,12 +215,7 @@ fn pulse(
             VerdictWait::Verdict { entry, telemetry } => {
                 if let Ok(result) = entry.decode_verdict() {
                     if result.is_bringup_result() {
-                        return Ok(WheelResult {
-                            wheel,
-                            result,
-                            x_dot_m_s: telemetry.state[Telemetry::STATE_X_DOT],
-                            yaw_rate_rad_s: telemetry.state[Telemetry::STATE_PSI_DOT],
-                        });
+                        return Ok(wheel_result(wheel, result, &telemetry));
                     }
                 }
             }
@@ -210,6 +235,16 @@ fn pulse(
                 )));
             }
         }
+    }
+}
+
+/// `result` with the wheels' speeds from the telemetry that carried it.
+fn wheel_result(wheel: Wheel, result: RequestVerdict, telemetry: &Telemetry) -> WheelResult {
+    WheelResult {
+        wheel,
+        result,
+        x_dot_m_s: telemetry.state[Telemetry::STATE_X_DOT],
+        yaw_rate_rad_s: telemetry.state[Telemetry::STATE_PSI_DOT],
     }
 }
 
