@@ -253,6 +253,15 @@ fn status_json_reports_what_the_daemon_published() {
     let out = balancectl_ok(&prefix, &["status", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout)
         .unwrap_or_else(|e| panic!("not JSON ({e}): {}", text(&out.stdout)));
+    assert_json_scalars_of_sample(&v);
+    assert_json_has_no_old_top_level_names(&v);
+    assert_json_rejections_by_reason_of_sample(&v);
+    assert_json_verdicts_of_sample(&v);
+    assert_json_vectors_of_sample(&v);
+}
+
+/// The numbers, names and flags of `sample_telemetry`, each under its one JSON name.
+fn assert_json_scalars_of_sample(v: &serde_json::Value) {
     assert_eq!(v["robot"], ROBOT);
     assert_eq!(v["counters"]["cycles"], 123_456);
     assert_eq!(v["counters"]["deadline_misses"], 3);
@@ -277,6 +286,9 @@ fn status_json_reports_what_the_daemon_published() {
     assert_eq!(v["counters"]["accepted"], 123_456 - 82);
     assert_eq!(v["hybrid_spin_duty"], 0.05);
     assert_eq!(v["hybrid_max_spin_duty"], 0.125);
+}
+
+fn assert_json_has_no_old_top_level_names(v: &serde_json::Value) {
     // The old names are gone: every count is under `counters`, by its one name.
     for old in [
         "cycles",
@@ -286,6 +298,10 @@ fn status_json_reports_what_the_daemon_published() {
     ] {
         assert!(v.get(old).is_none(), "{old} at the top level");
     }
+}
+
+/// Every reason is present, by name, including those that counted nothing.
+fn assert_json_rejections_by_reason_of_sample(v: &serde_json::Value) {
     for (name, count) in [
         ("non_finite", 0),
         ("out_of_bounds", 0),
@@ -306,6 +322,9 @@ fn status_json_reports_what_the_daemon_published() {
         v["rejected_by_reason"].as_object().unwrap().len(),
         RejectReason::COUNT
     );
+}
+
+fn assert_json_verdicts_of_sample(v: &serde_json::Value) {
     let verdicts = v["verdicts"].as_array().expect("verdicts array");
     assert_eq!(verdicts.len(), 2, "{verdicts:?}");
     assert_eq!(verdicts[0]["seq"], 901);
@@ -314,6 +333,10 @@ fn status_json_reports_what_the_daemon_published() {
     assert_eq!(verdicts[0]["accepted"], false);
     assert_eq!(verdicts[1]["verdict"], "accepted");
     assert_eq!(verdicts[1]["accepted"], true);
+}
+
+/// State, reference and command: objects with units in their keys, not bare arrays.
+fn assert_json_vectors_of_sample(v: &serde_json::Value) {
     assert_eq!(
         v["state"],
         serde_json::json!({
@@ -974,6 +997,21 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
     let daemon = RealDaemon::start(&prefix, &log);
     let driver = TestDriver::start(&prefix);
 
+    let v = balancing_at_the_reference(&prefix, &log);
+    assert_status_shows_the_driven_robot_balancing(&v);
+    assert_status_table_shows_the_driven_pitch(&prefix);
+    assert_watch_prints_one_line_per_refresh_with_the_robot(&prefix);
+
+    // The samples stop: a stale stop, and the command shown is what the daemon now sends,
+    // zero, not the last balancing current.
+    drop(driver);
+    assert_stale_stop_shows_a_zero_command(&prefix, &log);
+    assert_disarm_and_arm_print_the_mode_taken_on_the_verdict(&prefix);
+    drop(daemon);
+    let _ = std::fs::remove_file(&log);
+}
+
+fn balancing_at_the_reference(prefix: &str, log: &Path) -> serde_json::Value {
     // auto_arm arms on the first fresh samples and balances once the robot is upright; the
     // shaped reference starts where the robot is and arrives at the configured one within
     // about a second (0.125 m at limits.accel_max_m_s2). A give-up limit for a broken build,
@@ -986,12 +1024,15 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
         };
         near("x_m", X_D_M) && near("yaw_rad", PSI_D_RAD)
     };
-    let v = first_status_where(
-        &prefix,
-        &log,
+    first_status_where(
+        prefix,
+        log,
         "the daemon never balanced with the driven state in telemetry",
         |v| v["mode"] == "balancing" && v["state"]["pitch_rad"] == DRIVEN.pitch_rad && arrived(v),
-    );
+    )
+}
+
+fn assert_status_shows_the_driven_robot_balancing(v: &serde_json::Value) {
     // The state is what the driver sent, value for value: the daemon passes it through.
     assert_eq!(
         v["state"],
@@ -1024,17 +1065,21 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
         "balancing but no current: {command:?}"
     );
     assert!(v["counters"]["cycles"].as_u64().unwrap() > 0);
+}
 
-    let out = balancectl_ok(&prefix, &["status"]);
+fn assert_status_table_shows_the_driven_pitch(prefix: &str) {
+    let out = balancectl_ok(prefix, &["status"]);
     let table = text(&out.stdout);
     let pitch = table
         .lines()
         .find(|l| l.starts_with("  pitch_rad"))
         .unwrap_or_else(|| panic!("no pitch row: {table}"));
     assert!(pitch.contains("+0.020000 rad"), "{pitch}");
+}
 
+fn assert_watch_prints_one_line_per_refresh_with_the_robot(prefix: &str) {
     // Not a terminal: one line per refresh, with the robot in it.
-    let out = balancectl_ok(&prefix, &["watch", "--interval-ms", "20", "--count", "2"]);
+    let out = balancectl_ok(prefix, &["watch", "--interval-ms", "20", "--count", "2"]);
     let stdout = text(&out.stdout);
     assert_eq!(stdout.lines().count(), 2, "{stdout}");
     for line in stdout.lines() {
@@ -1043,36 +1088,32 @@ fn status_and_watch_show_the_robot_a_real_daemon_controls() {
             "{line}"
         );
     }
+}
 
-    // The samples stop: a stale stop, and the command shown is what the daemon now sends,
-    // zero, not the last balancing current.
-    drop(driver);
-    let v = first_status_where(
-        &prefix,
-        &log,
-        "no stale stop after the driver stopped",
-        |v| v["mode"] == "safe_stop",
-    );
+fn assert_stale_stop_shows_a_zero_command(prefix: &str, log: &Path) {
+    let v = first_status_where(prefix, log, "no stale stop after the driver stopped", |v| {
+        v["mode"] == "safe_stop"
+    });
     assert_eq!(
         v["command"],
         serde_json::json!({ "i_left_a": 0.0, "i_right_a": 0.0 }),
         "{v:#}"
     );
+}
 
+fn assert_disarm_and_arm_print_the_mode_taken_on_the_verdict(prefix: &str) {
     // With no samples flowing the control thread has no cycle to run, yet disarm and arm
     // print the mode the daemon took on the verdict, not the one before it.
     for (request, after) in [("disarm", "-> disarmed;"), ("arm", "disarmed -> armed;")] {
-        let out = balancectl_ok(&prefix, &[request]);
+        let out = balancectl_ok(prefix, &[request]);
         let said = text(&out.stdout);
         assert!(said.contains(after), "{request}: {said}");
         assert_eq!(
-            status_json(&prefix).map(|v| v["mode"].clone()),
+            status_json(prefix).map(|v| v["mode"].clone()),
             Some(serde_json::json!(request.to_owned() + "ed")),
             "{request}"
         );
     }
-    drop(daemon);
-    let _ = std::fs::remove_file(&log);
 }
 
 /// `balancectl list` with one prefix, no robot named, and `more` arguments; asserts it exits 0.
@@ -1123,29 +1164,52 @@ fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
     let other_prefix = format!("{prefix}other_");
     let other = RealDaemon::for_robot(&other_prefix, "charlie", &[], &log("c"));
 
+    let listing = alpha_and_bravo_listed_running(&prefix, &log("a"), &log("b"));
+    assert_listing_rows_are_each_daemons_own(&listing, &prefix, &alpha, &bravo);
+    assert_list_table_shows_both_daemons(&prefix, &alpha, &bravo);
+    assert_killed_alpha_is_listed_dead(&prefix, &mut alpha);
+
+    // The live daemons first: removing a prefix's files under a running daemon is not a test.
+    drop(other);
+    drop(bravo);
+    drop(alpha);
+    for robot in ["a", "b", "c"] {
+        let _ = std::fs::remove_file(log(robot));
+    }
+}
+
+fn alpha_and_bravo_listed_running(prefix: &str, log_a: &Path, log_b: &Path) -> serde_json::Value {
     // Both daemons start on their own; a give-up limit for a broken build, not a timing
     // requirement.
     let deadline = Instant::now() + Duration::from_secs(20);
-    let listing = loop {
-        let listing = list_json(&prefix);
+    loop {
+        let listing = list_json(prefix);
         let running = |robot| listed(&listing, robot).is_some_and(|r| r["daemon"] == "running");
         if running("alpha") && running("bravo") {
-            break listing;
+            return listing;
         }
         assert!(
             Instant::now() < deadline,
             "both daemons never listed running: {listing:#}\n{}\n{}",
-            std::fs::read_to_string(log("a")).unwrap_or_default(),
-            std::fs::read_to_string(log("b")).unwrap_or_default()
+            std::fs::read_to_string(log_a).unwrap_or_default(),
+            std::fs::read_to_string(log_b).unwrap_or_default()
         );
         sleep(Duration::from_millis(50));
-    };
-    assert_eq!(listing["ipc_prefix"], &*prefix);
+    }
+}
+
+fn assert_listing_rows_are_each_daemons_own(
+    listing: &serde_json::Value,
+    prefix: &str,
+    alpha: &RealDaemon,
+    bravo: &RealDaemon,
+) {
+    assert_eq!(listing["ipc_prefix"], prefix);
     let robots = listing["robots"].as_array().unwrap();
     assert_eq!(robots.len(), 2, "{listing:#}");
     // Each row is that daemon's own telemetry: its controller, its process, its mode.
-    for (robot, daemon, controller) in [("alpha", &alpha, "hsmc"), ("bravo", &bravo, "lqr")] {
-        let row = listed(&listing, robot).unwrap();
+    for (robot, daemon, controller) in [("alpha", alpha, "hsmc"), ("bravo", bravo, "lqr")] {
+        let row = listed(listing, robot).unwrap();
         assert_eq!(row["pid"], daemon.child.id(), "{row:#}");
         assert_eq!(row["controller"], controller, "{row:#}");
         assert_eq!(row["mode"], "disarmed", "{row:#}");
@@ -1153,15 +1217,17 @@ fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
         assert!(row["uptime_ns"].as_u64().is_some(), "{row:#}");
         assert!(row["note"].is_null(), "{row:#}");
     }
+}
 
-    let out = list_ok(&prefix, &[]);
+fn assert_list_table_shows_both_daemons(prefix: &str, alpha: &RealDaemon, bravo: &RealDaemon) {
+    let out = list_ok(prefix, &[]);
     let table = text(&out.stdout);
     let lines: Vec<&str> = table.lines().collect();
     assert_eq!(lines.len(), 3, "{table}");
     assert!(lines[0].starts_with("robot"), "{table}");
     for (line, robot, daemon, controller) in [
-        (lines[1], "alpha", &alpha, "hsmc"),
-        (lines[2], "bravo", &bravo, "lqr"),
+        (lines[1], "alpha", alpha, "hsmc"),
+        (lines[2], "bravo", bravo, "lqr"),
     ] {
         let words: Vec<&str> = line.split_whitespace().collect();
         let pid = format!("{})", daemon.child.id());
@@ -1171,12 +1237,14 @@ fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
             "{table}"
         );
     }
+}
 
+fn assert_killed_alpha_is_listed_dead(prefix: &str, alpha: &mut RealDaemon) {
     // Killed, the daemon leaves its services behind with a dead node: listed dead, not hidden.
     let alpha_pid = alpha.child.id();
     alpha.child.kill().expect("SIGKILL alpha's daemon");
     alpha.child.wait().expect("reap alpha's daemon");
-    let listing = list_json(&prefix);
+    let listing = list_json(prefix);
     let row = listed(&listing, "alpha").unwrap_or_else(|| panic!("alpha hidden: {listing:#}"));
     assert_eq!(row["daemon"], "dead", "{row:#}");
     assert_eq!(row["pid"], alpha_pid, "{row:#}");
@@ -1189,14 +1257,6 @@ fn list_shows_every_daemon_of_the_prefix_and_one_that_died() {
         "{row:#}"
     );
     assert_eq!(listed(&listing, "bravo").unwrap()["daemon"], "running");
-
-    // The live daemons first: removing a prefix's files under a running daemon is not a test.
-    drop(other);
-    drop(bravo);
-    drop(alpha);
-    for robot in ["a", "b", "c"] {
-        let _ = std::fs::remove_file(log(robot));
-    }
 }
 
 #[test]
