@@ -604,6 +604,21 @@ fn a_probe_is_answered_with_zero_and_never_arms_or_steps_the_controller() {
 #[test]
 fn setpoints_outside_the_envelope_are_refused_with_the_reason_and_counted() {
     let mut c = control(params(true));
+    let cases = outside_the_envelope();
+    for (setpoint, verdict) in cases {
+        assert_eq!(c.on_request(&setpoint, 0), verdict, "{setpoint:?}");
+    }
+    assert_eq!(c.setpoint_rejections(), cases.len() as u64);
+    // Inside the envelope: taken. A step or a hold however far inside the range is
+    // shaped, not refused.
+    for fine in inside_the_envelope() {
+        assert_eq!(c.on_request(&fine, 0), RequestVerdict::Accepted, "{fine:?}");
+    }
+    assert_eq!(c.setpoint_rejections(), cases.len() as u64);
+}
+
+/// Setpoints the loop must refuse, each with the verdict that names why.
+fn outside_the_envelope() -> [(Setpoint, RequestVerdict); 16] {
     let x = |x: TrajectoryWire| Setpoint::new(x, TrajectoryWire::hold(0.0), 0.0);
     let psi = |psi: TrajectoryWire| Setpoint::new(TrajectoryWire::hold(0.0), psi, 0.0);
     let leaning = Setpoint::new(TrajectoryWire::hold(0.0), TrajectoryWire::hold(0.0), 0.7);
@@ -611,7 +626,7 @@ fn setpoints_outside_the_envelope_are_refused_with_the_reason_and_counted() {
     unknown_kind.x_trajectory.kind = 99;
     let mut unknown_request = Setpoint::request(Request::Arm);
     unknown_request.request = 77;
-    let cases = [
+    [
         (
             x(TrajectoryWire::hold(50.0)),
             RequestVerdict::OutsideEnvelopeX,
@@ -668,14 +683,11 @@ fn setpoints_outside_the_envelope_are_refused_with_the_reason_and_counted() {
         ),
         (unknown_kind, RequestVerdict::UnknownTrajectory),
         (unknown_request, RequestVerdict::UnknownRequest),
-    ];
-    for (setpoint, verdict) in cases {
-        assert_eq!(c.on_request(&setpoint, 0), verdict, "{setpoint:?}");
-    }
-    assert_eq!(c.setpoint_rejections(), cases.len() as u64);
-    // Inside the envelope: taken. A step or a hold however far inside the range is
-    // shaped, not refused.
-    for fine in [
+    ]
+}
+
+fn inside_the_envelope() -> [Setpoint; 2] {
+    [
         Setpoint::new(
             TrajectoryWire::ramp(0.0, 0.5, 0.0),
             TrajectoryWire::sine(0.0, 0.1, 1.0, 0.0),
@@ -686,10 +698,7 @@ fn setpoints_outside_the_envelope_are_refused_with_the_reason_and_counted() {
             TrajectoryWire::hold(-1e6),
             -0.5,
         ),
-    ] {
-        assert_eq!(c.on_request(&fine, 0), RequestVerdict::Accepted, "{fine:?}");
-    }
-    assert_eq!(c.setpoint_rejections(), cases.len() as u64);
+    ]
 }
 
 /// A loop that arms on an upright sample and has accepted the references `x` and `psi`.
