@@ -240,6 +240,37 @@ fn rate() -> impl Strategy<Value = f64> {
     prop_oneof![6 => Just(0.0), 1 => -2.0f64..2.0]
 }
 
+/// Finite currents within `I_MAX`, whatever the input; returns them.
+fn check_currents_within_the_limit(out: &CycleOutput) -> (f64, f64) {
+    let (l, r) = (out.command.i_left_a, out.command.i_right_a);
+    assert!(l.is_finite() && r.is_finite(), "non-finite current {out:?}");
+    assert!(
+        l.abs() <= I_MAX && r.abs() <= I_MAX,
+        "above the limit {out:?}"
+    );
+    (l, r)
+}
+
+fn check_reference_within_the_envelope(out: &CycleOutput) {
+    // Whatever was asked, the reference a controller step followed is finite and inside
+    // the rate and acceleration limits of params' envelope (zero when no step ran). Its
+    // position may lie outside the envelope's range: it starts where the robot is.
+    let reference = out.record.reference;
+    assert!(reference.iter().all(|v| v.is_finite()), "{out:?}");
+    assert!(
+        reference[1].abs() <= 1.0 && reference[2].abs() <= 0.5,
+        "x_d: {out:?}"
+    );
+    assert!(
+        reference[7].abs() <= 2.0 && reference[8].abs() <= 5.0,
+        "psi_d: {out:?}"
+    );
+    assert!(
+        reference[3].abs() <= 0.3,
+        "theta_d outside the envelope: {out:?}"
+    );
+}
+
 /// Drives a loop and checks every output against the contract.
 struct Harness {
     control: ControlLoop,
@@ -352,86 +383,105 @@ impl Harness {
         if out.record.flags & flags::REJECTED == 0 {
             self.followed = Some(port);
         }
-        let (l, r) = (out.command.i_left_a, out.command.i_right_a);
-        assert!(l.is_finite() && r.is_finite(), "non-finite current {out:?}");
-        assert!(
-            l.abs() <= I_MAX && r.abs() <= I_MAX,
-            "above the limit {out:?}"
-        );
-        // Whatever was asked, the reference a controller step followed is finite and inside
-        // the rate and acceleration limits of params' envelope (zero when no step ran). Its
-        // position may lie outside the envelope's range: it starts where the robot is.
-        let reference = out.record.reference;
-        assert!(reference.iter().all(|v| v.is_finite()), "{out:?}");
-        assert!(
-            reference[1].abs() <= 1.0 && reference[2].abs() <= 0.5,
-            "x_d: {out:?}"
-        );
-        assert!(
-            reference[7].abs() <= 2.0 && reference[8].abs() <= 5.0,
-            "psi_d: {out:?}"
-        );
-        assert!(
-            reference[3].abs() <= 0.3,
-            "theta_d outside the envelope: {out:?}"
-        );
-        let (pl, pr) = self.last_currents;
+        let (l, r) = check_currents_within_the_limit(&out);
+        check_reference_within_the_envelope(&out);
+        let previous = self.last_currents;
         if l != 0.0 || r != 0.0 {
-            let accepted = out.record.flags & flags::REJECTED == 0;
-            let fresh = s.flags == 0
-                && s.session_id != 0
-                && s.stamp_ns <= now + FUTURE
-                && now.saturating_sub(s.stamp_ns) <= STALE;
-            assert!(accepted, "current for a rejected sample {s:?} {out:?}");
-            assert!(fresh, "current for a sample that is not fresh {s:?}");
-            match self.control.state() {
-                State::Balancing => {
-                    assert_eq!(out.command.mode, Mode::Balancing.code());
-                    assert!(
-                        (l - pl).abs() <= SLEW + 1e-9 && (r - pr).abs() <= SLEW + 1e-9,
-                        "slew limit: {:?} -> {:?}",
-                        self.last_currents,
-                        (l, r)
-                    );
-                }
-                State::BringUp(wheel) => {
-                    assert_eq!(out.command.mode, Mode::BringUp.code());
-                    let (reported, started_ns, _) =
-                        self.pulse.expect("pulse current with no pulse reported");
-                    assert_eq!(wheel, reported);
-                    assert!(
-                        now < started_ns + PULSE_NS,
-                        "pulse current {} ns after the pulse's start",
-                        now - started_ns
-                    );
-                    let (pulsed, other, before) = match wheel {
-                        Wheel::Left => (l, r, pl),
-                        Wheel::Right => (r, l, pr),
-                    };
-                    // The other wheel is cut to exactly zero at once; the pulse's wheel
-                    // rises at the slew rate at most (from zero if it had less).
-                    assert_eq!(other, 0.0, "the other wheel's current in {out:?}");
-                    assert!(
-                        pulsed > 0.0 && pulsed <= PULSE_A.min(I_MAX),
-                        "pulse current {pulsed}"
-                    );
-                    assert!(
-                        pulsed - before.max(0.0) <= SLEW + 1e-9,
-                        "slew limit: {:?} -> {:?}",
-                        self.last_currents,
-                        (l, r)
-                    );
-                    self.pulse_cycles += 1;
-                }
-                other => panic!("current in {other:?}: {out:?}"),
-            }
-            assert_eq!(
-                (out.command.answers_seq, out.command.answers_session_id),
-                (s.seq, s.session_id),
-                "current that answers another sample"
-            );
+            self.check_current_is_earned(s, &out, previous);
         }
         self.last_currents = (l, r);
+        self.check_balancing_transitions(s, port, state_before);
+        if l != 0.0 || r != 0.0 {
+            assert_eq!(
+                self.entitled,
+                Some(port),
+                "current for a port that neither arm nor a pulse was for: {s:?} {out:?}"
+            );
+        }
+        self.check_pulse_ended();
+        out
+    }
+
+    /// A current only for an accepted, fresh sample, while balancing or in a pulse, and
+    /// answering that very sample.
+    fn check_current_is_earned(
+        &mut self,
+        s: &StateSample,
+        out: &CycleOutput,
+        previous: (f64, f64),
+    ) {
+        let now = self.now;
+        let accepted = out.record.flags & flags::REJECTED == 0;
+        let fresh = s.flags == 0
+            && s.session_id != 0
+            && s.stamp_ns <= now + FUTURE
+            && now.saturating_sub(s.stamp_ns) <= STALE;
+        assert!(accepted, "current for a rejected sample {s:?} {out:?}");
+        assert!(fresh, "current for a sample that is not fresh {s:?}");
+        match self.control.state() {
+            State::Balancing => self.check_balancing_current(out, previous),
+            State::BringUp(wheel) => self.check_pulse_current(wheel, out, previous),
+            other => panic!("current in {other:?}: {out:?}"),
+        }
+        assert_eq!(
+            (out.command.answers_seq, out.command.answers_session_id),
+            (s.seq, s.session_id),
+            "current that answers another sample"
+        );
+    }
+
+    fn check_balancing_current(&self, out: &CycleOutput, (pl, pr): (f64, f64)) {
+        let (l, r) = (out.command.i_left_a, out.command.i_right_a);
+        assert_eq!(out.command.mode, Mode::Balancing.code());
+        assert!(
+            (l - pl).abs() <= SLEW + 1e-9 && (r - pr).abs() <= SLEW + 1e-9,
+            "slew limit: {:?} -> {:?}",
+            self.last_currents,
+            (l, r)
+        );
+    }
+
+    /// A pulse's current: in its wheel only, within its time, at most its current, rising no
+    /// faster than the slew rate.
+    fn check_pulse_current(&mut self, wheel: Wheel, out: &CycleOutput, (pl, pr): (f64, f64)) {
+        let now = self.now;
+        let (l, r) = (out.command.i_left_a, out.command.i_right_a);
+        assert_eq!(out.command.mode, Mode::BringUp.code());
+        let (reported, started_ns, _) = self.pulse.expect("pulse current with no pulse reported");
+        assert_eq!(wheel, reported);
+        assert!(
+            now < started_ns + PULSE_NS,
+            "pulse current {} ns after the pulse's start",
+            now - started_ns
+        );
+        let (pulsed, other, before) = match wheel {
+            Wheel::Left => (l, r, pl),
+            Wheel::Right => (r, l, pr),
+        };
+        // The other wheel is cut to exactly zero at once; the pulse's wheel
+        // rises at the slew rate at most (from zero if it had less).
+        assert_eq!(other, 0.0, "the other wheel's current in {out:?}");
+        assert!(
+            pulsed > 0.0 && pulsed <= PULSE_A.min(I_MAX),
+            "pulse current {pulsed}"
+        );
+        assert!(
+            pulsed - before.max(0.0) <= SLEW + 1e-9,
+            "slew limit: {:?} -> {:?}",
+            self.last_currents,
+            (l, r)
+        );
+        self.pulse_cycles += 1;
+    }
+
+    /// Balancing is entered on upright from armed, which entitles `port`, or resumed by the
+    /// entitled port only.
+    fn check_balancing_transitions(
+        &mut self,
+        s: &StateSample,
+        port: PublisherPort,
+        state_before: State,
+    ) {
         for t in self.check_transitions() {
             if t.to == State::Balancing {
                 match t.event {
@@ -448,15 +498,6 @@ impl Harness {
                 }
             }
         }
-        if l != 0.0 || r != 0.0 {
-            assert_eq!(
-                self.entitled,
-                Some(port),
-                "current for a port that neither arm nor a pulse was for: {s:?} {out:?}"
-            );
-        }
-        self.check_pulse_ended();
-        out
     }
 
     fn silence(&mut self, ns: u64) {
