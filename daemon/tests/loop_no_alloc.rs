@@ -23,7 +23,7 @@ use balanced::config::{SampleClock, Trigger, WaitStrategy};
 use balanced::control_loop::fixture::{self, PERIOD_NS};
 use balanced::control_loop::{ControlLoop, LoopParams};
 use balanced::control_thread::run_control;
-use balanced::cycle::{flags, monotonic_ns, CycleRecord, CycleRing};
+use balanced::cycle::{flags, monotonic_ns, CycleConsumer, CycleRecord, CycleRing};
 use balanced::hybrid::HybridSettings;
 use balanced::shared_status::SharedStatus;
 use balanced::waiter::WaitSettings;
@@ -81,18 +81,7 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
     let robot = "loop-alloc";
     let shared = Arc::new(SharedStatus::default());
     let (producer, mut rings) = CycleRing::with_capacity(4 * CYCLES as usize);
-    let settings = WaitSettings {
-        trigger,
-        wait,
-        clock,
-        period_ns: PERIOD_NS,
-        hybrid: HybridSettings {
-            min_guard_ns: 50_000,
-            min_window_ns: 100_000,
-            adapt: true,
-        },
-        hybrid_max_spin_duty: 0.1,
-    };
+    let settings = wait_settings(trigger, wait, clock);
     let warm = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = mpsc::channel();
 
@@ -123,9 +112,42 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
 
     ready_rx.recv().unwrap();
     let mut driver = Driver::builder(robot).ipc(ipc).create().unwrap();
-    let session = driver.session_id();
-    let mut seq = 0;
-    let sample = |seq: u64| StateSample {
+    let mut seq = warm_up(&mut driver, &warm, clock);
+
+    let mut stats = StatsSide::default();
+    drive_cycles(name, &mut driver, &mut seq, clock, &mut rings, &mut stats);
+    pop_rings(&mut rings, &mut stats);
+    let rounds = CYCLES / REQUEST_EVERY;
+    check_transitions_of_the_rounds(name, &stats, rounds);
+    shared.stop.store(true, Ordering::Relaxed);
+    let control = control_thread.join().unwrap();
+    pop_rings(&mut rings, &mut stats);
+    // Stopping stops the robot (the event wait may first time out into a stale stop).
+    assert!(stats.transitions > 1 + 5 * rounds, "{name}");
+
+    check_no_system_allocation(name, &control, &shared);
+    check_requests_answered_and_modes_run(name, &stats, rounds);
+    stats
+}
+
+fn wait_settings(trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> WaitSettings {
+    WaitSettings {
+        trigger,
+        wait,
+        clock,
+        period_ns: PERIOD_NS,
+        hybrid: HybridSettings {
+            min_guard_ns: 50_000,
+            min_window_ns: 100_000,
+            adapt: true,
+        },
+        hybrid_max_spin_duty: 0.1,
+    }
+}
+
+/// The driver's sample `seq`, stamped on the clock the loop expects.
+fn state_sample(seq: u64, session: u64, clock: SampleClock) -> StateSample {
+    StateSample {
         seq,
         session_id: session,
         stamp_ns: match clock {
@@ -138,10 +160,19 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
             SampleClock::Simulated => StateSample::FLAG_SIMULATED_CLOCK,
         },
         ..StateSample::zeroed()
-    };
+    }
+}
+
+/// Publishes samples until the control thread answers, then lets it start the loop; returns
+/// the last sequence number used.
+fn warm_up(driver: &mut Driver, warm: &AtomicBool, clock: SampleClock) -> u64 {
+    let session = driver.session_id();
+    let mut seq = 0;
     loop {
         seq += 1;
-        driver.publish_state_sample(sample(seq)).unwrap();
+        driver
+            .publish_state_sample(state_sample(seq, session, clock))
+            .unwrap();
         if driver
             .wait_command(Duration::from_millis(1))
             .unwrap()
@@ -154,20 +185,20 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
     // The warm-up's commands answer nothing; let the loop start on a clean listener.
     thread::sleep(Duration::from_millis(5));
     let _ = driver.latest_command();
+    seq
+}
 
-    let mut stats = StatsSide::default();
-    let pop = |rings: &mut balanced::cycle::CycleConsumer, stats: &mut StatsSide| {
-        while let Some(record) = rings.pop() {
-            stats.records.push(record);
-        }
-        while let Some(t) = rings.pop_transition() {
-            stats.transitions += 1;
-            stats.pulse_reports += u64::from(t.pulse.is_some());
-        }
-        while let Some(v) = rings.pop_verdict() {
-            stats.verdicts.push(v);
-        }
-    };
+/// `CYCLES` samples on the period grid, each answered, with a round of requests every
+/// `REQUEST_EVERY`; the rings are drained as the statistics thread would.
+fn drive_cycles(
+    name: &str,
+    driver: &mut Driver,
+    seq: &mut u64,
+    clock: SampleClock,
+    rings: &mut CycleConsumer,
+    stats: &mut StatsSide,
+) {
+    let session = driver.session_id();
     let start = monotonic_ns();
     for k in 1..=CYCLES {
         let requests: &[Request] = match k % REQUEST_EVERY {
@@ -186,27 +217,42 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
         // Paced on the period grid, so that the hybrid wait learns a phase and the periodic
         // trigger finds a new sample on most ticks.
         sleep_until_ns(start + k * PERIOD_NS);
-        seq += 1;
-        driver.publish_state_sample(sample(seq)).unwrap();
-        let answered = driver.wait_command_answering(seq, ANSWER_PATIENCE).unwrap();
+        *seq += 1;
+        driver
+            .publish_state_sample(state_sample(*seq, session, clock))
+            .unwrap();
+        let answered = driver
+            .wait_command_answering(*seq, ANSWER_PATIENCE)
+            .unwrap();
         assert!(
             answered.is_some(),
             "{name}: sample {seq} was never answered"
         );
-        pop(&mut rings, &mut stats);
+        pop_rings(rings, stats);
     }
-    pop(&mut rings, &mut stats);
-    let rounds = CYCLES / REQUEST_EVERY;
+}
+
+fn pop_rings(rings: &mut CycleConsumer, stats: &mut StatsSide) {
+    while let Some(record) = rings.pop() {
+        stats.records.push(record);
+    }
+    while let Some(t) = rings.pop_transition() {
+        stats.transitions += 1;
+        stats.pulse_reports += u64::from(t.pulse.is_some());
+    }
+    while let Some(v) = rings.pop_verdict() {
+        stats.verdicts.push(v);
+    }
+}
+
+fn check_transitions_of_the_rounds(name: &str, stats: &StatsSide, rounds: u64) {
     // Armed -> Balancing at the first sample, then per round Disarmed, BringUp(Left),
     // Disarmed at the pulse's end, Armed, Balancing.
     assert_eq!(stats.transitions, 1 + 5 * rounds, "{name}");
     assert_eq!(stats.pulse_reports, rounds, "{name}");
-    shared.stop.store(true, Ordering::Relaxed);
-    let control = control_thread.join().unwrap();
-    pop(&mut rings, &mut stats);
-    // Stopping stops the robot (the event wait may first time out into a stale stop).
-    assert!(stats.transitions > 1 + 5 * rounds, "{name}");
+}
 
+fn check_no_system_allocation(name: &str, control: &ControlSide, shared: &SharedStatus) {
     assert_eq!(
         control.fallbacks, 0,
         "{name}: system allocations on the real-time thread"
@@ -216,6 +262,10 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
         "{name}: iceoryx2's per-loan allocation should have been served by the pool"
     );
     assert_eq!(shared.publish_errors.load(Ordering::Relaxed), 0, "{name}");
+}
+
+/// Every request accepted, and the controller and the pulse really ran.
+fn check_requests_answered_and_modes_run(name: &str, stats: &StatsSide, rounds: u64) {
     assert_eq!(stats.verdicts.len() as u64, 3 * rounds, "{name}");
     for v in &stats.verdicts {
         assert_eq!(
@@ -247,7 +297,6 @@ fn run(name: &str, trigger: Trigger, wait: WaitStrategy, clock: SampleClock) -> 
         pulsed.iter().all(|r| r.i_r_a == 0.0 && r.i_l_a <= 0.3),
         "{name}"
     );
-    stats
 }
 
 fn spun(stats: &StatsSide) -> usize {
