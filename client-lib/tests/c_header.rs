@@ -668,16 +668,37 @@ fn trailer(layouts: &[TypeLayout]) -> String {
 
 fn render_header() -> String {
     let sources = wire_sources();
-    let lengths = array_lengths(&sources);
+    let copy_dir = copy_for_cbindgen(&sources);
+    let layouts = wire_layout::all();
+    let config = cbindgen_config(&sources, &layouts);
+    let mut out = Vec::new();
+    cbindgen::Builder::new()
+        .with_config(config)
+        .with_src(copy_dir.join("messages/mod.rs"))
+        .with_src(copy_dir.join("names.rs"))
+        .generate()
+        .expect("cbindgen could not render the header")
+        .write(&mut out);
+    plain_links(&String::from_utf8(out).unwrap())
+}
+
+/// Writes the wire sources, rewritten for cbindgen, under the test's temporary directory;
+/// returns that directory.
+fn copy_for_cbindgen(sources: &[(PathBuf, syn::File)]) -> PathBuf {
+    let lengths = array_lengths(sources);
     let copy_dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("c_header_src");
-    for (rel, file) in &sources {
+    for (rel, file) in sources {
         let path = copy_dir.join(rel);
         std::fs::create_dir_all(path.parent().unwrap()).unwrap();
         let copy = for_cbindgen(file, &lengths);
         std::fs::write(&path, quote::quote!(#copy).to_string()).unwrap();
     }
-    let layouts = wire_layout::all();
-    let code_enums: Vec<String> = sources
+    copy_dir
+}
+
+/// The names of the enums `wire_code_enum!` declares, which cbindgen must export.
+fn code_enum_names(sources: &[(PathBuf, syn::File)]) -> Vec<String> {
+    sources
         .iter()
         .flat_map(|(_, f)| &f.items)
         .filter_map(|item| match item {
@@ -686,35 +707,41 @@ fn render_header() -> String {
             }
             _ => None,
         })
-        .collect();
+        .collect()
+}
 
+fn header_comment() -> String {
+    format!(
+        "/*\n \
+         * balance_client.h: the wire protocol of the balanced daemon for C and C++ drivers\n \
+         * and monitors: the messages, their flags and codes, the iceoryx2 type names, the\n \
+         * service names and their QoS.\n \
+         *\n \
+         * Generated from client-lib's Rust sources by client-lib/tests/c_header.rs; do not\n \
+         * edit. Regenerate with `{BLESS_COMMAND}`.\n \
+         *\n \
+         * Codes (mode, fault, request...) travel as uint32_t, never as C enums: another\n \
+         * process can write any value, so compare against the enumerators and treat an\n \
+         * unknown code as the Rust side does, as an error.\n \
+         */\n\
+         #ifndef {GUARD}\n\
+         #define {GUARD}"
+    )
+}
+
+fn cbindgen_config(sources: &[(PathBuf, syn::File)], layouts: &[TypeLayout]) -> cbindgen::Config {
     let mut config = cbindgen::Config {
         language: cbindgen::Language::C,
         cpp_compat: true,
         no_includes: true,
         sys_includes: vec!["stdint.h".into()],
-        header: Some(format!(
-            "/*\n \
-             * balance_client.h: the wire protocol of the balanced daemon for C and C++ drivers\n \
-             * and monitors: the messages, their flags and codes, the iceoryx2 type names, the\n \
-             * service names and their QoS.\n \
-             *\n \
-             * Generated from client-lib's Rust sources by client-lib/tests/c_header.rs; do not\n \
-             * edit. Regenerate with `{BLESS_COMMAND}`.\n \
-             *\n \
-             * Codes (mode, fault, request...) travel as uint32_t, never as C enums: another\n \
-             * process can write any value, so compare against the enumerators and treat an\n \
-             * unknown code as the Rust side does, as an error.\n \
-             */\n\
-             #ifndef {GUARD}\n\
-             #define {GUARD}"
-        )),
-        trailer: Some(trailer(&layouts)),
+        header: Some(header_comment()),
+        trailer: Some(trailer(layouts)),
         after_includes: Some(
             format!(
                 "\n{}{}{}{}{}",
-                type_names(&layouts),
-                string_constants(&sources),
+                type_names(layouts),
+                string_constants(sources),
                 qos_constants(),
                 rt_status_bits(),
                 stage_indices()
@@ -728,7 +755,7 @@ fn render_header() -> String {
     config.export.include = layouts
         .iter()
         .map(|t| t.name.to_owned())
-        .chain(code_enums)
+        .chain(code_enum_names(sources))
         .collect();
     // No opaque declarations: a type that is not on the wire has no business in the header.
     config.export.item_types = vec![
@@ -736,18 +763,9 @@ fn render_header() -> String {
         cbindgen::ItemType::Enums,
         cbindgen::ItemType::Structs,
     ];
-    config.export.rename = module_constant_renames(&sources).into_iter().collect();
+    config.export.rename = module_constant_renames(sources).into_iter().collect();
     config.enumeration.prefix_with_name = true;
-
-    let mut out = Vec::new();
-    cbindgen::Builder::new()
-        .with_config(config)
-        .with_src(copy_dir.join("messages/mod.rs"))
-        .with_src(copy_dir.join("names.rs"))
-        .generate()
-        .expect("cbindgen could not render the header")
-        .write(&mut out);
-    plain_links(&String::from_utf8(out).unwrap())
+    config
 }
 
 #[test]
