@@ -34,6 +34,15 @@ pub use process::{assert_success, sigkill, sigterm, terminate, Reaped};
 /// The on-state trigger with the event wait: the daemon's default loop, as `--set` overrides.
 pub const EVENT_LOOP: &[&str] = &["loop.trigger=on-state", "loop.wait=event"];
 
+/// Every log a daemon run can leave for a test to read back, as the `outputs` of
+/// [`Namespace::spawn_daemon_writing`]: the CSV record of every cycle, the latency interval
+/// log and the JSON exit report.
+pub const RUN_LOGS: [(&str, &str); 3] = [
+    ("--record", "cycles.csv"),
+    ("--hlog", "latency.hlog"),
+    ("--report-json", "report.json"),
+];
+
 /// How long a test waits for something that takes milliseconds when the machine is idle.
 pub const PATIENCE: Duration = Duration::from_secs(10);
 
@@ -252,6 +261,23 @@ impl Namespace {
     /// `daemon.err`.
     pub fn spawn_daemon(&self, config: &DaemonSetup, extra: &[&str]) -> Reaped {
         self.spawn_named_daemon(config, extra, "daemon")
+    }
+
+    /// [`Namespace::spawn_daemon`] with, for each `(flag, name)` of `outputs`, the flag and
+    /// the path of the namespace's file `name` (`("--hlog", "latency.hlog")`): the files a
+    /// test reads back after the run. Returns the daemon and those paths, in order.
+    pub fn spawn_daemon_writing<const N: usize>(
+        &self,
+        config: &DaemonSetup,
+        outputs: [(&str, &str); N],
+    ) -> (Reaped, [PathBuf; N]) {
+        let paths = outputs.map(|(_, name)| self.path(name));
+        let mut args = Vec::with_capacity(2 * N);
+        for ((flag, _), path) in outputs.iter().zip(&paths) {
+            args.push(*flag);
+            args.push(path.to_str().expect("the namespace's paths are UTF-8"));
+        }
+        (self.spawn_daemon(config, &args), paths)
     }
 
     /// [`Namespace::spawn_daemon`] with its output in `<log>.out` / `<log>.err`, so that a

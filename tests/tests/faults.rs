@@ -23,7 +23,7 @@ use balance_tests::drive::{
 };
 use balance_tests::trace_view::{Seen, TraceView};
 use balance_tests::{
-    ms, read_csv, sigkill, terminate, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
+    ms, read_csv, sigkill, terminate, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE, RUN_LOGS,
 };
 
 /// Starts the realtime plant (paper-nominal, 60 s), its output in `<name>.out` / `.err`.
@@ -76,18 +76,33 @@ fn assert_answered_but_not_balanced(
         .iter()
         .filter(|c| c.answers_session_id == session)
         .collect();
+    assert_none_moved(
+        &answered,
+        |c| is(c, Mode::Balancing) || (c.i_left_a, c.i_right_a) != (0.0, 0.0),
+        "answers",
+        ns,
+    )
+}
+
+/// The check of `assert_answered_but_not_balanced` and `assert_cycles_not_balanced` on
+/// what a new session got (`what` names them in the failure): at least one, and none that
+/// `moves` the robot. Returns how many.
+#[track_caller]
+fn assert_none_moved<T: std::fmt::Debug>(
+    answered: &[T],
+    moves: impl Fn(&T) -> bool,
+    what: &str,
+    ns: &Namespace,
+) -> usize {
     assert!(
         !answered.is_empty(),
         "the new session is answered: {}",
         ns.read("daemon.err")
     );
-    let moving: Vec<_> = answered
-        .iter()
-        .filter(|c| is(c, Mode::Balancing) || (c.i_left_a, c.i_right_a) != (0.0, 0.0))
-        .collect();
+    let moving: Vec<_> = answered.iter().filter(|c| moves(c)).collect();
     assert!(
         moving.is_empty(),
-        "a new session after a stop waits for an arm request, but {} of {} answers balanced, \
+        "a new session after a stop waits for an arm request, but {} of {} {what} balanced, \
          first {:?}\n{}",
         moving.len(),
         answered.len(),
@@ -294,25 +309,12 @@ fn assert_cycles_not_balanced(seen: &[Seen], session: u64, ns: &Namespace) -> us
         .filter_map(Seen::cycle)
         .filter(|c| c.session_id == session)
         .collect();
-    assert!(
-        !answered.is_empty(),
-        "the new session is answered: {}",
-        ns.read("daemon.err")
-    );
-    let moving: Vec<_> = answered
-        .iter()
-        .filter(|c| c.mode == Mode::Balancing.code() || (c.i_l_a, c.i_r_a) != (0.0, 0.0))
-        .collect();
-    assert!(
-        moving.is_empty(),
-        "a new session after a stop waits for an arm request, but {} of {} cycles balanced, \
-         first {:?}\n{}",
-        moving.len(),
-        answered.len(),
-        moving.first(),
-        ns.read("daemon.err")
-    );
-    answered.len()
+    assert_none_moved(
+        &answered,
+        |c| c.mode == Mode::Balancing.code() || (c.i_l_a, c.i_r_a) != (0.0, 0.0),
+        "cycles",
+        ns,
+    )
 }
 
 #[test]
@@ -563,20 +565,7 @@ fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
     let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-term");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
-    let record = ns.path("cycles.csv");
-    let hlog = ns.path("latency.hlog");
-    let report = ns.path("report.json");
-    let mut daemon = ns.spawn_daemon(
-        &config,
-        &[
-            "--record",
-            record.to_str().unwrap(),
-            "--hlog",
-            hlog.to_str().unwrap(),
-            "--report-json",
-            report.to_str().unwrap(),
-        ],
-    );
+    let (mut daemon, [record, hlog, report]) = ns.spawn_daemon_writing(&config, RUN_LOGS);
     let mut driver = ns.driver();
     drive_until_balancing(&mut driver, &ns);
     drive_for(&mut driver, Duration::from_millis(500));
@@ -672,16 +661,9 @@ fn a_sigkilled_daemon_leaves_every_hlog_interval_and_mcap_chunk_but_the_last_sec
     let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("fault-kill-hlog");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
-    let hlog = ns.path("latency.hlog");
-    let mcap = ns.path("run.mcap");
-    let mut daemon = ns.spawn_daemon(
+    let (mut daemon, [hlog, mcap]) = ns.spawn_daemon_writing(
         &config,
-        &[
-            "--hlog",
-            hlog.to_str().unwrap(),
-            "--record",
-            mcap.to_str().unwrap(),
-        ],
+        [("--hlog", "latency.hlog"), ("--record", "run.mcap")],
     );
     let mut driver = ns.driver();
     let balancing = drive_until_balancing(&mut driver, &ns);

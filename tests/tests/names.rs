@@ -11,7 +11,9 @@ use std::time::Duration;
 
 use balance_client::{Counters, Stage};
 use balance_tests::drive::{drive_for, drive_until_balancing};
-use balance_tests::{precondition, read_csv, terminate, text, workspace, Namespace, EVENT_LOOP};
+use balance_tests::{
+    precondition, read_csv, terminate, text, workspace, Namespace, EVENT_LOOP, RUN_LOGS,
+};
 use serde_json::Value;
 
 /// Every count's one name, the derived ones included.
@@ -63,22 +65,7 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("names");
     let config = ns.daemon_config("lqr", EVENT_LOOP);
-    let (record, hlog, report) = (
-        ns.path("cycles.csv"),
-        ns.path("latency.hlog"),
-        ns.path("report.json"),
-    );
-    let mut daemon = ns.spawn_daemon(
-        &config,
-        &[
-            "--record",
-            record.to_str().unwrap(),
-            "--hlog",
-            hlog.to_str().unwrap(),
-            "--report-json",
-            report.to_str().unwrap(),
-        ],
-    );
+    let (mut daemon, [record, hlog, _]) = ns.spawn_daemon_writing(&config, RUN_LOGS);
     let mut driver = ns.driver();
     drive_until_balancing(&mut driver, &ns);
     // More than a second, so the hlog closes an interval with every stage in it.
