@@ -92,6 +92,42 @@ impl Raw {
     }
 }
 
+impl Raw {
+    /// Sends what `next` makes, again and again (each answer awaited 20 ms), until the daemon
+    /// answers one: its subscriber may not have connected to this publisher yet, and on a
+    /// loaded machine the daemon may wake after the next sample has overwritten this one (the
+    /// state buffer holds the newest). Fails with what `failure` says after [`PATIENCE`].
+    #[track_caller]
+    fn send_until_answered(
+        &self,
+        mut next: impl FnMut() -> StateSample,
+        failure: impl Fn() -> String,
+    ) -> CurrentCommand {
+        let deadline = Instant::now() + PATIENCE;
+        loop {
+            if let Some(c) = self.send(&next(), Duration::from_millis(20)) {
+                return c;
+            }
+            assert!(Instant::now() < deadline, "{}", failure());
+        }
+    }
+}
+
+/// `s` stamped now, as an attacker who reads the clock would stamp it.
+fn restamped(s: &StateSample) -> StateSample {
+    StateSample {
+        stamp_ns: monotonic_now_ns(),
+        ..*s
+    }
+}
+
+/// Asserts what every rejected sample is answered with: zero current, and not Balancing.
+#[track_caller]
+fn assert_rejected_answer(c: &CurrentCommand) {
+    assert_eq!(current(c), (0.0, 0.0), "{c:?}");
+    assert!(!is(c, Mode::Balancing), "{c:?}");
+}
+
 /// A genuine driver session played by the raw publisher at 1 kHz: one sample per period
 /// with increasing seq (no burst after a late wake-up), each answer awaited within it.
 struct Genuine {
@@ -168,6 +204,18 @@ impl Genuine {
             ns.read("daemon.err")
         );
     }
+}
+
+/// The raw publisher as the robot's one driver, at SCHED_FIFO 5 (below the daemon's 10, as a
+/// motor driver runs), playing `session` until the daemon balances: where every case against
+/// a balancing robot starts.
+#[track_caller]
+fn balancing_session(ns: &Namespace, session: u64) -> (Raw, Genuine) {
+    let raw = Raw::connect(ns);
+    drive_at_fifo_priority(5);
+    let mut g = Genuine::new(session);
+    g.until_balancing(&raw, ns);
+    (raw, g)
 }
 
 /// Waits for telemetry that the daemon published after every cycle so far was folded: two
@@ -587,20 +635,8 @@ fn session_zero_gets_no_current() {
             pitch_rad: 0.05,
             ..genuine(0, seq)
         };
-        // Retry until the daemon's subscriber has connected to this publisher.
-        let deadline = Instant::now() + PATIENCE;
-        let c = loop {
-            let s = StateSample {
-                stamp_ns: monotonic_now_ns(),
-                ..s
-            };
-            if let Some(c) = raw.send(&s, Duration::from_millis(20)) {
-                break c;
-            }
-            assert!(Instant::now() < deadline, "{}", ns.read("daemon.err"));
-        };
-        assert_eq!(current(&c), (0.0, 0.0), "{c:?}");
-        assert!(!is(&c, Mode::Balancing), "{c:?}");
+        let c = raw.send_until_answered(|| restamped(&s), || ns.read("daemon.err"));
+        assert_rejected_answer(&c);
         answered += 1;
     }
     let t = settled_telemetry(&mut monitor);
@@ -628,15 +664,9 @@ fn the_sample_does_not_choose_its_clock_and_silence_stops_the_robot() {
             flags: StateSample::FLAG_SIMULATED_CLOCK,
             ..genuine(session, seq)
         };
-        let deadline = Instant::now() + PATIENCE;
-        let c = loop {
-            if let Some(c) = raw.send(&s, Duration::from_millis(20)) {
-                break c;
-            }
-            assert!(Instant::now() < deadline, "{}", ns.read("daemon.err"));
-        };
-        assert_eq!(current(&c), (0.0, 0.0), "{c:?}");
-        assert!(!is(&c, Mode::Balancing), "{c:?}");
+        // The same stamp every time: the stamp is what is wrong with it.
+        let c = raw.send_until_answered(|| s, || ns.read("daemon.err"));
+        assert_rejected_answer(&c);
         wrong += 1;
     }
     let t = settled_telemetry(&mut monitor);
@@ -695,24 +725,11 @@ fn stray_then_genuine(
     g.play(raw, 200, Duration::from_secs(2), |_| false);
     let before = settled_telemetry_while(raw, g, monitor);
     for s in stray {
-        // Until the daemon has answered it: on a loaded machine the daemon may wake after
-        // the next sample has overwritten the stray one (the state buffer holds the newest),
-        // and a stray the daemon never saw tests nothing.
-        let deadline = Instant::now() + PATIENCE;
-        let answer = loop {
-            // Fresh, as an attacker who reads the clock would stamp it.
-            let fresh = StateSample {
-                stamp_ns: monotonic_now_ns(),
-                ..*s
-            };
-            if let Some(c) = raw.send(&fresh, Duration::from_millis(20)) {
-                break c;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{what}: the stray was never answered"
-            );
-        };
+        // Until the daemon has answered it: a stray the daemon never saw tests nothing.
+        let answer = raw.send_until_answered(
+            || restamped(s),
+            || format!("{what}: the stray was never answered"),
+        );
         assert_eq!(
             current(&answer),
             (0.0, 0.0),
@@ -770,11 +787,8 @@ fn one_stray_sample_does_not_lock_the_genuine_driver_out() {
     let ns = Namespace::new("hostile-stray");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
-    let raw = Raw::connect(&ns);
-    drive_at_fifo_priority(5);
     let session = 0x6e_2019;
-    let mut g = Genuine::new(session);
-    g.until_balancing(&raw, &ns);
+    let (raw, mut g) = balancing_session(&ns, session);
 
     let jump = StateSample {
         seq: 1 << 62,
@@ -826,11 +840,8 @@ fn consecutive_rejections_recover_only_by_request_and_disarm_holds() {
     let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-reject");
     let mut d = daemon(&ns, &[]);
-    let raw = Raw::connect(&ns);
-    drive_at_fifo_priority(5);
     let session = 0x4e_1ec7;
-    let mut g = Genuine::new(session);
-    g.until_balancing(&raw, &ns);
+    let (raw, mut g) = balancing_session(&ns, session);
     g.play(&raw, 100, Duration::from_secs(1), |_| false);
 
     // Replays of the last accepted seq until the daemon has rejected enough of them in a row
@@ -903,10 +914,7 @@ fn the_operator_is_told_the_truth() {
     let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("hostile-operator");
     let mut d = daemon(&ns, &[]);
-    let raw = Raw::connect(&ns);
-    drive_at_fifo_priority(5);
-    let mut g = Genuine::new(0x0de_7a70);
-    g.until_balancing(&raw, &ns);
+    let (raw, mut g) = balancing_session(&ns, 0x0de_7a70);
 
     let (out, _) = balancectl_while_driving(&ns, &raw, &mut g, &["setpoint", "--x", "hold:1000"]);
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
@@ -1081,11 +1089,8 @@ fn fuzz_random_samples_never_get_current_they_should_not() {
     let stale_ns = config.load().control_loop.stale_limit_ns;
     let mut d = ns.spawn_daemon(&config, &[]);
     let mut monitor = ns.monitor();
-    let raw = Raw::connect(&ns);
-    drive_at_fifo_priority(5);
     let session = 0x00f0_220f;
-    let mut g = Genuine::new(session);
-    g.until_balancing(&raw, &ns);
+    let (raw, mut g) = balancing_session(&ns, session);
     let start_t = settled_telemetry_while(&raw, &mut g, &mut monitor);
 
     let mut rng = Rng(seed);
@@ -1224,10 +1229,7 @@ fn a_record_that_cannot_be_written_is_reported_at_once_and_in_the_exit_code() {
     let ns = Namespace::new("hostile-record");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut d = ns.spawn_daemon(&config, &["--record", "/dev/full"]);
-    let raw = Raw::connect(&ns);
-    drive_at_fifo_priority(5);
-    let mut g = Genuine::new(0x0f00_11ed);
-    g.until_balancing(&raw, &ns);
+    let (raw, mut g) = balancing_session(&ns, 0x0f00_11ed);
     let started = Instant::now();
     let mut reported = None;
     let mut last = None;
