@@ -351,14 +351,7 @@ struct Robot {
 fn armed_robot(ns: &Namespace) -> Robot {
     let config = ns.daemon_config("hsmc", EVENT_LOOP).set("auto_arm=false");
     let daemon = ns.spawn_daemon(&config, &[]);
-    let plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
-            .args(["--duration", "300", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("the plant starts"),
-    );
+    let plant = ns.spawn_realtime_plant(300);
     // The arm is refused until the plant's driver session is there: ask until accepted.
     let deadline = Instant::now() + PATIENCE;
     loop {

@@ -159,15 +159,7 @@ fn spawn_bridge(ns: &Namespace, zenoh: &[&str], log: &str) -> Reaped {
 
 /// A realtime plant for `ns`'s robot that runs until the test stops it.
 fn spawn_plant(ns: &Namespace) -> Reaped {
-    let csv = ns.path("plant.csv");
-    Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &csv)
-            .args(["--duration", "120", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    )
+    ns.spawn_realtime_plant(120)
 }
 
 #[test]

@@ -310,14 +310,7 @@ fn a_second_process_cannot_publish_state_and_a_killed_driver_is_taken_over() {
     let ns = Namespace::new("hostile-second");
     let mut d = daemon(&ns, &["reference.x={kind = \"hold\", value = 0.0}"]);
     let mut monitor = ns.monitor();
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
-            .args(["--duration", "60", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("plant"),
-    );
+    let mut plant = ns.spawn_realtime_plant(60);
     let up = balance_tests::drive::telemetry_until(&mut monitor, PATIENCE, |t| {
         t.decode_mode() == Ok(Mode::Balancing)
     });
@@ -463,14 +456,7 @@ fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
     // What the impostor can see: the daemon's trace, which any viewer may read, with the
     // session id and seq of every sample the daemon took.
     let mut trace = TraceView::connect(&ns.robot, &ns.ipc()).expect("the trace viewer connects");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &ns.path("plant.csv"))
-            .args(["--duration", "60", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("plant"),
-    );
+    let mut plant = ns.spawn_realtime_plant(60);
     let balancing = trace
         .until(
             PATIENCE,

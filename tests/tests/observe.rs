@@ -193,15 +193,7 @@ fn the_live_bridge_serves_every_cycle_over_websocket() {
     );
     let port = bridge_port(&ns, &mut bridge);
     let mut socket = subscribe(port, "/state");
-    let plant_csv = ns.path("plant.csv");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
-            .args(["--duration", "4", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    );
+    let mut plant = ns.spawn_realtime_plant(4);
     // A second of /state from the first message on.
     let mut seqs: Vec<u64> = Vec::new();
     let mut until = None;
@@ -350,15 +342,7 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
     );
 
     // A driver: both bridges say once that the trace started, and the early one serves it.
-    let plant_csv = ns.path("plant.csv");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
-            .args(["--duration", "3", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    );
+    let mut plant = ns.spawn_realtime_plant(3);
     for (log, bridge) in [("early.err", &mut early), ("idle.err", &mut idle)] {
         let started = line_in(&ns, log, STARTED, bridge);
         println!("{started}");
@@ -402,15 +386,7 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
         "{}",
         ns.read("daemon.err")
     );
-    let plant_csv = ns.path("plant.csv");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
-            .args(["--duration", "5", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    );
+    let mut plant = ns.spawn_realtime_plant(5);
     // The daemon traces before either bridge subscribes.
     let deadline = Instant::now() + PATIENCE;
     while monitor
