@@ -88,6 +88,15 @@ pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
+/// The whole number after the first `before` in `text`, up to the next space: a count in a
+/// program's summary line.
+pub fn count_after(text: &str, before: &str) -> Option<u64> {
+    text.split(before)
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+}
+
 /// A duration in milliseconds, for the `timing:` lines the tests print.
 pub fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
@@ -441,6 +450,76 @@ impl Namespace {
         );
         assert!(hint.ends_with(&format!("run `{fix}`")), "{hint}");
         fix.split_whitespace().skip(1).map(String::from).collect()
+    }
+
+    /// Asserts that the daemon is up: `monitor` gets its telemetry within [`PATIENCE`].
+    #[track_caller]
+    pub fn assert_daemon_up(&self, monitor: &mut Monitor) {
+        assert!(
+            monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
+            "the daemon is not up: {}",
+            self.read("daemon.err")
+        );
+    }
+
+    /// An example driver run three times by `run` against a daemon of this namespace (hsmc,
+    /// the event loop, up before the first run and stopped cleanly after the last), as a new
+    /// user runs it. The first run balances (the daemon starts armed: auto_arm). The second,
+    /// at once, is a new session of a daemon that stopped safely when the first went silent:
+    /// answered with zero current, it must exit with `never_balanced` (the example's exit code
+    /// for that) and print the hint of [`Namespace::assert_arm_hint`]. Typed as printed, the
+    /// command the hint names is accepted, and the third run balances. `first_stdout` and
+    /// `second_stdout` check what the example printed on those runs.
+    #[track_caller]
+    pub fn assert_example_runs_again_after_arm(
+        &self,
+        never_balanced: i32,
+        mut run: impl FnMut() -> Output,
+        first_stdout: impl FnOnce(&str),
+        second_stdout: impl FnOnce(&str),
+    ) {
+        let config = self.daemon_config("hsmc", EVENT_LOOP);
+        let mut daemon = self.spawn_daemon(&config, &[]);
+        let mut monitor = self.monitor();
+        self.assert_daemon_up(&mut monitor);
+
+        let first = run();
+        self.assert_example_balanced("first run", &first);
+        first_stdout(&text(&first.stdout));
+
+        let second = run();
+        let (stdout, stderr) = (text(&second.stdout), text(&second.stderr));
+        println!("second run: {}\n{}", stdout.trim(), stderr.trim());
+        assert_eq!(
+            second.status.code(),
+            Some(never_balanced),
+            "{stdout}{stderr}\ndaemon: {}",
+            self.read("daemon.err")
+        );
+        second_stdout(&stdout);
+        let fix = self.assert_arm_hint(&stderr);
+
+        let arm = Command::new(binary("balancectl"))
+            .args(&fix)
+            .stdin(Stdio::null())
+            .output()
+            .expect("balancectl runs");
+        assert_success(&arm);
+        self.assert_example_balanced("after arm", &run());
+        self.terminate_daemon(&mut daemon, "daemon");
+    }
+
+    /// Prints an example driver's summary as `label` and asserts that the run balanced
+    /// (exit 0), with its stderr and the daemon's if not.
+    #[track_caller]
+    fn assert_example_balanced(&self, label: &str, out: &Output) {
+        println!("{label}: {}", text(&out.stdout).trim());
+        assert!(
+            out.status.success(),
+            "{}\ndaemon: {}",
+            text(&out.stderr),
+            self.read("daemon.err")
+        );
     }
 
     pub fn read(&self, name: &str) -> String {

@@ -325,11 +325,7 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
     let config = ns.daemon_config("hsmc", balance_tests::EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut monitor = ns.monitor();
-    assert!(
-        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.assert_daemon_up(&mut monitor);
     let mut idle = spawn_bridge(&ns, &ns.robot, "idle.err");
     let idle_warning = line_in(&ns, "idle.err", NO_TRACE, &mut idle);
     println!("{idle_warning}");
@@ -381,11 +377,7 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
     let config = ns.daemon_config("hsmc", balance_tests::EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut monitor = ns.monitor();
-    assert!(
-        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.assert_daemon_up(&mut monitor);
     let mut plant = ns.spawn_realtime_plant(5);
     // The daemon traces before either bridge subscribes.
     let deadline = Instant::now() + PATIENCE;

@@ -773,57 +773,12 @@ fn the_python_example_run_again_names_the_daemons_mode_and_the_arm_command() {
         "documented beside the other exit codes: {help}"
     );
     let _alone = one_daemon_at_a_time();
-    let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut daemon = ns.spawn_daemon(&config, &[]);
-    let mut monitor = ns.monitor();
-    assert!(
-        monitor
-            .wait_telemetry(balance_tests::PATIENCE)
-            .unwrap()
-            .is_some(),
-        "the daemon is not up: {}",
-        ns.read("daemon.err")
+    ns.assert_example_runs_again_after_arm(
+        EXIT_NEVER_BALANCED,
+        || run_example_for_a_second(&python, &ns),
+        |_| {},
+        |second| assert!(!second.contains(" 0 fresh"), "it was answered: {second}"),
     );
-    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
-
-    // The first run balances (the daemon starts armed: auto_arm).
-    let first = run_example_for_a_second(&python, &ns);
-    println!("first run: {}", text(&first.stdout).trim());
-    assert!(
-        first.status.success(),
-        "{}\ndaemon: {}",
-        text(&first.stderr),
-        ns.read("daemon.err")
-    );
-
-    // At once again: a new session of a daemon in a safe stop, zero current throughout.
-    let second = run_example_for_a_second(&python, &ns);
-    let (stdout, stderr) = (text(&second.stdout), text(&second.stderr));
-    println!("second run: {}\n{}", stdout.trim(), stderr.trim());
-    assert_eq!(
-        second.status.code(),
-        Some(EXIT_NEVER_BALANCED),
-        "{stdout}{stderr}\ndaemon: {}",
-        ns.read("daemon.err")
-    );
-    assert!(!stdout.contains(" 0 fresh"), "it was answered: {stdout}");
-    let fix = ns.assert_arm_hint(&stderr);
-
-    // Typed as printed, the command is accepted, and the next run balances.
-    let arm = Command::new(binary("balancectl"))
-        .args(&fix)
-        .output()
-        .expect("balancectl runs");
-    assert_success(&arm);
-    let third = run_example_for_a_second(&python, &ns);
-    println!("after arm: {}", text(&third.stdout).trim());
-    assert!(
-        third.status.success(),
-        "{}\ndaemon: {}",
-        text(&third.stderr),
-        ns.read("daemon.err")
-    );
-    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 #[test]

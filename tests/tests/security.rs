@@ -433,11 +433,7 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
     let example = motor_driver_for_anyone(&ns);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut monitor = ns.monitor();
-    assert!(
-        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
-        "the daemon is not up: {}",
-        ns.read("daemon.err")
-    );
+    ns.assert_daemon_up(&mut monitor);
 
     // The root path iceoryx2 created for the daemon passes the daemon's own check.
     let root = balanced::security::ipc_root(&ns.ipc());
@@ -515,11 +511,7 @@ fn the_daemon_refuses_an_ipc_root_others_can_write_and_runs_on_its_own() {
         })
         .create()
         .expect("the monitor connects");
-    assert!(
-        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.assert_daemon_up(&mut monitor);
     ns.terminate_daemon(&mut daemon, "daemon");
 }
 
