@@ -219,20 +219,24 @@ class ConnectErrorTest(unittest.TestCase):
         with self.assertRaisesRegex(bc.IpcSettingsError, "root_path = 'relative/dir': must be an absolute path"):
             bc.Driver(robot(), bc.IpcSettings(prefix=PREFIX, root_path="relative/dir"))
 
-    def raw_subscriber(self, node, service, payload, q):
+    def raw_service(self, node, service, payload, q, max_subscribers=None):
+        """A raw builder of `service` carrying `payload` with every QoS setting of `q`, as a
+        process that made the service without the package would (with `max_subscribers`
+        instead of q's, if given)."""
         return (
             node.service_builder(iox2.ServiceName.new(service))
             .publish_subscribe(payload)
             .max_publishers(q.max_publishers)
-            .max_subscribers(q.max_subscribers)
+            .max_subscribers(q.max_subscribers if max_subscribers is None else max_subscribers)
             .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
             .history_size(q.history_size)
             .enable_safe_overflow(q.enable_safe_overflow)
             .max_nodes(q.max_nodes)
-            .open_or_create()
-            .subscriber_builder()
-            .create()
         )
+
+    def raw_subscriber(self, node, service, payload, q):
+        opened = self.raw_service(node, service, payload, q).open_or_create()
+        return opened.subscriber_builder().create()
 
     def test_state_and_commands_admit_one_reader_each(self):
         # The daemon reads state, the driver reads commands; nobody else gets a subscriber,
@@ -260,18 +264,8 @@ class ConnectErrorTest(unittest.TestCase):
         # iceoryx2 alone would open it (8 >= 1); the package compares exactly.
         name = robot()
         node = self.raw_node()
-        q = qos.STATE
-        roomy = (
-            node.service_builder(iox2.ServiceName.new(bc.ServiceNames(name).state))
-            .publish_subscribe(bc.StateSample)
-            .max_publishers(q.max_publishers)
-            .max_subscribers(8)
-            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-            .history_size(q.history_size)
-            .enable_safe_overflow(q.enable_safe_overflow)
-            .max_nodes(q.max_nodes)
-            .create()
-        )
+        state = bc.ServiceNames(name).state
+        roomy = self.raw_service(node, state, bc.StateSample, qos.STATE, max_subscribers=8).create()
         with self.assertRaisesRegex(bc.QosMismatchError, "max_subscribers=8"):
             bc.Driver(name, settings())
         del roomy
@@ -300,18 +294,7 @@ class ConnectErrorTest(unittest.TestCase):
 
         name = robot()
         node = self.raw_node()
-        q = qos.STATE
-        other = (
-            node.service_builder(iox2.ServiceName.new(bc.ServiceNames(name).state))
-            .publish_subscribe(Shorter)
-            .max_publishers(q.max_publishers)
-            .max_subscribers(q.max_subscribers)
-            .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-            .history_size(q.history_size)
-            .enable_safe_overflow(q.enable_safe_overflow)
-            .max_nodes(q.max_nodes)
-            .create()
-        )
+        other = self.raw_service(node, bc.ServiceNames(name).state, Shorter, qos.STATE).create()
         with self.assertRaisesRegex(bc.LayoutMismatchError, "balanced.StateSample.v1"):
             bc.Driver(name, settings())
         del other

@@ -61,12 +61,17 @@ fn one_daemon_at_a_time() -> MutexGuard<'static, ()> {
     DAEMONS.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn run_python(python: &Path, args: &[&std::ffi::OsStr], cwd: &Path) -> Output {
-    Command::new(python)
+/// What tests/python/print_layouts.py prints with `args`: the package's side of the
+/// layout, code and QoS comparisons. Fails unless it exits 0.
+fn print_layouts(python: &Path, args: &[&str]) -> Vec<u8> {
+    let out = Command::new(python)
+        .arg(python::script("print_layouts.py"))
         .args(args)
-        .current_dir(cwd)
+        .current_dir(std::env::temp_dir())
         .output()
-        .expect("python runs")
+        .expect("python runs");
+    assert_success(&out);
+    out.stdout
 }
 
 fn u64_of(v: &Value, key: &str, what: &str) -> u64 {
@@ -138,13 +143,8 @@ fn the_python_structures_have_the_rust_layouts_field_by_field() {
     let Some(python) = python_with_package() else {
         return;
     };
-    let out = run_python(
-        &python,
-        &[python::script("print_layouts.py").as_os_str()],
-        &std::env::temp_dir(),
-    );
-    assert_success(&out);
-    let py: Vec<Value> = serde_json::from_slice(&out.stdout).expect("the script prints JSON");
+    let py: Vec<Value> =
+        serde_json::from_slice(&print_layouts(&python, &[])).expect("the script prints JSON");
     let py_by_name: BTreeMap<&str, &Value> = py
         .iter()
         .map(|t| (str_of(t, "name", "a Python type"), t))
@@ -243,17 +243,9 @@ fn the_python_codes_are_the_rust_codes() {
     let Some(python) = python_with_package() else {
         return;
     };
-    let out = run_python(
-        &python,
-        &[
-            python::script("print_layouts.py").as_os_str(),
-            "--codes".as_ref(),
-        ],
-        &std::env::temp_dir(),
-    );
-    assert_success(&out);
     let py: BTreeMap<String, BTreeMap<String, u64>> =
-        serde_json::from_slice(&out.stdout).expect("the script prints the codes as JSON");
+        serde_json::from_slice(&print_layouts(&python, &["--codes"]))
+            .expect("the script prints the codes as JSON");
     assert_eq!(py, rust_codes());
 }
 
@@ -313,17 +305,9 @@ fn the_python_qos_is_the_rust_qos() {
     let Some(python) = python_with_package() else {
         return;
     };
-    let out = run_python(
-        &python,
-        &[
-            python::script("print_layouts.py").as_os_str(),
-            "--qos".as_ref(),
-        ],
-        &std::env::temp_dir(),
-    );
-    assert_success(&out);
     let py: BTreeMap<String, BTreeMap<String, Value>> =
-        serde_json::from_slice(&out.stdout).expect("the script prints the QoS as JSON");
+        serde_json::from_slice(&print_layouts(&python, &["--qos"]))
+            .expect("the script prints the QoS as JSON");
     assert_eq!(py, rust_qos());
 }
 
