@@ -406,6 +406,22 @@ impl Namespace {
         }
     }
 
+    /// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s), run
+    /// into `sim/` of the namespace: what a lockstep run of the daemon must reproduce.
+    pub fn simulated_trajectory(&self, controller: &str) -> PathBuf {
+        let dir = self.path("sim");
+        let sim = Command::new(binary("balance-sim"))
+            .current_dir(workspace())
+            .args(["run", "--controller", controller, "--scenario"])
+            .arg(config_file("scenarios/paper-nominal.toml"))
+            .arg("--out")
+            .arg(&dir)
+            .output()
+            .expect("balance-sim runs");
+        assert_success(&sim);
+        dir.join(format!("{controller}.csv"))
+    }
+
     /// `balancectl` for this namespace's robot and prefix, run to its end.
     pub fn balancectl(&self, args: &[&str]) -> Output {
         Command::new(binary("balancectl"))

@@ -5,9 +5,7 @@ use std::time::Duration;
 
 use balance_client::Driver;
 use balance_tests::drive::{drive_until_balancing, sigterm_to_safe_stop};
-use balance_tests::{
-    assert_success, binary, config_file, read_csv, workspace, Namespace, EVENT_LOOP,
-};
+use balance_tests::{binary, read_csv, Namespace, EVENT_LOOP};
 
 /// The columns the lockstep run must reproduce exactly: t, the state and the command.
 const EXACT_COLUMNS: usize = 9;
@@ -25,19 +23,10 @@ fn lockstep_matches_the_simulator(controller: &str) {
         &["--duration", "10"],
     );
 
-    let sim_dir = ns.path("sim");
-    let sim = Command::new(binary("balance-sim"))
-        .current_dir(workspace())
-        .args(["run", "--controller", controller, "--scenario"])
-        .arg(config_file("scenarios/paper-nominal.toml"))
-        .arg("--out")
-        .arg(&sim_dir)
-        .output()
-        .expect("balance-sim runs");
-    assert_success(&sim);
+    let simulated = ns.simulated_trajectory(controller);
 
     let (plant_header, plant_rows) = read_csv(&plant.csv);
-    let (sim_header, sim_rows) = read_csv(&sim_dir.join(format!("{controller}.csv")));
+    let (sim_header, sim_rows) = read_csv(&simulated);
     assert_eq!(plant_header, sim_header);
     assert_eq!(plant_rows.len(), 10_000, "10 s at 1 kHz");
     for (k, (p, s)) in plant_rows.iter().zip(&sim_rows).enumerate() {

@@ -21,8 +21,7 @@ use balance_client::{
     RequestResponseQos, RequestVerdict, TrajectoryKind, TransitionCause,
 };
 use balance_tests::{
-    assert_success, binary, config_file, precondition, python, read_csv, workspace, Namespace,
-    EVENT_LOOP,
+    assert_success, precondition, python, read_csv, workspace, Namespace, EVENT_LOOP,
 };
 use serde_json::Value;
 
@@ -418,21 +417,6 @@ fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
     );
 }
 
-/// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s).
-fn simulated_trajectory(ns: &Namespace, controller: &str) -> PathBuf {
-    let dir = ns.path("sim");
-    let sim = Command::new(binary("balance-sim"))
-        .current_dir(workspace())
-        .args(["run", "--controller", controller, "--scenario"])
-        .arg(config_file("scenarios/paper-nominal.toml"))
-        .arg("--out")
-        .arg(&dir)
-        .output()
-        .expect("balance-sim runs");
-    assert_success(&sim);
-    dir.join(format!("{controller}.csv"))
-}
-
 fn column(header: &[String], name: &str) -> usize {
     header
         .iter()
@@ -450,7 +434,7 @@ fn replay_matches_the_simulator(controller: &str) {
         return;
     };
     let ns = Namespace::new(&format!("pyreplay-{controller}"));
-    let trajectory = simulated_trajectory(&ns, controller);
+    let trajectory = ns.simulated_trajectory(controller);
     let _alone = one_daemon_at_a_time();
     let config = ns
         .daemon_config(controller, EVENT_LOOP)
@@ -599,7 +583,7 @@ fn the_python_example_drives_a_balancing_daemon_with_its_signs_and_gearing() {
         return;
     };
     let ns = Namespace::new("pyexample");
-    let trajectory = simulated_trajectory(&ns, "hsmc");
+    let trajectory = ns.simulated_trajectory("hsmc");
     let example_config = ns.path("driver.toml");
     std::fs::write(&example_config, EXAMPLE_CONFIG).unwrap();
     let log = ns.path("cycles.csv");
