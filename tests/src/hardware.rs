@@ -10,13 +10,15 @@
 //! `kill -9`, a SIGSTOP) among the frames the axes saw.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use balance_client::Mode;
 
 use crate::drive::telemetry_until;
-use crate::{binary, config_file, read_csv, terminate, workspace, Namespace, Reaped, PATIENCE};
+use crate::{
+    binary, config_file, read_csv, terminate, workspace, LogsIn, Namespace, Reaped, PATIENCE,
+};
 
 /// The `[faults]` of a test's hardware file; `Faults::default()` is healthy hardware.
 #[derive(Debug, Clone, Copy, Default)]
@@ -127,9 +129,7 @@ impl Hardware {
             .arg(&self.log_dir)
             .args(["--rt-priority", "20"])
             .args(extra)
-            .stdout(std::fs::File::create(ns.path("emulator.out")).unwrap())
-            .stderr(std::fs::File::create(ns.path("emulator.err")).unwrap())
-            .stdin(Stdio::null())
+            .logs_in(ns, "emulator")
             .spawn()
             .expect("balance-plant starts");
         let emulator = Reaped(child);
@@ -181,9 +181,7 @@ impl Hardware {
             .arg(&self.estimate)
             .arg("--report-json")
             .arg(&self.driver_report)
-            .stdout(std::fs::File::create(ns.path("driver.out")).unwrap())
-            .stderr(std::fs::File::create(ns.path("driver.err")).unwrap())
-            .stdin(Stdio::null())
+            .logs_in(ns, "driver")
             .spawn()
             .expect("balance-odrive starts");
         Reaped(child)

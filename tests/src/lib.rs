@@ -29,7 +29,7 @@ use std::time::Duration;
 
 use balance_client::{Driver, Monitor};
 
-pub use process::{assert_success, sigkill, sigterm, terminate, Reaped};
+pub use process::{assert_success, sigkill, sigterm, terminate, LogsIn, Reaped};
 
 /// The on-state trigger with the event wait: the daemon's default loop, as `--set` overrides.
 pub const EVENT_LOOP: &[&str] = &["loop.trigger=on-state", "loop.wait=event"];
@@ -212,6 +212,13 @@ impl Namespace {
         self.dir.join(name)
     }
 
+    /// Writes `contents` to the namespace's file `name` and returns its path.
+    pub fn write(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
+        let path = self.path(name);
+        std::fs::write(&path, contents).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        path
+    }
+
     /// The iceoryx2 settings a test-side port needs.
     pub fn ipc(&self) -> balance_client::IpcSettings {
         balance_client::IpcSettings::with_prefix(self.prefix.clone())
@@ -259,10 +266,7 @@ impl Namespace {
     /// `<log>.err` of the namespace; for the tests that add flags or environment of their own.
     pub fn daemon_command(&self, config: &DaemonSetup, log: &str) -> Command {
         let mut cmd = Command::new(binary("balanced"));
-        cmd.args(config.args())
-            .stdout(std::fs::File::create(self.path(&format!("{log}.out"))).unwrap())
-            .stderr(std::fs::File::create(self.path(&format!("{log}.err"))).unwrap())
-            .stdin(Stdio::null());
+        cmd.args(config.args()).logs_in(self, log);
         cmd
     }
 
@@ -331,6 +335,21 @@ impl Namespace {
             .arg("--out")
             .arg(out);
         cmd
+    }
+
+    /// A realtime plant of `scenario` for a minute, `extra` added, at SCHED_FIFO 5 (below the
+    /// daemon's 10, as a hardware driver runs: at normal priority a busy machine delays the
+    /// plant itself past the stale limit); its trajectory in `<log>.csv` and its output in
+    /// `<log>.out` / `<log>.err`.
+    pub fn spawn_plant_for_a_minute(&self, scenario: &str, log: &str, extra: &[&str]) -> Reaped {
+        Reaped(
+            self.plant(scenario, "realtime", &self.path(&format!("{log}.csv")))
+                .args(["--duration", "60", "--rt-priority", "5"])
+                .args(extra)
+                .logs_in(self, log)
+                .spawn()
+                .expect("balance-plant starts"),
+        )
     }
 
     /// A realtime plant of paper-nominal for `seconds` at SCHED_FIFO 5, its trajectory in

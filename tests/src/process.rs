@@ -1,8 +1,29 @@
 //! Starting, signalling and reaping the processes a test runs.
 
 use std::ops::{Deref, DerefMut};
-use std::process::{Child, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
+
+use crate::Namespace;
+
+/// The stdio of a process a test starts.
+pub trait LogsIn {
+    /// No stdin, and stdout and stderr in `<log>.out` and `<log>.err` of the namespace `ns`:
+    /// the files a failing test shows.
+    fn logs_in(&mut self, ns: &Namespace, log: &str) -> &mut Self;
+}
+
+impl LogsIn for Command {
+    fn logs_in(&mut self, ns: &Namespace, log: &str) -> &mut Command {
+        let file = |name: String| {
+            let path = ns.path(&name);
+            std::fs::File::create(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        };
+        self.stdin(Stdio::null())
+            .stdout(file(format!("{log}.out")))
+            .stderr(file(format!("{log}.err")))
+    }
+}
 
 /// A child process that is killed when the test ends, also when it fails: a failed test
 /// must not leave a real-time daemon or a plant running on the machine.

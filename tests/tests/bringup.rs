@@ -9,7 +9,7 @@
 //! has two cores.
 
 use std::path::Path;
-use std::process::{Output, Stdio};
+use std::process::Output;
 use std::time::Duration;
 
 use balance_client::{Mode, Monitor};
@@ -24,16 +24,7 @@ const PULSE_NS: u64 = 400_000_000;
 
 /// The realtime plant for a minute, `extra` added, its output in `plant.out` / `plant.err`.
 fn spawn_plant(ns: &Namespace, scenario: &str, extra: &[&str]) -> Reaped {
-    let child = ns
-        .plant(scenario, "realtime", &ns.path("plant.csv"))
-        .args(["--duration", "60", "--rt-priority", "5"])
-        .args(extra)
-        .stdout(std::fs::File::create(ns.path("plant.out")).unwrap())
-        .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-        .stdin(Stdio::null())
-        .spawn()
-        .expect("balance-plant starts");
-    Reaped(child)
+    ns.spawn_plant_for_a_minute(scenario, "plant", extra)
 }
 
 /// Waits until the daemon has answered samples for a while in `mode`.

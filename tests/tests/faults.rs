@@ -9,7 +9,6 @@
 //! has two cores, and a time measured while another test's processes compete is noise, not
 //! a property of the daemon.
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use balance_client::clock::monotonic_now_ns;
@@ -28,21 +27,7 @@ use balance_tests::{
 
 /// Starts the realtime plant (paper-nominal, 60 s), its output in `<name>.out` / `.err`.
 fn spawn_plant(ns: &Namespace, name: &str) -> Reaped {
-    let child = ns
-        .plant(
-            "paper-nominal.toml",
-            "realtime",
-            &ns.path(&format!("{name}.csv")),
-        )
-        // SCHED_FIFO below the daemon's 10, as a hardware driver runs: at normal priority a
-        // busy machine delays the plant itself past the stale limit.
-        .args(["--duration", "60", "--rt-priority", "5"])
-        .stdout(std::fs::File::create(ns.path(&format!("{name}.out"))).unwrap())
-        .stderr(std::fs::File::create(ns.path(&format!("{name}.err"))).unwrap())
-        .stdin(Stdio::null())
-        .spawn()
-        .expect("balance-plant starts");
-    Reaped(child)
+    ns.spawn_plant_for_a_minute("paper-nominal.toml", name, &[])
 }
 
 /// Sends `arm` while `driver` keeps publishing upright samples, until a command answering

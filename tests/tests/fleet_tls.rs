@@ -16,8 +16,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::{
-    binary, config_file, ms, one_at_a_time, precondition, terminate, text, Namespace, Reaped,
-    EVENT_LOOP, PATIENCE,
+    binary, config_file, ms, one_at_a_time, precondition, terminate, text, LogsIn, Namespace,
+    Reaped, EVENT_LOOP, PATIENCE,
 };
 use serde_json::Value;
 use zenoh::handlers::FifoChannel;
@@ -198,9 +198,7 @@ fn robot_config(ns: &Namespace, pki: &Pki, port: u16) -> PathBuf {
         "cert_common_names: [\"desk-bad\"]",
         1,
     );
-    let path = ns.path("robot.json5");
-    std::fs::write(&path, t).unwrap();
-    path
+    ns.write("robot.json5", t)
 }
 
 /// The shipped config/zenoh/desk-tls.json5 for this test: connecting to 127.0.0.1:`port`
@@ -227,16 +225,13 @@ fn desk_config(ns: &Namespace, pki: &Pki, port: u16, who: &str) -> PathBuf {
             1,
         );
     }
-    let path = ns.path(&format!("{who}.json5"));
-    std::fs::write(&path, t).unwrap();
-    path
+    ns.write(&format!("{who}.json5"), t)
 }
 
 /// A TLS client that trusts the robot (the fleet's CA) but has no certificate to show.
 fn no_certificate_config(ns: &Namespace, pki: &Pki, port: u16) -> PathBuf {
-    let path = ns.path("no-certificate.json5");
-    std::fs::write(
-        &path,
+    ns.write(
+        "no-certificate.json5",
         format!(
             r#"{{ mode: "client", connect: {{ endpoints: ["tls/127.0.0.1:{port}"] }},
                  scouting: {{ multicast: {{ enabled: false }} }},
@@ -245,16 +240,13 @@ fn no_certificate_config(ns: &Namespace, pki: &Pki, port: u16) -> PathBuf {
             ca = pki.file("ca.pem")
         ),
     )
-    .unwrap();
-    path
 }
 
 /// A robot config with every guard `--allow-disarm` asks for, whose one rule lets the desk
 /// (CN desk-ok) do everything on `balanced/**`: both flows, every message.
 fn allow_everything_config(ns: &Namespace, pki: &Pki, port: u16) -> PathBuf {
-    let path = ns.path("robot-allow-everything.json5");
-    std::fs::write(
-        &path,
+    ns.write(
+        "robot-allow-everything.json5",
         format!(
             r#"{{ mode: "peer", listen: {{ endpoints: ["tls/127.0.0.1:{port}"] }},
                  scouting: {{ multicast: {{ enabled: false }} }},
@@ -274,8 +266,6 @@ fn allow_everything_config(ns: &Namespace, pki: &Pki, port: u16) -> PathBuf {
             pem = pki.file("robot.pem"),
         ),
     )
-    .unwrap();
-    path
 }
 
 // --- processes --------------------------------------------------------------------------
@@ -382,15 +372,33 @@ impl Robot {
     }
 }
 
-/// `balance-zenoh --allow-disarm --zenoh-config CONFIG` for the namespace's robot; its output
-/// goes to `bridge.out` and `bridge.err`.
+/// `balance-zenoh --allow-disarm --zenoh-config CONFIG` for the namespace's robot.
+fn allow_disarm_bridge(ns: &Namespace, config: &Path) -> Command {
+    let mut cmd = Command::new(binary("balance-zenoh"));
+    cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+        .arg("--allow-disarm")
+        .arg("--zenoh-config")
+        .arg(config);
+    cmd
+}
+
+/// The `allow_disarm_bridge` of `config` (with `extra` arguments), which must refuse to start:
+/// run to its end as `run_bounded` runs it, its output in `<log>.out` / `<log>.err`, and
+/// asserted to exit 1.
+#[track_caller]
+fn refused_bridge(ns: &Namespace, config: &Path, extra: &[&str], log: &str) -> Run {
+    let mut cmd = allow_disarm_bridge(ns, config);
+    cmd.args(extra);
+    let run = run_bounded(ns, cmd, log, PATIENCE);
+    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    run
+}
+
+/// The `allow_disarm_bridge` of `config`, running; its output goes to `bridge.out` and
+/// `bridge.err`.
 fn spawn_bridge(ns: &Namespace, config: &Path) -> Reaped {
     Reaped(
-        Command::new(binary("balance-zenoh"))
-            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-            .arg("--allow-disarm")
-            .arg("--zenoh-config")
-            .arg(config)
+        allow_disarm_bridge(ns, config)
             .stdin(Stdio::null())
             .stdout(std::fs::File::create(ns.path("bridge.out")).unwrap())
             .stderr(std::fs::File::create(ns.path("bridge.err")).unwrap())
@@ -417,18 +425,8 @@ struct Run {
 /// `<log>.out` / `<log>.err` of the namespace.
 #[track_caller]
 fn run_bounded(ns: &Namespace, mut cmd: Command, log: &str, within: Duration) -> Run {
-    let (out, err) = (
-        ns.path(&format!("{log}.out")),
-        ns.path(&format!("{log}.err")),
-    );
     let started = Instant::now();
-    let mut child = Reaped(
-        cmd.stdin(Stdio::null())
-            .stdout(std::fs::File::create(&out).unwrap())
-            .stderr(std::fs::File::create(&err).unwrap())
-            .spawn()
-            .expect("the program starts"),
-    );
+    let mut child = Reaped(cmd.logs_in(ns, log).spawn().expect("the program starts"));
     let code = loop {
         if let Some(status) = child.try_wait().expect("wait") {
             break status.code();
@@ -441,8 +439,8 @@ fn run_bounded(ns: &Namespace, mut cmd: Command, log: &str, within: Duration) ->
     };
     Run {
         code,
-        stdout: std::fs::read_to_string(out).unwrap_or_default(),
-        stderr: std::fs::read_to_string(err).unwrap_or_default(),
+        stdout: ns.read(&format!("{log}.out")),
+        stderr: ns.read(&format!("{log}.err")),
         took: started.elapsed(),
     }
 }
@@ -753,22 +751,14 @@ fn the_network_never_arms_even_when_the_access_rules_allow_everything() {
 fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
     let ns = Namespace::new("fleet-tls-tcp");
     let port = free_port();
-    let tcp = ns.path("tcp.json5");
-    std::fs::write(
-        &tcp,
+    let tcp = ns.write(
+        "tcp.json5",
         format!(
             r#"{{ mode: "peer", listen: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},
                  scouting: {{ multicast: {{ enabled: false }} }} }}"#
         ),
-    )
-    .unwrap();
-    let mut cmd = Command::new(binary("balance-zenoh"));
-    cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .arg("--allow-disarm")
-        .arg("--zenoh-config")
-        .arg(&tcp);
-    let run = run_bounded(&ns, cmd, "bridge", PATIENCE);
-    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    );
+    let run = refused_bridge(&ns, &tcp, &[], "bridge");
     println!("measured: refused at start in {:.0} ms", ms(run.took));
     let err = &run.stderr;
     for missing in [
@@ -790,14 +780,12 @@ fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
 
     // The shipped TLS config with a tcp/ listener on the command line is refused too: the
     // command line's endpoints replace the file's, and the check sees what will run.
-    let mut cmd = Command::new(binary("balance-zenoh"));
-    cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .arg("--allow-disarm")
-        .arg("--zenoh-config")
-        .arg(config_file("zenoh/robot-tls.json5"))
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")]);
-    let run = run_bounded(&ns, cmd, "bridge-cli", PATIENCE);
-    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    let run = refused_bridge(
+        &ns,
+        &config_file("zenoh/robot-tls.json5"),
+        &["--listen", &format!("tcp/127.0.0.1:{port}")],
+        "bridge-cli",
+    );
     assert!(
         run.stderr
             .contains(&format!("endpoint \"tcp/127.0.0.1:{port}\" is not tls/")),
@@ -808,24 +796,16 @@ fn allow_disarm_is_refused_at_start_naming_each_missing_guard() {
     // The shipped rules without the disarm's reply let out are refused as well: the query
     // would reach the daemon and the desk be told it had been denied.
     let shipped = std::fs::read_to_string(config_file("zenoh/robot-tls.json5")).unwrap();
-    let no_reply = ns.path("robot-no-reply.json5");
-    std::fs::write(
-        &no_reply,
+    let no_reply = ns.write(
+        "robot-no-reply.json5",
         replaced(
             &shipped,
             "key_exprs: [\"balanced/*/disarm\"], messages: [\"reply\", \"declare_queryable\"]",
             "key_exprs: [\"balanced/*/disarm\"], messages: [\"declare_queryable\"]",
             1,
         ),
-    )
-    .unwrap();
-    let mut cmd = Command::new(binary("balance-zenoh"));
-    cmd.args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .arg("--allow-disarm")
-        .arg("--zenoh-config")
-        .arg(&no_reply);
-    let run = run_bounded(&ns, cmd, "bridge-no-reply", PATIENCE);
-    assert_eq!(run.code, Some(1), "{}", run.stderr);
+    );
+    let run = refused_bridge(&ns, &no_reply, &[], "bridge-no-reply");
     assert!(
         run.stderr.contains(&format!(
             "no access_control policy allows egress `reply` on balanced/{}/disarm",

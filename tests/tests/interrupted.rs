@@ -3,15 +3,14 @@
 //! recording closed, one cycle per step) and its summary printed, and the daemon's own record
 //! of that run, CSV or MCAP, must replay and show the very samples the plant sent.
 
-use std::fs::File;
 use std::path::{Path, PathBuf};
-use std::process::{Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus};
 use std::time::Instant;
 
 use balance_plant::daemon_record::{read_record, RecordedCycle};
 use balance_plant::timing::reference_time_s;
 use balance_plant::trajectory_csv::{read_states, read_trajectory, TRAJECTORY_HEADER};
-use balance_tests::{binary, Namespace, Reaped, EVENT_LOOP, PATIENCE};
+use balance_tests::{binary, LogsIn, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 
 /// The daemon's record must show at least this many cycles before the plant is signalled,
 /// so that the trajectory has something to lose.
@@ -59,9 +58,7 @@ fn interrupt_a_run(test: &str, signal: libc::c_int, record_file: &str) -> Interr
         ns.plant("paper-nominal.toml", "realtime", &trajectory)
             .arg("--record")
             .arg(&plant_record)
-            .stdout(File::create(ns.path("plant.out")).unwrap())
-            .stderr(File::create(ns.path("plant.err")).unwrap())
-            .stdin(Stdio::null())
+            .logs_in(&ns, "plant")
             .spawn()
             .expect("balance-plant starts"),
     );
