@@ -189,41 +189,38 @@ impl Hardware {
 
     /// Every frame the axes received or sent.
     pub fn frames(&self) -> Vec<FrameRow> {
-        let (_, rows) = read_csv(&self.log_dir.join("frames.csv"));
-        rows.iter()
-            .map(|r| FrameRow {
-                mono_ns: r[0].parse().unwrap(),
-                to_axes: r[1] == "rx",
-                node: r[2].parse().unwrap(),
-                cmd: r[3].clone(),
-                data: r[5].clone(),
-            })
-            .collect()
+        self.emulator_log("frames.csv", |r| FrameRow {
+            mono_ns: r[0].parse().unwrap(),
+            to_axes: r[1] == "rx",
+            node: r[2].parse().unwrap(),
+            cmd: r[3].clone(),
+            data: r[5].clone(),
+        })
     }
 
     /// Every change of an axis's state or error, the first row of each the emulator's start.
     pub fn axes(&self) -> Vec<AxisRow> {
-        let (_, rows) = read_csv(&self.log_dir.join("axes.csv"));
-        rows.iter()
-            .map(|r| AxisRow {
-                mono_ns: r[0].parse().unwrap(),
-                node: r[1].parse().unwrap(),
-                state: r[2].clone(),
-                error: r[3].clone(),
-            })
-            .collect()
+        self.emulator_log("axes.csv", |r| AxisRow {
+            mono_ns: r[0].parse().unwrap(),
+            node: r[1].parse().unwrap(),
+            state: r[2].clone(),
+            error: r[3].clone(),
+        })
     }
 
     /// The true state of every emulator period, held ones included (t_s NaN).
     pub fn truth(&self) -> Vec<TruthRow> {
-        let (_, rows) = read_csv(&self.log_dir.join("truth.csv"));
-        rows.iter()
-            .map(|r| TruthRow {
-                mono_ns: r[0].parse().unwrap(),
-                t_s: r[1].parse().unwrap(),
-                state: std::array::from_fn(|i| r[2 + i].parse().unwrap()),
-            })
-            .collect()
+        self.emulator_log("truth.csv", |r| TruthRow {
+            mono_ns: r[0].parse().unwrap(),
+            t_s: r[1].parse().unwrap(),
+            state: std::array::from_fn(|i| r[2 + i].parse().unwrap()),
+        })
+    }
+
+    /// Every row of the emulator's log `name` (in `--hardware-log`), as `row` reads it.
+    fn emulator_log<T>(&self, name: &str, row: impl Fn(&[String]) -> T) -> Vec<T> {
+        let (_, rows) = read_csv(&self.log_dir.join(name));
+        rows.iter().map(|r| row(r)).collect()
     }
 
     /// The driver's estimate log, one row per period.
