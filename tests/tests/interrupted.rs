@@ -250,21 +250,42 @@ fn assert_daemon_record_replays_and_matches_the_plant(run: &Interrupted) {
     );
 }
 
-#[test]
-fn sigint_keeps_the_trajectory_and_the_summary_and_exits_130() {
-    // The daemon records MCAP here, CSV in the SIGTERM test: both replay.
-    let run = interrupt_a_run("plant-sigint", libc::SIGINT, "cycles.mcap");
-    assert_eq!(run.status.code(), Some(130), "stderr: {}", run.stderr);
-    assert_kept_up_to_the_stop(&run, "SIGINT");
+/// Interrupts a run with `signal` (`name`), the daemon recording into `record_file`, and
+/// asserts that the plant exits with `code` and loses nothing up to the stop.
+#[track_caller]
+fn assert_interrupted_run_keeps_everything(
+    test: &str,
+    signal: libc::c_int,
+    name: &str,
+    code: i32,
+    record_file: &str,
+) {
+    let run = interrupt_a_run(test, signal, record_file);
+    assert_eq!(run.status.code(), Some(code), "stderr: {}", run.stderr);
+    assert_kept_up_to_the_stop(&run, name);
     assert_plant_recording_is_its_trajectory(&run);
     assert_daemon_record_replays_and_matches_the_plant(&run);
 }
 
 #[test]
+fn sigint_keeps_the_trajectory_and_the_summary_and_exits_130() {
+    // The daemon records MCAP here, CSV in the SIGTERM test: both replay.
+    assert_interrupted_run_keeps_everything(
+        "plant-sigint",
+        libc::SIGINT,
+        "SIGINT",
+        130,
+        "cycles.mcap",
+    );
+}
+
+#[test]
 fn sigterm_keeps_the_trajectory_and_the_summary_and_exits_143() {
-    let run = interrupt_a_run("plant-sigterm", libc::SIGTERM, "cycles.csv");
-    assert_eq!(run.status.code(), Some(143), "stderr: {}", run.stderr);
-    assert_kept_up_to_the_stop(&run, "SIGTERM");
-    assert_plant_recording_is_its_trajectory(&run);
-    assert_daemon_record_replays_and_matches_the_plant(&run);
+    assert_interrupted_run_keeps_everything(
+        "plant-sigterm",
+        libc::SIGTERM,
+        "SIGTERM",
+        143,
+        "cycles.csv",
+    );
 }

@@ -47,6 +47,12 @@ fn same(output: &str, found: BTreeSet<String>, expected: &BTreeSet<String>) {
     );
 }
 
+/// Whether a line of `text` starts with the word `name`: a row of a printed table.
+fn has_row(text: &str, name: &str) -> bool {
+    text.lines()
+        .any(|l| l.split_whitespace().next() == Some(name))
+}
+
 /// The `--hlog` tags of every interval.
 fn hlog_tags(path: &std::path::Path) -> BTreeSet<String> {
     use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
@@ -87,18 +93,22 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     );
     let (counts, stages) = (count_names(), stage_names());
 
-    // The exit report, for programs and for people.
+    // The exit report for programs, and balancectl status as JSON: the same two objects.
     let json: Value = serde_json::from_str(&ns.read("report.json")).expect("report JSON");
-    same(
-        "--report-json counters",
-        keys(&json["counters"], "counters"),
-        &counts,
-    );
-    same(
-        "--report-json latency_ns",
-        keys(&json["latency_ns"], "latency_ns"),
-        &stages,
-    );
+    for (output, v) in [("--report-json", &json), ("status --json", &status)] {
+        same(
+            &format!("{output} counters"),
+            keys(&v["counters"], "counters"),
+            &counts,
+        );
+        same(
+            &format!("{output} latency_ns"),
+            keys(&v["latency_ns"], "latency_ns"),
+            &stages,
+        );
+    }
+
+    // The exit report for people, and balancectl status as a table.
     let human = ns.read("daemon.out");
     for spec in Counters::FIELDS {
         let value = json["counters"][spec.name].as_u64().unwrap();
@@ -110,29 +120,13 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     }
     for stage in Stage::NAMES {
         assert!(
-            human
-                .lines()
-                .any(|l| l.split_whitespace().next() == Some(stage)),
+            has_row(&human, stage),
             "the exit report has no row {stage}:\n{human}"
         );
     }
-
-    // balancectl status, as JSON and as a table.
-    same(
-        "status --json counters",
-        keys(&status["counters"], "counters"),
-        &counts,
-    );
-    same(
-        "status --json latency_ns",
-        keys(&status["latency_ns"], "latency_ns"),
-        &stages,
-    );
     for name in counts.iter().chain(&stages) {
         assert!(
-            table
-                .lines()
-                .any(|l| l.split_whitespace().next() == Some(name.as_str())),
+            has_row(&table, name),
             "the status table has no row {name}:\n{table}"
         );
     }

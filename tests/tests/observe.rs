@@ -285,8 +285,10 @@ fn line_in(ns: &Namespace, log: &str, needle: &str, process: &mut Reaped) -> Str
     }
 }
 
-/// Reads messages until the first `/state` one; its seq.
-fn first_state_seq(socket: &mut Socket, ns: &Namespace, log: &str) -> u64 {
+/// Subscribes to `/state` on the bridge at `port` and reads messages until the first one;
+/// its seq. A failure shows the bridge's `log`.
+fn first_state_seq(port: u16, ns: &Namespace, log: &str) -> u64 {
+    let mut socket = subscribe(port, "/state");
     loop {
         match socket.read() {
             Ok(tungstenite::Message::Binary(data)) => {
@@ -347,10 +349,8 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
             "{started}"
         );
     }
-    let mut socket = subscribe(port, "/state");
-    let seq = first_state_seq(&mut socket, &ns, "early.err");
+    let seq = first_state_seq(port, &ns, "early.err");
     println!("early bridge: /state seq {seq}");
-    drop(socket);
     let plant_exit = plant.0.wait().expect("the plant ends");
     assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
     ns.terminate_daemon(&mut daemon.0, "daemon");
@@ -409,10 +409,8 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
         "{warning}"
     );
 
-    let mut socket = subscribe(port, "/state");
-    let seq = first_state_seq(&mut socket, &ns, "right.err");
+    let seq = first_state_seq(port, &ns, "right.err");
     println!("right bridge: /state seq {seq}");
-    drop(socket);
     // Past the window (and the loop's 100 ms wait after it), the right bridge has said nothing.
     if let Some(rest) = Duration::from_millis(1500).checked_sub(started.elapsed()) {
         std::thread::sleep(rest);
