@@ -112,6 +112,18 @@ pub fn config_file(relative: &str) -> PathBuf {
     workspace().join("config").join(relative)
 }
 
+/// Every systemd unit in config/systemd, sorted, so that a unit added there is checked too.
+pub fn shipped_units() -> Vec<PathBuf> {
+    let mut units: Vec<PathBuf> = std::fs::read_dir(config_file("systemd"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "service"))
+        .collect();
+    units.sort();
+    assert!(units.len() >= 4, "{units:?}");
+    units
+}
+
 /// `target/<profile>`, where cargo puts the workspace binaries these tests run.
 pub fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("the test binary knows its path");

@@ -11,6 +11,14 @@ use balance_tests::python::{python, script};
 use balance_tests::{binary, one_at_a_time, precondition, sigkill, Namespace};
 use serde_json::Value;
 
+/// Whether the host has what the Python subscriber needs (see `precondition`).
+fn has_the_subscribers_python() -> bool {
+    precondition(
+        python().is_ok(),
+        "python3 with venv and PyPI (eclipse-zenoh)",
+    )
+}
+
 fn subscriber(connect: &str, seconds: u32, stall: Option<(u32, u32)>) -> Command {
     let python = python().unwrap_or_else(|e| panic!("{e}"));
     let mut cmd = Command::new(python);
@@ -62,10 +70,7 @@ fn assert_contiguous(line: &Value, robot: &str) {
 #[test]
 fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
     let _serial = one_at_a_time();
-    if !precondition(
-        python().is_ok(),
-        "python3 with venv and PyPI (eclipse-zenoh)",
-    ) {
+    if !has_the_subscribers_python() {
         return;
     }
     let (a, b) = (Namespace::new("fleet-a"), Namespace::new("fleet-b"));
@@ -158,10 +163,7 @@ fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
 #[test]
 fn a_subscriber_that_stops_reading_for_10_s_slows_nothing_and_recovers() {
     let _serial = one_at_a_time();
-    if !precondition(
-        python().is_ok(),
-        "python3 with venv and PyPI (eclipse-zenoh)",
-    ) {
+    if !has_the_subscribers_python() {
         return;
     }
     let ns = Namespace::new("fleet-stall");

@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use balance_tests::workspace;
+use balance_tests::{shipped_units, workspace};
 use balanced::config::keys::KEYS;
 
 fn read(relative: &str) -> String {
@@ -244,18 +244,6 @@ fn key_like_words(text: &str) -> Vec<(usize, String)> {
         }
     }
     found
-}
-
-fn shipped_units() -> Vec<PathBuf> {
-    let dir = workspace().join("config/systemd");
-    let mut units: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "service"))
-        .collect();
-    units.sort();
-    assert!(units.len() >= 3, "{units:?}");
-    units
 }
 
 fn name(path: &Path) -> String {

@@ -18,8 +18,8 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use balance_tests::{
-    assert_success, binary, config_file, one_at_a_time, precondition, terminate, text, Namespace,
-    Reaped,
+    assert_success, binary, config_file, count_after, one_at_a_time, precondition, terminate, text,
+    Namespace, Reaped,
 };
 
 /// The service user of the sandbox: nobody, which owns nothing else the test touches.
@@ -204,11 +204,7 @@ fn daemon_and_driver_close_the_loop_each_in_its_units_sandbox() {
     // The loop closed across the two sandboxes: the plant had fresh commands, the daemon
     // answered samples and published commands.
     let summary = text(&plant.stdout);
-    let fresh: u64 = summary
-        .split(" cycles, ")
-        .nth(1)
-        .and_then(|rest| rest.split(' ').next())
-        .and_then(|n| n.parse().ok())
+    let fresh = count_after(&summary, " cycles, ")
         .unwrap_or_else(|| panic!("no fresh-command count in {summary:?}"));
     assert!(fresh > 0, "{summary}");
     let exit_report = balanced::stats::ExitReport::read_json(&report)

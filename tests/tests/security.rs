@@ -17,8 +17,8 @@ use balance_tests::drive::{
     drive_at_fifo_priority, drive_for, drive_until, drive_until_balancing, is,
 };
 use balance_tests::{
-    assert_success, binary, cargo_build, ms, precondition, profile_dir, sigterm, terminate,
-    workspace, DaemonSetup, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
+    assert_success, binary, cargo_build, count_after, ms, precondition, profile_dir, shipped_units,
+    sigterm, terminate, workspace, DaemonSetup, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
 
 /// systemd's `WatchdogSec=` for the tests: the daemon pings every 100 ms.
@@ -462,12 +462,8 @@ fn a_process_of_another_user_can_neither_connect_nor_inject_a_state() {
     let stdout = String::from_utf8_lossy(&own.stdout);
     println!("as the daemon's user: {}", stdout.trim());
     assert_success(&own);
-    let fresh: u64 = stdout
-        .split(": ")
-        .nth(1)
-        .and_then(|rest| rest.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("no fresh count in {stdout:?}"));
+    let fresh =
+        count_after(&stdout, ": ").unwrap_or_else(|| panic!("no fresh count in {stdout:?}"));
     assert!(fresh > 0, "{stdout}");
     assert!(cycles_now(&mut monitor) > 0);
     ns.terminate_daemon(&mut daemon, "daemon");
@@ -706,47 +702,45 @@ fn the_service_units_agree_with_their_config_and_verify() {
     }
     let odrive_cpus = unit_value(&odrive_unit, "CPUAffinity");
     assert_eq!(odrive_cpus, unit_value(&plant_unit, "CPUAffinity"));
-    // The live view: the daemon's robot and root, loopback only, off the control thread's CPU.
+    // The live view and the fleet bridge: the daemon's robot and root, started after it, off
+    // the control thread's CPU.
+    for (unit, what) in [(&viewer_unit, "the viewer"), (&bridge_unit, "the bridge")] {
+        let exec = unit_value(unit, "ExecStart");
+        assert_eq!(Path::new(flag_value(exec, "--ipc-root")), root, "{what}");
+        assert_eq!(
+            flag_value(exec, "--robot-name"),
+            config.robot_name,
+            "{what}"
+        );
+        assert!(
+            unit_value(unit, "After").contains("balanced.service"),
+            "{what}"
+        );
+        assert!(
+            unit_value(unit, "CPUAffinity")
+                .split(' ')
+                .all(|c| !affinity.contains(&c.parse().unwrap())),
+            "{what} shares a CPU with the daemon"
+        );
+    }
+    // The live view: loopback only.
     let viewer_exec = unit_value(&viewer_unit, "ExecStart");
-    assert_eq!(Path::new(flag_value(viewer_exec, "--ipc-root")), root);
-    assert_eq!(flag_value(viewer_exec, "--robot-name"), config.robot_name);
     assert!(flag_value(viewer_exec, "--listen").starts_with("127.0.0.1:"));
-    assert!(unit_value(&viewer_unit, "After").contains("balanced.service"));
-    assert!(
-        unit_value(&viewer_unit, "CPUAffinity")
-            .split(' ')
-            .all(|c| !affinity.contains(&c.parse().unwrap())),
-        "the viewer shares a CPU with the daemon"
-    );
-    // The fleet bridge: the daemon's robot and root, its zenoh config from /etc/balanced, no
-    // real time, a firewall that denies by default, off the control thread's CPU.
+    // The fleet bridge: its zenoh config from /etc/balanced, no real time, a firewall that
+    // denies by default.
     let bridge_exec = unit_value(&bridge_unit, "ExecStart");
-    assert_eq!(Path::new(flag_value(bridge_exec, "--ipc-root")), root);
-    assert_eq!(flag_value(bridge_exec, "--robot-name"), config.robot_name);
     assert!(flag_value(bridge_exec, "--zenoh-config").starts_with("/etc/balanced/"));
     assert_eq!(unit_value(&bridge_unit, "RestrictRealtime"), "yes");
     assert_eq!(unit_value(&bridge_unit, "IPAddressDeny"), "any");
-    assert!(unit_value(&bridge_unit, "After").contains("balanced.service"));
-    assert!(
-        unit_value(&bridge_unit, "CPUAffinity")
-            .split(' ')
-            .all(|c| !affinity.contains(&c.parse().unwrap())),
-        "the bridge shares a CPU with the daemon"
-    );
     let plant_priority: u8 = flag_value(plant_exec, "--rt-priority").parse().unwrap();
     let plant_rtprio: u8 = unit_value(&plant_unit, "LimitRTPRIO").parse().unwrap();
     assert!(plant_priority <= plant_rtprio && plant_priority < config.rt.priority);
 
     // systemd's own reading of the units, in a scratch root that has the binaries where
     // ExecStart expects them (verify checks they exist) and the host's system units.
-    let analyze = which("systemd-analyze");
-    if !precondition(
-        analyze.is_ok(),
-        "systemd-analyze, to verify the shipped units",
-    ) {
+    let Some(analyze) = systemd_analyze("to verify the shipped units") else {
         return;
-    }
-    let analyze = analyze.expect("checked above");
+    };
     let host_units = ["/usr/lib/systemd/system", "/lib/systemd/system"]
         .iter()
         .map(Path::new)
@@ -810,32 +804,15 @@ fn the_service_units_agree_with_their_config_and_verify() {
     assert!(out.status.success() && said.trim().is_empty(), "{said}");
 }
 
-/// Every unit in config/systemd, so that a unit added there is verified and scored too.
-fn shipped_units() -> Vec<PathBuf> {
-    let mut units: Vec<PathBuf> = std::fs::read_dir(workspace().join("config/systemd"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "service"))
-        .collect();
-    units.sort();
-    assert!(units.len() >= 4, "{units:?}");
-    units
-}
-
 /// The most `systemd-analyze security` may say of a shipped unit: 1.5 is the top of its
 /// "OK" band; the score is what the unit still may do, summed over what it was not denied.
 const MAX_EXPOSURE: f64 = 1.5;
 
 #[test]
 fn every_shipped_unit_scores_at_most_1_5_in_systemd_analyze_security() {
-    let analyze = which("systemd-analyze");
-    if !precondition(
-        analyze.is_ok(),
-        "systemd-analyze, to score the shipped units",
-    ) {
+    let Some(analyze) = systemd_analyze("to score the shipped units") else {
         return;
-    }
-    let analyze = analyze.expect("checked above");
+    };
     for unit in shipped_units() {
         // --threshold counts tenths (as .ci/run passes it): 15 fails a unit above 1.5.
         let out = Command::new(&analyze)
@@ -875,4 +852,11 @@ fn which(program: &str) -> Result<PathBuf, ()> {
         .map(|dir| dir.join(program))
         .find(|p| p.is_file())
         .ok_or(())
+}
+
+/// The host's systemd-analyze, which a test needs `to` do what the precondition names;
+/// `None` when the host has none and skipping is allowed.
+fn systemd_analyze(to: &str) -> Option<PathBuf> {
+    let analyze = which("systemd-analyze");
+    precondition(analyze.is_ok(), &format!("systemd-analyze, {to}")).then(|| analyze.unwrap())
 }
