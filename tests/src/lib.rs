@@ -29,10 +29,19 @@ use std::time::Duration;
 
 use balance_client::{Driver, Monitor};
 
-pub use process::{assert_success, sigkill, sigterm, terminate, Reaped};
+pub use process::{assert_success, sigkill, sigterm, terminate, LogsIn, Reaped};
 
 /// The on-state trigger with the event wait: the daemon's default loop, as `--set` overrides.
 pub const EVENT_LOOP: &[&str] = &["loop.trigger=on-state", "loop.wait=event"];
+
+/// Every log a daemon run can leave for a test to read back, as the `outputs` of
+/// [`Namespace::spawn_daemon_writing`]: the CSV record of every cycle, the latency interval
+/// log and the JSON exit report.
+pub const RUN_LOGS: [(&str, &str); 3] = [
+    ("--record", "cycles.csv"),
+    ("--hlog", "latency.hlog"),
+    ("--report-json", "report.json"),
+];
 
 /// How long a test waits for something that takes milliseconds when the machine is idle.
 pub const PATIENCE: Duration = Duration::from_secs(10);
@@ -79,6 +88,15 @@ pub fn text(bytes: &[u8]) -> String {
     String::from_utf8_lossy(bytes).into_owned()
 }
 
+/// The whole number after the first `before` in `text`, up to the next space: a count in a
+/// program's summary line.
+pub fn count_after(text: &str, before: &str) -> Option<u64> {
+    text.split(before)
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+}
+
 /// A duration in milliseconds, for the `timing:` lines the tests print.
 pub fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
@@ -92,6 +110,18 @@ pub fn workspace() -> PathBuf {
 /// A shipped config file.
 pub fn config_file(relative: &str) -> PathBuf {
     workspace().join("config").join(relative)
+}
+
+/// Every systemd unit in config/systemd, sorted, so that a unit added there is checked too.
+pub fn shipped_units() -> Vec<PathBuf> {
+    let mut units: Vec<PathBuf> = std::fs::read_dir(config_file("systemd"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "service"))
+        .collect();
+    units.sort();
+    assert!(units.len() >= 4, "{units:?}");
+    units
 }
 
 /// `target/<profile>`, where cargo puts the workspace binaries these tests run.
@@ -194,6 +224,13 @@ impl Namespace {
         self.dir.join(name)
     }
 
+    /// Writes `contents` to the namespace's file `name` and returns its path.
+    pub fn write(&self, name: &str, contents: impl AsRef<[u8]>) -> PathBuf {
+        let path = self.path(name);
+        std::fs::write(&path, contents).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        path
+    }
+
     /// The iceoryx2 settings a test-side port needs.
     pub fn ipc(&self) -> balance_client::IpcSettings {
         balance_client::IpcSettings::with_prefix(self.prefix.clone())
@@ -241,10 +278,7 @@ impl Namespace {
     /// `<log>.err` of the namespace; for the tests that add flags or environment of their own.
     pub fn daemon_command(&self, config: &DaemonSetup, log: &str) -> Command {
         let mut cmd = Command::new(binary("balanced"));
-        cmd.args(config.args())
-            .stdout(std::fs::File::create(self.path(&format!("{log}.out"))).unwrap())
-            .stderr(std::fs::File::create(self.path(&format!("{log}.err"))).unwrap())
-            .stdin(Stdio::null());
+        cmd.args(config.args()).logs_in(self, log);
         cmd
     }
 
@@ -252,6 +286,23 @@ impl Namespace {
     /// `daemon.err`.
     pub fn spawn_daemon(&self, config: &DaemonSetup, extra: &[&str]) -> Reaped {
         self.spawn_named_daemon(config, extra, "daemon")
+    }
+
+    /// [`Namespace::spawn_daemon`] with, for each `(flag, name)` of `outputs`, the flag and
+    /// the path of the namespace's file `name` (`("--hlog", "latency.hlog")`): the files a
+    /// test reads back after the run. Returns the daemon and those paths, in order.
+    pub fn spawn_daemon_writing<const N: usize>(
+        &self,
+        config: &DaemonSetup,
+        outputs: [(&str, &str); N],
+    ) -> (Reaped, [PathBuf; N]) {
+        let paths = outputs.map(|(_, name)| self.path(name));
+        let mut args = Vec::with_capacity(2 * N);
+        for ((flag, _), path) in outputs.iter().zip(&paths) {
+            args.push(*flag);
+            args.push(path.to_str().expect("the namespace's paths are UTF-8"));
+        }
+        (self.spawn_daemon(config, &args), paths)
     }
 
     /// [`Namespace::spawn_daemon`] with its output in `<log>.out` / `<log>.err`, so that a
@@ -296,6 +347,21 @@ impl Namespace {
             .arg("--out")
             .arg(out);
         cmd
+    }
+
+    /// A realtime plant of `scenario` for a minute, `extra` added, at SCHED_FIFO 5 (below the
+    /// daemon's 10, as a hardware driver runs: at normal priority a busy machine delays the
+    /// plant itself past the stale limit); its trajectory in `<log>.csv` and its output in
+    /// `<log>.out` / `<log>.err`.
+    pub fn spawn_plant_for_a_minute(&self, scenario: &str, log: &str, extra: &[&str]) -> Reaped {
+        Reaped(
+            self.plant(scenario, "realtime", &self.path(&format!("{log}.csv")))
+                .args(["--duration", "60", "--rt-priority", "5"])
+                .args(extra)
+                .logs_in(self, log)
+                .spawn()
+                .expect("balance-plant starts"),
+        )
     }
 
     /// A realtime plant of paper-nominal for `seconds` at SCHED_FIFO 5, its trajectory in
@@ -371,6 +437,22 @@ impl Namespace {
         }
     }
 
+    /// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s), run
+    /// into `sim/` of the namespace: what a lockstep run of the daemon must reproduce.
+    pub fn simulated_trajectory(&self, controller: &str) -> PathBuf {
+        let dir = self.path("sim");
+        let sim = Command::new(binary("balance-sim"))
+            .current_dir(workspace())
+            .args(["run", "--controller", controller, "--scenario"])
+            .arg(config_file("scenarios/paper-nominal.toml"))
+            .arg("--out")
+            .arg(&dir)
+            .output()
+            .expect("balance-sim runs");
+        assert_success(&sim);
+        dir.join(format!("{controller}.csv"))
+    }
+
     /// `balancectl` for this namespace's robot and prefix, run to its end.
     pub fn balancectl(&self, args: &[&str]) -> Output {
         Command::new(binary("balancectl"))
@@ -415,6 +497,76 @@ impl Namespace {
         );
         assert!(hint.ends_with(&format!("run `{fix}`")), "{hint}");
         fix.split_whitespace().skip(1).map(String::from).collect()
+    }
+
+    /// Asserts that the daemon is up: `monitor` gets its telemetry within [`PATIENCE`].
+    #[track_caller]
+    pub fn assert_daemon_up(&self, monitor: &mut Monitor) {
+        assert!(
+            monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
+            "the daemon is not up: {}",
+            self.read("daemon.err")
+        );
+    }
+
+    /// An example driver run three times by `run` against a daemon of this namespace (hsmc,
+    /// the event loop, up before the first run and stopped cleanly after the last), as a new
+    /// user runs it. The first run balances (the daemon starts armed: auto_arm). The second,
+    /// at once, is a new session of a daemon that stopped safely when the first went silent:
+    /// answered with zero current, it must exit with `never_balanced` (the example's exit code
+    /// for that) and print the hint of [`Namespace::assert_arm_hint`]. Typed as printed, the
+    /// command the hint names is accepted, and the third run balances. `first_stdout` and
+    /// `second_stdout` check what the example printed on those runs.
+    #[track_caller]
+    pub fn assert_example_runs_again_after_arm(
+        &self,
+        never_balanced: i32,
+        mut run: impl FnMut() -> Output,
+        first_stdout: impl FnOnce(&str),
+        second_stdout: impl FnOnce(&str),
+    ) {
+        let config = self.daemon_config("hsmc", EVENT_LOOP);
+        let mut daemon = self.spawn_daemon(&config, &[]);
+        let mut monitor = self.monitor();
+        self.assert_daemon_up(&mut monitor);
+
+        let first = run();
+        self.assert_example_balanced("first run", &first);
+        first_stdout(&text(&first.stdout));
+
+        let second = run();
+        let (stdout, stderr) = (text(&second.stdout), text(&second.stderr));
+        println!("second run: {}\n{}", stdout.trim(), stderr.trim());
+        assert_eq!(
+            second.status.code(),
+            Some(never_balanced),
+            "{stdout}{stderr}\ndaemon: {}",
+            self.read("daemon.err")
+        );
+        second_stdout(&stdout);
+        let fix = self.assert_arm_hint(&stderr);
+
+        let arm = Command::new(binary("balancectl"))
+            .args(&fix)
+            .stdin(Stdio::null())
+            .output()
+            .expect("balancectl runs");
+        assert_success(&arm);
+        self.assert_example_balanced("after arm", &run());
+        self.terminate_daemon(&mut daemon, "daemon");
+    }
+
+    /// Prints an example driver's summary as `label` and asserts that the run balanced
+    /// (exit 0), with its stderr and the daemon's if not.
+    #[track_caller]
+    fn assert_example_balanced(&self, label: &str, out: &Output) {
+        println!("{label}: {}", text(&out.stdout).trim());
+        assert!(
+            out.status.success(),
+            "{}\ndaemon: {}",
+            text(&out.stderr),
+            self.read("daemon.err")
+        );
     }
 
     pub fn read(&self, name: &str) -> String {

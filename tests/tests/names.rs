@@ -11,7 +11,9 @@ use std::time::Duration;
 
 use balance_client::{Counters, Stage};
 use balance_tests::drive::{drive_for, drive_until_balancing};
-use balance_tests::{precondition, read_csv, terminate, text, workspace, Namespace, EVENT_LOOP};
+use balance_tests::{
+    precondition, read_csv, terminate, text, workspace, Namespace, EVENT_LOOP, RUN_LOGS,
+};
 use serde_json::Value;
 
 /// Every count's one name, the derived ones included.
@@ -45,6 +47,12 @@ fn same(output: &str, found: BTreeSet<String>, expected: &BTreeSet<String>) {
     );
 }
 
+/// Whether a line of `text` starts with the word `name`: a row of a printed table.
+fn has_row(text: &str, name: &str) -> bool {
+    text.lines()
+        .any(|l| l.split_whitespace().next() == Some(name))
+}
+
 /// The `--hlog` tags of every interval.
 fn hlog_tags(path: &std::path::Path) -> BTreeSet<String> {
     use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
@@ -63,22 +71,7 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     let _turn = balance_tests::one_at_a_time();
     let ns = Namespace::new("names");
     let config = ns.daemon_config("lqr", EVENT_LOOP);
-    let (record, hlog, report) = (
-        ns.path("cycles.csv"),
-        ns.path("latency.hlog"),
-        ns.path("report.json"),
-    );
-    let mut daemon = ns.spawn_daemon(
-        &config,
-        &[
-            "--record",
-            record.to_str().unwrap(),
-            "--hlog",
-            hlog.to_str().unwrap(),
-            "--report-json",
-            report.to_str().unwrap(),
-        ],
-    );
+    let (mut daemon, [record, hlog, _]) = ns.spawn_daemon_writing(&config, RUN_LOGS);
     let mut driver = ns.driver();
     drive_until_balancing(&mut driver, &ns);
     // More than a second, so the hlog closes an interval with every stage in it.
@@ -100,18 +93,22 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     );
     let (counts, stages) = (count_names(), stage_names());
 
-    // The exit report, for programs and for people.
+    // The exit report for programs, and balancectl status as JSON: the same two objects.
     let json: Value = serde_json::from_str(&ns.read("report.json")).expect("report JSON");
-    same(
-        "--report-json counters",
-        keys(&json["counters"], "counters"),
-        &counts,
-    );
-    same(
-        "--report-json latency_ns",
-        keys(&json["latency_ns"], "latency_ns"),
-        &stages,
-    );
+    for (output, v) in [("--report-json", &json), ("status --json", &status)] {
+        same(
+            &format!("{output} counters"),
+            keys(&v["counters"], "counters"),
+            &counts,
+        );
+        same(
+            &format!("{output} latency_ns"),
+            keys(&v["latency_ns"], "latency_ns"),
+            &stages,
+        );
+    }
+
+    // The exit report for people, and balancectl status as a table.
     let human = ns.read("daemon.out");
     for spec in Counters::FIELDS {
         let value = json["counters"][spec.name].as_u64().unwrap();
@@ -123,29 +120,13 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     }
     for stage in Stage::NAMES {
         assert!(
-            human
-                .lines()
-                .any(|l| l.split_whitespace().next() == Some(stage)),
+            has_row(&human, stage),
             "the exit report has no row {stage}:\n{human}"
         );
     }
-
-    // balancectl status, as JSON and as a table.
-    same(
-        "status --json counters",
-        keys(&status["counters"], "counters"),
-        &counts,
-    );
-    same(
-        "status --json latency_ns",
-        keys(&status["latency_ns"], "latency_ns"),
-        &stages,
-    );
     for name in counts.iter().chain(&stages) {
         assert!(
-            table
-                .lines()
-                .any(|l| l.split_whitespace().next() == Some(name.as_str())),
+            has_row(&table, name),
             "the status table has no row {name}:\n{table}"
         );
     }

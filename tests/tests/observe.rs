@@ -193,15 +193,7 @@ fn the_live_bridge_serves_every_cycle_over_websocket() {
     );
     let port = bridge_port(&ns, &mut bridge);
     let mut socket = subscribe(port, "/state");
-    let plant_csv = ns.path("plant.csv");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
-            .args(["--duration", "4", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    );
+    let mut plant = ns.spawn_realtime_plant(4);
     // A second of /state from the first message on.
     let mut seqs: Vec<u64> = Vec::new();
     let mut until = None;
@@ -293,8 +285,10 @@ fn line_in(ns: &Namespace, log: &str, needle: &str, process: &mut Reaped) -> Str
     }
 }
 
-/// Reads messages until the first `/state` one; its seq.
-fn first_state_seq(socket: &mut Socket, ns: &Namespace, log: &str) -> u64 {
+/// Subscribes to `/state` on the bridge at `port` and reads messages until the first one;
+/// its seq. A failure shows the bridge's `log`.
+fn first_state_seq(port: u16, ns: &Namespace, log: &str) -> u64 {
+    let mut socket = subscribe(port, "/state");
     loop {
         match socket.read() {
             Ok(tungstenite::Message::Binary(data)) => {
@@ -333,11 +327,7 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
     let config = ns.daemon_config("hsmc", balance_tests::EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut monitor = ns.monitor();
-    assert!(
-        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.assert_daemon_up(&mut monitor);
     let mut idle = spawn_bridge(&ns, &ns.robot, "idle.err");
     let idle_warning = line_in(&ns, "idle.err", NO_TRACE, &mut idle);
     println!("{idle_warning}");
@@ -350,15 +340,7 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
     );
 
     // A driver: both bridges say once that the trace started, and the early one serves it.
-    let plant_csv = ns.path("plant.csv");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
-            .args(["--duration", "3", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    );
+    let mut plant = ns.spawn_realtime_plant(3);
     for (log, bridge) in [("early.err", &mut early), ("idle.err", &mut idle)] {
         let started = line_in(&ns, log, STARTED, bridge);
         println!("{started}");
@@ -367,10 +349,8 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
             "{started}"
         );
     }
-    let mut socket = subscribe(port, "/state");
-    let seq = first_state_seq(&mut socket, &ns, "early.err");
+    let seq = first_state_seq(port, &ns, "early.err");
     println!("early bridge: /state seq {seq}");
-    drop(socket);
     let plant_exit = plant.0.wait().expect("the plant ends");
     assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
     ns.terminate_daemon(&mut daemon.0, "daemon");
@@ -397,20 +377,8 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
     let config = ns.daemon_config("hsmc", balance_tests::EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let mut monitor = ns.monitor();
-    assert!(
-        monitor.wait_telemetry(PATIENCE).unwrap().is_some(),
-        "{}",
-        ns.read("daemon.err")
-    );
-    let plant_csv = ns.path("plant.csv");
-    let mut plant = Reaped(
-        ns.plant("paper-nominal.toml", "realtime", &plant_csv)
-            .args(["--duration", "5", "--rt-priority", "5"])
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("plant.err")).unwrap())
-            .spawn()
-            .expect("balance-plant starts"),
-    );
+    ns.assert_daemon_up(&mut monitor);
+    let mut plant = ns.spawn_realtime_plant(5);
     // The daemon traces before either bridge subscribes.
     let deadline = Instant::now() + PATIENCE;
     while monitor
@@ -441,10 +409,8 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
         "{warning}"
     );
 
-    let mut socket = subscribe(port, "/state");
-    let seq = first_state_seq(&mut socket, &ns, "right.err");
+    let seq = first_state_seq(port, &ns, "right.err");
     println!("right bridge: /state seq {seq}");
-    drop(socket);
     // Past the window (and the loop's 100 ms wait after it), the right bridge has said nothing.
     if let Some(rest) = Duration::from_millis(1500).checked_sub(started.elapsed()) {
         std::thread::sleep(rest);

@@ -21,8 +21,7 @@ use balance_client::{
     RequestResponseQos, RequestVerdict, TrajectoryKind, TransitionCause,
 };
 use balance_tests::{
-    assert_success, binary, config_file, precondition, python, read_csv, workspace, Namespace,
-    EVENT_LOOP,
+    assert_success, precondition, python, read_csv, workspace, Namespace, EVENT_LOOP,
 };
 use serde_json::Value;
 
@@ -61,12 +60,17 @@ fn one_daemon_at_a_time() -> MutexGuard<'static, ()> {
     DAEMONS.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-fn run_python(python: &Path, args: &[&std::ffi::OsStr], cwd: &Path) -> Output {
-    Command::new(python)
+/// What tests/python/print_layouts.py prints with `args`: the package's side of the
+/// layout, code and QoS comparisons. Fails unless it exits 0.
+fn print_layouts(python: &Path, args: &[&str]) -> Vec<u8> {
+    let out = Command::new(python)
+        .arg(python::script("print_layouts.py"))
         .args(args)
-        .current_dir(cwd)
+        .current_dir(std::env::temp_dir())
         .output()
-        .expect("python runs")
+        .expect("python runs");
+    assert_success(&out);
+    out.stdout
 }
 
 fn u64_of(v: &Value, key: &str, what: &str) -> u64 {
@@ -138,13 +142,8 @@ fn the_python_structures_have_the_rust_layouts_field_by_field() {
     let Some(python) = python_with_package() else {
         return;
     };
-    let out = run_python(
-        &python,
-        &[python::script("print_layouts.py").as_os_str()],
-        &std::env::temp_dir(),
-    );
-    assert_success(&out);
-    let py: Vec<Value> = serde_json::from_slice(&out.stdout).expect("the script prints JSON");
+    let py: Vec<Value> =
+        serde_json::from_slice(&print_layouts(&python, &[])).expect("the script prints JSON");
     let py_by_name: BTreeMap<&str, &Value> = py
         .iter()
         .map(|t| (str_of(t, "name", "a Python type"), t))
@@ -243,17 +242,9 @@ fn the_python_codes_are_the_rust_codes() {
     let Some(python) = python_with_package() else {
         return;
     };
-    let out = run_python(
-        &python,
-        &[
-            python::script("print_layouts.py").as_os_str(),
-            "--codes".as_ref(),
-        ],
-        &std::env::temp_dir(),
-    );
-    assert_success(&out);
     let py: BTreeMap<String, BTreeMap<String, u64>> =
-        serde_json::from_slice(&out.stdout).expect("the script prints the codes as JSON");
+        serde_json::from_slice(&print_layouts(&python, &["--codes"]))
+            .expect("the script prints the codes as JSON");
     assert_eq!(py, rust_codes());
 }
 
@@ -313,17 +304,9 @@ fn the_python_qos_is_the_rust_qos() {
     let Some(python) = python_with_package() else {
         return;
     };
-    let out = run_python(
-        &python,
-        &[
-            python::script("print_layouts.py").as_os_str(),
-            "--qos".as_ref(),
-        ],
-        &std::env::temp_dir(),
-    );
-    assert_success(&out);
     let py: BTreeMap<String, BTreeMap<String, Value>> =
-        serde_json::from_slice(&out.stdout).expect("the script prints the QoS as JSON");
+        serde_json::from_slice(&print_layouts(&python, &["--qos"]))
+            .expect("the script prints the QoS as JSON");
     assert_eq!(py, rust_qos());
 }
 
@@ -434,21 +417,6 @@ fn the_python_monitor_gets_the_daemons_verdicts_on_its_own_channel() {
     );
 }
 
-/// balance-sim's trajectory of `controller` on the paper's nominal scenario (20 s).
-fn simulated_trajectory(ns: &Namespace, controller: &str) -> PathBuf {
-    let dir = ns.path("sim");
-    let sim = Command::new(binary("balance-sim"))
-        .current_dir(workspace())
-        .args(["run", "--controller", controller, "--scenario"])
-        .arg(config_file("scenarios/paper-nominal.toml"))
-        .arg("--out")
-        .arg(&dir)
-        .output()
-        .expect("balance-sim runs");
-    assert_success(&sim);
-    dir.join(format!("{controller}.csv"))
-}
-
 fn column(header: &[String], name: &str) -> usize {
     header
         .iter()
@@ -466,7 +434,7 @@ fn replay_matches_the_simulator(controller: &str) {
         return;
     };
     let ns = Namespace::new(&format!("pyreplay-{controller}"));
-    let trajectory = simulated_trajectory(&ns, controller);
+    let trajectory = ns.simulated_trajectory(controller);
     let _alone = one_daemon_at_a_time();
     let config = ns
         .daemon_config(controller, EVENT_LOOP)
@@ -615,7 +583,7 @@ fn the_python_example_drives_a_balancing_daemon_with_its_signs_and_gearing() {
         return;
     };
     let ns = Namespace::new("pyexample");
-    let trajectory = simulated_trajectory(&ns, "hsmc");
+    let trajectory = ns.simulated_trajectory("hsmc");
     let example_config = ns.path("driver.toml");
     std::fs::write(&example_config, EXAMPLE_CONFIG).unwrap();
     let log = ns.path("cycles.csv");
@@ -773,57 +741,12 @@ fn the_python_example_run_again_names_the_daemons_mode_and_the_arm_command() {
         "documented beside the other exit codes: {help}"
     );
     let _alone = one_daemon_at_a_time();
-    let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut daemon = ns.spawn_daemon(&config, &[]);
-    let mut monitor = ns.monitor();
-    assert!(
-        monitor
-            .wait_telemetry(balance_tests::PATIENCE)
-            .unwrap()
-            .is_some(),
-        "the daemon is not up: {}",
-        ns.read("daemon.err")
+    ns.assert_example_runs_again_after_arm(
+        EXIT_NEVER_BALANCED,
+        || run_example_for_a_second(&python, &ns),
+        |_| {},
+        |second| assert!(!second.contains(" 0 fresh"), "it was answered: {second}"),
     );
-    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
-
-    // The first run balances (the daemon starts armed: auto_arm).
-    let first = run_example_for_a_second(&python, &ns);
-    println!("first run: {}", text(&first.stdout).trim());
-    assert!(
-        first.status.success(),
-        "{}\ndaemon: {}",
-        text(&first.stderr),
-        ns.read("daemon.err")
-    );
-
-    // At once again: a new session of a daemon in a safe stop, zero current throughout.
-    let second = run_example_for_a_second(&python, &ns);
-    let (stdout, stderr) = (text(&second.stdout), text(&second.stderr));
-    println!("second run: {}\n{}", stdout.trim(), stderr.trim());
-    assert_eq!(
-        second.status.code(),
-        Some(EXIT_NEVER_BALANCED),
-        "{stdout}{stderr}\ndaemon: {}",
-        ns.read("daemon.err")
-    );
-    assert!(!stdout.contains(" 0 fresh"), "it was answered: {stdout}");
-    let fix = ns.assert_arm_hint(&stderr);
-
-    // Typed as printed, the command is accepted, and the next run balances.
-    let arm = Command::new(binary("balancectl"))
-        .args(&fix)
-        .output()
-        .expect("balancectl runs");
-    assert_success(&arm);
-    let third = run_example_for_a_second(&python, &ns);
-    println!("after arm: {}", text(&third.stdout).trim());
-    assert!(
-        third.status.success(),
-        "{}\ndaemon: {}",
-        text(&third.stderr),
-        ns.read("daemon.err")
-    );
-    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 #[test]
