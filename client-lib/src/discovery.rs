@@ -311,6 +311,13 @@ fn robot_of_telemetry_service(service: &str) -> Option<&str> {
     (names.telemetry() == service).then_some(robot)
 }
 
+/// Whether `name` is a daemon's node, `balanced-telemetry-<robot>`: what tells a daemon's
+/// process from a monitor's, alive or dead.
+pub(crate) fn is_daemon_node(name: &str) -> bool {
+    name.strip_prefix(&node_name(crate::telemetry::NODE_ROLE, ""))
+        .is_some_and(|robot| !robot.is_empty())
+}
+
 /// A live daemon node wins over a dead one (a daemon restarted after `kill -9` before anyone
 /// reaped its predecessor); a node whose liveness iceoryx2 cannot see leaves it unknown.
 fn judge_daemon_node(
@@ -352,6 +359,14 @@ fn judge_daemon_node(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_a_telemetry_node_with_a_robot_is_a_daemon() {
+        assert!(is_daemon_node("balanced-telemetry-wheelie-2"));
+        assert!(!is_daemon_node("balanced-telemetry-"));
+        assert!(!is_daemon_node("balanced-monitor-wheelie-2"));
+        assert!(!is_daemon_node("balanced-driver-wheelie-2"));
+    }
 
     #[test]
     fn only_telemetry_service_names_name_a_robot() {

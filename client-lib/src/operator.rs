@@ -29,6 +29,7 @@ use core::time::Duration;
 use std::collections::VecDeque;
 
 use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::node::{DeadNodeView, NodeView};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::{Client, RequestSendError};
 use iceoryx2::port::server::Server;
@@ -36,6 +37,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::request_response;
 
 use crate::clock::monotonic_now_ns;
+use crate::discovery::is_daemon_node;
 use crate::ipc::{
     ConnectError, Connector, IpcNode, IpcSettings, MessagePublishError, MessageReceiveError,
     WireMessage,
@@ -46,6 +48,36 @@ use crate::messages::{
 };
 use crate::names::ServiceNames;
 use crate::qos;
+
+/// Removes what dead nodes of the robot's namespace left behind, except a dead daemon's (its
+/// telemetry node and every other node of its process): a scan runs every 200 ms in every
+/// daemon of the prefix, and reaping a killed neighbour there would hide it from `balancectl
+/// list`, which shows it `dead (pid N)` until its own restart, a driver or a `balancectl` of
+/// the prefix reclaims it.
+fn reclaim_dead_nodes_but_daemons(node: &IpcNode) {
+    let mut dead = Vec::new();
+    let _ = IpcNode::list(node.config(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    let pid = |view: &DeadNodeView<ipc::Service>| view.details().as_ref().map(|d| d.process_id());
+    let dead_daemons: Vec<_> = dead
+        .iter()
+        .filter(|v| {
+            v.details()
+                .as_ref()
+                .is_some_and(|d| is_daemon_node(d.name().as_str()))
+        })
+        .filter_map(pid)
+        .collect();
+    for view in dead {
+        if !pid(&view).is_some_and(|p| dead_daemons.contains(&p)) {
+            let _ = view.try_remove_stale_resources();
+        }
+    }
+}
 
 type Factory =
     request_response::PortFactory<ipc::Service, OperatorRequest, (), OperatorResponse, ()>;
@@ -515,7 +547,7 @@ impl OperatorServer {
         }
         // Dead operators' ports are reclaimed here too (a killed balancectl leaves its
         // client port behind until someone cleans up after its node).
-        let _ = self.node.try_cleanup_dead_nodes();
+        reclaim_dead_nodes_but_daemons(&self.node);
         for name in listed {
             if self.channels.iter().any(|c| c.name == name) {
                 continue;

@@ -1244,6 +1244,10 @@ fn assert_killed_alpha_is_listed_dead(prefix: &str, alpha: &mut RealDaemon) {
     let alpha_pid = alpha.child.id();
     alpha.child.kill().expect("SIGKILL alpha's daemon");
     alpha.child.wait().expect("reap alpha's daemon");
+    // bravo's daemon scans its operator channels every 200 ms and reclaims dead nodes there;
+    // three scans pass before the listing, and none may reap a dead daemon. (Once one did,
+    // and alpha was hidden whenever a scan came before balancectl.)
+    sleep(Duration::from_millis(600));
     let listing = list_json(prefix);
     let row = listed(&listing, "alpha").unwrap_or_else(|| panic!("alpha hidden: {listing:#}"));
     assert_eq!(row["daemon"], "dead", "{row:#}");
