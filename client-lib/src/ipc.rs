@@ -495,17 +495,13 @@ impl Connector {
         service: &str,
         qos: &PubSubQos,
     ) -> Result<PubSubFactory<T>, ConnectError> {
-        node.service_builder(&self.service_name(service)?)
-            .publish_subscribe::<T>()
-            .max_publishers(qos.max_publishers)
-            .max_subscribers(qos.max_subscribers)
-            .subscriber_max_buffer_size(qos.subscriber_max_buffer_size)
-            .history_size(qos.history_size)
-            .enable_safe_overflow(qos.enable_safe_overflow)
-            .max_nodes(qos.max_nodes)
-            .open_or_create()
-            .map_err(|e| self.map_pubsub_error::<T>(service, e))
-            .and_then(|factory| self.exact_qos(service, factory, qos))
+        qos.request(
+            node.service_builder(&self.service_name(service)?)
+                .publish_subscribe::<T>(),
+        )
+        .open_or_create()
+        .map_err(|e| self.map_pubsub_error::<T>(service, e))
+        .and_then(|factory| self.exact_qos(service, factory, qos))
     }
 
     /// iceoryx2 opens a service whose limits are at least the requested ones; ours must be

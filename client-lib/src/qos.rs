@@ -26,6 +26,28 @@ pub struct PubSubQos {
     pub max_nodes: usize,
 }
 
+impl PubSubQos {
+    /// `builder` asking for exactly these limits: how the connector opens every
+    /// publish-subscribe service, and how a test opening a raw service beside it must (iceoryx2
+    /// refuses a service whose limits differ from its creator's).
+    pub fn request<T, S>(
+        &self,
+        builder: iceoryx2::service::builder::publish_subscribe::Builder<T, (), S>,
+    ) -> iceoryx2::service::builder::publish_subscribe::Builder<T, (), S>
+    where
+        T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+        S: iceoryx2::service::Service,
+    {
+        builder
+            .max_publishers(self.max_publishers)
+            .max_subscribers(self.max_subscribers)
+            .subscriber_max_buffer_size(self.subscriber_max_buffer_size)
+            .history_size(self.history_size)
+            .enable_safe_overflow(self.enable_safe_overflow)
+            .max_nodes(self.max_nodes)
+    }
+}
+
 /// Event QoS, for the `…-event` services.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EventQos {

@@ -33,16 +33,12 @@ fn pubsub<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
     name: &str,
     q: &balance_client::PubSubQos,
 ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, T, ()>, String> {
-    node.service_builder(&service_name(name)?)
-        .publish_subscribe::<T>()
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-        .history_size(q.history_size)
-        .enable_safe_overflow(q.enable_safe_overflow)
-        .max_nodes(q.max_nodes)
-        .open_or_create()
-        .map_err(|e| e.to_string())
+    q.request(
+        node.service_builder(&service_name(name)?)
+            .publish_subscribe::<T>(),
+    )
+    .open_or_create()
+    .map_err(|e| e.to_string())
 }
 
 /// Publishes any [`StateSample`] on a robot's state service and listens to its commands.

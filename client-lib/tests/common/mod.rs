@@ -139,12 +139,8 @@ pub fn raw_pubsub<T: std::fmt::Debug + Copy + ZeroCopySend + 'static>(
     service: &str,
     q: &PubSubQos,
 ) -> publish_subscribe::Builder<T, (), ipc::Service> {
-    node.service_builder(&service.try_into().unwrap())
-        .publish_subscribe::<T>()
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .subscriber_max_buffer_size(q.subscriber_max_buffer_size)
-        .history_size(q.history_size)
-        .enable_safe_overflow(q.enable_safe_overflow)
-        .max_nodes(q.max_nodes)
+    q.request(
+        node.service_builder(&service.try_into().unwrap())
+            .publish_subscribe::<T>(),
+    )
 }
