@@ -12,22 +12,14 @@
 
 use std::path::Path;
 
+#[cfg(test)]
+use balance_plant::hardware::truth_log;
+use balance_plant::hardware::truth_log::TruthRow;
 use balance_plant::plot::{draw_legend, tick};
-use balance_plant::trajectory_csv::{read_numeric, CsvError, NumericTable};
+use balance_plant::trajectory_csv::{read_numeric, CsvError};
 use plotters::prelude::*;
 
 use crate::plot::PlotError;
-
-/// One row of the emulator's truth.csv: the plant's true state at a CLOCK_MONOTONIC instant.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TruthRow {
-    /// CLOCK_MONOTONIC, ns.
-    pub mono_ns: u64,
-    /// Plant time since the release, s; NaN while the body is held.
-    pub t_s: f64,
-    /// [x, ẋ, θ, θ̇, ψ, ψ̇].
-    pub state: [f64; 6],
-}
 
 /// One row of balance-odrive's estimate log.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,48 +33,6 @@ pub struct EstimateRow {
     pub published: bool,
 }
 
-/// The truth log's columns, in order.
-pub const TRUTH_HEADER: &str = "mono_ns,t_s,x,x_dot,theta,theta_dot,psi,psi_dot";
-
-const STATE_COLUMNS: [&str; 6] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"];
-
-fn state_of(table: &NumericTable, row: &[f64]) -> Result<[f64; 6], CsvError> {
-    let mut state = [0.0; 6];
-    for (s, name) in state.iter_mut().zip(STATE_COLUMNS) {
-        *s = row[table.column(name)?];
-    }
-    Ok(state)
-}
-
-fn mono_of(table: &NumericTable, line: usize, value: f64) -> Result<u64, CsvError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(value as u64)
-    } else {
-        Err(CsvError {
-            file: table.file.clone(),
-            line: Some(line),
-            message: format!("mono_ns = {value} is not a CLOCK_MONOTONIC time"),
-        })
-    }
-}
-
-/// Reads balance-plant's `--hardware-log DIR/truth.csv`.
-pub fn read_truth(path: &Path) -> Result<Vec<TruthRow>, CsvError> {
-    let table = read_numeric(path)?;
-    let (mono, t) = (table.column("mono_ns")?, table.column("t_s")?);
-    table
-        .rows
-        .iter()
-        .map(|(line, row)| {
-            Ok(TruthRow {
-                mono_ns: mono_of(&table, *line, row[mono])?,
-                t_s: row[t],
-                state: state_of(&table, row)?,
-            })
-        })
-        .collect()
-}
-
 /// Reads balance-odrive's `--estimate-log FILE`.
 pub fn read_estimate(path: &Path) -> Result<Vec<EstimateRow>, CsvError> {
     let table = read_numeric(path)?;
@@ -92,8 +42,8 @@ pub fn read_estimate(path: &Path) -> Result<Vec<EstimateRow>, CsvError> {
         .iter()
         .map(|(line, row)| {
             Ok(EstimateRow {
-                mono_ns: mono_of(&table, *line, row[mono])?,
-                state: state_of(&table, row)?,
+                mono_ns: table.monotonic_ns(*line, row[mono])?,
+                state: table.state(row)?,
                 published: row[published] != 0.0,
             })
         })
@@ -445,8 +395,9 @@ mod tests {
         std::fs::write(
             &truth_csv,
             format!(
-                "{TRUTH_HEADER}\n10976294589599,NaN,0,0,0,0,0,0\n10976295589599,0,1,2,3,4,5,6\n\
-                 10976296589599,0.001,1,2,3,4,5,6\n"
+                "{}\n10976294589599,NaN,0,0,0,0,0,0\n10976295589599,0,1,2,3,4,5,6\n\
+                 10976296589599,0.001,1,2,3,4,5,6\n",
+                truth_log::HEADER
             ),
         )
         .unwrap();
@@ -457,7 +408,7 @@ mod tests {
              left_torque_nm,right_torque_nm\n10976295600000,10976295500000,1,2,3,4,5,6,1,2,2,0.1,-0.1\n",
         )
         .unwrap();
-        let truth = read_truth(&truth_csv).unwrap();
+        let truth = truth_log::read(&truth_csv).unwrap();
         assert_eq!(truth.len(), 3);
         assert!(truth[0].t_s.is_nan());
         assert_eq!(truth[1].mono_ns, 10_976_295_589_599);

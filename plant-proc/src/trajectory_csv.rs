@@ -73,6 +73,31 @@ impl NumericTable {
             })
     }
 
+    /// The state [x, ẋ, θ, θ̇, ψ, ψ̇] of `row`, read by column name (the logs that carry a
+    /// state name its columns as the trajectory does).
+    pub fn state(&self, row: &[f64]) -> Result<State, CsvError> {
+        const COLUMNS: [&str; 6] = ["x", "x_dot", "theta", "theta_dot", "psi", "psi_dot"];
+        let mut state = [0.0; 6];
+        for (s, name) in state.iter_mut().zip(COLUMNS) {
+            *s = row[self.column(name)?];
+        }
+        Ok(state)
+    }
+
+    /// `value` of line `line` as a CLOCK_MONOTONIC stamp in ns: finite and not negative (a
+    /// whole number below 2⁵³, so the `f64` read it exactly).
+    pub fn monotonic_ns(&self, line: usize, value: f64) -> Result<u64, CsvError> {
+        if value.is_finite() && value >= 0.0 {
+            Ok(value as u64)
+        } else {
+            Err(CsvError {
+                file: self.file.clone(),
+                line: Some(line),
+                message: format!("mono_ns = {value} is not a CLOCK_MONOTONIC time"),
+            })
+        }
+    }
+
     fn require_header(&self, expected: &str) -> Result<(), CsvError> {
         if self.columns.join(",") == expected {
             Ok(())

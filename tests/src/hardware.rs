@@ -14,6 +14,7 @@ use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use balance_client::Mode;
+pub use balance_plant::hardware::truth_log::{self, TruthRow};
 
 use crate::drive::telemetry_until;
 use crate::{
@@ -210,11 +211,8 @@ impl Hardware {
 
     /// The true state of every emulator period, held ones included (t_s NaN).
     pub fn truth(&self) -> Vec<TruthRow> {
-        self.emulator_log("truth.csv", |r| TruthRow {
-            mono_ns: r[0].parse().unwrap(),
-            t_s: r[1].parse().unwrap(),
-            state: std::array::from_fn(|i| r[2 + i].parse().unwrap()),
-        })
+        let path = self.log_dir.join("truth.csv");
+        truth_log::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
     }
 
     /// Every row of the emulator's log `name` (in `--hardware-log`), as `row` reads it.
@@ -283,16 +281,6 @@ pub struct AxisRow {
     pub state: String,
     /// `axis_error::names`: none, WATCHDOG_TIMER_EXPIRED, DRV_FAULT, …
     pub error: String,
-}
-
-/// One row of truth.csv.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TruthRow {
-    pub mono_ns: u64,
-    /// Plant time, s; NaN while the robot is held.
-    pub t_s: f64,
-    /// x, ẋ, θ, θ̇, ψ, ψ̇.
-    pub state: [f64; 6],
 }
 
 /// One row of the driver's estimate log.

@@ -23,9 +23,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use balance_bench::estimate::{
-    join, plot_estimate, read_estimate, read_truth, summary_line, TruthRow,
-};
+use balance_bench::estimate::{join, plot_estimate, read_estimate, summary_line};
 use balance_bench::hist::read_interval_log;
 use balance_bench::plot::{
     latency_text, plot_percentiles_with_limit, plot_trajectory, pulse_spans, record_reference,
@@ -33,6 +31,7 @@ use balance_bench::plot::{
 };
 use balance_control::ControllerKind;
 use balance_plant::daemon_record::{read_record_csv, Record, RecordedCycle};
+use balance_plant::hardware::truth_log::{self, TruthRow};
 use balance_plant::scenario::Scenario;
 use balance_plant::trajectory_csv::read_trajectory;
 use balanced::config::DaemonConfig;
@@ -399,7 +398,7 @@ fn run(args: &Args) -> Result<(), String> {
     let truth = args
         .truth
         .as_deref()
-        .map(read_truth)
+        .map(truth_log::read)
         .transpose()
         .map_err(|e| format!("--truth: {e}"))?;
 

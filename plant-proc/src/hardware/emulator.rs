@@ -30,6 +30,7 @@ use super::config::{AxisErrorFault, HardwareConfig, Side};
 use super::iio::IioDevice;
 use super::imu::{body_reading, ImuSensor};
 use super::odrive::{Axis, AxisChange, Cadence, Readings};
+use super::truth_log::{self, TruthRow};
 use crate::closed_loop::{has_fallen, record_of, ShapedPlan, StepRecord};
 use crate::plant::{SimulatedPlant, Support};
 use crate::scenario::Scenario;
@@ -55,15 +56,6 @@ pub struct FrameRow {
     /// Sent by the axes (true) or received by them.
     pub tx: bool,
     pub frame: CanFrame,
-}
-
-/// One period's truth.
-#[derive(Debug, Clone, Copy)]
-pub struct TruthRow {
-    pub mono_ns: u64,
-    /// Plant time, s; NaN while the robot is held.
-    pub t_s: f64,
-    pub state: State,
 }
 
 /// What `--hardware-log DIR` writes.
@@ -837,7 +829,7 @@ pub fn write_log(dir: &Path, log: &HardwareLog) -> Result<(), String> {
         Ok(())
     })?;
     write("truth.csv", &|out| {
-        writeln!(out, "mono_ns,t_s,x,x_dot,theta,theta_dot,psi,psi_dot")?;
+        writeln!(out, "{}", truth_log::HEADER)?;
         for row in &log.truth {
             let s = &row.state;
             writeln!(

@@ -11,3 +11,4 @@ pub mod emulator;
 pub mod iio;
 pub mod imu;
 pub mod odrive;
+pub mod truth_log;
