@@ -15,7 +15,7 @@ use std::path::Path;
 #[cfg(test)]
 use balance_plant::hardware::truth_log;
 use balance_plant::hardware::truth_log::TruthRow;
-use balance_plant::plot::{draw_legend, tick};
+use balance_plant::plot::{draw_legend, draw_time_mesh};
 use balance_plant::trajectory_csv::{read_numeric, CsvError};
 use plotters::prelude::*;
 
@@ -243,17 +243,7 @@ fn draw(png: &Path, title: &str, joined: &[Joined]) -> Result<(), String> {
             .y_label_area_size(80)
             .build_cartesian_2d(t_lo..t_hi, y_lo..y_hi)
             .map_err(err)?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc(format!("{} ({})", panel.name, panel.unit))
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .light_line_style(WHITE.mix(0.0))
-            .draw()
-            .map_err(err)?;
+        draw_time_mesh(&mut chart, &format!("{} ({})", panel.name, panel.unit)).map_err(err)?;
         chart
             .draw_series(LineSeries::new(
                 joined.iter().map(|j| (j.t_s, j.truth[panel.index])),

@@ -314,14 +314,7 @@ mod tests {
             seqs.extend(r.cycles.iter().map(|c| c.state.seq));
             for c in &r.cycles {
                 let written = record(c.state.seq).state;
-                let read = [
-                    c.state.x_m,
-                    c.state.x_dot_m_s,
-                    c.state.pitch_rad,
-                    c.state.pitch_rate_rad_s,
-                    c.state.yaw_rad,
-                    c.state.yaw_rate_rad_s,
-                ];
+                let read = c.state.state();
                 assert_eq!(
                     read.map(f64::to_bits),
                     written.map(f64::to_bits),

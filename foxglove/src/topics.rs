@@ -117,6 +117,21 @@ pub struct StateMessage {
     pub rejected: bool,
 }
 
+impl StateMessage {
+    /// The sample as the control crate's state vector [x, ẋ, θ, θ̇, ψ, ψ̇], the order of the
+    /// daemon's CSV record and of every trajectory file.
+    pub fn state(&self) -> [f64; 6] {
+        [
+            self.x_m,
+            self.x_dot_m_s,
+            self.pitch_rad,
+            self.pitch_rate_rad_s,
+            self.yaw_rad,
+            self.yaw_rate_rad_s,
+        ]
+    }
+}
+
 /// `/command`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct CommandMessage {
@@ -173,8 +188,9 @@ pub struct ControllerMessage {
 
 /// `/timing`: each stage of the cycle in µs (the daemon's histograms keep ns; µs plot at a
 /// readable scale), `null` where the stage did not happen. A stage's field is its
-/// [`Stage::name`] with `_us` (a test holds them together).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+/// [`Stage::name`] with `_us` (a test holds them together). The default is a cycle nothing
+/// timed, as an offline simulator's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct TimingMessage {
     pub seq: u64,
     pub wake_us: Option<f64>,
@@ -717,16 +733,7 @@ mod tests {
 
     #[test]
     fn the_timing_fields_are_the_stages_one_names() {
-        let message = TimingMessage {
-            seq: 0,
-            wake_us: None,
-            compute_us: None,
-            publish_us: None,
-            end_to_end_us: None,
-            periodic_lateness_us: None,
-            deadline_miss: false,
-        };
-        let json = serde_json::to_value(message).unwrap();
+        let json = serde_json::to_value(TimingMessage::default()).unwrap();
         let stages: Vec<String> = json
             .as_object()
             .unwrap()

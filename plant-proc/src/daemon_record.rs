@@ -432,14 +432,7 @@ pub fn read_record_mcap(path: &Path) -> Result<Record, CsvError> {
             seq: state.seq,
             session_id: state.session_id,
             stamp_ns: state.stamp_ns,
-            state: [
-                state.x_m,
-                state.x_dot_m_s,
-                state.pitch_rad,
-                state.pitch_rate_rad_s,
-                state.yaw_rad,
-                state.yaw_rate_rad_s,
-            ],
+            state: state.state(),
             x_d: cycle.reference.x_m,
             psi_d: cycle.reference.yaw_rad,
             currents: WheelCurrents {

@@ -218,6 +218,24 @@ pub fn tick(v: &f64) -> String {
     }
 }
 
+/// A time panel's axes in the project's one style: t in s below, `y_desc` beside, ticks
+/// labelled by [`tick`], no minor grid.
+pub fn draw_time_mesh<'a, DB: DrawingBackend + 'a>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    y_desc: &str,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(y_desc)
+        .x_label_formatter(&tick)
+        .y_label_formatter(&tick)
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+}
+
 /// The legend of a panel in the project's one style: a white box, mostly opaque so the curves
 /// behind it stay readable, with a black border, at `position`, in `font_px` sans-serif.
 pub fn draw_legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
@@ -306,17 +324,7 @@ impl Figure<'_> {
             .y_label_area_size(80)
             .build_cartesian_2d(0.0..self.t_end, y_lo..y_hi)
             .map_err(drawing_error)?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc(panel.y_label)
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .label_style(("sans-serif", 16))
-            .axis_desc_style(("sans-serif", 18))
-            .light_line_style(WHITE.mix(0.0))
-            .draw()
-            .map_err(drawing_error)?;
+        draw_time_mesh(&mut chart, panel.y_label).map_err(drawing_error)?;
         self.draw_spans(&mut chart, (y_lo, y_hi), with_legend)?;
         self.draw_runs(&mut chart, panel, with_legend)?;
         self.draw_reference(&mut chart, panel, given_points, with_legend)?;

@@ -156,14 +156,7 @@ fn assert_plant_recording_is_its_trajectory(run: &Interrupted) {
     assert_eq!(recording.cycles.len(), rows.len());
     for (k, (cycle, row)) in recording.cycles.iter().zip(&rows).enumerate() {
         let s = &cycle.state;
-        let sent = [
-            s.x_m,
-            s.x_dot_m_s,
-            s.pitch_rad,
-            s.pitch_rate_rad_s,
-            s.yaw_rad,
-            s.yaw_rate_rad_s,
-        ];
+        let sent = s.state();
         assert_eq!(sent, row.state, "step {k}");
         assert_eq!(
             (cycle.command.i_left_a, cycle.command.i_right_a),

@@ -142,15 +142,7 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     same("--record CSV stage columns", columns, &stages);
 
     // An MCAP record's /timing fields: the stage names with `_us`.
-    let timing = balance_foxglove::topics::TimingMessage {
-        seq: 0,
-        wake_us: None,
-        compute_us: None,
-        publish_us: None,
-        end_to_end_us: None,
-        periodic_lateness_us: None,
-        deadline_miss: false,
-    };
+    let timing = balance_foxglove::topics::TimingMessage::default();
     let timing: BTreeSet<String> = keys(&serde_json::to_value(timing).unwrap(), "/timing")
         .iter()
         .filter_map(|k| k.strip_suffix("_us").map(str::to_owned))
