@@ -45,6 +45,25 @@ impl StateReading {
             yaw_rate_rad_s: s[5],
         }
     }
+
+    /// The sample that carries this reading as `seq` of `session_id`, measured at `stamp_ns`,
+    /// with no flags: what [`Driver::publish_state`] sends, for a process that stamps and
+    /// numbers its own samples (a simulator in lockstep, a test).
+    pub const fn sample(&self, seq: u64, session_id: u64, stamp_ns: u64) -> StateSample {
+        StateSample {
+            seq,
+            session_id,
+            stamp_ns,
+            x_m: self.x_m,
+            x_dot_m_s: self.x_dot_m_s,
+            pitch_rad: self.pitch_rad,
+            pitch_rate_rad_s: self.pitch_rate_rad_s,
+            yaw_rad: self.yaw_rad,
+            yaw_rate_rad_s: self.yaw_rate_rad_s,
+            flags: 0,
+            _reserved: 0,
+        }
+    }
 }
 
 /// Why [`CommandView::command`] is what it is.
@@ -303,17 +322,8 @@ impl Driver {
         flags: u32,
     ) -> Result<StateSample, StatePublishError> {
         let sample = StateSample {
-            seq: self.next_seq,
-            session_id: self.session_id,
-            stamp_ns: monotonic_now_ns(),
-            x_m: reading.x_m,
-            x_dot_m_s: reading.x_dot_m_s,
-            pitch_rad: reading.pitch_rad,
-            pitch_rate_rad_s: reading.pitch_rate_rad_s,
-            yaw_rad: reading.yaw_rad,
-            yaw_rate_rad_s: reading.yaw_rate_rad_s,
             flags,
-            _reserved: 0,
+            ..reading.sample(self.next_seq, self.session_id, monotonic_now_ns())
         };
         self.publish_state_sample(sample)?;
         Ok(sample)

@@ -314,7 +314,7 @@ mod tests {
             seqs.extend(r.cycles.iter().map(|c| c.state.seq));
             for c in &r.cycles {
                 let written = record(c.state.seq).state;
-                let read = c.state.state();
+                let read = c.state.state_array();
                 assert_eq!(
                     read.map(f64::to_bits),
                     written.map(f64::to_bits),

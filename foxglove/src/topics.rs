@@ -120,7 +120,7 @@ pub struct StateMessage {
 impl StateMessage {
     /// The sample as the control crate's state vector [x, ẋ, θ, θ̇, ψ, ψ̇], the order of the
     /// daemon's CSV record and of every trajectory file.
-    pub fn state(&self) -> [f64; 6] {
+    pub fn state_array(&self) -> [f64; 6] {
         [
             self.x_m,
             self.x_dot_m_s,

@@ -432,7 +432,7 @@ pub fn read_record_mcap(path: &Path) -> Result<Record, CsvError> {
             seq: state.seq,
             session_id: state.session_id,
             stamp_ns: state.stamp_ns,
-            state: state.state(),
+            state: state.state_array(),
             x_d: cycle.reference.x_m,
             psi_d: cycle.reference.yaw_rad,
             currents: WheelCurrents {

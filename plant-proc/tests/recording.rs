@@ -78,7 +78,7 @@ fn a_noisy_run_records_the_sample_the_controller_saw_once_per_step() {
         .enumerate()
     {
         let s = &cycle.state;
-        let recorded = s.state();
+        let recorded = s.state_array();
         assert_eq!(&recorded, sample, "step {k}");
         assert_eq!(s.seq, k as u64 + 1);
         assert_eq!(s.stamp_ns, k as u64 * 1_000_000);

@@ -156,7 +156,7 @@ fn assert_plant_recording_is_its_trajectory(run: &Interrupted) {
     assert_eq!(recording.cycles.len(), rows.len());
     for (k, (cycle, row)) in recording.cycles.iter().zip(&rows).enumerate() {
         let s = &cycle.state;
-        let sent = s.state();
+        let sent = s.state_array();
         assert_eq!(sent, row.state, "step {k}");
         assert_eq!(
             (cycle.command.i_left_a, cycle.command.i_right_a),

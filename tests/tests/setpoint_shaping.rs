@@ -12,7 +12,7 @@
 //! After every cycle: no fall (the true pitch inside `limits.fall_angle_deg`), no fault of the
 //! daemon, a finite current, and a reference inside the rate and acceleration limits.
 
-use balance_client::{Mode, PublisherPort, RequestVerdict, Setpoint, StateSample, TrajectoryWire};
+use balance_client::{Mode, PublisherPort, RequestVerdict, Setpoint, StateReading, TrajectoryWire};
 use balance_control::config::{load_gains, load_robot};
 use balance_control::reference::ReferencePlan;
 use balance_control::{AnyController, ControllerKind, RobotParams, WheelCurrents};
@@ -87,18 +87,7 @@ fn run(kind: ControllerKind, setpoints: &[(u64, Setpoint)], steps: u64) -> Outco
             outcome.verdicts.push(verdict);
         }
         let s = plant.measure();
-        let sample = StateSample {
-            seq: k + 1,
-            session_id: SESSION,
-            stamp_ns: now,
-            x_m: s[0],
-            x_dot_m_s: s[1],
-            pitch_rad: s[2],
-            pitch_rate_rad_s: s[3],
-            yaw_rad: s[4],
-            yaw_rate_rad_s: s[5],
-            ..StateSample::zeroed()
-        };
+        let sample = StateReading::from_state_array(s).sample(k + 1, SESSION, now);
         let out = control.on_sample(&sample, DRIVER, now);
         let (left, right) = (out.command.i_left_a, out.command.i_right_a);
         let what = || format!("{kind} step {k}, after {:?}: {out:?}", outcome.verdicts);
