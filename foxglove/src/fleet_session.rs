@@ -20,14 +20,20 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use zenoh::Config;
 
-/// Where a fleet process's session comes from: the command line's part.
-#[derive(Debug, Clone, Default)]
+/// Where a fleet process's session comes from: the command line's part, the same three flags
+/// in `balance-zenoh` and every `balance-fleet` command.
+#[derive(Debug, Clone, Default, clap::Args)]
 pub struct SessionArgs {
-    /// `--connect`: endpoints to connect to (`tcp/192.0.2.10:7447`, `tls/desk:7447`).
+    /// A zenoh endpoint to connect to (the desk's router, or a robot's bridge), e.g.
+    /// `tcp/192.0.2.10:7447` or `tls/desk.lab:7447`. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
-    /// `--listen`: endpoints to listen on.
+    /// A zenoh endpoint to listen on, e.g. `tls/0.0.0.0:7447`. Repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// `--zenoh-config`: a zenoh json5 config file.
+    /// A zenoh json5 config file (TLS, access control, …); the command line's endpoints
+    /// replace its own, and the fleet's defaults fill what it leaves out.
+    #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
 }
 

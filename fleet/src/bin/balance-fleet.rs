@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 use balance_zenoh::desk::{self, FleetWatch};
-use clap::{Args, Parser, Subcommand};
+use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -23,37 +23,13 @@ struct Cli {
     command: Command,
 }
 
-#[derive(Args, Debug, Clone)]
-struct Session {
-    /// A zenoh endpoint to connect to (the desk's router, or a robot's bridge), e.g.
-    /// `tcp/127.0.0.1:7447`. Repeatable.
-    #[arg(long, value_name = "ENDPOINT")]
-    connect: Vec<String>,
-    /// A zenoh endpoint to listen on. Repeatable.
-    #[arg(long, value_name = "ENDPOINT")]
-    listen: Vec<String>,
-    /// A zenoh json5 config file (TLS certificates, …).
-    #[arg(long, value_name = "FILE")]
-    zenoh_config: Option<std::path::PathBuf>,
-}
-
-impl Session {
-    fn args(&self) -> SessionArgs {
-        SessionArgs {
-            connect: self.connect.clone(),
-            listen: self.listen.clone(),
-            zenoh_config: self.zenoh_config.clone(),
-        }
-    }
-}
-
 #[derive(Subcommand, Debug)]
 enum Command {
     /// List every robot this desk can see: name, alive or gone, mode, fault, deadline
     /// misses, end-to-end p99, last seen.
     List {
         #[command(flatten)]
-        session: Session,
+        session: SessionArgs,
         /// One JSON object instead of the table.
         #[arg(long)]
         json: bool,
@@ -72,7 +48,7 @@ enum Command {
         /// The robot to disarm.
         robot: String,
         #[command(flatten)]
-        session: Session,
+        session: SessionArgs,
         /// How long to wait for the verdict, ms.
         #[arg(long, value_name = "MS", default_value_t = 3000)]
         timeout_ms: u64,
@@ -80,7 +56,7 @@ enum Command {
     /// Run the desk's zenoh router: robots connect to it, desk tools too.
     Router {
         #[command(flatten)]
-        session: Session,
+        session: SessionArgs,
     },
 }
 
@@ -88,8 +64,8 @@ fn main() -> ExitCode {
     balance_zenoh::main_of("balance-fleet", |cli: Cli| run(cli.command))
 }
 
-fn open(session: &Session, role: Role) -> Result<zenoh::Session, String> {
-    session::open(session::config(&session.args(), role)?)
+fn open(session: &SessionArgs, role: Role) -> Result<zenoh::Session, String> {
+    session::open(session::config(session, role)?)
 }
 
 fn run(command: Command) -> Result<ExitCode, String> {
@@ -155,7 +131,7 @@ fn run(command: Command) -> Result<ExitCode, String> {
         }
         Command::Router { session } => {
             let stop = balance_zenoh::stop_on_signals()?;
-            let config = session::config(&session.args(), Role::Router)?;
+            let config = session::config(&session, Role::Router)?;
             let listening = session::endpoints(&config, "listen/endpoints");
             let z = session::open(config)?;
             eprintln!(

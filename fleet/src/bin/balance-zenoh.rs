@@ -21,17 +21,8 @@ struct Args {
     robot_name: String,
     #[command(flatten)]
     ipc: IpcArgs,
-    /// A zenoh endpoint to connect to (the desk's router), e.g. `tcp/192.0.2.10:7447` or
-    /// `tls/desk.lab:7447`. Repeatable.
-    #[arg(long, value_name = "ENDPOINT")]
-    connect: Vec<String>,
-    /// A zenoh endpoint to listen on, e.g. `tls/0.0.0.0:7447`. Repeatable.
-    #[arg(long, value_name = "ENDPOINT")]
-    listen: Vec<String>,
-    /// A zenoh json5 config file (TLS, access control, …); the command line's endpoints
-    /// replace its own, and the fleet's defaults fill what it leaves out.
-    #[arg(long, value_name = "FILE")]
-    zenoh_config: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    session: SessionArgs,
     /// Cycles per second on `balanced/<robot>/state`, at most the daemon's 1000.
     #[arg(long, value_name = "HZ", default_value_t = 50.0)]
     state_hz: f64,
@@ -50,11 +41,7 @@ fn main() -> ExitCode {
         let settings = BridgeSettings {
             robot: args.robot_name.clone(),
             ipc: args.ipc.settings(),
-            session: SessionArgs {
-                connect: args.connect,
-                listen: args.listen,
-                zenoh_config: args.zenoh_config,
-            },
+            session: args.session,
             state_hz: args.state_hz,
             allow_disarm: args.allow_disarm,
             queue_capacity: args.queue,
