@@ -34,6 +34,19 @@ pub use process::{assert_success, sigkill, sigterm, terminate, LogsIn, Reaped};
 /// The on-state trigger with the event wait: the daemon's default loop, as `--set` overrides.
 pub const EVENT_LOOP: &[&str] = &["loop.trigger=on-state", "loop.wait=event"];
 
+/// The loop of a lockstep run: [`EVENT_LOOP`] on the plant's simulated clock, with a stale
+/// limit that a loaded machine does not reach. On that clock the daemon takes a wall-clock
+/// silence of `loop.event_timeout_ms` for a dead plant and stops (SafeStop, StaleSamples);
+/// the default 100 ms is shorter than a debug plant is descheduled on a loaded two-core
+/// machine (a SIGSTOP of 150 ms reproduces the failure, and it was seen beside two CPU hogs).
+/// These runs check the numbers, not the timing: 2 s, the plant's own lockstep timeout.
+pub const LOCKSTEP_LOOP: &[&str] = &[
+    "loop.trigger=on-state",
+    "loop.wait=event",
+    "loop.clock=simulated",
+    "loop.event_timeout_ms=2000",
+];
+
 /// Every log a daemon run can leave for a test to read back, as the `outputs` of
 /// [`Namespace::spawn_daemon_writing`]: the CSV record of every cycle, the latency interval
 /// log and the JSON exit report.

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use balance_client::Driver;
 use balance_tests::drive::{drive_until_balancing, sigterm_to_safe_stop};
-use balance_tests::{binary, read_csv, Namespace, EVENT_LOOP};
+use balance_tests::{binary, read_csv, Namespace, EVENT_LOOP, LOCKSTEP_LOOP};
 
 /// The columns the lockstep run must reproduce exactly: t, the state and the command.
 const EXACT_COLUMNS: usize = 9;
@@ -13,9 +13,7 @@ const EXACT_COLUMNS: usize = 9;
 fn lockstep_matches_the_simulator(controller: &str) {
     let ns = Namespace::new(&format!("lockstep-{controller}"));
     // The plant's lockstep samples are on the simulated clock; the daemon must be told so.
-    let config = ns
-        .daemon_config(controller, EVENT_LOOP)
-        .set("loop.clock=simulated");
+    let config = ns.daemon_config(controller, LOCKSTEP_LOOP);
     let plant = ns.run_with_plant(
         &config,
         "paper-nominal.toml",

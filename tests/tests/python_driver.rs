@@ -21,7 +21,7 @@ use balance_client::{
     RequestResponseQos, RequestVerdict, TrajectoryKind, TransitionCause,
 };
 use balance_tests::{
-    assert_success, precondition, python, read_csv, workspace, Namespace, EVENT_LOOP,
+    assert_success, precondition, python, read_csv, workspace, Namespace, EVENT_LOOP, LOCKSTEP_LOOP,
 };
 use serde_json::Value;
 
@@ -436,9 +436,7 @@ fn replay_matches_the_simulator(controller: &str) {
     let ns = Namespace::new(&format!("pyreplay-{controller}"));
     let trajectory = ns.simulated_trajectory(controller);
     let _alone = one_daemon_at_a_time();
-    let config = ns
-        .daemon_config(controller, EVENT_LOOP)
-        .set("loop.clock=simulated");
+    let config = ns.daemon_config(controller, LOCKSTEP_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     let answered = ns.path("answered.csv");
     let replay = Command::new(&python)

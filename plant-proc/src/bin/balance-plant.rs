@@ -751,8 +751,9 @@ impl PlantLoop<'_> {
             }
             Ok(Answer::TimedOut) => {
                 self.outcome.failure = Some(format!(
-                    "step {k}: no command answered within {} ms",
-                    args.lockstep_timeout_ms
+                    "step {k}: no command answered within {} ms{}",
+                    args.lockstep_timeout_ms,
+                    newest_command_note(self.driver)
                 ));
                 return false;
             }
@@ -829,6 +830,39 @@ fn poll_then_wait(
             return Ok(Answer::Stopped(signal));
         }
     }
+}
+
+/// What the daemon's newest command said, for the failure of a lockstep step that was never
+/// answered: a daemon that stopped answers no sample, and its mode and fault say why. The
+/// usual cause is a stale stop: with `loop.clock = "simulated"` the daemon takes a wall-clock
+/// silence of `loop.event_timeout_ms` for a dead plant, and a plant descheduled that long on
+/// a loaded machine (or stopped in a debugger) is one. Without this the failure reads as if
+/// the daemon had hung, when its log says it stopped on purpose.
+fn newest_command_note(driver: &mut Driver) -> String {
+    let Some(newest) = driver.latest_command().received else {
+        return "; no command has arrived at all".to_owned();
+    };
+    let mode = newest
+        .decode_mode()
+        .map_or_else(|e| e.to_string(), |m| format!("{m:?}"));
+    let fault = newest
+        .decode_fault()
+        .map_or_else(|e| e.to_string(), |f| format!("{f:?}"));
+    let answers = if newest.answers_session_id == 0 {
+        "answers no sample".to_owned()
+    } else {
+        format!("answers sample {}", newest.answers_seq)
+    };
+    format!(
+        "; the daemon's newest command (#{}) {answers}, mode {mode}, fault {fault}{}",
+        newest.seq,
+        if newest.answers_session_id == 0 {
+            " (it stopped answering: see its log; a plant silent for loop.event_timeout_ms \
+             reads as stale to a daemon on the simulated clock)"
+        } else {
+            ""
+        }
+    )
 }
 
 /// Writes one line to stdout, ignoring a closed pipe: the summary must not panic the process
