@@ -87,3 +87,40 @@ fn a_bad_config_is_a_clear_error_not_a_panic() {
     assert!(stderr.contains("on-state"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+/// The demo's question, "did it stay up?", as an exit code: a robot wired with one motor
+/// backwards falls within a second of balancing (the daemon pushes the wrong way), and the
+/// plant says so in one line; with `--fail-on-fall` it exits 3, without it 0 as before (a
+/// fall is one way for a run to end). Lockstep, so the fall is the same on a loaded machine.
+#[test]
+fn fail_on_fall_turns_a_fall_into_exit_3_and_a_plain_run_still_exits_0() {
+    let ns = Namespace::new("fell");
+    let config = ns.daemon_config("hsmc", LOCKSTEP_LOOP);
+    for (flags, expected) in [(&["--fail-on-fall"][..], 3), (&[][..], 0)] {
+        let mut daemon = ns.spawn_daemon(&config, &[]);
+        let csv = ns.path("plant.csv");
+        let plant = ns
+            .plant("paper-nominal.toml", "lockstep", &csv)
+            .args(["--duration", "10", "--reverse-wheel", "left"])
+            .args(flags)
+            .output()
+            .expect("balance-plant runs");
+        ns.terminate_daemon(&mut daemon, "daemon");
+        let stderr = String::from_utf8_lossy(&plant.stderr);
+        assert_eq!(plant.status.code(), Some(expected), "{flags:?}: {stderr}");
+        assert!(stderr.contains("the robot fell at t = "), "{stderr}");
+        let (header, rows) = read_csv(&csv);
+        let theta = header
+            .iter()
+            .position(|c| c == "theta")
+            .expect("a theta column");
+        assert!(rows.len() < 10_000, "the run ends at the fall");
+        let last: f64 = rows.last().expect("steps before the fall")[theta]
+            .parse()
+            .expect("a number");
+        assert!(
+            last.abs() > std::f64::consts::FRAC_PI_2,
+            "the last step is the fall: theta {last}"
+        );
+    }
+}

@@ -28,7 +28,7 @@
 //! every step, and a run that fails part-way (the daemon stops answering in lockstep) ends the
 //! same way, so the trajectory up to the last step, the summary and a closed MCAP file are
 //! written whatever ended the run. Exit codes: 0 the run ended (its duration, or the robot fell), 2 a usage or run
-//! error (after writing what ran), 130 stopped by SIGINT, 143 by SIGTERM (128 + the signal,
+//! error (after writing what ran), 3 the robot fell and `--fail-on-fall` was given, 130 stopped by SIGINT, 143 by SIGTERM (128 + the signal,
 //! the shell's convention, so that a script can tell an interrupted run from a finished one).
 
 use std::io::Write;
@@ -170,6 +170,11 @@ struct Args {
     #[arg(long, default_value_t = 10_000,
           value_parser = clap::value_parser!(u64).range(1..=MAX_WAIT_MS))]
     connect_timeout_ms: u64,
+    /// Realtime and lockstep: exit 3 when the robot fell (after writing what ran), for a
+    /// script whose question is "did it stay up?", such as scripts/closed-loop-demo. Without
+    /// it a fall is one way for the run to end, and the exit is 0.
+    #[arg(long)]
+    fail_on_fall: bool,
 }
 
 /// `--duration`: a finite number of seconds in (0, [`MAX_DURATION_S`]].
@@ -182,6 +187,10 @@ fn parse_duration_s(text: &str) -> Result<f64, String> {
         Err(_) => Err("not a number of seconds".to_owned()),
     }
 }
+
+/// The exit code of a run whose robot fell, with `--fail-on-fall`: apart from 2 (a usage or
+/// run error) so that a script can tell "it fell" from "it could not run".
+const FELL_EXIT: u8 = 3;
 
 fn fail(message: impl std::fmt::Display) -> ExitCode {
     eprintln!("balance-plant: {message}");
@@ -200,6 +209,7 @@ fn main() -> ExitCode {
     };
     match run(&args, &stop) {
         Ok(Ending::Finished) => ExitCode::SUCCESS,
+        Ok(Ending::Fell) => ExitCode::from(FELL_EXIT),
         Ok(Ending::Stopped(signal)) => ExitCode::from(128 + signal.number() as u8),
         Err(message) => fail(message),
     }
@@ -266,8 +276,10 @@ impl StopSignal {
 /// How a run ended, for the exit code.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Ending {
-    /// Its duration ran out, or the robot fell.
+    /// Its duration ran out, or the robot fell without `--fail-on-fall`.
     Finished,
+    /// The robot fell, and `--fail-on-fall` asked for the exit to say so.
+    Fell,
     /// A stop signal ended it early.
     Stopped(StopSignalKind),
 }
@@ -412,7 +424,18 @@ fn end_run(
             ),
         });
     }
+    let fell = outcome.records.last().filter(|r| has_fallen(&r.state));
+    if let Some(last) = fell {
+        eprintln!(
+            "balance-plant: the robot fell at t = {} s (|theta| > pi/2) after {} of {steps} \
+             steps; the trajectory is in {}",
+            last.t,
+            outcome.records.len(),
+            args.out.display()
+        );
+    }
     match outcome.stopped_by {
+        None if fell.is_some() && args.fail_on_fall => Ok(Ending::Fell),
         Some(signal) => {
             let t = outcome.records.last().map_or(0.0, |r| r.t);
             eprintln!(
