@@ -153,10 +153,13 @@ fn balances_through_the_chain_every_controller_both_scenarios() {
                 let s = scenario(file);
                 let hardware = hardware_metrics(&ns, &done, kind, &s);
                 let full = full_state_metrics(kind, &s);
+                // The chain's logs go with its numbers: a bound that fails names what the
+                // daemon, the driver and the emulator saw (stops, overruns, late periods).
+                let logs = done.logs();
                 results
                     .lock()
                     .unwrap()
-                    .push((i, kind, file, hardware, full));
+                    .push((i, kind, file, hardware, full, logs));
             });
         }
     });
@@ -171,7 +174,7 @@ fn balances_through_the_chain_every_controller_both_scenarios() {
          2 s hw / full |"
     );
     println!("|---|---|---|---|---|");
-    for (_, kind, file, hw, full) in &results {
+    for (_, kind, file, hw, full, _) in &results {
         println!(
             "| {} | {} | {} / {} | {} / {} | {} / {} |",
             file.trim_end_matches(".toml"),
@@ -185,13 +188,13 @@ fn balances_through_the_chain_every_controller_both_scenarios() {
         );
     }
     assert_eq!(results.len(), jobs.len());
-    for (_, kind, file, hw, _) in &results {
-        assert!(!hw.fell, "{} on {file} fell", kind.name());
+    for (_, kind, file, hw, _, logs) in &results {
+        assert!(!hw.fell, "{} on {file} fell\n{logs}", kind.name());
         // Far inside the fall limit (π/2) and the daemon's fall angle: the chain balanced,
         // it did not merely not fall yet.
         assert!(
             hw.theta_max_abs_rad < 0.5,
-            "{} on {file}: max |θ| {} rad",
+            "{} on {file}: max |θ| {} rad\n{logs}",
             kind.name(),
             hw.theta_max_abs_rad
         );

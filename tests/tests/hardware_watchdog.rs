@@ -289,7 +289,7 @@ fn a_latched_axis_error_idles_the_other_axis_and_silences_the_driver() {
     let fault = axes
         .iter()
         .find(|a| a.node == 1 && a.error == "DRV_FAULT")
-        .unwrap_or_else(|| panic!("the fault never latched: {axes:?}"))
+        .unwrap_or_else(|| panic!("the fault never latched: {axes:?}\n{}", done.logs()))
         .clone();
     assert_eq!(fault.state, "IDLE", "the faulted axis idles itself");
     let idle = assert_idle_and_nothing_resumes(&done, fault.mono_ns, watchdog);
