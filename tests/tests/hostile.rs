@@ -22,7 +22,8 @@ use balance_tests::drive::{drive_at_fifo_priority, drive_until, drive_until_bala
 use balance_tests::hostile::{snoop, RawStatePublisher};
 use balance_tests::trace_view::{Seen, TraceView};
 use balance_tests::{
-    binary, ms, precondition, read_csv, sigkill, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
+    assert_success, binary, ms, precondition, read_csv, sigkill, Namespace, Reaped, BUILD,
+    EVENT_LOOP, PATIENCE,
 };
 use balanced::cycle::flags;
 
@@ -288,12 +289,7 @@ fn balancectl_while_driving(
 #[track_caller]
 fn balancectl_accepted(ns: &Namespace, raw: &Raw, g: &mut Genuine, args: &[&str]) {
     let (out, _) = balancectl_while_driving(ns, raw, g, args);
-    assert_eq!(
-        out.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
 }
 
 fn daemon(ns: &Namespace, sets: &[&str]) -> Reaped {

@@ -10,7 +10,7 @@ use std::time::Instant;
 use balance_plant::daemon_record::{read_record, RecordedCycle};
 use balance_plant::timing::reference_time_s;
 use balance_plant::trajectory_csv::{read_states, read_trajectory, TRAJECTORY_HEADER};
-use balance_tests::{binary, LogsIn, Namespace, Reaped, EVENT_LOOP, PATIENCE};
+use balance_tests::{assert_success, binary, LogsIn, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 
 /// The daemon's record must show at least this many cycles before the plant is signalled,
 /// so that the trajectory has something to lose.
@@ -205,11 +205,7 @@ fn assert_daemon_record_replays_and_matches_the_plant(run: &Interrupted) {
         .arg(&replayed)
         .output()
         .expect("balance-sim runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let record = read_record(&run.record).unwrap();
     let cycles: Vec<_> = record.cycles().filter(|c| !c.is_rejected()).collect();
     let states = read_states(&replayed).unwrap();

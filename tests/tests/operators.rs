@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::{
-    binary, one_at_a_time, read_csv, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
+    assert_success, binary, one_at_a_time, read_csv, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
 };
 use serde_json::Value;
 
@@ -100,7 +100,7 @@ fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
 
     // watch cannot get the telemetry feed, says who holds it, and shows the robot anyway.
     let out = ns.balancectl(&["watch", "--count", "2", "--interval-ms", "50"]);
-    assert!(out.status.success(), "{}", text(&out.stderr));
+    assert_success(&out);
     let err = text(&out.stderr);
     assert!(
         err.contains(&format!("held by pid {} (8)", idle.id())),
