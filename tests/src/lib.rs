@@ -321,13 +321,15 @@ impl Namespace {
     /// whose stderr is the failure message.
     #[track_caller]
     pub fn terminate_daemon(&self, daemon: &mut Child, log: &str) {
-        let exit = terminate(daemon, Duration::from_secs(10));
-        assert_eq!(
-            exit,
-            Some(0),
-            "daemon: {}",
-            self.read(&format!("{log}.err"))
-        );
+        self.terminate_cleanly(daemon, log, Duration::from_secs(10));
+    }
+
+    /// SIGTERMs any process of the test and asserts that it exits 0 within `within`; `log`
+    /// names its log files, whose stderr is the failure message.
+    #[track_caller]
+    pub fn terminate_cleanly(&self, child: &mut Child, log: &str, within: Duration) {
+        let exit = terminate(child, within);
+        assert_eq!(exit, Some(0), "{log}: {}", self.read(&format!("{log}.err")));
     }
 
     /// The plant process with this namespace's robot and prefix.

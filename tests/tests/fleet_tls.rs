@@ -16,8 +16,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::{
-    binary, config_file, ms, one_at_a_time, precondition, terminate, text, LogsIn, Namespace,
-    Reaped, EVENT_LOOP, PATIENCE,
+    binary, config_file, ms, one_at_a_time, precondition, text, LogsIn, Namespace, Reaped,
+    EVENT_LOOP, PATIENCE,
 };
 use serde_json::Value;
 use zenoh::handlers::FifoChannel;
@@ -409,8 +409,7 @@ fn spawn_bridge(ns: &Namespace, config: &Path) -> Reaped {
 
 /// SIGTERMs the bridge and asserts that it exits 0.
 fn stop_bridge(ns: &Namespace, mut bridge: Reaped) {
-    let exit = terminate(&mut bridge, Duration::from_secs(10));
-    assert_eq!(exit, Some(0), "bridge: {}", ns.read("bridge.err"));
+    ns.terminate_cleanly(&mut bridge, "bridge", Duration::from_secs(10));
 }
 
 /// What one bounded run of a program left: exit code, stdout, stderr, how long it took.

@@ -377,12 +377,7 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
         "{}",
         b.read("bridge.err")
     );
-    assert_eq!(
-        terminate(&mut bridge_a.0, PATIENCE),
-        Some(0),
-        "{}",
-        a.read("bridge.err")
-    );
+    a.terminate_cleanly(&mut bridge_a.0, "bridge", PATIENCE);
     for plant in &mut plants {
         terminate(&mut plant.0, PATIENCE);
     }

@@ -11,9 +11,7 @@ use std::time::Duration;
 
 use balance_client::{Counters, Stage};
 use balance_tests::drive::{drive_for, drive_until_balancing};
-use balance_tests::{
-    precondition, read_csv, terminate, text, workspace, Namespace, EVENT_LOOP, RUN_LOGS,
-};
+use balance_tests::{precondition, read_csv, text, workspace, Namespace, EVENT_LOOP, RUN_LOGS};
 use serde_json::Value;
 
 /// Every count's one name, the derived ones included.
@@ -85,12 +83,7 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     let table = text(&table.stdout);
 
     drop(driver);
-    assert_eq!(
-        terminate(&mut daemon, Duration::from_secs(10)),
-        Some(0),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.terminate_daemon(&mut daemon, "daemon");
     let (counts, stages) = (count_names(), stage_names());
 
     // The exit report for programs, and balancectl status as JSON: the same two objects.
