@@ -125,6 +125,20 @@ pub fn python_with_client() -> Result<PathBuf, String> {
         .clone()
 }
 
+/// The python of `made` ([`python`] or [`python_with_client`]), or `None` once
+/// [`crate::precondition`] has said that this host has no venv with `what` (and skipping is
+/// allowed): the one way a test asks for the venv it needs.
+pub fn or_skip(made: Result<PathBuf, String>, what: &str) -> Option<PathBuf> {
+    let present = crate::precondition(
+        made.is_ok(),
+        &format!(
+            "a python3 venv with {what}: {}",
+            made.as_ref().err().map_or("", String::as_str)
+        ),
+    );
+    present.then(|| made.unwrap())
+}
+
 /// A script of `tests/python/`.
 pub fn script(name: &str) -> PathBuf {
     crate::workspace().join("tests/python").join(name)

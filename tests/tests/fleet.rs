@@ -13,10 +13,7 @@ use serde_json::Value;
 
 /// Whether the host has what the Python subscriber needs (see `precondition`).
 fn has_the_subscribers_python() -> bool {
-    precondition(
-        python().is_ok(),
-        "python3 with venv and PyPI (eclipse-zenoh)",
-    )
+    balance_tests::python::or_skip(python(), "eclipse-zenoh").is_some()
 }
 
 fn subscriber(connect: &str, seconds: u32, stall: Option<(u32, u32)>) -> Command {

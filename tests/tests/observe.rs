@@ -9,9 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::foxglove_ws::{announced_port, connect, Socket};
-use balance_tests::{
-    binary, precondition, python, read_csv, terminate, Namespace, Reaped, PATIENCE,
-};
+use balance_tests::{assert_success, binary, python, read_csv, Namespace, Reaped, PATIENCE};
 use serde_json::Value;
 
 /// The per-cycle topics, as the issue pins them.
@@ -23,16 +21,9 @@ fn counts(v: &Value) -> BTreeMap<String, u64> {
 
 #[test]
 fn a_realtime_runs_mcap_and_hlog_open_in_independent_readers() {
-    let python = python::python();
-    if !precondition(
-        python.is_ok(),
-        &format!(
-            "a python3 venv with mcap and hdrhistogram: {:?}",
-            python.as_ref().err()
-        ),
-    ) {
+    let Some(python) = python::or_skip(python::python(), "mcap and hdrhistogram") else {
         return;
-    }
+    };
     let ns = Namespace::new("mcap");
     let config = ns.daemon_config("ahsmc", balance_tests::EVENT_LOOP);
     let hlog = ns.path("run.hlog");
@@ -45,17 +36,13 @@ fn a_realtime_runs_mcap_and_hlog_open_in_independent_readers() {
         "realtime",
         &["--duration", "10", "--rt-priority", "5"],
     );
-    let out = Command::new(python.unwrap())
+    let out = Command::new(python)
         .arg(python::script("read_run.py"))
         .arg(&run.record)
         .arg(&hlog)
         .output()
         .expect("python runs");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let read: Value = serde_json::from_slice(&out.stdout).expect("the reader prints JSON");
     let report = &run.exit_report;
     let c = &report.counters;
@@ -132,6 +119,14 @@ fn a_realtime_runs_mcap_and_hlog_open_in_independent_readers() {
         std::fs::metadata(&run.record).map(|m| m.len()).unwrap_or(0) as f64 / recorded as f64,
         intervals["end_to_end"]
     );
+}
+
+/// Waits for the plant's run to end, which must succeed, and stops the daemon it ran against.
+#[track_caller]
+fn end_the_run(ns: &Namespace, plant: &mut Reaped, daemon: &mut Reaped) {
+    let plant_exit = plant.0.wait().expect("the plant ends");
+    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
+    ns.terminate_daemon(&mut daemon.0, "daemon");
 }
 
 /// The bridge's announced port, from its first stderr line.
@@ -213,15 +208,8 @@ fn the_live_bridge_serves_every_cycle_over_websocket() {
         }
     }
     drop(socket);
-    let plant_exit = plant.0.wait().expect("the plant ends");
-    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
-    ns.terminate_daemon(&mut daemon.0, "daemon");
-    assert_eq!(
-        terminate(&mut bridge.0, PATIENCE),
-        Some(0),
-        "{}",
-        ns.read("bridge.err")
-    );
+    end_the_run(&ns, &mut plant, &mut daemon);
+    ns.terminate_cleanly(&mut bridge.0, "bridge", PATIENCE);
 
     // Every cycle the daemon recorded in that window reached the client, in order: the
     // record is the daemon's own account of its cycles.
@@ -351,17 +339,10 @@ fn a_bridge_started_before_its_daemon_warns_once_keeps_serving_and_says_when_it_
     }
     let seq = first_state_seq(port, &ns, "early.err");
     println!("early bridge: /state seq {seq}");
-    let plant_exit = plant.0.wait().expect("the plant ends");
-    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
-    ns.terminate_daemon(&mut daemon.0, "daemon");
-    for (log, bridge) in [("early.err", &mut early), ("idle.err", &mut idle)] {
-        assert_eq!(
-            terminate(&mut bridge.0, PATIENCE),
-            Some(0),
-            "{}",
-            ns.read(log)
-        );
-        let text = ns.read(log);
+    end_the_run(&ns, &mut plant, &mut daemon);
+    for (log, bridge) in [("early", &mut early), ("idle", &mut idle)] {
+        ns.terminate_cleanly(&mut bridge.0, log, PATIENCE);
+        let text = ns.read(&format!("{log}.err"));
         assert_eq!(text.matches(NO_TRACE).count(), 1, "warned once: {text}");
         assert_eq!(
             text.matches("the trace of robot").count(),
@@ -415,21 +396,9 @@ fn a_bridge_says_nothing_for_a_tracing_robot_and_warns_for_a_wrong_name() {
     if let Some(rest) = Duration::from_millis(1500).checked_sub(started.elapsed()) {
         std::thread::sleep(rest);
     }
-    let plant_exit = plant.0.wait().expect("the plant ends");
-    assert!(plant_exit.success(), "plant: {}", ns.read("plant.err"));
-    ns.terminate_daemon(&mut daemon.0, "daemon");
-    assert_eq!(
-        terminate(&mut right.0, PATIENCE),
-        Some(0),
-        "{}",
-        ns.read("right.err")
-    );
-    assert_eq!(
-        terminate(&mut wrong.0, PATIENCE),
-        Some(0),
-        "{}",
-        ns.read("wrong.err")
-    );
+    end_the_run(&ns, &mut plant, &mut daemon);
+    ns.terminate_cleanly(&mut right.0, "right", PATIENCE);
+    ns.terminate_cleanly(&mut wrong.0, "wrong", PATIENCE);
     let text = ns.read("right.err");
     assert!(!text.contains(NO_TRACE), "{text}");
     assert!(!text.contains("the trace of robot"), "{text}");

@@ -14,7 +14,7 @@
 //! example does), so cantools' bytes must be Rust's followed by zeros.
 
 use balance_odrive::can_simple::{CanFrame, Message, MAX_NODE_ID};
-use balance_tests::{precondition, python};
+use balance_tests::python;
 use serde_json::Value;
 use std::collections::BTreeMap;
 use std::process::Command;
@@ -215,17 +215,8 @@ impl Rng {
 
 /// Runs the Python side; its output lines after the first, which must name the 0.6.10 DBC.
 fn run_cantools(args: &[&str]) -> Option<Vec<Value>> {
-    let python = python::python();
-    if !precondition(
-        python.is_ok(),
-        &format!(
-            "a python3 venv with cantools and odrive-can: {:?}",
-            python.as_ref().err()
-        ),
-    ) {
-        return None;
-    }
-    let out = Command::new(python.unwrap())
+    let python = python::or_skip(python::python(), "cantools and odrive-can")?;
+    let out = Command::new(python)
         .arg(python::script("odrive_cantools.py"))
         .args(args)
         .output()

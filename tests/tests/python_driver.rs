@@ -20,9 +20,7 @@ use balance_client::{
     qos, EventQos, FaultCode, Mode, OperatorAnswer, OperatorAsk, PubSubQos, RejectReason, Request,
     RequestResponseQos, RequestVerdict, TrajectoryKind, TransitionCause,
 };
-use balance_tests::{
-    assert_success, precondition, python, read_csv, workspace, Namespace, EVENT_LOOP,
-};
+use balance_tests::{assert_success, python, read_csv, workspace, Namespace, EVENT_LOOP};
 use serde_json::Value;
 
 /// The structures the Python package defines; the layout test fails if it stops defining one.
@@ -41,15 +39,7 @@ const PYTHON_TYPES: [&str; 9] = [
 /// The venv's python with this checkout's package installed; `None` (after the precondition
 /// has said why) when the host has no python3 or no PyPI and skipping is allowed.
 fn python_with_package() -> Option<PathBuf> {
-    let installed = python::python_with_client();
-    let present = precondition(
-        installed.is_ok(),
-        &format!(
-            "a python3 venv with the balance_client package: {}",
-            installed.as_ref().err().map_or("", String::as_str)
-        ),
-    );
-    present.then(|| installed.unwrap())
+    python::or_skip(python::python_with_client(), "the balance_client package")
 }
 
 /// The tests that run a daemon run one at a time: each keeps a core busy (lockstep polls, the
@@ -60,9 +50,11 @@ fn one_daemon_at_a_time() -> MutexGuard<'static, ()> {
     DAEMONS.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// What tests/python/print_layouts.py prints with `args`: the package's side of the
-/// layout, code and QoS comparisons. Fails unless it exits 0.
-fn print_layouts(python: &Path, args: &[&str]) -> Vec<u8> {
+/// What tests/python/print_layouts.py prints with `args`, read as JSON: the package's side
+/// of the layout, code and QoS comparisons. `None` when the host has no venv with the package
+/// (see [`python_with_package`]); fails unless the script exits 0 with JSON.
+fn print_layouts<T: serde::de::DeserializeOwned>(args: &[&str]) -> Option<T> {
+    let python = python_with_package()?;
     let out = Command::new(python)
         .arg(python::script("print_layouts.py"))
         .args(args)
@@ -70,7 +62,9 @@ fn print_layouts(python: &Path, args: &[&str]) -> Vec<u8> {
         .output()
         .expect("python runs");
     assert_success(&out);
-    out.stdout
+    let printed = serde_json::from_slice(&out.stdout)
+        .unwrap_or_else(|e| panic!("print_layouts.py {args:?} prints JSON: {e}"));
+    Some(printed)
 }
 
 fn u64_of(v: &Value, key: &str, what: &str) -> u64 {
@@ -139,11 +133,9 @@ fn layout_differences(rust: &TypeLayout, py: &Value) -> Vec<String> {
 
 #[test]
 fn the_python_structures_have_the_rust_layouts_field_by_field() {
-    let Some(python) = python_with_package() else {
+    let Some(py) = print_layouts::<Vec<Value>>(&[]) else {
         return;
     };
-    let py: Vec<Value> =
-        serde_json::from_slice(&print_layouts(&python, &[])).expect("the script prints JSON");
     let py_by_name: BTreeMap<&str, &Value> = py
         .iter()
         .map(|t| (str_of(t, "name", "a Python type"), t))
@@ -239,12 +231,9 @@ fn rust_codes() -> BTreeMap<String, BTreeMap<String, u64>> {
 
 #[test]
 fn the_python_codes_are_the_rust_codes() {
-    let Some(python) = python_with_package() else {
+    let Some(py) = print_layouts::<BTreeMap<String, BTreeMap<String, u64>>>(&["--codes"]) else {
         return;
     };
-    let py: BTreeMap<String, BTreeMap<String, u64>> =
-        serde_json::from_slice(&print_layouts(&python, &["--codes"]))
-            .expect("the script prints the codes as JSON");
     assert_eq!(py, rust_codes());
 }
 
@@ -301,12 +290,9 @@ fn rust_qos() -> BTreeMap<String, BTreeMap<String, Value>> {
 fn the_python_qos_is_the_rust_qos() {
     // iceoryx2 refuses a peer that asks for fewer slots than a service has only because
     // the package checks exactly; both sides must ask for the same numbers.
-    let Some(python) = python_with_package() else {
+    let Some(py) = print_layouts::<BTreeMap<String, BTreeMap<String, Value>>>(&["--qos"]) else {
         return;
     };
-    let py: BTreeMap<String, BTreeMap<String, Value>> =
-        serde_json::from_slice(&print_layouts(&python, &["--qos"]))
-            .expect("the script prints the QoS as JSON");
     assert_eq!(py, rust_qos());
 }
 
