@@ -92,49 +92,64 @@ fn by_name(list: &Value) -> BTreeMap<String, &Value> {
         .collect()
 }
 
+/// A line of `found` for every name only one side has: `{at}{name}: {rust_only}` for the
+/// names only `rust` has, `{at}{name}: {c_only}` for those only `c` has.
+fn one_sided(
+    found: &mut Vec<String>,
+    at: &str,
+    (rust, c): (&BTreeMap<String, &Value>, &BTreeMap<String, &Value>),
+    rust_only: &str,
+    c_only: &str,
+) {
+    for name in rust.keys().filter(|n| !c.contains_key(*n)) {
+        found.push(format!("{at}{name}: {rust_only}"));
+    }
+    for name in c.keys().filter(|n| !rust.contains_key(*n)) {
+        found.push(format!("{at}{name}: {c_only}"));
+    }
+}
+
+/// A line of `found` for every key of `keys` whose value differs: `{at}.{key}: Rust …, C …`.
+fn unequal(found: &mut Vec<String>, at: &str, rust: &Value, c: &Value, keys: [&str; 3]) {
+    for key in keys {
+        if rust[key] != c[key] {
+            found.push(format!("{at}.{key}: Rust {}, C {}", rust[key], c[key]));
+        }
+    }
+}
+
 /// Every way the C layout differs from the Rust one, each naming the type and field.
 fn differences(rust: &Value, c: &Value) -> Vec<String> {
     let (rust, c) = (by_name(rust), by_name(c));
     let mut found = Vec::new();
-    for name in rust.keys().filter(|n| !c.contains_key(*n)) {
-        found.push(format!(
-            "{name}: in Rust's wire_layout, not printed by layout.c"
-        ));
-    }
-    for name in c.keys().filter(|n| !rust.contains_key(*n)) {
-        found.push(format!(
-            "{name}: printed by layout.c, not in Rust's wire_layout"
-        ));
-    }
+    one_sided(
+        &mut found,
+        "",
+        (&rust, &c),
+        "in Rust's wire_layout, not printed by layout.c",
+        "printed by layout.c, not in Rust's wire_layout",
+    );
     for (name, r) in &rust {
         let Some(c) = c.get(name) else { continue };
-        for key in ["type_name", "size", "align"] {
-            if r[key] != c[key] {
-                found.push(format!("{name}.{key}: Rust {}, C {}", r[key], c[key]));
-            }
-        }
+        unequal(&mut found, name, r, c, ["type_name", "size", "align"]);
         let (r_fields, c_fields) = (&r["fields"], &c["fields"]);
         let (r_by, c_by) = (by_name(r_fields), by_name(c_fields));
-        for field in r_by.keys().filter(|f| !c_by.contains_key(*f)) {
-            found.push(format!(
-                "{name}.{field}: in Rust, not in the C struct's list"
-            ));
-        }
-        for field in c_by.keys().filter(|f| !r_by.contains_key(*f)) {
-            found.push(format!(
-                "{name}.{field}: in the C struct's list, not in Rust"
-            ));
-        }
+        one_sided(
+            &mut found,
+            &format!("{name}."),
+            (&r_by, &c_by),
+            "in Rust, not in the C struct's list",
+            "in the C struct's list, not in Rust",
+        );
         for (field, rf) in &r_by {
             let Some(cf) = c_by.get(field) else { continue };
-            for key in ["offset", "size", "align"] {
-                if rf[key] != cf[key] {
-                    found.push(format!(
-                        "{name}.{field}.{key}: Rust {}, C {}",
-                        rf[key], cf[key]
-                    ));
-                }
-            }
+            unequal(
+                &mut found,
+                &format!("{name}.{field}"),
+                rf,
+                cf,
+                ["offset", "size", "align"],
+            );
         }
         let order = |fields: &Value| -> Vec<String> {
             let mut names: Vec<(u64, String)> = fields
