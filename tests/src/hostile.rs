@@ -23,6 +23,16 @@ fn node(ipc: &IpcSettings, role: &str) -> Result<Node<Svc>, String> {
         .map_err(|e| e.to_string())
 }
 
+/// The service names of `robot` and a node of `role` to open them with.
+fn robot_node(
+    robot: &str,
+    ipc: &IpcSettings,
+    role: &str,
+) -> Result<(ServiceNames, Node<Svc>), String> {
+    let names = ServiceNames::new(robot).map_err(|e| e.to_string())?;
+    Ok((names, node(ipc, role)?))
+}
+
 fn service_name(name: &str) -> Result<ServiceName, String> {
     ServiceName::new(name).map_err(|e| format!("{e:?}"))
 }
@@ -53,8 +63,7 @@ impl RawStatePublisher {
     /// Takes the state service's publisher slot, or says why it cannot (another driver has
     /// it: the error a second driver gets).
     pub fn connect(robot: &str, ipc: &IpcSettings) -> Result<RawStatePublisher, String> {
-        let names = ServiceNames::new(robot).map_err(|e| e.to_string())?;
-        let node = node(ipc, "hostile-driver")?;
+        let (names, node) = robot_node(robot, ipc, "hostile-driver")?;
         let state = pubsub::<StateSample>(&node, names.state(), &qos::STATE)?;
         let publisher = state
             .publisher_builder()
@@ -104,8 +113,7 @@ pub struct CommandObserver {
 
 impl CommandObserver {
     pub fn connect(robot: &str, ipc: &IpcSettings) -> Result<CommandObserver, String> {
-        let names = ServiceNames::new(robot).map_err(|e| e.to_string())?;
-        let node = node(ipc, "command-observer")?;
+        let (names, node) = robot_node(robot, ipc, "command-observer")?;
         let command = pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?;
         let subscriber = command
             .subscriber_builder()
@@ -131,8 +139,7 @@ impl CommandObserver {
 /// A second reader of a robot's state or commands, as a process beside the running driver
 /// and daemon would try to open one: the error iceoryx2 gives it (`Ok` if it was admitted).
 pub fn snoop(robot: &str, ipc: &IpcSettings, commands: bool) -> Result<(), String> {
-    let names = ServiceNames::new(robot).map_err(|e| e.to_string())?;
-    let node = node(ipc, "snooper")?;
+    let (names, node) = robot_node(robot, ipc, "snooper")?;
     let created = if commands {
         pubsub::<CurrentCommand>(&node, names.command(), &qos::COMMAND)?
             .subscriber_builder()
