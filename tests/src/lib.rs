@@ -202,6 +202,9 @@ pub struct Namespace {
     pub dir: PathBuf,
     pub prefix: String,
     pub robot: String,
+    /// The [`one_at_a_time`] turn of [`Namespace::one_at_a_time`]: a field drops after
+    /// `Drop::drop`, so the next test starts only once this one's files are gone.
+    turn: Option<std::sync::MutexGuard<'static, ()>>,
 }
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
@@ -217,7 +220,16 @@ impl Namespace {
             dir,
             prefix: format!("t{pid}x{n}_"),
             robot: format!("{test}-{n}").replace('_', "-"),
+            turn: None,
         }
+    }
+
+    /// [`Namespace::new`] holding the test's [`one_at_a_time`] turn for as long as it lives.
+    pub fn one_at_a_time(test: &str) -> Namespace {
+        let turn = one_at_a_time();
+        let mut ns = Namespace::new(test);
+        ns.turn = Some(turn);
+        ns
     }
 
     pub fn path(&self, name: &str) -> PathBuf {

@@ -14,9 +14,7 @@ use std::time::Duration;
 
 use balance_client::{Mode, Monitor};
 use balance_tests::drive::telemetry_until;
-use balance_tests::{
-    one_at_a_time, read_csv, terminate, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
-};
+use balance_tests::{read_csv, terminate, text, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 
 /// The shipped defaults the assertions hold the run to (`limits.bringup_*`).
 const PULSE_A: f64 = 0.3;
@@ -188,8 +186,7 @@ fn assert_current_only_in_the_pulses(ns: &Namespace) {
 
 #[test]
 fn a_correctly_wired_robot_turns_both_wheels_the_documented_way() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("bringup-ok");
+    let ns = Namespace::one_at_a_time("bringup-ok");
     let out = bench_run(&ns, &[]);
     let stdout = text(&out.stdout);
     assert_eq!(
@@ -223,8 +220,7 @@ fn a_correctly_wired_robot_turns_both_wheels_the_documented_way() {
 
 #[test]
 fn a_left_motor_wired_backwards_is_caught_and_the_fix_named() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("bringup-reversed");
+    let ns = Namespace::one_at_a_time("bringup-reversed");
     let out = bench_run(&ns, &["--reverse-wheel", "left"]);
     let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
     assert_eq!(out.status.code(), Some(5), "{stdout}{stderr}");
@@ -245,8 +241,7 @@ fn a_left_motor_wired_backwards_is_caught_and_the_fix_named() {
 
 #[test]
 fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("bringup-refused");
+    let ns = Namespace::one_at_a_time("bringup-refused");
     // Without the flag nothing is sent, daemon or not.
     let out = ns.balancectl(&["bringup"]);
     assert_eq!(out.status.code(), Some(2));

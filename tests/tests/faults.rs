@@ -99,8 +99,7 @@ fn assert_none_moved<T: std::fmt::Debug>(
 
 #[test]
 fn silent_samples_safe_stop_and_a_new_driver_session_is_balanced_only_after_arm() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-stale");
+    let ns = Namespace::one_at_a_time("fault-stale");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     assert!(config.load().auto_arm);
     let mut daemon = ns.spawn_daemon(&config, &[]);
@@ -167,8 +166,7 @@ fn silent_samples_safe_stop_and_a_new_driver_session_is_balanced_only_after_arm(
 
 #[test]
 fn without_auto_arm_the_daemon_waits_disarmed_and_a_new_session_waits_for_an_arm_request() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-arm");
+    let ns = Namespace::one_at_a_time("fault-arm");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     assert!(config.load().auto_arm);
     let config = config.set("auto_arm=false");
@@ -215,8 +213,7 @@ fn without_auto_arm_the_daemon_waits_disarmed_and_a_new_session_waits_for_an_arm
 
 #[test]
 fn a_killed_daemon_times_out_at_the_driver_and_a_restarted_one_takes_over() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-killd");
+    let ns = Namespace::one_at_a_time("fault-killd");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
     // The default 20 ms command timeout: the watchdog a real driver runs.
@@ -304,8 +301,7 @@ fn assert_cycles_not_balanced(seen: &[Seen], session: u64, ns: &Namespace) -> us
 
 #[test]
 fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_arm() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-killp");
+    let ns = Namespace::one_at_a_time("fault-killp");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     // Hold x = 0 instead of the shipped 1 m step: a robot driving off leans by more than the
     // arm angle, and a load spike on this shared machine that outlasts the stale limit
@@ -485,8 +481,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
 
 #[test]
 fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_running() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-second");
+    let ns = Namespace::one_at_a_time("fault-second");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut first = ns.spawn_daemon(&config, &[]);
     let mut driver = ns.driver();
@@ -547,8 +542,7 @@ fn a_second_daemon_for_the_same_robot_refuses_to_start_and_the_first_keeps_runni
 
 #[test]
 fn sigterm_sends_a_zero_current_safe_stop_and_leaves_complete_logs() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-term");
+    let ns = Namespace::one_at_a_time("fault-term");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let (mut daemon, [record, hlog, report]) = ns.spawn_daemon_writing(&config, RUN_LOGS);
     let mut driver = ns.driver();
@@ -643,8 +637,7 @@ fn read_intervals(
 
 #[test]
 fn a_sigkilled_daemon_leaves_every_hlog_interval_and_mcap_chunk_but_the_last_second() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("fault-kill-hlog");
+    let ns = Namespace::one_at_a_time("fault-kill-hlog");
     let config = ns.daemon_config("ahsmc", EVENT_LOOP);
     let (mut daemon, [hlog, mcap]) = ns.spawn_daemon_writing(
         &config,

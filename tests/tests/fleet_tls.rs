@@ -16,8 +16,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::{
-    binary, config_file, ms, one_at_a_time, precondition, text, LogsIn, Namespace, Reaped,
-    EVENT_LOOP, PATIENCE,
+    binary, config_file, ms, precondition, text, LogsIn, Namespace, Reaped, EVENT_LOOP, PATIENCE,
 };
 use serde_json::Value;
 use zenoh::handlers::FifoChannel;
@@ -533,8 +532,7 @@ fn bridge_report(
 
 #[test]
 fn only_the_desk_the_access_rules_name_disarms_and_no_stranger_gets_a_session() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("fleet-tls");
+    let ns = Namespace::one_at_a_time("fleet-tls");
     let Some(pki) = Pki::make(ns.path("pki")) else {
         return;
     };
@@ -689,8 +687,7 @@ fn only_the_desk_the_access_rules_name_disarms_and_no_stranger_gets_a_session() 
 
 #[test]
 fn the_network_never_arms_even_when_the_access_rules_allow_everything() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("fleet-tls-arm");
+    let ns = Namespace::one_at_a_time("fleet-tls-arm");
     let Some(pki) = Pki::make(ns.path("pki")) else {
         return;
     };

@@ -11,7 +11,7 @@ use std::time::Duration;
 use balance_client::Mode;
 use balance_tests::drive::telemetry_until;
 use balance_tests::hardware::{Chain, Faults, Finished, Hardware};
-use balance_tests::{one_at_a_time, text, Namespace, EVENT_LOOP, PATIENCE};
+use balance_tests::{text, Namespace, EVENT_LOOP, PATIENCE};
 
 /// On the stand the emulator runs until SIGTERM; this is only its upper bound.
 const STAND_SECONDS: f64 = 120.0;
@@ -20,8 +20,7 @@ const STAND_SECONDS: f64 = 120.0;
 /// run it), emulator on the stand with `faults`, driver; `balancectl bringup` once samples
 /// flow; then all three stopped. Returns balancectl's output and the finished chain.
 fn bench_run(test: &str, faults: &Faults) -> (Namespace, Output, Finished) {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new(test);
+    let ns = Namespace::one_at_a_time(test);
     let hw = Hardware::new(&ns, faults);
     let config = ns.daemon_config("hsmc", EVENT_LOOP).set("auto_arm=false");
     let chain = Chain::start(

@@ -302,8 +302,7 @@ fn daemon(ns: &Namespace, sets: &[&str]) -> Reaped {
 
 #[test]
 fn a_second_process_cannot_publish_state_and_a_killed_driver_is_taken_over() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-second");
+    let ns = Namespace::one_at_a_time("hostile-second");
     let mut d = daemon(&ns, &["reference.x={kind = \"hold\", value = 0.0}"]);
     let mut monitor = ns.monitor();
     let mut plant = ns.spawn_realtime_plant(60);
@@ -437,8 +436,7 @@ fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
     // publisher and continues the session (seq a few past the last one, stamped now) well
     // within limits.resume_within_ms. A session copied from another port is a new driver:
     // zero current until an operator's arm, and never "on resume".
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-impostor");
+    let ns = Namespace::one_at_a_time("hostile-impostor");
     // The resume window far above what taking the slot can take on any machine: the old
     // rule (the same session resumes) would certainly have resumed, so the test is about who
     // may resume, not about how fast the impostor is.
@@ -606,8 +604,7 @@ fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
 
 #[test]
 fn session_zero_gets_no_current() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-zero");
+    let ns = Namespace::one_at_a_time("hostile-zero");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
     let raw = Raw::connect(&ns);
@@ -632,8 +629,7 @@ fn session_zero_gets_no_current() {
 
 #[test]
 fn the_sample_does_not_choose_its_clock_and_silence_stops_the_robot() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-clock");
+    let ns = Namespace::one_at_a_time("hostile-clock");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
     let raw = Raw::connect(&ns);
@@ -765,8 +761,7 @@ fn settled_telemetry_while(raw: &Raw, g: &mut Genuine, monitor: &mut Monitor) ->
 
 #[test]
 fn one_stray_sample_does_not_lock_the_genuine_driver_out() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-stray");
+    let ns = Namespace::one_at_a_time("hostile-stray");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
     let session = 0x6e_2019;
@@ -819,8 +814,7 @@ fn one_stray_sample_does_not_lock_the_genuine_driver_out() {
 
 #[test]
 fn consecutive_rejections_recover_only_by_request_and_disarm_holds() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-reject");
+    let ns = Namespace::one_at_a_time("hostile-reject");
     let mut d = daemon(&ns, &[]);
     let session = 0x4e_1ec7;
     let (raw, mut g) = balancing_session(&ns, session);
@@ -893,8 +887,7 @@ fn consecutive_rejections_recover_only_by_request_and_disarm_holds() {
 
 #[test]
 fn the_operator_is_told_the_truth() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-operator");
+    let ns = Namespace::one_at_a_time("hostile-operator");
     let mut d = daemon(&ns, &[]);
     let (raw, mut g) = balancing_session(&ns, 0x0de_7a70);
 
@@ -950,8 +943,7 @@ fn the_operator_is_told_the_truth() {
 
 #[test]
 fn a_stalled_daemon_does_not_resume_silently() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-stall");
+    let ns = Namespace::one_at_a_time("hostile-stall");
     let mut d = daemon(&ns, &[]);
     let mut monitor = ns.monitor();
     let mut driver = ns.driver();
@@ -1207,8 +1199,7 @@ fn fuzz_random_samples_never_get_current_they_should_not() {
 fn a_record_that_cannot_be_written_is_reported_at_once_and_in_the_exit_code() {
     // /dev/full opens and truncates like a file, so it passes the start-up check, and every
     // write then fails with ENOSPC: a disk that fills up while the robot runs.
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("hostile-record");
+    let ns = Namespace::one_at_a_time("hostile-record");
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut d = ns.spawn_daemon(&config, &["--record", "/dev/full"]);
     let (raw, mut g) = balancing_session(&ns, 0x0f00_11ed);

@@ -66,8 +66,7 @@ fn hlog_tags(path: &std::path::Path) -> BTreeSet<String> {
 
 #[test]
 fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("names");
+    let ns = Namespace::one_at_a_time("names");
     let config = ns.daemon_config("lqr", EVENT_LOOP);
     let (mut daemon, [record, hlog, _]) = ns.spawn_daemon_writing(&config, RUN_LOGS);
     let mut driver = ns.driver();

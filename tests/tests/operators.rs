@@ -8,7 +8,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use balance_tests::{
-    assert_success, binary, one_at_a_time, read_csv, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
+    assert_success, binary, read_csv, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
 };
 use serde_json::Value;
 
@@ -71,8 +71,7 @@ fn assert_stayed_up(ns: &Namespace) {
 
 #[test]
 fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("idle-peers");
+    let ns = Namespace::one_at_a_time("idle-peers");
     let mut robot = balancing_robot(&ns, 60);
     let mut idle = Reaped(
         peer(&ns, &["idle"])
@@ -163,8 +162,7 @@ fn the_operator_gets_through_beside_idle_clients_holding_every_shared_slot() {
 
 #[test]
 fn a_flood_is_answered_or_refused_at_its_sender_and_starves_no_other_operator() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("flood");
+    let ns = Namespace::one_at_a_time("flood");
     let mut robot = balancing_robot(&ns, 8);
     let flood = peer(&ns, &["flood"])
         .arg("3")
@@ -225,8 +223,7 @@ fn a_flood_is_answered_or_refused_at_its_sender_and_starves_no_other_operator() 
 
 #[test]
 fn setpoints_from_another_process_are_shaped_or_refused_and_the_robot_stays_up() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("far-setpoints");
+    let ns = Namespace::one_at_a_time("far-setpoints");
     let mut robot = balancing_robot(&ns, 12);
     // The setpoints that once made the robot fall or latch a fault, sent as an operator
     // would: each is accepted and followed as a limited motion, or refused with its limit.
