@@ -139,6 +139,21 @@ pub fn telemetry_until(
     )
 }
 
+/// Waits (for [`PATIENCE`] at the most) until `monitor`'s telemetry says the daemon of `ns`
+/// balances the plant the test started; one that fails shows `daemon.err` and `plant.err`.
+#[track_caller]
+pub fn telemetry_until_balancing(monitor: &mut Monitor, ns: &Namespace) {
+    let up = telemetry_until(monitor, PATIENCE, |t| {
+        t.decode_mode() == Ok(Mode::Balancing)
+    });
+    assert!(
+        up.is_some(),
+        "the plant was never balanced: {}\nplant: {}",
+        ns.read("daemon.err"),
+        ns.read("plant.err")
+    );
+}
+
 /// Puts the calling thread at SCHED_FIFO `priority`, as a motor driver runs (and as the
 /// tests run `balance-plant --rt-priority 5`, below the daemon's 10): a test that judges the
 /// daemon's health while balancing must not measure how long its own driver thread waited

@@ -18,7 +18,7 @@ use balance_client::{
 use balance_control::Trajectory;
 use balance_tests::drive::{
     drive_for, drive_until, drive_until_balancing, is, listen_until, sigterm_to_safe_stop,
-    telemetry_until,
+    telemetry_until, telemetry_until_balancing,
 };
 use balance_tests::trace_view::{Seen, TraceView};
 use balance_tests::{
@@ -321,15 +321,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
     let mut trace = TraceView::connect(&ns.robot, &ns.ipc()).expect("the trace viewer connects");
 
     let mut plant = spawn_plant(&ns, "plant");
-    let up = telemetry_until(&mut telemetry, PATIENCE, |t| {
-        t.decode_mode() == Ok(Mode::Balancing)
-    });
-    assert!(
-        up.is_some(),
-        "the plant was never balanced: {}\nplant: {}",
-        ns.read("daemon.err"),
-        ns.read("plant.err")
-    );
+    telemetry_until_balancing(&mut telemetry, &ns);
     std::thread::sleep(Duration::from_millis(500));
     // The plant ends its run when the robot falls; it must be up to be killed.
     assert_eq!(

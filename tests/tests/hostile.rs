@@ -306,15 +306,7 @@ fn a_second_process_cannot_publish_state_and_a_killed_driver_is_taken_over() {
     let mut d = daemon(&ns, &["reference.x={kind = \"hold\", value = 0.0}"]);
     let mut monitor = ns.monitor();
     let mut plant = ns.spawn_realtime_plant(60);
-    let up = balance_tests::drive::telemetry_until(&mut monitor, PATIENCE, |t| {
-        t.decode_mode() == Ok(Mode::Balancing)
-    });
-    assert!(
-        up.is_some(),
-        "{}\n{}",
-        ns.read("daemon.err"),
-        ns.read("plant.err")
-    );
+    balance_tests::drive::telemetry_until_balancing(&mut monitor, &ns);
 
     let raw = RawStatePublisher::connect(&ns.robot, &ns.ipc());
     let raw_err = raw.err().expect("a second raw publisher is refused");
