@@ -239,6 +239,16 @@ fn a_left_motor_wired_backwards_is_caught_and_the_fix_named() {
     assert_current_only_in_the_pulses(&ns);
 }
 
+/// Runs `balancectl bringup --wheels-off-ground` and asserts the daemon refused it (exit 3)
+/// with every one of `reasons` in balancectl's stderr.
+#[track_caller]
+fn assert_bringup_refused(ns: &Namespace, reasons: &[&str]) {
+    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(reasons.iter().all(|r| stderr.contains(r)), "{stderr}");
+}
+
 #[test]
 fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
     let ns = Namespace::one_at_a_time("bringup-refused");
@@ -261,24 +271,17 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
         t.decode_mode() == Ok(Mode::Armed)
     })
     .expect("the daemon starts armed");
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("bring-up runs only from disarmed"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_bringup_refused(&ns, &["bring-up runs only from disarmed"]);
 
     // Balancing on the ground: refused, and the robot keeps balancing.
     let mut plant = spawn_plant(&ns, "paper-nominal.toml", &[]);
     wait_for(&mut monitor, &ns, Mode::Balancing);
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(3), "{stderr}");
-    assert!(
-        stderr.contains("bring-up runs only from disarmed")
-            && stderr.contains("verdict bring_up_needs_disarmed"),
-        "{stderr}"
+    assert_bringup_refused(
+        &ns,
+        &[
+            "bring-up runs only from disarmed",
+            "verdict bring_up_needs_disarmed",
+        ],
     );
     let (_, t) = telemetry_until(&mut monitor, PATIENCE, |_| true).expect("telemetry");
     assert_eq!(t.decode_mode(), Ok(Mode::Balancing));
@@ -287,13 +290,7 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
     assert_eq!(terminate(&mut plant, Duration::from_secs(10)), Some(143));
     let out = ns.balancectl(&["disarm"]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("no fresh samples"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_bringup_refused(&ns, &["no fresh samples"]);
     ns.terminate_daemon(&mut daemon, "daemon");
     // Not one cycle commanded a pulse.
     let modes = columns(&ns.path("cycles.csv"), &["mode"]);
