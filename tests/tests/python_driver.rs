@@ -576,9 +576,7 @@ fn the_python_example_drives_a_balancing_daemon_with_its_signs_and_gearing() {
     let _alone = one_daemon_at_a_time();
     let config = ns.daemon_config("hsmc", EVENT_LOOP);
     let mut daemon = ns.spawn_daemon(&config, &[]);
-    let example = workspace().join("client-lib/python/examples/motor_driver.py");
-    let out = Command::new(&python)
-        .arg(&example)
+    let out = motor_driver_example(&python)
         .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
         .args(["--seconds", "3", "--stand-in", "trajectory", "--trajectory"])
         .arg(&trajectory)
@@ -698,9 +696,18 @@ fn the_python_example_drives_a_balancing_daemon_with_its_signs_and_gearing() {
 /// `--help`), the same as the Rust example's.
 const EXIT_NEVER_BALANCED: i32 = 4;
 
+/// The Python example driver, as the workspace ships it.
+const MOTOR_DRIVER_EXAMPLE: &str = "client-lib/python/examples/motor_driver.py";
+
+/// `python` running the example driver; the caller adds its arguments.
+fn motor_driver_example(python: &Path) -> Command {
+    let mut cmd = Command::new(python);
+    cmd.arg(workspace().join(MOTOR_DRIVER_EXAMPLE));
+    cmd
+}
+
 fn run_example_for_a_second(python: &Path, ns: &Namespace) -> Output {
-    Command::new(python)
-        .arg(workspace().join("client-lib/python/examples/motor_driver.py"))
+    motor_driver_example(python)
         .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
         .args(["--seconds", "1"])
         .current_dir(&ns.dir)
@@ -714,8 +721,7 @@ fn the_python_example_run_again_names_the_daemons_mode_and_the_arm_command() {
         return;
     };
     let ns = Namespace::new("pyexample-again");
-    let help = Command::new(&python)
-        .arg(workspace().join("client-lib/python/examples/motor_driver.py"))
+    let help = motor_driver_example(&python)
         .arg("--help")
         .output()
         .expect("the example runs");
@@ -783,7 +789,7 @@ for case in json.loads(sys.argv[2]):
     }
     let out = Command::new(&python)
         .args(["-c", script])
-        .arg(workspace().join("client-lib/python/examples/motor_driver.py"))
+        .arg(workspace().join(MOTOR_DRIVER_EXAMPLE))
         .arg(Value::from(cases).to_string())
         .output()
         .expect("python runs");
