@@ -111,14 +111,15 @@ fn the_scripts_a_user_runs_show_cargos_progress() {
     }
 }
 
+/// What `text` has from its first `opens` (not included) to the next `closes` or `opens`.
+fn between<'a>(text: &'a str, opens: &str, closes: &str) -> Option<&'a str> {
+    text.split(opens).nth(1)?.split(closes).next()
+}
+
 #[test]
 fn the_readme_opens_with_the_demo_and_the_test_command() {
     let readme = read("README.md");
-    let block = readme
-        .split("```sh\n")
-        .nth(1)
-        .and_then(|rest| rest.split("```").next())
-        .expect("a first sh block");
+    let block = between(&readme, "```sh\n", "```").expect("a first sh block");
     let commands: Vec<&str> = block
         .lines()
         .map(|l| l.split('#').next().unwrap().trim())
@@ -148,10 +149,7 @@ fn setup_packages() -> Vec<String> {
 #[test]
 fn the_readmes_prerequisites_are_what_scripts_setup_installs() {
     let readme = read("README.md");
-    let section = readme
-        .split("**Prerequisites**")
-        .nth(1)
-        .and_then(|rest| rest.split("\n\n").next())
+    let section = between(&readme, "**Prerequisites**", "\n\n")
         .expect("a **Prerequisites** paragraph in README.md");
     let packages = setup_packages();
     assert!(packages.len() >= 5, "{packages:?}");
