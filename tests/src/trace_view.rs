@@ -12,7 +12,9 @@
 use std::time::{Duration, Instant};
 
 use balance_client::messages::CycleRecord;
-use balance_client::{IpcSettings, TracePublisher, TraceSubscriber, TransitionTrace};
+use balance_client::{IpcSettings, Mode, TracePublisher, TraceSubscriber, TransitionTrace};
+
+use crate::{Namespace, PATIENCE};
 
 /// One entry of the trace.
 #[derive(Debug, Clone, Copy)]
@@ -83,5 +85,24 @@ impl TraceView {
             let _ = self.subscriber.wait(Duration::from_millis(5));
         }
         None
+    }
+
+    /// Waits (for [`PATIENCE`] at the most) for a cycle that the daemon of `ns` ran in
+    /// Balancing, and returns it; one that fails shows `daemon.err` and `plant.err`.
+    #[track_caller]
+    pub fn until_balancing(&mut self, ns: &Namespace) -> CycleRecord {
+        self.until(
+            PATIENCE,
+            |_| {},
+            |s| s.cycle().is_some_and(|c| c.mode == Mode::Balancing.code()),
+        )
+        .and_then(|s| s.cycle().copied())
+        .unwrap_or_else(|| {
+            panic!(
+                "the plant was never balanced: {}\nplant: {}",
+                ns.read("daemon.err"),
+                ns.read("plant.err")
+            )
+        })
     }
 }

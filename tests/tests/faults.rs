@@ -331,14 +331,7 @@ fn a_killed_plant_safe_stops_the_daemon_and_a_restarted_plant_is_balanced_after_
         ns.read("plant.out"),
         ns.read("daemon.err")
     );
-    let balancing = trace
-        .until(
-            PATIENCE,
-            |_| {},
-            |s| s.cycle().is_some_and(|c| c.mode == Mode::Balancing.code()),
-        )
-        .and_then(|s| s.cycle().copied())
-        .expect("the trace shows the plant balanced");
+    let balancing = trace.until_balancing(&ns);
     let first_session = balancing.session_id;
 
     let killed_ns = monotonic_now_ns();

@@ -443,20 +443,7 @@ fn a_process_that_knows_the_session_cannot_resume_it_from_a_port_of_its_own() {
     // session id and seq of every sample the daemon took.
     let mut trace = TraceView::connect(&ns.robot, &ns.ipc()).expect("the trace viewer connects");
     let mut plant = ns.spawn_realtime_plant(60);
-    let balancing = trace
-        .until(
-            PATIENCE,
-            |_| {},
-            |s| s.cycle().is_some_and(|c| c.mode == Mode::Balancing.code()),
-        )
-        .and_then(|s| s.cycle().copied())
-        .unwrap_or_else(|| {
-            panic!(
-                "the plant was never balanced: {}\n{}",
-                ns.read("daemon.err"),
-                ns.read("plant.err")
-            )
-        });
+    let balancing = trace.until_balancing(&ns);
     let session = balancing.session_id;
 
     // Beside the running driver it can neither read the commands or the state nor publish.
