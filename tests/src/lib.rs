@@ -477,6 +477,19 @@ impl Namespace {
             .expect("balancectl runs")
     }
 
+    /// `balancectl bringup --wheels-off-ground`, its exit code and output printed for the
+    /// test's log.
+    pub fn bringup_wheels_off_ground(&self) -> Output {
+        let out = self.balancectl(&["bringup", "--wheels-off-ground"]);
+        println!(
+            "balancectl bringup (exit {:?}):\n{}{}",
+            out.status.code(),
+            text(&out.stdout),
+            text(&out.stderr)
+        );
+        out
+    }
+
     /// The daemon's `balancectl status --json` object, or `None` when no daemon answered.
     pub fn status_json(&self) -> Option<serde_json::Value> {
         let out = self.balancectl(&["status", "--json"]);

@@ -50,13 +50,7 @@ fn bench_run(ns: &Namespace, plant_args: &[&str]) -> Output {
     args.extend_from_slice(plant_args);
     let mut plant = spawn_plant(ns, "short.toml", &args);
     wait_for(&mut ns.monitor(), ns, Mode::Disarmed);
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    println!(
-        "balancectl bringup (exit {:?}):\n{}{}",
-        out.status.code(),
-        text(&out.stdout),
-        text(&out.stderr)
-    );
+    let out = ns.bringup_wheels_off_ground();
     // SIGTERM: the plant writes its trajectory up to there and exits 143.
     assert_eq!(
         terminate(&mut plant, Duration::from_secs(10)),
@@ -243,7 +237,7 @@ fn a_left_motor_wired_backwards_is_caught_and_the_fix_named() {
 /// with every one of `reasons` in balancectl's stderr.
 #[track_caller]
 fn assert_bringup_refused(ns: &Namespace, reasons: &[&str]) {
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
+    let out = ns.bringup_wheels_off_ground();
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert!(reasons.iter().all(|r| stderr.contains(r)), "{stderr}");

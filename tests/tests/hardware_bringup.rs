@@ -43,13 +43,7 @@ fn bench_run(test: &str, faults: &Faults) -> (Namespace, Output, Finished) {
             ns.read("emulator.err")
         )
     });
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    println!(
-        "balancectl bringup through balance-odrive (exit {:?}):\n{}{}",
-        out.status.code(),
-        text(&out.stdout),
-        text(&out.stderr)
-    );
+    let out = ns.bringup_wheels_off_ground();
     // SIGTERM ends the emulator (143) with its logs written; the driver then stops (0).
     balance_tests::sigterm(&chain.emulator);
     let done = chain.finish(&ns, Duration::from_secs(2));
