@@ -16,6 +16,11 @@ fn has_the_subscribers_python() -> bool {
     balance_tests::python::or_skip(python(), "eclipse-zenoh").is_some()
 }
 
+/// The robots of one `balancectl fleet --follow` line (none if it lists none).
+fn listed_robots(line: &Value) -> Vec<Value> {
+    line["robots"].as_array().cloned().unwrap_or_default()
+}
+
 fn subscriber(connect: &str, seconds: u32, stall: Option<(u32, u32)>) -> Command {
     let python = python().unwrap_or_else(|e| panic!("{e}"));
     let mut cmd = Command::new(python);
@@ -108,7 +113,7 @@ fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
         Duration::from_secs(20),
         "fleet lists both",
         |l| {
-            let robots = l["robots"].as_array().cloned().unwrap_or_default();
+            let robots = listed_robots(l);
             [&a.robot, &b.robot].iter().all(|name| {
                 robots
                     .iter()
@@ -135,7 +140,7 @@ fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
         Duration::from_secs(10),
         "fleet shows b gone",
         |l| {
-            let robots = l["robots"].as_array().cloned().unwrap_or_default();
+            let robots = listed_robots(l);
             let entry = |name: &str| robots.iter().find(|r| r["robot"] == name).cloned();
             entry(&b.robot).is_some_and(|r| r["alive"] == false)
                 && entry(&a.robot).is_some_and(|r| r["alive"] == true)
