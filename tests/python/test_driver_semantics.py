@@ -37,6 +37,20 @@ def settings():
     return bc.IpcSettings(prefix=PREFIX)
 
 
+def impostor(name, field):
+    """A structure of the one `field` that claims the type name `name`: another layout
+    under that name."""
+
+    class Shorter(ctypes.Structure):
+        _fields_ = [field]
+
+        @staticmethod
+        def type_name():
+            return name
+
+    return Shorter
+
+
 class StandInDaemon:
     """The daemon's side of a driver's services: reads state, publishes commands."""
 
@@ -285,13 +299,7 @@ class ConnectErrorTest(unittest.TestCase):
         del other
 
     def test_another_layout_under_the_same_type_name_is_a_layout_mismatch(self):
-        class Shorter(ctypes.Structure):
-            _fields_ = [("seq", ctypes.c_uint64)]
-
-            @staticmethod
-            def type_name():
-                return bc.StateSample.TYPE_NAME
-
+        Shorter = impostor(bc.StateSample.TYPE_NAME, ("seq", ctypes.c_uint64))
         name = robot()
         node = self.raw_node()
         other = self.raw_service(node, bc.ServiceNames(name).state, Shorter, qos.STATE).create()
@@ -550,13 +558,7 @@ class MonitorTest(unittest.TestCase):
         self.assertIsNone(self.monitor(name).feed_refusal)
 
     def test_a_channel_with_another_layout_is_a_layout_mismatch(self):
-        class Shorter(ctypes.Structure):
-            _fields_ = [("ask", ctypes.c_uint32)]
-
-            @staticmethod
-            def type_name():
-                return bc.OperatorRequest.TYPE_NAME
-
+        Shorter = impostor(bc.OperatorRequest.TYPE_NAME, ("ask", ctypes.c_uint32))
         name = robot()
         c = Connector(name, settings())
         node = c.node("other")
