@@ -4,6 +4,7 @@
 //! endpoints, multicast scouting off everywhere.
 
 use std::process::Command;
+use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
 use balance_tests::fleet::{free_port, robot, router, spawn_json, tcp, wait_for};
@@ -16,9 +17,18 @@ fn has_the_subscribers_python() -> bool {
     balance_tests::python::or_skip(python(), "eclipse-zenoh").is_some()
 }
 
-/// The robots of one `balancectl fleet --follow` line (none if it lists none).
-fn listed_robots(line: &Value) -> Vec<Value> {
-    line["robots"].as_array().cloned().unwrap_or_default()
+/// The first `balancectl fleet --follow` line of `lines`, within `within`, whose robots
+/// (none if it lists none) satisfy `want`; the panic shows the last line seen and `what`.
+#[track_caller]
+fn wait_for_listing(
+    lines: &Receiver<Value>,
+    within: Duration,
+    what: &str,
+    want: impl Fn(&[Value]) -> bool,
+) -> Value {
+    wait_for(lines, within, what, |l| {
+        want(l["robots"].as_array().map_or(&[], Vec::as_slice))
+    })
 }
 
 fn subscriber(connect: &str, seconds: u32, stall: Option<(u32, u32)>) -> Command {
@@ -108,12 +118,11 @@ fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
         assert_eq!(seen(&both, r)["alive"], true, "{r}: {both}");
         assert_contiguous(&both, r);
     }
-    let listed = wait_for(
+    let listed = wait_for_listing(
         &fleet_lines,
         Duration::from_secs(20),
         "fleet lists both",
-        |l| {
-            let robots = listed_robots(l);
+        |robots| {
             [&a.robot, &b.robot].iter().all(|name| {
                 robots
                     .iter()
@@ -135,13 +144,12 @@ fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
         "b's liveliness ended within {:.0} ms of SIGKILL",
         killed.elapsed().as_secs_f64() * 1e3
     );
-    let shown = wait_for(
+    let shown = wait_for_listing(
         &fleet_lines,
         Duration::from_secs(10),
         "fleet shows b gone",
-        |l| {
-            let robots = listed_robots(l);
-            let entry = |name: &str| robots.iter().find(|r| r["robot"] == name).cloned();
+        |robots| {
+            let entry = |name: &str| robots.iter().find(|r| r["robot"] == name);
             entry(&b.robot).is_some_and(|r| r["alive"] == false)
                 && entry(&a.robot).is_some_and(|r| r["alive"] == true)
         },
