@@ -215,6 +215,9 @@ pub struct Namespace {
     pub dir: PathBuf,
     pub prefix: String,
     pub robot: String,
+    /// The [`one_at_a_time`] turn of [`Namespace::one_at_a_time`]: a field drops after
+    /// `Drop::drop`, so the next test starts only once this one's files are gone.
+    turn: Option<std::sync::MutexGuard<'static, ()>>,
 }
 
 static COUNTER: AtomicU32 = AtomicU32::new(0);
@@ -230,7 +233,16 @@ impl Namespace {
             dir,
             prefix: format!("t{pid}x{n}_"),
             robot: format!("{test}-{n}").replace('_', "-"),
+            turn: None,
         }
+    }
+
+    /// [`Namespace::new`] holding the test's [`one_at_a_time`] turn for as long as it lives.
+    pub fn one_at_a_time(test: &str) -> Namespace {
+        let turn = one_at_a_time();
+        let mut ns = Namespace::new(test);
+        ns.turn = Some(turn);
+        ns
     }
 
     pub fn path(&self, name: &str) -> PathBuf {
@@ -334,13 +346,15 @@ impl Namespace {
     /// whose stderr is the failure message.
     #[track_caller]
     pub fn terminate_daemon(&self, daemon: &mut Child, log: &str) {
-        let exit = terminate(daemon, Duration::from_secs(10));
-        assert_eq!(
-            exit,
-            Some(0),
-            "daemon: {}",
-            self.read(&format!("{log}.err"))
-        );
+        self.terminate_cleanly(daemon, log, Duration::from_secs(10));
+    }
+
+    /// SIGTERMs any process of the test and asserts that it exits 0 within `within`; `log`
+    /// names its log files, whose stderr is the failure message.
+    #[track_caller]
+    pub fn terminate_cleanly(&self, child: &mut Child, log: &str, within: Duration) {
+        let exit = terminate(child, within);
+        assert_eq!(exit, Some(0), "{log}: {}", self.read(&format!("{log}.err")));
     }
 
     /// The plant process with this namespace's robot and prefix.
@@ -474,6 +488,19 @@ impl Namespace {
             .stdin(Stdio::null())
             .output()
             .expect("balancectl runs")
+    }
+
+    /// `balancectl bringup --wheels-off-ground`, its exit code and output printed for the
+    /// test's log.
+    pub fn bringup_wheels_off_ground(&self) -> Output {
+        let out = self.balancectl(&["bringup", "--wheels-off-ground"]);
+        println!(
+            "balancectl bringup (exit {:?}):\n{}{}",
+            out.status.code(),
+            text(&out.stdout),
+            text(&out.stderr)
+        );
+        out
     }
 
     /// The daemon's `balancectl status --json` object, or `None` when no daemon answered.

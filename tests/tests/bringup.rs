@@ -14,9 +14,7 @@ use std::time::Duration;
 
 use balance_client::{Mode, Monitor};
 use balance_tests::drive::telemetry_until;
-use balance_tests::{
-    one_at_a_time, read_csv, terminate, text, Namespace, Reaped, EVENT_LOOP, PATIENCE,
-};
+use balance_tests::{read_csv, terminate, text, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 
 /// The shipped defaults the assertions hold the run to (`limits.bringup_*`).
 const PULSE_A: f64 = 0.3;
@@ -52,13 +50,7 @@ fn bench_run(ns: &Namespace, plant_args: &[&str]) -> Output {
     args.extend_from_slice(plant_args);
     let mut plant = spawn_plant(ns, "short.toml", &args);
     wait_for(&mut ns.monitor(), ns, Mode::Disarmed);
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    println!(
-        "balancectl bringup (exit {:?}):\n{}{}",
-        out.status.code(),
-        text(&out.stdout),
-        text(&out.stderr)
-    );
+    let out = ns.bringup_wheels_off_ground();
     // SIGTERM: the plant writes its trajectory up to there and exits 143.
     assert_eq!(
         terminate(&mut plant, Duration::from_secs(10)),
@@ -188,8 +180,7 @@ fn assert_current_only_in_the_pulses(ns: &Namespace) {
 
 #[test]
 fn a_correctly_wired_robot_turns_both_wheels_the_documented_way() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("bringup-ok");
+    let ns = Namespace::one_at_a_time("bringup-ok");
     let out = bench_run(&ns, &[]);
     let stdout = text(&out.stdout);
     assert_eq!(
@@ -223,8 +214,7 @@ fn a_correctly_wired_robot_turns_both_wheels_the_documented_way() {
 
 #[test]
 fn a_left_motor_wired_backwards_is_caught_and_the_fix_named() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("bringup-reversed");
+    let ns = Namespace::one_at_a_time("bringup-reversed");
     let out = bench_run(&ns, &["--reverse-wheel", "left"]);
     let (stdout, stderr) = (text(&out.stdout), text(&out.stderr));
     assert_eq!(out.status.code(), Some(5), "{stdout}{stderr}");
@@ -243,10 +233,19 @@ fn a_left_motor_wired_backwards_is_caught_and_the_fix_named() {
     assert_current_only_in_the_pulses(&ns);
 }
 
+/// Runs `balancectl bringup --wheels-off-ground` and asserts the daemon refused it (exit 3)
+/// with every one of `reasons` in balancectl's stderr.
+#[track_caller]
+fn assert_bringup_refused(ns: &Namespace, reasons: &[&str]) {
+    let out = ns.bringup_wheels_off_ground();
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert!(reasons.iter().all(|r| stderr.contains(r)), "{stderr}");
+}
+
 #[test]
 fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
-    let _turn = one_at_a_time();
-    let ns = Namespace::new("bringup-refused");
+    let ns = Namespace::one_at_a_time("bringup-refused");
     // Without the flag nothing is sent, daemon or not.
     let out = ns.balancectl(&["bringup"]);
     assert_eq!(out.status.code(), Some(2));
@@ -266,24 +265,17 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
         t.decode_mode() == Ok(Mode::Armed)
     })
     .expect("the daemon starts armed");
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("bring-up runs only from disarmed"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_bringup_refused(&ns, &["bring-up runs only from disarmed"]);
 
     // Balancing on the ground: refused, and the robot keeps balancing.
     let mut plant = spawn_plant(&ns, "paper-nominal.toml", &[]);
     wait_for(&mut monitor, &ns, Mode::Balancing);
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(3), "{stderr}");
-    assert!(
-        stderr.contains("bring-up runs only from disarmed")
-            && stderr.contains("verdict bring_up_needs_disarmed"),
-        "{stderr}"
+    assert_bringup_refused(
+        &ns,
+        &[
+            "bring-up runs only from disarmed",
+            "verdict bring_up_needs_disarmed",
+        ],
     );
     let (_, t) = telemetry_until(&mut monitor, PATIENCE, |_| true).expect("telemetry");
     assert_eq!(t.decode_mode(), Ok(Mode::Balancing));
@@ -292,13 +284,7 @@ fn bringup_is_refused_without_the_confirmation_and_outside_disarmed() {
     assert_eq!(terminate(&mut plant, Duration::from_secs(10)), Some(143));
     let out = ns.balancectl(&["disarm"]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
-    let out = ns.balancectl(&["bringup", "--wheels-off-ground"]);
-    assert_eq!(out.status.code(), Some(3), "{}", text(&out.stderr));
-    assert!(
-        text(&out.stderr).contains("no fresh samples"),
-        "{}",
-        text(&out.stderr)
-    );
+    assert_bringup_refused(&ns, &["no fresh samples"]);
     ns.terminate_daemon(&mut daemon, "daemon");
     // Not one cycle commanded a pulse.
     let modes = columns(&ns.path("cycles.csv"), &["mode"]);

@@ -11,9 +11,7 @@ use std::time::Duration;
 
 use balance_client::{Counters, Stage};
 use balance_tests::drive::{drive_for, drive_until_balancing};
-use balance_tests::{
-    precondition, read_csv, terminate, text, workspace, Namespace, EVENT_LOOP, RUN_LOGS,
-};
+use balance_tests::{precondition, read_csv, text, workspace, Namespace, EVENT_LOOP, RUN_LOGS};
 use serde_json::Value;
 
 /// Every count's one name, the derived ones included.
@@ -68,8 +66,7 @@ fn hlog_tags(path: &std::path::Path) -> BTreeSet<String> {
 
 #[test]
 fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
-    let _turn = balance_tests::one_at_a_time();
-    let ns = Namespace::new("names");
+    let ns = Namespace::one_at_a_time("names");
     let config = ns.daemon_config("lqr", EVENT_LOOP);
     let (mut daemon, [record, hlog, _]) = ns.spawn_daemon_writing(&config, RUN_LOGS);
     let mut driver = ns.driver();
@@ -85,12 +82,7 @@ fn every_output_of_a_real_run_names_counts_and_stages_as_the_tables_do() {
     let table = text(&table.stdout);
 
     drop(driver);
-    assert_eq!(
-        terminate(&mut daemon, Duration::from_secs(10)),
-        Some(0),
-        "{}",
-        ns.read("daemon.err")
-    );
+    ns.terminate_daemon(&mut daemon, "daemon");
     let (counts, stages) = (count_names(), stage_names());
 
     // The exit report for programs, and balancectl status as JSON: the same two objects.
