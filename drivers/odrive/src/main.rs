@@ -25,14 +25,11 @@ const EXIT_CODES: &str = "Exit codes:
   2  usage or config error: bad flag, bad key, a bus that cannot carry the traffic
   3  with --seconds: no fresh command from a daemon within 1 s of the first sample";
 
+/// Motor driver for two ODrive axes on CAN and an IIO IMU: estimates the state,
+/// publishes it to balanced, applies its currents as ODrive torque
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-odrive",
-    version,
-    about = "Motor driver for two ODrive axes on CAN and an IIO IMU: estimates the state, \
-             publishes it to balanced, applies its currents as ODrive torque",
-    after_help = EXIT_CODES
-)]
+#[command(name = "balance-odrive", version)]
+#[command(after_help = EXIT_CODES)]
 struct Args {
     /// The driver's config file (config/odrive.toml documents every key).
     #[arg(long, value_name = "FILE", default_value = "/etc/balanced/odrive.toml")]

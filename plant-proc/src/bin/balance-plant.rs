@@ -94,12 +94,9 @@ const MAX_WAIT_MS: u64 = 3_600_000;
 /// correction is not being driven.
 const MAX_COMMAND_TIMEOUT_MS: u64 = 60_000;
 
+/// The simulated robot, over iceoryx2
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-plant",
-    version,
-    about = "The simulated robot, over iceoryx2"
-)]
+#[command(name = "balance-plant", version)]
 struct Args {
     /// Scenario file (config/scenarios/*.toml), the same files balance-sim reads.
     #[arg(long, value_name = "FILE")]

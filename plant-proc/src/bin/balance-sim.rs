@@ -30,12 +30,9 @@ use balance_plant::sweep_plot::plot_sweep;
 use balance_plant::trajectory_csv::{write_states, write_trajectory};
 use clap::{Parser, Subcommand};
 
+/// Offline simulator of the two-wheeled balancing robot
 #[derive(Parser)]
-#[command(
-    name = "balance-sim",
-    about = "Offline simulator of the two-wheeled balancing robot",
-    version
-)]
+#[command(name = "balance-sim", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
