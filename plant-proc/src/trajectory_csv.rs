@@ -188,30 +188,36 @@ fn write_failed(file: &str, err: std::io::Error) -> CsvError {
     }
 }
 
+/// One row of a file whose columns are t, the state, then `after`.
+fn write_state_row(
+    out: &mut impl Write,
+    t: f64,
+    state: &State,
+    after: &[f64],
+) -> std::io::Result<()> {
+    write!(out, "{t}")?;
+    for value in state.iter().chain(after) {
+        write!(out, ",{value}")?;
+    }
+    writeln!(out)
+}
+
 /// Write a trajectory file.
 pub fn write_trajectory(path: &Path, records: &[StepRecord]) -> Result<(), CsvError> {
     let (mut out, file) = create(path)?;
     let result = (|| {
         writeln!(out, "{TRAJECTORY_HEADER}")?;
         for r in records {
-            let s = &r.state;
-            writeln!(
-                out,
-                "{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                r.t,
-                s[0],
-                s[1],
-                s[2],
-                s[3],
-                s[4],
-                s[5],
-                r.currents.left_a,
-                r.currents.right_a,
+            let c = &r.currents;
+            let after = [
+                c.left_a,
+                c.right_a,
                 r.x_d,
                 r.psi_d,
                 r.sliding_s,
-                r.sliding_s3
-            )?;
+                r.sliding_s3,
+            ];
+            write_state_row(&mut out, r.t, &r.state, &after)?;
         }
         out.flush()
     })();
@@ -246,11 +252,7 @@ pub fn write_states(path: &Path, rows: &[(f64, State)]) -> Result<(), CsvError> 
     let result = (|| {
         writeln!(out, "{STATES_HEADER}")?;
         for (t, s) in rows {
-            writeln!(
-                out,
-                "{t},{},{},{},{},{},{}",
-                s[0], s[1], s[2], s[3], s[4], s[5]
-            )?;
+            write_state_row(&mut out, *t, s, &[])?;
         }
         out.flush()
     })();
