@@ -1,32 +1,23 @@
 //! The shipped scenarios with the shipped gains, run in-process: the defaults balance and
 //! recover, the paper's gains fall, and every shipped scenario file loads.
 
-use std::path::PathBuf;
-
-use balance_control::config::{load_gains, load_robot, parse_gains};
+use balance_control::config::parse_gains;
 use balance_control::gains::GainSet;
-use balance_control::{AnyController, ControllerKind, RobotParams};
+use balance_control::{AnyController, ControllerKind};
 use balance_plant::closed_loop::{self, ClosedLoopRun};
 use balance_plant::metrics::Metrics;
 use balance_plant::scenario::Scenario;
 
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
-
-fn nominal() -> RobotParams {
-    load_robot(&config("robot.toml")).unwrap()
-}
+mod common;
+use common::{config, shipped_gains, shipped_robot};
 
 fn gains(file: &str) -> GainSet {
-    load_gains(&config(file), &nominal()).unwrap().gains
+    shipped_gains(file, &shipped_robot())
 }
 
 fn run(scenario: &str, kind: ControllerKind, gains: &GainSet) -> (Scenario, ClosedLoopRun) {
     let scenario = Scenario::load(&config(scenario)).unwrap();
-    let robot = nominal();
+    let robot = shipped_robot();
     let mut controller = AnyController::build(kind, robot, gains).unwrap();
     let run = closed_loop::run(&scenario, &robot, &mut controller).unwrap();
     (scenario, run)
@@ -128,7 +119,7 @@ fn the_papers_gains_without_the_override_are_refused() {
         .map(|line| format!("{line}\n"))
         .collect();
     assert_ne!(strict, text, "the override line was not found");
-    let err = parse_gains("paper-strict.toml", &strict, &nominal()).unwrap_err();
+    let err = parse_gains("paper-strict.toml", &strict, &shipped_robot()).unwrap_err();
     let message = err.to_string();
     for expected in [
         "paper-strict.toml",
@@ -177,8 +168,8 @@ fn the_shipped_scenarios_say_what_they_promise() {
     assert_eq!(nominal_scenario.duration_ns, 20_000_000_000);
     assert!(nominal_scenario.disturbances.is_empty());
     let disturbed = Scenario::load(&config("scenarios/paper-disturbed.toml")).unwrap();
-    let truth = disturbed.true_robot(&nominal());
-    assert!((truth.m_b - 1.3 * nominal().m_b).abs() < 1e-12);
+    let truth = disturbed.true_robot(&shipped_robot());
+    assert!((truth.m_b - 1.3 * shipped_robot().m_b).abs() < 1e-12);
     assert_eq!(disturbed.disturbances.len(), 1);
     assert_eq!(disturbed.disturbances[0].force, [10.0, 2.0, 0.5]);
     assert_eq!(

@@ -14,25 +14,12 @@ use balance_plant::trajectory_csv::{
     read_numeric, read_states, read_trajectory, STATES_HEADER, TRAJECTORY_HEADER,
 };
 
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
+mod common;
+use common::{config, sim};
 
-/// A fresh directory for one test under cargo's per-target scratch directory.
+/// A fresh directory for one test of this file.
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("balance-sim-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn sim(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_balance-sim"))
-        .args(args)
-        .output()
-        .expect("balance-sim runs")
+    common::scratch(&format!("balance-sim-{name}"))
 }
 
 fn text(bytes: &[u8]) -> String {

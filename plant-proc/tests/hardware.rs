@@ -13,23 +13,17 @@ use std::time::{Duration, Instant};
 use balance_odrive::can_bus::{BusError, CanBus, UnixCanBus};
 use balance_odrive::can_simple::{axis_error, axis_state, request, CanFrame, Command, Message};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("hw-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::config;
 
-fn config_file(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
+fn scratch(name: &str) -> PathBuf {
+    common::scratch(&format!("hw-{name}"))
 }
 
 /// The shipped hardware file with this test's paths, `encoder_rate_ms`, ODrive's default
 /// heartbeat and `extra` appended.
 fn hardware_file(dir: &Path, encoder_rate_ms: u32, extra: &str) -> PathBuf {
-    let shipped = std::fs::read_to_string(config_file("hardware/emulated.toml")).unwrap();
+    let shipped = std::fs::read_to_string(config("hardware/emulated.toml")).unwrap();
     let mut text = String::new();
     for line in shipped.lines() {
         let key = line.split('=').next().unwrap_or("").trim();
@@ -54,7 +48,7 @@ fn hardware_file(dir: &Path, encoder_rate_ms: u32, extra: &str) -> PathBuf {
 
 /// short.toml leaning `theta` rad at the start.
 fn scenario_file(dir: &Path, theta: f64) -> PathBuf {
-    let mut text = std::fs::read_to_string(config_file("scenarios/short.toml")).unwrap();
+    let mut text = std::fs::read_to_string(config("scenarios/short.toml")).unwrap();
     text.push_str(&format!("\n[initial]\ntheta = {theta}\n"));
     let path = dir.join("scenario.toml");
     std::fs::write(&path, text).unwrap();

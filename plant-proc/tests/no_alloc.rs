@@ -5,26 +5,19 @@
 //! returns. Its own test binary: a global allocator counts every thread of the process, so
 //! only the measuring thread's allocations are counted, and only while it measures.
 
-use std::path::PathBuf;
-
 use balance_client::alloc_count::{allocations, set_counting, CountingAllocator};
-use balance_control::config::{load_gains, load_robot};
 use balance_control::{AnyController, ControllerKind};
 use balance_plant::closed_loop;
 use balance_plant::metrics::RunSummary;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 
+mod common;
 mod scenario_toml;
+use common::{config, shipped_gains, shipped_robot};
 use scenario_toml::{Push, ScenarioToml};
 
 #[global_allocator]
 static GLOBAL: CountingAllocator = CountingAllocator;
-
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
 
 /// A 3 s scenario with everything the plant models: noise, a delay and two pulses.
 fn busy() -> String {
@@ -43,10 +36,8 @@ fn busy() -> String {
 
 #[test]
 fn the_closed_loop_steps_allocate_nothing() {
-    let robot = load_robot(&config("robot.toml")).unwrap();
-    let gains = load_gains(&config("gains/default.toml"), &robot)
-        .unwrap()
-        .gains;
+    let robot = shipped_robot();
+    let gains = shipped_gains("gains/default.toml", &robot);
     let busy = Scenario::parse("busy.toml", &busy()).unwrap();
     let disturbed = Scenario::load(&config("scenarios/paper-disturbed.toml")).unwrap();
     for base in [busy, disturbed] {

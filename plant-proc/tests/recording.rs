@@ -3,34 +3,25 @@
 
 use std::path::{Path, PathBuf};
 
-use balance_control::config::{load_gains, load_robot};
 use balance_control::{AnyController, ControllerKind};
 use balance_foxglove::read_recording;
 use balance_plant::closed_loop::{self, ClosedLoopRun, ControlStep};
 use balance_plant::recording::{simulated_cycle, SimulatedRecording};
 use balance_plant::scenario::Scenario;
 
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
+mod common;
+use common::{shipped_gains, shipped_robot};
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("recording-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    common::scratch(&format!("recording-{name}"))
 }
 
 /// Runs `scenario` (TOML text) with AHSMC and the default gains, recording to `path`; also
 /// returns every step's sample as the controller saw it.
 fn recorded_run(scenario: &str, path: &Path) -> (ClosedLoopRun, Vec<[f64; 6]>) {
     let scenario = Scenario::parse("test.toml", scenario).unwrap();
-    let robot = load_robot(&config("robot.toml")).unwrap();
-    let gains = load_gains(&config("gains/default.toml"), &robot)
-        .unwrap()
-        .gains;
+    let robot = shipped_robot();
+    let gains = shipped_gains("gains/default.toml", &robot);
     let mut controller = AnyController::build(ControllerKind::Ahsmc, robot, &gains).unwrap();
     let mut recording =
         SimulatedRecording::create(path, "ahsmc on test", 1_700_000_000e9 as u64).unwrap();

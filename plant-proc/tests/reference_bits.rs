@@ -7,18 +7,12 @@
 //! The hashes were taken at the commit before the simulator was optimized (e5cc3da); a change
 //! that is meant to alter the reference trajectories must say so and update them.
 
-use std::path::PathBuf;
-
-use balance_control::config::{load_gains, load_robot};
 use balance_control::{AnyController, ControllerKind};
 use balance_plant::closed_loop::{self, ClosedLoopRun};
 use balance_plant::scenario::Scenario;
 
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
+mod common;
+use common::{config, shipped_gains, shipped_robot};
 
 /// FNV-1a over the little-endian bytes of `words`.
 fn fnv1a(hash: &mut u64, word: u64) {
@@ -64,10 +58,8 @@ const PINNED: [(&str, &str, u64); 12] = [
 
 #[test]
 fn reference_mode_reproduces_the_pinned_bits() {
-    let robot = load_robot(&config("robot.toml")).unwrap();
-    let gains = load_gains(&config("gains/default.toml"), &robot)
-        .unwrap()
-        .gains;
+    let robot = shipped_robot();
+    let gains = shipped_gains("gains/default.toml", &robot);
     let mut got = Vec::new();
     for (scenario_name, controller, _) in PINNED {
         let scenario = Scenario::load(&config(&format!("scenarios/{scenario_name}.toml"))).unwrap();

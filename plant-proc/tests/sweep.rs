@@ -1,25 +1,19 @@
 //! `balance-sim sweep`: the same CSV whatever the number of threads, each cell the run
 //! `balance-sim run` would make of it, the pinned columns, and the CLI's files and errors.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 use std::sync::atomic::AtomicUsize;
 
-use balance_control::config::{load_gains, load_robot};
 use balance_control::{AnyController, ControllerKind};
 use balance_plant::closed_loop;
 use balance_plant::metrics::Metrics;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 use balance_plant::sweep::{check_params, to_csv, Sweep, SweepParam};
 
+mod common;
 mod scenario_toml;
+use common::{config, shipped_gains, shipped_robot, sim};
 use scenario_toml::ScenarioToml;
-
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
 
 /// paper-disturbed cut to 3 s, the push earlier, with noise: every kind of key applies.
 fn small() -> String {
@@ -31,10 +25,8 @@ fn small() -> String {
 }
 
 fn sweep_of(params: &[&str], accuracy: PlantAccuracy) -> Sweep {
-    let nominal = load_robot(&config("robot.toml")).unwrap();
-    let gains = load_gains(&config("gains/default.toml"), &nominal)
-        .unwrap()
-        .gains;
+    let nominal = shipped_robot();
+    let gains = shipped_gains("gains/default.toml", &nominal);
     let scenario = Scenario::parse("small.toml", &small())
         .unwrap()
         .with_accuracy(accuracy);
@@ -143,17 +135,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("balance-sim-sweep-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn sim(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_balance-sim"))
-        .args(args)
-        .output()
-        .expect("balance-sim runs")
+    common::scratch(&format!("balance-sim-sweep-{name}"))
 }
 
 #[test]
