@@ -158,47 +158,45 @@ impl Driver {
         }
     }
 
-    /// The next heartbeat of `node` after now (asked for by RTR), as (error, state).
-    fn heartbeat(&mut self, node: u8) -> (u32, u32) {
+    /// The first answer of `node` to a request (RTR) for `command` sent now that `pick`
+    /// accepts, within 10 s.
+    fn answer<T>(&mut self, node: u8, command: Command, pick: impl Fn(Message) -> Option<T>) -> T {
         let from = self.got.len();
-        self.send_frame(request(node, Command::Heartbeat));
+        self.send_frame(request(node, command));
         let deadline = Instant::now() + Duration::from_secs(10);
         while Instant::now() < deadline {
             self.pump(Duration::from_millis(2));
-            for (_, frame) in &self.got[from..] {
-                if let Ok((
-                    n,
-                    Message::Heartbeat {
-                        axis_error,
-                        axis_state,
-                        ..
-                    },
-                )) = Message::decode(frame)
-                {
-                    if n == node {
-                        return (axis_error, axis_state);
-                    }
-                }
+            let answer =
+                self.got[from..]
+                    .iter()
+                    .find_map(|(_, frame)| match Message::decode(frame) {
+                        Ok((n, message)) if n == node => pick(message),
+                        _ => None,
+                    });
+            if let Some(answer) = answer {
+                return answer;
             }
         }
-        panic!("node {node} sent no heartbeat");
+        panic!("node {node} sent no {command:?}");
+    }
+
+    /// The next heartbeat of `node` after now (asked for by RTR), as (error, state).
+    fn heartbeat(&mut self, node: u8) -> (u32, u32) {
+        self.answer(node, Command::Heartbeat, |message| match message {
+            Message::Heartbeat {
+                axis_error,
+                axis_state,
+                ..
+            } => Some((axis_error, axis_state)),
+            _ => None,
+        })
     }
 
     fn iq(&mut self, node: u8) -> f32 {
-        let from = self.got.len();
-        self.send_frame(request(node, Command::GetIq));
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while Instant::now() < deadline {
-            self.pump(Duration::from_millis(2));
-            for (_, frame) in &self.got[from..] {
-                if let Ok((n, Message::Iq { setpoint_a, .. })) = Message::decode(frame) {
-                    if n == node {
-                        return setpoint_a;
-                    }
-                }
-            }
-        }
-        panic!("node {node} did not answer Get_Iq");
+        self.answer(node, Command::GetIq, |message| match message {
+            Message::Iq { setpoint_a, .. } => Some(setpoint_a),
+            _ => None,
+        })
     }
 
     fn arm(&mut self, node: u8) {
