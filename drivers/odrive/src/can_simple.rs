@@ -410,11 +410,19 @@ impl Message {
                 4
             }
             Message::EncoderEstimates {
-                pos_turns,
-                vel_turns_s,
+                pos_turns: first,
+                vel_turns_s: second,
+            }
+            | Message::Iq {
+                setpoint_a: first,
+                measured_a: second,
+            }
+            | Message::BusVoltageCurrent {
+                voltage_v: first,
+                current_a: second,
             } => {
-                put(0, pos_turns.to_le_bytes());
-                put(4, vel_turns_s.to_le_bytes());
+                put(0, first.to_le_bytes());
+                put(4, second.to_le_bytes());
                 8
             }
             Message::SetControllerMode {
@@ -428,22 +436,6 @@ impl Message {
             Message::SetInputTorque { torque_nm } => {
                 put(0, torque_nm.to_le_bytes());
                 4
-            }
-            Message::Iq {
-                setpoint_a,
-                measured_a,
-            } => {
-                put(0, setpoint_a.to_le_bytes());
-                put(4, measured_a.to_le_bytes());
-                8
-            }
-            Message::BusVoltageCurrent {
-                voltage_v,
-                current_a,
-            } => {
-                put(0, voltage_v.to_le_bytes());
-                put(4, current_a.to_le_bytes());
-                8
             }
             Message::ClearErrors { identify } => {
                 data[0] = u8::from(identify);
