@@ -748,6 +748,13 @@ mod tests {
         SHIPPED.replacen(replace, by, 1)
     }
 
+    /// Why the shipped config, as f.toml with `replace` replaced by `by`, is refused.
+    fn refusal(replace: &str, by: &str) -> String {
+        DriverConfig::parse("f.toml", &with(replace, by))
+            .unwrap_err()
+            .to_string()
+    }
+
     #[test]
     fn the_shipped_config_loads_and_fits_its_bus() {
         let c = DriverConfig::parse("odrive.toml", SHIPPED).unwrap();
@@ -761,16 +768,8 @@ mod tests {
 
     #[test]
     fn a_slow_bus_is_refused_with_the_arithmetic() {
-        let e = DriverConfig::parse(
-            "odrive.toml",
-            &with("bitrate = 1000000", "bitrate = 250000"),
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(
-            e.starts_with("odrive.toml: key `can.bitrate` = 250000"),
-            "{e}"
-        );
+        let e = refusal("bitrate = 1000000", "bitrate = 250000");
+        assert!(e.starts_with("f.toml: key `can.bitrate` = 250000"), "{e}");
         assert!(e.contains("Set_Input_Torque 2000/s × 95 bit"), "{e}");
         assert!(e.contains("encoder estimates 2000/s × 135 bit"), "{e}");
         assert!(e.contains("% of 250 kbit/s"), "{e}");
@@ -778,31 +777,17 @@ mod tests {
 
     #[test]
     fn bad_values_name_the_key_value_and_range() {
-        let e = DriverConfig::parse("f.toml", &with("left_node = 0", "left_node = 64"))
-            .unwrap_err()
-            .to_string();
+        let e = refusal("left_node = 0", "left_node = 64");
         assert_eq!(
             e,
             "f.toml: key `odrive.left_node` = 64 is out of range; allowed 0 <= value <= 63 (six \
              bits of the CAN id)"
         );
-        let e = DriverConfig::parse(
-            "f.toml",
-            &with("right_motor_direction = -1", "right_motor_direction = 2"),
-        )
-        .unwrap_err()
-        .to_string();
+        let e = refusal("right_motor_direction = -1", "right_motor_direction = 2");
         assert!(e.contains("`wheels.right_motor_direction` = 2"), "{e}");
-        let e = DriverConfig::parse(
-            "f.toml",
-            &with("\"+x\", \"+y\", \"+z\"", "\"+x\", \"+x\", \"+z\""),
-        )
-        .unwrap_err()
-        .to_string();
+        let e = refusal("\"+x\", \"+y\", \"+z\"", "\"+x\", \"+x\", \"+z\"");
         assert!(e.starts_with("f.toml: key `imu.axes` = "), "{e}");
-        let e = DriverConfig::parse("f.toml", &with("[wheels]", "[wheels]\nspeed = 1"))
-            .unwrap_err()
-            .to_string();
+        let e = refusal("[wheels]", "[wheels]\nspeed = 1");
         assert!(e.contains("unknown field `speed`"), "{e}");
     }
 
@@ -827,12 +812,7 @@ mod tests {
 
     #[test]
     fn the_chain_must_be_ordered() {
-        let e = DriverConfig::parse(
-            "f.toml",
-            &with("heartbeat_rate_ms = 10", "heartbeat_rate_ms = 100"),
-        )
-        .unwrap_err()
-        .to_string();
+        let e = refusal("heartbeat_rate_ms = 10", "heartbeat_rate_ms = 100");
         assert!(e.contains("heartbeat_rate_ms` = 100 is above"), "{e}");
     }
 
