@@ -453,22 +453,12 @@ mod tests {
 
     #[test]
     fn an_interval_the_substep_does_not_divide_takes_equal_shorter_steps() {
-        let robot = RobotParams::default();
-        let coarse = replay(
-            robot,
-            Some(TILTED),
-            &inputs(&[(0, 1.0), (250_000, 1.0)]),
-            100_000,
-        )
-        .unwrap();
+        let held = inputs(&[(0, 1.0), (250_000, 1.0)]);
+        let at_substep =
+            |substep_ns| replay(RobotParams::default(), Some(TILTED), &held, substep_ns).unwrap();
+        let coarse = at_substep(100_000);
         // 250 µs in three equal steps is close to 250 µs in 250 steps of 1 µs.
-        let fine = replay(
-            robot,
-            Some(TILTED),
-            &inputs(&[(0, 1.0), (250_000, 1.0)]),
-            1_000,
-        )
-        .unwrap();
+        let fine = at_substep(1_000);
         for (a, b) in coarse[1].1.iter().zip(&fine[1].1) {
             assert!((a - b).abs() < 1e-9, "{a} vs {b}");
         }
