@@ -66,17 +66,12 @@ fn run_short_recorded(controller: &str, out: &Path, record: &Path) -> Output {
 
 /// The short scenario with hsmc on the gains file `gains`.
 fn run_short_hsmc_with_gains(gains: &Path, out: &Path) -> Output {
-    sim(&[
-        "run",
-        "--scenario",
-        config("scenarios/short.toml").to_str().unwrap(),
-        "--controller",
+    run_scenario_with(
+        &config("scenarios/short.toml"),
         "hsmc",
-        "--gains",
-        gains.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
+        out,
+        &["--gains", gains.to_str().unwrap()],
+    )
 }
 
 /// Exit 2 and no panic; the stderr that explains the refusal.
