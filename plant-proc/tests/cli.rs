@@ -74,6 +74,19 @@ fn run_short_hsmc_with_gains(gains: &Path, out: &Path) -> Output {
     )
 }
 
+/// `balance-sim replay` of `inputs` into `out`, plus `extra`.
+fn replay(inputs: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "replay",
+        "--inputs",
+        inputs.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    sim(&args)
+}
+
 /// Exit 2 and no panic; the stderr that explains the refusal.
 #[track_caller]
 fn refusal_stderr(out: &Output) -> String {
@@ -197,14 +210,8 @@ fn a_runs_recording_replays_to_its_trajectory_like_its_csv() {
 
     // Its own recording replays like the trajectory file, to the byte.
     let (from_mcap, from_csv) = (dir.join("from-mcap.csv"), dir.join("from-csv.csv"));
-    assert_ok(&replay_record(&record, &from_mcap));
-    assert_ok(&sim(&[
-        "replay",
-        "--inputs",
-        csv.to_str().unwrap(),
-        "--out",
-        from_csv.to_str().unwrap(),
-    ]));
+    assert_ok(&replay(&record, &from_mcap, &[]));
+    assert_ok(&replay(&csv, &from_csv, &[]));
     assert!(std::fs::read(&from_mcap).unwrap() == std::fs::read(&from_csv).unwrap());
     assert_states_match(&csv, &from_mcap);
 }
@@ -361,32 +368,22 @@ fn replaying_a_runs_currents_reproduces_its_trajectory() {
     let inputs_path = dir.join("inputs.csv");
     std::fs::write(&inputs_path, inputs).unwrap();
     let replayed = dir.join("replayed.csv");
-    assert_ok(&sim(&[
-        "replay",
-        "--inputs",
-        inputs_path.to_str().unwrap(),
-        "--initial",
-        "0,0,0,0,0,0",
-        "--out",
-        replayed.to_str().unwrap(),
-    ]));
+    assert_ok(&replay(
+        &inputs_path,
+        &replayed,
+        &["--initial", "0,0,0,0,0,0"],
+    ));
     let header = std::fs::read_to_string(&replayed).unwrap();
     assert_eq!(header.lines().next().unwrap(), STATES_HEADER);
     assert_states_match(&closed_loop, &replayed);
 
     // A trajectory file replays directly: its extra columns are ignored.
     let direct = dir.join("direct.csv");
-    assert_ok(&sim(&[
-        "replay",
-        "--inputs",
-        closed_loop.to_str().unwrap(),
-        "--initial",
-        "0,0,0,0,0,0",
-        "--substep",
-        "0.0001",
-        "--out",
-        direct.to_str().unwrap(),
-    ]));
+    assert_ok(&replay(
+        &closed_loop,
+        &direct,
+        &["--initial", "0,0,0,0,0,0", "--substep", "0.0001"],
+    ));
     assert_eq!(
         std::fs::read_to_string(&direct).unwrap(),
         std::fs::read_to_string(&replayed).unwrap()
@@ -398,17 +395,11 @@ fn replay_holds_uneven_inputs_for_their_own_intervals_and_refuses_times_that_go_
     let dir = scratch("replay-bad");
     let out_file = dir.join("out.csv");
     let run = |inputs: &Path, substep: &str| {
-        sim(&[
-            "replay",
-            "--inputs",
-            inputs.to_str().unwrap(),
-            "--initial",
-            "0,0,0.01,0,0,0",
-            "--substep",
-            substep,
-            "--out",
-            out_file.to_str().unwrap(),
-        ])
+        replay(
+            inputs,
+            &out_file,
+            &["--initial", "0,0,0.01,0,0,0", "--substep", substep],
+        )
     };
     // Uneven, and 0.3 ms does not divide 1 ms or 1.5 ms: each row is held for its own
     // interval, the last for as long as the one before it.
@@ -559,16 +550,6 @@ fn record_mcap(cycles: &[CycleRecord], path: &Path) {
     recorder.finish().unwrap();
 }
 
-fn replay_record(record: &Path, out: &Path) -> Output {
-    sim(&[
-        "replay",
-        "--inputs",
-        record.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ])
-}
-
 /// Writes `cycles` as the daemon's CSV record and as its MCAP record (`DIR/NAME-record.csv`
 /// and `.mcap`), asserts that both read to the same rows and replay to the same bytes with
 /// the same note on stderr, and returns the replay's output file and stderr.
@@ -585,9 +566,9 @@ fn replay_both_records(dir: &Path, name: &str, cycles: &[CycleRecord]) -> (PathB
 
     let replayed = dir.join(format!("{name}-replayed.csv"));
     let replayed_mcap = dir.join(format!("{name}-replayed-mcap.csv"));
-    let out = replay_record(&csv, &replayed);
+    let out = replay(&csv, &replayed, &[]);
     assert_ok(&out);
-    let out_mcap = replay_record(&mcap, &replayed_mcap);
+    let out_mcap = replay(&mcap, &replayed_mcap, &[]);
     assert_ok(&out_mcap);
     assert!(
         std::fs::read(&replayed).unwrap() == std::fs::read(&replayed_mcap).unwrap(),
