@@ -1,10 +1,8 @@
 //! A simulated run's MCAP recording as balance-foxglove reads it back: one cycle per step,
 //! the sample the controller saw (not the true state), and the fall on `/mode`.
 
-use std::path::{Path, PathBuf};
-
 use balance_control::{AnyController, ControllerKind};
-use balance_foxglove::read_recording;
+use balance_foxglove::{read_recording, Recording};
 use balance_plant::closed_loop::{self, ClosedLoopRun, ControlStep};
 use balance_plant::recording::{simulated_cycle, SimulatedRecording};
 use balance_plant::scenario::Scenario;
@@ -12,19 +10,17 @@ use balance_plant::scenario::Scenario;
 mod common;
 use common::{shipped_gains, shipped_robot};
 
-fn scratch(name: &str) -> PathBuf {
-    common::scratch(&format!("recording-{name}"))
-}
-
-/// Runs `scenario` (TOML text) with AHSMC and the default gains, recording to `path`; also
-/// returns every step's sample as the controller saw it.
-fn recorded_run(scenario: &str, path: &Path) -> (ClosedLoopRun, Vec<[f64; 6]>) {
+/// Runs `scenario` (TOML text) with AHSMC and the default gains, recording to `name`.mcap
+/// in a fresh directory; returns the run, every step's sample as the controller saw it, and
+/// the recording as balance-foxglove reads it back.
+fn recorded_run(name: &str, scenario: &str) -> (ClosedLoopRun, Vec<[f64; 6]>, Recording) {
+    let path = common::scratch(&format!("recording-{name}")).join(format!("{name}.mcap"));
     let scenario = Scenario::parse("test.toml", scenario).unwrap();
     let robot = shipped_robot();
     let gains = shipped_gains("gains/default.toml", &robot);
     let mut controller = AnyController::build(ControllerKind::Ahsmc, robot, &gains).unwrap();
     let mut recording =
-        SimulatedRecording::create(path, "ahsmc on test", 1_700_000_000e9 as u64).unwrap();
+        SimulatedRecording::create(&path, "ahsmc on test", 1_700_000_000e9 as u64).unwrap();
     let mut samples = Vec::new();
     let run = closed_loop::run_observed(
         &scenario,
@@ -38,19 +34,16 @@ fn recorded_run(scenario: &str, path: &Path) -> (ClosedLoopRun, Vec<[f64; 6]>) {
     )
     .unwrap();
     recording.finish().unwrap();
-    (run, samples)
+    (run, samples, read_recording(&path).unwrap())
 }
 
 #[test]
 fn a_noisy_run_records_the_sample_the_controller_saw_once_per_step() {
-    let dir = scratch("noisy");
-    let path = dir.join("noisy.mcap");
-    let (run, samples) = recorded_run(
+    let (run, samples, recording) = recorded_run(
+        "noisy",
         "duration_s = 0.2\ncontrol_period_s = 0.001\nsubstep_s = 0.0001\n\
          [noise]\ntheta = 1e-3\nseed = 7\n",
-        &path,
     );
-    let recording = read_recording(&path).unwrap();
     assert_eq!(recording.cycles.len(), run.records.len());
     assert_eq!(recording.metadata_cycles(), Some(run.records.len() as u64));
     for topic in balance_foxglove::topics::PER_CYCLE {
@@ -95,16 +88,13 @@ fn a_noisy_run_records_the_sample_the_controller_saw_once_per_step() {
 
 #[test]
 fn a_fall_ends_the_recording_with_a_mode_message() {
-    let dir = scratch("fall");
-    let path = dir.join("fall.mcap");
     // Tipped far and falling fast: no current within the limit catches it.
-    let (run, _) = recorded_run(
+    let (run, _, recording) = recorded_run(
+        "fall",
         "duration_s = 2.0\ncontrol_period_s = 0.001\nsubstep_s = 0.0001\n\
          [initial]\ntheta = 1.4\ntheta_dot = 10.0\n",
-        &path,
     );
     let fell_at = run.fell_at_s.expect("the robot falls");
-    let recording = read_recording(&path).unwrap();
     assert_eq!(recording.cycles.len(), run.records.len());
     assert_eq!(
         recording.transitions.len(),
