@@ -367,6 +367,13 @@ fn open_err(tree: &Tree, configure: bool) -> String {
         .to_string()
 }
 
+/// Opening `tree` as it is (not configuring it) fails with a message that starts with `prefix`.
+#[track_caller]
+fn assert_open_fails_with(tree: &Tree, prefix: &str) {
+    let e = open_err(tree, false);
+    assert!(e.starts_with(prefix), "{e}");
+}
+
 #[test]
 fn errors_name_the_file_its_content_and_what_was_expected() {
     let tree = Tree::icm42688_like("errors", true);
@@ -386,12 +393,9 @@ fn errors_name_the_file_its_content_and_what_was_expected() {
     tree.channel("in_anglvel_z", 6, "le:s16/16>>0", true);
 
     tree.file("scan_elements/in_accel_y_type", "le:s16/8>>0\n");
-    let e = open_err(&tree, false);
-    assert!(
-        e.starts_with(&format!(
-            "{dev}/scan_elements/in_accel_y_type: holds \"le:s16/8>>0\"; expected [be|le]"
-        )),
-        "{e}"
+    assert_open_fails_with(
+        &tree,
+        &format!("{dev}/scan_elements/in_accel_y_type: holds \"le:s16/8>>0\"; expected [be|le]"),
     );
     tree.file("scan_elements/in_accel_y_type", "le:s16/16>>0\n");
 
@@ -405,20 +409,13 @@ fn errors_name_the_file_its_content_and_what_was_expected() {
         )
     );
     tree.file("in_anglvel_scale", "fast\n");
-    let e = open_err(&tree, false);
-    assert!(
-        e.starts_with(&format!("{dev}/in_anglvel_scale: holds \"fast\"")),
-        "{e}"
-    );
+    assert_open_fails_with(&tree, &format!("{dev}/in_anglvel_scale: holds \"fast\""));
     tree.file("in_anglvel_scale", "0.000532632\n");
 
     tree.file("scan_elements/in_accel_x_en", "0\n");
-    let e = open_err(&tree, false);
-    assert!(
-        e.starts_with(&format!(
-            "{dev}/scan_elements/in_accel_x_en: holds \"0\"; expected \"1\""
-        )),
-        "{e}"
+    assert_open_fails_with(
+        &tree,
+        &format!("{dev}/scan_elements/in_accel_x_en: holds \"0\"; expected \"1\""),
     );
     tree.file("scan_elements/in_accel_x_en", "1\n");
 
@@ -428,16 +425,11 @@ fn errors_name_the_file_its_content_and_what_was_expected() {
     tree.file("scan_elements/in_temp_index", "3\n");
 
     tree.file("scan_elements/in_timestamp_index", "seven\n");
-    let e = open_err(&tree, false);
-    assert!(e.starts_with(&format!("{dev}/scan_elements/in_timestamp_index: holds \"seven\"; expected a non-negative integer")), "{e}");
+    assert_open_fails_with(&tree, &format!("{dev}/scan_elements/in_timestamp_index: holds \"seven\"; expected a non-negative integer"));
     tree.file("scan_elements/in_timestamp_index", "7\n");
 
     std::fs::remove_file(&tree.fifo).unwrap();
-    let e = open_err(&tree, false);
-    assert!(
-        e.starts_with(&format!("{}: missing", tree.fifo.display())),
-        "{e}"
-    );
+    assert_open_fails_with(&tree, &format!("{}: missing", tree.fifo.display()));
 
     let none = tree.config(false);
     let none = IioConfig {
