@@ -417,6 +417,20 @@ fn calibration_removes_the_gyro_bias() {
     assert!(raw.theta_rms > 7e-3);
 }
 
+/// Feeds `cal` samples 1..=`n`, 1 ms apart, of the motion `at(t s)`; the status after the last.
+fn feed_motion(
+    cal: &mut Calibration,
+    sim: &mut Sim,
+    n: i64,
+    at: impl Fn(f64) -> Kin,
+) -> CalibrationStatus {
+    let mut status = CalibrationStatus::Collecting;
+    for i in 1..=n {
+        status = cal.feed(&sim.imu(i * DT_NS, &at(i as f64 * 1e-3)));
+    }
+    status
+}
+
 #[test]
 fn calibration_refuses_motion_and_can_restart() {
     let cfg = params(["+x", "+y", "+z"], 1.0, [1.0, 1.0])
@@ -425,18 +439,13 @@ fn calibration_refuses_motion_and_can_restart() {
     let mut sim = Sim::new(4, AxisMap::IDENTITY, 1.0, [1.0, 1.0]);
     let mut cal = Calibration::new(&cfg);
     // Rocked by hand: θ = 0.05 sin(2π 2 t).
-    let mut status = CalibrationStatus::Collecting;
-    for i in 1..=1100 {
-        let t = i as f64 * 1e-3;
-        let w = TAU * 2.0;
-        let k = Kin {
-            th: 0.05 * (w * t).sin(),
-            thd: 0.05 * w * (w * t).cos(),
-            thdd: -0.05 * w * w * (w * t).sin(),
-            ..at_rest()
-        };
-        status = cal.feed(&sim.imu(i * DT_NS, &k));
-    }
+    let w = TAU * 2.0;
+    let status = feed_motion(&mut cal, &mut sim, 1100, |t| Kin {
+        th: 0.05 * (w * t).sin(),
+        thd: 0.05 * w * (w * t).cos(),
+        thdd: -0.05 * w * w * (w * t).sin(),
+        ..at_rest()
+    });
     assert!(
         matches!(
             status,
@@ -456,13 +465,10 @@ fn calibration_refuses_motion_and_can_restart() {
     ));
     // A slow steady turn on the spot at 1 rad/s: quiet, but no bias is that large.
     cal.restart();
-    let turning = Kin {
+    let status = feed_motion(&mut cal, &mut sim, 1001, |_| Kin {
         psid: 1.0,
         ..at_rest()
-    };
-    for i in 1..=1001 {
-        status = cal.feed(&sim.imu(i * DT_NS, &turning));
-    }
+    });
     assert!(
         matches!(
             status,
