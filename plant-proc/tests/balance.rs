@@ -3,13 +3,13 @@
 
 use balance_control::config::parse_gains;
 use balance_control::gains::GainSet;
-use balance_control::{AnyController, ControllerKind};
-use balance_plant::closed_loop::{self, ClosedLoopRun};
+use balance_control::ControllerKind;
+use balance_plant::closed_loop::ClosedLoopRun;
 use balance_plant::metrics::Metrics;
 use balance_plant::scenario::Scenario;
 
 mod common;
-use common::{config, shipped_gains, shipped_robot};
+use common::{config, run_controller, shipped_gains, shipped_robot};
 
 fn gains(file: &str) -> GainSet {
     shipped_gains(file, &shipped_robot())
@@ -17,9 +17,7 @@ fn gains(file: &str) -> GainSet {
 
 fn run(scenario: &str, kind: ControllerKind, gains: &GainSet) -> (Scenario, ClosedLoopRun) {
     let scenario = Scenario::load(&config(scenario)).unwrap();
-    let robot = shipped_robot();
-    let mut controller = AnyController::build(kind, robot, gains).unwrap();
-    let run = closed_loop::run(&scenario, &robot, &mut controller).unwrap();
+    let run = run_controller(&scenario, shipped_robot(), kind, gains);
     (scenario, run)
 }
 

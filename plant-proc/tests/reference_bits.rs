@@ -7,12 +7,12 @@
 //! The hashes were taken at the commit before the simulator was optimized (e5cc3da); a change
 //! that is meant to alter the reference trajectories must say so and update them.
 
-use balance_control::{AnyController, ControllerKind};
-use balance_plant::closed_loop::{self, ClosedLoopRun};
+use balance_control::ControllerKind;
+use balance_plant::closed_loop::ClosedLoopRun;
 use balance_plant::scenario::Scenario;
 
 mod common;
-use common::{config, shipped_gains, shipped_robot};
+use common::{config, run_controller, shipped_gains, shipped_robot};
 
 /// FNV-1a over the little-endian bytes of `words`.
 fn fnv1a(hash: &mut u64, word: u64) {
@@ -64,8 +64,7 @@ fn reference_mode_reproduces_the_pinned_bits() {
     for (scenario_name, controller, _) in PINNED {
         let scenario = Scenario::load(&config(&format!("scenarios/{scenario_name}.toml"))).unwrap();
         let kind = ControllerKind::from_name(controller).unwrap();
-        let mut c = AnyController::build(kind, robot, &gains).unwrap();
-        let run = closed_loop::run(&scenario, &robot, &mut c).unwrap();
+        let run = run_controller(&scenario, robot, kind, &gains);
         got.push((scenario_name, controller, fingerprint(&run)));
     }
     let table: String = got

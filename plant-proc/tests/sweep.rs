@@ -4,15 +4,14 @@
 use std::path::PathBuf;
 use std::sync::atomic::AtomicUsize;
 
-use balance_control::{AnyController, ControllerKind};
-use balance_plant::closed_loop;
+use balance_control::ControllerKind;
 use balance_plant::metrics::Metrics;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 use balance_plant::sweep::{check_params, to_csv, Sweep, SweepParam};
 
 mod common;
 mod scenario_toml;
-use common::{config, shipped_gains, shipped_robot, sim};
+use common::{config, run_controller, shipped_gains, shipped_robot, sim};
 use scenario_toml::ScenarioToml;
 
 /// paper-disturbed cut to 3 s, the push earlier, with noise: every kind of key applies.
@@ -98,9 +97,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
     let mut fell = 0;
     for cell in &cells {
         let (scenario, _) = sweep.cell_scenario(cell.index);
-        let mut controller =
-            AnyController::build(cell.controller, sweep.nominal, &sweep.gains).unwrap();
-        let run = closed_loop::run(&scenario, &sweep.nominal, &mut controller).unwrap();
+        let run = run_controller(&scenario, sweep.nominal, cell.controller, &sweep.gains);
         let m = Metrics::of(&run, &scenario);
         let s = &cell.summary;
         let what = format!("{} at {:?}", cell.controller, cell.values);
@@ -125,9 +122,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
     // At force_scale = 1 the cell is the scenario's own run, bit for bit.
     let written = cells.iter().find(|c| c.values[1] == 1.0).unwrap();
     let scenario = Scenario::parse("small.toml", &small()).unwrap();
-    let mut controller =
-        AnyController::build(written.controller, sweep.nominal, &sweep.gains).unwrap();
-    let run = closed_loop::run(&scenario, &sweep.nominal, &mut controller).unwrap();
+    let run = run_controller(&scenario, sweep.nominal, written.controller, &sweep.gains);
     assert_eq!(
         written.summary.max_abs_theta_rad,
         Metrics::of(&run, &scenario).theta_max_abs_rad

@@ -7,7 +7,9 @@ use std::process::{Command, Output};
 
 use balance_control::config::{load_gains, load_robot};
 use balance_control::gains::GainSet;
-use balance_control::RobotParams;
+use balance_control::{AnyController, ControllerKind, RobotParams};
+use balance_plant::closed_loop::{self, ClosedLoopRun};
+use balance_plant::scenario::Scenario;
 
 /// `path` under the workspace's config/ directory.
 pub fn config(path: &str) -> PathBuf {
@@ -24,6 +26,17 @@ pub fn shipped_robot() -> RobotParams {
 /// The gains file `path` under config/, for `robot`.
 pub fn shipped_gains(path: &str, robot: &RobotParams) -> GainSet {
     load_gains(&config(path), robot).unwrap().gains
+}
+
+/// `scenario` run closed-loop on `robot` by a new `kind` controller with `gains`.
+pub fn run_controller(
+    scenario: &Scenario,
+    robot: RobotParams,
+    kind: ControllerKind,
+    gains: &GainSet,
+) -> ClosedLoopRun {
+    let mut controller = AnyController::build(kind, robot, gains).unwrap();
+    closed_loop::run(scenario, &robot, &mut controller).unwrap()
 }
 
 /// A fresh, empty directory `name` under cargo's per-target scratch directory; the tests
