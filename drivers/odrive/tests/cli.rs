@@ -13,6 +13,17 @@ fn shipped() -> String {
     format!("{}/../../config/odrive.toml", env!("CARGO_MANIFEST_DIR"))
 }
 
+/// `--check-config` of the shipped config with each of `sets` as a `--set`.
+fn check_config(sets: &[&str]) -> std::process::Output {
+    let shipped = shipped();
+    let mut args = vec!["--config", shipped.as_str()];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
+    args.push("--check-config");
+    odrive(&args)
+}
+
 #[test]
 fn help_lists_the_exit_codes() {
     let out = odrive(&["--help"]);
@@ -33,7 +44,7 @@ fn a_bad_flag_is_one_line_and_exit_2() {
 
 #[test]
 fn check_config_prints_the_bus_budget() {
-    let out = odrive(&["--config", &shipped(), "--check-config"]);
+    let out = check_config(&[]);
     assert!(
         out.status.success(),
         "{}",
@@ -49,13 +60,7 @@ fn check_config_prints_the_bus_budget() {
 
 #[test]
 fn a_bus_too_slow_for_the_rate_is_refused_with_the_arithmetic() {
-    let out = odrive(&[
-        "--config",
-        &shipped(),
-        "--set",
-        "can.bitrate=250000",
-        "--check-config",
-    ]);
+    let out = check_config(&["can.bitrate=250000"]);
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
