@@ -13,23 +13,17 @@ use std::time::{Duration, Instant};
 use balance_odrive::can_bus::{BusError, CanBus, UnixCanBus};
 use balance_odrive::can_simple::{axis_error, axis_state, request, CanFrame, Command, Message};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("hw-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+mod common;
+use common::config;
 
-fn config_file(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
+fn scratch(name: &str) -> PathBuf {
+    common::scratch(&format!("hw-{name}"))
 }
 
 /// The shipped hardware file with this test's paths, `encoder_rate_ms`, ODrive's default
 /// heartbeat and `extra` appended.
 fn hardware_file(dir: &Path, encoder_rate_ms: u32, extra: &str) -> PathBuf {
-    let shipped = std::fs::read_to_string(config_file("hardware/emulated.toml")).unwrap();
+    let shipped = std::fs::read_to_string(config("hardware/emulated.toml")).unwrap();
     let mut text = String::new();
     for line in shipped.lines() {
         let key = line.split('=').next().unwrap_or("").trim();
@@ -54,7 +48,7 @@ fn hardware_file(dir: &Path, encoder_rate_ms: u32, extra: &str) -> PathBuf {
 
 /// short.toml leaning `theta` rad at the start.
 fn scenario_file(dir: &Path, theta: f64) -> PathBuf {
-    let mut text = std::fs::read_to_string(config_file("scenarios/short.toml")).unwrap();
+    let mut text = std::fs::read_to_string(config("scenarios/short.toml")).unwrap();
     text.push_str(&format!("\n[initial]\ntheta = {theta}\n"));
     let path = dir.join("scenario.toml");
     std::fs::write(&path, text).unwrap();
@@ -164,47 +158,45 @@ impl Driver {
         }
     }
 
-    /// The next heartbeat of `node` after now (asked for by RTR), as (error, state).
-    fn heartbeat(&mut self, node: u8) -> (u32, u32) {
+    /// The first answer of `node` to a request (RTR) for `command` sent now that `pick`
+    /// accepts, within 10 s.
+    fn answer<T>(&mut self, node: u8, command: Command, pick: impl Fn(Message) -> Option<T>) -> T {
         let from = self.got.len();
-        self.send_frame(request(node, Command::Heartbeat));
+        self.send_frame(request(node, command));
         let deadline = Instant::now() + Duration::from_secs(10);
         while Instant::now() < deadline {
             self.pump(Duration::from_millis(2));
-            for (_, frame) in &self.got[from..] {
-                if let Ok((
-                    n,
-                    Message::Heartbeat {
-                        axis_error,
-                        axis_state,
-                        ..
-                    },
-                )) = Message::decode(frame)
-                {
-                    if n == node {
-                        return (axis_error, axis_state);
-                    }
-                }
+            let answer =
+                self.got[from..]
+                    .iter()
+                    .find_map(|(_, frame)| match Message::decode(frame) {
+                        Ok((n, message)) if n == node => pick(message),
+                        _ => None,
+                    });
+            if let Some(answer) = answer {
+                return answer;
             }
         }
-        panic!("node {node} sent no heartbeat");
+        panic!("node {node} sent no {command:?}");
+    }
+
+    /// The next heartbeat of `node` after now (asked for by RTR), as (error, state).
+    fn heartbeat(&mut self, node: u8) -> (u32, u32) {
+        self.answer(node, Command::Heartbeat, |message| match message {
+            Message::Heartbeat {
+                axis_error,
+                axis_state,
+                ..
+            } => Some((axis_error, axis_state)),
+            _ => None,
+        })
     }
 
     fn iq(&mut self, node: u8) -> f32 {
-        let from = self.got.len();
-        self.send_frame(request(node, Command::GetIq));
-        let deadline = Instant::now() + Duration::from_secs(10);
-        while Instant::now() < deadline {
-            self.pump(Duration::from_millis(2));
-            for (_, frame) in &self.got[from..] {
-                if let Ok((n, Message::Iq { setpoint_a, .. })) = Message::decode(frame) {
-                    if n == node {
-                        return setpoint_a;
-                    }
-                }
-            }
-        }
-        panic!("node {node} did not answer Get_Iq");
+        self.answer(node, Command::GetIq, |message| match message {
+            Message::Iq { setpoint_a, .. } => Some(setpoint_a),
+            _ => None,
+        })
     }
 
     fn arm(&mut self, node: u8) {

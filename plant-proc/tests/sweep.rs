@@ -1,25 +1,18 @@
 //! `balance-sim sweep`: the same CSV whatever the number of threads, each cell the run
 //! `balance-sim run` would make of it, the pinned columns, and the CLI's files and errors.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::path::PathBuf;
 use std::sync::atomic::AtomicUsize;
 
-use balance_control::config::{load_gains, load_robot};
-use balance_control::{AnyController, ControllerKind};
-use balance_plant::closed_loop;
+use balance_control::ControllerKind;
 use balance_plant::metrics::Metrics;
 use balance_plant::scenario::{PlantAccuracy, Scenario};
 use balance_plant::sweep::{check_params, to_csv, Sweep, SweepParam};
 
+mod common;
 mod scenario_toml;
+use common::{config, run_controller, shipped_gains, shipped_robot, sim};
 use scenario_toml::ScenarioToml;
-
-fn config(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../config")
-        .join(path)
-}
 
 /// paper-disturbed cut to 3 s, the push earlier, with noise: every kind of key applies.
 fn small() -> String {
@@ -31,10 +24,8 @@ fn small() -> String {
 }
 
 fn sweep_of(params: &[&str], accuracy: PlantAccuracy) -> Sweep {
-    let nominal = load_robot(&config("robot.toml")).unwrap();
-    let gains = load_gains(&config("gains/default.toml"), &nominal)
-        .unwrap()
-        .gains;
+    let nominal = shipped_robot();
+    let gains = shipped_gains("gains/default.toml", &nominal);
     let scenario = Scenario::parse("small.toml", &small())
         .unwrap()
         .with_accuracy(accuracy);
@@ -106,9 +97,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
     let mut fell = 0;
     for cell in &cells {
         let (scenario, _) = sweep.cell_scenario(cell.index);
-        let mut controller =
-            AnyController::build(cell.controller, sweep.nominal, &sweep.gains).unwrap();
-        let run = closed_loop::run(&scenario, &sweep.nominal, &mut controller).unwrap();
+        let run = run_controller(&scenario, sweep.nominal, cell.controller, &sweep.gains);
         let m = Metrics::of(&run, &scenario);
         let s = &cell.summary;
         let what = format!("{} at {:?}", cell.controller, cell.values);
@@ -133,9 +122,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
     // At force_scale = 1 the cell is the scenario's own run, bit for bit.
     let written = cells.iter().find(|c| c.values[1] == 1.0).unwrap();
     let scenario = Scenario::parse("small.toml", &small()).unwrap();
-    let mut controller =
-        AnyController::build(written.controller, sweep.nominal, &sweep.gains).unwrap();
-    let run = closed_loop::run(&scenario, &sweep.nominal, &mut controller).unwrap();
+    let run = run_controller(&scenario, sweep.nominal, written.controller, &sweep.gains);
     assert_eq!(
         written.summary.max_abs_theta_rad,
         Metrics::of(&run, &scenario).theta_max_abs_rad
@@ -143,17 +130,7 @@ fn a_cell_is_the_run_balance_sim_run_makes_of_it() {
 }
 
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("balance-sim-sweep-{name}"));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn sim(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_balance-sim"))
-        .args(args)
-        .output()
-        .expect("balance-sim runs")
+    common::scratch(&format!("balance-sim-sweep-{name}"))
 }
 
 #[test]
