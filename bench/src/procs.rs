@@ -19,6 +19,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
+use balance_client::discovery::remove_ipc_files;
+
 /// Where the two sides of a measurement run: the control side (daemon, pong, timer) and the
 /// plant side (balance-plant, ping).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -218,14 +220,6 @@ pub fn output_file(path: &Path) -> io::Result<Stdio> {
     Ok(Stdio::from(File::create(path)?))
 }
 
-/// Where iceoryx2 keeps files: shared memory, then its root path and the two folders in it.
-const IPC_DIRS: [&str; 4] = [
-    "/dev/shm",
-    "/tmp/iceoryx2",
-    "/tmp/iceoryx2/nodes",
-    "/tmp/iceoryx2/services",
-];
-
 /// Our prefixes are `bb<pid>r<n>_`: the pid lets [`sweep_stale`] tell a dead run's files from
 /// those of a suite still running.
 const PREFIX_HEAD: &str = "bb";
@@ -270,29 +264,15 @@ impl Namespace {
 
 impl Drop for Namespace {
     fn drop(&mut self) {
-        remove_prefixed(|name| name.starts_with(&self.prefix));
+        remove_ipc_files(|name| name.starts_with(&self.prefix));
         let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-fn remove_prefixed(matches: impl Fn(&str) -> bool) {
-    for dir in IPC_DIRS {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            if matches(&entry.file_name().to_string_lossy()) {
-                let path = entry.path();
-                let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-            }
-        }
     }
 }
 
 /// Removes the iceoryx2 files of earlier suites that died before cleaning up (their pid in
 /// the prefix no longer runs).
 pub fn sweep_stale() {
-    remove_prefixed(|name| {
+    remove_ipc_files(|name| {
         let Some(rest) = name.strip_prefix(PREFIX_HEAD) else {
             return false;
         };

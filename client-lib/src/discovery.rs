@@ -24,6 +24,7 @@ use iceoryx2::service::{Service, ServiceDetails};
 use crate::ipc::{node_name, IpcSettings, IpcSettingsError};
 use crate::messages::{CurrentCommand, FaultCode, Mode};
 use crate::names::ServiceNames;
+use crate::shm::SHM_DIR;
 
 /// What the node list of a robot's telemetry service says about its daemon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -103,13 +104,44 @@ impl From<IpcSettingsError> for RobotListError {
 pub fn ipc_root(settings: &IpcSettings) -> PathBuf {
     match &settings.root_path {
         Some(root) => root.clone(),
-        None => {
-            let default = iceoryx2::prelude::Config::default();
-            PathBuf::from(OsString::from_vec(
-                default.global.root_path().as_bytes().to_vec(),
-            ))
+        None => os_path(iceoryx2::prelude::Config::default().global.root_path()),
+    }
+}
+
+/// Removes the iceoryx2 files whose names `matches` accepts: in [`SHM_DIR`], and in iceoryx2's
+/// default root and the node and service folders in it (the folders [`list_robots`] reads).
+///
+/// A process killed with SIGKILL (or one that crashed) leaves its shared-memory segments and
+/// its node and service files behind, and a prefix keeps its `…global_mgmt` segment in
+/// /dev/shm even after a clean shutdown. A supervisor or test that gives its processes a
+/// private prefix calls this once they have ended, so that repeated runs do not fill /dev/shm
+/// or list robots that are long gone. Only files that no live process uses should match:
+/// removing a running process's segment breaks its connections. A file that cannot be removed
+/// stays, as it would have without the sweep.
+pub fn remove_ipc_files(matches: impl Fn(&str) -> bool) {
+    let config = iceoryx2::prelude::Config::default();
+    let global = &config.global;
+    let dirs = [
+        PathBuf::from(SHM_DIR),
+        os_path(global.root_path()),
+        os_path(&global.node_dir()),
+        os_path(&global.service_dir()),
+    ];
+    for dir in dirs {
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            if matches(&entry.file_name().to_string_lossy()) {
+                let path = entry.path();
+                let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
+            }
         }
     }
+}
+
+fn os_path(path: &iceoryx2::prelude::Path) -> PathBuf {
+    PathBuf::from(OsString::from_vec(path.as_bytes().to_vec()))
 }
 
 /// How long a driver waits for its first fresh command before it says no daemon answers: a
@@ -359,6 +391,24 @@ fn judge_daemon_node(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
+
+    #[test]
+    fn removing_ipc_files_takes_the_matching_files_and_folders_only() {
+        let prefix = format!("balrm{}_", std::process::id());
+        let root = ipc_root(&IpcSettings::default());
+        std::fs::create_dir_all(&root).unwrap();
+        let segment = Path::new(SHM_DIR).join(format!("{prefix}segment"));
+        let folder = root.join(format!("{prefix}folder"));
+        let other = Path::new(SHM_DIR).join(format!("other_{prefix}segment"));
+        std::fs::write(&segment, b"").unwrap();
+        std::fs::create_dir_all(folder.join("inside")).unwrap();
+        std::fs::write(&other, b"").unwrap();
+        remove_ipc_files(|name| name.starts_with(&prefix));
+        assert!(!segment.exists() && !folder.exists());
+        assert!(other.exists());
+        std::fs::remove_file(&other).unwrap();
+    }
 
     #[test]
     fn only_a_telemetry_node_with_a_robot_is_a_daemon() {

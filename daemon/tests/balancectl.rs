@@ -14,6 +14,7 @@ use std::sync::{mpsc, Arc};
 use std::thread::{self, sleep};
 use std::time::{Duration, Instant};
 
+use balance_client::discovery::remove_ipc_files;
 use balance_client::{
     Counters, Driver, FaultCode, IpcSettings, Mode, OperatorServer, RejectReason, Request,
     RequestVerdict, Setpoint, Stage, StateReading, Telemetry, TelemetryPublisher, TrajectoryWire,
@@ -51,7 +52,7 @@ impl std::fmt::Display for TestPrefix {
 
 impl Drop for TestPrefix {
     fn drop(&mut self) {
-        remove_ipc_files(&self.0);
+        remove_ipc_files(|name| name.starts_with(&self.0));
     }
 }
 
@@ -771,23 +772,6 @@ fn watch_prints_one_line_per_refresh_and_stops_after_count() {
     }
 }
 
-/// Removes the iceoryx2 files of `prefix` that a process killed mid-run left behind.
-fn remove_ipc_files(prefix: &str) {
-    for dir in [
-        "/dev/shm",
-        "/tmp/iceoryx2",
-        "/tmp/iceoryx2/nodes",
-        "/tmp/iceoryx2/services",
-    ] {
-        for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-            if entry.file_name().to_string_lossy().starts_with(prefix) {
-                let path = entry.path();
-                let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-            }
-        }
-    }
-}
-
 /// True once the process has a handler for `signal` (its bit in /proc/PID/status `SigCgt`).
 fn catches(pid: u32, signal: i32) -> bool {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
@@ -818,7 +802,7 @@ fn sigbus_in_balancectl_prints_one_line_and_exits_135() {
     // SAFETY: signals the child started above, which has not been waited for yet.
     assert_eq!(unsafe { libc::kill(pid as i32, libc::SIGBUS) }, 0);
     let out = child.wait_with_output().expect("balancectl ends");
-    remove_ipc_files(&prefix);
+    remove_ipc_files(|name| name.starts_with(&*prefix));
     assert_eq!(out.status.code(), Some(135), "{}", text(&out.stderr));
     assert_eq!(
         text(&out.stderr),
@@ -903,14 +887,14 @@ impl Drop for RealDaemon {
         let deadline = Instant::now() + Duration::from_secs(10);
         while Instant::now() < deadline {
             if let Ok(Some(_)) = self.child.try_wait() {
-                remove_ipc_files(&self.prefix);
+                remove_ipc_files(|name| name.starts_with(&self.prefix));
                 return;
             }
             sleep(Duration::from_millis(20));
         }
         let _ = self.child.kill();
         let _ = self.child.wait();
-        remove_ipc_files(&self.prefix);
+        remove_ipc_files(|name| name.starts_with(&self.prefix));
     }
 }
 

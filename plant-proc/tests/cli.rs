@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use balance_client::discovery::remove_ipc_files;
 use balance_client::messages::trace::CycleRecord;
 use balance_control::config::load_gains;
 use balance_control::gains::GainSet;
@@ -828,23 +829,6 @@ fn balance_sim_usage_errors_are_one_line() {
     );
 }
 
-/// Removes the iceoryx2 files of `prefix` that a process killed mid-run left behind.
-fn remove_ipc_files(prefix: &str) {
-    for dir in [
-        "/dev/shm",
-        "/tmp/iceoryx2",
-        "/tmp/iceoryx2/nodes",
-        "/tmp/iceoryx2/services",
-    ] {
-        for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
-            if entry.file_name().to_string_lossy().starts_with(prefix) {
-                let path = entry.path();
-                let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-            }
-        }
-    }
-}
-
 fn plant_prefix() -> String {
     format!("plantcli{}_", std::process::id())
 }
@@ -979,7 +963,7 @@ fn sigbus_in_balance_plant_prints_one_line_and_exits_135() {
     // SAFETY: signals the child started above, which has not been waited for yet.
     assert_eq!(unsafe { libc::kill(pid as i32, libc::SIGBUS) }, 0);
     let out = child.wait_with_output().expect("balance-plant ends");
-    remove_ipc_files(&plant_prefix());
+    remove_ipc_files(|name| name.starts_with(&plant_prefix()));
     assert_eq!(out.status.code(), Some(135), "{}", text(&out.stderr));
     assert_eq!(
         text(&out.stderr),

@@ -27,6 +27,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::Once;
 use std::time::Duration;
 
+use balance_client::discovery::remove_ipc_files;
 use balance_client::{Driver, Monitor};
 
 pub use process::{assert_success, sigkill, sigterm, terminate, LogsIn, Reaped};
@@ -574,38 +575,10 @@ impl Namespace {
     }
 }
 
-impl Namespace {
-    /// Removes the files in iceoryx2's default root whose names start with this prefix.
-    fn remove_ipc_files(&self) {
-        let root = std::env::temp_dir().join("iceoryx2");
-        let dirs = [
-            PathBuf::from("/dev/shm"),
-            root.clone(),
-            root.join("nodes"),
-            root.join("services"),
-        ];
-        for dir in dirs {
-            let Ok(entries) = std::fs::read_dir(&dir) else {
-                continue;
-            };
-            for entry in entries.flatten() {
-                if entry
-                    .file_name()
-                    .to_string_lossy()
-                    .starts_with(&self.prefix)
-                {
-                    let path = entry.path();
-                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-                }
-            }
-        }
-    }
-}
-
 impl Drop for Namespace {
     fn drop(&mut self) {
         if std::env::var_os("BALTEST_KEEP").is_none() {
-            self.remove_ipc_files();
+            remove_ipc_files(|name| name.starts_with(&self.prefix));
         }
         if !std::thread::panicking() {
             let _ = std::fs::remove_dir_all(&self.dir);

@@ -3,6 +3,7 @@
 //! a daemon running on the machine.
 #![allow(dead_code)]
 
+use balance_client::discovery::remove_ipc_files;
 use balance_client::{
     ConnectError, ControlPorts, Driver, IpcSettings, PubSubQos, StateReading, StateSample,
 };
@@ -26,24 +27,7 @@ impl Drop for Namespace {
         if std::env::var_os("BALTEST_KEEP").is_some() {
             return;
         }
-        let prefix = self.settings.prefix.as_str();
-        let dirs = [
-            "/dev/shm",
-            "/tmp/iceoryx2",
-            "/tmp/iceoryx2/nodes",
-            "/tmp/iceoryx2/services",
-        ];
-        for dir in dirs {
-            let Ok(entries) = std::fs::read_dir(dir) else {
-                continue;
-            };
-            for entry in entries.flatten() {
-                if entry.file_name().to_string_lossy().starts_with(prefix) {
-                    let path = entry.path();
-                    let _ = std::fs::remove_file(&path).or_else(|_| std::fs::remove_dir_all(&path));
-                }
-            }
-        }
+        remove_ipc_files(|name| name.starts_with(&self.settings.prefix));
     }
 }
 
