@@ -61,13 +61,10 @@ const EXIT_CODES: &str = "Exit codes:
 /// arithmetic far from overflow.
 const MAX_SECONDS: f64 = 86_400.0;
 
+/// Example motor driver: publish the state at 1 kHz, apply the daemon's newest fresh
+/// command, zero current otherwise
 #[derive(Parser, Debug)]
-#[command(
-    name = "motor_driver",
-    about = "Example motor driver: publish the state at 1 kHz, apply the daemon's newest fresh \
-             command, zero current otherwise",
-    after_help = EXIT_CODES
-)]
+#[command(name = "motor_driver", after_help = EXIT_CODES)]
 struct Args {
     /// Robot whose daemon to serve (the daemon's `robot_name`).
     #[arg(long, value_name = "NAME", default_value = "sim")]

@@ -12,12 +12,9 @@ use balance_foxglove::fleet_session::{self as session, Role, SessionArgs};
 use balance_zenoh::desk::{self, FleetWatch};
 use clap::{Parser, Subcommand};
 
+/// Every robot of a fleet, from one desk
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-fleet",
-    version,
-    about = "Every robot of a fleet, from one desk"
-)]
+#[command(name = "balance-fleet", version)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

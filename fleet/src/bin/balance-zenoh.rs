@@ -8,12 +8,9 @@ use balance_foxglove::fleet_session::SessionArgs;
 use balance_zenoh::bridge::{self, BridgeSettings};
 use clap::Parser;
 
+/// Publish a robot's telemetry, state and transitions on zenoh; nothing received moves the robot
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-zenoh",
-    version,
-    about = "Publish a robot's telemetry, state and transitions on zenoh; nothing received moves the robot"
-)]
+#[command(name = "balance-zenoh", version)]
 struct Args {
     /// Robot whose daemon to publish (the daemon's `robot_name`); also the key
     /// `balanced/<robot>/…` on zenoh.

@@ -31,13 +31,10 @@ use balance_foxglove::{topics, Topics, WallClock};
 use clap::Parser;
 use foxglove::{Context, WebSocketServer, WebSocketServerHandle};
 
+/// Serve a robot's every control cycle live to Foxglove over WebSocket, or with --zenoh
+/// every robot of the fleet
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-foxglove",
-    version,
-    about = "Serve a robot's every control cycle live to Foxglove over WebSocket, or with --zenoh \
-             every robot of the fleet"
-)]
+#[command(name = "balance-foxglove", version)]
 struct Args {
     /// Robot whose daemon to show (the daemon's `robot_name`).
     #[arg(long, value_name = "NAME", default_value = "sim")]
