@@ -214,55 +214,51 @@ mod tests {
 
     #[test]
     fn each_missing_guard_is_named() {
+        // Each case is GOOD with one text replaced by another, and what the refusal names.
         let cases = [
-            (GOOD.replace("tls/127", "tcp/127"), "is not tls/"),
+            ("tls/127", "tcp/127", "is not tls/"),
             (
-                GOOD.replace("protocols: [\"tls\"]", "protocols: [\"tls\", \"tcp\"]"),
+                "protocols: [\"tls\"]",
+                "protocols: [\"tls\", \"tcp\"]",
                 "protocols",
             ),
+            ("enable_mtls: true", "enable_mtls: false", "enable_mtls"),
             (
-                GOOD.replace("enable_mtls: true", "enable_mtls: false"),
-                "enable_mtls",
-            ),
-            (
-                GOOD.replace(
-                    "default_permission: \"deny\"",
-                    "default_permission: \"allow\"",
-                ),
+                "default_permission: \"deny\"",
+                "default_permission: \"allow\"",
                 "default_permission",
             ),
             (
-                GOOD.replace("enabled: true, default", "enabled: false, default"),
+                "enabled: true, default",
+                "enabled: false, default",
                 "access_control/enabled",
             ),
             (
-                GOOD.replace("balanced/*/disarm", "balanced/*/status"),
+                "balanced/*/disarm",
+                "balanced/*/status",
                 "no access_control policy",
             ),
             (
-                GOOD.replace("cert_common_names: [\"desk-ok\"]", "interfaces: [\"lo\"]"),
+                "cert_common_names: [\"desk-ok\"]",
+                "interfaces: [\"lo\"]",
                 "no access_control policy",
             ),
-            (
-                GOOD.replace("\"query\"", "\"put\""),
-                "no access_control policy",
-            ),
+            ("\"query\"", "\"put\"", "no access_control policy"),
             // The query would reach the queryable and disarm, and the verdict never leave:
             // the desk would be told "no reply" about a robot it had just disarmed.
             (
-                GOOD.replace("messages: [\"reply\"]", "messages: [\"put\"]"),
+                "messages: [\"reply\"]",
+                "messages: [\"put\"]",
                 "egress `reply`",
             ),
             (
-                GOOD.replace(
-                    "rules: [\"disarm-out\"], subjects: [\"desk\"]",
-                    "rules: [\"disarm-out\"], subjects: [\"viewer\"]",
-                ),
+                "rules: [\"disarm-out\"], subjects: [\"desk\"]",
+                "rules: [\"disarm-out\"], subjects: [\"viewer\"]",
                 "egress `reply`",
             ),
         ];
-        for (json5, expected) in cases {
-            let why = disarm_refusals(&config(&json5), KEY);
+        for (from, to, expected) in cases {
+            let why = disarm_refusals(&config(&GOOD.replace(from, to)), KEY);
             assert!(
                 why.iter().any(|w| w.contains(expected)),
                 "{expected}: {why:?}"
