@@ -482,11 +482,7 @@ impl Connector {
     }
 
     pub(crate) fn service_name(&self, service: &str) -> Result<ServiceName, ConnectError> {
-        ServiceName::new(service).map_err(|e| ConnectError::ServiceOpen {
-            robot: self.robot.clone(),
-            service: service.to_owned(),
-            detail: format!("{e:?}"),
-        })
+        ServiceName::new(service).map_err(|e| self.open_error(service, format!("{e:?}")))
     }
 
     fn pubsub<T: WireMessage>(
@@ -576,19 +572,10 @@ impl Connector {
             .max_listeners(qos.max_listeners)
             .max_nodes(qos.max_nodes)
             .open_or_create()
-            .map_err(|e| {
-                let robot = self.robot.clone();
-                let service = service.to_owned();
-                let detail = e.to_string();
-                match e {
-                    EventOpenOrCreateError::EventOpenError(_)
-                    | EventOpenOrCreateError::EventCreateError(_)
-                    | EventOpenOrCreateError::SystemInFlux => ConnectError::ServiceOpen {
-                        robot,
-                        service,
-                        detail,
-                    },
-                }
+            .map_err(|e| match e {
+                EventOpenOrCreateError::EventOpenError(_)
+                | EventOpenOrCreateError::EventCreateError(_)
+                | EventOpenOrCreateError::SystemInFlux => self.open_error(service, e.to_string()),
             })
             .and_then(|factory| self.exact_qos(service, factory, qos))
     }
@@ -701,7 +688,22 @@ impl Connector {
         PreciseListener::new(listener).map_err(|e| self.port_error(service, port, e))
     }
 
-    fn port_error(&self, service: &str, port: &'static str, detail: String) -> ConnectError {
+    /// iceoryx2 could not open or create `service` of this robot.
+    pub(crate) fn open_error(&self, service: &str, detail: String) -> ConnectError {
+        ConnectError::ServiceOpen {
+            robot: self.robot.clone(),
+            service: service.to_owned(),
+            detail,
+        }
+    }
+
+    /// iceoryx2 could not create `port` on `service` of this robot.
+    pub(crate) fn port_error(
+        &self,
+        service: &str,
+        port: &'static str,
+        detail: String,
+    ) -> ConnectError {
         ConnectError::PortCreate {
             robot: self.robot.clone(),
             service: service.to_owned(),

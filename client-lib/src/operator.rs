@@ -119,11 +119,7 @@ fn channel_factory(c: &Connector, node: &IpcNode, service: &str) -> Result<Facto
         .max_response_buffer_size(q.max_response_buffer_size)
         .max_nodes(q.max_nodes)
         .open_or_create()
-        .map_err(|e| ConnectError::ServiceOpen {
-            robot: c.robot.clone(),
-            service: service.to_owned(),
-            detail: e.to_string(),
-        })
+        .map_err(|e| c.open_error(service, e.to_string()))
 }
 
 /// A name no other operator has: pid, a per-process counter and the clock.
@@ -158,12 +154,7 @@ impl OperatorClient {
         let client = factory
             .client_builder()
             .create()
-            .map_err(|e| ConnectError::PortCreate {
-                robot: c.robot.clone(),
-                service: service.clone(),
-                port: "operator client",
-                detail: e.to_string(),
-            })?;
+            .map_err(|e| c.port_error(&service, "operator client", e.to_string()))?;
         Ok(Self {
             client,
             factory,
