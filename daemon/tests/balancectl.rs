@@ -607,13 +607,16 @@ fn a_request_taken_but_never_answered_exits_1_and_never_claims_acceptance() {
     let prefix = prefix("lost");
     let daemon = FakeDaemon::judging(&prefix, Some(sample_telemetry()), no_verdict);
 
-    let out = balancectl(&prefix, &["--timeout-ms", "300", "disarm"]);
+    // Long enough for the fake daemon to take the request on a loaded machine (300 ms once
+    // was not, beside four builds): the wait that matters is the one for a verdict that never
+    // comes, and it ends at the timeout whatever its length.
+    let out = balancectl(&prefix, &["--timeout-ms", "2000", "disarm"]);
     let err = text(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(daemon.next_setpoint().is_some(), "the daemon took it");
     assert!(
         err.contains(&format!(
-            "sent disarm (request disarm) to robot {ROBOT}, but no verdict came within 300 ms"
+            "sent disarm (request disarm) to robot {ROBOT}, but no verdict came within 2000 ms"
         )),
         "{err}"
     );
