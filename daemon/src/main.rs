@@ -25,12 +25,9 @@ static ALLOCATOR: PoolAllocator = PoolAllocator;
 /// Records the ring holds before the statistics thread must catch up: 16 s at 1 kHz.
 const RING_CAPACITY: usize = 16_384;
 
+/// Real-time balancing daemon for a two-wheeled robot
 #[derive(Parser, Debug)]
-#[command(
-    name = "balanced",
-    version,
-    about = "Real-time balancing daemon for a two-wheeled robot"
-)]
+#[command(name = "balanced", version)]
 struct Args {
     /// The daemon config (config/balanced.toml).
     #[arg(long, value_name = "FILE", required_unless_present = "check_config")]

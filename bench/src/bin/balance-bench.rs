@@ -13,12 +13,9 @@ use balance_bench::suite;
 use balance_client::IpcSettings;
 use clap::{Parser, Subcommand};
 
+/// Latency benchmarks of balanced
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-bench",
-    version,
-    about = "Latency benchmarks of balanced"
-)]
+#[command(name = "balance-bench", version)]
 struct Args {
     #[command(subcommand)]
     command: Cmd,

@@ -39,12 +39,9 @@ use balanced::stats::Stage;
 use clap::Parser;
 use hdrhistogram::Histogram;
 
+/// Trajectory and latency figures of a closed-loop run
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-report",
-    version,
-    about = "Trajectory and latency figures of a closed-loop run"
-)]
+#[command(name = "balance-report", version)]
 struct Args {
     /// The plant's trajectory CSV (`balance-plant --out`, or `balance-sim run`'s).
     #[arg(long, value_name = "CSV")]

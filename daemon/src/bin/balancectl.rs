@@ -88,14 +88,10 @@ const MAX_WAIT_MS: u64 = 3_600_000;
 /// setpoint.
 const FAULT_WINDOW_MS: u64 = 1000;
 
+/// Inspect and command a running balanced daemon
 #[derive(Parser, Debug)]
-#[command(
-    name = "balancectl",
-    version,
-    about = "Inspect and command a running balanced daemon",
-    arg_required_else_help = true,
-    after_help = EXIT_CODES
-)]
+#[command(name = "balancectl", version)]
+#[command(arg_required_else_help = true, after_help = EXIT_CODES)]
 struct Cli {
     /// Robot whose daemon to talk to (the daemon's `robot_name`).
     #[arg(long, global = true, value_name = "NAME", default_value = "sim")]
