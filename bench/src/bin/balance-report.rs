@@ -356,27 +356,24 @@ fn estimate_figure(
     Ok(estimate_png)
 }
 
+/// The file an optional flag names, loaded by `load` when the flag was given; an error names
+/// the flag, so that it says which of the files did not load.
+fn load_given<T, E: std::fmt::Display>(
+    path: Option<&Path>,
+    flag: &str,
+    load: impl FnOnce(&Path) -> Result<T, E>,
+) -> Result<Option<T>, String> {
+    path.map(load)
+        .transpose()
+        .map_err(|e| format!("{flag}: {e}"))
+}
+
 fn run(args: &Args) -> Result<(), String> {
     std::fs::create_dir_all(&args.out_dir)
         .map_err(|e| format!("{}: cannot create: {e}", args.out_dir.display()))?;
-    let scenario = args
-        .scenario
-        .as_deref()
-        .map(Scenario::load)
-        .transpose()
-        .map_err(|e| format!("--scenario: {e}"))?;
-    let config = args
-        .config
-        .as_deref()
-        .map(DaemonConfig::load)
-        .transpose()
-        .map_err(|e| format!("--config: {e}"))?;
-    let record = args
-        .record
-        .as_deref()
-        .map(read_record_csv)
-        .transpose()
-        .map_err(|e| format!("--record: {e}"))?;
+    let scenario = load_given(args.scenario.as_deref(), "--scenario", Scenario::load)?;
+    let config = load_given(args.config.as_deref(), "--config", DaemonConfig::load)?;
+    let record = load_given(args.record.as_deref(), "--record", read_record_csv)?;
     let controller = args
         .controller
         .clone()
@@ -392,12 +389,7 @@ fn run(args: &Args) -> Result<(), String> {
     let name = args.scenario.as_deref().map(scenario_name);
     let ran = what_ran(name.as_deref(), controller.as_deref(), length_s);
 
-    let truth = args
-        .truth
-        .as_deref()
-        .map(truth_log::read)
-        .transpose()
-        .map_err(|e| format!("--truth: {e}"))?;
+    let truth = load_given(args.truth.as_deref(), "--truth", truth_log::read)?;
 
     let (spans, reference) = trajectory_overlays(
         scenario.as_ref(),
