@@ -35,6 +35,8 @@ pub mod pingpong;
 pub mod plot;
 pub mod procs;
 pub mod product;
+#[cfg(test)]
+mod record_fixture;
 pub mod report;
 pub mod results;
 pub mod simulator;

@@ -506,18 +506,9 @@ mod tests {
         use balance_plant::daemon_record::RecordGap;
         let cycle = |seq: u64, session_id: u64, mode: Mode, fault: FaultCode| {
             RecordRow::Cycle(RecordedCycle {
-                line: seq as usize + 1,
-                t_s: 0.0,
-                seq,
-                session_id,
-                stamp_ns: seq * 1_000_000,
-                state: [0.0; 6],
-                x_d: Some(0.0),
-                psi_d: Some(0.0),
-                currents: balance_control::WheelCurrents::ZERO,
                 mode: mode.code(),
                 fault: fault.code(),
-                flags: 0,
+                ..crate::record_fixture::cycle(seq, session_id)
             })
         };
         let (balancing, stale, fall) = (

@@ -428,6 +428,10 @@ fn run(args: &Args) -> Result<(), String> {
 }
 
 #[cfg(test)]
+#[path = "../record_fixture.rs"]
+mod record_fixture;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -463,18 +467,10 @@ mod tests {
         };
         let cycle = |seq: u64, session_id: u64, mode: Mode, x_d: f64, psi_d: f64| {
             RecordRow::Cycle(RecordedCycle {
-                line: seq as usize + 1,
-                t_s: 0.0,
-                seq,
-                session_id,
-                stamp_ns: seq * 1_000_000,
-                state: [0.0; 6],
                 x_d: Some(x_d),
                 psi_d: Some(psi_d),
-                currents: balance_control::WheelCurrents::ZERO,
                 mode: mode.code(),
-                fault: 0,
-                flags: 0,
+                ..record_fixture::cycle(seq, session_id)
             })
         };
         // An earlier plant's session first, then this plant's: step k is seq k + 1, and the
@@ -535,18 +531,10 @@ mod tests {
         // time 0.001; seq 101 at 9001 is long after the plant stopped at 5000.
         let cycle = |seq: u64, session_id: u64, stamp_ns: u64| {
             RecordRow::Cycle(RecordedCycle {
-                line: seq as usize + 1,
-                t_s: 0.0,
-                seq,
-                session_id,
                 stamp_ns,
-                state: [0.0; 6],
                 x_d: None,
                 psi_d: None,
-                currents: balance_control::WheelCurrents::ZERO,
-                mode: 0,
-                fault: 0,
-                flags: 0,
+                ..record_fixture::cycle(seq, session_id)
             })
         };
         let record = Record {
