@@ -339,21 +339,24 @@ impl<'a> Report<'a> {
         self.out.push('\n');
     }
 
+    /// `text` and the blank line that ends a Markdown paragraph, heading or list.
+    fn paragraph(&mut self, text: &str) {
+        self.line(text);
+        self.line("");
+    }
+
     /// A table's legend and the blank line after it, when there is one.
     fn legend(&mut self, legend: Option<String>) {
         if let Some(legend) = legend {
-            self.line(&legend);
-            self.line("");
+            self.paragraph(&legend);
         }
     }
 
     fn title(&mut self) {
         let o = &self.r.options;
-        self.line("# balanced latency suite");
-        self.line("");
-        self.line(&format!("`{}`", o.command_line));
-        self.line("");
-        self.line(&format!(
+        self.paragraph("# balanced latency suite");
+        self.paragraph(&format!("`{}`", o.command_line));
+        self.paragraph(&format!(
             "{} Hz, {} s per floor and product row{}, control side CPU {} at SCHED_FIFO {}, \
              plant side CPU {} at {}; load: {}. Suite wall time {:.0} s. Latencies in µs; \
              percentiles are HdrHistogram values (3 significant digits).",
@@ -367,7 +370,6 @@ impl<'a> Report<'a> {
             self.r.load.as_deref().unwrap_or("none"),
             self.r.wall.as_secs_f64()
         ));
-        self.line("");
     }
 
     /// The one line near the top: how close the control loop runs to the machine's limit.
@@ -384,14 +386,12 @@ impl<'a> Report<'a> {
         let period_us = 1e6 / f64::from(rate_hz.max(1));
         let name = event.map_or("on-state trigger, event wait", |row| &row.name);
         let line = headroom_line(name, e2e, self.timer_floor(), period_us, budget_us);
-        self.line(&line);
-        self.line("");
+        self.paragraph(&line);
     }
 
     fn machine(&mut self) {
         let m = &self.r.machine;
-        self.line("## Machine");
-        self.line("");
+        self.paragraph("## Machine");
         self.out.push_str(&header(&["", ""]));
         for (k, v) in [
             ("kernel", format!("{} ({})", m.kernel, m.kernel_version)),
@@ -414,8 +414,7 @@ impl<'a> Report<'a> {
     }
 
     fn floors(&mut self) {
-        self.line("## Floors (same run)");
-        self.line("");
+        self.paragraph("## Floors (same run)");
         let table = quantile_columns(&["floor", "samples"], &["notes"]);
         self.out.push_str(&table);
         for f in &self.r.floors {
@@ -454,16 +453,14 @@ impl<'a> Report<'a> {
     }
 
     fn product(&mut self) {
-        self.line("## The product: balanced + balance-plant (paper-nominal, realtime)");
-        self.line("");
-        self.line(
+        self.paragraph("## The product: balanced + balance-plant (paper-nominal, realtime)");
+        self.paragraph(
             "Separate processes over iceoryx2; end-to-end is the plant's state stamp → the \
              daemon's command published (daemon `--hlog`); misses are the daemon report's \
              deadline misses over its cycles; CPU is the control thread's CPU time over the \
              plant's run; spin duty is the daemon's own count of time spent spinning over its \
              run, and for the hybrid wait the waits its spin-duty cap sent to the event.",
         );
-        self.line("");
         self.product_table();
         self.product_stages();
         self.product_notes();
@@ -515,8 +512,7 @@ impl<'a> Report<'a> {
         let e2e_counts = self.ran().map(|(_, run)| samples(run.stage("end_to_end")));
         self.legend(tail_legend(e2e_counts, EVERY_PERCENTILE, EQUALS_MAX));
         if !sources.is_empty() {
-            self.line(&format!("CPU source: {}.", sources.join("; ")));
-            self.line("");
+            self.paragraph(&format!("CPU source: {}.", sources.join("; ")));
         }
         for s in skipped {
             self.line(&s);
@@ -526,8 +522,7 @@ impl<'a> Report<'a> {
 
     /// Each product row's stages: where its end-to-end time went.
     fn product_stages(&mut self) {
-        self.line("Stages (p50 / p99 / max, µs):");
-        self.line("");
+        self.paragraph("Stages (p50 / p99 / max, µs):");
         self.out.push_str(&header(&[
             "wait strategy",
             "wake latency",
@@ -675,9 +670,8 @@ impl<'a> Report<'a> {
     }
 
     fn recording(&mut self) {
-        self.line("## The cost of recording (event wait, `--record` off, CSV, MCAP)");
-        self.line("");
-        self.line(
+        self.paragraph("## The cost of recording (event wait, `--record` off, CSV, MCAP)");
+        self.paragraph(
             "The event row again, three times back to back: without `--record`, with a CSV \
              record and with an MCAP record (zstd chunks). The statistics thread writes the \
              record, never the control thread, so recording should show in the statistics \
@@ -687,7 +681,6 @@ impl<'a> Report<'a> {
              gives. Bytes per cycle is the record file's size over the cycles it holds, header, \
              MCAP summary and index included.",
         );
-        self.line("");
         self.out.push_str(&recording_table(&self.r.recordings));
         self.line("");
         let counts = self
@@ -700,15 +693,13 @@ impl<'a> Report<'a> {
         let timer = self.timer_floor();
         if let Some(summary) = recording_summary(&self.r.recordings, self.r.options.rate_hz, timer)
         {
-            self.line(&summary);
-            self.line("");
+            self.paragraph(&summary);
         }
     }
 
     fn drivers(&mut self) {
-        self.line("## Drivers: Rust and Python");
-        self.line("");
-        self.line(
+        self.paragraph("## Drivers: Rust and Python");
+        self.paragraph(
             "The event row's daemon (on-state trigger, event wait, 1 kHz, budget 500 µs) served \
              by two motor drivers in turn, each on the plant side's CPU and priority: \
              balance-plant, the Rust `Driver` with the simulated robot behind it, and the Python \
@@ -720,7 +711,6 @@ impl<'a> Report<'a> {
              (stamp → command published, exit report). Driver CPU is the driver process's CPU \
              time over its life, start-up (the interpreter, imports, iceoryx2 node) included.",
         );
-        self.line("");
         self.out.push_str(&drivers_table(&self.r.drivers));
         self.line("");
         let counts = self
@@ -737,8 +727,7 @@ impl<'a> Report<'a> {
         ));
         let timer = self.timer_floor();
         if let Some(summary) = drivers_summary(&self.r.drivers, timer) {
-            self.line(&summary);
-            self.line("");
+            self.paragraph(&summary);
         }
         for row in &self.r.drivers {
             if let Ok(run) = &row.outcome {
@@ -749,9 +738,8 @@ impl<'a> Report<'a> {
     }
 
     fn chain(&mut self) {
-        self.line("## The hardware chain: IMU sample → torque frame on the bus");
-        self.line("");
-        self.line(
+        self.paragraph("## The hardware chain: IMU sample → torque frame on the bus");
+        self.paragraph(
             "The drivers' daemon (on-state trigger, event wait, 1 kHz, budget 500 µs) served by \
              balance-odrive, the real robot's driver, on emulated hardware (`balance-plant --mode \
              hardware`: two ODrive axes on a Unix-datagram CAN bus and an IIO IMU around the \
@@ -762,7 +750,6 @@ impl<'a> Report<'a> {
              for the answer. The driver runs on the plant side's CPU and priority; the emulator \
              at the plant side's priority on any CPU.",
         );
-        self.line("");
         self.out.push_str(&chain_table(&self.r.chain));
         self.line("");
         if let Ok(run) = &self.r.chain {
@@ -771,15 +758,13 @@ impl<'a> Report<'a> {
                 &[0, 2, 3],
                 "the value equals the row's max, not a tail estimate",
             ));
-            self.line(&format!("- balance-odrive: `{}`", run.driver_line));
-            self.line("");
+            self.paragraph(&format!("- balance-odrive: `{}`", run.driver_line));
         }
     }
 
     fn fleet(&mut self) {
-        self.line("## The fleet bridge: balance-zenoh on against off");
-        self.line("");
-        self.line(
+        self.paragraph("## The fleet bridge: balance-zenoh on against off");
+        self.paragraph(
             "The event row's pair twice, one run after the other: without a bridge, and with \
              `balance-zenoh --state-hz 1000` (every cycle, the worst case; the default is 50 Hz) \
              at normal priority on the plant side's CPU, publishing to a zenoh subscriber in \
@@ -790,12 +775,11 @@ impl<'a> Report<'a> {
              bridge can read it; zenoh's own loopback hop is about a tenth of a millisecond. \
              Relay CPU is the bridge's CPU time over its life.",
         );
-        self.line("");
         self.out.push_str(&fleet_table(&self.r.fleet));
         self.line("");
         if let Ok(run) = &self.r.fleet {
             let (off, on) = (&run.off, &run.on);
-            self.line(&format!(
+            self.paragraph(&format!(
                 "- Goal, no measurable change to the loop with the relay on — {}: end-to-end \
                  p99 {} µs on against {} µs off (within 10 % + 5 µs), misses {:.4} % against \
                  {:.4} % (within 0.01 points).",
@@ -805,17 +789,14 @@ impl<'a> Report<'a> {
                 on.miss_rate() * 100.0,
                 off.miss_rate() * 100.0,
             ));
-            self.line("");
         }
     }
 
     fn ratios(&mut self) {
-        self.line("## Ratios: product ÷ floor, per percentile");
-        self.line("");
+        self.paragraph("## Ratios: product ÷ floor, per percentile");
         let rows = self.ratio_rows();
         if rows.is_empty() {
-            self.line("No product row ran, so there is nothing to compare.");
-            self.line("");
+            self.paragraph("No product row ran, so there is nothing to compare.");
             return;
         }
         let table = quantile_columns(&["product row", "floor"], &[]);
@@ -839,8 +820,7 @@ impl<'a> Report<'a> {
     }
 
     fn scaling(&mut self) {
-        self.line("## Scaling");
-        self.line("");
+        self.paragraph("## Scaling");
         self.scaling_rates();
         self.scaling_rbf();
         self.scaling_robots();
@@ -849,8 +829,7 @@ impl<'a> Report<'a> {
 
     fn scaling_rates(&mut self) {
         let r = self.r;
-        self.line("### Control rate (on-state trigger, event wait)");
-        self.line("");
+        self.paragraph("### Control rate (on-state trigger, event wait)");
         self.out.push_str(&quantile_columns(
             &["rate", "budget µs", "samples"],
             &["deadline misses", "control thread CPU", "plant"],
@@ -903,8 +882,7 @@ impl<'a> Report<'a> {
     }
 
     fn scaling_rbf(&mut self) {
-        self.line("### AHSMC step against RBF width l (in-process, median of batch means)");
-        self.line("");
+        self.paragraph("### AHSMC step against RBF width l (in-process, median of batch means)");
         match &self.r.rbf {
             Ok(timings) => {
                 self.out.push_str(&header(&[
@@ -946,8 +924,7 @@ impl<'a> Report<'a> {
 
     fn scaling_robots(&mut self) {
         let r = self.r;
-        self.line("### N daemon + plant pairs on this machine (event wait, all daemons on the control CPU)");
-        self.line("");
+        self.paragraph("### N daemon + plant pairs on this machine (event wait, all daemons on the control CPU)");
         self.out.push_str(&header(&[
             "N",
             "cycles",
@@ -1008,8 +985,7 @@ impl<'a> Report<'a> {
     }
 
     fn scaling_lockstep(&mut self) {
-        self.line("### Lockstep over IPC against the in-process simulator");
-        self.line("");
+        self.paragraph("### Lockstep over IPC against the in-process simulator");
         self.out
             .push_str(&header(&["path", "cycles", "seconds", "cycles/s"]));
         for row in &self.r.lockstep {
@@ -1026,8 +1002,7 @@ impl<'a> Report<'a> {
     }
 
     fn goals(&mut self) {
-        self.line("## Goals");
-        self.line("");
+        self.paragraph("## Goals");
         let verdicts = [
             self.event_p50_verdict(),
             self.hybrid_verdict(),
@@ -1159,14 +1134,12 @@ impl<'a> Report<'a> {
                 );
             }
             s.push('.');
-            self.line(&s);
-            self.line("");
+            self.paragraph(&s);
         }
     }
 
     fn files(&mut self) {
-        self.line("## Files");
-        self.line("");
+        self.paragraph("## Files");
         self.line(
             "`latency.png` (all rows on one chart), one HdrHistogram interval log per row \
              (`<row>.hlog`: floors with tags `lateness`, `latency`, `one_way`, `round_trip`; \
