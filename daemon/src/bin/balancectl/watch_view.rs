@@ -314,6 +314,16 @@ fn series<'p>(
         .collect()
 }
 
+/// `points` joined by a line in `color`, drawn in braille dots: the finest a terminal gives.
+fn braille_line<'a>(name: &'a str, color: Color, points: &'a [(f64, f64)]) -> Dataset<'a> {
+    Dataset::default()
+        .name(name)
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(Style::new().fg(color))
+        .data(points)
+}
+
 /// x and x_d on one time axis (seconds of daemon uptime) and one scale.
 fn position_chart<'a>(t: &Telemetry, x: &'a [(f64, f64)], x_d: &'a [(f64, f64)]) -> Chart<'a> {
     let (lo, hi) = finite_range(x.iter().chain(x_d).map(|&(_, v)| v)).unwrap_or((0.0, 0.0));
@@ -337,18 +347,8 @@ fn position_chart<'a>(t: &Telemetry, x: &'a [(f64, f64)], x_d: &'a [(f64, f64)])
         Span::raw(" "),
     ]);
     Chart::new(vec![
-        Dataset::default()
-            .name("x_d")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Yellow))
-            .data(x_d),
-        Dataset::default()
-            .name("x")
-            .marker(Marker::Braille)
-            .graph_type(GraphType::Line)
-            .style(Style::new().fg(Color::Cyan))
-            .data(x),
+        braille_line("x_d", Color::Yellow, x_d),
+        braille_line("x", Color::Cyan, x),
     ])
     .block(Block::bordered().title(title))
     .x_axis(
@@ -484,18 +484,23 @@ mod tests {
         history
     }
 
+    /// The view of robot `sim` with fresh telemetry, refreshed every 100 ms.
+    fn fresh_view<'a>(history: &'a History, latest: &'a Telemetry) -> WatchView<'a> {
+        WatchView {
+            robot: "sim",
+            history,
+            latest,
+            stale_for: None,
+            refresh: Duration::from_millis(100),
+        }
+    }
+
     #[test]
     fn the_frame_shows_the_robot_the_mode_and_the_last_transition() {
         let messages: Vec<_> = (1..=20).map(|i| telemetry(i, 0.001 * i as f64)).collect();
         let history = history_of(&messages);
         let latest = telemetry(21, 0.0123);
-        let view = WatchView {
-            robot: "sim",
-            history: &history,
-            latest: &latest,
-            stale_for: None,
-            refresh: Duration::from_millis(100),
-        };
+        let view = fresh_view(&history, &latest);
         let screen = draw(&view, 120, 32).join("\n");
         for expected in [
             "robot sim",
@@ -553,13 +558,7 @@ mod tests {
     fn the_pitch_sparkline_rises_with_the_pitch_from_the_left() {
         let messages: Vec<_> = (1..=8).map(|i| telemetry(i, 0.01 * i as f64)).collect();
         let history = history_of(&messages);
-        let view = WatchView {
-            robot: "sim",
-            history: &history,
-            latest: &messages[7],
-            stale_for: None,
-            refresh: Duration::from_millis(100),
-        };
+        let view = fresh_view(&history, &messages[7]);
         let heights = bar_heights(&draw(&view, 80, 24), "\u{3b8} pitch");
         assert!(heights[..8].windows(2).all(|w| w[0] <= w[1]), "{heights:?}");
         assert!(heights[0] < heights[7], "{heights:?}");
@@ -581,13 +580,7 @@ mod tests {
             })
             .collect();
         let history = history_of(&messages);
-        let view = WatchView {
-            robot: "sim",
-            history: &history,
-            latest: &messages[199],
-            stale_for: None,
-            refresh: Duration::from_millis(100),
-        };
+        let view = fresh_view(&history, &messages[199]);
         let heights = bar_heights(&draw(&view, 80, 24), "i_L");
         assert!(heights.len() < 50, "the block is narrower than the rise");
         assert!(heights.windows(2).all(|w| w[0] <= w[1]), "{heights:?}");
@@ -602,11 +595,8 @@ mod tests {
         let latest = telemetry(1, 0.0);
         let history = history_of(&[latest]);
         let view = WatchView {
-            robot: "sim",
-            history: &history,
-            latest: &latest,
             stale_for: Some(Duration::from_millis(2500)),
-            refresh: Duration::from_millis(100),
+            ..fresh_view(&history, &latest)
         };
         // Narrow: the warning comes before anything a narrow terminal cuts off.
         let screen = draw(&view, 60, 24).join("\n");
@@ -623,13 +613,7 @@ mod tests {
         broken.command_a = [f64::NAN, f64::NEG_INFINITY];
         let history = history_of(&[broken, telemetry(2, 0.1)]);
         for (width, height) in [(1, 1), (10, 5), (80, 24)] {
-            let view = WatchView {
-                robot: "sim",
-                history: &history,
-                latest: &broken,
-                stale_for: None,
-                refresh: Duration::from_millis(100),
-            };
+            let view = fresh_view(&history, &broken);
             let screen = draw(&view, width, height);
             assert_eq!(screen.len(), usize::from(height));
         }
