@@ -1503,89 +1503,92 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String
     ))
 }
 
+/// A table of the one row `name`: `row`'s cells after the name, or why there are none in the
+/// first cell and the others left empty.
+fn one_row_table(columns: &[&str], name: &str, row: Result<String, &String>) -> String {
+    let mut out = header(columns);
+    let _ = match row {
+        Ok(cells) => writeln!(out, "| {name} | {cells} |"),
+        Err(why) => writeln!(out, "| {name} | {why} |{}", " |".repeat(columns.len() - 2)),
+    };
+    out
+}
+
 /// The fleet table: the relay's latency and CPU, the loop off and on.
 fn fleet_table(fleet: &Result<FleetRun, String>) -> String {
-    let mut out = header(&[
-        "row",
-        "cycles relayed",
-        "relay p50",
-        "relay p99",
-        "relay max",
-        "relay CPU",
-        "loop p99 off",
-        "loop p99 on",
-        "misses off",
-        "misses on",
-    ]);
-    let name = "balanced + balance-plant + balance-zenoh → zenoh subscriber";
-    match fleet {
-        Err(why) => {
-            let _ = writeln!(out, "| {name} | {why} | | | | | | | | |");
-        }
-        Ok(r) => {
-            let p = r.relay_percentiles().unwrap_or_default();
-            let cpu = r
-                .relay_cpu
-                .map_or("–".to_string(), |c| format!("{:.1} %", c * 100.0));
-            let _ = writeln!(
-                out,
-                "| {name} | {} | {} | {} | {} | {cpu} | {} | {} | {} of {} | {} of {} |",
-                r.received,
-                ns_cell(p[0], 0, r.received),
-                ns_cell(p[2], 2, r.received),
-                fmt_us(p[5] as f64 / 1e3),
-                ns_cell(r.off.end_to_end.p99, 2, r.off.end_to_end.samples),
-                ns_cell(r.on.end_to_end.p99, 2, r.on.end_to_end.samples),
-                r.off.deadline_misses,
-                r.off.cycles,
-                r.on.deadline_misses,
-                r.on.cycles,
-            );
-        }
-    }
-    out
+    let row = fleet.as_ref().map(|r| {
+        let p = r.relay_percentiles().unwrap_or_default();
+        let cpu = r
+            .relay_cpu
+            .map_or("–".to_string(), |c| format!("{:.1} %", c * 100.0));
+        format!(
+            "{} | {} | {} | {} | {cpu} | {} | {} | {} of {} | {} of {}",
+            r.received,
+            ns_cell(p[0], 0, r.received),
+            ns_cell(p[2], 2, r.received),
+            fmt_us(p[5] as f64 / 1e3),
+            ns_cell(r.off.end_to_end.p99, 2, r.off.end_to_end.samples),
+            ns_cell(r.on.end_to_end.p99, 2, r.on.end_to_end.samples),
+            r.off.deadline_misses,
+            r.off.cycles,
+            r.on.deadline_misses,
+            r.on.cycles,
+        )
+    });
+    one_row_table(
+        &[
+            "row",
+            "cycles relayed",
+            "relay p50",
+            "relay p99",
+            "relay max",
+            "relay CPU",
+            "loop p99 off",
+            "loop p99 on",
+            "misses off",
+            "misses on",
+        ],
+        "balanced + balance-plant + balance-zenoh → zenoh subscriber",
+        row,
+    )
 }
 
 /// The chain table: one row, "not run: …" or "failed: …" in place of numbers.
 fn chain_table(chain: &Result<ChainRun, String>) -> String {
-    let mut out = header(&[
-        "row",
-        "torque frames timed",
-        "chain p50",
-        "chain p99",
-        "chain p99.9",
-        "chain max",
-        "daemon end-to-end p50",
-        "daemon end-to-end p99",
-        "robot",
-    ]);
-    let name = "balanced + balance-odrive + emulated ODrive axes and IIO IMU";
-    match chain {
-        Err(why) => {
-            let _ = writeln!(out, "| {name} | {why} | | | | | | | |");
-        }
-        Ok(r) => {
-            let c = &r.chain;
-            let us = |v: u64| v as f64;
-            let robot = match r.upright {
-                Upright::StayedUp => "upright".to_string(),
-                Upright::Fell(t) => format!("**fell at {t:.2} s**"),
-                Upright::NotReleased => "**never released**".to_string(),
-            };
-            let _ = writeln!(
-                out,
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {robot} |",
-                c.count,
-                cell(us(c.p50_us), 0, c.count),
-                cell(us(c.p99_us), 2, c.count),
-                cell(us(c.p999_us), 3, c.count),
-                fmt_us(us(c.max_us)),
-                ns_cell(r.end_to_end.p50, 0, r.end_to_end.samples),
-                ns_cell(r.end_to_end.p99, 2, r.end_to_end.samples),
-            );
-        }
-    }
-    out
+    let row = chain.as_ref().map(|r| {
+        let c = &r.chain;
+        let us = |v: u64| v as f64;
+        let robot = match r.upright {
+            Upright::StayedUp => "upright".to_string(),
+            Upright::Fell(t) => format!("**fell at {t:.2} s**"),
+            Upright::NotReleased => "**never released**".to_string(),
+        };
+        format!(
+            "{} | {} | {} | {} | {} | {} | {} | {robot}",
+            c.count,
+            cell(us(c.p50_us), 0, c.count),
+            cell(us(c.p99_us), 2, c.count),
+            cell(us(c.p999_us), 3, c.count),
+            fmt_us(us(c.max_us)),
+            ns_cell(r.end_to_end.p50, 0, r.end_to_end.samples),
+            ns_cell(r.end_to_end.p99, 2, r.end_to_end.samples),
+        )
+    });
+    one_row_table(
+        &[
+            "row",
+            "torque frames timed",
+            "chain p50",
+            "chain p99",
+            "chain p99.9",
+            "chain max",
+            "daemon end-to-end p50",
+            "daemon end-to-end p99",
+            "robot",
+        ],
+        "balanced + balance-odrive + emulated ODrive axes and IIO IMU",
+        row,
+    )
 }
 
 /// The daemon's spin duty, and for the hybrid wait its cap and the waits it sent to the event.
