@@ -206,6 +206,14 @@ impl Measured {
             samples: h?.len(),
         })
     }
+
+    /// The p50 and p99 cells, µs, each with the digits its sample count resolves.
+    fn p50_p99(&self) -> [String; 2] {
+        [
+            cell(self.p[0], 0, self.samples),
+            cell(self.p[2], 2, self.samples),
+        ]
+    }
 }
 
 /// A product row against its floor.
@@ -1402,11 +1410,8 @@ fn recording_summary(
         )
     };
     let noise = timer.map_or(String::new(), |t| {
-        format!(
-            " (the timer floor of this run, the host's noise: p50 {} µs, p99 {} µs)",
-            cell(t.p[0], 0, t.samples),
-            cell(t.p[2], 2, t.samples)
-        )
+        let [p50, p99] = t.p50_p99();
+        format!(" (the timer floor of this run, the host's noise: p50 {p50} µs, p99 {p99} µs)")
     });
     Some(format!(
         "In this run MCAP took {mcap_b:.1} bytes a cycle, {:.2}× the CSV's {csv_b:.1} \
@@ -1483,11 +1488,8 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String
     };
     let (rust, python) = (ran("driver-rust")?, ran("driver-python")?);
     let noise = timer.map_or(String::new(), |t| {
-        format!(
-            "; the timer floor of this run, the host's noise, is p50 {} µs, p99 {} µs",
-            cell(t.p[0], 0, t.samples),
-            cell(t.p[2], 2, t.samples)
-        )
+        let [p50, p99] = t.p50_p99();
+        format!("; the timer floor of this run, the host's noise, is p50 {p50} µs, p99 {p99} µs")
     });
     Some(format!(
         "In this run the Python driver's round trip was p50 {} µs, p99 {} µs against the Rust \
