@@ -1656,11 +1656,14 @@ mod tests {
         ]
     }
 
+    fn line_starting<'a>(text: &'a str, start: &str) -> &'a str {
+        text.lines()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| panic!("no line starting {start:?} in\n{text}"))
+    }
+
     fn line_of<'a>(table: &'a str, label: &str) -> &'a str {
-        table
-            .lines()
-            .find(|l| l.starts_with(&format!("| {label} |")))
-            .unwrap_or_else(|| panic!("no row {label} in\n{table}"))
+        line_starting(table, &format!("| {label} |"))
     }
 
     #[test]
@@ -2141,24 +2144,15 @@ mod tests {
             line.contains("91 % of the 500 µs deadline budget"),
             "{line}"
         );
-        let rt = text
-            .lines()
-            .find(|l| l.starts_with("| RT throttling |"))
-            .unwrap();
+        let rt = line_starting(&text, "| RT throttling |");
         assert!(rt.contains("| off ("), "{rt}");
-        let periodic = text
-            .lines()
-            .find(|l| l.starts_with("| periodic trigger (budget"))
-            .unwrap();
+        let periodic = line_starting(&text, "| periodic trigger (budget");
         assert!(
             periodic.contains("| 1000 / 3000 (33.333 %), by design: each sample waits for"),
             "{periodic}"
         );
         assert!(periodic.contains("(≈ 500 µs at p50 here)"), "{periodic}");
-        let event = text
-            .lines()
-            .find(|l| l.starts_with("| on-state trigger, event wait (budget"))
-            .unwrap();
+        let event = line_starting(&text, "| on-state trigger, event wait (budget");
         assert!(
             event.contains("† | 460 |"),
             "p99.99 of 3000 is marked: {event}"
