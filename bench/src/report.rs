@@ -206,6 +206,14 @@ impl Measured {
             samples: h?.len(),
         })
     }
+
+    /// The p50 and p99 cells, µs, each with the digits its sample count resolves.
+    fn p50_p99(&self) -> [String; 2] {
+        [
+            cell(self.p[0], 0, self.samples),
+            cell(self.p[2], 2, self.samples),
+        ]
+    }
 }
 
 /// A product row against its floor.
@@ -339,21 +347,24 @@ impl<'a> Report<'a> {
         self.out.push('\n');
     }
 
+    /// `text` and the blank line that ends a Markdown paragraph, heading or list.
+    fn paragraph(&mut self, text: &str) {
+        self.line(text);
+        self.line("");
+    }
+
     /// A table's legend and the blank line after it, when there is one.
     fn legend(&mut self, legend: Option<String>) {
         if let Some(legend) = legend {
-            self.line(&legend);
-            self.line("");
+            self.paragraph(&legend);
         }
     }
 
     fn title(&mut self) {
         let o = &self.r.options;
-        self.line("# balanced latency suite");
-        self.line("");
-        self.line(&format!("`{}`", o.command_line));
-        self.line("");
-        self.line(&format!(
+        self.paragraph("# balanced latency suite");
+        self.paragraph(&format!("`{}`", o.command_line));
+        self.paragraph(&format!(
             "{} Hz, {} s per floor and product row{}, control side CPU {} at SCHED_FIFO {}, \
              plant side CPU {} at {}; load: {}. Suite wall time {:.0} s. Latencies in µs; \
              percentiles are HdrHistogram values (3 significant digits).",
@@ -367,7 +378,6 @@ impl<'a> Report<'a> {
             self.r.load.as_deref().unwrap_or("none"),
             self.r.wall.as_secs_f64()
         ));
-        self.line("");
     }
 
     /// The one line near the top: how close the control loop runs to the machine's limit.
@@ -384,14 +394,12 @@ impl<'a> Report<'a> {
         let period_us = 1e6 / f64::from(rate_hz.max(1));
         let name = event.map_or("on-state trigger, event wait", |row| &row.name);
         let line = headroom_line(name, e2e, self.timer_floor(), period_us, budget_us);
-        self.line(&line);
-        self.line("");
+        self.paragraph(&line);
     }
 
     fn machine(&mut self) {
         let m = &self.r.machine;
-        self.line("## Machine");
-        self.line("");
+        self.paragraph("## Machine");
         self.out.push_str(&header(&["", ""]));
         for (k, v) in [
             ("kernel", format!("{} ({})", m.kernel, m.kernel_version)),
@@ -414,8 +422,7 @@ impl<'a> Report<'a> {
     }
 
     fn floors(&mut self) {
-        self.line("## Floors (same run)");
-        self.line("");
+        self.paragraph("## Floors (same run)");
         let table = quantile_columns(&["floor", "samples"], &["notes"]);
         self.out.push_str(&table);
         for f in &self.r.floors {
@@ -454,16 +461,14 @@ impl<'a> Report<'a> {
     }
 
     fn product(&mut self) {
-        self.line("## The product: balanced + balance-plant (paper-nominal, realtime)");
-        self.line("");
-        self.line(
+        self.paragraph("## The product: balanced + balance-plant (paper-nominal, realtime)");
+        self.paragraph(
             "Separate processes over iceoryx2; end-to-end is the plant's state stamp → the \
              daemon's command published (daemon `--hlog`); misses are the daemon report's \
              deadline misses over its cycles; CPU is the control thread's CPU time over the \
              plant's run; spin duty is the daemon's own count of time spent spinning over its \
              run, and for the hybrid wait the waits its spin-duty cap sent to the event.",
         );
-        self.line("");
         self.product_table();
         self.product_stages();
         self.product_notes();
@@ -515,8 +520,7 @@ impl<'a> Report<'a> {
         let e2e_counts = self.ran().map(|(_, run)| samples(run.stage("end_to_end")));
         self.legend(tail_legend(e2e_counts, EVERY_PERCENTILE, EQUALS_MAX));
         if !sources.is_empty() {
-            self.line(&format!("CPU source: {}.", sources.join("; ")));
-            self.line("");
+            self.paragraph(&format!("CPU source: {}.", sources.join("; ")));
         }
         for s in skipped {
             self.line(&s);
@@ -526,8 +530,7 @@ impl<'a> Report<'a> {
 
     /// Each product row's stages: where its end-to-end time went.
     fn product_stages(&mut self) {
-        self.line("Stages (p50 / p99 / max, µs):");
-        self.line("");
+        self.paragraph("Stages (p50 / p99 / max, µs):");
         self.out.push_str(&header(&[
             "wait strategy",
             "wake latency",
@@ -675,9 +678,8 @@ impl<'a> Report<'a> {
     }
 
     fn recording(&mut self) {
-        self.line("## The cost of recording (event wait, `--record` off, CSV, MCAP)");
-        self.line("");
-        self.line(
+        self.paragraph("## The cost of recording (event wait, `--record` off, CSV, MCAP)");
+        self.paragraph(
             "The event row again, three times back to back: without `--record`, with a CSV \
              record and with an MCAP record (zstd chunks). The statistics thread writes the \
              record, never the control thread, so recording should show in the statistics \
@@ -687,7 +689,6 @@ impl<'a> Report<'a> {
              gives. Bytes per cycle is the record file's size over the cycles it holds, header, \
              MCAP summary and index included.",
         );
-        self.line("");
         self.out.push_str(&recording_table(&self.r.recordings));
         self.line("");
         let counts = self
@@ -700,15 +701,13 @@ impl<'a> Report<'a> {
         let timer = self.timer_floor();
         if let Some(summary) = recording_summary(&self.r.recordings, self.r.options.rate_hz, timer)
         {
-            self.line(&summary);
-            self.line("");
+            self.paragraph(&summary);
         }
     }
 
     fn drivers(&mut self) {
-        self.line("## Drivers: Rust and Python");
-        self.line("");
-        self.line(
+        self.paragraph("## Drivers: Rust and Python");
+        self.paragraph(
             "The event row's daemon (on-state trigger, event wait, 1 kHz, budget 500 µs) served \
              by two motor drivers in turn, each on the plant side's CPU and priority: \
              balance-plant, the Rust `Driver` with the simulated robot behind it, and the Python \
@@ -720,7 +719,6 @@ impl<'a> Report<'a> {
              (stamp → command published, exit report). Driver CPU is the driver process's CPU \
              time over its life, start-up (the interpreter, imports, iceoryx2 node) included.",
         );
-        self.line("");
         self.out.push_str(&drivers_table(&self.r.drivers));
         self.line("");
         let counts = self
@@ -737,8 +735,7 @@ impl<'a> Report<'a> {
         ));
         let timer = self.timer_floor();
         if let Some(summary) = drivers_summary(&self.r.drivers, timer) {
-            self.line(&summary);
-            self.line("");
+            self.paragraph(&summary);
         }
         for row in &self.r.drivers {
             if let Ok(run) = &row.outcome {
@@ -749,9 +746,8 @@ impl<'a> Report<'a> {
     }
 
     fn chain(&mut self) {
-        self.line("## The hardware chain: IMU sample → torque frame on the bus");
-        self.line("");
-        self.line(
+        self.paragraph("## The hardware chain: IMU sample → torque frame on the bus");
+        self.paragraph(
             "The drivers' daemon (on-state trigger, event wait, 1 kHz, budget 500 µs) served by \
              balance-odrive, the real robot's driver, on emulated hardware (`balance-plant --mode \
              hardware`: two ODrive axes on a Unix-datagram CAN bus and an IIO IMU around the \
@@ -762,7 +758,6 @@ impl<'a> Report<'a> {
              for the answer. The driver runs on the plant side's CPU and priority; the emulator \
              at the plant side's priority on any CPU.",
         );
-        self.line("");
         self.out.push_str(&chain_table(&self.r.chain));
         self.line("");
         if let Ok(run) = &self.r.chain {
@@ -771,15 +766,13 @@ impl<'a> Report<'a> {
                 &[0, 2, 3],
                 "the value equals the row's max, not a tail estimate",
             ));
-            self.line(&format!("- balance-odrive: `{}`", run.driver_line));
-            self.line("");
+            self.paragraph(&format!("- balance-odrive: `{}`", run.driver_line));
         }
     }
 
     fn fleet(&mut self) {
-        self.line("## The fleet bridge: balance-zenoh on against off");
-        self.line("");
-        self.line(
+        self.paragraph("## The fleet bridge: balance-zenoh on against off");
+        self.paragraph(
             "The event row's pair twice, one run after the other: without a bridge, and with \
              `balance-zenoh --state-hz 1000` (every cycle, the worst case; the default is 50 Hz) \
              at normal priority on the plant side's CPU, publishing to a zenoh subscriber in \
@@ -790,12 +783,11 @@ impl<'a> Report<'a> {
              bridge can read it; zenoh's own loopback hop is about a tenth of a millisecond. \
              Relay CPU is the bridge's CPU time over its life.",
         );
-        self.line("");
         self.out.push_str(&fleet_table(&self.r.fleet));
         self.line("");
         if let Ok(run) = &self.r.fleet {
             let (off, on) = (&run.off, &run.on);
-            self.line(&format!(
+            self.paragraph(&format!(
                 "- Goal, no measurable change to the loop with the relay on — {}: end-to-end \
                  p99 {} µs on against {} µs off (within 10 % + 5 µs), misses {:.4} % against \
                  {:.4} % (within 0.01 points).",
@@ -805,17 +797,14 @@ impl<'a> Report<'a> {
                 on.miss_rate() * 100.0,
                 off.miss_rate() * 100.0,
             ));
-            self.line("");
         }
     }
 
     fn ratios(&mut self) {
-        self.line("## Ratios: product ÷ floor, per percentile");
-        self.line("");
+        self.paragraph("## Ratios: product ÷ floor, per percentile");
         let rows = self.ratio_rows();
         if rows.is_empty() {
-            self.line("No product row ran, so there is nothing to compare.");
-            self.line("");
+            self.paragraph("No product row ran, so there is nothing to compare.");
             return;
         }
         let table = quantile_columns(&["product row", "floor"], &[]);
@@ -839,8 +828,7 @@ impl<'a> Report<'a> {
     }
 
     fn scaling(&mut self) {
-        self.line("## Scaling");
-        self.line("");
+        self.paragraph("## Scaling");
         self.scaling_rates();
         self.scaling_rbf();
         self.scaling_robots();
@@ -849,8 +837,7 @@ impl<'a> Report<'a> {
 
     fn scaling_rates(&mut self) {
         let r = self.r;
-        self.line("### Control rate (on-state trigger, event wait)");
-        self.line("");
+        self.paragraph("### Control rate (on-state trigger, event wait)");
         self.out.push_str(&quantile_columns(
             &["rate", "budget µs", "samples"],
             &["deadline misses", "control thread CPU", "plant"],
@@ -903,8 +890,7 @@ impl<'a> Report<'a> {
     }
 
     fn scaling_rbf(&mut self) {
-        self.line("### AHSMC step against RBF width l (in-process, median of batch means)");
-        self.line("");
+        self.paragraph("### AHSMC step against RBF width l (in-process, median of batch means)");
         match &self.r.rbf {
             Ok(timings) => {
                 self.out.push_str(&header(&[
@@ -946,8 +932,7 @@ impl<'a> Report<'a> {
 
     fn scaling_robots(&mut self) {
         let r = self.r;
-        self.line("### N daemon + plant pairs on this machine (event wait, all daemons on the control CPU)");
-        self.line("");
+        self.paragraph("### N daemon + plant pairs on this machine (event wait, all daemons on the control CPU)");
         self.out.push_str(&header(&[
             "N",
             "cycles",
@@ -1008,8 +993,7 @@ impl<'a> Report<'a> {
     }
 
     fn scaling_lockstep(&mut self) {
-        self.line("### Lockstep over IPC against the in-process simulator");
-        self.line("");
+        self.paragraph("### Lockstep over IPC against the in-process simulator");
         self.out
             .push_str(&header(&["path", "cycles", "seconds", "cycles/s"]));
         for row in &self.r.lockstep {
@@ -1026,8 +1010,7 @@ impl<'a> Report<'a> {
     }
 
     fn goals(&mut self) {
-        self.line("## Goals");
-        self.line("");
+        self.paragraph("## Goals");
         let verdicts = [
             self.event_p50_verdict(),
             self.hybrid_verdict(),
@@ -1159,14 +1142,12 @@ impl<'a> Report<'a> {
                 );
             }
             s.push('.');
-            self.line(&s);
-            self.line("");
+            self.paragraph(&s);
         }
     }
 
     fn files(&mut self) {
-        self.line("## Files");
-        self.line("");
+        self.paragraph("## Files");
         self.line(
             "`latency.png` (all rows on one chart), one HdrHistogram interval log per row \
              (`<row>.hlog`: floors with tags `lateness`, `latency`, `one_way`, `round_trip`; \
@@ -1429,11 +1410,8 @@ fn recording_summary(
         )
     };
     let noise = timer.map_or(String::new(), |t| {
-        format!(
-            " (the timer floor of this run, the host's noise: p50 {} µs, p99 {} µs)",
-            cell(t.p[0], 0, t.samples),
-            cell(t.p[2], 2, t.samples)
-        )
+        let [p50, p99] = t.p50_p99();
+        format!(" (the timer floor of this run, the host's noise: p50 {p50} µs, p99 {p99} µs)")
     });
     Some(format!(
         "In this run MCAP took {mcap_b:.1} bytes a cycle, {:.2}× the CSV's {csv_b:.1} \
@@ -1510,11 +1488,8 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String
     };
     let (rust, python) = (ran("driver-rust")?, ran("driver-python")?);
     let noise = timer.map_or(String::new(), |t| {
-        format!(
-            "; the timer floor of this run, the host's noise, is p50 {} µs, p99 {} µs",
-            cell(t.p[0], 0, t.samples),
-            cell(t.p[2], 2, t.samples)
-        )
+        let [p50, p99] = t.p50_p99();
+        format!("; the timer floor of this run, the host's noise, is p50 {p50} µs, p99 {p99} µs")
     });
     Some(format!(
         "In this run the Python driver's round trip was p50 {} µs, p99 {} µs against the Rust \
@@ -1530,89 +1505,92 @@ fn drivers_summary(rows: &[DriverRow], timer: Option<Measured>) -> Option<String
     ))
 }
 
+/// A table of the one row `name`: `row`'s cells after the name, or why there are none in the
+/// first cell and the others left empty.
+fn one_row_table(columns: &[&str], name: &str, row: Result<String, &String>) -> String {
+    let mut out = header(columns);
+    let _ = match row {
+        Ok(cells) => writeln!(out, "| {name} | {cells} |"),
+        Err(why) => writeln!(out, "| {name} | {why} |{}", " |".repeat(columns.len() - 2)),
+    };
+    out
+}
+
 /// The fleet table: the relay's latency and CPU, the loop off and on.
 fn fleet_table(fleet: &Result<FleetRun, String>) -> String {
-    let mut out = header(&[
-        "row",
-        "cycles relayed",
-        "relay p50",
-        "relay p99",
-        "relay max",
-        "relay CPU",
-        "loop p99 off",
-        "loop p99 on",
-        "misses off",
-        "misses on",
-    ]);
-    let name = "balanced + balance-plant + balance-zenoh → zenoh subscriber";
-    match fleet {
-        Err(why) => {
-            let _ = writeln!(out, "| {name} | {why} | | | | | | | | |");
-        }
-        Ok(r) => {
-            let p = r.relay_percentiles().unwrap_or_default();
-            let cpu = r
-                .relay_cpu
-                .map_or("–".to_string(), |c| format!("{:.1} %", c * 100.0));
-            let _ = writeln!(
-                out,
-                "| {name} | {} | {} | {} | {} | {cpu} | {} | {} | {} of {} | {} of {} |",
-                r.received,
-                ns_cell(p[0], 0, r.received),
-                ns_cell(p[2], 2, r.received),
-                fmt_us(p[5] as f64 / 1e3),
-                ns_cell(r.off.end_to_end.p99, 2, r.off.end_to_end.samples),
-                ns_cell(r.on.end_to_end.p99, 2, r.on.end_to_end.samples),
-                r.off.deadline_misses,
-                r.off.cycles,
-                r.on.deadline_misses,
-                r.on.cycles,
-            );
-        }
-    }
-    out
+    let row = fleet.as_ref().map(|r| {
+        let p = r.relay_percentiles().unwrap_or_default();
+        let cpu = r
+            .relay_cpu
+            .map_or("–".to_string(), |c| format!("{:.1} %", c * 100.0));
+        format!(
+            "{} | {} | {} | {} | {cpu} | {} | {} | {} of {} | {} of {}",
+            r.received,
+            ns_cell(p[0], 0, r.received),
+            ns_cell(p[2], 2, r.received),
+            fmt_us(p[5] as f64 / 1e3),
+            ns_cell(r.off.end_to_end.p99, 2, r.off.end_to_end.samples),
+            ns_cell(r.on.end_to_end.p99, 2, r.on.end_to_end.samples),
+            r.off.deadline_misses,
+            r.off.cycles,
+            r.on.deadline_misses,
+            r.on.cycles,
+        )
+    });
+    one_row_table(
+        &[
+            "row",
+            "cycles relayed",
+            "relay p50",
+            "relay p99",
+            "relay max",
+            "relay CPU",
+            "loop p99 off",
+            "loop p99 on",
+            "misses off",
+            "misses on",
+        ],
+        "balanced + balance-plant + balance-zenoh → zenoh subscriber",
+        row,
+    )
 }
 
 /// The chain table: one row, "not run: …" or "failed: …" in place of numbers.
 fn chain_table(chain: &Result<ChainRun, String>) -> String {
-    let mut out = header(&[
-        "row",
-        "torque frames timed",
-        "chain p50",
-        "chain p99",
-        "chain p99.9",
-        "chain max",
-        "daemon end-to-end p50",
-        "daemon end-to-end p99",
-        "robot",
-    ]);
-    let name = "balanced + balance-odrive + emulated ODrive axes and IIO IMU";
-    match chain {
-        Err(why) => {
-            let _ = writeln!(out, "| {name} | {why} | | | | | | | |");
-        }
-        Ok(r) => {
-            let c = &r.chain;
-            let us = |v: u64| v as f64;
-            let robot = match r.upright {
-                Upright::StayedUp => "upright".to_string(),
-                Upright::Fell(t) => format!("**fell at {t:.2} s**"),
-                Upright::NotReleased => "**never released**".to_string(),
-            };
-            let _ = writeln!(
-                out,
-                "| {name} | {} | {} | {} | {} | {} | {} | {} | {robot} |",
-                c.count,
-                cell(us(c.p50_us), 0, c.count),
-                cell(us(c.p99_us), 2, c.count),
-                cell(us(c.p999_us), 3, c.count),
-                fmt_us(us(c.max_us)),
-                ns_cell(r.end_to_end.p50, 0, r.end_to_end.samples),
-                ns_cell(r.end_to_end.p99, 2, r.end_to_end.samples),
-            );
-        }
-    }
-    out
+    let row = chain.as_ref().map(|r| {
+        let c = &r.chain;
+        let us = |v: u64| v as f64;
+        let robot = match r.upright {
+            Upright::StayedUp => "upright".to_string(),
+            Upright::Fell(t) => format!("**fell at {t:.2} s**"),
+            Upright::NotReleased => "**never released**".to_string(),
+        };
+        format!(
+            "{} | {} | {} | {} | {} | {} | {} | {robot}",
+            c.count,
+            cell(us(c.p50_us), 0, c.count),
+            cell(us(c.p99_us), 2, c.count),
+            cell(us(c.p999_us), 3, c.count),
+            fmt_us(us(c.max_us)),
+            ns_cell(r.end_to_end.p50, 0, r.end_to_end.samples),
+            ns_cell(r.end_to_end.p99, 2, r.end_to_end.samples),
+        )
+    });
+    one_row_table(
+        &[
+            "row",
+            "torque frames timed",
+            "chain p50",
+            "chain p99",
+            "chain p99.9",
+            "chain max",
+            "daemon end-to-end p50",
+            "daemon end-to-end p99",
+            "robot",
+        ],
+        "balanced + balance-odrive + emulated ODrive axes and IIO IMU",
+        row,
+    )
 }
 
 /// The daemon's spin duty, and for the hybrid wait its cap and the waits it sent to the event.
@@ -1678,11 +1656,14 @@ mod tests {
         ]
     }
 
+    fn line_starting<'a>(text: &'a str, start: &str) -> &'a str {
+        text.lines()
+            .find(|l| l.starts_with(start))
+            .unwrap_or_else(|| panic!("no line starting {start:?} in\n{text}"))
+    }
+
     fn line_of<'a>(table: &'a str, label: &str) -> &'a str {
-        table
-            .lines()
-            .find(|l| l.starts_with(&format!("| {label} |")))
-            .unwrap_or_else(|| panic!("no row {label} in\n{table}"))
+        line_starting(table, &format!("| {label} |"))
     }
 
     #[test]
@@ -2163,24 +2144,15 @@ mod tests {
             line.contains("91 % of the 500 µs deadline budget"),
             "{line}"
         );
-        let rt = text
-            .lines()
-            .find(|l| l.starts_with("| RT throttling |"))
-            .unwrap();
+        let rt = line_starting(&text, "| RT throttling |");
         assert!(rt.contains("| off ("), "{rt}");
-        let periodic = text
-            .lines()
-            .find(|l| l.starts_with("| periodic trigger (budget"))
-            .unwrap();
+        let periodic = line_starting(&text, "| periodic trigger (budget");
         assert!(
             periodic.contains("| 1000 / 3000 (33.333 %), by design: each sample waits for"),
             "{periodic}"
         );
         assert!(periodic.contains("(≈ 500 µs at p50 here)"), "{periodic}");
-        let event = text
-            .lines()
-            .find(|l| l.starts_with("| on-state trigger, event wait (budget"))
-            .unwrap();
+        let event = line_starting(&text, "| on-state trigger, event wait (budget");
         assert!(
             event.contains("† | 460 |"),
             "p99.99 of 3000 is marked: {event}"

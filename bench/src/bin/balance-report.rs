@@ -39,12 +39,9 @@ use balanced::stats::Stage;
 use clap::Parser;
 use hdrhistogram::Histogram;
 
+/// Trajectory and latency figures of a closed-loop run
 #[derive(Parser, Debug)]
-#[command(
-    name = "balance-report",
-    version,
-    about = "Trajectory and latency figures of a closed-loop run"
-)]
+#[command(name = "balance-report", version)]
 struct Args {
     /// The plant's trajectory CSV (`balance-plant --out`, or `balance-sim run`'s).
     #[arg(long, value_name = "CSV")]
@@ -359,27 +356,24 @@ fn estimate_figure(
     Ok(estimate_png)
 }
 
+/// The file an optional flag names, loaded by `load` when the flag was given; an error names
+/// the flag, so that it says which of the files did not load.
+fn load_given<T, E: std::fmt::Display>(
+    path: Option<&Path>,
+    flag: &str,
+    load: impl FnOnce(&Path) -> Result<T, E>,
+) -> Result<Option<T>, String> {
+    path.map(load)
+        .transpose()
+        .map_err(|e| format!("{flag}: {e}"))
+}
+
 fn run(args: &Args) -> Result<(), String> {
     std::fs::create_dir_all(&args.out_dir)
         .map_err(|e| format!("{}: cannot create: {e}", args.out_dir.display()))?;
-    let scenario = args
-        .scenario
-        .as_deref()
-        .map(Scenario::load)
-        .transpose()
-        .map_err(|e| format!("--scenario: {e}"))?;
-    let config = args
-        .config
-        .as_deref()
-        .map(DaemonConfig::load)
-        .transpose()
-        .map_err(|e| format!("--config: {e}"))?;
-    let record = args
-        .record
-        .as_deref()
-        .map(read_record_csv)
-        .transpose()
-        .map_err(|e| format!("--record: {e}"))?;
+    let scenario = load_given(args.scenario.as_deref(), "--scenario", Scenario::load)?;
+    let config = load_given(args.config.as_deref(), "--config", DaemonConfig::load)?;
+    let record = load_given(args.record.as_deref(), "--record", read_record_csv)?;
     let controller = args
         .controller
         .clone()
@@ -395,12 +389,7 @@ fn run(args: &Args) -> Result<(), String> {
     let name = args.scenario.as_deref().map(scenario_name);
     let ran = what_ran(name.as_deref(), controller.as_deref(), length_s);
 
-    let truth = args
-        .truth
-        .as_deref()
-        .map(truth_log::read)
-        .transpose()
-        .map_err(|e| format!("--truth: {e}"))?;
+    let truth = load_given(args.truth.as_deref(), "--truth", truth_log::read)?;
 
     let (spans, reference) = trajectory_overlays(
         scenario.as_ref(),
@@ -439,6 +428,10 @@ fn run(args: &Args) -> Result<(), String> {
 }
 
 #[cfg(test)]
+#[path = "../record_fixture.rs"]
+mod record_fixture;
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -474,18 +467,10 @@ mod tests {
         };
         let cycle = |seq: u64, session_id: u64, mode: Mode, x_d: f64, psi_d: f64| {
             RecordRow::Cycle(RecordedCycle {
-                line: seq as usize + 1,
-                t_s: 0.0,
-                seq,
-                session_id,
-                stamp_ns: seq * 1_000_000,
-                state: [0.0; 6],
                 x_d: Some(x_d),
                 psi_d: Some(psi_d),
-                currents: balance_control::WheelCurrents::ZERO,
                 mode: mode.code(),
-                fault: 0,
-                flags: 0,
+                ..record_fixture::cycle(seq, session_id)
             })
         };
         // An earlier plant's session first, then this plant's: step k is seq k + 1, and the
@@ -546,18 +531,10 @@ mod tests {
         // time 0.001; seq 101 at 9001 is long after the plant stopped at 5000.
         let cycle = |seq: u64, session_id: u64, stamp_ns: u64| {
             RecordRow::Cycle(RecordedCycle {
-                line: seq as usize + 1,
-                t_s: 0.0,
-                seq,
-                session_id,
                 stamp_ns,
-                state: [0.0; 6],
                 x_d: None,
                 psi_d: None,
-                currents: balance_control::WheelCurrents::ZERO,
-                mode: 0,
-                fault: 0,
-                flags: 0,
+                ..record_fixture::cycle(seq, session_id)
             })
         };
         let record = Record {
