@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use balance_tests::{shipped_units, workspace};
+use balanced::config::dotted_values;
 use balanced::config::keys::KEYS;
 
 fn read(relative: &str) -> String {
@@ -174,21 +175,6 @@ fn the_readmes_prerequisites_are_what_scripts_setup_installs() {
 /// what config/systemd/balanced.toml sets, and the default of keys.rs for what it leaves out
 /// (it holds only required keys and overrides).
 fn service_config() -> BTreeMap<String, toml::Value> {
-    fn flatten(prefix: &str, table: &toml::Table, out: &mut BTreeMap<String, toml::Value>) {
-        for (key, value) in table {
-            let dotted = if prefix.is_empty() {
-                key.clone()
-            } else {
-                format!("{prefix}.{key}")
-            };
-            match value {
-                toml::Value::Table(inner) => flatten(&dotted, inner, out),
-                other => {
-                    out.insert(dotted, other.clone());
-                }
-            }
-        }
-    }
     let mut out = BTreeMap::new();
     for key in KEYS {
         if let Some(default) = key.kind().default_toml() {
@@ -198,7 +184,7 @@ fn service_config() -> BTreeMap<String, toml::Value> {
         }
     }
     let table: toml::Table = read("config/systemd/balanced.toml").parse().unwrap();
-    flatten("", &table, &mut out);
+    out.extend(dotted_values(&table));
     out
 }
 

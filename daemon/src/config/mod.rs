@@ -43,7 +43,7 @@ use balance_client::rt::{RtSettings, DEFAULT_STACK_PREFAULT_BYTES};
 
 pub use document::render_documented_config;
 pub use error::{ConfigError, ConfigProblem, InvalidKey};
-pub use overrides::{ConfigOverrides, SetOverride};
+pub use overrides::{dotted_values, ConfigOverrides, SetOverride};
 pub use runtime::RunOutputs;
 
 use error::{line_column, locate_in_file};

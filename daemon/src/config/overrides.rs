@@ -2,6 +2,7 @@
 //! `--robot-name`, `--controller` and `--gains` flags. Both are validated exactly like the
 //! file, and an error about a value an override wrote names the override.
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use super::error::{ConfigError, ConfigProblem};
@@ -210,4 +211,28 @@ pub(super) fn set_behind<'s>(
         dotted = parent;
     }
     None
+}
+
+/// Every value a config table sets, under its dotted key (`loop.clock`), tables opened: the
+/// names `--set KEY=VALUE` and keys.rs give what a file writes as `[loop] clock = …`. The
+/// tests that hold the service config to keys.rs compare files in these terms.
+pub fn dotted_values(table: &toml::Table) -> BTreeMap<String, toml::Value> {
+    fn open(prefix: &str, table: &toml::Table, out: &mut BTreeMap<String, toml::Value>) {
+        for (key, value) in table {
+            let dotted = if prefix.is_empty() {
+                key.clone()
+            } else {
+                format!("{prefix}.{key}")
+            };
+            match value {
+                toml::Value::Table(inner) => open(&dotted, inner, out),
+                other => {
+                    out.insert(dotted, other.clone());
+                }
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    open("", table, &mut out);
+    out
 }

@@ -898,21 +898,6 @@ fn installed_service_config(dir_name: &str) -> (PathBuf, toml::Table) {
     (path, table)
 }
 
-/// Every `dotted.key = value` of a TOML table, tables opened.
-fn leaves(prefix: &str, table: &toml::Table, out: &mut Vec<(String, toml::Value)>) {
-    for (key, value) in table {
-        let dotted = if prefix.is_empty() {
-            key.clone()
-        } else {
-            format!("{prefix}.{key}")
-        };
-        match value {
-            toml::Value::Table(inner) => leaves(&dotted, inner, out),
-            other => out.push((dotted, other.clone())),
-        }
-    }
-}
-
 /// Whether two values of a key are the same setting (`20` and `20.0` are, for a number).
 fn same_setting(a: &toml::Value, b: &toml::Value) -> bool {
     let number = |v: &toml::Value| match v {
@@ -933,8 +918,7 @@ fn same_setting(a: &toml::Value, b: &toml::Value) -> bool {
 fn the_service_config_loads_and_sets_only_required_keys_and_overrides() {
     let (path, table) = installed_service_config("balanced-service-config");
     let c = DaemonConfig::load(&path).unwrap_or_else(|e| panic!("{e}"));
-    let mut set = Vec::new();
-    leaves("", &table, &mut set);
+    let set = dotted_values(&table);
     assert!(!set.is_empty());
     for (dotted, value) in &set {
         let key = keys::find(dotted)
