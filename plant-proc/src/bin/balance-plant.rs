@@ -27,9 +27,10 @@
 //! Nothing is lost on the way out: SIGINT and SIGTERM only set a flag that both loops read
 //! every step, and a run that fails part-way (the daemon stops answering in lockstep) ends the
 //! same way, so the trajectory up to the last step, the summary and a closed MCAP file are
-//! written whatever ended the run. Exit codes: 0 the run ended (its duration, or the robot fell), 2 a usage or run
-//! error (after writing what ran), 3 the robot fell and `--fail-on-fall` was given, 130 stopped by SIGINT, 143 by SIGTERM (128 + the signal,
-//! the shell's convention, so that a script can tell an interrupted run from a finished one).
+//! written whatever ended the run. Exit codes: 0 the run ended (its duration, or the robot
+//! fell), 2 a usage or run error (after writing what ran), 3 the robot fell and
+//! `--fail-on-fall` was given, 130 stopped by SIGINT, 143 by SIGTERM (128 + the signal, the
+//! shell's convention, so that a script can tell an interrupted run from a finished one).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -869,19 +870,15 @@ fn newest_command_note(driver: &mut Driver) -> String {
         .decode_fault()
         .map_or_else(|e| e.to_string(), |f| format!("{f:?}"));
     let answers = if newest.answers_session_id == 0 {
-        "answers no sample".to_owned()
+        "answers no sample (it stopped answering: see its log; a plant silent for \
+         loop.event_timeout_ms reads as stale to a daemon on the simulated clock)"
+            .to_owned()
     } else {
         format!("answers sample {}", newest.answers_seq)
     };
     format!(
-        "; the daemon's newest command (#{}) {answers}, mode {mode}, fault {fault}{}",
-        newest.seq,
-        if newest.answers_session_id == 0 {
-            " (it stopped answering: see its log; a plant silent for loop.event_timeout_ms \
-             reads as stale to a daemon on the simulated clock)"
-        } else {
-            ""
-        }
+        "; the daemon's newest command (#{}), mode {mode}, fault {fault}, {answers}",
+        newest.seq
     )
 }
 
