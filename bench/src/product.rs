@@ -932,7 +932,10 @@ mod tests {
         record: Recording,
         driver: &DriverProgram,
     ) -> PairRun {
-        let bins = Binaries::beside_this_exe(true).unwrap_or_else(|e| panic!("{e}"));
+        // The test build's own binaries: the suite's build (`--bin`, as a user's release
+        // build resolves features) would recompile dependencies beside `cargo test`'s.
+        balance_tests::build_workspace_binaries();
+        let bins = Binaries::beside_this_exe(false).unwrap_or_else(|e| panic!("{e}"));
         let ns = Namespace::new(namespace).unwrap();
         let pair = PairSpec {
             ns: &ns,

@@ -147,59 +147,70 @@ pub fn profile_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// Runs `cargo build` with `args` in the profile these tests were built in, so that what it
-/// builds lands in [`profile_dir`] beside the binaries the tests already run.
-pub fn cargo_build(args: &[&str]) {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let mut build = Command::new(cargo);
-    build.current_dir(workspace()).arg("build").args(args);
-    // `cargo test` gives a test binary the package's variables (CARGO_PKG_NAME,
-    // CARGO_MANIFEST_DIR, ...). A build script that tracks one (ring's, under zenoh) would
-    // see it change from a plain `cargo build` and rerun, rebuilding zenoh and every binary
-    // above it on each test run: build with the environment a plain `cargo build` has.
-    for (key, _) in std::env::vars_os() {
-        let key = key.to_string_lossy();
-        if key.starts_with("CARGO_PKG_")
-            || key.starts_with("CARGO_MANIFEST_")
-            || [
-                "CARGO_CRATE_NAME",
-                "CARGO_BIN_NAME",
-                "CARGO_PRIMARY_PACKAGE",
-                "CARGO_TARGET_TMPDIR",
-            ]
-            .contains(&&*key)
-        {
-            build.env_remove(&*key);
+/// Builds every binary and example of the workspace, once per test binary, in the profile
+/// these tests were built in, so that they land in [`profile_dir`] beside the binaries the
+/// tests already run.
+///
+/// Why these targets and no others: cargo resolves dependency features per command, and
+/// `cargo test --workspace` resolves them for the whole workspace with its dev-dependencies.
+/// `build --workspace --bins --examples` is the one build that resolves them the same way
+/// (examples may use dev-dependencies), so under the README's test command it finds
+/// everything built and compiles nothing. Selecting packages (`-p`) or bins (`--bin`)
+/// resolves other features and recompiled about 150 dependencies, 2 GB each time, beside the
+/// test build: the disk a CI run ran out of.
+pub fn build_workspace_binaries() {
+    static BUILT: Once = Once::new();
+    BUILT.call_once(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut build = Command::new(cargo);
+        build
+            .current_dir(workspace())
+            .args(["build", "--workspace", "--bins", "--examples"]);
+        // `cargo test` gives a test binary the package's variables (CARGO_PKG_NAME,
+        // CARGO_MANIFEST_DIR, ...). A build script that tracks one (ring's, under zenoh) would
+        // see it change from a plain `cargo build` and rerun, rebuilding zenoh and every binary
+        // above it on each test run: build with the environment a plain `cargo build` has.
+        for (key, _) in std::env::vars_os() {
+            let key = key.to_string_lossy();
+            if key.starts_with("CARGO_PKG_")
+                || key.starts_with("CARGO_MANIFEST_")
+                || [
+                    "CARGO_CRATE_NAME",
+                    "CARGO_BIN_NAME",
+                    "CARGO_PRIMARY_PACKAGE",
+                    "CARGO_TARGET_TMPDIR",
+                ]
+                .contains(&&*key)
+            {
+                build.env_remove(&*key);
+            }
         }
-    }
-    if profile_dir().file_name().is_some_and(|n| n == "release") {
-        build.arg("--release");
-    }
-    let status = build.status().expect("cargo runs");
-    assert!(status.success(), "cargo build {} failed", args.join(" "));
+        if profile_dir().file_name().is_some_and(|n| n == "release") {
+            build.arg("--release");
+        }
+        let status = build.status().expect("cargo runs");
+        assert!(
+            status.success(),
+            "cargo build --workspace --bins --examples failed"
+        );
+    });
 }
 
-static BINARIES_BUILT: Once = Once::new();
-
-/// The path of a workspace binary, built once if `cargo test` did not build it already
-/// (it does for `cargo test --workspace`; not for `cargo test -p balance-tests`).
+/// The path of a workspace binary, built by [`build_workspace_binaries`] if `cargo test` did
+/// not build it already (it does for `cargo test --workspace`; not for `cargo test -p
+/// balance-tests`).
 pub fn binary(name: &str) -> PathBuf {
+    build_workspace_binaries();
     let path = profile_dir().join(name);
-    BINARIES_BUILT.call_once(|| {
-        cargo_build(&[
-            "-p",
-            "balanced",
-            "-p",
-            "balance-plant",
-            "-p",
-            "balance-foxglove",
-            "-p",
-            "balance-odrive",
-            "-p",
-            "balance-zenoh",
-            "--bins",
-        ]);
-    });
+    assert!(path.exists(), "{} was not built", path.display());
+    path
+}
+
+/// The path of a workspace example (`client-lib/examples/motor_driver.rs` is
+/// `example("motor_driver")`), built as [`binary`] builds binaries.
+pub fn example(name: &str) -> PathBuf {
+    build_workspace_binaries();
+    let path = profile_dir().join("examples").join(name);
     assert!(path.exists(), "{} was not built", path.display());
     path
 }

@@ -7,15 +7,14 @@
 use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
 
-use balance_tests::{cargo_build, count_after, profile_dir, text, Namespace};
+use balance_tests::{count_after, example, text, Namespace, EVENT_LOOP};
 
 /// The example's exit code for a run the daemon answered but never drove (its `--help`).
 const EXIT_NEVER_BALANCED: i32 = 4;
 
 /// The example, built if `cargo test` did not build it.
 fn motor_driver() -> PathBuf {
-    cargo_build(&["-p", "balance-client", "--example", "motor_driver"]);
-    profile_dir().join("examples").join("motor_driver")
+    example("motor_driver")
 }
 
 fn run(example: &PathBuf, ns: &Namespace) -> Output {
@@ -57,4 +56,84 @@ fn a_second_run_against_the_same_daemon_names_the_mode_and_the_arm_command() {
             );
         },
     );
+}
+
+/// The example as shipped, against a real daemon of its robot: it prints its summary line
+/// ("N cycles for robot R: F fresh, …") and exits 0, and some of its cycles were answered.
+#[test]
+fn the_example_as_shipped_is_answered_by_a_real_daemon() {
+    let ns = Namespace::new("example-shipped");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    ns.assert_daemon_up(&mut ns.monitor());
+
+    let out = Command::new(motor_driver())
+        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+        .args(["--seconds", "1.5"])
+        .stdin(Stdio::null())
+        .output()
+        .expect("the example runs");
+    let stdout = text(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
+    let (cycles, rest) = stdout
+        .split_once(&format!(" cycles for robot {}: ", ns.robot))
+        .unwrap_or_else(|| panic!("no summary: {stdout}"));
+    let cycles: u64 = cycles.trim().parse().unwrap();
+    let fresh: u64 = rest.split(' ').next().unwrap().parse().unwrap();
+    assert!(fresh > 0 && fresh <= cycles, "{stdout}");
+    ns.terminate_daemon(&mut daemon, "daemon");
+}
+
+/// The example for a robot no daemon runs: no summary, exit 3, and a warning that names the
+/// robot, the prefix and the root it looked in, and suggests the `balancectl list` that finds
+/// the robot that does run.
+#[test]
+fn the_example_with_a_wrong_robot_name_says_so_and_exits_3() {
+    let ns = Namespace::new("example-wrong");
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    ns.assert_daemon_up(&mut ns.monitor());
+
+    let out = Command::new(motor_driver())
+        .args(["--robot-name", "no-such-bot", "--ipc-prefix", &ns.prefix])
+        .stdin(Stdio::null())
+        .output()
+        .expect("the example runs");
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    assert_eq!(
+        text(&out.stdout),
+        "",
+        "no summary for a run nobody answered"
+    );
+    let warning = stderr
+        .lines()
+        .find(|l| l.contains("no daemon answered"))
+        .unwrap_or_else(|| panic!("no warning: {stderr}"));
+    let root = balance_client::discovery::ipc_root(&ns.ipc());
+    for part in [
+        "\"no-such-bot\"".to_owned(),
+        format!("prefix \"{}\"", ns.prefix),
+        format!("root {}", root.display()),
+    ] {
+        assert!(warning.contains(&part), "{part} missing: {warning}");
+    }
+    let suggested = format!("`balancectl list --ipc-prefix {}`", ns.prefix);
+    assert!(warning.contains(&suggested), "{warning}");
+    // The command it suggests finds the robot that does run.
+    let list = ns.balancectl(&["list", "--json"]);
+    assert!(list.status.success(), "{}", text(&list.stderr));
+    let listing: serde_json::Value = serde_json::from_slice(&list.stdout)
+        .unwrap_or_else(|e| panic!("not JSON ({e}): {}", text(&list.stdout)));
+    let row = listing["robots"]
+        .as_array()
+        .expect("a robots array")
+        .iter()
+        .find(|r| r["robot"] == *ns.robot);
+    assert_eq!(
+        row.map(|r| &r["daemon"]),
+        Some(&serde_json::json!("running")),
+        "{listing:#}"
+    );
+    ns.terminate_daemon(&mut daemon, "daemon");
 }

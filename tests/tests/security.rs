@@ -17,7 +17,7 @@ use balance_tests::drive::{
     drive_at_fifo_priority, drive_for, drive_until, drive_until_balancing, is,
 };
 use balance_tests::{
-    assert_success, binary, cargo_build, count_after, ms, precondition, profile_dir, shipped_units,
+    assert_success, binary, count_after, example, ms, precondition, profile_dir, shipped_units,
     sigterm, terminate, workspace, DaemonSetup, Namespace, Reaped, BUILD, EVENT_LOOP, PATIENCE,
 };
 
@@ -363,10 +363,8 @@ fn the_watchdog_starves_while_balancing_misses_every_deadline_and_is_fed_again_a
 /// The `motor_driver` example, built if needed, copied where any user can run it (the
 /// workspace may sit below a directory only root can enter).
 fn motor_driver_for_anyone(ns: &Namespace) -> PathBuf {
-    cargo_build(&["-p", "balance-client", "--example", "motor_driver"]);
-    let dir = profile_dir();
     let copy = ns.path("motor_driver");
-    std::fs::copy(dir.join("examples").join("motor_driver"), &copy).expect("copy the example");
+    std::fs::copy(example("motor_driver"), &copy).expect("copy the example");
     std::fs::set_permissions(&copy, std::fs::Permissions::from_mode(0o755)).unwrap();
     std::fs::set_permissions(&ns.dir, std::fs::Permissions::from_mode(0o755)).unwrap();
     copy
