@@ -124,3 +124,35 @@ fn fail_on_fall_turns_a_fall_into_exit_3_and_a_plain_run_still_exits_0() {
         );
     }
 }
+
+/// A lockstep run ends its session as a real-time one does: once the plant's last sample is
+/// in, the daemon logs the end of a run, not a stale-sample stop some time after the samples
+/// cease. The daemon is left running until the end is logged (or 10 s pass), so a loaded
+/// machine delays the line, never removes it; the 2 s stale limit of `LOCKSTEP_LOOP` would
+/// log the stale stop well within that wait if the session were not ended.
+#[test]
+fn a_lockstep_run_ends_its_session_and_the_daemon_disarms_on_driver_end() {
+    let ns = Namespace::new("lockstep-end");
+    let config = ns.daemon_config("ahsmc", LOCKSTEP_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    let csv = ns.path("plant.csv");
+    let plant = ns
+        .plant("paper-nominal.toml", "lockstep", &csv)
+        .args(["--duration", "1"])
+        .output()
+        .expect("balance-plant runs");
+    assert!(
+        plant.status.success(),
+        "{}",
+        String::from_utf8_lossy(&plant.stderr)
+    );
+    let ended = "Balancing -> Disarmed on driver end (cause DriverEnded)";
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !ns.read("daemon.err").contains(ended) && std::time::Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    ns.terminate_daemon(&mut daemon, "daemon");
+    let log = ns.read("daemon.err");
+    assert!(log.contains(ended), "{log}");
+    assert!(!log.contains("SafeStop(StaleSamples)"), "{log}");
+}

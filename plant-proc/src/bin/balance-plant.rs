@@ -670,15 +670,29 @@ impl PlantLoop<'_> {
         };
         let timeout = Duration::from_millis(args.lockstep_timeout_ms);
         let started = Instant::now();
+        // Steps whose sample went out: step k is seq `probes + k + 1` at `k` periods.
+        let mut attempted = 0;
         for k in 0..self.steps {
             if let Some(signal) = self.stop.received() {
                 self.outcome.stopped_by = Some(signal);
                 break;
             }
+            attempted = k + 1;
             if !self.lockstep_step(k, probes + k + 1, session, timeout, args) {
                 break;
             }
         }
+        // As the real-time loop does, the run ends its session on purpose, so the daemon
+        // logs the end of a run (`-> Disarmed on driver end`) rather than a stale-sample stop
+        // once the samples cease. `Driver::end_session` stamps the wall clock; this session is
+        // on the simulated clock, so its last sample is the next period's, flagged as both.
+        let _ = self.driver.publish_state_sample(sample_of(
+            &self.plant.measure(),
+            probes + attempted + 1,
+            session,
+            attempted * self.scenario.period_ns,
+            StateSample::FLAG_SIMULATED_CLOCK | StateSample::FLAG_SESSION_END,
+        ));
         let elapsed = started.elapsed().as_secs_f64();
         say(&format!(
             "balance-plant lockstep: {} cycles in {elapsed:.6} s ({:.0} cycles/s)",
