@@ -18,12 +18,36 @@ fn motor_driver() -> PathBuf {
 }
 
 fn run(example: &PathBuf, ns: &Namespace) -> Output {
+    run_with(
+        example,
+        &[
+            "--robot-name",
+            &ns.robot,
+            "--ipc-prefix",
+            &ns.prefix,
+            "--seconds",
+            "1",
+        ],
+    )
+}
+
+fn run_with(example: &PathBuf, args: &[&str]) -> Output {
     Command::new(example)
-        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .args(["--seconds", "1"])
+        .args(args)
         .stdin(Stdio::null())
         .output()
         .expect("the example runs")
+}
+
+/// What `during` returns, run while a daemon of `ns` (hsmc, the event loop) is up; the daemon
+/// is stopped cleanly afterwards.
+fn beside_a_daemon<T>(ns: &Namespace, during: impl FnOnce() -> T) -> T {
+    let config = ns.daemon_config("hsmc", EVENT_LOOP);
+    let mut daemon = ns.spawn_daemon(&config, &[]);
+    ns.assert_daemon_up(&mut ns.monitor());
+    let result = during();
+    ns.terminate_daemon(&mut daemon, "daemon");
+    result
 }
 
 /// The number before ` fresh` in the example's summary line.
@@ -63,16 +87,20 @@ fn a_second_run_against_the_same_daemon_names_the_mode_and_the_arm_command() {
 #[test]
 fn the_example_as_shipped_is_answered_by_a_real_daemon() {
     let ns = Namespace::new("example-shipped");
-    let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut daemon = ns.spawn_daemon(&config, &[]);
-    ns.assert_daemon_up(&mut ns.monitor());
-
-    let out = Command::new(motor_driver())
-        .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-        .args(["--seconds", "1.5"])
-        .stdin(Stdio::null())
-        .output()
-        .expect("the example runs");
+    let example = motor_driver();
+    let out = beside_a_daemon(&ns, || {
+        run_with(
+            &example,
+            &[
+                "--robot-name",
+                &ns.robot,
+                "--ipc-prefix",
+                &ns.prefix,
+                "--seconds",
+                "1.5",
+            ],
+        )
+    });
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
     let (cycles, rest) = stdout
@@ -81,7 +109,6 @@ fn the_example_as_shipped_is_answered_by_a_real_daemon() {
     let cycles: u64 = cycles.trim().parse().unwrap();
     let fresh: u64 = rest.split(' ').next().unwrap().parse().unwrap();
     assert!(fresh > 0 && fresh <= cycles, "{stdout}");
-    ns.terminate_daemon(&mut daemon, "daemon");
 }
 
 /// The example for a robot no daemon runs: no summary, exit 3, and a warning that names the
@@ -90,15 +117,14 @@ fn the_example_as_shipped_is_answered_by_a_real_daemon() {
 #[test]
 fn the_example_with_a_wrong_robot_name_says_so_and_exits_3() {
     let ns = Namespace::new("example-wrong");
-    let config = ns.daemon_config("hsmc", EVENT_LOOP);
-    let mut daemon = ns.spawn_daemon(&config, &[]);
-    ns.assert_daemon_up(&mut ns.monitor());
-
-    let out = Command::new(motor_driver())
-        .args(["--robot-name", "no-such-bot", "--ipc-prefix", &ns.prefix])
-        .stdin(Stdio::null())
-        .output()
-        .expect("the example runs");
+    let example = motor_driver();
+    let (out, list) = beside_a_daemon(&ns, || {
+        let out = run_with(
+            &example,
+            &["--robot-name", "no-such-bot", "--ipc-prefix", &ns.prefix],
+        );
+        (out, ns.balancectl(&["list", "--json"]))
+    });
     let stderr = text(&out.stderr);
     assert_eq!(out.status.code(), Some(3), "{stderr}");
     assert_eq!(
@@ -121,7 +147,6 @@ fn the_example_with_a_wrong_robot_name_says_so_and_exits_3() {
     let suggested = format!("`balancectl list --ipc-prefix {}`", ns.prefix);
     assert!(warning.contains(&suggested), "{warning}");
     // The command it suggests finds the robot that does run.
-    let list = ns.balancectl(&["list", "--json"]);
     assert!(list.status.success(), "{}", text(&list.stderr));
     let listing: serde_json::Value = serde_json::from_slice(&list.stdout)
         .unwrap_or_else(|e| panic!("not JSON ({e}): {}", text(&list.stdout)));
@@ -135,5 +160,4 @@ fn the_example_with_a_wrong_robot_name_says_so_and_exits_3() {
         Some(&serde_json::json!("running")),
         "{listing:#}"
     );
-    ns.terminate_daemon(&mut daemon, "daemon");
 }
