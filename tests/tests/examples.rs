@@ -18,22 +18,14 @@ fn motor_driver() -> PathBuf {
 }
 
 fn run(example: &PathBuf, ns: &Namespace) -> Output {
-    run_with(
-        example,
-        &[
-            "--robot-name",
-            &ns.robot,
-            "--ipc-prefix",
-            &ns.prefix,
-            "--seconds",
-            "1",
-        ],
-    )
+    run_for(example, &ns.robot, ns, &["--seconds", "1"])
 }
 
-fn run_with(example: &PathBuf, args: &[&str]) -> Output {
+/// The example for `robot` under the namespace's prefix, with `more` arguments.
+fn run_for(example: &PathBuf, robot: &str, ns: &Namespace, more: &[&str]) -> Output {
     Command::new(example)
-        .args(args)
+        .args(["--robot-name", robot, "--ipc-prefix", &ns.prefix])
+        .args(more)
         .stdin(Stdio::null())
         .output()
         .expect("the example runs")
@@ -89,17 +81,7 @@ fn the_example_as_shipped_is_answered_by_a_real_daemon() {
     let ns = Namespace::new("example-shipped");
     let example = motor_driver();
     let out = beside_a_daemon(&ns, || {
-        run_with(
-            &example,
-            &[
-                "--robot-name",
-                &ns.robot,
-                "--ipc-prefix",
-                &ns.prefix,
-                "--seconds",
-                "1.5",
-            ],
-        )
+        run_for(&example, &ns.robot, &ns, &["--seconds", "1.5"])
     });
     let stdout = text(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", text(&out.stderr));
@@ -119,10 +101,7 @@ fn the_example_with_a_wrong_robot_name_says_so_and_exits_3() {
     let ns = Namespace::new("example-wrong");
     let example = motor_driver();
     let (out, list) = beside_a_daemon(&ns, || {
-        let out = run_with(
-            &example,
-            &["--robot-name", "no-such-bot", "--ipc-prefix", &ns.prefix],
-        );
+        let out = run_for(&example, "no-such-bot", &ns, &[]);
         (out, ns.balancectl(&["list", "--json"]))
     });
     let stderr = text(&out.stderr);
