@@ -250,8 +250,15 @@ fn setpoints_from_another_process_are_shaped_or_refused_and_the_robot_stays_up()
             matches!(out.status.code(), Some(0) | Some(3)),
             "{x_or_psi:?}: accepted and followed, or refused; never a fault: {said}"
         );
+        // A stop here names its cause in the daemon's log: a setpoint's, or a starved
+        // daemon's (`SafeStop(DaemonStall)` beside higher-priority real-time work).
         let mode = ns.status_json().map(|v| v["mode"].clone());
-        assert_eq!(mode, Some(Value::from("balancing")), "after {x_or_psi:?}");
+        assert_eq!(
+            mode,
+            Some(Value::from("balancing")),
+            "after {x_or_psi:?}; the daemon's log:\n{}",
+            ns.read("daemon.err")
+        );
     }
     let _ = robot.plant.wait();
     ns.terminate_daemon(&mut robot.daemon, "daemon");
