@@ -154,10 +154,11 @@ pub fn profile_dir() -> PathBuf {
 /// Why these targets and no others: cargo resolves dependency features per command, and
 /// `cargo test --workspace` resolves them for the whole workspace with its dev-dependencies.
 /// `build --workspace --bins --examples` is the one build that resolves them the same way
-/// (examples may use dev-dependencies), so under the README's test command it finds
-/// everything built and compiles nothing. Selecting packages (`-p`) or bins (`--bin`)
-/// resolves other features and recompiled about 150 dependencies, 2 GB each time, beside the
-/// test build: the disk a CI run ran out of.
+/// (examples may use dev-dependencies), so under the README's test command it finds every
+/// dependency built and compiles only the binaries `cargo test` had no use for (those of the
+/// packages without integration tests: balance-zenoh's, balance-foxglove's, about 8 s).
+/// Selecting packages (`-p`) or bins (`--bin`) resolves other features and recompiled about
+/// 150 dependencies, 2 GB each time, beside the test build: the disk a CI run ran out of.
 pub fn build_workspace_binaries() {
     static BUILT: Once = Once::new();
     BUILT.call_once(|| {
