@@ -26,9 +26,10 @@ pub fn tcp(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
-/// `balance-fleet router --listen tcp/127.0.0.1:<port>`, its log in `router.err` of `ns`.
+/// `balance-fleet router --listen tcp/127.0.0.1:<port>`, its log in `router.err` of `ns`,
+/// once it listens: a desk tool started before then finds nothing to connect to and exits.
 pub fn router(ns: &Namespace, port: u16) -> Reaped {
-    Reaped(
+    let mut router = Reaped(
         Command::new(binary("balance-fleet"))
             .args(["router", "--listen", &tcp(port)])
             .stdin(Stdio::null())
@@ -36,7 +37,28 @@ pub fn router(ns: &Namespace, port: u16) -> Reaped {
             .stderr(std::fs::File::create(ns.path("router.err")).unwrap())
             .spawn()
             .expect("balance-fleet router starts"),
-    )
+    );
+    // Said once its session is open, which is once its listener is bound.
+    wait_for_log(ns, "router.err", "listening on", &mut router);
+    router
+}
+
+/// Waits up to [`PATIENCE`] for `said` in the file `log` of `ns` that `process` writes to;
+/// the panic shows the log when the process exits first or never says it.
+#[track_caller]
+fn wait_for_log(ns: &Namespace, log: &str, said: &str, process: &mut Reaped) {
+    let deadline = Instant::now() + PATIENCE;
+    while !ns.read(log).contains(said) {
+        if let Ok(Some(status)) = process.0.try_wait() {
+            panic!("exited {status} before saying {said:?}: {}", ns.read(log));
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{said:?} not said within {PATIENCE:?}: {}",
+            ns.read(log)
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// One robot of the fleet: its daemon (auto_arm), its bridge, and a realtime plant.
@@ -50,7 +72,7 @@ pub struct FleetRobot {
 /// transitions from the first), then a realtime plant of `seconds`.
 pub fn robot(ns: &Namespace, bridge_args: &[&str], seconds: u32) -> FleetRobot {
     let daemon = ns.spawn_daemon(&ns.daemon_config("hsmc", EVENT_LOOP), &[]);
-    let bridge = Reaped(
+    let mut bridge = Reaped(
         Command::new(binary("balance-zenoh"))
             .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
             .args(bridge_args)
@@ -63,15 +85,7 @@ pub fn robot(ns: &Namespace, bridge_args: &[&str], seconds: u32) -> FleetRobot {
     // The bridge's trace subscriber must exist before the first transition (auto_arm on the
     // plant's first samples) for the test to see every one: the bridge says its start line
     // once its ports are open.
-    let deadline = Instant::now() + PATIENCE;
-    while !ns.read("bridge.err").contains("on balanced/") {
-        assert!(
-            Instant::now() < deadline,
-            "bridge: {}",
-            ns.read("bridge.err")
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_log(ns, "bridge.err", "on balanced/", &mut bridge);
     let plant = ns.spawn_realtime_plant(seconds);
     FleetRobot {
         daemon,

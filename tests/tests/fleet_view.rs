@@ -3,21 +3,14 @@
 //! server, and a raw WebSocket client speaking the Foxglove protocol, as Foxglove does.
 
 use std::collections::BTreeMap;
-use std::net::{TcpListener, TcpStream};
+use std::net::TcpStream;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+use balance_tests::fleet::free_port;
 use balance_tests::foxglove_ws::{announced_port, connect, Socket};
 use balance_tests::{binary, sigterm, terminate, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 use serde_json::Value;
-
-/// A port nothing listens on now (the bridge binds it a moment later).
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .expect("a free port")
-        .port()
-}
 
 /// Waits until something accepts TCP connections on `port`, while `process` runs.
 fn wait_listening(port: u16, process: &mut Reaped, ns: &Namespace, log: &str) {
