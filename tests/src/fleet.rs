@@ -72,26 +72,33 @@ pub struct FleetRobot {
 /// transitions from the first), then a realtime plant of `seconds`.
 pub fn robot(ns: &Namespace, bridge_args: &[&str], seconds: u32) -> FleetRobot {
     let daemon = ns.spawn_daemon(&ns.daemon_config("hsmc", EVENT_LOOP), &[]);
-    let mut bridge = Reaped(
-        Command::new(binary("balance-zenoh"))
-            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-            .args(bridge_args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path("bridge.err")).unwrap())
-            .spawn()
-            .expect("balance-zenoh starts"),
-    );
     // The bridge's trace subscriber must exist before the first transition (auto_arm on the
-    // plant's first samples) for the test to see every one: the bridge says its start line
-    // once its ports are open.
-    wait_for_log(ns, "bridge.err", "on balanced/", &mut bridge);
+    // plant's first samples) for the test to see every one.
+    let bridge = bridge(ns, bridge_args);
     let plant = ns.spawn_realtime_plant(seconds);
     FleetRobot {
         daemon,
         bridge,
         plant,
     }
+}
+
+/// `balance-zenoh` for `ns`'s robot with `zenoh_args`, its log in `bridge.err` of `ns`, once
+/// it says its start line: its ports are open and its session (so its listener, if any) is
+/// too, so a peer or desk started next finds it.
+pub fn bridge(ns: &Namespace, zenoh_args: &[&str]) -> Reaped {
+    let mut bridge = Reaped(
+        Command::new(binary("balance-zenoh"))
+            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
+            .args(zenoh_args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(ns.path("bridge.err")).unwrap())
+            .spawn()
+            .expect("balance-zenoh starts"),
+    );
+    wait_for_log(ns, "bridge.err", "on balanced/", &mut bridge);
+    bridge
 }
 
 /// A child's stdout as JSON lines, read on a thread of its own so the test can wait with a

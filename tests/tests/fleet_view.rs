@@ -3,30 +3,13 @@
 //! server, and a raw WebSocket client speaking the Foxglove protocol, as Foxglove does.
 
 use std::collections::BTreeMap;
-use std::net::TcpStream;
-use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::time::Instant;
 
-use balance_tests::fleet::free_port;
+use balance_tests::fleet::{bridge, free_port};
 use balance_tests::foxglove_ws::{announced_port, connect, Socket};
 use balance_tests::{binary, sigterm, terminate, Namespace, Reaped, EVENT_LOOP, PATIENCE};
 use serde_json::Value;
-
-/// Waits until something accepts TCP connections on `port`, while `process` runs.
-fn wait_listening(port: u16, process: &mut Reaped, ns: &Namespace, log: &str) {
-    let deadline = Instant::now() + PATIENCE;
-    while TcpStream::connect(("127.0.0.1", port)).is_err() {
-        if let Ok(Some(status)) = process.0.try_wait() {
-            panic!("exited {status} before listening: {}", ns.read(log));
-        }
-        assert!(
-            Instant::now() < deadline,
-            "nothing listens on {port}: {}",
-            ns.read(log)
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
 
 /// Reads advertisements (the server sends one for each batch of new channels) until every
 /// topic of `wanted` is advertised; every channel advertised by then, by topic.
@@ -137,19 +120,6 @@ fn next_message(
     }
 }
 
-/// The fleet bridge of `ns`'s robot with `zenoh` endpoint flags, its stderr in `log`.
-fn spawn_bridge(ns: &Namespace, zenoh: &[&str], log: &str) -> Reaped {
-    Reaped(
-        Command::new(binary("balance-zenoh"))
-            .args(["--robot-name", &ns.robot, "--ipc-prefix", &ns.prefix])
-            .args(zenoh)
-            .stdout(Stdio::null())
-            .stderr(std::fs::File::create(ns.path(log)).unwrap())
-            .spawn()
-            .expect("balance-zenoh starts"),
-    )
-}
-
 /// A realtime plant for `ns`'s robot that runs until the test stops it.
 fn spawn_plant(ns: &Namespace) -> Reaped {
     ns.spawn_realtime_plant(120)
@@ -166,9 +136,8 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
     // Robot a's bridge listens (a zenoh peer); b's connects to it, and so does the desk.
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut bridge_a = spawn_bridge(&a, &["--listen", &endpoint], "bridge.err");
-    wait_listening(port, &mut bridge_a, &a, "bridge.err");
-    let mut bridge_b = spawn_bridge(&b, &["--connect", &endpoint], "bridge.err");
+    let mut bridge_a = bridge(&a, &["--listen", &endpoint]);
+    let mut bridge_b = bridge(&b, &["--connect", &endpoint]);
     let mut desk = Reaped(
         Command::new(binary("balance-foxglove"))
             .args(["--zenoh", &endpoint, "--listen", "127.0.0.1:0"])
