@@ -1,11 +1,11 @@
 //! The daemon and the plant as two real processes over real iceoryx2.
 
 use std::process::Command;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use balance_client::Driver;
 use balance_tests::drive::{drive_until_balancing, sigterm_to_safe_stop};
-use balance_tests::{binary, read_csv, Namespace, EVENT_LOOP, LOCKSTEP_LOOP};
+use balance_tests::{assert_success, binary, read_csv, Namespace, EVENT_LOOP, LOCKSTEP_LOOP};
 
 /// The columns the lockstep run must reproduce exactly: t, the state and the command.
 const EXACT_COLUMNS: usize = 9;
@@ -141,14 +141,10 @@ fn a_lockstep_run_ends_its_session_and_the_daemon_disarms_on_driver_end() {
         .args(["--duration", "1"])
         .output()
         .expect("balance-plant runs");
-    assert!(
-        plant.status.success(),
-        "{}",
-        String::from_utf8_lossy(&plant.stderr)
-    );
+    assert_success(&plant);
     let ended = "Balancing -> Disarmed on driver end (cause DriverEnded)";
-    let deadline = std::time::Instant::now() + Duration::from_secs(10);
-    while !ns.read("daemon.err").contains(ended) && std::time::Instant::now() < deadline {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while !ns.read("daemon.err").contains(ended) && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(50));
     }
     ns.terminate_daemon(&mut daemon, "daemon");
