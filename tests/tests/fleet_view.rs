@@ -207,11 +207,16 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
         own(&a, "/telemetry"),
         "/fleet/mode".to_owned(),
         own(&b, "/mode"),
+        "/fleet/telemetry".to_owned(),
     ];
     let subscribed = subscribe(&mut socket, &channels, &topics);
     let by_id = &subscribed.topics;
-    // The drivers start after the subscription, so each robot's arm shows on /fleet/mode.
-    let mut plants: Vec<Reaped> = [&a, &b].iter().map(|ns| spawn_plant(ns)).collect();
+    // The drivers start once both robots' telemetry reaches this client, so each robot's
+    // arm shows on /fleet/mode: a transition is published once, and one published before
+    // the desk's subscriptions reached that robot's bridge over zenoh reaches nobody. The
+    // desk declares its telemetry subscriber after its transitions one, on the same session.
+    let mut plants: Vec<Reaped> = Vec::new();
+    let mut fleet_telemetry_robots: BTreeMap<String, u64> = BTreeMap::new();
 
     let mut seqs: BTreeMap<String, Vec<u64>> = BTreeMap::new();
     let mut fleet_robots: BTreeMap<String, u64> = BTreeMap::new();
@@ -228,12 +233,15 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
     };
     let deadline = Instant::now() + PATIENCE * 2;
     while !(enough(&seqs, &fleet_robots) && telemetry_robot.is_some()) {
+        if plants.is_empty() && fleet_telemetry_robots.len() == 2 {
+            plants = [&a, &b].iter().map(|ns| spawn_plant(ns)).collect();
+        }
         if Instant::now() >= deadline {
             // The desk's counts at its exit say what reached it.
             terminate(&mut desk.0, PATIENCE);
             panic!(
                 "in {:?}: {:?} per-robot cycles, {fleet_robots:?} combined; telemetry \
-                 {telemetry_robot:?}: {}\nbridge a: {}",
+                 {telemetry_robot:?}, combined {fleet_telemetry_robots:?}: {}\nbridge a: {}",
                 PATIENCE * 2,
                 seqs.iter().map(|(t, s)| (t, s.len())).collect::<Vec<_>>(),
                 desk_log(),
@@ -268,6 +276,10 @@ fn one_foxglove_server_serves_every_robot_of_the_fleet_and_says_when_a_bridge_go
             in_order(format!("{topic} of {robot}"));
             assert!(json["pitch_rad"].is_number(), "{json}");
             *fleet_robots.entry(robot).or_default() += 1;
+        } else if topic == "/fleet/telemetry" {
+            let robot = json["robot"].as_str().unwrap().to_owned();
+            in_order(format!("{topic} of {robot}"));
+            *fleet_telemetry_robots.entry(robot).or_default() += 1;
         } else if topic.ends_with("/telemetry") {
             in_order(topic.clone());
             telemetry_robot = json["robot"].as_str().map(str::to_owned);
