@@ -90,6 +90,14 @@ fn two_robots_reach_a_python_subscriber_and_a_killed_one_is_shown_gone() {
     let _router = router(&a, port);
     let desk = tcp(port);
     let (_py, py_lines) = spawn_json(subscriber(&desk, 90, None));
+    // Its first summary comes a second after it subscribed: the robots start after that, so
+    // their first transitions (published once) find its subscriptions at the router.
+    wait_for(
+        &py_lines,
+        Duration::from_secs(40),
+        "the subscriber's first summary",
+        |l| l["event"] == "summary",
+    );
     let (_fleet, fleet_lines) = spawn_json({
         let mut cmd = Command::new(binary("balancectl"));
         cmd.args(["fleet", "--connect", &desk, "--json", "--follow"]);
